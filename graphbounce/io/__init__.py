@@ -1,0 +1,1 @@
+"""File formats: ROS bags (rosbags), TUM trajectories, JSON; every output written atomically."""
