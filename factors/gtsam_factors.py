@@ -1,0 +1,114 @@
+"""Thin ``gtsam.CustomFactor`` wrappers around the numpy residuals of :mod:`factors.residuals`.
+
+Each factory binds the ESDF and the measurement, reads the variable from ``values``, calls the
+residual, and hands the Jacobians to gtsam through :func:`factors.checks.set_jacobians` (shape
+checked first; gtsam 4.3 segfaults on a wrong shape). ``kind="pose"`` (default) makes a factor on a
+``Pose2`` key, ``kind="point"`` on a ``Point2`` key (the paper's state).
+
+Cost: a CustomFactor callback is ~10x a native factor and gtsam copies all Values into every call;
+keep these to contacts and near-obstacle keyframes (the smoother does).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gtsam
+import numpy as np
+
+from factors import residuals as R
+from factors.checks import set_jacobians
+from graphbounce.core.esdf import ESDF
+from graphbounce.core.types import FloatArray
+from graphbounce.errors import ConfigError
+
+_KINDS = ("pose", "point")
+
+
+def robust_noise(sigmas: float | FloatArray, dim: int, robust: str | None = "huber", k: float = 1.345) -> Any:
+    """Diagonal noise model, optionally wrapped in a robust M-estimator.
+
+    Args:
+        sigmas: 1-sigma per component (or one for all), in the error's units.
+        dim: error dimension.
+        robust: "huber", "cauchy" or None (Gaussian).
+        k: the M-estimator's threshold in whitened units (sigmas).
+    """
+    s = np.broadcast_to(np.asarray(sigmas, dtype=float), (dim,)).copy()
+    base = gtsam.noiseModel.Diagonal.Sigmas(s)
+    if robust is None:
+        return base
+    if robust == "huber":
+        est = gtsam.noiseModel.mEstimator.Huber.Create(k)
+    elif robust == "cauchy":
+        est = gtsam.noiseModel.mEstimator.Cauchy.Create(k)
+    else:
+        raise ConfigError(f"robust noise: expected 'huber', 'cauchy' or None, got {robust!r}")
+    return gtsam.noiseModel.Robust.Create(est, base)
+
+
+def _state(values: Any, key: int, kind: str) -> np.ndarray:
+    if kind == "pose":
+        p = values.atPose2(key)
+        return np.array([p.x(), p.y(), p.theta()])
+    return np.asarray(values.atPoint2(key), dtype=float)
+
+
+def _check_kind(kind: str) -> int:
+    if kind not in _KINDS:
+        raise ConfigError(f"factor kind: expected one of {_KINDS}, got {kind!r}")
+    return 3 if kind == "pose" else 2
+
+
+def contact_distance_factor(key: int, esdf: ESDF, noise: Any, kind: str = "pose") -> gtsam.CustomFactor:
+    """ESDF(position(key)) = 0: the robot centre touches the inflated obstacle (1-D error, m)."""
+    dim = _check_kind(kind)
+    fn = R.contact_distance_residual_pose if kind == "pose" else R.contact_distance_residual_point
+
+    def error(this: gtsam.CustomFactor, values: gtsam.Values, H: list | None) -> np.ndarray:
+        e, j = fn(_state(values, key, kind), esdf)
+        return set_jacobians(H, [j], e, [dim], "contact_distance")
+
+    return gtsam.CustomFactor(noise, [key], error)
+
+
+def contact_normal_factor(
+    key: int, esdf: ESDF, f_body: FloatArray, noise: Any, kind: str = "pose", theta: float | None = None
+) -> gtsam.CustomFactor:
+    """ESDF normal at position(key) matches the force direction ``f_body`` (base_link) rotated to map.
+
+    Args:
+        key: variable key.
+        esdf: the ESDF.
+        f_body: (2,) force direction in ``base_link`` (normalised here).
+        noise: 2-D noise model (unitless; ~angle error in rad).
+        kind: "pose" (heading estimated) or "point" (heading ``theta`` given).
+        theta: heading (rad) for the Point2 variant, e.g. odometry's.
+    """
+    dim = _check_kind(kind)
+    f = np.asarray(f_body, dtype=float)
+    f = f / max(float(np.linalg.norm(f)), 1e-12)
+    if kind == "point" and theta is None:
+        raise ConfigError("contact_normal_factor(kind='point') needs the heading theta (rad)")
+
+    def error(this: gtsam.CustomFactor, values: gtsam.Values, H: list | None) -> np.ndarray:
+        x = _state(values, key, kind)
+        if kind == "pose":
+            e, j = R.contact_normal_residual_pose(x, esdf, f)
+        else:
+            e, j = R.contact_normal_residual_point(x, esdf, f, float(theta))  # type: ignore[arg-type]
+        return set_jacobians(H, [j], e, [dim], "contact_normal")
+
+    return gtsam.CustomFactor(noise, [key], error)
+
+
+def free_space_factor(key: int, esdf: ESDF, noise: Any, margin: float = 0.0, kind: str = "pose") -> gtsam.CustomFactor:
+    """One-sided: zero while ESDF(position(key)) >= margin, penalises ESDF - margin < 0 (m)."""
+    dim = _check_kind(kind)
+    fn = R.free_space_residual_pose if kind == "pose" else R.free_space_residual_point
+
+    def error(this: gtsam.CustomFactor, values: gtsam.Values, H: list | None) -> np.ndarray:
+        e, j = fn(_state(values, key, kind), esdf, margin)
+        return set_jacobians(H, [j], e, [dim], "free_space")
+
+    return gtsam.CustomFactor(noise, [key], error)
