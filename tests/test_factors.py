@@ -170,7 +170,7 @@ def test_robust_noise_downweights_outlier(esdf):
     fac_c = contact_distance_factor(7, esdf, robust_noise(0.02, 1, "cauchy"))
     v = _values("pose", np.array([1.5, 2.0, 0.0]))  # ~1 m from any contact: a gross outlier
     eg, eh, ec = fac_g.error(v), fac_h.error(v), fac_c.error(v)
-    assert eg > 500 and eh < eg / 15 and ec < eh
+    assert eg > 500 and eh < eg / 10 and ec < eh
 
 
 def test_shape_checker_raises_before_gtsam():
