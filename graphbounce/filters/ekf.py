@@ -1,0 +1,185 @@
+"""Collision-EKF, exactly as the paper's Sec. III-C (Eq. 5-7).
+
+State: the 2-D robot position ``p`` in ``map`` (m) with covariance ``P`` (m^2). Heading is not
+estimated: it is taken from dead reckoning (odometry composed from the known start), as in the paper.
+
+* Prediction (Eq. 5a, 6): ``p_k = p_{k-1} + v_k dt``, the odometry velocity rotated into ``map`` by
+  the dead-reckoned heading; we use the odometry's own pose increment over the step, which is the
+  integral of that velocity (so without contacts the EKF reproduces dead reckoning exactly).
+  ``F = I``; ``Q_k`` from :class:`~graphbounce.core.noise.OdometryNoise` (distance- and time-driven).
+* Update at a contact (Eq. 5b, 7): ``z = 0 = ESDF(p) + eps``, ``H`` = the ESDF's exact gradient at
+  the prediction, ``R = sigma_d^2``.
+* Collisionless update (Fig. 3b): when no contact is detected but the prediction lies inside an
+  obstacle (``ESDF(p) < 0``), the same update with ``z = 0`` (and ``R = sigma_free^2``).
+
+The update is the standard (single-linearisation) EKF step; ``iterations > 1`` gives an iterated
+EKF (not in the paper) for experiments. Covariance is reported at every odometry step.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from graphbounce.core.esdf import ESDF
+from graphbounce.core.noise import OdometryNoise
+from graphbounce.errors import ConfigError
+from graphbounce.estimate import Estimate
+from graphbounce.filters.common import contact_steps, dead_reckoned_poses, get_contacts, initial_pose, odometry_steps
+from graphbounce.run import Contacts, Run
+
+
+@dataclass(frozen=True)
+class EKFConfig:
+    """Collision-EKF options.
+
+    Attributes:
+        noise: process noise model (Q of Eq. 6b).
+        initial_sigma_xy: 1-sigma of the start position (m) when the run carries no covariance.
+        sigma_d: measurement noise of the contact distance z = ESDF(p) = 0 (m), R = sigma_d^2.
+        collisionless: apply the Fig. 3b update when the prediction is inside an obstacle.
+        sigma_free: measurement noise of the collisionless update (m).
+        iterations: 1 = the paper's EKF; > 1 iterated EKF (relinearise at the updated state).
+        min_grad_norm: skip an update where |grad ESDF| is below this (medial axes, m/m).
+        max_contact_gap: a contact farther than this from every odometry stamp is dropped (s).
+        contact_source: where contacts come from when none are given (see filters.common.get_contacts).
+    """
+
+    noise: OdometryNoise = field(default_factory=OdometryNoise)
+    initial_sigma_xy: float = 0.05
+    sigma_d: float = 0.03
+    collisionless: bool = True
+    sigma_free: float = 0.05
+    iterations: int = 1
+    min_grad_norm: float = 0.2
+    max_contact_gap: float = 0.25
+    contact_source: str = "auto"
+
+    def __post_init__(self) -> None:
+        for name in ("initial_sigma_xy", "sigma_d", "sigma_free"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ConfigError(f"EKFConfig.{name} must be > 0, got {v}")
+        if self.iterations < 1:
+            raise ConfigError(f"EKFConfig.iterations must be >= 1, got {self.iterations}")
+
+
+def localize_ekf(
+    run: Run,
+    esdf: ESDF,
+    config: EKFConfig | None = None,
+    rng: np.random.Generator | None = None,
+    contacts: Contacts | None = None,
+) -> Estimate:
+    """Run the Collision-EKF over ``run``.
+
+    Args:
+        run: the run (odometry, initial pose; contacts from IMU detection or ``contacts``).
+        esdf: signed distance field of the map (robot-radius inflated).
+        config: options.
+        rng: unused (the EKF is deterministic); kept for a uniform signature.
+        contacts: explicit contacts (body-frame directions; only their times are used by the EKF).
+
+    Returns:
+        Estimate "ekf": positions in ``map`` with dead-reckoned heading, covariance (N, 2, 2) at
+        every odometry step; ``extras["collisionless_updates"]`` counts Fig. 3b updates.
+    """
+    cfg = config or EKFConfig()
+    cts = get_contacts(run, contacts, cfg.contact_source)
+    t_start = time.perf_counter()
+    start = initial_pose(run)
+    steps = odometry_steps(run)
+    dr = dead_reckoned_poses(run, start)
+    n = len(steps)
+    dmap = np.zeros((n, 2))
+    dmap[1:] = np.diff(dr[:, :2], axis=0)
+    q = cfg.noise.position_cov(steps.dist, steps.dt)[:, 0, 0]
+    cidx, _ = contact_steps(steps.t, cts, cfg.max_contact_gap)
+    n_at = np.bincount(cidx, minlength=n) if cidx.size else np.zeros(n, dtype=np.int64)
+
+    if run.initial_cov is not None:
+        c0 = np.asarray(run.initial_cov, dtype=float)[:2, :2]
+        pa, pb, pc = float(c0[0, 0]), float(c0[0, 1]), float(c0[1, 1])
+    else:
+        pa, pb, pc = cfg.initial_sigma_xy**2, 0.0, cfg.initial_sigma_xy**2
+    x, y = float(start[0]), float(start[1])
+    out_p = np.empty((n, 2))
+    out_c = np.empty((n, 3))
+    rd = cfg.sigma_d**2
+    rf = cfg.sigma_free**2
+    gmin = cfg.min_grad_norm
+    iters = cfg.iterations
+    query = esdf.query_scalar
+    dml = dmap.tolist()
+    ql = q.tolist()
+    nal = n_at.tolist()
+    used = 0
+    free_updates = 0
+
+    def update(x: float, y: float, pa: float, pb: float, pc: float, r: float) -> tuple[float, float, float, float, float, bool]:
+        # z = 0, h(p) = ESDF(p), H = grad (Eq. 7a-7e); iterated form when iters > 1.
+        x0, y0 = x, y
+        xi, yi = x, y
+        d, gx, gy = query(xi, yi)
+        if gx * gx + gy * gy < gmin * gmin:
+            return x, y, pa, pb, pc, False
+        for it in range(iters):
+            phx = pa * gx + pb * gy
+            phy = pb * gx + pc * gy
+            s = gx * phx + gy * phy + r
+            kx, ky = phx / s, phy / s
+            # innovation at the linearisation point (reduces to -d for one iteration)
+            innov = -(d + gx * (x0 - xi) + gy * (y0 - yi))
+            xi, yi = x0 + kx * innov, y0 + ky * innov
+            if it < iters - 1:
+                d, gx2, gy2 = query(xi, yi)
+                if gx2 * gx2 + gy2 * gy2 >= gmin * gmin:
+                    gx, gy = gx2, gy2
+        # P = (I - K H) P with the last K, H; symmetrised
+        a = (1.0 - kx * gx) * pa - kx * gy * pb
+        b = (1.0 - kx * gx) * pb - kx * gy * pc
+        c = -ky * gx * pb + (1.0 - ky * gy) * pc
+        return xi, yi, a, b, c, True
+
+    for k in range(n):
+        if k:
+            dx, dy = dml[k]
+            x += dx
+            y += dy
+            qk = ql[k]
+            pa += qk
+            pc += qk
+        m = nal[k]
+        if m:
+            for _ in range(m):
+                x, y, pa, pb, pc, ok = update(x, y, pa, pb, pc, rd)
+                used += ok
+        elif cfg.collisionless:
+            d = query(x, y)[0]
+            if d < 0.0:
+                x, y, pa, pb, pc, ok = update(x, y, pa, pb, pc, rf)
+                free_updates += ok
+        out_p[k, 0] = x
+        out_p[k, 1] = y
+        out_c[k, 0] = pa
+        out_c[k, 1] = pb
+        out_c[k, 2] = pc
+    cov = np.empty((n, 2, 2))
+    cov[:, 0, 0] = out_c[:, 0]
+    cov[:, 0, 1] = out_c[:, 1]
+    cov[:, 1, 0] = out_c[:, 1]
+    cov[:, 1, 1] = out_c[:, 2]
+    pose = np.column_stack([out_p, dr[:, 2]])
+    return Estimate(
+        method="ekf",
+        t=steps.t.copy(),
+        pose=pose,
+        cov=cov,
+        contacts_detected=len(cts),
+        contacts_used=int(used),
+        runtime_s=time.perf_counter() - t_start,
+        extras={"collisionless_updates": int(free_updates), "contact_steps": cidx, "contact_source": cts.source},
+    )

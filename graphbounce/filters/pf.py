@@ -1,0 +1,328 @@
+"""Collision-PF: the paper's particle filter (Sec. III-B, Eq. 1-4), vectorised, with switchable extensions.
+
+Steps, as in the paper:
+
+1. **Initialisation**: N particles from a Gaussian around the known start (``init="gaussian"``), or
+   uniformly over the robot's free space (``init="uniform"``, unknown start; heading uniform too).
+2. **Prediction** (Eq. 1): ``p_k = p_{k-1} + v dt + n``: the odometry increment plus noise drawn from
+   :class:`~graphbounce.core.noise.OdometryNoise`. With ``state="position"`` (the paper's exact
+   filter) the increment is rotated into ``map`` by the dead-reckoned heading; with
+   ``state="pose"`` (default, beyond the paper) each particle carries its own heading, perturbed by
+   the heading noise, and rotates the body-frame increment by it.
+3. **Update** at a contact (Eq. 2): ``w_i *= N(d_i; 0, sigma_d) * N(n_i - f; 0, sigma_f)`` with
+   ``d_i`` the particle's ESDF value, ``n_i`` the outward normal at it (the ESDF's normal field, or
+   the bilinear gradient with ``normal_source="gradient"``), ``f`` the IMU force direction rotated
+   from ``base_link`` into ``map`` (by the particle's heading, or the dead-reckoned one). Normalise (Eq. 3).
+   Collisionless update (Fig. 3b): particles predicted inside an obstacle (``d_i < 0``) without a
+   contact get the one-sided weight ``N(d_i; 0, sigma_free)`` (the robot cannot be inside), checked
+   every ``free_every`` odometry steps.
+4. **Resampling**: systematic (:func:`~graphbounce.filters.resampling.systematic_resample`) after every
+   update (``resample="always"``, the paper) or only when the effective sample size drops below
+   ``ess_fraction * N`` (``resample="ess"``, default).
+5. **Estimate** (Eq. 4): the weighted mean position (and circular mean heading), plus the weighted
+   particle covariance, at every odometry step.
+
+Vectorisation: between two update steps the weights are constant, so a whole block of odometry
+steps is predicted at once with cumulative sums over ``(steps, particles)`` arrays.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from graphbounce.core.esdf import ESDF
+from graphbounce.core.noise import OdometryNoise
+from graphbounce.errors import ConfigError, RunError
+from graphbounce.estimate import Estimate
+from graphbounce.filters.common import contact_steps, dead_reckoned_poses, get_contacts, odometry_steps, unit_rows
+from graphbounce.filters.resampling import effective_sample_size, systematic_resample
+from graphbounce.run import Contacts, Run
+
+
+@dataclass(frozen=True)
+class PFConfig:
+    """Collision-PF options (defaults: the better "pose" variant with ESS-triggered resampling).
+
+    Attributes:
+        n_particles: number of particles N.
+        state: "pose" (x, y, yaw per particle) or "position" (the paper's exact filter: x, y; heading from odometry).
+        noise: prediction noise model (per step, from distance and time).
+        noise_scale: multiplies the prediction noise's standard deviations.
+        init: "gaussian" around the known start or "uniform" over free space (unknown start).
+        initial_sigma_xy: start position 1-sigma (m) when the run gives no covariance.
+        initial_sigma_yaw: start heading 1-sigma (rad) when the run gives no covariance (pose state).
+        sigma_d: contact distance standard deviation of Eq. 2 (m).
+        sigma_f: force-direction standard deviation of Eq. 2 (on the unit-vector difference).
+        use_direction: include the force-direction term of Eq. 2.
+        normal_source: "normal" (ESDF normal field) or "gradient" (bilinear ESDF gradient, normalised).
+        resample: "ess" (when ESS < ess_fraction * N) or "always" (after every update, the paper).
+        ess_fraction: ESS threshold as a fraction of N.
+        collisionless: apply the one-sided free-space weight (Fig. 3b).
+        sigma_free: its standard deviation (m).
+        free_every: check free space every this many odometry steps.
+        chunk_steps: maximum odometry steps predicted in one vectorised block.
+        max_contact_gap: contacts farther than this from every odometry stamp are dropped (s).
+        contact_source: see filters.common.get_contacts.
+        snapshots: keep particle snapshots before/after each contact update in ``extras`` (for viz).
+    """
+
+    n_particles: int = 1000
+    state: str = "pose"
+    noise: OdometryNoise = field(default_factory=OdometryNoise)
+    noise_scale: float = 1.0
+    init: str = "gaussian"
+    initial_sigma_xy: float = 0.05
+    initial_sigma_yaw: float = 0.02
+    sigma_d: float = 0.05
+    sigma_f: float = 0.3
+    use_direction: bool = True
+    normal_source: str = "normal"
+    resample: str = "ess"
+    ess_fraction: float = 0.5
+    collisionless: bool = True
+    sigma_free: float = 0.03
+    free_every: int = 5
+    chunk_steps: int = 64
+    max_contact_gap: float = 0.25
+    contact_source: str = "auto"
+    snapshots: bool = True
+
+    def __post_init__(self) -> None:
+        if self.n_particles < 1:
+            raise ConfigError(f"PFConfig.n_particles must be >= 1, got {self.n_particles}")
+        if self.state not in ("pose", "position"):
+            raise ConfigError(f"PFConfig.state must be 'pose' or 'position', got {self.state!r}")
+        if self.init not in ("gaussian", "uniform"):
+            raise ConfigError(f"PFConfig.init must be 'gaussian' or 'uniform', got {self.init!r}")
+        if self.resample not in ("ess", "always"):
+            raise ConfigError(f"PFConfig.resample must be 'ess' or 'always', got {self.resample!r}")
+        if self.normal_source not in ("normal", "gradient"):
+            raise ConfigError(f"PFConfig.normal_source must be 'normal' or 'gradient', got {self.normal_source!r}")
+        for name in ("sigma_d", "sigma_f", "sigma_free", "initial_sigma_xy", "initial_sigma_yaw"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ConfigError(f"PFConfig.{name} must be > 0, got {v}")
+        if not 0.0 < self.ess_fraction <= 1.0:
+            raise ConfigError(f"PFConfig.ess_fraction must be in (0, 1], got {self.ess_fraction}")
+        if self.free_every < 1 or self.chunk_steps < 1:
+            raise ConfigError("PFConfig.free_every and chunk_steps must be >= 1")
+
+
+def _init_particles(run: Run, esdf: ESDF, cfg: PFConfig, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    n = cfg.n_particles
+    if cfg.init == "uniform":
+        free = np.argwhere(esdf.values > 0.0)
+        pick = free[rng.integers(0, free.shape[0], n)]
+        uv = np.stack([pick[:, 1] + rng.random(n), pick[:, 0] + rng.random(n)], axis=-1)
+        p = esdf.map.grid_to_world(uv)
+        if cfg.state == "pose":
+            th = rng.uniform(-np.pi, np.pi, n)
+        else:
+            if run.initial_pose is None:
+                raise RunError(f"{run.source}: PF state 'position' needs the start heading (initial pose); use state 'pose' for an unknown start")
+            th = np.full(n, float(run.initial_pose[2]))
+        return p, th
+    if run.initial_pose is None:
+        raise RunError(f"{run.source}: the run has no initial pose (pass --initial-pose, or use PF init 'uniform')")
+    start = np.asarray(run.initial_pose, dtype=float)
+    if run.initial_cov is not None:
+        c = np.asarray(run.initial_cov, dtype=float)
+        lxy = np.linalg.cholesky(c[:2, :2] + 1e-12 * np.eye(2))
+        syaw = math.sqrt(max(float(c[2, 2]), 1e-12))
+    else:
+        lxy = cfg.initial_sigma_xy * np.eye(2)
+        syaw = cfg.initial_sigma_yaw
+    p = start[:2] + rng.standard_normal((n, 2)) @ lxy.T
+    th = start[2] + (syaw * rng.standard_normal(n) if cfg.state == "pose" else np.zeros(n))
+    return p, th
+
+
+def localize_pf(
+    run: Run,
+    esdf: ESDF,
+    config: PFConfig | None = None,
+    rng: np.random.Generator | None = None,
+    contacts: Contacts | None = None,
+) -> Estimate:
+    """Run the Collision-PF over ``run``.
+
+    Args:
+        run: the run (odometry; the initial pose unless ``init="uniform"``).
+        esdf: signed distance field (robot-radius inflated).
+        config: options.
+        rng: randomness (default: ``numpy.random.default_rng(0)``).
+        contacts: explicit contacts (body-frame force directions); else from ``config.contact_source``.
+
+    Returns:
+        Estimate "pf": weighted-mean poses in ``map`` at every odometry step, weighted particle
+        covariance of the position, heading variance (pose state). ``extras``: ``resamples``,
+        ``collisionless_updates``, ``state``, ``n_particles``, ``snapshots`` (list of dicts with ``t``,
+        ``before``/``after`` particles (N, 3) and weights).
+    """
+    cfg = config or PFConfig()
+    rng = rng if rng is not None else np.random.default_rng(0)
+    cts = get_contacts(run, contacts, cfg.contact_source)
+    t_start = time.perf_counter()
+    steps = odometry_steps(run)
+    n = len(steps)
+    npart = cfg.n_particles
+    pose_state = cfg.state == "pose"
+    dr = dead_reckoned_poses(run, np.asarray(run.initial_pose, dtype=float)) if run.initial_pose is not None else None
+    if not pose_state and dr is None:
+        raise RunError(f"{run.source}: PF state 'position' needs the initial pose for the dead-reckoned heading")
+    dmap = np.zeros((n, 2))
+    if dr is not None:
+        dmap[1:] = np.diff(dr[:, :2], axis=0)
+    sxy = np.sqrt(cfg.noise.position_cov(steps.dist, steps.dt)[:, 0, 0]) * cfg.noise_scale
+    syaw = np.sqrt(cfg.noise.yaw_var(steps.dist, steps.dt)) * cfg.noise_scale
+    cidx, keep = contact_steps(steps.t, cts, cfg.max_contact_gap)
+    cdir = np.asarray(cts.direction, dtype=float)[keep] if len(cts) else np.zeros((0, 2))
+    cdir = unit_rows(cdir[:, :2]) if cdir.size else cdir
+    order = np.argsort(cidx, kind="stable")
+    cidx, cdir = cidx[order], cdir[order]
+    contact_at: dict[int, list[int]] = {}
+    for j, k in enumerate(cidx.tolist()):
+        contact_at.setdefault(k, []).append(j)
+
+    p, th = _init_particles(run, esdf, cfg, rng)
+    w = np.full(npart, 1.0 / npart)
+    out_pose = np.empty((n, 3))
+    out_cov = np.empty((n, 2, 2))
+    out_yvar = np.empty(n)
+    heading_dr = dr[:, 2] if dr is not None else None
+
+    def estimate_rows(px: np.ndarray, py: np.ndarray, pth: np.ndarray, rows: slice) -> None:
+        # px, py, pth: (L, N); weighted mean and covariance per row with the current weights w
+        mx = px @ w
+        my = py @ w
+        ex = px - mx[:, None]
+        ey = py - my[:, None]
+        we = ex * w
+        cxx = np.einsum("ln,ln->l", we, ex)
+        cxy = np.einsum("ln,ln->l", we, ey)
+        cyy = np.einsum("ln,ln->l", ey * w, ey)
+        out_pose[rows, 0] = mx
+        out_pose[rows, 1] = my
+        out_cov[rows, 0, 0] = cxx
+        out_cov[rows, 0, 1] = cxy
+        out_cov[rows, 1, 0] = cxy
+        out_cov[rows, 1, 1] = cyy
+        if pose_state:
+            s = np.sin(pth) @ w
+            c = np.cos(pth) @ w
+            out_pose[rows, 2] = np.arctan2(s, c)
+            r = np.clip(np.hypot(s, c), 1e-12, 1.0)
+            out_yvar[rows] = -2.0 * np.log(r)
+        else:
+            out_pose[rows, 2] = heading_dr[rows]  # type: ignore[index]
+            out_yvar[rows] = 0.0
+
+    estimate_rows(p[None, :, 0], p[None, :, 1], th[None, :], slice(0, 1))
+    free_steps = set(range(cfg.free_every, n, cfg.free_every)) if cfg.collisionless else set()
+    boundaries = np.array(sorted(free_steps | set(contact_at)), dtype=np.int64)
+    used = 0
+    free_updates = 0
+    resamples = 0
+    snapshots: list[dict] = []
+    inv2sd = 0.5 / cfg.sigma_d**2
+    inv2sf = 0.5 / cfg.sigma_f**2
+    inv2sfree = 0.5 / cfg.sigma_free**2
+    k = 0
+    bi = 0
+    while k < n - 1:
+        b = min(k + cfg.chunk_steps, n - 1)
+        while bi < boundaries.size and boundaries[bi] <= k:
+            bi += 1
+        if bi < boundaries.size and boundaries[bi] <= b:
+            b = int(boundaries[bi])
+        rows = slice(k + 1, b + 1)
+        length = b - k
+        d = steps.delta[rows]
+        exy = rng.standard_normal((2, length, npart)) * sxy[rows][None, :, None]
+        if pose_state:
+            eth = rng.standard_normal((length, npart)) * syaw[rows][:, None]
+            th_all = th[None, :] + np.cumsum(d[:, 2:3] + eth, axis=0)
+            th_prev = np.concatenate([th[None, :], th_all[:-1]], axis=0)
+            c = np.cos(th_prev)
+            s = np.sin(th_prev)
+            dx = c * d[:, 0:1] - s * d[:, 1:2] + exy[0]
+            dy = s * d[:, 0:1] + c * d[:, 1:2] + exy[1]
+        else:
+            th_all = np.broadcast_to(th[None, :], (length, npart))
+            dx = dmap[rows, 0:1] + exy[0]
+            dy = dmap[rows, 1:2] + exy[1]
+        px = p[:, 0] + np.cumsum(dx, axis=0)
+        py = p[:, 1] + np.cumsum(dy, axis=0)
+        estimate_rows(px, py, th_all, rows)
+        p = np.stack([px[-1], py[-1]], axis=-1)
+        th = (th_all[-1] + np.pi) % (2 * np.pi) - np.pi if pose_state else th_all[-1].copy()
+        k = b
+
+        # --- updates at step b -----------------------------------------------------------------
+        loglik = None
+        here = contact_at.get(b)
+        if here:
+            dv, grad = esdf.query(p)
+            nvec = esdf.normal(p)[0] if cfg.normal_source == "normal" else unit_rows(grad)
+            loglik = -inv2sd * dv * dv
+            if cfg.use_direction:
+                head = th if pose_state else np.full(npart, float(heading_dr[b]))  # type: ignore[index]
+                ch, sh = np.cos(head), np.sin(head)
+                for j in here:
+                    fb = cdir[j]
+                    fx = ch * fb[0] - sh * fb[1]
+                    fy = sh * fb[0] + ch * fb[1]
+                    loglik = loglik - inv2sf * ((nvec[:, 0] - fx) ** 2 + (nvec[:, 1] - fy) ** 2)
+                if len(here) > 1:
+                    loglik = loglik - inv2sd * dv * dv * (len(here) - 1)
+            used += len(here)
+        elif b in free_steps:
+            dv = esdf.value(p)
+            inside = dv < 0.0
+            if np.any(inside):
+                loglik = np.where(inside, -inv2sfree * dv * dv, 0.0)
+                free_updates += 1
+        if loglik is None:
+            continue
+        before = np.column_stack([p, th]) if (here and cfg.snapshots and len(snapshots) < 200) else None
+        lw = np.log(np.maximum(w, 1e-300)) + loglik
+        lw -= lw.max()
+        w = np.exp(lw)
+        w /= w.sum()
+        estimate_rows(p[None, :, 0], p[None, :, 1], th[None, :], slice(b, b + 1))
+        if before is not None:
+            snapshots.append({"t": float(steps.t[b]), "before": before, "weights": w.copy()})
+        if cfg.resample == "always" or effective_sample_size(w) < cfg.ess_fraction * npart:
+            idx = systematic_resample(w, rng)
+            p = p[idx]
+            th = th[idx]
+            w = np.full(npart, 1.0 / npart)
+            resamples += 1
+        if before is not None:
+            snapshots[-1]["after"] = np.column_stack([p, th])
+            snapshots[-1]["after_weights"] = w.copy()
+
+    if not pose_state:
+        out_pose[:, 2] = heading_dr  # type: ignore[index]
+    return Estimate(
+        method="pf",
+        t=steps.t.copy(),
+        pose=out_pose,
+        cov=out_cov,
+        yaw_var=out_yvar if pose_state else None,
+        contacts_detected=len(cts),
+        contacts_used=int(used),
+        runtime_s=time.perf_counter() - t_start,
+        extras={
+            "state": cfg.state,
+            "n_particles": npart,
+            "resamples": resamples,
+            "collisionless_updates": free_updates,
+            "snapshots": snapshots,
+            "contact_source": cts.source,
+        },
+    )
