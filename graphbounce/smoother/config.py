@@ -1,0 +1,62 @@
+"""Configuration of the collision-factor smoother (frozen, typed; units in the docstring)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from graphbounce.core.noise import OdometryNoise
+
+
+@dataclass(frozen=True)
+class SmootherConfig:
+    """How keyframes are made and which factors enter the graph.
+
+    Attributes:
+        keyframe_dt: a keyframe at least every this many seconds of odometry (s).
+        keyframe_distance: ... or every this many metres travelled (m).
+        keyframe_yaw: ... or every this much rotation (rad). Every contact makes a keyframe too.
+        noise: odometry error model (shared with the planner); propagated into the between factors.
+        contact_distance_sigma: contact ESDF = 0 sigma (m).
+        contact_normal_sigma: ESDF normal vs measured force direction sigma (unit-vector components ~ rad).
+        robust: M-estimator on the contact factors: "huber", "cauchy" or None.
+        robust_k: its threshold (sigmas).
+        free_space: where one-sided free-space factors go: "none", "near" (keyframes whose predicted
+            position is within ``free_space_near`` of an obstacle) or "all" keyframes.
+        free_space_sigma: free-space factor sigma (m).
+        free_space_near: the "near" distance (m).
+        contact_init: initialise contact keyframes from the best contact hypothesis (grid search).
+        hypothesis_sigmas: grid-search half-width (sigmas of the predicted position).
+        contact_iterations: extra iSAM2 iterations after a contact (the ESDF is non-smooth).
+        contact_match_dt: a contact reported after the keyframe that covers it attaches to the
+            nearest keyframe if within this time (s).
+        lag: fixed-lag smoother window (s).
+        relinearize_threshold: iSAM2 relinearization threshold (tangent units).
+        relinearize_skip: iSAM2 relinearize every n updates.
+        batch_optimizer: "gn" (Gauss-Newton, robust on the non-smooth ESDF) or "lm".
+        batch_max_iterations: batch optimizer iteration cap.
+        batch_hypotheses: batch re-solves from alternative hypotheses at ambiguous contacts.
+        detect_from_imu: run the streaming IMU contact detector inside ``add_imu``.
+    """
+
+    keyframe_dt: float = 1.0
+    keyframe_distance: float = 0.3
+    keyframe_yaw: float = 0.3
+    noise: OdometryNoise = field(default_factory=OdometryNoise)
+    contact_distance_sigma: float = 0.02
+    contact_normal_sigma: float = 0.1
+    robust: str | None = "huber"
+    robust_k: float = 1.345
+    free_space: str = "near"
+    free_space_sigma: float = 0.01
+    free_space_near: float = 0.25
+    contact_init: bool = True
+    hypothesis_sigmas: float = 3.5
+    contact_iterations: int = 3
+    contact_match_dt: float = 0.25
+    lag: float = 10.0
+    relinearize_threshold: float = 0.01
+    relinearize_skip: int = 1
+    batch_optimizer: str = "gn"
+    batch_max_iterations: int = 30
+    batch_hypotheses: bool = True
+    detect_from_imu: bool = True

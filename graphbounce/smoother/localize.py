@@ -1,0 +1,225 @@
+"""Localize a recorded run with the collision-factor smoother: batch, iSAM2 or fixed-lag.
+
+Online methods replay the run message by message in time order (odometry, IMU, contacts) through
+:class:`~graphbounce.smoother.online.OnlineSmoother`. ``batch`` builds the same keyframe graph
+with an incremental pass (which also initialises contact keyframes from contact hypotheses), then
+optimises the whole graph with Gauss-Newton (or LM) and, at ambiguous contacts, re-solves from each
+alternative hypothesis and keeps the solution with the lowest total graph error.
+"""
+
+from __future__ import annotations
+
+import heapq
+import time
+from typing import Any
+
+import gtsam
+import numpy as np
+
+from graphbounce.core.esdf import ESDF
+from graphbounce.core.geometry import between, compose
+from graphbounce.estimate import Estimate
+from graphbounce.errors import ConfigError, RunError
+from graphbounce.run import Contacts, Run
+from graphbounce.smoother.config import SmootherConfig
+from graphbounce.smoother.online import X, OnlineSmoother, body_to_map_cov
+from graphbounce.smoother.preintegration import densify, densify_cov
+
+METHODS = ("batch", "isam2", "fixed-lag")
+
+
+def truth_contacts(run: Run) -> Contacts:
+    """Contacts from ``run.meta["contacts"]`` (simulator truth; for tests and upper bounds only)."""
+    items = run.meta.get("contacts", [])
+    if not items:
+        return Contacts.empty("truth")
+    t = np.array([float(c["t"]) for c in items])
+    n = np.array([c["normal"] for c in items], dtype=float)
+    gt = run.ground_truth
+    if gt is None:
+        raise RunError(f"{run.source}: truth contacts need ground truth to express normals in base_link")
+    yaw = np.interp(t, gt.t, np.unwrap(gt.pose[:, 2]))
+    c, s = np.cos(yaw), np.sin(yaw)
+    d = np.stack([c * n[:, 0] + s * n[:, 1], -s * n[:, 0] + c * n[:, 1]], axis=-1)
+    return Contacts(t, d, np.ones(len(t)), "truth")
+
+
+def resolve_contacts(run: Run, contacts: Contacts | str | None) -> tuple[Contacts | None, str]:
+    """Which contacts to feed: explicit ones, "truth", "bumper", "imu" (detector), or None = auto.
+
+    Auto: the bumper topic if the run has one, else the IMU detector (run inside the smoother).
+    Returns (contacts or None when the IMU detector is to be used, source name).
+    """
+    if isinstance(contacts, Contacts):
+        return contacts, contacts.source
+    if contacts == "truth":
+        return truth_contacts(run), "truth"
+    if contacts == "bumper" or (contacts is None and run.bumper is not None):
+        if run.bumper is None:
+            raise RunError(f"{run.source}: contacts='bumper' but the run has no bumper/hazard topic")
+        return run.bumper, "bumper"
+    if contacts in (None, "imu"):
+        return None, "imu"
+    raise ConfigError(f"localize: contacts must be Contacts, 'truth', 'bumper', 'imu' or None, got {contacts!r}")
+
+
+def replay(run: Run, smoother: OnlineSmoother, contacts: Contacts | None) -> None:
+    """Feed ``run`` to ``smoother`` message by message in stamp order (contacts after same-stamp odometry)."""
+    od, imu = run.odom, run.imu
+    use_imu = contacts is None and len(imu) > 0
+    streams: list[Any] = [zip(od.t.tolist(), [0] * len(od), range(len(od)))]
+    if use_imu:
+        streams.append(zip(imu.t.tolist(), [1] * len(imu), range(len(imu))))
+    if contacts is not None and len(contacts):
+        streams.append(zip(contacts.t.tolist(), [2] * len(contacts), range(len(contacts))))
+    for t, kind, i in heapq.merge(*streams):
+        if kind == 0:
+            smoother.add_odometry(t, od.pose[i], od.twist[i])
+        elif kind == 1:
+            smoother.add_imu(t, imu.acc[i], imu.gyro[i])
+        else:
+            smoother.add_contact(t, contacts.direction[i])  # type: ignore[union-attr]
+
+
+def _shift_segment(values: gtsam.Values, k0: int, k1: int, old: np.ndarray, new: np.ndarray) -> gtsam.Values:
+    """Copy of ``values`` with keyframes k0..k1-1 moved rigidly so that X(k0) goes from ``old`` to ``new``."""
+    out = gtsam.Values(values)
+    for k in range(k0, k1):
+        p = values.atPose2(X(k))
+        rel = between(old, np.array([p.x(), p.y(), p.theta()]))
+        q = compose(new, rel)
+        out.update(X(k), gtsam.Pose2(*q))
+    return out
+
+
+def _optimize(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, cfg: SmootherConfig) -> gtsam.Values:
+    if cfg.batch_optimizer == "gn":
+        p = gtsam.GaussNewtonParams()
+        p.setMaxIterations(cfg.batch_max_iterations)
+        p.setRelativeErrorTol(1e-6)
+        return gtsam.GaussNewtonOptimizer(graph, values, p).optimize()
+    if cfg.batch_optimizer == "lm":
+        p = gtsam.LevenbergMarquardtParams()
+        p.setMaxIterations(cfg.batch_max_iterations)
+        p.setRelativeErrorTol(1e-6)
+        return gtsam.LevenbergMarquardtOptimizer(graph, values, p).optimize()
+    raise ConfigError(f"SmootherConfig.batch_optimizer: expected 'gn' or 'lm', got {cfg.batch_optimizer!r}")
+
+
+def batch_solve(sm: OnlineSmoother, start: gtsam.Values | None = None) -> tuple[gtsam.Values, dict[str, Any]]:
+    """Batch-optimise the smoother's whole graph; re-solve from alternative contact hypotheses.
+
+    Args:
+        sm: an OnlineSmoother (isam2 mode) that has consumed the run (its graph and estimate).
+        start: initial values (default: the incremental estimate).
+
+    Returns:
+        (values, info) with info["error"], info["alternatives_tried"], info["alternatives_taken"].
+    """
+    cfg = sm.cfg
+    graph = sm.graph
+    init = start if start is not None else sm._isam.calculateEstimate()  # noqa: SLF001
+    best = _optimize(graph, init, cfg)
+    best_err = graph.error(best)
+    tried = taken = 0
+    if cfg.batch_hypotheses:
+        ks = [c.k for c in sm.contacts] + [sm.num_keyframes]
+        for ci, c in enumerate(sm.contacts):
+            if len(c.hypotheses) < 2:
+                continue
+            k1 = next((k for k in ks[ci + 1 :] if k > c.k), sm.num_keyframes)
+            cur = best.atPose2(X(c.k))
+            cur_a = np.array([cur.x(), cur.y(), cur.theta()])
+            for h in c.hypotheses:
+                if np.hypot(*(h.pose[:2] - cur_a[:2])) < 0.15:
+                    continue
+                tried += 1
+                cand = _optimize(graph, _shift_segment(best, c.k, k1, cur_a, h.pose), cfg)
+                err = graph.error(cand)
+                if err < best_err - 1e-6:
+                    best, best_err = cand, err
+                    taken += 1
+                    cur = best.atPose2(X(c.k))
+                    cur_a = np.array([cur.x(), cur.y(), cur.theta()])
+    return best, {"error": float(best_err), "alternatives_tried": tried, "alternatives_taken": taken}
+
+
+def localize_run(
+    run: Run,
+    esdf: ESDF,
+    method: str = "isam2",
+    config: SmootherConfig | None = None,
+    contacts: Contacts | str | None = None,
+    covariance: bool = True,
+) -> Estimate:
+    """Localize ``run`` on ``esdf`` with the collision-factor smoother.
+
+    Args:
+        run: the recorded or simulated run (needs ``initial_pose``).
+        esdf: the map's ESDF.
+        method: "batch", "isam2" or "fixed-lag".
+        config: smoother configuration.
+        contacts: contact source: a :class:`Contacts`, "truth", "bumper", "imu" or None (auto:
+            bumper if present, else the IMU detector).
+        covariance: compute per-keyframe marginal covariances (map frame) for ``Estimate.cov``.
+
+    Returns:
+        an :class:`Estimate` with poses at every odometry stamp, (N, 2, 2) map-frame covariance,
+        and extras ``keyframe_t``, ``keyframe_pose``, ``contacts`` (used contact positions/normals).
+
+    Raises:
+        ConfigError: unknown method. RunError: the run has no initial pose or no odometry.
+    """
+    if method not in METHODS:
+        raise ConfigError(f"localize: method must be one of {METHODS}, got {method!r}")
+    if run.initial_pose is None:
+        raise RunError(f"{run.source}: no initial pose (/initialpose topic or --initial-pose X Y YAW)")
+    if len(run.odom) < 2:
+        raise RunError(f"{run.source}: needs at least 2 odometry messages, got {len(run.odom)}")
+    cfg = config or SmootherConfig()
+    feed, source = resolve_contacts(run, contacts)
+    t0 = time.perf_counter()
+    mode = "fixed-lag" if method == "fixed-lag" else "isam2"
+    sm = OnlineSmoother(esdf, run.initial_pose, run.initial_cov, cfg, mode=mode)
+    replay(run, sm, feed)
+    info: dict[str, Any] = {}
+    kf_t = np.asarray(sm.kf_t)
+    if method == "batch":
+        vals, info = batch_solve(sm)
+        kf_pose = np.array([[p.x(), p.y(), p.theta()] for p in (vals.atPose2(X(k)) for k in range(sm.num_keyframes))])
+        kf_cov = None
+        if covariance:
+            marg = gtsam.Marginals(sm.graph, vals)
+            kf_cov = np.array([body_to_map_cov(marg.marginalCovariance(X(k)), kf_pose[k, 2]) for k in range(sm.num_keyframes)])
+            kf_yaw = np.array([marg.marginalCovariance(X(k))[2, 2] for k in range(sm.num_keyframes)])
+    else:
+        _, kf_pose = sm.trajectory()
+        kf_cov = None
+        if covariance:
+            c3 = [sm._marginal3(k) if mode == "isam2" else sm.kf_cov[k] for k in range(sm.num_keyframes)]  # noqa: SLF001
+            kf_cov = np.array([body_to_map_cov(c, kf_pose[k, 2]) for k, c in enumerate(c3)])
+            kf_yaw = np.array([c[2, 2] for c in c3])
+    pose = densify(kf_t, kf_pose, sm.keyframe_odometry(), run.odom.t, run.odom.pose)
+    cov = densify_cov(kf_t, kf_cov, run.odom.t) if kf_cov is not None else None
+    yaw_var = np.interp(run.odom.t, kf_t, kf_yaw) if kf_cov is not None else None
+    runtime = time.perf_counter() - t0
+    used = []
+    for c in sm.contacts:
+        p = kf_pose[c.k]
+        n, _ = esdf.normal(p[:2])
+        used.append({"t": c.t, "keyframe": c.k, "position": p[:2].tolist(), "normal": n.tolist(),
+                     "direction_body": c.direction.tolist(), "hypotheses": len(c.hypotheses)})
+    return Estimate(
+        method=method,
+        t=run.odom.t.copy(),
+        pose=pose,
+        cov=cov,
+        yaw_var=yaw_var,
+        keyframes=sm.num_keyframes,
+        contacts_detected=sm.contacts_detected,
+        contacts_used=len(sm.contacts),
+        runtime_s=runtime,
+        extras={"keyframe_t": kf_t, "keyframe_pose": kf_pose, "contacts": used, "contact_source": source,
+                "free_space_factors": len(sm.free_space_keys), "batch": info,
+                "update_ms": np.asarray(sm.update_times) * 1e3},
+    )

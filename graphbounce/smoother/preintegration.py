@@ -1,0 +1,131 @@
+"""Odometry preintegration between keyframes and dense trajectory interpolation (numpy only).
+
+The relative pose between two keyframes is the composition of the odometry steps between them
+(exact for wheel odometry: its poses are in the ``odom`` frame). Its covariance is propagated in
+the right-perturbation tangent of gtsam's ``Pose2`` (vx, vy, omega at the *end* frame), step by
+step from the shared :class:`~graphbounce.core.noise.OdometryNoise`:
+``Sigma <- Ad(S^-1) Sigma Ad(S^-1)^T + Q(step)``. The same recursion carries the Jacobian of the
+preintegrated pose with respect to wheel-scale and yaw-rate-scale corrections.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from graphbounce.core.geometry import between, compose, wrap_angle
+from graphbounce.core.noise import OdometryNoise
+from graphbounce.core.types import FloatArray
+
+
+def adjoint_inverse(step: FloatArray) -> FloatArray:
+    """Ad(S^-1) (3x3) for a Pose2 step S = (x, y, theta): maps a tangent at S's start to its end."""
+    x, y, th = float(step[0]), float(step[1]), float(step[2])
+    c, s = math.cos(th), math.sin(th)
+    # S^-1 = (-R^T t, -theta); Ad(T) = [[R, [ty, -tx]^T], [0, 1]]
+    ix = -(c * x + s * y)
+    iy = -(-s * x + c * y)
+    return np.array([[c, s, iy], [-s, c, -ix], [0.0, 0.0, 1.0]])
+
+
+class Preintegrator:
+    """Accumulates odometry steps since the last keyframe.
+
+    Attributes:
+        t0, odom0: stamp (s) and ``odom``-frame pose of the keyframe the integration starts from.
+        t, odom: latest stamp and odom pose.
+        delta: (3,) relative pose keyframe -> latest (x, y, yaw) in the keyframe's body frame.
+        cov: (3, 3) its covariance in the right tangent (m^2, rad^2).
+        calib_jac: (3, 2) d delta / d (wheel_scale_corr, yaw_scale_corr) in the right tangent.
+        distance: path length (m); rotation: absolute yaw travelled (rad).
+    """
+
+    def __init__(self, t0: float, odom0: FloatArray, noise: OdometryNoise) -> None:
+        self.noise = noise
+        self.reset(t0, odom0)
+
+    def reset(self, t0: float, odom0: FloatArray) -> None:
+        """Start integrating anew from a keyframe at ``t0`` with odom pose ``odom0``."""
+        self.t0 = float(t0)
+        self.odom0 = np.asarray(odom0, dtype=float).copy()
+        self.t = self.t0
+        self.odom = self.odom0.copy()
+        self.delta = np.zeros(3)
+        self.cov = np.zeros((3, 3))
+        self.calib_jac = np.zeros((3, 2))
+        self.distance = 0.0
+        self.rotation = 0.0
+
+    def add(self, t: float, odom: FloatArray) -> None:
+        """Integrate the odometry step to the pose ``odom`` (odom frame) at stamp ``t`` (s)."""
+        odom = np.asarray(odom, dtype=float)
+        step = between(self.odom, odom)
+        dt = max(float(t) - self.t, 0.0)
+        d = math.hypot(step[0], step[1])
+        a = adjoint_inverse(step)
+        pv = float(self.noise.position_cov(d, dt)[0, 0])
+        yv = float(self.noise.yaw_var(d, dt))
+        self.cov = a @ self.cov @ a.T
+        self.cov[0, 0] += pv + 1e-12
+        self.cov[1, 1] += pv + 1e-12
+        self.cov[2, 2] += yv + 1e-12
+        c, s = math.cos(step[2]), math.sin(step[2])
+        b = np.array([[c * step[0] + s * step[1], 0.0], [-s * step[0] + c * step[1], 0.0], [0.0, step[2]]])
+        self.calib_jac = a @ self.calib_jac + b
+        self.delta = compose(self.delta, step)
+        self.distance += d
+        self.rotation += abs(float(step[2]))
+        self.t = float(t)
+        self.odom = odom.copy()
+
+
+def interpolate_odometry(t_query: float, t: FloatArray, odom: FloatArray) -> FloatArray:
+    """Odometry pose (odom frame) at ``t_query`` by SE(2) interpolation of samples (t (N,), odom (N, 3)); clamped."""
+    i = int(np.searchsorted(t, t_query))
+    if i <= 0:
+        return np.asarray(odom[0], float).copy()
+    if i >= len(t):
+        return np.asarray(odom[-1], float).copy()
+    a = (t_query - t[i - 1]) / max(t[i] - t[i - 1], 1e-12)
+    rel = between(odom[i - 1], odom[i])
+    return compose(odom[i - 1], a * rel)
+
+
+def densify(
+    kf_t: FloatArray, kf_pose: FloatArray, kf_odom: FloatArray, t: FloatArray, odom: FloatArray
+) -> FloatArray:
+    """Poses at every odometry stamp from keyframe poses, using odometry between keyframes.
+
+    Between keyframes k and k+1 the pose is ``X_k * (odom_k^-1 odom_i)``, with the mismatch at
+    k+1 (``(X_k * odom_k^-1 odom_{k+1})^-1 X_{k+1}``) spread linearly in time. Before the first /
+    after the last keyframe, odometry continues from the nearest keyframe.
+
+    Args:
+        kf_t: (K,) keyframe stamps (s), increasing; kf_pose (K, 3) map frame; kf_odom (K, 3) odom frame.
+        t: (N,) odometry stamps; odom (N, 3) odom poses.
+
+    Returns:
+        (N, 3) map-frame poses.
+    """
+    kf_t = np.asarray(kf_t, float)
+    k = np.clip(np.searchsorted(kf_t, t, side="right") - 1, 0, len(kf_t) - 1)
+    rel = between(kf_odom[k], odom)
+    pred = compose(kf_pose[k], rel)
+    kn = np.minimum(k + 1, len(kf_t) - 1)
+    end_pred = compose(kf_pose[k], between(kf_odom[k], kf_odom[kn]))
+    mis = between(end_pred, kf_pose[kn])
+    span = kf_t[kn] - kf_t[k]
+    alpha = np.where(span > 0, np.clip((t - kf_t[k]) / np.where(span > 0, span, 1.0), 0.0, 1.0), 0.0)
+    out = compose(pred, alpha[:, None] * mis)
+    out[:, 2] = wrap_angle(out[:, 2])
+    return out
+
+
+def densify_cov(kf_t: FloatArray, kf_cov: FloatArray, t: FloatArray) -> FloatArray:
+    """(N, 2, 2) position covariances at stamps ``t`` by linear interpolation of keyframe covariances (K, 2, 2)."""
+    out = np.empty((len(t), 2, 2))
+    for i in range(2):
+        for j in range(2):
+            out[:, i, j] = np.interp(t, kf_t, kf_cov[:, i, j])
+    return out
