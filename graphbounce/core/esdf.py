@@ -48,7 +48,7 @@ class EsdfConfig:
     """
 
     robot_radius: float = 0.2
-    smoothing_sigma: float = 1.0
+    smoothing_sigma: float = 4.0
     unknown_is_obstacle: bool = True
 
 
@@ -250,46 +250,169 @@ class ESDF:
         }
 
 
-_BAND_CELLS = 8.0  # refine within this many cells beyond the robot radius
-_SEGMENT_HALF = 0.5  # each boundary sample stands for a tangent segment of +-half a cell
+# --- construction ---------------------------------------------------------------------------------
+_FIT_HALF_WINDOW = 10  # chain neighbours on each side used by the local boundary fit (per 3 cells of sigma)
+_VAR_FLOOR = 0.002  # cells^2: floor of a crossing's position variance along the normal
+_CORNER_CHI2 = 3.0  # a centred fit worse than this (per unit weight) marks a corner
+_SIDE_RATIO = 0.3  # ... and a one-sided fit this much better replaces it
+_MAX_EXTENT = 2.5  # cells: tangent segments reach at most this far to meet their neighbours
+_BAND_INSIDE = 8.0  # cells inside obstacles measured to the segments (the zero level when the radius is 0)
+_SLOTS = 6  # candidate crossings kept per boundary cell
 
 
-def _boundary_points(
-    obs: np.ndarray, free: np.ndarray, si: np.ndarray, sj: np.ndarray, sigma: float
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Sub-cell boundary point (col, row; padded-grid units) and unit normal into free space per seed cell.
+@dataclass(frozen=True)
+class _Crossings:
+    """Obstacle/free crossings of the padded grid (col, row units; cell (i, j) centre at (j+.5, i+.5))."""
 
-    One Newton step from the seed's centre along the smoothed indicator's gradient to its 0.5 level;
-    where that gradient vanishes, the mean direction to the free 4-neighbours and half a cell.
+    x: np.ndarray  # midpoint between the obstacle and the free cell centre
+    y: np.ndarray
+    on_x: np.ndarray  # True: the pair lies along x (a horizontal pair), else along y
+    nxt: np.ndarray  # next crossing along the contour (obstacle on the left)
+    prv: np.ndarray
+    oi: np.ndarray  # the crossing's obstacle cell
+    oj: np.ndarray
+
+
+def _crossings(obs: np.ndarray) -> _Crossings:
+    """Marching-squares contour of the padded obstacle mask, chained with obstacles on the left.
+
+    In each 2x2 square of cell centres a crossing is entered on the edge whose counter-clockwise
+    traversal goes obstacle -> free and left through the next crossing edge counter-clockwise; this
+    joins diagonal obstacle cells (8-connected obstacles) at saddles and makes ``nxt`` a permutation.
     """
-    if sigma > 0:
-        sm = ndimage.gaussian_filter(obs.astype(np.float32), sigma, mode="nearest", truncate=3.0)
-        gy = -ndimage.correlate1d(sm, [-0.5, 0.0, 0.5], axis=0, mode="nearest")[si, sj].astype(float)
-        gx = -ndimage.correlate1d(sm, [-0.5, 0.0, 0.5], axis=1, mode="nearest")[si, sj].astype(float)
-        s0 = sm[si, sj].astype(float)
-        gnorm = np.hypot(gx, gy)
-        ok = gnorm > 1e-6
-        gsafe = np.where(ok, gnorm, 1.0)
-        step = np.where(ok, np.clip((s0 - 0.5) / gsafe, 0.0, 1.0), 0.5)
-        ux = np.where(ok, gx / gsafe, 0.0)
-        uy = np.where(ok, gy / gsafe, 0.0)
-    else:
-        ok = np.zeros(si.shape, dtype=bool)
-        step = np.full(si.shape, 0.5)
-        ux = np.zeros(si.shape)
-        uy = np.zeros(si.shape)
-    bad = ~ok
-    if np.any(bad):
-        bi, bj = si[bad], sj[bad]
-        hp, wp = obs.shape
-        fx = free[bi, np.minimum(bj + 1, wp - 1)].astype(float) - free[bi, np.maximum(bj - 1, 0)]
-        fy = free[np.minimum(bi + 1, hp - 1), bj].astype(float) - free[np.maximum(bi - 1, 0), bj]
-        fn = np.hypot(fx, fy)
-        fn = np.where(fn > 0, fn, 1.0)
-        ux[bad] = fx / fn
-        uy[bad] = fy / fn
-        step[bad] = 0.5
-    return sj + 0.5 + step * ux, si + 0.5 + step * uy, ux, uy
+    hp, wp = obs.shape
+    hi, hj = np.nonzero(obs[:, :-1] != obs[:, 1:])
+    vi, vj = np.nonzero(obs[:-1, :] != obs[1:, :])
+    nh = hi.size
+    n = nh + vi.size
+    hid = np.full((hp, wp - 1), -1, np.int64)
+    hid[hi, hj] = np.arange(nh)
+    vid = np.full((hp - 1, wp), -1, np.int64)
+    vid[vi, vj] = np.arange(nh, n)
+    hleft = obs[hi, hj]
+    vtop = obs[vi + 1, vj]
+    si = np.concatenate([np.where(hleft, hi, hi - 1), vi])
+    sj = np.concatenate([hj, np.where(vtop, vj, vj - 1)])
+    slot = np.concatenate([np.where(hleft, 0, 2), np.where(vtop, 3, 1)])  # bottom, right, top, left
+    edges = np.stack([hid[si, sj], vid[si, sj + 1], hid[si + 1, sj], vid[si, sj]])
+    ar = np.arange(n)
+    nxt = np.full(n, -1, np.int64)
+    for m in (1, 2, 3):
+        c = edges[(slot + m) % 4, ar]
+        nxt = np.where((nxt < 0) & (c >= 0), c, nxt)
+    prv = np.empty_like(nxt)
+    prv[nxt] = ar
+    return _Crossings(
+        x=np.concatenate([hj + 1.0, vj + 0.5]),
+        y=np.concatenate([hi + 0.5, vi + 1.0]),
+        on_x=np.concatenate([np.ones(nh, bool), np.zeros(vi.size, bool)]),
+        nxt=nxt,
+        prv=prv,
+        oi=np.concatenate([hi, np.where(vtop, vi + 1, vi)]),
+        oj=np.concatenate([np.where(hleft, hj, hj + 1), vj]),
+    )
+
+
+def _fit_boundary(c: _Crossings, sigma: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Sub-cell boundary point and outward unit normal at every crossing (padded-grid units).
+
+    The true boundary crosses the segment between the two cell centres of a crossing, so its
+    midpoint is off by at most half a cell along the pair's axis, i.e. ``|n . axis| / 2`` along the
+    normal ``n``. A weighted least-squares parabola ``h(s)`` (offset along the normal against
+    arc position) is fitted through the chain neighbours, weighted by a Gaussian of scale ``sigma``
+    (cells) and by that information (steps of a shallow staircase locate the edge best). Where the
+    centred fit is poor (a corner), the better one-sided line fit is used so corners stay sharp.
+    """
+    x, y, nxt, prv = c.x, c.y, c.nxt, c.prv
+    n = x.size
+    ar = np.arange(n)
+    n2, p2 = nxt[nxt], prv[prv]
+    tx = (x[nxt] - x[prv]) + (x[n2] - x[p2])
+    ty = (y[nxt] - y[prv]) + (y[n2] - y[p2])
+    tn = np.hypot(tx, ty)
+    tn = np.where(tn > 0, tn, 1.0)
+    tx /= tn
+    ty /= tn
+    nx, ny = ty, -tx  # into free space: obstacles lie on the left of the walk
+    inv2s2 = -0.5 / (sigma * sigma)
+
+    def moments(idx: np.ndarray) -> np.ndarray:
+        dx = x[idx] - x
+        dy = y[idx] - y
+        s = dx * tx + dy * ty
+        h = dx * nx + dy * ny
+        an = np.where(c.on_x[idx], nx, ny)
+        g = np.exp((s * s + h * h) * inv2s2)
+        w = g / (an * an * (1.0 / 12.0) + _VAR_FLOOR)
+        ws = w * s
+        ws2 = ws * s
+        return np.stack([w, ws, ws2, ws2 * s, ws2 * s * s, w * h, ws * h, ws2 * h, w * h * h, g])
+
+    left = np.zeros((10, n))
+    right = np.zeros((10, n))
+    a = ar
+    b = ar
+    for _ in range(max(int(math.ceil(_FIT_HALF_WINDOW * sigma / 3.0)), 2)):
+        a = prv[a]
+        b = nxt[b]
+        left += moments(a)
+        right += moments(b)
+    own = moments(ar)
+    t = left + right + own
+    mat = np.empty((n, 3, 3))
+    for r_ in range(3):
+        for k in range(3):
+            mat[:, r_, k] = t[r_ + k]
+    rhs = np.stack([t[5], t[6], t[7]], -1)
+    det = np.linalg.det(mat)
+    ok_c = np.abs(det) > 1e-9 * t[0] ** 3
+    mat[~ok_c] = np.eye(3)
+    coef = np.linalg.solve(mat, rhs[..., None])[..., 0]
+    chi_c = np.where(ok_c, np.maximum(t[8] - (coef * rhs).sum(-1), 0.0) / t[9], np.inf)
+    c0, c1 = coef[:, 0], coef[:, 1]
+    best = chi_c
+    for side in (left + own, right + own):
+        det2 = side[0] * side[2] - side[1] ** 2
+        ok = det2 > 1e-9 * side[0] ** 2
+        d2 = np.where(ok, det2, 1.0)
+        s0 = (side[2] * side[5] - side[1] * side[6]) / d2
+        s1 = (side[0] * side[6] - side[1] * side[5]) / d2
+        chi = np.maximum(side[8] - s0 * side[5] - s1 * side[6], 0.0) / side[9]
+        use = ok & (chi_c > _CORNER_CHI2) & (chi < _SIDE_RATIO * best)
+        c0 = np.where(use, s0, c0)
+        c1 = np.where(use, s1, c1)
+        best = np.where(use, chi / _SIDE_RATIO, best)
+    good = np.isfinite(best) & (np.abs(c1) < 1.0)
+    lim = 0.5 * np.abs(np.where(c.on_x, nx, ny)) + 0.1  # stay near the crossing's own segment
+    c0 = np.where(good, np.clip(c0, -lim, lim), 0.0)
+    c1 = np.where(good, c1, 0.0)
+    mx = nx - c1 * tx
+    my = ny - c1 * ty
+    mn = np.hypot(mx, my)
+    return x + c0 * nx, y + c0 * ny, mx / mn, my / mn
+
+
+def _extents(qx: np.ndarray, qy: np.ndarray, mx: np.ndarray, my: np.ndarray, c: _Crossings) -> tuple[np.ndarray, np.ndarray]:
+    """How far each crossing's tangent segment reaches backwards and forwards (cells).
+
+    Consecutive tangent lines are joined at their intersection when it lies between the two points
+    (this rebuilds sharp corners); otherwise each segment reaches a little past half the gap.
+    """
+    tx, ty = -my, mx  # walking direction
+    j = c.nxt
+    ex, ey = qx[j] - qx, qy[j] - qy
+    cross = tx * ty[j] - ty * tx[j]
+    safe = np.where(np.abs(cross) > 1e-6, cross, 1.0)
+    a = (ex * ty[j] - ey * tx[j]) / safe  # along i's tangent
+    b = (ex * ty - ey * tx) / safe  # along j's tangent (negative: behind j)
+    meet = (np.abs(cross) > 0.05) & (a > 0) & (a < _MAX_EXTENT) & (b < 0) & (b > -_MAX_EXTENT)
+    gap_i = np.abs(ex * tx + ey * ty)
+    gap_j = np.abs(ex * tx[j] + ey * ty[j])
+    fwd = np.where(meet, a, 0.5 * gap_i + 0.25)
+    back_j = np.where(meet, -b, 0.5 * gap_j + 0.25)
+    back = np.empty_like(fwd)
+    back[j] = back_j
+    return back, fwd
 
 
 def build_esdf(occupancy: OccupancyMap, robot_radius: float = 0.2, config: EsdfConfig | None = None) -> ESDF:
@@ -301,92 +424,101 @@ def build_esdf(occupancy: OccupancyMap, robot_radius: float = 0.2, config: EsdfC
         config: construction options.
 
     Raises:
-        MapError: if the radius is negative or not finite, or the map has no free cell for the robot.
+        MapError: if the radius is negative or not finite, the smoothing scale is not positive,
+            or the map has no free cell for the robot.
     """
     cfg = config or EsdfConfig(robot_radius=robot_radius)
     r = float(cfg.robot_radius)
     if not math.isfinite(r) or r < 0:
         raise MapError(f"{occupancy.source}: robot radius must be >= 0 m, got {r}")
+    sigma = float(cfg.smoothing_sigma)
+    if not math.isfinite(sigma) or sigma <= 0:
+        raise MapError(f"{occupancy.source}: smoothing_sigma must be > 0 cells, got {sigma}")
     obstacle = occupancy.obstacle_mask(cfg.unknown_is_obstacle)
     if obstacle.all():
         raise MapError(f"{occupancy.source}: map has no free cell (every cell is occupied or unknown)")
     res = occupancy.resolution
-    # Pad with an obstacle border: beyond the map edge counts as obstacle.
-    obs = np.pad(obstacle, 1, constant_values=True)
-    free = ~obs
-    # Boundary (seed) cells: obstacle cells with a free 4-neighbour.
-    nb_free = np.zeros_like(obs)
-    nb_free[1:, :] |= free[:-1, :]
-    nb_free[:-1, :] |= free[1:, :]
-    nb_free[:, 1:] |= free[:, :-1]
-    nb_free[:, :-1] |= free[:, 1:]
-    seeds = obs & nb_free
-    si, sj = np.nonzero(seeds)
-    bpx, bpy, bnx, bny = _boundary_points(obs, free, si, sj, cfg.smoothing_sigma)
-    hp, wp = obs.shape
-    seed_id = np.full(obs.shape, -1, dtype=np.int64)
-    seed_id[si, sj] = np.arange(si.size)
-    near, (ni, nj) = ndimage.distance_transform_edt(~seeds, return_distances=True, return_indices=True)
     h, w = obstacle.shape
+    obs = np.pad(obstacle, 1, constant_values=True)  # beyond the map edge counts as obstacle
+    cr = _crossings(obs)
+    qx, qy, mx, my = _fit_boundary(cr, sigma)
+    back, fwd = _extents(qx, qy, mx, my, cr)
+
+    # Boundary cells (obstacle cells owning a crossing): a representative point for far cells and a
+    # short list of candidate crossings (their own and those next to them along the contour).
+    seeds = np.zeros(obs.shape, dtype=bool)
+    seeds[cr.oi, cr.oj] = True
+    si, sj = np.nonzero(seeds)
+    ns = si.size
+    seed_id = np.full(obs.shape, -1, dtype=np.int64)
+    seed_id[si, sj] = np.arange(ns)
+    owner = seed_id[cr.oi, cr.oj]
+    cnt = np.bincount(owner, minlength=ns)
+    rep_x = np.bincount(owner, qx, ns) / cnt
+    rep_y = np.bincount(owner, qy, ns) / cnt
+    nc = qx.size
+    pair_seed = np.concatenate([owner, owner, owner])
+    pair_cross = np.concatenate([np.arange(nc), cr.prv, cr.nxt])
+    key = np.unique(pair_seed * nc + pair_cross)
+    ps, pc = key // nc, key % nc
+    first = np.searchsorted(ps, np.arange(ns))
+    rank = np.arange(ps.size) - first[ps]
+    keep = rank < _SLOTS
+    slots = np.full((ns, _SLOTS), -1, dtype=np.int64)
+    slots[ps[keep], rank[keep]] = pc[keep]
+    slots = np.where(slots >= 0, slots, slots[:, :1])  # pad with a duplicate of the first
+
+    near, (ni, nj) = ndimage.distance_transform_edt(~seeds, return_distances=True, return_indices=True)
     near = near[1:-1, 1:-1]
     nearest = seed_id[ni[1:-1, 1:-1], nj[1:-1, 1:-1]]
-    cu = np.broadcast_to(np.arange(1, w + 1, dtype=float)[None, :] + 0.5, (h, w))
-    cv = np.broadcast_to(np.arange(1, h + 1, dtype=float)[:, None] + 0.5, (h, w))
-    dist = np.empty((h, w))
-    gxg = np.empty((h, w))
-    gyg = np.empty((h, w))
-    # Far from the boundary the nearest boundary cell's point is good enough.
-    band = near <= (r / res + _BAND_CELLS)
-    far = ~band
-    k = nearest[far]
-    fx = cu[far] - bpx[k]
-    fy = cv[far] - bpy[k]
-    fd = np.hypot(fx, fy)
-    fsafe = np.where(fd > 0, fd, 1.0)
-    dist[far] = fd
-    gxg[far] = fx / fsafe
-    gyg[far] = fy / fsafe
-    # In the band (which holds the inflated contact surface) search the nearest boundary cell and
-    # its 8 neighbours, measuring the distance to each sample's tangent segment: the EDT picks the
-    # nearest cell *centre*, not the nearest point of the sub-cell boundary.
-    bu = cu[band]
-    bv = cv[band]
-    k0 = nearest[band]
+    cu = np.arange(1, w + 1, dtype=float)[None, :] + 0.5
+    cv = np.arange(1, h + 1, dtype=float)[:, None] + 0.5
+    # Deep inside obstacles the nearest boundary cell's mean point is close enough (< half a cell).
+    fx = cu - rep_x[nearest]
+    fy = cv - rep_y[nearest]
+    dist = np.hypot(fx, fy)
+    # In free space and near the boundary inside, the distance to the tangent segments of the
+    # candidate crossings: the EDT picks the nearest boundary cell *centre*, not the nearest point
+    # of the sub-cell boundary, and a corner's vertex is where its two edges' segments meet.
+    band = ~obstacle | (near <= _BAND_INSIDE)
+    bi, bj = np.nonzero(band)
+    bu = bj + 1.5
+    bv = bi + 1.5
+    cand = slots[nearest[bi, bj]]
     best_d = np.full(bu.shape, np.inf)
     best_x = np.zeros(bu.shape)
     best_y = np.zeros(bu.shape)
-    best_k = k0.copy()
-    for di in (-1, 0, 1):
-        for dj in (-1, 0, 1):
-            kk = seed_id[np.clip(si[k0] + di, 0, hp - 1), np.clip(sj[k0] + dj, 0, wp - 1)]
-            valid = kk >= 0
-            kk = np.where(valid, kk, k0)
-            ex = bu - bpx[kk]
-            ey = bv - bpy[kk]
-            tx, ty = -bny[kk], bnx[kk]
-            t = np.clip(ex * tx + ey * ty, -_SEGMENT_HALF, _SEGMENT_HALF)
-            ex = ex - t * tx
-            ey = ey - t * ty
-            dd = np.where(valid, np.hypot(ex, ey), np.inf)
-            better = dd < best_d
-            best_d = np.where(better, dd, best_d)
-            best_x = np.where(better, ex, best_x)
-            best_y = np.where(better, ey, best_y)
-            best_k = np.where(better, kk, best_k)
-    dist[band] = best_d
+    best_k = cand[:, 0].copy()
+    for m in range(_SLOTS):
+        kk = cand[:, m]
+        ex = bu - qx[kk]
+        ey = bv - qy[kk]
+        ttx, tty = -my[kk], mx[kk]
+        tt = np.clip(ex * ttx + ey * tty, -back[kk], fwd[kk])
+        ex -= tt * ttx
+        ey -= tt * tty
+        dd = np.hypot(ex, ey)
+        better = dd < best_d
+        best_d = np.where(better, dd, best_d)
+        best_x = np.where(better, ex, best_x)
+        best_y = np.where(better, ey, best_y)
+        best_k = np.where(better, kk, best_k)
+    dist[bi, bj] = best_d
     # Direction from the foot point to the cell centre; on the boundary itself, the boundary normal.
     onb = best_d < 0.25
     bsafe = np.where(onb, 1.0, best_d)
-    gxg[band] = np.where(onb, bnx[best_k], best_x / bsafe)
-    gyg[band] = np.where(onb, bny[best_k], best_y / bsafe)
+    fx[bi, bj] = np.where(onb, mx[best_k], best_x / bsafe)
+    fy[bi, bj] = np.where(onb, my[best_k], best_y / bsafe)
+    far = ~band
+    fsafe = np.where(dist > 0, dist, 1.0)
+    fx = np.where(far, fx / fsafe, fx)
+    fy = np.where(far, fy / fsafe, fy)
     sign = np.where(obstacle, -1.0, 1.0)
     raw = sign * dist * res
-    gxg *= sign
-    gyg *= sign
     values = raw - r
     if not np.any(values > 0):
         raise MapError(f"{occupancy.source}: no free space for a robot of radius {r} m (largest clearance {raw.max():.3f} m)")
-    normals = occupancy.vector_to_world(np.stack([gxg, gyg], axis=-1))
+    normals = occupancy.vector_to_world(np.stack([sign * fx, sign * fy], axis=-1))
     packed = np.empty((h, w, 3))
     packed[..., 0] = values
     packed[..., 1:] = normals
