@@ -52,7 +52,7 @@ class EKFConfig:
     initial_sigma_xy: float = 0.05
     sigma_d: float = 0.03
     collisionless: bool = True
-    sigma_free: float = 0.05
+    sigma_free: float = 0.01
     iterations: int = 1
     min_grad_norm: float = 0.2
     max_contact_gap: float = 0.25

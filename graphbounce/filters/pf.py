@@ -77,7 +77,7 @@ class PFConfig:
     init: str = "gaussian"
     initial_sigma_xy: float = 0.05
     initial_sigma_yaw: float = 0.02
-    sigma_d: float = 0.05
+    sigma_d: float = 0.03
     sigma_f: float = 0.3
     use_direction: bool = True
     normal_source: str = "normal"

@@ -1,0 +1,132 @@
+"""The method registry: one entry point for every localization method.
+
+``localize(run, esdf, method, options) -> Estimate`` dispatches to dead reckoning (``odom``), the
+Collision-EKF (``ekf``), the Collision-PF (``pf``) or the GTSAM smoother (``batch``, ``isam2``,
+``fixed-lag``; imported lazily from ``graphbounce.smoother.localize_run`` so the filters work
+without gtsam being imported).
+"""
+
+from __future__ import annotations
+
+import importlib
+import time
+from dataclasses import dataclass, replace
+from typing import Any, Mapping
+
+import numpy as np
+
+from graphbounce.core.esdf import ESDF
+from graphbounce.errors import ConfigError
+from graphbounce.estimate import Estimate
+from graphbounce.run import Contacts, Run
+
+METHODS = ("odom", "ekf", "pf", "batch", "isam2", "fixed-lag")
+FILTER_METHODS = ("odom", "ekf", "pf")
+SMOOTHER_METHODS = ("batch", "isam2", "fixed-lag")
+
+
+@dataclass(frozen=True)
+class LocalizeOptions:
+    """Options of :func:`localize`.
+
+    Attributes:
+        seed: seed of the stochastic methods (pf).
+        pf_state: "pose" (default) or "position" (the paper's exact PF); overrides ``pf.state``.
+        particles: PF particle count; overrides ``pf.n_particles`` when given.
+        ekf: EKFConfig (None: defaults).
+        pf: PFConfig (None: defaults).
+        odom: DeadReckoningConfig (None: defaults).
+        smoother: the smoother's config object, passed through to ``graphbounce.smoother.localize_run``.
+        contacts: explicit contacts for the filters (None: detect from the IMU / run).
+        contact_source: contact source of the filters when ``contacts`` is None.
+    """
+
+    seed: int = 0
+    pf_state: str | None = None
+    particles: int | None = None
+    ekf: Any = None
+    pf: Any = None
+    odom: Any = None
+    smoother: Any = None
+    contacts: Contacts | None = None
+    contact_source: str | None = None
+
+
+def _options(options: LocalizeOptions | Mapping[str, Any] | None) -> LocalizeOptions:
+    if options is None:
+        return LocalizeOptions()
+    if isinstance(options, LocalizeOptions):
+        return options
+    if isinstance(options, Mapping):
+        known = set(LocalizeOptions.__dataclass_fields__)
+        bad = sorted(set(options) - known)
+        if bad:
+            raise ConfigError(f"localize options: unknown key(s) {bad}; expected some of {sorted(known)}")
+        return LocalizeOptions(**dict(options))
+    raise ConfigError(f"localize options must be LocalizeOptions or a mapping, got {type(options).__name__}")
+
+
+def localize(run: Run, esdf: ESDF, method: str, options: LocalizeOptions | Mapping[str, Any] | None = None) -> Estimate:
+    """Localize ``run`` in the map of ``esdf`` with ``method``.
+
+    Args:
+        run: the run (odometry, IMU, initial pose; ground truth is never used).
+        esdf: ESDF of the map (robot-radius inflated).
+        method: one of :data:`METHODS`.
+        options: :class:`LocalizeOptions` or a mapping of its fields.
+
+    Returns:
+        The method's :class:`~graphbounce.estimate.Estimate` (``runtime_s`` = wall time of this call).
+
+    Raises:
+        ConfigError: unknown method or options; RunError for unusable runs.
+    """
+    opt = _options(options)
+    t0 = time.perf_counter()
+    if method == "odom":
+        from graphbounce.filters.dead_reckoning import localize_dead_reckoning
+
+        est = localize_dead_reckoning(run, esdf, opt.odom)
+    elif method == "ekf":
+        from graphbounce.filters.ekf import EKFConfig, localize_ekf
+
+        cfg = opt.ekf or EKFConfig()
+        if opt.contact_source is not None:
+            cfg = replace(cfg, contact_source=opt.contact_source)
+        est = localize_ekf(run, esdf, cfg, contacts=opt.contacts)
+    elif method == "pf":
+        from graphbounce.filters.pf import PFConfig, localize_pf
+
+        cfg = opt.pf or PFConfig()
+        changes: dict[str, Any] = {}
+        if opt.pf_state is not None:
+            changes["state"] = opt.pf_state
+        if opt.particles is not None:
+            changes["n_particles"] = int(opt.particles)
+        if opt.contact_source is not None:
+            changes["contact_source"] = opt.contact_source
+        if changes:
+            cfg = replace(cfg, **changes)
+        est = localize_pf(run, esdf, cfg, np.random.default_rng(opt.seed), contacts=opt.contacts)
+    elif method in SMOOTHER_METHODS:
+        try:
+            smoother = importlib.import_module("graphbounce.smoother")
+            fn = getattr(smoother, "localize_run")
+        except (ImportError, AttributeError) as exc:
+            raise ConfigError(f"method {method!r} needs graphbounce.smoother.localize_run, which is not available ({exc})") from exc
+        est = fn(run, esdf, method, opt.smoother)
+    else:
+        raise ConfigError(f"unknown method {method!r}; expected one of {', '.join(METHODS)}")
+    est.runtime_s = time.perf_counter() - t0
+    return est
+
+
+def available_methods() -> list[str]:
+    """Methods usable in this installation (smoother methods only when ``graphbounce.smoother.localize_run`` exists)."""
+    out = list(FILTER_METHODS)
+    try:
+        if hasattr(importlib.import_module("graphbounce.smoother"), "localize_run"):
+            out += list(SMOOTHER_METHODS)
+    except ImportError:
+        pass
+    return out

@@ -1,0 +1,198 @@
+"""Filter baselines: dead reckoning, Collision-EKF (Eq. 5-7), Collision-PF (Eq. 1-4), resampling."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from graphbounce.core.esdf import build_esdf
+from graphbounce.core.geometry import compose
+from graphbounce.core.maps import from_array
+from graphbounce.errors import ConfigError
+from graphbounce.filters.common import contact_steps, dead_reckoned_poses
+from graphbounce.filters.dead_reckoning import localize_dead_reckoning
+from graphbounce.filters.ekf import EKFConfig, localize_ekf
+from graphbounce.filters.pf import PFConfig, _init_particles, localize_pf
+from graphbounce.filters.resampling import (
+    effective_sample_size,
+    multinomial_resample,
+    residual_resample,
+    stratified_resample,
+    systematic_resample,
+)
+from graphbounce.filters.testing import default_world, synthetic_contacts
+from graphbounce.run import Contacts, ImuSeries, OdomSeries, PoseSeries, Run
+
+T0 = 1.7e9
+
+
+def _wall_world():
+    """A 10 x 4 m room (0.1 m walls, 0.05 m cells); robot radius 0.2 -> the east contact surface is x = 9.7."""
+    occ = np.zeros((80, 200), dtype=bool)
+    occ[:2, :] = occ[-2:, :] = True
+    occ[:, :2] = occ[:, -2:] = True
+    return build_esdf(from_array(occ, 0.05), robot_radius=0.2)
+
+
+def _wall_run(x_contact: float = 9.7, scale: float = 1.04, drift_y: float = 0.15, odom_origin=(3.0, -2.0, 0.7)) -> tuple[Run, int]:
+    """Drive east along y = 2 from x = 1 at 0.3 m/s until the wall; odometry over-reads distance by
+    ``scale`` and drifts ``drift_y`` sideways (a slightly wrong heading). Contact at the last step."""
+    rate = 50.0
+    n = int(round((x_contact - 1.0) / 0.3 * rate)) + 1
+    t = T0 + np.arange(n) / rate
+    s = np.linspace(0.0, x_contact - 1.0, n)
+    gt = np.column_stack([1.0 + s, np.full(n, 2.0), np.zeros(n)])
+    # odometry in the map frame, then expressed in an arbitrary odom frame
+    dr_map = np.column_stack([1.0 + scale * s, 2.0 + drift_y * s / s[-1], np.zeros(n)])
+    dr_map[:, 2] = np.arctan2(np.gradient(dr_map[:, 1]), np.gradient(dr_map[:, 0]))
+    dr_map[0, 2] = 0.0
+    odom_T_map = compose(np.asarray(odom_origin), np.array([-1.0, -2.0, 0.0]))
+    odom = compose(np.broadcast_to(odom_T_map, dr_map.shape), dr_map)
+    contacts = Contacts(t=np.array([t[-1]]), direction=np.array([[-1.0, 0.0]]), magnitude=np.array([20.0]), source="truth")
+    run = Run(
+        odom=OdomSeries(t=t, pose=odom, twist=np.zeros((n, 3))),
+        imu=ImuSeries(t=np.zeros(0), acc=np.zeros((0, 3)), gyro=np.zeros((0, 3))),
+        initial_pose=np.array([1.0, 2.0, 0.0]),
+        initial_cov=np.diag([0.05**2, 0.05**2, 0.01**2]),
+        ground_truth=PoseSeries(t=t, pose=gt),
+        bumper=contacts,
+    )
+    return run, n - 1
+
+
+def test_dead_reckoning_composes_from_initial_pose() -> None:
+    run, _ = _wall_run(scale=1.0, drift_y=0.0)
+    est = localize_dead_reckoning(run)
+    np.testing.assert_allclose(est.pose, run.ground_truth.pose, atol=1e-9)
+    assert est.cov is not None and est.cov[-1, 0, 0] > est.cov[0, 0, 0]
+
+
+def test_ekf_wall_corrects_normal_not_tangential() -> None:
+    esdf = _wall_world()
+    run, k = _wall_run(x_contact=9.7, scale=0.97, drift_y=0.15)  # odometry stops short of the wall
+    dr = dead_reckoned_poses(run, run.initial_pose)
+    est = localize_ekf(run, esdf, EKFConfig(collisionless=False))
+    assert est.contacts_used == 1
+    # before the update: normal error 0.97*8.7 - 8.7 = -0.26 m, tangential 0.15 m
+    assert dr[k, 0] - 9.7 == pytest.approx(-0.261, abs=1e-3)
+    # after: the normal (x) component is on the wall, the tangential (y) one is untouched
+    assert abs(est.pose[k, 0] - 9.7) < 0.02
+    assert est.pose[k, 1] - dr[k, 1] == pytest.approx(0.0, abs=1e-6)
+    assert abs(est.pose[k, 1] - 2.0) == pytest.approx(0.15, abs=1e-6)
+    # covariance shrinks along the normal only
+    p_before = est.cov[k - 1]
+    p_after = est.cov[k]
+    assert p_after[0, 0] < 0.1 * p_before[0, 0]
+    assert p_after[1, 1] == pytest.approx(p_before[1, 1], rel=0.05)
+    # without contacts (and no collisionless update) the EKF is dead reckoning
+    est0 = localize_ekf(run, esdf, EKFConfig(collisionless=False), contacts=Contacts.empty())
+    np.testing.assert_allclose(est0.pose, dr, atol=1e-9)
+
+
+def test_ekf_collisionless_keeps_estimate_out_of_the_wall() -> None:
+    esdf = _wall_world()
+    run, k = _wall_run(x_contact=9.7, scale=1.04, drift_y=0.0)  # odometry overshoots into the wall
+    dr = dead_reckoned_poses(run, run.initial_pose)
+    assert esdf.value(dr[k, :2]) < -0.3
+    est = localize_ekf(run, esdf, EKFConfig(), contacts=Contacts.empty())
+    assert est.extras["collisionless_updates"] > 10
+    d = esdf.value(est.pose[:, :2])
+    assert d.min() > -0.03  # Fig. 3b: the prediction is pushed back onto the surface
+    assert abs(est.pose[k, 0] - 9.7) < 0.03
+
+
+def test_systematic_resample_hand_computed() -> None:
+    w = np.array([0.1, 0.2, 0.3, 0.4])
+    # positions (u + i) / 4 = 0.125, 0.375, 0.625, 0.875 against cumsum 0.1, 0.3, 0.6, 1.0
+    np.testing.assert_array_equal(systematic_resample(w, offset=0.5), [1, 2, 3, 3])
+    # u = 0: 0, 0.25, 0.5, 0.75 -> bins 0, 1, 2, 3
+    np.testing.assert_array_equal(systematic_resample(w, offset=0.0), [0, 1, 2, 3])
+    # unnormalised weights, 5 draws at u = 0.9: 0.18, 0.38, 0.58, 0.78, 0.98 vs cumsum .5 .5 .75 1
+    np.testing.assert_array_equal(systematic_resample(np.array([2.0, 0.0, 1.0, 1.0]), offset=0.9, n=5), [0, 0, 2, 3, 3])
+    rng = np.random.default_rng(1)
+    idx = systematic_resample(np.full(1000, 1e-3), rng)
+    np.testing.assert_array_equal(idx, np.arange(1000))  # uniform weights keep every particle once
+    counts = np.bincount(systematic_resample(np.array([0.05, 0.7, 0.25]), rng, n=100), minlength=3)
+    np.testing.assert_array_equal(counts, [5, 70, 25])  # systematic: counts within one of N w_i (exact here)
+    with pytest.raises(ConfigError):
+        systematic_resample(np.array([0.0, 0.0]), offset=0.1)
+
+
+def test_other_resamplers_and_ess() -> None:
+    rng = np.random.default_rng(0)
+    w = np.array([0.0, 0.5, 0.5, 0.0])
+    for f in (stratified_resample, multinomial_resample):
+        assert set(f(w, rng).tolist()) <= {1, 2}
+    np.testing.assert_array_equal(residual_resample(w, rng), [1, 1, 2, 2])
+    assert effective_sample_size(np.full(10, 0.1)) == pytest.approx(10.0)
+    assert effective_sample_size(np.array([1.0, 0.0, 0.0])) == pytest.approx(1.0)
+
+
+def test_contact_steps_nearest() -> None:
+    t = T0 + np.arange(5) * 0.1
+    c = Contacts(t=np.array([T0 + 0.14, T0 + 0.36, T0 + 5.0]), direction=np.zeros((3, 2)), magnitude=np.zeros(3))
+    steps, keep = contact_steps(t, c, max_gap=0.25)
+    np.testing.assert_array_equal(steps, [1, 4])
+    np.testing.assert_array_equal(keep, [True, True, False])
+
+
+def test_pf_no_contacts_no_noise_is_dead_reckoning() -> None:
+    esdf = _wall_world()
+    run, _ = _wall_run(scale=0.97)
+    dr = dead_reckoned_poses(run, run.initial_pose)
+    from graphbounce.core.noise import OdometryNoise
+
+    quiet = OdometryNoise(0.0, 0.0, 0.0, 0.0)
+    for state in ("pose", "position"):
+        cfg = PFConfig(n_particles=50, state=state, noise=quiet, initial_sigma_xy=1e-9, initial_sigma_yaw=1e-9, collisionless=False)
+        est = localize_pf(Run(odom=run.odom, imu=run.imu, initial_pose=run.initial_pose), esdf, cfg, np.random.default_rng(0), contacts=Contacts.empty())
+        np.testing.assert_allclose(est.pose[:, :2], dr[:, :2], atol=1e-6)
+
+
+def test_pf_wall_contact_pulls_particles_to_surface() -> None:
+    esdf = _wall_world()
+    run, k = _wall_run(scale=0.97, drift_y=0.0)
+    for state in ("pose", "position"):
+        est = localize_pf(run, esdf, PFConfig(n_particles=500, state=state), np.random.default_rng(3))
+        assert est.contacts_used == 1
+        assert abs(est.pose[k, 0] - 9.7) < 0.05  # DR is 0.26 m short
+        assert est.cov[k, 0, 0] < 0.5 * est.cov[k - 1, 0, 0]
+        snap = est.extras["snapshots"][0]
+        assert snap["before"].shape == (500, 3) and "after" in snap
+
+
+def test_pf_uniform_init_in_free_space() -> None:
+    esdf, run = default_world(0)
+    p, th = _init_particles(Run(odom=run.odom, imu=run.imu), esdf, PFConfig(n_particles=2000, init="uniform"), np.random.default_rng(0))
+    assert np.mean(esdf.value(p) > -0.03) > 0.99
+    assert th.min() < -3.0 and th.max() > 3.0
+    with pytest.raises(ConfigError):
+        PFConfig(state="heading")
+
+
+@pytest.fixture(scope="module")
+def seeded_results() -> dict[str, list[float]]:
+    out: dict[str, list[float]] = {"odom": [], "ekf": [], "pf": [], "pf-position": []}
+    for seed in (0, 3, 4, 5):
+        esdf, run = default_world(seed)
+        gt = run.ground_truth.pose[:, :2]
+        c = synthetic_contacts(run)
+
+        def rmse(est) -> float:
+            return float(np.sqrt(np.mean(np.sum((est.pose[:, :2] - gt) ** 2, axis=1))))
+
+        out["odom"].append(rmse(localize_dead_reckoning(run)))
+        out["ekf"].append(rmse(localize_ekf(run, esdf, contacts=c)))
+        out["pf"].append(rmse(localize_pf(run, esdf, PFConfig(n_particles=500), np.random.default_rng(seed), contacts=c)))
+        out["pf-position"].append(rmse(localize_pf(run, esdf, PFConfig(n_particles=500, state="position"), np.random.default_rng(seed), contacts=c)))
+    return out
+
+
+def test_ekf_and_pf_beat_dead_reckoning_on_seeded_runs(seeded_results: dict[str, list[float]]) -> None:
+    odom = np.array(seeded_results["odom"])
+    for name, bound in (("ekf", 0.85), ("pf", 0.7), ("pf-position", 0.85)):
+        e = np.array(seeded_results[name])
+        assert np.all(e < odom), (name, e, odom)
+        assert np.median(e / odom) < bound, (name, e / odom)
+    # carrying heading per particle beats the paper's position-only PF
+    assert np.median(np.array(seeded_results["pf"]) / np.array(seeded_results["pf-position"])) < 0.9
