@@ -112,3 +112,47 @@ def free_space_factor(key: int, esdf: ESDF, noise: Any, margin: float = 0.0, kin
         return set_jacobians(H, [j], e, [dim], "free_space")
 
     return gtsam.CustomFactor(noise, [key], error)
+
+
+def calibrated_between_factor(
+    key_i: int, key_j: int, key_c: int, delta: FloatArray, calib_jac: FloatArray, noise: Any
+) -> gtsam.CustomFactor:
+    """Preintegrated odometry between two Pose2 keyframes with odometry calibration corrections.
+
+    The measured relative pose is corrected to first order by the calibration vector ``c`` (m,):
+    ``Z(c) = Z0 * Exp(J c)`` with ``J`` the preintegrated Jacobian of the relative pose with respect
+    to the corrections (see :class:`graphbounce.smoother.preintegration.Preintegrator`). Error:
+    ``Log(Z(c)^-1 * X_i^-1 * X_j)`` (3,), exactly ``gtsam.BetweenFactorPose2``'s at ``c = 0``.
+
+    Args:
+        key_i, key_j: Pose2 keys; key_c: the calibration vector key (gtsam Vector of length m).
+        delta: (3,) preintegrated relative pose Z0 (x, y, yaw) in X_i's body frame.
+        calib_jac: (3, m) d Z / d c in Z's right tangent.
+        noise: 3-D noise model (the propagated odometry covariance).
+    """
+    z0 = gtsam.Pose2(float(delta[0]), float(delta[1]), float(delta[2]))
+    jac = np.ascontiguousarray(np.asarray(calib_jac, dtype=float))
+    if jac.ndim != 2 or jac.shape[0] != 3:
+        raise ConfigError(f"calibrated_between_factor: calib_jac must be (3, m), got {jac.shape}")
+    m = jac.shape[1]
+
+    def error(this: gtsam.CustomFactor, values: gtsam.Values, H: list | None) -> np.ndarray:
+        xi = values.atPose2(key_i)
+        xj = values.atPose2(key_j)
+        c = np.asarray(values.atVector(key_c), dtype=float)
+        h1 = np.zeros((3, 3), order="F")
+        h2 = np.zeros((3, 3), order="F")
+        b = xi.between(xj, h1, h2)
+        he = np.zeros((3, 3), order="F")
+        zc = z0.compose(gtsam.Pose2.Expmap(jac @ c, he))
+        hz = np.zeros((3, 3), order="F")
+        hb = np.zeros((3, 3), order="F")
+        ee = zc.between(b, hz, hb)
+        hl = np.zeros((3, 3), order="F")
+        e = gtsam.Pose2.Logmap(ee, hl)
+        if H is None:
+            return np.asarray(e, dtype=float)
+        lb = hl @ hb
+        return set_jacobians(H, [lb @ h1, lb @ h2, hl @ hz @ he @ jac], e, [3, 3, m], "calibrated_between")
+
+    return gtsam.CustomFactor(noise, [key_i, key_j, key_c], error)

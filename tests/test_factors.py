@@ -199,3 +199,33 @@ def test_wrong_shape_in_factor_raises_not_segfaults():
     v = _values("pose", np.zeros(3))
     with pytest.raises(FactorShapeError):
         fac.linearize(v)
+
+
+def test_calibrated_between_matches_native_and_numerical():
+    """At c = 0 the calibrated odometry factor linearizes exactly like gtsam.BetweenFactorPose2;
+    at c != 0 its Jacobians (including d/dc) match numerical differentiation."""
+    from factors.gtsam_factors import calibrated_between_factor
+
+    rng = np.random.default_rng(5)
+    sig = np.array([0.05, 0.04, 0.02])
+    noise = gtsam.noiseModel.Diagonal.Sigmas(sig)
+    for _ in range(10):
+        z = rng.normal(0, [0.5, 0.3, 0.5])
+        jac = rng.normal(0, 0.5, (3, 4))
+        xi = rng.normal(0, [2, 2, 1])
+        xj = xi + rng.normal(0, [0.5, 0.5, 0.5])
+        v = gtsam.Values()
+        v.insert(1, gtsam.Pose2(*xi))
+        v.insert(2, gtsam.Pose2(*xj))
+        v.insert(3, np.zeros(4))
+        fac = calibrated_between_factor(1, 2, 3, z, jac, noise)
+        nat = gtsam.BetweenFactorPose2(1, 2, gtsam.Pose2(*z), noise)
+        np.testing.assert_allclose(fac.unwhitenedError(v), nat.unwhitenedError(v), atol=1e-12)
+        A, b = fac.linearize(v).jacobian()
+        An, bn = nat.linearize(v).jacobian()
+        np.testing.assert_allclose(A[:, :6], An, atol=1e-9)
+        np.testing.assert_allclose(b, bn, atol=1e-9)
+        v.update(3, rng.normal(0, 0.05, 4))
+        A, _ = fac.linearize(v).jacobian()
+        num = linearize_numerically(fac, v, 1e-6)
+        np.testing.assert_allclose(A, np.hstack(num) / sig[:, None], atol=1e-5, rtol=1e-5)

@@ -1,1 +1,27 @@
-"""smoother package."""
+"""GTSAM smoother with collision factors: keyframes, batch, iSAM2 and fixed-lag (issue 4).
+
+Public API (imported lazily so ``import graphbounce.smoother`` stays light):
+``SmootherConfig``, ``OnlineSmoother``, ``localize_run``, ``batch_solve``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+_EXPORTS = {
+    "SmootherConfig": "graphbounce.smoother.config",
+    "OnlineSmoother": "graphbounce.smoother.online",
+    "localize_run": "graphbounce.smoother.localize",
+    "batch_solve": "graphbounce.smoother.localize",
+    "METHODS": "graphbounce.smoother.localize",
+}
+
+__all__ = list(_EXPORTS)
+
+
+def __getattr__(name: str) -> Any:
+    if name in _EXPORTS:
+        import importlib
+
+        return getattr(importlib.import_module(_EXPORTS[name]), name)
+    raise AttributeError(f"module 'graphbounce.smoother' has no attribute {name!r}")

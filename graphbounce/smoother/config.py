@@ -36,6 +36,11 @@ class SmootherConfig:
         batch_max_iterations: batch optimizer iteration cap.
         batch_hypotheses: batch re-solves from alternative hypotheses at ambiguous contacts.
         detect_from_imu: run the streaming IMU contact detector inside ``add_imu``.
+        calibration: estimate odometry calibration c = (forward scale, lateral scale, yaw-rate
+            scale, yaw-rate bias rad/s) as one graph variable; the between factors become
+            Python ``calibrated_between_factor``s and use ``calibrated_noise`` (the white residual).
+        calib_sigmas: prior 1-sigma of c (fractions, fractions, fraction, rad/s).
+        calibrated_noise: odometry noise left after calibration (white part).
     """
 
     keyframe_dt: float = 1.0
@@ -60,3 +65,13 @@ class SmootherConfig:
     batch_max_iterations: int = 30
     batch_hypotheses: bool = True
     detect_from_imu: bool = True
+    calibration: bool = True
+    calib_sigmas: tuple[float, float, float, float] = (0.03, 0.04, 0.03, 0.004)
+    calibrated_noise: OdometryNoise = field(
+        default_factory=lambda: OdometryNoise(xy_per_sqrt_m=0.01, xy_per_sqrt_s=0.002, yaw_per_sqrt_m=0.004, yaw_per_sqrt_s=0.002)
+    )
+
+    @property
+    def odometry_noise(self) -> OdometryNoise:
+        """The noise the between factors use (white residual when calibrating)."""
+        return self.calibrated_noise if self.calibration else self.noise

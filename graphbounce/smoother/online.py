@@ -24,16 +24,17 @@ from typing import Any
 import gtsam
 import numpy as np
 
-from factors.gtsam_factors import contact_distance_factor, contact_normal_factor, free_space_factor, robust_noise
+from factors.gtsam_factors import calibrated_between_factor, contact_distance_factor, contact_normal_factor, free_space_factor, robust_noise
 from graphbounce.core.esdf import ESDF
 from graphbounce.core.geometry import compose, rot2
 from graphbounce.core.types import FloatArray
 from graphbounce.errors import ConfigError
 from graphbounce.smoother.config import SmootherConfig
 from graphbounce.smoother.hypotheses import Hypothesis, contact_hypotheses
-from graphbounce.smoother.preintegration import Preintegrator, adjoint_inverse, interpolate_odometry
+from graphbounce.smoother.preintegration import N_CALIB, Preintegrator, adjoint_inverse, corrected_delta, interpolate_odometry
 
 X = gtsam.symbol_shorthand.X
+C = gtsam.symbol_shorthand.C  # C(0): odometry calibration vector
 _MODES = ("isam2", "fixed-lag")
 DEFAULT_INITIAL_COV = np.diag([0.02**2, 0.02**2, 0.01**2])
 
@@ -128,6 +129,7 @@ class OnlineSmoother:
         self._detector_tried = False
         self._contacts_detected = 0
         self._rest: tuple[list, list] | None = None
+        self.calib = np.zeros(N_CALIB)
 
     # --- properties ------------------------------------------------------------------------------
     @property
@@ -245,14 +247,31 @@ class OnlineSmoother:
         """(3,) current pose estimate in ``map``: the latest keyframe's estimate plus odometry since."""
         if self._pre is None:
             return self.initial_pose.copy()
-        return compose(self.kf_est[-1], self._pre.delta)
+        return compose(self.kf_est[-1], self._delta())
+
+    def _delta(self) -> np.ndarray:
+        p = self._pre
+        assert p is not None
+        return corrected_delta(p.delta, p.calib_jac, self.calib) if self.cfg.calibration else p.delta
+
+    def _cov_after(self, k: int, p: Preintegrator) -> np.ndarray:
+        """3x3 covariance of X(k) * preintegrated delta, including the calibration's uncertainty."""
+        a = adjoint_inverse(self._delta())
+        if self.cfg.calibration:
+            try:
+                keys = gtsam.KeyVector([X(k), C(0)])
+                eng = self._isam if self._isam is not None else self._fls.getISAM2()
+                joint = np.asarray(eng.jointMarginalCovariance(keys).fullMatrix())
+                m = np.hstack([a, p.calib_jac])
+                return m @ joint @ m.T + p.cov
+            except RuntimeError:
+                pass
+        s = self._marginal3(k)
+        return a @ s @ a.T + p.cov
 
     def _current_cov3(self) -> np.ndarray:
-        k = len(self.kf_t) - 1
-        s = self._marginal3(k)
-        p = self._pre
-        a = adjoint_inverse(p.delta)
-        return a @ s @ a.T + p.cov
+        assert self._pre is not None
+        return self._cov_after(len(self.kf_t) - 1, self._pre)
 
     def current_position_cov(self) -> np.ndarray:
         """(2, 2) position covariance of :meth:`current_pose`, map frame (m^2)."""
@@ -303,7 +322,7 @@ class OnlineSmoother:
 
     # --- internals ---------------------------------------------------------------------------------
     def _start(self, t: float, odom: np.ndarray) -> None:
-        self._pre = Preintegrator(t, odom, self.cfg.noise)
+        self._pre = Preintegrator(t, odom, self.cfg.odometry_noise)
         k = 0
         self.kf_t.append(t)
         self.kf_odom.append(odom.copy())
@@ -313,6 +332,12 @@ class OnlineSmoother:
         self._pg.add(prior)
         self.graph.add(prior)
         self._insert(k, self.initial_pose)
+        if self.cfg.calibration:
+            cp = gtsam.PriorFactorVector(C(0), np.zeros(N_CALIB), gtsam.noiseModel.Diagonal.Sigmas(np.asarray(self.cfg.calib_sigmas, float)))
+            self._pg.add(cp)
+            self.graph.add(cp)
+            self._pv.insert(C(0), np.zeros(N_CALIB))
+            self.initial.insert(C(0), np.zeros(N_CALIB))
         if self.cfg.free_space == "all" or (self.cfg.free_space == "near" and self._near(self.initial_pose)):
             self._add_free(k)
         self._update()
@@ -365,9 +390,13 @@ class OnlineSmoother:
         pre = self._pre
         assert pre is not None
         k = len(self.kf_t)
-        pred = compose(self.kf_est[-1], pre.delta)
+        pred = compose(self.kf_est[-1], self._delta())
         cov = np.asarray(pre.cov) + np.eye(3) * 1e-10
-        between = gtsam.BetweenFactorPose2(X(k - 1), X(k), gtsam.Pose2(*pre.delta), gtsam.noiseModel.Gaussian.Covariance(cov))
+        nm = gtsam.noiseModel.Gaussian.Covariance(cov)
+        if self.cfg.calibration:
+            between = calibrated_between_factor(X(k - 1), X(k), C(0), pre.delta, pre.calib_jac, nm)
+        else:
+            between = gtsam.BetweenFactorPose2(X(k - 1), X(k), gtsam.Pose2(*pre.delta), nm)
         self._pg.add(between)
         self.graph.add(between)
         self.kf_t.append(pre.t)
@@ -375,9 +404,7 @@ class OnlineSmoother:
         init = pred
         hyps: list[Hypothesis] = []
         if contact is not None and self.cfg.contact_init:
-            prev = self._marginal3(k - 1)
-            a = adjoint_inverse(pre.delta)
-            c3 = a @ prev @ a.T + pre.cov
+            c3 = self._cov_after(k - 1, pre)
             hyps = contact_hypotheses(
                 self.esdf, pred, body_to_map_cov(c3, float(pred[2])), float(c3[2, 2]), contact,
                 self.cfg.contact_distance_sigma, self.cfg.contact_normal_sigma, self.cfg.hypothesis_sigmas,
@@ -424,17 +451,24 @@ class OnlineSmoother:
                 self._isam.update()
             self.kf_est[k] = _pose_arr(self._isam.calculateEstimatePose2(X(k)))
             self.kf_cov[k] = np.asarray(self._isam.marginalCovariance(X(k)))
+            if self.cfg.calibration:
+                self.calib = np.asarray(self._isam.calculateEstimateVector(C(0)))
         else:
             ts = gtsam.FixedLagSmootherKeyTimestampMap()
             for key, tt in self._pts.items():
                 ts.insert((key, tt))
+            if self.cfg.calibration:
+                ts.insert((C(0), self.kf_t[-1]))  # never marginalise the calibration
             self._fls.update(self._pg, self._pv, ts)
             for _ in range(extra):
                 self._fls.update(gtsam.NonlinearFactorGraph(), gtsam.Values(), gtsam.FixedLagSmootherKeyTimestampMap())
             est = self._fls.calculateEstimate()
             for key in est.keys():
-                kk = gtsam.Symbol(key).index()
-                self.kf_est[kk] = _pose_arr(est.atPose2(key))
+                sym = gtsam.Symbol(key)
+                if chr(sym.chr()) == "c":
+                    self.calib = np.asarray(est.atVector(key))
+                    continue
+                self.kf_est[sym.index()] = _pose_arr(est.atPose2(key))
             self.kf_cov[k] = np.asarray(self._fls.marginalCovariance(X(k)))
         self._pg = gtsam.NonlinearFactorGraph()
         self._pv = gtsam.Values()

@@ -19,6 +19,15 @@ from graphbounce.core.noise import OdometryNoise
 from graphbounce.core.types import FloatArray
 
 
+N_CALIB = 4  # forward scale, lateral scale, yaw-rate scale, yaw-rate bias
+
+
+def corrected_delta(delta: FloatArray, calib_jac: FloatArray, c: FloatArray) -> FloatArray:
+    """First-order calibrated relative pose Z0 * Exp(J c) (Expmap ~ compose for small corrections)."""
+    d = np.asarray(calib_jac) @ np.asarray(c)
+    return compose(delta, d)
+
+
 def adjoint_inverse(step: FloatArray) -> FloatArray:
     """Ad(S^-1) (3x3) for a Pose2 step S = (x, y, theta): maps a tangent at S's start to its end."""
     x, y, th = float(step[0]), float(step[1]), float(step[2])
@@ -37,7 +46,9 @@ class Preintegrator:
         t, odom: latest stamp and odom pose.
         delta: (3,) relative pose keyframe -> latest (x, y, yaw) in the keyframe's body frame.
         cov: (3, 3) its covariance in the right tangent (m^2, rad^2).
-        calib_jac: (3, 2) d delta / d (wheel_scale_corr, yaw_scale_corr) in the right tangent.
+        calib_jac: (3, 4) d delta / d c in the right tangent, c = (forward scale, lateral scale,
+            yaw-rate scale, yaw-rate bias (rad/s)) corrections: a corrected step is
+            (dx (1 + c0), dy (1 + c1), dyaw (1 + c2) + c3 dt).
         distance: path length (m); rotation: absolute yaw travelled (rad).
     """
 
@@ -53,7 +64,7 @@ class Preintegrator:
         self.odom = self.odom0.copy()
         self.delta = np.zeros(3)
         self.cov = np.zeros((3, 3))
-        self.calib_jac = np.zeros((3, 2))
+        self.calib_jac = np.zeros((3, N_CALIB))
         self.distance = 0.0
         self.rotation = 0.0
 
@@ -71,7 +82,14 @@ class Preintegrator:
         self.cov[1, 1] += pv + 1e-12
         self.cov[2, 2] += yv + 1e-12
         c, s = math.cos(step[2]), math.sin(step[2])
-        b = np.array([[c * step[0] + s * step[1], 0.0], [-s * step[0] + c * step[1], 0.0], [0.0, step[2]]])
+        # S^-1 S(c): translation change R^T (dx c0, dy c1) in the step's end frame, rotation change
+        b = np.array(
+            [
+                [c * step[0], s * step[1], 0.0, 0.0],
+                [-s * step[0], c * step[1], 0.0, 0.0],
+                [0.0, 0.0, step[2], dt],
+            ]
+        )
         self.calib_jac = a @ self.calib_jac + b
         self.delta = compose(self.delta, step)
         self.distance += d

@@ -38,10 +38,12 @@ def synthetic_run(
     duration: float = 108.0,
     rate: float = 50.0,
     speed: float = 0.3,
-    scale_sigma: float = 0.03,
-    yaw_scale_sigma: float = 0.03,
-    white_xy: float = 0.002,
-    white_yaw: float = 0.001,
+    scale_sigma: float = 0.012,
+    lateral_sigma: float = 0.02,
+    yaw_scale_sigma: float = 0.01,
+    yaw_bias_sigma: float = 0.0015,
+    white_xy: float = 0.0002,
+    white_yaw: float = 0.0001,
     dir_sigma_deg: float = 3.0,
     start: tuple[float, float, float] = (1.0, 1.0, 0.3),
 ) -> Run:
@@ -53,7 +55,8 @@ def synthetic_run(
         duration: seconds of driving.
         rate: odometry rate (Hz).
         speed: cruise speed (m/s).
-        scale_sigma / yaw_scale_sigma: per-run wheel-scale and yaw-rate-scale error sigma (fraction).
+        scale_sigma / lateral_sigma / yaw_scale_sigma: per-run forward, lateral and yaw-rate scale error sigma (fraction).
+        yaw_bias_sigma: per-run odometry yaw-rate bias sigma (rad/s).
         white_xy / white_yaw: white noise per step (m, rad).
         dir_sigma_deg: contact direction noise (deg).
         start: start pose in ``map``.
@@ -66,6 +69,8 @@ def synthetic_run(
     dt = 1.0 / rate
     s_err = rng.normal(0.0, scale_sigma)
     w_err = rng.normal(0.0, yaw_scale_sigma)
+    l_err = rng.normal(0.0, lateral_sigma)
+    b_err = rng.normal(0.0, yaw_bias_sigma)
     x = np.array(start, dtype=float)
     odom = np.zeros(3)
     ts, gt, od, tw = [], [], [], []
@@ -77,7 +82,7 @@ def synthetic_run(
 
     def record(step_body: np.ndarray) -> None:
         nonlocal odom
-        meas = np.array([step_body[0] * (1 + s_err), step_body[1] * (1 + s_err), step_body[2] * (1 + w_err)])
+        meas = np.array([step_body[0] * (1 + s_err), step_body[1] * (1 + l_err), step_body[2] * (1 + w_err) + b_err * dt])
         meas[:2] += rng.normal(0.0, white_xy, 2)
         meas[2] += rng.normal(0.0, white_yaw)
         odom = compose(odom, meas)
@@ -137,6 +142,8 @@ def synthetic_run(
         "robot_radius": esdf.robot_radius,
         "wheel_scale_error": s_err,
         "yaw_scale_error": w_err,
+        "lateral_scale_error": l_err,
+        "yaw_bias": b_err,
         "contacts": [
             {"t": float(a), "position": [float(v) for v in p], "normal": [float(v) for v in n]}
             for a, p, n in zip(ct, contacts_p, contacts_n)
