@@ -34,7 +34,7 @@ def truth_contacts(run: Run) -> Contacts:
     if not items:
         return Contacts.empty("truth")
     t = np.array([float(c["t"]) for c in items])
-    n = np.array([c["normal"] for c in items], dtype=float)
+    n = np.array([c["normal"] if "normal" in c else (c["nx"], c["ny"]) for c in items], dtype=float)
     gt = run.ground_truth
     if gt is None:
         raise RunError(f"{run.source}: truth contacts need ground truth to express normals in base_link")
