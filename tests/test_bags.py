@@ -340,7 +340,7 @@ def test_not_found_and_not_a_bag(tmp_path: Path) -> None:
 @pytest.mark.parametrize("layout", ["mcap", "sqlite3", "ros1"])
 @pytest.mark.parametrize("damage", ["truncate", "garbage", "zero"])
 def test_truncated_or_corrupt_files(tmp_path: Path, layout: str, damage: str) -> None:
-    """Any damage gives a RunError naming the file (never a raw rosbags/sqlite/struct exception)."""
+    """Any damage gives a RunError naming the bag (never a raw rosbags/sqlite/struct exception)."""
     run = make_run(duration=1.0)
     if layout == "ros1":
         bag = write_run(run, tmp_path / "run.bag")
@@ -358,14 +358,18 @@ def test_truncated_or_corrupt_files(tmp_path: Path, layout: str, damage: str) ->
     else:
         data = bytearray(len(data))
     target.write_bytes(bytes(data))
-    try:
-        back = read_run(bag)
-    except RunError as exc:
-        assert str(target.parent if layout != "ros1" else target) in str(exc) or str(target) in str(exc)
-        return
-    # A reader may recover part of a damaged file; then what it returns must be clean and counted.
-    assert np.all(np.diff(back.odom.t) > 0) and np.all(np.isfinite(back.odom.pose))
-    assert np.all(np.isfinite(back.imu.acc))
+    with pytest.raises(RunError, match="truncated or corrupt") as info:
+        read_run(bag)
+    assert str(bag) in str(info.value)
+
+
+def test_bag_dir_without_metadata_yaml(tmp_path: Path) -> None:
+    """A ROS 2 bag directory whose recorder died before writing metadata.yaml: the lone .mcap is read."""
+    run = make_run(duration=0.5)
+    bag = write_run(run, tmp_path / "run")
+    (bag / "metadata.yaml").unlink()
+    back = read_run(bag)
+    assert np.array_equal(back.imu.acc, run.imu.acc) and back.meta["seed"] == 0
 
 
 def test_bag_without_message_definitions(tmp_path: Path) -> None:
