@@ -62,6 +62,11 @@ class ESDF:
         normals: (H, W, 2) unit outward normals at cell centres, in the **map** frame.
         robot_radius: the inflation radius (m).
         raw_distance: (H, W) signed distance (m) to the un-inflated obstacles.
+
+    Outside the sampled rectangle of cell centres (the outer half cell of the map and beyond) the
+    distance continues linearly, ``d(p) = B(q) - |p - q|`` with ``q`` the nearest point of that
+    rectangle and ``B`` the bilinear interpolant, so it keeps falling (outside is obstacle) and
+    ``query`` returns its exact gradient there too; the normal field is held at its value at ``q``.
     """
 
     map: OccupancyMap
@@ -69,30 +74,83 @@ class ESDF:
     normals: np.ndarray
     robot_radius: float
     raw_distance: np.ndarray
-    _packed: np.ndarray = field(repr=False)
+    _flat: dict = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        h, w = self.values.shape
+        m = self.map
+        inv = 1.0 / m.resolution
+        c, s = m._cos, m._sin
+        # grid coordinate (cells, relative to the first cell centre): f = A p + b
+        au, bu = c * inv, s * inv
+        av, bv = -s * inv, c * inv
+        ox, oy = m.origin[0], m.origin[1]
+        flat = {
+            "h": h,
+            "w": w,
+            "v": np.ascontiguousarray(self.values, dtype=float).ravel(),
+            "nx": np.ascontiguousarray(self.normals[..., 0], dtype=float).ravel(),
+            "ny": np.ascontiguousarray(self.normals[..., 1], dtype=float).ravel(),
+            "coef": (au, bu, -(au * ox + bu * oy) - 0.5, av, bv, -(av * ox + bv * oy) - 0.5),
+            "rot": (c * inv, s * inv),  # d/dp = [du dv] R^T / res
+            "axis_aligned": s == 0.0 and c == 1.0,
+        }
+        object.__setattr__(self, "_flat", flat)
+        # The scalar queries are closures over local constants (no attribute lookups per call); they
+        # shadow the documented methods below. __reduce__ rebuilds them after pickling.
+        qs, ns = _make_scalar_queries(self, flat)
+        object.__setattr__(self, "query_scalar", qs)
+        object.__setattr__(self, "normal_scalar", ns)
+
+    def __reduce__(self) -> tuple[type, tuple]:
+        return (ESDF, (self.map, self.values, self.normals, self.robot_radius, self.raw_distance))
 
     # --- vectorised queries ---------------------------------------------------------------------
-    def _grid_coords(self, points: FloatArray, what: str) -> tuple[np.ndarray, tuple[int, ...]]:
+    def _setup(self, points: FloatArray, what: str) -> tuple[tuple[int, ...], np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray | None, np.ndarray | None]:
+        """Cell index, bilinear weights and outside offsets (cells) of map-frame points."""
         p = np.asarray(points, dtype=float)
-        if p.shape[-1] != 2:
+        if p.ndim == 0 or p.shape[-1] != 2:
             raise QueryError(f"ESDF {what}: points must have shape (..., 2), got {p.shape}")
-        if not np.all(np.isfinite(p)):
-            bad = np.argwhere(~np.isfinite(p).all(axis=-1))
-            raise QueryError(f"ESDF {what}: query point(s) not finite (NaN/inf) at index {bad[0].tolist()} in map {self.map.source}")
         shape = p.shape[:-1]
-        return self.map.world_to_grid(p.reshape(-1, 2)), shape
-
-    def _bilinear_setup(self, uv: np.ndarray) -> tuple[np.ndarray, ...]:
-        h, w = self.values.shape
-        fu = uv[:, 0] - 0.5
-        fv = uv[:, 1] - 0.5
-        cu = np.clip(fu, 0.0, w - 1.0)
-        cv = np.clip(fv, 0.0, h - 1.0)
-        j0 = np.minimum(cu.astype(np.int64), max(w - 2, 0))
-        i0 = np.minimum(cv.astype(np.int64), max(h - 2, 0))
-        tx = cu - j0
-        ty = cv - i0
-        return fu, fv, cu, cv, i0, j0, tx, ty
+        p = p.reshape(-1, 2)
+        if not math.isfinite(float(np.add.reduce(p, axis=None))) and not np.isfinite(p).all():
+            bad = int(np.argwhere(~np.isfinite(p).all(axis=-1))[0, 0])
+            raise QueryError(
+                f"ESDF {what}: query point {np.unravel_index(bad, shape) if shape else ()} = {p[bad].tolist()} "
+                f"is not finite (NaN/inf) in map {self.map.source}"
+            )
+        f = self._flat
+        h, w = f["h"], f["w"]
+        au, bu, cu0, av, bv, cv0 = f["coef"]
+        x = p[:, 0]
+        y = p[:, 1]
+        fu = x * au
+        fu += cu0
+        fv = y * bv
+        fv += cv0
+        if not f["axis_aligned"]:
+            fu += y * bu
+            fv += x * av
+        ou = ov = None
+        if fu.size and (fu.min() < 0.0 or fu.max() > w - 1.0):
+            cu = np.clip(fu, 0.0, w - 1.0)
+            ou = fu - cu
+            fu = cu
+        if fv.size and (fv.min() < 0.0 or fv.max() > h - 1.0):
+            cv = np.clip(fv, 0.0, h - 1.0)
+            ov = fv - cv
+            fv = cv
+        j0 = fu.astype(np.intp)
+        i0 = fv.astype(np.intp)
+        if w > 1:
+            np.minimum(j0, w - 2, out=j0)
+        if h > 1:
+            np.minimum(i0, h - 2, out=i0)
+        tx = fu - j0
+        ty = fv - i0
+        idx = i0 * w
+        idx += j0
+        return shape, idx, tx, ty, fu, fv, ou, ov
 
     def value(self, points: FloatArray) -> FloatArray:
         """Signed distance (m) at map-frame points (..., 2); shape (...)."""
@@ -105,35 +163,59 @@ class ESDF:
             points: (..., 2) map-frame positions of the robot centre (m).
 
         Returns:
-            (d, grad): d (...) in metres; grad (..., 2) in the map frame (m/m).
+            (d, grad): d (...) in metres; grad (..., 2) in the map frame (m/m), the exact
+            derivative of the bilinear (and, outside the grid, linearly continued) distance.
 
         Raises:
-            QueryError: if a point is NaN or infinite.
+            QueryError: if a point is NaN or infinite, or ``points`` is not (..., 2).
         """
-        uv, shape = self._grid_coords(points, "query")
-        fu, fv, cu, cv, i0, j0, tx, ty = self._bilinear_setup(uv)
-        pk = self._packed
-        v00 = pk[i0, j0, 0]
-        v01 = pk[i0, j0 + 1, 0]
-        v10 = pk[i0 + 1, j0, 0]
-        v11 = pk[i0 + 1, j0 + 1, 0]
-        a = v00 + (v01 - v00) * tx
-        b = v10 + (v11 - v10) * tx
-        d = a + (b - a) * ty
-        du = (v01 - v00) * (1.0 - ty) + (v11 - v10) * ty
+        shape, idx, tx, ty, _, _, ou, ov = self._setup(points, "query")
+        f = self._flat
+        v = f["v"]
+        w = f["w"]
+        sx = 1 if w > 1 else 0
+        sy = w if f["h"] > 1 else 0
+        v00 = v.take(idx)
+        idx += sx
+        v01 = v.take(idx)
+        idx += sy
+        v11 = v.take(idx)
+        idx -= sx
+        v10 = v.take(idx)
+        v01 -= v00  # d1 = v01 - v00
+        v11 -= v10  # d2 = v11 - v10
+        a = v01 * tx
+        a += v00
+        b = v11 * tx
+        b += v10
         dv = b - a
-        # outside the sampled rectangle: continue linearly, d = B(q) - |p - q|
-        ou = fu - cu
-        ov = fv - cv
-        outside = (ou != 0.0) | (ov != 0.0)
-        if np.any(outside):
-            dist = np.hypot(ou, ov)
-            res = self.map.resolution
-            safe = np.where(outside, dist, 1.0)
-            d = np.where(outside, d - dist * res, d)
-            du = np.where(ou != 0.0, -ou / safe * res, du)
-            dv = np.where(ov != 0.0, -ov / safe * res, dv)
-        grad = self.map.vector_to_world(np.stack([du, dv], axis=-1)) / self.map.resolution
+        d = dv * ty
+        d += a
+        v11 -= v01
+        v11 *= ty
+        du = v11
+        du += v01  # d1 + (d2 - d1) ty
+        res = self.map.resolution
+        if ou is not None or ov is not None:
+            ou_ = ou if ou is not None else 0.0
+            ov_ = ov if ov is not None else 0.0
+            dist = np.hypot(ou_, ov_)
+            out = dist > 0.0
+            if out.any():
+                safe = np.where(out, dist, 1.0)
+                d -= dist * res
+                if ou is not None:
+                    du = np.where(ou != 0.0, -ou / safe * res, du)
+                if ov is not None:
+                    dv = np.where(ov != 0.0, -ov / safe * res, dv)
+        grad = np.empty((d.size, 2))
+        kc, ks = f["rot"]
+        if f["axis_aligned"]:
+            np.multiply(du, kc, out=grad[:, 0])
+            np.multiply(dv, kc, out=grad[:, 1])
+        else:
+            grad[:, 0] = du * kc - dv * ks
+            grad[:, 1] = du * ks + dv * kc
         return d.reshape(shape), grad.reshape(shape + (2,))
 
     def normal(self, points: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -146,85 +228,57 @@ class ESDF:
             (n, J): n (..., 2) map-frame normal (unit on boundaries, shorter across medial axes);
             J (..., 2, 2) with J[..., i, k] = d n_i / d p_k (1/m). Outside the sampled grid the
             field is held at its nearest sample (J's column along a clamped axis is zero).
+
+        Raises:
+            QueryError: if a point is NaN or infinite, or ``points`` is not (..., 2).
         """
-        uv, shape = self._grid_coords(points, "normal")
-        fu, fv, cu, cv, i0, j0, tx, ty = self._bilinear_setup(uv)
-        pk = self._packed
-        g00 = pk[i0, j0, 1:]
-        g01 = pk[i0, j0 + 1, 1:]
-        g10 = pk[i0 + 1, j0, 1:]
-        g11 = pk[i0 + 1, j0 + 1, 1:]
-        tx_ = tx[:, None]
-        ty_ = ty[:, None]
-        a = g00 + (g01 - g00) * tx_
-        b = g10 + (g11 - g10) * tx_
-        n = a + (b - a) * ty_
-        dn_du = ((g01 - g00) * (1.0 - ty_) + (g11 - g10) * ty_) * (fu == cu)[:, None]
-        dn_dv = (b - a) * (fv == cv)[:, None]
-        # chain rule: u = R^T (p - o) / res  =>  dn/dp = [dn/du dn/dv] R^T / res
-        c, s, res = self.map._cos, self.map._sin, self.map.resolution
-        jac = np.empty((n.shape[0], 2, 2))
-        jac[:, :, 0] = (dn_du * c - dn_dv * s) / res
-        jac[:, :, 1] = (dn_du * s + dn_dv * c) / res
-        return n.reshape(shape + (2,)), jac.reshape(shape + (2, 2))
+        shape, idx, tx, ty, _, _, ou, ov = self._setup(points, "normal")
+        f = self._flat
+        w = f["w"]
+        sx = 1 if w > 1 else 0
+        sy = w if f["h"] > 1 else 0
+        i01 = idx + sx
+        i10 = idx + sy
+        i11 = i10 + sx
+        n_pts = idx.size
+        nout = np.empty((n_pts, 2))
+        jac = np.empty((n_pts, 2, 2))
+        kc, ks = f["rot"]
+        mu = None if ou is None else (ou == 0.0)
+        mv = None if ov is None else (ov == 0.0)
+        for comp, key in ((0, "nx"), (1, "ny")):
+            g = f[key]
+            g00 = g.take(idx)
+            g01 = g.take(i01) - g00
+            g10 = g.take(i10)
+            g11 = g.take(i11) - g10
+            a = g01 * tx + g00
+            b = g11 * tx + g10
+            dn_dv = b - a
+            nout[:, comp] = dn_dv * ty + a
+            dn_du = (g11 - g01) * ty + g01
+            if mu is not None:
+                dn_du *= mu
+            if mv is not None:
+                dn_dv *= mv
+            jac[:, comp, 0] = dn_du * kc - dn_dv * ks
+            jac[:, comp, 1] = dn_du * ks + dn_dv * kc
+        return nout.reshape(shape + (2,)), jac.reshape(shape + (2, 2))
 
     # --- fast scalar path (for factors) ----------------------------------------------------------
     def query_scalar(self, x: float, y: float) -> tuple[float, float, float]:
-        """Signed distance (m) and gradient (gx, gy) at one map-frame point; same numbers as :meth:`query`."""
-        if not (math.isfinite(x) and math.isfinite(y)):
-            raise QueryError(f"ESDF query: point ({x}, {y}) is not finite in map {self.map.source}")
-        m = self.map
-        c, s, res = m._cos, m._sin, m.resolution
-        dx = x - m.origin[0]
-        dy = y - m.origin[1]
-        fu = (c * dx + s * dy) / res - 0.5
-        fv = (-s * dx + c * dy) / res - 0.5
-        h, w = self._hw
-        cu = 0.0 if fu < 0.0 else (w - 1.0 if fu > w - 1.0 else fu)
-        cv = 0.0 if fv < 0.0 else (h - 1.0 if fv > h - 1.0 else fv)
-        j0 = min(int(cu), max(w - 2, 0))
-        i0 = min(int(cv), max(h - 2, 0))
-        tx = cu - j0
-        ty = cv - i0
-        vals = self._vals_list
-        r0 = vals[i0]
-        r1 = vals[i0 + 1]
-        v00 = r0[j0]
-        v01 = r0[j0 + 1]
-        v10 = r1[j0]
-        v11 = r1[j0 + 1]
-        a = v00 + (v01 - v00) * tx
-        b = v10 + (v11 - v10) * tx
-        d = a + (b - a) * ty
-        du = (v01 - v00) * (1.0 - ty) + (v11 - v10) * ty
-        dv = b - a
-        ou = fu - cu
-        ov = fv - cv
-        if ou != 0.0 or ov != 0.0:
-            dist = math.hypot(ou, ov)
-            d -= dist * res
-            if ou != 0.0:
-                du = -ou / dist * res
-            if ov != 0.0:
-                dv = -ov / dist * res
-        return d, (c * du - s * dv) / res, (s * du + c * dv) / res
+        """Signed distance (m) and gradient (gx, gy) at one map-frame point; same numbers as :meth:`query`.
+
+        (Replaced per instance by a closure built in ``__post_init__``; this is its documentation.)
+        """
+        raise NotImplementedError  # pragma: no cover - shadowed per instance
 
     def normal_scalar(self, x: float, y: float) -> tuple[float, float, float, float, float, float]:
-        """Normal field (nx, ny) and Jacobian (dnx/dx, dnx/dy, dny/dx, dny/dy) at one map-frame point."""
-        n, j = self.normal(np.array([x, y]))
-        return float(n[0]), float(n[1]), float(j[0, 0]), float(j[0, 1]), float(j[1, 0]), float(j[1, 1])
+        """Normal field (nx, ny) and Jacobian (dnx/dx, dnx/dy, dny/dx, dny/dy) at one map-frame point.
 
-    @property
-    def _hw(self) -> tuple[int, int]:
-        return self.values.shape  # type: ignore[return-value]
-
-    @property
-    def _vals_list(self) -> list[list[float]]:
-        cached = self.__dict__.get("_vals_cache")
-        if cached is None:
-            cached = self.values.tolist()
-            object.__setattr__(self, "_vals_cache", cached)
-        return cached
+        Same numbers as :meth:`normal`. (Replaced per instance by a closure built in ``__post_init__``.)
+        """
+        raise NotImplementedError  # pragma: no cover - shadowed per instance
 
     # --- summaries ---------------------------------------------------------------------------------
     def free_fraction(self) -> float:
@@ -248,6 +302,99 @@ class ESDF:
             "esdf_min": float(self.values.min()),
             "esdf_max": float(self.values.max()),
         }
+
+
+def _make_scalar_queries(esdf: ESDF, f: dict) -> tuple[object, object]:
+    """Closures computing exactly what ``query``/``normal`` compute, for one point, with plain floats."""
+    vals = f["v"].tolist()
+    nxs = f["nx"].tolist()
+    nys = f["ny"].tolist()
+    h, w = f["h"], f["w"]
+    au, bu, cu0, av, bv, cv0 = f["coef"]
+    kc, ks = f["rot"]
+    aligned = f["axis_aligned"]
+    wmax, hmax = w - 1.0, h - 1.0
+    jmax, imax = max(w - 2, 0), max(h - 2, 0)
+    sx = 1 if w > 1 else 0
+    sy = w if h > 1 else 0
+    res = esdf.map.resolution
+    source = esdf.map.source
+    hypot = math.hypot
+
+    def locate(x: float, y: float, what: str) -> tuple[int, float, float, float, float]:
+        fu = x * au + cu0
+        fv = y * bv + cv0
+        if not aligned:
+            fu += y * bu
+            fv += x * av
+        if fu - fu != 0.0 or fv - fv != 0.0:  # NaN or inf
+            raise QueryError(f"ESDF {what}: point ({x}, {y}) is not finite in map {source}")
+        ou = ov = 0.0
+        if fu < 0.0:
+            ou, fu = fu, 0.0
+        elif fu > wmax:
+            ou, fu = fu - wmax, wmax
+        if fv < 0.0:
+            ov, fv = fv, 0.0
+        elif fv > hmax:
+            ov, fv = fv - hmax, hmax
+        j0 = int(fu)
+        if j0 > jmax:
+            j0 = jmax
+        i0 = int(fv)
+        if i0 > imax:
+            i0 = imax
+        return i0 * w + j0, fu - j0, fv - i0, ou, ov
+
+    def query_scalar(x: float, y: float) -> tuple[float, float, float]:
+        k, tx, ty, ou, ov = locate(x, y, "query")
+        v00 = vals[k]
+        v01 = vals[k + sx]
+        v10 = vals[k + sy]
+        v11 = vals[k + sy + sx]
+        d1 = v01 - v00
+        d2 = v11 - v10
+        a = d1 * tx + v00
+        b = d2 * tx + v10
+        dv = b - a
+        d = dv * ty + a
+        du = (d2 - d1) * ty + d1
+        if ou != 0.0 or ov != 0.0:
+            dist = hypot(ou, ov)
+            d -= dist * res
+            if ou != 0.0:
+                du = -ou / dist * res
+            if ov != 0.0:
+                dv = -ov / dist * res
+        if aligned:
+            return d, du * kc, dv * kc
+        return d, du * kc - dv * ks, du * ks + dv * kc
+
+    def normal_scalar(x: float, y: float) -> tuple[float, float, float, float, float, float]:
+        k, tx, ty, ou, ov = locate(x, y, "normal")
+        k01 = k + sx
+        k10 = k + sy
+        k11 = k10 + sx
+        out = []
+        for g in (nxs, nys):
+            g00 = g[k]
+            g01 = g[k01] - g00
+            g10 = g[k10]
+            g11 = g[k11] - g10
+            a = g01 * tx + g00
+            b = g11 * tx + g10
+            dn_dv = b - a
+            n = dn_dv * ty + a
+            dn_du = (g11 - g01) * ty + g01
+            if ou != 0.0:
+                dn_du *= 0.0
+            if ov != 0.0:
+                dn_dv *= 0.0
+            out.append((n, dn_du * kc - dn_dv * ks, dn_du * ks + dn_dv * kc))
+        (nx, j00, j01), (ny, j10, j11) = out
+        return nx, ny, j00, j01, j10, j11
+
+    return query_scalar, normal_scalar
 
 
 # --- construction ---------------------------------------------------------------------------------
@@ -415,6 +562,21 @@ def _extents(qx: np.ndarray, qy: np.ndarray, mx: np.ndarray, my: np.ndarray, c: 
     return back, fwd
 
 
+def _segment_offset(
+    u: np.ndarray, v: np.ndarray, k: np.ndarray, qx: np.ndarray, qy: np.ndarray, mx: np.ndarray, my: np.ndarray,
+    back: np.ndarray, fwd: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Offset (cells) from the nearest point of crossing ``k``'s tangent segment to the points (u, v)."""
+    ex = u - qx[k]
+    ey = v - qy[k]
+    tx = -my[k]
+    ty = mx[k]
+    t = np.clip(ex * tx + ey * ty, -back[k], fwd[k])
+    ex -= t * tx
+    ey -= t * ty
+    return ex, ey
+
+
 def build_esdf(occupancy: OccupancyMap, robot_radius: float = 0.2, config: EsdfConfig | None = None) -> ESDF:
     """Build the ESDF of ``occupancy`` for a robot of radius ``robot_radius`` (m).
 
@@ -468,58 +630,56 @@ def build_esdf(occupancy: OccupancyMap, robot_radius: float = 0.2, config: EsdfC
     slots[ps[keep], rank[keep]] = pc[keep]
     slots = np.where(slots >= 0, slots, slots[:, :1])  # pad with a duplicate of the first
 
-    near, (ni, nj) = ndimage.distance_transform_edt(~seeds, return_distances=True, return_indices=True)
-    near = near[1:-1, 1:-1]
-    nearest = seed_id[ni[1:-1, 1:-1], nj[1:-1, 1:-1]]
-    cu = np.arange(1, w + 1, dtype=float)[None, :] + 0.5
-    cv = np.arange(1, h + 1, dtype=float)[:, None] + 0.5
+    ind = ndimage.distance_transform_edt(~seeds, return_distances=False, return_indices=True)
+    nearest = seed_id[ind[0, 1:-1, 1:-1], ind[1, 1:-1, 1:-1]].ravel()
+    del ind
+    f32 = np.float32
+    cu = np.tile(np.arange(1.5, w + 1.0, dtype=f32), h)
+    cv = np.repeat(np.arange(1.5, h + 1.0, dtype=f32), w)
     # Deep inside obstacles the nearest boundary cell's mean point is close enough (< half a cell).
-    fx = cu - rep_x[nearest]
-    fy = cv - rep_y[nearest]
-    dist = np.hypot(fx, fy)
+    gx = cu - rep_x.astype(f32)[nearest]
+    gy = cv - rep_y.astype(f32)[nearest]
+    dist = np.sqrt(gx * gx + gy * gy)
     # In free space and near the boundary inside, the distance to the tangent segments of the
     # candidate crossings: the EDT picks the nearest boundary cell *centre*, not the nearest point
     # of the sub-cell boundary, and a corner's vertex is where its two edges' segments meet.
-    band = ~obstacle | (near <= _BAND_INSIDE)
-    bi, bj = np.nonzero(band)
-    bu = bj + 1.5
-    bv = bi + 1.5
-    cand = slots[nearest[bi, bj]]
-    best_d = np.full(bu.shape, np.inf)
-    best_x = np.zeros(bu.shape)
-    best_y = np.zeros(bu.shape)
+    obst = obstacle.ravel()
+    band = np.flatnonzero(~obst | (dist <= _BAND_INSIDE))
+    bu = cu[band]
+    bv = cv[band]
+    cand = slots[nearest[band]]
+    qx, qy, mx, my, back, fwd = (a_.astype(f32) for a_ in (qx, qy, mx, my, back, fwd))
+    best_d2 = np.full(bu.shape, np.inf, dtype=f32)
     best_k = cand[:, 0].copy()
     for m in range(_SLOTS):
         kk = cand[:, m]
-        ex = bu - qx[kk]
-        ey = bv - qy[kk]
-        ttx, tty = -my[kk], mx[kk]
-        tt = np.clip(ex * ttx + ey * tty, -back[kk], fwd[kk])
-        ex -= tt * ttx
-        ey -= tt * tty
-        dd = np.hypot(ex, ey)
-        better = dd < best_d
-        best_d = np.where(better, dd, best_d)
-        best_x = np.where(better, ex, best_x)
-        best_y = np.where(better, ey, best_y)
-        best_k = np.where(better, kk, best_k)
-    dist[bi, bj] = best_d
+        if m > 0 and not np.any(kk != cand[:, m - 1]):
+            continue
+        ex, ey = _segment_offset(bu, bv, kk, qx, qy, mx, my, back, fwd)
+        dd2 = ex * ex + ey * ey
+        better = dd2 < best_d2
+        np.minimum(best_d2, dd2, out=best_d2)
+        best_k[better] = kk[better]
+    ex, ey = _segment_offset(bu, bv, best_k, qx, qy, mx, my, back, fwd)
+    best_d = np.sqrt(best_d2)
     # Direction from the foot point to the cell centre; on the boundary itself, the boundary normal.
     onb = best_d < 0.25
-    bsafe = np.where(onb, 1.0, best_d)
-    fx[bi, bj] = np.where(onb, mx[best_k], best_x / bsafe)
-    fy[bi, bj] = np.where(onb, my[best_k], best_y / bsafe)
-    far = ~band
-    fsafe = np.where(dist > 0, dist, 1.0)
-    fx = np.where(far, fx / fsafe, fx)
-    fy = np.where(far, fy / fsafe, fy)
-    sign = np.where(obstacle, -1.0, 1.0)
-    raw = sign * dist * res
+    bsafe = np.where(onb, f32(1.0), best_d)
+    np.divide(gx, dist, out=gx, where=dist > 0)
+    np.divide(gy, dist, out=gy, where=dist > 0)
+    dist[band] = best_d
+    gx[band] = np.where(onb, mx[best_k], ex / bsafe)
+    gy[band] = np.where(onb, my[best_k], ey / bsafe)
+    sign = np.where(obst, f32(-1.0), f32(1.0))
+    raw = (sign * dist).astype(float).reshape(h, w)
+    raw *= res
     values = raw - r
     if not np.any(values > 0):
         raise MapError(f"{occupancy.source}: no free space for a robot of radius {r} m (largest clearance {raw.max():.3f} m)")
-    normals = occupancy.vector_to_world(np.stack([sign * fx, sign * fy], axis=-1))
-    packed = np.empty((h, w, 3))
-    packed[..., 0] = values
-    packed[..., 1:] = normals
-    return ESDF(map=occupancy, values=values, normals=normals, robot_radius=r, raw_distance=raw, _packed=packed)
+    gx *= sign
+    gy *= sign
+    c, s_ = occupancy._cos, occupancy._sin
+    if s_ != 0.0 or c != 1.0:
+        gx, gy = c * gx - s_ * gy, s_ * gx + c * gy
+    normals = np.stack([gx, gy], axis=-1).astype(float).reshape(h, w, 2)
+    return ESDF(map=occupancy, values=values, normals=normals, robot_radius=r, raw_distance=raw)
