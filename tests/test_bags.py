@@ -224,6 +224,7 @@ def test_round_trip_exact(tmp_path: Path, layout: str) -> None:
     assert_runs_equal(run, back)
     assert back.rejected == {}
     assert back.meta["read_report"]["format"] == ("ros1" if layout.startswith("ros1") else "ros2")
+    assert back.meta["read_report"]["storage"] == {"ros1dir": "ros1", "ros1file": "ros1"}.get(layout, layout)
     assert {k: v for k, v in back.meta.items() if k != "read_report"} == run.meta
     assert back.bumper is not None and back.bumper.source == "bumper"
     assert np.array_equal(back.bumper.t, run.bumper.t)
@@ -284,6 +285,34 @@ def test_run_summary_numbers(tmp_path: Path) -> None:
     assert s["odom_path_length"] == pytest.approx(V * 99 / 50.0, rel=1e-3)
     assert s["rejected_total"] == 0 and s["seed"] == 0 and s["true_contacts"] == 1
     assert s["initial_pose_source"] == "bag topic /initialpose"
+    import json
+
+    assert json.loads(json.dumps(s))["imu"]["count"] == 800  # plain JSON for --json output
+
+
+def test_read_run_from_cli_args(tmp_path: Path) -> None:
+    import argparse
+
+    from graphbounce.io.bags import read_run_from_args
+
+    run = make_run(duration=0.5)
+    t = basic_topics(run)
+    bag = write_raw_bag(tmp_path / "bag", [("/wheel/odom", *t["/odom"][1:]), t["/imu"]])
+    args = argparse.Namespace(run=str(bag), odom_topic="/wheel/odom", imu_topic="/imu", initial_pose=[1.0, 2.0, 0.0],
+                              bumper_topic=None)
+    back = read_run_from_args(args)
+    assert len(back.odom) == 25 and back.initial_pose.tolist() == [1.0, 2.0, 0.0]
+
+
+def test_write_rejects_malformed_runs(tmp_path: Path) -> None:
+    run = make_run(duration=0.5)
+    bad = Run(odom=run.odom, imu=ImuSeries(run.imu.t, run.imu.acc[:, :2], run.imu.gyro))
+    with pytest.raises(RunError, match=r"imu.acc must have shape \(200, 3\)"):
+        write_run(bad, tmp_path / "x")
+    empty = Run(odom=OdomSeries(np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3))), imu=run.imu)
+    with pytest.raises(RunError, match="odometry is empty"):
+        write_run(empty, tmp_path / "y")
+    assert not list(tmp_path.iterdir())
 
 
 # ----------------------------------------------------------------------------- bad input: structure

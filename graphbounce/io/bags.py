@@ -510,6 +510,8 @@ def read_run(
     try:
         ros1 = not reader.is2
         report["format"] = "ros1" if ros1 else "ros2"
+        report["storage"] = "ros1" if ros1 else (
+            "mcap" if bag.suffix == ".mcap" or any(bag.glob("*.mcap")) else "sqlite3")
         topics: dict[str, _Topic] = {}
         for conn in reader.connections:
             if conn.topic not in topics:
@@ -519,14 +521,15 @@ def read_run(
             raise RunError(f"{p}: bag is empty (no topics, no messages); expected {odom_topic} ({ODOMETRY}) and "
                            f"{imu_topic} ({IMU})")
         conns = [c for c in reader.connections if c.topic in wanted]
-        n_read = 0
+        # Hot loop (~60 k messages): bound methods per connection, nothing else.
+        sinks = {id(c): (topics[c.topic].raws.append, topics[c.topic].rec_ns.append) for c in conns}
         try:
             for conn, t_rec, raw in reader.messages(connections=conns):
-                top = topics[conn.topic]
-                top.raws.append(raw)
-                top.rec_ns.append(t_rec)
-                n_read += 1
+                add_raw, add_rec = sinks[id(conn)]
+                add_raw(raw)
+                add_rec(t_rec)
         except Exception as exc:  # noqa: BLE001
+            n_read = sum(len(t.raws) for t in topics.values())
             raise RunError(
                 f"{bag}: bag is truncated or corrupt: reading failed after {n_read} messages "
                 f"({type(exc).__name__}: {exc}); expected a complete ROS bag"
@@ -732,6 +735,31 @@ def _read_bumper(reader: Any, top: _Topic, ros1: bool, cfg: BagReadConfig, rejec
 # writing
 
 
+def _check_writable(run: Run, out: Path) -> None:
+    """Shapes the contract needs; a wrong one would otherwise surface as a numpy error mid-write."""
+    def shape(name: str, t: np.ndarray, arrays: dict[str, np.ndarray]) -> None:
+        t = np.asarray(t)
+        if t.ndim != 1:
+            raise RunError(f"{out}: cannot write run: {name}.t must be 1-D (s), got shape {t.shape}")
+        for field, a in arrays.items():
+            if np.shape(a) != (len(t), 3):
+                raise RunError(f"{out}: cannot write run: {name}.{field} must have shape ({len(t)}, 3), "
+                               f"got {np.shape(a)}")
+
+    if len(run.odom) == 0:
+        raise RunError(f"{out}: cannot write run: odometry is empty (the contract needs /odom)")
+    shape("odom", run.odom.t, {"pose": run.odom.pose, "twist": run.odom.twist})
+    shape("imu", run.imu.t, {"acc": run.imu.acc, "gyro": run.imu.gyro})
+    if run.ground_truth is not None:
+        shape("ground_truth", run.ground_truth.t, {"pose": run.ground_truth.pose})
+    if run.initial_pose is not None and np.shape(run.initial_pose) != (3,):
+        raise RunError(f"{out}: cannot write run: initial_pose must be (x, y, yaw), got shape {np.shape(run.initial_pose)}")
+    if run.initial_cov is not None and np.shape(run.initial_cov) != (3, 3):
+        raise RunError(f"{out}: cannot write run: initial_cov must be 3x3, got shape {np.shape(run.initial_cov)}")
+    if run.bumper is not None and np.shape(run.bumper.direction) != (len(run.bumper), 2):
+        raise RunError(f"{out}: cannot write run: bumper.direction must have shape ({len(run.bumper)}, 2)")
+
+
 def _looks_like_run(p: Path) -> bool:
     if p.is_file():
         return p.suffix == ".bag"
@@ -872,6 +900,7 @@ def write_run(
         raise ConfigError(f"storage must be 'mcap' or 'sqlite3', got {storage!r}")
     out = Path(out_dir)
     ros1 = ros1 or out.suffix == ".bag"
+    _check_writable(run, out)
     if out.exists():
         if not overwrite:
             raise RunError(f"{out}: exists already (pass overwrite=True to replace it)")
@@ -921,6 +950,21 @@ def write_run(
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return out
+
+
+def read_run_from_args(args: Any) -> Run:
+    """:func:`read_run` with the CLI's common arguments (``args.run``, ``--odom-topic``, ``--imu-topic``,
+    ``--initialpose-topic``, ``--ground-truth-topic``, ``--bumper-topic``, ``--initial-pose``);
+    attributes a parser does not define take the defaults."""
+    return read_run(
+        args.run,
+        odom_topic=getattr(args, "odom_topic", None) or "/odom",
+        imu_topic=getattr(args, "imu_topic", None) or "/imu",
+        initialpose_topic=getattr(args, "initialpose_topic", None) or "/initialpose",
+        ground_truth_topic=getattr(args, "ground_truth_topic", None) or "/ground_truth",
+        bumper_topic=getattr(args, "bumper_topic", None),
+        initial_pose=getattr(args, "initial_pose", None),
+    )
 
 
 # --------------------------------------------------------------------------------------------
