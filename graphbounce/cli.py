@@ -67,6 +67,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="seed for stochastic methods (pf)")
     _add_topics(p)
     p.add_argument("--out", metavar="EST.tum", help="write the trajectory as a TUM file")
+    p.add_argument("--contacts", choices=["auto", "imu", "bumper", "truth"], default="auto", help="filters' contact source (default auto: IMU detection)")
+    p.add_argument("--max-dt", type=float, default=0.01, help="ground-truth association tolerance for ape (s)")
     _add_rerun(p)
     p.add_argument("--json", action="store_true")
 
@@ -83,6 +85,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, metavar="DIR")
     p.add_argument("--scheduler", metavar="ADDRESS", help="address of an existing dask scheduler")
     p.add_argument("--workers", type=int, default=None, help="local cluster workers (default: cores)")
+    p.add_argument("--pf-state", choices=["position", "pose"], default="pose", help="PF state (pf method)")
+    p.add_argument("--particles", type=int, default=1000)
+    p.add_argument("--seed", type=int, default=0, help="seed for stochastic methods (pf)")
+    p.add_argument("--contacts", choices=["auto", "imu", "bumper", "truth"], default="auto", help="filters' contact source")
+    _add_topics(p)
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true")
 
     p = sub.add_parser("plan", help="plan a bounce path under an uncertainty threshold")

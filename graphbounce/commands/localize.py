@@ -26,6 +26,8 @@ def read_run_from_args(args: argparse.Namespace) -> Any:
     Only keyword arguments ``read_run`` accepts are passed (topics, initial pose).
     """
     bags = importlib.import_module("graphbounce.io.bags")
+    if hasattr(bags, "read_run_from_args"):
+        return bags.read_run_from_args(args)
     kwargs: dict[str, Any] = {
         "odom_topic": getattr(args, "odom_topic", "/odom"),
         "imu_topic": getattr(args, "imu_topic", "/imu"),

@@ -84,7 +84,8 @@ def contacts_from_meta(run: Run) -> Contacts | None:
     """The simulator's true contacts from ``run.meta["contacts"]``, as body-frame force directions.
 
     Accepts a list of dicts with a time (``t``/``time``/``stamp``) and either a body-frame direction
-    (``direction``/``direction_body``/``force_direction``) or a map-frame outward ``normal``, which is
+    (``direction``/``direction_body``/``force_direction``) or a map-frame outward ``normal`` (or
+    ``nx``, ``ny``), which is
     rotated into ``base_link`` with the ground-truth heading (so it needs ground truth).
     """
     items = run.meta.get("contacts") if isinstance(run.meta, dict) else None
@@ -103,6 +104,8 @@ def contacts_from_meta(run: Run) -> Contacts | None:
             d = np.asarray(body, dtype=float)[:2]
         else:
             normal = c.get("normal")
+            if normal is None and "nx" in c and "ny" in c:
+                normal = [c["nx"], c["ny"]]
             if normal is None or run.ground_truth is None:
                 raise RunError(f"{run.source}: meta.json contacts[{i}] has neither a body direction nor a map normal with ground truth")
             gt = run.ground_truth
