@@ -543,106 +543,11 @@ def read_run(
         if sum(int(i.msgcount) for i in reader.topics.values()) == 0 and not any(t.raws for t in topics.values()):
             raise RunError(f"{p}: bag is empty (topics {', '.join(sorted(topics))} but no messages)")
 
-        # ---- odometry (required)
-        top = _require(p, topics, odom_topic, [ODOMETRY], "wheel odometry")
-        dec = _decode_topic(reader, top, ros1, cfg, rejected)
-        n_msgs = len(top.raws)
-        t_ns, idx, f = _clean(top, dec, ["position", "orientation", "linear", "angular"], rejected, True)
-        if len(t_ns) < 2:
-            raise RunError(f"{p}: topic '{odom_topic}' has {len(t_ns)} usable message(s) of {n_msgs}; "
-                           "odometry needs at least 2 valid nav_msgs/msg/Odometry messages")
-        _check_fraction(p, odom_topic, n_msgs, len(t_ns), cfg)
-        t_odom = _ns_to_s(t_ns)
-        pose = np.column_stack([f["position"][:, 0], f["position"][:, 1], _yaw(f["orientation"])])
-        twist = np.column_stack([f["linear"][:, 0], f["linear"][:, 1], f["angular"][:, 2]])
-        _frame_check(report, odom_topic, "frame_id", _frames(dec, idx, "frame_id"), "odom")
-        _frame_check(report, odom_topic, "child_frame_id", _frames(dec, idx, "child_frame_id"), "base_link")
-        _gaps(odom_topic, t_odom, cfg, rejected, report)
-        pose, n_jumps = _odom_jumps(odom_topic, t_odom, pose, twist, cfg, rejected, report)
-        if n_jumps > max(5, cfg.max_jump_fraction * (len(t_odom) - 1)):
-            raise RunError(
-                f"{p}: topic '{odom_topic}' unusable: {n_jumps} frame jumps in {len(t_odom) - 1} steps "
-                "(pose changes inconsistent with the twist); expected a continuous odom frame"
-            )
-        odom = OdomSeries(t=t_odom, pose=pose, twist=twist)
-
-        # ---- IMU (required unless imu_topic is None)
-        if imu_topic:
-            top = _require(p, topics, imu_topic, [IMU], "IMU")
-            dec = _decode_topic(reader, top, ros1, cfg, rejected)
-            n_msgs = len(top.raws)
-            t_ns, idx, f = _clean(top, dec, ["angular_velocity", "linear_acceleration"], rejected, False)
-            if len(t_ns) < 2:
-                raise RunError(f"{p}: topic '{imu_topic}' has {len(t_ns)} usable message(s) of {n_msgs}; "
-                               "expected sensor_msgs/msg/Imu samples through the run")
-            _check_fraction(p, imu_topic, n_msgs, len(t_ns), cfg)
-            t_imu = _ns_to_s(t_ns)
-            _frame_check(report, imu_topic, "frame_id", _frames(dec, idx, "frame_id"), "base_link")
-            gap_total = _gaps(imu_topic, t_imu, cfg, rejected, report)
-            span = odom.t[-1] - odom.t[0]
-            covered = min(t_imu[-1], odom.t[-1]) - max(t_imu[0], odom.t[0]) - gap_total
-            coverage = covered / span if span > 0 else 0.0
-            report["imu_coverage"] = float(coverage)
-            if coverage < cfg.min_imu_coverage:
-                raise RunError(
-                    f"{p}: topic '{imu_topic}' unusable: IMU covers {max(coverage, 0.0):.0%} of the odometry span "
-                    f"[{odom.t[0]:.3f}, {odom.t[-1]:.3f}] s (IMU stamps [{t_imu[0]:.3f}, {t_imu[-1]:.3f}] s, "
-                    f"gaps {gap_total:.3f} s); expected at least {cfg.min_imu_coverage:.0%} on the same clock"
-                )
-            imu = ImuSeries(t=t_imu, acc=f["linear_acceleration"].copy(), gyro=f["angular_velocity"].copy())
-        else:
-            imu = ImuSeries(t=np.zeros(0), acc=np.zeros((0, 3)), gyro=np.zeros((0, 3)))
-
-        # ---- start pose
-        init, init_cov, source = None, None, None
-        if initialpose_topic and initialpose_topic in topics and topics[initialpose_topic].raws:
-            top = topics[initialpose_topic]
-            if top.msgtype not in (POSE_COV_STAMPED, POSE_STAMPED):
-                raise RunError(f"{p}: topic '{initialpose_topic}' has type {top.msgtype}; expected {POSE_COV_STAMPED}")
-            dec = _decode_topic(reader, top, ros1, cfg, rejected)
-            t_ns, idx, f = _clean(top, dec, ["position", "orientation"], rejected, True)
-            if len(t_ns):
-                before = np.flatnonzero(_ns_to_s(t_ns) <= odom.t[0])
-                k = int(before[-1]) if len(before) else 0
-                init = np.array([f["position"][k, 0], f["position"][k, 1], _yaw(f["orientation"][k : k + 1])[0]])
-                if "pose_covariance" in f:
-                    cov6 = f["pose_covariance"][k].reshape(6, 6)
-                    c3 = cov6[np.ix_([0, 1, 5], [0, 1, 5])]
-                    if np.all(np.isfinite(c3)) and np.any(c3):
-                        init_cov = c3.copy()
-                source = f"bag topic {initialpose_topic}"
-                if len(t_ns) > 1:
-                    report.setdefault("notes", []).append(
-                        f"{initialpose_topic}: {len(t_ns)} messages; used the one stamped {_ns_to_s(t_ns[k:k+1])[0]:.3f} s")
-                _frame_check(report, initialpose_topic, "frame_id", _frames(dec, idx, "frame_id"), "map")
-        if initial_pose is not None:
-            arr = np.asarray(initial_pose, dtype=float).ravel()
-            if arr.shape != (3,) or not np.all(np.isfinite(arr)):
-                raise ConfigError(f"initial pose must be three finite numbers X Y YAW (m, m, rad), got {initial_pose!r}")
-            if init is not None:
-                report.setdefault("notes", []).append("initial pose argument overrides the bag's start pose")
-            init, init_cov, source = arr, None, "argument"
-        if init is None and require_initial_pose:
-            raise RunError(
-                f"{p}: no start pose: topic '{initialpose_topic}' ({POSE_COV_STAMPED} in map) is not in the bag "
-                f"(available topics: {_topic_listing(topics)}); pass --initial-pose X Y YAW"
-            )
-        report["initial_pose_source"] = source
-
-        # ---- ground truth (optional, evaluation only)
-        gt = None
-        if ground_truth_topic and ground_truth_topic in topics and topics[ground_truth_topic].raws:
-            top = topics[ground_truth_topic]
-            if top.msgtype not in (POSE_STAMPED, POSE_COV_STAMPED, ODOMETRY):
-                raise RunError(f"{p}: topic '{ground_truth_topic}' has type {top.msgtype}; expected {POSE_STAMPED}")
-            dec = _decode_topic(reader, top, ros1, cfg, rejected)
-            t_ns, idx, f = _clean(top, dec, ["position", "orientation"], rejected, True)
-            if len(t_ns):
-                gt = PoseSeries(t=_ns_to_s(t_ns), pose=np.column_stack(
-                    [f["position"][:, 0], f["position"][:, 1], _yaw(f["orientation"])]))
-                _frame_check(report, ground_truth_topic, "frame_id", _frames(dec, idx, "frame_id"), "map")
-
-        # ---- bumper (optional)
+        ctx = _Ctx(p, reader, ros1, cfg, rejected, report, topics)
+        odom = _read_odom(ctx, odom_topic)
+        imu = _read_imu(ctx, imu_topic, odom) if imu_topic else ImuSeries(np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3)))
+        init, init_cov = _read_start_pose(ctx, initialpose_topic, odom, initial_pose, require_initial_pose)
+        gt = _read_ground_truth(ctx, ground_truth_topic) if ground_truth_topic else None
         bumper = None
         if bumper_topic:
             top = topics.get(bumper_topic)
@@ -657,6 +562,129 @@ def read_run(
     meta["read_report"] = report
     return Run(odom=odom, imu=imu, initial_pose=init, initial_cov=init_cov, ground_truth=gt, bumper=bumper,
                meta=meta, source=str(p), rejected=rejected)
+
+
+@dataclass
+class _Ctx:
+    """What the per-topic readers share."""
+
+    path: Path
+    reader: Any
+    ros1: bool
+    cfg: BagReadConfig
+    rejected: dict[str, int]
+    report: dict[str, Any]
+    topics: dict[str, _Topic]
+
+    def decode(self, top: _Topic) -> rawmsg.Decoded:
+        return _decode_topic(self.reader, top, self.ros1, self.cfg, self.rejected)
+
+
+def _read_odom(ctx: _Ctx, name: str) -> OdomSeries:
+    """/odom: pose (x, y, yaw) in odom, twist (vx, vy, wz) in base_link; gaps and frame jumps."""
+    top = _require(ctx.path, ctx.topics, name, [ODOMETRY], "wheel odometry")
+    dec = ctx.decode(top)
+    n_msgs = len(top.raws)
+    t_ns, idx, f = _clean(top, dec, ["position", "orientation", "linear", "angular"], ctx.rejected, True)
+    if len(t_ns) < 2:
+        raise RunError(f"{ctx.path}: topic '{name}' has {len(t_ns)} usable message(s) of {n_msgs}; "
+                       "odometry needs at least 2 valid nav_msgs/msg/Odometry messages")
+    _check_fraction(ctx.path, name, n_msgs, len(t_ns), ctx.cfg)
+    t = _ns_to_s(t_ns)
+    pose = np.column_stack([f["position"][:, 0], f["position"][:, 1], _yaw(f["orientation"])])
+    twist = np.column_stack([f["linear"][:, 0], f["linear"][:, 1], f["angular"][:, 2]])
+    _frame_check(ctx.report, name, "frame_id", _frames(dec, idx, "frame_id"), "odom")
+    _frame_check(ctx.report, name, "child_frame_id", _frames(dec, idx, "child_frame_id"), "base_link")
+    _gaps(name, t, ctx.cfg, ctx.rejected, ctx.report)
+    pose, n_jumps = _odom_jumps(name, t, pose, twist, ctx.cfg, ctx.rejected, ctx.report)
+    if n_jumps > max(5, ctx.cfg.max_jump_fraction * (len(t) - 1)):
+        raise RunError(
+            f"{ctx.path}: topic '{name}' unusable: {n_jumps} frame jumps in {len(t) - 1} steps "
+            "(pose changes inconsistent with the twist); expected a continuous odom frame"
+        )
+    return OdomSeries(t=t, pose=pose, twist=twist)
+
+
+def _read_imu(ctx: _Ctx, name: str, odom: OdomSeries) -> ImuSeries:
+    """/imu: acceleration and angular velocity in base_link; gaps and coverage of the odometry span."""
+    top = _require(ctx.path, ctx.topics, name, [IMU], "IMU")
+    dec = ctx.decode(top)
+    n_msgs = len(top.raws)
+    t_ns, idx, f = _clean(top, dec, ["angular_velocity", "linear_acceleration"], ctx.rejected, False)
+    if len(t_ns) < 2:
+        raise RunError(f"{ctx.path}: topic '{name}' has {len(t_ns)} usable message(s) of {n_msgs}; "
+                       "expected sensor_msgs/msg/Imu samples through the run")
+    _check_fraction(ctx.path, name, n_msgs, len(t_ns), ctx.cfg)
+    t = _ns_to_s(t_ns)
+    _frame_check(ctx.report, name, "frame_id", _frames(dec, idx, "frame_id"), "base_link")
+    gap_total = _gaps(name, t, ctx.cfg, ctx.rejected, ctx.report)
+    span = odom.t[-1] - odom.t[0]
+    covered = min(t[-1], odom.t[-1]) - max(t[0], odom.t[0]) - gap_total
+    coverage = covered / span if span > 0 else 0.0
+    ctx.report["imu_coverage"] = float(coverage)
+    if coverage < ctx.cfg.min_imu_coverage:
+        raise RunError(
+            f"{ctx.path}: topic '{name}' unusable: IMU covers {max(coverage, 0.0):.0%} of the odometry span "
+            f"[{odom.t[0]:.3f}, {odom.t[-1]:.3f}] s (IMU stamps [{t[0]:.3f}, {t[-1]:.3f}] s, "
+            f"gaps {gap_total:.3f} s); expected at least {ctx.cfg.min_imu_coverage:.0%} on the same clock"
+        )
+    return ImuSeries(t=t, acc=f["linear_acceleration"].copy(), gyro=f["angular_velocity"].copy())
+
+
+def _read_start_pose(
+    ctx: _Ctx, name: str | None, odom: OdomSeries, initial_pose: Sequence[float] | None, required: bool,
+) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """Start pose in map from the bag's /initialpose or the argument (which wins)."""
+    init, init_cov, source = None, None, None
+    top = ctx.topics.get(name) if name else None
+    if top is not None and top.raws:
+        if top.msgtype not in (POSE_COV_STAMPED, POSE_STAMPED):
+            raise RunError(f"{ctx.path}: topic '{name}' has type {top.msgtype}; expected {POSE_COV_STAMPED}")
+        dec = ctx.decode(top)
+        t_ns, idx, f = _clean(top, dec, ["position", "orientation"], ctx.rejected, True)
+        if len(t_ns):
+            before = np.flatnonzero(_ns_to_s(t_ns) <= odom.t[0])
+            k = int(before[-1]) if len(before) else 0
+            init = np.array([f["position"][k, 0], f["position"][k, 1], _yaw(f["orientation"][k : k + 1])[0]])
+            if "pose_covariance" in f:
+                c3 = f["pose_covariance"][k].reshape(6, 6)[np.ix_([0, 1, 5], [0, 1, 5])]
+                if np.all(np.isfinite(c3)) and np.any(c3):
+                    init_cov = c3.copy()
+            source = f"bag topic {name}"
+            if len(t_ns) > 1:
+                ctx.report.setdefault("notes", []).append(
+                    f"{name}: {len(t_ns)} messages; used the one stamped {_ns_to_s(t_ns[k : k + 1])[0]:.3f} s")
+            _frame_check(ctx.report, name, "frame_id", _frames(dec, idx, "frame_id"), "map")
+    if initial_pose is not None:
+        arr = np.asarray(initial_pose, dtype=float).ravel()
+        if arr.shape != (3,) or not np.all(np.isfinite(arr)):
+            raise ConfigError(f"initial pose must be three finite numbers X Y YAW (m, m, rad), got {initial_pose!r}")
+        if init is not None:
+            ctx.report.setdefault("notes", []).append("initial pose argument overrides the bag's start pose")
+        init, init_cov, source = arr, None, "argument"
+    if init is None and required:
+        raise RunError(
+            f"{ctx.path}: no start pose: topic '{name}' ({POSE_COV_STAMPED} in map) is not in the bag "
+            f"(available topics: {_topic_listing(ctx.topics)}); pass --initial-pose X Y YAW"
+        )
+    ctx.report["initial_pose_source"] = source
+    return init, init_cov
+
+
+def _read_ground_truth(ctx: _Ctx, name: str) -> PoseSeries | None:
+    """/ground_truth (evaluation only): poses in map; None if absent."""
+    top = ctx.topics.get(name)
+    if top is None or not top.raws:
+        return None
+    if top.msgtype not in (POSE_STAMPED, POSE_COV_STAMPED, ODOMETRY):
+        raise RunError(f"{ctx.path}: topic '{name}' has type {top.msgtype}; expected {POSE_STAMPED}")
+    dec = ctx.decode(top)
+    t_ns, idx, f = _clean(top, dec, ["position", "orientation"], ctx.rejected, True)
+    if not len(t_ns):
+        return None
+    _frame_check(ctx.report, name, "frame_id", _frames(dec, idx, "frame_id"), "map")
+    return PoseSeries(t=_ns_to_s(t_ns), pose=np.column_stack(
+        [f["position"][:, 0], f["position"][:, 1], _yaw(f["orientation"])]))
 
 
 def _check_fraction(path: Path, topic: str, n_msgs: int, n_kept: int, cfg: BagReadConfig) -> None:
