@@ -47,8 +47,8 @@ class SmootherConfig:
     keyframe_distance: float = 0.3
     keyframe_yaw: float = 0.3
     noise: OdometryNoise = field(default_factory=OdometryNoise)
-    contact_distance_sigma: float = 0.02
-    contact_normal_sigma: float = 0.1
+    contact_distance_sigma: float = 0.01
+    contact_normal_sigma: float = 0.07
     robust: str | None = "huber"
     robust_k: float = 1.345
     free_space: str = "near"
@@ -68,7 +68,7 @@ class SmootherConfig:
     calibration: bool = True
     calib_sigmas: tuple[float, float, float, float] = (0.03, 0.04, 0.03, 0.004)
     calibrated_noise: OdometryNoise = field(
-        default_factory=lambda: OdometryNoise(xy_per_sqrt_m=0.01, xy_per_sqrt_s=0.002, yaw_per_sqrt_m=0.004, yaw_per_sqrt_s=0.002)
+        default_factory=lambda: OdometryNoise(xy_per_sqrt_m=0.005, xy_per_sqrt_s=0.001, yaw_per_sqrt_m=0.002, yaw_per_sqrt_s=0.001)
     )
 
     @property

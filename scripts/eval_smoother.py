@@ -1,0 +1,192 @@
+"""Monte Carlo evaluation of the collision-factor smoother on simulated runs (issue 4 targets).
+
+For each seed: simulate the scenario, localize with each method, and compare against dead
+reckoning: APE RMSE ratio, heading RMSE ratio, position NEES. Also the robustness run with 10 %
+false contacts injected and 10 % of true contacts dropped.
+
+Contacts: ``truth-noisy`` (the simulator's true contacts with 3 deg direction and 5 ms time noise,
+a stand-in for the IMU detector's measured error), ``imu`` (the streaming detector inside the
+smoother, when ``graphbounce.detection`` exists) or ``bumper``.
+
+NEES: at every ground-truth stamp, e^T P^-1 e of the position (2 dof), averaged over seeds at
+each stamp (ANEES); the 95 % band for M seeds is [chi2(0.025, 2M), chi2(0.975, 2M)] / M. We print
+the time-averaged ANEES and the fraction of stamps inside the band.
+
+Usage: ``python scripts/eval_smoother.py --seeds 20 --methods isam2,batch,fixed-lag``
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from graphbounce.core.esdf import ESDF, build_esdf
+from graphbounce.core.geometry import between, compose, wrap_angle
+from graphbounce.core.maps import load_map
+from graphbounce.run import Contacts, Run
+from graphbounce.smoother.config import SmootherConfig
+from graphbounce.smoother.localize import localize_run, truth_contacts
+
+
+def build_run(seed: int, scenario: str = "paper-localization") -> Run:
+    """Simulate ``scenario`` with ``seed`` (graphbounce.sim)."""
+    from graphbounce.sim.scenarios import run_scenario
+
+    return run_scenario(scenario, seed)
+
+
+def build_esdf_for(run: Run) -> ESDF:
+    """The ESDF of the run's map at the run's robot radius."""
+    return build_esdf(load_map(run.meta["map"]), robot_radius=float(run.meta.get("robot_radius", 0.2)))
+
+
+def noisy_truth_contacts(run: Run, rng: np.random.Generator, dir_deg: float = 3.0, time_s: float = 0.005) -> Contacts:
+    """The simulator's true contacts with direction (deg) and time (s) noise: a detector stand-in."""
+    tc = truth_contacts(run)
+    a = np.arctan2(tc.direction[:, 1], tc.direction[:, 0]) + np.radians(rng.normal(0.0, dir_deg, len(tc)))
+    return Contacts(tc.t + rng.normal(0.0, time_s, len(tc)), np.stack([np.cos(a), np.sin(a)], 1), tc.magnitude, "truth-noisy")
+
+
+def corrupt_contacts(contacts: Contacts, run: Run, rng: np.random.Generator, false_frac: float = 0.1, drop_frac: float = 0.1) -> Contacts:
+    """Drop ``drop_frac`` of the contacts (at least one) and inject ``false_frac`` false ones (at
+    least one) at random times with random directions."""
+    n = len(contacts)
+    n_drop = max(1, int(round(drop_frac * n))) if drop_frac > 0 else 0
+    n_false = max(1, int(round(false_frac * n))) if false_frac > 0 else 0
+    keep = np.sort(rng.choice(n, n - n_drop, replace=False))
+    ft = rng.uniform(run.odom.t[0] + 5.0, run.odom.t[-1] - 5.0, n_false)
+    fa = rng.uniform(-np.pi, np.pi, n_false)
+    t = np.concatenate([contacts.t[keep], ft])
+    d = np.concatenate([contacts.direction[keep], np.stack([np.cos(fa), np.sin(fa)], 1)])
+    m = np.concatenate([contacts.magnitude[keep], np.full(n_false, 10.0)])
+    o = np.argsort(t)
+    return Contacts(t[o], d[o], m[o], contacts.source + "+corrupted")
+
+
+def dead_reckoning(run: Run) -> np.ndarray:
+    """(N, 3) odometry re-anchored at the known initial pose (map frame)."""
+    return compose(run.initial_pose, between(run.odom.pose[0], run.odom.pose))
+
+
+def errors(pose: np.ndarray, cov: np.ndarray | None, run: Run) -> dict[str, Any]:
+    """APE RMSE (m), heading RMSE (rad) and per-ground-truth-stamp NEES of an (N, 3) trajectory at odom stamps."""
+    gt = run.ground_truth
+    assert gt is not None
+    i = np.clip(np.searchsorted(run.odom.t, gt.t), 0, len(run.odom.t) - 1)
+    e = pose[i, :2] - gt.pose[:, :2]
+    out: dict[str, Any] = {
+        "rmse": float(np.sqrt(np.mean(np.sum(e**2, 1)))),
+        "yaw_rmse": float(np.sqrt(np.mean(wrap_angle(pose[i, 2] - gt.pose[:, 2]) ** 2))),
+    }
+    if cov is not None:
+        out["nees"] = np.einsum("ni,nij,nj->n", e, np.linalg.inv(cov[i]), e)
+    return out
+
+
+@dataclass
+class SeedResult:
+    """One seed x method: ratios to dead reckoning and NEES series."""
+
+    seed: int
+    method: str
+    rmse: float
+    dr_rmse: float
+    yaw_rmse: float
+    dr_yaw_rmse: float
+    nees: np.ndarray | None
+    runtime_s: float
+    robust_rmse: float | None = None
+
+    @property
+    def ratio(self) -> float:
+        return self.rmse / self.dr_rmse
+
+
+def evaluate_seed(
+    run: Run, esdf: ESDF, method: str, config: SmootherConfig | None = None, contacts: Contacts | str | None = None,
+    robustness: bool = False, rng: np.random.Generator | None = None,
+) -> SeedResult:
+    """Localize one run with ``method`` and score it (optionally also with corrupted contacts)."""
+    rng = rng or np.random.default_rng(int(run.meta.get("seed", 0)))
+    dr = errors(dead_reckoning(run), None, run)
+    est = localize_run(run, esdf, method, config, contacts=contacts)
+    ev = errors(est.pose, est.cov, run)
+    res = SeedResult(int(run.meta.get("seed", 0)), method, ev["rmse"], dr["rmse"], ev["yaw_rmse"], dr["yaw_rmse"], ev.get("nees"), est.runtime_s)
+    if robustness and isinstance(contacts, Contacts):
+        bad = corrupt_contacts(contacts, run, rng)
+        res.robust_rmse = errors(localize_run(run, esdf, method, config, contacts=bad, covariance=False).pose, None, run)["rmse"]
+    return res
+
+
+def summarize(results: list[SeedResult]) -> dict[str, Any]:
+    """Medians, worst ratio, ANEES and the chi-square band, robustness growth."""
+    from scipy.stats import chi2
+
+    ratios = np.array([r.ratio for r in results])
+    yaw = np.array([r.yaw_rmse / r.dr_yaw_rmse for r in results])
+    out: dict[str, Any] = {
+        "seeds": len(results),
+        "median_rmse": float(np.median([r.rmse for r in results])),
+        "median_dr_rmse": float(np.median([r.dr_rmse for r in results])),
+        "median_ratio": float(np.median(ratios)),
+        "max_ratio": float(ratios.max()),
+        "median_yaw_ratio": float(np.median(yaw)),
+        "median_runtime_s": float(np.median([r.runtime_s for r in results])),
+    }
+    nees = [r.nees for r in results if r.nees is not None]
+    if nees:
+        n = min(len(x) for x in nees)
+        mat = np.stack([x[:n] for x in nees])
+        m = mat.shape[0]
+        anees = mat.mean(0)
+        lo, hi = chi2.ppf(0.025, 2 * m) / m, chi2.ppf(0.975, 2 * m) / m
+        out.update({"anees": float(anees.mean()), "nees_band": (float(lo), float(hi)), "frac_in_band": float(np.mean((anees >= lo) & (anees <= hi)))})
+    rob = [r for r in results if r.robust_rmse is not None]
+    if rob:
+        g = np.array([r.robust_rmse / r.rmse for r in rob])
+        out.update({"median_robust_rmse": float(np.median([r.robust_rmse for r in rob])),
+                    "robust_growth_of_medians": float(np.median([r.robust_rmse for r in rob]) / np.median([r.rmse for r in rob])),
+                    "median_robust_growth": float(np.median(g))})
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--seeds", type=int, default=20)
+    ap.add_argument("--first-seed", type=int, default=0)
+    ap.add_argument("--scenario", default="paper-localization")
+    ap.add_argument("--methods", default="batch,isam2,fixed-lag")
+    ap.add_argument("--contacts", default="truth-noisy", choices=["truth-noisy", "imu", "bumper"])
+    ap.add_argument("--no-calibration", action="store_true")
+    ap.add_argument("--robustness", action="store_true", help="also run with 10%% false + 10%% dropped contacts")
+    args = ap.parse_args(argv)
+    cfg = SmootherConfig(calibration=not args.no_calibration)
+    methods = args.methods.split(",")
+    results: dict[str, list[SeedResult]] = {m: [] for m in methods}
+    esdf = None
+    for seed in range(args.first_seed, args.first_seed + args.seeds):
+        t0 = time.perf_counter()
+        run = build_run(seed, args.scenario)
+        esdf = esdf or build_esdf_for(run)
+        rng = np.random.default_rng(1000 + seed)
+        contacts: Contacts | str = noisy_truth_contacts(run, rng) if args.contacts == "truth-noisy" else args.contacts
+        line = [f"seed {seed:3d} DR {0:.3f}"]
+        for m in methods:
+            r = evaluate_seed(run, esdf, m, cfg, contacts, args.robustness, np.random.default_rng(2000 + seed))
+            results[m].append(r)
+            line[0] = f"seed {seed:3d} DR {r.dr_rmse:.3f} m"
+            rb = f" robust {r.robust_rmse:.3f}" if r.robust_rmse is not None else ""
+            line.append(f"{m}: {r.rmse:.3f} m ({r.ratio:.2f}x) yaw {r.yaw_rmse / r.dr_yaw_rmse:.2f}x NEES {np.mean(r.nees):.2f}{rb} [{r.runtime_s:.2f}s]")
+        print(" | ".join(line) + f"  ({time.perf_counter() - t0:.1f}s)", flush=True)
+    for m in methods:
+        s = summarize(results[m])
+        print(f"{m}: " + ", ".join(f"{k}={np.round(v, 4) if not isinstance(v, tuple) else tuple(np.round(v, 3))}" for k, v in s.items()))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

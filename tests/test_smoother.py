@@ -1,0 +1,185 @@
+"""Smoother: preintegration, online iSAM2/fixed-lag API, map-frame marginals, hypotheses, accuracy."""
+
+from __future__ import annotations
+
+import math
+
+import gtsam
+import numpy as np
+import pytest
+
+from graphbounce.core.esdf import build_esdf
+from graphbounce.core.geometry import between, compose
+from graphbounce.core.maps import from_array
+from graphbounce.core.noise import OdometryNoise
+from graphbounce.smoother.config import SmootherConfig
+from graphbounce.smoother.localize import localize_run
+from graphbounce.smoother.online import X, OnlineSmoother
+from graphbounce.smoother.preintegration import Preintegrator, densify
+from graphbounce.smoother.synthetic import synthetic_esdf, synthetic_run
+
+
+@pytest.fixture(scope="module")
+def room():
+    return synthetic_esdf()
+
+
+def _rmse(pose, run):
+    e = pose[:, :2] - run.ground_truth.pose[:, :2]
+    return float(np.sqrt(np.mean(np.sum(e**2, 1))))
+
+
+def _dr(run):
+    return compose(run.initial_pose, between(run.odom.pose[0], run.odom.pose))
+
+
+def test_preintegration_covariance_and_calibration_jacobian():
+    """Propagated covariance matches Monte Carlo; the calibration Jacobian matches finite differences."""
+    noise = OdometryNoise(xy_per_sqrt_m=0.05, xy_per_sqrt_s=0.0, yaw_per_sqrt_m=0.05, yaw_per_sqrt_s=0.0)
+    steps = np.array([[0.05, 0.0, 0.04]] * 40)
+    pre = Preintegrator(0.0, np.zeros(3), noise)
+    odom = np.zeros(3)
+    for i, s in enumerate(steps):
+        odom = compose(odom, s)
+        pre.add(0.1 * (i + 1), odom)
+    rng = np.random.default_rng(0)
+    d = 0.05
+    sd_xy, sd_yaw = math.sqrt(noise.xy_per_sqrt_m**2 * d), math.sqrt(noise.yaw_per_sqrt_m**2 * d)
+    ends = []
+    for _ in range(4000):
+        p = np.zeros(3)
+        for s in steps:
+            p = compose(compose(p, s), np.array([rng.normal(0, sd_xy), rng.normal(0, sd_xy), rng.normal(0, sd_yaw)]))
+        ends.append(gtsam.Pose2.Logmap(gtsam.Pose2(*pre.delta).between(gtsam.Pose2(*p))))
+    mc = np.cov(np.array(ends).T)
+    np.testing.assert_allclose(pre.cov, mc, rtol=0.12, atol=2e-5)
+    # calibration Jacobian: re-integrate with corrected steps
+    c = np.array([0.01, 0.02, -0.015, 0.002])
+    p = np.zeros(3)
+    for s in steps:
+        p = compose(p, np.array([s[0] * (1 + c[0]), s[1] * (1 + c[1]), s[2] * (1 + c[2]) + c[3] * 0.1]))
+    got = gtsam.Pose2.Logmap(gtsam.Pose2(*pre.delta).between(gtsam.Pose2(*p)))
+    np.testing.assert_allclose(got, pre.calib_jac @ c, atol=2e-4)
+
+
+def test_densify_reproduces_consistent_keyframes():
+    rng = np.random.default_rng(1)
+    t = np.linspace(0, 10, 101)
+    odom = np.cumsum(rng.normal(0, 0.05, (101, 3)), axis=0)
+    kf = np.array([0, 30, 55, 100])
+    anchor = np.array([1.0, 2.0, 0.5])
+    true = compose(anchor, between(odom[0], odom))
+    out = densify(t[kf], true[kf], odom[kf], t, odom)
+    np.testing.assert_allclose(out, true, atol=1e-9)
+
+
+@pytest.mark.parametrize("mode", ["isam2", "fixed-lag"])
+def test_online_api_and_accuracy(room, mode):
+    run = synthetic_run(room, seed=3)
+    est = localize_run(run, room, mode, contacts="bumper")
+    r, r_dr = _rmse(est.pose, run), _rmse(_dr(run), run)
+    assert est.keyframes < len(run.odom) / 10  # the graph does not grow with the odometry rate
+    assert est.contacts_used == len(run.bumper)
+    assert r < 0.25 * r_dr, (r, r_dr)
+    assert est.cov.shape == (len(run.odom), 2, 2) and np.all(np.linalg.eigvalsh(est.cov) > 0)
+    assert set(est.extras) >= {"keyframe_t", "contacts"}
+
+
+def test_marginals_are_rotated_into_map(room):
+    """current_position_cov is the Pose2 body marginal rotated by the heading: check against a
+    batch gtsam.Marginals of the same graph, at a heading of ~90 deg where the frames differ."""
+    sm = OnlineSmoother(room, np.array([4.0, 3.0, math.pi / 2]), np.diag([0.01, 0.0001, 0.0001]), SmootherConfig(calibration=False, free_space="none"))
+    for i in range(40):  # stand still: only the anisotropic prior matters
+        sm.add_odometry(100.0 + 0.05 * i, np.zeros(3), np.zeros(3))
+    cov = sm.marginal_position_cov(sm.num_keyframes - 1)
+    # body x (var 0.01) is map y at heading 90 deg
+    assert cov[1, 1] > 0.009 and cov[0, 0] < 0.002
+    vals = sm._isam.calculateEstimate()  # noqa: SLF001
+    marg = gtsam.Marginals(sm.graph, vals)
+    k = sm.num_keyframes - 1
+    th = vals.atPose2(X(k)).theta()
+    r = np.array([[math.cos(th), -math.sin(th)], [math.sin(th), math.cos(th)]])
+    np.testing.assert_allclose(cov, r @ marg.marginalCovariance(X(k))[:2, :2] @ r.T, rtol=1e-3, atol=1e-8)
+    np.testing.assert_allclose(sm.current_position_cov(), cov, rtol=0.05, atol=1e-5)
+
+
+def test_late_contact_splits_preintegration_and_free_space_pushes_out(room):
+    """A contact reported after newer odometry gets its own keyframe at its stamp; a free-space
+    observation moves an estimate that drifted into an obstacle back out."""
+    cfg = SmootherConfig(calibration=False, free_space="none", keyframe_dt=10.0, keyframe_distance=10.0)
+    sm = OnlineSmoother(room, np.array([6.5, 3.0, 0.0]), np.diag([0.3**2, 0.3**2, 1e-4]), cfg)
+    # true robot drives +x from 6.5 to the right wall's contact at x = 7.7; odometry under-reports 0.1 m
+    xs = np.linspace(6.5, 7.7, 61)
+    for i, x in enumerate(xs):
+        sm.add_odometry(10.0 + 0.05 * i, np.array([(x - 6.5) * 0.9, 0.0, 0.0]), np.array([0.3, 0.0, 0.0]))
+    t_contact = 10.0 + 0.05 * 60
+    for j in range(1, 5):  # robot sits at the wall; odometry keeps arriving before the contact is reported
+        sm.add_odometry(t_contact + 0.02 * j, np.array([1.2 * 0.9, 0.0, 0.0]), np.zeros(3))
+    k = sm.add_contact(t_contact, np.array([-1.0, 0.0]))
+    assert abs(sm.kf_t[k] - t_contact) < 1e-9
+    _, poses = sm.trajectory()
+    assert abs(poses[k, 0] - 7.7) < 0.03  # the contact corrected the 0.12 m odometry shortfall
+    # free space: a robot believed inside the disc (centre (2, 3), r 0.5 + 0.2) is pushed to its surface
+    sm2 = OnlineSmoother(room, np.array([2.0, 3.5, 0.0]), np.diag([0.3**2, 0.3**2, 1e-4]), cfg)
+    sm2.add_odometry(1.0, np.zeros(3), np.zeros(3))
+    sm2.add_odometry(1.1, np.zeros(3), np.zeros(3))
+    sm2.add_free_space_observation()
+    p = sm2.current_pose()
+    d, _, _ = room.query_scalar(p[0], p[1])
+    assert d > -0.02 and p[1] > 3.65
+
+
+def _step_map():
+    """6 x 4 m room with two +x-facing faces 0.5 m apart: an ambiguous first contact."""
+    res = 0.05
+    occ = np.zeros((80, 120), dtype=bool)
+    occ[:2, :] = occ[-2:, :] = True
+    occ[:, :2] = occ[:, -2:] = True
+    occ[:32, :22] = True  # block A: right face at x = 1.1 for y < 1.6
+    occ[48:, :32] = True  # block B: right face at x = 1.6 for y > 2.4
+    return build_esdf(from_array(occ, res), robot_radius=0.2)
+
+
+def test_ambiguous_contact_batch_recovers_from_wrong_basin():
+    """The first contact (normal +x) fits block A (true, x = 1.3) and block B (x = 1.8, nearer the
+    biased start). The robot then drives +x to the far wall: only A is consistent. The batch
+    smoother's alternative-hypothesis re-solve finds it; the single-hypothesis solution does not."""
+    esdf = _step_map()
+    true_start = np.array([2.3, 1.3, math.pi])
+    believed = np.array([2.45, 2.3, math.pi])  # 1 m off in y, toward block B
+    cfg = SmootherConfig(calibration=False, free_space="none")
+    sm = OnlineSmoother(esdf, believed, np.diag([0.35**2, 0.6**2, 1e-4]), cfg)
+    t = 0.0
+    odom = np.zeros(3)
+    x = true_start.copy()
+
+    def drive(dist, speed=0.3, dt=0.05):
+        nonlocal t, odom, x
+        n = int(round(abs(dist) / (speed * dt)))
+        step = np.array([math.copysign(speed * dt, dist), 0.0, 0.0])
+        for _ in range(n):
+            t += dt
+            odom = compose(odom, step)
+            x = compose(x, step)
+            sm.add_odometry(t, odom, step / dt)
+
+    sm.add_odometry(t, odom, np.zeros(3))
+    drive(1.0)  # heading pi: to x = 1.3, block A's contact
+    sm.add_contact(t, np.array([-1.0, 0.0]))  # outward normal +x in map = -x in body (heading pi)
+    c0 = sm.contacts[0]
+    assert len(c0.hypotheses) >= 2
+    assert any(abs(h.pose[0] - 1.3) < 0.06 and h.pose[1] < 1.6 for h in c0.hypotheses)
+    drive(-4.4)  # back up to the far wall (contact x = 5.7): normal -x in map = +x in body
+    sm.add_contact(t, np.array([1.0, 0.0]))
+    from graphbounce.smoother.localize import batch_solve
+
+    cfg_single = SmootherConfig(calibration=False, free_space="none", batch_hypotheses=False)
+    sm.cfg = cfg_single
+    single, _ = batch_solve(sm)
+    sm.cfg = cfg
+    multi, info = batch_solve(sm)
+    p_single = single.atPose2(X(c0.k))
+    p_multi = multi.atPose2(X(c0.k))
+    assert info["alternatives_tried"] >= 1
+    assert abs(p_multi.x() - 1.3) < 0.05 and p_multi.y() < 1.6, (p_multi, p_single)
+    assert abs(p_single.x() - 1.3) > 0.2 or p_single.y() > 1.6  # the single hypothesis locked into B
