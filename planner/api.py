@@ -1,0 +1,342 @@
+"""Public API of the bounce planner: configuration, result, and a reusable planner object.
+
+    from planner import BouncePlanner, PlannerConfig
+    bp = BouncePlanner(esdf, PlannerConfig())          # roadmap built once per map
+    res = bp.plan(start=(-5, 1), goal=(4, -3), threshold=0.2, start_cov=0.05**2 * np.eye(2))
+    res.found, res.reason, res.waypoints[k].bounce, res.goal_uncertainty
+
+All positions are in the ``map`` frame (m); covariances are 2x2 position covariances (m^2) in the
+map frame (rotate a smoother's body-frame Pose2 marginal first). Uncertainty is the square root
+of the largest eigenvalue (m). The roadmap's edge cache persists across :meth:`BouncePlanner.plan`
+calls, so replanning on the same map gets faster.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from graphbounce.core.esdf import ESDF
+from graphbounce.core.noise import OdometryNoise
+from graphbounce.core.types import FloatArray
+from graphbounce.errors import ConfigError, QueryError
+from planner.roadmap import BOUNCE, Roadmap, RoadmapConfig, build_roadmap
+from planner.search import QueryGraph, SearchOutcome, search_alg1, search_bottleneck, search_pareto
+from planner.uncertainty import cov_to_vec, process_var_per_metre, uncertainty, vec_to_cov
+
+REASON_OK = "ok"
+REASON_START_COLLISION = "start_in_collision"
+REASON_GOAL_COLLISION = "goal_in_collision"
+REASON_UNREACHABLE = "unreachable"
+REASON_INFEASIBLE = "threshold_infeasible"
+REASON_ALG1_PRUNED = "alg1_pruned_feasible"
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """Bounce-planner configuration (units in the attribute names' docs).
+
+    Attributes:
+        roadmap: sampling and pruning (:class:`~planner.roadmap.RoadmapConfig`).
+        noise: odometry process noise, shared with the estimators (Eq. 6b's Q).
+        speed: constant driving speed along edges (m/s).
+        contact_sigma: contact-distance standard deviation (m); R = contact_sigma^2 in Eq. 7.
+        max_labels: label-set bound per node of the Pareto search.
+        search: ``"pareto"`` (default) or ``"alg1"``.
+        use_heuristic: A* ordering (Euclidean distance to goal) instead of plain best-first.
+        start_contact_tolerance: a start this far inside the inflated obstacle (m) is still
+            accepted as "at contact" (the robot just bounced); deeper is a collision.
+        diagnose_failures: on failure, run the bottleneck search for the reason and the smallest
+            feasible threshold.
+    """
+
+    roadmap: RoadmapConfig = field(default_factory=RoadmapConfig)
+    noise: OdometryNoise = field(default_factory=OdometryNoise)
+    speed: float = 0.3
+    contact_sigma: float = 0.02
+    max_labels: int = 12
+    search: str = "pareto"
+    use_heuristic: bool = True
+    start_contact_tolerance: float = 0.05
+    diagnose_failures: bool = True
+
+    def validate(self) -> None:
+        """Raise :class:`ConfigError` naming the first out-of-range field."""
+        if not (math.isfinite(self.speed) and self.speed > 0):
+            raise ConfigError(f"PlannerConfig.speed must be > 0 m/s, got {self.speed}")
+        if not (math.isfinite(self.contact_sigma) and self.contact_sigma > 0):
+            raise ConfigError(f"PlannerConfig.contact_sigma must be > 0 m, got {self.contact_sigma}")
+        if int(self.max_labels) < 1:
+            raise ConfigError(f"PlannerConfig.max_labels must be >= 1, got {self.max_labels}")
+        if self.search not in ("pareto", "alg1"):
+            raise ConfigError(f"PlannerConfig.search must be 'pareto' or 'alg1', got {self.search!r}")
+        self.roadmap.validate()
+
+
+@dataclass(frozen=True)
+class Waypoint:
+    """One node of a plan.
+
+    Attributes:
+        x, y: map-frame position (m); at a bounce, the robot centre at contact.
+        bounce: True if the robot drives into the obstacle here until contact.
+        uncertainty: predicted uncertainty after arriving (and after the contact update) (m).
+        uncertainty_before: predicted uncertainty on arrival, before any contact update (m).
+        cov: (2, 2) predicted position covariance after arrival/update (m^2, map frame).
+        normal: (2,) unit outward contact normal at a bounce (map frame), else None.
+    """
+
+    x: float
+    y: float
+    bounce: bool
+    uncertainty: float
+    uncertainty_before: float
+    cov: np.ndarray
+    normal: np.ndarray | None = None
+
+
+@dataclass
+class PlanResult:
+    """Result of one planning query.
+
+    Attributes:
+        found: whether a path under the threshold was found.
+        reason: ``ok``, ``start_in_collision``, ``goal_in_collision``, ``unreachable``,
+            ``threshold_infeasible`` or (Alg. 1 only) ``alg1_pruned_feasible``.
+        message: human-readable explanation.
+        min_feasible_threshold: smallest threshold (m) for which a path exists on this roadmap
+            (known after a threshold failure; None otherwise).
+        waypoints: start, intermediate nodes and goal.
+        length: path length (m); bounces: number of bounce nodes.
+        goal_uncertainty, max_uncertainty: predicted uncertainty at the goal / its maximum along
+            the path before contact updates, including the start (m).
+        plan_time_s: wall time of the query (s), excluding the roadmap build.
+        threshold: the threshold (m); search: ``pareto`` or ``alg1``.
+        expansions, labels, evicted: search statistics.
+        roadmap: the roadmap used (samples, normals, kinds) for visualisation.
+    """
+
+    found: bool
+    reason: str
+    message: str
+    threshold: float
+    search: str
+    waypoints: list[Waypoint] = field(default_factory=list)
+    length: float = math.nan
+    bounces: int = 0
+    goal_uncertainty: float = math.nan
+    max_uncertainty: float = math.nan
+    plan_time_s: float = 0.0
+    min_feasible_threshold: float | None = None
+    expansions: int = 0
+    labels: int = 0
+    evicted: int = 0
+    roadmap: Roadmap | None = field(default=None, repr=False)
+
+    def path_xy(self) -> np.ndarray:
+        """(K, 2) waypoint positions (m)."""
+        return np.array([[w.x, w.y] for w in self.waypoints]).reshape(-1, 2)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready dict with the CLI keys (``found``, ``reason``, ``length_m``, ``bounces``,
+        ``goal_uncertainty_m``, ``max_uncertainty_m``, ``plan_time_s``, ``waypoints``) and extras."""
+
+        def num(v: float | None) -> float | None:
+            return None if v is None or not math.isfinite(v) else float(v)
+
+        return {
+            "found": self.found,
+            "reason": self.reason,
+            "message": self.message,
+            "threshold_m": float(self.threshold),
+            "search": self.search,
+            "length_m": num(self.length),
+            "bounces": int(self.bounces),
+            "goal_uncertainty_m": num(self.goal_uncertainty),
+            "max_uncertainty_m": num(self.max_uncertainty),
+            "plan_time_s": float(self.plan_time_s),
+            "min_feasible_threshold_m": num(self.min_feasible_threshold),
+            "expansions": self.expansions,
+            "labels": self.labels,
+            "evicted_labels": self.evicted,
+            "waypoints": [
+                {
+                    "x": w.x,
+                    "y": w.y,
+                    "bounce": w.bounce,
+                    "uncertainty_m": w.uncertainty,
+                    "uncertainty_before_m": w.uncertainty_before,
+                    "cov": w.cov.tolist(),
+                    **({"normal": w.normal.tolist()} if w.normal is not None else {}),
+                }
+                for w in self.waypoints
+            ],
+        }
+
+
+class BouncePlanner:
+    """Bounce planner bound to one map: builds the roadmap once, answers many queries.
+
+    Args:
+        esdf: the map's ESDF (with the robot radius).
+        config: planner configuration.
+        roadmap: an existing roadmap of the same ESDF to reuse (else built here).
+    """
+
+    def __init__(self, esdf: ESDF, config: PlannerConfig | None = None, roadmap: Roadmap | None = None) -> None:
+        self.config = config or PlannerConfig()
+        self.config.validate()
+        self.esdf = esdf
+        if roadmap is not None and (roadmap.esdf is not esdf or roadmap.config != self.config.roadmap):
+            raise ConfigError("BouncePlanner: the given roadmap was built on another ESDF or with another RoadmapConfig")
+        self.roadmap = roadmap or build_roadmap(esdf, self.config.roadmap)
+        self.q_per_m = process_var_per_metre(self.config.noise, self.config.speed)
+
+    def query_graph(self, start: FloatArray, goal: FloatArray) -> QueryGraph:
+        """The roadmap with ``start``/``goal`` attached (raises QueryError on non-finite points)."""
+        s = np.asarray(start, dtype=float).reshape(2)
+        g = np.asarray(goal, dtype=float).reshape(2)
+        if not (np.all(np.isfinite(s)) and np.all(np.isfinite(g))):
+            raise QueryError(f"plan: start {s.tolist()} and goal {g.tolist()} must be finite map-frame points (m)")
+        clear = self.config.roadmap.edge_clearance
+        ds = float(self.roadmap.values_at(s[None])[0])
+        dg = float(self.roadmap.values_at(g[None])[0])
+        return QueryGraph(self.roadmap, s, g, min(ds, clear), min(dg, clear))
+
+    def plan(
+        self,
+        start: FloatArray,
+        goal: FloatArray,
+        threshold: float,
+        start_cov: FloatArray | None = None,
+        start_sigma: float | None = None,
+        search: str | None = None,
+    ) -> PlanResult:
+        """Plan from ``start`` to ``goal`` (map frame, m) keeping the uncertainty below ``threshold`` (m).
+
+        Args:
+            start, goal: (2,) map-frame points (m).
+            threshold: uncertainty threshold (m); every edge ends with uncertainty < threshold.
+            start_cov: (2, 2) start position covariance (m^2, map frame), e.g. the smoother's marginal.
+            start_sigma: isotropic start sigma (m), used when ``start_cov`` is None (default 0.05).
+            search: override ``config.search`` (``pareto`` or ``alg1``).
+
+        Returns:
+            A :class:`PlanResult` (``found`` False with a reason when no plan exists).
+
+        Raises:
+            QueryError: for non-finite inputs or a non-positive-definite start covariance.
+        """
+        t0 = time.perf_counter()
+        cfg = self.config
+        method = search or cfg.search
+        if method not in ("pareto", "alg1"):
+            raise ConfigError(f"plan: search must be 'pareto' or 'alg1', got {method!r}")
+        if not (isinstance(threshold, (int, float)) and math.isfinite(threshold) and threshold > 0):
+            raise QueryError(f"plan: threshold must be a positive number of metres, got {threshold!r}")
+        if start_cov is None:
+            sig = 0.05 if start_sigma is None else float(start_sigma)
+            if not (math.isfinite(sig) and sig >= 0):
+                raise QueryError(f"plan: start sigma must be >= 0 m, got {start_sigma!r}")
+            start_cov = sig * sig * np.eye(2)
+        P0 = np.asarray(start_cov, dtype=float)
+        if P0.shape != (2, 2) or not np.all(np.isfinite(P0)) or np.linalg.eigvalsh(0.5 * (P0 + P0.T)).min() < -1e-12:
+            raise QueryError(f"plan: start covariance must be a finite 2x2 PSD matrix (m^2), got {P0.tolist()}")
+        c0 = cov_to_vec(P0)
+        res = PlanResult(found=False, reason="", message="", threshold=float(threshold), search=method, roadmap=self.roadmap)
+        s = np.asarray(start, dtype=float).reshape(2)
+        g = np.asarray(goal, dtype=float).reshape(2)
+        graph = self.query_graph(s, g)
+        ds = float(self.roadmap.values_at(s[None])[0])
+        dg = float(self.roadmap.values_at(g[None])[0])
+        if ds < -cfg.start_contact_tolerance:
+            res.reason = REASON_START_COLLISION
+            res.message = f"start ({s[0]:.3f}, {s[1]:.3f}) is in collision: ESDF {ds:.3f} m (robot radius {self.esdf.robot_radius} m)"
+        elif dg <= 0.0:
+            res.reason = REASON_GOAL_COLLISION
+            res.message = f"goal ({g[0]:.3f}, {g[1]:.3f}) is in collision: ESDF {dg:.3f} m (robot radius {self.esdf.robot_radius} m)"
+        if res.reason:
+            res.plan_time_s = time.perf_counter() - t0
+            return res
+        if method == "alg1":
+            out = search_alg1(graph, c0, float(threshold), self.q_per_m, cfg.contact_sigma, cfg.use_heuristic)
+        else:
+            out = search_pareto(graph, c0, float(threshold), self.q_per_m, cfg.contact_sigma, cfg.max_labels, cfg.use_heuristic)
+        res.expansions, res.labels, res.evicted = out.expansions, out.labels, out.evicted
+        if out.found:
+            self._fill(res, graph, out)
+            res.reason = REASON_OK
+            res.message = f"path of {res.length:.2f} m with {res.bounces} bounce(s), goal uncertainty {res.goal_uncertainty:.3f} m < {threshold} m"
+        elif cfg.diagnose_failures:
+            bn = search_bottleneck(graph, c0, self.q_per_m, cfg.contact_sigma, cfg.max_labels)
+            if not bn.found:
+                res.reason = REASON_UNREACHABLE
+                res.message = "goal unreachable from start on the roadmap (no collision-free path)"
+            else:
+                res.min_feasible_threshold = bn.bottleneck
+                if bn.bottleneck < threshold:
+                    res.reason = REASON_ALG1_PRUNED if method == "alg1" else REASON_INFEASIBLE
+                    res.message = (f"no path found under {threshold} m by {method}, although one exists for thresholds above "
+                                   f"{bn.bottleneck:.4f} m (label bound hit)" if method != "alg1" else
+                                   f"Alg. 1 pruned every path under {threshold} m (one uncertainty per node), but a path exists for "
+                                   f"thresholds above {bn.bottleneck:.4f} m: use the Pareto search")
+                else:
+                    res.reason = REASON_INFEASIBLE
+                    res.message = f"threshold {threshold} m infeasible: the smallest feasible threshold is just above {bn.bottleneck:.4f} m"
+        else:
+            res.reason = REASON_INFEASIBLE
+            res.message = f"no path under {threshold} m"
+        res.plan_time_s = time.perf_counter() - t0
+        return res
+
+    def shortest_path(self, start: FloatArray, goal: FloatArray) -> PlanResult:
+        """Plain shortest path on the same roadmap (no uncertainty constraint): the length lower bound.
+
+        Uncertainties are still predicted (from a 0.05 m start sigma) but not constrained.
+        """
+        t0 = time.perf_counter()
+        graph = self.query_graph(start, goal)
+        c0 = cov_to_vec(0.05**2 * np.eye(2))
+        out = search_alg1(graph, c0, math.inf, self.q_per_m, self.config.contact_sigma, self.config.use_heuristic)
+        res = PlanResult(found=out.found, reason=REASON_OK if out.found else REASON_UNREACHABLE, message="", threshold=math.inf,
+                         search="shortest", roadmap=self.roadmap, expansions=out.expansions, labels=out.labels)
+        if out.found:
+            self._fill(res, graph, out)
+        res.plan_time_s = time.perf_counter() - t0
+        return res
+
+    def _fill(self, res: PlanResult, graph: QueryGraph, out: SearchOutcome) -> None:
+        pts = graph.points[out.nodes]
+        u_pre = uncertainty(out.cov_pre)
+        u_post = uncertainty(out.cov_post)
+        wps = []
+        for k, node in enumerate(out.nodes):
+            b = bool(graph.is_bounce[node])
+            wps.append(Waypoint(x=float(pts[k, 0]), y=float(pts[k, 1]), bounce=b, uncertainty=float(u_post[k]),
+                                uncertainty_before=float(u_pre[k]), cov=vec_to_cov(out.cov_post[k]),
+                                normal=graph.normals[node].copy() if b else None))
+        res.found = True
+        res.waypoints = wps
+        res.length = out.length
+        res.bounces = int(sum(w.bounce for w in wps))
+        res.goal_uncertainty = float(u_post[-1])
+        res.max_uncertainty = float(u_pre.max())
+
+
+def plan(
+    esdf: ESDF,
+    start: FloatArray,
+    goal: FloatArray,
+    threshold: float,
+    start_cov: FloatArray | None = None,
+    config: PlannerConfig | None = None,
+) -> PlanResult:
+    """One-shot convenience: build the roadmap and plan (use :class:`BouncePlanner` to replan)."""
+    return BouncePlanner(esdf, config).plan(start, goal, threshold, start_cov=start_cov)
+
+
+__all__ = ["BOUNCE", "BouncePlanner", "PlanResult", "PlannerConfig", "RoadmapConfig", "Waypoint", "plan"]

@@ -1,0 +1,474 @@
+"""The collision roadmap (Sec. IV-A batch sampling, Sec. IV-B pruning), built once per map.
+
+Samples (map frame, metres):
+
+* **bounce** samples on the contact surface ``ESDF = 0`` (robot centre touching the inflated
+  obstacle) with their unit outward normals, thinned to ``bounce_spacing``;
+* **free** samples on the ``ESDF = free_margin`` contour (the paper's 0.6 m "skeleton" of
+  samples at a margin from obstacles), thinned to ``free_spacing``, plus (``skeleton=True``)
+  medial-axis samples in passages too narrow to hold that contour;
+* per query, the start and the goal (see :class:`planner.search.QueryGraph`).
+
+A scipy ``cKDTree`` gives the neighbours within ``search_range``. Edges are validated lazily
+(as in Alg. 1, line 13) and cached in the roadmap, so a roadmap serves many queries and replans.
+
+An edge ``a -> b`` is valid when
+
+* the segment is collision-free: at fine samples spaced less than ``check_step_cells`` (< 0.5)
+  cells, ``ESDF > thr(s)``, where ``thr = edge_clearance`` except in a cone near an endpoint that
+  is at contact (a bounce sample, or a start at contact), where ``thr = slope * s - tol`` (the
+  robot leaves or reaches the surface, never penetrates). The check is exact with respect to that
+  dense sampling but skips fine samples certified free by the field's Lipschitz bound from a
+  coarse pass (see :meth:`Roadmap.segments_free`);
+* into a bounce sample ``b``: the approach direction is within ``approach_angle_deg`` of the
+  inward normal, and a point ``hit_depth_cells`` beyond ``b`` along the edge is inside the
+  inflated obstacle, so driving along the edge really ends in that contact at that sample;
+* out of a bounce sample ``a``: the departure direction has a component of at least
+  ``depart_min_cos`` along its outward normal.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from graphbounce.core.esdf import ESDF
+from graphbounce.core.types import FloatArray
+from graphbounce.errors import ConfigError
+
+FREE = 0
+BOUNCE = 1
+
+
+@dataclass(frozen=True)
+class RoadmapConfig:
+    """Sampling and pruning parameters of the roadmap.
+
+    Attributes:
+        bounce_spacing: spacing (m) of bounce samples along the contact surface.
+        free_margin: ESDF value (m) of the free-sample contour (paper: 0.6 m).
+        free_spacing: spacing (m) of free samples along that contour.
+        skeleton: add medial-axis free samples where the clearance is below ``free_margin``.
+        skeleton_spacing: spacing (m) of those samples.
+        search_range: kd-tree range (m) for connecting samples (paper: 15 m).
+        edge_clearance: minimum ESDF (m) along edges away from contact endpoints.
+        approach_angle_deg: largest angle between an edge into a bounce sample and the inward normal.
+        depart_min_cos: smallest cosine between an edge leaving a bounce sample and its normal.
+        hit_depth_cells: how far (cells) beyond a bounce sample the edge must be inside the obstacle.
+        min_normal_norm: bounce samples whose interpolated normal is shorter are dropped (corners, medial axes).
+        check_step_cells: fine collision-check step (cells), < 0.5.
+        coarse_factor: fine steps per coarse step of the accelerated check.
+    """
+
+    bounce_spacing: float = 0.3
+    free_margin: float = 0.6
+    free_spacing: float = 0.6
+    skeleton: bool = True
+    skeleton_spacing: float = 0.5
+    search_range: float = 15.0
+    edge_clearance: float = 0.05
+    approach_angle_deg: float = 60.0
+    depart_min_cos: float = 0.34
+    hit_depth_cells: float = 2.0
+    min_normal_norm: float = 0.9
+    check_step_cells: float = 0.45
+    coarse_factor: int = 8
+
+    def validate(self) -> None:
+        """Raise :class:`ConfigError` naming the first out-of-range field."""
+        pos = ("bounce_spacing", "free_margin", "free_spacing", "skeleton_spacing", "search_range", "hit_depth_cells")
+        for name in pos:
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ConfigError(f"RoadmapConfig.{name} must be a positive number of metres/cells, got {v}")
+        if not (0.0 < self.check_step_cells < 0.5):
+            raise ConfigError(f"RoadmapConfig.check_step_cells must be in (0, 0.5) cells, got {self.check_step_cells}")
+        if not (0.0 < self.approach_angle_deg < 90.0):
+            raise ConfigError(f"RoadmapConfig.approach_angle_deg must be in (0, 90), got {self.approach_angle_deg}")
+        if not (0.0 < self.depart_min_cos < 1.0):
+            raise ConfigError(f"RoadmapConfig.depart_min_cos must be in (0, 1), got {self.depart_min_cos}")
+        if self.edge_clearance < 0:
+            raise ConfigError(f"RoadmapConfig.edge_clearance must be >= 0 m, got {self.edge_clearance}")
+        if int(self.coarse_factor) < 1:
+            raise ConfigError(f"RoadmapConfig.coarse_factor must be >= 1, got {self.coarse_factor}")
+
+
+@dataclass
+class Roadmap:
+    """Samples, kd-tree and the lazily filled edge cache of one map.
+
+    Attributes:
+        esdf: the ESDF the roadmap was built on.
+        config: its :class:`RoadmapConfig`.
+        points: (N, 2) sample positions (map frame, m).
+        normals: (N, 2) unit outward normals of bounce samples (zeros for free samples).
+        kinds: (N,) int8, :data:`FREE` or :data:`BOUNCE`.
+        build_time_s: wall time of :func:`build_roadmap` (s).
+    """
+
+    esdf: ESDF
+    config: RoadmapConfig
+    points: np.ndarray
+    normals: np.ndarray
+    kinds: np.ndarray
+    build_time_s: float = 0.0
+    tree: cKDTree = field(init=False, repr=False)
+    lipschitz: float = field(init=False)
+    _adj: list = field(init=False, repr=False)
+    _seg: np.ndarray | None = field(init=False, repr=False)
+    edges_checked: int = field(init=False, default=0)
+
+    def __post_init__(self) -> None:
+        self.tree = cKDTree(self.points) if len(self.points) else cKDTree(np.zeros((1, 2)) + 1e9)
+        v = self.esdf.values
+        res = self.esdf.map.resolution
+        gx = np.abs(np.diff(v, axis=1)).max(initial=0.0) / res
+        gy = np.abs(np.diff(v, axis=0)).max(initial=0.0) / res
+        # |grad| of the bilinear interpolant is bounded by the largest cell-to-cell slopes
+        self.lipschitz = float(max(math.hypot(gx, gy), 1.0)) * 1.001
+        self._adj = [None] * len(self.points)
+        n = len(self.points)
+        self._seg = np.zeros((n, n), dtype=np.int8) if n <= 9000 else None
+        cfg = self.config
+        self.slope = 0.5 * min(math.cos(math.radians(cfg.approach_angle_deg)), cfg.depart_min_cos)
+        self.tol = 0.25 * res
+        self._vals = np.ascontiguousarray(v).ravel()
+        self._h, self._w = v.shape
+
+    # --- basic queries -------------------------------------------------------------------------
+    @property
+    def n(self) -> int:
+        """Number of samples."""
+        return int(len(self.points))
+
+    @property
+    def is_bounce(self) -> np.ndarray:
+        """(N,) bool, True for bounce samples."""
+        return self.kinds == BOUNCE
+
+    def counts(self) -> dict[str, int]:
+        """Sample counts: ``bounce``, ``free``, ``total``."""
+        nb = int(np.sum(self.kinds == BOUNCE))
+        return {"bounce": nb, "free": self.n - nb, "total": self.n}
+
+    def values_at(self, pts: FloatArray) -> FloatArray:
+        """ESDF (m) at (M, 2) map-frame points: the bilinear interpolant of ``esdf.values``.
+
+        Identical to ``esdf.value`` inside the grid of cell centres; -inf outside it (off the map
+        counts as obstacle).
+        """
+        m = self.esdf.map
+        uv = m.world_to_grid(pts)
+        fu = uv[..., 0] - 0.5
+        fv = uv[..., 1] - 0.5
+        h, w = self._h, self._w
+        inside = (fu >= 0.0) & (fu <= w - 1.0) & (fv >= 0.0) & (fv <= h - 1.0)
+        cu = np.clip(fu, 0.0, w - 1.0)
+        cv = np.clip(fv, 0.0, h - 1.0)
+        j0 = np.minimum(cu.astype(np.int64), w - 2)
+        i0 = np.minimum(cv.astype(np.int64), h - 2)
+        tx = cu - j0
+        ty = cv - i0
+        k = i0 * w + j0
+        vals = self._vals
+        v00 = vals[k]
+        v01 = vals[k + 1]
+        v10 = vals[k + w]
+        v11 = vals[k + w + 1]
+        a = v00 + (v01 - v00) * tx
+        b = v10 + (v11 - v10) * tx
+        d = a + (b - a) * ty
+        return np.where(inside, d, -np.inf)
+
+    # --- edge checks ---------------------------------------------------------------------------
+    def segments_free(self, a: FloatArray, b: FloatArray, base_a: float, base_b: FloatArray) -> np.ndarray:
+        """Collision check of segments from one point ``a`` to many points ``b``.
+
+        The requirement at arc length ``s`` from ``a`` (segment length ``L``) is
+        ``ESDF > thr(s) = min(clearance, base_a - tol + slope * s, base_b - tol + slope * (L - s))``
+        at every fine sample (step < ``check_step_cells`` cells). ``base`` is ``edge_clearance``
+        for an endpoint in free space and the endpoint's own ESDF (0 for bounce samples) for one
+        at contact. Coarse samples (every ``coarse_factor`` fine steps) are evaluated first; a fine
+        interval between two coarse samples with values ``d0``, ``d1`` is certified free when
+        ``(d0 + d1 - Lip * step) / 2 > max thr`` over the interval (``Lip`` bounds the gradient
+        of the bilinear field), otherwise its fine samples are evaluated. The result equals that of
+        evaluating every fine sample.
+
+        Args:
+            a: (2,) start point (m).
+            b: (M, 2) end points (m).
+            base_a: start endpoint base (m).
+            base_b: (M,) end endpoint bases (m).
+
+        Returns:
+            (M,) bool, True where the segment is free.
+        """
+        b = np.asarray(b, dtype=float).reshape(-1, 2)
+        M = len(b)
+        if M == 0:
+            return np.zeros(0, dtype=bool)
+        cfg = self.config
+        res = self.esdf.map.resolution
+        clear = cfg.edge_clearance
+        slope = self.slope
+        tol = self.tol
+        base_b = np.broadcast_to(np.asarray(base_b, dtype=float), (M,))
+        ba = float(base_a) - tol
+        bb = base_b - tol
+        delta = b - a[None, :]
+        L = np.hypot(delta[:, 0], delta[:, 1])
+        m = int(cfg.coarse_factor)
+        coarse_step = cfg.check_step_cells * res * m
+        nc = np.maximum(np.ceil(L / coarse_step).astype(np.int64), 1)  # coarse intervals
+        # coarse samples: t = k / nc, k = 0..nc
+        cnt = nc + 1
+        seg = np.repeat(np.arange(M), cnt)
+        off = np.concatenate([[0], np.cumsum(cnt)[:-1]])
+        k = np.arange(seg.size) - off[seg]
+        t = k / nc[seg]
+        pts = a[None, :] + t[:, None] * delta[seg]
+        d = self.values_at(pts)
+        s = t * L[seg]
+        thr = np.minimum(np.minimum(clear, ba + slope * s), bb[seg] + slope * (L[seg] - s))
+        bad = d <= thr
+        ok = np.bincount(seg[bad], minlength=M) == 0
+        if not ok.any():
+            return ok
+        # intervals of surviving segments
+        last = off + nc  # index of the final coarse sample per segment
+        is_start = np.ones(seg.size, dtype=bool)
+        is_start[last] = False  # interval starts: every coarse sample except the last
+        iv = np.nonzero(is_start & ok[seg])[0]
+        if iv.size == 0:
+            return ok
+        sv = seg[iv]
+        step = L[sv] / nc[sv]
+        d0 = d[iv]
+        d1 = d[iv + 1]
+        s0 = s[iv]
+        s1 = s[iv + 1]
+        thr_max = np.minimum(np.minimum(clear, ba + slope * s1), bb[sv] + slope * (L[sv] - s0))
+        lower = 0.5 * (d0 + d1 - self.lipschitz * step)
+        need = lower <= thr_max
+        if m > 1 and need.any():
+            iv = iv[need]
+            sv = sv[need]
+            j = np.arange(1, m)
+            tf = (t[iv][:, None] + j[None, :] / (m * nc[sv])[:, None]).ravel()
+            segf = np.repeat(sv, m - 1)
+            pf = a[None, :] + tf[:, None] * delta[segf]
+            df = self.values_at(pf)
+            sf = tf * L[segf]
+            thrf = np.minimum(np.minimum(clear, ba + slope * sf), bb[segf] + slope * (L[segf] - sf))
+            badf = df <= thrf
+            ok &= np.bincount(segf[badf], minlength=M) == 0
+        return ok
+
+    def directional_ok(self, a: FloatArray, a_normal: FloatArray | None, b: FloatArray, b_bounce: np.ndarray, b_normals: FloatArray) -> np.ndarray:
+        """Approach/departure conditions of edges ``a -> b`` (see module docstring).
+
+        Args:
+            a: (2,) source point; a_normal: its outward normal if it is a bounce sample, else None.
+            b: (M, 2) targets; b_bounce: (M,) bool; b_normals: (M, 2) normals of bounce targets.
+
+        Returns:
+            (M,) bool.
+        """
+        cfg = self.config
+        delta = b - a[None, :]
+        L = np.hypot(delta[:, 0], delta[:, 1])
+        u = delta / np.maximum(L, 1e-12)[:, None]
+        ok = L > 1e-9
+        if a_normal is not None:
+            ok &= u @ np.asarray(a_normal, dtype=float) >= cfg.depart_min_cos
+        if np.any(b_bounce):
+            cos_in = -np.einsum("ij,ij->i", u, b_normals)
+            appr = cos_in >= math.cos(math.radians(cfg.approach_angle_deg))
+            idx = np.nonzero(b_bounce & ok & appr)[0]
+            hit = np.zeros(len(b), dtype=bool)
+            if idx.size:
+                depth = cfg.hit_depth_cells * self.esdf.map.resolution
+                beyond = b[idx] + depth * u[idx]
+                hit[idx] = self.values_at(beyond) < 0.0
+            ok &= np.where(b_bounce, appr & hit, True)
+        return ok
+
+    def base_of(self, idx: np.ndarray) -> np.ndarray:
+        """Endpoint bases (m) for the cone threshold: 0 for bounce samples, clearance for free ones."""
+        return np.where(self.kinds[idx] == BOUNCE, 0.0, self.config.edge_clearance)
+
+    def adjacency(self, i: int) -> tuple[np.ndarray, np.ndarray]:
+        """Valid roadmap edges out of sample ``i``: (target indices (K,), lengths (K,) m); cached."""
+        cached = self._adj[i]
+        if cached is not None:
+            return cached
+        p = self.points[i]
+        cand = np.asarray(self.tree.query_ball_point(p, self.config.search_range), dtype=np.int64)
+        cand = cand[cand != i]
+        cand.sort()
+        a_normal = self.normals[i] if self.kinds[i] == BOUNCE else None
+        ok = self.directional_ok(p, a_normal, self.points[cand], self.kinds[cand] == BOUNCE, self.normals[cand])
+        cand = cand[ok]
+        base_i = 0.0 if self.kinds[i] == BOUNCE else self.config.edge_clearance
+        if self._seg is not None:
+            state = self._seg[i, cand]
+            todo = state == 0
+            free = state == 1
+            if todo.any():
+                tc = cand[todo]
+                f = self.segments_free(p, self.points[tc], base_i, self.base_of(tc))
+                self.edges_checked += int(tc.size)
+                code = np.where(f, 1, 2).astype(np.int8)
+                self._seg[i, tc] = code
+                self._seg[tc, i] = code
+                free[todo] = f
+        else:
+            free = self.segments_free(p, self.points[cand], base_i, self.base_of(cand))
+            self.edges_checked += int(cand.size)
+        nb = cand[free]
+        L = np.hypot(*(self.points[nb] - p).T) if nb.size else np.zeros(0)
+        out = (nb, np.asarray(L, dtype=float))
+        self._adj[i] = out
+        return out
+
+    def edges_from_point(self, p: FloatArray, base: float, normal: FloatArray | None) -> tuple[np.ndarray, np.ndarray]:
+        """Valid edges from an arbitrary point (a query start) into the roadmap: (indices, lengths)."""
+        p = np.asarray(p, dtype=float)
+        cand = np.asarray(self.tree.query_ball_point(p, self.config.search_range), dtype=np.int64)
+        cand.sort()
+        if cand.size == 0 or self.n == 0:
+            return np.zeros(0, dtype=np.int64), np.zeros(0)
+        ok = self.directional_ok(p, normal, self.points[cand], self.kinds[cand] == BOUNCE, self.normals[cand])
+        cand = cand[ok]
+        f = self.segments_free(p, self.points[cand], base, self.base_of(cand))
+        nb = cand[f]
+        return nb, np.hypot(*(self.points[nb] - p).T) if nb.size else np.zeros(0)
+
+    def edges_to_point(self, q: FloatArray, base: float) -> tuple[np.ndarray, np.ndarray]:
+        """Valid edges from roadmap samples into an arbitrary free point (a query goal)."""
+        q = np.asarray(q, dtype=float)
+        cand = np.asarray(self.tree.query_ball_point(q, self.config.search_range), dtype=np.int64)
+        cand.sort()
+        if cand.size == 0 or self.n == 0:
+            return np.zeros(0, dtype=np.int64), np.zeros(0)
+        u = q[None, :] - self.points[cand]
+        L = np.hypot(u[:, 0], u[:, 1])
+        ok = L > 1e-9
+        bn = self.kinds[cand] == BOUNCE
+        ok &= np.where(bn, np.einsum("ij,ij->i", u, self.normals[cand]) >= self.config.depart_min_cos * L, True)
+        cand = cand[ok]
+        f = self.segments_free(q, self.points[cand], base, self.base_of(cand))  # symmetric check
+        nb = cand[f]
+        return nb, np.hypot(*(self.points[nb] - q).T) if nb.size else np.zeros(0)
+
+
+# --- sampling -------------------------------------------------------------------------------------
+def _level_crossings(values: np.ndarray, level: float) -> np.ndarray:
+    """Grid-coordinate (col, row) points where the bilinear field crosses ``level`` between 4-neighbours."""
+    pts = []
+    above = values > level
+    for axis in (0, 1):
+        a = values[:-1, :] if axis == 0 else values[:, :-1]
+        b = values[1:, :] if axis == 0 else values[:, 1:]
+        xa = above[:-1, :] if axis == 0 else above[:, :-1]
+        xb = above[1:, :] if axis == 0 else above[:, 1:]
+        i, j = np.nonzero(xa != xb)
+        va = a[i, j]
+        vb = b[i, j]
+        t = (va - level) / (va - vb)
+        if axis == 0:
+            pts.append(np.stack([j + 0.5, i + 0.5 + t], axis=-1))
+        else:
+            pts.append(np.stack([j + 0.5 + t, i + 0.5], axis=-1))
+    return np.concatenate(pts) if pts else np.zeros((0, 2))
+
+
+def _thin(points: np.ndarray, spacing: float) -> np.ndarray:
+    """Indices of a subset of ``points`` with (about) one point per ``spacing`` (voxel thinning,
+    then dropping the later point of any pair closer than half the spacing)."""
+    if len(points) == 0:
+        return np.zeros(0, dtype=np.int64)
+    key = np.floor(points / spacing).astype(np.int64)
+    _, first = np.unique(key, axis=0, return_index=True)
+    first.sort()
+    sel = points[first]
+    pairs = cKDTree(sel).query_pairs(0.5 * spacing, output_type="ndarray")
+    keep = np.ones(len(sel), dtype=bool)
+    if len(pairs):
+        # greedy: walk pairs in order, drop the second of a pair only if the first is still kept
+        for i, j in pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]:
+            if keep[i] and keep[j]:
+                keep[j] = False
+    return first[keep]
+
+
+def _bounce_samples(esdf: ESDF, cfg: RoadmapConfig) -> tuple[np.ndarray, np.ndarray]:
+    m = esdf.map
+    uv = _level_crossings(esdf.values, 0.0)
+    p = m.grid_to_world(uv)
+    p = p[_thin(p, cfg.bounce_spacing)]
+    # Newton steps onto the exact zero level of the bilinear field
+    for _ in range(3):
+        d, g = esdf.query(p)
+        gg = np.maximum(np.einsum("ij,ij->i", g, g), 1e-6)
+        p = p - (d / gg)[:, None] * g
+    d, g = esdf.query(p)
+    n, _ = esdf.normal(p)
+    nn = np.hypot(n[:, 0], n[:, 1])
+    gn = np.hypot(g[:, 0], g[:, 1])
+    unit = n / np.maximum(nn, 1e-12)[:, None]
+    agree = np.einsum("ij,ij->i", unit, g) >= 0.8 * gn
+    keep = (np.abs(d) < 1e-3 * m.resolution + 1e-6) & (nn >= cfg.min_normal_norm) & agree & (gn > 0.5)
+    return p[keep], unit[keep]
+
+
+def _free_samples(esdf: ESDF, cfg: RoadmapConfig) -> np.ndarray:
+    m = esdf.map
+    v = esdf.values
+    uv = _level_crossings(v, cfg.free_margin)
+    p = m.grid_to_world(uv)
+    parts = [p[_thin(p, cfg.free_spacing)]]
+    if cfg.skeleton:
+        # medial axis in narrow passages: cells that are a local maximum across one grid axis
+        c = v[1:-1, 1:-1]
+        rx = (c >= v[1:-1, :-2]) & (c >= v[1:-1, 2:]) & ((c > v[1:-1, :-2]) | (c > v[1:-1, 2:]))
+        ry = (c >= v[:-2, 1:-1]) & (c >= v[2:, 1:-1]) & ((c > v[:-2, 1:-1]) | (c > v[2:, 1:-1]))
+        ridge = (rx | ry) & (c > cfg.edge_clearance + m.resolution) & (c < cfg.free_margin)
+        i, j = np.nonzero(ridge)
+        q = m.grid_to_world(np.stack([j + 1.5, i + 1.5], axis=-1).astype(float))
+        if len(q):
+            q = q[_thin(q, cfg.skeleton_spacing)]
+            # drop skeleton samples near a margin sample (the contour already covers that area)
+            if len(parts[0]):
+                dd, _ = cKDTree(parts[0]).query(q)
+                q = q[dd > 0.5 * cfg.skeleton_spacing]
+            parts.append(q)
+    return np.concatenate(parts) if parts else np.zeros((0, 2))
+
+
+def build_roadmap(esdf: ESDF, config: RoadmapConfig | None = None) -> Roadmap:
+    """Batch-sample the roadmap of one map (Sec. IV-A); edges are checked lazily and cached.
+
+    Args:
+        esdf: the map's ESDF (robot radius included).
+        config: sampling/pruning parameters.
+
+    Returns:
+        The :class:`Roadmap` (bounce samples first, then free samples).
+    """
+    import time
+
+    cfg = config or RoadmapConfig()
+    cfg.validate()
+    t0 = time.perf_counter()
+    bp, bn = _bounce_samples(esdf, cfg)
+    fp = _free_samples(esdf, cfg)
+    pts = np.concatenate([bp, fp]) if len(fp) else bp
+    normals = np.concatenate([bn, np.zeros_like(fp)]) if len(fp) else bn
+    kinds = np.concatenate([np.full(len(bp), BOUNCE, np.int8), np.full(len(fp), FREE, np.int8)])
+    rm = Roadmap(esdf=esdf, config=cfg, points=pts, normals=normals, kinds=kinds)
+    rm.build_time_s = time.perf_counter() - t0
+    return rm
