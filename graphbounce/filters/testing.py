@@ -6,7 +6,8 @@ turns in place between them, and bumps into walls: when the next step would ente
 (map frame) and its body-frame force direction, the robot pauses and backs off. Odometry
 integrates the true body velocities with a per-run wheel scale error, a yaw-rate scale error, a
 gyro bias and white noise, in an ``odom`` frame that starts at an arbitrary pose. Stamps are
-absolute. The run has no IMU samples; its contacts are in ``meta["contacts"]`` (source "truth").
+absolute. A 200 Hz IMU shows gravity, noise and a 20 ms spike along each contact's force
+direction; the true contacts are in ``meta["contacts"]`` (source "truth").
 """
 
 from __future__ import annotations
@@ -51,6 +52,8 @@ class SyntheticConfig:
     v_noise: float = 0.01
     w_noise: float = 0.01
     direction_noise_deg: float = 2.0
+    imu_rate: float = 200.0
+    imu_noise: float = 0.1
     t0: float = 1.7e9
     odom_origin: tuple[float, float, float] = (5.0, -3.0, 1.0)
 
@@ -157,16 +160,36 @@ def synthetic_run(
     for k in range(1, len(t)):
         odom[k] = compose(odom[k - 1], np.array([vm[k] * dt, 0.0, wm[k] * dt]))
     twist = np.column_stack([vm, np.zeros(len(t)), wm])
+    imu = _imu(t, gt_a, contacts, cfg, rng)
     meta = {"scenario": "synthetic-room", "seed": seed, "robot_radius": esdf.robot_radius, "contacts": contacts}
     return Run(
         odom=OdomSeries(t=t, pose=odom, twist=twist),
-        imu=ImuSeries(t=np.zeros(0), acc=np.zeros((0, 3)), gyro=np.zeros((0, 3))),
+        imu=imu,
         initial_pose=gt_a[0].copy(),
         initial_cov=np.diag([0.05**2, 0.05**2, 0.02**2]),
         ground_truth=PoseSeries(t=t.copy(), pose=gt_a),
         meta=meta,
         source=f"<synthetic seed {seed}>",
     )
+
+
+def _imu(t: np.ndarray, gt: np.ndarray, contacts: list[dict], cfg: SyntheticConfig, rng: np.random.Generator) -> ImuSeries:
+    """200 Hz IMU: gravity on z, small noise, a 20 ms half-sine spike along each contact's body direction."""
+    ti = np.arange(t[0], t[-1], 1.0 / cfg.imu_rate)
+    acc = np.zeros((ti.size, 3))
+    acc[:, 2] = 9.80665
+    acc += cfg.imu_noise * rng.standard_normal(acc.shape)
+    for c in contacts:
+        dt_ = ti - c["t"]
+        on = (dt_ >= 0.0) & (dt_ < 0.02)
+        peak = 0.5 * math.pi * cfg.speed / 0.02
+        amp = peak * np.sin(math.pi * dt_[on] / 0.02)
+        acc[on, 0] += amp * c["direction_body"][0]
+        acc[on, 1] += amp * c["direction_body"][1]
+    yaw = np.interp(ti, t, np.unwrap(gt[:, 2]))
+    gyro = np.zeros((ti.size, 3))
+    gyro[:, 2] = np.gradient(yaw, ti) + cfg.imu_noise * 0.01 * rng.standard_normal(ti.size)
+    return ImuSeries(t=ti, acc=acc, gyro=gyro)
 
 
 def synthetic_contacts(run: Run) -> Contacts:

@@ -1,0 +1,60 @@
+"""``graphbounce batch`` / :func:`graphbounce.batch.run_batch`: a two-worker local dask cluster, failing runs reported."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import pytest
+
+from graphbounce.batch import MethodSpec, ScenarioJob, run_batch, scenario_job, write_summary
+from graphbounce.cli import main
+from graphbounce.core.esdf import build_esdf
+from graphbounce.core.maps import load_map, save_map
+from graphbounce.filters.testing import room_map, synthetic_run
+from graphbounce.io.tum import read_tum
+
+
+def test_run_batch_serial_reports_failures(tmp_path) -> None:
+    methods = (MethodSpec("odom", "odom"), MethodSpec("ekf", "ekf", {"contact_source": "truth"}))
+    jobs = [ScenarioJob("synthetic-room", 1, methods), ScenarioJob("no-such-scenario", 0, methods)]
+    rows = run_batch(jobs, scenario_job, workers=0, progress=False)
+    assert [r["ok"] for r in rows] == [True, False]
+    assert "no-such-scenario" in rows[1]["error"]
+    res = {e["label"]: e for e in rows[0]["results"]}
+    assert res["ekf"]["ok"] and res["ekf"]["rmse"] < res["odom"]["rmse"]
+    assert res["ekf"]["contacts_used"] == 7
+    csv_p, json_p = write_summary(rows, tmp_path)
+    doc = json.loads(json_p.read_text())
+    assert doc["runs"] == 2 and doc["failed"] == 1
+
+
+def test_batch_cli_two_worker_cluster_with_a_failing_run(tmp_path, capsys) -> None:
+    bags = pytest.importorskip("graphbounce.io.bags")
+    yaml = save_map(room_map(), tmp_path / "room.yaml")
+    esdf = build_esdf(load_map(yaml), robot_radius=0.2)
+    runs = [bags.write_run(synthetic_run(esdf, seed=s), tmp_path / f"run{s}") for s in (1, 2)]
+    bogus = tmp_path / "not_a_run"
+    bogus.mkdir()
+    out = tmp_path / "out"
+    argv = ["batch", str(runs[0]), str(bogus), str(runs[1]), "--map", str(yaml), "--method", "ekf", "--out", str(out),
+            "--workers", "2", "--contacts", "truth", "--no-progress", "--json"]
+    code = main(argv)
+    captured = capsys.readouterr()
+    assert code == 1  # one run failed
+    res = json.loads(captured.out)
+    assert res["runs"] == 3 and res["ok"] == 2 and res["failed"] == 1
+    rows = {r["job"]: r for r in res["rows"]}
+    assert not rows["not_a_run"]["ok"] and rows["not_a_run"]["error"]
+    for s in (1, 2):
+        r = rows[f"run{s}"]
+        assert r["ok"] and r["contacts_used"] == 7
+        traj = read_tum(out / f"run{s}.tum")
+        assert len(traj.t) == r["poses"]
+        assert 0.0 < r["rmse"] < 1.0
+    with open(out / "summary.csv") as f:
+        table = list(csv.DictReader(f))
+    assert [t["job"] for t in table] == ["run1", "not_a_run", "run2"]
+    assert table[1]["ok"] == "False" and table[1]["error"]
+    assert json.loads((out / "summary.json").read_text())["failed"] == 1
