@@ -478,7 +478,11 @@ def read_run(
         ground_truth_topic: geometry_msgs/msg/PoseStamped (PoseWithCovarianceStamped and Odometry
             accepted) in ``map``; evaluation only.
         bumper_topic: kobuki_msgs/msg/BumperEvent (or kobuki_ros_interfaces) or
-            irobot_create_msgs/msg/HazardDetectionVector; read into ``run.bumper``.
+            irobot_create_msgs/msg/HazardDetectionVector; read into ``run.bumper`` as
+            ``Contacts(source="bumper")``: one event per PRESSED (kobuki, at bag time) or per bump
+            zone appearing in the hazard vector (Create 3, debounced by ``bumper_release``), force
+            direction = minus the unit vector to the bumper zone centre (:data:`KOBUKI_BUMPER_ANGLES`,
+            :data:`CREATE3_BUMP_ANGLES`), magnitude NaN (a bumper measures no acceleration).
         initial_pose: (x, y, yaw) in ``map`` (m, rad); when given it overrides the bag's start pose.
         require_initial_pose: raise if neither the bag nor ``initial_pose`` gives a start pose.
         config: tolerances, :class:`BagReadConfig`.
@@ -905,7 +909,9 @@ def write_run(
     stamp, 3x3 covariance placed in the 6x6 x/y/yaw block) if ``run.initial_pose`` is set,
     ``/ground_truth`` if present, and bumper contacts as irobot_create_msgs/HazardDetectionVector
     (one BUMP per contact, direction quantised to the nearest of the five Create 3 zones) if present.
-    ``meta.json`` is ``run.meta`` without ``read_report``. Stamps round-trip exactly in float64.
+    ``meta.json`` is ``run.meta`` without ``read_report``. Stamps, positions, twists and IMU samples
+    round-trip bit-exactly in float64; yaw goes through a quaternion (back to within 1e-15 rad,
+    wrapped to [-pi, pi]).
 
     Args:
         run: the run to write.
