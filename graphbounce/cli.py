@@ -122,6 +122,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("view", help="open a .rrd recording in the rerun viewer")
     p.add_argument("rrd", metavar="FILE.rrd")
+    p.add_argument("--screenshot", metavar="PNG", help="render headless (software Vulkan is fine) and save a PNG instead of opening a window")
+    p.add_argument("--time", type=float, default=None, metavar="T", help="with --screenshot: time cursor, the run's own stamp in seconds")
+    p.add_argument("--view", default=None, metavar="NAME", help="with --screenshot: only the view whose name starts with NAME (e.g. map)")
+    p.add_argument("--window-size", default="1600x900", metavar="WxH", help="with --screenshot: window size in points (default 1600x900)")
+    p.add_argument("--summary", action="store_true", help="print the recording's entities and row counts instead of opening it")
     return parser
 
 

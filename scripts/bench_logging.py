@@ -122,18 +122,20 @@ def build_synthetic(
     return run, esdf, estimates, contacts
 
 
-def log_per_message(run: Run, esdf: ESDF, estimates: Sequence[Estimate], contacts: Contacts) -> int:
-    """Log the same content as ``log_localization`` with one ``log`` call per sample; returns messages sent."""
+def log_per_message(run: Run, esdf: ESDF, estimates: Sequence[Estimate], contacts: Contacts, path: str) -> int:
+    """Log the per-pose content of ``log_localization`` (poses, headings, path segments, ellipses, sigma and
+    error scalars) with one ``log`` call per sample to the .rrd ``path``; returns messages sent."""
     import rerun as rr  # the benchmark measures rerun itself, so it calls it directly
 
     from graphbounce.viz import rerun_log as rl
 
-    rec = rr.RecordingStream("bench", recording_id="per-message")
+    rec = rr.RecordingStream("bench", recording_id="per-message", send_properties=False)
     rec.set_log_time_enabled(False)
     rec.set_log_tick_enabled(False)
-    rec.memory_recording()
+    rec.save(path)
     r = rl.Recorder(rec)
     r.log_map(esdf)
+    gt = run.ground_truth
     count = 0
     series = [("ground_truth", run.ground_truth.t, run.ground_truth.pose, None)] + [(e.method, e.t, e.pose, e.cov) for e in estimates]
     for name, t, pose, cov in series:
@@ -148,6 +150,9 @@ def log_per_message(run: Run, esdf: ESDF, estimates: Sequence[Estimate], contact
             if i:
                 rec.log(f"{base}/path", rr.LineStrips2D([pose[i - 1 : i + 1, :2]], colors=color))
                 count += 1
+            if name != "ground_truth":
+                rec.log(f"{rl.ERROR_PLOTS}/{name}", rr.Scalars(float(np.hypot(*(pose[i, :2] - gt.pose[i, :2])))))
+                count += 1
             if cov is not None:
                 rec.log(f"{rl.SIGMA_PLOTS}/{name}", rr.Scalars(float(rl.semi_major_sigma(cov[i])[0])))
                 count += 1
@@ -159,18 +164,12 @@ def log_per_message(run: Run, esdf: ESDF, estimates: Sequence[Estimate], contact
     return count
 
 
-def log_columns(run: Run, esdf: ESDF, estimates: Sequence[Estimate], contacts: Contacts) -> int:
-    """``log_localization`` into an in-memory sink; returns messages (send_columns/log calls) sent."""
-    import rerun as rr
-
+def log_columns(run: Run, esdf: ESDF, estimates: Sequence[Estimate], contacts: Contacts, path: str) -> int:
+    """``log_localization`` (everything, plus particles, keyframes, contacts, doc) to the .rrd ``path``; returns
+    messages (send_columns/log calls) sent."""
     from graphbounce.viz import rerun_log as rl
 
-    rec = rr.RecordingStream("bench", recording_id="columns")
-    rec.memory_recording()
-    r = rl.Recorder(rec)
-    summary = rl.log_localization(r, run, esdf, estimates, contacts)
-    rec.flush()
-    rec.disconnect()
+    summary = rl.log_localization(path, run, esdf, estimates, contacts)
     return int(summary["messages"])
 
 
@@ -179,24 +178,31 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=108.0, help="run length (s)")
     ap.add_argument("--rate", type=float, default=50.0, help="pose rate (Hz)")
-    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--repeat", type=int, default=3, help="repetitions of the send_columns run")
+    ap.add_argument("--repeat-per-message", type=int, default=1, help="repetitions of the (slow) per-message run")
     args = ap.parse_args(argv)
+    import os
+    import tempfile
+
     run, esdf, estimates, contacts = build_synthetic(args.duration, args.rate)
     poses = sum(len(e.t) for e in estimates) + len(run.ground_truth)
     print(f"synthetic run: {args.duration:.0f} s at {args.rate:g} Hz, {len(estimates)} estimates + ground truth = {poses} poses, "
           f"map {esdf.map.width}x{esdf.map.height} cells")
     results = {}
-    for name, fn in (("per-message log", log_per_message), ("send_columns", log_columns)):
-        times = []
-        msgs = 0
-        for _ in range(args.repeat):
-            t0 = time.perf_counter()
-            msgs = fn(run, esdf, estimates, contacts)
-            times.append(time.perf_counter() - t0)
-        med = statistics.median(times)
-        results[name] = med
-        print(f"{name:16s} median {med * 1e3:9.1f} ms over {args.repeat} runs, {msgs:6d} messages, {med / max(msgs, 1) * 1e6:8.1f} us/message, "
-              f"{med / poses * 1e6:6.2f} us/pose")
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, fn, reps in (("per-message log", log_per_message, args.repeat_per_message), ("send_columns", log_columns, args.repeat)):
+            times = []
+            msgs = 0
+            path = os.path.join(tmp, name.replace(" ", "_") + ".rrd")
+            for _ in range(max(reps, 1)):
+                t0 = time.perf_counter()
+                msgs = fn(run, esdf, estimates, contacts, path)
+                times.append(time.perf_counter() - t0)
+            med = statistics.median(times)
+            results[name] = med
+            size = os.path.getsize(path) / 1e6
+            print(f"{name:16s} median {med * 1e3:9.1f} ms over {len(times)} runs, {msgs:6d} messages, {med / max(msgs, 1) * 1e6:8.1f} us/message, "
+                  f"{med / poses * 1e6:7.2f} us/pose, file {size:.1f} MB")
     print(f"speed-up of send_columns: {results['per-message log'] / results['send_columns']:.1f}x")
     return 0
 

@@ -21,7 +21,8 @@ Entity layout (module constants; ``{m}`` is a method name such as ``batch``):
 * :data:`GROUND_TRUTH` ``/path`` (segments, accumulated up to the time cursor) and ``/pose``;
 * ``world/estimates/{m}/path|pose|heading|covariance|keyframes|particles``;
 * :data:`CONTACTS` ``/points|force|normal`` (accumulated up to the time cursor);
-* :data:`PLAN` ``/{label}/roadmap/bounce|free``, ``/path``, ``/bounce_nodes``, ``/uncertainty``;
+* :data:`ROADMAP_BOUNCE`, :data:`ROADMAP_FREE` (static roadmap samples) and, per plan,
+  ``world/plan/{label}/path|bounce_nodes|bounce_normals|uncertainty`` (static);
 * :data:`PLOTS` ``/error/{m}`` (position error vs ground truth, m) and ``/sigma/{m}``
   (1-sigma semi-major axis of the position covariance, m).
 
@@ -60,6 +61,9 @@ GROUND_TRUTH = "world/ground_truth"
 ESTIMATES = "world/estimates"
 CONTACTS = "world/contacts"
 PLAN = "world/plan"
+ROADMAP_BOUNCE = "world/plan/roadmap/bounce"
+ROADMAP_FREE = "world/plan/roadmap/free"
+WAYPOINT_TIMELINE = "waypoint"
 NAVIGATION = "world/navigation"
 PLOTS = "plots"
 ERROR_PLOTS = "plots/error"
@@ -128,7 +132,7 @@ def estimate_entity(method: str) -> str:
 
 
 def _safe(name: str) -> str:
-    return "".join(c if (c.isalnum() or c in "-_") else "_" for c in str(name)) or "unnamed"
+    return "".join(c if (c.isalnum() or c in "-_.") else "_" for c in str(name)) or "unnamed"
 
 
 def ellipse_polylines(pos: np.ndarray, cov: np.ndarray, n_sigma: float = N_SIGMA, vertices: int = ELLIPSE_VERTICES) -> np.ndarray:
@@ -152,6 +156,12 @@ def ellipse_polylines(pos: np.ndarray, cov: np.ndarray, n_sigma: float = N_SIGMA
     a[-1] = 0.0  # close exactly
     unit = np.stack([np.cos(a), np.sin(a)], axis=0)  # (2, V)
     return pos[:, None, :] + np.einsum("nij,jv->nvi", axes, unit)
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    """Rows of ``v`` scaled to unit length (zero rows stay zero)."""
+    n = np.hypot(v[:, 0], v[:, 1])
+    return v / np.where(n > 1e-12, n, 1.0)[:, None]
 
 
 def semi_major_sigma(cov: np.ndarray) -> np.ndarray:
@@ -232,10 +242,15 @@ class PlanArrays:
     Attributes:
         samples: (N, 2) roadmap sample positions.
         is_bounce: (N,) True for bounce samples (on obstacle surfaces), False for free samples.
-        path: (M, 2) planned waypoints, start first.
+        path: (M, 2) planned waypoints, start first (M = 0 when no path was found).
         bounce: (M,) True where the waypoint is a planned collision.
-        uncertainty: (M,) predicted 1-sigma semi-major position uncertainty on arrival (m), or None.
+        uncertainty: (M,) predicted 1-sigma semi-major position uncertainty after arriving (and after
+            the contact update at a bounce) (m), or None.
+        uncertainty_before: (M,) the same on arrival, before a contact update (m), or None.
+        normals: (M, 2) outward contact normals at bounce waypoints (zeros elsewhere), or None.
+        covs: (M, 2, 2) predicted position covariances after arriving (m^2, map frame), or None.
         threshold: uncertainty threshold the plan was made for (m), or None.
+        found: whether the planner found a path.
         label: name of this plan in the recording (entity-safe), e.g. ``lambda_0.20``.
     """
 
@@ -244,7 +259,11 @@ class PlanArrays:
     path: np.ndarray
     bounce: np.ndarray
     uncertainty: np.ndarray | None = None
+    uncertainty_before: np.ndarray | None = None
+    normals: np.ndarray | None = None
+    covs: np.ndarray | None = None
     threshold: float | None = None
+    found: bool = True
     label: str = "plan"
 
 
@@ -252,60 +271,93 @@ def _first_attr(obj: Any, names: Sequence[str]) -> Any:
     for name in names:
         if isinstance(obj, dict) and name in obj:
             return obj[name]
-        if hasattr(obj, name):
+        if not isinstance(obj, dict) and hasattr(obj, name):
             return getattr(obj, name)
     return None
 
 
-def plan_arrays(plan: Any, label: str | None = None, roadmap: Any = None) -> PlanArrays:
-    """Normalise a planner result (dataclass, dict or :class:`PlanArrays`) into :class:`PlanArrays`.
+def _opt_array(v: Any, m: int, what: str) -> np.ndarray | None:
+    if v is None:
+        return None
+    a = np.asarray(v, dtype=float).reshape(-1)
+    if a.shape[0] != m:
+        raise GraphBounceError(f"plan arrays disagree: {m} waypoints but {a.shape[0]} {what}")
+    return a
 
-    Accepted names: samples/nodes/positions (N, 2); is_bounce/bounce_mask/kinds (N,) (bool, or kinds
-    where 1/"bounce" means a bounce sample); path/waypoints (M, 2) (or path_nodes indices into the
-    samples); bounce/bounce_flags/is_bounce_node (M,); uncertainty/sigma/path_uncertainty (M,);
-    threshold. The roadmap may be given separately (``roadmap``) or as ``plan.roadmap``.
+
+def plan_arrays(plan: Any, label: str | None = None, roadmap: Any = None) -> PlanArrays:
+    """Normalise a planner result into :class:`PlanArrays`.
+
+    Accepts :class:`planner.PlanResult` (``waypoints`` of ``Waypoint(x, y, bounce, uncertainty,
+    uncertainty_before, cov, normal)``, ``threshold``, ``found``, ``roadmap`` with ``points`` and
+    ``kinds`` (1 = bounce)), a dict or object of plain arrays -- samples/points (N, 2),
+    is_bounce/kinds (N,), path/waypoints (M, 2), bounce (M,), uncertainty (M,), threshold -- or a
+    :class:`PlanArrays`. The roadmap may be given separately (``roadmap``).
 
     Raises:
-        GraphBounceError: if the plan has no waypoints or the array shapes disagree.
+        GraphBounceError: if the array shapes disagree.
     """
     if isinstance(plan, PlanArrays):
         return plan if label is None else PlanArrays(**{**plan.__dict__, "label": _safe(label)})
     rm = roadmap if roadmap is not None else _first_attr(plan, ["roadmap", "graph"])
     src = rm if rm is not None else plan
-    samples = _first_attr(src, ["samples", "nodes", "positions", "points"])
+    samples = _first_attr(src, ["samples", "points", "nodes", "positions"])
     samples = np.zeros((0, 2)) if samples is None else np.asarray(samples, dtype=float).reshape(-1, 2)
     kinds = _first_attr(src, ["is_bounce", "bounce_mask", "kinds", "kind"])
     if kinds is None:
         is_bounce = np.zeros(samples.shape[0], dtype=bool)
     else:
-        k = np.asarray(kinds)
-        is_bounce = (k == "bounce") if k.dtype.kind in "US" else k.astype(int) == 1 if k.dtype != bool else k
-    path = _first_attr(plan, ["path", "waypoints", "path_xy"])
-    if path is None:
-        idx = _first_attr(plan, ["path_nodes", "path_indices"])
-        if idx is None:
-            raise GraphBounceError("plan has no path/waypoints to log")
-        path = samples[np.asarray(idx, dtype=int)]
-    path = np.asarray(path, dtype=float)
-    if path.ndim == 2 and path.shape[1] >= 2:
-        path = path[:, :2]
-    else:
-        raise GraphBounceError(f"plan path must have shape (M, 2), got {path.shape}")
-    bounce = _first_attr(plan, ["bounce", "bounce_flags", "is_bounce_node", "bounces"])
-    bounce = np.zeros(path.shape[0], dtype=bool) if bounce is None else np.asarray(bounce, dtype=bool).reshape(-1)
-    unc = _first_attr(plan, ["uncertainty", "sigma", "path_uncertainty", "uncertainties"])
-    unc = None if unc is None else np.asarray(unc, dtype=float).reshape(-1)
-    if bounce.shape[0] != path.shape[0] or (unc is not None and unc.shape[0] != path.shape[0]):
-        raise GraphBounceError(
-            f"plan arrays disagree: {path.shape[0]} waypoints, {bounce.shape[0]} bounce flags, "
-            f"{None if unc is None else unc.shape[0]} uncertainties"
-        )
+        k = np.asarray(kinds).reshape(-1)
+        is_bounce = k if k.dtype == bool else (k == "bounce") if k.dtype.kind in "US" else k.astype(int) == 1
     if is_bounce.shape[0] != samples.shape[0]:
         raise GraphBounceError(f"roadmap arrays disagree: {samples.shape[0]} samples, {is_bounce.shape[0]} kinds")
+    wps = _first_attr(plan, ["waypoints", "path", "path_xy"])
+    unc = unc_before = normals = bounce = covs = None
+    if isinstance(wps, (list, tuple)) and wps and hasattr(wps[0], "x"):  # planner.Waypoint objects
+        path = np.array([[w.x, w.y] for w in wps], dtype=float)
+        bounce = np.array([bool(w.bounce) for w in wps])
+        unc = np.array([float(getattr(w, "uncertainty", np.nan)) for w in wps])
+        if hasattr(wps[0], "uncertainty_before"):
+            unc_before = np.array([float(w.uncertainty_before) for w in wps])
+        normals = np.array([np.zeros(2) if getattr(w, "normal", None) is None else np.asarray(w.normal, float)[:2] for w in wps])
+        if all(getattr(w, "cov", None) is not None for w in wps):
+            covs = np.array([np.asarray(w.cov, dtype=float).reshape(2, 2) for w in wps])
+    else:
+        if callable(wps):
+            wps = wps()
+        if wps is None:
+            idx = _first_attr(plan, ["path_nodes", "path_indices"])
+            wps = np.zeros((0, 2)) if idx is None else samples[np.asarray(idx, dtype=int)]
+        path = np.asarray(wps, dtype=float)
+        if path.size == 0:
+            path = np.zeros((0, 2))
+        if path.ndim != 2 or path.shape[1] < 2:
+            raise GraphBounceError(f"plan path must have shape (M, 2), got {path.shape}")
+        path = path[:, :2]
+    m = path.shape[0]
+    if bounce is None:
+        b = _first_attr(plan, ["bounce", "bounce_flags", "is_bounce_node"])
+        bounce = np.zeros(m, dtype=bool) if b is None else np.asarray(b, dtype=bool).reshape(-1)
+        unc = _first_attr(plan, ["uncertainty", "sigma", "path_uncertainty", "uncertainties"])
+        unc_before = _first_attr(plan, ["uncertainty_before"])
+        normals = _first_attr(plan, ["normals", "bounce_normals"])
+        normals = None if normals is None else np.asarray(normals, dtype=float).reshape(-1, 2)
+        covs = _first_attr(plan, ["covs", "covariances"])
+        covs = None if covs is None else np.asarray(covs, dtype=float).reshape(-1, 2, 2)
+    if covs is not None and covs.shape[0] != m:
+        raise GraphBounceError(f"plan arrays disagree: {m} waypoints but {covs.shape[0]} covariances")
+    if bounce.shape[0] != m:
+        raise GraphBounceError(f"plan arrays disagree: {m} waypoints but {bounce.shape[0]} bounce flags")
+    unc = _opt_array(unc, m, "uncertainties")
+    unc_before = _opt_array(unc_before, m, "uncertainties before contact")
+    if normals is not None and normals.shape[0] != m:
+        raise GraphBounceError(f"plan arrays disagree: {m} waypoints but {normals.shape[0]} normals")
     thr = _first_attr(plan, ["threshold", "lam", "lambda_"])
     thr = None if thr is None else float(thr)
+    found = _first_attr(plan, ["found"])
+    found = bool(m > 0) if found is None else bool(found)
     name = label if label is not None else (f"lambda_{thr:.2f}" if thr is not None else "plan")
-    return PlanArrays(samples, is_bounce.astype(bool), path, bounce, unc, thr, _safe(name))
+    return PlanArrays(samples, is_bounce.astype(bool), path, bounce.astype(bool), unc, unc_before, normals, covs, thr, found, _safe(name))
 
 
 class Recorder:
@@ -547,8 +599,9 @@ class Recorder:
         Args:
             t: (K,) stamps (s).
             pos: (K, 2) where the contact happened (m).
-            force_dir_map: (K, 2) measured force direction (unit, map frame): the obstacle's outward normal as measured.
-            esdf_normal: (K, 2) the map's outward normal at ``pos`` (ESDF gradient), or None.
+            force_dir_map: (K, 2) measured force direction (map frame): the obstacle's outward normal as measured.
+            esdf_normal: (K, 2) the map's outward normal at ``pos`` (ESDF normal field), or None.
+            Both are drawn as arrows of :data:`CONTACT_ARROW_M` along their direction (normalised).
 
         Returns:
             The number of contacts logged.
@@ -558,13 +611,13 @@ class Recorder:
         if k == 0:
             return 0
         pos = np.asarray(pos, dtype=float).reshape(k, 2)
-        force = np.asarray(force_dir_map, dtype=float).reshape(k, 2)
+        force = _unit(np.asarray(force_dir_map, dtype=float).reshape(k, 2))
         self.log_static(f"{entity}/points", rr.Points2D.from_fields(colors=[CONTACT_COLOR], radii=[-4.0], draw_order=_DRAW_CONTACT))
         self.send(f"{entity}/points", t, rr.Points2D.columns(positions=pos))
         self.log_static(f"{entity}/force", rr.Arrows2D.from_fields(colors=[FORCE_COLOR], radii=[-1.5], draw_order=_DRAW_CONTACT))
         self.send(f"{entity}/force", t, rr.Arrows2D.columns(origins=pos, vectors=CONTACT_ARROW_M * force))
         if esdf_normal is not None:
-            nrm = np.asarray(esdf_normal, dtype=float).reshape(k, 2)
+            nrm = _unit(np.asarray(esdf_normal, dtype=float).reshape(k, 2))
             self.log_static(f"{entity}/normal", rr.Arrows2D.from_fields(colors=[NORMAL_COLOR], radii=[-1.0], draw_order=_DRAW_CONTACT))
             self.send(f"{entity}/normal", t, rr.Arrows2D.columns(origins=pos, vectors=CONTACT_ARROW_M * nrm))
         return k
@@ -647,11 +700,14 @@ class Recorder:
         return out
 
     def log_plan(self, plan: Any, label: str | None = None, roadmap: Any = None, log_roadmap: bool = True) -> PlanArrays:
-        """Log a plan statically under ``world/plan/{label}``: roadmap samples, path, bounce nodes, predicted uncertainty.
+        """Log a plan statically under ``world/plan/{label}``: path, bounce nodes (with contact normals), predicted uncertainty.
 
-        The predicted uncertainty is drawn as a circle of radius = predicted 1-sigma semi-major axis
-        around each waypoint, and also logged as a scalar series over the waypoint index on the
-        ``waypoint`` sequence time line at ``plots/plan_uncertainty/{label}``.
+        The roadmap goes to :data:`ROADMAP_BOUNCE` / :data:`ROADMAP_FREE` (shared by all plans). The
+        predicted uncertainty at each waypoint is drawn as the exact ``N_SIGMA`` ellipse of its
+        predicted covariance (a circle of radius = predicted uncertainty when only that is known),
+        and logged over the waypoint index (sequence time line ``waypoint``) at
+        ``plots/plan_uncertainty/{label}/after`` and ``/before_contact``, with the threshold.
+        A plan without waypoints (not found) logs only the roadmap.
 
         Args:
             plan: a planner result or :class:`PlanArrays` (see :func:`plan_arrays`).
@@ -665,9 +721,12 @@ class Recorder:
             b = p.samples[p.is_bounce]
             f = p.samples[~p.is_bounce]
             if b.shape[0]:
-                self.log_static(f"{base}/roadmap/bounce", rr.Points2D(b, colors=BOUNCE_SAMPLE_COLOR, radii=_SAMPLE_PT, draw_order=_DRAW_PLAN))
+                self.log_static(ROADMAP_BOUNCE, rr.Points2D(b, colors=BOUNCE_SAMPLE_COLOR, radii=_SAMPLE_PT, draw_order=_DRAW_PLAN))
             if f.shape[0]:
-                self.log_static(f"{base}/roadmap/free", rr.Points2D(f, colors=FREE_SAMPLE_COLOR, radii=_SAMPLE_PT, draw_order=_DRAW_PLAN))
+                self.log_static(ROADMAP_FREE, rr.Points2D(f, colors=FREE_SAMPLE_COLOR, radii=_SAMPLE_PT, draw_order=_DRAW_PLAN))
+        m = p.path.shape[0]
+        if m == 0:
+            return p
         self.log_static(f"{base}/path", rr.LineStrips2D([p.path], colors=PLAN_PATH_COLOR, radii=-2.0, draw_order=_DRAW_PATH + 1))
         bn = p.path[p.bounce]
         if bn.shape[0]:
@@ -676,18 +735,29 @@ class Recorder:
                 rr.Points2D(bn, colors=BOUNCE_SAMPLE_COLOR, radii=-5.0, labels=[f"bounce {i + 1}" for i in range(bn.shape[0])],
                             show_labels=False, draw_order=_DRAW_POSE),
             )
-        if p.uncertainty is not None:
-            m = p.path.shape[0]
-            circles = ellipse_polylines(p.path, (p.uncertainty**2)[:, None, None] * np.eye(2)[None], 1.0, 48)
-            labels = [f"{u:.3f} m" for u in p.uncertainty]
+            if p.normals is not None:
+                self.log_static(f"{base}/bounce_normals", rr.Arrows2D(origins=bn, vectors=CONTACT_ARROW_M * p.normals[p.bounce], colors=NORMAL_COLOR,
+                                                                      radii=-1.0, draw_order=_DRAW_POSE))
+        if p.covs is not None or p.uncertainty is not None:
+            cov = p.covs if p.covs is not None else (p.uncertainty**2)[:, None, None] * np.eye(2)[None]
+            rings = ellipse_polylines(p.path, cov, N_SIGMA, 48)
+            labels = [f"{u:.3f} m" for u in (p.uncertainty if p.uncertainty is not None else semi_major_sigma(cov))]
             self.log_static(
                 f"{base}/uncertainty",
-                rr.LineStrips2D(circles, colors=PLAN_UNCERTAINTY_COLOR, radii=-1.0, labels=labels, show_labels=False, draw_order=_DRAW_ELLIPSE),
+                rr.LineStrips2D(rings, colors=PLAN_UNCERTAINTY_COLOR, radii=-1.0, labels=labels, show_labels=False, draw_order=_DRAW_ELLIPSE),
             )
-            self.log_static(f"{PLAN_PLOTS}/{p.label}", rr.SeriesLines(colors=[PLAN_PATH_COLOR], names=[p.label]))
-            self.rec.send_columns(
-                f"{PLAN_PLOTS}/{p.label}", indexes=[rr.TimeColumn("waypoint", sequence=np.arange(m))], columns=rr.Scalars.columns(scalars=p.uncertainty)
-            )
+        for series, values in (("after", p.uncertainty), ("before_contact", p.uncertainty_before)):
+            if values is None:
+                continue
+            ent = f"{PLAN_PLOTS}/{p.label}/{series}"
+            self.log_static(ent, rr.SeriesLines(colors=[PLAN_PATH_COLOR if series == "after" else PLAN_UNCERTAINTY_COLOR], names=[f"{p.label} {series}"]))
+            self.rec.send_columns(ent, indexes=[rr.TimeColumn(WAYPOINT_TIMELINE, sequence=np.arange(m))], columns=rr.Scalars.columns(scalars=values))
+            self.messages += 1
+        if p.threshold is not None:
+            ent = f"{PLAN_PLOTS}/{p.label}/threshold"
+            self.log_static(ent, rr.SeriesLines(colors=[(120, 120, 120)], names=[f"{p.label} threshold"]))
+            self.rec.send_columns(ent, indexes=[rr.TimeColumn(WAYPOINT_TIMELINE, sequence=[0, m - 1])],
+                                  columns=rr.Scalars.columns(scalars=[p.threshold, p.threshold]))
             self.messages += 1
         return p
 
@@ -960,8 +1030,8 @@ def log_plan(
             "# graphbounce plan recording",
             "",
             "* red dots: bounce samples (on obstacle surfaces, ESDF = 0); blue dots: free samples.",
-            "* green line: planned path; large red dots: planned bounces (collisions);",
-            "  orange circles: predicted 1-sigma semi-major position uncertainty on arrival at each waypoint.",
+            "* green line: planned path; large red dots: planned bounces (collisions), black arrows their contact normals;",
+            f"  orange ellipses: predicted {N_SIGMA:g}-sigma position covariance after arriving at each waypoint (exact contour).",
             "* plot: predicted uncertainty per waypoint (time line `waypoint`).",
             "",
             "| plan | threshold (m) | waypoints | bounces | final uncertainty (m) |",
@@ -970,7 +1040,8 @@ def log_plan(
         for a in arrays:
             fin = f"{a.uncertainty[-1]:.3f}" if a.uncertainty is not None and a.uncertainty.size else "-"
             thr = f"{a.threshold:.3f}" if a.threshold is not None else "-"
-            doc.append(f"| {a.label} | {thr} | {a.path.shape[0]} | {int(a.bounce.sum())} | {fin} |")
+            status = "" if a.found else " (no path found)"
+            doc.append(f"| {a.label}{status} | {thr} | {a.path.shape[0]} | {int(a.bounce.sum())} | {fin} |")
         if doc_extra:
             doc += ["", doc_extra]
         rec.log_doc("\n".join(doc) + "\n")
@@ -978,7 +1049,8 @@ def log_plan(
         summary: dict[str, Any] = {"plans": {}}
         for i, a in enumerate(arrays):
             rec.log_plan(a, log_roadmap=(i == 0))
-            summary["plans"][a.label] = {"waypoints": int(a.path.shape[0]), "bounces": int(a.bounce.sum()), "samples": int(a.samples.shape[0])}
+            summary["plans"][a.label] = {"found": a.found, "waypoints": int(a.path.shape[0]), "bounces": int(a.bounce.sum()),
+                                         "samples": int(a.samples.shape[0])}
         _log_start_goal(rec, start, goal)
         summary["messages"] = rec.messages
     except BaseException:

@@ -1,0 +1,326 @@
+"""Rerun recordings written by graphbounce.viz.rerun_log, read back with rerun.chunk and ``rerun rrd verify``.
+
+Recordings of small synthetic runs must hold the expected entities with the expected counts and
+values (trajectory points, ellipses, contacts, particles, keyframes, scalars), place the map
+metrically (rotated origins included), draw ellipses exactly on the covariance contour, carry only
+the run's own time line, and hold the same data when written twice.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import subprocess
+from pathlib import Path
+from types import SimpleNamespace
+from typing import Any
+
+import numpy as np
+import pytest
+
+from graphbounce.core.esdf import build_esdf
+from graphbounce.core.maps import from_array
+from graphbounce.errors import GraphBounceError
+from graphbounce.viz import rerun_log as rl
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _bench() -> Any:
+    spec = importlib.util.spec_from_file_location("bench_logging", REPO / "scripts" / "bench_logging.py")
+    mod = importlib.util.module_from_spec(spec)
+    assert spec.loader is not None
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.fixture(scope="module")
+def synthetic() -> tuple[Any, ...]:
+    """20 s at 20 Hz: 401 poses per method, contacts every 12 s (one), PF snapshots every 1 s with 500 particles."""
+    return _bench().build_synthetic(duration_s=20.0, rate_hz=20.0, seed=3)
+
+
+def read_rrd(path: Path) -> dict[str, list[dict[str, Any]]]:
+    """{entity: [ {"static": bool, "timelines": [...], "columns": {name: pylist}} per chunk ]}, RowIds dropped."""
+    from rerun.chunk import RrdReader
+
+    out: dict[str, list[dict[str, Any]]] = {}
+    for ch in RrdReader(path).store().stream().to_chunks():
+        rb = ch.to_record_batch()
+        cols = {n: rb.column(n).to_pylist() for n in rb.schema.names if n != "rerun.controls.RowId"}
+        out.setdefault(str(ch.entity_path).lstrip("/"), []).append(
+            {"static": bool(ch.is_static), "timelines": list(ch.timeline_names), "columns": cols}
+        )
+    return out
+
+
+def temporal(data: dict[str, list[dict[str, Any]]], entity: str, column: str) -> tuple[np.ndarray, list[Any]]:
+    """Concatenated (times in s, values) of one temporal component column, sorted by time."""
+    ts: list[float] = []
+    vals: list[Any] = []
+    for ch in data[entity]:
+        if ch["static"] or column not in ch["columns"]:
+            continue
+        ts += [t.total_seconds() if hasattr(t, "total_seconds") else t / 1e9 for t in ch["columns"][rl.TIMELINE]]
+        vals += ch["columns"][column]
+    order = np.argsort(ts, kind="stable")
+    return np.asarray(ts)[order], [vals[i] for i in order]
+
+
+def static(data: dict[str, list[dict[str, Any]]], entity: str, column: str) -> list[Any]:
+    """The instances of a static component column (its last static row)."""
+    rows = [ch["columns"][column] for ch in data[entity] if ch["static"] and column in ch["columns"]]
+    assert rows, f"no static {column} at {entity}"
+    return rows[-1][-1]
+
+
+def static1(data: dict[str, list[dict[str, Any]]], entity: str, column: str) -> Any:
+    """The single instance of a static component column."""
+    inst = static(data, entity, column)
+    assert len(inst) == 1, inst
+    return inst[0]
+
+
+@pytest.fixture(scope="module")
+def recording(synthetic: tuple[Any, ...], tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, Any], dict[str, Any]]:
+    run, esdf, estimates, contacts = synthetic
+    path = tmp_path_factory.mktemp("rrd") / "loc.rrd"
+    summary = rl.log_localization(path, run, esdf, estimates, contacts)
+    return path, summary, read_rrd(path)
+
+
+def test_localization_entities_and_counts(synthetic: tuple[Any, ...], recording: tuple[Path, dict[str, Any], dict[str, Any]]) -> None:
+    run, esdf, estimates, contacts = synthetic
+    path, summary, data = recording
+    assert summary["path"] == str(path) and path.is_file() and not path.with_name(path.name + ".part").exists()
+    n = len(run.ground_truth)
+    assert n == 401
+    for ent in (rl.DOC, rl.WORLD, rl.MAP, rl.MAP_OCCUPANCY, rl.MAP_ESDF, f"{rl.GROUND_TRUTH}/path", f"{rl.GROUND_TRUTH}/pose"):
+        assert ent in data, ent
+    # ground truth: N poses, N-1 path segments, positions exactly the run's (float32)
+    t_gt, gt_pos = temporal(data, f"{rl.GROUND_TRUTH}/pose", "Points2D:positions")
+    assert len(gt_pos) == n
+    np.testing.assert_allclose(t_gt, run.ground_truth.t, atol=1e-6)
+    np.testing.assert_allclose(np.array([p[0] for p in gt_pos]), run.ground_truth.pose[:, :2], atol=1e-5)
+    assert len(temporal(data, f"{rl.GROUND_TRUTH}/path", "LineStrips2D:strips")[1]) == n - 1
+    for est in estimates:
+        base = rl.estimate_entity(est.method)
+        t_p, pos = temporal(data, f"{base}/pose", "Points2D:positions")
+        assert len(pos) == len(est.t) == n
+        np.testing.assert_allclose(np.array([p[0] for p in pos]), est.pose[:, :2], atol=1e-5)
+        _, segs = temporal(data, f"{base}/path", "LineStrips2D:strips")
+        assert len(segs) == n - 1
+        np.testing.assert_allclose(np.array(segs[10][0]), est.pose[10:12, :2], atol=1e-5)  # segment k joins poses k, k+1
+        _, heads = temporal(data, f"{base}/heading", "Arrows2D:vectors")
+        np.testing.assert_allclose(np.hypot(*np.array([h[0] for h in heads]).T), rl.HEADING_LENGTH_M, atol=1e-5)
+        assert static(data, f"{base}/pose", "Points2D:colors") == [int.from_bytes(bytes([*rl.method_color(est.method), 255]), "big")]
+        _, err = temporal(data, f"{rl.ERROR_PLOTS}/{est.method}", "Scalars:scalars")
+        expect = np.hypot(*(est.pose[:, :2] - run.ground_truth.pose[:, :2]).T)
+        np.testing.assert_allclose(np.array(err).ravel(), expect, atol=1e-9)
+        if est.cov is None:
+            assert f"{base}/covariance" not in data and f"{rl.SIGMA_PLOTS}/{est.method}" not in data
+            continue
+        # one ellipse per 0.5 s bin over 20 s (bins 0..40: 41 ellipses), each a closed 64-point polyline
+        t_e, ell = temporal(data, f"{base}/covariance", "LineStrips2D:strips")
+        assert len(ell) == 41 == summary["methods"][est.method]["ellipses"]
+        np.testing.assert_allclose(np.diff(t_e), 0.5, atol=1e-6)
+        assert all(len(e[0]) == rl.ELLIPSE_VERTICES and e[0][0] == e[0][-1] for e in ell)
+        _, sig = temporal(data, f"{rl.SIGMA_PLOTS}/{est.method}", "Scalars:scalars")
+        np.testing.assert_allclose(np.array(sig).ravel(), np.sqrt(np.linalg.eigvalsh(est.cov)[:, -1]), rtol=1e-9)
+    # PF particles: 21 snapshots (one per second, t = 0..20 s), each subsampled to 200 of 500
+    t_s, parts = temporal(data, f"{rl.estimate_entity('pf')}/particles", "Points2D:positions")
+    assert len(parts) == 21 and all(len(p) == rl.MAX_PARTICLES for p in parts)
+    pf = next(e for e in estimates if e.method == "pf")
+    full = pf.extras["particles"][5]
+    logged = np.array(parts[5], dtype=float)
+    gap = np.min(np.hypot(*(logged[:, None, :] - full[None, :, :]).transpose(2, 0, 1)), axis=1)
+    assert gap.max() < 1e-5 and np.unique(logged, axis=0).shape[0] == rl.MAX_PARTICLES  # a subset without repeats, not resampled
+    # keyframes every 0.5 s for batch and isam2 only
+    for m in ("batch", "isam2"):
+        assert len(temporal(data, f"{rl.estimate_entity(m)}/keyframes", "Points2D:positions")[1]) == 41
+    assert f"{rl.estimate_entity('ekf')}/keyframes" not in data
+    # contacts: one at t0 + 12 s, with force and ESDF normal arrows (0.6 m)
+    assert len(contacts) == 1
+    t_c, cp = temporal(data, f"{rl.CONTACTS}/points", "Points2D:positions")
+    np.testing.assert_allclose(t_c, contacts.t, atol=1e-6)
+    k = int(np.searchsorted(run.ground_truth.t, contacts.t[0]))
+    np.testing.assert_allclose(cp[0][0], run.ground_truth.pose[k, :2], atol=1e-5)
+    _, force = temporal(data, f"{rl.CONTACTS}/force", "Arrows2D:vectors")
+    _, normal = temporal(data, f"{rl.CONTACTS}/normal", "Arrows2D:vectors")
+    # the synthetic force direction is the ESDF normal expressed in base_link: rotated back they agree
+    np.testing.assert_allclose(force[0][0], normal[0][0], atol=1e-5)
+    np.testing.assert_allclose(np.hypot(*force[0][0]), rl.CONTACT_ARROW_M, atol=1e-5)
+    assert summary["contacts"] == 1
+    doc = static1(data, rl.DOC, "TextDocument:text")
+    assert "1-sigma" in doc and "batch" in doc and "How to read it" in doc
+
+
+def test_only_the_runs_time_line(recording: tuple[Path, dict[str, Any], dict[str, Any]]) -> None:
+    """No wall clock: no log_time/log_tick, no recording start time property; 'time' holds the run's stamps (s)."""
+    _, _, data = recording
+    timelines = {tl for chunks in data.values() for ch in chunks for tl in ch["timelines"]}
+    assert timelines == {rl.TIMELINE}
+    assert not any("properties" in e for e in data)
+
+
+def test_rrd_verify_and_summary(recording: tuple[Path, dict[str, Any], dict[str, Any]]) -> None:
+    path, _, _ = recording
+    out = subprocess.run([str(rl.viewer_executable()), "rrd", "verify", str(path)], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stdout + out.stderr
+    ents = rl.rrd_entities(path)
+    assert ents[f"{rl.estimate_entity('batch')}/pose"]["Points2D:positions"] == 401
+    assert ents[f"{rl.estimate_entity('odom')}/path"]["LineStrips2D:strips"] == 400
+    with pytest.raises(GraphBounceError, match="not found"):
+        rl.rrd_entities(path.with_name("missing.rrd"))
+
+
+def test_recordings_are_reproducible(synthetic: tuple[Any, ...], tmp_path: Path) -> None:
+    run, esdf, estimates, contacts = synthetic
+    a = read_rrd(Path(rl.log_localization(tmp_path / "a.rrd", run, esdf, estimates, contacts)["path"]))
+    b = read_rrd(Path(rl.log_localization(tmp_path / "b.rrd", run, esdf, estimates, contacts)["path"]))
+    assert a == b
+
+
+def test_map_is_placed_metrically_with_rotated_origin(tmp_path: Path) -> None:
+    """stata_basement-style origin (25.9, 48.5, yaw 3.14): image pixel (col+0.5, row+0.5) lands on the cell centre in map."""
+    occ = np.zeros((30, 40), dtype=bool)
+    occ[:2, :] = occ[-2:, :] = occ[:, :2] = occ[:, -2:] = True
+    occ[5, 30] = True
+    esdf = build_esdf(from_array(occ, 0.05, (25.9, 48.5, 3.14)), robot_radius=0.0)
+    with rl.Recorder.to_file(tmp_path / "map.rrd") as rec:
+        rec.log_map(esdf)
+    data = read_rrd(tmp_path / "map.rrd")
+    tr = np.array(static1(data, rl.MAP, "Transform3D:translation"))
+    rot = static1(data, rl.MAP, "Transform3D:rotation_axis_angle")
+    scale = np.array(static1(data, rl.MAP, "Transform3D:scale"))
+    angle = rot["angle"]
+    assert rot["axis"] == [0.0, 0.0, 1.0]
+    np.testing.assert_allclose(tr, [25.9, 48.5, 0.0], atol=1e-5)
+    np.testing.assert_allclose(angle, 3.14, atol=1e-6)
+    np.testing.assert_allclose(scale, [0.05, 0.05, 1.0], atol=1e-7)
+    c, s = np.cos(angle), np.sin(angle)
+    cells = np.array([[5, 30], [0, 0], [29, 39]])
+    uv = cells[:, ::-1] + 0.5
+    world = tr[:2] + (np.array([[c, -s], [s, c]]) @ (scale[:2] * uv).T).T
+    np.testing.assert_allclose(world, esdf.map.cell_to_world(cells), atol=1e-4)
+    fmt = static1(data, rl.MAP_OCCUPANCY, "Image:format")
+    assert (fmt["width"], fmt["height"]) == (40, 30)
+    buf = np.frombuffer(bytes(static1(data, rl.MAP_OCCUPANCY, "Image:buffer")), dtype=np.uint8).reshape(30, 40, 3)
+    assert tuple(buf[5, 30]) == rl.MAP_OCCUPIED and tuple(buf[10, 10]) == rl.MAP_FREE  # image row 0 = grid row 0
+    assert static1(data, rl.WORLD, "Transform3D:scale") == [1.0, -1.0, 1.0]  # display y-up
+
+
+def test_ellipse_polylines_lie_on_the_contour() -> None:
+    rng = np.random.default_rng(1)
+    a = rng.normal(size=(20, 2, 2))
+    cov = a @ np.swapaxes(a, 1, 2) + 1e-3 * np.eye(2)
+    centre = rng.normal(size=(20, 2)) * 5
+    for n_sigma in (1.0, 2.0):
+        pts = rl.ellipse_polylines(centre, cov, n_sigma)
+        d = pts - centre[:, None, :]
+        maha = np.einsum("nvi,nij,nvj->nv", d, np.linalg.inv(cov), d)
+        np.testing.assert_allclose(maha, n_sigma**2, rtol=1e-9)
+        np.testing.assert_allclose(np.max(np.hypot(d[..., 0], d[..., 1]), axis=1), n_sigma * rl.semi_major_sigma(cov), rtol=2e-3)
+        np.testing.assert_array_equal(pts[:, 0], pts[:, -1])
+
+
+def test_contacts_in_map_rotates_by_reference_heading(synthetic: tuple[Any, ...]) -> None:
+    from graphbounce.run import Contacts
+
+    _, esdf, _, _ = synthetic
+    t = np.array([0.0, 1.0, 2.0])
+    pose = np.array([[1.0, 1.0, 0.0], [2.0, 1.0, np.pi / 2], [3.0, 1.0, np.pi]])
+    c = Contacts(np.array([1.0, 1.5]), np.array([[1.0, 0.0], [0.0, 1.0]]), np.ones(2))
+    pos, force, normal = rl.contacts_in_map(c, t, pose, esdf)
+    np.testing.assert_allclose(pos, [[2.0, 1.0], [2.5, 1.0]], atol=1e-12)
+    np.testing.assert_allclose(force[0], [0.0, 1.0], atol=1e-12)  # body x at yaw pi/2 -> map +y
+    np.testing.assert_allclose(force[1], [-np.cos(np.pi / 4), -np.sin(np.pi / 4)], atol=1e-12)  # body y at yaw 3pi/4
+    assert normal is not None and normal.shape == (2, 2)
+
+
+def _plan_like() -> SimpleNamespace:
+    """A PlanResult-like object: roadmap (points, kinds 1 = bounce) and Waypoint-like records."""
+    roadmap = SimpleNamespace(points=np.array([[1.0, 1.0], [2.0, 0.5], [3.0, 1.0], [4.0, 2.0], [5.0, 1.0]]), kinds=np.array([0, 1, 0, 1, 0], np.int8))
+    wp = [
+        SimpleNamespace(x=1.0, y=1.0, bounce=False, uncertainty=0.05, uncertainty_before=0.05, cov=np.eye(2) * 0.05**2, normal=None),
+        SimpleNamespace(x=2.0, y=0.5, bounce=True, uncertainty=0.08, uncertainty_before=0.15, cov=np.diag([0.08**2, 0.02**2]), normal=np.array([0.0, 1.0])),
+        SimpleNamespace(x=4.0, y=2.0, bounce=True, uncertainty=0.09, uncertainty_before=0.18, cov=np.diag([0.09**2, 0.02**2]), normal=np.array([0.0, -1.0])),
+        SimpleNamespace(x=5.0, y=1.0, bounce=False, uncertainty=0.14, uncertainty_before=0.14, cov=np.eye(2) * 0.14**2, normal=None),
+    ]
+    return SimpleNamespace(found=True, threshold=0.2, waypoints=wp, roadmap=roadmap)
+
+
+def test_log_plan_counts(synthetic: tuple[Any, ...], tmp_path: Path) -> None:
+    _, esdf, _, _ = synthetic
+    plan = _plan_like()
+    fail = SimpleNamespace(found=False, threshold=0.05, waypoints=[], roadmap=plan.roadmap)
+    summary = rl.log_plan(tmp_path / "plan.rrd", esdf, [plan, fail], start=(1.0, 1.0), goal=(5.0, 1.0))
+    assert summary["plans"]["lambda_0.20"] == {"found": True, "waypoints": 4, "bounces": 2, "samples": 5}
+    assert summary["plans"]["lambda_0.05"]["found"] is False
+    data = read_rrd(tmp_path / "plan.rrd")
+    assert len(static(data, rl.ROADMAP_BOUNCE, "Points2D:positions")) == 2
+    assert len(static(data, rl.ROADMAP_FREE, "Points2D:positions")) == 3
+    base = f"{rl.PLAN}/lambda_0.20"
+    path = static(data, f"{base}/path", "LineStrips2D:strips")
+    np.testing.assert_allclose(np.array(path[0]), [[1, 1], [2, 0.5], [4, 2], [5, 1]])
+    np.testing.assert_allclose(np.array(static(data, f"{base}/bounce_nodes", "Points2D:positions")), [[2, 0.5], [4, 2]])
+    rings = static(data, f"{base}/uncertainty", "LineStrips2D:strips")
+    assert len(rings) == 4
+    r1 = np.array(rings[1]) - [2.0, 0.5]
+    np.testing.assert_allclose([np.abs(r1[:, 0]).max(), np.abs(r1[:, 1]).max()], [0.08, 0.02], rtol=5e-3)  # exact predicted covariance
+    _, after = temporal_seq(data, f"{rl.PLAN_PLOTS}/lambda_0.20/after")
+    np.testing.assert_allclose(after, [0.05, 0.08, 0.09, 0.14])
+    assert f"{rl.PLAN}/lambda_0.05/path" not in data  # no path found: nothing but the roadmap
+    assert static(data, f"{rl.PLAN}/start", "Points2D:labels") == ["start"]
+
+
+def temporal_seq(data: dict[str, list[dict[str, Any]]], entity: str) -> tuple[list[int], list[float]]:
+    idx: list[int] = []
+    val: list[float] = []
+    for ch in data[entity]:
+        if not ch["static"]:
+            idx += ch["columns"][rl.WAYPOINT_TIMELINE]
+            val += [v[0] for v in ch["columns"]["Scalars:scalars"]]
+    order = np.argsort(idx)
+    return [idx[i] for i in order], [val[i] for i in order]
+
+
+def test_plan_arrays_rejects_mismatched_shapes() -> None:
+    with pytest.raises(GraphBounceError, match="disagree"):
+        rl.plan_arrays({"path": np.zeros((3, 2)), "bounce": np.zeros(2, bool)})
+    p = rl.plan_arrays({"samples": np.zeros((2, 2)), "kinds": ["bounce", "free"], "path": np.ones((2, 2)), "uncertainty": [0.1, 0.2], "threshold": 0.25})
+    assert p.label == "lambda_0.25" and p.is_bounce.tolist() == [True, False] and p.found
+
+
+def test_navigation_recording(synthetic: tuple[Any, ...], tmp_path: Path) -> None:
+    run, esdf, estimates, contacts = synthetic
+    plan = _plan_like()
+    s = rl.log_navigation(tmp_path / "nav.rrd", esdf, run=run, estimate=estimates[-1], plans=[plan, plan], plan_times=[run.t0, run.t0 + 12.0],
+                          contacts=contacts, start=(1.0, 1.0), goal=(5.0, 1.0))
+    assert s["plans"] == 2 and s["contacts"] == 1 and s["estimate"]["poses"] == 401
+    data = read_rrd(tmp_path / "nav.rrd")
+    t_plan, _ = temporal(data, f"{rl.NAVIGATION}/active_plan", "LineStrips2D:strips")
+    np.testing.assert_allclose(t_plan, [run.t0, run.t0 + 12.0], atol=1e-6)
+
+
+def test_recorder_from_args_and_atomic_file(tmp_path: Path) -> None:
+    assert rl.Recorder.from_args(argparse.Namespace(rrd=None, connect=False)) is None
+    target = tmp_path / "x.rrd"
+    rec = rl.Recorder.from_args(argparse.Namespace(rrd=str(target), connect=False))
+    assert rec is not None
+    rec.log_doc("# hello")
+    assert not target.exists() and target.with_name("x.rrd.part").exists()  # written under .part until closed
+    assert rec.close() == target and target.is_file()
+    with pytest.raises(GraphBounceError, match=r"\.rrd"):
+        rl.Recorder.to_file(tmp_path / "x.txt")
+    with pytest.raises(RuntimeError):
+        with rl.Recorder.to_file(tmp_path / "y.rrd") as r:
+            r.log_doc("# failing")
+            raise RuntimeError("boom")
+    assert not (tmp_path / "y.rrd").exists() and not (tmp_path / "y.rrd.part").exists()
+
+
+def test_view_command_errors_clearly_on_missing_file(tmp_path: Path) -> None:
+    from graphbounce.cli import main
+
+    assert main(["view", str(tmp_path / "nope.rrd")]) == 1
