@@ -283,7 +283,7 @@ def test_run_summary_numbers(tmp_path: Path) -> None:
     assert s["odom"]["rate_hz"] == pytest.approx(50.0, rel=1e-4) and s["imu"]["rate_hz"] == pytest.approx(400.0, rel=1e-3)
     assert s["duration"] == pytest.approx(99 / 50.0, abs=1e-6) and s["t0"] == T0
     assert s["odom_path_length"] == pytest.approx(V * 99 / 50.0, rel=1e-3)
-    assert s["rejected_total"] == 0 and s["seed"] == 0 and s["true_contacts"] == 1
+    assert s["dropped_messages"] == 0 and s["seed"] == 0 and s["true_contacts"] == 1
     assert s["initial_pose_source"] == "bag topic /initialpose"
     import json
 
@@ -443,11 +443,12 @@ def test_out_of_order_and_duplicate_stamps(tmp_path: Path) -> None:
     assert np.array_equal(back.imu.t, i.t) and np.array_equal(back.imu.acc, i.acc)  # first copy kept
     assert np.array_equal(back.odom.t, o.t)
     assert back.rejected == {
-        "/imu: out of time order (sorted)": 4 + 4,  # the 4 appended copies are late too
+        "/imu: out of time order (sorted)": 4,  # late copies count as duplicates only
         "/imu: duplicate stamp": 4,
-        "/odom: out of time order (sorted)": 2,
+        "/odom: out of time order (sorted)": 1,
         "/odom: duplicate stamp": 1,
     }
+    assert run_summary(back)["dropped_messages"] == 5
 
 
 def test_nan_inf_messages_rejected_and_counted(tmp_path: Path) -> None:
@@ -669,6 +670,7 @@ def test_hazard_vector_debounced(tmp_path: Path) -> None:
     ang = [CREATE3_BUMP_ANGLES[n] for n in ("bump_front_left", "bump_front_center", "bump_right", "bump_right")]
     assert np.allclose(c.direction, -np.column_stack([np.cos(ang), np.sin(ang)]), atol=1e-15)
     assert np.all(np.isnan(c.magnitude))
+    assert run_summary(read_run(bag, initial_pose=INIT, bumper_topic="/hazard_detection"))["dropped_messages"] == 1
 
 
 def test_bumper_wrong_type(tmp_path: Path) -> None:

@@ -115,6 +115,10 @@ CREATE3_BUMP_ANGLES: dict[str, float] = {
     "bump_left": 2.0 * math.pi / 5.0,
 }
 
+#: Reasons in ``run.rejected`` that drop the message (the others keep or only report it).
+DROPPED_REASONS = ("undecodable message", "NaN/inf field", "zero quaternion", "duplicate stamp",
+                   "unknown bumper id", "unknown bump frame")
+
 _BAG_VERSION = 8  # rosbag2 metadata version written (read by Iron, Jazzy and later)
 
 
@@ -357,15 +361,18 @@ def _clean(
         rec = np.asarray(top.rec_ns, dtype=np.int64)[idx]
         t_ns = np.where(zero, rec, t_ns)
         _count(rejected, top.name, "zero header stamp (bag time used)", int(np.sum(zero)))
-    if len(t_ns) > 1:
-        late = t_ns[1:] < np.maximum.accumulate(t_ns)[:-1]
-        _count(rejected, top.name, "out of time order (sorted)", int(np.sum(late)))
     order = np.argsort(t_ns, kind="stable")
-    t_ns, idx = t_ns[order], idx[order]
     if len(t_ns) > 1:
-        dup = np.concatenate([[False], t_ns[1:] == t_ns[:-1]])
+        # Each message is counted once: a later copy of a stamp is a duplicate (dropped), otherwise a
+        # message stamped before one received earlier is out of order (kept, sorted into place).
+        dup_sorted = np.concatenate([[False], t_ns[order][1:] == t_ns[order][:-1]])
+        dup = np.zeros(len(t_ns), dtype=bool)
+        dup[order] = dup_sorted
+        late = np.concatenate([[False], t_ns[1:] < np.maximum.accumulate(t_ns)[:-1]])
+        _count(rejected, top.name, "out of time order (sorted)", int(np.sum(late & ~dup)))
         _count(rejected, top.name, "duplicate stamp", int(np.sum(dup)))
-        t_ns, idx = t_ns[~dup], idx[~dup]
+        order = order[~dup_sorted]
+    t_ns, idx = t_ns[order], idx[order]
     return t_ns, idx, {k: v[idx] for k, v in dec.floats.items()}
 
 
@@ -1027,7 +1034,8 @@ def run_summary(run: Run) -> dict[str, Any]:
         "initial_pose": None if run.initial_pose is None else [float(v) for v in run.initial_pose],
         "initial_pose_source": rep.get("initial_pose_source"),
         "rejected": dict(run.rejected),
-        "rejected_total": int(sum(run.rejected.values())),
+        "dropped_messages": int(sum(v for k, v in run.rejected.items()
+                                    if k.split(": ", 1)[-1].startswith(DROPPED_REASONS))),
     }
     if len(run.odom) > 1:
         steps = np.hypot(np.diff(run.odom.pose[:, 0]), np.diff(run.odom.pose[:, 1]))
