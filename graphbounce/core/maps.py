@@ -195,12 +195,13 @@ def _kind_name(kind: type | tuple[type, ...]) -> str:
     return " or ".join(k.__name__ for k in kinds)
 
 
-def _read_image(path: Path) -> tuple[np.ndarray, np.ndarray | None]:
+def _read_image(path: Path, yaml_path: Path | None = None) -> tuple[np.ndarray, np.ndarray | None]:
     """Read an image as (H, W, C) float channels in [0, 1] plus an optional (H, W) alpha in [0, 1]."""
     from PIL import Image, UnidentifiedImageError
 
+    where = f"{yaml_path}: field 'image': " if yaml_path is not None else ""
     if not path.is_file():
-        raise MapError(f"{path}: map image not found")
+        raise MapError(f"{where}map image {path} not found")
     try:
         with Image.open(path) as im:
             im.load()
@@ -218,7 +219,9 @@ def _read_image(path: Path) -> tuple[np.ndarray, np.ndarray | None]:
                 arr = np.asarray(im.convert("RGBA"), dtype=float)
                 mode = "RGBA"
     except (UnidentifiedImageError, OSError, SyntaxError, ValueError) as exc:
-        raise MapError(f"{path}: cannot read map image ({exc})") from exc
+        raise MapError(f"{where}cannot read map image {path} ({exc})") from exc
+    if arr.size == 0:
+        raise MapError(f"{where}map image {path} is empty")
     if mode == "1":
         return arr[..., None].astype(float), None
     arr = arr / 255.0
@@ -276,7 +279,7 @@ def load_map(yaml_path: str | Path) -> OccupancyMap:
         raise MapError(f"{path}: field 'mode' must be one of {', '.join(_MODES)}, got {mode!r}")
     image_path = Path(image) if Path(image).is_absolute() else path.parent / image
 
-    channels, alpha = _read_image(image_path)
+    channels, alpha = _read_image(image_path, path)
     if mode == "trinary" and alpha is not None:
         # nav2 averages (opaque-high) alpha in with the colour channels in trinary mode.
         shade = (channels.sum(axis=-1) + alpha) / (channels.shape[-1] + 1)
