@@ -915,7 +915,8 @@ def write_run(
     (``base_link``, orientation marked not provided), ``/initialpose`` (stamped at the first odometry
     stamp, 3x3 covariance placed in the 6x6 x/y/yaw block) if ``run.initial_pose`` is set,
     ``/ground_truth`` if present, and bumper contacts as irobot_create_msgs/HazardDetectionVector
-    (one BUMP per contact, direction quantised to the nearest of the five Create 3 zones) if present.
+    (one BUMP per contact, direction quantised to the nearest of the five Create 3 zones, which
+    span the front half only: a contact from behind becomes ``bump_left``/``bump_right``) if present.
     ``meta.json`` is ``run.meta`` without ``read_report``. Stamps, positions, twists and IMU samples
     round-trip bit-exactly in float64; yaw goes through a quaternion (back to within 1e-15 rad,
     wrapped to [-pi, pi]).
