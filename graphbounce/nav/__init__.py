@@ -1,1 +1,1 @@
-"""nav package."""
+"""Closed-loop active collision navigation: plan, drive, bump, smooth, replan (issue 7)."""
