@@ -1,1 +1,34 @@
-"""sim package."""
+"""Blind-robot simulator: physics with contacts, drifting odometry, IMU, scripted scenarios.
+
+Public API: :class:`Simulator` (steppable, velocity commands in, odometry/IMU out),
+:class:`SimConfig`, :func:`run_scenario`, :func:`list_scenarios`, :func:`default_map_path`,
+:func:`dr_ape_rmse`. Importing this package is light; submodules load on first use.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+__all__ = ["Simulator", "SimConfig", "SensorBatch", "run_scenario", "list_scenarios", "default_map_path", "dr_ape_rmse", "dead_reckoning_map"]
+
+
+def default_map_path() -> Path:
+    """The bundled paper-localization room map YAML (``graphbounce/data/maps/paper_room.yaml``)."""
+    return Path(__file__).resolve().parents[1] / "data" / "maps" / "paper_room.yaml"
+
+
+def __getattr__(name: str) -> Any:
+    if name in ("Simulator", "SensorBatch", "dr_ape_rmse", "dead_reckoning_map"):
+        from graphbounce.sim import simulator
+
+        return getattr(simulator, name)
+    if name == "SimConfig":
+        from graphbounce.sim.config import SimConfig
+
+        return SimConfig
+    if name in ("run_scenario", "list_scenarios"):
+        from graphbounce.sim import scenarios
+
+        return getattr(scenarios, name)
+    raise AttributeError(f"module 'graphbounce.sim' has no attribute {name!r}")

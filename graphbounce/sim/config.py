@@ -1,0 +1,146 @@
+"""Typed, frozen configuration of the blind-robot simulator (rates, dynamics, contacts, sensor errors).
+
+Every stochastic quantity is drawn from the ``numpy.random.Generator`` handed to the simulator;
+this module only holds the parameters. Defaults are the ones the paper-localization scenario is
+calibrated with (dead-reckoning APE RMSE about 0.43 m median over seeds, see README "Simulator").
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields, replace
+
+from graphbounce.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Simulator parameters. Units: s, m, rad, Hz; accelerations in m/s^2.
+
+    Rates:
+        physics_rate_hz: ground-truth integration rate (>= 500; a multiple of ``odom_rate_hz`` and ``gt_rate_hz``).
+        odom_rate_hz: wheel-odometry message rate (nav_msgs/Odometry).
+        imu_rate_hz: IMU sample rate (200-1000).
+        gt_rate_hz: ground-truth pose rate in the output run.
+        t0: absolute stamp of the first sample (s since the epoch; never 0).
+
+    Dynamics (the wheels track the commanded body twist with bounded acceleration):
+        max_lin_acc: linear acceleration limit of the drive (m/s^2).
+        max_yaw_acc: yaw acceleration limit (rad/s^2).
+
+    Contacts (frictionless along the surface, as the paper assumes; no penetration):
+        stop_time: time for the normal velocity to go to zero at an impact (s); half-sine
+            deceleration pulse, peak ``pi/2 * v_n / stop_time`` along the outward normal.
+        ring_ratio: amplitude of the decaying chassis ringing after the pulse, relative to the pulse peak.
+        ring_freq_hz: ringing frequency (Hz).
+        ring_tau: ringing decay time constant (s).
+        ring_duration: ringing length (s) (the 20-40 ms tail of the paper's Fig. 5).
+        ring_angle_sigma: 1-sigma angle (rad) of the ringing direction about the normal (per contact).
+        wheel_slip: if True the wheels keep turning briefly after an impact (odometry reports motion
+            that did not happen).
+        slip_time: length of the slip (s); the wheels' normal speed decays linearly to 0 over it.
+        contact_release: ESDF value (m) above which a resting contact ends.
+
+    Odometry errors (per-run constants drawn once, plus white noise per odometry interval):
+        wheel_scale_sigma: 1-sigma forward wheel scale error (fraction).
+        lateral_scale_sigma: 1-sigma lateral (mecanum) scale error (fraction; omni drive only).
+        yaw_scale_sigma: 1-sigma yaw-rate scale error of the odometry heading (fraction).
+        gyro_bias_sigma: 1-sigma gyro z bias (rad/s), shared by the IMU and the odometry heading.
+        odom_vel_noise: white noise of the reported linear velocity per odometry interval (m/s).
+        odom_yaw_rate_noise: white noise of the odometry yaw rate per odometry interval (rad/s).
+        odom_start: pose of the robot in the ``odom`` frame at t0 (x, y, yaw).
+
+    IMU (base_link, z up; specific force, so z reads +gravity at rest):
+        imu_acc_noise: white accelerometer noise per sample (m/s^2).
+        imu_acc_bias_sigma: 1-sigma per-run accelerometer bias in x and y (m/s^2).
+        imu_gyro_noise: white gyro noise per sample (rad/s).
+        gravity: m/s^2.
+
+    Start:
+        initial_sigma_xy, initial_sigma_yaw: the 1-sigma of the known start reported as ``initial_cov``
+            (the reported ``initial_pose`` is the true start).
+    """
+
+    physics_rate_hz: float = 1000.0
+    odom_rate_hz: float = 50.0
+    imu_rate_hz: float = 400.0
+    gt_rate_hz: float = 100.0
+    t0: float = 1.7e9
+
+    max_lin_acc: float = 1.0
+    max_yaw_acc: float = 3.0
+
+    stop_time: float = 0.02
+    ring_ratio: float = 0.5
+    ring_freq_hz: float = 70.0
+    ring_tau: float = 0.008
+    ring_duration: float = 0.035
+    ring_angle_sigma: float = 0.35
+    wheel_slip: bool = True
+    slip_time: float = 0.06
+    contact_release: float = 0.002
+
+    wheel_scale_sigma: float = 0.02
+    lateral_scale_sigma: float = 0.034
+    yaw_scale_sigma: float = 0.017
+    gyro_bias_sigma: float = 0.0026
+    odom_vel_noise: float = 0.017
+    odom_yaw_rate_noise: float = 0.0085
+    odom_start: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    imu_acc_noise: float = 0.15
+    imu_acc_bias_sigma: float = 0.03
+    imu_gyro_noise: float = 0.003
+    gravity: float = 9.80665
+
+    initial_sigma_xy: float = 0.02
+    initial_sigma_yaw: float = 0.01
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, float) and not math.isfinite(v):
+                raise ConfigError(f"SimConfig.{f.name} must be finite, got {v}")
+        if self.physics_rate_hz < 500:
+            raise ConfigError(f"SimConfig.physics_rate_hz must be >= 500 Hz, got {self.physics_rate_hz}")
+        for name in ("odom_rate_hz", "gt_rate_hz"):
+            r = self.physics_rate_hz / getattr(self, name)
+            if getattr(self, name) <= 0 or abs(r - round(r)) > 1e-9:
+                raise ConfigError(f"SimConfig.{name} must divide physics_rate_hz ({self.physics_rate_hz}), got {getattr(self, name)}")
+        if not (50.0 <= self.imu_rate_hz <= self.physics_rate_hz):
+            raise ConfigError(f"SimConfig.imu_rate_hz must be in [50, physics_rate_hz], got {self.imu_rate_hz}")
+        if self.t0 <= 0:
+            raise ConfigError(f"SimConfig.t0 must be an absolute stamp > 0 s, got {self.t0}")
+        positive = ("max_lin_acc", "max_yaw_acc", "stop_time", "ring_freq_hz", "ring_tau", "slip_time")
+        for name in positive:
+            if getattr(self, name) <= 0:
+                raise ConfigError(f"SimConfig.{name} must be > 0, got {getattr(self, name)}")
+        nonneg = (
+            "ring_ratio", "ring_duration", "ring_angle_sigma", "contact_release", "wheel_scale_sigma",
+            "lateral_scale_sigma", "yaw_scale_sigma", "gyro_bias_sigma", "odom_vel_noise",
+            "odom_yaw_rate_noise", "imu_acc_noise", "imu_acc_bias_sigma", "imu_gyro_noise",
+            "initial_sigma_xy", "initial_sigma_yaw",
+        )
+        for name in nonneg:
+            if getattr(self, name) < 0:
+                raise ConfigError(f"SimConfig.{name} must be >= 0, got {getattr(self, name)}")
+        if len(self.odom_start) != 3:
+            raise ConfigError(f"SimConfig.odom_start must be (x, y, yaw), got {self.odom_start!r}")
+
+    def scaled_odometry_noise(self, factor: float) -> "SimConfig":
+        """A copy with every odometry error sigma (scale, bias, white noise) multiplied by ``factor``."""
+        return replace(
+            self,
+            wheel_scale_sigma=self.wheel_scale_sigma * factor,
+            lateral_scale_sigma=self.lateral_scale_sigma * factor,
+            yaw_scale_sigma=self.yaw_scale_sigma * factor,
+            gyro_bias_sigma=self.gyro_bias_sigma * factor,
+            odom_vel_noise=self.odom_vel_noise * factor,
+            odom_yaw_rate_noise=self.odom_yaw_rate_noise * factor,
+        )
+
+    def noiseless(self) -> "SimConfig":
+        """A copy without any sensor error (for tests of the physics)."""
+        return replace(
+            self.scaled_odometry_noise(0.0), imu_acc_noise=0.0, imu_acc_bias_sigma=0.0, imu_gyro_noise=0.0, ring_angle_sigma=0.0
+        )

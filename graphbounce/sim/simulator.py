@@ -1,0 +1,600 @@
+"""A steppable blind-robot simulator: velocity commands in, odometry and IMU out, physical contacts.
+
+The robot is a disc whose centre moves in the ESDF of a *physics* world (which may differ from the
+map an estimator uses). Each physics step (default 1 kHz) the wheels track the commanded body
+twist with bounded acceleration; omni drive follows (vx, vy, wz), diff drive (vx, 0, wz).
+
+Contacts (paper Sec. V-B, Fig. 5). The robot centre never goes below ESDF 0: when the centre
+approaching at normal speed ``v_n`` comes within ``v_n * stop_time / 2`` of the contact surface,
+an impact starts: the normal velocity follows a half-sine deceleration to zero over ``stop_time``
+(peak ``pi/2 * v_n / stop_time`` along the outward normal, e.g. 24 m/s^2 at 0.3 m/s), so the
+robot comes to rest with its centre on ESDF 0; any residual overshoot is projected out along the
+ESDF gradient. The wall is frictionless (the paper's assumption): the tangential velocity is kept.
+While resting on a surface the inward component of the motion is blocked (the wheels stall).
+The IMU additionally sees a decaying chassis ringing after the pulse (``ring_*``; mount vibration
+of sub-0.1 mm amplitude, not applied to the centre), and with ``wheel_slip`` the wheels keep
+turning for ``slip_time`` after the impact, so the odometry reports motion that did not happen.
+
+Sensors. Odometry (``odom_rate_hz``): the dead-reckoned pose in ``odom`` (integrated at the physics
+rate from the measured twist) and the mean measured twist over the interval in ``base_link``.
+Measured twist = wheel twist with per-run scale errors, the gyro bias on yaw and white noise held
+per odometry interval; diff drive measures no lateral velocity. IMU (``imu_rate_hz``): the mean
+body-frame acceleration over the sample period, plus ringing, bias and noise, z = +gravity;
+gyro z = true yaw rate + the same bias + noise.
+
+Fast path: while the robot is free, a constant command is integrated in closed form over up to
+2000 steps at once (numpy), the ESDF is queried for all of them, and the chunk is cut at the first
+step that starts an impact; contact phases run a tight scalar loop.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+
+from graphbounce.core.esdf import ESDF
+from graphbounce.core.geometry import compose, inverse
+from graphbounce.errors import ConfigError
+from graphbounce.run import ImuSeries, OdomSeries, PoseSeries, Run
+from graphbounce.sim.config import SimConfig
+
+Drive = Literal["omni", "diff"]
+
+# buffer columns
+_PX, _PY, _TH, _VX, _VY, _W, _OX, _OY, _OTH, _MVX, _MVY, _MW, _FLAG = range(13)
+_NCOL = 13
+_CHUNK = 2000
+
+
+@dataclass(frozen=True)
+class OdometryErrors:
+    """The per-run odometry/IMU error constants drawn at construction (fractions, rad/s, m/s^2)."""
+
+    wheel_scale: float
+    lateral_scale: float
+    yaw_scale: float
+    gyro_bias: float
+    acc_bias_x: float
+    acc_bias_y: float
+
+
+@dataclass(frozen=True)
+class SensorBatch:
+    """New sensor data since the previous :meth:`Simulator.poll` (time-sorted, absolute stamps)."""
+
+    odom: OdomSeries
+    imu: ImuSeries
+
+
+class _BlockNoise:
+    """Standard-normal noise indexed by sample number, generated in order in blocks (reproducible
+    whatever the polling pattern)."""
+
+    def __init__(self, rng: np.random.Generator, width: int, block: int = 4096) -> None:
+        self._rng = rng
+        self._width = width
+        self._block = block
+        self._data = np.zeros((0, width))
+
+    def get(self, idx: np.ndarray) -> np.ndarray:
+        need = int(idx.max()) + 1 if idx.size else 0
+        while self._data.shape[0] < need:
+            self._data = np.concatenate([self._data, self._rng.standard_normal((self._block, self._width))])
+        return self._data[idx]
+
+
+class _Impact:
+    __slots__ = ("k0", "vn0", "nx", "ny", "record")
+
+    def __init__(self, k0: int, vn0: float, nx: float, ny: float, record: dict[str, Any] | None) -> None:
+        self.k0 = k0
+        self.vn0 = vn0
+        self.nx = nx
+        self.ny = ny
+        self.record = record
+
+
+class Simulator:
+    """A robot driven by velocity commands in a physics-world ESDF.
+
+    Args:
+        esdf: the physics world (its robot radius is the robot's radius).
+        config: simulator parameters.
+        rng: randomness (a Generator or an int seed); per-run errors are drawn here.
+        start_pose: true start (x, y, yaw) in ``map`` (m, rad); must be free (ESDF > 0).
+        drive: "omni" (mecanum, holonomic) or "diff" (differential drive, no lateral command).
+
+    Raises:
+        ConfigError: bad drive name or a start pose that is not in free space.
+    """
+
+    def __init__(
+        self,
+        esdf: ESDF,
+        config: SimConfig | None = None,
+        rng: np.random.Generator | int | None = None,
+        start_pose: tuple[float, float, float] | np.ndarray = (0.0, 0.0, 0.0),
+        drive: Drive = "omni",
+    ) -> None:
+        if drive not in ("omni", "diff"):
+            raise ConfigError(f"simulator drive must be 'omni' or 'diff', got {drive!r}")
+        self.esdf = esdf
+        self.config = cfg = config or SimConfig()
+        self.drive: Drive = drive
+        gen = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
+        g_err, g_odom, g_imu, g_ring = gen.spawn(4)
+        start = np.asarray(start_pose, dtype=float).reshape(3)
+        d0 = float(esdf.value(start[:2]))
+        if not np.all(np.isfinite(start)) or d0 <= 0.0:
+            raise ConfigError(
+                f"simulator start pose {tuple(np.round(start, 3))} is not in free space of {esdf.map.source} "
+                f"(ESDF {d0:.3f} m for robot radius {esdf.robot_radius} m; expected > 0)"
+            )
+        e = g_err.standard_normal(6)
+        self.errors = OdometryErrors(
+            wheel_scale=cfg.wheel_scale_sigma * e[0],
+            lateral_scale=cfg.lateral_scale_sigma * e[1],
+            yaw_scale=cfg.yaw_scale_sigma * e[2],
+            gyro_bias=cfg.gyro_bias_sigma * e[3],
+            acc_bias_x=cfg.imu_acc_bias_sigma * e[4],
+            acc_bias_y=cfg.imu_acc_bias_sigma * e[5],
+        )
+        self._odom_noise = _BlockNoise(g_odom, 3)
+        self._imu_noise = _BlockNoise(g_imu, 6)
+        self._ring_rng = g_ring
+        self._dt = 1.0 / cfg.physics_rate_hz
+        self._odom_every = int(round(cfg.physics_rate_hz / cfg.odom_rate_hz))
+        self._gt_every = int(round(cfg.physics_rate_hz / cfg.gt_rate_hz))
+        self.start_pose = start.copy()
+        self._buf = np.zeros((4096, _NCOL))
+        self._buf[0, _PX:_TH + 1] = start
+        self._buf[0, _OX:_OTH + 1] = cfg.odom_start
+        self._k = 0
+        # state (python floats for the scalar loop)
+        self._p = [float(start[0]), float(start[1])]
+        self._th = float(start[2])
+        self._vb = [0.0, 0.0]  # wheel body velocity (m/s)
+        self._w = 0.0
+        self._v = [0.0, 0.0]  # actual world velocity during the last step
+        self._impact: _Impact | None = None
+        self._in_contact = False
+        self._rings: list[tuple[float, float, float, float]] = []  # (t_rel start, amplitude, dir x, dir y)
+        self.contacts: list[dict[str, Any]] = []
+        self._odom_next = 0
+        self._imu_next = 0
+
+    # --- state ---------------------------------------------------------------------------------------
+    @property
+    def t(self) -> float:
+        """Current absolute time (s)."""
+        return self.config.t0 + self._k * self._dt
+
+    @property
+    def steps(self) -> int:
+        """Physics steps taken."""
+        return self._k
+
+    @property
+    def pose(self) -> np.ndarray:
+        """True pose (x, y, yaw) in ``map`` (m, rad)."""
+        return np.array([self._p[0], self._p[1], self._th])
+
+    @property
+    def velocity(self) -> np.ndarray:
+        """True world-frame velocity (vx, vy) (m/s) and yaw rate (rad/s) as (3,)."""
+        return np.array([self._v[0], self._v[1], self._w])
+
+    @property
+    def contact_now(self) -> bool:
+        """True while an impact is in progress or the robot rests against a surface (ground truth)."""
+        return self._impact is not None or self._in_contact
+
+    @property
+    def clearance(self) -> float:
+        """Physics-world ESDF (m) at the true centre."""
+        return float(self.esdf.query_scalar(self._p[0], self._p[1])[0])
+
+    # --- commands ------------------------------------------------------------------------------------
+    def step_command(self, vx: float, vy: float, wz: float, duration: float) -> None:
+        """Hold the body-frame velocity command for ``duration`` seconds (rounded to physics steps).
+
+        Args:
+            vx, vy: commanded body-frame linear velocity (m/s); ``vy`` is ignored for diff drive.
+            wz: commanded yaw rate (rad/s).
+            duration: seconds (>= 0).
+        """
+        if not (math.isfinite(vx) and math.isfinite(vy) and math.isfinite(wz) and math.isfinite(duration)) or duration < 0:
+            raise ConfigError(f"step_command: finite command and duration >= 0 expected, got ({vx}, {vy}, {wz}, {duration})")
+        if self.drive == "diff":
+            vy = 0.0
+        n = int(round(duration / self._dt))
+        done = 0
+        while done < n:
+            if self._impact is not None or self._in_contact:
+                self._scalar_step(vx, vy, wz)
+                done += 1
+                continue
+            m = min(n - done, _CHUNK)
+            acc = self._free_chunk(vx, vy, wz, m)
+            done += acc
+            if acc < m:
+                self._scalar_step(vx, vy, wz)
+                done += 1
+
+    def stop(self, duration: float) -> None:
+        """Command zero velocity for ``duration`` seconds."""
+        self.step_command(0.0, 0.0, 0.0, duration)
+
+    # --- integration -------------------------------------------------------------------------------
+    def _free_chunk(self, ux: float, uy: float, wz: float, m: int) -> int:
+        cfg = self.config
+        dt = self._dt
+        ks = np.arange(1, m + 1, dtype=float)
+        vb0x, vb0y = self._vb
+        dux, duy = ux - vb0x, uy - vb0y
+        lin = math.hypot(dux, duy)
+        frac = np.minimum(1.0, ks * (cfg.max_lin_acc * dt / lin)) if lin > 0 else np.ones(m)
+        vbx = vb0x + dux * frac
+        vby = vb0y + duy * frac
+        dw = wz - self._w
+        fw = np.minimum(1.0, ks * (cfg.max_yaw_acc * dt / abs(dw))) if dw != 0 else np.ones(m)
+        w = self._w + dw * fw
+        th = self._th + np.cumsum(w) * dt
+        c, s = np.cos(th), np.sin(th)
+        vx = c * vbx - s * vby
+        vy = s * vbx + c * vby
+        px = self._p[0] + np.cumsum(vx) * dt
+        py = self._p[1] + np.cumsum(vy) * dt
+        d, g = self.esdf.query(np.stack([px, py], axis=-1))
+        gn = np.hypot(g[:, 0], g[:, 1])
+        gn = np.where(gn > 1e-9, gn, 1.0)
+        vn = -(vx * g[:, 0] + vy * g[:, 1]) / gn
+        trig = (d <= np.maximum(vn, 0.0) * (0.5 * cfg.stop_time) + 1e-9) | (d < 0.0)
+        acc = int(np.argmax(trig)) if trig.any() else m
+        if acc == 0:
+            return 0
+        sl = slice(0, acc)
+        self._append(px[sl], py[sl], th[sl], vx[sl], vy[sl], w[sl], vbx[sl], vby[sl], np.zeros(acc))
+        self._p = [float(px[acc - 1]), float(py[acc - 1])]
+        self._th = float(th[acc - 1])
+        self._vb = [float(vbx[acc - 1]), float(vby[acc - 1])]
+        self._w = float(w[acc - 1])
+        self._v = [float(vx[acc - 1]), float(vy[acc - 1])]
+        return acc
+
+    def _scalar_step(self, ux: float, uy: float, wz: float) -> None:
+        cfg = self.config
+        dt = self._dt
+        k = self._k + 1
+        vbx, vby = self._vb
+        dx, dy = ux - vbx, uy - vby
+        lim = cfg.max_lin_acc * dt
+        lin = math.hypot(dx, dy)
+        if lin > lim:
+            dx *= lim / lin
+            dy *= lim / lin
+        vbx += dx
+        vby += dy
+        dw = wz - self._w
+        lw = cfg.max_yaw_acc * dt
+        dw = lw if dw > lw else (-lw if dw < -lw else dw)
+        w = self._w + dw
+        th = self._th + w * dt
+        c, s = math.cos(th), math.sin(th)
+        wx = c * vbx - s * vby  # wheel velocity in the world frame
+        wy = s * vbx + c * vby
+        px, py = self._p
+        imp = self._impact
+        flag = 0.0
+        end_impact = False
+        if imp is not None:
+            flag = 1.0
+            nx, ny = imp.nx, imp.ny
+            tau = (k - imp.k0) * dt
+            vdot = wx * nx + wy * ny
+            tx, ty = wx - vdot * nx, wy - vdot * ny
+            st = cfg.stop_time
+            if tau < st:
+                vn = imp.vn0 * 0.5 * (1.0 + math.cos(math.pi * tau / st))
+                ax, ay = tx - vn * nx, ty - vn * ny
+            elif vdot < 0.0:
+                ax, ay = tx, ty
+            else:
+                ax, ay = wx, wy
+            slip_end = cfg.slip_time if cfg.wheel_slip else 0.0
+            if vdot < 0.0:
+                if tau < slip_end:
+                    win = min(-vdot, imp.vn0 * (1.0 - tau / slip_end))
+                    wx, wy = tx - win * nx, ty - win * ny
+                else:
+                    wx, wy = ax, ay
+            end_impact = tau >= max(st, slip_end) - 1e-12
+        elif self._in_contact:
+            flag = 1.0
+            _, gx, gy = self.esdf.query_scalar(px, py)
+            gn = math.hypot(gx, gy)
+            if gn > 1e-9:
+                nx, ny = gx / gn, gy / gn
+                vdot = wx * nx + wy * ny
+                if vdot < 0.0:
+                    wx -= vdot * nx
+                    wy -= vdot * ny
+            ax, ay = wx, wy
+        else:
+            ax, ay = wx, wy
+        qx, qy = px + ax * dt, py + ay * dt
+        d, gx, gy = self.esdf.query_scalar(qx, qy)
+        if imp is None and not self._in_contact:
+            gn = math.hypot(gx, gy)
+            gn = gn if gn > 1e-9 else 1.0
+            vn = -(ax * gx + ay * gy) / gn
+            if d <= max(vn, 0.0) * 0.5 * cfg.stop_time + 1e-9 or d < 0.0:
+                flag = 1.0
+                self._start_impact(k, max(vn, 0.0), qx, qy, gx / gn, gy / gn)
+        if d < 0.0:
+            qx, qy, d = self._project(qx, qy, d, gx, gy)
+        if end_impact:
+            assert imp is not None
+            if imp.record is not None:
+                imp.record["x"] = qx
+                imp.record["y"] = qy
+                imp.record["t_rest"] = self.config.t0 + k * dt
+            self._impact = None
+            self._in_contact = True
+        if self._in_contact and d > cfg.contact_release:
+            self._in_contact = False
+        vbx = c * wx + s * wy
+        vby = -s * wx + c * wy
+        self._append(
+            np.array([qx]), np.array([qy]), np.array([th]), np.array([ax]), np.array([ay]), np.array([w]),
+            np.array([vbx]), np.array([vby]), np.array([flag]),
+        )
+        self._p = [qx, qy]
+        self._th = th
+        self._vb = [vbx, vby]
+        self._w = w
+        self._v = [ax, ay]
+
+    def _project(self, x: float, y: float, d: float, gx: float, gy: float) -> tuple[float, float, float]:
+        """Move (x, y) out along the ESDF gradient until ESDF >= 0 (Newton steps on the bilinear field)."""
+        for _ in range(6):
+            g2 = gx * gx + gy * gy
+            if g2 < 1e-12:
+                break
+            step = (d - 1e-9) / g2
+            x -= step * gx
+            y -= step * gy
+            d, gx, gy = self.esdf.query_scalar(x, y)
+            if d >= 0.0:
+                return x, y, d
+        # degenerate gradient (medial axis): fall back to the normal field
+        n, _ = self.esdf.normal(np.array([x, y]))
+        for _ in range(40):
+            if d >= 0.0:
+                break
+            x += n[0] * max(-d, 1e-6)
+            y += n[1] * max(-d, 1e-6)
+            d = self.esdf.query_scalar(x, y)[0]
+        return x, y, d
+
+    def _start_impact(self, k: int, vn0: float, x: float, y: float, gx: float, gy: float) -> None:
+        n, _ = self.esdf.normal(np.array([x, y]))
+        nn = float(np.hypot(n[0], n[1]))
+        nx, ny = (float(n[0]) / nn, float(n[1]) / nn) if nn > 0.5 else (gx, gy)
+        cfg = self.config
+        record: dict[str, Any] | None = None
+        if vn0 > 1e-4:
+            t_abs = cfg.t0 + k * self._dt
+            record = {"t": t_abs, "x": x, "y": y, "nx": nx, "ny": ny, "speed": vn0, "t_rest": t_abs + cfg.stop_time}
+            self.contacts.append(record)
+            peak = 0.5 * math.pi * vn0 / cfg.stop_time
+            ang = math.atan2(ny, nx) + cfg.ring_angle_sigma * float(self._ring_rng.standard_normal())
+            self._rings.append((k * self._dt + cfg.stop_time, cfg.ring_ratio * peak, math.cos(ang), math.sin(ang)))
+        self._impact = _Impact(k, vn0, nx, ny, record)
+
+    def _append(
+        self, px: np.ndarray, py: np.ndarray, th: np.ndarray, vx: np.ndarray, vy: np.ndarray, w: np.ndarray,
+        vbx: np.ndarray, vby: np.ndarray, flag: np.ndarray,
+    ) -> None:
+        """Store m steps: truth, measured twist (errors applied) and the dead-reckoned odom pose."""
+        m = px.shape[0]
+        k0 = self._k
+        need = k0 + 1 + m
+        if need > self._buf.shape[0]:
+            nb = np.zeros((max(need, 2 * self._buf.shape[0]), _NCOL))
+            nb[: k0 + 1] = self._buf[: k0 + 1]
+            self._buf = nb
+        cfg = self.config
+        e = self.errors
+        dt = self._dt
+        idx = (np.arange(k0, k0 + m)) // self._odom_every  # odometry interval of each step
+        nz = self._odom_noise.get(idx)
+        mvx = (1.0 + e.wheel_scale) * vbx + cfg.odom_vel_noise * nz[:, 0]
+        if self.drive == "diff":
+            mvy = np.zeros(m)
+        else:
+            mvy = (1.0 + e.lateral_scale) * vby + cfg.odom_vel_noise * nz[:, 1]
+        mw = (1.0 + e.yaw_scale) * w + e.gyro_bias + cfg.odom_yaw_rate_noise * nz[:, 2]
+        prev = self._buf[k0]
+        oth = prev[_OTH] + np.cumsum(mw) * dt
+        co, so = np.cos(oth), np.sin(oth)
+        ox = prev[_OX] + np.cumsum(co * mvx - so * mvy) * dt
+        oy = prev[_OY] + np.cumsum(so * mvx + co * mvy) * dt
+        rows = self._buf[k0 + 1 : k0 + 1 + m]
+        rows[:, _PX] = px
+        rows[:, _PY] = py
+        rows[:, _TH] = th
+        rows[:, _VX] = vx
+        rows[:, _VY] = vy
+        rows[:, _W] = w
+        rows[:, _OX] = ox
+        rows[:, _OY] = oy
+        rows[:, _OTH] = oth
+        rows[:, _MVX] = mvx
+        rows[:, _MVY] = mvy
+        rows[:, _MW] = mw
+        rows[:, _FLAG] = flag
+        self._k = k0 + m
+
+    # --- sensor output ---------------------------------------------------------------------------
+    def _odom_messages(self, j0: int, j1: int) -> OdomSeries:
+        cfg = self.config
+        js = np.arange(j0, j1)
+        ks = js * self._odom_every
+        b = self._buf
+        pose = b[ks][:, [_OX, _OY, _OTH]].copy()
+        pose[:, 2] = (pose[:, 2] + np.pi) % (2 * np.pi) - np.pi
+        twist = np.zeros((js.size, 3))
+        if js.size:
+            cs = np.cumsum(np.concatenate([np.zeros((1, 3)), b[1 : self._k + 1, _MVX:_MW + 1]]), axis=0)
+            hi = ks
+            lo = np.maximum(ks - self._odom_every, 0)
+            cnt = np.maximum(hi - lo, 1)[:, None]
+            twist = (cs[hi] - cs[lo]) / cnt
+        return OdomSeries(t=cfg.t0 + ks * self._dt, pose=pose, twist=twist)
+
+    def _imu_samples(self, j0: int, j1: int) -> ImuSeries:
+        cfg = self.config
+        dt = self._dt
+        js = np.arange(j0, j1)
+        period = 1.0 / cfg.imu_rate_hz
+        r = js * period  # time since t0
+        if js.size == 0:
+            return ImuSeries(t=np.zeros(0), acc=np.zeros((0, 3)), gyro=np.zeros((0, 3)))
+        klo = max(int((r[0] - period) / dt) - 3, 0)
+        khi = min(int(r[-1] / dt) + 3, self._k)
+        b = self._buf[klo : khi + 1]
+        kk = np.arange(klo, khi + 1)
+        # per-step velocities at mid-step times; the robot is at rest before t0
+        if klo == 0:
+            tm = np.concatenate([[0.0], (kk[1:] - 0.5) * dt])
+            vxm = np.concatenate([[0.0], b[1:, _VX]])
+            vym = np.concatenate([[0.0], b[1:, _VY]])
+            wm = np.concatenate([[0.0], b[1:, _W]])
+        else:
+            tm = (kk - 0.5) * dt
+            vxm, vym, wm = b[:, _VX], b[:, _VY], b[:, _W]
+        ra = np.maximum(r - period, 0.0)
+        ax = (np.interp(r, tm, vxm) - np.interp(ra, tm, vxm)) / period
+        ay = (np.interp(r, tm, vym) - np.interp(ra, tm, vym)) / period
+        for (rs, amp, dx, dy) in self._rings:
+            tau = r - rs
+            sel = (tau >= 0.0) & (tau <= cfg.ring_duration)
+            if np.any(sel):
+                ts = tau[sel]
+                a = -amp * np.sin(2 * np.pi * cfg.ring_freq_hz * ts) * np.exp(-ts / cfg.ring_tau)
+                ax[sel] += a * dx
+                ay[sel] += a * dy
+        th = np.interp(r, kk * dt, b[:, _TH])
+        c, s = np.cos(th), np.sin(th)
+        e = self.errors
+        nz = self._imu_noise.get(js)
+        acc = np.empty((js.size, 3))
+        acc[:, 0] = c * ax + s * ay + e.acc_bias_x + cfg.imu_acc_noise * nz[:, 0]
+        acc[:, 1] = -s * ax + c * ay + e.acc_bias_y + cfg.imu_acc_noise * nz[:, 1]
+        acc[:, 2] = cfg.gravity + cfg.imu_acc_noise * nz[:, 2]
+        gyro = np.empty((js.size, 3))
+        gyro[:, 0] = cfg.imu_gyro_noise * nz[:, 3]
+        gyro[:, 1] = cfg.imu_gyro_noise * nz[:, 4]
+        gyro[:, 2] = np.interp(r, tm, wm) + e.gyro_bias + cfg.imu_gyro_noise * nz[:, 5]
+        return ImuSeries(t=cfg.t0 + r, acc=acc, gyro=gyro)
+
+    def _available(self) -> tuple[int, int]:
+        """(odometry messages, IMU samples) that can be produced from the steps taken so far."""
+        n_odom = self._k // self._odom_every + 1
+        period = 1.0 / self.config.imu_rate_hz
+        # one physics step of margin so that a sample never depends on a step not yet taken
+        n_imu = int(math.floor(((self._k - 1) * self._dt) / period + 1e-9)) + 1 if self._k >= 1 else 0
+        return n_odom, max(n_imu, 0)
+
+    def poll(self) -> SensorBatch:
+        """Odometry messages and IMU samples produced since the previous call (the robot interface)."""
+        n_odom, n_imu = self._available()
+        batch = SensorBatch(self._odom_messages(self._odom_next, n_odom), self._imu_samples(self._imu_next, n_imu))
+        self._odom_next, self._imu_next = n_odom, n_imu
+        return batch
+
+    def odometry(self) -> OdomSeries:
+        """All odometry messages so far."""
+        return self._odom_messages(0, self._available()[0])
+
+    def imu(self) -> ImuSeries:
+        """All IMU samples so far."""
+        return self._imu_samples(0, self._available()[1])
+
+    def ground_truth(self) -> PoseSeries:
+        """True poses in ``map`` at ``gt_rate_hz`` so far."""
+        ks = np.arange(0, self._k + 1, self._gt_every)
+        pose = self._buf[ks][:, [_PX, _PY, _TH]].copy()
+        pose[:, 2] = (pose[:, 2] + np.pi) % (2 * np.pi) - np.pi
+        return PoseSeries(t=self.config.t0 + ks * self._dt, pose=pose)
+
+    def truth_steps(self) -> dict[str, np.ndarray]:
+        """Every physics step so far: t (s, absolute), pose (N,3) map, velocity (N,2) world m/s, yaw_rate, in_contact (bool)."""
+        b = self._buf[: self._k + 1]
+        return {
+            "t": self.config.t0 + np.arange(self._k + 1) * self._dt,
+            "pose": b[:, [_PX, _PY, _TH]].copy(),
+            "velocity": b[:, [_VX, _VY]].copy(),
+            "yaw_rate": b[:, _W].copy(),
+            "in_contact": b[:, _FLAG] > 0.5,
+        }
+
+    def initial_cov(self) -> np.ndarray:
+        """Covariance (3x3; m^2, rad^2) reported with the known start."""
+        cfg = self.config
+        return np.diag([cfg.initial_sigma_xy**2, cfg.initial_sigma_xy**2, cfg.initial_sigma_yaw**2])
+
+    def to_run(self, meta: dict[str, Any] | None = None) -> Run:
+        """The whole run so far as a :class:`~graphbounce.run.Run` (odom, imu, start, ground truth, meta).
+
+        ``meta`` entries are merged over the simulator's own (robot_radius, drive, contacts, errors).
+        """
+        contacts = [
+            {k: float(c[k]) for k in ("t", "x", "y", "nx", "ny", "speed", "t_rest")} for c in self.contacts
+        ]
+        e = self.errors
+        m: dict[str, Any] = {
+            "robot_radius": float(self.esdf.robot_radius),
+            "drive": self.drive,
+            "map": str(self.esdf.map.source),
+            "contacts": contacts,
+            "odometry_errors": {
+                "wheel_scale": e.wheel_scale, "lateral_scale": e.lateral_scale, "yaw_scale": e.yaw_scale,
+                "gyro_bias": e.gyro_bias, "acc_bias": [e.acc_bias_x, e.acc_bias_y],
+            },
+            "sim_rates_hz": {"physics": self.config.physics_rate_hz, "odom": self.config.odom_rate_hz, "imu": self.config.imu_rate_hz},
+        }
+        m.update(meta or {})
+        return Run(
+            odom=self.odometry(),
+            imu=self.imu(),
+            initial_pose=self.start_pose.copy(),
+            initial_cov=self.initial_cov(),
+            ground_truth=self.ground_truth(),
+            meta=m,
+            source="<simulator>",
+        )
+
+
+def dead_reckoning_map(run: Run) -> np.ndarray:
+    """Odometry poses moved into ``map`` through the known start: (N, 3) x, y, yaw at the odom stamps."""
+    if run.initial_pose is None:
+        raise ConfigError("dead reckoning needs the run's initial_pose")
+    t_map_odom = compose(run.initial_pose, inverse(run.odom.pose[0]))
+    return compose(np.broadcast_to(t_map_odom, run.odom.pose.shape), run.odom.pose)
+
+
+def dr_ape_rmse(run: Run) -> float:
+    """APE RMSE (m) of dead reckoning against ground truth: position only, no alignment, from the known start."""
+    if run.ground_truth is None:
+        raise ConfigError("dr_ape_rmse needs ground truth")
+    dr = dead_reckoning_map(run)
+    gt = run.ground_truth
+    gx = np.interp(run.odom.t, gt.t, gt.pose[:, 0])
+    gy = np.interp(run.odom.t, gt.t, gt.pose[:, 1])
+    err = np.hypot(dr[:, 0] - gx, dr[:, 1] - gy)
+    return float(np.sqrt(np.mean(err**2)))
