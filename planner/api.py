@@ -265,7 +265,20 @@ class BouncePlanner:
         if method == "alg1":
             out = search_alg1(graph, c0, float(threshold), self.q_per_m, cfg.contact_sigma, cfg.use_heuristic)
         else:
-            out = search_pareto(graph, c0, float(threshold), self.q_per_m, cfg.contact_sigma, cfg.max_labels, cfg.use_heuristic)
+            # exact shortcut: if the unconstrained shortest path already satisfies the threshold it
+            # is the shortest feasible path (its uncertainty is checked with the same rule)
+            out = search_alg1(graph, c0, math.inf, self.q_per_m, cfg.contact_sigma, cfg.use_heuristic)
+            if not out.found:
+                res.expansions = out.expansions
+                res.reason = REASON_UNREACHABLE
+                res.message = "goal unreachable from start on the roadmap (no collision-free path)"
+                res.plan_time_s = time.perf_counter() - t0
+                return res
+            u_edge_ends = uncertainty(out.cov_pre[1:])
+            if not (u_edge_ends.size and u_edge_ends.max() < threshold):
+                n0 = out.expansions
+                out = search_pareto(graph, c0, float(threshold), self.q_per_m, cfg.contact_sigma, cfg.max_labels, cfg.use_heuristic)
+                out.expansions += n0
         res.expansions, res.labels, res.evicted = out.expansions, out.labels, out.evicted
         if out.found:
             self._fill(res, graph, out)

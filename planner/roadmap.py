@@ -472,3 +472,30 @@ def build_roadmap(esdf: ESDF, config: RoadmapConfig | None = None) -> Roadmap:
     rm = Roadmap(esdf=esdf, config=cfg, points=pts, normals=normals, kinds=kinds)
     rm.build_time_s = time.perf_counter() - t0
     return rm
+
+
+def free_pair(esdf: ESDF, rng: np.random.Generator, min_clearance: float = 0.3, min_separation: float = 0.0,
+              max_separation: float = math.inf) -> tuple[np.ndarray, np.ndarray]:
+    """A random (start, goal) pair of map-frame points (m) in the largest free component.
+
+    Both points have ESDF >= ``min_clearance`` (or the component's best clearance if lower)
+    and lie ``min_separation``..``max_separation`` m apart when possible (else the farthest found).
+    Used by tests and benchmarks to choose queries on arbitrary maps.
+    """
+    from scipy import ndimage
+
+    free = esdf.values > 0.0
+    labels, n = ndimage.label(free)
+    if n == 0:
+        raise ConfigError(f"{esdf.map.source}: no free space for a robot of radius {esdf.robot_radius} m")
+    sizes = np.bincount(labels.ravel())
+    sizes[0] = 0
+    comp = labels == int(np.argmax(sizes))
+    clear = min(float(min_clearance), float(esdf.values[comp].max()) * 0.8)
+    i, j = np.nonzero(comp & (esdf.values >= clear))
+    pts = esdf.map.cell_to_world(np.stack([i, j], axis=-1))
+    a = pts[rng.integers(len(pts))]
+    d = np.hypot(*(pts - a).T)
+    ok = (d >= min_separation) & (d <= max_separation)
+    b = pts[rng.choice(np.nonzero(ok)[0])] if ok.any() else pts[int(np.argmax(d))]
+    return a, b

@@ -1,0 +1,71 @@
+"""``graphbounce plan``: plan a bounce path under an uncertainty threshold on a map.
+
+Loads the map, builds its ESDF (robot radius ``--robot-radius``) and the collision roadmap,
+plans from ``--start`` to ``--goal`` with an isotropic start sigma (``--start-sigma``) and
+prints the result (one JSON object with ``--json``: ``found``, ``reason``, ``length_m``,
+``bounces``, ``goal_uncertainty_m``, ``max_uncertainty_m``, ``plan_time_s``, ``waypoints``
+[{``x``, ``y``, ``bounce``, ``uncertainty_m``, ...}], plus diagnostics). ``--out`` writes the same
+object to a file; ``--rrd`` writes a rerun recording via ``graphbounce.viz.rerun_log.log_plan``.
+Exit status 0 whether or not a path was found (``found`` says); 1 on a usage/map error.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+from graphbounce.errors import ConfigError
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the ``plan`` subcommand with parsed ``args``."""
+    import numpy as np
+
+    from graphbounce.core.esdf import build_esdf
+    from graphbounce.core.maps import load_map
+    from graphbounce.io.atomic import dumps, write_json
+    from planner import BouncePlanner, PlannerConfig
+
+    if not (math.isfinite(args.threshold) and args.threshold > 0):
+        raise ConfigError(f"--threshold must be a positive number of metres, got {args.threshold}")
+    if not (math.isfinite(args.start_sigma) and args.start_sigma >= 0):
+        raise ConfigError(f"--start-sigma must be >= 0 m, got {args.start_sigma}")
+    if not (math.isfinite(args.robot_radius) and args.robot_radius >= 0):
+        raise ConfigError(f"--robot-radius must be >= 0 m, got {args.robot_radius}")
+    esdf = build_esdf(load_map(args.map), robot_radius=args.robot_radius)
+    planner = BouncePlanner(esdf, PlannerConfig(search=getattr(args, "search", "pareto") or "pareto"))
+    res = planner.plan(np.array(args.start, float), np.array(args.goal, float), float(args.threshold), start_sigma=float(args.start_sigma))
+    out = res.to_dict()
+    out["map"] = str(args.map)
+    out["start"] = [float(v) for v in args.start]
+    out["goal"] = [float(v) for v in args.goal]
+    out["start_sigma_m"] = float(args.start_sigma)
+    out["roadmap"] = {**planner.roadmap.counts(), "build_time_s": planner.roadmap.build_time_s}
+    if args.out:
+        write_json(args.out, out)
+    if getattr(args, "rrd", None):
+        try:
+            from graphbounce.viz.rerun_log import log_plan
+        except ImportError as exc:  # the viz module is optional for the planner
+            raise ConfigError(f"--rrd needs graphbounce.viz.rerun_log.log_plan ({exc})") from exc
+        log_plan(args.rrd, esdf, res, roadmap=planner.roadmap, start=args.start, goal=args.goal, label=f"threshold {args.threshold:g} m")
+        out["rrd"] = str(args.rrd)
+    if args.json:
+        print(dumps(out))
+        return 0
+    if res.found:
+        print(f"found        {res.length:.2f} m, {res.bounces} bounce(s), {len(res.waypoints)} waypoints")
+        print(f"uncertainty  goal {res.goal_uncertainty:.3f} m, max {res.max_uncertainty:.3f} m (threshold {args.threshold} m)")
+        for k, w in enumerate(res.waypoints):
+            tag = "BOUNCE" if w.bounce else ("start" if k == 0 else "goal" if k == len(res.waypoints) - 1 else "")
+            print(f"  {k:3d}  ({w.x:8.3f}, {w.y:8.3f})  sigma {w.uncertainty_before:.3f} -> {w.uncertainty:.3f} m  {tag}")
+    else:
+        print(f"no path      {res.reason}: {res.message}")
+    rm = planner.roadmap.counts()
+    print(f"roadmap      {rm['total']} samples ({rm['bounce']} bounce, {rm['free']} free), built in {planner.roadmap.build_time_s:.3f} s")
+    print(f"plan time    {res.plan_time_s:.3f} s ({res.search}, {res.expansions} expansions)")
+    if args.out:
+        print(f"wrote        {args.out}")
+    if getattr(args, "rrd", None):
+        print(f"recording    {args.rrd}")
+    return 0

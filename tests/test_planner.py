@@ -1,0 +1,318 @@
+"""Bounce planner: uncertainty algebra, collision checks, searches (Alg. 1 vs Pareto), reasons, maps, CLI."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+from graphbounce.core.esdf import build_esdf
+from graphbounce.core.maps import load_map
+from graphbounce.core.noise import OdometryNoise
+from graphbounce.core.worlds import box_room, corridor, random_cluttered
+from planner import BouncePlanner, PlannerConfig
+from planner.roadmap import free_pair
+from planner.search import search_alg1, search_pareto
+from planner.uncertainty import (
+    contact_update,
+    cov_to_vec,
+    iso_vec,
+    propagate,
+    propagate_fixed_rate,
+    uncertainty,
+    vec_to_cov,
+)
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+# --- uncertainty algebra -------------------------------------------------------------------------
+def test_propagation_matches_closed_form_for_straight_edge() -> None:
+    noise = OdometryNoise(xy_per_sqrt_m=0.05, xy_per_sqrt_s=0.01)
+    P0 = np.array([[0.010, 0.002], [0.002, 0.004]])
+    L, v = 3.7, 0.3
+    # closed form: P0 + (a^2 L + b^2 L / v) I
+    var = 0.05**2 * L + 0.01**2 * L / v
+    expected = P0 + var * np.eye(2)
+    got = vec_to_cov(propagate(cov_to_vec(P0), L, noise, v))
+    np.testing.assert_allclose(got, expected, atol=1e-15)
+    P, unc = propagate_fixed_rate(P0, L, noise, v, rate_hz=10.0)
+    np.testing.assert_allclose(P, expected, atol=1e-12)
+    assert len(unc) == math.ceil(L / v * 10.0)
+    assert np.all(np.diff(unc) > 0)  # grows monotonically: the end value is the edge's maximum
+    lam = np.linalg.eigvalsh(expected).max()
+    assert unc[-1] == pytest.approx(math.sqrt(lam), abs=1e-12)
+    assert float(uncertainty(cov_to_vec(expected))) == pytest.approx(math.sqrt(lam), abs=1e-12)
+
+
+def test_contact_update_matches_hand_computed_ekf_step() -> None:
+    P = np.array([[0.04, 0.01], [0.01, 0.02]])
+    n = np.array([0.6, 0.8])
+    sigma = 0.02
+    # by hand: P H^T = (0.032, 0.022); S = 0.6*0.032 + 0.8*0.022 + 0.0004 = 0.0372;
+    # P+ = P - (P H^T)(P H^T)^T / S
+    expected = np.array([[0.04 - 0.001024 / 0.0372, 0.01 - 0.000704 / 0.0372], [0.01 - 0.000704 / 0.0372, 0.02 - 0.000484 / 0.0372]])
+    np.testing.assert_allclose(expected, [[0.0124731183, -0.0089247312], [-0.0089247312, 0.0069892473]], atol=1e-9)
+    got = vec_to_cov(contact_update(cov_to_vec(P), n, sigma))
+    np.testing.assert_allclose(got, expected, atol=1e-12)
+    # Eq. 7e form
+    H = n[None, :]
+    K = P @ H.T / (H @ P @ H.T + sigma**2)
+    np.testing.assert_allclose(got, (np.eye(2) - K @ H) @ P, atol=1e-12)
+    # information only along the normal: the tangent's information is unchanged
+    t = np.array([-0.8, 0.6])
+    Ip, Iq = np.linalg.inv(P), np.linalg.inv(got)
+    assert t @ Iq @ t == pytest.approx(t @ Ip @ t, rel=1e-9)
+    assert n @ Iq @ n == pytest.approx(n @ Ip @ n + 1 / sigma**2, rel=1e-9)
+    # isotropic prior: the tangential variance is untouched, the normal one drops to ~sigma^2
+    iso = vec_to_cov(contact_update(iso_vec(0.2), np.array([1.0, 0.0]), sigma))
+    assert iso[1, 1] == pytest.approx(0.04, abs=1e-15)
+    assert iso[0, 0] == pytest.approx(0.04 * sigma**2 / (0.04 + sigma**2), rel=1e-12)
+
+
+# --- searches on a hand-made graph: where Alg. 1 fails or is longer and Pareto is not -------------
+class _Graph:
+    """S=0, X=1, B1=2 (bounce, normal +x), B2=3 (bounce, normal +y), G=4, Y=5."""
+
+    def __init__(self, with_y: bool) -> None:
+        self.points = np.zeros((6, 2))
+        self.is_bounce = np.array([False, False, True, True, False, False])
+        self.normals = np.array([[0, 0], [0, 0], [1, 0], [0, 1], [0, 0], [0, 0]], dtype=float)
+        self.start, self.goal = 0, 4
+        e = {0: [(1, 1.0), (2, 1.5)], 1: [(4, 1.5)], 2: [(3, 0.3)], 3: [(1, 1.0)], 4: [], 5: [(4, 1.6)]}
+        if with_y:
+            e[3].append((5, 1.0))
+        self.edges = {k: (np.array([j for j, _ in v], dtype=np.int64), np.array([w for _, w in v], float)) for k, v in e.items()}
+
+    def neighbours(self, i: int):
+        return self.edges[i]
+
+    def heuristic(self) -> np.ndarray:
+        return np.zeros(6)
+
+
+Q_PER_M, SIG_C, THR = 0.01, 0.01, 0.2
+START = iso_vec(math.sqrt(0.02))
+
+
+def test_alg1_fails_where_pareto_succeeds() -> None:
+    g = _Graph(with_y=False)
+    a = search_alg1(g, START, THR, Q_PER_M, SIG_C)
+    assert not a.found  # X is closed with the short, uncertain label; the certain route via B1, B2 is lost
+    p = search_pareto(g, START, THR, Q_PER_M, SIG_C, max_labels=4)
+    assert p.found and p.nodes == [0, 2, 3, 1, 4]
+    assert p.length == pytest.approx(4.3)
+    assert p.evicted == 0
+    # goal covariance by hand: B1 sets xx = 0.035 R / (0.035 + R) (R = 1e-4), then +0.003 (to B2),
+    # +0.01 (to X), +0.015 (to G); B2 resets yy, so xx is the major axis at the goal
+    xx = 0.035 * 1e-4 / 0.0351 + 0.003 + 0.01 + 0.015
+    assert float(uncertainty(p.cov_post[-1])) == pytest.approx(math.sqrt(xx), abs=1e-12)
+    assert float(uncertainty(p.cov_pre).max()) < THR
+
+
+def test_alg1_longer_than_pareto() -> None:
+    g = _Graph(with_y=True)
+    a = search_alg1(g, START, THR, Q_PER_M, SIG_C)
+    p = search_pareto(g, START, THR, Q_PER_M, SIG_C, max_labels=4)
+    assert a.found and a.nodes == [0, 2, 3, 5, 4] and a.length == pytest.approx(4.4)
+    assert p.found and p.nodes == [0, 2, 3, 1, 4] and p.length == pytest.approx(4.3)
+
+
+# --- worlds and maps -------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def corridor_planner() -> BouncePlanner:
+    esdf = build_esdf(corridor(12.0, 1.2, 0.05), robot_radius=0.2)
+    return BouncePlanner(esdf, PlannerConfig())
+
+
+@pytest.mark.parametrize("axis", [1, 0])
+def test_corridor_bounce_on_the_wall_that_reduces_the_growing_axis(corridor_planner: BouncePlanner, axis: int) -> None:
+    bp = corridor_planner
+    big, small = 0.15**2, 0.01**2
+    P0 = np.diag([small, big]) if axis == 1 else np.diag([big, small])
+    start, goal = (0.8, 0.0), (11.2, 0.0)
+    thr = 0.165
+    free = bp.shortest_path(start, goal)
+    assert free.found and free.bounces == 0
+    # without a bounce the large axis exceeds the threshold within the corridor
+    assert math.sqrt(big + bp.q_per_m * 10.4) > thr
+    res = bp.plan(start, goal, thr, start_cov=P0)
+    assert res.found, res.message
+    assert res.bounces >= 1
+    assert res.goal_uncertainty < thr and res.max_uncertainty < thr
+    bounces = [w for w in res.waypoints if w.bounce]
+    # axis 1 (y grows): side walls (normal +-y); axis 0 (x grows): end walls (normal +-x)
+    first = bounces[0]
+    assert abs(first.normal[axis]) > 0.95, first.normal
+    before = first.uncertainty_before
+    assert before < thr and first.cov[axis, axis] < 0.03**2  # that axis collapses to ~contact sigma
+    if axis == 1:
+        assert first.x < 0.8 + (thr**2 - big) / bp.q_per_m + 0.05  # placed before sigma_y reaches the threshold
+        assert all(abs(w.normal[1]) > 0.95 for w in bounces)
+
+
+def test_infeasible_threshold_reports_reason_and_smallest_feasible(corridor_planner: BouncePlanner) -> None:
+    bp = corridor_planner
+    start, goal = (0.8, 0.0), (11.2, 0.0)
+    res = bp.plan(start, goal, 0.04, start_sigma=0.03)
+    assert not res.found and res.reason == "threshold_infeasible"
+    lam = res.min_feasible_threshold
+    assert lam is not None and 0.04 <= lam < 0.2
+    ok = bp.plan(start, goal, lam * 1.01 + 1e-4, start_sigma=0.03)
+    assert ok.found and ok.max_uncertainty < lam * 1.01 + 1e-4
+    assert ok.max_uncertainty >= lam - 1e-3  # nothing much better exists on this roadmap
+    d = res.to_dict()
+    assert d["found"] is False and d["reason"] == "threshold_infeasible" and d["min_feasible_threshold_m"] == pytest.approx(lam)
+    # the start's own uncertainty already above the threshold
+    r2 = bp.plan(start, goal, 0.02, start_sigma=0.05)
+    assert not r2.found and r2.reason == "threshold_infeasible" and r2.min_feasible_threshold >= 0.05
+
+
+def test_collision_and_unreachable_reasons() -> None:
+    esdf = build_esdf(box_room(6.0, 4.0, 0.05, box=(2.8, -0.5, 3.2, 4.5)), robot_radius=0.2)
+    bp = BouncePlanner(esdf)
+    r = bp.plan((1.0, 2.0), (5.0, 2.0), 0.5)
+    assert not r.found and r.reason == "unreachable"
+    r = bp.plan((3.0, 2.0), (5.0, 2.0), 0.5)
+    assert not r.found and r.reason == "start_in_collision"
+    r = bp.plan((1.0, 2.0), (1.0, 0.05), 0.5)
+    assert not r.found and r.reason == "goal_in_collision"
+    r = bp.plan((1.0, 2.0), (1.5, 3.0), 0.5)
+    assert r.found and r.reason == "ok" and r.bounces == 0
+
+
+def test_accelerated_segment_check_equals_dense_sampling() -> None:
+    esdf = build_esdf(random_cluttered(3, size_m=10.0, n_obstacles=10, keep_free=()), robot_radius=0.2)
+    bp = BouncePlanner(esdf)
+    rm = bp.roadmap
+    rng = np.random.default_rng(1)
+    cfg = rm.config
+    res = esdf.map.resolution
+    for _ in range(4):
+        a, _ = free_pair(esdf, rng, min_clearance=0.1)
+        b = rng.uniform(-4.5, 4.5, (300, 2))
+        base_a = float(rng.choice([0.0, cfg.edge_clearance]))
+        base_b = rng.choice([0.0, cfg.edge_clearance], 300)
+        fast = rm.segments_free(a, b, base_a, base_b)
+        dense = np.empty(300, dtype=bool)
+        for k in range(300):
+            L = float(np.hypot(*(b[k] - a)))
+            n = int(np.ceil(L / (cfg.check_step_cells * res * cfg.coarse_factor))) * cfg.coarse_factor
+            t = np.linspace(0.0, 1.0, max(n, 1) + 1)
+            d = esdf.value(a + t[:, None] * (b[k] - a))
+            s = t * L
+            thr = np.minimum(np.minimum(cfg.edge_clearance, base_a - rm.tol + rm.slope * s), base_b[k] - rm.tol + rm.slope * (L - s))
+            dense[k] = bool(np.all(d > thr))
+            assert L / max(n, 1) < 0.5 * res
+        assert np.array_equal(fast, dense)
+        assert 0 < fast.sum() < 300
+
+
+@pytest.fixture(scope="module")
+def fig7_case() -> tuple:
+    occ = random_cluttered(0)
+    esdf = build_esdf(occ, robot_radius=0.2)
+    bp = BouncePlanner(esdf, PlannerConfig(noise=OdometryNoise(xy_per_sqrt_m=0.07)))
+    return occ, esdf, bp
+
+
+def _square_distance(occ, pts: np.ndarray) -> np.ndarray:
+    """Distance (m) from points to the nearest occupied cell square, from the raw grid."""
+    mask = occ.obstacle_mask()
+    # include a ring of "outside" cells: beyond the map counts as obstacle
+    ii, jj = np.nonzero(np.pad(mask, 1, constant_values=True))
+    centres = occ.cell_to_world(np.stack([ii - 1, jj - 1], axis=-1))
+    tree = cKDTree(centres)
+    _, idx = tree.query(pts, k=16)
+    c = centres[idx]
+    half = occ.resolution / 2
+    dx = np.maximum(np.abs(pts[:, None, 0] - c[..., 0]) - half, 0.0)
+    dy = np.maximum(np.abs(pts[:, None, 1] - c[..., 1]) - half, 0.0)
+    return np.hypot(dx, dy).min(axis=1)
+
+
+def test_every_returned_edge_is_collision_free_on_a_fine_grid(fig7_case) -> None:
+    occ, esdf, bp = fig7_case
+    res = bp.plan((-5.0, 1.0), (4.0, -3.0), 0.2, start_sigma=0.05)
+    assert res.found and res.bounces >= 2 and res.goal_uncertainty < 0.2 and res.max_uncertainty < 0.2
+    r = esdf.robot_radius
+    step = occ.resolution / 10
+    wps = res.waypoints
+    for a, b in zip(wps[:-1], wps[1:]):
+        pa, pb = np.array([a.x, a.y]), np.array([b.x, b.y])
+        L = float(np.hypot(*(pb - pa)))
+        t = np.linspace(0.0, 1.0, int(L / step) + 2)
+        pts = pa + t[:, None] * (pb - pa)
+        s = t * L
+        dist = _square_distance(occ, pts)
+        near = np.zeros_like(s, dtype=bool)
+        if a.bounce:
+            near |= s < 0.35
+        if b.bounce:
+            near |= (L - s) < 0.35
+        assert np.all(dist[~near] >= r), (a, b, dist[~near].min())
+        assert np.all(dist[near] >= r - occ.resolution)  # touching, not penetrating
+        if b.bounce:
+            u = (pb - pa) / L
+            assert abs(_square_distance(occ, pb[None])[0] - r) < 1.5 * occ.resolution  # a contact
+            assert _square_distance(occ, (pb + 2 * occ.resolution * u)[None])[0] < r  # driving on hits it
+            assert -u @ b.normal >= math.cos(math.radians(60.0)) - 1e-9
+    # predicted uncertainties are consistent with the propagation rule
+    prev = wps[0].cov
+    for a, b in zip(wps[:-1], wps[1:]):
+        L = math.hypot(b.x - a.x, b.y - a.y)
+        pre = vec_to_cov(propagate(cov_to_vec(a.cov), L, bp.config.noise, bp.config.speed))
+        assert float(uncertainty(cov_to_vec(pre))) == pytest.approx(b.uncertainty_before, abs=1e-9)
+        prev = b.cov
+    assert prev is wps[-1].cov
+
+
+def test_roadmap_is_reused_across_queries(fig7_case) -> None:
+    _, esdf, bp = fig7_case
+    r1 = bp.plan((-5.0, 1.0), (4.0, -3.0), 0.22)
+    checked = bp.roadmap.edges_checked
+    r2 = bp.plan((-5.0, 1.0), (4.0, -3.0), 0.22)
+    assert bp.roadmap.edges_checked == checked  # every roadmap edge came from the cache
+    assert r1.length == r2.length and r1.bounces == r2.bounces
+    r3 = bp.plan((-5.3, 0.7), (4.0, -3.0), 0.22)  # a replan from nearby reuses most edges
+    assert r3.found
+    assert bp.roadmap.edges_checked - checked < checked
+
+
+def test_plan_on_every_shared_map(shared_maps: dict[str, Path]) -> None:
+    rng = np.random.default_rng(7)
+    for name, path in shared_maps.items():
+        esdf = build_esdf(load_map(path), robot_radius=0.2)
+        bp = BouncePlanner(esdf, PlannerConfig(noise=OdometryNoise(xy_per_sqrt_m=0.07)))
+        s, g = free_pair(esdf, rng, min_clearance=0.3, min_separation=4.0, max_separation=9.0)
+        sp = bp.shortest_path(s, g)
+        assert sp.found, name
+        thr = 0.9 * sp.max_uncertainty
+        res = bp.plan(s, g, thr, start_sigma=0.05)
+        if res.found:
+            assert res.max_uncertainty < thr and res.length >= sp.length - 1e-9, name
+            assert res.bounces >= 1, name  # the bounce-free shortest path is above the threshold
+        else:
+            assert res.reason == "threshold_infeasible" and res.min_feasible_threshold >= thr, (name, res.message)
+
+
+def test_cli_plan_json(tmp_path: Path) -> None:
+    out = tmp_path / "plan.json"
+    cmd = [sys.executable, "-m", "graphbounce.cli", "plan", "--map", str(REPO / "maps/tb3_sandbox/tb3_sandbox.yaml"),
+           "--start", "-0.025", "1.775", "--goal", "0.775", "-1.975", "--threshold", "0.07", "--start-sigma", "0.03", "--json", "--out", str(out)]
+    p = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO)
+    assert p.returncode == 0, p.stderr
+    d = json.loads(p.stdout)
+    for key in ("found", "reason", "length_m", "bounces", "goal_uncertainty_m", "max_uncertainty_m", "plan_time_s", "waypoints"):
+        assert key in d
+    assert d["found"] is True and d["bounces"] >= 1 and d["goal_uncertainty_m"] < 0.07
+    assert set(d["waypoints"][0]) >= {"x", "y", "bounce", "uncertainty_m"}
+    assert json.loads(out.read_text())["length_m"] == pytest.approx(d["length_m"])
+    bad = subprocess.run(cmd[:-3] + ["--threshold", "-1"], capture_output=True, text=True, cwd=REPO)
+    assert bad.returncode == 1 and "--threshold" in bad.stderr
