@@ -2,7 +2,8 @@
 
 For each storage (ROS 2 mcap, ROS 2 sqlite3, ROS 1 .bag) prints the median time of:
 - ``write_run``;
-- ``iterate``: only iterating the raw messages with ``rosbags.AnyReader`` (the floor for any reader);
+- ``iterate``: only iterating the raw messages with ``rosbags.AnyReader.messages`` (the floor for a
+  reader built on it; ROS 1 reads bypass it by slicing chunks, so they can beat it);
 - ``read fast``: ``read_run`` with the vectorised byte decoder (default);
 - ``read deser``: ``read_run`` with ``rosbags``' deserialiser for every message (``fast_decode=False``).
 
@@ -58,13 +59,15 @@ def build_run(
     )
 
 
-def _median_time(fn, repeat: int) -> float:
-    times = []
+def _median_time(fn, repeat: int) -> tuple[float, float]:
+    """Median wall-clock and median CPU seconds of ``fn()`` (CPU time is robust on a shared machine)."""
+    wall, cpu = [], []
     for _ in range(repeat):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         fn()
-        times.append(time.perf_counter() - t)
-    return statistics.median(times)
+        wall.append(time.perf_counter() - t)
+        cpu.append(time.process_time() - c)
+    return statistics.median(wall), statistics.median(cpu)
 
 
 def _iterate(path: Path) -> int:
@@ -89,11 +92,11 @@ def bench(duration: float = 108.0, repeat: int = 5) -> dict[str, dict[str, float
         for name, kw in (("mcap", {"storage": "mcap"}), ("sqlite3", {"storage": "sqlite3"}), ("ros1", {"ros1": True})):
             out = Path(tmp) / f"run_{name}"
             r: dict[str, float] = {}
-            r["write"] = _median_time(lambda: write_run(run, out, **kw), max(1, repeat // 2))
+            r["write"], r["write_cpu"] = _median_time(lambda: write_run(run, out, **kw), max(1, repeat // 2))
             r["messages"] = float(_iterate(out))
-            r["iterate"] = _median_time(lambda: _iterate(out), repeat)
-            r["read_fast"] = _median_time(lambda: read_run(out), repeat)
-            r["read_deser"] = _median_time(lambda: read_run(out, config=slow), max(1, repeat // 2))
+            r["iterate"], r["iterate_cpu"] = _median_time(lambda: _iterate(out), repeat)
+            r["read_fast"], r["read_fast_cpu"] = _median_time(lambda: read_run(out), repeat)
+            r["read_deser"], r["read_deser_cpu"] = _median_time(lambda: read_run(out, config=slow), max(1, repeat // 2))
             back = read_run(out)
             assert np.array_equal(back.imu.acc, run.imu.acc) and np.array_equal(back.odom.t, run.odom.t)
             results[name] = r
@@ -110,10 +113,12 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         print(json.dumps(res, indent=2))
         return 0
-    print(f"{args.duration:g} s run, median of {args.repeat} (seconds)")
-    print(f"{'storage':8} {'msgs':>6} {'write':>7} {'iterate':>8} {'read fast':>10} {'read deser':>11}")
+    print(f"{args.duration:g} s run, median of {args.repeat}, seconds as wall / CPU")
+    cols = ("write", "iterate", "read_fast", "read_deser")
+    print(f"{'storage':8} {'msgs':>6} " + " ".join(f"{c:>13}" for c in cols))
     for name, r in res.items():
-        print(f"{name:8} {int(r['messages']):6d} {r['write']:7.3f} {r['iterate']:8.3f} {r['read_fast']:10.3f} {r['read_deser']:11.3f}")
+        cells = " ".join(f"{r[c]:6.3f}/{r[c + '_cpu']:6.3f}" for c in cols)
+        print(f"{name:8} {int(r['messages']):6d} {cells}")
     return 0
 
 

@@ -681,3 +681,44 @@ def test_bumper_wrong_type(tmp_path: Path) -> None:
 
 def test_errors_are_graphbounce_errors() -> None:
     assert issubclass(RunError, GraphBounceError)
+
+
+def test_ros1_two_publishers_and_compressed_chunks(tmp_path: Path) -> None:
+    """ROS 1: one connection per publisher (merged in time order) and bz2 chunks; the chunk-slicing
+    fast path and rosbags' reader give the same run."""
+    from rosbags.rosbag1 import Writer as W1
+
+    run = make_run(duration=1.0)
+    o, i = run.odom, run.imu
+    store = typestore(True)
+    rows = imu_rows(i.t, i.acc, i.gyro, ros1=True)
+    orows = odom_rows(o.t, o.pose, o.twist, ros1=True)
+    path = tmp_path / "two.bag"
+    w = W1(path)
+    w.set_compression(W1.CompressionFormat.BZ2)
+    w.chunk_threshold = 20_000  # many small chunks
+    with w:
+        ca = w.add_connection("/imu", IMU, typestore=store, callerid="/imu_a")
+        cb = w.add_connection("/imu", IMU, typestore=store, callerid="/imu_b")
+        co = w.add_connection("/odom", ODOMETRY, typestore=store)
+        recs = ns(i.t)
+        k_odom = 0
+        for k in range(len(i.t)):
+            while k_odom < len(o.t) and ns(o.t[k_odom : k_odom + 1])[0] <= recs[k]:
+                w.write(co, ns(o.t[k_odom : k_odom + 1])[0], orows[k_odom].tobytes())
+                k_odom += 1
+            w.write(ca if k % 2 else cb, recs[k], rows[k].tobytes())
+    fast = read_run(path, initial_pose=INIT)
+    slow = read_run(path, initial_pose=INIT, config=BagReadConfig(fast_decode=False))
+    assert fast.rejected == {} == slow.rejected
+    assert np.array_equal(fast.imu.t, i.t) and np.array_equal(fast.imu.acc, i.acc)
+    assert np.array_equal(slow.imu.acc, fast.imu.acc) and np.array_equal(slow.odom.pose, fast.odom.pose)
+    assert len(fast.odom) == len(o.t)
+    from rosbags.highlevel import AnyReader
+
+    from graphbounce.io.bags import _collect_ros1_fast, _Topic
+
+    with AnyReader([path]) as reader:  # the fast path really ran (it returns False to fall back)
+        topics = {c.topic: _Topic(c.topic, c.msgtype, [], []) for c in reader.connections}
+        assert _collect_ros1_fast(reader, reader.connections, topics) is True
+        assert len(topics["/imu"].raws) == len(i.t) and topics["/imu"].rec_ns == ns(i.t)

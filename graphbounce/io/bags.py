@@ -231,6 +231,69 @@ def _locate(path: Path) -> tuple[Path, list[Path]]:
     return path, [path.with_name(path.stem + ".meta.json"), path.parent / "meta.json"]
 
 
+def _collect_ros1_fast(reader: Any, conns: Sequence[Any], topics: dict[str, _Topic]) -> bool:
+    """ROS 1: slice message records straight out of each chunk, one chunk in memory at a time.
+
+    ``rosbags``' ROS 1 reader parses every record header in Python (~7 us a message); here the bag
+    index (already read by ``rosbags``) gives each message's chunk and offset, chunks are visited in
+    file order and the data is sliced after the record header. Returns False (nothing collected)
+    when the reader does not look as expected, so the caller uses ``reader.messages``.
+    """
+    import struct
+
+    if len(reader.readers) != 1:
+        return False
+    r1 = reader.readers[0]
+    indexes, chunks, bio = getattr(r1, "indexes", None), getattr(r1, "chunks", None), getattr(r1, "bio", None)
+    if not isinstance(indexes, dict) or not isinstance(chunks, dict) or bio is None:
+        return False
+    lists = [indexes.get(c.id, []) for c in conns]
+    if not any(lists):
+        return True
+    cpos = np.array([e.chunk_pos for lst in lists for e in lst], dtype=np.int64)
+    offs = np.array([e.offset for lst in lists for e in lst], dtype=np.int64)
+    which = np.concatenate([np.full(len(lst), i) for i, lst in enumerate(lists)])
+    seq = np.concatenate([np.arange(len(lst)) for lst in lists])
+    order = np.lexsort((offs, cpos))  # file order: each chunk decompressed once
+    out: list[list[bytes | None]] = [[None] * len(lst) for lst in lists]
+    unpack = struct.Struct("<I").unpack_from
+    current, buf = -1, b""
+    for k in order:
+        pos = int(cpos[k])
+        if pos != current:
+            chunk = chunks[pos]
+            bio.seek(chunk.datapos)
+            buf = chunk.decompressor(bio.read(chunk.datasize))
+            current = pos
+        off = int(offs[k])
+        (hlen,) = unpack(buf, off)
+        if b"op=\x02" not in buf[off + 4 : off + 4 + hlen]:
+            return _reset(topics, conns)  # not a message record at the indexed offset
+        dpos = off + 4 + hlen
+        (dlen,) = unpack(buf, dpos)
+        if dpos + 4 + dlen > len(buf):
+            raise RunError(f"{reader.paths[0]}: message record overruns its chunk (truncated or corrupt bag)")
+        out[which[k]][seq[k]] = buf[dpos + 4 : dpos + 4 + dlen]
+    for c, lst, raws in zip(conns, lists, out):
+        top = topics[c.topic]
+        top.raws.extend(raws)  # type: ignore[arg-type]
+        top.rec_ns.extend(e.time for e in lst)
+    for name in {c.topic for c in conns}:
+        if sum(c.topic == name for c in conns) > 1:  # several publishers: merge in record-time order
+            top = topics[name]
+            o = np.argsort(np.asarray(top.rec_ns, dtype=np.int64), kind="stable")
+            top.raws[:] = [top.raws[i] for i in o]
+            top.rec_ns[:] = [top.rec_ns[i] for i in o]
+    return True
+
+
+def _reset(topics: dict[str, _Topic], conns: Sequence[Any]) -> bool:
+    for c in conns:
+        topics[c.topic].raws.clear()
+        topics[c.topic].rec_ns.clear()
+    return False
+
+
 def _bag_error(path: Path, exc: BaseException) -> RunError:
     return RunError(
         f"{path}: cannot read bag ({type(exc).__name__}: {exc}); expected a readable ROS 2 bag "
@@ -535,10 +598,11 @@ def read_run(
         # Hot loop (~60 k messages): bound methods per connection, nothing else.
         sinks = {id(c): (topics[c.topic].raws.append, topics[c.topic].rec_ns.append) for c in conns}
         try:
-            for conn, t_rec, raw in reader.messages(connections=conns):
-                add_raw, add_rec = sinks[id(conn)]
-                add_raw(raw)
-                add_rec(t_rec)
+            if not (ros1 and cfg.fast_decode and _collect_ros1_fast(reader, conns, topics)):
+                for conn, t_rec, raw in reader.messages(connections=conns):
+                    add_raw, add_rec = sinks[id(conn)]
+                    add_raw(raw)
+                    add_rec(t_rec)
         except Exception as exc:  # noqa: BLE001
             n_read = sum(len(t.raws) for t in topics.values())
             raise RunError(
