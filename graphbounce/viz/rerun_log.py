@@ -47,6 +47,46 @@ from graphbounce.core.esdf import ESDF
 from graphbounce.errors import GraphBounceError
 from graphbounce.estimate import Estimate
 from graphbounce.run import Contacts, Run
+from graphbounce.viz.common import (  # re-exported: the rerun API names them too
+    BOUNCE_SAMPLE_COLOR,
+    CONTACT_ARROW_M,
+    CONTACT_COLOR,
+    COVARIANCE_PERIOD_S,
+    ELLIPSE_VERTICES,
+    FORCE_COLOR,
+    FREE_SAMPLE_COLOR,
+    GOAL_COLOR,
+    GROUND_TRUTH_COLOR,
+    HEADING_LENGTH_M,
+    MAP_BAND,
+    MAP_FREE,
+    MAP_OCCUPIED,
+    MAP_UNKNOWN,
+    MAX_PARTICLES,
+    METHOD_COLORS,
+    N_SIGMA,
+    NORMAL_COLOR,
+    PARTICLE_COLOR,
+    PLAN_PATH_COLOR,
+    PLAN_UNCERTAINTY_COLOR,
+    RGB,
+    START_COLOR,
+    PlanArrays,
+    contacts_in_map,
+    ellipse_polylines,
+    esdf_raster,
+    interpolate_poses,
+    interpolate_positions,
+    map_raster,
+    method_color,
+    plan_arrays,
+    rotate,
+    safe_name,
+    semi_major_sigma,
+    subsample_times,
+    trajectory_bounds,
+    unit_rows,
+)
 
 APP_ID = "graphbounce"
 DEFAULT_RECORDING_ID = "graphbounce"
@@ -70,39 +110,6 @@ ERROR_PLOTS = "plots/error"
 SIGMA_PLOTS = "plots/sigma"
 PLAN_PLOTS = "plots/plan_uncertainty"
 
-N_SIGMA = 1.0
-ELLIPSE_VERTICES = 64
-COVARIANCE_PERIOD_S = 0.5
-MAX_PARTICLES = 200
-HEADING_LENGTH_M = 0.35
-CONTACT_ARROW_M = 0.6
-
-RGB = tuple[int, int, int]
-GROUND_TRUTH_COLOR: RGB = (0, 170, 0)
-METHOD_COLORS: dict[str, RGB] = {
-    "odom": (255, 140, 0),
-    "ekf": (31, 119, 230),
-    "pf": (160, 60, 220),
-    "batch": (220, 30, 30),
-    "isam2": (0, 190, 210),
-    "fixed-lag": (150, 90, 40),
-}
-FALLBACK_COLORS: tuple[RGB, ...] = ((230, 0, 130), (120, 120, 0), (0, 100, 100), (90, 90, 200))
-CONTACT_COLOR: RGB = (255, 0, 255)
-FORCE_COLOR: RGB = (255, 0, 255)
-NORMAL_COLOR: RGB = (20, 20, 20)
-BOUNCE_SAMPLE_COLOR: RGB = (230, 40, 40)
-FREE_SAMPLE_COLOR: RGB = (40, 90, 230)
-PLAN_PATH_COLOR: RGB = (0, 150, 60)
-PLAN_UNCERTAINTY_COLOR: RGB = (250, 170, 0)
-PARTICLE_COLOR: RGB = (160, 60, 220)
-
-# map raster colours (RGB): free space, the robot-radius band along walls, obstacles, unknown
-MAP_FREE: RGB = (255, 255, 255)
-MAP_BAND: RGB = (222, 222, 222)
-MAP_OCCUPIED: RGB = (70, 70, 70)
-MAP_UNKNOWN: RGB = (150, 150, 150)
-
 # line/point sizes in UI points (negative radii mean UI points in rerun), readable at any zoom
 _LINE_PT = -1.5
 _GT_LINE_PT = -2.0
@@ -119,245 +126,9 @@ _DRAW_CONTACT = 35.0
 _DRAW_POSE = 40.0
 
 
-def method_color(name: str) -> RGB:
-    """The display colour (RGB) of a method; unknown names get a stable fallback colour."""
-    if name in METHOD_COLORS:
-        return METHOD_COLORS[name]
-    return FALLBACK_COLORS[sum(name.encode()) % len(FALLBACK_COLORS)]
-
-
 def estimate_entity(method: str) -> str:
     """Entity path of one method's subtree, e.g. ``world/estimates/batch``."""
-    return f"{ESTIMATES}/{_safe(method)}"
-
-
-def _safe(name: str) -> str:
-    return "".join(c if (c.isalnum() or c in "-_.") else "_" for c in str(name)) or "unnamed"
-
-
-def ellipse_polylines(pos: np.ndarray, cov: np.ndarray, n_sigma: float = N_SIGMA, vertices: int = ELLIPSE_VERTICES) -> np.ndarray:
-    """Closed polylines exactly on the ``n_sigma`` contour of 2D Gaussians.
-
-    Args:
-        pos: (N, 2) centres (map frame, m).
-        cov: (N, 2, 2) position covariances (map frame, m^2); tiny negative eigenvalues clip to 0.
-        n_sigma: Mahalanobis radius of the contour (1 = semi-axes are sqrt of the eigenvalues).
-        vertices: points per ellipse; the last repeats the first.
-
-    Returns:
-        (N, vertices, 2) points p = c + n_sigma * V diag(sqrt(lam)) [cos a, sin a] for a in [0, 2 pi].
-    """
-    pos = np.asarray(pos, dtype=float).reshape(-1, 2)
-    cov = np.asarray(cov, dtype=float).reshape(-1, 2, 2)
-    sym = 0.5 * (cov + np.swapaxes(cov, 1, 2))
-    lam, vec = np.linalg.eigh(sym)
-    axes = vec * (n_sigma * np.sqrt(np.clip(lam, 0.0, None)))[:, None, :]  # columns scaled
-    a = np.linspace(0.0, 2.0 * np.pi, vertices)
-    a[-1] = 0.0  # close exactly
-    unit = np.stack([np.cos(a), np.sin(a)], axis=0)  # (2, V)
-    return pos[:, None, :] + np.einsum("nij,jv->nvi", axes, unit)
-
-
-def _unit(v: np.ndarray) -> np.ndarray:
-    """Rows of ``v`` scaled to unit length (zero rows stay zero)."""
-    n = np.hypot(v[:, 0], v[:, 1])
-    return v / np.where(n > 1e-12, n, 1.0)[:, None]
-
-
-def semi_major_sigma(cov: np.ndarray) -> np.ndarray:
-    """1-sigma semi-major axis (m) of (N, 2, 2) position covariances: sqrt of the largest eigenvalue."""
-    cov = np.asarray(cov, dtype=float).reshape(-1, 2, 2)
-    lam = np.linalg.eigvalsh(0.5 * (cov + np.swapaxes(cov, 1, 2)))
-    return np.sqrt(np.clip(lam[:, -1], 0.0, None))
-
-
-def subsample_times(t: np.ndarray, period_s: float) -> np.ndarray:
-    """Indices of ``t`` (sorted, s) keeping the first sample of every ``period_s`` bin, plus the last sample."""
-    t = np.asarray(t, dtype=float)
-    if t.size == 0:
-        return np.zeros(0, dtype=np.int64)
-    if period_s <= 0:
-        return np.arange(t.size)
-    bins = np.floor((t - t[0]) / period_s).astype(np.int64)
-    keep = np.flatnonzero(np.r_[True, bins[1:] != bins[:-1]])
-    if keep[-1] != t.size - 1:
-        keep = np.r_[keep, t.size - 1]
-    return keep
-
-
-def interpolate_positions(t_ref: np.ndarray, pos_ref: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Linearly interpolate reference positions (K, 2) at stamps ``t``; returns (positions (N, 2), inside mask (N,))."""
-    t_ref = np.asarray(t_ref, dtype=float)
-    t = np.asarray(t, dtype=float)
-    out = np.full((t.size, 2), np.nan)
-    if t_ref.size == 0:
-        return out, np.zeros(t.size, dtype=bool)
-    inside = (t >= t_ref[0] - 1e-9) & (t <= t_ref[-1] + 1e-9)
-    out[:, 0] = np.interp(t, t_ref, pos_ref[:, 0])
-    out[:, 1] = np.interp(t, t_ref, pos_ref[:, 1])
-    out[~inside] = np.nan
-    return out, inside
-
-
-def interpolate_poses(t_ref: np.ndarray, pose_ref: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """Interpolate (K, 3) poses at stamps ``t`` (positions linearly, yaw along the shortest arc); clamps at the ends."""
-    t_ref = np.asarray(t_ref, dtype=float)
-    pose_ref = np.asarray(pose_ref, dtype=float)
-    yaw = np.unwrap(pose_ref[:, 2])
-    return np.stack(
-        [np.interp(t, t_ref, pose_ref[:, 0]), np.interp(t, t_ref, pose_ref[:, 1]), np.interp(t, t_ref, yaw)], axis=-1
-    )
-
-
-def map_raster(esdf: ESDF) -> np.ndarray:
-    """(H, W, 3) uint8 picture of the map, grid row 0 first (the bottom of the map).
-
-    Free cells where the robot fits are :data:`MAP_FREE`, free cells closer than the robot radius to
-    an obstacle :data:`MAP_BAND`, occupied :data:`MAP_OCCUPIED`, unknown :data:`MAP_UNKNOWN`.
-    """
-    grid = esdf.map.grid
-    img = np.empty(grid.shape + (3,), dtype=np.uint8)
-    img[...] = MAP_FREE
-    img[(esdf.values <= 0.0) & (grid >= 0) & (grid < 50)] = MAP_BAND
-    img[grid < 0] = MAP_UNKNOWN
-    img[grid >= 50] = MAP_OCCUPIED
-    return img
-
-
-def esdf_raster(esdf: ESDF, max_m: float = 2.0) -> np.ndarray:
-    """(H, W, 3) uint8 diverging picture of the ESDF: red inside (< 0), white at 0, blue to ``max_m`` and beyond."""
-    v = np.clip(esdf.values / max_m, -1.0, 1.0)
-    img = np.empty(v.shape + (3,), dtype=float)
-    pos = v >= 0
-    img[..., 0] = np.where(pos, 1.0 - 0.85 * v, 1.0)
-    img[..., 1] = np.where(pos, 1.0 - 0.6 * v, 1.0 + 0.8 * v)
-    img[..., 2] = np.where(pos, 1.0, 1.0 + 0.8 * v)
-    return np.round(np.clip(img, 0, 1) * 255).astype(np.uint8)
-
-
-@dataclass(frozen=True)
-class PlanArrays:
-    """A plan as plain arrays (map frame, m).
-
-    Attributes:
-        samples: (N, 2) roadmap sample positions.
-        is_bounce: (N,) True for bounce samples (on obstacle surfaces), False for free samples.
-        path: (M, 2) planned waypoints, start first (M = 0 when no path was found).
-        bounce: (M,) True where the waypoint is a planned collision.
-        uncertainty: (M,) predicted 1-sigma semi-major position uncertainty after arriving (and after
-            the contact update at a bounce) (m), or None.
-        uncertainty_before: (M,) the same on arrival, before a contact update (m), or None.
-        normals: (M, 2) outward contact normals at bounce waypoints (zeros elsewhere), or None.
-        covs: (M, 2, 2) predicted position covariances after arriving (m^2, map frame), or None.
-        threshold: uncertainty threshold the plan was made for (m), or None.
-        found: whether the planner found a path.
-        label: name of this plan in the recording (entity-safe), e.g. ``lambda_0.20``.
-    """
-
-    samples: np.ndarray
-    is_bounce: np.ndarray
-    path: np.ndarray
-    bounce: np.ndarray
-    uncertainty: np.ndarray | None = None
-    uncertainty_before: np.ndarray | None = None
-    normals: np.ndarray | None = None
-    covs: np.ndarray | None = None
-    threshold: float | None = None
-    found: bool = True
-    label: str = "plan"
-
-
-def _first_attr(obj: Any, names: Sequence[str]) -> Any:
-    for name in names:
-        if isinstance(obj, dict) and name in obj:
-            return obj[name]
-        if not isinstance(obj, dict) and hasattr(obj, name):
-            return getattr(obj, name)
-    return None
-
-
-def _opt_array(v: Any, m: int, what: str) -> np.ndarray | None:
-    if v is None:
-        return None
-    a = np.asarray(v, dtype=float).reshape(-1)
-    if a.shape[0] != m:
-        raise GraphBounceError(f"plan arrays disagree: {m} waypoints but {a.shape[0]} {what}")
-    return a
-
-
-def plan_arrays(plan: Any, label: str | None = None, roadmap: Any = None) -> PlanArrays:
-    """Normalise a planner result into :class:`PlanArrays`.
-
-    Accepts :class:`planner.PlanResult` (``waypoints`` of ``Waypoint(x, y, bounce, uncertainty,
-    uncertainty_before, cov, normal)``, ``threshold``, ``found``, ``roadmap`` with ``points`` and
-    ``kinds`` (1 = bounce)), a dict or object of plain arrays -- samples/points (N, 2),
-    is_bounce/kinds (N,), path/waypoints (M, 2), bounce (M,), uncertainty (M,), threshold -- or a
-    :class:`PlanArrays`. The roadmap may be given separately (``roadmap``).
-
-    Raises:
-        GraphBounceError: if the array shapes disagree.
-    """
-    if isinstance(plan, PlanArrays):
-        return plan if label is None else PlanArrays(**{**plan.__dict__, "label": _safe(label)})
-    rm = roadmap if roadmap is not None else _first_attr(plan, ["roadmap", "graph"])
-    src = rm if rm is not None else plan
-    samples = _first_attr(src, ["samples", "points", "nodes", "positions"])
-    samples = np.zeros((0, 2)) if samples is None else np.asarray(samples, dtype=float).reshape(-1, 2)
-    kinds = _first_attr(src, ["is_bounce", "bounce_mask", "kinds", "kind"])
-    if kinds is None:
-        is_bounce = np.zeros(samples.shape[0], dtype=bool)
-    else:
-        k = np.asarray(kinds).reshape(-1)
-        is_bounce = k if k.dtype == bool else (k == "bounce") if k.dtype.kind in "US" else k.astype(int) == 1
-    if is_bounce.shape[0] != samples.shape[0]:
-        raise GraphBounceError(f"roadmap arrays disagree: {samples.shape[0]} samples, {is_bounce.shape[0]} kinds")
-    wps = _first_attr(plan, ["waypoints", "path", "path_xy"])
-    unc = unc_before = normals = bounce = covs = None
-    if isinstance(wps, (list, tuple)) and wps and hasattr(wps[0], "x"):  # planner.Waypoint objects
-        path = np.array([[w.x, w.y] for w in wps], dtype=float)
-        bounce = np.array([bool(w.bounce) for w in wps])
-        unc = np.array([float(getattr(w, "uncertainty", np.nan)) for w in wps])
-        if hasattr(wps[0], "uncertainty_before"):
-            unc_before = np.array([float(w.uncertainty_before) for w in wps])
-        normals = np.array([np.zeros(2) if getattr(w, "normal", None) is None else np.asarray(w.normal, float)[:2] for w in wps])
-        if all(getattr(w, "cov", None) is not None for w in wps):
-            covs = np.array([np.asarray(w.cov, dtype=float).reshape(2, 2) for w in wps])
-    else:
-        if callable(wps):
-            wps = wps()
-        if wps is None:
-            idx = _first_attr(plan, ["path_nodes", "path_indices"])
-            wps = np.zeros((0, 2)) if idx is None else samples[np.asarray(idx, dtype=int)]
-        path = np.asarray(wps, dtype=float)
-        if path.size == 0:
-            path = np.zeros((0, 2))
-        if path.ndim != 2 or path.shape[1] < 2:
-            raise GraphBounceError(f"plan path must have shape (M, 2), got {path.shape}")
-        path = path[:, :2]
-    m = path.shape[0]
-    if bounce is None:
-        b = _first_attr(plan, ["bounce", "bounce_flags", "is_bounce_node"])
-        bounce = np.zeros(m, dtype=bool) if b is None else np.asarray(b, dtype=bool).reshape(-1)
-        unc = _first_attr(plan, ["uncertainty", "sigma", "path_uncertainty", "uncertainties"])
-        unc_before = _first_attr(plan, ["uncertainty_before"])
-        normals = _first_attr(plan, ["normals", "bounce_normals"])
-        normals = None if normals is None else np.asarray(normals, dtype=float).reshape(-1, 2)
-        covs = _first_attr(plan, ["covs", "covariances"])
-        covs = None if covs is None else np.asarray(covs, dtype=float).reshape(-1, 2, 2)
-    if covs is not None and covs.shape[0] != m:
-        raise GraphBounceError(f"plan arrays disagree: {m} waypoints but {covs.shape[0]} covariances")
-    if bounce.shape[0] != m:
-        raise GraphBounceError(f"plan arrays disagree: {m} waypoints but {bounce.shape[0]} bounce flags")
-    unc = _opt_array(unc, m, "uncertainties")
-    unc_before = _opt_array(unc_before, m, "uncertainties before contact")
-    if normals is not None and normals.shape[0] != m:
-        raise GraphBounceError(f"plan arrays disagree: {m} waypoints but {normals.shape[0]} normals")
-    thr = _first_attr(plan, ["threshold", "lam", "lambda_"])
-    thr = None if thr is None else float(thr)
-    found = _first_attr(plan, ["found"])
-    found = bool(m > 0) if found is None else bool(found)
-    name = label if label is not None else (f"lambda_{thr:.2f}" if thr is not None else "plan")
-    return PlanArrays(samples, is_bounce.astype(bool), path, bounce.astype(bool), unc, unc_before, normals, covs, thr, found, _safe(name))
+    return f"{ESTIMATES}/{safe_name(method)}"
 
 
 class Recorder:
@@ -611,13 +382,13 @@ class Recorder:
         if k == 0:
             return 0
         pos = np.asarray(pos, dtype=float).reshape(k, 2)
-        force = _unit(np.asarray(force_dir_map, dtype=float).reshape(k, 2))
+        force = unit_rows(np.asarray(force_dir_map, dtype=float).reshape(k, 2))
         self.log_static(f"{entity}/points", rr.Points2D.from_fields(colors=[CONTACT_COLOR], radii=[-4.0], draw_order=_DRAW_CONTACT))
         self.send(f"{entity}/points", t, rr.Points2D.columns(positions=pos))
         self.log_static(f"{entity}/force", rr.Arrows2D.from_fields(colors=[FORCE_COLOR], radii=[-1.5], draw_order=_DRAW_CONTACT))
         self.send(f"{entity}/force", t, rr.Arrows2D.columns(origins=pos, vectors=CONTACT_ARROW_M * force))
         if esdf_normal is not None:
-            nrm = _unit(np.asarray(esdf_normal, dtype=float).reshape(k, 2))
+            nrm = unit_rows(np.asarray(esdf_normal, dtype=float).reshape(k, 2))
             self.log_static(f"{entity}/normal", rr.Arrows2D.from_fields(colors=[NORMAL_COLOR], radii=[-1.0], draw_order=_DRAW_CONTACT))
             self.send(f"{entity}/normal", t, rr.Arrows2D.columns(origins=pos, vectors=CONTACT_ARROW_M * nrm))
         return k
@@ -694,9 +465,9 @@ class Recorder:
         if ground_truth is not None and len(ground_truth) > 0:
             ref, inside = interpolate_positions(ground_truth.t, ground_truth.pose[:, :2], est.t)
             err = np.where(inside, np.hypot(*(est.pose[:, :2] - ref).T), np.nan)
-            out["error"] = self.log_scalars(f"{ERROR_PLOTS}/{_safe(est.method)}", est.t, err, c, est.method)
+            out["error"] = self.log_scalars(f"{ERROR_PLOTS}/{safe_name(est.method)}", est.t, err, c, est.method)
         if est.cov is not None:
-            out["sigma"] = self.log_scalars(f"{SIGMA_PLOTS}/{_safe(est.method)}", est.t, semi_major_sigma(est.cov), c, est.method)
+            out["sigma"] = self.log_scalars(f"{SIGMA_PLOTS}/{safe_name(est.method)}", est.t, semi_major_sigma(est.cov), c, est.method)
         return out
 
     def log_plan(self, plan: Any, label: str | None = None, roadmap: Any = None, log_roadmap: bool = True) -> PlanArrays:
@@ -833,24 +604,6 @@ def _recorder(target: "str | Path | Recorder | rr.RecordingStream", recording_id
     return Recorder.to_file(target, recording_id=recording_id), True
 
 
-def _rot(yaw: np.ndarray, v: np.ndarray) -> np.ndarray:
-    c, s = np.cos(yaw), np.sin(yaw)
-    return np.stack([c * v[:, 0] - s * v[:, 1], s * v[:, 0] + c * v[:, 1]], axis=-1)
-
-
-def contacts_in_map(contacts: Contacts, t_ref: np.ndarray, pose_ref: np.ndarray, esdf: ESDF | None) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
-    """Place body-frame contacts on a reference trajectory.
-
-    Returns:
-        (pos (K, 2) reference position at each contact stamp, force direction (K, 2) rotated into the
-        map frame by the reference yaw, ESDF outward normal (K, 2) at ``pos`` or None without an ESDF).
-    """
-    ref = interpolate_poses(t_ref, pose_ref, contacts.t)
-    force = _rot(ref[:, 2], np.asarray(contacts.direction, dtype=float))
-    normal = None if esdf is None else np.asarray(esdf.normal(ref[:, :2])[0])
-    return ref[:, :2], force, normal
-
-
 def localization_doc(run: Run, estimates: Sequence[Estimate], n_sigma: float = N_SIGMA, extra: str = "") -> str:
     """Markdown describing a localization recording: the run, the methods and how to read the views."""
     lines = [
@@ -952,7 +705,7 @@ def log_localization(
     try:
         methods = [e.method for e in estimates]
         if bounds is None:
-            bounds = _trajectory_bounds(esdf, [e.pose for e in estimates] + ([run.ground_truth.pose] if run.ground_truth is not None else []))
+            bounds = trajectory_bounds(esdf, [e.pose for e in estimates] + ([run.ground_truth.pose] if run.ground_truth is not None else []))
         rec.send_blueprint(localization_blueprint(methods, bounds))
         rec.log_doc(localization_doc(run, estimates, extra=doc_extra))
         rec.log_map(esdf)
@@ -983,20 +736,6 @@ def log_localization(
     return summary
 
 
-def _trajectory_bounds(esdf: ESDF, poses: Sequence[np.ndarray], pad: float = 1.5) -> tuple[float, float, float, float]:
-    mb = esdf.map.bounds()
-    pts = [np.asarray(p, dtype=float)[:, :2] for p in poses if p is not None and len(p)]
-    if not pts:
-        return mb
-    allp = np.concatenate(pts, axis=0)
-    allp = allp[np.all(np.isfinite(allp), axis=1)]
-    if allp.size == 0:
-        return mb
-    lo = allp.min(axis=0) - pad
-    hi = allp.max(axis=0) + pad
-    return (max(lo[0], mb[0]), max(lo[1], mb[1]), min(hi[0], mb[2]), min(hi[1], mb[3]))
-
-
 def log_plan(
     target: "str | Path | Recorder | rr.RecordingStream",
     esdf: ESDF,
@@ -1025,12 +764,12 @@ def log_plan(
     try:
         arrays = [plan_arrays(p, label if len(plans) == 1 else None, roadmap) for p in plans]
         pts = [a.path for a in arrays] + [a.samples for a in arrays]
-        rec.send_blueprint(plan_blueprint(_trajectory_bounds(esdf, pts, pad=1.0)))
+        rec.send_blueprint(plan_blueprint(trajectory_bounds(esdf, pts, pad=1.0)))
         doc = [
             "# graphbounce plan recording",
             "",
             "* red dots: bounce samples (on obstacle surfaces, ESDF = 0); blue dots: free samples.",
-            "* green line: planned path; large red dots: planned bounces (collisions), black arrows their contact normals;",
+            "* black line: planned path; large red dots: planned bounces (collisions), black arrows their contact normals;",
             f"  orange ellipses: predicted {N_SIGMA:g}-sigma position covariance after arriving at each waypoint (exact contour).",
             "* plot: predicted uncertainty per waypoint (time line `waypoint`).",
             "",
@@ -1064,9 +803,9 @@ def log_plan(
 
 def _log_start_goal(rec: Recorder, start: Sequence[float] | None, goal: Sequence[float] | None) -> None:
     if start is not None:
-        rec.log_static(f"{PLAN}/start", rr.Points2D([list(start)[:2]], colors=(0, 0, 0), radii=-6.0, labels=["start"], draw_order=_DRAW_POSE + 1))
+        rec.log_static(f"{PLAN}/start", rr.Points2D([list(start)[:2]], colors=START_COLOR, radii=-6.0, labels=["start"], draw_order=_DRAW_POSE + 1))
     if goal is not None:
-        rec.log_static(f"{PLAN}/goal", rr.Points2D([list(goal)[:2]], colors=(0, 0, 0), radii=-6.0, labels=["goal"], draw_order=_DRAW_POSE + 1))
+        rec.log_static(f"{PLAN}/goal", rr.Points2D([list(goal)[:2]], colors=GOAL_COLOR, radii=-6.0, labels=["goal"], draw_order=_DRAW_POSE + 1))
 
 
 def log_navigation(
@@ -1098,11 +837,11 @@ def log_navigation(
         polys = [estimate.pose] if estimate is not None else []
         if run is not None and run.ground_truth is not None:
             polys.append(run.ground_truth.pose)
-        rec.send_blueprint(localization_blueprint(methods, _trajectory_bounds(esdf, polys + [plan_arrays(p).path for p in plans])))
+        rec.send_blueprint(localization_blueprint(methods, trajectory_bounds(esdf, polys + [plan_arrays(p).path for p in plans])))
         doc = ["# graphbounce navigation recording", "", "The robot drives the planned bounce path blind, bumps, smooths and replans.", ""]
         if estimate is not None:
             doc.append(f"* online estimate: **{estimate.method}** ({method_color(estimate.method)}), {len(estimate.t)} poses")
-        doc.append(f"* plans: {len(plans)} (green lines; large red dots are planned bounces)")
+        doc.append(f"* plans: {len(plans)} (black lines; large red dots are planned bounces); green: ground truth driven")
         if doc_extra:
             doc += ["", doc_extra]
         rec.log_doc("\n".join(doc) + "\n")

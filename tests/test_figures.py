@@ -1,0 +1,169 @@
+"""Report figures: PNGs of sane size whose pixels show the map, paths, ellipses and plans where they belong.
+
+Each figure is rendered from a scene with known geometry (the viewer test's room with a rotated
+origin, ground truth along y = 2, an estimate along y = 4.5 with a wide covariance); world points
+are mapped to PNG pixels with the axes' own data transform and the colours there are checked.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+from types import SimpleNamespace
+from typing import Any
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from graphbounce.estimate import Estimate
+from graphbounce.viz import common
+from graphbounce.viz import figures as F
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _load(name: str, path: Path) -> Any:
+    spec = importlib.util.spec_from_file_location(name, path)
+    mod = importlib.util.module_from_spec(spec)
+    assert spec.loader is not None
+    spec.loader.exec_module(mod)
+    return mod
+
+
+SCENE = _load("viewer_scene", REPO / "tests" / "test_viewer.py")
+
+
+@pytest.fixture(scope="module")
+def scene() -> tuple[Any, ...]:
+    run, esdf, ests = SCENE.build_scene()
+    odom = Estimate("odom", run.odom.t, run.odom.pose + [0.0, -0.8, 0.0])  # along y = 1.2
+    return run, esdf, [odom] + ests
+
+
+def pixel(fig: Any, ax: Any, png: np.ndarray, x: float, y: float) -> tuple[float, float]:
+    """PNG (col, row) of map point (x, y) in axis ``ax`` of a figure saved at its own dpi."""
+    dx, dy = ax.transData.transform((x, y))
+    return dx, png.shape[0] - dy
+
+
+def near(png: np.ndarray, px: tuple[float, float], colour: tuple[int, int, int], radius: int = 3, tol: int = 45) -> bool:
+    c, r = int(round(px[0])), int(round(px[1]))
+    win = png[max(r - radius, 0) : r + radius + 1, max(c - radius, 0) : c + radius + 1, :3].astype(int)
+    return bool(np.any(np.all(np.abs(win - np.asarray(colour)) <= tol, axis=-1)))
+
+
+def _png(path: Path, min_kb: float = 20.0) -> np.ndarray:
+    assert path.is_file() and path.stat().st_size > min_kb * 1024, f"{path} missing or too small"
+    img = np.asarray(Image.open(path).convert("RGB"))
+    assert img.shape[0] >= 300 and img.shape[1] >= 400
+    return img
+
+
+def test_fig6_places_map_paths_ellipses_and_contacts(scene: tuple[Any, ...], tmp_path: Path) -> None:
+    run, esdf, ests = scene
+    contacts = np.array([[6.0, 2.0]])
+    fig = F.build_fig6(esdf, run, ests, contacts, bounds=esdf.map.bounds())
+    out = F.save_png(fig, tmp_path / "fig6.png")
+    png = _png(out)
+    assert png.shape[:2] == (int(F.PANEL_IN * F.DPI), int(F.PANEL_IN * F.DPI))  # one panel: batch (odom is the reference)
+    ax = fig.axes[0]
+    assert ax.get_xlabel() == "x (m)" and ax.get_ylabel() == "y (m)"
+    assert {t.get_text() for t in ax.get_legend().get_texts()} >= {"ground truth", "odometry", "batch", "1-sigma ellipse", "contacts"}
+    assert ax.get_title().startswith("batch  (RMSE 2.500 m)")
+    red, green, orange = common.method_color("batch"), common.GROUND_TRUTH_COLOR, common.method_color("odom")
+    # rotated map origin (yaw 3.14): the pillar is at map (7.5, 5.5), walls at the map edge, free space inside
+    assert near(png, pixel(fig, ax, png, 7.5, 5.5), common.MAP_OCCUPIED, tol=10)
+    assert near(png, pixel(fig, ax, png, 8.9, 3.0), common.MAP_OCCUPIED, tol=10)
+    assert near(png, pixel(fig, ax, png, 2.5, 3.2), common.MAP_FREE, tol=5) and not near(png, pixel(fig, ax, png, 2.5, 3.2), common.MAP_OCCUPIED, 5, 10)
+    for x in (2.0, 5.0, 7.5):
+        assert near(png, pixel(fig, ax, png, x, SCENE.GT_Y), green)
+        assert near(png, pixel(fig, ax, png, x, SCENE.EST_Y), red)
+        assert near(png, pixel(fig, ax, png, x, 1.2), orange)
+    # ellipses every 4 s: centres x = 1, 3.8, 6.6 (t = 0, 4, 8) and 8 (last); 1-sigma semi-axes 1.2 x 0.8 m
+    for cx in (3.8, 6.6):
+        assert near(png, pixel(fig, ax, png, cx, SCENE.EST_Y + SCENE.SIGMA[1]), red), f"ring top at x={cx}"
+        assert near(png, pixel(fig, ax, png, cx, SCENE.EST_Y - SCENE.SIGMA[1]), red), f"ring bottom at x={cx}"
+        assert not near(png, pixel(fig, ax, png, cx, SCENE.EST_Y + 0.4), red, radius=4), f"inside ring at x={cx}"
+        assert not near(png, pixel(fig, ax, png, cx, SCENE.EST_Y + 1.2), red, radius=4), f"outside ring at x={cx}"
+    assert near(png, pixel(fig, ax, png, 6.0, 2.0), common.CONTACT_COLOR)
+
+
+def test_fig6_one_panel_per_estimator(scene: tuple[Any, ...], tmp_path: Path) -> None:
+    run, esdf, ests = scene
+    more = ests + [Estimate(m, ests[1].t, ests[1].pose + [0.0, d, 0.0], cov=ests[1].cov) for m, d in (("ekf", 0.3), ("pf", 0.6), ("isam2", 0.9))]
+    fig = F.build_fig6(esdf, run, more, None)
+    visible = [a for a in fig.axes if a.get_visible()]
+    assert [a.get_title().split()[0] for a in visible] == ["batch", "ekf", "pf", "isam2"]
+    png = _png(F.save_png(fig, tmp_path / "fig6_4.png"))
+    assert png.shape[:2] == (2 * int(F.PANEL_IN * F.DPI), 2 * int(F.PANEL_IN * F.DPI))  # 2 x 2
+
+
+def test_error_over_time(scene: tuple[Any, ...], tmp_path: Path) -> None:
+    run, _, ests = scene
+    fig = F.build_error_over_time(ests, run, contacts_t=[run.t0 + 3.0])
+    ax_e, ax_s = fig.axes[:2]
+    assert ax_e.get_ylabel() == "position error (m)" and ax_s.get_xlabel() == "time since start (s)"
+    err = {ln.get_label(): ln.get_ydata() for ln in ax_e.get_lines() if not ln.get_label().startswith("_")}
+    np.testing.assert_allclose(err["batch"], 2.5, atol=1e-9)  # estimate is 2.5 m off in y
+    np.testing.assert_allclose(err["odom"], 0.8, atol=1e-9)
+    sig = {ln.get_label(): ln.get_ydata() for ln in ax_s.get_lines() if not ln.get_label().startswith("_")}
+    assert set(sig) == {"batch"}
+    np.testing.assert_allclose(sig["batch"], SCENE.SIGMA[0], atol=1e-9)
+    png = _png(F.save_png(fig, tmp_path / "err.png"))
+    assert (np.all(np.abs(png.astype(int) - common.method_color("batch")) <= 30, axis=-1)).sum() > 300
+    assert (np.all(np.abs(png.astype(int) - common.CONTACT_COLOR) <= 40, axis=-1)).sum() > 50
+
+
+def _plans() -> list[SimpleNamespace]:
+    roadmap = SimpleNamespace(points=np.array([[1.0, 3.0], [3.0, 0.0], [5.0, 3.0], [3.0, 6.0], [6.0, 1.0]]), kinds=np.array([0, 1, 0, 1, 0], np.int8))
+
+    def wp(x: float, y: float, b: bool, u: float) -> SimpleNamespace:
+        return SimpleNamespace(x=x, y=y, bounce=b, uncertainty=u, uncertainty_before=u, cov=np.eye(2) * u**2,
+                               normal=np.array([0.0, 1.0]) if b else None)
+
+    direct = SimpleNamespace(found=True, threshold=0.3, roadmap=roadmap, waypoints=[wp(1, 3, False, 0.05), wp(6, 3, False, 0.25)])
+    bounce = SimpleNamespace(found=True, threshold=0.2, roadmap=roadmap,
+                             waypoints=[wp(1, 3, False, 0.05), wp(3, -0.0, True, 0.05), wp(6, 3, False, 0.15)])
+    fail = SimpleNamespace(found=False, threshold=0.01, roadmap=roadmap, waypoints=[])
+    return [direct, bounce, fail]
+
+
+def test_fig7_plans(scene: tuple[Any, ...], tmp_path: Path) -> None:
+    _, esdf, _ = scene
+    fig = F.build_fig7(esdf, _plans(), start=(1, 3), goal=(6, 3), bounds=esdf.map.bounds())
+    titles = [a.get_title() for a in fig.axes[:3]]
+    assert titles[0].startswith("\u03bb = 0.30 m: 0 bounces") and titles[1].startswith("\u03bb = 0.20 m: 1 bounce,") and "no path" in titles[2]
+    png = _png(F.save_png(fig, tmp_path / "fig7.png"))
+    a0, a1 = fig.axes[0], fig.axes[1]
+    assert near(png, pixel(fig, a0, png, 3.5, 3.0), common.PLAN_PATH_COLOR, tol=30)  # straight path
+    assert not near(png, pixel(fig, a1, png, 3.5, 3.0), common.PLAN_PATH_COLOR, radius=4, tol=30)  # the bounce path dips
+    assert near(png, pixel(fig, a1, png, 3.0, 0.0), common.BOUNCE_SAMPLE_COLOR)  # bounce node
+    assert near(png, pixel(fig, a1, png, 2.0, 1.5), common.PLAN_PATH_COLOR, tol=30)  # on segment (1,3)-(3,0)
+    assert near(png, pixel(fig, a0, png, 5.0, 3.0), common.FREE_SAMPLE_COLOR, radius=2) or near(png, pixel(fig, a0, png, 5.0, 3.0), common.PLAN_PATH_COLOR)
+    assert near(png, pixel(fig, a0, png, 6.0, 3.25), common.PLAN_UNCERTAINTY_COLOR)  # 0.25 m ring at the goal
+
+
+def test_navigation_trial(scene: tuple[Any, ...], tmp_path: Path) -> None:
+    run, esdf, ests = scene
+    fig = F.build_navigation_trial(esdf, plans=_plans()[1:2], ground_truth=run, estimate=ests[1], contacts=np.array([[3.0, 0.2]]),
+                                   start=(1, 3), goal=(8, 2), title="trial")
+    ax = fig.axes[0]
+    assert "final distance to goal 0.00 m" in ax.get_title()
+    png = _png(F.save_png(fig, tmp_path / "nav.png"))
+    assert near(png, pixel(fig, ax, png, 4.0, SCENE.GT_Y), common.GROUND_TRUTH_COLOR)
+    assert near(png, pixel(fig, ax, png, 3.0, 0.2), common.CONTACT_COLOR)
+
+
+def test_public_functions_write_pngs(scene: tuple[Any, ...], tmp_path: Path) -> None:
+    from graphbounce.errors import GraphBounceError
+
+    run, esdf, ests = scene
+    assert F.fig6_trajectories(esdf, run, ests, None, tmp_path / "a.png").is_file()
+    assert F.error_over_time(ests, run, tmp_path / "b.png").is_file()
+    assert F.fig7_plans(esdf, _plans()[:2], tmp_path / "c.png").is_file()
+    assert F.navigation_trial(esdf, tmp_path / "d.png", ground_truth=run, estimate=ests[1]).is_file()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.png", "b.png", "c.png", "d.png"]  # no temporaries left
+    for bad in (lambda: F.fig6_trajectories(esdf, run, ests, None, tmp_path / "x.jpg"), lambda: F.fig7_plans(esdf, _plans(), tmp_path / "x")):
+        with pytest.raises(GraphBounceError, match="png"):
+            bad()
