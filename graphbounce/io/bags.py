@@ -18,7 +18,8 @@ topic          type                                           frame     use
 Header stamps (absolute, float seconds) are the sensor times; the bag's record time is used only for
 messages without a header (kobuki BumperEvent) or with a zero stamp. ``meta.json`` beside the bag
 (inside the bag directory, or ``<stem>.meta.json`` / ``meta.json`` next to a ``.bag``/``.mcap`` file)
-is read into ``run.meta``; ``write_run`` also writes ``gt.tum`` there.
+is read into ``run.meta``; ``write_run`` also writes the ground truth there as TUM (``gt.tum``, or
+``<stem>.gt.tum`` beside a ``.bag`` file).
 
 Reading is vectorised (:mod:`graphbounce.io.rawmsg` decodes the fixed-layout types straight from the
 bytes; other types and odd rows go through ``rosbags``' deserialiser), so a 108 s run reads in well
@@ -35,7 +36,10 @@ start pose, odometry or IMU unusable). Single bad messages are dropped or fixed 
 - ``gap > 5x nominal period`` (IMU/odometry gaps; details in ``run.meta["read_report"]["gaps"]``),
 - ``frame jump (pose inconsistent with twist)`` (odometry resets/teleports; by default the poses after
   the jump are re-anchored so the increment across it equals the integrated twist; details in
-  ``run.meta["read_report"]["odom_jumps"]``).
+  ``run.meta["read_report"]["odom_jumps"]``),
+- bumper topics: ``unknown bumper id``, ``unknown bump frame '<frame>'`` (dropped).
+
+:data:`DROPPED_REASONS` tells the dropping reasons from the reported-only ones.
 
 ``run.meta["read_report"]`` also lists the topics found, frame-id warnings and the start-pose source.
 """
