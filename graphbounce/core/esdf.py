@@ -89,8 +89,7 @@ class ESDF:
             "h": h,
             "w": w,
             "v": np.ascontiguousarray(self.values, dtype=float).ravel(),
-            "nx": np.ascontiguousarray(self.normals[..., 0], dtype=float).ravel(),
-            "ny": np.ascontiguousarray(self.normals[..., 1], dtype=float).ravel(),
+            "n": np.ascontiguousarray(self.normals, dtype=float).reshape(-1),  # interleaved nx, ny
             "coef": (au, bu, -(au * ox + bu * oy) - 0.5, av, bv, -(av * ox + bv * oy) - 0.5),
             "rot": (c * inv, s * inv),  # d/dp = [du dv] R^T / res
             "axis_aligned": s == 0.0 and c == 1.0,
@@ -199,7 +198,7 @@ class ESDF:
         if ou is not None or ov is not None:
             ou_ = ou if ou is not None else 0.0
             ov_ = ov if ov is not None else 0.0
-            dist = np.hypot(ou_, ov_)
+            dist = np.sqrt(ou_ * ou_ + ov_ * ov_)
             out = dist > 0.0
             if out.any():
                 safe = np.where(out, dist, 1.0)
@@ -237,17 +236,23 @@ class ESDF:
         w = f["w"]
         sx = 1 if w > 1 else 0
         sy = w if f["h"] > 1 else 0
-        i01 = idx + sx
-        i10 = idx + sy
-        i11 = i10 + sx
+        idx *= 2  # interleaved (nx, ny) per cell
+        i01 = idx + 2 * sx
+        i10 = idx + 2 * sy
+        i11 = i10 + 2 * sx
         n_pts = idx.size
         nout = np.empty((n_pts, 2))
         jac = np.empty((n_pts, 2, 2))
         kc, ks = f["rot"]
         mu = None if ou is None else (ou == 0.0)
         mv = None if ov is None else (ov == 0.0)
-        for comp, key in ((0, "nx"), (1, "ny")):
-            g = f[key]
+        g = f["n"]
+        for comp in (0, 1):
+            if comp:
+                idx += 1
+                i01 += 1
+                i10 += 1
+                i11 += 1
             g00 = g.take(idx)
             g01 = g.take(i01) - g00
             g10 = g.take(i10)
@@ -306,9 +311,11 @@ class ESDF:
 
 def _make_scalar_queries(esdf: ESDF, f: dict) -> tuple[object, object]:
     """Closures computing exactly what ``query``/``normal`` compute, for one point, with plain floats."""
-    vals = f["v"].tolist()
-    nxs = f["nx"].tolist()
-    nys = f["ny"].tolist()
+    lists: list[list[float]] = []  # values, nx, ny as Python lists, made on first use
+
+    def make_lists() -> list[list[float]]:
+        lists.extend([f["v"].tolist(), f["n"][0::2].tolist(), f["n"][1::2].tolist()])
+        return lists
     h, w = f["h"], f["w"]
     au, bu, cu0, av, bv, cv0 = f["coef"]
     kc, ks = f["rot"]
@@ -319,7 +326,7 @@ def _make_scalar_queries(esdf: ESDF, f: dict) -> tuple[object, object]:
     sy = w if h > 1 else 0
     res = esdf.map.resolution
     source = esdf.map.source
-    hypot = math.hypot
+    sqrt = math.sqrt
 
     def locate(x: float, y: float, what: str) -> tuple[int, float, float, float, float]:
         fu = x * au + cu0
@@ -348,6 +355,7 @@ def _make_scalar_queries(esdf: ESDF, f: dict) -> tuple[object, object]:
 
     def query_scalar(x: float, y: float) -> tuple[float, float, float]:
         k, tx, ty, ou, ov = locate(x, y, "query")
+        vals = (lists or make_lists())[0]
         v00 = vals[k]
         v01 = vals[k + sx]
         v10 = vals[k + sy]
@@ -360,7 +368,7 @@ def _make_scalar_queries(esdf: ESDF, f: dict) -> tuple[object, object]:
         d = dv * ty + a
         du = (d2 - d1) * ty + d1
         if ou != 0.0 or ov != 0.0:
-            dist = hypot(ou, ov)
+            dist = sqrt(ou * ou + ov * ov)
             d -= dist * res
             if ou != 0.0:
                 du = -ou / dist * res
@@ -376,7 +384,7 @@ def _make_scalar_queries(esdf: ESDF, f: dict) -> tuple[object, object]:
         k10 = k + sy
         k11 = k10 + sx
         out = []
-        for g in (nxs, nys):
+        for g in (lists or make_lists())[1:]:
             g00 = g[k]
             g01 = g[k01] - g00
             g10 = g[k10]
@@ -405,6 +413,9 @@ _SIDE_RATIO = 0.3  # ... and a one-sided fit this much better replaces it
 _MAX_EXTENT = 2.5  # cells: tangent segments reach at most this far to meet their neighbours
 _BAND_INSIDE = 8.0  # cells inside obstacles measured to the segments (the zero level when the radius is 0)
 _SLOTS = 6  # candidate crossings kept per boundary cell
+_MIN_CLEARANCE = 0.02  # cells: smallest |distance| of a cell centre (its sign is its cell's)
+_SWEEPS = 1  # propagation sweeps of the neighbours' best crossings
+_MEDIAL_GAP2 = 2  # squared cell distance between nearest boundary cells that marks a medial axis
 
 
 @dataclass(frozen=True)
@@ -660,6 +671,51 @@ def build_esdf(occupancy: OccupancyMap, robot_radius: float = 0.2, config: EsdfC
         better = dd2 < best_d2
         np.minimum(best_d2, dd2, out=best_d2)
         best_k[better] = kk[better]
+    # Across a medial axis the EDT's nearest boundary *cell* can be on the wrong side (its centre,
+    # not its sub-cell boundary, is nearest): also try the candidates of a neighbour's nearest cell
+    # where the two are far apart.
+    own = nearest[band]
+    col = band % w
+    row = band // w
+    for off, inside in ((1, col < w - 1), (-1, col > 0), (w, row < h - 1), (-w, row > 0)):
+        nb = nearest[np.where(inside, band + off, band)]
+        sel = np.flatnonzero(nb != own)
+        di = si[nb[sel]] - si[own[sel]]
+        dj = sj[nb[sel]] - sj[own[sel]]
+        sel = sel[di * di + dj * dj > _MEDIAL_GAP2]
+        if sel.size == 0:
+            continue
+        su, sv, c2 = bu[sel], bv[sel], slots[nb[sel]]
+        for m in range(_SLOTS):
+            kk = c2[:, m]
+            ex, ey = _segment_offset(su, sv, kk, qx, qy, mx, my, back, fwd)
+            dd2 = ex * ex + ey * ey
+            better = dd2 < best_d2[sel]
+            best_d2[sel[better]] = dd2[better]
+            best_k[sel[better]] = kk[better]
+    # One propagation sweep: try each 4-neighbour's best crossing (and the next ones along its
+    # contour) where it is not already one of ours; this catches boundaries that the fit moved
+    # away from their cells.
+    cpos = np.full(h * w, -1, dtype=np.int32)
+    cpos[band] = np.arange(band.size, dtype=np.int32)
+    nxt32, prv32 = cr.nxt, cr.prv
+    for _ in range(_SWEEPS):
+        known = best_k.copy()
+        for off, inside in ((1, col < w - 1), (-1, col > 0), (w, row < h - 1), (-w, row > 0)):
+            pos = cpos[np.where(inside, band + off, band)]
+            ok = pos >= 0
+            kk = np.where(ok, known[np.maximum(pos, 0)], known)
+            sel = np.flatnonzero((kk != known) & (kk != nxt32[known]) & (kk != prv32[known]))
+            if sel.size == 0:
+                continue
+            su, sv = bu[sel], bv[sel]
+            k0 = kk[sel]
+            for k1 in (k0, nxt32[k0], prv32[k0]):
+                ex, ey = _segment_offset(su, sv, k1, qx, qy, mx, my, back, fwd)
+                dd2 = ex * ex + ey * ey
+                better = dd2 < best_d2[sel]
+                best_d2[sel[better]] = dd2[better]
+                best_k[sel[better]] = k1[better]
     ex, ey = _segment_offset(bu, bv, best_k, qx, qy, mx, my, back, fwd)
     best_d = np.sqrt(best_d2)
     # Direction from the foot point to the cell centre; on the boundary itself, the boundary normal.
@@ -670,16 +726,25 @@ def build_esdf(occupancy: OccupancyMap, robot_radius: float = 0.2, config: EsdfC
     dist[band] = best_d
     gx[band] = np.where(onb, mx[best_k], ex / bsafe)
     gy[band] = np.where(onb, my[best_k], ey / bsafe)
-    sign = np.where(obst, f32(-1.0), f32(1.0))
-    raw = (sign * dist).astype(float).reshape(h, w)
+    np.maximum(dist, _MIN_CLEARANCE, out=dist)  # a cell centre is never exactly on the boundary: keep its sign
+    raw = dist.astype(float)
+    np.negative(raw, out=raw, where=obst)
     raw *= res
+    raw = raw.reshape(h, w)
     values = raw - r
     if not np.any(values > 0):
         raise MapError(f"{occupancy.source}: no free space for a robot of radius {r} m (largest clearance {raw.max():.3f} m)")
-    gx *= sign
-    gy *= sign
+    np.negative(gx, out=gx, where=obst)
+    np.negative(gy, out=gy, where=obst)
     c, s_ = occupancy._cos, occupancy._sin
+    normals = np.empty((h * w, 2))
     if s_ != 0.0 or c != 1.0:
-        gx, gy = c * gx - s_ * gy, s_ * gx + c * gy
-    normals = np.stack([gx, gy], axis=-1).astype(float).reshape(h, w, 2)
+        np.multiply(gx, f32(c), out=normals[:, 0])
+        normals[:, 0] -= f32(s_) * gy
+        np.multiply(gx, f32(s_), out=normals[:, 1])
+        normals[:, 1] += f32(c) * gy
+    else:
+        normals[:, 0] = gx
+        normals[:, 1] = gy
+    normals = normals.reshape(h, w, 2)
     return ESDF(map=occupancy, values=values, normals=normals, robot_radius=r, raw_distance=raw)
