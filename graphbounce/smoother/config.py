@@ -25,6 +25,9 @@ class SmootherConfig:
         free_space_sigma: free-space factor sigma (m).
         free_space_near: the "near" distance (m).
         contact_init: initialise contact keyframes from the best contact hypothesis (grid search).
+        contact_gate: reject a contact whose best hypothesis costs more than this (chi^2 of the
+            prediction's Mahalanobis distance plus the contact terms): a false detection that no
+            surface near the prediction explains. Inf disables the gate.
         hypothesis_sigmas: grid-search half-width (sigmas of the predicted position).
         contact_iterations: extra iSAM2 iterations after a contact (the ESDF is non-smooth).
         contact_match_dt: a contact reported after the keyframe that covers it attaches to the
@@ -35,6 +38,7 @@ class SmootherConfig:
         batch_optimizer: "gn" (Gauss-Newton, robust on the non-smooth ESDF) or "lm".
         batch_max_iterations: batch optimizer iteration cap.
         batch_hypotheses: batch re-solves from alternative hypotheses at ambiguous contacts.
+        hypothesis_widen: contact sigmas are multiplied by this while hypotheses are compared.
         detect_from_imu: run the streaming IMU contact detector inside ``add_imu``.
         calibration: estimate odometry calibration c = (forward scale, lateral scale, yaw-rate
             scale, yaw-rate bias rad/s) as one graph variable; the between factors become
@@ -55,6 +59,7 @@ class SmootherConfig:
     free_space_sigma: float = 0.01
     free_space_near: float = 0.25
     contact_init: bool = True
+    contact_gate: float = float("inf")
     hypothesis_sigmas: float = 3.5
     contact_iterations: int = 3
     contact_match_dt: float = 0.25
@@ -64,6 +69,7 @@ class SmootherConfig:
     batch_optimizer: str = "gn"
     batch_max_iterations: int = 30
     batch_hypotheses: bool = True
+    hypothesis_widen: float = 2.0
     detect_from_imu: bool = True
     calibration: bool = True
     calib_sigmas: tuple[float, float, float, float] = (0.03, 0.04, 0.03, 0.004)

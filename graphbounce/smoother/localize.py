@@ -16,6 +16,7 @@ from typing import Any
 import gtsam
 import numpy as np
 
+from factors.gtsam_factors import contact_distance_factor, contact_normal_factor, robust_noise
 from graphbounce.core.esdf import ESDF
 from graphbounce.core.geometry import between, compose
 from graphbounce.estimate import Estimate
@@ -64,21 +65,29 @@ def resolve_contacts(run: Run, contacts: Contacts | str | None) -> tuple[Contact
 
 
 def replay(run: Run, smoother: OnlineSmoother, contacts: Contacts | None) -> None:
-    """Feed ``run`` to ``smoother`` message by message in stamp order (contacts after same-stamp odometry)."""
+    """Feed ``run`` to ``smoother`` in stamp order, message by message.
+
+    IMU samples between two odometry messages are handed to the streaming detector as one block
+    (the same samples in the same order; one call instead of ~8). Contacts come after same-stamp odometry.
+    """
     od, imu = run.odom, run.imu
     use_imu = contacts is None and len(imu) > 0
-    streams: list[Any] = [zip(od.t.tolist(), [0] * len(od), range(len(od)))]
-    if use_imu:
-        streams.append(zip(imu.t.tolist(), [1] * len(imu), range(len(imu))))
+    # IMU block boundaries: samples with stamp in (t_odom[i-1], t_odom[i]] go before odometry i
+    cut = np.searchsorted(imu.t, od.t, side="right") if use_imu else None
+    streams: list[Any] = [zip(od.t.tolist(), [1] * len(od), range(len(od)))]
     if contacts is not None and len(contacts):
         streams.append(zip(contacts.t.tolist(), [2] * len(contacts), range(len(contacts))))
+    j = 0
     for t, kind, i in heapq.merge(*streams):
-        if kind == 0:
+        if kind == 1:
+            if cut is not None and cut[i] > j:
+                smoother.add_imu(imu.t[j : cut[i]], imu.acc[j : cut[i]], imu.gyro[j : cut[i]])
+                j = int(cut[i])
             smoother.add_odometry(t, od.pose[i], od.twist[i])
-        elif kind == 1:
-            smoother.add_imu(t, imu.acc[i], imu.gyro[i])
         else:
             smoother.add_contact(t, contacts.direction[i])  # type: ignore[union-attr]
+    if cut is not None and j < len(imu):
+        smoother.add_imu(imu.t[j:], imu.acc[j:], imu.gyro[j:])
 
 
 def _shift_segment(values: gtsam.Values, k0: int, k1: int, old: np.ndarray, new: np.ndarray) -> gtsam.Values:
@@ -117,30 +126,50 @@ def batch_solve(sm: OnlineSmoother, start: gtsam.Values | None = None) -> tuple[
         (values, info) with info["error"], info["alternatives_tried"], info["alternatives_taken"].
     """
     cfg = sm.cfg
-    graph = sm.graph
-    init = start if start is not None else sm._isam.calculateEstimate()  # noqa: SLF001
-    best = _optimize(graph, init, cfg)
-    best_err = graph.error(best)
+    c = cfg
+    contacts = [(r.k, r.direction) for r in sm.contacts] + [(k, f) for _, _, k, f in sm.contacts_rejected]
+
+    def build(scale: float) -> gtsam.NonlinearFactorGraph:
+        # contacts the online gate rejected re-enter (robust): if the online estimate locked into a
+        # wrong basin they are the evidence that lets an alternative hypothesis win
+        g = gtsam.NonlinearFactorGraph(sm.base_graph)
+        nd = robust_noise(c.contact_distance_sigma * scale, 1, c.robust, c.robust_k)
+        nn = robust_noise(c.contact_normal_sigma * scale, 2, c.robust, c.robust_k)
+        for k, f in contacts:
+            g.add(contact_distance_factor(X(k), sm.esdf, nd))
+            g.add(contact_normal_factor(X(k), sm.esdf, f, nn))
+        return g
+
+    graph = build(1.0)
+    init = start if start is not None else (sm._isam.calculateEstimate() if sm._isam is not None else sm.initial)  # noqa: SLF001
     tried = taken = 0
-    if cfg.batch_hypotheses:
-        ks = [c.k for c in sm.contacts] + [sm.num_keyframes]
-        for ci, c in enumerate(sm.contacts):
-            if len(c.hypotheses) < 2:
+    if cfg.batch_hypotheses and any(len(r.hypotheses) >= 2 for r in sm.contacts):
+        # compare hypotheses on a graph with widened contact noise (wider basins on the non-smooth
+        # ESDF), then polish the winner on the true graph
+        wide = build(cfg.hypothesis_widen)
+        best = _optimize(wide, init, cfg)
+        best_err = wide.error(best)
+        ks = [r.k for r in sm.contacts] + [sm.num_keyframes]
+        for ci, r in enumerate(sm.contacts):
+            if len(r.hypotheses) < 2:
                 continue
-            k1 = next((k for k in ks[ci + 1 :] if k > c.k), sm.num_keyframes)
-            cur = best.atPose2(X(c.k))
+            k1 = next((k for k in ks[ci + 1 :] if k > r.k), sm.num_keyframes)
+            cur = best.atPose2(X(r.k))
             cur_a = np.array([cur.x(), cur.y(), cur.theta()])
-            for h in c.hypotheses:
+            for h in r.hypotheses:
                 if np.hypot(*(h.pose[:2] - cur_a[:2])) < 0.15:
                     continue
                 tried += 1
-                cand = _optimize(graph, _shift_segment(best, c.k, k1, cur_a, h.pose), cfg)
-                err = graph.error(cand)
+                cand = _optimize(wide, _shift_segment(best, r.k, k1, cur_a, h.pose), cfg)
+                err = wide.error(cand)
                 if err < best_err - 1e-6:
                     best, best_err = cand, err
                     taken += 1
-                    cur = best.atPose2(X(c.k))
+                    cur = best.atPose2(X(r.k))
                     cur_a = np.array([cur.x(), cur.y(), cur.theta()])
+        init = best
+    best = _optimize(graph, init, cfg)
+    best_err = graph.error(best)
     return best, {"error": float(best_err), "alternatives_tried": tried, "alternatives_taken": taken}
 
 
@@ -177,8 +206,12 @@ def localize_run(
     if len(run.odom) < 2:
         raise RunError(f"{run.source}: needs at least 2 odometry messages, got {len(run.odom)}")
     cfg = config or SmootherConfig()
-    feed, source = resolve_contacts(run, contacts)
     t0 = time.perf_counter()
+    feed, source = resolve_contacts(run, contacts)
+    if feed is None and method == "batch" and len(run.imu):
+        from graphbounce.detection import detect_contacts  # vectorised detector for recorded runs
+
+        feed = detect_contacts(run.imu)
     mode = "fixed-lag" if method == "fixed-lag" else "isam2"
     sm = OnlineSmoother(esdf, run.initial_pose, run.initial_cov, cfg, mode=mode)
     replay(run, sm, feed)
@@ -220,6 +253,7 @@ def localize_run(
         contacts_used=len(sm.contacts),
         runtime_s=runtime,
         extras={"keyframe_t": kf_t, "keyframe_pose": kf_pose, "contacts": used, "contact_source": source,
-                "free_space_factors": len(sm.free_space_keys), "batch": info,
+                "free_space_factors": len(sm.free_space_keys),
+                "contacts_rejected": [(r[0], r[1]) for r in sm.contacts_rejected], "batch": info,
                 "update_ms": np.asarray(sm.update_times) * 1e3},
     )

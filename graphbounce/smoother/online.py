@@ -114,9 +114,11 @@ class OnlineSmoother:
         self.kf_cov: list[np.ndarray] = []  # 3x3 body-frame marginal at insertion (filtered)
         self.contacts: list[ContactRecord] = []
         self.free_space_keys: list[int] = []
+        self.contacts_rejected: list[tuple[float, float, int, np.ndarray]] = []  # (t, best cost, keyframe, direction)
         self.update_times: list[float] = []
         # everything that went into the graph (for the batch re-solve)
         self.graph = gtsam.NonlinearFactorGraph()
+        self.base_graph = gtsam.NonlinearFactorGraph()  # all factors except the contact factors
         self.initial = gtsam.Values()
         self._pg = gtsam.NonlinearFactorGraph()
         self._pv = gtsam.Values()
@@ -167,18 +169,21 @@ class OnlineSmoother:
         if p.t - p.t0 >= c.keyframe_dt or p.distance >= c.keyframe_distance or p.rotation >= c.keyframe_yaw:
             self._keyframe()
 
-    def add_imu(self, t: float, acc: FloatArray, gyro: FloatArray) -> None:
-        """Feed one IMU sample (base_link); runs the streaming contact detector when available.
+    def add_imu(self, t: float | FloatArray, acc: FloatArray, gyro: FloatArray | None = None) -> None:
+        """Feed IMU samples (base_link); runs the streaming contact detector when available.
 
         Args:
-            t: stamp (s); acc (3,) m/s^2; gyro (3,) rad/s.
+            t: stamp (s), or (n,) stamps of a block of samples in time order.
+            acc: (3,) or (n, 3) linear acceleration (m/s^2); gyro: (3,) or (n, 3) rad/s (unused:
+                the simulated and typical odometry heading already integrates the same gyro).
         """
         if not self.cfg.detect_from_imu:
             return
         det = self._get_detector()
         if det is None:
             return
-        for ev in _detector_events(det.update(float(t), np.asarray(acc, float), np.asarray(gyro, float))):
+        a = np.asarray(acc, dtype=float)
+        for ev in _detector_events(det.push(t, a[..., :2])):
             self.add_contact(ev[0], ev[1])
 
     def _get_detector(self) -> Any:
@@ -237,8 +242,10 @@ class OnlineSmoother:
             k = self._keyframe(force_free=margin)
         else:
             k = len(self.kf_t) - 1
-            self._pg.add(free_space_factor(X(k), self.esdf, self._n_free, margin))
-            self.graph.add(self._pg.at(self._pg.size() - 1))
+            fac = free_space_factor(X(k), self.esdf, self._n_free, margin)
+            self._pg.add(fac)
+            self.graph.add(fac)
+            self.base_graph.add(fac)
             self._update()
         return k
 
@@ -331,11 +338,13 @@ class OnlineSmoother:
         prior = gtsam.PriorFactorPose2(X(k), gtsam.Pose2(*self.initial_pose), gtsam.noiseModel.Gaussian.Covariance(self.initial_cov))
         self._pg.add(prior)
         self.graph.add(prior)
+        self.base_graph.add(prior)
         self._insert(k, self.initial_pose)
         if self.cfg.calibration:
             cp = gtsam.PriorFactorVector(C(0), np.zeros(N_CALIB), gtsam.noiseModel.Diagonal.Sigmas(np.asarray(self.cfg.calib_sigmas, float)))
             self._pg.add(cp)
             self.graph.add(cp)
+            self.base_graph.add(cp)
             self._pv.insert(C(0), np.zeros(N_CALIB))
             self.initial.insert(C(0), np.zeros(N_CALIB))
         if self.cfg.free_space == "all" or (self.cfg.free_space == "near" and self._near(self.initial_pose)):
@@ -356,6 +365,7 @@ class OnlineSmoother:
         fac = free_space_factor(X(k), self.esdf, self._n_free, margin)
         self._pg.add(fac)
         self.graph.add(fac)
+        self.base_graph.add(fac)
         self.free_space_keys.append(k)
 
     def _split_at(self, t: float) -> None:
@@ -399,6 +409,7 @@ class OnlineSmoother:
             between = gtsam.BetweenFactorPose2(X(k - 1), X(k), gtsam.Pose2(*pre.delta), nm)
         self._pg.add(between)
         self.graph.add(between)
+        self.base_graph.add(between)
         self.kf_t.append(pre.t)
         self.kf_odom.append(pre.odom.copy())
         init = pred
@@ -409,7 +420,12 @@ class OnlineSmoother:
                 self.esdf, pred, body_to_map_cov(c3, float(pred[2])), float(c3[2, 2]), contact,
                 self.cfg.contact_distance_sigma, self.cfg.contact_normal_sigma, self.cfg.hypothesis_sigmas,
             )
-            init = hyps[0].pose
+            if hyps[0].cost > self.cfg.contact_gate:
+                self.contacts_rejected.append((float(contact_t if contact_t is not None else pre.t), hyps[0].cost, k, contact.copy()))
+                contact = None  # no surface near the prediction explains it: a false detection
+                hyps = []
+            else:
+                init = hyps[0].pose
         self.kf_est.append(np.asarray(init, float))
         self.kf_cov.append(cov)
         self._insert(k, init)

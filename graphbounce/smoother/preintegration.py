@@ -70,32 +70,37 @@ class Preintegrator:
 
     def add(self, t: float, odom: FloatArray) -> None:
         """Integrate the odometry step to the pose ``odom`` (odom frame) at stamp ``t`` (s)."""
-        odom = np.asarray(odom, dtype=float)
-        step = between(self.odom, odom)
+        ox, oy, oth = float(odom[0]), float(odom[1]), float(odom[2])
+        px, py, pth = self.odom[0], self.odom[1], self.odom[2]
+        cp, sp = math.cos(pth), math.sin(pth)
+        dxw, dyw = ox - px, oy - py
+        sx = cp * dxw + sp * dyw
+        sy = -sp * dxw + cp * dyw
+        sth = (oth - pth + math.pi) % (2.0 * math.pi) - math.pi
         dt = max(float(t) - self.t, 0.0)
-        d = math.hypot(step[0], step[1])
-        a = adjoint_inverse(step)
-        pv = float(self.noise.position_cov(d, dt)[0, 0])
-        yv = float(self.noise.yaw_var(d, dt))
-        self.cov = a @ self.cov @ a.T
-        self.cov[0, 0] += pv + 1e-12
-        self.cov[1, 1] += pv + 1e-12
-        self.cov[2, 2] += yv + 1e-12
-        c, s = math.cos(step[2]), math.sin(step[2])
+        d = math.hypot(sx, sy)
+        c, s = math.cos(sth), math.sin(sth)
+        ix = -(c * sx + s * sy)
+        iy = -(-s * sx + c * sy)
+        a = np.array([[c, s, iy], [-s, c, -ix], [0.0, 0.0, 1.0]])  # Ad(S^-1)
+        nz = self.noise
+        pv = nz.xy_per_sqrt_m**2 * d + nz.xy_per_sqrt_s**2 * dt
+        yv = nz.yaw_per_sqrt_m**2 * d + nz.yaw_per_sqrt_s**2 * dt
+        cov = a @ self.cov @ a.T
+        cov[0, 0] += pv + 1e-12
+        cov[1, 1] += pv + 1e-12
+        cov[2, 2] += yv + 1e-12
+        self.cov = cov
         # S^-1 S(c): translation change R^T (dx c0, dy c1) in the step's end frame, rotation change
-        b = np.array(
-            [
-                [c * step[0], s * step[1], 0.0, 0.0],
-                [-s * step[0], c * step[1], 0.0, 0.0],
-                [0.0, 0.0, step[2], dt],
-            ]
-        )
+        b = np.array([[c * sx, s * sy, 0.0, 0.0], [-s * sx, c * sy, 0.0, 0.0], [0.0, 0.0, sth, dt]])
         self.calib_jac = a @ self.calib_jac + b
-        self.delta = compose(self.delta, step)
+        qx, qy, qth = self.delta[0], self.delta[1], self.delta[2]
+        cq, sq = math.cos(qth), math.sin(qth)
+        self.delta = np.array([qx + cq * sx - sq * sy, qy + sq * sx + cq * sy, (qth + sth + math.pi) % (2.0 * math.pi) - math.pi])
         self.distance += d
-        self.rotation += abs(float(step[2]))
+        self.rotation += abs(sth)
         self.t = float(t)
-        self.odom = odom.copy()
+        self.odom = np.array([ox, oy, oth])
 
 
 def interpolate_odometry(t_query: float, t: FloatArray, odom: FloatArray) -> FloatArray:

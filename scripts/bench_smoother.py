@@ -1,0 +1,155 @@
+"""Benchmarks of the collision-factor smoother (issue 4 "Performance"); prints medians.
+
+1. ``e2e``: ``localize`` end to end on the paper-localization run written as a ROS 2 bag: bag
+   reading + ESDF + smoothing (contacts from the IMU detector), median of ``--repeats``.
+2. ``online``: per-keyframe update time (median, p95) of the online smoother around 1 k, 10 k and
+   50 k keyframes on a long synthetic bump tour (``graphbounce.smoother.synthetic``), iSAM2 and
+   fixed-lag. Each update = one keyframe (plus contact factors and extra iterations at contacts).
+3. ``batch-hour``: batch smoothing of a 1-hour synthetic run.
+
+Usage: ``python scripts/bench_smoother.py [--parts e2e,online,batch-hour] [--max-keyframes 50000]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from graphbounce.smoother.config import SmootherConfig
+
+
+def build_paper_bag(directory: Path, seed: int = 0) -> Path:
+    """Simulate paper-localization and write it as a bag under ``directory``; returns the bag path."""
+    from graphbounce.io.bags import write_run
+    from graphbounce.sim.scenarios import run_scenario
+
+    run = run_scenario("paper-localization", seed)
+    out = directory / f"paper_{seed}"
+    write_run(run, out)
+    return out
+
+
+def bench_e2e(repeats: int = 3) -> dict[str, Any]:
+    """Median wall time of read_run + build_esdf + localize_run for isam2 and batch."""
+    from graphbounce.core.esdf import build_esdf
+    from graphbounce.core.maps import load_map
+    from graphbounce.io.bags import read_run
+    from graphbounce.smoother.localize import localize_run
+
+    out: dict[str, Any] = {}
+    with tempfile.TemporaryDirectory() as td:
+        bag = build_paper_bag(Path(td))
+        for method in ("isam2", "batch", "fixed-lag"):
+            times, parts = [], []
+            for _ in range(repeats):
+                t0 = time.perf_counter()
+                run = read_run(bag)
+                t1 = time.perf_counter()
+                esdf = build_esdf(load_map(run.meta["map"]), robot_radius=float(run.meta.get("robot_radius", 0.2)))
+                t2 = time.perf_counter()
+                est = localize_run(run, esdf, method)
+                t3 = time.perf_counter()
+                times.append(t3 - t0)
+                parts.append((t1 - t0, t2 - t1, t3 - t2))
+            p = np.median(np.array(parts), axis=0)
+            out[method] = {"total_s": float(np.median(times)), "read_s": float(p[0]), "esdf_s": float(p[1]), "localize_s": float(p[2]),
+                           "keyframes": est.keyframes, "contacts_used": est.contacts_used, "contacts_detected": est.contacts_detected}
+            print(f"e2e {method}: total {out[method]['total_s']:.2f} s (read {p[0]:.2f}, esdf {p[1]:.2f}, localize {p[2]:.2f}); "
+                  f"keyframes {est.keyframes}, contacts {est.contacts_used}/{est.contacts_detected}", flush=True)
+    return out
+
+
+def bench_online(max_keyframes: int, modes: list[str], config: SmootherConfig, time_limit: float) -> dict[str, Any]:
+    """Per-update times around 1 k, 10 k, 50 k keyframes (windows of 200 updates)."""
+    from graphbounce.smoother.online import OnlineSmoother
+    from graphbounce.smoother.synthetic import synthetic_esdf, synthetic_run
+
+    esdf = synthetic_esdf()
+    cfg = replace(config, keyframe_dt=0.5)
+    duration = max_keyframes * 0.55 + 60
+    t0 = time.perf_counter()
+    run = synthetic_run(esdf, seed=7, duration=duration, rate=10.0)
+    print(f"online: synthetic stream {duration:.0f} s, {len(run.odom)} odometry messages, {len(run.bumper)} contacts "
+          f"(built in {time.perf_counter() - t0:.1f} s)", flush=True)
+    results: dict[str, Any] = {}
+    marks = [m for m in (1000, 10000, 50000) if m <= max_keyframes]
+    for mode in modes:
+        sm = OnlineSmoother(esdf, run.initial_pose, run.initial_cov, cfg, mode=mode)
+        ci = 0
+        ct, cd = run.bumper.t, run.bumper.direction
+        start = time.perf_counter()
+        stopped = None
+        for i in range(len(run.odom)):
+            t = run.odom.t[i]
+            while ci < len(ct) and ct[ci] <= t:
+                sm.add_contact(ct[ci], cd[ci])
+                ci += 1
+            sm.add_odometry(t, run.odom.pose[i], run.odom.twist[i])
+            if sm.num_keyframes >= max_keyframes:
+                break
+            if time.perf_counter() - start > time_limit:
+                stopped = sm.num_keyframes
+                break
+        ut = np.asarray(sm.update_times) * 1e3
+        res: dict[str, Any] = {"keyframes": sm.num_keyframes, "wall_s": time.perf_counter() - start, "stopped_at": stopped}
+        for m in marks:
+            if len(ut) >= m:
+                w = ut[max(0, m - 200) : m]
+                res[m] = (float(np.median(w)), float(np.percentile(w, 95)))
+        t1 = time.perf_counter()
+        sm.current_position_cov()
+        res["latest_cov_ms"] = (time.perf_counter() - t1) * 1e3
+        results[mode] = res
+        line = ", ".join(f"{m}: median {v[0]:.2f} ms p95 {v[1]:.2f} ms" for m, v in res.items() if isinstance(m, int))
+        print(f"online {mode}: {line}; reached {res['keyframes']} keyframes in {res['wall_s']:.1f} s"
+              + (f" (time limit hit)" if stopped else "") + f"; latest marginal {res['latest_cov_ms']:.2f} ms", flush=True)
+        if "fixed-lag" == mode and 1000 in res and 50000 in res:
+            print(f"online fixed-lag p95 ratio 50k/1k = {res[50000][1] / res[1000][1]:.2f}", flush=True)
+    return results
+
+
+def bench_batch_hour(config: SmootherConfig) -> dict[str, Any]:
+    """Batch smoothing of a 1-hour synthetic run (50 Hz odometry)."""
+    from graphbounce.smoother.localize import localize_run
+    from graphbounce.smoother.synthetic import synthetic_esdf, synthetic_run
+
+    esdf = synthetic_esdf()
+    run = synthetic_run(esdf, seed=11, duration=3600.0, rate=50.0)
+    t0 = time.perf_counter()
+    est = localize_run(run, esdf, "batch", config, contacts="bumper")
+    wall = time.perf_counter() - t0
+    e = est.pose[:, :2] - run.ground_truth.pose[:, :2]
+    rmse = float(np.sqrt(np.mean(np.sum(e**2, 1))))
+    print(f"batch 1 h: {wall:.1f} s, {est.keyframes} keyframes, {est.contacts_used} contacts, APE RMSE {rmse:.3f} m, "
+          f"info {est.extras['batch']}", flush=True)
+    return {"wall_s": wall, "keyframes": est.keyframes, "contacts": est.contacts_used, "rmse": rmse}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--parts", default="e2e,online,batch-hour")
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--max-keyframes", type=int, default=50000)
+    ap.add_argument("--modes", default="fixed-lag,isam2")
+    ap.add_argument("--time-limit", type=float, default=900.0, help="per online mode (s)")
+    ap.add_argument("--no-calibration", action="store_true")
+    args = ap.parse_args(argv)
+    cfg = SmootherConfig(calibration=not args.no_calibration)
+    parts = args.parts.split(",")
+    if "e2e" in parts:
+        bench_e2e(args.repeats)
+    if "online" in parts:
+        bench_online(args.max_keyframes, args.modes.split(","), cfg, args.time_limit)
+    if "batch-hour" in parts:
+        bench_batch_hour(cfg)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
