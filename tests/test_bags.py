@@ -493,6 +493,19 @@ def test_undecodable_and_big_endian_messages(tmp_path: Path) -> None:
     assert np.array_equal(back.imu.acc, i.acc[keep]) and np.array_equal(back.imu.t, i.t[keep])
 
 
+def test_all_big_endian_topic(tmp_path: Path) -> None:
+    """A whole topic in big-endian CDR (another DDS vendor's byte order) reads through the fallback."""
+    run = make_run(duration=0.25)
+    o = run.odom
+    store = typestore(False)
+    be = [bytes(store.serialize_cdr(store.deserialize_cdr(r.tobytes(), ODOMETRY), ODOMETRY, little_endian=False))
+          for r in odom_rows(o.t, o.pose, o.twist)]
+    bag = write_raw_bag(tmp_path / "bag", [("/odom", ODOMETRY, ns(o.t), be), basic_topics(run)["/imu"]])
+    back = read_run(bag, initial_pose=INIT)
+    assert back.rejected == {} and np.array_equal(back.odom.pose[:, :2], o.pose[:, :2])
+    assert np.array_equal(back.odom.twist, o.twist)
+
+
 def test_zero_stamps_use_record_time(tmp_path: Path) -> None:
     run = make_run(duration=0.5)
     i = run.imu

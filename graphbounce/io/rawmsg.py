@@ -137,6 +137,8 @@ def decode(raws: list[bytes], msgtype: str, ros1: bool) -> Decoded:
             good = (a[:, 0] == 0) & (a[:, 1] == 1)  # CDR_LE; anything else goes to the fallback
             if not good.all():
                 rows, a = rows[good], a[good]
+                if len(rows) == 0:
+                    continue
             start = 4
         else:
             start = 0
