@@ -735,3 +735,20 @@ def test_ros1_two_publishers_and_compressed_chunks(tmp_path: Path) -> None:
         topics = {c.topic: _Topic(c.topic, c.msgtype, [], []) for c in reader.connections}
         assert _collect_ros1_fast(reader, reader.connections, topics) is True
         assert len(topics["/imu"].raws) == len(i.t) and topics["/imu"].rec_ns == ns(i.t)
+
+
+@pytest.mark.parametrize("mode", ["MESSAGE", "FILE"])
+def test_zstd_compressed_ros2_bag(tmp_path: Path, mode: str) -> None:
+    """ros2 bag record --compression-mode message|file --compression-format zstd."""
+    from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
+
+    run = make_run(duration=0.5)
+    w = Writer(tmp_path / "z", version=8, storage_plugin=StoragePlugin.MCAP)
+    w.set_compression(CompressionMode[mode], CompressionFormat.ZSTD)
+    with w:
+        for topic, mt, recs, raws in basic_topics(run).values():
+            conn = w.add_connection(topic, mt, typestore=typestore(False))
+            for rec, raw in zip(recs, raws):
+                w.write(conn, int(rec), bytes(raw))
+    back = read_run(tmp_path / "z", initial_pose=INIT)
+    assert back.rejected == {} and np.array_equal(back.imu.acc, run.imu.acc) and np.array_equal(back.odom.t, run.odom.t)
