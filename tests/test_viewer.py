@@ -130,3 +130,23 @@ def test_viewer_shows_truth_estimate_and_ellipse(tmp_path: Path) -> None:
         assert has_colour(img, px(x, y), red), f"ellipse ring missing at ({x}, {y})"
     for x, y in ((cx, cy + 0.4), (cx, cy - 0.4), (cx + 0.7, cy + 0.4), (cx, cy + 1.3), (cx + 1.7, cy)):
         assert not has_colour(img, px(x, y), red, radius=6), f"unexpected red at ({x}, {y})"
+
+
+@pytest.mark.skipif(_skip_reason() is not None, reason=f"headless rerun viewer unavailable: {_skip_reason()}")
+def test_connect_streams_to_a_running_viewer(tmp_path: Path) -> None:
+    """``connect=True`` tees the recording into a running viewer while the .rrd is written."""
+    import time
+
+    run, esdf, estimates = build_scene()
+    with rl.HeadlessViewer(window_size=(800, 600)) as viewer:
+        url = f"rerun+http://127.0.0.1:{viewer.port}/proxy"
+        summary = rl.log_localization(tmp_path / "tee.rrd", run, esdf, estimates, connect=True, url=url, recording_id="tee-test")
+        deadline = time.monotonic() + 30
+        rec = None
+        while time.monotonic() < deadline and rec is None:
+            rec = next((r for r in viewer.client.get_state().recordings if r.store_id.endswith(":tee-test") and r.timelines), None)
+            time.sleep(0.2)
+    assert rec is not None, "the viewer never received the streamed recording"
+    tl = next(t for t in rec.timelines if t.name == rl.TIMELINE)
+    assert tl.time_type == "duration" and abs(tl.start / 1e9 - T0) < 1e-6 and abs(tl.end / 1e9 - (T0 + 10.0)) < 1e-6
+    assert summary["path"] == str(tmp_path / "tee.rrd") and (tmp_path / "tee.rrd").is_file()

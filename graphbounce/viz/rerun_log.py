@@ -34,9 +34,10 @@ eigenvalues, as in the paper, so the semi-major axis compares directly with the 
 from __future__ import annotations
 
 import os
+import sys
 from collections.abc import Sequence
-from dataclasses import dataclass
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -166,6 +167,7 @@ class Recorder:
         self._part: Path | None = None
         self._closed = False
         self.messages = 0  # send_columns / log calls made, for the logging benchmark
+        self.sink_error: str | None = None
         self.log_static(WORLD, rr.Transform3D(scale=[1.0, -1.0, 1.0]))
 
     # --- sinks ---------------------------------------------------------------------------------
@@ -212,7 +214,11 @@ class Recorder:
         if self._closed:
             return self._final
         self._closed = True
-        self.rec.flush()
+        try:
+            self.rec.flush(timeout_sec=30.0)
+        except RuntimeError as exc:  # a --connect sink whose viewer is not there; the file sink is unaffected
+            self.sink_error = str(exc)
+            print(f"graphbounce: rerun viewer not reachable ({exc}); recording only to file", file=sys.stderr)
         self.rec.disconnect()
         if self._part is not None and self._final is not None:
             os.replace(self._part, self._final)
@@ -400,6 +406,7 @@ class Recorder:
         particles: Sequence[np.ndarray] | np.ndarray,
         max_particles: int = MAX_PARTICLES,
         rng: np.random.Generator | int = 0,
+        entity_suffix: str = "particles",
     ) -> int:
         """Log particle-filter snapshots, at most ``max_particles`` per snapshot (uniform subsample without replacement).
 
@@ -426,8 +433,9 @@ class Recorder:
         if not chunks:
             return 0
         allp = np.concatenate(chunks, axis=0)
-        entity = f"{estimate_entity(name)}/particles"
-        self.log_static(entity, rr.Points2D.from_fields(colors=[PARTICLE_COLOR], radii=[_PARTICLE_PT], draw_order=_DRAW_PLAN))
+        entity = f"{estimate_entity(name)}/{entity_suffix}"
+        color = PARTICLE_COLOR if entity_suffix == "particles" else (200, 170, 230)
+        self.log_static(entity, rr.Points2D.from_fields(colors=[color], radii=[_PARTICLE_PT], draw_order=_DRAW_PLAN))
         self.send(entity, t, rr.Points2D.columns(positions=allp).partition(lengths))
         return int(allp.shape[0])
 
@@ -596,12 +604,19 @@ def plan_blueprint(bounds: tuple[float, float, float, float] | None = None) -> r
 # --- high-level helpers --------------------------------------------------------------------------
 
 
-def _recorder(target: "str | Path | Recorder | rr.RecordingStream", recording_id: str) -> tuple[Recorder, bool]:
+def _recorder(
+    target: "str | Path | Recorder | rr.RecordingStream | None", recording_id: str, connect: bool = False, url: str | None = None
+) -> tuple[Recorder, bool]:
+    """A recorder for ``target``; True when this call owns it (and must close it)."""
     if isinstance(target, Recorder):
         return target, False
     if isinstance(target, rr.RecordingStream):
         return Recorder(target), False
-    return Recorder.to_file(target, recording_id=recording_id), True
+    if target is None and not connect:
+        raise GraphBounceError("a recording needs a target: an .rrd path, a Recorder/stream, or connect=True")
+    rec = Recorder.from_args(SimpleNamespace(rrd=None if target is None else str(target), connect=connect, url=url), recording_id=recording_id)
+    assert rec is not None
+    return rec, True
 
 
 def localization_doc(run: Run, estimates: Sequence[Estimate], n_sigma: float = N_SIGMA, extra: str = "") -> str:
@@ -651,12 +666,16 @@ def _extras_snapshots(extras: dict[str, Any], names_t: Sequence[str], names_v: S
 def log_estimate(rec: Recorder, est: Estimate, ground_truth: Any | None = None, n_sigma: float = N_SIGMA) -> dict[str, int]:
     """Log everything of one estimate: trajectory, pose, covariances, keyframes, particles, error/sigma scalars.
 
-    Keyframes come from ``est.extras["keyframe_t"]`` (stamps; positions interpolated on the
-    trajectory) or ``extras["keyframes"]`` ((K, 3) poses with ``keyframe_t``); particle snapshots from
-    ``extras["particle_t"]`` (S,) with ``extras["particles"]`` (S arrays (P, >= 2), map frame).
+    Keyframes come from ``est.extras["keyframe_t"]`` with ``extras["keyframe_pose"]`` ((K, 3), as
+    the smoothers return them; positions are interpolated on the trajectory without it). Particles
+    come from ``extras["snapshots"]`` (the PF's list of dicts with ``t``, ``before`` and ``after``
+    (P, 3) arrays: ``after`` is logged at ``/particles``, ``before`` at ``/particles_before``) or
+    from ``extras["particle_t"]`` (S,) with ``extras["particles"]`` (S arrays (P, >= 2)). The
+    contacts a smoother used (``extras["contacts"]``: dicts with ``t``, ``position``, ``normal``,
+    ``direction_body``, ``keyframe``) go to ``/contacts`` at the estimated keyframe pose.
 
     Returns:
-        Counts logged per kind (poses, ellipses, keyframes, particles, error, sigma).
+        Counts logged per kind (poses, ellipses, keyframes, particles, contacts, error, sigma).
     """
     counts = {"poses": int(len(est.t))}
     rec.log_trajectory(est.method, est.t, est.pose)
@@ -668,17 +687,43 @@ def log_estimate(rec: Recorder, est: Estimate, ground_truth: Any | None = None, 
     counts["keyframes"] = rec.log_keyframes(est.method, kf[0], np.asarray(kf[1], dtype=float)[:, :2]) if kf is not None else 0
     pf = _extras_snapshots(est.extras, ["particle_t", "particles_t", "particle_times"], ["particles", "particle_snapshots"])
     counts["particles"] = rec.log_particles(est.method, pf[0], pf[1]) if pf is not None else 0
+    snaps = est.extras.get("snapshots")
+    if isinstance(snaps, (list, tuple)) and snaps and isinstance(snaps[0], dict) and "t" in snaps[0]:
+        for key, suffix in (("after", "particles"), ("before", "particles_before")):
+            have = [sn for sn in snaps if sn.get(key) is not None]
+            if have:
+                n = rec.log_particles(est.method, np.array([sn["t"] for sn in have]), [sn[key] for sn in have], entity_suffix=suffix)
+                counts["particles"] += n if key == "after" else 0
+    used = est.extras.get("contacts")
+    counts["contacts"] = 0
+    if isinstance(used, (list, tuple)) and used and isinstance(used[0], dict) and {"t", "position"} <= set(used[0]):
+        ct = np.array([c["t"] for c in used], dtype=float)
+        cpos = np.array([c["position"] for c in used], dtype=float).reshape(-1, 2)
+        kf_pose = est.extras.get("keyframe_pose")
+        if kf_pose is not None and all("keyframe" in c for c in used):
+            yaw = np.asarray(kf_pose, dtype=float)[[int(c["keyframe"]) for c in used], 2]
+        else:
+            yaw = interpolate_poses(est.t, est.pose, ct)[:, 2]
+        body = np.array([c.get("direction_body", (np.nan, np.nan)) for c in used], dtype=float).reshape(-1, 2)
+        force = rotate(yaw, body)
+        normal = np.array([c["normal"] for c in used], dtype=float).reshape(-1, 2) if all("normal" in c for c in used) else None
+        ok = np.all(np.isfinite(force), axis=1)
+        counts["contacts"] = rec.log_contacts(ct[ok], cpos[ok], force[ok], None if normal is None else normal[ok],
+                                              entity=f"{estimate_entity(est.method)}/contacts")
     counts.update(rec.log_error_and_sigma(est, ground_truth))
     return counts
 
 
 def log_localization(
-    target: "str | Path | Recorder | rr.RecordingStream",
+    path: "str | Path | Recorder | rr.RecordingStream | None",
     run: Run,
     esdf: ESDF,
-    estimates: Sequence[Estimate],
+    estimates: Sequence[Estimate] = (),
     contacts: Contacts | None = None,
     *,
+    estimate: Estimate | None = None,
+    connect: bool = False,
+    url: str | None = None,
     contact_reference: str | None = None,
     bounds: tuple[float, float, float, float] | None = None,
     recording_id: str = "localization",
@@ -687,11 +732,15 @@ def log_localization(
     """Write a localization recording: doc, map, ground truth, every estimate, contacts, plots, blueprint.
 
     Args:
-        target: an ``.rrd`` path (written and closed here), or a :class:`Recorder` / stream (left open).
+        path: an ``.rrd`` path (written and closed here), a :class:`Recorder` / stream (left open),
+            or None with ``connect=True`` (stream to a running viewer only).
         run: the run (ground truth is drawn when present).
         esdf: the map's ESDF.
         estimates: one :class:`Estimate` per method.
-        contacts: detected contacts (body frame) to draw, or None.
+        contacts: detected contacts (body frame) to draw at :data:`CONTACTS`, or None. A smoother's
+            used contacts (``extras["contacts"]``) are drawn per method anyway.
+        estimate: a single estimate (appended to ``estimates``; for ``graphbounce localize``).
+        connect: also stream to a running viewer (``url``, default ``rerun+http://127.0.0.1:9876/proxy``).
         contact_reference: method whose trajectory places the contacts; default ground truth if known,
             else the last estimate.
         bounds: (xmin, ymin, xmax, ymax) region the map view shows first; default: the trajectories
@@ -701,7 +750,8 @@ def log_localization(
     Returns:
         Summary counts per method and contacts, and ``path`` (the file, if one was written).
     """
-    rec, own = _recorder(target, recording_id)
+    estimates = list(estimates) + ([estimate] if estimate is not None else [])
+    rec, own = _recorder(path, recording_id, connect, url)
     try:
         methods = [e.method for e in estimates]
         if bounds is None:
@@ -732,12 +782,13 @@ def log_localization(
             rec.__exit__(RuntimeError, None, None)
         raise
     if own:
-        summary["path"] = str(rec.close())
+        closed = rec.close()
+        summary["path"] = None if closed is None else str(closed)
     return summary
 
 
 def log_plan(
-    target: "str | Path | Recorder | rr.RecordingStream",
+    path: "str | Path | Recorder | rr.RecordingStream | None",
     esdf: ESDF,
     plan_result: Any,
     *,
@@ -745,13 +796,16 @@ def log_plan(
     start: Sequence[float] | None = None,
     goal: Sequence[float] | None = None,
     label: str | None = None,
+    connect: bool = False,
+    url: str | None = None,
     recording_id: str = "plan",
     doc_extra: str = "",
 ) -> dict[str, Any]:
     """Write a plan recording: doc, map, roadmap (bounce and free samples), path, bounce nodes, predicted uncertainty.
 
     Args:
-        target: an ``.rrd`` path (written and closed here), or a :class:`Recorder` / stream (left open).
+        path: an ``.rrd`` path (written and closed here), a :class:`Recorder` / stream (left open), or
+            None with ``connect=True`` (stream to a running viewer at ``url``).
         plan_result: one plan, or a sequence of plans (e.g. several thresholds sharing a roadmap; the
             roadmap is logged with the first).
         start, goal: (x, y) map-frame markers (m).
@@ -759,7 +813,7 @@ def log_plan(
     Returns:
         Per plan label: waypoints, bounces, samples; and ``path``.
     """
-    rec, own = _recorder(target, recording_id)
+    rec, own = _recorder(path, recording_id, connect, url)
     plans = list(plan_result) if isinstance(plan_result, (list, tuple)) else [plan_result]
     try:
         arrays = [plan_arrays(p, label if len(plans) == 1 else None, roadmap) for p in plans]
@@ -797,7 +851,8 @@ def log_plan(
             rec.__exit__(RuntimeError, None, None)
         raise
     if own:
-        summary["path"] = str(rec.close())
+        closed = rec.close()
+        summary["path"] = None if closed is None else str(closed)
     return summary
 
 
@@ -809,7 +864,7 @@ def _log_start_goal(rec: Recorder, start: Sequence[float] | None, goal: Sequence
 
 
 def log_navigation(
-    target: "str | Path | Recorder | rr.RecordingStream",
+    path: "str | Path | Recorder | rr.RecordingStream | None",
     esdf: ESDF,
     *,
     run: Run | None = None,
@@ -819,6 +874,8 @@ def log_navigation(
     contacts: Contacts | None = None,
     start: Sequence[float] | None = None,
     goal: Sequence[float] | None = None,
+    connect: bool = False,
+    url: str | None = None,
     recording_id: str = "navigation",
     doc_extra: str = "",
 ) -> dict[str, Any]:
@@ -831,7 +888,7 @@ def log_navigation(
     Returns:
         Summary counts and ``path``.
     """
-    rec, own = _recorder(target, recording_id)
+    rec, own = _recorder(path, recording_id, connect, url)
     try:
         methods = [estimate.method] if estimate is not None else []
         polys = [estimate.pose] if estimate is not None else []
@@ -876,7 +933,8 @@ def log_navigation(
             rec.__exit__(RuntimeError, None, None)
         raise
     if own:
-        summary["path"] = str(rec.close())
+        closed = rec.close()
+        summary["path"] = None if closed is None else str(closed)
     return summary
 
 
