@@ -52,6 +52,8 @@ class SimConfig:
 
     IMU (base_link, z up; specific force, so z reads +gravity at rest):
         imu_acc_noise: white accelerometer noise per sample (m/s^2).
+        imu_vibration: extra white XY accelerometer noise per m/s of speed (m/s^2 per m/s): rolling
+            vibration (mecanum rollers, floor), e.g. 0.21 m/s^2 at 0.35 m/s.
         imu_acc_bias_sigma: 1-sigma per-run accelerometer bias in x and y (m/s^2).
         imu_gyro_noise: white gyro noise per sample (rad/s).
         gravity: m/s^2.
@@ -80,15 +82,16 @@ class SimConfig:
     slip_time: float = 0.06
     contact_release: float = 0.002
 
-    wheel_scale_sigma: float = 0.02
-    lateral_scale_sigma: float = 0.034
-    yaw_scale_sigma: float = 0.017
-    gyro_bias_sigma: float = 0.0026
-    odom_vel_noise: float = 0.017
-    odom_yaw_rate_noise: float = 0.0085
+    wheel_scale_sigma: float = 0.015
+    lateral_scale_sigma: float = 0.026
+    yaw_scale_sigma: float = 0.013
+    gyro_bias_sigma: float = 0.002
+    odom_vel_noise: float = 0.013
+    odom_yaw_rate_noise: float = 0.0064
     odom_start: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     imu_acc_noise: float = 0.15
+    imu_vibration: float = 0.6
     imu_acc_bias_sigma: float = 0.03
     imu_gyro_noise: float = 0.003
     gravity: float = 9.80665
@@ -118,7 +121,7 @@ class SimConfig:
         nonneg = (
             "ring_ratio", "ring_duration", "ring_angle_sigma", "contact_release", "wheel_scale_sigma",
             "lateral_scale_sigma", "yaw_scale_sigma", "gyro_bias_sigma", "odom_vel_noise",
-            "odom_yaw_rate_noise", "imu_acc_noise", "imu_acc_bias_sigma", "imu_gyro_noise",
+            "odom_yaw_rate_noise", "imu_acc_noise", "imu_vibration", "imu_acc_bias_sigma", "imu_gyro_noise",
             "initial_sigma_xy", "initial_sigma_yaw",
         )
         for name in nonneg:
@@ -142,5 +145,5 @@ class SimConfig:
     def noiseless(self) -> "SimConfig":
         """A copy without any sensor error (for tests of the physics)."""
         return replace(
-            self.scaled_odometry_noise(0.0), imu_acc_noise=0.0, imu_acc_bias_sigma=0.0, imu_gyro_noise=0.0, ring_angle_sigma=0.0
+            self.scaled_odometry_noise(0.0), imu_acc_noise=0.0, imu_vibration=0.0, imu_acc_bias_sigma=0.0, imu_gyro_noise=0.0, ring_angle_sigma=0.0
         )

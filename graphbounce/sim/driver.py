@@ -31,6 +31,8 @@ class DriverConfig:
         yaw_rate: maximum commanded yaw rate.
         control_rate_hz: command rate.
         arrive_tol: waypoint tolerance.
+        approach_jitter: 1-sigma error (rad) of the operator's approach direction in a bump (the
+            robot then slides along the frictionless wall a little).
     """
 
     cruise_speed: float = 0.3
@@ -41,13 +43,15 @@ class DriverConfig:
     yaw_rate: float = 1.0
     control_rate_hz: float = 25.0
     arrive_tol: float = 0.03
+    approach_jitter: float = 0.05
 
 
 class Driver:
     """Drive a simulator with scripted manoeuvres (ground-truth feedback)."""
 
-    def __init__(self, sim: Simulator, config: DriverConfig | None = None) -> None:
+    def __init__(self, sim: Simulator, config: DriverConfig | None = None, rng: np.random.Generator | None = None) -> None:
         self.sim = sim
+        self.rng = rng if rng is not None else np.random.default_rng(0)
         self.config = config or DriverConfig()
         self.dt = 1.0 / self.config.control_rate_hz
         self.missed_bumps = 0
@@ -126,6 +130,9 @@ class Driver:
         v = speed or cfg.bump_speed
         u = np.asarray(direction, dtype=float)
         u = u / np.hypot(*u)
+        if cfg.approach_jitter > 0:
+            a = cfg.approach_jitter * float(self.rng.standard_normal())
+            u = np.array([math.cos(a) * u[0] - math.sin(a) * u[1], math.sin(a) * u[0] + math.cos(a) * u[1]])
         if sim.drive == "diff":
             self.turn_to(math.atan2(u[1], u[0]), tol=0.02)
         start = sim.pose[:2].copy()

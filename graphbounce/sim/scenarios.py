@@ -299,13 +299,13 @@ def run_scenario(
 
         start = np.array(START_POSE)
         sim = Simulator(esdf, cfg, g_sim, start, drive)
-        driver = Driver(sim, PAPER_DRIVER if drive == "omni" else PAPER_DRIVER_DIFF)
+        driver = Driver(sim, PAPER_DRIVER if drive == "omni" else PAPER_DRIVER_DIFF, g_tour)
         tour_fn: Callable[[], dict[str, Any]] = lambda: _tour_paper(sim, driver, planner, g_tour)
     else:
         xy = _random_start(esdf, planner, g_tour)
         start = np.array([xy[0], xy[1], float(g_tour.uniform(-math.pi, math.pi))])
         sim = Simulator(esdf, cfg, g_sim, start, drive)
-        driver = Driver(sim)
+        driver = Driver(sim, rng=g_tour)
         tour_fn = lambda: _tour_generated(sim, driver, planner, g_tour, tcfg)
     sim.stop(1.0)  # standing still at the start (lets estimators see a stationary IMU)
     summary = tour_fn()

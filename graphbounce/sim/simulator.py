@@ -19,7 +19,8 @@ Sensors. Odometry (``odom_rate_hz``): the dead-reckoned pose in ``odom`` (integr
 rate from the measured twist) and the mean measured twist over the interval in ``base_link``.
 Measured twist = wheel twist with per-run scale errors, the gyro bias on yaw and white noise held
 per odometry interval; diff drive measures no lateral velocity. IMU (``imu_rate_hz``): the mean
-body-frame acceleration over the sample period, plus ringing, bias and noise, z = +gravity;
+body-frame acceleration over the sample period, plus ringing, bias, white noise and rolling
+vibration (noise growing with speed), z = +gravity;
 gyro z = true yaw rate + the same bias + noise.
 
 Fast path: while the robot is free, a constant command is integrated in closed form over up to
@@ -333,7 +334,7 @@ class Simulator:
             vn = -(ax * gx + ay * gy) / gn
             if d <= max(vn, 0.0) * 0.5 * cfg.stop_time + 1e-9 or d < 0.0:
                 flag = 1.0
-                self._start_impact(k, max(vn, 0.0), qx, qy, gx / gn, gy / gn)
+                self._start_impact(k, ax, ay, qx, qy, gx / gn, gy / gn)
         if d < 0.0:
             qx, qy, d = self._project(qx, qy, d, gx, gy)
         if end_impact:
@@ -380,10 +381,11 @@ class Simulator:
             d = self.esdf.query_scalar(x, y)[0]
         return x, y, d
 
-    def _start_impact(self, k: int, vn0: float, x: float, y: float, gx: float, gy: float) -> None:
+    def _start_impact(self, k: int, vx: float, vy: float, x: float, y: float, gx: float, gy: float) -> None:
         n, _ = self.esdf.normal(np.array([x, y]))
         nn = float(np.hypot(n[0], n[1]))
         nx, ny = (float(n[0]) / nn, float(n[1]) / nn) if nn > 0.5 else (gx, gy)
+        vn0 = max(-(vx * nx + vy * ny), 0.0)  # approach speed along the contact normal
         cfg = self.config
         record: dict[str, Any] | None = None
         if vn0 > 1e-4:
@@ -493,8 +495,9 @@ class Simulator:
         e = self.errors
         nz = self._imu_noise.get(js)
         acc = np.empty((js.size, 3))
-        acc[:, 0] = c * ax + s * ay + e.acc_bias_x + cfg.imu_acc_noise * nz[:, 0]
-        acc[:, 1] = -s * ax + c * ay + e.acc_bias_y + cfg.imu_acc_noise * nz[:, 1]
+        sig = cfg.imu_acc_noise + cfg.imu_vibration * np.hypot(np.interp(r, tm, vxm), np.interp(r, tm, vym))
+        acc[:, 0] = c * ax + s * ay + e.acc_bias_x + sig * nz[:, 0]
+        acc[:, 1] = -s * ax + c * ay + e.acc_bias_y + sig * nz[:, 1]
         acc[:, 2] = cfg.gravity + cfg.imu_acc_noise * nz[:, 2]
         gyro = np.empty((js.size, 3))
         gyro[:, 0] = cfg.imu_gyro_noise * nz[:, 3]
