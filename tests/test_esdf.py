@@ -59,8 +59,10 @@ def test_sign_everywhere_and_raw_sign_is_the_obstacle_mask() -> None:
     d = e.value(p)
     clear = np.abs(true) > HALF_CELL
     np.testing.assert_array_equal(np.sign(d[clear]), np.sign(true[clear]))
-    inner = border > 0.3
-    assert np.max(np.abs(d - true)[inner]) <= HALF_CELL
+    err = np.abs(d - true)[border > 0.3]
+    ridge = (np.abs(shape.sdf(p) - border) < 2 * RES)[border > 0.3]  # medial axis rectangle/map edge
+    assert np.max(err[~ridge]) <= HALF_CELL
+    assert np.max(err) <= 0.6 * RES  # bilinear interpolation across a ridge costs up to half a cell
 
 
 @pytest.mark.parametrize("angle", [0.0, 0.3])
@@ -81,8 +83,9 @@ def test_corridor(angle: float) -> None:
     p = c + t[:, None] * tan + s[:, None] * nrm
     true = 0.6 - np.abs(s) - 0.15
     d, g = e.query(p)
-    assert np.max(np.abs(d - true)) <= HALF_CELL
-    assert np.median(np.abs(d - true)) <= 0.2 * HALF_CELL
+    err = np.abs(d - true)
+    assert np.max(err[np.abs(s) > RES]) <= 0.25 * HALF_CELL  # measured <= 0.1 cell
+    assert np.max(err) <= 0.6 * RES  # on the centre line: bilinear across the ridge (even if exact at cells)
     want = -np.sign(s)[:, None] * nrm  # away from the nearer wall
     near = np.abs(true) < 0.1  # around the contact surface
     ang = MN.angle_errors_deg(g[near], want[near])
@@ -261,7 +264,10 @@ def test_shared_maps(shared_maps: dict[str, Path], name: str) -> None:
     # normals are unit vectors except across medial axes
     norms = np.linalg.norm(e.normals, axis=-1)
     assert np.median(norms) == pytest.approx(1.0, abs=1e-6) and norms.max() <= 1.0 + 1e-5
-    # the 1-Lipschitz property of a distance field, on cell-centre neighbours (allowing sub-cell slack)
-    dx = np.abs(np.diff(e.values, axis=1)).max()
-    dy = np.abs(np.diff(e.values, axis=0)).max()
-    assert max(dx, dy) <= 1.2 * m.resolution
+    # the 1-Lipschitz property of a distance field in free space (no jumps between neighbours)
+    free = ~mask
+    dx = np.abs(np.diff(e.values, axis=1))[free[:, 1:] & free[:, :-1]].max()
+    dy = np.abs(np.diff(e.values, axis=0))[free[1:, :] & free[:-1, :]].max()
+    assert max(dx, dy) <= 1.001 * m.resolution
+    # and a bounded step everywhere (deep inside obstacles the field is within about a cell)
+    assert np.abs(np.diff(e.values, axis=1)).max() <= 2.5 * m.resolution

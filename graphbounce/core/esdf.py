@@ -414,8 +414,7 @@ _MAX_EXTENT = 2.5  # cells: tangent segments reach at most this far to meet thei
 _BAND_INSIDE = 8.0  # cells inside obstacles measured to the segments (the zero level when the radius is 0)
 _SLOTS = 6  # candidate crossings kept per boundary cell
 _MIN_CLEARANCE = 0.02  # cells: smallest |distance| of a cell centre (its sign is its cell's)
-_SWEEPS = 1  # propagation sweeps of the neighbours' best crossings
-_MEDIAL_GAP2 = 2  # squared cell distance between nearest boundary cells that marks a medial axis
+_MAX_SWEEPS = 200  # propagation sweeps of the neighbours' best crossings (stops when nothing improves)
 
 
 @dataclass(frozen=True)
@@ -671,51 +670,40 @@ def build_esdf(occupancy: OccupancyMap, robot_radius: float = 0.2, config: EsdfC
         better = dd2 < best_d2
         np.minimum(best_d2, dd2, out=best_d2)
         best_k[better] = kk[better]
-    # Across a medial axis the EDT's nearest boundary *cell* can be on the wrong side (its centre,
-    # not its sub-cell boundary, is nearest): also try the candidates of a neighbour's nearest cell
-    # where the two are far apart.
-    own = nearest[band]
-    col = band % w
-    row = band // w
-    for off, inside in ((1, col < w - 1), (-1, col > 0), (w, row < h - 1), (-w, row > 0)):
-        nb = nearest[np.where(inside, band + off, band)]
-        sel = np.flatnonzero(nb != own)
-        di = si[nb[sel]] - si[own[sel]]
-        dj = sj[nb[sel]] - sj[own[sel]]
-        sel = sel[di * di + dj * dj > _MEDIAL_GAP2]
-        if sel.size == 0:
-            continue
-        su, sv, c2 = bu[sel], bv[sel], slots[nb[sel]]
-        for m in range(_SLOTS):
-            kk = c2[:, m]
-            ex, ey = _segment_offset(su, sv, kk, qx, qy, mx, my, back, fwd)
-            dd2 = ex * ex + ey * ey
-            better = dd2 < best_d2[sel]
-            best_d2[sel[better]] = dd2[better]
-            best_k[sel[better]] = kk[better]
-    # One propagation sweep: try each 4-neighbour's best crossing (and the next ones along its
-    # contour) where it is not already one of ours; this catches boundaries that the fit moved
-    # away from their cells.
+    # Propagation: offer each cell's best crossing to its 4-neighbours (the first sweep also the
+    # crossings next to it along the contour) until nothing improves. Afterwards no cell is farther
+    # from its boundary point than a neighbour's boundary point is, so the field has no jumps
+    # (the nearest boundary *cell* of the EDT is not always the one holding the nearest point).
     cpos = np.full(h * w, -1, dtype=np.int32)
     cpos[band] = np.arange(band.size, dtype=np.int32)
-    nxt32, prv32 = cr.nxt, cr.prv
-    for _ in range(_SWEEPS):
+    active = np.arange(band.size)
+    for sweep in range(_MAX_SWEEPS):
         known = best_k.copy()
-        for off, inside in ((1, col < w - 1), (-1, col > 0), (w, row < h - 1), (-w, row > 0)):
-            pos = cpos[np.where(inside, band + off, band)]
-            ok = pos >= 0
-            kk = np.where(ok, known[np.maximum(pos, 0)], known)
-            sel = np.flatnonzero((kk != known) & (kk != nxt32[known]) & (kk != prv32[known]))
-            if sel.size == 0:
+        improved = np.zeros(band.size, dtype=bool)
+        src = band[active]
+        scol = src % w
+        srow = src // w
+        for off, valid in ((1, scol > 0), (-1, scol < w - 1), (w, srow > 0), (-w, srow < h - 1)):
+            tgt = cpos[src[valid] - off]
+            k0 = known[active[valid]]
+            keep = (tgt >= 0)
+            tgt, k0 = tgt[keep], k0[keep]
+            keep = k0 != best_k[tgt]
+            tgt, k0 = tgt[keep], k0[keep]
+            if tgt.size == 0:
                 continue
-            su, sv = bu[sel], bv[sel]
-            k0 = kk[sel]
-            for k1 in (k0, nxt32[k0], prv32[k0]):
+            su, sv = bu[tgt], bv[tgt]
+            for k1 in ((k0, cr.nxt[k0], cr.prv[k0]) if sweep == 0 else (k0,)):
                 ex, ey = _segment_offset(su, sv, k1, qx, qy, mx, my, back, fwd)
                 dd2 = ex * ex + ey * ey
-                better = dd2 < best_d2[sel]
-                best_d2[sel[better]] = dd2[better]
-                best_k[sel[better]] = k1[better]
+                better = dd2 < best_d2[tgt] * (1.0 - 1e-6)
+                tb = tgt[better]
+                best_d2[tb] = dd2[better]
+                best_k[tb] = k1[better]
+                improved[tb] = True
+        active = np.flatnonzero(improved)
+        if active.size == 0:
+            break
     ex, ey = _segment_offset(bu, bv, best_k, qx, qy, mx, my, back, fwd)
     best_d = np.sqrt(best_d2)
     # Direction from the foot point to the cell centre; on the boundary itself, the boundary normal.
