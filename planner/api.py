@@ -34,6 +34,7 @@ REASON_GOAL_COLLISION = "goal_in_collision"
 REASON_UNREACHABLE = "unreachable"
 REASON_INFEASIBLE = "threshold_infeasible"
 REASON_ALG1_PRUNED = "alg1_pruned_feasible"
+REASON_NOT_FOUND = "not_found"
 
 
 @dataclass(frozen=True)
@@ -50,8 +51,9 @@ class PlannerConfig:
         use_heuristic: A* ordering (Euclidean distance to goal) instead of plain best-first.
         start_contact_tolerance: a start this far inside the inflated obstacle (m) is still
             accepted as "at contact" (the robot just bounced); deeper is a collision.
-        diagnose_failures: on failure, run the bottleneck search for the reason and the smallest
-            feasible threshold.
+        diagnose_failures: on failure, run the bottleneck (min-max uncertainty) search for the
+            reason and the smallest feasible threshold (and return its path when it is feasible).
+        diagnose_labels: label-set bound of that search.
     """
 
     roadmap: RoadmapConfig = field(default_factory=RoadmapConfig)
@@ -63,6 +65,7 @@ class PlannerConfig:
     use_heuristic: bool = True
     start_contact_tolerance: float = 0.05
     diagnose_failures: bool = True
+    diagnose_labels: int = 6
 
     def validate(self) -> None:
         """Raise :class:`ConfigError` naming the first out-of-range field."""
@@ -106,7 +109,8 @@ class PlanResult:
     Attributes:
         found: whether a path under the threshold was found.
         reason: ``ok``, ``start_in_collision``, ``goal_in_collision``, ``unreachable``,
-            ``threshold_infeasible`` or (Alg. 1 only) ``alg1_pruned_feasible``.
+            ``threshold_infeasible``, (Alg. 1 only) ``alg1_pruned_feasible``, or ``not_found``
+            (no diagnosis requested).
         message: human-readable explanation.
         min_feasible_threshold: smallest threshold (m) for which a path exists on this roadmap
             (known after a threshold failure; None otherwise).
@@ -285,24 +289,28 @@ class BouncePlanner:
             res.reason = REASON_OK
             res.message = f"path of {res.length:.2f} m with {res.bounces} bounce(s), goal uncertainty {res.goal_uncertainty:.3f} m < {threshold} m"
         elif cfg.diagnose_failures:
-            bn = search_bottleneck(graph, c0, self.q_per_m, cfg.contact_sigma, cfg.max_labels)
+            bn = search_bottleneck(graph, c0, self.q_per_m, cfg.contact_sigma, cfg.diagnose_labels)
             if not bn.found:
                 res.reason = REASON_UNREACHABLE
                 res.message = "goal unreachable from start on the roadmap (no collision-free path)"
             else:
                 res.min_feasible_threshold = bn.bottleneck
-                if bn.bottleneck < threshold:
-                    res.reason = REASON_ALG1_PRUNED if method == "alg1" else REASON_INFEASIBLE
-                    res.message = (f"no path found under {threshold} m by {method}, although one exists for thresholds above "
-                                   f"{bn.bottleneck:.4f} m (label bound hit)" if method != "alg1" else
-                                   f"Alg. 1 pruned every path under {threshold} m (one uncertainty per node), but a path exists for "
+                if bn.bottleneck < threshold and method != "alg1":
+                    # the label bound cut the length search; the bottleneck path is feasible
+                    self._fill(res, graph, bn)
+                    res.reason = REASON_OK
+                    res.message = (f"path of {res.length:.2f} m with {res.bounces} bounce(s) from the min-max-uncertainty search "
+                                   f"(the length search hit its label bound; this path need not be the shortest)")
+                elif bn.bottleneck < threshold:
+                    res.reason = REASON_ALG1_PRUNED
+                    res.message = (f"Alg. 1 pruned every path under {threshold} m (one uncertainty per node), but a path exists for "
                                    f"thresholds above {bn.bottleneck:.4f} m: use the Pareto search")
                 else:
                     res.reason = REASON_INFEASIBLE
                     res.message = f"threshold {threshold} m infeasible: the smallest feasible threshold is just above {bn.bottleneck:.4f} m"
         else:
-            res.reason = REASON_INFEASIBLE
-            res.message = f"no path under {threshold} m"
+            res.reason = REASON_NOT_FOUND
+            res.message = f"no path under {threshold} m found by {method} (failure diagnosis disabled)"
         res.plan_time_s = time.perf_counter() - t0
         return res
 

@@ -41,6 +41,7 @@ from graphbounce.errors import ConfigError
 
 FREE = 0
 BOUNCE = 1
+_PROBE = 4  # coarse samples per probe sample (first, cheapest rejection pass)
 
 
 @dataclass(frozen=True)
@@ -222,7 +223,24 @@ class Roadmap:
         L = np.hypot(delta[:, 0], delta[:, 1])
         m = int(cfg.coarse_factor)
         coarse_step = cfg.check_step_cells * res * m
-        nc = np.maximum(np.ceil(L / coarse_step).astype(np.int64), 1)  # coarse intervals
+        P = _PROBE
+        nc = P * np.maximum(np.ceil(L / (P * coarse_step)).astype(np.int64), 1)  # coarse intervals, multiple of P
+        # probe pass: every P-th coarse sample (a subset of the fine samples, so rejecting on it is exact)
+        cntp = nc // P + 1
+        segp = np.repeat(np.arange(M), cntp)
+        offp = np.concatenate([[0], np.cumsum(cntp)[:-1]])
+        tp = (np.arange(segp.size) - offp[segp]) / (nc // P)[segp]
+        dp = self.values_at(a[None, :] + tp[:, None] * delta[segp])
+        sp = tp * L[segp]
+        thrp = np.minimum(np.minimum(clear, ba + slope * sp), bb[segp] + slope * (L[segp] - sp))
+        okp = np.bincount(segp[dp <= thrp], minlength=M) == 0
+        if not okp.any():
+            return okp
+        if not okp.all():
+            out = np.zeros(M, dtype=bool)
+            idx = np.nonzero(okp)[0]
+            out[idx] = self.segments_free(a, b[idx], base_a, base_b[idx])
+            return out
         # coarse samples: t = k / nc, k = 0..nc
         cnt = nc + 1
         seg = np.repeat(np.arange(M), cnt)

@@ -277,13 +277,16 @@ def _label_search(graph, start_cov, threshold, q_per_m, contact_sigma, max_label
         gn = lab.g[li] + L
         key = gn if mode == "length" else np.maximum(lab.key[li], u_pre)
         Ek = slot_key[nb]  # (C, K)
-        Ec = slot_cov[nb]  # (C, K, 3)
-        dominated = ((Ek <= key[:, None] + key_tol) & psd_leq(Ec, post[:, None, :], cov_tol)).any(axis=1)
-        acc = ~dominated
+        kmask = Ek <= key[:, None] + key_tol
+        rows = np.nonzero(kmask.any(axis=1))[0]
+        acc = np.ones(nb.size, dtype=bool)
+        if rows.size:
+            acc[rows] = ~(kmask[rows] & psd_leq(slot_cov[nb[rows]], post[rows, None, :], cov_tol)).any(axis=1)
         if not acc.any():
             continue
         nb, key, gn, pre, post = nb[acc], key[acc], gn[acc], pre[acc], post[acc]
-        E, Ek, Ec = slot_id[nb], Ek[acc], Ec[acc]
+        E, Ek = slot_id[nb], Ek[acc]
+        Ec = slot_cov[nb]
         valid = E >= 0
         # remove existing labels the new ones dominate
         kill = valid & (key[:, None] <= Ek) & psd_leq(post[:, None, :], Ec, 0.0)

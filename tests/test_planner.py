@@ -203,7 +203,8 @@ def test_accelerated_segment_check_equals_dense_sampling() -> None:
         dense = np.empty(300, dtype=bool)
         for k in range(300):
             L = float(np.hypot(*(b[k] - a)))
-            n = int(np.ceil(L / (cfg.check_step_cells * res * cfg.coarse_factor))) * cfg.coarse_factor
+            P = 4  # probe stride of the accelerated check (roadmap._PROBE)
+            n = int(P * max(np.ceil(L / (P * cfg.check_step_cells * res * cfg.coarse_factor)), 1)) * cfg.coarse_factor
             t = np.linspace(0.0, 1.0, max(n, 1) + 1)
             d = esdf.value(a + t[:, None] * (b[k] - a))
             s = t * L

@@ -44,7 +44,7 @@ def random_cluttered(
     seed: int | np.random.Generator = 0,
     size_m: float = 22.0,
     resolution: float = 0.04,
-    n_obstacles: int = 38,
+    n_obstacles: int = 50,
     keep_free: Sequence[tuple[float, float]] = ((-5.0, 1.0), (4.0, -3.0)),
     keep_free_radius: float = 1.0,
     wall_thickness: float = 0.2,
