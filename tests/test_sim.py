@@ -237,3 +237,27 @@ def test_scenario_registry():
     with pytest.raises(ConfigError, match="unknown scenario"):
         run_scenario("nope", 0)
     assert default_map_path().is_file()
+
+
+def test_simulate_command_writes_run_that_reads_back(tmp_path, capsys):
+    import json
+
+    from graphbounce.cli import main
+    from graphbounce.io.bags import read_run
+
+    out = tmp_path / "run1"
+    assert main(["simulate", "--out", str(out), "--seed", "1", "--drive", "diff", "--json"]) == 0
+    s = json.loads(capsys.readouterr().out)
+    assert s["scenario"] == "paper-localization" and s["seed"] == 1 and s["contacts"] == 7
+    assert {"out", "duration_s", "odom_msgs", "imu_msgs", "dr_ape_rmse_m"} <= set(s)
+    back = read_run(out)
+    ref = run_scenario("paper-localization", 1, drive="diff")
+    assert len(back.odom) == s["odom_msgs"] == len(ref.odom)
+    np.testing.assert_array_equal(back.odom.t, ref.odom.t)
+    np.testing.assert_array_equal(back.odom.pose[:, :2], ref.odom.pose[:, :2])
+    np.testing.assert_array_equal(back.imu.acc, ref.imu.acc)
+    np.testing.assert_allclose(back.initial_pose, ref.initial_pose, atol=1e-12)
+    assert back.meta["contacts"] == ref.meta["contacts"]
+    assert s["dr_ape_rmse_m"] == pytest.approx(dr_ape_rmse(ref), rel=1e-9)
+    assert main(["simulate", "--list-scenarios"]) == 0
+    assert main(["simulate"]) == 1  # --out missing: a clear error, exit 1
