@@ -412,7 +412,6 @@ _CORNER_CHI2 = 3.0  # a centred fit worse than this (per unit weight) marks a co
 _SIDE_RATIO = 0.3  # ... and a one-sided fit this much better replaces it
 _MAX_EXTENT = 2.5  # cells: tangent segments reach at most this far to meet their neighbours
 _BAND_INSIDE = 8.0  # cells inside obstacles measured to the segments (the zero level when the radius is 0)
-_SLOTS = 6  # candidate crossings kept per boundary cell
 _MIN_CLEARANCE = 0.02  # cells: smallest |distance| of a cell centre (its sign is its cell's)
 _MAX_SWEEPS = 200  # propagation sweeps of the neighbours' best crossings (stops when nothing improves)
 
@@ -581,7 +580,10 @@ def _segment_offset(
     ey = v - qy[k]
     tx = -my[k]
     ty = mx[k]
-    t = np.clip(ex * tx + ey * ty, -back[k], fwd[k])
+    t = ex * tx
+    t += ey * ty
+    np.maximum(t, -back[k], out=t)
+    np.minimum(t, fwd[k], out=t)
     ex -= t * tx
     ey -= t * ty
     return ex, ey
@@ -628,17 +630,12 @@ def build_esdf(occupancy: OccupancyMap, robot_radius: float = 0.2, config: EsdfC
     cnt = np.bincount(owner, minlength=ns)
     rep_x = np.bincount(owner, qx, ns) / cnt
     rep_y = np.bincount(owner, qy, ns) / cnt
-    nc = qx.size
-    pair_seed = np.concatenate([owner, owner, owner])
-    pair_cross = np.concatenate([np.arange(nc), cr.prv, cr.nxt])
-    key = np.unique(pair_seed * nc + pair_cross)
-    ps, pc = key // nc, key % nc
-    first = np.searchsorted(ps, np.arange(ns))
-    rank = np.arange(ps.size) - first[ps]
-    keep = rank < _SLOTS
-    slots = np.full((ns, _SLOTS), -1, dtype=np.int64)
-    slots[ps[keep], rank[keep]] = pc[keep]
-    slots = np.where(slots >= 0, slots, slots[:, :1])  # pad with a duplicate of the first
+    # each boundary cell's own crossings (at most 4), as slots padded with -1
+    order = np.argsort(owner, kind="stable")
+    so = owner[order]
+    rank = np.arange(so.size) - np.searchsorted(so, so)
+    slots = np.full((ns, 4), -1, dtype=np.int64)
+    slots[so, rank] = order
 
     ind = ndimage.distance_transform_edt(~seeds, return_distances=False, return_indices=True)
     nearest = seed_id[ind[0, 1:-1, 1:-1], ind[1, 1:-1, 1:-1]].ravel()
@@ -659,51 +656,73 @@ def build_esdf(occupancy: OccupancyMap, robot_radius: float = 0.2, config: EsdfC
     bv = cv[band]
     cand = slots[nearest[band]]
     qx, qy, mx, my, back, fwd = (a_.astype(f32) for a_ in (qx, qy, mx, my, back, fwd))
-    best_d2 = np.full(bu.shape, np.inf, dtype=f32)
     best_k = cand[:, 0].copy()
-    for m in range(_SLOTS):
-        kk = cand[:, m]
-        if m > 0 and not np.any(kk != cand[:, m - 1]):
-            continue
-        ex, ey = _segment_offset(bu, bv, kk, qx, qy, mx, my, back, fwd)
+    ex, ey = _segment_offset(bu, bv, best_k, qx, qy, mx, my, back, fwd)
+    best_d2 = ex * ex + ey * ey
+    for m in range(1, 4):
+        sel = np.flatnonzero(cand[:, m] >= 0)
+        if sel.size == 0:
+            break
+        kk = cand[sel, m]
+        ex, ey = _segment_offset(bu[sel], bv[sel], kk, qx, qy, mx, my, back, fwd)
         dd2 = ex * ex + ey * ey
-        better = dd2 < best_d2
-        np.minimum(best_d2, dd2, out=best_d2)
-        best_k[better] = kk[better]
+        better = dd2 < best_d2[sel]
+        best_d2[sel[better]] = dd2[better]
+        best_k[sel[better]] = kk[better]
     # Propagation: offer each cell's best crossing to its 4-neighbours (the first sweep also the
     # crossings next to it along the contour) until nothing improves. Afterwards no cell is farther
     # from its boundary point than a neighbour's boundary point is, so the field has no jumps
     # (the nearest boundary *cell* of the EDT is not always the one holding the nearest point).
+    nxt_c, prv_c = cr.nxt, cr.prv
+
+    def offer(tgt: np.ndarray, k0: np.ndarray, chain: bool, improved: np.ndarray) -> None:
+        su, sv = bu[tgt], bv[tgt]
+        for k1 in (k0, nxt_c[k0], prv_c[k0]) if chain else (k0,):
+            ex, ey = _segment_offset(su, sv, k1, qx, qy, mx, my, back, fwd)
+            dd2 = ex * ex + ey * ey
+            better = dd2 < best_d2[tgt] * f32(1.0 - 1e-6)
+            tb = tgt[better]
+            best_d2[tb] = dd2[better]
+            best_k[tb] = k1[better]
+            improved[tb] = True
+
+    # first sweep over every band cell, with shifted dense grids of the best crossing
+    grid_k = np.full((h, w), -1, dtype=np.int64)
+    grid_k.ravel()[band] = best_k
+    improved = np.zeros(band.size, dtype=bool)
+    known = best_k.copy()
+    shifted = np.empty((h, w), dtype=np.int64)
+    for dst, src_ in (
+        ((slice(None), slice(1, None)), (slice(None), slice(None, -1))),
+        ((slice(None), slice(None, -1)), (slice(None), slice(1, None))),
+        ((slice(1, None), slice(None)), (slice(None, -1), slice(None))),
+        ((slice(None, -1), slice(None)), (slice(1, None), slice(None))),
+    ):
+        shifted.fill(-1)
+        shifted[dst] = grid_k[src_]
+        k0 = shifted.ravel()[band]
+        tgt = np.flatnonzero((k0 >= 0) & (k0 != known))
+        offer(tgt, k0[tgt], True, improved)
+    # then only around the cells that improved, until nothing does
     cpos = np.full(h * w, -1, dtype=np.int32)
     cpos[band] = np.arange(band.size, dtype=np.int32)
-    active = np.arange(band.size)
-    for sweep in range(_MAX_SWEEPS):
-        known = best_k.copy()
+    active = np.flatnonzero(improved)
+    for _ in range(_MAX_SWEEPS):
+        if active.size == 0:
+            break
+        known = best_k[active]
         improved = np.zeros(band.size, dtype=bool)
         src = band[active]
         scol = src % w
         srow = src // w
         for off, valid in ((1, scol > 0), (-1, scol < w - 1), (w, srow > 0), (-w, srow < h - 1)):
             tgt = cpos[src[valid] - off]
-            k0 = known[active[valid]]
+            k0 = known[valid]
             keep = (tgt >= 0)
             tgt, k0 = tgt[keep], k0[keep]
             keep = k0 != best_k[tgt]
-            tgt, k0 = tgt[keep], k0[keep]
-            if tgt.size == 0:
-                continue
-            su, sv = bu[tgt], bv[tgt]
-            for k1 in ((k0, cr.nxt[k0], cr.prv[k0]) if sweep == 0 else (k0,)):
-                ex, ey = _segment_offset(su, sv, k1, qx, qy, mx, my, back, fwd)
-                dd2 = ex * ex + ey * ey
-                better = dd2 < best_d2[tgt] * (1.0 - 1e-6)
-                tb = tgt[better]
-                best_d2[tb] = dd2[better]
-                best_k[tb] = k1[better]
-                improved[tb] = True
+            offer(tgt[keep], k0[keep], False, improved)
         active = np.flatnonzero(improved)
-        if active.size == 0:
-            break
     ex, ey = _segment_offset(bu, bv, best_k, qx, qy, mx, my, back, fwd)
     best_d = np.sqrt(best_d2)
     # Direction from the foot point to the cell centre; on the boundary itself, the boundary normal.
