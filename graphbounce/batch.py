@@ -329,7 +329,8 @@ def scenario_job(job: ScenarioJob) -> dict[str, Any]:
             entry.update({k: res.stats[k] for k in ("rmse", "mean", "median", "std", "min", "max", "matched")})
             entry.update(ok=True, runtime_s=float(est.runtime_s), contacts_detected=int(est.contacts_detected),
                          contacts_used=int(est.contacts_used), heading_rmse=res.heading["rmse"],
-                         nees_mean=None if res.nees is None else res.nees["mean"])
+                         nees_mean=None if res.nees is None else res.nees["mean"],
+                         contact_source=est.extras.get("contact_source"))
             if job.series_every > 0:
                 sl = slice(None, None, job.series_every)
                 entry["series_t"] = (res.t[sl] - run.t0).tolist()

@@ -149,16 +149,32 @@ def test_pf_no_contacts_no_noise_is_dead_reckoning() -> None:
         np.testing.assert_allclose(est.pose[:, :2], dr[:, :2], atol=1e-6)
 
 
-def test_pf_wall_contact_pulls_particles_to_surface() -> None:
+def test_pf_wall_contact_weights_follow_eq2() -> None:
     esdf = _wall_world()
     run, k = _wall_run(scale=0.97, drift_y=0.0)
     for state in ("pose", "position"):
-        est = localize_pf(run, esdf, PFConfig(n_particles=500, state=state), np.random.default_rng(3))
+        cfg = PFConfig(n_particles=500, state=state)
+        est = localize_pf(run, esdf, cfg, np.random.default_rng(3))
         assert est.contacts_used == 1
-        assert abs(est.pose[k, 0] - 9.7) < 0.05  # DR is 0.26 m short
-        assert est.cov[k, 0, 0] < 0.5 * est.cov[k - 1, 0, 0]
         snap = est.extras["snapshots"][0]
-        assert snap["before"].shape == (500, 3) and "after" in snap
+        before = snap["before"]
+        assert before.shape == (500, 3) and "after" in snap
+        # Eq. 2-4 recomputed from the particles before the update: N(d; 0, sd) N(n - R(yaw) f; 0, sf)
+        d, _ = esdf.query(before[:, :2])
+        n, _ = esdf.normal(before[:, :2])
+        yaw = before[:, 2] if state == "pose" else np.full(500, dead_reckoned_poses(run, run.initial_pose)[k, 2])
+        f = np.stack([-np.cos(yaw), -np.sin(yaw)], axis=-1)  # body direction (-1, 0) in map
+        lw = -0.5 * d**2 / cfg.sigma_d**2 - 0.5 * np.sum((n - f) ** 2, axis=1) / cfg.sigma_f**2
+        w = snap["prior_weights"] * np.exp(lw - lw.max())
+        w /= w.sum()
+        np.testing.assert_allclose(snap["weights"], w, rtol=1e-6, atol=1e-12)
+        np.testing.assert_allclose(est.pose[k, :2], w @ before[:, :2], atol=1e-9)
+        # and the result is the Gaussian posterior along the wall normal: prior short of the wall by ~0.26 m
+        m, s2 = before[:, 0].mean(), before[:, 0].var()
+        expect = m + (9.7 - m) * s2 / (s2 + cfg.sigma_d**2)
+        assert abs(est.pose[k, 0] - expect) < 0.02
+        assert abs(est.pose[k, 0] - 9.7) < abs(m - 9.7) / 3
+        assert est.cov[k, 0, 0] < 0.5 * est.cov[k - 1, 0, 0]
 
 
 def test_pf_uniform_init_in_free_space() -> None:

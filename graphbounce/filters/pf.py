@@ -77,7 +77,7 @@ class PFConfig:
     init: str = "gaussian"
     initial_sigma_xy: float = 0.05
     initial_sigma_yaw: float = 0.02
-    sigma_d: float = 0.03
+    sigma_d: float = 0.05
     sigma_f: float = 0.3
     use_direction: bool = True
     normal_source: str = "normal"
@@ -85,7 +85,7 @@ class PFConfig:
     ess_fraction: float = 0.5
     collisionless: bool = True
     sigma_free: float = 0.03
-    free_every: int = 5
+    free_every: int = 10
     chunk_steps: int = 64
     max_contact_gap: float = 0.25
     contact_source: str = "auto"
@@ -161,7 +161,8 @@ def localize_pf(
         Estimate "pf": weighted-mean poses in ``map`` at every odometry step, weighted particle
         covariance of the position, heading variance (pose state). ``extras``: ``resamples``,
         ``collisionless_updates``, ``state``, ``n_particles``, ``snapshots`` (list of dicts with ``t``,
-        ``before``/``after`` particles (N, 3) and weights).
+        ``before``/``after`` particles (N, 3), ``prior_weights``, ``weights`` (after the update) and
+        ``after_weights`` (after resampling)).
     """
     cfg = config or PFConfig()
     rng = rng if rng is not None else np.random.default_rng(0)
@@ -177,8 +178,9 @@ def localize_pf(
     dmap = np.zeros((n, 2))
     if dr is not None:
         dmap[1:] = np.diff(dr[:, :2], axis=0)
-    sxy = np.sqrt(cfg.noise.position_cov(steps.dist, steps.dt)[:, 0, 0]) * cfg.noise_scale
-    syaw = np.sqrt(cfg.noise.yaw_var(steps.dist, steps.dt)) * cfg.noise_scale
+    sxy32 = (np.sqrt(cfg.noise.position_cov(steps.dist, steps.dt)[:, 0, 0]) * cfg.noise_scale).astype(np.float32)
+    syaw32 = (np.sqrt(cfg.noise.yaw_var(steps.dist, steps.dt)) * cfg.noise_scale).astype(np.float32)
+    dmap32 = dmap.astype(np.float32)
     cidx, keep = contact_steps(steps.t, cts, cfg.max_contact_gap)
     cdir = np.asarray(cts.direction, dtype=float)[keep] if len(cts) else np.zeros((0, 2))
     cdir = unit_rows(cdir[:, :2]) if cdir.size else cdir
@@ -195,33 +197,37 @@ def localize_pf(
     out_yvar = np.empty(n)
     heading_dr = dr[:, 2] if dr is not None else None
 
-    def estimate_rows(px: np.ndarray, py: np.ndarray, pth: np.ndarray, rows: slice) -> None:
-        # px, py, pth: (L, N); weighted mean and covariance per row with the current weights w
+    def estimate_rows(px: np.ndarray, py: np.ndarray, cth: np.ndarray | None, sth: np.ndarray | None, rows: slice) -> None:
+        # px, py: (L, N) float64; cth, sth: (L, N) cos/sin of the headings (pose state).
+        # Weighted mean and covariance per row with the current weights w (E[x^2] - E[x]^2 in
+        # float64 is exact enough: positions of tens of metres, variances above 1e-8 m^2).
         mx = px @ w
         my = py @ w
-        ex = px - mx[:, None]
-        ey = py - my[:, None]
-        we = ex * w
-        cxx = np.einsum("ln,ln->l", we, ex)
-        cxy = np.einsum("ln,ln->l", we, ey)
-        cyy = np.einsum("ln,ln->l", ey * w, ey)
+        cxx = (px * px) @ w - mx * mx
+        cxy = (px * py) @ w - mx * my
+        cyy = (py * py) @ w - my * my
         out_pose[rows, 0] = mx
         out_pose[rows, 1] = my
-        out_cov[rows, 0, 0] = cxx
+        out_cov[rows, 0, 0] = np.maximum(cxx, 0.0)
         out_cov[rows, 0, 1] = cxy
         out_cov[rows, 1, 0] = cxy
-        out_cov[rows, 1, 1] = cyy
+        out_cov[rows, 1, 1] = np.maximum(cyy, 0.0)
         if pose_state:
-            s = np.sin(pth) @ w
-            c = np.cos(pth) @ w
-            out_pose[rows, 2] = np.arctan2(s, c)
-            r = np.clip(np.hypot(s, c), 1e-12, 1.0)
+            w32 = w.astype(np.float32)
+            sm = (sth @ w32).astype(float)  # type: ignore[operator]
+            cm = (cth @ w32).astype(float)  # type: ignore[operator]
+            out_pose[rows, 2] = np.arctan2(sm, cm)
+            r = np.clip(np.hypot(sm, cm), 1e-12, 1.0)
             out_yvar[rows] = -2.0 * np.log(r)
         else:
             out_pose[rows, 2] = heading_dr[rows]  # type: ignore[index]
             out_yvar[rows] = 0.0
 
-    estimate_rows(p[None, :, 0], p[None, :, 1], th[None, :], slice(0, 1))
+    def estimate_now(b: int) -> None:
+        th32 = th.astype(np.float32)
+        estimate_rows(p[None, :, 0], p[None, :, 1], np.cos(th32)[None], np.sin(th32)[None], slice(b, b + 1))
+
+    estimate_now(0)
     free_steps = set(range(cfg.free_every, n, cfg.free_every)) if cfg.collisionless else set()
     boundaries = np.array(sorted(free_steps | set(contact_at)), dtype=np.int64)
     used = 0
@@ -241,25 +247,31 @@ def localize_pf(
             b = int(boundaries[bi])
         rows = slice(k + 1, b + 1)
         length = b - k
-        d = steps.delta[rows]
-        exy = rng.standard_normal((2, length, npart)) * sxy[rows][None, :, None]
+        d = steps.delta[rows].astype(np.float32)
+        # float32 noise and trigonometry (10x cheaper than float64 sin/cos); positions and
+        # headings accumulate in float64
+        exy = rng.standard_normal((2, length, npart), dtype=np.float32) * sxy32[rows][None, :, None]
         if pose_state:
-            eth = rng.standard_normal((length, npart)) * syaw[rows][:, None]
-            th_all = th[None, :] + np.cumsum(d[:, 2:3] + eth, axis=0)
-            th_prev = np.concatenate([th[None, :], th_all[:-1]], axis=0)
-            c = np.cos(th_prev)
-            s = np.sin(th_prev)
-            dx = c * d[:, 0:1] - s * d[:, 1:2] + exy[0]
-            dy = s * d[:, 0:1] + c * d[:, 1:2] + exy[1]
+            eth = rng.standard_normal((length, npart), dtype=np.float32) * syaw32[rows][:, None]
+            th_all = th[None, :] + np.cumsum(d[:, 2:3] + eth, axis=0, dtype=np.float64)
+            thx = np.empty((length + 1, npart), dtype=np.float32)
+            thx[0] = th
+            thx[1:] = th_all
+            c = np.cos(thx)
+            s_ = np.sin(thx)
+            dx = c[:-1] * d[:, 0:1] - s_[:-1] * d[:, 1:2] + exy[0]
+            dy = s_[:-1] * d[:, 0:1] + c[:-1] * d[:, 1:2] + exy[1]
+            cth, sth = c[1:], s_[1:]
         else:
-            th_all = np.broadcast_to(th[None, :], (length, npart))
-            dx = dmap[rows, 0:1] + exy[0]
-            dy = dmap[rows, 1:2] + exy[1]
-        px = p[:, 0] + np.cumsum(dx, axis=0)
-        py = p[:, 1] + np.cumsum(dy, axis=0)
-        estimate_rows(px, py, th_all, rows)
+            th_all = th[None, :]
+            dx = dmap32[rows, 0:1] + exy[0]
+            dy = dmap32[rows, 1:2] + exy[1]
+            cth = sth = None
+        px = p[:, 0] + np.cumsum(dx, axis=0, dtype=np.float64)
+        py = p[:, 1] + np.cumsum(dy, axis=0, dtype=np.float64)
+        estimate_rows(px, py, cth, sth, rows)
         p = np.stack([px[-1], py[-1]], axis=-1)
-        th = (th_all[-1] + np.pi) % (2 * np.pi) - np.pi if pose_state else th_all[-1].copy()
+        th = (th_all[-1] + np.pi) % (2 * np.pi) - np.pi if pose_state else th
         k = b
 
         # --- updates at step b -----------------------------------------------------------------
@@ -281,6 +293,10 @@ def localize_pf(
                     loglik = loglik - inv2sd * dv * dv * (len(here) - 1)
             used += len(here)
         elif b in free_steps:
+            # skip the per-particle query when the whole cloud is far from every obstacle
+            spread = math.sqrt(max(float(out_cov[b, 0, 0] + out_cov[b, 1, 1]), 0.0))
+            if esdf.query_scalar(float(out_pose[b, 0]), float(out_pose[b, 1]))[0] > 5.0 * spread + 0.05:
+                continue
             dv = esdf.value(p)
             inside = dv < 0.0
             if np.any(inside):
@@ -289,13 +305,14 @@ def localize_pf(
         if loglik is None:
             continue
         before = np.column_stack([p, th]) if (here and cfg.snapshots and len(snapshots) < 200) else None
+        prior_w = w.copy() if before is not None else None
         lw = np.log(np.maximum(w, 1e-300)) + loglik
         lw -= lw.max()
         w = np.exp(lw)
         w /= w.sum()
-        estimate_rows(p[None, :, 0], p[None, :, 1], th[None, :], slice(b, b + 1))
+        estimate_now(b)
         if before is not None:
-            snapshots.append({"t": float(steps.t[b]), "before": before, "weights": w.copy()})
+            snapshots.append({"t": float(steps.t[b]), "before": before, "prior_weights": prior_w, "weights": w.copy()})
         if cfg.resample == "always" or effective_sample_size(w) < cfg.ess_fraction * npart:
             idx = systematic_resample(w, rng)
             p = p[idx]
