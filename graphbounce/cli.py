@@ -33,7 +33,6 @@ def _add_topics(p: argparse.ArgumentParser) -> None:
 
 def _add_rerun(p: argparse.ArgumentParser) -> None:
     p.add_argument("--rrd", metavar="FILE", help="write a rerun recording to FILE (.rrd)")
-    p.add_argument("--connect", action="store_true", help="stream the recording to a running rerun viewer")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -123,7 +122,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("view", help="open a .rrd recording in the rerun viewer")
     p.add_argument("rrd", metavar="FILE.rrd")
     p.add_argument("--screenshot", metavar="PNG", help="render headless (software Vulkan is fine) and save a PNG instead of opening a window")
-    p.add_argument("--time", type=float, default=None, metavar="T", help="with --screenshot: time cursor, the run's own stamp in seconds")
+    p.add_argument("--time", default=None, metavar="T", help="with --screenshot: time cursor, the run's own stamp in seconds, or +S for S seconds after the start")
     p.add_argument("--view", default=None, metavar="NAME", help="with --screenshot: only the view whose name starts with NAME (e.g. map)")
     p.add_argument("--window-size", default="1600x900", metavar="WxH", help="with --screenshot: window size in points (default 1600x900)")
     p.add_argument("--summary", action="store_true", help="print the recording's entities and row counts instead of opening it")

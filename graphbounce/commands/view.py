@@ -46,7 +46,7 @@ def run(args: argparse.Namespace) -> int:
         if reason:
             raise GraphBounceError(f"cannot render headless: {reason}")
         t0 = time.perf_counter()
-        out = rl.screenshot_recording(path, png, t=getattr(args, "time", None), view=getattr(args, "view", None), window_size=size, settle_s=5.0)
+        out = rl.screenshot_recording(path, png, t=getattr(args, "time", None), view=getattr(args, "view", None), window_size=size)
         print(f"screenshot {out} ({time.perf_counter() - t0:.1f} s)")
         return 0
     print(f"opening {path} in the rerun viewer (close the window to return)")

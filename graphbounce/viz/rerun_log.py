@@ -110,6 +110,7 @@ PLOTS = "plots"
 ERROR_PLOTS = "plots/error"
 SIGMA_PLOTS = "plots/sigma"
 PLAN_PLOTS = "plots/plan_uncertainty"
+PARTICLE_WINDOW_S = 2.0  # particle snapshots stay visible this long after their stamp
 
 # line/point sizes in UI points (negative radii mean UI points in rerun), readable at any zoom
 _LINE_PT = -1.5
@@ -569,10 +570,21 @@ def map_view(
         show_esdf: show the ESDF layer (hidden by default; toggle it in the blueprint panel).
     """
     acc = _accumulate()
-    overrides: dict[str, Any] = {f"{GROUND_TRUTH}/path": acc, CONTACTS: acc}
+    recent = rrb.VisibleTimeRanges(
+        [rrb.VisibleTimeRange(TIMELINE, start=rrb.TimeRangeBoundary.cursor_relative(seconds=-PARTICLE_WINDOW_S),
+                              end=rrb.TimeRangeBoundary.cursor_relative())]
+    )
+    overrides: dict[str, Any] = {f"{GROUND_TRUTH}/path": acc}
+    for part in ("points", "force", "normal"):
+        overrides[f"{CONTACTS}/{part}"] = acc
     for m in methods:
-        overrides[f"{estimate_entity(m)}/path"] = acc
-        overrides[f"{estimate_entity(m)}/keyframes"] = acc
+        base = estimate_entity(m)
+        overrides[f"{base}/path"] = acc
+        overrides[f"{base}/keyframes"] = acc
+        for part in ("points", "force", "normal"):
+            overrides[f"{base}/contacts/{part}"] = acc
+        overrides[f"{base}/particles"] = recent
+        overrides[f"{base}/particles_before"] = recent
     overrides[MAP_ESDF] = rrb.EntityBehavior(visible=show_esdf)
     vb = None
     if bounds is not None:
@@ -645,9 +657,11 @@ def localization_doc(run: Run, estimates: Sequence[Estimate], n_sigma: float = N
         "  (`world/map/esdf`, red inside / blue free) is hidden by default.",
         f"* **Ellipses** are the exact {n_sigma:g}-sigma contours of each method's position covariance (map frame),",
         f"  semi-axes {n_sigma:g} x sqrt(eigenvalues), drawn every {COVARIANCE_PERIOD_S:g} s; the latest one is shown.",
-        "* **Contacts** (magenta dots): magenta arrow = measured force direction rotated into the map by the",
-        "  reference heading; black arrow = ESDF outward normal at that point. They should agree.",
-        f"* **Particles** (purple): at most {MAX_PARTICLES} per snapshot. Keyframes: small dots in the method's colour.",
+        "* **Contacts** (magenta dots, accumulated): magenta arrow = measured force direction rotated into the map",
+        "  by the reference heading (ground truth when known); black arrow = ESDF outward normal there. They should agree.",
+        f"* **Particles** (purple; light purple before the contact update): at most {MAX_PARTICLES} per snapshot, shown for",
+        f"  {PARTICLE_WINDOW_S:g} s after it. Keyframes: small dots in the method's colour. A smoother's used contacts sit at",
+        "  its estimated keyframe pose (`world/estimates/<method>/contacts`).",
         "* **Plots**: position error against ground truth (m) and the 1-sigma semi-major uncertainty (m) per method.",
     ]
     if extra:
@@ -1062,6 +1076,7 @@ class HeadlessViewer:
         self.proc: Any = None
         self.client: Any = None
         self.store_id: str | None = None
+        self.started_at = 0.0
 
     def __enter__(self) -> "HeadlessViewer":
         self.start()
@@ -1108,6 +1123,7 @@ class HeadlessViewer:
                 client = ViewerClient.connect(f"rerun+http://127.0.0.1:{self.port}/proxy")
                 client.get_state()
                 self.client = client
+                self.started_at = time.monotonic()
                 return
             except Exception as exc:  # not listening yet
                 last = exc
@@ -1139,8 +1155,30 @@ class HeadlessViewer:
             time.sleep(0.2)
         raise GraphBounceError(f"{p}: viewer did not finish loading within {self.timeout_s:.0f} s")
 
-    def set_time(self, t: float, timeline: str = TIMELINE, kind: str = "duration") -> None:
-        """Put the time cursor at stamp ``t`` (s) on ``timeline`` (``kind`` duration/timestamp/sequence) and pause."""
+    def timeline(self, name: str = TIMELINE) -> Any:
+        """The loaded recording's time line ``name`` (``ViewerClient`` Timeline: time_type, start, end in ns or steps)."""
+        st = self.client.get_state()
+        rec = next((r for r in st.recordings if r.store_id == self.store_id), None)
+        tl = None if rec is None else next((x for x in rec.timelines if x.name == name), None)
+        if tl is None:
+            raise GraphBounceError(f"the recording has no time line {name!r}")
+        return tl
+
+    def set_time(self, t: float | str, timeline: str = TIMELINE, kind: str = "auto") -> None:
+        """Put the time cursor on ``timeline`` and pause.
+
+        Args:
+            t: the stamp in seconds (the run's own), or ``"+S"``: S seconds after the time line's first stamp.
+            kind: ``duration``, ``timestamp``, ``sequence`` or ``auto`` (the time line's own type).
+        """
+        relative = isinstance(t, str) and t.strip().startswith("+")
+        value = float(str(t).strip().lstrip("+")) if isinstance(t, str) else float(t)
+        if kind == "auto" or relative:
+            tl = self.timeline(timeline)
+            kind = tl.time_type if kind == "auto" else kind
+            if relative:
+                value += (tl.start or 0) / (1.0 if kind == "sequence" else 1e9)
+        t = value
         if kind == "sequence":
             self.client.set_time(timeline, sequence=int(t), play_state="paused", recording=self.store_id)
         elif kind == "timestamp":
@@ -1192,18 +1230,25 @@ class HeadlessViewer:
         self.proc = None
 
 
+NOTIFICATIONS_S = 16.0  # the viewer's start-up notifications (top right) are gone this long after start
+
+
 def screenshot_recording(
     rrd: str | Path,
     png: str | Path,
-    t: float | None = None,
+    t: float | str | None = None,
     view: str | None = None,
     window_size: tuple[int, int] = (1600, 900),
-    settle_s: float = 0.0,
-    kind: str = "duration",
+    settle_s: float | None = None,
+    kind: str = "auto",
 ) -> Path:
-    """Open ``rrd`` in a headless viewer, set the time (s on the ``time`` line), and save a PNG of the window or one view.
+    """Open ``rrd`` in a headless viewer, set the time (see :meth:`HeadlessViewer.set_time`), and save a PNG of the window or one view.
 
-    ``settle_s`` waits before the screenshot (start-up notifications fade after a few seconds).
+    Args:
+        view: screenshot only the view whose name starts with this (e.g. ``"map"``), else the window.
+        settle_s: wait this long after start-up before the screenshot; default: for the whole window
+            until the start-up notifications, drawn over the top right, have faded
+            (:data:`NOTIFICATIONS_S`), for a view none (the map view sits on the left).
     """
     import time
 
@@ -1211,8 +1256,10 @@ def screenshot_recording(
         v.open(rrd)
         if t is not None:
             v.set_time(t, kind=kind)
-        if settle_s > 0:
-            time.sleep(settle_s)
+        wait = (NOTIFICATIONS_S if view is None else 0.0) if settle_s is None else settle_s
+        remaining = v.started_at + wait - time.monotonic()
+        if remaining > 0:
+            time.sleep(remaining)
         return v.screenshot(png, view=view)
 
 
