@@ -167,3 +167,22 @@ def test_public_functions_write_pngs(scene: tuple[Any, ...], tmp_path: Path) -> 
     for bad in (lambda: F.fig6_trajectories(esdf, run, ests, None, tmp_path / "x.jpg"), lambda: F.fig7_plans(esdf, _plans(), tmp_path / "x")):
         with pytest.raises(GraphBounceError, match="png"):
             bad()
+
+
+def test_plot_table1_row(scene: tuple[Any, ...], tmp_path: Path) -> None:
+    run, esdf, ests = scene
+    t = (run.odom.t - run.t0).tolist()
+    row = {"scenario": "viewer", "seed": 0, "gt_traj": run.ground_truth.pose[:, :2].tolist(), "results": [
+        {"ok": True, "label": "Collision-batch", "method": "batch", "rmse": 2.5, "series_t": t, "series_err": [2.5] * len(t),
+         "traj": ests[1].pose[:, :2].tolist()},
+        {"ok": False, "label": "broken", "method": "pf", "error": "boom"},
+    ]}
+    fig = F.build_table1_row(row, esdf)
+    ax_e, ax_t = fig.axes[:2]
+    assert ax_e.get_xlabel() == "time since start (s)" and ax_t.get_xlabel() == "x (m)"
+    assert [ln.get_label() for ln in ax_e.get_lines()] == ["Collision-batch (RMSE 2.500 m)"]
+    png = _png(F.save_png(fig, tmp_path / "t1.png"))
+    assert near(png, pixel(fig, ax_t, png, 3.0, SCENE.EST_Y), common.method_color("batch"))
+    assert near(png, pixel(fig, ax_t, png, 3.0, SCENE.GT_Y), common.GROUND_TRUTH_COLOR)
+    with pytest.raises(Exception, match="series"):
+        F.plot_table1({"results": []}, tmp_path / "x.png")

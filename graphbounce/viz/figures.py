@@ -5,7 +5,8 @@
 * :func:`error_over_time` -- position error against ground truth and 1-sigma uncertainty per method;
 * :func:`fig7_plans` -- paper Fig. 7 style: one panel per uncertainty threshold with the roadmap
   (bounce samples red, free samples blue), the planned path and its bounces;
-* :func:`navigation_trial` -- one closed-loop trial: plan(s), driven ground truth, online estimate, contacts.
+* :func:`navigation_trial` -- one closed-loop trial: plan(s), driven ground truth, online estimate, contacts;
+* :func:`plot_table1` -- one Table I seed (a batch ``scenario_job`` row): error over time and trajectories.
 
 Every ``build_*`` returns a :class:`matplotlib.figure.Figure` (no pyplot, no global state); the
 public functions save it to a PNG and return the path. Axes are in metres in the ``map`` frame with
@@ -462,17 +463,73 @@ def navigation_trial(esdf: ESDF, path: str | Path, **kwargs: Any) -> Path:
     return save_png(build_navigation_trial(esdf, **kwargs), _png_path(path))
 
 
+def build_table1_row(row: dict[str, Any], esdf: ESDF | None = None, *, title: str | None = None) -> Figure:
+    """The per-seed figure of ``scripts/reproduce_table1.py`` (see :func:`plot_table1`): axes[0] error, axes[1] trajectories."""
+    results = [e for e in row.get("results", []) if e.get("ok") and "series_t" in e]
+    if not results:
+        raise GraphBounceError("plot_table1: the row has no per-method series (series_t/series_err/traj)")
+    fig = Figure(figsize=(13.5, 5.0), dpi=DPI, layout="constrained")
+    FigureCanvasAgg(fig)
+    ax_e, ax_t = fig.subplots(1, 2, gridspec_kw={"width_ratios": [1.4, 1.0]})
+    gt = np.asarray(row.get("gt_traj", np.zeros((0, 2))), dtype=float).reshape(-1, 2)
+    if esdf is not None:
+        pts = [gt] + [np.asarray(e["traj"], float).reshape(-1, 2) for e in results]
+        draw_map(ax_t, esdf, trajectory_bounds(esdf, pts, pad=1.0))
+    else:
+        ax_t.set_aspect("equal", adjustable="datalim")
+        ax_t.set_xlabel("x (m)")
+        ax_t.set_ylabel("y (m)")
+        ax_t.grid(True, alpha=0.4)
+    if gt.shape[0]:
+        ax_t.plot(gt[:, 0], gt[:, 1], color=rgb(GROUND_TRUTH_COLOR), lw=2.0, label="ground truth", zorder=3)
+    seen: dict[str, int] = {}
+    styles = ("-", "--", ":", "-.")
+    for e in results:
+        method = str(e.get("method", e.get("label", "")))
+        k = seen.get(method, 0)
+        seen[method] = k + 1
+        c = rgb(method_color(method))
+        ls = styles[k % len(styles)]
+        rmse = e.get("rmse")
+        lab = f"{e.get('label', method)}" + (f" (RMSE {rmse:.3f} m)" if rmse is not None else "")
+        ax_e.plot(e["series_t"], e["series_err"], color=c, ls=ls, lw=1.2, label=lab)
+        tr = np.asarray(e["traj"], float).reshape(-1, 2)
+        ax_t.plot(tr[:, 0], tr[:, 1], color=c, ls=ls, lw=1.1, label=e.get("label", method), zorder=4)
+    ax_e.set_xlabel("time since start (s)")
+    ax_e.set_ylabel("position error (m)")
+    ax_e.set_ylim(bottom=0.0)
+    ax_e.grid(True, alpha=0.4)
+    ax_e.legend(fontsize=8, loc="upper left")
+    ax_e.set_title(title or f"{row.get('scenario', '')}, seed {row.get('seed', '')}: absolute position error over time", fontsize=11)
+    ax_t.set_title("trajectories (map frame)", fontsize=11)
+    ax_t.legend(fontsize=7, loc="best")
+    return fig
+
+
+def plot_table1(row: dict[str, Any], path: str | Path, esdf: ESDF | None = None, **kwargs: Any) -> Path:
+    """Error over time and trajectories of one Table I seed (a ``graphbounce.batch.scenario_job`` row with
+    ``series_every > 0``: per method ``series_t`` (s since start), ``series_err`` (m), ``traj`` (K, 2) map frame,
+    and the row's ``gt_traj``); the map is drawn under the trajectories when ``esdf`` is given.
+
+    Returns:
+        ``path``.
+    """
+    return save_png(build_table1_row(row, esdf, **kwargs), _png_path(path))
+
+
 __all__ = [
     "DPI",
     "build_error_over_time",
     "build_fig6",
     "build_fig7",
     "build_navigation_trial",
+    "build_table1_row",
     "draw_ellipses",
     "draw_map",
     "error_over_time",
     "fig6_trajectories",
     "fig7_plans",
     "navigation_trial",
+    "plot_table1",
     "save_png",
 ]
