@@ -162,6 +162,7 @@ class NavLog:
         plans: list of (time, PlanResult) for every (re)plan.
         contacts: list of dicts {t, est_xy, planned (bool)} for detected contacts.
         events: list of (time, text) for replans, misses and relaxations.
+        detections: (t, body-frame force direction, peak magnitude) of every IMU contact detection.
     """
 
     t: list[float] = field(default_factory=list)
@@ -170,6 +171,19 @@ class NavLog:
     plans: list[tuple[float, Any]] = field(default_factory=list)
     contacts: list[dict[str, Any]] = field(default_factory=list)
     events: list[tuple[float, str]] = field(default_factory=list)
+    detections: list[tuple[float, np.ndarray, float]] = field(default_factory=list)
+
+    def detected_contacts(self) -> Any:
+        """The IMU detections as :class:`graphbounce.run.Contacts` (base_link force directions)."""
+        from graphbounce.run import Contacts
+
+        if not self.detections:
+            return Contacts.empty()
+        return Contacts(
+            t=np.array([d[0] for d in self.detections]),
+            direction=np.array([d[1] for d in self.detections]).reshape(-1, 2),
+            magnitude=np.array([d[2] for d in self.detections]),
+        )
 
 
 @dataclass
@@ -242,6 +256,7 @@ class _Nav:
                 self.est.add_imu(float(batch.imu_t[i]), batch.imu_acc[i], batch.imu_gyro[i])
             for ev in self.detector.push(batch.imu_t, batch.imu_acc[:, :2]):
                 self.est.add_contact(float(ev.t), np.asarray(ev.direction, float))
+                self.log.detections.append((float(ev.t), np.asarray(ev.direction, float), float(ev.magnitude)))
                 new += 1
         pose = self.est.current_pose()
         self.log.t.append(self.robot.now())

@@ -56,6 +56,23 @@ class NavTrial:
     gt_t: np.ndarray
     gt_pose: np.ndarray
     true_contacts: list[dict[str, Any]] = field(default_factory=list)
+    run: Any = None
+
+    def estimate(self) -> Any:
+        """The loop's online estimate as a :class:`graphbounce.estimate.Estimate` (for logging and figures)."""
+        from graphbounce.estimate import Estimate
+
+        log = self.outcome.log
+        return Estimate(
+            method=self.estimator_name,
+            t=np.asarray(log.t),
+            pose=np.asarray(log.est).reshape(-1, 3),
+            cov=np.asarray(log.cov).reshape(-1, 2, 2),
+            contacts_detected=self.outcome.contacts,
+            contacts_used=self.outcome.contacts,
+        )
+
+    estimator_name: str = "fixed-lag"
 
     def to_dict(self) -> dict[str, Any]:
         """The CLI's ``--json`` keys plus a few more."""
@@ -146,6 +163,8 @@ def navigate_sim(
         gt_t=gt.t,
         gt_pose=gt.pose,
         true_contacts=list(sim.contacts),
+        run=sim.to_run({"scenario": "navigate", "planner": planner_mode, "goal": [float(v) for v in np.asarray(goal, float)]}),
+        estimator_name=estimator,
     )
 
 
