@@ -237,11 +237,16 @@ def localize_run_job(job: RunJob) -> dict[str, Any]:
 
 @dataclass(frozen=True)
 class MethodSpec:
-    """One method column: a label, the method name and its :class:`~graphbounce.methods.LocalizeOptions` fields."""
+    """One method column: a label, the method name and its :class:`~graphbounce.methods.LocalizeOptions` fields.
+
+    ``true_heading`` (diagnostic, uses ground truth): localize the run with its odometry heading
+    replaced by the true one (:func:`graphbounce.evaluation.with_true_heading`).
+    """
 
     label: str
     method: str
     options: dict[str, Any] = field(default_factory=dict)
+    true_heading: bool = False
 
 
 @dataclass(frozen=True)
@@ -312,10 +317,11 @@ def scenario_job(job: ScenarioJob) -> dict[str, Any]:
 
     A method that fails is reported in its own entry (``ok: False``, ``error``); the others still run.
     """
-    from graphbounce.evaluation import evaluate_estimate
+    from graphbounce.evaluation import evaluate_estimate, with_true_heading
     from graphbounce.methods import localize
 
     esdf, run = scenario_world(job.scenario, job.seed)
+    oracle = None
     if run.ground_truth is None:
         raise RunError(f"scenario {job.scenario!r} seed {job.seed}: the run has no ground truth")
     results = []
@@ -324,7 +330,9 @@ def scenario_job(job: ScenarioJob) -> dict[str, Any]:
         opts.setdefault("seed", job.seed)
         entry: dict[str, Any] = {"label": spec.label, "method": spec.method}
         try:
-            est = localize(run, esdf, spec.method, opts)
+            if spec.true_heading and oracle is None:
+                oracle = with_true_heading(run)
+            est = localize(oracle if spec.true_heading else run, esdf, spec.method, opts)
             res = evaluate_estimate(est, run.ground_truth, max_dt=0.01)
             entry.update({k: res.stats[k] for k in ("rmse", "mean", "median", "std", "min", "max", "matched")})
             entry.update(ok=True, runtime_s=float(est.runtime_s), contacts_detected=int(est.contacts_detected),

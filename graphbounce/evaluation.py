@@ -19,7 +19,7 @@ import numpy as np
 from graphbounce.core.geometry import wrap_angle
 from graphbounce.errors import RunError
 from graphbounce.estimate import Estimate
-from graphbounce.run import PoseSeries
+from graphbounce.run import PoseSeries, Run
 
 
 def nearest_indices(short_t: np.ndarray, long_t: np.ndarray) -> np.ndarray:
@@ -167,3 +167,35 @@ def evaluate_files(est_path: str, ref_path: str, max_dt: float = 0.01) -> ApeRes
 def ape_summary(result: ApeResult) -> dict[str, float]:
     """The ``ape`` object of ``localize --json``: rmse, mean, median, std, min, max (m)."""
     return {k: result.stats[k] for k in ("rmse", "mean", "median", "std", "min", "max")}
+
+
+def with_true_heading(run: Run) -> Run:
+    """Diagnostic only (uses ground truth): ``run`` with its odometry heading replaced by the true one.
+
+    The body-frame translation increments of the odometry are kept (scale errors, slip, noise) and
+    re-composed with the ground-truth heading (interpolated at the odometry stamps), so dead reckoning
+    of the result has only translational error. Comparing a position-only filter on both runs shows
+    how much of its error comes from heading drift, which a position-only state cannot observe.
+
+    Raises:
+        RunError: if the run has no ground truth.
+    """
+    import dataclasses
+
+    from graphbounce.core.geometry import between
+    from graphbounce.run import OdomSeries
+
+    gt = run.ground_truth
+    if gt is None or len(gt) < 2:
+        raise RunError(f"{run.source}: with_true_heading needs ground truth")
+    yaw = np.interp(run.odom.t, gt.t, np.unwrap(gt.pose[:, 2]))
+    d = between(run.odom.pose[:-1], run.odom.pose[1:])
+    pose = np.empty_like(np.asarray(run.odom.pose, dtype=float))
+    pose[0] = (0.0, 0.0, yaw[0])
+    c, s = np.cos(yaw[:-1]), np.sin(yaw[:-1])
+    pose[1:, 0] = np.cumsum(c * d[:, 0] - s * d[:, 1])
+    pose[1:, 1] = np.cumsum(s * d[:, 0] + c * d[:, 1])
+    pose[1:, 2] = yaw[1:]
+    pose[:, 2] = wrap_angle(pose[:, 2])
+    start = None if run.initial_pose is None else np.array([run.initial_pose[0], run.initial_pose[1], wrap_angle(float(yaw[0]))])
+    return dataclasses.replace(run, odom=OdomSeries(t=run.odom.t, pose=pose, twist=run.odom.twist), initial_pose=start)

@@ -38,11 +38,15 @@ LABELS = {
     "pf": "Collision-PF (ours: pose state, ESS resampling)",
     "batch": "Smoother, batch (GTSAM)",
     "isam2": "Smoother, iSAM2 (GTSAM)",
+    "odom-trueheading": "Diagnostic: dead reckoning with the true heading",
+    "ekf-trueheading": "Diagnostic: Collision-EKF with the true heading",
+    "pf-position-trueheading": "Diagnostic: Collision-PF (paper) with the true heading",
 }
 
 
-def build_methods(particles: int = 1000, smoother: bool | None = None) -> tuple[MethodSpec, ...]:
-    """The method columns: filters always; batch and iSAM2 when ``graphbounce.smoother.localize_run`` exists."""
+def build_methods(particles: int = 1000, smoother: bool | None = None, diagnose: bool = True) -> tuple[MethodSpec, ...]:
+    """The method columns: filters always; true-heading diagnostics (``diagnose``); batch and iSAM2 when
+    ``graphbounce.smoother.localize_run`` exists."""
     from graphbounce.filters.ekf import EKFConfig
     from graphbounce.filters.pf import PFConfig
 
@@ -53,6 +57,13 @@ def build_methods(particles: int = 1000, smoother: bool | None = None) -> tuple[
         MethodSpec("pf-position", "pf", {"pf": PFConfig(n_particles=particles, state="position", resample="always")}),
         MethodSpec("pf", "pf", {"pf": PFConfig(n_particles=particles)}),
     ]
+    if diagnose:
+        # diagnostics (use the true heading from ground truth): how much of the error is heading drift
+        specs += [
+            MethodSpec("odom-trueheading", "odom", true_heading=True),
+            MethodSpec("ekf-trueheading", "ekf", true_heading=True),
+            MethodSpec("pf-position-trueheading", "pf", {"pf": PFConfig(n_particles=particles, state="position", resample="always")}, true_heading=True),
+        ]
     if smoother is None:
         try:
             smoother = hasattr(importlib.import_module("graphbounce.smoother"), "localize_run")
@@ -94,6 +105,10 @@ def build_table(rows: Sequence[dict[str, Any]], methods: Sequence[MethodSpec]) -
             col["median_ratio"] = float(np.median(ratios))
             col["worst_ratio"] = float(ratios.max())
             col["better_than_odom"] = int(np.sum(ratios < 1.0))
+        own = per.get("odom-trueheading", {}) if m.label.endswith("-trueheading") else {}
+        both_own = [s for s in seeds if s in own and own[s]["rmse"] > 0]
+        if both_own and m.label != "odom-trueheading":
+            col["ratio_own_dr"] = float(np.median([es[s]["rmse"] for s in both_own]) / np.median([own[s]["rmse"] for s in both_own]))
         h = [es[s].get("heading_rmse") for s in seeds if es[s].get("heading_rmse") is not None]
         col["heading_rmse_deg"] = float(np.degrees(np.median(h))) if h else float("nan")
         table[m.label] = col
@@ -125,6 +140,11 @@ def format_markdown(table: dict[str, dict[str, Any]], meta: dict[str, Any]) -> s
             f"{col.get('ratio', float('nan')):.2f} | {col.get('median_ratio', float('nan')):.2f} ({col.get('worst_ratio', float('nan')):.2f}) | "
             f"{col['heading_rmse_deg']:.2f} | {col['runtime_s']:.3f} | {ptxt} |"
         )
+    own = {k: v["ratio_own_dr"] for k, v in table.items() if "ratio_own_dr" in v}
+    if own:
+        lines.append("")
+        lines.append("Diagnostic rows use the ground-truth heading (odometry translation kept): ratio to dead reckoning *with the true heading*: "
+                     + ", ".join(f"{LABELS.get(k, k)} {v:.2f}" for k, v in own.items()) + ".")
     lines.append("")
     return "\n".join(lines)
 
@@ -150,7 +170,7 @@ def plot(rows: Sequence[dict[str, Any]], seed: int, path: str | Path) -> Path | 
     gt = np.asarray(row["gt_traj"])
     ax1.plot(gt[:, 0], gt[:, 1], "k-", lw=2, label="ground truth")
     for e in row["results"]:
-        if not e.get("ok") or "series_t" not in e:
+        if not e.get("ok") or "series_t" not in e or e["label"].endswith("-trueheading"):
             continue
         ax0.plot(e["series_t"], e["series_err"], lw=1.2, label=f"{e['label']} (RMSE {e['rmse']:.3f} m)")
         tr = np.asarray(e["traj"])
@@ -179,6 +199,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--scenario", default="paper-localization")
     ap.add_argument("--particles", type=int, default=1000)
     ap.add_argument("--no-smoother", action="store_true", help="filters only")
+    ap.add_argument("--no-diagnose", action="store_true", help="skip the true-heading diagnostic rows")
     ap.add_argument("--workers", type=int, default=None, help="local dask workers (default cores; 0 = in-process)")
     ap.add_argument("--scheduler", default=None, help="existing dask scheduler address")
     ap.add_argument("--out", default="docs/table1.md")
@@ -188,7 +209,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = ap.parse_args(argv)
     seeds = list(range(args.first_seed, args.first_seed + args.seeds))
     plot_seed = seeds[0] if args.plot_seed is None else args.plot_seed
-    methods = build_methods(args.particles, smoother=False if args.no_smoother else None)
+    methods = build_methods(args.particles, smoother=False if args.no_smoother else None, diagnose=not args.no_diagnose)
     jobs = build_jobs(seeds, methods, args.scenario, plot_seed)
     t0 = time.perf_counter()
     rows = run_batch(jobs, scenario_job, scheduler=args.scheduler, workers=args.workers, desc="table1")
