@@ -105,19 +105,14 @@ class ESDF:
         return (ESDF, (self.map, self.values, self.normals, self.robot_radius, self.raw_distance))
 
     # --- vectorised queries ---------------------------------------------------------------------
-    def _setup(self, points: FloatArray, what: str) -> tuple[tuple[int, ...], np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray | None, np.ndarray | None]:
-        """Cell index, bilinear weights and outside offsets (cells) of map-frame points."""
+    def _setup(self, points: FloatArray, what: str) -> tuple[tuple[int, ...], np.ndarray, np.ndarray, np.ndarray, np.ndarray | None, np.ndarray, np.ndarray]:
+        """Flat cell index, bilinear weights and, for points beyond the sampled grid, their
+        indices and outside offsets (cells) along u and v."""
         p = np.asarray(points, dtype=float)
         if p.ndim == 0 or p.shape[-1] != 2:
             raise QueryError(f"ESDF {what}: points must have shape (..., 2), got {p.shape}")
         shape = p.shape[:-1]
         p = p.reshape(-1, 2)
-        if not math.isfinite(float(np.add.reduce(p, axis=None))) and not np.isfinite(p).all():
-            bad = int(np.argwhere(~np.isfinite(p).all(axis=-1))[0, 0])
-            raise QueryError(
-                f"ESDF {what}: query point {np.unravel_index(bad, shape) if shape else ()} = {p[bad].tolist()} "
-                f"is not finite (NaN/inf) in map {self.map.source}"
-            )
         f = self._flat
         h, w = f["h"], f["w"]
         au, bu, cu0, av, bv, cv0 = f["coef"]
@@ -130,26 +125,46 @@ class ESDF:
         if not f["axis_aligned"]:
             fu += y * bu
             fv += x * av
-        ou = ov = None
-        if fu.size and (fu.min() < 0.0 or fu.max() > w - 1.0):
-            cu = np.clip(fu, 0.0, w - 1.0)
-            ou = fu - cu
-            fu = cu
-        if fv.size and (fv.min() < 0.0 or fv.max() > h - 1.0):
-            cv = np.clip(fv, 0.0, h - 1.0)
-            ov = fv - cv
-            fv = cv
+        if fu.size == 0:
+            empty = np.zeros(0, dtype=np.intp)
+            return shape, empty, fu, fv, None, fu, fv
+        lo_u, hi_u, lo_v, hi_v = fu.min(), fu.max(), fv.min(), fv.max()
+        # NaN/inf propagate into the extremes (one check instead of a pass over the points)
+        if not (math.isfinite(lo_u) and math.isfinite(hi_u) and math.isfinite(lo_v) and math.isfinite(hi_v)):
+            bad = int(np.argwhere(~np.isfinite(p).all(axis=-1))[0, 0])
+            raise QueryError(
+                f"ESDF {what}: query point {np.unravel_index(bad, shape) if shape else ()} = {p[bad].tolist()} "
+                f"is not finite (NaN/inf) in map {self.map.source}"
+            )
+        out_u = lo_u < 0.0 or hi_u > w - 1.0
+        out_v = lo_v < 0.0 or hi_v > h - 1.0
+        outside = None
+        ou = ov = fu[:0]
+        if out_u or out_v:
+            mask = None
+            for out, lo, hi, g, top in ((out_u, lo_u, hi_u, fu, w - 1.0), (out_v, lo_v, hi_v, fv, h - 1.0)):
+                if not out:
+                    continue
+                m_ = (g < 0.0) if hi <= top else (g > top) if lo >= 0.0 else (g < 0.0) | (g > top)
+                mask = m_ if mask is None else mask | m_
+            outside = np.flatnonzero(mask)
+            ru, rv = fu[outside], fv[outside]
+            cu_, cv_ = np.clip(ru, 0.0, w - 1.0), np.clip(rv, 0.0, h - 1.0)
+            fu[outside] = cu_
+            fv[outside] = cv_
+            ou = ru - cu_
+            ov = rv - cv_
         j0 = fu.astype(np.intp)
         i0 = fv.astype(np.intp)
-        if w > 1:
+        if hi_u >= w - 1.0 and w > 1:
             np.minimum(j0, w - 2, out=j0)
-        if h > 1:
+        if hi_v >= h - 1.0 and h > 1:
             np.minimum(i0, h - 2, out=i0)
         tx = fu - j0
         ty = fv - i0
         idx = i0 * w
         idx += j0
-        return shape, idx, tx, ty, fu, fv, ou, ov
+        return shape, idx, tx, ty, outside, ou, ov
 
     def value(self, points: FloatArray) -> FloatArray:
         """Signed distance (m) at map-frame points (..., 2); shape (...)."""
@@ -168,7 +183,7 @@ class ESDF:
         Raises:
             QueryError: if a point is NaN or infinite, or ``points`` is not (..., 2).
         """
-        shape, idx, tx, ty, _, _, ou, ov = self._setup(points, "query")
+        shape, idx, tx, ty, outside, ou, ov = self._setup(points, "query")
         f = self._flat
         v = f["v"]
         w = f["w"]
@@ -195,18 +210,12 @@ class ESDF:
         du = v11
         du += v01  # d1 + (d2 - d1) ty
         res = self.map.resolution
-        if ou is not None or ov is not None:
-            ou_ = ou if ou is not None else 0.0
-            ov_ = ov if ov is not None else 0.0
-            dist = np.sqrt(ou_ * ou_ + ov_ * ov_)
-            out = dist > 0.0
-            if out.any():
-                safe = np.where(out, dist, 1.0)
-                d -= dist * res
-                if ou is not None:
-                    du = np.where(ou != 0.0, -ou / safe * res, du)
-                if ov is not None:
-                    dv = np.where(ov != 0.0, -ov / safe * res, dv)
+        if outside is not None and outside.size:
+            # beyond the sampled grid: d = B(q) - |p - q| (q the nearest grid point), exact gradient
+            dist = np.sqrt(ou * ou + ov * ov)
+            d[outside] -= dist * res
+            du[outside] = np.where(ou != 0.0, -ou / dist * res, du[outside])
+            dv[outside] = np.where(ov != 0.0, -ov / dist * res, dv[outside])
         grad = np.empty((d.size, 2))
         kc, ks = f["rot"]
         if f["axis_aligned"]:
@@ -231,7 +240,7 @@ class ESDF:
         Raises:
             QueryError: if a point is NaN or infinite, or ``points`` is not (..., 2).
         """
-        shape, idx, tx, ty, _, _, ou, ov = self._setup(points, "normal")
+        shape, idx, tx, ty, outside, ou, ov = self._setup(points, "normal")
         f = self._flat
         w = f["w"]
         sx = 1 if w > 1 else 0
@@ -244,8 +253,8 @@ class ESDF:
         nout = np.empty((n_pts, 2))
         jac = np.empty((n_pts, 2, 2))
         kc, ks = f["rot"]
-        mu = None if ou is None else (ou == 0.0)
-        mv = None if ov is None else (ov == 0.0)
+        clamped_u = outside[ou != 0.0] if outside is not None else None
+        clamped_v = outside[ov != 0.0] if outside is not None else None
         g = f["n"]
         for comp in (0, 1):
             if comp:
@@ -262,10 +271,9 @@ class ESDF:
             dn_dv = b - a
             nout[:, comp] = dn_dv * ty + a
             dn_du = (g11 - g01) * ty + g01
-            if mu is not None:
-                dn_du *= mu
-            if mv is not None:
-                dn_dv *= mv
+            if clamped_u is not None:
+                dn_du[clamped_u] = 0.0
+                dn_dv[clamped_v] = 0.0
             jac[:, comp, 0] = dn_du * kc - dn_dv * ks
             jac[:, comp, 1] = dn_du * ks + dn_dv * kc
         return nout.reshape(shape + (2,)), jac.reshape(shape + (2, 2))
