@@ -11,6 +11,9 @@ an impact starts: the normal velocity follows a half-sine deceleration to zero o
 robot comes to rest with its centre on ESDF 0; any residual overshoot is projected out along the
 ESDF gradient. The wall is frictionless (the paper's assumption): the tangential velocity is kept.
 While resting on a surface the inward component of the motion is blocked (the wheels stall).
+A second surface met during an impact or while resting (sliding into a concave corner) blocks the
+motion into it at once; if it is hit faster than 0.05 m/s at more than 30 degrees from the current
+normal it is logged as a contact too (a hard hit: its IMU impulse lasts one physics step).
 The IMU additionally sees a decaying chassis ringing after the pulse (``ring_*``; mount vibration
 of sub-0.1 mm amplitude, not applied to the centre), and with ``wheel_slip`` the wheels keep
 turning for ``slip_time`` after the impact, so the odometry reports motion that did not happen.
@@ -48,6 +51,8 @@ Drive = Literal["omni", "diff"]
 _PX, _PY, _TH, _VX, _VY, _W, _OX, _OY, _OTH, _MVX, _MVY, _MW, _FLAG = range(13)
 _NCOL = 13
 _CHUNK = 2000
+_SECOND_HIT_SPEED = 0.05  # m/s: pressing into another surface faster than this is a new (hard) contact
+_SECOND_HIT_COS = math.cos(math.radians(30.0))
 
 
 @dataclass(frozen=True)
@@ -162,6 +167,7 @@ class Simulator:
         self._v = [0.0, 0.0]  # actual world velocity during the last step
         self._impact: _Impact | None = None
         self._in_contact = False
+        self._rest_normal = (0.0, 0.0)
         self._rings: list[tuple[float, float, float, float]] = []  # (t_rel start, amplitude, dir x, dir y)
         self.contacts: list[dict[str, Any]] = []
         self._odom_next = 0
@@ -315,8 +321,13 @@ class Simulator:
             end_impact = tau >= max(st, slip_end) - 1e-12
         elif self._in_contact:
             flag = 1.0
-            _, gx, gy = self.esdf.query_scalar(px, py)
+            # the smooth normal field, not the cell-wise bilinear gradient: sliding along a curved
+            # surface must not jerk the velocity (that would show as IMU spikes)
+            gx, gy = self.esdf.normal_scalar(px, py)[:2]
             gn = math.hypot(gx, gy)
+            if gn < 0.5:
+                _, gx, gy = self.esdf.query_scalar(px, py)
+                gn = math.hypot(gx, gy)
             if gn > 1e-9:
                 nx, ny = gx / gn, gy / gn
                 vdot = wx * nx + wy * ny
@@ -336,6 +347,25 @@ class Simulator:
                 flag = 1.0
                 self._start_impact(k, ax, ay, qx, qy, gx / gn, gy / gn)
         if d < 0.0:
+            if imp is not None or self._in_contact:
+                # pressed into a surface while hitting/resting on one (e.g. sliding into a concave
+                # corner): block the motion into it; a different surface hit fast is a new contact
+                gn = math.hypot(gx, gy)
+                if gn > 1e-9:
+                    nx2, ny2 = gx / gn, gy / gn
+                    vin = -(ax * nx2 + ay * ny2)
+                    ref = (imp.nx, imp.ny) if imp is not None else self._rest_normal
+                    if vin > 0.0 and nx2 * ref[0] + ny2 * ref[1] < _SECOND_HIT_COS:
+                        ax += vin * nx2
+                        ay += vin * ny2
+                        win = -(wx * nx2 + wy * ny2)
+                        if win > 0.0:
+                            wx += win * nx2
+                            wy += win * ny2
+                        if vin > _SECOND_HIT_SPEED:
+                            self._record_contact(k, qx, qy, nx2, ny2, vin, cfg.t0 + k * dt)
+                        if imp is None:
+                            self._rest_normal = (nx2, ny2)
             qx, qy, d = self._project(qx, qy, d, gx, gy)
         if end_impact:
             assert imp is not None
@@ -345,6 +375,7 @@ class Simulator:
                 imp.record["t_rest"] = self.config.t0 + k * dt
             self._impact = None
             self._in_contact = True
+            self._rest_normal = (imp.nx, imp.ny)
         if self._in_contact and d > cfg.contact_release:
             self._in_contact = False
         vbx = c * wx + s * wy
@@ -389,13 +420,18 @@ class Simulator:
         cfg = self.config
         record: dict[str, Any] | None = None
         if vn0 > 1e-4:
-            t_abs = cfg.t0 + k * self._dt
-            record = {"t": t_abs, "x": x, "y": y, "nx": nx, "ny": ny, "speed": vn0, "t_rest": t_abs + cfg.stop_time}
-            self.contacts.append(record)
-            peak = 0.5 * math.pi * vn0 / cfg.stop_time
-            ang = math.atan2(ny, nx) + cfg.ring_angle_sigma * float(self._ring_rng.standard_normal())
-            self._rings.append((k * self._dt + cfg.stop_time, cfg.ring_ratio * peak, math.cos(ang), math.sin(ang)))
+            record = self._record_contact(k, x, y, nx, ny, vn0, cfg.t0 + k * self._dt + cfg.stop_time)
         self._impact = _Impact(k, vn0, nx, ny, record)
+
+    def _record_contact(self, k: int, x: float, y: float, nx: float, ny: float, speed: float, t_rest: float) -> dict[str, Any]:
+        """Log a true contact (onset step k) and schedule its IMU ringing."""
+        cfg = self.config
+        record = {"t": cfg.t0 + k * self._dt, "x": x, "y": y, "nx": nx, "ny": ny, "speed": speed, "t_rest": t_rest}
+        self.contacts.append(record)
+        peak = 0.5 * math.pi * speed / cfg.stop_time
+        ang = math.atan2(ny, nx) + cfg.ring_angle_sigma * float(self._ring_rng.standard_normal())
+        self._rings.append((k * self._dt + cfg.stop_time, cfg.ring_ratio * peak, math.cos(ang), math.sin(ang)))
+        return record
 
     def _append(
         self, px: np.ndarray, py: np.ndarray, th: np.ndarray, vx: np.ndarray, vy: np.ndarray, w: np.ndarray,
@@ -450,12 +486,13 @@ class Simulator:
         pose = b[ks][:, [_OX, _OY, _OTH]].copy()
         pose[:, 2] = (pose[:, 2] + np.pi) % (2 * np.pi) - np.pi
         twist = np.zeros((js.size, 3))
-        if js.size:
-            cs = np.cumsum(np.concatenate([np.zeros((1, 3)), b[1 : self._k + 1, _MVX:_MW + 1]]), axis=0)
-            hi = ks
-            lo = np.maximum(ks - self._odom_every, 0)
-            cnt = np.maximum(hi - lo, 1)[:, None]
-            twist = (cs[hi] - cs[lo]) / cnt
+        pos = js >= 1  # message 0 (at t0) reports zero twist
+        if np.any(pos):
+            r = self._odom_every
+            j_first = int(js[pos][0])
+            j_last = int(js[-1])
+            rows = b[(j_first - 1) * r + 1 : j_last * r + 1, _MVX:_MW + 1]
+            twist[pos] = rows.reshape(-1, r, 3).mean(axis=1)  # mean measured twist over each interval
         return OdomSeries(t=cfg.t0 + ks * self._dt, pose=pose, twist=twist)
 
     def _imu_samples(self, j0: int, j1: int) -> ImuSeries:
