@@ -632,8 +632,8 @@ def build_esdf(occupancy: OccupancyMap, robot_radius: float = 0.2, config: EsdfC
     seeds[cr.oi, cr.oj] = True
     si, sj = np.nonzero(seeds)
     ns = si.size
-    seed_id = np.full(obs.shape, -1, dtype=np.int64)
-    seed_id[si, sj] = np.arange(ns)
+    seed_id = np.full(obs.shape, -1, dtype=np.int32)
+    seed_id[si, sj] = np.arange(ns, dtype=np.int32)
     owner = seed_id[cr.oi, cr.oj]
     cnt = np.bincount(owner, minlength=ns)
     rep_x = np.bincount(owner, qx, ns) / cnt
@@ -646,22 +646,25 @@ def build_esdf(occupancy: OccupancyMap, robot_radius: float = 0.2, config: EsdfC
     slots[so, rank] = order
 
     ind = ndimage.distance_transform_edt(~seeds, return_distances=False, return_indices=True)
-    nearest = seed_id[ind[0, 1:-1, 1:-1], ind[1, 1:-1, 1:-1]].ravel()
+    nearest = seed_id[ind[0, 1:-1, 1:-1], ind[1, 1:-1, 1:-1]]
     del ind
     f32 = np.float32
-    cu = np.tile(np.arange(1.5, w + 1.0, dtype=f32), h)
-    cv = np.repeat(np.arange(1.5, h + 1.0, dtype=f32), w)
     # Deep inside obstacles the nearest boundary cell's mean point is close enough (< half a cell).
-    gx = cu - rep_x.astype(f32)[nearest]
-    gy = cv - rep_y.astype(f32)[nearest]
+    gx = (np.arange(1.5, w + 1.0, dtype=f32)[None, :] - rep_x.astype(f32)[nearest]).ravel()
+    gy = (np.arange(1.5, h + 1.0, dtype=f32)[:, None] - rep_y.astype(f32)[nearest]).ravel()
+    nearest = nearest.ravel()
     dist = np.sqrt(gx * gx + gy * gy)
     # In free space and near the boundary inside, the distance to the tangent segments of the
     # candidate crossings: the EDT picks the nearest boundary cell *centre*, not the nearest point
     # of the sub-cell boundary, and a corner's vertex is where its two edges' segments meet.
     obst = obstacle.ravel()
     band = np.flatnonzero(~obst | (dist <= _BAND_INSIDE))
-    bu = cu[band]
-    bv = cv[band]
+    brow = band // w
+    bu = (band - brow * w).astype(f32) + f32(1.5)
+    bv = brow.astype(f32) + f32(1.5)
+    wp = w + 2
+    pband = band + 2 * brow + (wp + 1)  # the band cells' flat indices in the padded grid
+    del brow
     cand = slots[nearest[band]]
     qx, qy, mx, my, back, fwd = (a_.astype(f32) for a_ in (qx, qy, mx, my, back, fwd))
     best_k = cand[:, 0].copy()
@@ -694,40 +697,30 @@ def build_esdf(occupancy: OccupancyMap, robot_radius: float = 0.2, config: EsdfC
             best_k[tb] = k1[better]
             improved[tb] = True
 
-    # first sweep over every band cell, with shifted dense grids of the best crossing
-    grid_k = np.full((h, w), -1, dtype=np.int64)
-    grid_k.ravel()[band] = best_k
+    # first sweep over every band cell (the padded grid's obstacle ring has no band cells)
+    grid_k = np.full((h + 2) * wp, -1, dtype=np.int32)
+    grid_k[pband] = best_k
     improved = np.zeros(band.size, dtype=bool)
     known = best_k.copy()
-    shifted = np.empty((h, w), dtype=np.int64)
-    for dst, src_ in (
-        ((slice(None), slice(1, None)), (slice(None), slice(None, -1))),
-        ((slice(None), slice(None, -1)), (slice(None), slice(1, None))),
-        ((slice(1, None), slice(None)), (slice(None, -1), slice(None))),
-        ((slice(None, -1), slice(None)), (slice(1, None), slice(None))),
-    ):
-        shifted.fill(-1)
-        shifted[dst] = grid_k[src_]
-        k0 = shifted.ravel()[band]
+    offsets = (1, -1, wp, -wp)
+    for off in offsets:
+        k0 = grid_k[pband + off]
         tgt = np.flatnonzero((k0 >= 0) & (k0 != known))
-        offer(tgt, k0[tgt], True, improved)
+        offer(tgt, k0[tgt].astype(np.int64), True, improved)
     # then only around the cells that improved, until nothing does
-    cpos = np.full(h * w, -1, dtype=np.int32)
-    cpos[band] = np.arange(band.size, dtype=np.int32)
+    cpos = grid_k  # reuse: position of each padded cell in the band, -1 elsewhere
+    cpos[pband] = np.arange(band.size, dtype=np.int32)
     active = np.flatnonzero(improved)
     for _ in range(_MAX_SWEEPS):
         if active.size == 0:
             break
         known = best_k[active]
         improved = np.zeros(band.size, dtype=bool)
-        src = band[active]
-        scol = src % w
-        srow = src // w
-        for off, valid in ((1, scol > 0), (-1, scol < w - 1), (w, srow > 0), (-w, srow < h - 1)):
-            tgt = cpos[src[valid] - off]
-            k0 = known[valid]
-            keep = (tgt >= 0)
-            tgt, k0 = tgt[keep], k0[keep]
+        src = pband[active]
+        for off in offsets:
+            tgt = cpos[src - off]
+            keep = tgt >= 0
+            tgt, k0 = tgt[keep], known[keep]
             keep = k0 != best_k[tgt]
             offer(tgt[keep], k0[keep], False, improved)
         active = np.flatnonzero(improved)
