@@ -295,12 +295,22 @@ def test_plan_arrays_rejects_mismatched_shapes() -> None:
 def test_navigation_recording(synthetic: tuple[Any, ...], tmp_path: Path) -> None:
     run, esdf, estimates, contacts = synthetic
     plan = _plan_like()
-    s = rl.log_navigation(tmp_path / "nav.rrd", esdf, run=run, estimate=estimates[-1], plans=[plan, plan], plan_times=[run.t0, run.t0 + 12.0],
+    replan = SimpleNamespace(found=True, threshold=0.2, waypoints=plan.waypoints[2:], roadmap=plan.roadmap)  # 1 bounce left
+    times = [run.t0, run.t0 + 12.0, run.t0 + 15.0]
+    s = rl.log_navigation(tmp_path / "nav.rrd", esdf, run=run, estimate=estimates[-1], plans=[plan, replan, rl.plan_arrays({})], plan_times=times,
                           contacts=contacts, start=(1.0, 1.0), goal=(5.0, 1.0))
-    assert s["plans"] == 2 and s["contacts"] == 1 and s["estimate"]["poses"] == 401
+    assert s["plans"] == 3 and s["replans"] == 3 and s["contacts"] == 1 and s["estimate"]["poses"] == 401
     data = read_rrd(tmp_path / "nav.rrd")
-    t_plan, _ = temporal(data, f"{rl.NAVIGATION}/active_plan", "LineStrips2D:strips")
-    np.testing.assert_allclose(t_plan, [run.t0, run.t0 + 12.0], atol=1e-6)
+    # the plan in force on the time line: paths of 4 and 2 waypoints, then none (an empty plan clears it)
+    t_plan, paths = temporal(data, f"{rl.ACTIVE_PLAN}/path", "LineStrips2D:strips")
+    np.testing.assert_allclose(t_plan, times, atol=1e-6)
+    assert [len(p) for p in paths] == [1, 1, 0] and len(paths[0][0]) == 4 and len(paths[1][0]) == 2
+    _, nodes = temporal(data, f"{rl.ACTIVE_PLAN}/bounce_nodes", "Points2D:positions")
+    assert [len(n) for n in nodes] == [2, 1, 0]
+    _, rings = temporal(data, f"{rl.ACTIVE_PLAN}/uncertainty", "LineStrips2D:strips")
+    assert [len(r) for r in rings] == [4, 2, 0]
+    assert not any(e.startswith(f"{rl.PLAN}/plan_") for e in data)  # no static copies cluttering the view
+    assert len(static(data, rl.ROADMAP_BOUNCE, "Points2D:positions")) == 2
 
 
 def test_recorder_from_args_and_atomic_file(tmp_path: Path) -> None:

@@ -106,6 +106,7 @@ ROADMAP_BOUNCE = "world/plan/roadmap/bounce"
 ROADMAP_FREE = "world/plan/roadmap/free"
 WAYPOINT_TIMELINE = "waypoint"
 NAVIGATION = "world/navigation"
+ACTIVE_PLAN = "world/navigation/active_plan"
 PLOTS = "plots"
 ERROR_PLOTS = "plots/error"
 SIGMA_PLOTS = "plots/sigma"
@@ -541,6 +542,37 @@ class Recorder:
             self.messages += 1
         return p
 
+    def log_active_plans(self, t: np.ndarray, plans: Sequence[PlanArrays]) -> int:
+        """Log (re)plans on the time line at :data:`ACTIVE_PLAN`: plan ``i`` is in force from ``t[i]`` (s).
+
+        Each row holds that plan's path, bounce nodes and predicted-uncertainty ellipses (empty for a
+        plan without waypoints, which clears the previous one). Returns the number of plans logged.
+        """
+        t = np.asarray(t, dtype=float).reshape(-1)
+        if t.size != len(plans) or t.size == 0:
+            return 0
+        strips = [p.path for p in plans if p.path.shape[0]]
+        self.log_static(f"{ACTIVE_PLAN}/path", rr.LineStrips2D.from_fields(colors=[PLAN_PATH_COLOR], radii=[-2.0], draw_order=_DRAW_PATH + 1))
+        if strips:
+            self.send(f"{ACTIVE_PLAN}/path", t, rr.LineStrips2D.columns(strips=strips).partition([1 if p.path.shape[0] else 0 for p in plans]))
+        bn = [p.path[p.bounce] for p in plans]
+        self.log_static(f"{ACTIVE_PLAN}/bounce_nodes", rr.Points2D.from_fields(colors=[BOUNCE_SAMPLE_COLOR], radii=[-5.0], draw_order=_DRAW_POSE))
+        if sum(b.shape[0] for b in bn):
+            self.send(f"{ACTIVE_PLAN}/bounce_nodes", t,
+                      rr.Points2D.columns(positions=np.concatenate(bn, axis=0).reshape(-1, 2)).partition([b.shape[0] for b in bn]))
+        rings = []
+        for p in plans:
+            if p.path.shape[0] and (p.covs is not None or p.uncertainty is not None):
+                cov = p.covs if p.covs is not None else (p.uncertainty**2)[:, None, None] * np.eye(2)[None]
+                rings.append(ellipse_polylines(p.path, cov, N_SIGMA, 48))
+            else:
+                rings.append(np.zeros((0, 48, 2)))
+        self.log_static(f"{ACTIVE_PLAN}/uncertainty", rr.LineStrips2D.from_fields(colors=[PLAN_UNCERTAINTY_COLOR], radii=[-1.0], draw_order=_DRAW_ELLIPSE))
+        if sum(r.shape[0] for r in rings):
+            self.send(f"{ACTIVE_PLAN}/uncertainty", t,
+                      rr.LineStrips2D.columns(strips=np.concatenate(rings, axis=0)).partition([r.shape[0] for r in rings]))
+        return int(t.size)
+
     def send_blueprint(self, blueprint: rrb.Blueprint) -> None:
         """Make ``blueprint`` the recording's default layout."""
         self.rec.send_blueprint(blueprint, make_active=True, make_default=True)
@@ -895,9 +927,10 @@ def log_navigation(
 ) -> dict[str, Any]:
     """Write a closed-loop navigation recording: the driven run, the online estimate, every (re)plan and contacts.
 
-    Plans are logged statically under ``world/plan/plan_{i}`` (the first with its roadmap); when
-    ``plan_times`` is given each replan's path is also logged on the time line at
-    ``world/navigation/active_plan`` so the cursor shows the plan in force.
+    With ``plan_times`` (the stamp of each (re)plan) the plans go on the time line under
+    :data:`ACTIVE_PLAN` (``/path``, ``/bounce_nodes``, ``/uncertainty``), so the cursor shows the plan
+    in force; without, every plan is logged statically under ``world/plan/plan_{i}``. The roadmap
+    of the first plan is logged once.
 
     Returns:
         Summary counts and ``path``.
@@ -911,8 +944,9 @@ def log_navigation(
         rec.send_blueprint(localization_blueprint(methods, trajectory_bounds(esdf, polys + [plan_arrays(p).path for p in plans])))
         doc = ["# graphbounce navigation recording", "", "The robot drives the planned bounce path blind, bumps, smooths and replans.", ""]
         if estimate is not None:
-            doc.append(f"* online estimate: **{estimate.method}** ({method_color(estimate.method)}), {len(estimate.t)} poses")
-        doc.append(f"* plans: {len(plans)} (black lines; large red dots are planned bounces); green: ground truth driven")
+            doc.append(f"* online estimate: **{estimate.method}** (colour rgb{method_color(estimate.method)}), {len(estimate.t)} poses")
+        doc.append(f"* plans: {len(plans)}; the cursor shows the plan in force (black line, large red dots = planned bounces,")
+        doc.append(f"  orange = predicted {N_SIGMA:g}-sigma ellipses); green: the ground truth driven; magenta: contacts")
         if doc_extra:
             doc += ["", doc_extra]
         rec.log_doc("\n".join(doc) + "\n")
@@ -925,14 +959,15 @@ def log_navigation(
         if estimate is not None:
             summary["estimate"] = log_estimate(rec, estimate, gt)
         arrays = [plan_arrays(p, f"plan_{i}") for i, p in enumerate(plans)]
-        for i, a in enumerate(arrays):
-            rec.log_plan(a, log_roadmap=(i == 0))
-        if plan_times is not None and arrays:
-            pt = np.asarray(plan_times, dtype=float)
+        if plan_times is None:
+            for i, a in enumerate(arrays):
+                rec.log_plan(a, log_roadmap=(i == 0))
+        elif arrays:
+            pt = np.asarray(plan_times, dtype=float).reshape(-1)
             if pt.size != len(arrays):
                 raise GraphBounceError(f"navigation: {len(arrays)} plans but {pt.size} plan times")
-            rec.log_static(f"{NAVIGATION}/active_plan", rr.LineStrips2D.from_fields(colors=[PLAN_PATH_COLOR], radii=[-3.0], draw_order=_DRAW_PATH + 2))
-            rec.send(f"{NAVIGATION}/active_plan", pt, rr.LineStrips2D.columns(strips=[a.path for a in arrays]))
+            rec.log_plan(PlanArrays(arrays[0].samples, arrays[0].is_bounce, np.zeros((0, 2)), np.zeros(0, bool)), log_roadmap=True)
+            summary["replans"] = rec.log_active_plans(pt, arrays)
         summary["plans"] = len(arrays)
         if contacts is not None and len(contacts):
             ref = (gt.t, gt.pose) if gt is not None and len(gt) else ((estimate.t, estimate.pose) if estimate is not None else None)
@@ -1278,6 +1313,7 @@ __all__ = [
     "MAP_OCCUPANCY",
     "METHOD_COLORS",
     "N_SIGMA",
+    "ACTIVE_PLAN",
     "PLAN",
     "PLOTS",
     "SIGMA_PLOTS",
