@@ -2,26 +2,48 @@
 
 ``ESDF(p)`` is the signed distance (m) from a robot centre at map-frame point ``p`` to the
 obstacles inflated by the robot radius: positive in free space, zero at contact, negative inside.
-Its gradient is the outward contact normal (pointing away from the obstacle).
+Its gradient is the outward contact normal (pointing away from the obstacle). Obstacles are the
+occupied and (by default) unknown cells; beyond the map edge everything counts as obstacle.
 
-Construction (see README, "ESDF"): the obstacle boundary is extracted with sub-cell precision
-(the 0.5 level of the Gaussian-smoothed obstacle indicator, refined from each boundary cell's
-centre by one Newton step), every cell gets the Euclidean distance to its nearest boundary point
-(scipy's exact EDT feature transform picks the nearest boundary cell), the sign comes from the
-obstacle mask, and the radius is subtracted. Beyond the map edge everything is obstacle: the map
-is padded with an obstacle border before the transform, and queries outside the sampled grid
-continue the field linearly (``value = B(q) - |p - q|`` with ``q`` the nearest point of the
-sampled rectangle), so value and gradient stay consistent everywhere.
+Construction (sub-cell boundary, then exact distances to it):
 
-Two interpolants are exposed, each with its exact derivative:
+1. **Crossings.** Every pair of 4-neighbour cell centres with one obstacle and one free cell is a
+   crossing of the boundary (marching squares on the cell-centre lattice, 0.5 level: zero lies
+   between the two centres). Crossings are chained into closed contours, obstacle on the left.
+2. **Local fit.** The true boundary crosses the segment between the pair's centres, so the
+   midpoint is off by at most half a cell along the pair's axis, i.e. ``|n . axis| / 2`` along the
+   normal. A weighted least-squares parabola through the contour neighbours (Gaussian weights of
+   scale ``EsdfConfig.smoothing_sigma`` cells, times that information: the steps of a shallow
+   staircase locate an edge best) gives each crossing a sub-cell point and outward normal; where
+   the centred fit is poor (a corner) a one-sided line fit replaces it, so corners stay sharp.
+3. **Tangent segments.** Each crossing stands for a piece of its tangent line that reaches the
+   neighbouring crossings' tangent lines (so two edges meet at their intersection: the corner).
+4. **Distances.** scipy's exact EDT feature transform gives every cell its nearest boundary cell;
+   in free space and up to ``8`` cells inside obstacles the distance is to the nearest tangent
+   segment of that cell's crossings, improved by propagating each cell's best crossing to its
+   4-neighbours until nothing improves (so the field has no jumps: it is 1-Lipschitz between free
+   cell centres). Deeper inside obstacles it is the distance to the boundary cell's mean point.
+   The sign is the cell's (obstacle: negative), and the radius is subtracted.
+
+Queries (value, gradient, normal field, Jacobian) interpolate bilinearly between cell centres;
+beyond the outermost cell centres the distance continues linearly, ``d(p) = B(q) - |p - q|``
+with ``q`` the nearest point of the sampled rectangle, so value and gradient stay consistent (and
+keep falling: outside is obstacle). Two interpolants are exposed, each with its exact derivative:
 
 * the **distance** ``d(p)``: bilinear on the value grid; ``query`` returns it with its exact
   gradient (the Jacobian the contact-distance factor and the EKF use);
 * the **normal field** ``n(p)``: bilinear on a grid of unit normals (the direction from the
   nearest sub-cell boundary point); ``normal`` returns it with its exact 2x2 Jacobian. It is a
-  smoother, more accurate estimate of the contact normal than the derivative of the bilinear
-  distance (which is piecewise in each cell); its norm drops below 1 across medial axes, where
-  the normal is ambiguous.
+  smoother estimate of the contact normal than the derivative of the bilinear distance (which is
+  piecewise in each cell); its norm drops below 1 across medial axes, where the normal is
+  ambiguous. Outside the sampled grid it is held at its nearest sample.
+
+Accuracy (``scripts/measure_normals.py``, 0.05 m cells, r = 0.2 m, points on the inflated
+boundary): disc R = 1 m gradient median/p95 ~0.9/2.9 deg, normal field ~1.0/4.4 deg; rectangle
+3 x 1.4 m rotated 0.4 rad (corner arcs included) ~1.1/6.3 and ~0.9/6.0 deg; values within half a
+cell near the shapes except on medial ridges, where bilinear interpolation itself costs up to
+half a cell. Nearly axis-aligned edges (a 0.1 rad rectangle) reach a p95 of ~10 deg: their
+staircase steps are ~10 cells apart, longer than the fit window.
 """
 
 from __future__ import annotations
@@ -43,7 +65,9 @@ class EsdfConfig:
 
     Attributes:
         robot_radius: inflation radius (m), >= 0.
-        smoothing_sigma: Gaussian sigma (cells) of the indicator used for sub-cell boundary extraction.
+        smoothing_sigma: scale (cells, > 0) of the Gaussian weights of the local boundary fit along
+            the contour; larger smooths rasterisation steps more (better normals on straight
+            edges), smaller follows tighter curves. 4 measured best on the disc/rectangle tests.
         unknown_is_obstacle: treat unknown cells as obstacles (default; object interiors are unknown).
     """
 
