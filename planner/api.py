@@ -47,6 +47,7 @@ class PlannerConfig:
         speed: constant driving speed along edges (m/s).
         contact_sigma: contact-distance standard deviation (m); R = contact_sigma^2 in Eq. 7.
         max_labels: label-set bound per node of the Pareto search.
+        dominance_rel_tol: relative covariance epsilon of the label dominance (0 = exact).
         search: ``"pareto"`` (default) or ``"alg1"``.
         use_heuristic: A* ordering (Euclidean distance to goal) instead of plain best-first.
         start_contact_tolerance: a start this far inside the inflated obstacle (m) is still
@@ -60,7 +61,8 @@ class PlannerConfig:
     noise: OdometryNoise = field(default_factory=OdometryNoise)
     speed: float = 0.3
     contact_sigma: float = 0.02
-    max_labels: int = 12
+    max_labels: int = 32
+    dominance_rel_tol: float = 0.01
     search: str = "pareto"
     use_heuristic: bool = True
     start_contact_tolerance: float = 0.05
@@ -254,7 +256,8 @@ class BouncePlanner:
         res = PlanResult(found=False, reason="", message="", threshold=float(threshold), search=method, roadmap=self.roadmap)
         s = np.asarray(start, dtype=float).reshape(2)
         g = np.asarray(goal, dtype=float).reshape(2)
-        graph = self.query_graph(s, g)
+        if not (np.all(np.isfinite(s)) and np.all(np.isfinite(g))):
+            raise QueryError(f"plan: start {s.tolist()} and goal {g.tolist()} must be finite map-frame points (m)")
         ds = float(self.roadmap.values_at(s[None])[0])
         dg = float(self.roadmap.values_at(g[None])[0])
         if ds < -cfg.start_contact_tolerance:
@@ -266,6 +269,7 @@ class BouncePlanner:
         if res.reason:
             res.plan_time_s = time.perf_counter() - t0
             return res
+        graph = self.query_graph(s, g)
         if method == "alg1":
             out = search_alg1(graph, c0, float(threshold), self.q_per_m, cfg.contact_sigma, cfg.use_heuristic)
         else:
@@ -281,7 +285,8 @@ class BouncePlanner:
             u_edge_ends = uncertainty(out.cov_pre[1:])
             if not (u_edge_ends.size and u_edge_ends.max() < threshold):
                 n0 = out.expansions
-                out = search_pareto(graph, c0, float(threshold), self.q_per_m, cfg.contact_sigma, cfg.max_labels, cfg.use_heuristic)
+                out = search_pareto(graph, c0, float(threshold), self.q_per_m, cfg.contact_sigma, cfg.max_labels, cfg.use_heuristic,
+                                    rel_tol=cfg.dominance_rel_tol)
                 out.expansions += n0
         res.expansions, res.labels, res.evicted = out.expansions, out.labels, out.evicted
         if out.found:
@@ -289,7 +294,7 @@ class BouncePlanner:
             res.reason = REASON_OK
             res.message = f"path of {res.length:.2f} m with {res.bounces} bounce(s), goal uncertainty {res.goal_uncertainty:.3f} m < {threshold} m"
         elif cfg.diagnose_failures:
-            bn = search_bottleneck(graph, c0, self.q_per_m, cfg.contact_sigma, cfg.diagnose_labels)
+            bn = search_bottleneck(graph, c0, self.q_per_m, cfg.contact_sigma, cfg.diagnose_labels, rel_tol=cfg.dominance_rel_tol)
             if not bn.found:
                 res.reason = REASON_UNREACHABLE
                 res.message = "goal unreachable from start on the roadmap (no collision-free path)"

@@ -42,6 +42,7 @@ from graphbounce.errors import ConfigError
 FREE = 0
 BOUNCE = 1
 _PROBE = 4  # coarse samples per probe sample (first, cheapest rejection pass)
+_DENSE_CACHE_MAX = 6000  # up to this many samples, segment results are cached in an N x N int8 matrix
 
 
 @dataclass(frozen=True)
@@ -132,7 +133,7 @@ class Roadmap:
         self.lipschitz = float(max(math.hypot(gx, gy), 1.0)) * 1.001
         self._adj = [None] * len(self.points)
         n = len(self.points)
-        self._seg = np.zeros((n, n), dtype=np.int8) if n <= 9000 else None
+        self._seg = np.zeros((n, n), dtype=np.int8) if n <= _DENSE_CACHE_MAX else None  # symmetric segment cache
         cfg = self.config
         self.slope = 0.5 * min(math.cos(math.radians(cfg.approach_angle_deg)), cfg.depart_min_cos)
         self.tol = 0.25 * res

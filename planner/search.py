@@ -13,8 +13,9 @@ with one query's start and goal. Along an edge of length ``L`` the covariance gr
 * :func:`search_pareto` -- label-setting search keeping, per node, up to ``max_labels``
   non-dominated ``(length, covariance)`` labels (dominance: shorter or equal and smaller or equal
   covariance in the PSD order, which propagation and the contact update both preserve, so it is
-  exact apart from the label bound). Popped in order of length + heuristic, the first goal label
-  is the shortest feasible path on the roadmap (when no label was evicted).
+  exact apart from the label bound and the optional 1 % epsilon). Popped in order of length +
+  heuristic, the first goal label is the shortest feasible path on the roadmap (when no label
+  was evicted and ``rel_tol = 0``).
 * :func:`search_bottleneck` -- the same labels ordered by the largest pre-update uncertainty
   along the path: the smallest threshold for which a path exists (any threshold above it works).
 """
@@ -238,7 +239,7 @@ class _Labels:
         return ids
 
 
-def _label_search(graph, start_cov, threshold, q_per_m, contact_sigma, max_labels, mode, use_heuristic, cov_tol, key_tol) -> SearchOutcome:
+def _label_search(graph, start_cov, threshold, q_per_m, contact_sigma, max_labels, mode, use_heuristic, cov_tol, key_tol, rel_tol) -> SearchOutcome:
     M = len(graph.points)
     s, goal = graph.start, graph.goal
     h = graph.heuristic() if (use_heuristic and mode == "length") else np.zeros(M)
@@ -281,7 +282,7 @@ def _label_search(graph, start_cov, threshold, q_per_m, contact_sigma, max_label
         rows = np.nonzero(kmask.any(axis=1))[0]
         acc = np.ones(nb.size, dtype=bool)
         if rows.size:
-            acc[rows] = ~(kmask[rows] & psd_leq(slot_cov[nb[rows]], post[rows, None, :], cov_tol)).any(axis=1)
+            acc[rows] = ~(kmask[rows] & psd_leq(slot_cov[nb[rows]], post[rows, None, :] * (1.0 + rel_tol), cov_tol)).any(axis=1)
         if not acc.any():
             continue
         nb, key, gn, pre, post = nb[acc], key[acc], gn[acc], pre[acc], post[acc]
@@ -338,7 +339,8 @@ def _label_search(graph, start_cov, threshold, q_per_m, contact_sigma, max_label
 
 
 def search_pareto(graph, start_cov: np.ndarray, threshold: float, q_per_m: float, contact_sigma: float,
-                  max_labels: int = 12, use_heuristic: bool = True, cov_tol: float = 1e-6, key_tol: float = 1e-3) -> SearchOutcome:
+                  max_labels: int = 32, use_heuristic: bool = True, cov_tol: float = 1e-6, key_tol: float = 1e-3,
+                  rel_tol: float = 0.01) -> SearchOutcome:
     """Pareto label-setting search: shortest path under the threshold with non-dominated labels.
 
     Args:
@@ -347,15 +349,20 @@ def search_pareto(graph, start_cov: np.ndarray, threshold: float, q_per_m: float
         cov_tol: PSD-order tolerance (m^2): a label is dominated by one whose covariance is at most
             this much larger (epsilon-dominance, keeps near-duplicate labels out).
         key_tol: length tolerance (m) of the same epsilon-dominance.
+        rel_tol: relative covariance tolerance: a new label is dropped when an existing one is no
+            longer and has covariance <= (1 + rel_tol) times the new one (epsilon-dominance; the
+            result is then optimal up to that factor in covariance). 0 gives exact dominance.
     """
-    return _label_search(graph, np.asarray(start_cov, float), threshold, q_per_m, contact_sigma, max_labels, "length", use_heuristic, cov_tol, key_tol)
+    return _label_search(graph, np.asarray(start_cov, float), threshold, q_per_m, contact_sigma, max_labels, "length", use_heuristic,
+                         cov_tol, key_tol, rel_tol)
 
 
 def search_bottleneck(graph, start_cov: np.ndarray, q_per_m: float, contact_sigma: float, max_labels: int = 12,
-                      cov_tol: float = 1e-6, key_tol: float = 1e-4) -> SearchOutcome:
+                      cov_tol: float = 1e-6, key_tol: float = 1e-4, rel_tol: float = 0.01) -> SearchOutcome:
     """Minimise the largest pre-update uncertainty along the path (no threshold).
 
     ``outcome.bottleneck`` is then the smallest feasible threshold on this roadmap: any threshold
     strictly above it admits a path (exact when ``outcome.evicted == 0``, else an upper bound).
     """
-    return _label_search(graph, np.asarray(start_cov, float), math.inf, q_per_m, contact_sigma, max_labels, "bottleneck", False, cov_tol, key_tol)
+    return _label_search(graph, np.asarray(start_cov, float), math.inf, q_per_m, contact_sigma, max_labels, "bottleneck", False,
+                         cov_tol, key_tol, rel_tol)

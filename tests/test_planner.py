@@ -215,12 +215,36 @@ def test_accelerated_segment_check_equals_dense_sampling() -> None:
         assert 0 < fast.sum() < 300
 
 
+def _load_script(name: str):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(name, REPO / "scripts" / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
 @pytest.fixture(scope="module")
 def fig7_case() -> tuple:
-    occ = random_cluttered(0)
-    esdf = build_esdf(occ, robot_radius=0.2)
-    bp = BouncePlanner(esdf, PlannerConfig(noise=OdometryNoise(xy_per_sqrt_m=0.07)))
+    fig7 = _load_script("reproduce_fig7")
+    occ, esdf = fig7.build_world(0)
+    bp = fig7.build_planner(esdf)
     return occ, esdf, bp
+
+
+def test_fig7_regime_loose_and_tight(fig7_case) -> None:
+    """As in Fig. 7: no bounce at 0.26 m (goal ~0.25 m), several at 0.19 m, goal always below the threshold."""
+    _, _, bp = fig7_case
+    loose = bp.plan((-5.0, 1.0), (4.0, -3.0), 0.26)
+    assert loose.found and loose.bounces == 0 and 0.23 < loose.goal_uncertainty < 0.26
+    tight = bp.plan((-5.0, 1.0), (4.0, -3.0), 0.19)
+    assert tight.found and tight.bounces >= 2 and tight.goal_uncertainty < 0.19 and tight.max_uncertainty < 0.19
+    assert tight.length > loose.length
+    from dataclasses import replace
+
+    fast = BouncePlanner(bp.esdf, replace(bp.config, diagnose_failures=False), roadmap=bp.roadmap)
+    a1 = fast.plan((-5.0, 1.0), (4.0, -3.0), 0.19, search="alg1")
+    assert not a1.found or a1.length > tight.length  # Alg. 1 fails here or finds a longer path
 
 
 def _square_distance(occ, pts: np.ndarray) -> np.ndarray:
