@@ -126,6 +126,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--view", default=None, metavar="NAME", help="with --screenshot: only the view whose name starts with NAME (e.g. map)")
     p.add_argument("--window-size", default="1600x900", metavar="WxH", help="with --screenshot: window size in points (default 1600x900)")
     p.add_argument("--summary", action="store_true", help="print the recording's entities and row counts instead of opening it")
+    p.add_argument("--web", action="store_true", help="serve the web viewer on http://127.0.0.1:PORT instead of a native window (no display needed)")
+    p.add_argument("--web-port", type=int, default=9090, metavar="PORT", help="with --web: HTTP port (default 9090)")
     return parser
 
 

@@ -334,3 +334,18 @@ def test_view_command_errors_clearly_on_missing_file(tmp_path: Path) -> None:
     from graphbounce.cli import main
 
     assert main(["view", str(tmp_path / "nope.rrd")]) == 1
+
+
+def test_view_command_summary_and_no_display(recording: tuple[Path, dict[str, Any], dict[str, Any]], capsys: pytest.CaptureFixture[str],
+                                             monkeypatch: pytest.MonkeyPatch) -> None:
+    from graphbounce.cli import main
+
+    path, _, _ = recording
+    assert main(["view", str(path), "--summary"]) == 0
+    out = capsys.readouterr().out
+    assert f"{rl.estimate_entity('batch')}/pose: Points2D:colors=1" in out and "Points2D:positions=401" in out
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    assert main(["view", str(path)]) == 1
+    assert "--web" in capsys.readouterr().err
+    assert main(["view", str(path), "--screenshot", "x.png", "--window-size", "huge"]) == 1

@@ -1,9 +1,9 @@
 """``graphbounce view FILE.rrd``: open a recording in the bundled rerun viewer (or screenshot it headless).
 
 Without options this starts the viewer binary shipped in the rerun-sdk wheel on FILE.rrd, its local
-server bound to 127.0.0.1, and waits until the window is closed. ``--screenshot PNG`` renders it
-headless instead (``--time`` sets the cursor, ``--view`` picks one view); ``--summary`` prints the
-entities with their row counts.
+server bound to 127.0.0.1, and waits until the window is closed. ``--web`` serves the web viewer on
+http://127.0.0.1:PORT instead (no display needed); ``--screenshot PNG`` renders headless (``--time``
+sets the cursor, ``--view`` picks one view); ``--summary`` prints the entities with their row counts.
 """
 
 from __future__ import annotations
@@ -49,5 +49,7 @@ def run(args: argparse.Namespace) -> int:
         out = rl.screenshot_recording(path, png, t=getattr(args, "time", None), view=getattr(args, "view", None), window_size=size)
         print(f"screenshot {out} ({time.perf_counter() - t0:.1f} s)")
         return 0
+    if getattr(args, "web", False):
+        return rl.open_viewer(path, web=True, web_port=getattr(args, "web_port", 9090))
     print(f"opening {path} in the rerun viewer (close the window to return)")
     return rl.open_viewer(path)

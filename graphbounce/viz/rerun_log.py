@@ -1036,13 +1036,14 @@ def viewer_executable() -> Path:
     return exe
 
 
-def open_viewer(path: str | Path, extra_args: Sequence[str] = ()) -> int:
+def open_viewer(path: str | Path, web: bool = False, web_port: int = 9090, extra_args: Sequence[str] = ()) -> int:
     """Open ``path`` (.rrd) in the bundled rerun viewer and wait until it exits; returns its exit code.
 
-    The viewer's local gRPC server is bound to 127.0.0.1 on a free port.
+    The viewer's gRPC server is bound to 127.0.0.1 (rerun listens on all interfaces by default).
+    With ``web`` the web viewer is served on http://127.0.0.1:``web_port`` instead of a native window.
 
     Raises:
-        GraphBounceError: if the file is missing or is not an .rrd.
+        GraphBounceError: if the file is missing or is not an .rrd, or there is no display for a window.
     """
     import subprocess
 
@@ -1051,8 +1052,21 @@ def open_viewer(path: str | Path, extra_args: Sequence[str] = ()) -> int:
         raise GraphBounceError(f"{p}: recording not found (write one with --rrd FILE.rrd)")
     if p.suffix not in (".rrd", ".rbl"):
         raise GraphBounceError(f"{p}: not a rerun recording (expected a .rrd file)")
-    cmd = [str(viewer_executable()), "--bind", "127.0.0.1", "--port", "auto", *extra_args, str(p)]
-    return subprocess.call(cmd)
+    exe = str(viewer_executable())
+    if web:
+        cmd = [exe, "--web-viewer", "--bind", "127.0.0.1", "--port", str(_free_port()), "--web-viewer-port", str(int(web_port)), *extra_args, str(p)]
+        print(f"serving {p} at http://127.0.0.1:{int(web_port)} (Ctrl-C to stop)", file=sys.stderr)
+    else:
+        if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+            raise GraphBounceError(
+                "no display (DISPLAY/WAYLAND_DISPLAY unset) for the viewer window: use --web (browser), "
+                "--screenshot PNG (headless) or --summary"
+            )
+        cmd = [exe, "--bind", "127.0.0.1", "--port", "auto", *extra_args, str(p)]
+    try:
+        return subprocess.call(cmd)
+    except KeyboardInterrupt:
+        return 130
 
 
 def headless_viewer_unavailable() -> str | None:
