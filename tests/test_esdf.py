@@ -184,7 +184,7 @@ def test_outside_the_map_continues_linearly(rotated_esdf: ESDF) -> None:
     e = rotated_esdf
     m = e.map
     h, w = m.height, m.width
-    edge = np.array([[w - 0.5, 40.0], [w * 0.5, -0.0 + 0.5], [0.5, 0.5], [w - 0.5, h - 0.5]])  # sampled rim
+    edge = np.array([[w - 0.5, 40.0], [w * 0.5, 0.5], [0.5, 0.5], [w - 0.5, h - 0.5]])  # on the rim of cell centres
     out_dir = np.array([[1.0, 0.0], [0.0, -1.0], [-1.0, -1.0], [1.0, 1.0]])
     out_dir /= np.linalg.norm(out_dir, axis=-1, keepdims=True)
     for uv0, u in zip(edge, out_dir):
@@ -196,7 +196,7 @@ def test_outside_the_map_continues_linearly(rotated_esdf: ESDF) -> None:
             assert d == pytest.approx(dq - t_cells * m.resolution, abs=1e-9)  # unit slope, falling
             assert d < 0.0  # outside the map is obstacle
             # the gradient points back into the map (away from the 'outside' obstacle)
-            assert np.dot(g, m.vector_to_world(u)) == pytest.approx(-1.0, abs=1e-9) or t_cells == 0.3 and abs(u[0] * u[1]) == 0
+            assert np.dot(g, m.vector_to_world(u)) == pytest.approx(-1.0, abs=1e-9)
     # far outside: d falls with the distance to the map
     far = np.array([m.bounds()[2] + 100.0, 0.0])
     assert e.value(far) < -99.0
