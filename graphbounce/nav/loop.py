@@ -287,8 +287,18 @@ class _Nav:
         return self.robot.now() - self.t_start
 
     # --- motions ---------------------------------------------------------------------------------
-    def goto(self, target: np.ndarray, prev: np.ndarray) -> tuple[bool, int]:
-        """Drive along segment prev->target until the estimate is within tolerance; returns (ok, contacts)."""
+    def goto(self, target: np.ndarray, prev: np.ndarray, pred: tuple[float, float] | None = None) -> tuple[bool, int]:
+        """Drive along segment prev->target until the estimate is within tolerance.
+
+        Args:
+            target, prev: segment end and start (map, m).
+            pred: predicted uncertainty (m) at the segment's start and end; when given, the drive
+                stops early (returns not ok) once the estimate's uncertainty exceeds the prediction,
+                interpolated along the segment, by ``replan_margin``.
+
+        Returns:
+            (reached, contacts).
+        """
         cfg = self.cfg
         contacts = 0
         seg = target - prev
@@ -317,6 +327,13 @@ class _Nav:
                 contacts += n
                 self.on_contact(planned=False)
                 return False, contacts  # unplanned contact: replan from here
+            if pred is not None and self.mode == "bounce" and seg_len > 1e-9:
+                frac = min(1.0, s_proj / seg_len)
+                expected = pred[0] + (pred[1] - pred[0]) * frac
+                unc = uncertainty_of(self.est.current_position_cov())
+                if unc > expected + cfg.replan_margin:
+                    self.log.events.append((self.robot.now(), f"uncertainty {unc:.3f} m exceeds predicted {expected:.3f} m mid-segment: replan"))
+                    return False, contacts
 
     def bounce(self, target: np.ndarray, normal: np.ndarray, prev: np.ndarray) -> tuple[bool, int]:
         """Drive towards the bounce point (past it, into the wall) until a contact or a miss."""
@@ -470,12 +487,19 @@ def navigate(
                 replan = True  # replan after each contact (or miss)
                 break
             cov_before = nav.est.current_position_cov()
-            ok, _ = nav.goto(target, prev)
+            c_before = nav.contacts_seen
+            ok, _ = nav.goto(target, prev, (uncertainty_of(cov_before), w.uncertainty_before))
+            if nav.contacts_seen == c_before:
+                # contact-free stretch: compare the estimator's growth with the plan's (pro rata)
+                cov_after = nav.est.current_position_cov()
+                seg = max(float(np.linalg.norm(target - prev)), 1e-9)
+                frac = min(1.0, float(np.linalg.norm(nav.est.current_pose()[:2] - prev)) / seg)
+                p0 = np.asarray(wps[i - 1].cov)
+                nav.adapt(cov_before, cov_after, p0, p0 + frac * (np.asarray(w.cov) - p0))
             if not ok:
                 replan = True
                 break
             cov_after = nav.est.current_position_cov()
-            nav.adapt(cov_before, cov_after, np.asarray(wps[i - 1].cov), np.asarray(w.cov))
             unc = uncertainty_of(cov_after)
             if mode == "bounce" and unc > w.uncertainty + cfg.replan_margin and i < len(wps) - 1:
                 nav.log.events.append((robot.now(), f"uncertainty {unc:.3f} m exceeds predicted {w.uncertainty:.3f} m: replan"))
