@@ -188,7 +188,6 @@ def _random_start(esdf: ESDF, planner: GridPlanner, rng: np.random.Generator) ->
         raise ConfigError(f"{esdf.map.source}: no free start with 0.5 m clearance for a generated tour")
     sizes = ndimage.sum(ok, lab, index=np.arange(1, nlab + 1))
     big = np.nonzero(lab.ravel() == 1 + int(np.argmax(sizes)))[0]
-    # prefer starts near the middle of the region so the tour radius holds many walls
     i = int(rng.choice(big))
     return planner.xy[i].copy()
 
@@ -320,4 +319,4 @@ def with_noise(config: SimConfig, factor: float) -> SimConfig:
     return config.scaled_odometry_noise(factor)
 
 
-__all__ = ["ScenarioInfo", "TourConfig", "default_map_path", "list_scenarios", "run_scenario", "with_noise", "replace"]
+__all__ = ["ScenarioInfo", "TourConfig", "default_map_path", "list_scenarios", "run_scenario", "with_noise"]
