@@ -28,6 +28,10 @@ class SmootherConfig:
         contact_gate: reject a contact whose best hypothesis costs more than this (chi^2 of the
             prediction's Mahalanobis distance plus the contact terms): a false detection that no
             surface near the prediction explains. Inf disables the gate.
+        contact_min_approach: a contact needs the odometry to have moved toward the obstacle (against
+            the measured force direction) at least this fast (m/s) within ``contact_approach_window``
+            s before it; else it is rejected as a false detection (0 disables).
+        contact_approach_window: that window (s).
         hypothesis_sigmas: grid-search half-width (sigmas of the predicted position).
         contact_iterations: extra iSAM2 iterations after a contact (the ESDF is non-smooth).
         contact_match_dt: a contact reported after the keyframe that covers it attaches to the
@@ -38,6 +42,9 @@ class SmootherConfig:
         batch_optimizer: "gn" (Gauss-Newton, robust on the non-smooth ESDF) or "lm".
         batch_max_iterations: batch optimizer iteration cap.
         batch_hypotheses: batch re-solves from alternative hypotheses at ambiguous contacts.
+        outlier_check: batch leave-one-out test for contacts whose own factor error exceeds this
+            (gtsam error units, 0.5 chi^2); inf disables.
+        outlier_drop: ... a contact is removed if the graph error drops by more than this without it.
         hypothesis_widen: contact sigmas are multiplied by this while hypotheses are compared.
         detect_from_imu: run the streaming IMU contact detector inside ``add_imu``.
         calibration: estimate odometry calibration c = (forward scale, lateral scale, yaw-rate
@@ -59,7 +66,9 @@ class SmootherConfig:
     free_space_sigma: float = 0.01
     free_space_near: float = 0.25
     contact_init: bool = True
-    contact_gate: float = float("inf")
+    contact_gate: float = 200.0
+    contact_min_approach: float = 0.02
+    contact_approach_window: float = 0.5
     hypothesis_sigmas: float = 3.5
     contact_iterations: int = 3
     contact_match_dt: float = 0.25
@@ -70,6 +79,8 @@ class SmootherConfig:
     batch_max_iterations: int = 30
     batch_hypotheses: bool = True
     hypothesis_widen: float = 2.0
+    outlier_check: float = 3.0
+    outlier_drop: float = 8.0
     detect_from_imu: bool = True
     calibration: bool = True
     calib_sigmas: tuple[float, float, float, float] = (0.03, 0.04, 0.03, 0.004)

@@ -16,15 +16,15 @@ from typing import Any
 import gtsam
 import numpy as np
 
-from factors.gtsam_factors import contact_distance_factor, contact_normal_factor, robust_noise
+from factors.gtsam_factors import contact_distance_factor, contact_normal_factor, free_space_factor, robust_noise
 from graphbounce.core.esdf import ESDF
 from graphbounce.core.geometry import between, compose
 from graphbounce.estimate import Estimate
 from graphbounce.errors import ConfigError, RunError
 from graphbounce.run import Contacts, Run
 from graphbounce.smoother.config import SmootherConfig
-from graphbounce.smoother.online import X, OnlineSmoother, body_to_map_cov
-from graphbounce.smoother.preintegration import densify, densify_cov
+from graphbounce.smoother.online import C, X, OnlineSmoother, body_to_map_cov
+from graphbounce.smoother.preintegration import corrected_delta, densify, densify_cov
 
 METHODS = ("batch", "isam2", "fixed-lag")
 
@@ -116,38 +116,63 @@ def _optimize(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, cfg: Smoo
 
 
 def batch_solve(sm: OnlineSmoother, start: gtsam.Values | None = None) -> tuple[gtsam.Values, dict[str, Any]]:
-    """Batch-optimise the smoother's whole graph; re-solve from alternative contact hypotheses.
+    """Batch-optimise the smoother's whole graph, robustly.
+
+    1. Hypotheses: on a fast surrogate graph (native between factors with the calibration frozen at
+       its current estimate, contact noise widened by ``hypothesis_widen`` for wider basins on the
+       non-smooth ESDF) re-solve from each alternative contact hypothesis; keep the lowest error.
+    2. Outliers: a contact whose own factors cost more than ``outlier_check`` is removed if the
+       graph error without it drops by more than ``outlier_drop`` (a false detection).
+    3. Polish on the true graph (calibration variable, true noise) with GN (or LM).
 
     Args:
-        sm: an OnlineSmoother (isam2 mode) that has consumed the run (its graph and estimate).
+        sm: an OnlineSmoother that has consumed the run (its graph and estimate).
         start: initial values (default: the incremental estimate).
 
     Returns:
-        (values, info) with info["error"], info["alternatives_tried"], info["alternatives_taken"].
+        (values, info) with info["error"], ["alternatives_tried"], ["alternatives_taken"], ["outliers_removed"].
     """
     cfg = sm.cfg
-    c = cfg
-    contacts = [(r.k, r.direction) for r in sm.contacts] + [(k, f) for _, _, k, f in sm.contacts_rejected]
+    contacts = [(r.k, r.direction) for r in sm.contacts]  # gate-rejected contacts stay out
+    init = start if start is not None else (sm._isam.calculateEstimate() if sm._isam is not None else sm.initial)  # noqa: SLF001
+    calib = np.asarray(init.atVector(C(0))) if cfg.calibration and init.exists(C(0)) else None
 
-    def build(scale: float) -> gtsam.NonlinearFactorGraph:
-        # contacts the online gate rejected re-enter (robust): if the online estimate locked into a
-        # wrong basin they are the evidence that lets an alternative hypothesis win
-        g = gtsam.NonlinearFactorGraph(sm.base_graph)
-        nd = robust_noise(c.contact_distance_sigma * scale, 1, c.robust, c.robust_k)
-        nn = robust_noise(c.contact_normal_sigma * scale, 2, c.robust, c.robust_k)
-        for k, f in contacts:
-            g.add(contact_distance_factor(X(k), sm.esdf, nd))
-            g.add(contact_normal_factor(X(k), sm.esdf, f, nn))
+    def contact_factors(scale: float, k: int, f: np.ndarray) -> list[Any]:
+        nd = robust_noise(cfg.contact_distance_sigma * scale, 1, cfg.robust, cfg.robust_k)
+        nn = robust_noise(cfg.contact_normal_sigma * scale, 2, cfg.robust, cfg.robust_k)
+        return [contact_distance_factor(X(k), sm.esdf, nd), contact_normal_factor(X(k), sm.esdf, f, nn)]
+
+    def build(scale: float, native: bool, active: list[bool]) -> gtsam.NonlinearFactorGraph:
+        if native and calib is not None:
+            g = gtsam.NonlinearFactorGraph()
+            g.add(gtsam.PriorFactorPose2(X(0), gtsam.Pose2(*sm.initial_pose), gtsam.noiseModel.Gaussian.Covariance(sm.initial_cov)))
+            for i, j, delta, jac, cov in sm.betweens:
+                z = corrected_delta(delta, jac, calib)
+                g.add(gtsam.BetweenFactorPose2(X(i), X(j), gtsam.Pose2(*z), gtsam.noiseModel.Gaussian.Covariance(cov)))
+            for k, m in zip(sm.free_space_keys, sm.free_space_margins):
+                g.add(free_space_factor(X(k), sm.esdf, sm._n_free, m))  # noqa: SLF001
+        else:
+            g = gtsam.NonlinearFactorGraph(sm.base_graph)
+        for (k, f), a in zip(contacts, active):
+            if a:
+                for fac in contact_factors(scale, k, f):
+                    g.add(fac)
         return g
 
-    graph = build(1.0)
-    init = start if start is not None else (sm._isam.calculateEstimate() if sm._isam is not None else sm.initial)  # noqa: SLF001
-    tried = taken = 0
+    def poses_only(v: gtsam.Values) -> gtsam.Values:
+        if calib is None:
+            return v
+        out = gtsam.Values()
+        for k in range(sm.num_keyframes):
+            out.insert(X(k), v.atPose2(X(k)))
+        return out
+
+    active = [True] * len(contacts)
+    best = poses_only(init)
+    tried = taken = removed = 0
     if cfg.batch_hypotheses and any(len(r.hypotheses) >= 2 for r in sm.contacts):
-        # compare hypotheses on a graph with widened contact noise (wider basins on the non-smooth
-        # ESDF), then polish the winner on the true graph
-        wide = build(cfg.hypothesis_widen)
-        best = _optimize(wide, init, cfg)
+        wide = build(cfg.hypothesis_widen, True, active)
+        best = _optimize(wide, best, cfg)
         best_err = wide.error(best)
         ks = [r.k for r in sm.contacts] + [sm.num_keyframes]
         for ci, r in enumerate(sm.contacts):
@@ -167,10 +192,31 @@ def batch_solve(sm: OnlineSmoother, start: gtsam.Values | None = None) -> tuple[
                     taken += 1
                     cur = best.atPose2(X(r.k))
                     cur_a = np.array([cur.x(), cur.y(), cur.theta()])
-        init = best
-    best = _optimize(graph, init, cfg)
+    if cfg.outlier_check < float("inf") and contacts:
+        g = build(1.0, True, active)
+        best = _optimize(g, best, cfg)
+        err = g.error(best)
+        own = [sum(f.error(best) for f in contact_factors(1.0, k, fd)) for k, fd in contacts]
+        for ci in np.argsort(own)[::-1]:
+            if own[ci] < cfg.outlier_check:
+                break
+            trial = list(active)
+            trial[ci] = False
+            g2 = build(1.0, True, trial)
+            cand = _optimize(g2, best, cfg)
+            e2 = g2.error(cand)
+            if err - e2 > cfg.outlier_drop:
+                active, best, err = trial, cand, e2
+                removed += 1
+    graph = build(1.0, False, active)
+    if calib is not None:
+        best = gtsam.Values(best)
+        best.insert(C(0), init.atVector(C(0)))
+    best = _optimize(graph, best, cfg)
     best_err = graph.error(best)
-    return best, {"error": float(best_err), "alternatives_tried": tried, "alternatives_taken": taken}
+    sm.batch_active = active
+    return best, {"error": float(best_err), "alternatives_tried": tried, "alternatives_taken": taken, "outliers_removed": removed,
+                  "graph": graph}
 
 
 def localize_run(
@@ -219,10 +265,12 @@ def localize_run(
     kf_t = np.asarray(sm.kf_t)
     if method == "batch":
         vals, info = batch_solve(sm)
+        if not covariance:
+            info.pop("graph")
         kf_pose = np.array([[p.x(), p.y(), p.theta()] for p in (vals.atPose2(X(k)) for k in range(sm.num_keyframes))])
         kf_cov = None
         if covariance:
-            marg = gtsam.Marginals(sm.graph, vals)
+            marg = gtsam.Marginals(info.pop("graph"), vals)
             kf_cov = np.array([body_to_map_cov(marg.marginalCovariance(X(k)), kf_pose[k, 2]) for k in range(sm.num_keyframes)])
             kf_yaw = np.array([marg.marginalCovariance(X(k))[2, 2] for k in range(sm.num_keyframes)])
     else:
@@ -250,7 +298,7 @@ def localize_run(
         yaw_var=yaw_var,
         keyframes=sm.num_keyframes,
         contacts_detected=sm.contacts_detected,
-        contacts_used=len(sm.contacts),
+        contacts_used=int(sum(sm.batch_active)) if method == "batch" else len(sm.contacts),
         runtime_s=runtime,
         extras={"keyframe_t": kf_t, "keyframe_pose": kf_pose, "contacts": used, "contact_source": source,
                 "free_space_factors": len(sm.free_space_keys),

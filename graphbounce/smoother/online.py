@@ -18,6 +18,7 @@ method here returns the 2x2 position block rotated into ``map``.
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -114,6 +115,8 @@ class OnlineSmoother:
         self.kf_cov: list[np.ndarray] = []  # 3x3 body-frame marginal at insertion (filtered)
         self.contacts: list[ContactRecord] = []
         self.free_space_keys: list[int] = []
+        self.free_space_margins: list[float] = []
+        self.betweens: list[tuple[int, int, np.ndarray, np.ndarray, np.ndarray]] = []  # (i, j, delta, calib_jac, cov)
         self.contacts_rejected: list[tuple[float, float, int, np.ndarray]] = []  # (t, best cost, keyframe, direction)
         self.update_times: list[float] = []
         # everything that went into the graph (for the batch re-solve)
@@ -132,6 +135,7 @@ class OnlineSmoother:
         self._contacts_detected = 0
         self._rest: tuple[list, list] | None = None
         self.calib = np.zeros(N_CALIB)
+        self._twist_hist: deque[tuple[float, float, float]] = deque()
 
     # --- properties ------------------------------------------------------------------------------
     @property
@@ -156,6 +160,9 @@ class OnlineSmoother:
         pose_odom = np.asarray(pose_odom, dtype=float)
         if twist is not None:
             self._twist = np.asarray(twist, dtype=float)
+            self._twist_hist.append((float(t), float(self._twist[0]), float(self._twist[1])))
+            while self._twist_hist and self._twist_hist[0][0] < t - 2.0:
+                self._twist_hist.popleft()
         if self._pre is None:
             self._start(float(t), pose_odom)
             return
@@ -212,6 +219,12 @@ class OnlineSmoother:
             return -1
         f = f / nf
         t = float(t)
+        if self.cfg.contact_min_approach > 0 and self._twist_hist:
+            w = self.cfg.contact_approach_window
+            approach = max((-(vx * f[0] + vy * f[1]) for tt, vx, vy in self._twist_hist if t - w <= tt <= t + 0.05), default=0.0)
+            if approach < self.cfg.contact_min_approach:
+                self.contacts_rejected.append((t, float("nan"), -1, f.copy()))
+                return -1  # the robot was not moving toward any obstacle along -f: a false detection
         pre = self._pre
         if t > pre.t0 + 1e-9 or not self.kf_t:
             self._split_at(t)
@@ -246,6 +259,8 @@ class OnlineSmoother:
             self._pg.add(fac)
             self.graph.add(fac)
             self.base_graph.add(fac)
+            self.free_space_keys.append(k)
+            self.free_space_margins.append(margin)
             self._update()
         return k
 
@@ -367,6 +382,7 @@ class OnlineSmoother:
         self.graph.add(fac)
         self.base_graph.add(fac)
         self.free_space_keys.append(k)
+        self.free_space_margins.append(margin)
 
     def _split_at(self, t: float) -> None:
         """Make the preintegration end exactly at ``t`` (extrapolating or re-integrating the buffer)."""
@@ -410,6 +426,7 @@ class OnlineSmoother:
         self._pg.add(between)
         self.graph.add(between)
         self.base_graph.add(between)
+        self.betweens.append((k - 1, k, pre.delta.copy(), pre.calib_jac.copy(), cov))
         self.kf_t.append(pre.t)
         self.kf_odom.append(pre.odom.copy())
         init = pred
