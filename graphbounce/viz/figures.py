@@ -317,7 +317,7 @@ def _draw_plan(ax: Any, p: PlanArrays, n_sigma: float, with_roadmap: bool = True
         ax.scatter(bn[:, 0], bn[:, 1], s=60, color=rgb(BOUNCE_SAMPLE_COLOR), edgecolors="k", linewidths=0.8, zorder=6, label="bounces")
         if p.normals is not None:
             nb = p.normals[p.bounce]
-            ax.quiver(bn[:, 0], bn[:, 1], nb[:, 0], nb[:, 1], color=rgb(NORMAL_COLOR), scale=12, width=0.004, zorder=6)
+            ax.quiver(bn[:, 0], bn[:, 1], nb[:, 0], nb[:, 1], color=rgb(NORMAL_COLOR), scale=20, width=0.004, zorder=6)
 
 
 def _start_goal(ax: Any, start: Sequence[float] | None, goal: Sequence[float] | None) -> None:
@@ -362,9 +362,13 @@ def build_fig7(
             fin = f", goal {a.uncertainty[-1]:.3f} m" if a.uncertainty is not None else ""
             sub = f"{int(a.bounce.sum())} bounce{'s' if int(a.bounce.sum()) != 1 else ''}{fin}"
         ax.set_title(f"{thr}: {sub}", fontsize=10)
-        ax.legend(loc="best", fontsize=7, framealpha=0.85)
     for ax in axes[len(arrays):]:
         ax.set_visible(False)
+    handles: dict[str, Any] = {}
+    for ax in axes[: len(arrays)]:
+        for h, lab in zip(*ax.get_legend_handles_labels()):
+            handles.setdefault(lab, h)
+    fig.legend(list(handles.values()), list(handles.keys()), loc="outside lower center", ncol=min(len(handles), 8), fontsize=8, markerscale=1.5)
     if title:
         fig.suptitle(title)
     return fig
@@ -423,7 +427,7 @@ def build_navigation_trial(
     for i, a in enumerate(arrays):
         first = i == 0
         if first:
-            _draw_plan(ax, a, n_sigma, with_roadmap=False, label_prefix="")
+            _draw_plan(ax, a, n_sigma, with_roadmap=False, label_prefix="initial ")
         elif a.path.shape[0]:
             ax.plot(a.path[:, 0], a.path[:, 1], color=rgb(PLAN_PATH_COLOR, 0.45), lw=1.0, ls="--", zorder=4,
                     label="replans" if i == 1 else None)
