@@ -61,8 +61,8 @@ class PlannerConfig:
     noise: OdometryNoise = field(default_factory=OdometryNoise)
     speed: float = 0.3
     contact_sigma: float = 0.02
-    max_labels: int = 32
-    dominance_rel_tol: float = 0.01
+    max_labels: int = 16
+    dominance_rel_tol: float = 0.03
     search: str = "pareto"
     use_heuristic: bool = True
     start_contact_tolerance: float = 0.05

@@ -1,5 +1,9 @@
 """Searches on the collision roadmap under an uncertainty threshold (Sec. IV-B, Alg. 1).
 
+The odometry process noise is isotropic (``OdometryNoise.position_cov`` is a multiple of I), so
+``q_per_m`` is a scalar variance per metre and ``lmax(P + q L I) = lmax(P) + q L``: edges too long
+to stay under the threshold are cut before any matrix work.
+
 Graphs expose ``points (M, 2)``, ``is_bounce (M,)``, ``normals (M, 2)``, ``start``, ``goal`` and
 ``neighbours(i) -> (indices, lengths)``; :class:`QueryGraph` wraps a :class:`~planner.roadmap.Roadmap`
 with one query's start and goal. Along an edge of length ``L`` the covariance grows by
@@ -13,7 +17,7 @@ with one query's start and goal. Along an edge of length ``L`` the covariance gr
 * :func:`search_pareto` -- label-setting search keeping, per node, up to ``max_labels``
   non-dominated ``(length, covariance)`` labels (dominance: shorter or equal and smaller or equal
   covariance in the PSD order, which propagation and the contact update both preserve, so it is
-  exact apart from the label bound and the optional 1 % epsilon). Popped in order of length +
+  exact apart from the label bound and the optional 3 % epsilon). Popped in order of length +
   heuristic, the first goal label is the shortest feasible path on the roadmap (when no label
   was evicted and ``rel_tol = 0``).
 * :func:`search_bottleneck` -- the same labels ordered by the largest pre-update uncertainty
@@ -179,6 +183,8 @@ def search_alg1(graph, start_cov: np.ndarray, threshold: float, q_per_m: float, 
         if nb.size == 0:
             continue
         keep = state[nb] != 2
+        if threshold < math.inf:  # isotropic Q: lmax grows by exactly qL along an edge
+            keep &= L < (threshold * threshold - float(max_eig(cov[i]))) / q_per_m * (1.0 + 1e-9) + 1e-12
         nb, L = nb[keep], L[keep]
         pre, u_pre, post = _edge_step(cov[i], nb, L, graph, q_per_m, contact_sigma)
         gn = gi + L
@@ -270,6 +276,13 @@ def _label_search(graph, start_cov, threshold, q_per_m, contact_sigma, max_label
         nb, L = graph.neighbours(i)
         if nb.size == 0:
             continue
+        if threshold < math.inf:
+            # Q is isotropic, so lmax(P + qL I) = lmax(P) + qL: cut infeasible edges before any matrix work
+            reach = L < (threshold * threshold - float(max_eig(lab.cov[li]))) / q_per_m * (1.0 + 1e-9) + 1e-12
+            if not reach.all():
+                nb, L = nb[reach], L[reach]
+                if nb.size == 0:
+                    continue
         pre, u_pre, post = _edge_step(lab.cov[li], nb, L, graph, q_per_m, contact_sigma)
         ok = (u_pre < threshold) & (nb != s)
         if not ok.any():
@@ -339,8 +352,8 @@ def _label_search(graph, start_cov, threshold, q_per_m, contact_sigma, max_label
 
 
 def search_pareto(graph, start_cov: np.ndarray, threshold: float, q_per_m: float, contact_sigma: float,
-                  max_labels: int = 32, use_heuristic: bool = True, cov_tol: float = 1e-6, key_tol: float = 1e-3,
-                  rel_tol: float = 0.01) -> SearchOutcome:
+                  max_labels: int = 16, use_heuristic: bool = True, cov_tol: float = 1e-6, key_tol: float = 1e-3,
+                  rel_tol: float = 0.03) -> SearchOutcome:
     """Pareto label-setting search: shortest path under the threshold with non-dominated labels.
 
     Args:
@@ -358,7 +371,7 @@ def search_pareto(graph, start_cov: np.ndarray, threshold: float, q_per_m: float
 
 
 def search_bottleneck(graph, start_cov: np.ndarray, q_per_m: float, contact_sigma: float, max_labels: int = 12,
-                      cov_tol: float = 1e-6, key_tol: float = 1e-4, rel_tol: float = 0.01) -> SearchOutcome:
+                      cov_tol: float = 1e-6, key_tol: float = 1e-4, rel_tol: float = 0.03) -> SearchOutcome:
     """Minimise the largest pre-update uncertainty along the path (no threshold).
 
     ``outcome.bottleneck`` is then the smallest feasible threshold on this roadmap: any threshold
