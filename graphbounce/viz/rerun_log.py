@@ -531,12 +531,13 @@ class Recorder:
             if values is None:
                 continue
             ent = f"{PLAN_PLOTS}/{p.label}/{series}"
-            self.log_static(ent, rr.SeriesLines(colors=[PLAN_PATH_COLOR if series == "after" else PLAN_UNCERTAINTY_COLOR], names=[f"{p.label} {series}"]))
+            colour = (90, 200, 255) if series == "after" else PLAN_UNCERTAINTY_COLOR  # the plot background is dark
+            self.log_static(ent, rr.SeriesLines(colors=[colour], names=[f"{p.label} {series}"]))
             self.rec.send_columns(ent, indexes=[rr.TimeColumn(WAYPOINT_TIMELINE, sequence=np.arange(m))], columns=rr.Scalars.columns(scalars=values))
             self.messages += 1
         if p.threshold is not None:
             ent = f"{PLAN_PLOTS}/{p.label}/threshold"
-            self.log_static(ent, rr.SeriesLines(colors=[(120, 120, 120)], names=[f"{p.label} threshold"]))
+            self.log_static(ent, rr.SeriesLines(colors=[(200, 200, 200)], names=[f"{p.label} threshold"]))
             self.rec.send_columns(ent, indexes=[rr.TimeColumn(WAYPOINT_TIMELINE, sequence=[0, m - 1])],
                                   columns=rr.Scalars.columns(scalars=[p.threshold, p.threshold]))
             self.messages += 1
