@@ -93,6 +93,7 @@ class Waypoint:
         uncertainty_before: predicted uncertainty on arrival, before any contact update (m).
         cov: (2, 2) predicted position covariance after arrival/update (m^2, map frame).
         normal: (2,) unit outward contact normal at a bounce (map frame), else None.
+        approach: (2,) unit direction of the edge into a bounce (drive along it until contact), else None.
     """
 
     x: float
@@ -102,6 +103,7 @@ class Waypoint:
     uncertainty_before: float
     cov: np.ndarray
     normal: np.ndarray | None = None
+    approach: np.ndarray | None = None
 
 
 @dataclass
@@ -178,6 +180,7 @@ class PlanResult:
                     "uncertainty_before_m": w.uncertainty_before,
                     "cov": w.cov.tolist(),
                     **({"normal": w.normal.tolist()} if w.normal is not None else {}),
+                    **({"approach": w.approach.tolist()} if w.approach is not None else {}),
                 }
                 for w in self.waypoints
             ],
@@ -342,9 +345,13 @@ class BouncePlanner:
         wps = []
         for k, node in enumerate(out.nodes):
             b = bool(graph.is_bounce[node])
+            appr = None
+            if b and k > 0:
+                d = pts[k] - pts[k - 1]
+                appr = d / max(float(np.hypot(d[0], d[1])), 1e-12)
             wps.append(Waypoint(x=float(pts[k, 0]), y=float(pts[k, 1]), bounce=b, uncertainty=float(u_post[k]),
                                 uncertainty_before=float(u_pre[k]), cov=vec_to_cov(out.cov_post[k]),
-                                normal=graph.normals[node].copy() if b else None))
+                                normal=graph.normals[node].copy() if b else None, approach=appr))
         res.found = True
         res.waypoints = wps
         res.length = out.length

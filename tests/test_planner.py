@@ -288,6 +288,7 @@ def test_every_returned_edge_is_collision_free_on_a_fine_grid(fig7_case) -> None
             assert abs(_square_distance(occ, pb[None])[0] - r) < 1.5 * occ.resolution  # a contact
             assert _square_distance(occ, (pb + 2 * occ.resolution * u)[None])[0] < r  # driving on hits it
             assert -u @ b.normal >= math.cos(math.radians(60.0)) - 1e-9
+            np.testing.assert_allclose(b.approach, u, atol=1e-12)
     # predicted uncertainties are consistent with the propagation rule
     prev = wps[0].cov
     for a, b in zip(wps[:-1], wps[1:]):
