@@ -64,22 +64,26 @@ def time_queries(esdf: ESDF, n_points: int, repeats: int) -> dict[str, float]:
     out: dict[str, float] = {}
     for name, fn in (("query", esdf.query), ("normal", esdf.normal)):
         fn(pts[:1000])
-        ts = []
+        ts, cs = [], []
         for _ in range(repeats):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             fn(pts)
             ts.append(time.perf_counter() - t0)
+            cs.append(time.process_time() - c0)
         out[f"{name}_points_per_s"] = n_points / statistics.median(ts)
+        out[f"{name}_points_per_cpu_s"] = n_points / statistics.median(cs)
     few = pts[:20000].tolist()
     for name, fn in (("query_scalar", esdf.query_scalar), ("normal_scalar", esdf.normal_scalar)):
         fn(*few[0])
-        ts = []
+        ts, cs = [], []
         for _ in range(repeats):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             for x, y in few:
                 fn(x, y)
             ts.append((time.perf_counter() - t0) / len(few))
+            cs.append((time.process_time() - c0) / len(few))
         out[f"{name}_us"] = statistics.median(ts) * 1e6
+        out[f"{name}_cpu_us"] = statistics.median(cs) * 1e6
     return out
 
 
@@ -102,10 +106,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  {name:15s} {r['cells'] / 1e6:5.2f} M cells  wall {r['wall_s']:.3f} s  cpu {r['cpu_s']:.3f} s")
     q = results["queries"]
     print(f"Queries on stata_basement ({args.points} random points incl. outside), median of {args.repeats}:")
-    print(f"  query          {q['query_points_per_s'] / 1e6:6.2f} M points/s")  # type: ignore[index]
-    print(f"  normal         {q['normal_points_per_s'] / 1e6:6.2f} M points/s")  # type: ignore[index]
-    print(f"  query_scalar   {q['query_scalar_us']:6.2f} us/call")  # type: ignore[index]
-    print(f"  normal_scalar  {q['normal_scalar_us']:6.2f} us/call")  # type: ignore[index]
+    for name in ("query", "normal"):
+        print(f"  {name:14s} {q[f'{name}_points_per_s'] / 1e6:6.2f} M points/s  (per cpu s: {q[f'{name}_points_per_cpu_s'] / 1e6:.2f} M)")  # type: ignore[index]
+    for name in ("query_scalar", "normal_scalar"):
+        print(f"  {name:14s} {q[f'{name}_us']:6.2f} us/call       (cpu: {q[f'{name}_cpu_us']:.2f} us)")  # type: ignore[index]
     return 0
 
 
