@@ -349,3 +349,35 @@ def test_view_command_summary_and_no_display(recording: tuple[Path, dict[str, An
     assert main(["view", str(path)]) == 1
     assert "--web" in capsys.readouterr().err
     assert main(["view", str(path), "--screenshot", "x.png", "--window-size", "huge"]) == 1
+
+
+def test_localize_cli_shim_calls_log_localization(synthetic: tuple[Any, ...], tmp_path: Path) -> None:
+    """``graphbounce localize --rrd`` passes run/esdf/estimate/path/connect by keyword (commands.localize.log_rerun)."""
+    from graphbounce.commands import localize as cmd
+
+    run, esdf, estimates, _ = synthetic
+    args = argparse.Namespace(rrd=str(tmp_path / "cli.rrd"), connect=False)
+    cmd.log_rerun(cmd.rerun_logger(), args, run, esdf, estimates[3], None)
+    ents = rl.rrd_entities(tmp_path / "cli.rrd")
+    assert ents[f"{rl.estimate_entity('batch')}/pose"]["Points2D:positions"] == 401
+    assert not any(e.startswith(rl.estimate_entity("ekf")) for e in ents)
+
+
+def test_log_plan_with_the_real_planner(synthetic: tuple[Any, ...], tmp_path: Path) -> None:
+    import planner
+
+    _, esdf, _, _ = synthetic
+    bp = planner.BouncePlanner(esdf, planner.PlannerConfig())
+    res = bp.plan(start=(1.0, 1.0), goal=(7.5, 5.5), threshold=0.09, start_cov=0.03**2 * np.eye(2))
+    assert res.found and res.bounces == 2, res.message
+    s = rl.log_plan(tmp_path / "p.rrd", esdf, res, roadmap=bp.roadmap, start=(1.0, 1.0), goal=(7.5, 5.5), label="threshold 0.09 m")
+    label = "threshold_0.09_m"
+    assert s["plans"][label] == {"found": True, "waypoints": len(res.waypoints), "bounces": res.bounces, "samples": bp.roadmap.points.shape[0]}
+    data = read_rrd(tmp_path / "p.rrd")
+    n_bounce = int(np.sum(bp.roadmap.kinds == planner.BOUNCE))
+    assert len(static(data, rl.ROADMAP_BOUNCE, "Points2D:positions")) == n_bounce
+    assert len(static(data, rl.ROADMAP_FREE, "Points2D:positions")) == bp.roadmap.points.shape[0] - n_bounce
+    np.testing.assert_allclose(np.array(static(data, f"{rl.PLAN}/{label}/path", "LineStrips2D:strips")[0]), res.path_xy(), atol=1e-5)
+    assert len(static(data, f"{rl.PLAN}/{label}/uncertainty", "LineStrips2D:strips")) == len(res.waypoints)
+    assert len(static(data, f"{rl.PLAN}/{label}/bounce_nodes", "Points2D:positions")) == res.bounces
+    assert len(static(data, f"{rl.PLAN}/{label}/bounce_normals", "Arrows2D:vectors")) == res.bounces
