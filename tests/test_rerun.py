@@ -45,9 +45,20 @@ def read_rrd(path: Path) -> dict[str, list[dict[str, Any]]]:
     from rerun.chunk import RrdReader
 
     out: dict[str, list[dict[str, Any]]] = {}
+    import pyarrow as pa
+
     for ch in RrdReader(path).store().stream().to_chunks():
         rb = ch.to_record_batch()
-        cols = {n: rb.column(n).to_pylist() for n in rb.schema.names if n != "rerun.controls.RowId"}
+        cols = {}
+        for f in rb.schema:
+            if f.name == "rerun.controls.RowId":
+                continue
+            col = rb.column(f.name)
+            if pa.types.is_timestamp(f.type) or pa.types.is_duration(f.type):
+                cols[f.name] = col.cast(pa.int64()).to_pylist()  # ns since epoch / ns
+                cols[f.name + ":type"] = str(f.type)
+            else:
+                cols[f.name] = col.to_pylist()
         out.setdefault(str(ch.entity_path).lstrip("/"), []).append(
             {"static": bool(ch.is_static), "timelines": list(ch.timeline_names), "columns": cols}
         )
@@ -61,7 +72,7 @@ def temporal(data: dict[str, list[dict[str, Any]]], entity: str, column: str) ->
     for ch in data[entity]:
         if ch["static"] or column not in ch["columns"]:
             continue
-        ts += [t.total_seconds() if hasattr(t, "total_seconds") else t / 1e9 for t in ch["columns"][rl.TIMELINE]]
+        ts += [t / 1e9 for t in ch["columns"][rl.TIMELINE]]
         vals += ch["columns"][column]
     order = np.argsort(ts, kind="stable")
     return np.asarray(ts)[order], [vals[i] for i in order]
@@ -381,3 +392,14 @@ def test_log_plan_with_the_real_planner(synthetic: tuple[Any, ...], tmp_path: Pa
     assert len(static(data, f"{rl.PLAN}/{label}/uncertainty", "LineStrips2D:strips")) == len(res.waypoints)
     assert len(static(data, f"{rl.PLAN}/{label}/bounce_nodes", "Points2D:positions")) == res.bounces
     assert len(static(data, f"{rl.PLAN}/{label}/bounce_normals", "Arrows2D:vectors")) == res.bounces
+
+
+def test_epoch_stamps_make_a_timestamp_time_line(tmp_path: Path) -> None:
+    """ROS wall stamps (>= 1e9 s) go on a timestamp time line with the stamps exact to the microsecond."""
+    run, esdf, estimates, contacts = _bench().build_synthetic(duration_s=2.0, rate_hz=10.0, t0=1_700_000_000.25)
+    rl.log_localization(tmp_path / "epoch.rrd", run, esdf, estimates[:2], contacts)
+    data = read_rrd(tmp_path / "epoch.rrd")
+    ch = next(c for c in data[f"{rl.GROUND_TRUTH}/pose"] if not c["static"])
+    assert ch["columns"][rl.TIMELINE + ":type"].startswith("timestamp")
+    t, _ = temporal(data, f"{rl.GROUND_TRUTH}/pose", "Points2D:positions")
+    np.testing.assert_allclose(t, run.ground_truth.t, atol=1e-6, rtol=0)

@@ -19,12 +19,21 @@ Entity layout (module constants; ``{m}`` is a method name such as ``batch``):
 * :data:`DOC` -- markdown TextDocument describing the run and how to read the recording;
 * :data:`MAP_OCCUPANCY` (static image), :data:`MAP_ESDF` (static, hidden by default);
 * :data:`GROUND_TRUTH` ``/path`` (segments, accumulated up to the time cursor) and ``/pose``;
-* ``world/estimates/{m}/path|pose|heading|covariance|keyframes|particles``;
+* ``world/estimates/{m}/path|pose|heading|covariance|keyframes|particles|particles_before`` and
+  ``world/estimates/{m}/contacts/...`` (the contacts a smoother used, at its keyframe pose);
 * :data:`CONTACTS` ``/points|force|normal`` (accumulated up to the time cursor);
 * :data:`ROADMAP_BOUNCE`, :data:`ROADMAP_FREE` (static roadmap samples) and, per plan,
-  ``world/plan/{label}/path|bounce_nodes|bounce_normals|uncertainty`` (static);
-* :data:`PLOTS` ``/error/{m}`` (position error vs ground truth, m) and ``/sigma/{m}``
-  (1-sigma semi-major axis of the position covariance, m).
+  ``world/plan/{label}/path|bounce_nodes|bounce_normals|uncertainty`` (static), ``world/plan/start|goal``;
+* :data:`ACTIVE_PLAN` ``/path|bounce_nodes|uncertainty`` (navigation: the plan in force, on the time line);
+* :data:`ERROR_PLOTS` ``/{m}`` (position error vs ground truth, m), :data:`SIGMA_PLOTS` ``/{m}``
+  (1-sigma semi-major axis of the position covariance, m), :data:`PLAN_PLOTS` ``/{label}/after|
+  before_contact|threshold`` (predicted uncertainty per waypoint on the sequence time line ``waypoint``).
+
+Sinks: :meth:`Recorder.to_file` (``FILE.rrd``, written as ``FILE.rrd.part`` and renamed on close),
+:meth:`Recorder.from_args` (rerun's ``--save``/``--rrd``, ``--connect [--url]``, ``--headless``),
+or any ``RecordingStream`` (e.g. from ``rr.script_setup``). :class:`HeadlessViewer` drives the real
+viewer offscreen (software Vulkan works) for screenshots and tests; :func:`open_viewer` opens a
+file in a window or the web viewer.
 
 Covariance ellipses are drawn exactly as closed polylines of :data:`ELLIPSE_VERTICES` points on the
 ``n_sigma`` contour (default :data:`N_SIGMA` = 1: semi-axes are the square roots of the covariance
