@@ -261,3 +261,17 @@ def test_simulate_command_writes_run_that_reads_back(tmp_path, capsys):
     assert s["dr_ape_rmse_m"] == pytest.approx(dr_ape_rmse(ref), rel=1e-9)
     assert main(["simulate", "--list-scenarios"]) == 0
     assert main(["simulate"]) == 1  # --out missing: a clear error, exit 1
+
+
+def test_bundled_room_matches_generator():
+    import importlib.util
+    from pathlib import Path
+
+    spec = importlib.util.spec_from_file_location("make_paper_room", Path(__file__).resolve().parents[1] / "scripts" / "make_paper_room.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    built = mod.build_room()
+    bundled = load_map(default_map_path())
+    assert bundled.grid.shape == (248, 352) and bundled.resolution == 0.05
+    np.testing.assert_array_equal(bundled.grid >= 50, built.grid >= 50)
+    assert (default_map_path().parent / "LICENSE-NOTE.md").is_file()
