@@ -150,3 +150,17 @@ def test_connect_streams_to_a_running_viewer(tmp_path: Path) -> None:
     tl = next(t for t in rec.timelines if t.name == rl.TIMELINE)
     assert tl.time_type == "duration" and abs(tl.start / 1e9 - T0) < 1e-6 and abs(tl.end / 1e9 - (T0 + 10.0)) < 1e-6
     assert summary["path"] == str(tmp_path / "tee.rrd") and (tmp_path / "tee.rrd").is_file()
+
+
+def test_skip_reason_names_the_missing_packages(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Without a Vulkan loader/driver the reason names the Debian packages to install (what the skip prints)."""
+    import ctypes.util
+    import glob
+
+    monkeypatch.setattr(ctypes.util, "find_library", lambda name: None)
+    monkeypatch.setattr(glob, "glob", lambda pattern: [])
+    assert "libvulkan1" in (rl.headless_viewer_unavailable() or "")
+    monkeypatch.setattr(ctypes.util, "find_library", lambda name: "libvulkan.so.1")
+    monkeypatch.delenv("VK_ICD_FILENAMES", raising=False)
+    monkeypatch.delenv("VK_DRIVER_FILES", raising=False)
+    assert "mesa-vulkan-drivers" in (rl.headless_viewer_unavailable() or "")
