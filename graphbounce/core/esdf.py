@@ -530,7 +530,8 @@ def _fit_boundary(c: _Crossings, sigma: float) -> tuple[np.ndarray, np.ndarray, 
         s = dx * tx + dy * ty
         h = dx * nx + dy * ny
         an = np.where(c.on_x[idx], nx, ny)
-        g = np.exp((s * s + h * h) * inv2s2)
+        agree = np.maximum(nx[idx] * nx + ny[idx] * ny, 0.0)  # across a corner or a thin feature: no weight
+        g = np.exp((s * s + h * h) * inv2s2) * (agree * agree)
         w = g / (an * an * (1.0 / 12.0) + _VAR_FLOOR)
         ws = w * s
         ws2 = ws * s
@@ -540,11 +541,17 @@ def _fit_boundary(c: _Crossings, sigma: float) -> tuple[np.ndarray, np.ndarray, 
     right = np.zeros((10, n))
     a = ar
     b = ar
+    alive = np.ones(n, dtype=bool)  # on a short closed contour the two fronts meet: count each crossing once
     for _ in range(max(int(math.ceil(_FIT_HALF_WINDOW * sigma / 3.0)), 2)):
+        b_prev = b
         a = prv[a]
         b = nxt[b]
-        left += moments(a)
-        right += moments(b)
+        alive &= (a != b_prev) & (a != ar)
+        left += moments(a) * alive
+        alive &= b != a
+        right += moments(b) * alive
+        if not alive.any():
+            break
     own = moments(ar)
     t = left + right + own
     mat = np.empty((n, 3, 3))
