@@ -140,15 +140,11 @@ def _step_map():
     return build_esdf(from_array(occ, res), robot_radius=0.2)
 
 
-def test_ambiguous_contact_batch_recovers_from_wrong_basin():
-    """The first contact (normal +x) fits block A (true, x = 1.3) and block B (x = 1.8, nearer the
-    biased start). The robot then drives +x to the far wall: only A is consistent. The batch
-    smoother's alternative-hypothesis re-solve finds it; the single-hypothesis solution does not.
-    (Along the face, y is constrained only by the prior; the re-solve may settle at A/B's corner.)"""
+def _ambiguous_run(cfg):
+    """Drive the step map: contact on block A's face (ambiguous with B), then the far wall."""
     esdf = _step_map()
     true_start = np.array([2.3, 1.3, math.pi])
     believed = np.array([2.45, 2.3, math.pi])  # 1 m off in y, toward block B
-    cfg = SmootherConfig(calibration=False, free_space="none")
     sm = OnlineSmoother(esdf, believed, np.diag([0.35**2, 0.6**2, 1e-4]), cfg)
     t = 0.0
     odom = np.zeros(3)
@@ -167,15 +163,26 @@ def test_ambiguous_contact_batch_recovers_from_wrong_basin():
     sm.add_odometry(t, odom, np.zeros(3))
     drive(1.0)  # heading pi: to x = 1.3, block A's contact
     sm.add_contact(t, np.array([-1.0, 0.0]))  # outward normal +x in map = -x in body (heading pi)
+    drive(-4.4)  # back up to the far wall (contact x = 5.7): normal -x in map = +x in body
+    sm.add_contact(t, np.array([1.0, 0.0]))
+    return sm
+
+
+def test_ambiguous_contact_batch_recovers_from_wrong_basin():
+    """The first contact (normal +x) fits block A (true, x = 1.3) and block B (x = 1.8, nearer the
+    biased start). The robot then drives +x to the far wall: only A is consistent. The batch
+    smoother's alternative-hypothesis re-solve finds it; the single-hypothesis solution does not;
+    online, the surprising second contact triggers the batch rescue of iSAM2.
+    (Along the face, y is constrained only by the prior; the re-solve may settle at A/B's corner.)"""
+    from graphbounce.smoother.localize import batch_solve
+
+    cfg = SmootherConfig(calibration=False, free_space="none", rescue_cost=float("inf"))
+    sm = _ambiguous_run(cfg)
     c0 = sm.contacts[0]
     assert len(c0.hypotheses) >= 2
     assert any(abs(h.pose[0] - 1.3) < 0.06 and h.pose[1] < 1.6 for h in c0.hypotheses)
-    drive(-4.4)  # back up to the far wall (contact x = 5.7): normal -x in map = +x in body
-    sm.add_contact(t, np.array([1.0, 0.0]))
-    from graphbounce.smoother.localize import batch_solve
-
-    cfg_single = SmootherConfig(calibration=False, free_space="none", batch_hypotheses=False)
-    sm.cfg = cfg_single
+    assert abs(sm.trajectory()[1][c0.k, 0] - 1.8) < 0.05  # online without rescue: locked into B
+    sm.cfg = SmootherConfig(calibration=False, free_space="none", batch_hypotheses=False)
     single, _ = batch_solve(sm)
     sm.cfg = cfg
     multi, info = batch_solve(sm)
@@ -184,4 +191,8 @@ def test_ambiguous_contact_batch_recovers_from_wrong_basin():
     assert info["alternatives_tried"] >= 1
     # x (the direction the contacts observe) is recovered; y along the face is only prior-constrained
     assert abs(p_multi.x() - 1.3) < 0.05, (p_multi, p_single)
-    assert abs(p_single.x() - 1.8) < 0.05  # the single hypothesis locked into block B
+    assert abs(p_single.x() - 1.8) < 0.05  # the single hypothesis stays in block B
+    # online with the default rescue: the surprising far-wall contact triggers a batch re-solve
+    sm2 = _ambiguous_run(SmootherConfig(calibration=False, free_space="none"))
+    assert len(sm2.rescues) == 1
+    assert abs(sm2.trajectory()[1][sm2.contacts[0].k, 0] - 1.3) < 0.05

@@ -42,9 +42,14 @@ class SmootherConfig:
         batch_optimizer: "gn" (Gauss-Newton, robust on the non-smooth ESDF) or "lm".
         batch_max_iterations: batch optimizer iteration cap.
         batch_hypotheses: batch re-solves from alternative hypotheses at ambiguous contacts.
+        rescue_cost: iSAM2 mode: a contact whose best hypothesis costs more than this (a surprise:
+            the estimate may have locked into a wrong basin) triggers a batch re-solve and an iSAM2
+            restart from it (inf disables).
         outlier_check: batch leave-one-out test for contacts whose own factor error exceeds this
             (gtsam error units, 0.5 chi^2); inf disables.
         outlier_drop: ... a contact is removed if the graph error drops by more than this without it.
+        hypothesis_optimizer: optimizer of the alternative-hypothesis re-solves ("lm": a descent
+            method, stays in the basin it starts in; GN can jump basins on the non-smooth ESDF).
         hypothesis_widen: contact sigmas are multiplied by this while hypotheses are compared.
         detect_from_imu: run the streaming IMU contact detector inside ``add_imu``.
         calibration: estimate odometry calibration c = (forward scale, lateral scale, yaw-rate
@@ -79,6 +84,8 @@ class SmootherConfig:
     batch_max_iterations: int = 30
     batch_hypotheses: bool = True
     hypothesis_widen: float = 2.0
+    hypothesis_optimizer: str = "lm"
+    rescue_cost: float = 25.0
     outlier_check: float = 3.0
     outlier_drop: float = 8.0
     detect_from_imu: bool = True

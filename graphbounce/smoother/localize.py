@@ -90,24 +90,38 @@ def replay(run: Run, smoother: OnlineSmoother, contacts: Contacts | None) -> Non
         smoother.add_imu(imu.t[j:], imu.acc[j:], imu.gyro[j:])
 
 
-def _shift_segment(values: gtsam.Values, k0: int, k1: int, old: np.ndarray, new: np.ndarray) -> gtsam.Values:
-    """Copy of ``values`` with keyframes k0..k1-1 moved rigidly so that X(k0) goes from ``old`` to ``new``."""
+def _reinit_from(sm: OnlineSmoother, values: gtsam.Values, kp: int, k0: int, new: np.ndarray, calib: np.ndarray | None) -> gtsam.Values:
+    """Copy of ``values`` re-initialised for a contact hypothesis: X(k0) = ``new``, later keyframes by
+    dead reckoning from it (the preintegrated odometry, calibration-corrected), keyframes after the
+    previous contact ``kp`` ramp linearly from their value to the dead-reckoned one (all of 0..k0
+    dead-reckoned backwards when kp < 0)."""
     out = gtsam.Values(values)
-    for k in range(k0, k1):
-        p = values.atPose2(X(k))
-        rel = between(old, np.array([p.x(), p.y(), p.theta()]))
-        q = compose(new, rel)
+    z = [corrected_delta(d, j, calib) if calib is not None else d for (_, _, d, j, _) in sm.betweens]
+    q = np.asarray(new, float)
+    out.update(X(k0), gtsam.Pose2(*q))
+    for k in range(k0 + 1, sm.num_keyframes):
+        q = compose(q, z[k - 1])
         out.update(X(k), gtsam.Pose2(*q))
+    q = np.asarray(new, float)
+    for k in range(k0 - 1, max(kp, -1), -1):
+        q = compose(q, between(z[k], np.zeros(3)))  # X(k) = X(k+1) * z_k^-1
+        p = values.atPose2(X(k))
+        pa = np.array([p.x(), p.y(), p.theta()])
+        a = 1.0 if kp < 0 else (k - kp) / (k0 - kp)
+        d = q - pa
+        d[2] = (d[2] + np.pi) % (2 * np.pi) - np.pi
+        out.update(X(k), gtsam.Pose2(*(pa + a * d)))
     return out
 
 
-def _optimize(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, cfg: SmootherConfig) -> gtsam.Values:
-    if cfg.batch_optimizer == "gn":
+def _optimize(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, cfg: SmootherConfig, optimizer: str | None = None) -> gtsam.Values:
+    opt = optimizer or cfg.batch_optimizer
+    if opt == "gn":
         p = gtsam.GaussNewtonParams()
         p.setMaxIterations(cfg.batch_max_iterations)
         p.setRelativeErrorTol(1e-6)
         return gtsam.GaussNewtonOptimizer(graph, values, p).optimize()
-    if cfg.batch_optimizer == "lm":
+    if opt == "lm":
         p = gtsam.LevenbergMarquardtParams()
         p.setMaxIterations(cfg.batch_max_iterations)
         p.setRelativeErrorTol(1e-6)
@@ -174,18 +188,17 @@ def batch_solve(sm: OnlineSmoother, start: gtsam.Values | None = None) -> tuple[
         wide = build(cfg.hypothesis_widen, True, active)
         best = _optimize(wide, best, cfg)
         best_err = wide.error(best)
-        ks = [r.k for r in sm.contacts] + [sm.num_keyframes]
         for ci, r in enumerate(sm.contacts):
+            kp = sm.contacts[ci - 1].k if ci > 0 else -1
             if len(r.hypotheses) < 2:
                 continue
-            k1 = next((k for k in ks[ci + 1 :] if k > r.k), sm.num_keyframes)
             cur = best.atPose2(X(r.k))
             cur_a = np.array([cur.x(), cur.y(), cur.theta()])
             for h in r.hypotheses:
                 if np.hypot(*(h.pose[:2] - cur_a[:2])) < 0.15:
                     continue
                 tried += 1
-                cand = _optimize(wide, _shift_segment(best, r.k, k1, cur_a, h.pose), cfg)
+                cand = _optimize(wide, _reinit_from(sm, best, kp, r.k, h.pose, calib), cfg, cfg.hypothesis_optimizer)
                 err = wide.error(cand)
                 if err < best_err - 1e-6:
                     best, best_err = cand, err

@@ -116,6 +116,7 @@ class OnlineSmoother:
         self.contacts: list[ContactRecord] = []
         self.free_space_keys: list[int] = []
         self.free_space_margins: list[float] = []
+        self.rescues: list[float] = []  # wall time (s) of each batch rescue
         self.betweens: list[tuple[int, int, np.ndarray, np.ndarray, np.ndarray]] = []  # (i, j, delta, calib_jac, cov)
         self.contacts_rejected: list[tuple[float, float, int, np.ndarray]] = []  # (t, best cost, keyframe, direction)
         self.update_times: list[float] = []
@@ -458,12 +459,38 @@ class OnlineSmoother:
         pre.reset(pre.t, pre.odom)
         self._buf_t, self._buf_odom = [], []
         self._update(extra=self.cfg.contact_iterations if contact is not None else 0)
+        if contact is not None and hyps and hyps[0].cost > self.cfg.rescue_cost and self._isam is not None:
+            self._rescue()
         if rest:
             for tt, oo in zip(*rest):
                 pre.add(float(tt), oo)
                 self._buf_t.append(float(tt))
                 self._buf_odom.append(np.asarray(oo))
         return k
+
+    def _rescue(self) -> None:
+        """A contact surprised the prediction: the estimate may sit in a wrong basin. Re-solve the
+        whole graph with the batch smoother (alternative hypotheses, outlier test) and restart
+        iSAM2 from its solution. Costs one batch solve; counted in ``rescues``."""
+        import time
+
+        from graphbounce.smoother.localize import batch_solve
+
+        t0 = time.perf_counter()
+        vals, info = batch_solve(self)
+        params = gtsam.ISAM2Params()
+        params.setRelinearizeThreshold(self.cfg.relinearize_threshold)
+        params.relinearizeSkip = self.cfg.relinearize_skip
+        self._isam = gtsam.ISAM2(params)
+        self._isam.update(info["graph"], vals)
+        self.graph = info["graph"]
+        if hasattr(self, "batch_active"):
+            self.contacts = [r for r, a in zip(self.contacts, self.batch_active) if a]
+        est = self._isam.calculateEstimate()
+        self.kf_est = [_pose_arr(est.atPose2(X(k))) for k in range(len(self.kf_t))]
+        if self.cfg.calibration:
+            self.calib = np.asarray(est.atVector(C(0)))
+        self.rescues.append(time.perf_counter() - t0)
 
     def _add_contact_factors(self, k: int, f: np.ndarray, t: float, pred: np.ndarray | None, hyps: list[Hypothesis]) -> None:
         fd = contact_distance_factor(X(k), self.esdf, self._n_dist)
