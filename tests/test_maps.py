@@ -312,3 +312,14 @@ def test_no_free_cell_and_bad_radius(tmp_path: Path) -> None:
         OccupancyMap(grid=np.zeros((2, 2), np.int8), resolution=-1.0)
     with pytest.raises(GraphBounceError, match="grid"):
         OccupancyMap(grid=np.zeros((0, 2), np.int8), resolution=1.0)
+
+
+def test_sixteen_bit_images(tmp_path: Path) -> None:
+    """16-bit PGM/PNG shades are relative to 65535 (the PGM maxval), even when the image is dark."""
+    import yaml
+
+    px = np.array([[0, 200, 65535, 30000]], np.uint16)  # occ 1, ~1, 0, 0.54
+    for ext, fmt in ((".png", "PNG"), (".pgm", "PPM")):
+        Image.fromarray(px).save(tmp_path / f"s{ext}", format=fmt)
+        (tmp_path / f"s{ext}.yaml").write_text(yaml.safe_dump({**VALID, "image": f"s{ext}"}))
+        np.testing.assert_array_equal(load_map(tmp_path / f"s{ext}.yaml").grid, [[OCCUPIED, OCCUPIED, FREE, UNKNOWN]], err_msg=ext)

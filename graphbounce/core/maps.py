@@ -195,6 +195,25 @@ def _kind_name(kind: type | tuple[type, ...]) -> str:
     return " or ".join(k.__name__ for k in kinds)
 
 
+def _pnm_maxval(path: Path) -> float | None:
+    """The maxval of a binary/ASCII PGM/PPM header (what a 16-bit PGM's shades are relative to), else None."""
+    try:
+        head = path.open("rb").read(512)
+    except OSError:
+        return None
+    if head[:2] not in (b"P2", b"P5", b"P3", b"P6"):
+        return None
+    tokens: list[bytes] = []
+    for line in head.split(b"\n"):
+        tokens.extend(line.split(b"#", 1)[0].split())
+        if len(tokens) >= 4:
+            break
+    try:
+        return float(int(tokens[3]))
+    except (IndexError, ValueError):
+        return None
+
+
 def _read_image(path: Path, yaml_path: Path | None = None) -> tuple[np.ndarray, np.ndarray | None]:
     """Read an image as (H, W, C) float channels in [0, 1] plus an optional (H, W) alpha in [0, 1]."""
     from PIL import Image, UnidentifiedImageError
@@ -210,9 +229,9 @@ def _read_image(path: Path, yaml_path: Path | None = None) -> tuple[np.ndarray, 
                 if mode == "P" or mode == "PA":
                     im = im.convert("RGBA")
                     mode = "RGBA"
-                if mode in ("I", "I;16", "F"):
+                if mode in ("I", "I;16", "I;16B", "I;16L", "F"):
                     arr = np.asarray(im, dtype=float)
-                    peak = 65535.0 if arr.max(initial=0) > 255 else 255.0
+                    peak = _pnm_maxval(path) or (65535.0 if mode.startswith("I;16") or arr.max(initial=0) > 255 else 255.0)
                     return (arr / peak)[..., None], None
                 arr = np.asarray(im, dtype=float)
             else:
