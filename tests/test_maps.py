@@ -169,6 +169,12 @@ def test_rgb_mean_and_alpha_in_trinary(tmp_path: Path) -> None:
     rgba[0, 1] = (255, 255, 255, 255)
     m = load_map(write_map(tmp_path, rgba, name="a"))
     np.testing.assert_array_equal(m.grid, [[UNKNOWN, FREE]])
+    # grey + alpha: nav2 reads R = G = B = grey, so shade = (3 grey + alpha) / 4
+    la = np.zeros((1, 2, 2), np.uint8)
+    la[0, 0] = (255, 0)  # (765 + 0) / 4 = 191 -> occ 0.25: unknown ((255 + 0) / 2 would be occ 0.5)
+    la[0, 1] = (255, 60)  # (765 + 60) / 4 = 206 -> occ 0.19: free (< 0.196)
+    m = load_map(write_map(tmp_path, la, name="la"))  # (H, W, 2) uint8 saves as an LA png
+    np.testing.assert_array_equal(m.grid, [[UNKNOWN, FREE]])
 
 
 def test_scale_and_raw_modes(tmp_path: Path) -> None:

@@ -300,8 +300,9 @@ def load_map(yaml_path: str | Path) -> OccupancyMap:
 
     channels, alpha = _read_image(image_path, path)
     if mode == "trinary" and alpha is not None:
-        # nav2 averages (opaque-high) alpha in with the colour channels in trinary mode.
-        shade = (channels.sum(axis=-1) + alpha) / (channels.shape[-1] + 1)
+        # nav2 averages (opaque-high) alpha in with the R, G, B channels in trinary mode; a grey
+        # image's pixel reads as R = G = B = grey, so grey + alpha is (3 grey + alpha) / 4.
+        shade = (3.0 * channels.mean(axis=-1) + alpha) / 4.0
     else:
         shade = channels.mean(axis=-1)
     occ = shade if negate else 1.0 - shade
