@@ -403,3 +403,23 @@ def test_epoch_stamps_make_a_timestamp_time_line(tmp_path: Path) -> None:
     assert ch["columns"][rl.TIMELINE + ":type"].startswith("timestamp")
     t, _ = temporal(data, f"{rl.GROUND_TRUTH}/pose", "Points2D:positions")
     np.testing.assert_allclose(t, run.ground_truth.t, atol=1e-6, rtol=0)
+
+
+def test_degenerate_estimates_are_logged_without_errors(tmp_path: Path) -> None:
+    """Empty, single-pose and partly-NaN estimates, no ground truth: what is finite is logged, the rest skipped."""
+    import dataclasses
+
+    from graphbounce.estimate import Estimate
+
+    run, esdf, _, _ = _bench().build_synthetic(duration_s=5.0, rate_hz=10.0)
+    n = len(run.odom.t)
+    nan_rows = np.arange(n) % 7 == 0
+    empty = Estimate("ekf", np.zeros(0), np.zeros((0, 3)), cov=np.zeros((0, 2, 2)))
+    one = Estimate("pf", run.odom.t[:1], run.odom.pose[:1], cov=np.eye(2)[None] * 0.01)
+    holes = Estimate("batch", run.odom.t, np.where(nan_rows[:, None], np.nan, run.odom.pose), cov=np.tile(np.eye(2) * 0.01, (n, 1, 1)))
+    s = rl.log_localization(tmp_path / "d.rrd", dataclasses.replace(run, ground_truth=None), esdf, [empty, one, holes])
+    assert s["methods"]["ekf"] == {"poses": 0, "ellipses": 0, "keyframes": 0, "particles": 0, "contacts": 0, "error": 0, "sigma": 0}
+    assert s["methods"]["pf"]["ellipses"] == 1 and s["methods"]["pf"]["error"] == 0
+    keep = rl.subsample_times(run.odom.t, rl.COVARIANCE_PERIOD_S)
+    assert s["methods"]["batch"]["ellipses"] == int(np.sum(~nan_rows[keep]))
+    assert f"{rl.GROUND_TRUTH}/pose" not in read_rrd(tmp_path / "d.rrd")

@@ -107,7 +107,9 @@ def draw_ellipses(ax: Any, t: np.ndarray, pos: np.ndarray, cov: np.ndarray, colo
                   n_sigma: float = N_SIGMA, label: str | None = None) -> int:
     """Draw exact ``n_sigma`` covariance ellipses, one per ``period_s``; returns how many."""
     keep = subsample_times(np.asarray(t, float), period_s)
-    keep = keep[np.all(np.isfinite(np.asarray(cov)[keep].reshape(keep.size, -1)), axis=1)]
+    if keep.size == 0:
+        return 0
+    keep = keep[np.all(np.isfinite(np.asarray(cov)[keep].reshape(keep.size, 4)), axis=1) & np.all(np.isfinite(np.asarray(pos)[keep, :2]), axis=1)]
     if keep.size == 0:
         return 0
     rings = ellipse_polylines(np.asarray(pos, float)[keep, :2], np.asarray(cov, float)[keep], n_sigma)

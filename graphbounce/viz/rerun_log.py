@@ -367,8 +367,10 @@ class Recorder:
         """
         t = np.asarray(t, dtype=float)
         keep = subsample_times(t, period_s)
+        if keep.size == 0:
+            return 0
         cov = np.asarray(cov, dtype=float)
-        ok = np.all(np.isfinite(cov[keep].reshape(keep.size, -1)), axis=1) & np.all(np.isfinite(pos[keep]), axis=1)
+        ok = np.all(np.isfinite(cov[keep].reshape(keep.size, 4)), axis=1) & np.all(np.isfinite(pos[keep]), axis=1)
         keep = keep[ok]
         if keep.size == 0:
             return 0
