@@ -203,7 +203,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             size = os.path.getsize(path) / 1e6
             print(f"{name:16s} median {med * 1e3:9.1f} ms over {len(times)} runs, {msgs:6d} messages, {med / max(msgs, 1) * 1e6:8.1f} us/message, "
                   f"{med / poses * 1e6:7.2f} us/pose, file {size:.1f} MB")
-    print(f"speed-up of send_columns: {results['per-message log'] / results['send_columns']:.1f}x")
+    print(f"speed-up of send_columns: {results['per-message log'] / results['send_columns']:.1f}x "
+          "(the send_columns run logs a superset: also particles, keyframes, contacts, map, doc and blueprint)")
     return 0
 
 
