@@ -423,3 +423,10 @@ def test_degenerate_estimates_are_logged_without_errors(tmp_path: Path) -> None:
     keep = rl.subsample_times(run.odom.t, rl.COVARIANCE_PERIOD_S)
     assert s["methods"]["batch"]["ellipses"] == int(np.sum(~nan_rows[keep]))
     assert f"{rl.GROUND_TRUTH}/pose" not in read_rrd(tmp_path / "d.rrd")
+
+
+def test_bench_logging_runs(capsys: pytest.CaptureFixture[str]) -> None:
+    """The benchmark script's main() runs end to end on a tiny run (numbers are printed, not asserted)."""
+    assert _bench().main(["--duration", "2", "--rate", "10", "--repeat", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "per-message log" in out and "send_columns" in out and "speed-up" in out
