@@ -38,12 +38,13 @@ keep falling: outside is obstacle). Two interpolants are exposed, each with its 
   piecewise in each cell); its norm drops below 1 across medial axes, where the normal is
   ambiguous. Outside the sampled grid it is held at its nearest sample.
 
-Accuracy (``scripts/measure_normals.py``, 0.05 m cells, r = 0.2 m, points on the inflated
-boundary): disc R = 1 m gradient median/p95 ~0.9/2.9 deg, normal field ~1.0/4.4 deg; rectangle
-3 x 1.4 m rotated 0.4 rad (corner arcs included) ~1.1/6.3 and ~0.9/6.0 deg; values within half a
-cell near the shapes except on medial ridges, where bilinear interpolation itself costs up to
-half a cell. Nearly axis-aligned edges (a 0.1 rad rectangle) reach a p95 of ~10 deg: their
-staircase steps are ~10 cells apart, longer than the fit window.
+Accuracy (``scripts/measure_normals.py``, 0.05 m cells, r = 0.2 m, points uniform on the whole
+inflated boundary, corner arcs included): disc R = 1 m gradient median/p95 0.9/2.9 deg, normal
+field 1.0/5.6 deg; 3 x 1.4 m rectangle rotated 0.4 rad 0.7/5.6 and 0.6/4.5 deg; zero level
+within 0.012 m, values within half a cell near the shapes (except on medial ridges, where bilinear
+interpolation itself costs up to half a cell). Nearly axis-aligned edges are the hard case
+(rectangle at 0.1 rad: 1.2/7.7 and 0.7/9.5 deg): their staircase steps are ~10 cells apart, about
+the fit window; at 45 deg the zero level near corners is off by up to 0.6 cell.
 """
 
 from __future__ import annotations
