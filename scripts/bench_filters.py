@@ -2,7 +2,9 @@
 
 Reports, for the PF with 1000 and 10 000 particles (pose and position state) and for the EKF:
 time per odometry step (prediction only: no contacts, no collisionless update), time per contact
-update (the extra time with contacts, per contact, resampling included), the full filter, and
+update (measured alone: EKF Eq. 7 update; PF Eq. 2 weights + normalisation + systematic
+resampling), the full filter (contacts and collisionless updates), the fixed costs (bag reading,
+ESDF build), and
 end-to-end ``graphbounce localize`` (bag reading, ESDF build, filter, TUM writing) on the run
 written as a ROS 2 bag. Targets: PF(1000) end to end <= 3 s for the 108 s run, EKF <= 1 s.
 
@@ -42,6 +44,41 @@ def _median_time(fn: Callable[[], Any], repeat: int) -> float:
     return float(np.median(ts))
 
 
+def _contact_update_times(esdf: Any, run: Any, contacts: Contacts, n_particles: int, state: str, repeat: int) -> float:
+    """Median time (s) of one PF contact update: Eq. 2 weights, normalisation, systematic resampling."""
+    from graphbounce.filters.pf import PFConfig, contact_log_likelihood
+    from graphbounce.filters.resampling import systematic_resample
+
+    rng = np.random.default_rng(0)
+    cfg = PFConfig(n_particles=n_particles, state=state)
+    pts = np.array([[c["x"], c["y"]] for c in run.meta.get("contacts", [])] or [run.initial_pose[:2]], dtype=float)
+    xy = pts[0] + 0.1 * rng.standard_normal((n_particles, 2))
+    head = rng.normal(0.0, 0.05, n_particles)
+    f = contacts.direction[:1] if len(contacts) else np.array([[1.0, 0.0]])
+
+    def one() -> None:
+        lw = contact_log_likelihood(esdf, xy, head, f, cfg)
+        w = np.exp(lw - lw.max())
+        w /= w.sum()
+        systematic_resample(w, rng)
+
+    return _median_time(one, max(repeat, 20))
+
+
+def _ekf_update_time(esdf: Any, run: Any, repeat: int) -> float:
+    """Median time (s) of one EKF contact update (Eq. 7a-7e) at the true contact points."""
+    from graphbounce.filters.ekf import ekf_distance_update
+
+    pts = [(c["x"], c["y"]) for c in run.meta.get("contacts", [])] or [tuple(run.initial_pose[:2])]
+
+    def many() -> None:
+        for _ in range(100):
+            for x, y in pts:
+                ekf_distance_update(esdf.query_scalar, x + 0.05, y - 0.03, 0.01, 0.0, 0.01, 0.03**2)
+
+    return _median_time(many, repeat) / (100 * len(pts))
+
+
 def bench(esdf: Any, run: Any, repeat: int = 5) -> list[dict[str, Any]]:
     """Timing rows for each filter configuration."""
     from graphbounce.filters.common import get_contacts
@@ -52,25 +89,32 @@ def bench(esdf: Any, run: Any, repeat: int = 5) -> list[dict[str, Any]]:
     n_steps = len(run.odom) - 1
     none = Contacts.empty()
     rows = []
-    configs: list[tuple[str, Callable[[Contacts, bool], Any]]] = [
-        ("ekf", lambda c, free: localize_ekf(run, esdf, EKFConfig(collisionless=free), contacts=c)),
-    ]
+    t_pred = _median_time(lambda: localize_ekf(run, esdf, EKFConfig(collisionless=False), contacts=none), repeat)
+    t_full = _median_time(lambda: localize_ekf(run, esdf, EKFConfig(), contacts=contacts), repeat)
+    rows.append({"filter": "ekf", "steps": n_steps, "contacts": len(contacts), "per_step_us": 1e6 * t_pred / n_steps,
+                 "per_contact_ms": 1e3 * _ekf_update_time(esdf, run, repeat), "filter_s": t_full})
     for n in (1000, 10000):
         for state in ("pose", "position"):
             cfg = PFConfig(n_particles=n, state=state)
-            configs.append((f"pf-{state}-{n}", lambda c, free, cfg=cfg: localize_pf(run, esdf, replace(cfg, collisionless=free), np.random.default_rng(0), contacts=c)))
-    for name, fn in configs:
-        reps = repeat if "10000" not in name else max(1, repeat // 2)
-        t_pred = _median_time(lambda: fn(none, False), reps)
-        t_contacts = _median_time(lambda: fn(contacts, False), reps)
-        t_full = _median_time(lambda: fn(contacts, True), reps)
-        rows.append({
-            "filter": name, "steps": n_steps, "contacts": len(contacts),
-            "per_step_us": 1e6 * t_pred / n_steps,
-            "per_contact_ms": 1e3 * max(t_contacts - t_pred, 0.0) / max(len(contacts), 1),
-            "filter_s": t_full,
-        })
+            reps = repeat if n < 10000 else max(1, repeat // 2)
+            t_pred = _median_time(lambda: localize_pf(run, esdf, replace(cfg, collisionless=False), np.random.default_rng(0), contacts=none), reps)
+            t_full = _median_time(lambda: localize_pf(run, esdf, cfg, np.random.default_rng(0), contacts=contacts), reps)
+            rows.append({"filter": f"pf-{state}-{n}", "steps": n_steps, "contacts": len(contacts), "per_step_us": 1e6 * t_pred / n_steps,
+                         "per_contact_ms": 1e3 * _contact_update_times(esdf, run, contacts, n, state, repeat), "filter_s": t_full})
     return rows
+
+
+def bench_io(run: Any, map_path: str, repeat: int = 3) -> dict[str, float]:
+    """Median time (s) of the fixed costs of ``localize``: reading the bag, building the ESDF."""
+    from graphbounce.core.esdf import build_esdf
+    from graphbounce.core.maps import load_map
+    from graphbounce.io.bags import read_run, write_run
+
+    with tempfile.TemporaryDirectory(prefix="bench_filters_io_") as d:
+        bag = write_run(run, Path(d) / "run")
+        t_read = _median_time(lambda: read_run(bag), repeat)
+    t_esdf = _median_time(lambda: build_esdf(load_map(map_path), robot_radius=0.2), repeat)
+    return {"read_run": t_read, "build_esdf": t_esdf}
 
 
 def bench_cli(run: Any, map_path: str, repeat: int = 3) -> dict[str, float]:
@@ -104,12 +148,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     esdf, run = build_world(args.seed)
     print(f"paper-localization seed {args.seed}: {run.duration:.1f} s, {len(run.odom)} odometry messages, {len(run.imu)} IMU samples")
     rows = bench(esdf, run, args.repeat)
-    print(f"{'filter':18s} {'per step (us)':>14s} {'per contact (ms)':>17s} {'filter total (s)':>17s}")
+    print(f"{'filter':18s} {'per step (us)':>14s} {'per contact (us)':>17s} {'filter total (s)':>17s}")
     for r in rows:
-        print(f"{r['filter']:18s} {r['per_step_us']:14.1f} {r['per_contact_ms']:17.2f} {r['filter_s']:17.3f}")
+        print(f"{r['filter']:18s} {r['per_step_us']:14.1f} {1e3 * r['per_contact_ms']:17.1f} {r['filter_s']:17.3f}")
     if not args.no_cli:
         map_path = run.meta.get("map")
         e2e = bench_cli(run, map_path, max(1, args.repeat // 2))
+        io_t = bench_io(run, map_path, max(1, args.repeat // 2))
+        print(f"fixed costs of localize, median s: read_run {io_t['read_run']:.3f}, build_esdf {io_t['build_esdf']:.3f}")
         print("end-to-end graphbounce localize (bag read + ESDF + filter + TUM), median s:")
         for k, v in e2e.items():
             print(f"  {k:10s} {v:.3f}")

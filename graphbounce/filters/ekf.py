@@ -21,6 +21,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
 
@@ -65,6 +66,53 @@ class EKFConfig:
                 raise ConfigError(f"EKFConfig.{name} must be > 0, got {v}")
         if self.iterations < 1:
             raise ConfigError(f"EKFConfig.iterations must be >= 1, got {self.iterations}")
+
+
+def ekf_distance_update(
+    query: Callable[[float, float], tuple[float, float, float]],
+    x: float,
+    y: float,
+    pa: float,
+    pb: float,
+    pc: float,
+    r: float,
+    iterations: int = 1,
+    min_grad_norm: float = 0.2,
+) -> tuple[float, float, float, float, float, bool]:
+    """One Collision-EKF update with ``z = 0 = ESDF(p) + eps`` (Eq. 7a-7e).
+
+    Args:
+        query: ``ESDF.query_scalar`` (x, y) -> (d, gx, gy), map frame, m.
+        x, y: predicted position (m); pa, pb, pc: predicted covariance [[pa, pb], [pb, pc]] (m^2).
+        r: measurement variance R (m^2).
+        iterations: 1 = standard EKF; more = iterated EKF (relinearised at the updated state).
+        min_grad_norm: skip the update where |grad| is smaller (medial axes).
+
+    Returns:
+        (x, y, pa, pb, pc, applied): the updated state and covariance ``(I - K H) P``.
+    """
+    x0, y0 = x, y
+    xi, yi = x, y
+    d, gx, gy = query(xi, yi)
+    if gx * gx + gy * gy < min_grad_norm * min_grad_norm:
+        return x, y, pa, pb, pc, False
+    kx = ky = 0.0
+    for it in range(iterations):
+        phx = pa * gx + pb * gy
+        phy = pb * gx + pc * gy
+        s = gx * phx + gy * phy + r
+        kx, ky = phx / s, phy / s
+        # innovation at the linearisation point (reduces to -d for one iteration)
+        innov = -(d + gx * (x0 - xi) + gy * (y0 - yi))
+        xi, yi = x0 + kx * innov, y0 + ky * innov
+        if it < iterations - 1:
+            d, gx2, gy2 = query(xi, yi)
+            if gx2 * gx2 + gy2 * gy2 >= min_grad_norm * min_grad_norm:
+                gx, gy = gx2, gy2
+    a = (1.0 - kx * gx) * pa - kx * gy * pb
+    b = (1.0 - kx * gx) * pb - kx * gy * pc
+    c = -ky * gx * pb + (1.0 - ky * gy) * pc
+    return xi, yi, a, b, c, True
 
 
 def localize_ekf(
@@ -120,29 +168,7 @@ def localize_ekf(
     free_updates = 0
 
     def update(x: float, y: float, pa: float, pb: float, pc: float, r: float) -> tuple[float, float, float, float, float, bool]:
-        # z = 0, h(p) = ESDF(p), H = grad (Eq. 7a-7e); iterated form when iters > 1.
-        x0, y0 = x, y
-        xi, yi = x, y
-        d, gx, gy = query(xi, yi)
-        if gx * gx + gy * gy < gmin * gmin:
-            return x, y, pa, pb, pc, False
-        for it in range(iters):
-            phx = pa * gx + pb * gy
-            phy = pb * gx + pc * gy
-            s = gx * phx + gy * phy + r
-            kx, ky = phx / s, phy / s
-            # innovation at the linearisation point (reduces to -d for one iteration)
-            innov = -(d + gx * (x0 - xi) + gy * (y0 - yi))
-            xi, yi = x0 + kx * innov, y0 + ky * innov
-            if it < iters - 1:
-                d, gx2, gy2 = query(xi, yi)
-                if gx2 * gx2 + gy2 * gy2 >= gmin * gmin:
-                    gx, gy = gx2, gy2
-        # P = (I - K H) P with the last K, H; symmetrised
-        a = (1.0 - kx * gx) * pa - kx * gy * pb
-        b = (1.0 - kx * gx) * pb - kx * gy * pc
-        c = -ky * gx * pb + (1.0 - ky * gy) * pc
-        return xi, yi, a, b, c, True
+        return ekf_distance_update(query, x, y, pa, pb, pc, r, iters, gmin)
 
     for k in range(n):
         if k:

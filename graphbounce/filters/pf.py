@@ -141,6 +141,35 @@ def _init_particles(run: Run, esdf: ESDF, cfg: PFConfig, rng: np.random.Generato
     return p, th
 
 
+def contact_log_likelihood(esdf: ESDF, xy: np.ndarray, heading: np.ndarray, directions: np.ndarray, cfg: PFConfig) -> np.ndarray:
+    """Log of Eq. 2 (up to a constant) for particles at one contact step.
+
+    ``sum_j [-d_i^2 / (2 sigma_d^2) - |n_i - R(heading_i) f_j|^2 / (2 sigma_f^2)]`` over the contacts j
+    detected at this step, with ``d_i``/``n_i`` the ESDF value and outward normal at particle i.
+
+    Args:
+        esdf: the signed distance field.
+        xy: (N, 2) particle positions in ``map`` (m).
+        heading: (N,) particle headings (rad) used to rotate the body-frame force directions into ``map``.
+        directions: (J, 2) unit force directions in ``base_link``.
+        cfg: sigma_d, sigma_f, use_direction, normal_source.
+
+    Returns:
+        (N,) log-likelihoods.
+    """
+    dv, grad = esdf.query(xy)
+    loglik = -(0.5 / cfg.sigma_d**2) * dv * dv * len(directions)
+    if cfg.use_direction and len(directions):
+        nvec = esdf.normal(xy)[0] if cfg.normal_source == "normal" else unit_rows(grad)
+        ch, sh = np.cos(heading), np.sin(heading)
+        inv2sf = 0.5 / cfg.sigma_f**2
+        for fb in np.asarray(directions, dtype=float):
+            fx = ch * fb[0] - sh * fb[1]
+            fy = sh * fb[0] + ch * fb[1]
+            loglik = loglik - inv2sf * ((nvec[:, 0] - fx) ** 2 + (nvec[:, 1] - fy) ** 2)
+    return loglik
+
+
 def localize_pf(
     run: Run,
     esdf: ESDF,
@@ -234,8 +263,6 @@ def localize_pf(
     free_updates = 0
     resamples = 0
     snapshots: list[dict] = []
-    inv2sd = 0.5 / cfg.sigma_d**2
-    inv2sf = 0.5 / cfg.sigma_f**2
     inv2sfree = 0.5 / cfg.sigma_free**2
     k = 0
     bi = 0
@@ -278,19 +305,8 @@ def localize_pf(
         loglik = None
         here = contact_at.get(b)
         if here:
-            dv, grad = esdf.query(p)
-            nvec = esdf.normal(p)[0] if cfg.normal_source == "normal" else unit_rows(grad)
-            loglik = -inv2sd * dv * dv
-            if cfg.use_direction:
-                head = th if pose_state else np.full(npart, float(heading_dr[b]))  # type: ignore[index]
-                ch, sh = np.cos(head), np.sin(head)
-                for j in here:
-                    fb = cdir[j]
-                    fx = ch * fb[0] - sh * fb[1]
-                    fy = sh * fb[0] + ch * fb[1]
-                    loglik = loglik - inv2sf * ((nvec[:, 0] - fx) ** 2 + (nvec[:, 1] - fy) ** 2)
-                if len(here) > 1:
-                    loglik = loglik - inv2sd * dv * dv * (len(here) - 1)
+            head = th if pose_state else np.full(npart, float(heading_dr[b]))  # type: ignore[index]
+            loglik = contact_log_likelihood(esdf, p, head, cdir[here], cfg)
             used += len(here)
         elif b in free_steps:
             # skip the per-particle query when the whole cloud is far from every obstacle
