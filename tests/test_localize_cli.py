@@ -61,3 +61,14 @@ def test_localize_cli_errors(world, tmp_path, capsys) -> None:
     assert "missing" in capsys.readouterr().err
     assert main(["localize", str(bag), "--map", str(tmp_path / "nomap.yaml"), "--method", "ekf"]) == 1
     assert "nomap.yaml" in capsys.readouterr().err
+
+
+def test_localize_cli_rrd(world, tmp_path, capsys) -> None:
+    pytest.importorskip("graphbounce.viz.rerun_log")
+    yaml, bag, _ = world
+    rrd = tmp_path / "pf.rrd"
+    code = main(["localize", str(bag), "--map", str(yaml), "--method", "pf", "--particles", "200", "--contacts", "truth", "--rrd", str(rrd), "--json"])
+    captured = capsys.readouterr()
+    assert code == 0, captured.err
+    assert json.loads(captured.out)["rrd"] == str(rrd)
+    assert rrd.is_file() and rrd.stat().st_size > 1000

@@ -65,10 +65,15 @@ def rerun_logger() -> Any:
 
 
 def log_rerun(fn: Any, args: argparse.Namespace, run: Any, esdf: Any, est: Any, ape: Any) -> None:
-    """Call the rerun logger with the keywords it accepts (run, esdf, estimate, ape, rrd/path, connect)."""
+    """Call the rerun logger with the keywords it accepts (path/rrd, run, esdf, estimate, contacts, ape, connect)."""
     offered = {"run": run, "esdf": esdf, "estimate": est, "est": est, "ape": ape, "rrd": args.rrd, "path": args.rrd,
                "connect": bool(getattr(args, "connect", False)), "method": est.method}
     params = inspect.signature(fn).parameters
+    if "contacts" in params:
+        from graphbounce.filters.common import get_contacts
+
+        src = getattr(args, "contacts", None) or "auto"
+        offered["contacts"] = get_contacts(run, None, src) if est.method in ("ekf", "pf") else None
     if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values()):
         fn(**offered)
     else:
