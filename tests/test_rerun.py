@@ -186,10 +186,20 @@ def test_rrd_verify_and_summary(recording: tuple[Path, dict[str, Any], dict[str,
 
 
 def test_recordings_are_reproducible(synthetic: tuple[Any, ...], tmp_path: Path) -> None:
+    """Same inputs, same data (chunk and row ids are rerun's own and differ); ``rerun rrd compare`` agrees and sees a change."""
+    import dataclasses
+
     run, esdf, estimates, contacts = synthetic
     a = read_rrd(Path(rl.log_localization(tmp_path / "a.rrd", run, esdf, estimates, contacts)["path"]))
     b = read_rrd(Path(rl.log_localization(tmp_path / "b.rrd", run, esdf, estimates, contacts)["path"]))
     assert a == b
+    moved = [dataclasses.replace(e, pose=e.pose + [0.0, 0.01, 0.0]) if e.method == "ekf" else e for e in estimates]
+    rl.log_localization(tmp_path / "c.rrd", run, esdf, moved, contacts)
+    exe = str(rl.viewer_executable())
+    same = subprocess.run([exe, "rrd", "compare", "--unordered", str(tmp_path / "a.rrd"), str(tmp_path / "b.rrd")], capture_output=True, text=True)
+    assert same.returncode == 0, same.stderr[-2000:]
+    diff = subprocess.run([exe, "rrd", "compare", "--unordered", str(tmp_path / "a.rrd"), str(tmp_path / "c.rrd")], capture_output=True, text=True)
+    assert diff.returncode != 0
 
 
 def test_map_is_placed_metrically_with_rotated_origin(tmp_path: Path) -> None:
@@ -430,3 +440,18 @@ def test_bench_logging_runs(capsys: pytest.CaptureFixture[str]) -> None:
     assert _bench().main(["--duration", "2", "--rate", "10", "--repeat", "1"]) == 0
     out = capsys.readouterr().out
     assert "per-message log" in out and "send_columns" in out and "speed-up" in out
+
+
+def test_merge_recordings_keeps_each_recording_and_blueprint(synthetic: tuple[Any, ...], tmp_path: Path) -> None:
+    from rerun.chunk import RrdReader
+
+    run, esdf, estimates, contacts = synthetic
+    loc = rl.log_localization(tmp_path / "loc.rrd", run, esdf, estimates, contacts)["path"]
+    plan = rl.log_plan(tmp_path / "plan.rrd", esdf, _plan_like())["path"]
+    out = rl.merge_recordings([loc, plan], tmp_path / "demo.rrd")
+    reader = RrdReader(out)
+    recs = {(r.application_id, r.recording_id) for r in reader.recordings()}
+    assert recs == {(rl.LOCALIZATION_APP_ID, "localization"), (rl.PLAN_APP_ID, "plan")}
+    assert {b.application_id for b in reader.blueprints()} == {rl.LOCALIZATION_APP_ID, rl.PLAN_APP_ID}
+    with pytest.raises(GraphBounceError, match="not found"):
+        rl.merge_recordings([loc, tmp_path / "nope.rrd"], tmp_path / "x.rrd")

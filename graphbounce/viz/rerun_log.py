@@ -99,6 +99,11 @@ from graphbounce.viz.common import (  # re-exported: the rerun API names them to
 )
 
 APP_ID = "graphbounce"
+# one application id per kind of recording: rerun keeps one default blueprint per application, and
+# a merged file (merge_recordings) holds localization, plan and navigation recordings side by side
+LOCALIZATION_APP_ID = "graphbounce-localization"
+PLAN_APP_ID = "graphbounce-plan"
+NAVIGATION_APP_ID = "graphbounce-navigation"
 DEFAULT_RECORDING_ID = "graphbounce"
 TIMELINE = "time"
 
@@ -661,7 +666,11 @@ def plan_blueprint(bounds: tuple[float, float, float, float] | None = None) -> r
 
 
 def _recorder(
-    target: "str | Path | Recorder | rr.RecordingStream | None", recording_id: str, connect: bool = False, url: str | None = None
+    target: "str | Path | Recorder | rr.RecordingStream | None",
+    recording_id: str,
+    connect: bool = False,
+    url: str | None = None,
+    app_id: str = APP_ID,
 ) -> tuple[Recorder, bool]:
     """A recorder for ``target``; True when this call owns it (and must close it)."""
     if isinstance(target, Recorder):
@@ -670,7 +679,8 @@ def _recorder(
         return Recorder(target), False
     if target is None and not connect:
         raise GraphBounceError("a recording needs a target: an .rrd path, a Recorder/stream, or connect=True")
-    rec = Recorder.from_args(SimpleNamespace(rrd=None if target is None else str(target), connect=connect, url=url), recording_id=recording_id)
+    rec = Recorder.from_args(SimpleNamespace(rrd=None if target is None else str(target), connect=connect, url=url),
+                             recording_id=recording_id, app_id=app_id)
     assert rec is not None
     return rec, True
 
@@ -809,7 +819,7 @@ def log_localization(
         Summary counts per method and contacts, and ``path`` (the file, if one was written).
     """
     estimates = list(estimates) + ([estimate] if estimate is not None else [])
-    rec, own = _recorder(path, recording_id, connect, url)
+    rec, own = _recorder(path, recording_id, connect, url, LOCALIZATION_APP_ID)
     try:
         methods = [e.method for e in estimates]
         if bounds is None:
@@ -871,7 +881,7 @@ def log_plan(
     Returns:
         Per plan label: waypoints, bounces, samples; and ``path``.
     """
-    rec, own = _recorder(path, recording_id, connect, url)
+    rec, own = _recorder(path, recording_id, connect, url, PLAN_APP_ID)
     plans = list(plan_result) if isinstance(plan_result, (list, tuple)) else [plan_result]
     try:
         arrays = [plan_arrays(p, label if len(plans) == 1 else None, roadmap) for p in plans]
@@ -947,7 +957,7 @@ def log_navigation(
     Returns:
         Summary counts and ``path``.
     """
-    rec, own = _recorder(path, recording_id, connect, url)
+    rec, own = _recorder(path, recording_id, connect, url, NAVIGATION_APP_ID)
     try:
         methods = [estimate.method] if estimate is not None else []
         polys = [estimate.pose] if estimate is not None else []
@@ -1079,6 +1089,34 @@ def open_viewer(path: str | Path, web: bool = False, web_port: int = 9090, extra
         return subprocess.call(cmd)
     except KeyboardInterrupt:
         return 130
+
+
+def merge_recordings(paths: Sequence[str | Path], out: str | Path) -> Path:
+    """Merge .rrd files (e.g. a localization, a plan and a navigation recording) into one file ``out``.
+
+    Uses the bundled ``rerun rrd merge``; each recording keeps its id and its application's blueprint,
+    and the viewer lists them side by side. Writes ``out.part`` and renames it on success.
+
+    Raises:
+        GraphBounceError: if an input is missing or the merge fails (with rerun's message).
+    """
+    import subprocess
+
+    srcs = [Path(p) for p in paths]
+    missing = [str(p) for p in srcs if not p.is_file()]
+    if missing:
+        raise GraphBounceError(f"cannot merge: recording(s) not found: {', '.join(missing)}")
+    target = Path(out)
+    if target.suffix != ".rrd":
+        raise GraphBounceError(f"{target}: a rerun recording must end in .rrd")
+    target.parent.mkdir(parents=True, exist_ok=True)
+    part = target.with_name(target.name + ".part.rrd")
+    res = subprocess.run([str(viewer_executable()), "rrd", "merge", "-o", str(part), *map(str, srcs)], capture_output=True, text=True)
+    if res.returncode != 0 or not part.is_file():
+        part.unlink(missing_ok=True)
+        raise GraphBounceError(f"rerun rrd merge failed ({res.returncode}): {res.stderr.strip()[-500:]}")
+    os.replace(part, target)
+    return target
 
 
 def headless_viewer_unavailable() -> str | None:
@@ -1326,6 +1364,7 @@ def screenshot_recording(
 
 __all__ = [
     "HeadlessViewer",
+    "merge_recordings",
     "headless_viewer_unavailable",
     "screenshot_recording",
     "APP_ID",
