@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import argparse
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -154,6 +154,20 @@ def summarize(results: list[SeedResult]) -> dict[str, Any]:
     return out
 
 
+def scaled_config(cfg: SmootherConfig, scale: float) -> SmootherConfig:
+    """``cfg`` with contact sigmas and the calibrated odometry noise multiplied by ``scale``."""
+    if scale == 1.0:
+        return cfg
+    n = cfg.calibrated_noise
+    return replace(
+        cfg,
+        contact_distance_sigma=cfg.contact_distance_sigma * scale,
+        contact_normal_sigma=cfg.contact_normal_sigma * scale,
+        calibrated_noise=replace(n, xy_per_sqrt_m=n.xy_per_sqrt_m * scale, xy_per_sqrt_s=n.xy_per_sqrt_s * scale,
+                                 yaw_per_sqrt_m=n.yaw_per_sqrt_m * scale, yaw_per_sqrt_s=n.yaw_per_sqrt_s * scale),
+    )
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--seeds", type=int, default=20)
@@ -162,9 +176,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--methods", default="batch,isam2,fixed-lag")
     ap.add_argument("--contacts", default="truth-noisy", choices=["truth-noisy", "imu", "bumper"])
     ap.add_argument("--no-calibration", action="store_true")
+    ap.add_argument("--noise-scale", type=float, default=1.0, help="scale contact sigmas and calibrated odometry noise")
     ap.add_argument("--robustness", action="store_true", help="also run with 10%% false + 10%% dropped contacts")
     args = ap.parse_args(argv)
-    cfg = SmootherConfig(calibration=not args.no_calibration)
+    cfg = scaled_config(SmootherConfig(calibration=not args.no_calibration), args.noise_scale)
     methods = args.methods.split(",")
     results: dict[str, list[SeedResult]] = {m: [] for m in methods}
     esdf = None

@@ -173,7 +173,7 @@ def test_ambiguous_contact_batch_recovers_from_wrong_basin():
     biased start). The robot then drives +x to the far wall: only A is consistent. The batch
     smoother's alternative-hypothesis re-solve finds it; the single-hypothesis solution does not;
     online, the surprising second contact triggers the batch rescue of iSAM2.
-    (Along the face, y is constrained only by the prior; the re-solve may settle at A/B's corner.)"""
+    The windowed re-solve used for long runs reaches the same answer."""
     from graphbounce.smoother.localize import batch_solve
 
     cfg = SmootherConfig(calibration=False, free_space="none", rescue_cost=float("inf"))
@@ -189,9 +189,12 @@ def test_ambiguous_contact_batch_recovers_from_wrong_basin():
     p_single = single.atPose2(X(c0.k))
     p_multi = multi.atPose2(X(c0.k))
     assert info["alternatives_tried"] >= 1
-    # x (the direction the contacts observe) is recovered; y along the face is only prior-constrained
-    assert abs(p_multi.x() - 1.3) < 0.05, (p_multi, p_single)
+    assert abs(p_multi.x() - 1.3) < 0.05 and p_multi.y() < 1.65, (p_multi, p_single)  # on block A's face
+    assert info["outliers_removed"] == 0
     assert abs(p_single.x() - 1.8) < 0.05  # the single hypothesis stays in block B
+    sm.cfg = SmootherConfig(calibration=False, free_space="none", batch_window_keyframes=5)
+    win, _ = batch_solve(sm)
+    assert abs(win.atPose2(X(c0.k)).x() - 1.3) < 0.05 and win.atPose2(X(c0.k)).y() < 1.65
     # online with the default rescue: the surprising far-wall contact triggers a batch re-solve
     sm2 = _ambiguous_run(SmootherConfig(calibration=False, free_space="none"))
     assert len(sm2.rescues) == 1

@@ -48,6 +48,10 @@ class SmootherConfig:
         outlier_check: batch leave-one-out test for contacts whose own factor error exceeds this
             (gtsam error units, 0.5 chi^2); inf disables.
         outlier_drop: ... a contact is removed if the graph error drops by more than this without it.
+        outlier_max_checks: at most this many leave-one-out tests.
+        batch_window_keyframes: above this many keyframes, hypothesis and outlier re-solves use a
+            local window (two contacts either side, ends anchored) instead of the whole graph.
+        rescue_max_keyframes: no iSAM2 rescue beyond this graph size (bounded cost).
         hypothesis_optimizer: optimizer of the alternative-hypothesis re-solves ("lm": a descent
             method, stays in the basin it starts in; GN can jump basins on the non-smooth ESDF).
         hypothesis_widen: contact sigmas are multiplied by this while hypotheses are compared.
@@ -88,6 +92,9 @@ class SmootherConfig:
     rescue_cost: float = 25.0
     outlier_check: float = 3.0
     outlier_drop: float = 8.0
+    outlier_max_checks: int = 50
+    batch_window_keyframes: int = 800
+    rescue_max_keyframes: int = 3000
     detect_from_imu: bool = True
     calibration: bool = True
     calib_sigmas: tuple[float, float, float, float] = (0.03, 0.04, 0.03, 0.004)

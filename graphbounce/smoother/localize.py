@@ -156,22 +156,58 @@ def batch_solve(sm: OnlineSmoother, start: gtsam.Values | None = None) -> tuple[
         nn = robust_noise(cfg.contact_normal_sigma * scale, 2, cfg.robust, cfg.robust_k)
         return [contact_distance_factor(X(k), sm.esdf, nd), contact_normal_factor(X(k), sm.esdf, f, nn)]
 
-    def build(scale: float, native: bool, active: list[bool]) -> gtsam.NonlinearFactorGraph:
+    def build(scale: float, native: bool, active: list[bool], window: tuple[int, int] | None = None,
+              anchor: gtsam.Values | None = None) -> gtsam.NonlinearFactorGraph:
+        ka, kb = window if window is not None else (0, sm.num_keyframes - 1)
+        inside = lambda k: ka <= k <= kb  # noqa: E731
         if native and calib is not None:
             g = gtsam.NonlinearFactorGraph()
-            g.add(gtsam.PriorFactorPose2(X(0), gtsam.Pose2(*sm.initial_pose), gtsam.noiseModel.Gaussian.Covariance(sm.initial_cov)))
+            if ka == 0:
+                g.add(gtsam.PriorFactorPose2(X(0), gtsam.Pose2(*sm.initial_pose), gtsam.noiseModel.Gaussian.Covariance(sm.initial_cov)))
             for i, j, delta, jac, cov in sm.betweens:
-                z = corrected_delta(delta, jac, calib)
-                g.add(gtsam.BetweenFactorPose2(X(i), X(j), gtsam.Pose2(*z), gtsam.noiseModel.Gaussian.Covariance(cov)))
+                if inside(i) and inside(j):
+                    z = corrected_delta(delta, jac, calib)
+                    g.add(gtsam.BetweenFactorPose2(X(i), X(j), gtsam.Pose2(*z), gtsam.noiseModel.Gaussian.Covariance(cov)))
             for k, m in zip(sm.free_space_keys, sm.free_space_margins):
-                g.add(free_space_factor(X(k), sm.esdf, sm._n_free, m))  # noqa: SLF001
+                if inside(k):
+                    g.add(free_space_factor(X(k), sm.esdf, sm._n_free, m))  # noqa: SLF001
         else:
             g = gtsam.NonlinearFactorGraph(sm.base_graph)
+        if window is not None and anchor is not None:
+            tight = gtsam.noiseModel.Diagonal.Sigmas(np.array([1e-3, 1e-3, 1e-3]))
+            for k in {ka, kb}:
+                if k > 0 and not (k == kb and kb == sm.num_keyframes - 1):
+                    g.add(gtsam.PriorFactorPose2(X(k), anchor.atPose2(X(k)), tight))
         for (k, f), a in zip(contacts, active):
-            if a:
+            if a and inside(k):
                 for fac in contact_factors(scale, k, f):
                     g.add(fac)
         return g
+
+    use_windows = sm.num_keyframes > cfg.batch_window_keyframes
+
+    def window_of(ci: int) -> tuple[int, int] | None:
+        if not use_windows:
+            return None
+        ka = contacts[ci - 2][0] if ci >= 2 else 0
+        kb = contacts[ci + 2][0] if ci + 2 < len(contacts) else sm.num_keyframes - 1
+        return ka, kb
+
+    def sub(v: gtsam.Values, w: tuple[int, int] | None) -> gtsam.Values:
+        if w is None:
+            return v
+        out = gtsam.Values()
+        for k in range(w[0], w[1] + 1):
+            out.insert(X(k), v.atPose2(X(k)))
+        return out
+
+    def merge(v: gtsam.Values, part: gtsam.Values, w: tuple[int, int] | None) -> gtsam.Values:
+        if w is None:
+            return part
+        out = gtsam.Values(v)
+        for k in range(w[0], w[1] + 1):
+            out.update(X(k), part.atPose2(X(k)))
+        return out
 
     def poses_only(v: gtsam.Values) -> gtsam.Values:
         if calib is None:
@@ -185,42 +221,54 @@ def batch_solve(sm: OnlineSmoother, start: gtsam.Values | None = None) -> tuple[
     best = poses_only(init)
     tried = taken = removed = 0
     if cfg.batch_hypotheses and any(len(r.hypotheses) >= 2 for r in sm.contacts):
-        wide = build(cfg.hypothesis_widen, True, active)
-        best = _optimize(wide, best, cfg)
-        best_err = wide.error(best)
+        wide_full = build(cfg.hypothesis_widen, True, active)
+        best = _optimize(wide_full, best, cfg)
         for ci, r in enumerate(sm.contacts):
             kp = sm.contacts[ci - 1].k if ci > 0 else -1
             if len(r.hypotheses) < 2:
                 continue
+            w = window_of(ci)
+            wide = wide_full if w is None else build(cfg.hypothesis_widen, True, active, w, best)
+            best_err = wide.error(sub(best, w))
             cur = best.atPose2(X(r.k))
             cur_a = np.array([cur.x(), cur.y(), cur.theta()])
             for h in r.hypotheses:
                 if np.hypot(*(h.pose[:2] - cur_a[:2])) < 0.15:
                     continue
                 tried += 1
-                cand = _optimize(wide, _reinit_from(sm, best, kp, r.k, h.pose, calib), cfg, cfg.hypothesis_optimizer)
+                kp_w = kp if (w is None or kp < 0) else max(kp, w[0])
+                start_v = sub(_reinit_from(sm, best, kp_w, r.k, h.pose, calib), w)
+                if w is not None and w[1] < sm.num_keyframes - 1:
+                    start_v.update(X(w[1]), best.atPose2(X(w[1])))
+                cand = _optimize(wide, start_v, cfg, cfg.hypothesis_optimizer)
                 err = wide.error(cand)
                 if err < best_err - 1e-6:
-                    best, best_err = cand, err
+                    best, best_err = merge(best, cand, w), err
                     taken += 1
                     cur = best.atPose2(X(r.k))
                     cur_a = np.array([cur.x(), cur.y(), cur.theta()])
     if cfg.outlier_check < float("inf") and contacts:
         g = build(1.0, True, active)
         best = _optimize(g, best, cfg)
-        err = g.error(best)
         own = [sum(f.error(best) for f in contact_factors(1.0, k, fd)) for k, fd in contacts]
+        checks = 0
         for ci in np.argsort(own)[::-1]:
-            if own[ci] < cfg.outlier_check:
+            if own[ci] < cfg.outlier_check or checks >= cfg.outlier_max_checks:
                 break
+            checks += 1
+            w = window_of(int(ci))
+            g1 = g if w is None else build(1.0, True, active, w, best)
+            err = g1.error(sub(best, w))
             trial = list(active)
             trial[ci] = False
-            g2 = build(1.0, True, trial)
-            cand = _optimize(g2, best, cfg)
+            g2 = build(1.0, True, trial, w, best)
+            cand = _optimize(g2, sub(best, w), cfg)
             e2 = g2.error(cand)
             if err - e2 > cfg.outlier_drop:
-                active, best, err = trial, cand, e2
+                active, best = trial, merge(best, cand, w)
                 removed += 1
+                if w is None:
+                    g = g2
     graph = build(1.0, False, active)
     if calib is not None:
         best = gtsam.Values(best)

@@ -459,7 +459,8 @@ class OnlineSmoother:
         pre.reset(pre.t, pre.odom)
         self._buf_t, self._buf_odom = [], []
         self._update(extra=self.cfg.contact_iterations if contact is not None else 0)
-        if contact is not None and hyps and hyps[0].cost > self.cfg.rescue_cost and self._isam is not None:
+        if contact is not None and hyps and hyps[0].cost > self.cfg.rescue_cost and self._isam is not None \
+                and len(self.kf_t) <= self.cfg.rescue_max_keyframes:
             self._rescue()
         if rest:
             for tt, oo in zip(*rest):
