@@ -614,7 +614,7 @@ def map_view(
     """The 2D map view: everything under :data:`WORLD`, paths and contacts accumulated up to the cursor.
 
     Args:
-        methods: method names whose paths/keyframes accumulate.
+        methods: method names whose paths/keyframes accumulate (besides every name in METHOD_COLORS).
         bounds: (xmin, ymin, xmax, ymax) map-frame region to show first (m), or None for all.
         show_esdf: show the ESDF layer (hidden by default; toggle it in the blueprint panel).
     """
@@ -626,7 +626,8 @@ def map_view(
     overrides: dict[str, Any] = {f"{GROUND_TRUTH}/path": acc}
     for part in ("points", "force", "normal"):
         overrides[f"{CONTACTS}/{part}"] = acc
-    for m in methods:
+    # every known method too: rerun keeps one blueprint per application, shared by all its open recordings
+    for m in dict.fromkeys([*methods, *METHOD_COLORS]):
         base = estimate_entity(m)
         overrides[f"{base}/path"] = acc
         overrides[f"{base}/keyframes"] = acc
