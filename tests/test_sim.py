@@ -275,3 +275,18 @@ def test_bundled_room_matches_generator():
     assert bundled.grid.shape == (248, 352) and bundled.resolution == 0.05
     np.testing.assert_array_equal(bundled.grid >= 50, built.grid >= 50)
     assert (default_map_path().parent / "LICENSE-NOTE.md").is_file()
+
+
+@pytest.mark.parametrize("mu", [0.0, 0.2])
+def test_wall_friction_tilts_oblique_spike(world, mu):
+    cfg = replace(SimConfig().noiseless(), wall_friction=mu)
+    sim = Simulator(world, cfg, 0, (3.0, 1.0, 0.0), "omni")
+    a = math.radians(35.0)  # approach the south wall 35 degrees off its normal
+    sim.step_command(0.3 * math.sin(a), -0.3 * math.cos(a), 0.0, 3.0)
+    c = sim.contacts[0]
+    imu = sim.imu()
+    sel = (imu.t >= c["t"]) & (imu.t <= c["t"] + cfg.stop_time)
+    impulse = imu.acc[sel, :2].sum(axis=0)  # yaw stays 0: body = map
+    tilt = math.degrees(math.atan2(impulse[0], impulse[1]))  # from the normal (0, 1), towards +x
+    expect = -math.degrees(math.atan(mu))  # friction opposes the +x sliding
+    assert tilt == pytest.approx(expect, abs=1.5)

@@ -36,6 +36,9 @@ class SimConfig:
         ring_tau: ringing decay time constant (s).
         ring_duration: ringing length (s) (the 20-40 ms tail of the paper's Fig. 5).
         ring_angle_sigma: 1-sigma angle (rad) of the ringing direction about the normal (per contact).
+        wall_friction: Coulomb friction coefficient between bumper and surface during an impact
+            (0: frictionless, the paper's assumption; > 0 tilts the force of an oblique impact away
+            from the normal by up to atan(mu)).
         wheel_slip: if True the wheels keep turning briefly after an impact (odometry reports motion
             that did not happen).
         slip_time: length of the slip (s); the wheels' normal speed decays linearly to 0 over it.
@@ -78,6 +81,7 @@ class SimConfig:
     ring_tau: float = 0.008
     ring_duration: float = 0.035
     ring_angle_sigma: float = 0.35
+    wall_friction: float = 0.0
     wheel_slip: bool = True
     slip_time: float = 0.06
     contact_release: float = 0.002
@@ -119,7 +123,7 @@ class SimConfig:
             if getattr(self, name) <= 0:
                 raise ConfigError(f"SimConfig.{name} must be > 0, got {getattr(self, name)}")
         nonneg = (
-            "ring_ratio", "ring_duration", "ring_angle_sigma", "contact_release", "wheel_scale_sigma",
+            "ring_ratio", "ring_duration", "wall_friction", "ring_angle_sigma", "contact_release", "wheel_scale_sigma",
             "lateral_scale_sigma", "yaw_scale_sigma", "gyro_bias_sigma", "odom_vel_noise",
             "odom_yaw_rate_noise", "imu_acc_noise", "imu_vibration", "imu_acc_bias_sigma", "imu_gyro_noise",
             "initial_sigma_xy", "initial_sigma_yaw",

@@ -9,7 +9,9 @@ approaching at normal speed ``v_n`` comes within ``v_n * stop_time / 2`` of the 
 an impact starts: the normal velocity follows a half-sine deceleration to zero over ``stop_time``
 (peak ``pi/2 * v_n / stop_time`` along the outward normal, e.g. 24 m/s^2 at 0.3 m/s), so the
 robot comes to rest with its centre on ESDF 0; any residual overshoot is projected out along the
-ESDF gradient. The wall is frictionless (the paper's assumption): the tangential velocity is kept.
+ESDF gradient. The wall is frictionless by default (the paper's assumption): the tangential velocity is kept;
+``wall_friction`` > 0 adds a Coulomb tangential impulse during the impact (tilting the spike by
+up to atan(mu) from the normal).
 While resting on a surface the inward component of the motion is blocked (the wheels stall).
 A second surface met during an impact or while resting (sliding into a concave corner) blocks the
 motion into it at once; if it is hit faster than 0.05 m/s at more than 30 degrees from the current
@@ -306,6 +308,13 @@ class Simulator:
             st = cfg.stop_time
             if tau < st:
                 vn = imp.vn0 * 0.5 * (1.0 + math.cos(math.pi * tau / st))
+                if cfg.wall_friction > 0.0:
+                    # Coulomb friction while sliding: tangential impulse mu times the normal one
+                    dvn = imp.vn0 * 0.5 * (math.cos(math.pi * max(tau - dt, 0.0) / st) - math.cos(math.pi * tau / st))
+                    vt = math.hypot(tx, ty)
+                    if vt > 0.0:
+                        f = max(vt - cfg.wall_friction * dvn, 0.0) / vt
+                        tx, ty = tx * f, ty * f
                 ax, ay = tx - vn * nx, ty - vn * ny
             elif vdot < 0.0:
                 ax, ay = tx, ty
