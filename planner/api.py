@@ -123,7 +123,8 @@ class PlanResult:
         goal_uncertainty, max_uncertainty: predicted uncertainty at the goal / its maximum along
             the path before contact updates, including the start (m).
         plan_time_s: wall time of the query (s), excluding the roadmap build.
-        threshold: the threshold (m); search: ``pareto`` or ``alg1``.
+        threshold: the threshold (m); search: ``pareto`` or ``alg1``, or ``bottleneck`` when the
+            Pareto search hit its label bound and the min-max-uncertainty path was returned.
         expansions, labels, evicted: search statistics.
         roadmap: the roadmap used (samples, normals, kinds) for visualisation.
     """
@@ -306,6 +307,7 @@ class BouncePlanner:
                 if bn.bottleneck < threshold and method != "alg1":
                     # the label bound cut the length search; the bottleneck path is feasible
                     self._fill(res, graph, bn)
+                    res.search = "bottleneck"
                     res.reason = REASON_OK
                     res.message = (f"path of {res.length:.2f} m with {res.bounces} bounce(s) from the min-max-uncertainty search "
                                    f"(the length search hit its label bound; this path need not be the shortest)")

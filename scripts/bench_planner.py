@@ -46,7 +46,7 @@ def _timed(fn):
     return out, time.perf_counter() - w0, time.process_time() - c0
 
 
-def build_cases(names: Sequence[str], seed: int = 0) -> list[dict[str, Any]]:
+def build_cases(names: Sequence[str], seed: int = 0, long_queries: bool = False) -> list[dict[str, Any]]:
     """(name, esdf, start, goal, esdf build times) per case."""
     cases = []
     occ = random_cluttered(0)
@@ -57,6 +57,9 @@ def build_cases(names: Sequence[str], seed: int = 0) -> list[dict[str, Any]]:
         esdf, w, c = _timed(lambda: build_esdf(m, robot_radius=0.2))
         s, g = free_pair(esdf, np.random.default_rng(seed), min_clearance=0.4, min_separation=15.0, max_separation=30.0)
         cases.append({"name": name, "esdf": esdf, "start": s, "goal": g, "esdf_wall": w, "esdf_cpu": c})
+        if long_queries:
+            s, g = free_pair(esdf, np.random.default_rng(seed + 1), min_clearance=0.4, min_separation=50.0)
+            cases.append({"name": f"{name} (long query)", "esdf": esdf, "start": s, "goal": g, "esdf_wall": w, "esdf_cpu": c})
     return cases
 
 
@@ -90,7 +93,7 @@ def bench_case(case: dict[str, Any], reps: int, fractions: Sequence[float]) -> d
             add(f"build + search thr {thr:.3f}", rows["roadmap build"][-1][0] + rows[f"bounce search thr {thr:.3f} (cold)"][-1][0],
                 rows["roadmap build"][-1][1] + rows[f"bounce search thr {thr:.3f} (cold)"][-1][1])
         info["counts"] = rm.counts()
-        info["edges_checked"] = rm.edges_checked
+        info["edges_checked"] = bp2.roadmap.edges_checked if sp.found and fractions else rm.edges_checked
     med = {k: (statistics.median(x[0] for x in v), statistics.median(x[1] for x in v)) for k, v in rows.items()}
     return {"med": med, "info": info}
 
@@ -100,9 +103,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--reps", type=int, default=3)
     ap.add_argument("--maps", nargs="*", default=["warehouse", "stata_basement"], choices=sorted(MAPS))
+    ap.add_argument("--long", action="store_true", help="add a >= 50 m query per real map")
     ap.add_argument("--fractions", type=float, nargs="*", default=[0.8, 0.6], help="thresholds as fractions of the shortest path's max uncertainty")
     args = ap.parse_args(argv)
-    for case in build_cases(args.maps):
+    for case in build_cases(args.maps, long_queries=args.long):
         res = bench_case(case, args.reps, args.fractions)
         info = res["info"]
         sp = info["shortest"]
@@ -118,7 +122,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 desc = (f"{r.length:.2f} m, {r.bounces} bounces, goal {r.goal_uncertainty:.3f} m, {r.expansions} expansions"
                         if r.found else f"{r.reason} (smallest feasible {r.min_feasible_threshold})")
             print(f"| {k} | {w:.3f} | {cp:.3f} | {desc} |")
-        print(f"roadmap edges checked on the last repetition: {info.get('edges_checked')}", flush=True)
+        print(f"roadmap edges checked by the last bounce search (cold roadmap): {info.get('edges_checked')}", flush=True)
     return 0
 
 

@@ -97,10 +97,14 @@ def format_rows(free: PlanResult, rows: list[dict[str, Any]]) -> str:
         a = row.get("alg1")
         at = "-" if a is None else (f"yes / {a.bounces} / {a.length:.2f}" if a.found else f"no ({a.reason})")
         if r.found:
-            out.append(f"| {row['threshold']:.3f} | yes | {r.bounces} | {r.goal_uncertainty:.3f} | {r.max_uncertainty:.3f} | {r.length:.2f} | {r.plan_time_s:.3f} | {at} |")
+            mark = "yes" if r.search == "pareto" else "yes (min-max path*)"
+            out.append(f"| {row['threshold']:.3f} | {mark} | {r.bounces} | {r.goal_uncertainty:.3f} | {r.max_uncertainty:.3f} | {r.length:.2f} | {r.plan_time_s:.3f} | {at} |")
         else:
             mf = f", smallest feasible {r.min_feasible_threshold:.4f} m" if r.min_feasible_threshold else ""
             out.append(f"| {row['threshold']:.3f} | no: {r.reason}{mf} | - | - | - | - | {r.plan_time_s:.3f} | {at} |")
+    if any(r["pareto"].found and r["pareto"].search != "pareto" for r in rows):
+        out.append("")
+        out.append("\\* the length search hit its label bound; the path of the min-max-uncertainty search is returned (feasible, not shortest).")
     return "\n".join(out)
 
 
@@ -110,14 +114,37 @@ def pick_panels(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     if not found:
         return []
     a = next((r for r in found if r["pareto"].bounces == 0), found[0])
-    c = found[-1]
+    # (c) "many": the tightest threshold whose path is a Pareto result with a detour under 60 %
+    # (right at the feasibility limit the label bound can return much longer paths; the table lists all)
+    base = a["pareto"].length
+    ok = [r for r in found if r["pareto"].search == "pareto" and r["pareto"].length <= 1.6 * base]
+    c = (ok or found)[-1]
+    # (b) "a few": the tightest threshold with 2-4 bounces, looser than (c)
+    few = [r for r in found if 2 <= r["pareto"].bounces <= 4 and r["threshold"] > c["threshold"]]
     mids = [r for r in found if 0 < r["pareto"].bounces < c["pareto"].bounces]
-    b = min(mids, key=lambda r: r["pareto"].bounces) if mids else found[len(found) // 2]
+    b = few[-1] if few else (min(mids, key=lambda r: r["pareto"].bounces) if mids else found[len(found) // 2])
     return [a, b, c]
 
 
 def draw(esdf: ESDF, panels: list[dict[str, Any]], path: Path, start: Sequence[float], goal: Sequence[float], title: str) -> Path:
-    """Draw the panels (map, roadmap samples, path, bounces, 1-sigma ellipses) to ``path`` (PNG)."""
+    """Draw the panels (map, roadmap samples, path, bounces, uncertainty ellipses) to ``path`` (PNG).
+
+    Uses the project's figure module (``graphbounce.viz.figures.fig7_plans``) when it is available,
+    else draws with matplotlib here.
+    """
+    try:
+        from graphbounce.viz.figures import fig7_plans
+    except ImportError:
+        fig7_plans = None
+    if fig7_plans is not None:
+        try:
+            return Path(fig7_plans(esdf, [r["pareto"] for r in panels], path, start=start, goal=goal, title=title))
+        except Exception as exc:  # the shared figure module is optional here: fall back, but say so
+            print(f"graphbounce.viz.figures.fig7_plans failed ({exc!r}); drawing with the script's own code", file=sys.stderr)
+    return _draw_own(esdf, panels, path, start, goal, title)
+
+
+def _draw_own(esdf: ESDF, panels: list[dict[str, Any]], path: Path, start: Sequence[float], goal: Sequence[float], title: str) -> Path:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -159,7 +186,7 @@ def draw(esdf: ESDF, panels: list[dict[str, Any]], path: Path, start: Sequence[f
     handles, labels = axes[0][0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=8, markerscale=1.5, frameon=False)
     fig.suptitle(title, fontsize=11)
-    fig.tight_layout(rect=(0, 0.05, 1, 1))
+    fig.tight_layout(rect=(0, 0.06, 1, 0.93))
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -189,7 +216,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--start-sigma", type=float, default=0.05)
     ap.add_argument("--out", default=str(REPO / "docs/fig7.png"))
     ap.add_argument("--maps", nargs="*", default=["warehouse", "willow"], choices=sorted(REAL_MAPS))
-    ap.add_argument("--md", default=str(REPO / "docs/fig7.md"), help="write the printed tables here too")
+    ap.add_argument("--md", default=str(REPO / "docs/fig7.md"), help="write the 22 x 22 m table here (real maps: fig7_<map>.md beside it)")
     args = ap.parse_args(argv)
     occ, esdf = build_world(args.seed)
     bp = build_planner(esdf, args.xy_noise)
@@ -210,14 +237,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     ok_below = all(r.goal_uncertainty < r.threshold for r in found)
     mono = sum(1 for u, v in zip(b[:-1], b[1:]) if v < u)
     text += f"\n\ngoal uncertainty below threshold in every row: {ok_below}; bounce count decreases as the threshold tightens in {mono} of {max(len(b) - 1, 0)} steps\n"
-    sections = [text]
+    if args.md:
+        Path(args.md).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.md).write_text(text + "\n")
     for name in args.maps:
         sec = run_real_map(name, args.xy_noise, args.start_sigma, args.seed, Path(args.out).parent)
         print("\n" + sec, flush=True)
-        sections.append(sec)
-    if args.md:
-        Path(args.md).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.md).write_text("\n\n".join(sections) + "\n")
+        if args.md:
+            Path(args.md).with_name(f"fig7_{name}.md").write_text(sec + "\n")
     return 0
 
 
