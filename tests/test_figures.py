@@ -66,7 +66,8 @@ def test_fig6_places_map_paths_ellipses_and_contacts(scene: tuple[Any, ...], tmp
     fig = F.build_fig6(esdf, run, ests, contacts, bounds=esdf.map.bounds())
     out = F.save_png(fig, tmp_path / "fig6.png")
     png = _png(out)
-    assert png.shape[:2] == (int(F.PANEL_IN * F.DPI), int(F.PANEL_IN * F.DPI))  # one panel: batch (odom is the reference)
+    h = int(round(F.panel_height(esdf.map.bounds()) * F.DPI))
+    assert png.shape[:2] == (h, int(F.PANEL_IN * F.DPI))  # one panel: batch (odom is the reference)
     ax = fig.axes[0]
     assert ax.get_xlabel() == "x (m)" and ax.get_ylabel() == "y (m)"
     assert {t.get_text() for t in ax.get_legend().get_texts()} >= {"ground truth", "odometry", "batch", "1-sigma ellipse", "contacts"}
@@ -96,7 +97,9 @@ def test_fig6_one_panel_per_estimator(scene: tuple[Any, ...], tmp_path: Path) ->
     visible = [a for a in fig.axes if a.get_visible()]
     assert [a.get_title().split()[0] for a in visible] == ["batch", "ekf", "pf", "isam2"]
     png = _png(F.save_png(fig, tmp_path / "fig6_4.png"))
-    assert png.shape[:2] == (2 * int(F.PANEL_IN * F.DPI), 2 * int(F.PANEL_IN * F.DPI))  # 2 x 2
+    bounds = fig.axes[0].get_xlim() + fig.axes[0].get_ylim()
+    h = F.panel_height((bounds[0], bounds[2], bounds[1], bounds[3]))
+    assert abs(png.shape[0] - 2 * h * F.DPI) <= 2 and png.shape[1] == 2 * int(F.PANEL_IN * F.DPI)  # 2 x 2
 
 
 def test_error_over_time(scene: tuple[Any, ...], tmp_path: Path) -> None:
@@ -186,3 +189,9 @@ def test_plot_table1_row(scene: tuple[Any, ...], tmp_path: Path) -> None:
     assert near(png, pixel(fig, ax_t, png, 3.0, SCENE.GT_Y), common.GROUND_TRUTH_COLOR)
     with pytest.raises(Exception, match="series"):
         F.plot_table1({"results": []}, tmp_path / "x.png")
+
+
+def test_pngs_are_world_readable(scene: tuple[Any, ...], tmp_path: Path) -> None:
+    run, _, ests = scene
+    out = F.error_over_time(ests, run, tmp_path / "e.png")
+    assert out.stat().st_mode & 0o044 == 0o044

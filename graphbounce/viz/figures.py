@@ -17,6 +17,7 @@ recordings); colours match the rerun recordings (:mod:`graphbounce.viz.common`).
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -160,7 +161,15 @@ def save_png(fig: Figure, path: str | Path) -> Path:
     target = _png_path(path)
     with atomic_path(target, suffix=".png") as tmp:
         fig.savefig(tmp, format="png", dpi=DPI)
+        os.chmod(tmp, 0o644)  # the temporary file is created 0600
     return target
+
+
+def panel_height(bounds: tuple[float, float, float, float], width_in: float = PANEL_IN) -> float:
+    """Panel height (inches) for a map panel ``width_in`` wide showing ``bounds`` at equal aspect, plus room for title and labels."""
+    xmin, ymin, xmax, ymax = bounds
+    aspect = (ymax - ymin) / max(xmax - xmin, 1e-9)
+    return float(np.clip((width_in - 0.8) * aspect + 1.1, 2.0, 2.5 * width_in))
 
 
 def _panel_grid(n: int, max_cols: int = 3) -> tuple[int, int]:
@@ -190,7 +199,7 @@ def build_fig6(
     if bounds is None:
         bounds = trajectory_bounds(esdf, [e.pose for e in estimates] + ([gt.pose] if gt is not None else []), pad=1.0)
     cols, rows = _panel_grid(len(panels))
-    fig = _new_figure(cols, rows)
+    fig = _new_figure(cols, rows, panel_h=panel_height(bounds) + (0.4 / rows if title else 0.0))
     axes = fig.subplots(rows, cols, squeeze=False).ravel()
     cxy = _contacts_xy(contacts, gt, esdf, panels[-1])
     for ax, est in zip(axes, panels):
@@ -350,7 +359,7 @@ def build_fig7(
         pts += [np.asarray([goal], float)] if goal is not None else []
         bounds = trajectory_bounds(esdf, pts, pad=1.0)
     cols, rows = _panel_grid(len(arrays))
-    fig = _new_figure(cols, rows)
+    fig = _new_figure(cols, rows, panel_h=panel_height(bounds) + 0.5 / rows + (0.4 / rows if title else 0.0))  # + the shared legend
     axes = fig.subplots(rows, cols, squeeze=False).ravel()
     for ax, a in zip(axes, arrays):
         draw_map(ax, esdf, bounds)
@@ -423,7 +432,7 @@ def build_navigation_trial(
         polys += [np.asarray([start[:2]], float)] if start is not None else []
         polys += [np.asarray([goal[:2]], float)] if goal is not None else []
         bounds = trajectory_bounds(esdf, polys, pad=1.0)
-    fig = _new_figure(1, 1, panel_w=8.5, panel_h=6.0)
+    fig = _new_figure(1, 1, panel_w=8.5, panel_h=min(panel_height(bounds, 6.3), 9.0))
     ax = fig.subplots()
     draw_map(ax, esdf, bounds)
     for i, a in enumerate(arrays):
