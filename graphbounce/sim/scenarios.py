@@ -101,6 +101,7 @@ class TourConfig:
     close_length: float = 1.6
     close_speed: float = 0.2
     plan_clearance: float = 0.25
+    target_spacing: float = 1.0
     bump_speed_min: float = 0.15
     bump_speed_max: float = 0.35
 
@@ -157,38 +158,40 @@ def _close_passes(esdf: ESDF, targets: list[tuple[np.ndarray, np.ndarray, float]
     return out
 
 
-def _pick_diverse(targets: list[tuple[np.ndarray, np.ndarray, float]], k: int, rng: np.random.Generator) -> list[int]:
-    """Up to ``k`` target indices, one per 45-degree sector of normal direction first, spread apart."""
+def _pick_diverse(targets: list[tuple[np.ndarray, np.ndarray, float]], k: int, rng: np.random.Generator, spacing: float = 1.0) -> list[int]:
+    """Up to ``k`` target indices, one per 45-degree sector of normal direction first, ``spacing`` m apart."""
     ang = np.array([math.atan2(n[1], n[0]) for _, n, _ in targets])
     sector = np.floor((ang + math.pi) / (math.pi / 4)).astype(int) % 8
     chosen: list[int] = []
     for sec in rng.permutation(8):
         idx = np.nonzero(sector == sec)[0]
-        idx = [i for i in idx if all(np.hypot(*(targets[i][0] - targets[j][0])) > 1.0 for j in chosen)]
+        idx = [i for i in idx if all(np.hypot(*(targets[i][0] - targets[j][0])) > spacing for j in chosen)]
         if idx:
             chosen.append(int(rng.choice(idx)))
         if len(chosen) >= k:
             break
-    rest = [i for i in rng.permutation(len(targets)) if all(np.hypot(*(targets[i][0] - targets[j][0])) > 1.0 for j in chosen)]
+    rest = [i for i in rng.permutation(len(targets)) if all(np.hypot(*(targets[i][0] - targets[j][0])) > spacing for j in chosen)]
     for i in rest:
         if len(chosen) >= k:
             break
-        if all(np.hypot(*(targets[i][0] - targets[j][0])) > 1.0 for j in chosen):
+        if all(np.hypot(*(targets[i][0] - targets[j][0])) > spacing for j in chosen):
             chosen.append(int(i))
     return chosen
 
 
 def _random_start(esdf: ESDF, planner: GridPlanner, rng: np.random.Generator) -> np.ndarray:
-    """A free start with >= 0.5 m clearance (less on cramped maps) in the largest such region."""
-    from scipy import ndimage
+    """A start in the largest connected region of the planning graph, with >= 0.5 m clearance (less on cramped maps)."""
+    from scipy.sparse import csgraph
 
-    ok = (planner.d >= min(0.5, 0.8 * float(planner.d.max()))).reshape(planner.ny, planner.nx)
-    lab, nlab = ndimage.label(ok)
-    if nlab == 0:
-        raise ConfigError(f"{esdf.map.source}: no free start with 0.5 m clearance for a generated tour")
-    sizes = ndimage.sum(ok, lab, index=np.arange(1, nlab + 1))
-    big = np.nonzero(lab.ravel() == 1 + int(np.argmax(sizes)))[0]
-    i = int(rng.choice(big))
+    _, lab = csgraph.connected_components(planner.graph, directed=False)
+    lab = np.where(planner.free, lab, -1)
+    sizes = np.bincount(lab[lab >= 0])
+    if sizes.size == 0:
+        raise ConfigError(f"{esdf.map.source}: no free space with {planner.clearance} m clearance for a generated tour")
+    ok = (lab == int(np.argmax(sizes))) & (planner.d >= min(0.5, 0.8 * float(planner.d.max())))
+    if not ok.any():
+        ok = lab == int(np.argmax(sizes))
+    i = int(rng.choice(np.nonzero(ok)[0]))
     return planner.xy[i].copy()
 
 
@@ -198,7 +201,7 @@ def _tour_generated(sim: Simulator, driver: Driver, planner: GridPlanner, rng: n
     targets = _wall_targets(esdf, planner, start, cfg, rng)
     if not targets:
         raise ConfigError(f"{esdf.map.source}: no bumpable wall within {cfg.radius} m of the start {np.round(start, 2)}")
-    chosen = _pick_diverse(targets, cfg.bumps, rng)
+    chosen = _pick_diverse(targets, cfg.bumps, rng, cfg.target_spacing)
     passes = _close_passes(esdf, targets, cfg, rng)
     # visiting order: greedy nearest neighbour from the start, passes interleaved
     jobs: list[tuple[str, Any]] = [("bump", targets[i]) for i in chosen] + [("pass", p) for p in passes]
@@ -291,7 +294,7 @@ def run_scenario(
     dmax = float(esdf.values.max())
     if name != "paper-localization" and dmax < 2.0 * tcfg.standoff_min:
         # cramped maps (e.g. tb3_sandbox, largest clearance ~0.55 m): shorter standoffs and clearances
-        tcfg = replace(tcfg, standoff_min=0.5 * dmax, plan_clearance=min(tcfg.plan_clearance, 0.3 * dmax))
+        tcfg = replace(tcfg, standoff_min=0.5 * dmax, plan_clearance=min(tcfg.plan_clearance, 0.25 * dmax), target_spacing=0.6)
     planner = GridPlanner(esdf, clearance=tcfg.plan_clearance, cell=0.1 if dmax > 0.6 else 0.05)
     if name == "paper-localization":
         from graphbounce.sim.room import START_POSE
