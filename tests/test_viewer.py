@@ -150,6 +150,8 @@ def test_connect_streams_to_a_running_viewer(tmp_path: Path) -> None:
     tl = next(t for t in rec.timelines if t.name == rl.TIMELINE)
     assert tl.time_type == "duration" and abs(tl.start / 1e9 - T0) < 1e-6 and abs(tl.end / 1e9 - (T0 + 10.0)) < 1e-6
     assert summary["path"] == str(tmp_path / "tee.rrd") and (tmp_path / "tee.rrd").is_file()
+    ents = rl.rrd_entities(tmp_path / "tee.rrd")  # the file got everything, the display transform logged first included
+    assert rl.WORLD in ents and ents[f"{rl.estimate_entity('batch')}/pose"]["Points2D:positions"] == 201
 
 
 def test_skip_reason_names_the_missing_packages(monkeypatch: pytest.MonkeyPatch) -> None:

@@ -187,16 +187,29 @@ class Recorder:
         self.log_static(WORLD, rr.Transform3D(scale=[1.0, -1.0, 1.0]))
 
     # --- sinks ---------------------------------------------------------------------------------
-    @classmethod
-    def to_file(cls, path: str | Path, **kwargs: Any) -> "Recorder":
-        """A recorder writing to ``path`` (.rrd), via ``path.part`` renamed on :meth:`close`."""
+    @staticmethod
+    def _file_paths(path: str | Path) -> tuple[Path, Path]:
         target = Path(path)
         if target.suffix != ".rrd":
             raise GraphBounceError(f"{target}: a rerun recording must end in .rrd")
         target.parent.mkdir(parents=True, exist_ok=True)
-        part = target.with_name(target.name + ".part")
+        return target, target.with_name(target.name + ".part")
+
+    @classmethod
+    def to_file(cls, path: str | Path, connect_url: str | None | bool = False, **kwargs: Any) -> "Recorder":
+        """A recorder writing to ``path`` (.rrd), via ``path.part`` renamed on :meth:`close`.
+
+        ``connect_url``: also stream to a running viewer (True or None: the default
+        ``rerun+http://127.0.0.1:9876/proxy``; a string: that URL); False (default): file only.
+        """
+        target, part = cls._file_paths(path)
         r = cls(**kwargs)
-        r.rec.save(str(part))
+        if connect_url is False:
+            r.rec.save(str(part))
+        else:
+            # one stream teed into both sinks; what was logged before (the display transform) reaches both
+            url = connect_url if isinstance(connect_url, str) else None
+            r.rec.set_sinks(rr.FileSink(str(part)), rr.GrpcSink(url) if url else rr.GrpcSink())
         r._final, r._part = target, part
         return r
 
@@ -213,15 +226,14 @@ class Recorder:
         spawn = bool(getattr(args, "spawn", False)) and not bool(getattr(args, "headless", False))
         if not (path or connect or spawn):
             return None
-        r = cls.to_file(path, **kwargs) if path else cls(**kwargs)
-        if connect:
-            url = getattr(args, "url", None)
-            if path:
-                # a second sink next to the file: rerun's set_sinks tees one stream into both
-                r.rec.set_sinks(rr.FileSink(str(r._part)), rr.GrpcSink(url) if url else rr.GrpcSink())
-            else:
+        url = getattr(args, "url", None)
+        if path:
+            r = cls.to_file(path, connect_url=(url if url else True) if connect else False, **kwargs)
+        else:
+            r = cls(**kwargs)
+            if connect:
                 r.rec.connect_grpc(url)
-        elif spawn:
+        if spawn and not connect:
             r.rec.spawn()
         return r
 
@@ -275,7 +287,7 @@ class Recorder:
         self.messages += 1
 
     def set_time(self, t: float) -> None:
-        """Set the stream's time cursor to stamp ``t`` (s) for subsequent per-message :meth:`log_static`-free logs."""
+        """Set the stream's time cursor to stamp ``t`` (s) for later ``self.rec.log`` calls (per-message logging)."""
         self._time(np.array([t]))
         if self.time_kind == "timestamp":
             self.rec.set_time(TIMELINE, timestamp=float(t))
