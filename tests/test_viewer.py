@@ -166,3 +166,26 @@ def test_skip_reason_names_the_missing_packages(monkeypatch: pytest.MonkeyPatch)
     monkeypatch.delenv("VK_ICD_FILENAMES", raising=False)
     monkeypatch.delenv("VK_DRIVER_FILES", raising=False)
     assert "mesa-vulkan-drivers" in (rl.headless_viewer_unavailable() or "")
+
+
+@pytest.mark.skipif(_skip_reason() is not None, reason=f"headless rerun viewer unavailable: {_skip_reason()}")
+def test_view_command_screenshot(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """``graphbounce view FILE.rrd --screenshot PNG --time +S --view map``: relative time, one view, the picture as in the API test."""
+    from PIL import Image
+
+    from graphbounce.cli import main
+
+    run, esdf, estimates = build_scene()
+    rrd = tmp_path / "scene.rrd"
+    rl.log_localization(rrd, run, esdf, estimates, bounds=esdf.map.bounds())
+    png = tmp_path / "shot.png"
+    assert main(["view", str(rrd), "--screenshot", str(png), "--time", "+5", "--view", "map", "--window-size", "1280x800"]) == 0
+    assert "screenshot" in capsys.readouterr().out
+    img = np.asarray(Image.open(png).convert("RGB"))
+    left, top, sx, sy = map_pixel_frame(img, esdf.map.bounds())
+    b = esdf.map.bounds()
+
+    def px(x: float, y: float) -> tuple[float, float]:
+        return left + (x - b[0]) * sx, top + (b[3] - y) * sy
+
+    assert has_colour(img, px(3.5, GT_Y), rl.GROUND_TRUTH_COLOR) and not has_colour(img, px(7.0, GT_Y), rl.GROUND_TRUTH_COLOR, radius=6)
