@@ -156,6 +156,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--sigma", type=float, default=None, help="smoothing_sigma (cells); default: EsdfConfig's")
     ap.add_argument("--angles", action="store_true", help="also rectangles at 0.1, 0.25, 0.6, 0.785 rad")
+    ap.add_argument("--offsets", type=int, default=0, help="also N random sub-cell centre offsets (seeded): median and worst")
     args = ap.parse_args(argv)
     cfg = EsdfConfig(robot_radius=RADIUS) if args.sigma is None else EsdfConfig(robot_radius=RADIUS, smoothing_sigma=args.sigma)
     angles = (0.4, 0.1, 0.25, 0.6, 0.785) if args.angles else (0.4,)
@@ -167,7 +168,24 @@ def main(argv: list[str] | None = None) -> int:
             f"{shape.name:22s} {r['grad_median_deg']:8.2f} {r['grad_p95_deg']:8.2f} {r['normal_median_deg']:8.2f} "
             f"{r['normal_p95_deg']:8.2f} {r['zero_level_max_m']:14.4f} {r['value_median_m']:8.4f} {r['value_max_m']:8.4f} {r['sign_agreement']:6.3f}"
         )
+    if args.offsets:
+        print(f"over {args.offsets} random sub-cell centre offsets (seed 7): median / worst")
+        for name in ("disc", "rectangle"):
+            rows = [measure(sh, build_esdf(sh.occ_map, config=cfg)) for sh in build_offset_shapes(name, args.offsets)]
+            keys = ("grad_median_deg", "grad_p95_deg", "normal_median_deg", "normal_p95_deg", "zero_level_max_m", "value_max_m")
+            print(f"{name + ' (0.40 rad)' * (name == 'rectangle'):22s} " + " ".join(
+                f"{np.median([r[k] for r in rows]):.4g}/{max(r[k] for r in rows):.4g}" for k in keys))
     return 0
+
+
+def build_offset_shapes(name: str, n: int, seed: int = 7) -> list[Shape]:
+    """``n`` discs or 0.4 rad rectangles centred at random sub-cell offsets around (5, 5) m."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(n):
+        c = (5.0 + float(rng.uniform(-RES / 2, RES / 2)), 5.0 + float(rng.uniform(-RES / 2, RES / 2)))
+        out.append(build_disc(centre=c) if name == "disc" else build_rectangle(angle=0.4, centre=c))
+    return out
 
 
 if __name__ == "__main__":

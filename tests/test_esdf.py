@@ -269,5 +269,7 @@ def test_shared_maps(shared_maps: dict[str, Path], name: str) -> None:
     dx = np.abs(np.diff(e.values, axis=1))[free[:, 1:] & free[:, :-1]].max()
     dy = np.abs(np.diff(e.values, axis=0))[free[1:, :] & free[:-1, :]].max()
     assert max(dx, dy) <= 1.001 * m.resolution
-    # and a bounded step everywhere (deep inside obstacles the field is within about a cell)
-    assert np.abs(np.diff(e.values, axis=1)).max() <= 2.5 * m.resolution
+    # and a bounded step everywhere (more than 8 cells inside obstacles the field is the distance to
+    # the nearest boundary cell's fitted point: within ~1.5 cells, not Lipschitz)
+    assert np.abs(np.diff(e.values, axis=1)).max() <= 3.0 * m.resolution
+    assert np.abs(np.diff(e.values, axis=0)).max() <= 3.0 * m.resolution

@@ -15,9 +15,12 @@ Construction (sub-cell boundary, then exact distances to it):
    normal. A weighted least-squares parabola through the contour neighbours (Gaussian weights of
    scale ``EsdfConfig.smoothing_sigma`` cells, times that information: the steps of a shallow
    staircase locate an edge best) gives each crossing a sub-cell point and outward normal; where
-   the centred fit is poor (a corner) a one-sided line fit replaces it, so corners stay sharp.
+   the centred fit is poor (a corner) a one-sided line fit replaces it, so corners stay sharp;
+   neighbours whose normals disagree (the other side of a corner or of a thin wall) get no weight,
+   and crossings whose fitted normal ended far from their first frame are refitted in their own.
 3. **Tangent segments.** Each crossing stands for a piece of its tangent line that reaches the
-   neighbouring crossings' tangent lines (so two edges meet at their intersection: the corner).
+   neighbouring crossings' tangent lines (so two edges meet at their intersection: the corner); a
+   single crossing that chamfers a corner is moved to its neighbours' intersection.
 4. **Distances.** scipy's exact EDT feature transform gives every cell its nearest boundary cell;
    in free space and up to ``8`` cells inside obstacles the distance is to the nearest tangent
    segment of that cell's crossings, improved by propagating each cell's best crossing to its
@@ -38,13 +41,15 @@ keep falling: outside is obstacle). Two interpolants are exposed, each with its 
   piecewise in each cell); its norm drops below 1 across medial axes, where the normal is
   ambiguous. Outside the sampled grid it is held at its nearest sample.
 
-Accuracy (``scripts/measure_normals.py``, 0.05 m cells, r = 0.2 m, points uniform on the whole
-inflated boundary, corner arcs included): disc R = 1 m gradient median/p95 0.9/2.9 deg, normal
-field 1.0/5.6 deg; 3 x 1.4 m rectangle rotated 0.4 rad 0.7/5.6 and 0.6/4.5 deg; zero level
-within 0.012 m, values within half a cell near the shapes (except on medial ridges, where bilinear
-interpolation itself costs up to half a cell). Nearly axis-aligned edges are the hard case
-(rectangle at 0.1 rad: 1.2/7.7 and 0.7/9.5 deg): their staircase steps are ~10 cells apart, about
-the fit window; at 45 deg the zero level near corners is off by up to 0.6 cell.
+Accuracy (``scripts/measure_normals.py --offsets 12``, 0.05 m cells, r = 0.2 m, points uniform
+on the whole inflated boundary, corner arcs included; median / worst over 12 sub-cell placements):
+disc R = 1 m gradient median 0.8/1.0 deg, p95 2.3/2.9 deg, normal field p95 3.1/5.1 deg;
+3 x 1.4 m rectangle rotated 0.4 rad gradient median 0.6/0.7, p95 5.7/6.6 deg, normal field p95
+5.0/6.5 deg; zero level within 0.011 m (disc) and 0.028 m (rectangle: the corners' vertices are
+only known to about half a cell). Values are within half a cell near the shapes except on medial
+ridges, where bilinear interpolation itself costs up to half a cell. Nearly axis-aligned edges are
+the hard case (rectangle at 0.1 rad: p95 7.4 and 9.4 deg): their staircase steps are ~10 cells
+apart, about the fit window.
 """
 
 from __future__ import annotations
@@ -443,6 +448,8 @@ _FIT_HALF_WINDOW = 10  # chain neighbours on each side used by the local boundar
 _VAR_FLOOR = 0.002  # cells^2: floor of a crossing's position variance along the normal
 _CORNER_CHI2 = 3.0  # a centred fit worse than this (per unit weight) marks a corner
 _SIDE_RATIO = 0.3  # ... and a one-sided fit this much better replaces it
+_REFIT_TILT = 0.3  # rad: a fit this far from its frame is refitted in its own frame
+_CHAMFER_TURN = 0.35  # rad: a crossing turning this much from both neighbours chamfers a corner
 _MAX_EXTENT = 2.5  # cells: tangent segments reach at most this far to meet their neighbours
 _BAND_INSIDE = 8.0  # cells inside obstacles measured to the segments (the zero level when the radius is 0)
 _MIN_CLEARANCE = 0.02  # cells: smallest |distance| of a cell centre (its sign is its cell's)
@@ -505,6 +512,29 @@ def _crossings(obs: np.ndarray) -> _Crossings:
 def _fit_boundary(c: _Crossings, sigma: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Sub-cell boundary point and outward unit normal at every crossing (padded-grid units).
 
+    Two passes of :func:`_fit_pass`: the second refits, in the frame of the first fit's normal,
+    the crossings whose first frame (from their contour neighbours) was far off (near corners).
+    """
+    x, y, nxt, prv = c.x, c.y, c.nxt, c.prv
+    n2, p2 = nxt[nxt], prv[prv]
+    tx = (x[nxt] - x[prv]) + (x[n2] - x[p2])
+    ty = (y[nxt] - y[prv]) + (y[n2] - y[p2])
+    tn = np.hypot(tx, ty)
+    tn = np.where(tn > 0, tn, 1.0)
+    nx, ny = ty / tn, -tx / tn  # into free space: obstacles lie on the left of the walk
+    qx, qy, mx, my = _fit_pass(c, sigma, nx, ny)
+    tilted = np.flatnonzero(mx * nx + my * ny < math.cos(_REFIT_TILT))
+    if tilted.size:
+        fx, fy = nx.copy(), ny.copy()
+        fx[tilted], fy[tilted] = mx[tilted], my[tilted]
+        rx, ry, rmx, rmy = _fit_pass(c, sigma, fx, fy)
+        qx[tilted], qy[tilted], mx[tilted], my[tilted] = rx[tilted], ry[tilted], rmx[tilted], rmy[tilted]
+    return qx, qy, mx, my
+
+
+def _fit_pass(c: _Crossings, sigma: float, nx: np.ndarray, ny: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Sub-cell boundary point and outward unit normal at every crossing (padded-grid units).
+
     The true boundary crosses the segment between the two cell centres of a crossing, so its
     midpoint is off by at most half a cell along the pair's axis, i.e. ``|n . axis| / 2`` along the
     normal ``n``. A weighted least-squares parabola ``h(s)`` (offset along the normal against
@@ -515,14 +545,7 @@ def _fit_boundary(c: _Crossings, sigma: float) -> tuple[np.ndarray, np.ndarray, 
     x, y, nxt, prv = c.x, c.y, c.nxt, c.prv
     n = x.size
     ar = np.arange(n)
-    n2, p2 = nxt[nxt], prv[prv]
-    tx = (x[nxt] - x[prv]) + (x[n2] - x[p2])
-    ty = (y[nxt] - y[prv]) + (y[n2] - y[p2])
-    tn = np.hypot(tx, ty)
-    tn = np.where(tn > 0, tn, 1.0)
-    tx /= tn
-    ty /= tn
-    nx, ny = ty, -tx  # into free space: obstacles lie on the left of the walk
+    tx, ty = -ny, nx
     inv2s2 = -0.5 / (sigma * sigma)
 
     def moments(idx: np.ndarray) -> np.ndarray:
@@ -586,6 +609,50 @@ def _fit_boundary(c: _Crossings, sigma: float) -> tuple[np.ndarray, np.ndarray, 
     my = ny - c1 * ty
     mn = np.hypot(mx, my)
     return x + c0 * nx, y + c0 * ny, mx / mn, my / mn
+
+
+def _sharpen_corners(
+    qx: np.ndarray, qy: np.ndarray, mx: np.ndarray, my: np.ndarray, c: _Crossings
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Move a crossing that chamfers a corner (its normal turns by a lot from both neighbours',
+    the same way) to the intersection of its neighbours' tangent lines: the corner's vertex.
+
+    Returns the updated points and normals and a mask of the crossings made vertices.
+    """
+    p, n_ = c.prv, c.nxt
+    cross_in = mx[p] * my - my[p] * mx
+    dot_in = mx[p] * mx + my[p] * my
+    cross_out = mx * my[n_] - my * mx[n_]
+    dot_out = mx * mx[n_] + my * my[n_]
+    t_in = np.arctan2(cross_in, dot_in)
+    t_out = np.arctan2(cross_out, dot_out)
+    cand = (np.abs(t_in) > _CHAMFER_TURN) & (np.abs(t_out) > _CHAMFER_TURN) & (t_in * t_out > 0)
+    idx = np.flatnonzero(cand)
+    vertex = np.zeros(qx.size, dtype=bool)
+    if idx.size == 0:
+        return qx, qy, mx, my, vertex
+    i, j = p[idx], n_[idx]
+    tix, tiy = -my[i], mx[i]
+    tjx, tjy = -my[j], mx[j]
+    ex, ey = qx[j] - qx[i], qy[j] - qy[i]
+    cr_ = tix * tjy - tiy * tjx
+    ok = np.abs(cr_) > 0.2
+    safe = np.where(ok, cr_, 1.0)
+    a = (ex * tjy - ey * tjx) / safe
+    b = (ex * tiy - ey * tix) / safe
+    ok &= (a > 0) & (a < _MAX_EXTENT) & (b < 0) & (b > -_MAX_EXTENT)
+    idx, a = idx[ok], a[ok]
+    i, j = i[ok], j[ok]
+    qx, qy, mx, my = qx.copy(), qy.copy(), mx.copy(), my.copy()
+    qx[idx] = qx[i] + a * tix[ok]
+    qy[idx] = qy[i] + a * tiy[ok]
+    bx, by = mx[i] + mx[j], my[i] + my[j]
+    bn = np.hypot(bx, by)
+    bn = np.where(bn > 1e-9, bn, 1.0)
+    mx[idx] = bx / bn
+    my[idx] = by / bn
+    vertex[idx] = True
+    return qx, qy, mx, my, vertex
 
 
 def _extents(qx: np.ndarray, qy: np.ndarray, mx: np.ndarray, my: np.ndarray, c: _Crossings) -> tuple[np.ndarray, np.ndarray]:
@@ -656,7 +723,11 @@ def build_esdf(occupancy: OccupancyMap, robot_radius: float = 0.2, config: EsdfC
     obs = np.pad(obstacle, 1, constant_values=True)  # beyond the map edge counts as obstacle
     cr = _crossings(obs)
     qx, qy, mx, my = _fit_boundary(cr, sigma)
+    fit_x, fit_y = qx, qy  # before corners are sharpened: the representative points deep inside
+    qx, qy, mx, my, vertex = _sharpen_corners(qx, qy, mx, my, cr)
     back, fwd = _extents(qx, qy, mx, my, cr)
+    back[vertex] = 0.0
+    fwd[vertex] = 0.0
 
     # Boundary cells (obstacle cells owning a crossing): a representative point for far cells and a
     # short list of candidate crossings (their own and those next to them along the contour).
@@ -668,8 +739,8 @@ def build_esdf(occupancy: OccupancyMap, robot_radius: float = 0.2, config: EsdfC
     seed_id[si, sj] = np.arange(ns, dtype=np.int32)
     owner = seed_id[cr.oi, cr.oj]
     cnt = np.bincount(owner, minlength=ns)
-    rep_x = np.bincount(owner, qx, ns) / cnt
-    rep_y = np.bincount(owner, qy, ns) / cnt
+    rep_x = np.bincount(owner, fit_x, ns) / cnt
+    rep_y = np.bincount(owner, fit_y, ns) / cnt
     # each boundary cell's own crossings (at most 4), as slots padded with -1
     order = np.argsort(owner, kind="stable")
     so = owner[order]
