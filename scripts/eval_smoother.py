@@ -154,17 +154,18 @@ def summarize(results: list[SeedResult]) -> dict[str, Any]:
     return out
 
 
-def scaled_config(cfg: SmootherConfig, scale: float) -> SmootherConfig:
-    """``cfg`` with contact sigmas and the calibrated odometry noise multiplied by ``scale``."""
-    if scale == 1.0:
+def scaled_config(cfg: SmootherConfig, scale: float, odom_scale: float = 1.0) -> SmootherConfig:
+    """``cfg`` with contact sigmas x ``scale`` and the calibrated odometry noise x ``scale * odom_scale``."""
+    if scale == 1.0 and odom_scale == 1.0:
         return cfg
     n = cfg.calibrated_noise
+    o = scale * odom_scale
     return replace(
         cfg,
         contact_distance_sigma=cfg.contact_distance_sigma * scale,
         contact_normal_sigma=cfg.contact_normal_sigma * scale,
-        calibrated_noise=replace(n, xy_per_sqrt_m=n.xy_per_sqrt_m * scale, xy_per_sqrt_s=n.xy_per_sqrt_s * scale,
-                                 yaw_per_sqrt_m=n.yaw_per_sqrt_m * scale, yaw_per_sqrt_s=n.yaw_per_sqrt_s * scale),
+        calibrated_noise=replace(n, xy_per_sqrt_m=n.xy_per_sqrt_m * o, xy_per_sqrt_s=n.xy_per_sqrt_s * o,
+                                 yaw_per_sqrt_m=n.yaw_per_sqrt_m * o, yaw_per_sqrt_s=n.yaw_per_sqrt_s * o),
     )
 
 
@@ -177,9 +178,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--contacts", default="truth-noisy", choices=["truth-noisy", "imu", "bumper"])
     ap.add_argument("--no-calibration", action="store_true")
     ap.add_argument("--noise-scale", type=float, default=1.0, help="scale contact sigmas and calibrated odometry noise")
+    ap.add_argument("--odom-noise-scale", type=float, default=1.0, help="extra scale of the calibrated odometry noise")
     ap.add_argument("--robustness", action="store_true", help="also run with 10%% false + 10%% dropped contacts")
     args = ap.parse_args(argv)
-    cfg = scaled_config(SmootherConfig(calibration=not args.no_calibration), args.noise_scale)
+    cfg = scaled_config(SmootherConfig(calibration=not args.no_calibration), args.noise_scale, args.odom_noise_scale)
     methods = args.methods.split(",")
     results: dict[str, list[SeedResult]] = {m: [] for m in methods}
     esdf = None

@@ -199,3 +199,42 @@ def test_ambiguous_contact_batch_recovers_from_wrong_basin():
     sm2 = _ambiguous_run(SmootherConfig(calibration=False, free_space="none"))
     assert len(sm2.rescues) == 1
     assert abs(sm2.trajectory()[1][sm2.contacts[0].k, 0] - 1.3) < 0.05
+
+
+def _eval_module():
+    import importlib.util
+    import sys
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / "eval_smoother.py"
+    spec = importlib.util.spec_from_file_location("eval_smoother", path)
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules["eval_smoother"] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_paper_localization_accuracy_nees_robustness():
+    """paper-localization, 5 seeds (the 20-seed figures come from scripts/eval_smoother.py):
+    batch and iSAM2 far below dead reckoning, heading better than dead reckoning, position NEES of
+    the right order, and RMSE barely grows with 10 % false + 10 % dropped contacts."""
+    ev = _eval_module()
+    seeds = (0, 1, 2, 3, 4)
+    res = {"batch": [], "isam2": []}
+    esdf = None
+    for seed in seeds:
+        run = ev.build_run(seed)
+        esdf = esdf or ev.build_esdf_for(run)
+        contacts = ev.noisy_truth_contacts(run, np.random.default_rng(1000 + seed))
+        for m in res:
+            res[m].append(ev.evaluate_seed(run, esdf, m, None, contacts, robustness=True, rng=np.random.default_rng(2000 + seed)))
+    for m, rs in res.items():
+        ratios = [r.ratio for r in rs]
+        assert max(ratios) < 0.35, (m, ratios)
+        assert np.median(ratios) < 0.15, (m, ratios)
+        assert all(r.yaw_rmse < r.dr_yaw_rmse for r in rs), m
+        nees = np.mean([np.mean(r.nees) for r in rs])
+        assert 0.3 < nees < 6.0, (m, nees)  # 2-dof NEES ~2 when honest; 20-seed band test in eval_smoother
+        clean = np.median([r.rmse for r in rs])
+        robust = np.median([r.robust_rmse for r in rs])
+        assert robust < 1.5 * clean + 0.005, (m, clean, robust)
