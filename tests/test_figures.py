@@ -164,9 +164,10 @@ def test_public_functions_write_pngs(scene: tuple[Any, ...], tmp_path: Path) -> 
     run, esdf, ests = scene
     assert F.fig6_trajectories(esdf, run, ests, None, tmp_path / "a.png").is_file()
     assert F.error_over_time(ests, run, tmp_path / "b.png").is_file()
-    assert F.fig7_plans(esdf, _plans()[:2], tmp_path / "c.png").is_file()
+    assert F.fig7_plans(esdf, _plans()[:2], tmp_path / "c.png", start=(1, 3)).is_file()
+    assert F.fig7_plans(esdf, _plans()[0].roadmap, _plans()[:2], tmp_path / "c2.png").is_file()  # the (esdf, roadmap, plans, path) order
     assert F.navigation_trial(esdf, tmp_path / "d.png", ground_truth=run, estimate=ests[1]).is_file()
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.png", "b.png", "c.png", "d.png"]  # no temporaries left
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.png", "b.png", "c.png", "c2.png", "d.png"]  # no temporaries left
     for bad in (lambda: F.fig6_trajectories(esdf, run, ests, None, tmp_path / "x.jpg"), lambda: F.fig7_plans(esdf, _plans(), tmp_path / "x")):
         with pytest.raises(GraphBounceError, match="png"):
             bad()

@@ -388,8 +388,8 @@ def build_fig7(
 def fig7_plans(
     esdf: ESDF,
     plans: Sequence[Any],
-    path: str | Path,
-    *,
+    path: Any,
+    *rest: Any,
     roadmap: Any = None,
     start: Sequence[float] | None = None,
     goal: Sequence[float] | None = None,
@@ -398,15 +398,23 @@ def fig7_plans(
     """Fig. 7-style plans for several thresholds: roadmap (bounce samples red, free blue), planned path
     (black), bounces (large red, with contact normals), predicted uncertainty ellipses (orange).
 
+    Call as ``fig7_plans(esdf, plans, path, roadmap=...)`` or ``fig7_plans(esdf, roadmap, plans, path)``.
+
     Args:
+        esdf: the map.
         plans: planner results (``planner.PlanResult``, dicts or :class:`PlanArrays`), one panel each.
-        roadmap: the roadmap when the plans do not carry one.
+        path: output PNG.
+        roadmap: the roadmap (``planner.Roadmap`` with points/kinds) when the plans do not carry one.
         start, goal: (x, y) map-frame markers (m).
         **kwargs: bounds, n_sigma, title.
 
     Returns:
-        ``path``.
+        the PNG path.
     """
+    if rest or (hasattr(plans, "points") and not isinstance(plans, (list, tuple))):
+        if len(rest) != 1:
+            raise GraphBounceError("fig7_plans(esdf, roadmap, plans, path): expected exactly these four arguments")
+        roadmap, plans, path = plans, path, rest[0]
     return save_png(build_fig7(esdf, plans, roadmap=roadmap, start=start, goal=goal, **kwargs), _png_path(path))
 
 
