@@ -45,6 +45,16 @@ def test_normals_values_and_zero_level_against_analytic_shapes(builder: str) -> 
     assert r["sign_agreement"] == 1.0, r
 
 
+@pytest.mark.parametrize("builder", ["disc", "rectangle"])
+def test_normal_targets_hold_for_any_sub_cell_placement(builder: str) -> None:
+    """The same targets for shapes placed at random sub-cell offsets (corners land anywhere)."""
+    for shape in MN.build_offset_shapes(builder, 4, seed=11):
+        r = MN.measure(shape, build_esdf(shape.occ_map, robot_radius=0.2))
+        assert r["grad_median_deg"] <= 3.0 and r["grad_p95_deg"] <= 8.0, r
+        assert r["normal_median_deg"] <= 3.0 and r["normal_p95_deg"] <= 8.0, r
+        assert r["zero_level_max_m"] <= 0.6 * RES, r  # rasterised corners: vertex known to ~half a cell
+
+
 def test_sign_everywhere_and_raw_sign_is_the_obstacle_mask() -> None:
     shape = MN.build_rectangle(angle=0.4)
     e = build_esdf(shape.occ_map, robot_radius=0.2)

@@ -527,13 +527,17 @@ def _fit_boundary(c: _Crossings, sigma: float) -> tuple[np.ndarray, np.ndarray, 
     if tilted.size:
         fx, fy = nx.copy(), ny.copy()
         fx[tilted], fy[tilted] = mx[tilted], my[tilted]
-        rx, ry, rmx, rmy = _fit_pass(c, sigma, fx, fy)
-        qx[tilted], qy[tilted], mx[tilted], my[tilted] = rx[tilted], ry[tilted], rmx[tilted], rmy[tilted]
+        qx[tilted], qy[tilted], mx[tilted], my[tilted] = _fit_pass(c, sigma, fx, fy, tilted)
     return qx, qy, mx, my
 
 
-def _fit_pass(c: _Crossings, sigma: float, nx: np.ndarray, ny: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Sub-cell boundary point and outward unit normal at every crossing (padded-grid units).
+def _fit_pass(
+    c: _Crossings, sigma: float, nx_all: np.ndarray, ny_all: np.ndarray, sub: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Sub-cell boundary point and outward unit normal of the crossings ``sub`` (default all; padded-grid units).
+
+    ``(nx_all, ny_all)`` are every crossing's current normal: the frames of the fitted crossings
+    and the directions their neighbours are compared with.
 
     The true boundary crosses the segment between the two cell centres of a crossing, so its
     midpoint is off by at most half a cell along the pair's axis, i.e. ``|n . axis| / 2`` along the
@@ -542,19 +546,20 @@ def _fit_pass(c: _Crossings, sigma: float, nx: np.ndarray, ny: np.ndarray) -> tu
     (cells) and by that information (steps of a shallow staircase locate the edge best). Where the
     centred fit is poor (a corner), the better one-sided line fit is used so corners stay sharp.
     """
-    x, y, nxt, prv = c.x, c.y, c.nxt, c.prv
-    n = x.size
-    ar = np.arange(n)
+    x_all, y_all, nxt, prv = c.x, c.y, c.nxt, c.prv
+    ar = np.arange(x_all.size) if sub is None else sub
+    n = ar.size
+    x, y, nx, ny, on_x = x_all[ar], y_all[ar], nx_all[ar], ny_all[ar], c.on_x[ar]
     tx, ty = -ny, nx
     inv2s2 = -0.5 / (sigma * sigma)
 
     def moments(idx: np.ndarray) -> np.ndarray:
-        dx = x[idx] - x
-        dy = y[idx] - y
+        dx = x_all[idx] - x
+        dy = y_all[idx] - y
         s = dx * tx + dy * ty
         h = dx * nx + dy * ny
         an = np.where(c.on_x[idx], nx, ny)
-        agree = np.maximum(nx[idx] * nx + ny[idx] * ny, 0.0)  # across a corner or a thin feature: no weight
+        agree = np.maximum(nx_all[idx] * nx + ny_all[idx] * ny, 0.0)  # across a corner or a thin feature: no weight
         g = np.exp((s * s + h * h) * inv2s2) * (agree * agree)
         w = g / (an * an * (1.0 / 12.0) + _VAR_FLOOR)
         ws = w * s
@@ -602,7 +607,7 @@ def _fit_pass(c: _Crossings, sigma: float, nx: np.ndarray, ny: np.ndarray) -> tu
         c1 = np.where(use, s1, c1)
         best = np.where(use, chi / _SIDE_RATIO, best)
     good = np.isfinite(best) & (np.abs(c1) < 1.0)
-    lim = 0.5 * np.abs(np.where(c.on_x, nx, ny)) + 0.1  # stay near the crossing's own segment
+    lim = 0.5 * np.abs(np.where(on_x, nx, ny)) + 0.1  # stay near the crossing's own segment
     c0 = np.where(good, np.clip(c0, -lim, lim), 0.0)
     c1 = np.where(good, c1, 0.0)
     mx = nx - c1 * tx
