@@ -31,6 +31,7 @@ class DriverConfig:
         yaw_rate: maximum commanded yaw rate.
         control_rate_hz: command rate.
         arrive_tol: waypoint tolerance.
+        turn_gain: proportional gain (1/s) of turning on the spot near the target heading.
         approach_jitter: 1-sigma error (rad) of the operator's approach direction in a bump (the
             robot then slides along the frictionless wall a little).
     """
@@ -44,6 +45,7 @@ class DriverConfig:
     control_rate_hz: float = 25.0
     arrive_tol: float = 0.03
     approach_jitter: float = 0.05
+    turn_gain: float = 4.0
 
 
 class Driver:
@@ -73,8 +75,10 @@ class Driver:
             err = float(wrap_angle(yaw - self.sim.pose[2]))
             if abs(err) < tol and abs(self.sim.velocity[2]) < 0.1:
                 break
-            wz = float(np.clip(2.5 * err, -cfg.yaw_rate, cfg.yaw_rate))
-            self.sim.step_command(0.0, 0.0, wz, self.dt)
+            # braking-distance profile (reaches the target heading without overshoot), P near it
+            alpha = 0.7 * self.sim.config.max_yaw_acc
+            rate = min(cfg.yaw_rate, math.sqrt(2.0 * alpha * abs(err)), cfg.turn_gain * abs(err) + 0.05)
+            self.sim.step_command(0.0, 0.0, math.copysign(rate, err), min(self.dt, 0.02))
 
     def goto(self, target: np.ndarray, speed: float | None = None, stop: bool = True, timeout: float = 120.0) -> None:
         """Drive to ``target`` (map frame, m) at ``speed``; decelerate to a stop there if ``stop``."""
@@ -117,7 +121,14 @@ class Driver:
             last = i == len(waypoints) - 1
             if i == 0 and np.hypot(*(np.asarray(w) - self.sim.pose[:2])) < 0.05:
                 continue
-            self.goto(w, speed, stop=last or self.sim.drive == "diff")
+            stop = last
+            if not last and self.sim.drive == "diff":
+                # a diff-drive robot stops (and turns on the spot) only where the path bends sharply
+                a = np.asarray(w) - (np.asarray(waypoints[i - 1]) if i > 0 else self.sim.pose[:2])
+                b = np.asarray(waypoints[i + 1]) - np.asarray(w)
+                bend = abs(float(wrap_angle(math.atan2(b[1], b[0]) - math.atan2(a[1], a[0]))))
+                stop = bend > 0.6
+            self.goto(w, speed, stop=stop)
 
     def bump(self, direction: np.ndarray, speed: float | None = None, max_distance: float = 3.0) -> bool:
         """Drive along ``direction`` (unit, map frame) until contact, rest, then back off.

@@ -61,7 +61,7 @@ def list_scenarios() -> list[ScenarioInfo]:
 
 # ---- paper-localization ---------------------------------------------------------------------------
 PAPER_DRIVER = DriverConfig(cruise_speed=0.57, bump_speed=0.35, backoff_speed=0.3, backoff_distance=0.3, dwell=0.3)
-PAPER_DRIVER_DIFF = DriverConfig(cruise_speed=0.7, bump_speed=0.35, backoff_speed=0.3, backoff_distance=0.3, dwell=0.3, yaw_rate=1.6)
+PAPER_DRIVER_DIFF = DriverConfig(cruise_speed=0.75, bump_speed=0.35, backoff_speed=0.3, backoff_distance=0.3, dwell=0.3, yaw_rate=2.5)
 PAPER_BUMP_SPEEDS = (0.2, 0.35, 0.3, 0.35, 0.25, 0.35, 0.3)  # m/s; the first contact is soft, as in the paper
 PAPER_STANDOFF = 0.8  # m of ESDF clearance where each bump approach starts
 PAPER_VIA: dict[int, tuple[tuple[float, float], ...]] = {3: ((15.6, 5.9),)}  # detours before contact i
