@@ -75,8 +75,18 @@ def build_methods(particles: int = 1000, smoother: bool | None = None, diagnose:
 
 
 def build_jobs(seeds: Sequence[int], methods: Sequence[MethodSpec], scenario: str = "paper-localization", plot_seed: int | None = None) -> list[ScenarioJob]:
-    """One :class:`ScenarioJob` per seed (the plot seed keeps error series and trajectories)."""
-    return [ScenarioJob(scenario, int(s), tuple(methods), series_every=5 if s == plot_seed else 0, name=f"{scenario}/{s}") for s in seeds]
+    """One :class:`ScenarioJob` per seed; error series and trajectories are kept for ``plot_seed``
+    (every seed when None, so the plot can show the median seed)."""
+    return [ScenarioJob(scenario, int(s), tuple(methods), series_every=5 if plot_seed is None or s == plot_seed else 0, name=f"{scenario}/{s}") for s in seeds]
+
+
+def median_seed(rows: Sequence[dict[str, Any]]) -> int | None:
+    """The seed whose dead-reckoning RMSE is nearest the median over seeds (a typical run to plot)."""
+    odom = {r["seed"]: e["rmse"] for r in rows if r.get("ok") for e in r["results"] if e["label"] == "odom" and e.get("ok")}
+    if not odom:
+        return None
+    med = float(np.median(list(odom.values())))
+    return min(odom, key=lambda s: (abs(odom[s] - med), s))
 
 
 def build_table(rows: Sequence[dict[str, Any]], methods: Sequence[MethodSpec]) -> dict[str, dict[str, Any]]:
@@ -205,12 +215,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--out", default="docs/table1.md")
     ap.add_argument("--png", default="docs/table1.png")
     ap.add_argument("--json", default="docs/table1.json")
-    ap.add_argument("--plot-seed", type=int, default=None, help="seed shown in the PNG (default the first)")
+    ap.add_argument("--plot-seed", type=int, default=None, help="seed shown in the PNG (default: the seed with the median dead-reckoning RMSE)")
     args = ap.parse_args(argv)
     seeds = list(range(args.first_seed, args.first_seed + args.seeds))
-    plot_seed = seeds[0] if args.plot_seed is None else args.plot_seed
     methods = build_methods(args.particles, smoother=False if args.no_smoother else None, diagnose=not args.no_diagnose)
-    jobs = build_jobs(seeds, methods, args.scenario, plot_seed)
+    jobs = build_jobs(seeds, methods, args.scenario, args.plot_seed)
     t0 = time.perf_counter()
     rows = run_batch(jobs, scenario_job, scheduler=args.scheduler, workers=args.workers, desc="table1")
     wall = time.perf_counter() - t0
@@ -222,14 +231,17 @@ def main(argv: Sequence[str] | None = None) -> int:
             if not e.get("ok"):
                 print(f"{r['job']} {e['label']} failed: {e['error']}", file=sys.stderr)
     table = build_table(rows, methods)
+    plot_seed = args.plot_seed if args.plot_seed is not None else median_seed(rows)
     meta = {"scenario": args.scenario, "seeds": len(seeds), "particles": args.particles, "wall_s": wall,
-            "contact_source": _contact_source(rows)}
+            "contact_source": _contact_source(rows), "plot_seed": plot_seed}
     md = format_markdown(table, meta)
+    if plot_seed is not None:
+        md += f"\n![APE over time and trajectories, seed {plot_seed}]({Path(args.png).name})\n\nThe plot shows seed {plot_seed}" + (", the seed whose dead-reckoning RMSE is nearest the median" if args.plot_seed is None else "") + ".\n"
     print(md)
     write_text(args.out, md)
     write_json(args.json, {"meta": meta, "table": table,
                            "per_seed": [{"seed": r["seed"], "results": [{k: v for k, v in e.items() if k not in ("series_t", "series_err", "traj")} for e in r["results"]]} for r in rows if r.get("ok")]})
-    png = plot(rows, plot_seed, args.png)
+    png = plot(rows, plot_seed, args.png) if plot_seed is not None else None
     if png:
         print(f"wrote {args.out}, {args.json}, {png}")
     return 1 if len(failed) == len(rows) else 0

@@ -58,3 +58,28 @@ def test_batch_cli_two_worker_cluster_with_a_failing_run(tmp_path, capsys) -> No
     assert [t["job"] for t in table] == ["run1", "not_a_run", "run2"]
     assert table[1]["ok"] == "False" and table[1]["error"]
     assert json.loads((out / "summary.json").read_text())["failed"] == 1
+
+
+def test_reproduce_table1_builders_on_synthetic_runs(tmp_path) -> None:
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("reproduce_table1", Path(__file__).resolve().parents[1] / "scripts" / "reproduce_table1.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    methods = mod.build_methods(particles=200, smoother=False, diagnose=True)
+    labels = [m.label for m in methods]
+    assert labels[:5] == ["odom", "ekf", "ekf-nofree", "pf-position", "pf"] and "ekf-trueheading" in labels
+    # true contacts (the synthetic room's IMU spikes are not the detector's business here)
+    keep = ("odom", "ekf", "pf", "odom-trueheading")
+    methods = tuple(type(m)(m.label, m.method, {**m.options, "contact_source": "truth"}, m.true_heading) for m in methods if m.label in keep)
+    jobs = mod.build_jobs([3, 4], methods, scenario="synthetic-room")
+    rows = run_batch(jobs, scenario_job, workers=0, progress=False)
+    table = mod.build_table(rows, methods)
+    assert table["odom"]["n"] == 2 and table["odom"]["ratio"] == pytest.approx(1.0)
+    for label in ("ekf", "pf"):
+        assert table[label]["ratio"] < 1.0, (label, table[label])
+    assert table["odom-trueheading"]["rmse"] < table["odom"]["rmse"]
+    assert mod.median_seed(rows) in (3, 4)
+    md = mod.format_markdown(table, {"scenario": "synthetic-room", "seeds": 2, "particles": 200, "wall_s": 1.0, "contact_source": "truth"})
+    assert md.count("\n|") >= 2 + len(methods) and "| Wheel odometry" in md
+    assert mod.plot(rows, 3, tmp_path / "t1.png").is_file()
