@@ -55,6 +55,21 @@ def test_normal_targets_hold_for_any_sub_cell_placement(builder: str) -> None:
         assert r["zero_level_max_m"] <= 0.6 * RES, r  # rasterised corners: vertex known to ~half a cell
 
 
+def test_normals_point_out_of_obstacles_on_both_sides_of_the_boundary() -> None:
+    shape = MN.build_disc()
+    e = build_esdf(shape.occ_map, robot_radius=0.0)
+    m = e.map
+    ii, jj = np.mgrid[0 : m.height, 0 : m.width]
+    centres = m.cell_to_world(np.stack([ii, jj], -1))
+    radial = centres - np.asarray(MN.CENTRE)
+    radial /= np.linalg.norm(radial, axis=-1, keepdims=True)
+    near = (np.abs(e.raw_distance) < 1.5 * RES) & (np.abs(shape.sdf(centres)) < 2 * RES)  # both sides of the disc's contour
+    inside = near & (e.raw_distance < 0)
+    assert inside.sum() > 50 and (near & ~inside).sum() > 50
+    ang = np.degrees(np.arccos(np.clip((e.normals * radial).sum(-1)[near], -1.0, 1.0)))
+    assert ang.max() < 30.0 and np.median(ang) < 3.0  # measured ~20 and ~1 deg; a flipped sign is 180
+
+
 def test_sign_everywhere_and_raw_sign_is_the_obstacle_mask() -> None:
     shape = MN.build_rectangle(angle=0.4)
     e = build_esdf(shape.occ_map, robot_radius=0.2)

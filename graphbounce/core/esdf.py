@@ -734,8 +734,8 @@ def build_esdf(occupancy: OccupancyMap, robot_radius: float = 0.2, config: EsdfC
     back[vertex] = 0.0
     fwd[vertex] = 0.0
 
-    # Boundary cells (obstacle cells owning a crossing): a representative point for far cells and a
-    # short list of candidate crossings (their own and those next to them along the contour).
+    # Boundary cells (obstacle cells owning a crossing): a representative point for cells deep
+    # inside obstacles and their own crossings as the first candidates.
     seeds = np.zeros(obs.shape, dtype=bool)
     seeds[cr.oi, cr.oj] = True
     si, sj = np.nonzero(seeds)
@@ -757,7 +757,8 @@ def build_esdf(occupancy: OccupancyMap, robot_radius: float = 0.2, config: EsdfC
     nearest = seed_id[ind[0, 1:-1, 1:-1], ind[1, 1:-1, 1:-1]]
     del ind
     f32 = np.float32
-    # Deep inside obstacles the nearest boundary cell's mean point is close enough (< half a cell).
+    # Deep inside obstacles the nearest boundary cell's mean fitted point is close enough (within
+    # half a cell on clean shapes, ~1.5 cells on noisy maps; no robot centre gets that deep).
     gx = (np.arange(1.5, w + 1.0, dtype=f32)[None, :] - rep_x.astype(f32)[nearest]).ravel()
     gy = (np.arange(1.5, h + 1.0, dtype=f32)[:, None] - rep_y.astype(f32)[nearest]).ravel()
     nearest = nearest.ravel()
@@ -840,8 +841,9 @@ def build_esdf(occupancy: OccupancyMap, robot_radius: float = 0.2, config: EsdfC
     np.divide(gx, dist, out=gx, where=dist > 0)
     np.divide(gy, dist, out=gy, where=dist > 0)
     dist[band] = best_d
-    gx[band] = np.where(onb, mx[best_k], ex / bsafe)
-    gy[band] = np.where(onb, my[best_k], ey / bsafe)
+    into = np.where(obst[band], f32(-1.0), f32(1.0))  # the outward normal, before the sign flip below
+    gx[band] = np.where(onb, mx[best_k] * into, ex / bsafe)
+    gy[band] = np.where(onb, my[best_k] * into, ey / bsafe)
     np.maximum(dist, _MIN_CLEARANCE, out=dist)  # a cell centre is never exactly on the boundary: keep its sign
     raw = dist.astype(float)
     np.negative(raw, out=raw, where=obst)
