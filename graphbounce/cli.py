@@ -32,7 +32,9 @@ def _add_topics(p: argparse.ArgumentParser) -> None:
 
 
 def _add_rerun(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--rrd", metavar="FILE", help="write a rerun recording to FILE (.rrd)")
+    p.add_argument("--rrd", "--save", dest="rrd", metavar="FILE", help="write a rerun recording to FILE (.rrd)")
+    p.add_argument("--connect", action="store_true", help="also stream the recording to a running rerun viewer")
+    p.add_argument("--url", default=None, help="viewer address for --connect (default rerun+http://127.0.0.1:9876/proxy)")
 
 
 def build_parser() -> argparse.ArgumentParser:

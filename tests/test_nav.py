@@ -106,3 +106,36 @@ def test_missed_contact_triggers_free_space_and_replan() -> None:
     # it drove no further than the expected distance plus the overshoot before giving up
     assert sim.pose[1] < 2.8 + NavConfig().bounce_overshoot + 0.1
     assert out.arrived
+
+
+def test_navigate_cli_json_and_recording(tmp_path, capsys) -> None:
+    """``graphbounce navigate --json`` prints the documented keys; ``--rrd`` writes a readable recording."""
+    import json
+
+    from graphbounce.cli import main
+    from graphbounce.core.maps import save_map
+    from graphbounce.viz.rerun_log import rrd_entities
+
+    esdf = corridor(3.0, length=6.0)
+    yaml_path = save_map(esdf.map, tmp_path / "corridor.yaml")
+    rrd = tmp_path / "nav.rrd"
+    code = main(["navigate", "--map", str(yaml_path), "--start", "1.0", "1.5", "0.0", "--goal", "5.0", "1.5",
+                 "--threshold", "0.3", "--seed", "1", "--rrd", str(rrd), "--json"])
+    assert code == 0
+    out = json.loads(capsys.readouterr().out)
+    for key in ("reached", "final_error_m", "final_uncertainty_m", "contacts", "replans", "path_length_m", "duration_s"):
+        assert key in out
+    assert out["reached"] is True and out["final_error_m"] <= 0.3
+    assert 3.5 < out["path_length_m"] < 8.0
+    ents = rrd_entities(rrd)
+    assert any(e.endswith("/path") for e in ents) and "world/map" in " ".join(ents)
+
+
+def test_navigate_cli_bad_threshold_exits_1(capsys) -> None:
+    from graphbounce.cli import main
+    from graphbounce.sim import default_map_path
+
+    code = main(["navigate", "--map", str(default_map_path()), "--start", "1", "1", "0", "--goal", "2", "2", "--threshold", "-1"])
+    assert code == 1
+    err = capsys.readouterr().err
+    assert "--threshold" in err and "Traceback" not in err

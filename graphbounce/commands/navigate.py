@@ -28,13 +28,16 @@ def run(args: argparse.Namespace) -> int:
     trial = navigate_sim(esdf, np.asarray(args.start, float), np.asarray(args.goal, float), NavConfig(threshold=args.threshold),
                          seed=args.seed, planner_mode=mode, estimator=estimator)
     out = trial.to_dict()
-    if args.rrd:
-        from graphbounce.viz.rerun_log import log_navigation
+    if args.rrd or args.connect:
+        from graphbounce.viz.rerun_log import Recorder, log_navigation
 
         found = [(t, p) for t, p in trial.outcome.log.plans if p.found]
-        log_navigation(args.rrd, esdf, run=trial.run, estimate=trial.estimate(), plans=[p for _, p in found],
+        rec = Recorder.from_args(args, recording_id="navigation")
+        log_navigation(rec, esdf, run=trial.run, estimate=trial.estimate(), plans=[p for _, p in found],
                        plan_times=[t for t, _ in found], contacts=trial.outcome.log.detected_contacts(),
                        start=list(args.start[:2]), goal=list(args.goal))
+        if rec is not None:
+            rec.close()
         out["rrd"] = args.rrd
     if args.json:
         print(dumps(out))
