@@ -119,6 +119,8 @@ def build_table(rows: Sequence[dict[str, Any]], methods: Sequence[MethodSpec]) -
         both_own = [s for s in seeds if s in own and own[s]["rmse"] > 0]
         if both_own and m.label != "odom-trueheading":
             col["ratio_own_dr"] = float(np.median([es[s]["rmse"] for s in both_own]) / np.median([own[s]["rmse"] for s in both_own]))
+        nees = [es[s].get("nees_mean") for s in seeds if es[s].get("nees_mean") is not None]
+        col["nees_mean"] = float(np.median(nees)) if nees else None
         h = [es[s].get("heading_rmse") for s in seeds if es[s].get("heading_rmse") is not None]
         col["heading_rmse_deg"] = float(np.degrees(np.median(h))) if h else float("nan")
         table[m.label] = col
