@@ -82,7 +82,7 @@ class EsdfConfig:
     unknown_is_obstacle: bool = True
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # identity semantics: hashable, no array comparisons
 class ESDF:
     """The signed distance field of one map; build with :func:`build_esdf`.
 
