@@ -85,19 +85,29 @@ def bench_online(max_keyframes: int, modes: list[str], config: SmootherConfig, t
         ct, cd = run.bumper.t, run.bumper.direction
         start = time.perf_counter()
         stopped = None
+        call_ms: list[float] = []  # wall time of every call that made a keyframe (hypotheses, rescues included)
         for i in range(len(run.odom)):
             t = run.odom.t[i]
             while ci < len(ct) and ct[ci] <= t:
+                n0 = sm.num_keyframes
+                c0 = time.perf_counter()
                 sm.add_contact(ct[ci], cd[ci])
+                if sm.num_keyframes > n0:
+                    call_ms.append((time.perf_counter() - c0) * 1e3)
                 ci += 1
+            n0 = sm.num_keyframes
+            c0 = time.perf_counter()
             sm.add_odometry(t, run.odom.pose[i], run.odom.twist[i])
+            if sm.num_keyframes > n0:
+                call_ms.append((time.perf_counter() - c0) * 1e3)
             if sm.num_keyframes >= max_keyframes:
                 break
             if time.perf_counter() - start > time_limit:
                 stopped = sm.num_keyframes
                 break
-        ut = np.asarray(sm.update_times) * 1e3
-        res: dict[str, Any] = {"keyframes": sm.num_keyframes, "wall_s": time.perf_counter() - start, "stopped_at": stopped}
+        ut = np.asarray(call_ms)
+        res: dict[str, Any] = {"keyframes": sm.num_keyframes, "wall_s": time.perf_counter() - start, "stopped_at": stopped,
+                               "rescues": len(sm.rescues), "rescue_s": float(np.sum(sm.rescues))}
         for m in marks:
             if len(ut) >= m:
                 w = ut[max(0, m - 200) : m]
@@ -108,7 +118,8 @@ def bench_online(max_keyframes: int, modes: list[str], config: SmootherConfig, t
         results[mode] = res
         line = ", ".join(f"{m}: median {v[0]:.2f} ms p95 {v[1]:.2f} ms" for m, v in res.items() if isinstance(m, int))
         print(f"online {mode}: {line}; reached {res['keyframes']} keyframes in {res['wall_s']:.1f} s"
-              + (f" (time limit hit)" if stopped else "") + f"; latest marginal {res['latest_cov_ms']:.2f} ms", flush=True)
+              + (" (time limit hit)" if stopped else "") + f"; latest marginal {res['latest_cov_ms']:.2f} ms; "
+              f"rescues {res['rescues']} ({res['rescue_s']:.1f} s)", flush=True)
         if "fixed-lag" == mode and 1000 in res and 50000 in res:
             print(f"online fixed-lag p95 ratio 50k/1k = {res[50000][1] / res[1000][1]:.2f}", flush=True)
     return results
@@ -139,8 +150,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--modes", default="fixed-lag,isam2")
     ap.add_argument("--time-limit", type=float, default=900.0, help="per online mode (s)")
     ap.add_argument("--no-calibration", action="store_true")
+    ap.add_argument("--no-rescue", action="store_true", help="disable the iSAM2 batch rescue")
     args = ap.parse_args(argv)
     cfg = SmootherConfig(calibration=not args.no_calibration)
+    if args.no_rescue:
+        cfg = replace(cfg, rescue_cost=float("inf"))
     parts = args.parts.split(",")
     if "e2e" in parts:
         bench_e2e(args.repeats)

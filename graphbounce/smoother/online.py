@@ -95,9 +95,7 @@ class OnlineSmoother:
         self.mode = mode
         self.initial_pose = np.asarray(initial_pose, dtype=float).reshape(3)
         self.initial_cov = np.asarray(initial_cov if initial_cov is not None else DEFAULT_INITIAL_COV, dtype=float)
-        params = gtsam.ISAM2Params()
-        params.setRelinearizeThreshold(self.cfg.relinearize_threshold)
-        params.relinearizeSkip = self.cfg.relinearize_skip
+        params = self._isam_params()
         if mode == "isam2":
             self._isam = gtsam.ISAM2(params)
             self._fls = None
@@ -137,6 +135,18 @@ class OnlineSmoother:
         self._rest: tuple[list, list] | None = None
         self.calib = np.zeros(N_CALIB)
         self._twist_hist: deque[tuple[float, float, float]] = deque()
+
+    def _isam_params(self) -> gtsam.ISAM2Params:
+        """iSAM2 parameters. The calibration vector never triggers relinearization: the calibrated
+        between factor is linear in it to first order, and relinearizing it would relinearize every
+        (Python) odometry factor of the graph."""
+        params = gtsam.ISAM2Params()
+        th = gtsam.ISAM2ThresholdMap()
+        th.insert(("x", np.full(3, self.cfg.relinearize_threshold)))
+        th.insert(("c", np.full(N_CALIB, 1e6)))
+        params.setRelinearizeThreshold(th)
+        params.relinearizeSkip = self.cfg.relinearize_skip
+        return params
 
     # --- properties ------------------------------------------------------------------------------
     @property
@@ -479,10 +489,7 @@ class OnlineSmoother:
 
         t0 = time.perf_counter()
         vals, info = batch_solve(self)
-        params = gtsam.ISAM2Params()
-        params.setRelinearizeThreshold(self.cfg.relinearize_threshold)
-        params.relinearizeSkip = self.cfg.relinearize_skip
-        self._isam = gtsam.ISAM2(params)
+        self._isam = gtsam.ISAM2(self._isam_params())
         self._isam.update(info["graph"], vals)
         self.graph = info["graph"]
         if hasattr(self, "batch_active"):
