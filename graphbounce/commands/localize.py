@@ -67,7 +67,7 @@ def rerun_logger() -> Any:
 def log_rerun(fn: Any, args: argparse.Namespace, run: Any, esdf: Any, est: Any, ape: Any) -> None:
     """Call the rerun logger with the keywords it accepts (path/rrd, run, esdf, estimate, contacts, ape, connect)."""
     offered = {"run": run, "esdf": esdf, "estimate": est, "est": est, "ape": ape, "rrd": args.rrd, "path": args.rrd,
-               "connect": bool(getattr(args, "connect", False)), "method": est.method}
+               "connect": bool(getattr(args, "connect", False)), "url": getattr(args, "url", None), "method": est.method}
     params = inspect.signature(fn).parameters
     if "contacts" in params:
         from graphbounce.filters.common import get_contacts
