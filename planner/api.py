@@ -67,7 +67,7 @@ class PlannerConfig:
     use_heuristic: bool = True
     start_contact_tolerance: float = 0.05
     diagnose_failures: bool = True
-    diagnose_labels: int = 6
+    diagnose_labels: int = 16
 
     def validate(self) -> None:
         """Raise :class:`ConfigError` naming the first out-of-range field."""
