@@ -67,8 +67,8 @@ class SmootherConfig:
     keyframe_distance: float = 0.3
     keyframe_yaw: float = 0.3
     noise: OdometryNoise = field(default_factory=OdometryNoise)
-    contact_distance_sigma: float = 0.01
-    contact_normal_sigma: float = 0.07
+    contact_distance_sigma: float = 0.0067
+    contact_normal_sigma: float = 0.047
     robust: str | None = "huber"
     robust_k: float = 1.345
     free_space: str = "near"
@@ -99,7 +99,7 @@ class SmootherConfig:
     calibration: bool = True
     calib_sigmas: tuple[float, float, float, float] = (0.03, 0.04, 0.03, 0.004)
     calibrated_noise: OdometryNoise = field(
-        default_factory=lambda: OdometryNoise(xy_per_sqrt_m=0.005, xy_per_sqrt_s=0.001, yaw_per_sqrt_m=0.002, yaw_per_sqrt_s=0.001)
+        default_factory=lambda: OdometryNoise(xy_per_sqrt_m=0.002, xy_per_sqrt_s=0.0004, yaw_per_sqrt_m=0.0008, yaw_per_sqrt_s=0.0004)
     )
 
     @property
