@@ -11,7 +11,9 @@ robot of radius 0.2 m, points are spread uniformly by arc length over the whole 
 is compared with the true outward normal (degrees). The value error is ``|d - d_true|`` (m) at
 those boundary points and over every map point within 1 m of the inflated shape.
 
-Usage: ``python scripts/measure_normals.py [--sigma S] [--angles]``; prints medians and p95.
+Usage: ``python scripts/measure_normals.py [--sigma S] [--angles] [--offsets N]``; prints medians
+and p95 (``--angles``: more rectangle angles; ``--offsets N``: the disc and the 0.4 rad rectangle
+at N random sub-cell placements, median / worst of each figure, since corners land anywhere).
 """
 
 from __future__ import annotations
@@ -169,7 +171,8 @@ def main(argv: list[str] | None = None) -> int:
             f"{r['normal_p95_deg']:8.2f} {r['zero_level_max_m']:14.4f} {r['value_median_m']:8.4f} {r['value_max_m']:8.4f} {r['sign_agreement']:6.3f}"
         )
     if args.offsets:
-        print(f"over {args.offsets} random sub-cell centre offsets (seed 7): median / worst")
+        print(f"over {args.offsets} random sub-cell centre offsets (seed 7): median / worst of")
+        print(f"{'':22s} grad med, grad p95, nrm med, nrm p95 (deg), |d| on bnd max, val max (m)")
         for name in ("disc", "rectangle"):
             rows = [measure(sh, build_esdf(sh.occ_map, config=cfg)) for sh in build_offset_shapes(name, args.offsets)]
             keys = ("grad_median_deg", "grad_p95_deg", "normal_median_deg", "normal_p95_deg", "zero_level_max_m", "value_max_m")
