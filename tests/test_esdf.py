@@ -225,6 +225,14 @@ def test_outside_the_map_continues_linearly(rotated_esdf: ESDF) -> None:
     # far outside: d falls with the distance to the map
     far = np.array([m.bounds()[2] + 100.0, 0.0])
     assert e.value(far) < -99.0
+    # the normal field is held at the nearest sample (its Jacobian vanishes along the clamped axis)
+    q = m.grid_to_world(np.array([w - 0.5, 40.3]))
+    p = m.grid_to_world(np.array([w + 3.0, 40.3]))
+    nq, _ = e.normal(q)
+    np_, jp = e.normal(p)
+    np.testing.assert_allclose(np_, nq, atol=1e-9)
+    u_world = m.vector_to_world(np.array([1.0, 0.0]))  # the clamped grid axis, in the map frame
+    np.testing.assert_allclose(jp @ u_world, 0.0, atol=1e-9)
 
 
 def test_bad_queries(rotated_esdf: ESDF) -> None:
