@@ -61,46 +61,89 @@ class Preintegrator:
         self.t0 = float(t0)
         self.odom0 = np.asarray(odom0, dtype=float).copy()
         self.t = self.t0
-        self.odom = self.odom0.copy()
-        self.delta = np.zeros(3)
-        self.cov = np.zeros((3, 3))
-        self.calib_jac = np.zeros((3, N_CALIB))
+        self._o = [float(v) for v in self.odom0]
+        self._d = [0.0, 0.0, 0.0]
+        self._c = [0.0] * 6  # xx, xy, xt, yy, yt, tt
+        self._j = [[0.0] * N_CALIB for _ in range(3)]
         self.distance = 0.0
         self.rotation = 0.0
 
+    @property
+    def odom(self) -> np.ndarray:
+        """(3,) latest odom pose."""
+        return np.array(self._o)
+
+    @property
+    def delta(self) -> np.ndarray:
+        """(3,) relative pose keyframe -> latest (keyframe body frame)."""
+        return np.array(self._d)
+
+    @property
+    def cov(self) -> np.ndarray:
+        """(3, 3) covariance of :attr:`delta` (right tangent)."""
+        xx, xy, xt, yy, yt, tt = self._c
+        return np.array([[xx, xy, xt], [xy, yy, yt], [xt, yt, tt]])
+
+    @property
+    def calib_jac(self) -> np.ndarray:
+        """(3, 4) d delta / d calibration corrections (right tangent)."""
+        return np.array(self._j)
+
     def add(self, t: float, odom: FloatArray) -> None:
-        """Integrate the odometry step to the pose ``odom`` (odom frame) at stamp ``t`` (s)."""
+        """Integrate the odometry step to the pose ``odom`` (odom frame) at stamp ``t`` (s).
+
+        Scalar arithmetic throughout (called at the odometry rate)."""
         ox, oy, oth = float(odom[0]), float(odom[1]), float(odom[2])
-        px, py, pth = self.odom[0], self.odom[1], self.odom[2]
+        px, py, pth = self._o
         cp, sp = math.cos(pth), math.sin(pth)
         dxw, dyw = ox - px, oy - py
         sx = cp * dxw + sp * dyw
         sy = -sp * dxw + cp * dyw
         sth = (oth - pth + math.pi) % (2.0 * math.pi) - math.pi
-        dt = max(float(t) - self.t, 0.0)
+        dt = float(t) - self.t
+        if dt < 0.0:
+            dt = 0.0
         d = math.hypot(sx, sy)
         c, s = math.cos(sth), math.sin(sth)
         ix = -(c * sx + s * sy)
         iy = -(-s * sx + c * sy)
-        a = np.array([[c, s, iy], [-s, c, -ix], [0.0, 0.0, 1.0]])  # Ad(S^-1)
+        # A = Ad(S^-1) = [[c, s, iy], [-s, c, -ix], [0, 0, 1]];  cov <- A cov A^T + Q
+        xx, xy, xt, yy, yt, tt = self._c
+        # M = A cov (rows)
+        m00 = c * xx + s * xy + iy * xt
+        m01 = c * xy + s * yy + iy * yt
+        m02 = c * xt + s * yt + iy * tt
+        m10 = -s * xx + c * xy - ix * xt
+        m11 = -s * xy + c * yy - ix * yt
+        m12 = -s * xt + c * yt - ix * tt
         nz = self.noise
-        pv = nz.xy_per_sqrt_m**2 * d + nz.xy_per_sqrt_s**2 * dt
-        yv = nz.yaw_per_sqrt_m**2 * d + nz.yaw_per_sqrt_s**2 * dt
-        cov = a @ self.cov @ a.T
-        cov[0, 0] += pv + 1e-12
-        cov[1, 1] += pv + 1e-12
-        cov[2, 2] += yv + 1e-12
-        self.cov = cov
+        pv = nz.xy_per_sqrt_m**2 * d + nz.xy_per_sqrt_s**2 * dt + 1e-12
+        yv = nz.yaw_per_sqrt_m**2 * d + nz.yaw_per_sqrt_s**2 * dt + 1e-12
+        self._c = [
+            m00 * c + m01 * s + m02 * iy + pv,
+            -m00 * s + m01 * c - m02 * ix,
+            m02,
+            -m10 * s + m11 * c - m12 * ix + pv,
+            m12,
+            tt + yv,
+        ]
         # S^-1 S(c): translation change R^T (dx c0, dy c1) in the step's end frame, rotation change
-        b = np.array([[c * sx, s * sy, 0.0, 0.0], [-s * sx, c * sy, 0.0, 0.0], [0.0, 0.0, sth, dt]])
-        self.calib_jac = a @ self.calib_jac + b
-        qx, qy, qth = self.delta[0], self.delta[1], self.delta[2]
+        # (dyaw c2 + dt c3);  J <- A J + B
+        j0, j1, j2 = self._j
+        b0 = (c * sx, s * sy, 0.0, 0.0)
+        b1 = (-s * sx, c * sy, 0.0, 0.0)
+        self._j = [
+            [c * j0[i] + s * j1[i] + iy * j2[i] + b0[i] for i in range(N_CALIB)],
+            [-s * j0[i] + c * j1[i] - ix * j2[i] + b1[i] for i in range(N_CALIB)],
+            [j2[0], j2[1], j2[2] + sth, j2[3] + dt],
+        ]
+        qx, qy, qth = self._d
         cq, sq = math.cos(qth), math.sin(qth)
-        self.delta = np.array([qx + cq * sx - sq * sy, qy + sq * sx + cq * sy, (qth + sth + math.pi) % (2.0 * math.pi) - math.pi])
+        self._d = [qx + cq * sx - sq * sy, qy + sq * sx + cq * sy, (qth + sth + math.pi) % (2.0 * math.pi) - math.pi]
         self.distance += d
         self.rotation += abs(sth)
         self.t = float(t)
-        self.odom = np.array([ox, oy, oth])
+        self._o = [ox, oy, oth]
 
 
 def interpolate_odometry(t_query: float, t: FloatArray, odom: FloatArray) -> FloatArray:
