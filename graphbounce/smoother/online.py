@@ -137,14 +137,10 @@ class OnlineSmoother:
         self._twist_hist: deque[tuple[float, float, float]] = deque()
 
     def _isam_params(self) -> gtsam.ISAM2Params:
-        """iSAM2 parameters. The calibration vector never triggers relinearization: the calibrated
-        between factor is linear in it to first order, and relinearizing it would relinearize every
-        (Python) odometry factor of the graph."""
+        """iSAM2 parameters (one relinearization threshold for all variables; a per-type threshold
+        freezing the calibration's linearization point measured no speed-up and hurt robustness)."""
         params = gtsam.ISAM2Params()
-        th = gtsam.ISAM2ThresholdMap()
-        th.insert(("x", np.full(3, self.cfg.relinearize_threshold)))
-        th.insert(("c", np.full(N_CALIB, 1e6)))
-        params.setRelinearizeThreshold(th)
+        params.setRelinearizeThreshold(self.cfg.relinearize_threshold)
         params.relinearizeSkip = self.cfg.relinearize_skip
         return params
 
