@@ -83,3 +83,16 @@ def test_reproduce_table1_builders_on_synthetic_runs(tmp_path) -> None:
     md = mod.format_markdown(table, {"scenario": "synthetic-room", "seeds": 2, "particles": 200, "wall_s": 1.0, "contact_source": "truth"})
     assert md.count("\n|") >= 2 + len(methods) and "| Wheel odometry" in md
     assert mod.plot(rows, 3, tmp_path / "t1.png").is_file()
+
+
+def test_run_batch_on_an_existing_scheduler() -> None:
+    """``--scheduler ADDRESS``: the same jobs on a cluster started elsewhere (here an in-process one)."""
+    import logging
+
+    from dask.distributed import LocalCluster
+
+    jobs = [ScenarioJob("synthetic-room", 2, (MethodSpec("odom", "odom"),)), ScenarioJob("no-such-scenario", 0, ())]
+    with LocalCluster(n_workers=1, threads_per_worker=2, processes=False, dashboard_address=":0", silence_logs=logging.ERROR) as cluster:
+        rows = run_batch(jobs, scenario_job, scheduler=cluster.scheduler_address, progress=False)
+    assert [r["ok"] for r in rows] == [True, False]
+    assert rows[0]["results"][0]["rmse"] > 0
