@@ -24,7 +24,7 @@ from graphbounce.core.esdf import ESDF
 from graphbounce.core.noise import OdometryNoise
 from graphbounce.core.types import FloatArray
 from graphbounce.errors import ConfigError, QueryError
-from planner.roadmap import BOUNCE, Roadmap, RoadmapConfig, build_roadmap
+from planner.roadmap import BOUNCE, Roadmap, RoadmapConfig, build_roadmap, geodesic_lower_bound
 from planner.search import QueryGraph, SearchOutcome, search_alg1, search_bottleneck, search_pareto
 from planner.uncertainty import cov_to_vec, process_var_per_metre, uncertainty, vec_to_cov
 
@@ -55,6 +55,9 @@ class PlannerConfig:
         diagnose_failures: on failure, run the bottleneck (min-max uncertainty) search for the
             reason and the smallest feasible threshold (and return its path when it is feasible).
         diagnose_labels: label-set bound of that search.
+        geodesic_heuristic: A* heuristic = max(Euclidean, coarse-grid geodesic lower bound) to the
+            goal instead of the Euclidean distance alone (admissible; far fewer expansions on maps
+            with walls and corridors).
     """
 
     roadmap: RoadmapConfig = field(default_factory=RoadmapConfig)
@@ -67,6 +70,7 @@ class PlannerConfig:
     use_heuristic: bool = True
     start_contact_tolerance: float = 0.05
     diagnose_failures: bool = True
+    geodesic_heuristic: bool = True
     diagnose_labels: int = 16
 
     def validate(self) -> None:
@@ -205,6 +209,7 @@ class BouncePlanner:
             raise ConfigError("BouncePlanner: the given roadmap was built on another ESDF or with another RoadmapConfig")
         self.roadmap = roadmap or build_roadmap(esdf, self.config.roadmap)
         self.q_per_m = process_var_per_metre(self.config.noise, self.config.speed)
+        self._lower_bounds: dict[tuple[float, float], object] = {}  # geodesic heuristics per goal (replans keep the goal)
 
     def query_graph(self, start: FloatArray, goal: FloatArray) -> QueryGraph:
         """The roadmap with ``start``/``goal`` attached (raises QueryError on non-finite points)."""
@@ -215,7 +220,15 @@ class BouncePlanner:
         clear = self.config.roadmap.edge_clearance
         ds = float(self.roadmap.values_at(s[None])[0])
         dg = float(self.roadmap.values_at(g[None])[0])
-        return QueryGraph(self.roadmap, s, g, min(ds, clear), min(dg, clear))
+        lb = None
+        if self.config.geodesic_heuristic:
+            key = (round(float(g[0]), 3), round(float(g[1]), 3))
+            lb = self._lower_bounds.get(key)
+            if lb is None:
+                if len(self._lower_bounds) > 8:
+                    self._lower_bounds.clear()
+                lb = self._lower_bounds[key] = geodesic_lower_bound(self.esdf, g)
+        return QueryGraph(self.roadmap, s, g, min(ds, clear), min(dg, clear), lb)
 
     def plan(
         self,

@@ -518,3 +518,63 @@ def free_pair(esdf: ESDF, rng: np.random.Generator, min_clearance: float = 0.3, 
     ok = (d >= min_separation) & (d <= max_separation)
     b = pts[rng.choice(np.nonzero(ok)[0])] if ok.any() else pts[int(np.argmax(d))]
     return a, b
+
+
+_OCTILE_OVER_EUCLID = 1.0824  # max ratio of an 8-connected grid path length to the straight distance
+
+
+def geodesic_lower_bound(esdf: ESDF, goal: FloatArray, coarsen: int = 4) -> "callable":
+    """A lower bound on the length (m) of any free path to ``goal``, for the search heuristic.
+
+    Dijkstra on a coarse 8-connected grid (``coarsen`` x ``coarsen`` cells; a coarse cell is free if
+    any of its cells has ESDF > -resolution, a superset of where edges can go), from the goal's
+    cell. Grid path lengths are divided by the octile/Euclidean ratio bound and reduced by two
+    coarse diagonals (the cell offsets at both ends), so the bound is admissible; cells not
+    connected to the goal get +inf (no path exists from there).
+
+    Returns:
+        ``h(points (M, 2)) -> (M,)`` metres.
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import dijkstra
+
+    m = esdf.map
+    res = m.resolution
+    k = max(int(coarsen), 1)
+    free = esdf.values > -res
+    h, w = free.shape
+    H, W = -(-h // k), -(-w // k)
+    pad = np.zeros((H * k, W * k), dtype=bool)
+    pad[:h, :w] = free
+    cfree = pad.reshape(H, k, W, k).any(axis=(1, 3))
+    idx = np.full((H, W), -1, dtype=np.int64)
+    ii, jj = np.nonzero(cfree)
+    idx[ii, jj] = np.arange(ii.size)
+    cs = k * res
+    rows, cols, wts = [], [], []
+    for di, dj, wt in ((0, 1, cs), (1, 0, cs), (1, 1, cs * math.sqrt(2)), (1, -1, cs * math.sqrt(2))):
+        a = idx[max(0, -di):H - max(0, di), max(0, -dj):W - max(0, dj)]
+        b = idx[max(0, di):H - max(0, -di) if max(0, -di) else H, max(0, dj):W - max(0, -dj) if max(0, -dj) else W]
+        ok = (a >= 0) & (b >= 0)
+        rows.append(a[ok])
+        cols.append(b[ok])
+        wts.append(np.full(int(ok.sum()), wt))
+    n = int(ii.size)
+    G = coo_matrix((np.concatenate(wts), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n)).tocsr()
+    gcell = m.world_to_cell(np.asarray(goal, dtype=float))
+    gi, gj = int(np.clip(gcell[0], 0, h - 1)) // k, int(np.clip(gcell[1], 0, w - 1)) // k
+    if idx[gi, gj] < 0:
+        return lambda pts: np.zeros(len(np.asarray(pts).reshape(-1, 2)))
+    dist = dijkstra(G, directed=False, indices=int(idx[gi, gj]))
+    slack = 2.0 * math.sqrt(2.0) * cs
+
+    def lower_bound(pts: FloatArray) -> np.ndarray:
+        p = np.asarray(pts, dtype=float).reshape(-1, 2)
+        c = m.world_to_cell(p)
+        ci = np.clip(c[:, 0], 0, h - 1) // k
+        cj = np.clip(c[:, 1], 0, w - 1) // k
+        node = idx[ci, cj]
+        d = np.where(node >= 0, dist[np.maximum(node, 0)], np.inf)
+        return np.maximum(d / _OCTILE_OVER_EUCLID - slack, 0.0)
+
+    return lower_bound

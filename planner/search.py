@@ -46,6 +46,7 @@ class QueryGraph:
         roadmap: the shared roadmap (its edge cache is filled as the search goes).
         start_xy, goal_xy: map-frame points (m).
         start_base, goal_base: cone-threshold bases (m) of the endpoints (their ESDF, capped at the clearance).
+        lower_bound: optional ``f(points) -> metres`` admissible remaining-length bound for the heuristic.
     """
 
     roadmap: Roadmap
@@ -53,6 +54,7 @@ class QueryGraph:
     goal_xy: np.ndarray
     start_base: float
     goal_base: float
+    lower_bound: object = None
     points: np.ndarray = field(init=False)
     is_bounce: np.ndarray = field(init=False)
     normals: np.ndarray = field(init=False)
@@ -98,8 +100,17 @@ class QueryGraph:
         return nb, L
 
     def heuristic(self) -> np.ndarray:
-        """(M,) Euclidean distance (m) of every node to the goal (admissible, consistent)."""
-        return np.hypot(*(self.points - self.goal_xy[None]).T)
+        """(M,) lower bound (m) on every node's remaining path length to the goal.
+
+        The Euclidean distance, or the larger of it and ``lower_bound(points)`` (e.g. the grid
+        geodesic bound of :func:`planner.roadmap.geodesic_lower_bound`) when one is set; +inf
+        marks nodes from which the goal cannot be reached.
+        """
+        h = np.hypot(*(self.points - self.goal_xy[None]).T)
+        if self.lower_bound is not None:
+            h = np.maximum(h, self.lower_bound(self.points))
+            h[self.goal] = 0.0
+        return h
 
 
 @dataclass
