@@ -342,3 +342,20 @@ def test_cli_plan_json(tmp_path: Path) -> None:
     assert json.loads(out.read_text())["length_m"] == pytest.approx(d["length_m"])
     bad = subprocess.run(cmd[:-3] + ["--threshold", "-1"], capture_output=True, text=True, cwd=REPO)
     assert bad.returncode == 1 and "--threshold" in bad.stderr
+
+
+def test_geodesic_heuristic_is_admissible_and_tighter_than_euclid() -> None:
+    from planner.roadmap import geodesic_lower_bound
+
+    esdf = build_esdf(box_room(6.0, 4.0, 0.05, box=(2.8, -0.5, 3.2, 3.0)), robot_radius=0.2)
+    start, goal = np.array([1.0, 1.0]), np.array([5.0, 1.0])
+    lb = geodesic_lower_bound(esdf, goal)
+    bp = BouncePlanner(esdf)
+    sp = bp.shortest_path(start, goal)
+    assert sp.found
+    h = float(lb(start[None])[0])
+    assert 4.0 + 1.0 < h <= sp.length  # around the wall: well above the straight 4 m, never above the path
+    # along the path the bound never exceeds the remaining length
+    pts = sp.path_xy()
+    remaining = np.concatenate([np.cumsum(np.hypot(*np.diff(pts[::-1], axis=0).T))[::-1], [0.0]])
+    assert np.all(lb(pts) <= remaining + 1e-9)
