@@ -208,6 +208,9 @@ class BouncePlanner:
         if roadmap is not None and (roadmap.esdf is not esdf or roadmap.config != self.config.roadmap):
             raise ConfigError("BouncePlanner: the given roadmap was built on another ESDF or with another RoadmapConfig")
         self.roadmap = roadmap or build_roadmap(esdf, self.config.roadmap)
+        q = np.asarray(self.config.noise.position_cov(1.0, 1.0 / self.config.speed), dtype=float)
+        if q.shape != (2, 2) or not np.allclose(q, q[0, 0] * np.eye(2), rtol=1e-12, atol=0.0):
+            raise ConfigError(f"BouncePlanner: the odometry position noise must be isotropic (a multiple of I), got {q.tolist()} per metre")
         self.q_per_m = process_var_per_metre(self.config.noise, self.config.speed)
         self._lower_bounds: dict[tuple[float, float], object] = {}  # geodesic heuristics per goal (replans keep the goal)
 
