@@ -49,6 +49,8 @@ class SmootherConfig:
             (gtsam error units, 0.5 chi^2); inf disables.
         outlier_drop: ... a contact is removed if the graph error drops by more than this without it.
         outlier_max_checks: at most this many leave-one-out tests.
+        outlier_max_fraction: remove at most this fraction of the contacts (at least one): when the
+            estimate is in a wrong basin every true contact looks like an outlier.
         batch_window_keyframes: above this many keyframes, hypothesis and outlier re-solves use a
             local window (two contacts either side, ends anchored) instead of the whole graph.
         rescue_max_keyframes: no iSAM2 rescue beyond this graph size (bounded cost).
@@ -93,6 +95,7 @@ class SmootherConfig:
     outlier_check: float = 3.0
     outlier_drop: float = 8.0
     outlier_max_checks: int = 50
+    outlier_max_fraction: float = 0.15
     batch_window_keyframes: int = 800
     rescue_max_keyframes: int = 3000
     detect_from_imu: bool = True

@@ -147,7 +147,10 @@ def batch_solve(sm: OnlineSmoother, start: gtsam.Values | None = None) -> tuple[
         (values, info) with info["error"], ["alternatives_tried"], ["alternatives_taken"], ["outliers_removed"].
     """
     cfg = sm.cfg
-    contacts = [(r.k, r.direction) for r in sm.contacts]  # gate-rejected contacts stay out
+    n_acc = len(sm.contacts)
+    # gate-rejected contacts (with a keyframe) join the hypothesis comparison: if the online estimate
+    # is in a wrong basin they are the evidence for the right one; they stay only if consistent after it
+    contacts = [(r.k, r.direction) for r in sm.contacts] + [(k, f) for _, _, k, f in sm.contacts_rejected if k >= 0]
     init = start if start is not None else (sm._isam.calculateEstimate() if sm._isam is not None else sm.initial)  # noqa: SLF001
     calib = np.asarray(init.atVector(C(0))) if cfg.calibration and init.exists(C(0)) else None
 
@@ -189,8 +192,10 @@ def batch_solve(sm: OnlineSmoother, start: gtsam.Values | None = None) -> tuple[
     def window_of(ci: int) -> tuple[int, int] | None:
         if not use_windows:
             return None
-        ka = contacts[ci - 2][0] if ci >= 2 else 0
-        kb = contacts[ci + 2][0] if ci + 2 < len(contacts) else sm.num_keyframes - 1
+        ks = sorted(k for k, _ in contacts)
+        i = ks.index(contacts[ci][0])
+        ka = ks[i - 2] if i >= 2 else 0
+        kb = ks[i + 2] if i + 2 < len(ks) else sm.num_keyframes - 1
         return ka, kb
 
     def sub(v: gtsam.Values, w: tuple[int, int] | None) -> gtsam.Values:
@@ -225,6 +230,8 @@ def batch_solve(sm: OnlineSmoother, start: gtsam.Values | None = None) -> tuple[
         best = _optimize(wide_full, best, cfg)
         for ci, r in enumerate(sm.contacts):
             kp = sm.contacts[ci - 1].k if ci > 0 else -1
+            if not cfg.batch_hypotheses:
+                break
             if len(r.hypotheses) < 2:
                 continue
             w = window_of(ci)
@@ -247,13 +254,19 @@ def batch_solve(sm: OnlineSmoother, start: gtsam.Values | None = None) -> tuple[
                     taken += 1
                     cur = best.atPose2(X(r.k))
                     cur_a = np.array([cur.x(), cur.y(), cur.theta()])
+    if len(contacts) > n_acc:
+        for ci in range(n_acc, len(contacts)):
+            k, fd = contacts[ci]
+            active[ci] = sum(f.error(best) for f in contact_factors(1.0, k, fd)) < cfg.outlier_check
     if cfg.outlier_check < float("inf") and contacts:
         g = build(1.0, True, active)
         best = _optimize(g, best, cfg)
         own = [sum(f.error(best) for f in contact_factors(1.0, k, fd)) for k, fd in contacts]
         checks = 0
         for ci in np.argsort(own)[::-1]:
-            if own[ci] < cfg.outlier_check or checks >= cfg.outlier_max_checks:
+            if not active[ci]:
+                continue
+            if own[ci] < cfg.outlier_check or checks >= cfg.outlier_max_checks or removed >= max(1, int(cfg.outlier_max_fraction * len(contacts))):
                 break
             checks += 1
             w = window_of(int(ci))
