@@ -148,3 +148,16 @@ def psd_leq(a: FloatArray, b: FloatArray, tol: float = 1e-10) -> np.ndarray:
 def iso_vec(sigma: float) -> FloatArray:
     """(3,) covariance vector of an isotropic position sigma (m)."""
     return _ISO * float(sigma) ** 2
+
+
+def map_frame_position_cov(pose_cov: FloatArray, yaw: float) -> FloatArray:
+    """2x2 map-frame position covariance (m^2) from a Pose2 marginal in the body frame.
+
+    GTSAM's Pose2 marginal is (3, 3) over the body-frame tangent (vx, vy, omega); its position
+    block rotates into the map frame as ``R(yaw) P R(yaw)^T``. A (2, 2) input is rotated likewise.
+    """
+    P = np.asarray(pose_cov, dtype=float)[:2, :2]
+    c, s = math.cos(yaw), math.sin(yaw)
+    R = np.array([[c, -s], [s, c]])
+    out = R @ P @ R.T
+    return 0.5 * (out + out.T)

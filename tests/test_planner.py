@@ -359,3 +359,11 @@ def test_geodesic_heuristic_is_admissible_and_tighter_than_euclid() -> None:
     pts = sp.path_xy()
     remaining = np.concatenate([np.cumsum(np.hypot(*np.diff(pts[::-1], axis=0).T))[::-1], [0.0]])
     assert np.all(lb(pts) <= remaining + 1e-9)
+
+
+def test_map_frame_position_cov_rotates_body_marginal() -> None:
+    from planner.uncertainty import map_frame_position_cov
+
+    body = np.diag([0.04, 0.01, 0.002])  # 0.2 m along the body x axis, 0.1 m across
+    P = map_frame_position_cov(body, math.pi / 2)  # facing +y: the long axis is the map's y
+    np.testing.assert_allclose(P, np.diag([0.01, 0.04]), atol=1e-15)
