@@ -418,15 +418,31 @@ class _Nav:
         pose = self.est.current_pose()
         cov = self.est.current_position_cov()
         planner = self.scaled_planner()
+        start = pose[:2].copy()
+        d, _ = self.planner.esdf.query(start)
+        if float(d) < 0.0:
+            # the estimate sits inside an inflated obstacle (e.g. right after a contact): plan from
+            # the nearest free point along the outward normal
+            n, _ = self.planner.esdf.normal(start)
+            nn = float(np.linalg.norm(n))
+            if nn > 1e-6:
+                start = start + n / nn * (0.02 - float(d))
         if self.mode == "shortest":
-            res = planner.shortest_path(pose[:2], self.goal)
+            res = planner.shortest_path(start, self.goal)
         else:
-            res = planner.plan(pose[:2], self.goal, self.cfg.threshold, start_cov=cov)
+            res = planner.plan(start, self.goal, self.cfg.threshold, start_cov=cov)
             if not res.found and res.min_feasible_threshold is not None and math.isfinite(res.min_feasible_threshold):
                 relaxed = res.min_feasible_threshold * self.cfg.relax_factor
                 self.relaxed += 1
                 self.log.events.append((self.robot.now(), f"threshold {self.cfg.threshold} m infeasible from here; relaxed to {relaxed:.3f} m"))
-                res = planner.plan(pose[:2], self.goal, relaxed, start_cov=cov)
+                res = planner.plan(start, self.goal, relaxed, start_cov=cov)
+            if not res.found:
+                # no plan under any threshold from here (e.g. the roadmap cannot connect the estimate):
+                # fall back to the plain shortest path rather than stopping
+                fallback = planner.shortest_path(start, self.goal)
+                if fallback.found:
+                    self.log.events.append((self.robot.now(), f"no bounce plan ({res.reason}); following the shortest path"))
+                    res = fallback
         self.log.plans.append((self.robot.now(), res))
         return res
 
