@@ -64,11 +64,12 @@ def resolve_contacts(run: Run, contacts: Contacts | str | None) -> tuple[Contact
     raise ConfigError(f"localize: contacts must be Contacts, 'truth', 'bumper', 'imu' or None, got {contacts!r}")
 
 
-def replay(run: Run, smoother: OnlineSmoother, contacts: Contacts | None) -> None:
+def replay(run: Run, smoother: OnlineSmoother, contacts: Contacts | None, imu_block_s: float = 0.1) -> None:
     """Feed ``run`` to ``smoother`` in stamp order, message by message.
 
-    IMU samples between two odometry messages are handed to the streaming detector as one block
-    (the same samples in the same order; one call instead of ~8). Contacts come after same-stamp odometry.
+    IMU samples are handed to the streaming detector in blocks of ``imu_block_s`` (the same samples
+    in the same order, before the odometry message that follows them; a contact detected in a block
+    is reported at most that late and attached at its own stamp). Contacts come after same-stamp odometry.
     """
     od, imu = run.odom, run.imu
     use_imu = contacts is None and len(imu) > 0
@@ -80,7 +81,7 @@ def replay(run: Run, smoother: OnlineSmoother, contacts: Contacts | None) -> Non
     j = 0
     for t, kind, i in heapq.merge(*streams):
         if kind == 1:
-            if cut is not None and cut[i] > j:
+            if cut is not None and cut[i] > j and (imu.t[cut[i] - 1] - imu.t[j] >= imu_block_s or i == len(od) - 1):
                 smoother.add_imu(imu.t[j : cut[i]], imu.acc[j : cut[i]], imu.gyro[j : cut[i]])
                 j = int(cut[i])
             smoother.add_odometry(t, od.pose[i], od.twist[i])
