@@ -238,3 +238,12 @@ def test_paper_localization_accuracy_nees_robustness():
         clean = np.median([r.rmse for r in rs])
         robust = np.median([r.robust_rmse for r in rs])
         assert robust < 1.5 * clean + 0.005, (m, clean, robust)
+
+
+def test_batch_from_fixed_lag_pass(room):
+    """The bounded-cost batch path (fixed-lag incremental pass, then the global batch solve)."""
+    run = synthetic_run(room, seed=4)
+    est = localize_run(run, room, "batch", SmootherConfig(batch_incremental="fixed-lag"), contacts="bumper")
+    r, r_dr = _rmse(est.pose, run), _rmse(_dr(run), run)
+    assert r < 0.25 * r_dr, (r, r_dr)
+    assert est.cov.shape == (len(run.odom), 2, 2)

@@ -41,6 +41,10 @@ class SmootherConfig:
         relinearize_skip: iSAM2 relinearize every n updates.
         batch_optimizer: "gn" (Gauss-Newton, robust on the non-smooth ESDF) or "lm".
         batch_max_iterations: batch optimizer iteration cap.
+        batch_incremental: the incremental pass that builds and initialises the batch graph:
+            "isam2", "fixed-lag" or "auto" (fixed-lag for runs longer than ``batch_auto_fixed_lag_s``:
+            full iSAM2 with Python odometry factors grows per update, the fixed-lag pass does not).
+        batch_auto_fixed_lag_s: that run length (s).
         batch_hypotheses: batch re-solves from alternative hypotheses at ambiguous contacts.
         rescue_cost: iSAM2 mode: a contact whose best hypothesis costs more than this (a surprise:
             the estimate may have locked into a wrong basin) triggers a batch re-solve and an iSAM2
@@ -88,6 +92,8 @@ class SmootherConfig:
     relinearize_skip: int = 1
     batch_optimizer: str = "gn"
     batch_max_iterations: int = 30
+    batch_incremental: str = "auto"
+    batch_auto_fixed_lag_s: float = 600.0
     batch_hypotheses: bool = True
     hypothesis_widen: float = 2.0
     hypothesis_optimizer: str = "lm"

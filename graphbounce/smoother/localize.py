@@ -130,6 +130,16 @@ def _optimize(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, cfg: Smoo
     raise ConfigError(f"SmootherConfig.batch_optimizer: expected 'gn' or 'lm', got {cfg.batch_optimizer!r}")
 
 
+def _fls_values(sm: OnlineSmoother) -> gtsam.Values:
+    """Values from a fixed-lag smoother's last estimate of every keyframe (and the calibration)."""
+    v = gtsam.Values()
+    for k, p in enumerate(sm.kf_est):
+        v.insert(X(k), gtsam.Pose2(*p))
+    if sm.cfg.calibration:
+        v.insert(C(0), np.asarray(sm.calib, float))
+    return v
+
+
 def batch_solve(sm: OnlineSmoother, start: gtsam.Values | None = None) -> tuple[gtsam.Values, dict[str, Any]]:
     """Batch-optimise the smoother's whole graph, robustly.
 
@@ -152,7 +162,7 @@ def batch_solve(sm: OnlineSmoother, start: gtsam.Values | None = None) -> tuple[
     # gate-rejected contacts (with a keyframe) join the hypothesis comparison: if the online estimate
     # is in a wrong basin they are the evidence for the right one; they stay only if consistent after it
     contacts = [(r.k, r.direction) for r in sm.contacts] + [(k, f) for _, _, k, f in sm.contacts_rejected if k >= 0]
-    init = start if start is not None else (sm._isam.calculateEstimate() if sm._isam is not None else sm.initial)  # noqa: SLF001
+    init = start if start is not None else (sm._isam.calculateEstimate() if sm._isam is not None else _fls_values(sm))  # noqa: SLF001
     calib = np.asarray(init.atVector(C(0))) if cfg.calibration and init.exists(C(0)) else None
 
     def contact_factors(scale: float, k: int, f: np.ndarray) -> list[Any]:
@@ -334,6 +344,8 @@ def localize_run(
 
         feed = detect_contacts(run.imu)
     mode = "fixed-lag" if method == "fixed-lag" else "isam2"
+    if method == "batch" and (cfg.batch_incremental == "fixed-lag" or (cfg.batch_incremental == "auto" and run.duration > cfg.batch_auto_fixed_lag_s)):
+        mode = "fixed-lag"  # bounded-cost initialisation for long runs; the batch solve is global
     sm = OnlineSmoother(esdf, run.initial_pose, run.initial_cov, cfg, mode=mode)
     replay(run, sm, feed)
     info: dict[str, Any] = {}
