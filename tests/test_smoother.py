@@ -247,3 +247,11 @@ def test_batch_from_fixed_lag_pass(room):
     r, r_dr = _rmse(est.pose, run), _rmse(_dr(run), run)
     assert r < 0.25 * r_dr, (r, r_dr)
     assert est.cov.shape == (len(run.odom), 2, 2)
+
+
+def test_windowed_batch_without_calibration(room):
+    """Windowed re-solves (long-run path) also work with native odometry factors."""
+    run = synthetic_run(room, seed=5)
+    cfg = SmootherConfig(calibration=False, batch_window_keyframes=20)
+    est = localize_run(run, room, "batch", cfg, contacts="bumper")
+    assert _rmse(est.pose, run) < 0.5 * _rmse(_dr(run), run)

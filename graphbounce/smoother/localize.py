@@ -174,13 +174,13 @@ def batch_solve(sm: OnlineSmoother, start: gtsam.Values | None = None) -> tuple[
               anchor: gtsam.Values | None = None) -> gtsam.NonlinearFactorGraph:
         ka, kb = window if window is not None else (0, sm.num_keyframes - 1)
         inside = lambda k: ka <= k <= kb  # noqa: E731
-        if native and calib is not None:
+        if native:
             g = gtsam.NonlinearFactorGraph()
             if ka == 0:
                 g.add(gtsam.PriorFactorPose2(X(0), gtsam.Pose2(*sm.initial_pose), gtsam.noiseModel.Gaussian.Covariance(sm.initial_cov)))
             for i, j, delta, jac, cov in sm.betweens:
                 if inside(i) and inside(j):
-                    z = corrected_delta(delta, jac, calib)
+                    z = corrected_delta(delta, jac, calib) if calib is not None else delta
                     g.add(gtsam.BetweenFactorPose2(X(i), X(j), gtsam.Pose2(*z), gtsam.noiseModel.Gaussian.Covariance(cov)))
             for k, m in zip(sm.free_space_keys, sm.free_space_margins):
                 if inside(k):
