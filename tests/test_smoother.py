@@ -255,3 +255,16 @@ def test_windowed_batch_without_calibration(room):
     cfg = SmootherConfig(calibration=False, batch_window_keyframes=20)
     est = localize_run(run, room, "batch", cfg, contacts="bumper")
     assert _rmse(est.pose, run) < 0.5 * _rmse(_dr(run), run)
+
+
+def test_fixed_lag_marginals_of_old_keyframes(room):
+    """Fixed-lag: a marginalised keyframe returns its last marginal instead of raising."""
+    run = synthetic_run(room, seed=2, duration=40.0)
+    from graphbounce.smoother.localize import replay
+
+    sm = OnlineSmoother(room, run.initial_pose, run.initial_cov, SmootherConfig(lag=5.0), mode="fixed-lag")
+    replay(run, sm, run.bumper)
+    old = sm.marginal_position_cov(3)
+    assert old.shape == (2, 2) and np.all(np.linalg.eigvalsh(old) > 0)
+    np.testing.assert_allclose(sm.marginal_position_cov(-1), sm.current_position_cov(), rtol=0.2, atol=1e-6)
+    assert np.hypot(*(sm.current_pose()[:2] - run.ground_truth.pose[-1, :2])) < 0.1

@@ -293,7 +293,7 @@ class OnlineSmoother:
                 joint = np.asarray(eng.jointMarginalCovariance(keys).fullMatrix())
                 m = np.hstack([a, p.calib_jac])
                 return m @ joint @ m.T + p.cov
-            except RuntimeError:
+            except (RuntimeError, IndexError):
                 pass
         s = self._marginal3(k)
         return a @ s @ a.T + p.cov
@@ -319,7 +319,7 @@ class OnlineSmoother:
             if self._isam is not None:
                 return np.asarray(self._isam.marginalCovariance(X(k)))
             return np.asarray(self._fls.marginalCovariance(X(k)))
-        except RuntimeError:
+        except (RuntimeError, IndexError):
             return self.kf_cov[k]
 
     def marginal_position_cov(self, k: int) -> np.ndarray:
