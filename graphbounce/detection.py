@@ -146,7 +146,10 @@ class ContactDetector:
                 if j > i:
                     self._prev_t, self._prev_mag = float(ts[j - 1]), float(mag[j - 1])
                 t_on = float(ts[j])
-                if self._prev_t is not None and self._prev_mag < cfg.threshold and ts[j] > self._prev_t:
+                # interpolate the crossing between the previous sample and this one, unless they are
+                # further apart than the window (an IMU gap): then the onset is this sample
+                if (self._prev_t is not None and self._prev_mag < cfg.threshold and ts[j] > self._prev_t
+                        and float(ts[j]) - self._prev_t < cfg.window):
                     f = (cfg.threshold - self._prev_mag) / (mag[j] - self._prev_mag)
                     t_on = self._prev_t + f * (float(ts[j]) - self._prev_t)
                 self._open_t = t_on

@@ -121,3 +121,20 @@ def test_config_and_order_errors():
     det.push(2.0, np.array([0.0, 0.0]))
     with pytest.raises(ConfigError, match="time order"):
         det.push(1.0, np.array([0.0, 0.0]))
+
+
+def test_streaming_detector_survives_an_imu_gap_before_a_spike() -> None:
+    """A crossing right after a gap longer than the window must not open an empty event."""
+    from graphbounce.detection import ContactDetector
+
+    det = ContactDetector()
+    t = np.arange(0.0, 1.0, 0.0025)
+    det.push(t, np.zeros((t.size, 2)))
+    # 0.2 s gap, then a spike along +x
+    t2 = 1.2 + np.arange(0.0, 0.2, 0.0025)
+    a2 = np.zeros((t2.size, 2))
+    a2[:8, 0] = 20.0
+    events = det.push(t2, a2)
+    assert len(events) == 1
+    assert events[0].t == pytest.approx(1.2)
+    assert events[0].direction == pytest.approx([1.0, 0.0], abs=1e-6)
