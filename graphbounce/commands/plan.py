@@ -43,13 +43,17 @@ def run(args: argparse.Namespace) -> int:
     out["roadmap"] = {**planner.roadmap.counts(), "build_time_s": planner.roadmap.build_time_s}
     if args.out:
         write_json(args.out, out)
-    if getattr(args, "rrd", None):
+    if getattr(args, "rrd", None) or getattr(args, "connect", False):
         try:
-            from graphbounce.viz.rerun_log import log_plan
+            from graphbounce.viz.rerun_log import Recorder, log_plan
         except ImportError as exc:  # the viz module is optional for the planner
             raise ConfigError(f"--rrd needs graphbounce.viz.rerun_log.log_plan ({exc})") from exc
-        log_plan(args.rrd, esdf, res, roadmap=planner.roadmap, start=args.start, goal=args.goal, label=f"threshold {args.threshold:g} m")
-        out["rrd"] = str(args.rrd)
+        rec = Recorder.from_args(args, recording_id="plan")
+        log_plan(rec, esdf, res, roadmap=planner.roadmap, start=args.start, goal=args.goal, label=f"threshold {args.threshold:g} m")
+        if rec is not None:
+            rec.close()
+        if args.rrd:
+            out["rrd"] = str(args.rrd)
     if args.json:
         print(dumps(out))
         return 0
