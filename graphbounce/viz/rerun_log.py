@@ -44,7 +44,8 @@ from __future__ import annotations
 
 import os
 import sys
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
@@ -698,6 +699,29 @@ def _recorder(
     return rec, True
 
 
+
+@contextmanager
+def _session(
+    target: "str | Path | Recorder | rr.RecordingStream | None",
+    recording_id: str,
+    connect: bool,
+    url: str | None,
+    app_id: str,
+) -> Iterator[tuple[Recorder, dict[str, Any]]]:
+    """A recorder for ``target`` and a summary dict; a recorder this call made is closed at the end
+    (``summary["path"]`` = the file written, or None) or, on an error, abandoned without a file."""
+    rec, own = _recorder(target, recording_id, connect, url, app_id)
+    summary: dict[str, Any] = {}
+    try:
+        yield rec, summary
+    except BaseException:
+        if own:
+            rec.__exit__(RuntimeError, None, None)
+        raise
+    if own:
+        closed = rec.close()
+        summary["path"] = None if closed is None else str(closed)
+
 def localization_doc(run: Run, estimates: Sequence[Estimate], n_sigma: float = N_SIGMA, extra: str = "") -> str:
     """Markdown describing a localization recording: the run, the methods and how to read the views."""
     lines = [
@@ -832,15 +856,14 @@ def log_localization(
         Summary counts per method and contacts, and ``path`` (the file, if one was written).
     """
     estimates = list(estimates) + ([estimate] if estimate is not None else [])
-    rec, own = _recorder(path, recording_id, connect, url, LOCALIZATION_APP_ID)
-    try:
+    with _session(path, recording_id, connect, url, LOCALIZATION_APP_ID) as (rec, summary):
         methods = [e.method for e in estimates]
         if bounds is None:
             bounds = trajectory_bounds(esdf, [e.pose for e in estimates] + ([run.ground_truth.pose] if run.ground_truth is not None else []))
         rec.send_blueprint(localization_blueprint(methods, bounds))
         rec.log_doc(localization_doc(run, estimates, extra=doc_extra))
         rec.log_map(esdf)
-        summary: dict[str, Any] = {"methods": {}}
+        summary["methods"] = {}
         gt = run.ground_truth
         if gt is not None and len(gt):
             rec.log_ground_truth(gt.t, gt.pose)
@@ -858,13 +881,6 @@ def log_localization(
             pos, force, normal = contacts_in_map(contacts, t_ref, pose_ref, esdf)
             summary["contacts"] = rec.log_contacts(contacts.t, pos, force, normal)
         summary["messages"] = rec.messages
-    except BaseException:
-        if own:
-            rec.__exit__(RuntimeError, None, None)
-        raise
-    if own:
-        closed = rec.close()
-        summary["path"] = None if closed is None else str(closed)
     return summary
 
 
@@ -894,9 +910,8 @@ def log_plan(
     Returns:
         Per plan label: waypoints, bounces, samples; and ``path``.
     """
-    rec, own = _recorder(path, recording_id, connect, url, PLAN_APP_ID)
     plans = list(plan_result) if isinstance(plan_result, (list, tuple)) else [plan_result]
-    try:
+    with _session(path, recording_id, connect, url, PLAN_APP_ID) as (rec, summary):
         arrays = [plan_arrays(p, label if len(plans) == 1 else None, roadmap) for p in plans]
         pts = [a.path for a in arrays] + [a.samples for a in arrays]
         rec.send_blueprint(plan_blueprint(trajectory_bounds(esdf, pts, pad=1.0)))
@@ -920,20 +935,13 @@ def log_plan(
             doc += ["", doc_extra]
         rec.log_doc("\n".join(doc) + "\n")
         rec.log_map(esdf)
-        summary: dict[str, Any] = {"plans": {}}
+        summary["plans"] = {}
         for i, a in enumerate(arrays):
             rec.log_plan(a, log_roadmap=(i == 0))
             summary["plans"][a.label] = {"found": a.found, "waypoints": int(a.path.shape[0]), "bounces": int(a.bounce.sum()),
                                          "samples": int(a.samples.shape[0])}
         _log_start_goal(rec, start, goal)
         summary["messages"] = rec.messages
-    except BaseException:
-        if own:
-            rec.__exit__(RuntimeError, None, None)
-        raise
-    if own:
-        closed = rec.close()
-        summary["path"] = None if closed is None else str(closed)
     return summary
 
 
@@ -970,8 +978,7 @@ def log_navigation(
     Returns:
         Summary counts and ``path``.
     """
-    rec, own = _recorder(path, recording_id, connect, url, NAVIGATION_APP_ID)
-    try:
+    with _session(path, recording_id, connect, url, NAVIGATION_APP_ID) as (rec, summary):
         methods = [estimate.method] if estimate is not None else []
         polys = [estimate.pose] if estimate is not None else []
         if run is not None and run.ground_truth is not None:
@@ -986,7 +993,6 @@ def log_navigation(
             doc += ["", doc_extra]
         rec.log_doc("\n".join(doc) + "\n")
         rec.log_map(esdf)
-        summary: dict[str, Any] = {}
         gt = run.ground_truth if run is not None else None
         if gt is not None and len(gt):
             rec.log_ground_truth(gt.t, gt.pose)
@@ -1012,13 +1018,6 @@ def log_navigation(
             summary["contacts"] = rec.log_contacts(contacts.t, pos, force, normal)
         _log_start_goal(rec, start, goal)
         summary["messages"] = rec.messages
-    except BaseException:
-        if own:
-            rec.__exit__(RuntimeError, None, None)
-        raise
-    if own:
-        closed = rec.close()
-        summary["path"] = None if closed is None else str(closed)
     return summary
 
 
