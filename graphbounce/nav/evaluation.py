@@ -37,6 +37,7 @@ class NavJob:
     max_dist: float = 40.0
     robot_radius: float = 0.2
     max_duration: float = 600.0
+    miss_free_space: bool = False
 
 
 @functools.lru_cache(maxsize=8)
@@ -66,7 +67,7 @@ def nav_trial_job(job: NavJob) -> dict[str, Any]:
     esdf, planner = _esdf_and_planner(job.map_path, job.robot_radius)
     start, goal = start_goal(job)
     mode, estimator = METHODS[job.method]
-    trial = navigate_sim(esdf, start, goal, NavConfig(threshold=job.threshold, max_duration=job.max_duration), seed=job.seed,
+    trial = navigate_sim(esdf, start, goal, NavConfig(threshold=job.threshold, max_duration=job.max_duration, miss_free_space=job.miss_free_space), seed=job.seed,
                          planner_mode=mode, estimator=estimator, planner=planner)
     row = trial.to_dict()
     row.update({"map": job.map_name, "seed": job.seed, "method": job.method, "threshold_m": job.threshold,

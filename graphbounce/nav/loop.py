@@ -52,6 +52,15 @@ class NavConfig:
             plan's prediction and rescale the planner's odometry noise (variance multiplier,
             geometric running mean). The estimator's growth includes systematic odometry errors
             (calibration uncertainty) that the planner's random-walk model lacks.
+        miss_free_space: after a missed planned contact, add a one-sided free-space observation
+            (ESDF >= ``miss_margin``) at the current pose before replanning. Off by default, as
+            measured in the navigation Monte Carlo (depot + willow, 50 seeds each, bounce):
+            without it 90 % / 90 % success, with it 86 % / 88 % (margin 0) and 86 % / 86 %
+            (margin -0.2 m). Once active, the one-sided factor acts like a contact and shrinks the
+            covariance along the normal while the estimate is off along the approach, so the next
+            contact can associate with a wrong face. The miss is still used: the plan is dropped
+            and the loop replans from the current estimate and covariance.
+        miss_margin: that observation's margin (m).
         noise_scale0: initial variance multiplier of the planner's noise.
         noise_scale_bounds: clip range of that multiplier.
     """
@@ -69,6 +78,8 @@ class NavConfig:
     max_replans: int = 60
     relax_factor: float = 1.05
     adapt_noise: bool = True
+    miss_free_space: bool = False
+    miss_margin: float = 0.0
     noise_scale0: float = 4.0
     noise_scale_bounds: tuple[float, float] = (0.5, 400.0)
 
@@ -354,7 +365,8 @@ class _Nav:
                 self.missed += 1
                 self.log.events.append((self.robot.now(), f"planned contact at ({target[0]:.2f}, {target[1]:.2f}) missed"))
                 self.robot.command(0.0, 0.0, 0.0, cfg.settle)
-                self.est.add_free_space_observation(None, 0.0)
+                if cfg.miss_free_space:
+                    self.est.add_free_space_observation(None, cfg.miss_margin)
                 return False, 0
             # aim at a point behind the wall along the approach line
             aim = target + u * 1.0
