@@ -306,3 +306,16 @@ def test_shared_maps(shared_maps: dict[str, Path], name: str) -> None:
     # the nearest boundary cell's fitted point: within ~1.5 cells, not Lipschitz)
     assert np.abs(np.diff(e.values, axis=1)).max() <= 3.0 * m.resolution
     assert np.abs(np.diff(e.values, axis=0)).max() <= 3.0 * m.resolution
+
+
+def test_unbound_scalar_queries_match_instance_closures() -> None:
+    """The class-level ``query_scalar``/``normal_scalar`` (documentation + unbound calls) give the closures' numbers."""
+    from graphbounce.core.esdf import ESDF, build_esdf
+    from graphbounce.core.maps import from_array
+
+    occ = np.zeros((40, 40), dtype=bool)
+    occ[:, :5] = True
+    e = build_esdf(from_array(occ, 0.05))
+    for x, y in [(0.6, 1.0), (0.3, 0.4), (5.0, -1.0)]:
+        assert ESDF.query_scalar(e, x, y) == e.query_scalar(x, y)
+        assert ESDF.normal_scalar(e, x, y) == e.normal_scalar(x, y)

@@ -312,16 +312,17 @@ class ESDF:
     def query_scalar(self, x: float, y: float) -> tuple[float, float, float]:
         """Signed distance (m) and gradient (gx, gy) at one map-frame point; same numbers as :meth:`query`.
 
-        (Replaced per instance by a closure built in ``__post_init__``; this is its documentation.)
+        Each instance carries a closure over its grid (set in ``__post_init__``) that shadows this
+        method; this body only serves unbound calls such as ``ESDF.query_scalar(esdf, x, y)``.
         """
-        raise NotImplementedError  # pragma: no cover - shadowed per instance
+        return self.__dict__["query_scalar"](x, y)
 
     def normal_scalar(self, x: float, y: float) -> tuple[float, float, float, float, float, float]:
         """Normal field (nx, ny) and Jacobian (dnx/dx, dnx/dy, dny/dx, dny/dy) at one map-frame point.
 
-        Same numbers as :meth:`normal`. (Replaced per instance by a closure built in ``__post_init__``.)
+        Same numbers as :meth:`normal`. Shadowed per instance by a closure (see :meth:`query_scalar`).
         """
-        raise NotImplementedError  # pragma: no cover - shadowed per instance
+        return self.__dict__["normal_scalar"](x, y)
 
     # --- summaries ---------------------------------------------------------------------------------
     def free_fraction(self) -> float:

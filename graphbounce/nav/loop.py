@@ -246,7 +246,6 @@ class _Nav:
         self.missed = 0
         self.relaxed = 0
         self.noise_scale = cfg.noise_scale0
-        self._base_planner = planner
         self._planners: dict[float, Any] = {}
         from graphbounce.detection import ContactDetector, DetectionConfig
 
@@ -399,13 +398,13 @@ class _Nav:
     def scaled_planner(self) -> Any:
         """The planner with its odometry noise scaled by ``noise_scale`` (same roadmap, cached)."""
         if not self.cfg.adapt_noise or abs(self.noise_scale - 1.0) < 1e-3:
-            return self._base_planner
+            return self.planner
         key = round(math.log(self.noise_scale), 1)
         pl = self._planners.get(key)
         if pl is None:
             from dataclasses import replace
 
-            base = self._base_planner
+            base = self.planner
             n = base.config.noise
             f = math.sqrt(math.exp(key))
             noise = replace(n, xy_per_sqrt_m=n.xy_per_sqrt_m * f, xy_per_sqrt_s=n.xy_per_sqrt_s * f)
