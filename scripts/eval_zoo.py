@@ -113,7 +113,7 @@ def run_job(job: dict[str, Any]) -> dict[str, Any]:
     out["true_contacts"] = len(run.meta["contacts"])
     out["length_m"] = float(run.meta["tour"]["length_m"])
     esdf = build_esdf(load_map(run.meta["map"]), robot_radius=float(run.meta["robot_radius"]))
-    for m in METHODS:
+    for m in ("odom", *[m for m in job.get("methods", SCORED) if m != "odom"]):
         try:
             est = localize(run, esdf, m, {"seed": job["seed"]})
             ev = evaluate_estimate(est, run.ground_truth)
@@ -146,7 +146,7 @@ def summarize(results: list[dict[str, Any]], profiles: list[str]) -> dict[str, A
         if rs:
             row["dr_rmse_median_m"] = float(np.median([r["methods"]["odom"]["rmse"] for r in rs if "rmse" in r["methods"].get("odom", {})]))
             row["true_contacts"] = int(sum(r["true_contacts"] for r in rs))
-        for m in SCORED:
+        for m in [m for m in SCORED if any(m in r["methods"] for r in rs)]:
             ok = [r["methods"][m] for r in rs if "ratio" in r["methods"].get(m, {})]
             errs = [r["methods"][m]["error"] for r in rs if "error" in r["methods"].get(m, {})]
             cell: dict[str, Any] = {"runs": len(ok), "errors": len(errs)}
@@ -248,12 +248,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--random", type=int, default=4, help="random profiles random-1..N besides the named ones (default 4)")
     ap.add_argument("--maps", default="room,depot,warehouse", help="comma-separated map names from: room, depot, warehouse, willow")
     ap.add_argument("--profiles", default=None, help="comma-separated subset of the profiles (default all)")
+    ap.add_argument("--methods", default=",".join(SCORED), help=f"comma-separated estimators to score (default all: {','.join(SCORED)}); dead reckoning always runs")
+    ap.add_argument("--first-seed", type=int, default=0, help="first seed (default 0): seeds first..first+seeds-1, e.g. held-out seeds")
     ap.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
     ap.add_argument("--out-dir", default=str(REPO / "docs"), help="where zoo.md and zoo.json go (default docs/)")
     ap.add_argument("--cache", default=str(REPO / "out" / "zoo-cache.jsonl"), help="JSON-lines cache of finished runs (resumable)")
     ap.add_argument("--label", default="current estimators", help="what this evaluation measures (printed in zoo.md)")
     args = ap.parse_args(argv)
-    if args.seeds < 1 or args.workers < 1 or args.random < 0:
+    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    if not methods or any(m not in SCORED for m in methods):
+        print(f"eval_zoo: --methods {args.methods!r}: expected a comma-separated subset of {','.join(SCORED)}", file=sys.stderr)
+        return 1
+    if args.seeds < 1 or args.workers < 1 or args.random < 0 or args.first_seed < 0:
         print("eval_zoo: --seeds and --workers must be >= 1, --random >= 0", file=sys.stderr)
         return 1
     maps_all = zoo_maps()
@@ -274,10 +280,11 @@ def main(argv: list[str] | None = None) -> int:
     jobs = []
     for p, r in robots.items():
         for mname in names:
-            for s in range(args.seeds):
+            for s in range(args.first_seed, args.first_seed + args.seeds):
                 meta = r.to_meta()
-                key = json.dumps([version, p, mname, s, meta, asdict(TOUR)], sort_keys=True)
-                jobs.append({"key": key, "profile": p, "map": mname, "map_path": str(maps_all[mname]), "seed": s, "robot": meta, "tour": asdict(TOUR)})
+                key = json.dumps([version, p, mname, s, meta, asdict(TOUR), sorted(methods)], sort_keys=True)
+                jobs.append({"key": key, "profile": p, "map": mname, "map_path": str(maps_all[mname]), "seed": s, "robot": meta,
+                             "tour": asdict(TOUR), "methods": methods})
     cache = Path(args.cache)
     cache.parent.mkdir(parents=True, exist_ok=True)
     done: dict[str, dict[str, Any]] = {}
@@ -307,6 +314,8 @@ def main(argv: list[str] | None = None) -> int:
         "code_version": version,
         "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
         "seeds": args.seeds,
+        "first_seed": args.first_seed,
+        "methods": methods,
         "maps": names,
         "workers": args.workers,
         "wall_s": wall,
