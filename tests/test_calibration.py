@@ -149,12 +149,45 @@ def _wheel_heading_run(run: Run, rng: np.random.Generator, yaw_rate_noise: float
     return replace(run, odom=OdomSeries(od.t.copy(), pose, twist))
 
 
+def _gyro_heading_run(run: Run) -> Run:
+    """``run`` with its odometry heading replaced by the integral of the run's own IMU gyro (an
+    on-board gyro-fused /odom); the odometry's body-frame translation steps are kept."""
+    od = run.odom
+    g = run.imu.gyro[:, 2]
+    cum = np.concatenate([[0.0], np.cumsum(0.5 * (g[1:] + g[:-1]) * np.diff(run.imu.t))])
+    yaw = od.pose[0, 2] + np.interp(od.t, run.imu.t, cum) - np.interp(od.t[0], run.imu.t, cum)
+    steps = between(od.pose[:-1], od.pose[1:])
+    steps[:, 2] = np.diff(yaw)
+    pose = [od.pose[0].copy()]
+    for s_ in steps:
+        pose.append(compose(pose[-1], s_))
+    pose = np.asarray(pose)
+    pose[:, 2] = wrap_angle(pose[:, 2])
+    return replace(run, odom=OdomSeries(od.t.copy(), pose, od.twist.copy()))
+
+
+def test_heading_source_detection():
+    """An odometry heading that integrates the IMU's own gyro is "gyro" (fusing it again would count
+    it twice); a wheel heading (zero at standstill) and the simulator's gyro-fused odometry, whose
+    yaw white noise is several times the IMU gyro's, are "wheels" (the gyro replaces them), the
+    latter by the white-noise test with both densities measured within 25 % of the simulated ones."""
+    run = run_scenario("paper-localization", 0)
+    assert detect_heading_source(_gyro_heading_run(run).odom, run.imu).source == "gyro"
+    hs = detect_heading_source(run.odom, run.imu)
+    assert (hs.source, hs.reason) == ("wheels", "noise")
+    sim = SimConfig()
+    odom_dt = float(np.median(np.diff(run.odom.t)))
+    imu_dt = float(np.median(np.diff(run.imu.t)))
+    assert hs.odom_density == pytest.approx(sim.odom_yaw_rate_noise * np.sqrt(odom_dt), rel=0.25)
+    assert hs.gyro_white_density == pytest.approx(sim.imu_gyro_noise * np.sqrt(imu_dt), rel=0.25)
+    assert detect_heading_source(_wheel_heading_run(run, np.random.default_rng(0)).odom, run.imu).source == "wheels"
+
+
 def test_gyro_fusion_improves_wheel_heading():
-    """A wheel-heading robot: detected as "wheels" (a gyro-fused one as "gyro"), and fusing the IMU
-    yaw rate (bias in the calibration) cuts the heading RMSE by at least a third on two seeds."""
+    """A wheel-heading robot: detected as "wheels", and fusing the IMU yaw rate (bias in the
+    calibration) cuts the heading RMSE by at least a third on two seeds."""
     for seed in (0, 1):
         run = run_scenario("paper-localization", seed)
-        assert detect_heading_source(run.odom, run.imu).source == "gyro"
         wr = _wheel_heading_run(run, np.random.default_rng(seed))
         assert detect_heading_source(wr.odom, wr.imu).source == "wheels"
         esdf = _esdf(run)

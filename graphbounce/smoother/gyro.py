@@ -1,17 +1,31 @@
-"""Where does the odometry heading come from: the wheels or the IMU gyro?
+"""Where does the odometry heading come from, and is the IMU gyro the better heading sensor?
 
 A gyro-integrated heading (``/odom`` fused on board with the gyro) already carries the gyro's
 information, so fusing the IMU yaw rate again would count it twice; a wheel heading does not,
-and the gyro (with its bias estimated) is then far better than the wheel yaw rate.
+and the gyro (with its bias estimated) is then far better than the wheel yaw rate. The fused
+smoother *replaces* the odometry's yaw increments by the integrated gyro (it never adds both), so
+the decision is which of the two heading sensors to trust: "wheels" (fuse the gyro) or "gyro" (keep
+the odometry heading).
 
-Test used (numpy only): while the robot stands still (odometry speed ~0), a wheel-derived yaw
-rate is exactly or nearly zero (the encoders do not move), whereas a gyro-derived one shows the
-gyro's noise and bias. We compare the median absolute odometry yaw rate at standstill with the
-gyro's, averaged over the same odometry intervals. Otherwise the gyro's bias decides: a
-gyro-derived heading carries it, so the odometry-minus-gyro yaw rate has no constant offset; a
-wheel heading does not, and the offset is minus the bias (fitted over the whole run, with the
-scale difference as a regressor; "wheels" when the offset exceeds 5 sigma and 3e-4 rad/s). The
-correlation of the high-passed rates while moving is reported as evidence only.
+Tests used (numpy only), any one of which decides "wheels":
+
+1. white noise: the white yaw-rate noise density of the odometry (second differences of its
+   per-interval yaw rate, as :func:`graphbounce.smoother.variance.measure_odometry_noise`) against
+   the gyro's (second differences of its samples, the same robust estimator). A density is
+   independent of the sampling rate, so an odometry heading that integrates this gyro has the
+   gyro's density; when the gyro's is below ``noise_ratio`` times the odometry's, the odometry
+   heading holds noise the gyro does not have (wheel yaw, or another, noisier gyro) and the gyro
+   is the better sensor.
+2. standstill: while the robot stands still (odometry speed ~0), a wheel-derived yaw rate is
+   exactly or nearly zero (the encoders do not move), whereas a gyro-derived one shows the
+   gyro's noise and bias. We compare the median absolute odometry yaw rate at standstill with the
+   gyro's, averaged over the same odometry intervals.
+3. bias: a gyro-derived heading carries the gyro's bias, so the odometry-minus-gyro yaw rate has
+   no constant offset; a wheel heading does not, and the offset is minus the bias (fitted over the
+   whole run, with the scale difference as a regressor; "wheels" when the offset exceeds 5 sigma
+   and 3e-4 rad/s).
+
+The correlation of the high-passed rates while moving is reported as evidence only.
 """
 
 from __future__ import annotations
@@ -35,6 +49,9 @@ class HeadingSource:
         correlation: correlation of the high-passed odometry and gyro yaw rates while moving (nan if unknown).
         gyro_density: white noise density of the gyro (rad/sqrt(s)) measured at standstill (nan if unknown).
         bias_offset: fitted constant offset of odometry minus gyro yaw rate (rad/s); bias_offset_sigma: its 1-sigma.
+        odom_density: white yaw-rate noise density of the odometry (rad/sqrt(s), nan if unknown);
+            gyro_white_density: the gyro's from its high-frequency content over the whole run (rad/sqrt(s)).
+        reason: which test decided ("noise", "standstill", "bias", "none" or "no data").
     """
 
     source: str
@@ -45,6 +62,25 @@ class HeadingSource:
     gyro_density: float
     bias_offset: float = float("nan")
     bias_offset_sigma: float = float("nan")
+    odom_density: float = float("nan")
+    gyro_white_density: float = float("nan")
+    reason: str = "none"
+
+
+def white_density(t: np.ndarray, x: np.ndarray) -> float:
+    """White noise density (unit/sqrt(s)) of a sampled rate ``x(t)``: the robust scale of its second
+    differences ``x_k - (x_{k-1} + x_{k+1}) / 2`` (variance 1.5 sigma^2 for white noise; the median
+    ignores impacts and manoeuvres) times sqrt of the median sample period. nan with < 30 samples."""
+    t = np.asarray(t, float)
+    x = np.asarray(x, float)
+    if len(x) < 32:
+        return float("nan")
+    d = x[1:-1] - 0.5 * (x[:-2] + x[2:])
+    d = d[np.isfinite(d)]
+    if len(d) < 30:
+        return float("nan")
+    dt = float(np.median(np.diff(t)))
+    return float(1.4826 * np.median(np.abs(d)) / np.sqrt(1.5) * np.sqrt(max(dt, 0.0)))
 
 
 def _interval_means(t_edges: np.ndarray, t: np.ndarray, x: np.ndarray) -> np.ndarray:
@@ -57,14 +93,17 @@ def _interval_means(t_edges: np.ndarray, t: np.ndarray, x: np.ndarray) -> np.nda
         return np.where(n > 0, (c[i1] - c[i0]) / np.maximum(n, 1), np.nan)
 
 
-def detect_heading_source(odom: OdomSeries, imu: ImuSeries, still_speed: float = 0.03, still_rate: float = 0.02) -> HeadingSource:
-    """Decide whether ``odom``'s heading integrates the gyro of ``imu`` (see the module docstring).
+def detect_heading_source(odom: OdomSeries, imu: ImuSeries, still_speed: float = 0.03, still_rate: float = 0.02,
+                          noise_ratio: float = 0.5) -> HeadingSource:
+    """Decide whether to fuse the gyro of ``imu`` in place of ``odom``'s heading (see the module docstring).
 
     Standstill: odometry speed below ``still_speed`` (m/s) and gyro yaw rate below ``still_rate``
-    (rad/s). Returns "gyro" (do not fuse the IMU yaw rate) when the evidence is missing.
+    (rad/s). ``noise_ratio``: the gyro's white density must be below this fraction of the
+    odometry's for the noise test. Returns "gyro" (do not fuse the IMU yaw rate) when the evidence
+    is missing.
     """
     if len(imu) < 10 or len(odom) < 10:
-        return HeadingSource("gyro", 0, float("nan"), float("nan"), float("nan"), float("nan"))
+        return HeadingSource("gyro", 0, float("nan"), float("nan"), float("nan"), float("nan"), reason="no data")
     t = odom.t
     dt = np.diff(t)
     ok = dt > 0
@@ -112,10 +151,14 @@ def detect_heading_source(odom: OdomSeries, imu: ImuSeries, still_speed: float =
         res = d - a_mat @ coef
         offset = float(coef[1])
         offset_sigma = float(1.4826 * np.median(np.abs(res - np.median(res))) / np.sqrt(len(g)))
-    if n_still >= 10 and np.isfinite(gyro_std) and gyro_std > 0 and odom_std < 0.3 * gyro_std:
-        source = "wheels"  # exactly still wheels at standstill
+    odom_density = white_density(t[1:][ok], w_odom[ok])
+    gyro_white = white_density(imu.t, imu.gyro[:, 2])
+    if np.isfinite(odom_density) and np.isfinite(gyro_white) and gyro_white < noise_ratio * odom_density:
+        source, reason = "wheels", "noise"  # the odometry heading holds white noise the gyro does not
+    elif n_still >= 10 and np.isfinite(gyro_std) and gyro_std > 0 and odom_std < 0.3 * gyro_std:
+        source, reason = "wheels", "standstill"  # exactly still wheels at standstill
     elif np.isfinite(offset) and abs(offset) > max(5.0 * offset_sigma, 3e-4):
-        source = "wheels"  # the odometry does not carry the gyro's bias
+        source, reason = "wheels", "bias"  # the odometry does not carry the gyro's bias
     else:
-        source = "gyro"
-    return HeadingSource(source, n_still, odom_std, gyro_std, corr, density, offset, offset_sigma)
+        source, reason = "gyro", "none"
+    return HeadingSource(source, n_still, odom_std, gyro_std, corr, density, offset, offset_sigma, odom_density, gyro_white, reason)

@@ -427,15 +427,25 @@ def localize_run(
         hs = detect_heading_source(run.odom, run.imu)
         heading = hs.source
         heading_info = {"standstill_intervals": hs.standstill_intervals, "odom_std": hs.odom_std, "gyro_std": hs.gyro_std,
-                        "correlation": hs.correlation}
+                        "correlation": hs.correlation, "reason": hs.reason, "odom_density": hs.odom_density,
+                        "gyro_density": hs.gyro_white_density}
     if heading == "wheels":
         from dataclasses import replace as _replace
 
-        # the heading part of the odometry noise becomes the gyro's white noise (per time)
+        from graphbounce.smoother.gyro import white_density
+
+        # the heading part of the odometry noise becomes the gyro's white noise (per time): measured
+        # from the gyro's own high-frequency content when noise_measure is on, else the profile's
+        g_noise = cfg.gyro_noise
+        if cfg.noise_measure and len(run.imu) > 32:
+            d = white_density(run.imu.t, run.imu.gyro[:, 2])
+            if np.isfinite(d):
+                g_noise = max(d, 1e-6)
+                heading_info["gyro_noise_measured"] = g_noise
         if cfg.calibration:
-            cfg = _replace(cfg, calibrated_noise=_replace(cfg.calibrated_noise, yaw_per_sqrt_m=0.0, yaw_per_sqrt_s=cfg.gyro_noise))
+            cfg = _replace(cfg, calibrated_noise=_replace(cfg.calibrated_noise, yaw_per_sqrt_m=0.0, yaw_per_sqrt_s=g_noise))
         else:
-            cfg = _replace(cfg, noise=_replace(cfg.noise, yaw_per_sqrt_m=0.0, yaw_per_sqrt_s=cfg.gyro_noise))
+            cfg = _replace(cfg, noise=_replace(cfg.noise, yaw_per_sqrt_m=0.0, yaw_per_sqrt_s=g_noise))
     cfg = _with_heading(cfg, heading)
     measured: dict[str, Any] = {}
     if cfg.noise_measure:
@@ -535,10 +545,20 @@ def localize_run(
                 "contact_report": resolved.report(n_used, {f"smoother: {k}": v for k, v in reasons.items()}),
                 "free_space_factors": len(sm.free_space_keys),
                 "contacts_rejected": rejected, "rejection_reasons": reasons, "batch": info,
-                "noise": noise, "heading_source": heading, "heading_evidence": heading_info,
+                "noise": noise, "calibration": _calibration(sm, vals if method == "batch" else None),
+                "heading_source": heading, "heading_evidence": heading_info,
                 "impact_windows": [{"t": a, "duration_s": b - a, "removed_m": r} for a, b, r in sm.impact_windows],
                 "update_ms": np.asarray(sm.update_times) * 1e3},
     )
+
+
+def _calibration(sm: OnlineSmoother, values: gtsam.Values | None) -> list[float] | None:
+    """The odometry calibration estimate (forward scale, lateral scale, yaw-rate scale, yaw-rate bias rad/s)."""
+    if not sm.cfg.calibration:
+        return None
+    if values is not None and values.exists(C(0)):
+        return [float(v) for v in values.atVector(C(0))]
+    return [float(v) for v in sm.calib]
 
 
 def _with_heading(cfg: SmootherConfig, heading: str) -> SmootherConfig:
