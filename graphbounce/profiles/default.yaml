@@ -59,7 +59,7 @@ smoother:  # collision-factor smoother
   hypothesis_sigmas: 3.5  # grid-search half-width (sigmas of the predicted position)
   contact_iterations: 3  # extra iSAM2 iterations after a contact (the ESDF is non-smooth)
   contact_match_dt: 0.25  # a contact reported after the keyframe that covers it attaches to the nearest keyframe if within this time (s)
-  lag: 10.0  # fixed-lag smoother window (s)
+  lag: 60.0  # fixed-lag smoother window (s): long enough to hold the keyframes between two contacts (bump tours space ...
   relinearize_threshold: 0.01  # iSAM2 relinearization threshold (tangent units)
   relinearize_skip: 1  # iSAM2 relinearize every n updates
   batch_optimizer: gn  # "gn" (Gauss-Newton, robust on the non-smooth ESDF) or "lm"

@@ -44,7 +44,9 @@ class SmootherConfig:
         contact_iterations: extra iSAM2 iterations after a contact (the ESDF is non-smooth).
         contact_match_dt: a contact reported after the keyframe that covers it attaches to the
             nearest keyframe if within this time (s).
-        lag: fixed-lag smoother window (s).
+        lag: fixed-lag smoother window (s): long enough to hold the keyframes between two contacts
+            (bump tours space them 10-40 s apart), so every keyframe is still in the window when the
+            next contact corrects it.
         relinearize_threshold: iSAM2 relinearization threshold (tangent units).
         relinearize_skip: iSAM2 relinearize every n updates.
         batch_optimizer: "gn" (Gauss-Newton, robust on the non-smooth ESDF) or "lm".
@@ -139,7 +141,7 @@ class SmootherConfig:
     hypothesis_sigmas: float = 3.5
     contact_iterations: int = 3
     contact_match_dt: float = 0.25
-    lag: float = 10.0
+    lag: float = 60.0
     relinearize_threshold: float = 0.01
     relinearize_skip: int = 1
     batch_optimizer: str = "gn"
