@@ -93,18 +93,49 @@ def test_measured_white_noise_matches_the_simulator(runs_by_noise):
 def test_localize_reports_fitted_noise_within_25_percent(runs_by_noise):
     """Batch self-calibration reports the white odometry noise (same units as the simulator's
     odom_vel_noise / odom_yaw_rate_noise) within 25 % at noise x1 and x3, starting from the same
-    profile, and the x3 run's fitted translation sigma is 2.2-3.8x the x1 run's."""
+    profile, and the x3 run's fitted translation sigma is 2.2-3.8x the x1 run's. With the gyro
+    fused (the default decides it: the IMU gyro is cleaner) the heading noise reported is the
+    gyro's, within 25 % of the simulated one; with the odometry heading kept it is the odometry's."""
     base = SimConfig()
     fitted = {}
     for f, run in runs_by_noise.items():
-        est = localize_run(run, _esdf(run), "batch", SmootherConfig(), contacts=truth_contacts(run), covariance=False)
+        esdf = _esdf(run)
+        est = localize_run(run, esdf, "batch", SmootherConfig(), contacts=truth_contacts(run), covariance=False)
         nz = est.extras["noise"]
         assert nz["method"] == "vce"
+        assert est.extras["heading_source"] == "wheels"
         assert nz["odom_vel_sigma"] == pytest.approx(f * base.odom_vel_noise, rel=0.25), (f, nz)
-        assert nz["odom_yaw_rate_sigma"] == pytest.approx(f * base.odom_yaw_rate_noise, rel=0.25), (f, nz)
+        assert nz["yaw_per_sqrt_s"] == pytest.approx(base.imu_gyro_noise / np.sqrt(base.imu_rate_hz), rel=0.25), (f, nz)
         assert 0.3 < nz["contact_distance_sigma"] / SmootherConfig().contact_distance_sigma < 3.0
         fitted[f] = nz["xy_per_sqrt_s"]
+        odo = localize_run(run, esdf, "batch", SmootherConfig(heading_source="gyro"), contacts=truth_contacts(run), covariance=False)
+        assert odo.extras["noise"]["odom_yaw_rate_sigma"] == pytest.approx(f * base.odom_yaw_rate_noise, rel=0.25), (f, odo.extras["noise"])
     assert 2.2 < fitted[3.0] / fitted[1.0] < 3.8
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["turtlebot3", "omni-large"])
+def test_self_calibration_on_zoo_robots(name):
+    """Two zoo robots unlike the default (30 Hz diff drive with a wheel heading and 1.5x noise;
+    100 Hz omni drive with a wheel heading, 3x noise and 0.25 s of full-speed slip), bump tours
+    of >= 100 s: the gyro is fused, the fitted white odometry velocity noise and the fused
+    heading noise are within 25 % of the simulated ones, and batch is at most 0.3x dead reckoning."""
+    from graphbounce.sim.robots import PROFILES
+    from graphbounce.sim.scenarios import TourConfig
+
+    robot = PROFILES[name]
+    sim = robot.sim_config()
+    run = run_scenario("bump-tour", 1, robot=robot, tour=TourConfig(bumps=6, close_passes=2, radius=5.0))
+    assert run.duration >= 100.0
+    est = localize_run(run, _esdf(run), "batch", SmootherConfig(), contacts=truth_contacts(run), covariance=False)
+    nz = est.extras["noise"]
+    assert est.extras["heading_source"] == "wheels"
+    assert nz["odom_vel_sigma"] == pytest.approx(sim.odom_vel_noise, rel=0.25), nz
+    assert nz["yaw_per_sqrt_s"] == pytest.approx(sim.imu_gyro_noise / np.sqrt(sim.imu_rate_hz), rel=0.25), nz
+    from graphbounce.filters.dead_reckoning import localize_dead_reckoning
+
+    dr = localize_dead_reckoning(run, _esdf(run))
+    assert _rmse(est, run) < 0.3 * _rmse(dr, run), (_rmse(est, run), _rmse(dr, run))
 
 
 def test_impact_windows_help_on_long_wheel_slip():
