@@ -94,8 +94,8 @@ def test_marginals_are_rotated_into_map(room):
     cov = sm.marginal_position_cov(sm.num_keyframes - 1)
     # body x (var 0.01) is map y at heading 90 deg
     assert cov[1, 1] > 0.009 and cov[0, 0] < 0.002
-    vals = sm._isam.calculateEstimate()  # noqa: SLF001
-    marg = gtsam.Marginals(sm.graph, vals)
+    vals = sm.estimate_values()
+    marg = gtsam.Marginals(sm.factor_graph, vals)
     k = sm.num_keyframes - 1
     th = vals.atPose2(X(k)).theta()
     r = np.array([[math.cos(th), -math.sin(th)], [math.sin(th), math.cos(th)]])
@@ -174,7 +174,7 @@ def test_ambiguous_contact_batch_recovers_from_wrong_basin():
     smoother's alternative-hypothesis re-solve finds it; the single-hypothesis solution does not;
     online, the surprising second contact triggers the batch rescue of iSAM2.
     The windowed re-solve used for long runs reaches the same answer."""
-    from graphbounce.smoother.localize import batch_solve
+    from graphbounce.smoother.batch import batch_solve
 
     cfg = SmootherConfig(calibration=False, free_space="none", rescue_cost=float("inf"))
     sm = _ambiguous_run(cfg)
@@ -182,18 +182,20 @@ def test_ambiguous_contact_batch_recovers_from_wrong_basin():
     assert len(c0.hypotheses) >= 2
     assert any(abs(h.pose[0] - 1.3) < 0.06 and h.pose[1] < 1.6 for h in c0.hypotheses)
     assert abs(sm.trajectory()[1][c0.k, 0] - 1.8) < 0.05  # online without rescue: locked into B
-    sm.cfg = SmootherConfig(calibration=False, free_space="none", batch_hypotheses=False)
-    single, _ = batch_solve(sm)
-    sm.cfg = cfg
-    multi, info = batch_solve(sm)
+    kg = sm.keyframe_graph
+    kg.cfg = SmootherConfig(calibration=False, free_space="none", batch_hypotheses=False)
+    single = batch_solve(kg, sm.estimate_values()).values
+    kg.cfg = cfg
+    res = batch_solve(kg, sm.estimate_values())
+    multi = res.values
     p_single = single.atPose2(X(c0.k))
     p_multi = multi.atPose2(X(c0.k))
-    assert info["alternatives_tried"] >= 1
+    assert res.alternatives_tried >= 1
     assert abs(p_multi.x() - 1.3) < 0.05 and p_multi.y() < 1.65, (p_multi, p_single)  # on block A's face
-    assert info["outliers_removed"] == 0
+    assert res.outliers_removed == 0
     assert abs(p_single.x() - 1.8) < 0.05  # the single hypothesis stays in block B
-    sm.cfg = SmootherConfig(calibration=False, free_space="none", batch_window_keyframes=5)
-    win, _ = batch_solve(sm)
+    kg.cfg = SmootherConfig(calibration=False, free_space="none", batch_window_keyframes=5)
+    win = batch_solve(kg, sm.estimate_values()).values
     assert abs(win.atPose2(X(c0.k)).x() - 1.3) < 0.05 and win.atPose2(X(c0.k)).y() < 1.65
     # online with the default rescue: the surprising far-wall contact triggers a batch re-solve
     sm2 = _ambiguous_run(SmootherConfig(calibration=False, free_space="none"))

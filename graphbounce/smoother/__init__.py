@@ -1,7 +1,9 @@
 """GTSAM smoother with collision factors: keyframes, batch, iSAM2 and fixed-lag.
 
 Public API (imported lazily so ``import graphbounce.smoother`` stays light):
-``SmootherConfig``, ``OnlineSmoother``, ``localize_run``, ``batch_solve``.
+``SmootherConfig``, ``KeyframeGraph`` (what entered the graph, and its factor builders),
+``OnlineSmoother`` (iSAM2 / fixed-lag), ``batch_solve`` (whole-graph solve), ``localize_run``
+(the run-level driver). Dependencies run one way: localize -> online -> batch -> graph.
 """
 
 from __future__ import annotations
@@ -10,9 +12,10 @@ from typing import Any
 
 _EXPORTS = {
     "SmootherConfig": "graphbounce.smoother.config",
+    "KeyframeGraph": "graphbounce.smoother.graph",
     "OnlineSmoother": "graphbounce.smoother.online",
     "localize_run": "graphbounce.smoother.localize",
-    "batch_solve": "graphbounce.smoother.localize",
+    "batch_solve": "graphbounce.smoother.batch",
     "METHODS": "graphbounce.smoother.localize",
 }
 

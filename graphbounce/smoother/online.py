@@ -1,10 +1,14 @@
 """The online collision-factor smoother: iSAM2 or a fixed-lag window, fed one message at a time.
 
-Graph: ``Pose2`` keyframes ``X(k)`` in ``map``; a prior on ``X(0)``; native ``BetweenFactorPose2``
-between consecutive keyframes carrying the preintegrated odometry and its propagated covariance;
-at each contact a contact-distance and a contact-normal ``CustomFactor`` (robust noise) on the
-contact keyframe; one-sided free-space factors on keyframes near obstacles. Python factors are
-thus few (two per contact plus the near-obstacle keyframes); everything else is native.
+Graph (:class:`~graphbounce.smoother.graph.KeyframeGraph`, which records it and builds its
+factors): ``Pose2`` keyframes ``X(k)`` in ``map``; a prior on ``X(0)``; between factors of the
+preintegrated odometry and its propagated covariance; at each contact a contact-distance and a
+contact-normal ``CustomFactor`` (robust noise) on the contact keyframe; one-sided free-space
+factors on keyframes near obstacles. This module decides when keyframes are made (odometry
+preintegration, gyro fusion, impact windows, contact gating) and runs the incremental solver.
+
+A contact that surprises the prediction triggers a rescue: the whole graph is re-solved by
+:func:`graphbounce.smoother.batch.batch_solve` and iSAM2 restarts from its solution.
 
 Contact keyframes are initialised from the best contact hypothesis (a grid search of the
 prediction's uncertainty region, :mod:`graphbounce.smoother.hypotheses`), so a contact at a
@@ -19,84 +23,34 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import gtsam
 import numpy as np
 
-from factors.gtsam_factors import calibrated_between_factor, contact_distance_factor, contact_normal_factor, free_space_factor, robust_noise
 from graphbounce.core.esdf import ESDF
-from graphbounce.core.geometry import between, compose, rot2, wrap_angle
+from graphbounce.core.geometry import between, compose, wrap_angle
 from graphbounce.core.types import FloatArray
 from graphbounce.detection import ContactDetector
 from graphbounce.errors import ConfigError
+from graphbounce.smoother.batch import batch_solve
 from graphbounce.smoother.config import SmootherConfig
+from graphbounce.smoother.graph import (  # noqa: F401 (X, C, the records and DEFAULT_INITIAL_COV: re-exported)
+    DEFAULT_INITIAL_COV,
+    C,
+    Between,
+    ContactRecord,
+    KeyframeGraph,
+    RejectedContact,
+    X,
+    body_to_map_cov,
+)
+from graphbounce.smoother.graph import pose_array as _pose_arr
 from graphbounce.smoother.hypotheses import Hypothesis, contact_hypotheses
 from graphbounce.smoother.preintegration import N_CALIB, Preintegrator, adjoint_inverse, corrected_delta, interpolate_odometry
 
-X = gtsam.symbol_shorthand.X
-C = gtsam.symbol_shorthand.C  # C(0): odometry calibration vector
 _MODES = ("isam2", "fixed-lag")
-DEFAULT_INITIAL_COV = np.diag([0.02**2, 0.02**2, 0.01**2])
-
-
-def _pose_arr(p: gtsam.Pose2) -> np.ndarray:
-    return np.array([p.x(), p.y(), p.theta()])
-
-
-def body_to_map_cov(cov3: FloatArray, theta: float) -> FloatArray:
-    """Rotate a Pose2 marginal's (body-frame) 2x2 position block into the map frame (m^2)."""
-    r = rot2(theta)
-    return r @ np.asarray(cov3)[:2, :2] @ r.T
-
-
-@dataclass
-class ContactRecord:
-    """A contact that entered the graph.
-
-    Attributes:
-        t: contact stamp (s); k: keyframe index; direction: (2,) base_link force direction.
-        hypotheses: candidate poses found at insertion (best first); empty if not searched.
-        predicted: (3,) predicted pose at insertion (map).
-    """
-
-    t: float
-    k: int
-    direction: np.ndarray
-    hypotheses: list[Hypothesis] = field(default_factory=list)
-    predicted: np.ndarray | None = None
-
-
-@dataclass
-class Between:
-    """An odometry between factor's data: keyframes i -> j, preintegrated delta (3,), calibration
-    Jacobian (3, 4) and the covariance components (translation, heading, impact; 3x3 each)."""
-
-    i: int
-    j: int
-    delta: np.ndarray
-    jac: np.ndarray
-    cov_t: np.ndarray
-    cov_y: np.ndarray
-    cov_i: np.ndarray
-
-    def cov(self, scale_t: float = 1.0, scale_y: float = 1.0) -> np.ndarray:
-        """(3, 3) covariance with the odometry noise variance scales applied (m^2, rad^2)."""
-        return scale_t * self.cov_t + scale_y * self.cov_y + self.cov_i + np.eye(3) * 1e-10
-
-
-@dataclass
-class RejectedContact:
-    """A contact that did not enter the graph: stamp (s), best hypothesis cost (nan if not searched),
-    keyframe (-1 if none), base_link direction (2,), and the reason ("before_odometry",
-    "bad_direction", "no_approach", "gate", "unmatched")."""
-
-    t: float
-    cost: float
-    k: int
-    direction: np.ndarray
-    reason: str
 
 
 @dataclass
@@ -143,26 +97,14 @@ class OnlineSmoother:
         else:
             self._isam = None
             self._fls = gtsam.IncrementalFixedLagSmoother(self.cfg.lag, params)
-        c = self.cfg
-        self._n_dist = robust_noise(c.contact_distance_sigma, 1, c.robust, c.robust_k)
-        self._n_norm = robust_noise(c.contact_normal_sigma, 2, c.robust, c.robust_k)
-        self._n_free = robust_noise(c.free_space_sigma, 1, None)
-        # keyframes
-        self.kf_t: list[float] = []
-        self.kf_odom: list[np.ndarray] = []
-        self.kf_est: list[np.ndarray] = []
+        # what entered the graph (keyframes, betweens, contacts, free space): the batch solve's input
+        self.keyframe_graph = KeyframeGraph(esdf, self.cfg, self.initial_pose, self.initial_cov)
+        self.kf_est: list[np.ndarray] = []  # (3,) current estimate of each keyframe (map)
         self.kf_cov: list[np.ndarray] = []  # 3x3 body-frame marginal at insertion (filtered)
-        self.contacts: list[ContactRecord] = []
-        self.free_space_keys: list[int] = []
-        self.free_space_margins: list[float] = []
         self.rescues: list[float] = []  # wall time (s) of each batch rescue
-        self.betweens: list[Between] = []
-        self.contacts_rejected: list[RejectedContact] = []
         self.update_times: list[float] = []
-        # everything that went into the graph (for the batch re-solve)
-        self.graph = gtsam.NonlinearFactorGraph()
-        self.base_graph = gtsam.NonlinearFactorGraph()  # all factors except the contact factors
-        self.initial = gtsam.Values()
+        # every factor given to the incremental solver (after a rescue: the batch graph it restarted from)
+        self.factor_graph = gtsam.NonlinearFactorGraph()
         self._pg = gtsam.NonlinearFactorGraph()
         self._pv = gtsam.Values()
         self._pts: dict[int, float] = {}
@@ -176,8 +118,7 @@ class OnlineSmoother:
         self._rest: tuple[list, list] | None = None
         self.calib = np.zeros(N_CALIB)
         self._twist_hist: deque[tuple[float, float, float]] = deque()
-        # noise self-calibration: odometry variance scales (translation, heading) and their evidence
-        self.noise_scale = np.ones(2)
+        # noise self-calibration: evidence for the graph's odometry variance scales (translation, heading)
         self._scale_sum = np.zeros(2)
         self._scale_n = 0
         # corrected odometry (gyro heading, impact windows) at every odometry message
@@ -211,7 +152,47 @@ class OnlineSmoother:
     @property
     def num_keyframes(self) -> int:
         """Keyframes so far."""
-        return len(self.kf_t)
+        return len(self.keyframe_graph.kf_t)
+
+    @property
+    def kf_t(self) -> list[float]:
+        """Keyframe stamps (s)."""
+        return self.keyframe_graph.kf_t
+
+    @property
+    def kf_odom(self) -> list[np.ndarray]:
+        """(3,) corrected odom-frame pose at each keyframe."""
+        return self.keyframe_graph.kf_odom
+
+    @property
+    def betweens(self) -> list[Between]:
+        """The odometry between factors' data, in keyframe order."""
+        return self.keyframe_graph.betweens
+
+    @property
+    def contacts(self) -> list[ContactRecord]:
+        """The contacts in the graph."""
+        return self.keyframe_graph.contacts
+
+    @property
+    def contacts_rejected(self) -> list[RejectedContact]:
+        """The contacts that did not enter the graph, with the reason."""
+        return self.keyframe_graph.contacts_rejected
+
+    @property
+    def free_space_keys(self) -> list[int]:
+        """Keyframes with a free-space factor (aligned with :attr:`free_space_margins`, m)."""
+        return self.keyframe_graph.free_space_keys
+
+    @property
+    def free_space_margins(self) -> list[float]:
+        """Margin (m) of each free-space factor."""
+        return self.keyframe_graph.free_space_margins
+
+    @property
+    def noise_scale(self) -> np.ndarray:
+        """(2,) running odometry variance scales (translation, heading) applied to new betweens."""
+        return self.keyframe_graph.noise_scale
 
     @property
     def contacts_detected(self) -> int:
@@ -425,12 +406,7 @@ class OnlineSmoother:
             k = self._keyframe(force_free=margin)
         else:
             k = len(self.kf_t) - 1
-            fac = free_space_factor(X(k), self.esdf, self._n_free, margin)
-            self._pg.add(fac)
-            self.graph.add(fac)
-            self.base_graph.add(fac)
-            self.free_space_keys.append(k)
-            self.free_space_margins.append(margin)
+            self._add_free(k, margin)
             self._update()
         return k
 
@@ -530,23 +506,14 @@ class OnlineSmoother:
     # --- internals ---------------------------------------------------------------------------------
     def _start(self, t: float, odom: np.ndarray) -> None:
         self._pre = Preintegrator(t, odom, self.cfg.odometry_noise)
-        k = 0
-        self.kf_t.append(t)
-        self.kf_odom.append(odom.copy())
+        k = self._insert(t, odom, self.initial_pose)
         self.kf_est.append(self.initial_pose.copy())
         self.kf_cov.append(self.initial_cov.copy())
-        prior = gtsam.PriorFactorPose2(X(k), gtsam.Pose2(*self.initial_pose), gtsam.noiseModel.Gaussian.Covariance(self.initial_cov))
-        self._pg.add(prior)
-        self.graph.add(prior)
-        self.base_graph.add(prior)
-        self._insert(k, self.initial_pose)
+        for fac in self.keyframe_graph.prior_factors(self.cfg.calibration):
+            self._add_factor(fac)
         if self.cfg.calibration:
-            cp = gtsam.PriorFactorVector(C(0), np.zeros(N_CALIB), gtsam.noiseModel.Diagonal.Sigmas(np.asarray(self.cfg.calib_sigmas, float)))
-            self._pg.add(cp)
-            self.graph.add(cp)
-            self.base_graph.add(cp)
             self._pv.insert(C(0), np.zeros(N_CALIB))
-            self.initial.insert(C(0), np.zeros(N_CALIB))
+            self.keyframe_graph.initial.insert(C(0), np.zeros(N_CALIB))
         if self.cfg.free_space == "all" or (self.cfg.free_space == "near" and self._near(self.initial_pose)):
             self._add_free(k)
         self._update()
@@ -555,17 +522,20 @@ class OnlineSmoother:
         d, _, _ = self.esdf.query_scalar(float(pose[0]), float(pose[1]))
         return d < self.cfg.free_space_near
 
-    def _insert(self, k: int, pose: np.ndarray) -> None:
-        v = gtsam.Pose2(float(pose[0]), float(pose[1]), float(pose[2]))
-        self._pv.insert(X(k), v)
-        self.initial.insert(X(k), v)
+    def _insert(self, t: float, odom: np.ndarray, pose: np.ndarray) -> int:
+        """A new keyframe at ``t`` (odom pose ``odom``) in the graph, its variable initialised at ``pose``."""
+        k = self.keyframe_graph.add_keyframe(t, odom, pose)
+        self._pv.insert(X(k), gtsam.Pose2(float(pose[0]), float(pose[1]), float(pose[2])))
         self._pts[X(k)] = self.kf_t[k]
+        return k
+
+    def _add_factor(self, fac: Any) -> None:
+        """A factor for the next incremental update."""
+        self._pg.add(fac)
+        self.factor_graph.add(fac)
 
     def _add_free(self, k: int, margin: float = 0.0) -> None:
-        fac = free_space_factor(X(k), self.esdf, self._n_free, margin)
-        self._pg.add(fac)
-        self.graph.add(fac)
-        self.base_graph.add(fac)
+        self._add_factor(self.keyframe_graph.free_space_factor(k, margin))
         self.free_space_keys.append(k)
         self.free_space_margins.append(margin)
 
@@ -619,17 +589,8 @@ class OnlineSmoother:
         pred = compose(self.kf_est[-1], self._delta())
         b = Between(k - 1, k, pre.delta.copy(), pre.calib_jac.copy(), pre.cov_t, pre.cov_y, pre.cov_i)
         cov = b.cov(*self.noise_scale)
-        nm = gtsam.noiseModel.Gaussian.Covariance(cov)
-        if self.cfg.calibration:
-            between = calibrated_between_factor(X(k - 1), X(k), C(0), pre.delta, pre.calib_jac, nm)
-        else:
-            between = gtsam.BetweenFactorPose2(X(k - 1), X(k), gtsam.Pose2(*pre.delta), nm)
-        self._pg.add(between)
-        self.graph.add(between)
-        self.base_graph.add(between)
+        self._add_factor(self.keyframe_graph.between_factor(b, *self.noise_scale, calibrated=self.cfg.calibration))
         self.betweens.append(b)
-        self.kf_t.append(pre.t)
-        self.kf_odom.append(pre.odom.copy())
         init = pred
         hyps: list[Hypothesis] = []
         if contact is not None and self.cfg.contact_init:
@@ -657,9 +618,9 @@ class OnlineSmoother:
                 init = hyps[0].pose
                 if self.cfg.noise_adapt:
                     self._adapt_noise(pred, c3, hyps[0])
+        self._insert(pre.t, pre.odom, init)
         self.kf_est.append(np.asarray(init, float))
         self.kf_cov.append(cov)
-        self._insert(k, init)
         if force_free is not None:
             self._add_free(k, force_free)
         elif contact is None and (self.cfg.free_space == "all" or (self.cfg.free_space == "near" and self._near(pred))):
@@ -736,7 +697,7 @@ class OnlineSmoother:
         self._scale_n += 1
         nu = c.noise_prior_dof
         lo, hi = c.noise_scale_bounds
-        self.noise_scale = np.clip((nu + self._scale_sum) / (nu + self._scale_n), max(lo, self.cfg.noise_adapt_floor), hi)
+        self.keyframe_graph.noise_scale = np.clip((nu + self._scale_sum) / (nu + self._scale_n), max(lo, self.cfg.noise_adapt_floor), hi)
 
     def _rescue(self) -> None:
         """A contact surprised the prediction: the estimate may sit in a wrong basin. Re-solve the
@@ -744,14 +705,12 @@ class OnlineSmoother:
         iSAM2 from its solution. Costs one batch solve; counted in ``rescues``."""
         import time
 
-        from graphbounce.smoother.localize import batch_solve
-
         t0 = time.perf_counter()
-        vals, info = batch_solve(self)
+        res = batch_solve(self.keyframe_graph, self.estimate_values())
         self._isam = gtsam.ISAM2(self._isam_params())
-        self._isam.update(info["graph"], vals)
-        self.graph = info["graph"]
-        self.contacts = [r for r, a in zip(self.contacts, info["active"]) if a]
+        self._isam.update(res.graph, res.values)
+        self.factor_graph = res.graph
+        self.keyframe_graph.keep_contacts(res.active)
         est = self._isam.calculateEstimate()
         self.kf_est = [_pose_arr(est.atPose2(X(k))) for k in range(len(self.kf_t))]
         if self.cfg.calibration:
@@ -759,11 +718,8 @@ class OnlineSmoother:
         self.rescues.append(time.perf_counter() - t0)
 
     def _add_contact_factors(self, k: int, f: np.ndarray, t: float, pred: np.ndarray | None, hyps: list[Hypothesis]) -> None:
-        fd = contact_distance_factor(X(k), self.esdf, self._n_dist)
-        fn = contact_normal_factor(X(k), self.esdf, f, self._n_norm)
-        for fac in (fd, fn):
-            self._pg.add(fac)
-            self.graph.add(fac)
+        for fac in self.keyframe_graph.contact_factors(k, f):
+            self._add_factor(fac)
         self.contacts.append(ContactRecord(t=t, k=k, direction=f.copy(), hypotheses=hyps, predicted=pred))
 
     def _update(self, extra: int = 0) -> None:

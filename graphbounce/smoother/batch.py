@@ -1,0 +1,313 @@
+"""Batch solve of a :class:`~graphbounce.smoother.graph.KeyframeGraph`: hypotheses, outliers, noise fit.
+
+:func:`batch_solve` optimises the whole graph robustly (alternative contact hypotheses, outlier
+test, final polish); :func:`fit_noise` fits the noise variance scales of a solved graph by variance
+component estimation; :func:`noise_report` turns the scales into physical units. All of them read
+the graph's public bookkeeping and build factors with its builders only.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import gtsam
+import numpy as np
+
+from graphbounce.core.geometry import between, compose
+from graphbounce.errors import ConfigError
+from graphbounce.smoother.config import SmootherConfig
+from graphbounce.smoother.graph import C, X, FactorTag, KeyframeGraph
+from graphbounce.smoother.preintegration import corrected_delta
+
+NOISE_COMPONENTS = ("odom_t", "odom_y", "contact_d", "contact_n")
+
+
+@dataclass
+class BatchResult:
+    """What :func:`batch_solve` found.
+
+    Attributes:
+        values: the solution (every ``X(k)``, and ``C(0)`` with calibration).
+        graph: the final factor graph (for marginals).
+        error: its total error at ``values``.
+        active: per :meth:`KeyframeGraph.candidate_contacts` entry (accepted contacts, then
+            gate-rejected ones with a keyframe): in the final graph.
+        scales: the variance scales used {"odom_t", "odom_y", "contact_d", "contact_n"}.
+        alternatives_tried, alternatives_taken: contact hypotheses re-solved from / kept.
+        outliers_removed: contacts removed as false detections.
+    """
+
+    values: gtsam.Values
+    graph: gtsam.NonlinearFactorGraph
+    error: float
+    active: list[bool]
+    scales: dict[str, float]
+    alternatives_tried: int
+    alternatives_taken: int
+    outliers_removed: int
+
+    def summary(self) -> dict[str, Any]:
+        """The scalar fields and ``active``/``scales`` as a plain dict (no gtsam objects)."""
+        return {"error": self.error, "alternatives_tried": self.alternatives_tried, "alternatives_taken": self.alternatives_taken,
+                "outliers_removed": self.outliers_removed, "active": list(self.active), "scales": dict(self.scales)}
+
+
+def _reinit_from(kg: KeyframeGraph, values: gtsam.Values, kp: int, k0: int, new: np.ndarray, calib: np.ndarray | None) -> gtsam.Values:
+    """Copy of ``values`` re-initialised for a contact hypothesis: X(k0) = ``new``, later keyframes by
+    dead reckoning from it (the preintegrated odometry, calibration-corrected), keyframes after the
+    previous contact ``kp`` ramp linearly from their value to the dead-reckoned one (all of 0..k0
+    dead-reckoned backwards when kp < 0)."""
+    out = gtsam.Values(values)
+    z = [corrected_delta(b.delta, b.jac, calib) if calib is not None else b.delta for b in kg.betweens]
+    q = np.asarray(new, float)
+    out.update(X(k0), gtsam.Pose2(*q))
+    for k in range(k0 + 1, kg.num_keyframes):
+        q = compose(q, z[k - 1])
+        out.update(X(k), gtsam.Pose2(*q))
+    q = np.asarray(new, float)
+    for k in range(k0 - 1, max(kp, -1), -1):
+        q = compose(q, between(z[k], np.zeros(3)))  # X(k) = X(k+1) * z_k^-1
+        p = values.atPose2(X(k))
+        pa = np.array([p.x(), p.y(), p.theta()])
+        a = 1.0 if kp < 0 else (k - kp) / (k0 - kp)
+        d = q - pa
+        d[2] = (d[2] + np.pi) % (2 * np.pi) - np.pi
+        out.update(X(k), gtsam.Pose2(*(pa + a * d)))
+    return out
+
+
+def _optimize(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, cfg: SmootherConfig, optimizer: str | None = None) -> gtsam.Values:
+    opt = optimizer or cfg.batch_optimizer
+    if opt == "gn":
+        p = gtsam.GaussNewtonParams()
+        p.setMaxIterations(cfg.batch_max_iterations)
+        p.setRelativeErrorTol(1e-6)
+        return gtsam.GaussNewtonOptimizer(graph, values, p).optimize()
+    if opt == "lm":
+        p = gtsam.LevenbergMarquardtParams()
+        p.setMaxIterations(cfg.batch_max_iterations)
+        p.setRelativeErrorTol(1e-6)
+        return gtsam.LevenbergMarquardtOptimizer(graph, values, p).optimize()
+    raise ConfigError(f"SmootherConfig.batch_optimizer: expected 'gn' or 'lm', got {cfg.batch_optimizer!r}")
+
+
+def _sub(v: gtsam.Values, w: tuple[int, int] | None) -> gtsam.Values:
+    """The poses of window ``w`` (all of ``v`` when None)."""
+    if w is None:
+        return v
+    out = gtsam.Values()
+    for k in range(w[0], w[1] + 1):
+        out.insert(X(k), v.atPose2(X(k)))
+    return out
+
+
+def _merge(v: gtsam.Values, part: gtsam.Values, w: tuple[int, int] | None) -> gtsam.Values:
+    """``v`` with window ``w``'s poses taken from ``part`` (``part`` itself when None)."""
+    if w is None:
+        return part
+    out = gtsam.Values(v)
+    for k in range(w[0], w[1] + 1):
+        out.update(X(k), part.atPose2(X(k)))
+    return out
+
+
+def _poses_only(v: gtsam.Values, n: int) -> gtsam.Values:
+    out = gtsam.Values()
+    for k in range(n):
+        out.insert(X(k), v.atPose2(X(k)))
+    return out
+
+
+def batch_solve(kg: KeyframeGraph, start: gtsam.Values, scales: dict[str, float] | None = None) -> BatchResult:
+    """Batch-optimise the whole keyframe graph, robustly.
+
+    1. Hypotheses: on a fast surrogate graph (native between factors with the calibration frozen at
+       its current estimate, contact noise widened by ``hypothesis_widen`` for wider basins on the
+       non-smooth ESDF) re-solve from each alternative contact hypothesis; keep the lowest error.
+    2. Outliers: a contact whose own factors cost more than ``outlier_check`` is removed if the
+       graph error without it drops by more than ``outlier_drop`` (a false detection).
+    3. Polish on the true graph (calibration variable, true noise) with GN (or LM).
+
+    Args:
+        kg: the keyframe graph of a run (e.g. ``OnlineSmoother.keyframe_graph`` after the replay).
+        start: initial values of every ``X(k)`` (and ``C(0)`` with calibration), e.g. the incremental estimate.
+        scales: noise variance scales {"odom_t", "odom_y", "contact_d", "contact_n"} relative to the
+            config (default: the graph's running odometry scales, contacts 1).
+
+    Returns:
+        a :class:`BatchResult`. Gate-rejected contacts with a keyframe join the hypothesis
+        comparison (if the online estimate is in a wrong basin they are the evidence for the right
+        one) and stay active only if consistent after it.
+    """
+    cfg = kg.cfg
+    sc = kg.default_scales()
+    sc.update(scales or {})
+    n_acc = len(kg.contacts)
+    contacts = kg.candidate_contacts()
+    init = start
+    calib = np.asarray(init.atVector(C(0))) if cfg.calibration and init.exists(C(0)) else None
+
+    def build(widen: float, native: bool, active: list[bool], window: tuple[int, int] | None = None,
+              anchor: gtsam.Values | None = None) -> gtsam.NonlinearFactorGraph:
+        return kg.build(sc, active, calib, native=native, widen=widen, window=window, anchor=anchor)
+
+    def own_error(v: gtsam.Values, k: int, f: np.ndarray) -> float:
+        return sum(fac.error(v) for fac in kg.contact_factors(k, f, 1.0, sc["contact_d"], sc["contact_n"]))
+
+    use_windows = kg.num_keyframes > cfg.batch_window_keyframes
+
+    def window_of(ci: int) -> tuple[int, int] | None:
+        if not use_windows:
+            return None
+        ks = sorted(k for k, _ in contacts)
+        i = ks.index(contacts[ci][0])
+        ka = ks[i - 2] if i >= 2 else 0
+        kb = ks[i + 2] if i + 2 < len(ks) else kg.num_keyframes - 1
+        return ka, kb
+
+    active = [True] * len(contacts)
+    best = init if calib is None else _poses_only(init, kg.num_keyframes)
+    tried = taken = removed = 0
+    if cfg.batch_hypotheses and any(len(r.hypotheses) >= 2 for r in kg.contacts):
+        wide_full = build(cfg.hypothesis_widen, True, active)
+        best = _optimize(wide_full, best, cfg)
+        for ci, r in enumerate(kg.contacts):
+            kp = kg.contacts[ci - 1].k if ci > 0 else -1
+            if len(r.hypotheses) < 2:
+                continue
+            w = window_of(ci)
+            wide = wide_full if w is None else build(cfg.hypothesis_widen, True, active, w, best)
+            best_err = wide.error(_sub(best, w))
+            cur = best.atPose2(X(r.k))
+            cur_a = np.array([cur.x(), cur.y(), cur.theta()])
+            for h in r.hypotheses:
+                if np.hypot(*(h.pose[:2] - cur_a[:2])) < 0.15:
+                    continue
+                tried += 1
+                kp_w = kp if (w is None or kp < 0) else max(kp, w[0])
+                start_v = _sub(_reinit_from(kg, best, kp_w, r.k, h.pose, calib), w)
+                if w is not None and w[1] < kg.num_keyframes - 1:
+                    start_v.update(X(w[1]), best.atPose2(X(w[1])))
+                cand = _optimize(wide, start_v, cfg, cfg.hypothesis_optimizer)
+                err = wide.error(cand)
+                if err < best_err - 1e-6:
+                    best, best_err = _merge(best, cand, w), err
+                    taken += 1
+                    cur = best.atPose2(X(r.k))
+                    cur_a = np.array([cur.x(), cur.y(), cur.theta()])
+    for ci in range(n_acc, len(contacts)):
+        k, fd = contacts[ci]
+        active[ci] = own_error(best, k, fd) < cfg.outlier_check
+    if cfg.outlier_check < float("inf") and contacts:
+        g = build(1.0, True, active)
+        best = _optimize(g, best, cfg)
+        own = [own_error(best, k, fd) for k, fd in contacts]
+        checks = 0
+        for ci in np.argsort(own)[::-1]:
+            if not active[ci]:
+                continue
+            if own[ci] < cfg.outlier_check or checks >= cfg.outlier_max_checks or removed >= max(1, int(cfg.outlier_max_fraction * len(contacts))):
+                break
+            checks += 1
+            w = window_of(int(ci))
+            g1 = g if w is None else build(1.0, True, active, w, best)
+            err = g1.error(_sub(best, w))
+            trial = list(active)
+            trial[ci] = False
+            g2 = build(1.0, True, trial, w, best)
+            cand = _optimize(g2, _sub(best, w), cfg)
+            e2 = g2.error(cand)
+            if err - e2 > cfg.outlier_drop:
+                active, best = trial, _merge(best, cand, w)
+                removed += 1
+                if w is None:
+                    g = g2
+    graph = build(1.0, False, active)
+    if calib is not None:
+        best = gtsam.Values(best)
+        best.insert(C(0), init.atVector(C(0)))
+    best = _optimize(graph, best, cfg)
+    return BatchResult(values=best, graph=graph, error=float(graph.error(best)), active=active, scales=dict(sc),
+                       alternatives_tried=tried, alternatives_taken=taken, outliers_removed=removed)
+
+
+@dataclass
+class NoiseFit:
+    """What :func:`fit_noise` found: variance scales per component, VCE iterations, whether they
+    converged, the redundancy per component, and the calibration estimate at the fit (None without)."""
+
+    scales: dict[str, float]
+    iterations: int
+    converged: bool
+    redundancy: dict[str, float]
+    calib: np.ndarray | None
+
+
+def fit_noise(kg: KeyframeGraph, values: gtsam.Values, active: list[bool], scales: dict[str, float],
+              measured: bool = False) -> NoiseFit:
+    """Noise self-calibration of a solved batch graph (see :mod:`graphbounce.smoother.variance`).
+
+    Iterates: the batch graph (with the calibration variable: it absorbs part of the residual and
+    must take its share of the redundancy) built with the current variance scales, Gauss-Newton
+    solve, one VCE update, until every scale changes by less than ``noise_fit_tol`` or
+    ``noise_fit_iterations`` re-solves.
+
+    Args:
+        kg: the keyframe graph of the run; values: a batch solution; active: the contacts in it
+            (as :attr:`BatchResult.active`); scales: starting variance scales; measured: the
+            odometry white noise was measured (its prior weighs ``noise_prior_dof_measured``).
+
+    Returns:
+        a :class:`NoiseFit`.
+    """
+    from graphbounce.smoother.variance import ScaledFactor, update_scales, vce_step
+
+    cfg = kg.cfg
+    calib = np.asarray(values.atVector(C(0))) if cfg.calibration and values.exists(C(0)) else None
+    cur = _poses_only(values, kg.num_keyframes)
+    if calib is not None:
+        cur.insert(C(0), calib)
+    sc = dict(scales)
+    stats: dict[str, Any] = {}
+    converged = False
+    it = 0
+    eps = np.eye(3) * 1e-10
+    for it in range(1, cfg.noise_fit_iterations + 1):
+        tags: list[FactorTag] = []
+        g = kg.build(sc, active, calib, tags=tags)
+        scaled: list[ScaledFactor] = []
+        for tag in tags:
+            if tag.kind == "between":
+                b = kg.betweens[tag.item]
+                scaled.append(ScaledFactor(tag.index, ("odom_t", "odom_y", None), (b.cov_t, b.cov_y, b.cov_i + eps)))
+            elif tag.kind == "contact_d":
+                scaled.append(ScaledFactor(tag.index, ("contact_d",), (np.eye(1),), robust=True))
+            else:
+                scaled.append(ScaledFactor(tag.index, ("contact_n",), (np.eye(2),), robust=True, rank=1))
+        cur = _optimize(g, cur, cfg)
+        stats = vce_step(g, cur, scaled, sc)
+        nu_o = cfg.noise_prior_dof_measured if measured else cfg.noise_prior_dof
+        dof = {"odom_t": nu_o, "odom_y": nu_o, "contact_d": cfg.noise_prior_dof, "contact_n": cfg.noise_prior_dof}
+        new = update_scales(stats, sc, dof, cfg.noise_scale_bounds, cfg.noise_fit_relax)
+        change = max(abs(np.log(new[k] / sc[k])) for k in new)
+        sc = new
+        if change < np.log1p(cfg.noise_fit_tol):
+            converged = True
+            break
+    return NoiseFit(scales=sc, iterations=it, converged=converged, redundancy={k: float(v.redundancy) for k, v in stats.items()},
+                    calib=np.asarray(cur.atVector(C(0))) if calib is not None else None)
+
+
+def noise_report(cfg: SmootherConfig, scales: dict[str, float]) -> dict[str, float]:
+    """Fitted noise values in physical units from variance scales (relative to ``cfg``):
+    the odometry white noise (the four ``OdometryNoise`` rates) and the contact sigmas."""
+    n = cfg.odometry_noise
+    rt, ry = float(np.sqrt(scales["odom_t"])), float(np.sqrt(scales["odom_y"]))
+    return {
+        "odom_translation_scale": rt, "odom_heading_scale": ry,
+        "xy_per_sqrt_m": n.xy_per_sqrt_m * rt, "xy_per_sqrt_s": n.xy_per_sqrt_s * rt,
+        "yaw_per_sqrt_m": n.yaw_per_sqrt_m * ry, "yaw_per_sqrt_s": n.yaw_per_sqrt_s * ry,
+        "contact_distance_sigma": cfg.contact_distance_sigma * float(np.sqrt(scales.get("contact_d", 1.0))),
+        "contact_normal_sigma": cfg.contact_normal_sigma * float(np.sqrt(scales.get("contact_n", 1.0))),
+    }

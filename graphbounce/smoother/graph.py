@@ -1,0 +1,241 @@
+"""The keyframe graph both smoothers share: what entered the graph, and the one place that builds its factors.
+
+Variables: ``Pose2`` keyframes ``X(k)`` in ``map`` and, with odometry calibration, the calibration
+vector ``C(0)``. Factors: a prior on ``X(0)`` (and one on ``C(0)``); an odometry between factor
+per consecutive keyframe pair (the preintegrated delta and its covariance components, scaled by
+the running odometry variance scales); a contact-distance and a contact-normal factor per contact
+(robust noise); one-sided free-space factors on keyframes known to be in free space.
+
+:class:`KeyframeGraph` holds the bookkeeping (keyframe stamps, odometry poses and initial values,
+betweens, contacts accepted and rejected, free-space observations, the variance scales) and the
+factor builders; :class:`~graphbounce.smoother.online.OnlineSmoother` appends to it as messages
+arrive and feeds the factors it builds to iSAM2 / the fixed-lag smoother;
+:func:`~graphbounce.smoother.batch.batch_solve` rebuilds the whole graph from it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import gtsam
+import numpy as np
+
+from factors.gtsam_factors import calibrated_between_factor, contact_distance_factor, contact_normal_factor, free_space_factor, robust_noise
+from graphbounce.core.esdf import ESDF
+from graphbounce.core.geometry import rot2
+from graphbounce.core.types import FloatArray
+from graphbounce.smoother.config import SmootherConfig
+from graphbounce.smoother.hypotheses import Hypothesis
+from graphbounce.smoother.preintegration import N_CALIB, corrected_delta
+
+X = gtsam.symbol_shorthand.X
+C = gtsam.symbol_shorthand.C  # C(0): odometry calibration vector
+DEFAULT_INITIAL_COV = np.diag([0.02**2, 0.02**2, 0.01**2])
+
+
+def body_to_map_cov(cov3: FloatArray, theta: float) -> FloatArray:
+    """Rotate a Pose2 marginal's (body-frame) 2x2 position block into the map frame (m^2)."""
+    r = rot2(theta)
+    return r @ np.asarray(cov3)[:2, :2] @ r.T
+
+
+def pose_array(p: gtsam.Pose2) -> np.ndarray:
+    """(3,) x (m), y (m), yaw (rad) of a gtsam Pose2."""
+    return np.array([p.x(), p.y(), p.theta()])
+
+
+@dataclass
+class ContactRecord:
+    """A contact that entered the graph.
+
+    Attributes:
+        t: contact stamp (s); k: keyframe index; direction: (2,) base_link force direction.
+        hypotheses: candidate poses found at insertion (best first); empty if not searched.
+        predicted: (3,) predicted pose at insertion (map).
+    """
+
+    t: float
+    k: int
+    direction: np.ndarray
+    hypotheses: list[Hypothesis] = field(default_factory=list)
+    predicted: np.ndarray | None = None
+
+
+@dataclass
+class Between:
+    """An odometry between factor's data: keyframes i -> j, preintegrated delta (3,), calibration
+    Jacobian (3, 4) and the covariance components (translation, heading, impact; 3x3 each)."""
+
+    i: int
+    j: int
+    delta: np.ndarray
+    jac: np.ndarray
+    cov_t: np.ndarray
+    cov_y: np.ndarray
+    cov_i: np.ndarray
+
+    def cov(self, scale_t: float = 1.0, scale_y: float = 1.0) -> np.ndarray:
+        """(3, 3) covariance with the odometry noise variance scales applied (m^2, rad^2)."""
+        return scale_t * self.cov_t + scale_y * self.cov_y + self.cov_i + np.eye(3) * 1e-10
+
+
+@dataclass
+class RejectedContact:
+    """A contact that did not enter the graph: stamp (s), best hypothesis cost (nan if not searched),
+    keyframe (-1 if none), base_link direction (2,), and the reason ("before_odometry",
+    "bad_direction", "no_approach", "gate", "unmatched")."""
+
+    t: float
+    cost: float
+    k: int
+    direction: np.ndarray
+    reason: str
+
+
+@dataclass(frozen=True)
+class FactorTag:
+    """What a factor of a :meth:`KeyframeGraph.build` graph is: its index in the graph, its kind
+    ("between", "contact_d" or "contact_n") and the item it came from (between or contact index)."""
+
+    index: int
+    kind: str
+    item: int
+
+
+class KeyframeGraph:
+    """Keyframes, odometry betweens, contacts and free-space observations of one run, and the factor builders.
+
+    Args:
+        esdf: the map's ESDF (contact and free-space factors).
+        config: :class:`SmootherConfig` (noise sigmas, robust kernel, calibration prior).
+        initial_pose: (3,) start pose in ``map`` (x, y, yaw).
+        initial_cov: (3, 3) its covariance (m^2, rad^2; body-frame tangent).
+    """
+
+    def __init__(self, esdf: ESDF, config: SmootherConfig, initial_pose: FloatArray, initial_cov: FloatArray) -> None:
+        self.esdf = esdf
+        self.cfg = config
+        self.initial_pose = np.asarray(initial_pose, dtype=float).reshape(3)
+        self.initial_cov = np.asarray(initial_cov, dtype=float)
+        self.kf_t: list[float] = []  # keyframe stamps (s)
+        self.kf_odom: list[np.ndarray] = []  # (3,) corrected odom-frame pose at each keyframe
+        self.initial = gtsam.Values()  # the initial value of every variable, as inserted
+        self.betweens: list[Between] = []
+        self.contacts: list[ContactRecord] = []
+        self.contacts_rejected: list[RejectedContact] = []
+        self.free_space_keys: list[int] = []
+        self.free_space_margins: list[float] = []
+        # running odometry variance scales (translation, heading) applied to new between factors
+        self.noise_scale = np.ones(2)
+
+    @property
+    def num_keyframes(self) -> int:
+        """Keyframes so far."""
+        return len(self.kf_t)
+
+    def default_scales(self) -> dict[str, float]:
+        """Variance scales of every noise component: the running odometry scales, contacts 1."""
+        return {"odom_t": float(self.noise_scale[0]), "odom_y": float(self.noise_scale[1]), "contact_d": 1.0, "contact_n": 1.0}
+
+    def candidate_contacts(self) -> list[tuple[int, np.ndarray]]:
+        """(keyframe, base_link direction) of every accepted contact, then of every gate-rejected
+        contact that has a keyframe (the batch solve re-tests those)."""
+        return [(r.k, r.direction) for r in self.contacts] + [(r.k, r.direction) for r in self.contacts_rejected if r.k >= 0]
+
+    def keep_contacts(self, active: list[bool]) -> None:
+        """Drop the accepted contacts whose flag in ``active`` (aligned with :meth:`candidate_contacts`) is False."""
+        self.contacts = [r for r, a in zip(self.contacts, active) if a]
+
+    # --- recording ---------------------------------------------------------------------------------
+    def add_keyframe(self, t: float, odom: np.ndarray, init: np.ndarray) -> int:
+        """A new keyframe at stamp ``t`` (s) with odom-frame pose ``odom`` (3,) and initial value ``init`` (3,, map)."""
+        k = len(self.kf_t)
+        self.kf_t.append(float(t))
+        self.kf_odom.append(np.asarray(odom, float).copy())
+        self.initial.insert(X(k), gtsam.Pose2(float(init[0]), float(init[1]), float(init[2])))
+        return k
+
+    # --- factor builders ---------------------------------------------------------------------------
+    def prior_factors(self, calibration: bool) -> list[Any]:
+        """The prior on ``X(0)`` and, if ``calibration``, the zero-mean prior on ``C(0)``."""
+        out: list[Any] = [gtsam.PriorFactorPose2(X(0), gtsam.Pose2(*self.initial_pose), gtsam.noiseModel.Gaussian.Covariance(self.initial_cov))]
+        if calibration:
+            out.append(gtsam.PriorFactorVector(C(0), np.zeros(N_CALIB), gtsam.noiseModel.Diagonal.Sigmas(np.asarray(self.cfg.calib_sigmas, float))))
+        return out
+
+    def between_factor(self, b: Between, scale_t: float, scale_y: float, calibrated: bool, frozen_calib: np.ndarray | None = None) -> Any:
+        """The odometry factor of ``b`` with variance scales ``scale_t``/``scale_y``: with
+        ``calibrated`` a factor on ``X(i), X(j), C(0)``; otherwise a native ``BetweenFactorPose2``
+        of the delta corrected by ``frozen_calib`` (or the raw delta when None)."""
+        nm = gtsam.noiseModel.Gaussian.Covariance(b.cov(scale_t, scale_y))
+        if calibrated:
+            return calibrated_between_factor(X(b.i), X(b.j), C(0), b.delta, b.jac, nm)
+        z = corrected_delta(b.delta, b.jac, frozen_calib) if frozen_calib is not None else b.delta
+        return gtsam.BetweenFactorPose2(X(b.i), X(b.j), gtsam.Pose2(*z), nm)
+
+    def contact_factors(self, k: int, direction: np.ndarray, widen: float = 1.0, var_d: float = 1.0, var_n: float = 1.0) -> list[Any]:
+        """The contact-distance and contact-normal factors of a contact on ``X(k)`` with force
+        direction ``direction`` (2,, base_link); sigmas widened by ``widen`` and variance scales ``var_d``/``var_n``."""
+        c = self.cfg
+        nd = robust_noise(c.contact_distance_sigma * widen * np.sqrt(var_d), 1, c.robust, c.robust_k)
+        nn = robust_noise(c.contact_normal_sigma * widen * np.sqrt(var_n), 2, c.robust, c.robust_k)
+        return [contact_distance_factor(X(k), self.esdf, nd), contact_normal_factor(X(k), self.esdf, direction, nn)]
+
+    def free_space_factor(self, k: int, margin: float = 0.0) -> Any:
+        """The one-sided factor ESDF(X(k)) >= ``margin`` (m)."""
+        return free_space_factor(X(k), self.esdf, robust_noise(self.cfg.free_space_sigma, 1, None), margin)
+
+    def build(
+        self,
+        scales: dict[str, float],
+        active: list[bool],
+        calib: np.ndarray | None,
+        native: bool = False,
+        widen: float = 1.0,
+        window: tuple[int, int] | None = None,
+        anchor: gtsam.Values | None = None,
+        tags: list[FactorTag] | None = None,
+    ) -> gtsam.NonlinearFactorGraph:
+        """The whole graph (or a window of it) from the bookkeeping.
+
+        Args:
+            scales: variance scales {"odom_t", "odom_y", "contact_d", "contact_n"}.
+            active: per :meth:`candidate_contacts` entry, whether its factors are in the graph.
+            calib: the calibration estimate, or None without a calibration variable.
+            native: native between factors with the calibration frozen at ``calib`` (no ``C(0)``).
+            widen: factor on the contact sigmas (wider basins for the hypothesis search).
+            window: keyframes ``(ka, kb)`` inclusive (None: all); its inner ends are held by tight
+                priors at ``anchor`` (except ``X(0)`` and the last keyframe).
+            anchor: values of the window's end keyframes.
+            tags: if given, filled with a :class:`FactorTag` per between and contact factor.
+        """
+        ka, kb = window if window is not None else (0, self.num_keyframes - 1)
+        inside = lambda k: ka <= k <= kb  # noqa: E731
+        g = gtsam.NonlinearFactorGraph()
+        priors = self.prior_factors(not native and calib is not None)
+        if ka == 0:
+            g.add(priors[0])
+        for f in priors[1:]:
+            g.add(f)
+        calibrated = not native and calib is not None
+        for bi, b in enumerate(self.betweens):
+            if inside(b.i) and inside(b.j):
+                if tags is not None:
+                    tags.append(FactorTag(int(g.size()), "between", bi))
+                g.add(self.between_factor(b, scales["odom_t"], scales["odom_y"], calibrated, calib))
+        for k, m in zip(self.free_space_keys, self.free_space_margins):
+            if inside(k):
+                g.add(self.free_space_factor(k, m))
+        if window is not None and anchor is not None:
+            tight = gtsam.noiseModel.Diagonal.Sigmas(np.array([1e-3, 1e-3, 1e-3]))
+            for k in {ka, kb}:
+                if k > 0 and not (k == kb and kb == self.num_keyframes - 1):
+                    g.add(gtsam.PriorFactorPose2(X(k), anchor.atPose2(X(k)), tight))
+        for ci, ((k, f), a) in enumerate(zip(self.candidate_contacts(), active)):
+            if a and inside(k):
+                for kind, fac in zip(("contact_d", "contact_n"), self.contact_factors(k, f, widen, scales["contact_d"], scales["contact_n"])):
+                    if tags is not None:
+                        tags.append(FactorTag(int(g.size()), kind, ci))
+                    g.add(fac)
+        return g
