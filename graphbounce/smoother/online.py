@@ -23,19 +23,19 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass
 from typing import Any
 
 import gtsam
 import numpy as np
 
 from graphbounce.core.esdf import ESDF
-from graphbounce.core.geometry import between, compose, wrap_angle
+from graphbounce.core.geometry import compose, wrap_angle
 from graphbounce.core.types import FloatArray
 from graphbounce.detection import ContactDetector
 from graphbounce.errors import ConfigError
 from graphbounce.smoother.batch import batch_solve
 from graphbounce.smoother.config import SmootherConfig
+from graphbounce.smoother.correction import OdometryCorrector
 from graphbounce.smoother.graph import (  # noqa: F401 (X, C, the records and DEFAULT_INITIAL_COV: re-exported)
     DEFAULT_INITIAL_COV,
     C,
@@ -51,15 +51,6 @@ from graphbounce.smoother.hypotheses import Hypothesis, contact_hypotheses
 from graphbounce.smoother.preintegration import N_CALIB, Preintegrator, adjoint_inverse, corrected_delta, interpolate_odometry
 
 _MODES = ("isam2", "fixed-lag")
-
-
-@dataclass
-class _ImpactWindow:
-    t0: float
-    f: np.ndarray  # base_link force direction at t0
-    yaw0: float  # corrected odom yaw at t0
-    removed: float = 0.0
-    t_end: float | None = None
 
 
 class OnlineSmoother:
@@ -125,17 +116,12 @@ class OnlineSmoother:
         self.fuse_gyro = self.cfg.heading_source == "wheels"
         self.odom_t: list[float] = []
         self.odom_corr: list[np.ndarray] = []
-        self._raw_last: np.ndarray | None = None
-        self._corr_last: np.ndarray | None = None
-        self._t_last = 0.0
-        self._impact: _ImpactWindow | None = None
-        self.impact_windows: list[tuple[float, float, float]] = []  # (start s, end s, removed m)
+        self._odo = OdometryCorrector(self.cfg, self.fuse_gyro)
         self._buf_raw: list[np.ndarray] = []
         self._kf_raw = np.zeros(3)  # raw odom pose at the latest keyframe
         self._buf_var: list[tuple[float, tuple[float, float] | None]] = []
-        self._gyro_t: deque[float] = deque()
-        self._gyro_int: deque[float] = deque()
-        self._gyro_rate = 0.0
+        # the gyro integral's samples (read by tests; the same deques the corrector appends to)
+        self._gyro_t, self._gyro_int = self._odo.gyro.t, self._odo.gyro.integral
         self._raw_hist: deque[tuple[float, np.ndarray]] = deque(maxlen=1000)
         self._measured_at = -math.inf
         self.measured_noise: Any = None  # the latest OdometryWhiteNoise (online measurement)
@@ -215,7 +201,7 @@ class OnlineSmoother:
             while self._twist_hist and self._twist_hist[0][0] < t - 2.0:
                 self._twist_hist.popleft()
         if self._pre is None:
-            self._raw_last, self._corr_last, self._t_last = pose_odom.copy(), pose_odom.copy(), float(t)
+            self._odo.reset(float(t), pose_odom.copy(), pose_odom.copy())
             self._kf_raw = pose_odom.copy()
             self.odom_t.append(float(t))
             self.odom_corr.append(pose_odom.copy())
@@ -225,7 +211,7 @@ class OnlineSmoother:
             return  # out of order: ignore (the run reader already rejects these)
         if self.cfg.noise_measure:
             self._raw_hist.append((float(t), pose_odom.copy()))
-        corr, var, ndir = self._correct(float(t), pose_odom)
+        corr, var, ndir = self._odo.correct(float(t), pose_odom)
         self.odom_t.append(float(t))
         self.odom_corr.append(corr)
         self._pre.add(float(t), corr, var, ndir)
@@ -263,72 +249,12 @@ class OnlineSmoother:
         """Feed IMU yaw rates (rad/s, base_link z) at stamps ``t`` (s); used when the gyro is fused
         (``heading_source="wheels"``): the heading increment of each odometry step is the gyro's
         integral over it (bias and scale are estimated in the calibration variable)."""
-        tt = np.atleast_1d(np.asarray(t, dtype=float))
-        ww = np.atleast_1d(np.asarray(wz, dtype=float))
-        for ti, wi in zip(tt.tolist(), ww.tolist()):
-            if not (math.isfinite(ti) and math.isfinite(wi)):
-                continue  # a NaN sample would poison the running integral for the rest of the run
-            if self._gyro_t:
-                t_prev = self._gyro_t[-1]
-                if ti <= t_prev:
-                    continue
-                self._gyro_int.append(self._gyro_int[-1] + 0.5 * (wi + self._gyro_rate) * (ti - t_prev))
-            else:
-                self._gyro_int.append(0.0)
-            self._gyro_t.append(ti)
-            self._gyro_rate = wi
-        while len(self._gyro_t) > 2 and self._gyro_t[1] < self._t_last - 5.0:
-            self._gyro_t.popleft()
-            self._gyro_int.popleft()
+        self._odo.gyro.add(t, wz, self._odo.t_last)
 
-    def _gyro_heading(self, t: float) -> float | None:
-        """Integrated gyro heading at ``t`` (rad, arbitrary origin); extrapolated with the last rate."""
-        if not self._gyro_t:
-            return None
-        gt = self._gyro_t
-        if t >= gt[-1]:
-            return self._gyro_int[-1] + self._gyro_rate * (t - gt[-1])
-        if t <= gt[0]:
-            return self._gyro_int[0] - self._gyro_rate * (gt[0] - t)
-        return float(np.interp(t, np.asarray(gt), np.asarray(self._gyro_int)))
-
-    def _correct(self, t: float, raw: np.ndarray) -> tuple[np.ndarray, float, tuple[float, float] | None]:
-        """The odometry pose after gyro fusion and impact windows, and the step's impact variance
-        (m^2) and direction (body frame) for the preintegrator."""
-        assert self._raw_last is not None and self._corr_last is not None
-        step = between(self._raw_last, raw)
-        if self.fuse_gyro:
-            g1, g0 = self._gyro_heading(t), self._gyro_heading(self._t_last)
-            if g1 is not None and g0 is not None:
-                step[2] = g1 - g0
-        var, ndir = 0.0, None
-        imp = self._impact
-        c = self.cfg
-        if imp is not None and t > imp.t0:
-            if t - imp.t0 > c.impact_window + 1e-9:
-                self._close_impact(self._t_last)
-            else:
-                rel = float(self._corr_last[2] - imp.yaw0)
-                cr, sr = math.cos(rel), math.sin(rel)
-                fx, fy = cr * imp.f[0] + sr * imp.f[1], -sr * imp.f[0] + cr * imp.f[1]
-                inward = -(step[0] * fx + step[1] * fy)
-                dt = t - self._t_last
-                if inward > 0.0:
-                    step[0] += inward * fx
-                    step[1] += inward * fy
-                    var, ndir = inward**2, (fx, fy)
-                    imp.removed += inward
-                if c.impact_window_mode == "auto" and dt > 0 and max(inward, 0.0) / dt < c.impact_slip_speed:
-                    self._close_impact(t)
-        corr = compose(self._corr_last, step)
-        self._raw_last, self._corr_last, self._t_last = np.asarray(raw, float).copy(), corr, t
-        return corr, var, ndir
-
-    def _close_impact(self, t: float) -> None:
-        imp = self._impact
-        if imp is not None:
-            self.impact_windows.append((imp.t0, t, imp.removed))
-        self._impact = None
+    @property
+    def impact_windows(self) -> list[tuple[float, float, float]]:
+        """Every closed impact window: (start s, end s, odometry removed m)."""
+        return self._odo.windows
 
     def corrected_odometry(self) -> tuple[np.ndarray, np.ndarray]:
         """Stamps (N,) and odom-frame poses (N, 3) of every odometry message after gyro fusion and
@@ -380,15 +306,9 @@ class OnlineSmoother:
             self.contacts_rejected.append(RejectedContact(t, float("nan"), -1, f.copy(), "unmatched"))
             return -1
         self._add_contact_factors(k, f, t, None, [])
-        self._start_impact(t, f, float(self._corr_last[2]) if self._corr_last is not None else 0.0)
+        self._odo.start_impact(t, f, float(self._odo.corr_last[2]) if self._odo.corr_last is not None else 0.0)
         self._update(extra=self.cfg.contact_iterations)
         return k
-
-    def _start_impact(self, t: float, f: np.ndarray, yaw0: float) -> None:
-        if self.cfg.impact_window <= 0:
-            return
-        self._close_impact(t)
-        self._impact = _ImpactWindow(t0=t, f=np.asarray(f, float).copy(), yaw0=yaw0)
 
     def add_free_space_observation(self, t: float | None = None, margin: float = 0.0) -> int:
         """The robot is known to be in free space now (e.g. a planned contact did not happen).
@@ -548,13 +468,12 @@ class OnlineSmoother:
                 dt = t - pre.t
                 step = np.asarray(self._twist, float) * dt
                 pre.add(t, compose(pre.odom, step))
-                assert self._raw_last is not None
-                self._raw_last = compose(self._raw_last, step)
-                self._corr_last = pre.odom.copy()
-                self._t_last = t
+                odo = self._odo
+                assert odo.raw_last is not None
+                odo.reset(t, compose(odo.raw_last, step), pre.odom.copy())
                 self._buf_t.append(t)
                 self._buf_odom.append(pre.odom.copy())
-                self._buf_raw.append(self._raw_last.copy())
+                self._buf_raw.append(odo.raw_last.copy())
                 self._buf_var.append((0.0, None))
             return
         # t inside the buffer: re-integrate up to t, keep the rest (raw) for after the keyframe
@@ -579,7 +498,7 @@ class OnlineSmoother:
         self._buf_odom = [np.asarray(o) for o in bo[1 : 1 + n_before]] + [o_t]
         self._buf_raw = [np.asarray(o) for o in br[1 : 1 + n_before]] + [r_t]
         self._buf_var = old_var[:n_before] + [(0.0, None)]
-        self._raw_last, self._corr_last, self._t_last = r_t, o_t, t
+        self._odo.reset(t, r_t, o_t)
         self._rest = (rest_t, rest_r)
 
     def _keyframe(self, contact: np.ndarray | None = None, contact_t: float | None = None, force_free: float | None = None) -> int:
@@ -634,11 +553,11 @@ class OnlineSmoother:
         self._rest = None
         pre.reset(pre.t, pre.odom)
         self._buf_t, self._buf_odom, self._buf_raw, self._buf_var = [], [], [], []
-        assert self._raw_last is not None
-        self._kf_raw = self._raw_last.copy()
+        assert self._odo.raw_last is not None
+        self._kf_raw = self._odo.raw_last.copy()
         if contact is not None and (not hyps or hyps[0].cost <= self.cfg.impact_max_cost):
             # only a contact the map explains well: a false detection must not edit the odometry
-            self._start_impact(float(contact_t if contact_t is not None else pre.t), contact, float(pre.odom[2]))
+            self._odo.start_impact(float(contact_t if contact_t is not None else pre.t), contact, float(pre.odom[2]))
         self._update(extra=self.cfg.contact_iterations if contact is not None else 0)
         if contact is not None and hyps and hyps[0].cost > self.cfg.rescue_cost and self._isam is not None \
                 and len(self.kf_t) <= self.cfg.rescue_max_keyframes:
@@ -646,7 +565,7 @@ class OnlineSmoother:
         if rest:
             n = len(rest[0])
             for i, (tt, raw) in enumerate(zip(*rest)):
-                corr, var, nd = self._correct(float(tt), raw)
+                corr, var, nd = self._odo.correct(float(tt), raw)
                 self.odom_corr[len(self.odom_corr) - n + i] = corr
                 pre.add(float(tt), corr, var, nd)
                 self._buf_t.append(float(tt))

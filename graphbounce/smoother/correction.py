@@ -1,0 +1,143 @@
+"""Corrected wheel odometry for the online smoother: gyro heading fusion and impact windows.
+
+:class:`OdometryCorrector` turns each raw odometry pose (``odom`` frame) into the corrected pose
+the between factors integrate: with the gyro fused, the heading increment of each step is the
+gyro's integral over it (:class:`GyroHeading`); during an impact window after a contact, the
+step's motion into the obstacle (along the contact's force direction, which the wheels report
+while slipping against it) is removed and returned as extra variance for the preintegrator.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from graphbounce.core.geometry import between, compose
+from graphbounce.core.types import FloatArray
+from graphbounce.smoother.config import SmootherConfig
+
+
+class GyroHeading:
+    """Running trapezoidal integral of the IMU yaw rate (rad, arbitrary origin), kept for the last ~5 s."""
+
+    def __init__(self) -> None:
+        self.t: deque[float] = deque()  # sample stamps (s)
+        self.integral: deque[float] = deque()  # integral at each stamp (rad)
+        self.rate = 0.0  # latest yaw rate (rad/s)
+
+    def add(self, t: float | FloatArray, wz: float | FloatArray, t_keep: float) -> None:
+        """Yaw rates ``wz`` (rad/s) at stamps ``t`` (s); non-finite and out-of-order samples are
+        skipped; samples older than ``t_keep - 5`` s are dropped (two are always kept)."""
+        tt = np.atleast_1d(np.asarray(t, dtype=float))
+        ww = np.atleast_1d(np.asarray(wz, dtype=float))
+        for ti, wi in zip(tt.tolist(), ww.tolist()):
+            if not (math.isfinite(ti) and math.isfinite(wi)):
+                continue  # a NaN sample would poison the running integral for the rest of the run
+            if self.t:
+                t_prev = self.t[-1]
+                if ti <= t_prev:
+                    continue
+                self.integral.append(self.integral[-1] + 0.5 * (wi + self.rate) * (ti - t_prev))
+            else:
+                self.integral.append(0.0)
+            self.t.append(ti)
+            self.rate = wi
+        while len(self.t) > 2 and self.t[1] < t_keep - 5.0:
+            self.t.popleft()
+            self.integral.popleft()
+
+    def at(self, t: float) -> float | None:
+        """Integrated heading at ``t`` (rad); extrapolated with the last rate; None before any sample."""
+        if not self.t:
+            return None
+        gt = self.t
+        if t >= gt[-1]:
+            return self.integral[-1] + self.rate * (t - gt[-1])
+        if t <= gt[0]:
+            return self.integral[0] - self.rate * (gt[0] - t)
+        return float(np.interp(t, np.asarray(gt), np.asarray(self.integral)))
+
+
+@dataclass
+class _ImpactWindow:
+    t0: float
+    f: np.ndarray  # base_link force direction at t0
+    yaw0: float  # corrected odom yaw at t0
+    removed: float = 0.0
+
+
+class OdometryCorrector:
+    """The corrected odometry stream (see the module docstring).
+
+    Args:
+        config: :class:`SmootherConfig` (``impact_window``, ``impact_window_mode``, ``impact_slip_speed``).
+        fuse_gyro: take each step's heading increment from the gyro.
+
+    Attributes:
+        raw_last, corr_last: (3,) the latest raw and corrected odom-frame poses (None before the first).
+        t_last: their stamp (s).
+        windows: every closed impact window as (start s, end s, removed m).
+    """
+
+    def __init__(self, config: SmootherConfig, fuse_gyro: bool) -> None:
+        self.cfg = config
+        self.fuse_gyro = fuse_gyro
+        self.gyro = GyroHeading()
+        self.raw_last: np.ndarray | None = None
+        self.corr_last: np.ndarray | None = None
+        self.t_last = 0.0
+        self.windows: list[tuple[float, float, float]] = []
+        self._impact: _ImpactWindow | None = None
+
+    def reset(self, t: float, raw: np.ndarray, corr: np.ndarray) -> None:
+        """Set the latest raw and corrected poses (3,) and their stamp ``t`` (s)."""
+        self.raw_last, self.corr_last, self.t_last = raw, corr, t
+
+    def correct(self, t: float, raw: np.ndarray) -> tuple[np.ndarray, float, tuple[float, float] | None]:
+        """The corrected pose (3,) for raw odometry ``raw`` at ``t`` (s), and the step's impact
+        variance (m^2) and direction (body frame) for the preintegrator (0, None outside a window)."""
+        assert self.raw_last is not None and self.corr_last is not None
+        step = between(self.raw_last, raw)
+        if self.fuse_gyro:
+            g1, g0 = self.gyro.at(t), self.gyro.at(self.t_last)
+            if g1 is not None and g0 is not None:
+                step[2] = g1 - g0
+        var, ndir = 0.0, None
+        imp = self._impact
+        c = self.cfg
+        if imp is not None and t > imp.t0:
+            if t - imp.t0 > c.impact_window + 1e-9:
+                self.close_impact(self.t_last)
+            else:
+                rel = float(self.corr_last[2] - imp.yaw0)
+                cr, sr = math.cos(rel), math.sin(rel)
+                fx, fy = cr * imp.f[0] + sr * imp.f[1], -sr * imp.f[0] + cr * imp.f[1]
+                inward = -(step[0] * fx + step[1] * fy)
+                dt = t - self.t_last
+                if inward > 0.0:
+                    step[0] += inward * fx
+                    step[1] += inward * fy
+                    var, ndir = inward**2, (fx, fy)
+                    imp.removed += inward
+                if c.impact_window_mode == "auto" and dt > 0 and max(inward, 0.0) / dt < c.impact_slip_speed:
+                    self.close_impact(t)
+        corr = compose(self.corr_last, step)
+        self.raw_last, self.corr_last, self.t_last = np.asarray(raw, float).copy(), corr, t
+        return corr, var, ndir
+
+    def start_impact(self, t: float, f: np.ndarray, yaw0: float) -> None:
+        """Open an impact window at ``t`` (s) for force direction ``f`` (2,, base_link) at corrected yaw ``yaw0`` (rad)."""
+        if self.cfg.impact_window <= 0:
+            return
+        self.close_impact(t)
+        self._impact = _ImpactWindow(t0=t, f=np.asarray(f, float).copy(), yaw0=yaw0)
+
+    def close_impact(self, t: float) -> None:
+        """Close the open impact window (if any) at ``t`` (s)."""
+        imp = self._impact
+        if imp is not None:
+            self.windows.append((imp.t0, t, imp.removed))
+        self._impact = None
