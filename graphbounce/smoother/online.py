@@ -21,7 +21,6 @@ method here returns the 2x2 position block rotated into ``map``.
 
 from __future__ import annotations
 
-import math
 from collections import deque
 from typing import Any
 
@@ -29,12 +28,13 @@ import gtsam
 import numpy as np
 
 from graphbounce.core.esdf import ESDF
-from graphbounce.core.geometry import compose, wrap_angle
+from graphbounce.core.geometry import compose
 from graphbounce.core.types import FloatArray
 from graphbounce.detection import ContactDetector
 from graphbounce.errors import ConfigError
 from graphbounce.smoother.batch import batch_solve
 from graphbounce.smoother.config import SmootherConfig
+from graphbounce.smoother.adapt import OnlineNoise
 from graphbounce.smoother.correction import OdometryCorrector
 from graphbounce.smoother.graph import (  # noqa: F401 (X, C, the records and DEFAULT_INITIAL_COV: re-exported)
     DEFAULT_INITIAL_COV,
@@ -109,9 +109,6 @@ class OnlineSmoother:
         self._rest: tuple[list, list] | None = None
         self.calib = np.zeros(N_CALIB)
         self._twist_hist: deque[tuple[float, float, float]] = deque()
-        # noise self-calibration: evidence for the graph's odometry variance scales (translation, heading)
-        self._scale_sum = np.zeros(2)
-        self._scale_n = 0
         # corrected odometry (gyro heading, impact windows) at every odometry message
         self.fuse_gyro = self.cfg.heading_source == "wheels"
         self.odom_t: list[float] = []
@@ -122,9 +119,7 @@ class OnlineSmoother:
         self._buf_var: list[tuple[float, tuple[float, float] | None]] = []
         # the gyro integral's samples (read by tests; the same deques the corrector appends to)
         self._gyro_t, self._gyro_int = self._odo.gyro.t, self._odo.gyro.integral
-        self._raw_hist: deque[tuple[float, np.ndarray]] = deque(maxlen=1000)
-        self._measured_at = -math.inf
-        self.measured_noise: Any = None  # the latest OdometryWhiteNoise (online measurement)
+        self._noise = OnlineNoise(esdf, self.cfg, self.fuse_gyro)  # noise self-calibration
 
     def _isam_params(self) -> gtsam.ISAM2Params:
         """iSAM2 parameters (one relinearization threshold for all variables; a per-type threshold
@@ -181,6 +176,11 @@ class OnlineSmoother:
         return self.keyframe_graph.noise_scale
 
     @property
+    def measured_noise(self) -> Any:
+        """The latest online white-noise measurement (``OdometryWhiteNoise``), or None."""
+        return self._noise.measured
+
+    @property
     def contacts_detected(self) -> int:
         """Contacts offered (detected by the IMU detector or passed to :meth:`add_contact`)."""
         return self._contacts_detected
@@ -210,7 +210,7 @@ class OnlineSmoother:
         if t < self._pre.t:
             return  # out of order: ignore (the run reader already rejects these)
         if self.cfg.noise_measure:
-            self._raw_hist.append((float(t), pose_odom.copy()))
+            self._noise.add_odometry(float(t), pose_odom)
         corr, var, ndir = self._odo.correct(float(t), pose_odom)
         self.odom_t.append(float(t))
         self.odom_corr.append(corr)
@@ -535,8 +535,9 @@ class OnlineSmoother:
                 hyps = []
             else:
                 init = hyps[0].pose
-                if self.cfg.noise_adapt:
-                    self._adapt_noise(pred, c3, hyps[0])
+                scale = self._noise.contact_scales(pred, c3, hyps[0], self.noise_scale) if self.cfg.noise_adapt else None
+                if scale is not None:
+                    self.keyframe_graph.noise_scale = scale
         self._insert(pre.t, pre.odom, init)
         self.kf_est.append(np.asarray(init, float))
         self.kf_cov.append(cov)
@@ -546,8 +547,10 @@ class OnlineSmoother:
             self._add_free(k)
         if contact is not None:
             self._add_contact_factors(k, contact, float(contact_t if contact_t is not None else pre.t), pred, hyps)
-        if self.cfg.noise_measure and pre.t - self._measured_at >= self.cfg.noise_measure_every and len(self._raw_hist) >= 100:
-            self._measure_noise(pre)
+        if self._noise.measure_due(pre.t):
+            measured = self._noise.measure(pre.t, self.cfg.odometry_noise)
+            if measured is not None:
+                pre.noise = measured
         # restart integration at this keyframe; replay odometry that arrived after a split point
         rest = self._rest
         self._rest = None
@@ -573,50 +576,6 @@ class OnlineSmoother:
                 self._buf_raw.append(np.asarray(raw))
                 self._buf_var.append((var, nd))
         return k
-
-    def _measure_noise(self, pre: Preintegrator) -> None:
-        """Re-measure the white odometry noise from recent odometry; later steps use it."""
-        from dataclasses import replace
-
-        from graphbounce.smoother.variance import measure_odometry_noise
-
-        self._measured_at = pre.t
-        hist = list(self._raw_hist)
-        m = measure_odometry_noise(np.array([h[0] for h in hist]), np.array([h[1] for h in hist]))
-        if m is None:
-            return
-        self.measured_noise = m
-        base = self.cfg.odometry_noise
-        yaw = base.yaw_per_sqrt_s if self.fuse_gyro else max(m.yaw_per_sqrt_s, 1e-5)
-        pre.noise = replace(base, xy_per_sqrt_s=max(m.xy_per_sqrt_s, 1e-5), yaw_per_sqrt_s=yaw,
-                xy_per_sqrt_m=base.xy_per_sqrt_m * self.cfg.noise_measure_distance, yaw_per_sqrt_m=base.yaw_per_sqrt_m * self.cfg.noise_measure_distance)
-
-    def _adapt_noise(self, pred: np.ndarray, c3: np.ndarray, h: Hypothesis) -> None:
-        """Running estimate of the odometry variance scales from an accepted contact's innovation:
-        the offset of the best hypothesis from the prediction along the surface normal (position,
-        variance ``n^T P n + sigma_d^2``) and the heading the force direction requires (variance
-        ``P_yaw + sigma_n^2``); an inverse-gamma prior with ``noise_prior_dof`` pseudo-contacts at 1."""
-        c = self.cfg
-        n, _ = self.esdf.normal(h.pose[:2])
-        n = np.asarray(n, float).reshape(2)
-        nn = float(np.linalg.norm(n))
-        if nn < 0.5:
-            return
-        n = n / nn
-        pm = body_to_map_cov(c3, float(pred[2]))
-        vp = float(n @ pm @ n)
-        yv = float(c3[2, 2])
-        dn = float(n @ (h.pose[:2] - pred[:2]))
-        sa2 = c.contact_normal_sigma**2
-        dth = float(wrap_angle(h.pose[2] - pred[2])) * (yv + sa2) / max(yv, 1e-12)
-        cap = 50.0
-        st = self.noise_scale[0] * min(max(dn**2 - c.contact_distance_sigma**2, 0.0) / max(vp, 1e-12), cap)
-        sy = self.noise_scale[1] * min(max(dth**2 - sa2, 0.0) / max(yv, 1e-12), cap)
-        self._scale_sum += (st, sy)
-        self._scale_n += 1
-        nu = c.noise_prior_dof
-        lo, hi = c.noise_scale_bounds
-        self.keyframe_graph.noise_scale = np.clip((nu + self._scale_sum) / (nu + self._scale_n), max(lo, self.cfg.noise_adapt_floor), hi)
 
     def _rescue(self) -> None:
         """A contact surprised the prediction: the estimate may sit in a wrong basin. Re-solve the
