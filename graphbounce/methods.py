@@ -110,7 +110,7 @@ def localize(run: Run, esdf: ESDF, method: str, options: LocalizeOptions | Mappi
             cfg = replace(cfg, **changes)
         est = localize_pf(run, esdf, cfg, np.random.default_rng(opt.seed), contacts=opt.contacts, detection=opt.detection)
     elif method in SMOOTHER_METHODS:
-        from graphbounce.smoother import localize_run
+        from graphbounce.smoother.localize import localize_run
 
         est = localize_run(run, esdf, method, opt.smoother, contacts=opt.contacts if opt.contacts is not None else opt.contact_source)
     else:

@@ -5,7 +5,12 @@ factors): ``Pose2`` keyframes ``X(k)`` in ``map``; a prior on ``X(0)``; between 
 preintegrated odometry and its propagated covariance; at each contact a contact-distance and a
 contact-normal ``CustomFactor`` (robust noise) on the contact keyframe; one-sided free-space
 factors on keyframes near obstacles. This module decides when keyframes are made (odometry
-preintegration, gyro fusion, impact windows, contact gating) and runs the incremental solver.
+preintegration, contact gating, late contacts that split a preintegration) and runs the
+incremental solver; the corrected odometry stream (gyro fusion, impact windows) is
+:mod:`graphbounce.smoother.correction`, the online noise self-calibration :mod:`graphbounce.smoother.adapt`.
+It is a little over 600 lines because keyframing, the preintegration split at a contact stamp and
+the two incremental back-ends share the state of one message stream; splitting them further would
+spread that state over several objects.
 
 A contact that surprises the prediction triggers a rescue: the whole graph is re-solved by
 :func:`graphbounce.smoother.batch.batch_solve` and iSAM2 restarts from its solution.
