@@ -242,6 +242,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = command("demo", "the main job on the bundled map: simulate, localize with every method, plan, navigate")
     p.add_argument("--out", default="demo-out", metavar="DIR", help="output folder (run, trajectories, recordings, figures, summary.json)")
     _add_seed(p, "the simulation, the particle filter and the navigation")
+    _add_params(p)
     p.add_argument("--json", action="store_true", help="print summary.json on stdout instead of the table (no progress messages)")
 
     p = command("params", "print the effective robot profile (params YAML that --params reads back, or JSON)")

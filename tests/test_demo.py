@@ -37,3 +37,39 @@ def test_demo_writes_one_recording_file_with_three_recordings(tmp_path: Path, ca
     assert rows["batch"]["ape"]["rmse"] < rows["odom"]["ape"]["rmse"]
     for key in ("fig_trajectories", "fig_error", "fig_plans", "fig_navigation", "summary", "run"):
         assert Path(summary["files"][key]).exists(), key
+    assert summary["profile"] == "default" and summary["robot"]["radius"] == 0.2
+
+
+def test_demo_params_too_large_robot_is_one_line_error(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A profile whose robot does not fit the demo's start is refused before any work, naming the radius."""
+    out = tmp_path / "demo"
+    assert main(["demo", "--out", str(out), "--set", "robot.radius=1.5", "--json"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "robot radius 1.5 m" in err[0] and "start" in err[0], err
+    assert not (out / "run").exists()  # nothing simulated
+
+
+def test_demo_params_simulates_the_profile_robot(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    """``demo --params create3``: the simulated robot and the localization configs are the profile's."""
+    import graphbounce.commands.demo as demo
+    from graphbounce.params import load_profile
+
+    seen: dict[str, object] = {}
+
+    class Stop(Exception):
+        pass
+
+    def fake_run_scenario(name: str, seed: int = 0, **kw: object) -> None:
+        seen.update(kw, name=name)
+        raise Stop
+
+    import graphbounce.sim as sim
+
+    monkeypatch.setattr(sim, "run_scenario", fake_run_scenario)
+    with pytest.raises(Stop):
+        main(["demo", "--out", str(tmp_path / "d"), "--params", "create3", "--json"])
+    prof = load_profile("create3")
+    robot = seen["robot"]
+    assert seen["name"] == "paper-localization" and seen["robot_radius"] == prof.robot.radius
+    assert robot.radius == prof.robot.radius and robot.odom_rate_hz == prof.robot.odom_rate_hz  # type: ignore[attr-defined]
+    assert robot.heading_source == prof.robot.heading_source and robot.bumper  # type: ignore[attr-defined]

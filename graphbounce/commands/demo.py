@@ -7,6 +7,11 @@
 5. write everything into the output folder: the run, TUM trajectories, one ``demo.rrd`` holding the
    localization, plan and navigation recordings (each its own recording with its own blueprint), PNG
    figures and ``summary.json``; print where each is and how to view the recordings.
+
+With ``--params FILE|NAME`` (and ``--set``) the demo runs the robot that profile describes: the
+simulated robot (radius, drive, rates, heading source, noise, slip, impacts) is the profile's
+``robot`` section, and localization, planning and navigation use the profile's configs. Without
+them it is the default profile, which is what the README's figures show.
 """
 
 from __future__ import annotations
@@ -88,16 +93,27 @@ def run(args: argparse.Namespace) -> int:
     from graphbounce.methods import LocalizeOptions, localize
     from graphbounce.sim import default_map_path, run_scenario
 
+    from graphbounce.commands.common import require_free
+    from graphbounce.commands.simulate import robot_from_profile
+    from graphbounce.params import profile_from_args
+    from graphbounce.sim.robots import load_robot
+
     quiet = bool(args.json)
+    profile = profile_from_args(args)
+    custom = bool(args.params or args.set)
+    robot = robot_from_profile(args)[0] if custom else load_robot("default")
+    radius = float(profile.robot.radius)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     st = _Stages(quiet)
     files: dict[str, str] = {}
 
-    st.start("simulating the paper-localization scenario on the bundled room map")
+    st.start(f"simulating the paper-localization scenario on the bundled room map (robot {robot.name}, radius {radius:g} m)")
     map_path = default_map_path()
-    esdf = build_esdf(load_map(map_path), robot_radius=0.2)
-    run_ = run_scenario("paper-localization", seed=args.seed, map_path=map_path)
+    esdf = build_esdf(load_map(map_path), robot_radius=radius)
+    require_free(esdf, NAV_START[:2], f"the demo's navigation start (robot radius {radius:g} m from --params)")
+    require_free(esdf, NAV_GOAL, f"the demo's navigation goal (robot radius {radius:g} m from --params)")
+    run_ = run_scenario("paper-localization", seed=args.seed, map_path=map_path, robot=robot, robot_radius=radius)
     bag = write_run(run_, out / "run", storage="mcap")
     files["run"] = str(bag)
     gt = run_.ground_truth
@@ -108,7 +124,7 @@ def run(args: argparse.Namespace) -> int:
     estimates = []
     rows = []
     for m in METHODS:
-        est = localize(run_, esdf, m, LocalizeOptions(seed=args.seed))
+        est = localize(run_, esdf, m, LocalizeOptions(seed=args.seed, **profile.localize_configs()))
         res = evaluate_estimate(est, gt)
         path = write_tum(out / "trajectories" / f"{m}.tum", est.t, est.pose)
         files[f"tum_{m}"] = str(path)
@@ -124,18 +140,21 @@ def run(args: argparse.Namespace) -> int:
     st.start("planning bounce paths for three thresholds")
     from planner.api import BouncePlanner
 
-    planner = BouncePlanner(esdf)
+    planner = BouncePlanner(esdf, profile.planner)
     sweep = _plan_sweep(planner, np.array(NAV_START[:2]), np.array(NAV_GOAL), 0.05)
     write_json(out / "plans.json", [p.to_dict() for p in sweep])
     files["plans"] = str(out / "plans.json")
     st.done(", ".join(f"threshold {p.threshold:.3f} m: {p.bounces} bounces" for p in sweep if p.found))
 
     st.start("closed-loop navigation with the bounce planner (blind, bumping on purpose)")
-    from graphbounce.nav.loop import NavConfig
     from graphbounce.nav.sim_robot import navigate_sim
 
-    nav_threshold = 0.2
-    trial = navigate_sim(esdf, NAV_START, NAV_GOAL, NavConfig(threshold=nav_threshold), seed=args.seed, planner=planner)
+    from dataclasses import replace
+
+    nav_threshold = 0.2 if not custom else float(profile.nav.threshold)
+    trial = navigate_sim(esdf, NAV_START, NAV_GOAL, replace(profile.nav, threshold=nav_threshold), seed=args.seed, planner=planner,
+                         drive=profile.robot.drive, sim_config=robot.sim_config(), smoother_config=profile.smoother,
+                         detection=profile.detection)
     nav = trial.to_dict()
     st.done(f"reached={nav['reached']}, true final error {nav['final_error_m']:.3f} m, {nav['contacts']} contacts, {nav['replans']} replans")
 
@@ -172,6 +191,8 @@ def run(args: argparse.Namespace) -> int:
     summary = {
         "map": str(map_path),
         "scenario": "paper-localization",
+        "profile": profile.robot.name,
+        "robot": robot.to_meta(),
         "seed": args.seed,
         "localization": rows,
         "plans": [{k: v for k, v in p.to_dict().items() if k != "waypoints"} for p in sweep],
