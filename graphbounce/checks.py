@@ -94,5 +94,24 @@ def initial_pose_override(initial_pose: Sequence[float] | None, initialpose_topi
 def run_problems(map_path: str | Path, esdf: ESDF, run: Run, initial_pose: Sequence[float] | None = None,
                  initialpose_topic: str = "/initialpose") -> list[str]:
     """Every check above for a run read with ``initial_pose`` / ``initialpose_topic``, localized on ``map_path``."""
-    out = [m for m in (initial_pose_override(initial_pose, initialpose_topic, run), map_mismatch(map_path, esdf.map, run)) if m]
+    out = topic_substitutions(run)
+    out += [m for m in (initial_pose_override(initial_pose, initialpose_topic, run), map_mismatch(map_path, esdf.map, run)) if m]
     return out + start_pose_problems(esdf, run)
+
+
+def recorded_robot_radius(run: Run) -> float | None:
+    """The robot radius (m) the run's ``meta.json`` records (simulated runs and the run contract), or None."""
+    meta = run.meta if isinstance(run.meta, dict) else {}
+    r = meta.get("robot_radius")
+    try:
+        r = float(r)
+    except (TypeError, ValueError):
+        return None
+    return r if math.isfinite(r) and r > 0 else None
+
+
+def topic_substitutions(run: Run) -> list[str]:
+    """One message per default topic the bag lacked and that was replaced by the bag's only topic of its type."""
+    subs = run.meta.get("read_report", {}).get("topic_substitutions", {}) if isinstance(run.meta, dict) else {}
+    return [f"no topic {want}; using {got}, the bag's only {kind} topic (name it with --{opt} or the profile's topics section)"
+            for want, (got, kind, opt) in subs.items()]

@@ -28,7 +28,7 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from graphbounce.checks import run_problems
+from graphbounce.checks import recorded_robot_radius, run_problems
 from graphbounce.core.esdf import ESDF, build_esdf
 from graphbounce.core.maps import load_map
 from graphbounce.errors import ConfigError, GraphBounceError, RunError
@@ -191,7 +191,8 @@ class RunJob:
         map: map YAML path.
         method: localization method.
         out_dir: output folder.
-        robot_radius: m.
+        robot_radius: m; None: the radius the run's ``meta.json`` records, else ``default_radius``.
+        default_radius: m, the profile's radius when neither the user nor the run names one.
         options: ``graphbounce.methods.LocalizeOptions`` fields (seed, pf_state, particles, contact_source).
         read: keyword arguments of ``graphbounce.io.bags.read_run`` (topics, initial_pose).
         max_dt: ground-truth association tolerance (s).
@@ -202,19 +203,28 @@ class RunJob:
     map: str
     method: str
     out_dir: str
-    robot_radius: float = 0.2
+    robot_radius: float | None = None
     options: dict[str, Any] = field(default_factory=dict)
     read: dict[str, Any] = field(default_factory=dict)
     max_dt: float = 0.01
+    default_radius: float = 0.2
 
 
 def localize_run_job(job: RunJob) -> dict[str, Any]:
     """Read, localize, write ``<out_dir>/<name>.tum`` and (with ground truth) evaluate one run; a summary row.
 
-    The row's ``warnings`` are :func:`graphbounce.checks.run_problems` (start pose, map, initial pose).
+    The row's ``warnings`` are :func:`graphbounce.checks.run_problems` (start pose, map, initial pose);
+    ``robot_radius`` / ``robot_radius_source`` say which radius inflated the map and where it came from.
     """
     run = read_run(job.run, **job.read)
-    esdf = cached_esdf(job.map, job.robot_radius)
+    recorded = recorded_robot_radius(run)
+    if job.robot_radius is not None:
+        radius, source = float(job.robot_radius), "--robot-radius / --params"
+    elif recorded is not None:
+        radius, source = recorded, "meta.json"
+    else:
+        radius, source = float(job.default_radius), "default profile"
+    esdf = cached_esdf(job.map, radius)
     warnings = run_problems(job.map, esdf, run, job.read.get("initial_pose"), job.read.get("initialpose_topic", "/initialpose"))
     est = localize(run, esdf, job.method, job.options)
     out = write_tum(Path(job.out_dir) / f"{job.name}.tum", est.t, est.pose)
@@ -222,6 +232,7 @@ def localize_run_job(job: RunJob) -> dict[str, Any]:
         "job": job.name, "run": job.run, "method": job.method, "poses": int(len(est.t)), "keyframes": int(est.keyframes),
         "contacts_detected": int(est.contacts_detected), "contacts_used": int(est.contacts_used),
         "runtime_s": float(est.runtime_s), "out": str(out), "warnings": warnings,
+        "robot_radius": radius, "robot_radius_source": source,
     }
     if run.ground_truth is not None and len(run.ground_truth) > 0:
         res = evaluate_estimate(est, run.ground_truth, max_dt=job.max_dt)

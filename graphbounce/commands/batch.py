@@ -11,10 +11,9 @@ import sys
 from pathlib import Path
 
 from graphbounce.commands.common import check_output_dir, warn
-from graphbounce.commands.io_args import read_kwargs
+from graphbounce.commands.io_args import read_kwargs, resolve_profile
 from graphbounce.commands.localize import options_from_args
 from graphbounce.io.atomic import dumps
-from graphbounce.params import resolve_args
 from graphbounce.runner import RunJob, localize_run_job, run_batch, write_summary
 
 
@@ -35,7 +34,7 @@ def job_names(paths: list[str]) -> list[str]:
 
 def run(args: argparse.Namespace) -> int:
     """Build one :class:`graphbounce.runner.RunJob` per run, run them, write the summary."""
-    profile = resolve_args(args)  # --params/--set; fills --robot-radius and topics left unset
+    profile = resolve_profile(args)  # --params/--set; fills --robot-radius and topics left unset
     out_dir = check_output_dir(args.out, "--out")
     out_dir.mkdir(parents=True, exist_ok=True)
     opts = options_from_args(args)
@@ -43,7 +42,8 @@ def run(args: argparse.Namespace) -> int:
                **profile.localize_configs()}
     read = read_kwargs(args)
     jobs = [
-        RunJob(name=n, run=str(p), map=str(args.map), method=args.method, out_dir=str(out_dir), robot_radius=args.robot_radius, options=options, read=read)
+        RunJob(name=n, run=str(p), map=str(args.map), method=args.method, out_dir=str(out_dir), robot_radius=args.robot_radius if args.radius_given else None, default_radius=float(args.robot_radius),
+               options=options, read=read)
         for n, p in zip(job_names(list(args.runs)), args.runs)
     ]
     rows = run_batch(jobs, localize_run_job, scheduler=args.scheduler, workers=args.workers,

@@ -19,7 +19,7 @@ from typing import Any
 from graphbounce.core.esdf import build_esdf
 from graphbounce.core.maps import load_map
 from graphbounce.core.noise import OdometryNoise
-from graphbounce.errors import RunError
+from graphbounce.errors import ConfigError, RunError
 from graphbounce.io.atomic import dumps, write_text
 from graphbounce.io.bags import read_run
 
@@ -27,20 +27,33 @@ from graphbounce.io.bags import read_run
 def run(args: argparse.Namespace) -> int:
     """Fit the profile of ``args.params`` to ``args.runs`` and write it to ``args.out``."""
     from graphbounce.commands.common import check_output_file
-    from graphbounce.params import dump_yaml, profile_from_args, resolve_args
+    from graphbounce.checks import recorded_robot_radius
+    from graphbounce.commands.common import note
+    from graphbounce.commands.io_args import resolve_profile
+    from graphbounce.params import dump_yaml, profile_from_args
     from graphbounce.smoother.calibrate import combine, fit_run
 
     out = check_output_file(args.out, "--out", ".yaml")
-    profile = resolve_args(args)
+    profile = resolve_profile(args)
     occ = load_map(args.map)
-    esdf = build_esdf(occ, robot_radius=float(args.robot_radius if args.robot_radius is not None else profile.robot.radius))
-    fits = []
+    runs = []
     for path in args.runs:
         r = read_run(path, odom_topic=args.odom_topic, imu_topic=args.imu_topic, initialpose_topic=args.initialpose_topic,
                      ground_truth_topic=args.ground_truth_topic, bumper_topic=args.bumper_topic, initial_pose=args.initial_pose)
         if r.initial_pose is None:
             raise RunError(f"{path}: no initial pose (/initialpose topic or --initial-pose X Y YAW)")
-        fits.append(fit_run(r, esdf, profile.smoother))
+        runs.append(r)
+    radius = float(args.robot_radius)
+    recorded = {recorded_robot_radius(r) for r in runs} - {None}
+    if not args.radius_given and recorded:
+        if len(recorded) > 1:
+            raise ConfigError(f"calibrate: the runs record different robot radii {sorted(recorded)} m (meta.json); "
+                              "calibrate one robot at a time or give --robot-radius")
+        radius = float(recorded.pop())
+        note("calibrate", f"robot radius {radius:g} m from the runs' meta.json (written to the profile's robot.radius)")
+    profile = replace(profile, robot=replace(profile.robot, radius=radius))
+    esdf = build_esdf(occ, robot_radius=radius)
+    fits = [fit_run(r, esdf, profile.smoother) for r in runs]
     cal = combine(fits)
     sm = profile.smoother
     a, b, c, d = cal.calibrated_noise

@@ -28,6 +28,11 @@ def warn(command: str, message: str) -> None:
     print(f"graphbounce {command}: warning: {' '.join(message.split())}", file=sys.stderr)
 
 
+def note(command: str, message: str) -> None:
+    """Print ``graphbounce <command>: note: <message>`` as one line on stderr (a choice made for the user, not a problem)."""
+    print(f"graphbounce {command}: note: {' '.join(message.split())}", file=sys.stderr)
+
+
 def _check_parent(p: Path, option: str) -> None:
     """The nearest existing ancestor of ``p`` must be a directory in which a file can be created (tried, then removed)."""
     parent = p.parent

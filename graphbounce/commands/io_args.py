@@ -1,6 +1,8 @@
 """The CLI's common run and recording options mapped onto the library calls.
 
-``--odom-topic`` ... ``--initial-pose`` go to :func:`graphbounce.io.bags.read_run`; rerun's
+``--params``/``--set`` give the robot profile (:func:`resolve_profile`); ``--odom-topic`` ...
+``--initial-pose`` go to :func:`graphbounce.io.bags.read_run`, and a run that records its robot radius
+(``meta.json``) supplies it when neither ``--robot-radius`` nor the profile names one; rerun's
 ``--rrd``/``--save`` and ``--connect [--url]`` go to :meth:`graphbounce.viz.rerun_log.Recorder.open`,
 after a quick check that a viewer listens at the URL. Kept here so that ``io/`` and ``viz/`` never
 see an argparse namespace.
@@ -11,9 +13,11 @@ from __future__ import annotations
 import argparse
 from typing import TYPE_CHECKING, Any
 
-from graphbounce.commands.common import viewer_unreachable, warn
+from graphbounce.checks import recorded_robot_radius
+from graphbounce.commands.common import note, viewer_unreachable, warn
 from graphbounce.errors import ConfigError
 from graphbounce.io.bags import read_run
+from graphbounce.params import Profile, resolve_args
 
 if TYPE_CHECKING:
     from graphbounce.run import Run
@@ -26,9 +30,45 @@ def read_kwargs(args: argparse.Namespace) -> dict[str, Any]:
             "ground_truth_topic": args.ground_truth_topic, "bumper_topic": args.bumper_topic, "initial_pose": args.initial_pose}
 
 
+def radius_given(args: argparse.Namespace) -> bool:
+    """Whether the user named the robot radius: ``--robot-radius``, a ``--params`` profile, or ``--set robot.radius=...``.
+
+    Call before :func:`resolve_profile` fills ``args.robot_radius`` from the profile.
+    """
+    return (args.robot_radius is not None or bool(args.params)
+            or any(item.replace(" ", "").startswith(("robot.radius=", "robot=")) for item in args.set))
+
+
+def resolve_profile(args: argparse.Namespace) -> Profile:
+    """The effective profile (:func:`graphbounce.params.resolve_args`), recording in ``args.radius_given``
+    whether the radius came from the user (:func:`radius_given`) rather than the default profile."""
+    args.radius_given = radius_given(args)
+    return resolve_args(args)
+
+
 def read_run_from_args(args: argparse.Namespace) -> "Run":
     """:func:`~graphbounce.io.bags.read_run` of ``args.run`` with the topic options and ``--initial-pose``."""
     return read_run(args.run, **read_kwargs(args))
+
+
+def take_recorded_radius(args: argparse.Namespace, run: "Run", command: str) -> str:
+    """Use the robot radius the run's ``meta.json`` records unless the user named one; returns its source.
+
+    When ``args.radius_given`` is false (see :func:`resolve_profile`) and the run records its robot's
+    radius, ``args.robot_radius`` becomes that radius, with one note on stderr: the ESDF must be
+    inflated by the radius of the robot that recorded the run. Returns ``"--robot-radius / --params"``,
+    ``"meta.json"`` or ``"default profile"``.
+    """
+    if args.radius_given:
+        return "--robot-radius / --params"
+    recorded = recorded_robot_radius(run)
+    if recorded is None:
+        return "default profile"
+    if recorded != args.robot_radius:
+        note(command, f"robot radius {recorded:g} m from the run's meta.json (the default profile's is {args.robot_radius:g} m; "
+                      "--robot-radius or --params override it)")
+        args.robot_radius = recorded
+    return "meta.json"
 
 
 def connect_to_viewer(args: argparse.Namespace, command: str) -> bool:

@@ -16,7 +16,7 @@ from typing import Any
 
 from graphbounce.checks import run_problems
 from graphbounce.commands.common import check_output_file, warn_run_problems
-from graphbounce.commands.io_args import connect_to_viewer, read_run_from_args, recorder_from_args
+from graphbounce.commands.io_args import connect_to_viewer, read_run_from_args, recorder_from_args, resolve_profile, take_recorded_radius
 from graphbounce.core.esdf import build_esdf
 from graphbounce.core.maps import load_map
 from graphbounce.evaluation import ape_summary, evaluate_estimate
@@ -25,7 +25,7 @@ from graphbounce.errors import ConfigError
 from graphbounce.io.atomic import dumps
 from graphbounce.io.tum import write_tum
 from graphbounce.methods import LocalizeOptions, localize
-from graphbounce.params import Profile, resolve_args
+from graphbounce.params import Profile
 
 
 def options_from_args(args: argparse.Namespace, profile: Profile | None = None) -> LocalizeOptions:
@@ -38,7 +38,7 @@ def options_from_args(args: argparse.Namespace, profile: Profile | None = None) 
 
 def run(args: argparse.Namespace) -> int:
     """Localize ``args.run`` with ``args.method``; see the module docstring."""
-    profile = resolve_args(args)  # --params/--set; fills --robot-radius and topics left unset
+    profile = resolve_profile(args)  # --params/--set; fills --robot-radius and topics left unset
     check_output_file(args.out, "--out")
     check_output_file(args.rrd, "--rrd", suffix=".rrd")
     if args.start == "unknown":
@@ -49,6 +49,7 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("--start-region: only with --start unknown")
     t_all = time.perf_counter()
     run_ = read_run_from_args(args)
+    radius_source = take_recorded_radius(args, run_, "localize")
     esdf = build_esdf(load_map(args.map), robot_radius=args.robot_radius)
     warn_run_problems("localize", run_problems(args.map, esdf, run_, args.initial_pose, args.initialpose_topic))
     connect = connect_to_viewer(args, "localize")  # before the long work
@@ -68,6 +69,7 @@ def run(args: argparse.Namespace) -> int:
         "out": out,
         "profile": profile.robot.name,
         "robot_radius": float(args.robot_radius),
+        "robot_radius_source": radius_source,
     }
     if args.method == "pf":
         result["pf_state"] = est.extras.get("state")

@@ -21,7 +21,7 @@ import numpy as np
 
 from graphbounce.checks import run_problems
 from graphbounce.commands.common import warn, warn_run_problems
-from graphbounce.commands.io_args import read_run_from_args
+from graphbounce.commands.io_args import read_run_from_args, take_recorded_radius
 from graphbounce.core.esdf import build_esdf
 from graphbounce.core.maps import load_map
 from graphbounce.errors import ConfigError
@@ -48,6 +48,7 @@ def run_global(args: argparse.Namespace, profile: Profile) -> int:
     region = _region(args)
     t_all = time.perf_counter()
     run_ = read_run_from_args(args)
+    take_recorded_radius(args, run_, "localize")
     esdf = build_esdf(load_map(args.map), robot_radius=args.robot_radius)
     warn_run_problems("localize", [p for p in run_problems(args.map, esdf, run_, None, args.initialpose_topic) if "start pose" not in p])
     if args.rrd or args.connect:
