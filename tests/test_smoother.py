@@ -168,6 +168,32 @@ def _ambiguous_run(cfg):
     return sm
 
 
+def test_batch_rebuild_is_the_online_graph():
+    """One factor builder: the graph the batch solve rebuilds from the keyframe bookkeeping (prior,
+    calibration prior, calibrated betweens, free-space and contact factors) is the graph the online
+    smoother fed iSAM2, factor for factor, at the estimate and away from it."""
+    from graphbounce.smoother.online import C
+
+    cfg = SmootherConfig(calibration=True, free_space="all", noise_adapt=False, rescue_cost=float("inf"))
+    sm = _ambiguous_run(cfg)
+    kg = sm.keyframe_graph
+    assert len(kg.free_space_keys) > 0 and len(kg.contacts) >= 1
+    n_rej = len(kg.candidate_contacts()) - len(kg.contacts)
+    vals = sm.estimate_values()
+    g = kg.build(kg.default_scales(), [True] * len(kg.contacts) + [False] * n_rej, np.asarray(vals.atVector(C(0))))
+    assert g.size() == sm.factor_graph.size()
+    off = gtsam.Values(vals)
+    for k in range(sm.num_keyframes):
+        p = vals.atPose2(X(k))
+        off.update(X(k), gtsam.Pose2(p.x() + 0.03 * math.sin(k), p.y() - 0.02, p.theta() + 0.01))
+    for v in (vals, off):
+        e_online, e_batch = sm.factor_graph.error(v), g.error(v)
+        assert e_online > 0 and e_batch == pytest.approx(e_online, rel=1e-12)
+    # the native surrogate (calibration frozen into the betweens) has no calibration variable or prior
+    native = kg.build(kg.default_scales(), [True] * len(kg.contacts) + [False] * n_rej, np.asarray(vals.atVector(C(0))), native=True)
+    assert native.size() == g.size() - 1 and C(0) not in native.keys()
+
+
 def test_ambiguous_contact_batch_recovers_from_wrong_basin():
     """The first contact (normal +x) fits block A (true, x = 1.3) and block B (x = 1.8, nearer the
     biased start). The robot then drives +x to the far wall: only A is consistent. The batch
