@@ -3,7 +3,9 @@
 Public API (imported lazily so ``import graphbounce.smoother`` stays light):
 ``SmootherConfig``, ``KeyframeGraph`` (what entered the graph, and its factor builders),
 ``OnlineSmoother`` (iSAM2 / fixed-lag), ``batch_solve`` (whole-graph solve), ``localize_run``
-(the run-level driver). Dependencies run one way: localize -> online -> batch -> graph.
+(the run-level driver). Dependencies run one way: localize -> online -> batch -> graph
+(``correction``: the corrected odometry stream, ``adapt``: online noise self-calibration, both used
+by online); pyproject's import-linter contracts hold that order.
 """
 
 from __future__ import annotations
