@@ -37,16 +37,14 @@ def test_imu_decoders_reject_a_nan_gyro_z(fast: bool) -> None:
 
 
 def test_smoother_skips_non_finite_gyro_samples() -> None:
-    from graphbounce.core.esdf import build_esdf
-    from graphbounce.core.maps import load_map
-    from graphbounce.sim import default_map_path
-    from graphbounce.smoother.online import OnlineSmoother
+    """A NaN or inf yaw rate is skipped, not integrated (it would poison the heading for the rest of the run)."""
+    from graphbounce.smoother.correction import GyroHeading
 
-    esdf = build_esdf(load_map(default_map_path()), robot_radius=0.2)
-    sm = OnlineSmoother(esdf, np.array([2.0, 2.0, 0.0]))
-    sm.add_gyro(np.array([0.0, 0.01, 0.02, 0.03]), np.array([0.1, np.nan, 0.1, np.inf]))
-    assert np.all(np.isfinite(sm._gyro_int)) and len(sm._gyro_t) == 2  # the two finite samples only
-    assert sm._gyro_int[-1] == pytest.approx(0.1 * 0.02)
+    g = GyroHeading()
+    g.add(np.array([0.0, 0.01, 0.02, 0.03]), np.array([0.1, np.nan, 0.1, np.inf]), t_keep=0.03)
+    assert np.all(np.isfinite(np.asarray(g.integral))) and list(g.t) == [0.0, 0.02]  # the two finite samples only
+    assert g.integral[-1] == pytest.approx(0.1 * 0.02)
+    assert g.at(0.04) == pytest.approx(0.1 * 0.02 + 0.1 * 0.02)  # extrapolated with the last finite rate
 
 
 def test_play_stops_at_once_during_a_long_gap() -> None:

@@ -122,8 +122,6 @@ class OnlineSmoother:
         self._buf_raw: list[np.ndarray] = []
         self._kf_raw = np.zeros(3)  # raw odom pose at the latest keyframe
         self._buf_var: list[tuple[float, tuple[float, float] | None]] = []
-        # the gyro integral's samples (read by tests; the same deques the corrector appends to)
-        self._gyro_t, self._gyro_int = self._odo.gyro.t, self._odo.gyro.integral
         self._noise = OnlineNoise(esdf, self.cfg, self.fuse_gyro)  # noise self-calibration
 
     def _isam_params(self) -> gtsam.ISAM2Params:
