@@ -12,7 +12,14 @@ NEES: at every ground-truth stamp, e^T P^-1 e of the position (2 dof), averaged 
 each stamp (ANEES); the 95 % band for M seeds is [chi2(0.025, 2M), chi2(0.975, 2M)] / M. We print
 the time-averaged ANEES and the fraction of stamps inside the band.
 
-Usage: ``python scripts/eval_smoother.py --seeds 20 --methods isam2,batch,fixed-lag``
+Start: the simulator starts every run exactly at the reported initial pose while reporting its
+``initial_cov`` (2 cm, 0.01 rad by default) as the start's uncertainty, so an estimator that
+carries that uncertainty is over-cautious against the truth by construction (NEES biased low).
+``--start drawn`` makes a run consistent with its own contract: the reported initial pose is
+drawn from N(true start, initial_cov) (seeded per seed), for every method and dead reckoning alike;
+``--start as-recorded`` (default) uses the run as simulated.
+
+Usage: ``python scripts/eval_smoother.py --seeds 20 --methods isam2,batch,fixed-lag [--start drawn]``
 """
 
 from __future__ import annotations
@@ -51,6 +58,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--noise-scale", type=float, default=1.0, help="scale contact sigmas and calibrated odometry noise")
     ap.add_argument("--odom-noise-scale", type=float, default=1.0, help="extra scale of the calibrated odometry noise")
     ap.add_argument("--robustness", action="store_true", help="also run with 10%% false + 10%% dropped contacts")
+    ap.add_argument("--start", default="as-recorded", choices=["as-recorded", "drawn"],
+                    help="as-recorded: the simulated run's start; drawn: the reported start drawn from its initial_cov")
     args = ap.parse_args(argv)
     cfg = scaled_config(SmootherConfig(calibration=not args.no_calibration), args.noise_scale, args.odom_noise_scale)
     if args.ablate:
@@ -61,6 +70,9 @@ def main(argv: list[str] | None = None) -> int:
     for seed in range(args.first_seed, args.first_seed + args.seeds):
         t0 = time.perf_counter()
         run = build_run(seed, args.scenario, args.profile, args.robot)
+        if args.start == "drawn" and run.initial_pose is not None and run.initial_cov is not None:
+            draw = np.linalg.cholesky(run.initial_cov) @ np.random.default_rng(3000 + seed).standard_normal(3)
+            run = replace(run, initial_pose=np.asarray(run.initial_pose, float) + draw)
         esdf = build_esdf_for(run) if (esdf is None or args.profile == "random" or args.robot) else esdf
         rng = np.random.default_rng(1000 + seed)
         contacts: Contacts | str | None = noisy_truth_contacts(run, rng) if args.contacts == "truth-noisy" else args.contacts

@@ -210,7 +210,7 @@ def test_live_in_memory_matches_offline_and_publishes_ros_messages(sim: dict) ->
     assert rms < 6e-3, rms
     assert s["contacts_used"] == off.contacts_used == 3
     np.testing.assert_allclose([c.t for c in live.segments[0].sm.contacts], [c["t"] for c in off.extras["contacts"]], rtol=0, atol=1e-9)
-    assert s["heading_source"]["used"] == off.extras["heading_source"] == "gyro" and s["heading_source"]["decided_by"].startswith("auto")
+    assert s["heading_source"]["used"] == off.extras["heading_source"] == "wheels" and s["heading_source"]["decided_by"].startswith("auto")
     # every published message decodes with rosbags into the right type and frames
     st = m.store()
     assert len(got["/graphbounce/pose"]) == s["published"]["/graphbounce/pose"] > 30
@@ -452,7 +452,7 @@ def test_live_over_zenoh_end_to_end(sim: dict, tmp_path: Path) -> None:
     assert len(est.t) == len(off.t)
     rms = _rms_vs(est.t, est.pose, off.t, off.pose)
     assert rms < 6e-3, rms  # live over the network vs offline `localize --method isam2` on the same run (as in memory)
-    assert summary["heading_source"]["used"] == "gyro"
+    assert summary["heading_source"]["used"] == "wheels"
     st = m.store()
     assert len(got["/graphbounce/pose"]) == summary["published"]["/graphbounce/pose"]
     for topic, ty, frame in (("/graphbounce/pose", m.POSE_COV_STAMPED, "map"), ("/tf", m.TF_MESSAGE, None), ("/graphbounce/contacts", m.CONTACT_TYPE, "map")):
