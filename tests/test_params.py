@@ -84,7 +84,7 @@ def test_dump_has_a_comment_with_units_on_every_key() -> None:
     missing = [ln for ln in keys if "  # " not in ln]
     assert missing == []
     assert "  radius: 0.2  # robot radius (m)" in text
-    assert "lag: 10.0  # fixed-lag smoother window (s)" in text
+    assert "lag: 60.0  # fixed-lag smoother window (s)" in text
     assert "xy_per_sqrt_m: 0.035  # position random walk per distance, m/sqrt(m)" in text
 
 
