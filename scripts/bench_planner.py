@@ -54,6 +54,9 @@ QUERIES = {  # map-frame start, goal (m)
     "tb3_sandbox": ((-0.025, 1.775), (0.775, -1.975)),
 }
 FRACTIONS = {"1.0x": 1.0, "0.5x": 0.5, "failure 0.25x": 0.25}
+SWEEP_FRACTIONS = {"1.0x": 1.0, "0.75x": 0.75, "0.5x": 0.5}
+SWEEP_PAIRS, SWEEP_KEEP, SWEEP_SEED = 50, 5, 0
+SWEEP_BEFORE_JSON = REPO / "docs/bench_planner_sweep_before.json"
 RADIUS = 0.2
 START_SIGMA = 0.05
 BEFORE_JSON = REPO / "docs/bench_planner_before.json"
@@ -157,6 +160,84 @@ def bench_map(name: str, before: dict[str, Any] | None, reps: int, cold_reps: in
             "shortest_length_m": float(sp.length), "median_wall_cpu_s": med, "results": results}
 
 
+def sweep_pairs(name: str, n_pairs: int = SWEEP_PAIRS, keep: int = SWEEP_KEEP, seed: int = SWEEP_SEED) -> list[dict[str, Any]]:
+    """The ``keep`` farthest (by shortest roadmap path) of ``n_pairs`` random free pairs of a map.
+
+    Pairs come from :func:`planner.roadmap.free_pair` (clearance >= 0.3 m, largest free component)
+    with ``numpy.random.default_rng(seed)``; ``u0`` is the bounce-free shortest path's goal
+    uncertainty from the 0.05 m start sigma.
+    """
+    import numpy as np
+
+    from graphbounce.core.esdf import build_esdf
+    from graphbounce.core.maps import load_map
+    from planner import BouncePlanner, PlannerConfig
+    from planner.roadmap import free_pair
+
+    esdf = build_esdf(load_map(REPO / MAPS[name]), robot_radius=RADIUS)
+    bp = BouncePlanner(esdf, PlannerConfig())
+    rng = np.random.default_rng(seed)
+    rows = []
+    for _ in range(n_pairs):
+        s, g = free_pair(esdf, rng, min_clearance=0.3)
+        sp = bp.shortest_path(s, g)
+        if sp.found:
+            rows.append({"start": [float(v) for v in s], "goal": [float(v) for v in g], "shortest_length_m": float(sp.length),
+                         "u0": float(sp.goal_uncertainty)})
+    rows.sort(key=lambda r: -r["shortest_length_m"])
+    return rows[:keep]
+
+
+def bench_sweep(name: str, pairs: list[dict[str, Any]], reps: int, with_failure: bool = True) -> list[dict[str, Any]]:
+    """Plan every sweep pair at the :data:`SWEEP_FRACTIONS` of its ``u0`` (and 0.25x: the failure
+    diagnosis) on the cached roadmap; median wall/CPU over ``reps``."""
+    import numpy as np
+
+    from graphbounce.core.esdf import build_esdf
+    from graphbounce.core.maps import load_map
+    from planner import BouncePlanner, PlannerConfig
+
+    esdf = build_esdf(load_map(REPO / MAPS[name]), robot_radius=RADIUS)
+    bp = BouncePlanner(esdf, PlannerConfig())
+    fr = dict(SWEEP_FRACTIONS, **({"failure 0.25x": 0.25} if with_failure else {}))
+    out = []
+    for p in pairs:
+        s, g = np.array(p["start"], float), np.array(p["goal"], float)
+        row = {**p, "queries": {}}
+        for label, f in fr.items():
+            thr = f * p["u0"]
+            ws, cs = [], []
+            for _ in range(reps):
+                r, w, c = _timed(lambda: bp.plan(s, g, thr, start_sigma=START_SIGMA))
+                ws.append(w)
+                cs.append(c)
+            row["queries"][label] = {"threshold_m": thr, "wall_s": statistics.median(ws), "cpu_s": statistics.median(cs), **_result(r),
+                                     "expansions": r.expansions, "evicted": r.evicted, "search": r.search}
+        out.append(row)
+        print(f"{name} sweep pair {len(out)}/{len(pairs)} done", file=sys.stderr, flush=True)
+    return out
+
+
+def print_sweep(after: dict[str, list[dict[str, Any]]], before: dict[str, Any] | None) -> None:
+    """Markdown: per map and threshold, the median and worst wall time over the sweep pairs (and before)."""
+    print("\n| map, sweep query | before: median / worst wall | after: median / worst wall (CPU of the worst) | worst length after / before |")
+    print("|---|---|---|---|")
+    for name, rows in after.items():
+        brows = before["maps"].get(name) if before else None
+        labels = list(rows[0]["queries"]) if rows else []
+        for label in labels:
+            a = [r["queries"][label] for r in rows]
+            worst = max(range(len(a)), key=lambda k: a[k]["wall_s"])
+            bcell, lr = "-", "-"
+            if brows:
+                b = [r["queries"][label] for r in brows]
+                bcell = f"{statistics.median(q['wall_s'] for q in b):.3f} / {max(q['wall_s'] for q in b):.3f} s"
+                ratios = [qa["length_m"] / qb["length_m"] for qa, qb in zip(a, b) if qa["found"] and qb["found"]]
+                lr = f"{max(ratios):.4f}" if ratios else "-"
+            print(f"| {name}, {label} | {bcell} | {statistics.median(q['wall_s'] for q in a):.3f} / {a[worst]['wall_s']:.3f} s "
+                  f"({a[worst]['cpu_s']:.3f}) | {lr} |")
+
+
 def _fmt_res(d: dict[str, Any]) -> str:
     if d["found"]:
         return f"{d['length_m']:.2f} m, {d['bounces']} b"
@@ -173,6 +254,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--before-git", metavar="COMMIT", help="measure 'before' now on this commit's planner (else the recorded figures)")
     ap.add_argument("--record-before", metavar="JSON", help="with --before-git: also write those figures to this file")
     ap.add_argument("--json", metavar="OUT", help="write all figures to this JSON file")
+    ap.add_argument("--sweep", action="store_true", help="also plan the far-apart sweep pairs (5 farthest of 50 random pairs per map)")
+    ap.add_argument("--sweep-only", action="store_true", help="only the sweep (no cache figures, no fixed queries)")
+    ap.add_argument("--sweep-reps", type=int, default=3, help="repetitions per sweep query (medians)")
+    ap.add_argument("--record-sweep-before", metavar="JSON", help="write the sweep figures to this file (as the 'before' of a later run)")
     ap.add_argument("--worker", metavar="SPEC", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.worker:
@@ -192,22 +277,46 @@ def main(argv: Sequence[str] | None = None) -> int:
             write_json(args.record_before, merged)
     else:
         before = recorded
+    if args.sweep_only:
+        args.sweep = True
     cache_root = Path(tempfile.mkdtemp(prefix="bench_planner_cache_"))
     os.environ["GRAPHBOUNCE_CACHE_DIR"] = str(cache_root)  # a private cache: cold/disk/warm are controlled
     os.environ.setdefault("GRAPHBOUNCE_PROGRESS", "0")
     load0 = os.getloadavg()
     out: dict[str, Any] = {"before": before, "after": {}}
     try:
-        for name in args.maps:
+        for name in args.maps if not args.sweep_only else ():
             b = before["maps"].get(name) if before else None
             out["after"][name] = bench_map(name, b, args.reps, args.cold_reps)
             print(f"{name} done", file=sys.stderr, flush=True)
+        if args.sweep:
+            sweep_before = json.loads(SWEEP_BEFORE_JSON.read_text()) if SWEEP_BEFORE_JSON.is_file() else None
+            out["sweep"] = {}
+            for name in args.maps:
+                bm = sweep_before["maps"].get(name) if sweep_before else None
+                pairs = [{k: r[k] for k in ("start", "goal", "shortest_length_m", "u0")} for r in bm] if bm else sweep_pairs(name)
+                out["sweep"][name] = bench_sweep(name, pairs, args.sweep_reps)
+            out["sweep_before"] = sweep_before
     finally:
         shutil.rmtree(cache_root, ignore_errors=True)
     load1 = os.getloadavg()
     print(f"\nLoad average {load0[0]:.1f} at start, {load1[0]:.1f} at end ({os.cpu_count()} cores); medians over {args.reps} "
           f"repetitions (cold build: {args.cold_reps}); before: commit {before['commit'][:10] if before else '-'} "
           f"({before.get('conditions', '') if before else ''}).")
+    if args.record_sweep_before and args.sweep:
+        from graphbounce.io.atomic import write_json
+
+        sha = subprocess.run(["git", "-C", str(REPO), "rev-parse", "HEAD"], capture_output=True, text=True).stdout.strip()
+        write_json(args.record_sweep_before, {"commit": sha, "conditions": f"measured {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, "
+                                              f"load {load0[0]:.1f} -> {load1[0]:.1f}, {args.sweep_reps} repetitions", "maps": out["sweep"]})
+    if args.sweep:
+        print_sweep(out["sweep"], out.get("sweep_before"))
+    if args.sweep_only:
+        if args.json:
+            from graphbounce.io.atomic import write_json
+
+            write_json(args.json, out)
+        return 0
     print("\n| map (samples, edges) | cold build | disk cached | warm cached |\n|---|---|---|---|")
     for name, a in out["after"].items():
         m = a["median_wall_cpu_s"]

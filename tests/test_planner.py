@@ -567,3 +567,38 @@ def test_progress_lines_only_after_two_seconds() -> None:
     p.done("ok")
     lines = buf.getvalue().splitlines()
     assert len(lines) == 2 and lines[0].startswith("plan: searching 10 labels (") and lines[1].startswith("plan: ok (")
+
+
+# Far-apart pairs of the benchmark sweep (scripts/bench_planner.py --sweep: of 50 random free pairs per map, seed 0,
+# the one whose plans were slowest), default PlannerConfig, start sigma 0.05 m, thresholds 0.75x and 0.5x of the
+# bounce-free goal uncertainty. Reference results from the planner of commit 77f82169e8184b72d88be4c833c3421a5e536b00
+# (before the search changes of this file's later tests): {threshold m: (length m, bounces) or (reason, smallest feasible m)}.
+SWEEP_REFERENCE = {
+    "depot": ((27.025000000000002, 8.525), (2.375, 5.025), {
+        0.13721592439628447: (26.494723728387758, 3),
+        0.09147728293085632: ('threshold_infeasible', 0.09490704655553486),
+    }),
+    "warehouse": ((1.0550000000000015, -4.795000000000002), (-14.305, 9.034999999999997), {
+        0.22099149282912395: (69.04565151235501, 2),
+        0.14732766188608262: (73.19430055706322, 10),
+    }),
+    "stata_basement": ((15.866104131074593, -1.657283099581477), (-54.94298718036002, 31.87073372886986), {
+        0.26743866418016843: (101.24816724559915, 2),
+        0.17829244278677894: (104.41476617056826, 11),
+    }),
+    "willow": ((4.65, 21.85), (45.85, 44.150000000000006), {
+        0.2095248516506828: (61.46884013224945, 3),
+        0.13968323443378852: (64.43730512081493, 9),
+    }),
+}
+
+
+@pytest.mark.parametrize("name", list(SWEEP_REFERENCE))
+def test_far_sweep_plans_match_the_previous_implementation(name: str, shared_maps: dict[str, Path]) -> None:
+    """As short as before within 5 %, the same collision and uncertainty checks, the same reason on failure."""
+    occ = load_map(shared_maps[name])
+    esdf = build_esdf(occ, robot_radius=0.2)
+    bp = BouncePlanner(esdf)
+    s, g, refs = SWEEP_REFERENCE[name]
+    for thr, ref in refs.items():
+        _check_against_reference(bp, occ, esdf, s, g, thr, ref)
