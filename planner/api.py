@@ -55,17 +55,17 @@ class PlannerConfig:
         use_heuristic: A* ordering (with the heuristic of ``geodesic_heuristic``) instead of plain best-first.
         start_contact_tolerance: a start this far inside the inflated obstacle (m) is still
             accepted as "at contact" (the robot just bounced); deeper is a collision.
-        diagnose_failures: on failure, run the bottleneck (min-max uncertainty) search for the
-            reason and the smallest feasible threshold (and return its path when it is feasible).
-        diagnose_labels: label-set bound of that search.
+        diagnose_failures: on failure, run the bottleneck (min-max uncertainty) search for the reason and the smallest feasible
+            threshold (and return its path when it is feasible).
         geodesic_heuristic: A* heuristic = the exact shortest roadmap distance to the goal (one
-            scipy Dijkstra per query on the reversed roadmap; admissible and consistent) instead of
-            the Euclidean distance.
+            scipy Dijkstra per goal on the reversed roadmap, kept for replans to the same goal;
+            admissible and consistent) instead of the Euclidean distance.
+        diagnose_labels: label-set bound of that search (its full label sets keep the smallest uncertainties).
         band: batch width (m) of the label search: labels whose length + heuristic is within
             ``band`` of the smallest are expanded together (0 = exact A* order; the result is at
             most ``band`` longer, see :func:`planner.search.search_pareto`).
-        bottleneck_band: the same for the failure diagnosis (m of uncertainty): the reported
-            smallest feasible threshold is at most this much above the search's exact value.
+        bottleneck_band: uncertainty bucket (m) of the failure diagnosis, > 0: the reported smallest
+            feasible threshold is at most this much above the search's exact value.
         progress: print progress lines on stderr for calls running longer than 2 s.
         cache: use the roadmap cache (memory and disk, :mod:`planner.cache`).
     """
@@ -74,14 +74,14 @@ class PlannerConfig:
     noise: OdometryNoise = field(default_factory=OdometryNoise)
     speed: float = 0.3
     contact_sigma: float = 0.02
-    max_labels: int = 8
+    max_labels: int = 4
     dominance_rel_tol: float = 0.03
     search: str = "pareto"
     use_heuristic: bool = True
     start_contact_tolerance: float = 0.05
     diagnose_failures: bool = True
     geodesic_heuristic: bool = True
-    diagnose_labels: int = 6
+    diagnose_labels: int = 3
     band: float = 0.1
     bottleneck_band: float = 0.001
     progress: bool = True
@@ -106,8 +106,8 @@ class PlannerConfig:
             raise ConfigError(f"PlannerConfig.max_labels must be >= 1, got {self.max_labels}")
         if not (math.isfinite(self.band) and self.band >= 0):
             raise ConfigError(f"PlannerConfig.band must be >= 0 m, got {self.band}")
-        if not (math.isfinite(self.bottleneck_band) and self.bottleneck_band >= 0):
-            raise ConfigError(f"PlannerConfig.bottleneck_band must be >= 0 m, got {self.bottleneck_band}")
+        if not (math.isfinite(self.bottleneck_band) and self.bottleneck_band > 0):
+            raise ConfigError(f"PlannerConfig.bottleneck_band must be > 0 m, got {self.bottleneck_band}")
         if self.search not in ("pareto", "alg1"):
             raise ConfigError(f"PlannerConfig.search must be 'pareto' or 'alg1', got {self.search!r}")
         self.roadmap.validate()
@@ -313,7 +313,6 @@ class BouncePlanner:
             return res
         progress = Progress("graphbounce plan") if cfg.progress else None
         graph = self.query_graph(s, g)
-        u_free = math.inf  # bottleneck of the bounce-free shortest path (an upper bound of the smallest feasible threshold)
         if method == "alg1":
             out = search_alg1(graph, c0, float(threshold), self.q_per_m, cfg.contact_sigma, cfg.use_heuristic)
         else:
@@ -326,7 +325,6 @@ class BouncePlanner:
                 res.message = "goal unreachable from start on the roadmap (no collision-free path)"
                 res.plan_time_s = time.perf_counter() - t0
                 return res
-            u_free = out.bottleneck
             u_edge_ends = uncertainty(out.cov_pre[1:])
             if not (u_edge_ends.size and u_edge_ends.max() < threshold):
                 n0 = out.expansions
@@ -339,7 +337,7 @@ class BouncePlanner:
             res.reason = REASON_OK
             res.message = f"path of {res.length:.2f} m with {res.bounces} bounce(s), goal uncertainty {res.goal_uncertainty:.3f} m < {threshold} m"
         elif cfg.diagnose_failures:
-            bn = self._bottleneck(graph, c0, float(threshold), u_free, progress)
+            bn = self._bottleneck(graph, c0, progress)
             res.expansions += bn.expansions
             res.labels += bn.labels
             res.evicted += bn.evicted
@@ -370,25 +368,11 @@ class BouncePlanner:
             progress.done(f"{res.reason} after {res.expansions} expansions")
         return res
 
-    def _bottleneck(self, graph: QueryGraph, c0: np.ndarray, threshold: float, u_free: float, progress: Progress | None) -> SearchOutcome:
-        """Min-max-uncertainty search under geometrically raised caps (exact below the cap, much cheaper).
-
-        The length search failed at ``threshold``, so the bottleneck is at least about ``threshold``;
-        the bounce-free shortest path bounds it by ``u_free`` from above. Caps ``1.25^k threshold``
-        are tried until a path is found; the last attempt is uncapped.
-        """
+    def _bottleneck(self, graph: QueryGraph, c0: np.ndarray, progress: Progress | None) -> SearchOutcome:
+        """Min-max-uncertainty search from the start (failure diagnosis): one streaming search, no caps or restarts."""
         cfg = self.config
-        cap = max(threshold, uncertainty(c0[None])[0] * 1.0001) * 1.25
-        n_exp = 0
-        while True:
-            last = not (cap < u_free)
-            bn = search_bottleneck(graph, c0, self.q_per_m, cfg.contact_sigma, cfg.diagnose_labels, rel_tol=cfg.dominance_rel_tol,
-                                   band=cfg.bottleneck_band, progress=progress, cap=math.inf if last else cap)
-            n_exp += bn.expansions
-            if bn.found or last:
-                bn.expansions = n_exp
-                return bn
-            cap *= 1.25
+        return search_bottleneck(graph, c0, self.q_per_m, cfg.contact_sigma, cfg.diagnose_labels, rel_tol=cfg.dominance_rel_tol,
+                                 band=cfg.bottleneck_band, progress=progress)
 
     def shortest_path(self, start: FloatArray, goal: FloatArray) -> PlanResult:
         """Plain shortest path on the same roadmap (no uncertainty constraint): the length lower bound.

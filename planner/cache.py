@@ -31,7 +31,7 @@ from typing import Any, TextIO
 
 import numpy as np
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: forward CSR rows sorted by edge length
 _MEMORY: "OrderedDict[str, dict[str, Any]]" = OrderedDict()
 _MEMORY_MAX = 8
 _KEYS: "weakref.WeakKeyDictionary[Any, dict[Any, str]]" = weakref.WeakKeyDictionary()

@@ -23,7 +23,8 @@ An edge ``a -> b`` is valid when
   dense sampling but skips fine samples certified free by the field's Lipschitz bound from a
   coarse pass (see :meth:`Roadmap.segments_free`);
 * into a bounce sample ``b``: the approach direction is within ``approach_angle_deg`` of the
-  inward normal, and a point ``hit_depth_cells`` beyond ``b`` along the edge is inside the
+  inward normal, and every point from 1 to ``hit_depth_cells`` cells beyond ``b`` along the edge
+  (every half cell) is inside the
   inflated obstacle, so driving along the edge really ends in that contact at that sample;
 * out of a bounce sample ``a``: the departure direction has a component of at least
   ``depart_min_cos`` along its outward normal.
@@ -66,7 +67,8 @@ class RoadmapConfig:
         edge_clearance: minimum ESDF (m) along edges away from contact endpoints.
         approach_angle_deg: largest angle between an edge into a bounce sample and the inward normal.
         depart_min_cos: smallest cosine between an edge leaving a bounce sample and its normal.
-        hit_depth_cells: how far (cells) beyond a bounce sample the edge must be inside the obstacle.
+        hit_depth_cells: how far (cells) beyond a bounce sample the edge must stay inside the obstacle (checked
+            every half cell from 1 cell on, so a grazing approach past a small convex corner is no contact).
         min_normal_norm: bounce samples whose interpolated normal is shorter are dropped (corners, medial axes).
         check_step_cells: fine collision-check step (cells), < 0.5.
         coarse_factor: fine steps per coarse step of the accelerated check.
@@ -86,7 +88,7 @@ class RoadmapConfig:
     edge_clearance: float = 0.05
     approach_angle_deg: float = 60.0
     depart_min_cos: float = 0.34
-    hit_depth_cells: float = 2.0
+    hit_depth_cells: float = 4.0
     min_normal_norm: float = 0.9
     check_step_cells: float = 0.45
     coarse_factor: int = 8
@@ -160,13 +162,15 @@ class Roadmap:
         self._h, self._w = v.shape
         if self.edges is None:
             self._build_edges(Progress("graphbounce roadmap"))
-        elif isinstance(self.edges, dict):  # CSR arrays from the cache
+            self._sort_rows_by_length()
+        elif isinstance(self.edges, dict):  # CSR arrays from the cache (rows already length-sorted)
             for k in ("indptr", "indices", "lengths", "rindptr", "rindices", "rlengths"):
                 setattr(self, k, np.ascontiguousarray(self.edges[k]))
             self.edges_checked = int(self.edges.get("edges_checked", 0))
         else:
             src, dst, ln = self.edges
             self._set_edges(np.asarray(src, np.int64), np.asarray(dst, np.int64), np.asarray(ln, float))
+            self._sort_rows_by_length()
         self.edges = None  # the CSR arrays hold them
 
     # --- basic queries -------------------------------------------------------------------------
@@ -340,10 +344,21 @@ class Roadmap:
             idx = np.nonzero(b_bounce & ok & appr)[0]
             hit = np.zeros(len(b), dtype=bool)
             if idx.size:
-                depth = cfg.hit_depth_cells * self.esdf.map.resolution
-                beyond = b[idx] + depth * u[idx]
-                hit[idx] = self.values_at(beyond) < 0.0
+                hit[idx] = self.drives_into(b[idx], u[idx])
             ok &= np.where(b_bounce, appr & hit, True)
+        return ok
+
+    def drives_into(self, p: FloatArray, u: FloatArray) -> np.ndarray:
+        """(M,) bool: driving on from contact points ``p`` (M, 2) along unit directions ``u`` (M, 2) stays inside
+        the inflated obstacle (ESDF < 0) at every half cell from 1 to ``hit_depth_cells`` cells."""
+        res = self.esdf.map.resolution
+        d = self.config.hit_depth_cells
+        ks = np.arange(min(1.0, d), d + 1e-9, 0.5)
+        p = np.asarray(p, dtype=float).reshape(-1, 2)
+        u = np.asarray(u, dtype=float).reshape(-1, 2)
+        ok = np.ones(len(p), dtype=bool)
+        for k in ks:
+            ok &= self.values_at(p + (k * res) * u) < 0.0
         return ok
 
     def base_of(self, idx: np.ndarray) -> np.ndarray:
@@ -351,7 +366,7 @@ class Roadmap:
         return np.where(self.kinds[idx] == BOUNCE, 0.0, self.config.edge_clearance)
 
     def adjacency(self, i: int) -> tuple[np.ndarray, np.ndarray]:
-        """Valid roadmap edges out of sample ``i``: (target indices (K,) ascending, lengths (K,) m)."""
+        """Valid roadmap edges out of sample ``i``: (target indices (K,), lengths (K,) m, ascending)."""
         a, b = int(self.indptr[i]), int(self.indptr[i + 1])
         return self.indices[a:b], self.lengths[a:b]
 
@@ -376,7 +391,6 @@ class Roadmap:
         un_i = np.einsum("ij,ij->i", u, ni)
         un_j = np.einsum("ij,ij->i", u, nj)
         cos_a = math.cos(math.radians(cfg.approach_angle_deg))
-        depth = cfg.hit_depth_cells * self.esdf.map.resolution
         ok = L > 1e-9
         # i -> j: depart i along +u, arrive at j along +u (inward normal of j is -n_j)
         ij = ok & np.where(bi, un_i >= cfg.depart_min_cos, True) & np.where(bj, -un_j >= cos_a, True)
@@ -384,10 +398,10 @@ class Roadmap:
         ji = ok & np.where(bj, -un_j >= cfg.depart_min_cos, True) & np.where(bi, un_i >= cos_a, True)
         hit = np.nonzero(ij & bj)[0]
         if hit.size:
-            ij[hit] = self.values_at(pj[hit] + depth * u[hit]) < 0.0
+            ij[hit] = self.drives_into(pj[hit], u[hit])
         hit = np.nonzero(ji & bi)[0]
         if hit.size:
-            ji[hit] = self.values_at(pi[hit] - depth * u[hit]) < 0.0
+            ji[hit] = self.drives_into(pi[hit], -u[hit])
         todo = np.nonzero(ij | ji)[0]
         free = np.zeros(len(pairs), dtype=bool)
         base = np.where(self.kinds == BOUNCE, 0.0, cfg.edge_clearance)
@@ -472,6 +486,36 @@ class Roadmap:
             w = keep[ab[sl]] & keep[bc[sl]]
             keep[ac[sl][w]] = False
         return keep
+
+    def next_bounce_distance(self) -> np.ndarray:
+        """(N,) shortest roadmap distance (m) from every sample, along at least one edge, to a bounce sample
+        (+inf: none reachable). Until then nothing updates the covariance. Computed once per roadmap object."""
+        hit = getattr(self, "_next_bounce", None)
+        if hit is None:
+            from scipy.sparse import csr_matrix
+            from scipy.sparse.csgraph import dijkstra
+
+            n = self.n
+            bounce = np.nonzero(self.kinds == BOUNCE)[0]
+            d0 = np.full(n, np.inf)
+            if bounce.size and self.n_edges:
+                R = csr_matrix((self.rlengths, self.rindices, self.rindptr), shape=(n, n))
+                d0 = np.asarray(dijkstra(R, directed=True, indices=bounce, min_only=True), dtype=float)
+            hit = np.full(n, np.inf)
+            if self.n_edges:
+                via = self.lengths + d0[self.indices]
+                has = np.diff(self.indptr) > 0
+                hit[has] = np.minimum.reduceat(via, self.indptr[:-1][has])
+            self._next_bounce = hit
+        return hit
+
+    def _sort_rows_by_length(self) -> None:
+        """Order every forward CSR row by edge length (ties by target): the searches take the edges a label can
+        afford under an uncertainty bound as a prefix of its row."""
+        rid = np.repeat(np.arange(self.n, dtype=np.int64), np.diff(self.indptr))
+        o = np.lexsort((self.indices, self.lengths, rid))
+        self.indices = np.ascontiguousarray(self.indices[o])
+        self.lengths = np.ascontiguousarray(self.lengths[o])
 
     def _set_edges(self, src: np.ndarray, dst: np.ndarray, ln: np.ndarray) -> None:
         o = np.lexsort((dst, src))

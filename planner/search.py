@@ -41,9 +41,63 @@ from planner.roadmap import BOUNCE, Roadmap
 from planner.uncertainty import contact_update, max_eig, psd_leq
 
 _ISO = np.array([1.0, 0.0, 1.0])
-_BIG = 1.0e7  # m: priority offset per uncertainty bucket of the bottleneck search (> any path length)
 _STATS: dict = {}
-_LEN_BAND = 1.0e6  # m: batch width of the length order inside one bottleneck bucket (> any path: the whole bucket, measured fastest)
+_EVICT = "lmax"
+_AHEAD = 0.1  # bottleneck search: a popped label emits its edges up to (1 + _AHEAD) x the bucket's upper bound
+
+
+@dataclass
+class GoalSide:
+    """What a query needs of its goal alone, kept for replans to the same goal (new start, new covariance).
+
+    Attributes:
+        indptr, indices, lengths: forward CSR of the N + 2 query nodes with the roadmap edges and the
+            edges into the goal (index N + 1); rows N (start) and N + 1 (goal) empty.
+        dist, next: exact roadmap distance (m) of every node to the goal and the next node on a
+            shortest path (one scipy Dijkstra on the reversed roadmap; -9999: none).
+        hits: queries that used it.
+    """
+
+    indptr: np.ndarray
+    indices: np.ndarray
+    lengths: np.ndarray
+    dist: np.ndarray
+    next: np.ndarray
+    hits: int = 0
+
+
+_GOAL_SIDES_MAX = 4  # goals kept per roadmap object
+
+
+def goal_side(rm: Roadmap, goal_xy: np.ndarray, goal_base: float) -> GoalSide:
+    """The :class:`GoalSide` of a goal on a roadmap, from the roadmap's small per-goal memo (``_GOAL_SIDES_MAX``
+    most recent goals) or computed: the goal's edges, its rows sorted by length, the reverse Dijkstra."""
+    from collections import OrderedDict
+
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import dijkstra
+
+    memo = rm.__dict__.setdefault("_goal_sides", OrderedDict())
+    key = (float(goal_xy[0]), float(goal_xy[1]), float(goal_base))
+    hit = memo.get(key)
+    if hit is not None:
+        memo.move_to_end(key)
+        return hit
+    n = rm.n
+    m = n + 2
+    gi, gl = rm.edges_to_point(goal_xy, goal_base)
+    gi, gl = gi.astype(np.int64), gl.astype(float)
+    goal = n + 1
+    indptr, indices, lengths = _augment_csr(rm.indptr, rm.indices, rm.lengths, m, gi, np.full(gi.size, goal), gl)
+    _sort_rows(indptr, indices, lengths, gi)  # roadmap rows are length-sorted; fix those that got an edge
+    rindptr, rindices, rlengths = _augment_csr(rm.rindptr, rm.rindices, rm.rlengths, m, np.full(gi.size, goal), gi, gl)
+    R = csr_matrix((rlengths, rindices, rindptr), shape=(m, m))
+    dist, pred = dijkstra(R, directed=True, indices=goal, return_predecessors=True)
+    side = GoalSide(indptr, indices, lengths, np.asarray(dist, dtype=float), np.asarray(pred, dtype=np.int64))
+    memo[key] = side
+    while len(memo) > _GOAL_SIDES_MAX:
+        memo.popitem(last=False)
+    return side
 
 
 @dataclass
@@ -55,7 +109,8 @@ class QueryGraph:
         start_xy, goal_xy: map-frame points (m).
         start_base, goal_base: cone-threshold bases (m) of the endpoints (their ESDF, capped at the clearance).
         lower_bound: unused (kept for compatibility; the heuristic is the exact roadmap distance).
-        indptr, indices, lengths: forward CSR of the N + 2 nodes (edges out of each node, m).
+        indptr, indices, lengths: forward CSR of the N + 2 nodes (edges out of each node, m; rows sorted by length).
+        goal_cached: the goal side (goal edges, distances to the goal) came from an earlier query to the same goal.
     """
 
     roadmap: Roadmap
@@ -77,7 +132,9 @@ class QueryGraph:
         self.points = np.vstack([rm.points.reshape(-1, 2), self.start_xy[None], self.goal_xy[None]])
         self.is_bounce = np.concatenate([rm.kinds == BOUNCE, [False, False]])
         self.normals = np.vstack([rm.normals.reshape(-1, 2), np.zeros((2, 2))])
-        gi, gl = rm.edges_to_point(self.goal_xy, self.goal_base)
+        side = goal_side(rm, self.goal_xy, self.goal_base)
+        self.goal_cached = side.hits > 0
+        side.hits += 1
         si, sl = rm.edges_from_point(self.start_xy, self.start_base, None)
         d_sg = float(np.hypot(*(self.goal_xy - self.start_xy)))
         direct = d_sg <= rm.config.search_range and bool(
@@ -87,41 +144,40 @@ class QueryGraph:
             si = np.append(si, self.goal)
             sl = np.append(sl, max(d_sg, 1e-12))  # csgraph ignores zero weights
         si, sl = si.astype(np.int64), sl.astype(float)
-        gi, gl = gi.astype(np.int64), gl.astype(float)
-        m = n + 2
-        # forward: roadmap edges + (node -> goal) + (start -> nodes [, goal])
-        xs = np.concatenate([gi, np.full(si.size, self.start)])
-        xd = np.concatenate([np.full(gi.size, self.goal), si])
-        xl = np.concatenate([gl, sl])
-        self.indptr, self.indices, self.lengths = _augment_csr(rm.indptr, rm.indices, rm.lengths, m, xs, xd, xl)
-        # reverse: incoming edges
-        self.rindptr, self.rindices, self.rlengths = _augment_csr(rm.rindptr, rm.rindices, rm.rlengths, m, xd, xs, xl)
-        self._dist: np.ndarray | None = None
-        self._next: np.ndarray | None = None
+        o = np.lexsort((si, sl))  # the start row, length-sorted like every other
+        si, sl = si[o], sl[o]
+        # forward CSR: the goal side's (roadmap + node -> goal; rows N, N + 1 empty and last) + the start row
+        gp = side.indptr
+        self.indptr = gp.copy()
+        self.indptr[n + 1:] += si.size
+        self.indices = np.concatenate([side.indices, si])
+        self.lengths = np.concatenate([side.lengths, sl])
+        # distances to the goal: the goal side's (the start has no incoming edge) + the start's own
+        self._dist = side.dist.copy()
+        self._next = side.next.copy()
+        if si.size:
+            via = sl + side.dist[si]
+            k = int(np.argmin(via))
+            if math.isfinite(via[k]):
+                self._dist[self.start] = float(via[k])
+                self._next[self.start] = int(si[k])
+        # distance (m) to the next bounce sample along at least one edge (no covariance update before it)
+        nbd = rm.next_bounce_distance()
+        via = sl + np.where(self.is_bounce[si], 0.0, np.concatenate([nbd, [np.inf, np.inf]])[si]) if si.size else np.zeros(0)
+        self.next_bounce = np.concatenate([nbd, [float(via.min()) if via.size else np.inf, 0.0]])
 
     def neighbours(self, i: int) -> tuple[np.ndarray, np.ndarray]:
         """Valid edges out of node ``i``: (target indices, lengths in m)."""
         a, b = int(self.indptr[i]), int(self.indptr[i + 1])
         return self.indices[a:b], self.lengths[a:b]
 
-    def _distances(self) -> None:
-        from scipy.sparse import csr_matrix
-        from scipy.sparse.csgraph import dijkstra
-
-        m = len(self.points)
-        R = csr_matrix((self.rlengths, self.rindices, self.rindptr), shape=(m, m))
-        dist, pred = dijkstra(R, directed=True, indices=self.goal, return_predecessors=True)
-        self._dist = np.asarray(dist, dtype=float)
-        self._next = np.asarray(pred, dtype=np.int64)  # next node towards the goal (-9999: none)
-
     def heuristic(self) -> np.ndarray:
         """(M,) exact shortest roadmap distance (m) from every node to the goal (+inf: goal unreachable).
 
         Any path under an uncertainty threshold is a roadmap path, so it is an admissible and
-        consistent A* heuristic, and tighter than any grid or Euclidean bound.
+        consistent A* heuristic, and tighter than any grid or Euclidean bound. Computed once per goal
+        (:func:`goal_side`); the start only adds its own value.
         """
-        if self._dist is None:
-            self._distances()
         return self._dist
 
     def shortest_nodes(self) -> list[int] | None:
@@ -161,8 +217,28 @@ def _augment_csr(indptr: np.ndarray, indices: np.ndarray, lengths: np.ndarray, m
     return ptr, ind, ln
 
 
+def _sort_rows(indptr: np.ndarray, indices: np.ndarray, lengths: np.ndarray, rows: np.ndarray | None = None) -> None:
+    """Sort the entries of CSR ``rows`` (all rows when None) by length, in place (ties by target)."""
+    if rows is None:
+        rid = np.repeat(np.arange(len(indptr) - 1, dtype=np.int64), np.diff(indptr))
+        o = np.lexsort((indices, lengths, rid))
+        indices[:] = indices[o]
+        lengths[:] = lengths[o]
+        return
+    rows = np.unique(np.asarray(rows, dtype=np.int64))
+    deg = indptr[rows + 1] - indptr[rows]
+    tot = int(deg.sum())
+    if tot == 0:
+        return
+    pos = np.repeat(indptr[rows] - (np.cumsum(deg) - deg), deg) + np.arange(tot)
+    rid = np.repeat(np.arange(rows.size), deg)
+    o = np.lexsort((indices[pos], lengths[pos], rid))
+    indices[pos] = indices[pos[o]]
+    lengths[pos] = lengths[pos[o]]
+
+
 def _csr_of(graph) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Forward CSR of a graph: its own arrays, or built from ``neighbours(i)`` (small test graphs)."""
+    """Forward CSR of a graph with length-sorted rows: its own arrays, or built from ``neighbours(i)`` (small test graphs)."""
     if hasattr(graph, "indptr"):
         return graph.indptr, graph.indices, graph.lengths
     M = len(graph.points)
@@ -171,6 +247,7 @@ def _csr_of(graph) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     np.cumsum([len(r[0]) for r in rows], out=ptr[1:])
     ind = np.concatenate([np.asarray(r[0], np.int64) for r in rows]) if M else np.zeros(0, np.int64)
     ln = np.concatenate([np.asarray(r[1], float) for r in rows]) if M else np.zeros(0)
+    _sort_rows(ptr, ind, ln)
     return ptr, ind, ln
 
 
@@ -284,23 +361,28 @@ def search_alg1(graph, start_cov: np.ndarray, threshold: float, q_per_m: float, 
 
 
 class _Labels:
-    """Growable label storage."""
+    """Growable label storage (``bn``: largest pre-update uncertainty along the label's path, m;
+    ``nxt``: CSR position of the next edge of its length-sorted row not yet expanded)."""
+
+    _FIELDS = ("node", "g", "key", "bn", "cov", "pre", "parent", "nxt", "alive")
 
     def __init__(self, cap: int = 1024) -> None:
         self.node = np.zeros(cap, dtype=np.int64)
         self.g = np.zeros(cap)
         self.key = np.zeros(cap)
+        self.bn = np.zeros(cap)
         self.cov = np.zeros((cap, 3))
         self.pre = np.zeros((cap, 3))
         self.parent = np.zeros(cap, dtype=np.int64)
+        self.nxt = np.zeros(cap, dtype=np.int64)
         self.alive = np.zeros(cap, dtype=bool)
         self.n = 0
 
-    def add(self, node, g, key, cov, pre, parent) -> np.ndarray:
+    def add(self, node, g, key, bn, cov, pre, parent, nxt) -> np.ndarray:
         k = len(node)
         while self.n + k > len(self.g):
             cap = 2 * len(self.g)
-            for name in ("node", "g", "key", "cov", "pre", "parent", "alive"):
+            for name in self._FIELDS:
                 old = getattr(self, name)
                 new = np.zeros((cap,) + old.shape[1:], dtype=old.dtype)
                 new[: self.n] = old[: self.n]
@@ -309,17 +391,25 @@ class _Labels:
         self.node[ids] = node
         self.g[ids] = g
         self.key[ids] = key
+        self.bn[ids] = bn
         self.cov[ids] = cov
         self.pre[ids] = pre
         self.parent[ids] = parent
+        self.nxt[ids] = nxt
         self.alive[ids] = True
         self.n += k
         return ids
 
 
 def _label_search(graph, start_cov, threshold, q_per_m, contact_sigma, max_labels, mode, use_heuristic, cov_tol, key_tol, rel_tol,
-                  band: float = 0.0, progress: Progress | None = None, len_band: float | None = None) -> SearchOutcome:
-    """Batched label-setting search (see :func:`search_pareto` and :func:`search_bottleneck`)."""
+                  band: float = 0.0, progress: Progress | None = None, bucket: float = 1.0e-3) -> SearchOutcome:
+    """Batched label-setting search (see :func:`search_pareto` and :func:`search_bottleneck`).
+
+    ``mode == "length"``: A* on length under ``threshold``; ``mode == "bottleneck"``: min-max
+    uncertainty, labels processed in buckets of ``bucket`` m. Rows of the CSR are sorted by edge length, so the
+    edges a label can take under a bound on the uncertainty are a prefix of its row (found by one
+    ``searchsorted``); a label keeps the position of its first edge not yet expanded (``nxt``).
+    """
     indptr, indices, lengths = _csr_of(graph)
     M = len(indptr) - 1
     s, goal = graph.start, graph.goal
@@ -327,12 +417,22 @@ def _label_search(graph, start_cov, threshold, q_per_m, contact_sigma, max_label
     reach = np.isfinite(dist)  # nodes from which the goal can be reached at all
     h = dist if use_heuristic else np.zeros(M)
     h = np.where(reach, h, np.inf)
-    # bottleneck mode: key buckets of width `band` first, then length + heuristic (towards the goal)
-    bucket = band if (mode != "length" and band > 0) else 0.0
-    if bucket > 0:
-        band = _LEN_BAND if len_band is None else len_band
     is_b = np.asarray(graph.is_bounce, dtype=bool)
     normals = np.asarray(graph.normals, dtype=float)
+    # global sort key of the length-sorted rows: row * W + length (W above every length)
+    W = float(lengths.max()) + 1.0 if lengths.size else 1.0
+    rowkey = np.repeat(np.arange(M, dtype=float) * W, np.diff(indptr)) + lengths
+    row_end = indptr[1:]
+    # lower bound (m) on the distance driven before the next contact update or the goal: a candidate whose
+    # covariance cannot get there under the threshold is dropped (length search)
+    nbd = getattr(graph, "next_bounce", None)
+    md = np.minimum(dist, np.asarray(nbd, dtype=float)) if nbd is not None else np.zeros(M)
+    md[goal] = 0.0
+
+    def prefix_end(nodes_: np.ndarray, budget: np.ndarray) -> np.ndarray:
+        # CSR position after the last edge of each node's row shorter than budget (m)
+        return np.searchsorted(rowkey, nodes_ * W + np.clip(budget, -0.5, W - 0.5), side="left")
+
     K = int(max_labels)
     slot_id = np.full((M, K), -1, dtype=np.int64)
     slot_key = np.full((M, K), np.inf)
@@ -341,66 +441,96 @@ def _label_search(graph, start_cov, threshold, q_per_m, contact_sigma, max_label
     lab = _Labels()
     u0 = float(np.sqrt(max(max_eig(start_cov), 0.0)))
     k0 = 0.0 if mode == "length" else u0
-    (l0,) = lab.add(np.array([s]), np.array([0.0]), np.array([k0]), start_cov[None], start_cov[None], np.array([-1]))
+    (l0,) = lab.add(np.array([s]), np.array([0.0]), np.array([k0]), np.array([u0]), start_cov[None], start_cov[None], np.array([-1]),
+                    indptr[[s]])
     slot_id[s, 0], slot_key[s, 0], slot_cov[s, 0] = l0, k0, start_cov
     slot_tr[s, 0] = start_cov[0] + start_cov[2]
-    def prio(keys: np.ndarray, gs: np.ndarray, nodes_: np.ndarray) -> np.ndarray:
-        if mode == "length":
-            return keys + h[nodes_]
-        if bucket > 0:
-            return np.floor(keys / bucket) * _BIG + np.minimum(gs + h[nodes_], _LEN_BAND)
-        return keys
-
-    heap = [(float(prio(np.array([k0]), np.array([0.0]), np.array([s]))[0]), int(l0))]
     expansions = evicted = batches = 0
     found = -1
-    finite_thr = math.isfinite(threshold)
     cols = np.arange(K)[None, :]
     grow = 1.0 + rel_tol
+    stream = mode != "length"  # bottleneck order: labels stream their rows in uncertainty order
+    thr = float(threshold)
+
+    def next_prio(ids: np.ndarray) -> np.ndarray:
+        # bottleneck priority of a label: max(its bottleneck, uncertainty at the end of its next edge)
+        nx = lab.nxt[ids]
+        has = nx < row_end[lab.node[ids]]
+        L = lengths[np.minimum(nx, max(lengths.size - 1, 0))] if lengths.size else np.zeros(ids.size)
+        u = np.sqrt(np.maximum(max_eig(lab.cov[ids]) + q_per_m * L, 0.0))
+        p = np.maximum(lab.bn[ids], u)
+        return np.where(lab.node[ids] == goal, lab.bn[ids], np.where(has, p, np.inf))
+
+    def push(ids: np.ndarray) -> None:
+        if stream:
+            pr = next_prio(ids)
+            keep = np.isfinite(pr)
+            for f, lid in zip(pr[keep].tolist(), ids[keep].tolist()):
+                heapq.heappush(heap, (f, lid))
+        else:
+            fk = lab.key[ids] + h[lab.node[ids]]
+            for f, lid in zip(fk.tolist(), ids.tolist()):
+                heapq.heappush(heap, (f, lid))
+
+    heap: list = []
+    push(np.array([l0]))
     while heap:
-        lim = heap[0][0] + band
+        if stream:
+            level = math.floor(heap[0][0] / bucket)
+            lim = (level + 1) * bucket
+        else:
+            lim = heap[0][0] + band
         batch = []
-        while heap and heap[0][0] <= lim:
-            _, li = heapq.heappop(heap)
-            if lab.alive[li]:
-                batch.append(li)
+        if stream:
+            while heap and heap[0][0] < lim:
+                _, li = heapq.heappop(heap)
+                if lab.alive[li]:
+                    batch.append(li)
+        else:
+            while heap and heap[0][0] <= lim:
+                _, li = heapq.heappop(heap)
+                if lab.alive[li]:
+                    batch.append(li)
         if not batch:
             continue
         batches += 1
-        B = np.array(batch, dtype=np.int64)
+        B = np.unique(np.array(batch, dtype=np.int64)) if stream else np.array(batch, dtype=np.int64)
         nodes = lab.node[B]
         at_goal = nodes == goal
         if at_goal.any():
             gb = B[at_goal]
-            found = int(gb[np.lexsort((lab.g[gb], lab.key[gb]))[0]])
+            found = int(gb[np.lexsort((lab.g[gb], lab.bn[gb] if stream else lab.key[gb]))[0]])
             expansions += int(gb.size)
             break
         expansions += int(B.size)
         if progress is not None:
-            bound = lim if mode == "length" else float(lab.key[B].max())
-            progress.update(f"{mode} search: {expansions} labels expanded, {lab.n} created, bound {bound:.3f} m")
-        deg = indptr[nodes + 1] - indptr[nodes]
+            bound = lim
+            progress.update(f"{'bottleneck' if stream else 'length'} search: {expansions} labels expanded, {lab.n} created, bound {bound:.3f} m")
+        lam_b = max_eig(lab.cov[B])
+        if stream:
+            cap2 = (lim * (1.0 + _AHEAD)) ** 2  # emit a little ahead: fewer pops, level-aware keys below
+        else:
+            cap2 = thr * thr if math.isfinite(thr) else math.inf
+        lo = lab.nxt[B] if stream else indptr[nodes]
+        hi = prefix_end(nodes, (cap2 - lam_b) / q_per_m) if math.isfinite(cap2) else row_end[nodes]
+        hi = np.maximum(hi, lo)
+        lab.nxt[B] = hi
+        if stream:
+            push(B)  # the rest of their rows, later
+        deg = hi - lo
         tot = int(deg.sum())
         if tot == 0:
             continue
         rep = np.repeat(np.arange(B.size), deg)
-        pos = np.repeat(indptr[nodes] - (np.cumsum(deg) - deg), deg) + np.arange(tot)
+        pos = np.repeat(lo - (np.cumsum(deg) - deg), deg) + np.arange(tot)
         L = lengths[pos]
-        if finite_thr:
-            # isotropic Q: lmax(P + qL I) = lmax(P) + qL, so over-long edges go before any gather
-            lam_b = max_eig(lab.cov[B])
-            near = lam_b[rep] + q_per_m * L < threshold * threshold * (1.0 + 1e-9) + 1e-15
-            if not near.all():
-                rep, pos, L = rep[near], pos[near], L[near]
-                if rep.size == 0:
-                    continue
         nb = indices[pos]
         par = B[rep]
         pre = lab.cov[par] + (q_per_m * L)[:, None] * _ISO[None, :]
-        u_pre = np.sqrt(np.maximum(max_eig(pre), 0.0))
+        u_pre = np.sqrt(np.maximum(lam_b[rep] + q_per_m * L, 0.0))  # isotropic Q: lmax(P + qL I) = lmax(P) + qL
         ok = (nb != s) & reach[nb]
-        if finite_thr:
-            ok &= u_pre < threshold
+        if not stream and math.isfinite(thr):
+            ok &= u_pre < thr
         if not ok.all():
             idx = np.nonzero(ok)[0]
             if idx.size == 0:
@@ -410,17 +540,24 @@ def _label_search(graph, start_cov, threshold, q_per_m, contact_sigma, max_label
         b = is_b[nb]
         if b.any():
             post[b] = contact_update(pre[b], normals[nb[b]], contact_sigma)
+        if not stream and math.isfinite(thr):
+            live = max_eig(post) + q_per_m * md[nb] < thr * thr
+            if not live.all():
+                idx = np.nonzero(live)[0]
+                if idx.size == 0:
+                    continue
+                nb, L, pre, post, u_pre, par = nb[idx], L[idx], pre[idx], post[idx], u_pre[idx], par[idx]
         gn = lab.g[par] + L
-        key = gn if mode == "length" else np.maximum(lab.key[par], u_pre)
+        bnn = np.maximum(lab.bn[par], u_pre)
+        key = bnn if stream else gn
         # epsilon-dominance by the labels already at the node (trace pre-filter: P' <= cP implies tr P' <= c tr P)
         SI = slot_id[nb]  # (C, K) gathered once, carried through the filters below
         ST = slot_tr[nb]
-        if bucket > 0:
+        if stream:
             # level-aware keys: every label still to come has a bottleneck >= this bucket, so keys are
             # compared as bucket indices raised to the current one (cov-only dominance inside a bucket)
-            lev = float(np.floor(lab.key[B].min() / bucket))
             ck = np.floor(key / bucket)
-            Ek = np.maximum(np.floor(slot_key[nb] / bucket), lev)
+            Ek = np.maximum(np.floor(slot_key[nb] / bucket), level)
             ktol = 0.0
         else:
             ck, Ek, ktol = key, slot_key[nb], key_tol
@@ -437,11 +574,11 @@ def _label_search(graph, start_cov, threshold, q_per_m, contact_sigma, max_label
                 idx = np.nonzero(acc)[0]
                 if idx.size == 0:
                     continue
-                nb, key, gn, pre, post, par, ck = nb[idx], key[idx], gn[idx], pre[idx], post[idx], par[idx], ck[idx]
+                nb, key, bnn, gn, pre, post, par, ck = nb[idx], key[idx], bnn[idx], gn[idx], pre[idx], post[idx], par[idx], ck[idx]
                 SI, ST, Ek = SI[idx], ST[idx], Ek[idx]
         # exact dominance among this batch's candidates at the same node (sorted by node, then key)
         o = np.lexsort((key, nb))
-        nb, key, gn, pre, post, par, ck = nb[o], key[o], gn[o], pre[o], post[o], par[o], ck[o]
+        nb, key, bnn, gn, pre, post, par, ck = nb[o], key[o], bnn[o], gn[o], pre[o], post[o], par[o], ck[o]
         SI, ST, Ek = SI[o], ST[o], Ek[o]
         C = nb.size
         dom = np.zeros(C, dtype=bool)
@@ -452,7 +589,7 @@ def _label_search(graph, start_cov, threshold, q_per_m, contact_sigma, max_label
             dom[d:] |= same & (ck[:-d] <= ck[d:] + ktol) & psd_leq(post[:-d], post[d:], cov_tol)
         if dom.any():
             idx = np.nonzero(~dom)[0]
-            nb, key, gn, pre, post, par, ck = nb[idx], key[idx], gn[idx], pre[idx], post[idx], par[idx], ck[idx]
+            nb, key, bnn, gn, pre, post, par, ck = nb[idx], key[idx], bnn[idx], gn[idx], pre[idx], post[idx], par[idx], ck[idx]
             SI, ST, Ek = SI[idx], ST[idx], Ek[idx]
             C = nb.size
         # remove existing labels the new ones dominate (exact)
@@ -480,7 +617,7 @@ def _label_search(graph, start_cov, threshold, q_per_m, contact_sigma, max_label
             free_order = np.argsort(vU, axis=1, kind="stable")
             ti = np.nonzero(take)[0]
             ts = free_order[gidx[ti], rank[ti]]
-            ids = lab.add(nb[ti], gn[ti], key[ti], post[ti], pre[ti], par[ti])
+            ids = lab.add(nb[ti], gn[ti], key[ti], bnn[ti], post[ti], pre[ti], par[ti], indptr[nb[ti]])
             slot_id[nb[ti], ts] = ids
             slot_key[nb[ti], ts] = key[ti]
             slot_cov[nb[ti], ts] = post[ti]
@@ -494,26 +631,28 @@ def _label_search(graph, start_cov, threshold, q_per_m, contact_sigma, max_label
             on = nb[over]
             ue = max_eig(slot_cov[on])
             ke = slot_key[on]
-            best_u = np.argmin(ue, axis=1)
-            km = np.where(cols == best_u[:, None], -np.inf, ke) if K > 1 else ke
-            victim = np.argmax(km, axis=1)
             r_ = np.arange(over.size)
-            win = (key[over] < ke[r_, victim]) | (max_eig(post[over]) < ue.min(axis=1))
+            if stream and _EVICT == "lmax":
+                # bottleneck order: the keys of a bucket are equal for the dominance; keep the smallest uncertainties
+                victim = np.argmax(ue, axis=1)
+                win = max_eig(post[over]) < ue[r_, victim]
+            else:
+                best_u = np.argmin(ue, axis=1)
+                km = np.where(cols == best_u[:, None], -np.inf, ke) if K > 1 else ke
+                victim = np.argmax(km, axis=1)
+                win = (key[over] < ke[r_, victim]) | (max_eig(post[over]) < ue.min(axis=1))
             if win.any():
                 wi = over[win]
                 vs = victim[win]
                 lab.alive[slot_id[nb[wi], vs]] = False
-                ids = lab.add(nb[wi], gn[wi], key[wi], post[wi], pre[wi], par[wi])
+                ids = lab.add(nb[wi], gn[wi], key[wi], bnn[wi], post[wi], pre[wi], par[wi], indptr[nb[wi]])
                 slot_id[nb[wi], vs] = ids
                 slot_key[nb[wi], vs] = key[wi]
                 slot_cov[nb[wi], vs] = post[wi]
                 slot_tr[nb[wi], vs] = post[wi, 0] + post[wi, 2]
                 new_ids.append(ids)
         if new_ids:
-            ids = np.concatenate(new_ids)
-            fk = prio(lab.key[ids], lab.g[ids], lab.node[ids])
-            for f, lid in zip(fk.tolist(), ids.tolist()):
-                heapq.heappush(heap, (f, lid))
+            push(np.concatenate(new_ids))
     if progress is not None:
         progress.update(f"{mode} search done: {expansions} labels expanded in {batches} batches")
     _STATS["batches"] = batches
@@ -564,21 +703,26 @@ def search_pareto(graph, start_cov: np.ndarray, threshold: float, q_per_m: float
 
 
 def search_bottleneck(graph, start_cov: np.ndarray, q_per_m: float, contact_sigma: float, max_labels: int = 12,
-                      cov_tol: float = 1e-6, key_tol: float = 1e-4, rel_tol: float = 0.03, band: float = 0.0,
-                      progress: Progress | None = None, len_band: float | None = None, cap: float = math.inf) -> SearchOutcome:
+                      cov_tol: float = 1e-6, rel_tol: float = 0.03, band: float = 1.0e-3,
+                      progress: Progress | None = None) -> SearchOutcome:
     """Minimise the largest pre-update uncertainty along the path (no threshold).
 
-    Labels are popped by bottleneck bucket (``floor(key / band)``, ``band`` in m of uncertainty),
-    and inside a bucket by length + exact distance to the goal (so the last bucket, where most
-    labels lie, is searched towards the goal). ``outcome.bottleneck`` is then the smallest feasible
-    threshold on this roadmap up to ``band`` and the epsilon-dominance of :func:`search_pareto`:
-    any threshold strictly above it admits a path (the returned one); with ``band = 0``,
-    ``rel_tol = 0`` and ``outcome.evicted == 0`` it is exact. ``cap`` (m) drops every edge whose
-    end uncertainty reaches it: the result is unchanged when the bottleneck is below ``cap``, and
-    nothing is found otherwise (callers raise the cap geometrically).
+    Labels are processed in buckets of their bottleneck (``floor(key / band)``, ``band`` in m of
+    uncertainty). Each label streams its length-sorted edges in increasing end uncertainty: when
+    its bucket comes, it expands only the edges whose end uncertainty is below the bucket's upper
+    bound (times ``1 + _AHEAD``) and waits in the queue with the next one, so no edge is looked at
+    before its uncertainty can matter and none twice (no caps, no restarts). Inside a bucket keys
+    are compared as bucket indices raised to the current one (every label still to come has a
+    bottleneck at least that large), so only the covariance matters there.
+
+    ``outcome.bottleneck`` is the largest pre-update uncertainty of a real path (any threshold
+    strictly above it admits that path). It exceeds the exact roadmap minimum by at most one
+    ``band`` and the epsilon-dominance of :func:`search_pareto` (no path stays below
+    ``(bottleneck - band) / sqrt(1 + rel_tol)^k``, ``k`` prunings along it), when
+    ``outcome.evicted == 0``; with ``band -> 0``, ``rel_tol = 0`` and no evictions it is exact.
     """
-    return _label_search(graph, np.asarray(start_cov, float), float(cap), q_per_m, contact_sigma, max_labels, "bottleneck", True,
-                         cov_tol, key_tol, rel_tol, band, progress, len_band)
+    return _label_search(graph, np.asarray(start_cov, float), math.inf, q_per_m, contact_sigma, max_labels, "bottleneck", True,
+                         cov_tol, 0.0, rel_tol, 0.0, progress, bucket=band)
 
 
 def shortest_outcome(graph: QueryGraph, start_cov: np.ndarray, q_per_m: float, contact_sigma: float) -> SearchOutcome:

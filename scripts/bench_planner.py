@@ -238,6 +238,56 @@ def print_sweep(after: dict[str, list[dict[str, Any]]], before: dict[str, Any] |
                   f"({a[worst]['cpu_s']:.3f}) | {lr} |")
 
 
+def bench_replans(name: str, pair: dict[str, Any], fraction: float = 0.75, n_replans: int = 6) -> dict[str, Any]:
+    """Replans as navigation makes them: the first plan of a far pair at ``fraction`` x its ``u0``, then replans
+    to the same goal from points along that plan with a new anisotropic covariance, each timed with the
+    goal side kept (edges into the goal, reverse Dijkstra) and with it cleared (as a first query)."""
+    import math
+
+    import numpy as np
+
+    from graphbounce.core.esdf import build_esdf
+    from graphbounce.core.maps import load_map
+    from planner import BouncePlanner, PlannerConfig
+
+    esdf = build_esdf(load_map(REPO / MAPS[name]), robot_radius=RADIUS)
+    bp = BouncePlanner(esdf, PlannerConfig())
+    s, g = np.array(pair["start"], float), np.array(pair["goal"], float)
+    thr = fraction * pair["u0"]
+    bp.roadmap.__dict__.pop("_goal_sides", None)
+    first, w_first, c_first = _timed(lambda: bp.plan(s, g, thr, start_sigma=START_SIGMA))
+    pts = first.path_xy() if first.found else np.array([s, g])
+    seg = np.hypot(*np.diff(pts, axis=0).T)
+    cum = np.concatenate([[0.0], np.cumsum(seg)])
+    rows = []
+    for k in range(1, n_replans + 1):
+        d = cum[-1] * k / (n_replans + 1)
+        i = min(int(np.searchsorted(cum, d, side="right")) - 1, len(seg) - 1)
+        p = pts[i] + (pts[i + 1] - pts[i]) * ((d - cum[i]) / max(seg[i], 1e-12))
+        p = p + 0.02 * np.array([math.cos(k), math.sin(k)])  # the estimate is never exactly on the plan
+        a = 0.3 * k
+        R = np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
+        cov = R @ np.diag([(0.5 * thr) ** 2, (0.2 * thr) ** 2]) @ R.T
+        warm, w_warm, c_warm = _timed(lambda: bp.plan(p, g, thr, start_cov=cov))
+        bp.roadmap.__dict__.pop("_goal_sides", None)
+        cold, w_cold, c_cold = _timed(lambda: bp.plan(p, g, thr, start_cov=cov))
+        assert warm.found == cold.found and (not warm.found or abs(warm.length - cold.length) < 1e-9)
+        rows.append({"start": p.tolist(), "warm_wall_s": w_warm, "warm_cpu_s": c_warm, "cold_wall_s": w_cold, "cold_cpu_s": c_cold,
+                     **_result(warm)})
+    return {"pair": pair, "threshold_m": thr, "first_wall_s": w_first, "first_cpu_s": c_first, "first": _result(first), "replans": rows}
+
+
+def print_replans(rep: dict[str, dict[str, Any]]) -> None:
+    """Markdown: first plan and median replan times (goal side kept vs recomputed)."""
+    print("\n| map (threshold) | first plan wall (CPU) | replan, goal side kept: median wall (CPU) | replan, goal side recomputed: median wall (CPU) | replans found |")
+    print("|---|---|---|---|---|")
+    for name, r in rep.items():
+        rr = r["replans"]
+        med = lambda k: statistics.median(x[k] for x in rr)  # noqa: E731
+        print(f"| {name} ({r['threshold_m']:.4f} m) | {r['first_wall_s']:.3f} s ({r['first_cpu_s']:.3f}) | {med('warm_wall_s'):.3f} s "
+              f"({med('warm_cpu_s'):.3f}) | {med('cold_wall_s'):.3f} s ({med('cold_cpu_s'):.3f}) | {sum(x['found'] for x in rr)}/{len(rr)} |")
+
+
 def _fmt_res(d: dict[str, Any]) -> str:
     if d["found"]:
         return f"{d['length_m']:.2f} m, {d['bounces']} b"
@@ -258,6 +308,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--sweep-only", action="store_true", help="only the sweep (no cache figures, no fixed queries)")
     ap.add_argument("--sweep-reps", type=int, default=3, help="repetitions per sweep query (medians)")
     ap.add_argument("--record-sweep-before", metavar="JSON", help="write the sweep figures to this file (as the 'before' of a later run)")
+    ap.add_argument("--replans", action="store_true", help="also time replans to the same goal (farthest sweep pair per map, 0.75x)")
     ap.add_argument("--worker", metavar="SPEC", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.worker:
@@ -297,6 +348,14 @@ def main(argv: Sequence[str] | None = None) -> int:
                 pairs = [{k: r[k] for k in ("start", "goal", "shortest_length_m", "u0")} for r in bm] if bm else sweep_pairs(name)
                 out["sweep"][name] = bench_sweep(name, pairs, args.sweep_reps)
             out["sweep_before"] = sweep_before
+        if args.replans:
+            sweep_before = json.loads(SWEEP_BEFORE_JSON.read_text()) if SWEEP_BEFORE_JSON.is_file() else None
+            out["replans"] = {}
+            for name in args.maps:
+                bm = sweep_before["maps"].get(name) if sweep_before else None
+                pair = {k: bm[0][k] for k in ("start", "goal", "shortest_length_m", "u0")} if bm else sweep_pairs(name)[0]
+                out["replans"][name] = bench_replans(name, pair)
+                print(f"{name} replans done", file=sys.stderr, flush=True)
     finally:
         shutil.rmtree(cache_root, ignore_errors=True)
     load1 = os.getloadavg()
@@ -311,6 +370,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                                               f"load {load0[0]:.1f} -> {load1[0]:.1f}, {args.sweep_reps} repetitions", "maps": out["sweep"]})
     if args.sweep:
         print_sweep(out["sweep"], out.get("sweep_before"))
+    if args.replans:
+        print_replans(out["replans"])
     if args.sweep_only:
         if args.json:
             from graphbounce.io.atomic import write_json
