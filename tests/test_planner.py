@@ -602,3 +602,60 @@ def test_far_sweep_plans_match_the_previous_implementation(name: str, shared_map
     s, g, refs = SWEEP_REFERENCE[name]
     for thr, ref in refs.items():
         _check_against_reference(bp, occ, esdf, s, g, thr, ref)
+
+
+FIG7_EXACT_MIN_FEASIBLE = 0.1374076253  # fig7 query: search_bottleneck with 128 labels, rel_tol 0, band 1e-6 (64 labels, band 1e-5: the same)
+
+
+def test_failure_diagnosis_is_the_smallest_feasible_threshold(fig7_case, corridor_planner: BouncePlanner) -> None:
+    """The reported smallest feasible threshold is the bottleneck of a real path (just above it plans), slightly below
+    it nothing plans, and it is within the stated bound (one bucket and the epsilon-dominance) of the exact roadmap
+    minimum: computed here by an exact search on the corridor (no evictions, rel_tol 0), stored for the Fig. 7 world."""
+    from planner.search import search_bottleneck
+
+    bp_c = corridor_planner
+    graph = bp_c.query_graph((0.8, 0.0), (11.2, 0.0))
+    exact = search_bottleneck(graph, cov_to_vec(0.03**2 * np.eye(2)), bp_c.q_per_m, bp_c.config.contact_sigma, 32, rel_tol=0.0, band=1e-6)
+    assert exact.found and exact.evicted == 0
+    _, _, bp_f = fig7_case
+    cases = [(bp_c, (0.8, 0.0), (11.2, 0.0), 0.03, exact.bottleneck + 1e-6), (bp_f, (-5.0, 1.0), (4.0, -3.0), 0.05, FIG7_EXACT_MIN_FEASIBLE)]
+    for bp, s, g, sigma, lam_exact in cases:
+        res = bp.plan(s, g, 0.5 * lam_exact, start_sigma=sigma)
+        assert not res.found and res.reason == "threshold_infeasible"
+        lam = res.min_feasible_threshold
+        bound = lam_exact * math.sqrt(1.0 + bp.config.dominance_rel_tol) + bp.config.bottleneck_band
+        assert lam_exact - 2e-6 <= lam <= bound, (lam, lam_exact)
+        assert lam <= lam_exact * 1.002  # measured: 1e-6 (corridor) and 0.06 % (Fig. 7) above the exact value
+        above = bp.plan(s, g, lam * 1.001, start_sigma=sigma)
+        assert above.found and lam_exact - 2e-6 <= above.max_uncertainty < lam * 1.001
+        below = bp.plan(s, g, lam * 0.995, start_sigma=sigma)
+        assert not below.found and below.reason == "threshold_infeasible" and below.min_feasible_threshold == pytest.approx(lam, abs=1e-12)
+
+
+def test_replans_reuse_the_goal_side_and_plan_the_same() -> None:
+    """Replans to the same goal from new starts with new covariances reuse the goal's edges and distances (kept on the
+    roadmap) and give exactly the plans of a fresh query."""
+    from planner.search import QueryGraph
+
+    esdf = build_esdf(box_room(6.0, 4.0, 0.05, box=(2.8, -0.5, 3.2, 3.0)), robot_radius=0.2)
+    bp = BouncePlanner(esdf)
+    goal = (5.0, 1.0)
+    first = bp.plan((1.0, 1.0), goal, 0.12, start_sigma=0.03)
+    assert first.found
+    starts = [(1.2, 1.4), (1.6, 2.5), (0.8, 3.0)]
+    covs = [np.diag([0.04**2, 0.01**2]), np.array([[0.02**2, 1e-4], [1e-4, 0.05**2]]), 0.02**2 * np.eye(2)]
+    for s, P in zip(starts, covs):
+        g = bp.query_graph(s, goal)
+        assert isinstance(g, QueryGraph) and g.goal_cached
+        warm = bp.plan(s, goal, 0.12, start_cov=P)
+        bp.roadmap.__dict__.pop("_goal_sides")
+        assert not bp.query_graph(s, goal).goal_cached  # recomputed
+        bp.roadmap.__dict__.pop("_goal_sides")
+        cold = bp.plan(s, goal, 0.12, start_cov=P)
+        assert warm.found == cold.found and warm.reason == cold.reason
+        if warm.found:
+            assert warm.length == cold.length and [(w.x, w.y) for w in warm.waypoints] == [(w.x, w.y) for w in cold.waypoints]
+        # the heuristic is the exact distance: equal to a Dijkstra on the full query graph from the start's side
+        h = g.heuristic()
+        assert h[g.goal] == 0.0 and math.isfinite(h[g.start])
+        assert h[g.start] == pytest.approx(bp.shortest_path(s, goal).length, abs=1e-9)
