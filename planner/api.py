@@ -60,7 +60,7 @@ class PlannerConfig:
         geodesic_heuristic: A* heuristic = the exact shortest roadmap distance to the goal (one
             scipy Dijkstra per goal on the reversed roadmap, kept for replans to the same goal;
             admissible and consistent) instead of the Euclidean distance.
-        diagnose_labels: label-set bound of that search (its full label sets keep the smallest uncertainties).
+        diagnose_labels: label-set bound of that search (a full set takes a less uncertain candidate in place of its most similar label).
         band: batch width (m) of the label search: labels whose length + heuristic is within
             ``band`` of the smallest are expanded together (0 = exact A* order; the result is at
             most ``band`` longer, see :func:`planner.search.search_pareto`).
@@ -81,7 +81,7 @@ class PlannerConfig:
     start_contact_tolerance: float = 0.05
     diagnose_failures: bool = True
     geodesic_heuristic: bool = True
-    diagnose_labels: int = 3
+    diagnose_labels: int = 5
     band: float = 0.1
     bottleneck_band: float = 0.001
     progress: bool = True

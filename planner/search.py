@@ -22,10 +22,13 @@ with one query's start and goal. Along an edge of length ``L`` the covariance gr
   was evicted and ``rel_tol = 0``).
 * :func:`search_bottleneck` -- the same labels ordered by the largest pre-update uncertainty
   along the path: the smallest threshold for which a path exists (any threshold above it works).
+  Rows are length-sorted, so each label streams its edges in increasing end uncertainty and no
+  edge is looked at before its uncertainty bucket comes.
 
-Both label searches are A* with the exact roadmap distance to the goal (:meth:`QueryGraph.heuristic`)
-and expand their labels in batches, vectorised over all the batch's edges; the batch width and the
-epsilon-dominance bound are stated in :func:`search_pareto`.
+The Pareto search is A* with the exact roadmap distance to the goal (:meth:`QueryGraph.heuristic`,
+computed once per goal and kept for replans, :func:`goal_side`); both label searches expand their
+labels in batches, vectorised over all the batch's edges; the batch width and the
+epsilon-dominance bound are stated in :func:`search_pareto` and :func:`search_bottleneck`.
 """
 
 from __future__ import annotations
@@ -42,7 +45,6 @@ from planner.uncertainty import contact_update, max_eig, psd_leq
 
 _ISO = np.array([1.0, 0.0, 1.0])
 _STATS: dict = {}
-_EVICT = "lmax"
 _AHEAD = 0.1  # bottleneck search: a popped label emits its edges up to (1 + _AHEAD) x the bucket's upper bound
 
 
@@ -632,9 +634,11 @@ def _label_search(graph, start_cov, threshold, q_per_m, contact_sigma, max_label
             ue = max_eig(slot_cov[on])
             ke = slot_key[on]
             r_ = np.arange(over.size)
-            if stream and _EVICT == "lmax":
-                # bottleneck order: the keys of a bucket are equal for the dominance; keep the smallest uncertainties
-                victim = np.argmax(ue, axis=1)
+            if stream:
+                # bottleneck order (keys of a bucket are equal for the dominance): the candidate replaces the most
+                # similar label of the set when it is less uncertain, which keeps the set diverse in direction
+                dv = slot_cov[on] - post[over][:, None, :]
+                victim = np.argmin(dv[..., 0] ** 2 + 2.0 * dv[..., 1] ** 2 + dv[..., 2] ** 2, axis=1)
                 win = max_eig(post[over]) < ue[r_, victim]
             else:
                 best_u = np.argmin(ue, axis=1)
