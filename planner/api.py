@@ -82,7 +82,7 @@ class PlannerConfig:
     diagnose_failures: bool = True
     geodesic_heuristic: bool = True
     diagnose_labels: int = 5
-    band: float = 0.1
+    band: float = 0.5
     bottleneck_band: float = 0.001
     progress: bool = True
     cache: bool = True

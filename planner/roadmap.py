@@ -350,7 +350,10 @@ class Roadmap:
 
     def drives_into(self, p: FloatArray, u: FloatArray) -> np.ndarray:
         """(M,) bool: driving on from contact points ``p`` (M, 2) along unit directions ``u`` (M, 2) stays inside
-        the inflated obstacle (ESDF < 0) at every half cell from 1 to ``hit_depth_cells`` cells."""
+        the inflated obstacle at every half cell from 1 to ``hit_depth_cells`` cells: ESDF < 0, and from 2 cells on
+        ESDF < -resolution / 2 (a straight wall approached within 60 deg of its normal is penetrated by >= 1 cell
+        after 2 cells; the margin absorbs the field's half-cell error at corners, where a grazing approach only
+        touches the raw grid)."""
         res = self.esdf.map.resolution
         d = self.config.hit_depth_cells
         ks = np.arange(min(1.0, d), d + 1e-9, 0.5)
@@ -358,7 +361,7 @@ class Roadmap:
         u = np.asarray(u, dtype=float).reshape(-1, 2)
         ok = np.ones(len(p), dtype=bool)
         for k in ks:
-            ok &= self.values_at(p + (k * res) * u) < 0.0
+            ok &= self.values_at(p + (k * res) * u) < (0.0 if k < 2.0 else -0.5 * res)
         return ok
 
     def base_of(self, idx: np.ndarray) -> np.ndarray:
