@@ -447,40 +447,15 @@ def apply_overrides(profile: Profile, overrides: Iterable[str]) -> Profile:
     return profile_from_data(merged, "--set", profile)
 
 
-def profile_from_args(args: Any) -> Profile:
-    """The effective profile of a parsed command line: ``args.params`` (file or name, optional) plus ``args.set`` overrides."""
-    params = getattr(args, "params", None)
-    profile = load_profile(params) if params else Profile()
-    return apply_overrides(profile, getattr(args, "set", None) or [])
+def effective_profile(params: str | Path | None, overrides: Iterable[str] = ()) -> Profile:
+    """The profile a command runs with: ``params`` (a params YAML or a shipped name; None: the defaults)
+    with the ``--set``-style ``overrides`` applied (:func:`apply_overrides`).
 
-
-_ARG_FROM_PROFILE = (
-    ("robot_radius", ("robot", "radius")),
-    ("odom_topic", ("topics", "odom")),
-    ("imu_topic", ("topics", "imu")),
-    ("initialpose_topic", ("topics", "initialpose")),
-    ("ground_truth_topic", ("topics", "ground_truth")),
-    ("bumper_topic", ("topics", "bumper")),
-    ("drive", ("robot", "drive")),
-)
-
-
-def fill_args(args: Any, profile: Profile) -> Any:
-    """Set every robot/topic option of ``args`` left unset (None) on the command line from ``profile``; returns ``args``.
-
-    Covers ``robot_radius``, ``drive`` and the ``*_topic`` options: the CLI flag wins when given.
+    Raises:
+        ConfigError: as :func:`load_profile` and :func:`apply_overrides`.
     """
-    for attr, (section, key) in _ARG_FROM_PROFILE:
-        if hasattr(args, attr) and getattr(args, attr) is None:
-            setattr(args, attr, getattr(getattr(profile, section), key))
-    return args
-
-
-def resolve_args(args: Any) -> Profile:
-    """:func:`profile_from_args` then :func:`fill_args`: the profile a command runs with."""
-    profile = profile_from_args(args)
-    fill_args(args, profile)
-    return profile
+    profile = load_profile(params) if params else Profile()
+    return apply_overrides(profile, overrides)
 
 
 # --- dumping ----------------------------------------------------------------------------------------
@@ -595,7 +570,7 @@ def to_dict(obj: Any) -> Any:
 
 
 __all__ = [
-    "FiltersConfig", "PROFILE_DIR", "Profile", "RobotConfig", "TopicsConfig", "apply_overrides", "dump_yaml", "fill_args",
-    "load_profile", "parse_override", "profile_from_args", "profile_from_data", "resolve_args", "resolve_params",
+    "FiltersConfig", "PROFILE_DIR", "Profile", "RobotConfig", "TopicsConfig", "apply_overrides", "dump_yaml", "effective_profile",
+    "load_profile", "parse_override", "profile_from_data", "resolve_params",
     "shipped_profiles", "to_dict",
 ]

@@ -30,7 +30,7 @@ def run(args: argparse.Namespace) -> int:
     from graphbounce.checks import recorded_robot_radius
     from graphbounce.commands.common import note
     from graphbounce.commands.io_args import resolve_profile
-    from graphbounce.params import dump_yaml, profile_from_args
+    from graphbounce.params import dump_yaml, load_profile
     from graphbounce.smoother.calibrate import combine, fit_run
 
     out = check_output_file(args.out, "--out", ".yaml")
@@ -64,7 +64,7 @@ def run(args: argparse.Namespace) -> int:
     fitted = replace(profile, smoother=sm, odometry_noise=odo)
     text = dump_yaml(fitted)
     write_text(out, text)
-    check = profile_from_args(argparse.Namespace(params=str(out), set=[]))
+    check = load_profile(out)
     assert check.smoother.calibrated_noise == fitted.smoother.calibrated_noise
     result: dict[str, Any] = {
         "out": str(out), "runs": len(fits),

@@ -95,7 +95,7 @@ def run(args: argparse.Namespace) -> int:
 
     from graphbounce.commands.common import require_free
     from graphbounce.commands.simulate import robot_from_profile
-    from graphbounce.params import profile_from_args
+    from graphbounce.commands.io_args import profile_from_args
     from graphbounce.sim.robots import load_robot
 
     quiet = bool(args.json)

@@ -17,7 +17,7 @@ from graphbounce.checks import recorded_robot_radius
 from graphbounce.commands.common import note, viewer_unreachable, warn
 from graphbounce.errors import ConfigError
 from graphbounce.io.bags import read_run
-from graphbounce.params import Profile, resolve_args
+from graphbounce.params import Profile, effective_profile
 
 if TYPE_CHECKING:
     from graphbounce.run import Run
@@ -39,11 +39,31 @@ def radius_given(args: argparse.Namespace) -> bool:
             or any(item.replace(" ", "").startswith(("robot.radius=", "robot=")) for item in args.set))
 
 
-def resolve_profile(args: argparse.Namespace) -> Profile:
-    """The effective profile (:func:`graphbounce.params.resolve_args`), recording in ``args.radius_given``
-    whether the radius came from the user (:func:`radius_given`) rather than the default profile."""
+def profile_from_args(args: argparse.Namespace) -> Profile:
+    """The effective profile of ``--params`` and the ``--set`` overrides (:func:`graphbounce.params.effective_profile`)."""
+    return effective_profile(args.params, args.set)
+
+
+def resolve_profile(args: argparse.Namespace, topics: bool = True) -> Profile:
+    """The effective profile, filling the options left unset on the command line from it (the CLI flag wins).
+
+    Fills ``--robot-radius`` and, with ``topics`` (commands that read a run), ``--odom-topic``,
+    ``--imu-topic``, ``--initialpose-topic``, ``--ground-truth-topic`` and ``--bumper-topic``; records in
+    ``args.radius_given`` whether the user named the radius (:func:`radius_given`), which lets a run's
+    recorded radius win over the default profile's (:func:`take_recorded_radius`).
+    """
     args.radius_given = radius_given(args)
-    return resolve_args(args)
+    profile = profile_from_args(args)
+    if args.robot_radius is None:
+        args.robot_radius = profile.robot.radius
+    if topics:
+        t = profile.topics
+        args.odom_topic = t.odom if args.odom_topic is None else args.odom_topic
+        args.imu_topic = t.imu if args.imu_topic is None else args.imu_topic
+        args.initialpose_topic = t.initialpose if args.initialpose_topic is None else args.initialpose_topic
+        args.ground_truth_topic = t.ground_truth if args.ground_truth_topic is None else args.ground_truth_topic
+        args.bumper_topic = t.bumper if args.bumper_topic is None else args.bumper_topic
+    return profile
 
 
 def read_run_from_args(args: argparse.Namespace) -> "Run":

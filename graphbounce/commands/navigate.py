@@ -22,7 +22,7 @@ from graphbounce.core.maps import load_map
 from graphbounce.errors import EXIT_NOT_MET, ConfigError
 from graphbounce.io.atomic import dumps
 from graphbounce.nav.sim_robot import NavTrial, navigate_sim
-from graphbounce.params import resolve_args
+from graphbounce.commands.io_args import resolve_profile
 from planner.api import BouncePlanner
 
 GOAL_TOLERANCE = 0.3  # m, success radius of the true final position
@@ -45,7 +45,7 @@ def not_reached_reason(trial: NavTrial) -> str | None:
 
 def run(args: argparse.Namespace) -> int:
     """Navigate from ``--start`` to ``--goal`` on ``--map`` and print the outcome (JSON with ``--json``)."""
-    profile = resolve_args(args)  # --params/--set; fills --robot-radius left unset
+    profile = resolve_profile(args, topics=False)  # --params/--set; fills --robot-radius left unset
     if args.threshold is None:
         args.threshold = profile.nav.threshold
     if not (math.isfinite(args.threshold) and args.threshold > 0):

@@ -16,7 +16,8 @@ from graphbounce.io.atomic import dumps
 
 def run(args: argparse.Namespace) -> int:
     """Print the profile of ``args.params`` with ``args.set`` applied."""
-    from graphbounce.params import dump_yaml, profile_from_args, shipped_profiles, to_dict
+    from graphbounce.commands.io_args import profile_from_args
+    from graphbounce.params import dump_yaml, shipped_profiles, to_dict
 
     if args.list:
         for name in shipped_profiles():

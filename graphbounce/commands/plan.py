@@ -24,13 +24,13 @@ from graphbounce.core.esdf import build_esdf
 from graphbounce.core.maps import load_map
 from graphbounce.errors import EXIT_NOT_MET, ConfigError
 from graphbounce.io.atomic import dumps, write_json
-from graphbounce.params import resolve_args
+from graphbounce.commands.io_args import resolve_profile
 from planner import BouncePlanner
 
 
 def run(args: argparse.Namespace) -> int:
     """Run the ``plan`` subcommand with parsed ``args``; 0 when a path was found, :data:`~graphbounce.errors.EXIT_NOT_MET` when not."""
-    profile = resolve_args(args)  # --params/--set; fills --robot-radius left unset
+    profile = resolve_profile(args, topics=False)  # --params/--set; fills --robot-radius left unset
     if not (math.isfinite(args.threshold) and args.threshold > 0):
         raise ConfigError(f"--threshold must be a positive number of metres, got {args.threshold}")
     if not (math.isfinite(args.start_sigma) and args.start_sigma >= 0):

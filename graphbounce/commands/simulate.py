@@ -74,7 +74,7 @@ def robot_from_profile(args: argparse.Namespace) -> tuple[Any, dict[str, str]]:
     """
     from dataclasses import asdict
 
-    from graphbounce.params import profile_from_args
+    from graphbounce.commands.io_args import profile_from_args
     from graphbounce.sim.robots import robot_from_dict
 
     profile = profile_from_args(args)
