@@ -61,9 +61,11 @@ class PlannerConfig:
             scipy Dijkstra per goal on the reversed roadmap, kept for replans to the same goal;
             admissible and consistent) instead of the Euclidean distance.
         diagnose_labels: label-set bound of that search (a full set takes a less uncertain candidate in place of its most similar label).
-        band: batch width (m) of the label search: labels whose length + heuristic is within
-            ``band`` of the smallest are expanded together (0 = exact A* order; the result is at
-            most ``band`` longer, see :func:`planner.search.search_pareto`).
+        band: largest batch width (m) of the label search: labels whose length + heuristic is
+            within the width of the smallest are expanded together (0 = exact A* order; the result
+            is at most the width longer, see :func:`planner.search.search_pareto`).
+        band_rel: the batch width is ``min(band, band_rel * d)``, ``d`` the shortest roadmap
+            distance from the start to the goal (m), so the bound is relative on short queries.
         bottleneck_band: uncertainty bucket (m) of the failure diagnosis, > 0: the reported smallest
             feasible threshold is at most this much above the search's exact value.
         progress: print progress lines on stderr for calls running longer than 2 s.
@@ -82,7 +84,8 @@ class PlannerConfig:
     diagnose_failures: bool = True
     geodesic_heuristic: bool = True
     diagnose_labels: int = 5
-    band: float = 0.5
+    band: float = 0.3
+    band_rel: float = 0.005
     bottleneck_band: float = 0.001
     progress: bool = True
     cache: bool = True
@@ -106,6 +109,8 @@ class PlannerConfig:
             raise ConfigError(f"PlannerConfig.max_labels must be >= 1, got {self.max_labels}")
         if not (math.isfinite(self.band) and self.band >= 0):
             raise ConfigError(f"PlannerConfig.band must be >= 0 m, got {self.band}")
+        if not (math.isfinite(self.band_rel) and self.band_rel >= 0):
+            raise ConfigError(f"PlannerConfig.band_rel must be >= 0, got {self.band_rel}")
         if not (math.isfinite(self.bottleneck_band) and self.bottleneck_band > 0):
             raise ConfigError(f"PlannerConfig.bottleneck_band must be > 0 m, got {self.bottleneck_band}")
         if self.search not in ("pareto", "alg1"):
@@ -329,7 +334,7 @@ class BouncePlanner:
             if not (u_edge_ends.size and u_edge_ends.max() < threshold):
                 n0 = out.expansions
                 out = search_pareto(graph, c0, float(threshold), self.q_per_m, cfg.contact_sigma, cfg.max_labels, cfg.use_heuristic,
-                                    rel_tol=cfg.dominance_rel_tol, band=cfg.band, progress=progress)
+                                    rel_tol=cfg.dominance_rel_tol, band=min(cfg.band, cfg.band_rel * out.length), progress=progress)
                 out.expansions += n0
         res.expansions, res.labels, res.evicted = out.expansions, out.labels, out.evicted
         if out.found:

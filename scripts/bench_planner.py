@@ -20,8 +20,16 @@ with 0.4 m clearance; tb3_sandbox: opposite corners of the arena), robot radius 
 The thresholds are the recorded ``u0`` multiples, so before and after answer identical queries.
 The machine may be shared: wall time can be several times the CPU time; both are printed.
 
+``--sweep``: per map, of 50 random free pairs (``free_pair``, seed 0) the 5 farthest by shortest
+roadmap path, planned at 1.0x, 0.75x and 0.5x of their own ``u0`` and at 0.25x (the failure
+diagnosis); median and worst wall time per map and threshold. The pairs and the "before" figures
+are those recorded in ``docs/bench_planner_sweep_before.json`` (``--record-sweep-before`` writes it).
+``--replans``: the farthest sweep pair at 0.75x, then 6 replans to the same goal from points along
+the plan with new anisotropic covariances, timed with the goal side kept and recomputed.
+
     PYTHONPATH=. .venv/bin/python scripts/bench_planner.py [--reps 5] [--cold-reps 1] [--maps depot willow]
         [--before-git 1781199] [--record-before docs/bench_planner_before.json] [--json OUT]
+        [--sweep | --sweep-only] [--sweep-reps 3] [--record-sweep-before JSON] [--replans]
 """
 
 from __future__ import annotations
