@@ -120,6 +120,11 @@ class SmootherConfig:
             the online smoother treats "auto" as "gyro" unless told).
         gyro_noise: white noise density of the IMU yaw rate (rad/sqrt(s)) used for the heading part
             when the gyro is fused (the prior; the noise fit rescales it).
+        gyro_calib_sigmas: prior 1-sigma of the yaw-rate scale (fraction) and bias (rad/s) of the
+            calibration when the gyro is fused: they then describe the gyro, not the wheels, and
+            replace the last two ``calib_sigmas`` (a MEMS gyro's sensitivity error is a fraction of
+            a wheel base's; with the loose wheel prior the stiff gyro heading leaves the yaw scale as
+            the cheapest way to rotate the trajectory onto a slightly wrong first contact).
     """
 
     keyframe_dt: float = 1.0
@@ -185,6 +190,7 @@ class SmootherConfig:
     contact_timing: str = "pulse-end"
     heading_source: str = "auto"
     gyro_noise: float = 0.0003
+    gyro_calib_sigmas: tuple[float, float] = (0.01, 0.004)
 
 
     def __post_init__(self) -> None:
@@ -210,6 +216,7 @@ class SmootherConfig:
         checks.one_of(self, "batch_incremental", ("auto", "isam2", "fixed-lag"))
         checks.flag(self, "contact_init", "batch_hypotheses", "detect_from_imu", "calibration")
         checks.vector(self, "calib_sigmas", 4)
+        checks.vector(self, "gyro_calib_sigmas", 2)
         checks.instance(self, "noise", OdometryNoise)
         checks.instance(self, "calibrated_noise", OdometryNoise)
         checks.one_of(self, "impact_window_mode", ("auto", "fixed"))
@@ -234,3 +241,14 @@ class SmootherConfig:
     def odometry_noise(self) -> OdometryNoise:
         """The noise the between factors use (white residual when calibrating)."""
         return self.calibrated_noise if self.calibration else self.noise
+
+    def calibration_prior_sigmas(self) -> Any:
+        """Prior 1-sigma of the calibration c = (forward scale, lateral scale, yaw-rate scale, yaw-rate
+        bias rad/s): ``calib_sigmas``, with the yaw-rate terms from ``gyro_calib_sigmas`` when the IMU
+        gyro replaces the odometry heading (``heading_source="wheels"``)."""
+        import numpy as np
+
+        s = np.asarray(self.calib_sigmas, float).copy()
+        if self.heading_source == "wheels":
+            s[2:] = np.asarray(self.gyro_calib_sigmas, float)
+        return s

@@ -161,7 +161,7 @@ class KeyframeGraph:
         """The prior on ``X(0)`` and, if ``calibration``, the zero-mean prior on ``C(0)``."""
         out: list[Any] = [gtsam.PriorFactorPose2(X(0), gtsam.Pose2(*self.initial_pose), gtsam.noiseModel.Gaussian.Covariance(self.initial_cov))]
         if calibration:
-            out.append(gtsam.PriorFactorVector(C(0), np.zeros(N_CALIB), gtsam.noiseModel.Diagonal.Sigmas(np.asarray(self.cfg.calib_sigmas, float))))
+            out.append(gtsam.PriorFactorVector(C(0), np.zeros(N_CALIB), gtsam.noiseModel.Diagonal.Sigmas(self.cfg.calibration_prior_sigmas())))
         return out
 
     def between_factor(self, b: Between, scale_t: float, scale_y: float, calibrated: bool, frozen_calib: np.ndarray | None = None) -> Any:
