@@ -1,0 +1,64 @@
+"""The calibration prior when the IMU gyro replaces the odometry heading (``heading_source="wheels"``)."""
+
+from __future__ import annotations
+
+import gtsam
+import numpy as np
+import pytest
+
+from graphbounce.core.esdf import build_esdf
+from graphbounce.core.maps import load_map
+from graphbounce.errors import ConfigError
+from graphbounce.evaluation import evaluate_estimate
+from graphbounce.methods import localize
+from graphbounce.sim import bundled_map_path, default_map_path
+from graphbounce.sim.robots import PROFILES
+from graphbounce.sim.scenarios import TourConfig, run_scenario
+from graphbounce.smoother.config import SmootherConfig
+from graphbounce.smoother.graph import C
+
+
+def test_gyro_fusion_takes_the_gyro_calibration_prior() -> None:
+    """Fused gyro: the yaw-rate scale and bias sigmas are ``gyro_calib_sigmas``; otherwise ``calib_sigmas``."""
+    base = SmootherConfig(calib_sigmas=(0.03, 0.04, 0.05, 0.006), gyro_calib_sigmas=(0.007, 0.002))
+    assert base.calibration_prior_sigmas().tolist() == [0.03, 0.04, 0.05, 0.006]  # auto: not fused until decided
+    odo = SmootherConfig(heading_source="gyro", calib_sigmas=(0.03, 0.04, 0.05, 0.006))
+    assert odo.calibration_prior_sigmas().tolist() == [0.03, 0.04, 0.05, 0.006]
+    fused = SmootherConfig(heading_source="wheels", calib_sigmas=(0.03, 0.04, 0.05, 0.006), gyro_calib_sigmas=(0.007, 0.002))
+    assert fused.calibration_prior_sigmas().tolist() == [0.03, 0.04, 0.007, 0.002]
+    with pytest.raises(ConfigError, match="gyro_calib_sigmas"):
+        SmootherConfig(gyro_calib_sigmas=(0.01,))
+    with pytest.raises(ConfigError, match="gyro_calib_sigmas"):
+        SmootherConfig(gyro_calib_sigmas=(0.01, -0.004))
+
+
+def test_graph_prior_uses_the_gyro_sigmas() -> None:
+    """The C(0) prior factor of a fused-gyro graph whitens the yaw-rate scale with the gyro's sigma."""
+    from graphbounce.smoother.graph import KeyframeGraph
+
+    cfg = SmootherConfig(heading_source="wheels", gyro_calib_sigmas=(0.01, 0.004))
+    kg = KeyframeGraph(build_esdf(load_map(default_map_path())), cfg, np.zeros(3), np.diag([1e-4, 1e-4, 1e-4]))
+    prior = [f for f in kg.prior_factors(True) if C(0) in f.keys()][0]
+    v = gtsam.Values()
+    v.insert(C(0), np.array([0.0, 0.0, 0.02, 0.0]))  # a 2 % yaw scale: 2 sigma of the gyro's prior
+    assert prior.error(v) == pytest.approx(0.5 * 2.0**2)
+
+
+@pytest.mark.slow
+def test_default_robot_depot_seed1_first_contact_does_not_run_the_calibration_away() -> None:
+    """default profile (gyro-fused odometry, its white yaw noise 6x the IMU gyro's, so the gyro is fused),
+    depot, seed 1: with the wheel odometry's 3 % yaw-scale prior on the stiff gyro heading the first
+    contact rotated the trajectory through the yaw scale, the calibration ran away and 4 of 6
+    contacts were gated out (isam2 2.5 x dead reckoning); with the gyro's prior all 6 are used."""
+    run = run_scenario("bump-tour", 1, map_path=bundled_map_path("depot"), robot=PROFILES["default"],
+                       tour=TourConfig(bumps=6, close_passes=2, radius=5.0))
+    esdf = build_esdf(load_map(run.meta["map"]), robot_radius=float(run.meta["robot_radius"]))
+    dr = evaluate_estimate(localize(run, esdf, "odom", {"seed": 1}), run.ground_truth).stats["rmse"]
+    est = localize(run, esdf, "isam2", {"seed": 1})
+    assert est.extras["heading_source"] == "wheels"  # the fused-gyro path is the one under test
+    assert est.contacts_used == est.contacts_detected == 6
+    assert evaluate_estimate(est, run.ground_truth).stats["rmse"] < 0.05 * dr
+    yaw_scale, bias = est.extras["calibration"][2:]
+    true_bias = float(run.meta["odometry_errors"]["gyro_bias"])
+    assert abs(yaw_scale) < 0.01  # the simulated IMU gyro has no scale error
+    assert bias == pytest.approx(-true_bias, abs=0.001)  # the calibration removes the gyro's bias
