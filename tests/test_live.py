@@ -157,6 +157,23 @@ def test_attachment_is_zenoh_ext_serialisation_of_seq_time_gid() -> None:
     assert ros.decode_attachment(raw[:-1]) is None and ros.decode_attachment(None) is None
 
 
+def test_gid_is_rmw_zenohs_xxh3_128_of_the_liveliness_key() -> None:
+    # reference GIDs computed by rmw_zenoh's own simplified_xxhash3.cpp (compiled and run on these
+    # keys): low64 then high64 of XXH3-128, little-endian; the keys cover XXH3's length classes
+    zid = "f1e2d3c4b5a6978812345678aabbccdd"
+    cases = {
+        "": "7f498d4624c30160d8984701d306aa99",
+        "a": "1f4e961eb632c6e63468f15a70af6fa9",
+        "x" * 17: "897d68fb6d526e411330c1dfb5298a9e",
+        "y" * 129: "20fdb8c796135223ab203621339d7cbb",
+        "z" * 300: "35334c4e45263f4d6ab96458b1fbf0c4",
+        ros.node_token(0, zid, "graphbounce"): "90b5d9c8feaaaa3255a657546dc844f9",
+        ros.entity_token(0, zid, "graphbounce", 3, "MP", "/graphbounce/pose", m.POSE_COV_STAMPED, 10): "bb68e081cbd2c06e8e3864f8e740aaab",
+    }
+    for key, gid in cases.items():
+        assert ros.gid_for(key).hex() == gid, key[:40]
+
+
 def test_fast_decoders_agree_with_rosbags(sim: dict) -> None:
     msgs = sim["msgs"]
     odo = [x for x in msgs if x.topic == "/odom"][::50]

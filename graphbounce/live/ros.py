@@ -17,10 +17,11 @@ Payloads are CDR with the 4-byte encapsulation header in both layouts.
 
 from __future__ import annotations
 
-import hashlib
 import struct
 import time
 from dataclasses import dataclass
+
+import xxhash
 
 from graphbounce.errors import ConfigError
 from graphbounce.live.typehash import dds_type_name, rihs01
@@ -109,9 +110,9 @@ def decode_attachment(raw: bytes | None) -> Attachment | None:
 
 
 def gid_for(token_key: str) -> bytes:
-    """A 16-byte entity GID derived from its liveliness key (rmw_zenoh uses XXH3-128 of the same key;
-    here BLAKE2b-128: unique per entity, but not byte-identical to what rmw_zenoh would compute)."""
-    return hashlib.blake2b(token_key.encode(), digest_size=GID_SIZE).digest()
+    """The 16-byte entity GID of a liveliness key, as rmw_zenoh derives it: XXH3-128 (seed 0) of the
+    key, its low 64 bits then its high 64 bits, each little-endian (``liveliness_utils.cpp``)."""
+    return xxhash.xxh3_128_intdigest(token_key.encode()).to_bytes(GID_SIZE, "little")
 
 
 def qos_keyexpr(depth: int) -> str:
