@@ -86,9 +86,7 @@ def _feed(live: LiveLocalizer, msgs: list[RecordedMessage]) -> None:
 
 def _local(bus: InMemoryBus, esdf, **kw) -> LiveLocalizer:
     live = LiveLocalizer(esdf, InMemoryTransport(bus), LiveConfig(**kw))
-    tr = InMemoryTransport(bus)
-    live._pubs = {"pose": tr.advertise("/graphbounce/pose", m.POSE_COV_STAMPED), "tf": tr.advertise("/tf", m.TF_MESSAGE),  # noqa: SLF001
-                  "contacts": tr.advertise("/graphbounce/contacts", m.CONTACT_TYPE)}
+    live.outputs.advertise(InMemoryTransport(bus))
     return live
 
 
@@ -302,7 +300,7 @@ def test_player_reads_ros1_bags_as_cdr(sim: dict, tmp_path: Path) -> None:
 def test_full_queue_drops_and_counts(sim: dict) -> None:
     live = _local(InMemoryBus(), sim["esdf"], queue_size=5)
     for mm in sim["msgs"][:12]:
-        live._on_sample(Received(mm.topic, mm.payload, len(mm.payload), mm.msgtype))  # noqa: SLF001
+        live.intake.on_sample(Received(mm.topic, mm.payload, len(mm.payload), mm.msgtype))
     assert live.summary()["dropped_total"] == 7
 
 
@@ -623,8 +621,8 @@ def test_heading_source_decided_online_or_taken_from_the_profile(sim: dict) -> N
     pose0 = np.array([1.0, 1.0, 0.0])
     # auto: nothing is estimated during the decision window, then "wheels" (still wheels, moving gyro)
     live = LiveLocalizer(sim["esdf"], InMemoryTransport(InMemoryBus()), LiveConfig(heading_window=5.0), initial_pose=pose0)
-    live._pubs = _local(InMemoryBus(), sim["esdf"])._pubs  # noqa: SLF001
-    live._start_segment(pose0, None, None, "argument")  # noqa: SLF001
+    live.outputs.pubs = _local(InMemoryBus(), sim["esdf"]).outputs.pubs
+    live.estimation.start_segment(pose0, None, None, "argument")
     _feed(live, [x for x in msgs if x.t < 104.0])
     assert live.segments[0].sm is None and live.summary()["heading_source"] is None and live.published["/graphbounce/pose"] == 0
     _feed(live, [x for x in msgs if x.t >= 104.0])
@@ -636,7 +634,7 @@ def test_heading_source_decided_online_or_taken_from_the_profile(sim: dict) -> N
     assert len(t) == sum(x.topic == "/odom" for x in msgs)  # the held samples were replayed
     # from the profile: used at once, said so
     live = LiveLocalizer(sim["esdf"], InMemoryTransport(InMemoryBus()), LiveConfig(), SmootherConfig(heading_source="gyro"))
-    live._start_segment(pose0, None, None, "argument")  # noqa: SLF001
+    live.estimation.start_segment(pose0, None, None, "argument")
     assert live.segments[0].sm is not None and not live.segments[0].sm.fuse_gyro
     assert live.summary()["heading_source"] == {"used": "gyro", "decided_by": "profile (smoother.heading_source)"}
 

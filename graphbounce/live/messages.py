@@ -6,6 +6,8 @@ The two high-rate inputs (Odometry, Imu) have a fixed layout after their frame-i
 little-endian CDR they are read with ``struct`` (much faster than the generic deserialiser,
 which would otherwise cap the sustainable replay rate) and checked against rosbags' deserialiser
 in the tests; anything else (big-endian, odd lengths) goes through ``store().deserialize_cdr``.
+Blocks of IMU samples of one layout are decoded at once (:func:`decode_imu_block`, numpy views on
+the CDR layout), which is what keeps ``live``'s cost per IMU sample to a few microseconds.
 """
 
 from __future__ import annotations
@@ -137,6 +139,41 @@ def _fast_imu(buf: bytes) -> ImuSample:
     if not (math.isfinite(d[25]) and math.isfinite(d[26]) and math.isfinite(d[15])):
         raise DecodeError("NaN/inf field")  # acceleration x, y (contacts) or gyro z (heading fusion)
     return ImuSample(t, np.array(d[25:28]), np.array(d[13:16]), frame)
+
+
+def decode_imu_block(payloads: list[bytes]) -> tuple[np.ndarray, np.ndarray, np.ndarray, str] | None:
+    """Decode many little-endian CDR sensor_msgs/msg/Imu payloads of one layout at once (numpy views
+    on the joined bytes): stamps (n,) s, linear acceleration (n, 3) m/s^2, angular velocity (n, 3)
+    rad/s and the frame id. None when any payload differs from the first one's layout (length,
+    encapsulation, frame id) or has a NaN/inf acceleration x/y or gyro z: decode those one by one
+    with :func:`decode_imu`, which says what is wrong."""
+    n = len(payloads)
+    if n == 0:
+        return None
+    first = payloads[0]
+    size = len(first)
+    try:
+        _, frame, pos = _fast_header(first)
+    except (DecodeError, struct.error):
+        return None
+    pos += (-(pos - 4)) % 8
+    if pos + _IMU.size != size:
+        return None
+    buf = b"".join(payloads)
+    if len(buf) != n * size:
+        return None
+    rows = np.frombuffer(buf, dtype=np.uint8).reshape(n, size)
+    head = rows[:, :pos]
+    if n > 1 and not (np.array_equal(head[:, :4], np.broadcast_to(head[0, :4], (n, 4)))
+                      and np.array_equal(head[:, 12:], np.broadcast_to(head[0, 12:], (n, pos - 12)))):
+        return None
+    sec = np.ndarray((n,), dtype="<i4", buffer=buf, offset=4, strides=(size,))
+    nsec = np.ndarray((n,), dtype="<u4", buffer=buf, offset=8, strides=(size,))
+    d = np.ndarray((n, 37), dtype="<f8", buffer=buf, offset=pos, strides=(size, 8))
+    if not (np.isfinite(d[:, 25]).all() and np.isfinite(d[:, 26]).all() and np.isfinite(d[:, 15]).all()):
+        return None
+    t = sec.astype(np.float64) + 1e-9 * nsec.astype(np.float64)
+    return t, np.array(d[:, 25:28], dtype=np.float64), np.array(d[:, 13:16], dtype=np.float64), frame
 
 
 def _yaw_xyzw(x: float, y: float, z: float, w: float) -> float:

@@ -1,0 +1,82 @@
+"""Settings of ``graphbounce live``: topics, frames, estimator, and how the network's faults are
+judged (:class:`LiveConfig`; a params file's ``live:`` section sets its fields)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from graphbounce.errors import ConfigError
+
+ESTIMATORS = ("isam2", "fixed-lag")
+
+
+@dataclass(frozen=True)
+class LiveConfig:
+    """Topics, frames and robustness settings of :class:`LiveLocalizer`.
+
+    Attributes:
+        odom_topic / imu_topic / initialpose_topic: inputs (nav_msgs/Odometry, sensor_msgs/Imu,
+            geometry_msgs/PoseWithCovarianceStamped); ``imu_topic`` None: no contact detection.
+        pose_topic / tf_topic / contacts_topic: outputs.
+        map_frame / odom_frame: frame ids of the outputs (REP-105).
+        estimator: "isam2" or "fixed-lag" (``SmootherConfig.lag`` s window: bounded cost per update).
+        pose_rate: pose + TF publications per second (wall clock) between keyframes (Hz; 0:
+            keyframes only).
+        transform_tolerance: the TF stamp is post-dated by this (s), as AMCL's parameter.
+        queue_size: bound of the subscriber -> solver queue (samples).
+        max_payload: samples larger than this are rejected (bytes).
+        restart_jump: a stamp this much older than the last one is a clock restart candidate (s).
+        restart_confirm: consecutive such samples that confirm a restart.
+        gap_factor / min_gap: a stamp step above both gap_factor x median period and min_gap (s) is a gap.
+        prestart_buffer: seconds of samples kept for replay from an initial pose's stamp.
+        sync_wait: odometry and IMU are merged in stamp order (so the result does not depend on how
+            the network interleaves the two topics): a sample is held until every stream that
+            delivered within the last ``sync_wait`` s (wall clock) has reached its stamp.
+        imu_block_s: IMU samples go to the detector in blocks spanning this long (s), before the
+            odometry message that follows (the offline replay uses 0.1 s); the detector's events do not
+            depend on the blocking, only their delay does (latency at contacts is counted from the
+            arrival of the later of the sample that completed the event and the first one past the
+            pulse-end search span, so it includes that delay but not the wait for the pulse's IMU).
+        heading_window: with ``SmootherConfig.heading_source = "auto"``, the heading source (wheels
+            or gyro) is decided from the first this-many seconds of odometry and IMU (s of stamps),
+            as :func:`~graphbounce.smoother.gyro.detect_heading_source` decides it offline from the
+            whole run; nothing is estimated before (the samples are held and then replayed).
+    """
+
+    odom_topic: str = "/odom"
+    imu_topic: str | None = "/imu"
+    initialpose_topic: str = "/initialpose"
+    pose_topic: str = "/graphbounce/pose"
+    tf_topic: str = "/tf"
+    contacts_topic: str = "/graphbounce/contacts"
+    map_frame: str = "map"
+    odom_frame: str = "odom"
+    estimator: str = "isam2"
+    pose_rate: float = 10.0
+    transform_tolerance: float = 0.0
+    queue_size: int = 20000
+    max_payload: int = 65536
+    restart_jump: float = 1.0
+    restart_confirm: int = 3
+    gap_factor: float = 5.0
+    min_gap: float = 0.1
+    prestart_buffer: float = 1.0
+    imu_block_s: float = 0.04
+    sync_wait: float = 0.2
+    heading_window: float = 10.0
+
+    def __post_init__(self) -> None:
+        if self.estimator not in ESTIMATORS:
+            raise ConfigError(f"LiveConfig.estimator: expected one of {ESTIMATORS}, got {self.estimator!r}")
+        for name in ("pose_rate", "transform_tolerance", "min_gap", "prestart_buffer", "sync_wait", "imu_block_s", "heading_window"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ConfigError(f"LiveConfig.{name}: expected a finite number >= 0, got {v}")
+        for name in ("restart_jump", "gap_factor"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ConfigError(f"LiveConfig.{name}: expected a positive number, got {v}")
+        for name in ("queue_size", "max_payload", "restart_confirm"):
+            if int(getattr(self, name)) < 1:
+                raise ConfigError(f"LiveConfig.{name}: expected an integer >= 1, got {getattr(self, name)}")

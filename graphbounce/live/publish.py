@@ -1,0 +1,101 @@
+"""The output side of ``live``: the pose with covariance, the ``map -> odom`` transform and the
+contacts, published like nav2's AMCL, and the receive-to-publish latency of every pose.
+
+``geometry_msgs/PoseWithCovarianceStamped`` (map frame) goes out at every keyframe and at
+``pose_rate`` Hz (wall clock) between, ``map -> odom`` on ``/tf`` with each pose (stamp post-dated
+by ``transform_tolerance``), and each contact that entered the graph as a
+``geometry_msgs/PoseStamped`` (robot centre, orientation = the wall's outward normal, map frame).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import Counter
+from typing import Any, Callable
+
+import numpy as np
+
+from graphbounce.core.geometry import compose, inverse
+from graphbounce.live import messages as m
+from graphbounce.live.config import LiveConfig
+from graphbounce.live.transport import Publisher, Transport
+
+
+def quantiles(x: np.ndarray) -> dict[str, Any]:
+    """n, p50, p99 and max of latencies ``x`` (s) in ms (None when empty)."""
+    if x.size == 0:
+        return {"n": 0, "p50_ms": None, "p99_ms": None, "max_ms": None}
+    a = np.asarray(x, float) * 1e3
+    return {"n": int(a.size), "p50_ms": float(np.percentile(a, 50)), "p99_ms": float(np.percentile(a, 99)), "max_ms": float(a.max())}
+
+
+class Outputs:
+    """Publishers of the pose, TF and contacts, and the latency record.
+
+    Args:
+        cfg: :class:`LiveConfig` (topics, frames, ``pose_rate``, ``transform_tolerance``).
+        on_publish: optional observer called with ("pose" | "contact", t s internal, pose (3,) map,
+            extras) after each publication (the rerun stream).
+    """
+
+    def __init__(self, cfg: LiveConfig, on_publish: Callable[[str, float, np.ndarray, dict[str, Any]], None] | None = None) -> None:
+        self.cfg = cfg
+        self.pubs: dict[str, Publisher] = {}
+        self.published: Counter[str] = Counter()
+        self.on_publish = on_publish
+        self.last_wall = -math.inf
+        self._lat_t: list[float] = []  # per pose publication: message time (s), latency (s), at a contact
+        self._lat: list[float] = []
+        self._lat_c: list[bool] = []
+        self.contacts: list[tuple[float, np.ndarray]] = []
+
+    def advertise(self, tr: Transport) -> None:
+        """Declare the three publishers on ``tr``."""
+        c = self.cfg
+        self.pubs = {
+            "pose": tr.advertise(c.pose_topic, m.POSE_COV_STAMPED, depth=10),
+            "tf": tr.advertise(c.tf_topic, m.TF_MESSAGE, depth=100),
+            "contacts": tr.advertise(c.contacts_topic, m.CONTACT_TYPE, depth=10),
+        }
+
+    def due(self) -> bool:
+        """Whether a pose is due by ``pose_rate`` (wall clock)."""
+        rate = self.cfg.pose_rate
+        return rate > 0 and time.monotonic() - self.last_wall >= 1.0 / rate
+
+    def pose(self, sm: Any, t: float, t_out: float, raw: np.ndarray, t_recv: float, at_contact: bool) -> None:
+        """Publish the smoother's current pose and ``map -> odom`` (``raw``: the odometry pose as
+        received at ``t``) stamped ``t_out`` (publisher clock); latency from ``t_recv``."""
+        c = self.cfg
+        pose = sm.current_pose()
+        cov = sm.current_position_cov()
+        yv = sm.current_yaw_var()
+        self.pubs["pose"].put(m.encode_pose_with_covariance(t_out, pose, cov, yv, c.map_frame))
+        map_to_odom = compose(pose, inverse(raw))
+        self.pubs["tf"].put(m.encode_transform(t_out + c.transform_tolerance, map_to_odom, c.map_frame, c.odom_frame))
+        self.published[c.pose_topic] += 1
+        self.published[c.tf_topic] += 1
+        self.last_wall = time.monotonic()
+        self._lat.append(time.perf_counter() - t_recv)
+        self._lat_t.append(t)
+        self._lat_c.append(at_contact)
+        if self.on_publish is not None:
+            self.on_publish("pose", t, pose, {"cov": cov, "yaw_var": yv})
+
+    def contact(self, sm: Any, t: float, t_out: float, direction: np.ndarray) -> None:
+        """Publish a contact at ``t`` (stamp ``t_out``): the robot's pose with the wall normal's heading."""
+        pose = sm.current_pose()
+        yaw_n = float(pose[2] + math.atan2(float(direction[1]), float(direction[0])))
+        p = np.array([pose[0], pose[1], yaw_n])
+        self.pubs["contacts"].put(m.encode_pose_stamped(t_out, p, self.cfg.map_frame))
+        self.published[self.cfg.contacts_topic] += 1
+        self.contacts.append((t, p))
+        if self.on_publish is not None:
+            self.on_publish("contact", t, p, {})
+
+    def latency_samples(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per pose publication: message time (s, internal timeline), receive-to-publish latency (s)
+        of the sample that triggered it, and whether it followed a contact."""
+        n = len(self._lat)
+        return np.asarray(self._lat_t[:n]), np.asarray(self._lat[:n]), np.asarray(self._lat_c[:n], dtype=bool)
