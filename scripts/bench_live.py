@@ -20,6 +20,7 @@ Prints medians and percentiles; ``--json`` prints one object.
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import math
 import os
@@ -112,9 +113,10 @@ def looped(base: list[RecordedMessage], seconds: float, bridge: np.ndarray | Non
 
 
 def replay(live: LiveLocalizer, source: Transport, msgs: Iterator[RecordedMessage], rate: float) -> dict[str, float]:
-    """Publish ``msgs`` at ``rate`` x their record-time spacing; returns wall time and message count."""
+    """Publish ``msgs`` at ``rate`` x their record-time spacing; returns wall time, message count and
+    the solver queue's largest depth (sampled every 64 messages) and its depth at the end."""
     pubs: dict[str, Any] = {}
-    n = 0
+    n = depth = 0
     w0 = time.monotonic()
     t0 = None
     for x in msgs:
@@ -129,7 +131,9 @@ def replay(live: LiveLocalizer, source: Transport, msgs: Iterator[RecordedMessag
             p = pubs[x.topic] = source.advertise(x.topic, x.msgtype)
         p.put(x.payload)
         n += 1
-    return {"wall_s": time.monotonic() - w0, "messages": n}
+        if n % 64 == 0:
+            depth = max(depth, live.intake.queued)
+    return {"wall_s": time.monotonic() - w0, "messages": n, "max_queued": depth, "queued_at_end": live.intake.queued}
 
 
 def _transports(kind: str) -> tuple[Transport, Transport, Any]:
@@ -153,18 +157,31 @@ def latency_run(base: list[RecordedMessage], esdf: Any, bridge: np.ndarray, seco
                 block_min: float) -> dict[str, Any]:
     """Long replay into ``live``; latency percentiles overall and per block of message time."""
     sink, source, closers = _transports(transport)
-    live = LiveLocalizer(esdf, sink, LiveConfig(estimator=estimator, queue_size=200000, imu_block_s=IMU_BLOCK_S[0]))
+    live = LiveLocalizer(esdf, sink, LiveConfig(estimator=estimator, imu_block_s=IMU_BLOCK_S[0]))
+    pauses: dict[int, list[float]] = {0: [], 1: [], 2: []}
+    t_gc = [0.0]
+
+    def on_gc(phase: str, info: dict[str, Any]) -> None:  # garbage-collector pauses (all threads stop)
+        if phase == "start":
+            t_gc[0] = time.perf_counter()
+        else:
+            pauses[int(info["generation"])].append(time.perf_counter() - t_gc[0])
+
+    gc.callbacks.append(on_gc)
     live.start()
     # record the message time of each latency sample (latency lists are appended in publish order)
     rss0 = _rss_mb()
     info = replay(live, source, looped(base, seconds, bridge), rate)
     live.drain(600.0)
     live.stop()
+    gc.callbacks.remove(on_gc)
     s = live.summary()
     out: dict[str, Any] = {"seconds_of_data": seconds, "rate": rate, "estimator": estimator, "transport": transport,
                            "wall_s": info["wall_s"], "messages": info["messages"], "dropped": s["dropped_total"],
                            "rejected": s["rejected_total"], "keyframes": s["keyframes"], "contacts_used": s["contacts_used"],
-                           "contacts_detected": s["contacts_detected"], "latency": s["latency"], "rss_mb": [rss0, _rss_mb()]}
+                           "contacts_detected": s["contacts_detected"], "latency": s["latency"], "rss_mb": [rss0, _rss_mb()],
+                           "gc_pauses": {f"gen{g}": {"n": len(v), "max_ms": round(1e3 * max(v), 2) if v else None,
+                                                     "total_ms": round(1e3 * sum(v), 1)} for g, v in pauses.items()}}
     t, lat, at_c = live.latency_samples()
     blocks = []
     if t.size:
@@ -186,6 +203,16 @@ def _pct(x: Any) -> dict[str, float]:
     return {"n": int(a.size), "p50_ms": round(float(np.percentile(a, 50)), 3), "p99_ms": round(float(np.percentile(a, 99)), 3)}
 
 
+def _uptime() -> str:
+    """The ``uptime`` line (load averages over 1, 5, 15 min)."""
+    try:
+        import subprocess
+
+        return subprocess.run(["uptime"], capture_output=True, text=True, timeout=5).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return "load average " + ", ".join(f"{x:.2f}" for x in os.getloadavg())
+
+
 def _rss_mb() -> float:
     try:
         with open("/proc/self/status") as f:
@@ -197,41 +224,69 @@ def _rss_mb() -> float:
     return float("nan")
 
 
-def throughput(base: list[RecordedMessage], esdf: Any, estimator: str, repeats: int = 3) -> dict[str, Any]:
-    """Seconds of data processed per wall second when the solver is fed back to back (no pacing)."""
+def throughput(base: list[RecordedMessage], esdf: Any, estimator: str, repeats: int = 3, chunk: int = 256) -> dict[str, Any]:
+    """Seconds of data processed per wall second when the solver is fed back to back (no pacing),
+    ``chunk`` samples at a time (what the solver thread takes from a full queue)."""
     xs = []
     data_s = base[-1].t - base[0].t
     for _ in range(repeats):
         bus = InMemoryBus()
         live = LiveLocalizer(esdf, InMemoryTransport(bus), LiveConfig(estimator=estimator, imu_block_s=IMU_BLOCK_S[0]))
-        tr = InMemoryTransport(bus)
-        live._pubs = {"pose": tr.advertise("/graphbounce/pose", m.POSE_COV_STAMPED), "tf": tr.advertise("/tf", m.TF_MESSAGE),  # noqa: SLF001
-                      "contacts": tr.advertise("/graphbounce/contacts", m.CONTACT_TYPE)}
+        live.outputs.advertise(InMemoryTransport(bus))
         rs = [Received(x.topic, x.payload, len(x.payload), x.msgtype, None, None, 0.0, x.topic) for x in base]
         t = time.perf_counter()
-        for r in rs:
-            r.t_recv = time.perf_counter()
-            live.handle(r)
+        for i in range(0, len(rs), chunk):
+            now = time.perf_counter()
+            for r in rs[i:i + chunk]:
+                r.t_recv = now
+            live.handle(rs[i:i + chunk])
+        live.flush()
         xs.append(data_s / (time.perf_counter() - t))
     return {"x_realtime_median": float(np.median(xs)), "x_realtime": [round(v, 2) for v in xs], "data_s": data_s}
 
 
-def probe_rates(base: list[RecordedMessage], esdf: Any, bridge: np.ndarray, estimator: str, rates: list[float], probe_s: float) -> list[dict[str, Any]]:
-    """Replays of ``probe_s`` s of data at each rate, queue bound = one second of data (450 samples)."""
-    out = []
-    for rate in rates:
-        bus = InMemoryBus()
-        live = LiveLocalizer(esdf, InMemoryTransport(bus), LiveConfig(estimator=estimator, queue_size=450, imu_block_s=IMU_BLOCK_S[0]))
-        live.start()
-        info = replay(live, InMemoryTransport(bus), looped(base, probe_s, bridge), rate)
-        live.drain(120.0)
-        live.stop()
-        s = live.summary()
-        out.append({"rate": rate, "dropped": s["dropped_total"], "wall_s": round(info["wall_s"], 2),
-                    "achieved_rate": round(probe_s / info["wall_s"], 2), "latency_all_p99_ms": s["latency"]["all"]["p99_ms"]})
-        if s["dropped_total"] > 0:
+def probe(base: list[RecordedMessage], esdf: Any, bridge: np.ndarray, estimator: str, rate: float, probe_s: float,
+          queue_s: float | None) -> dict[str, Any]:
+    """One replay of ``probe_s`` s of data at ``rate``, queue bound = ``queue_s`` s of data (450
+    samples per s: 50 Hz odometry + 400 Hz IMU; None: ``LiveConfig``'s default). Sustained = no
+    drop, the player kept the pace (>= 95 %) and at its end at most one second of data was queued."""
+    bus = InMemoryBus()
+    qs = LiveConfig.queue_size if queue_s is None else max(int(450 * queue_s), 1)
+    live = LiveLocalizer(esdf, InMemoryTransport(bus), LiveConfig(estimator=estimator, queue_size=qs, imu_block_s=IMU_BLOCK_S[0]))
+    live.start()
+    info = replay(live, InMemoryTransport(bus), looped(base, probe_s, bridge), rate)
+    live.drain(300.0)
+    live.stop()
+    s = live.summary()
+    achieved = probe_s / info["wall_s"]
+    return {"rate": rate, "queue_size": qs, "dropped": s["dropped_total"], "wall_s": round(info["wall_s"], 2),
+            "achieved_rate": round(achieved, 2), "max_queued": info["max_queued"], "queued_at_end": info["queued_at_end"],
+            "sustained": s["dropped_total"] == 0 and achieved >= 0.95 * rate and info["queued_at_end"] <= 450,
+            "latency_all_p99_ms": s["latency"]["all"]["p99_ms"], "load_avg": os.getloadavg()[0]}
+
+
+def search_rate(base: list[RecordedMessage], esdf: Any, bridge: np.ndarray, estimator: str, lo: float, hi: float, probe_s: float,
+                queue_s: float | None, tol: float) -> tuple[float | None, list[dict[str, Any]]]:
+    """Binary search (on a log scale, to a ratio ``1 + tol``) for the highest replay rate sustained
+    without drops; ``lo`` is tried first (None when even it fails), ``hi`` next."""
+    probes = [probe(base, esdf, bridge, estimator, lo, probe_s, queue_s)]
+    if not probes[-1]["sustained"]:
+        return None, probes
+    probes.append(probe(base, esdf, bridge, estimator, hi, probe_s, queue_s))
+    if probes[-1]["sustained"]:
+        return hi, probes
+    good, bad = lo, hi
+    while bad / good > 1.0 + tol:
+        mid = round(math.sqrt(good * bad), 1)
+        if not good < mid < bad:
             break
-    return out
+        p = probe(base, esdf, bridge, estimator, mid, probe_s, queue_s)
+        probes.append(p)
+        if p["sustained"]:
+            good = mid
+        else:
+            bad = mid
+    return good, probes
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -243,8 +298,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--transport", choices=["memory", "zenoh"], default="memory")
     ap.add_argument("--imu-block-s", type=float, default=LiveConfig.imu_block_s, help="LiveConfig.imu_block_s (s)")
     ap.add_argument("--block-min", type=float, default=10.0, help="latency blocks (minutes of message time)")
-    ap.add_argument("--rates", type=float, nargs="+", default=[5, 10, 15, 20, 25, 30, 40])
-    ap.add_argument("--probe-s", type=float, default=300.0, help="seconds of data per rate probe")
+    ap.add_argument("--rate-range", type=float, nargs=2, default=[5.0, 80.0], metavar=("LO", "HI"),
+                    help="binary search for the highest replay rate without drops between these (x real time)")
+    ap.add_argument("--rate-tol", type=float, default=0.1, help="stop the search when HI/LO < 1 + this")
+    ap.add_argument("--probe-s", type=float, default=120.0, help="seconds of data per rate probe")
+    ap.add_argument("--queue-s", type=float, default=None,
+                    help="queue bound of the rate probes, in seconds of data (default: LiveConfig.queue_size samples)")
     ap.add_argument("--skip-latency", action="store_true")
     ap.add_argument("--skip-rates", action="store_true")
     ap.add_argument("--cache", default="/tmp/graphbounce-bench-live", help="folder for the simulated run")
@@ -255,26 +314,31 @@ def main(argv: list[str] | None = None) -> int:
     cache.mkdir(parents=True, exist_ok=True)
     bag, esdf, bridge = build_run(cache)
     base = load_messages(bag)
-    res: dict[str, Any] = {"load_avg": os.getloadavg(), "cpus": os.cpu_count(), "base_run_s": base[-1].t - base[0].t,
+    res: dict[str, Any] = {"uptime": _uptime(), "load_avg": os.getloadavg(), "cpus": os.cpu_count(), "base_run_s": base[-1].t - base[0].t,
                            "imu_block_s": args.imu_block_s}
     if not args.skip_rates:
         res["throughput"] = throughput(base, esdf, args.estimator)
-        res["rate_probes"] = probe_rates(base, esdf, bridge, args.estimator, args.rates, args.probe_s)
-        ok = [p["rate"] for p in res["rate_probes"] if p["dropped"] == 0]
-        res["max_rate_without_drops"] = max(ok) if ok else None
+        best, probes = search_rate(base, esdf, bridge, args.estimator, args.rate_range[0], args.rate_range[1], args.probe_s,
+                                   args.queue_s, args.rate_tol)
+        res["rate_probes"] = sorted(probes, key=lambda p: p["rate"])
+        res["max_rate_without_drops"] = best
     if not args.skip_latency:
         res["latency_run"] = latency_run(base, esdf, bridge, args.hours * 3600.0, args.rate, args.estimator, args.transport, args.block_min)
     res["load_avg_end"] = os.getloadavg()
+    res["uptime_end"] = _uptime()
     if args.json:
         print(json.dumps(res, indent=1))
         return 0
-    print(f"machine: {res['cpus']} cpus, load average {res['load_avg'][0]:.1f} at start, {res['load_avg_end'][0]:.1f} at end; "
-          f"imu_block_s {args.imu_block_s}")
+    print(f"machine: {res['cpus']} cpus; imu_block_s {args.imu_block_s}")
+    print(f"  start: {res['uptime']}")
+    print(f"  end:   {res['uptime_end']}")
     if "throughput" in res:
         th = res["throughput"]
         print(f"throughput ({args.estimator}, back to back): {th['x_realtime_median']:.1f}x real time (runs {th['x_realtime']})")
         for p in res["rate_probes"]:
-            print(f"  replay {p['rate']:>5g}x for {args.probe_s:g} s of data: dropped {p['dropped']}, achieved {p['achieved_rate']}x, p99 {p['latency_all_p99_ms']} ms")
+            print(f"  replay {p['rate']:>5g}x for {args.probe_s:g} s of data (queue bound {p['queue_size']}): dropped {p['dropped']}, "
+                  f"achieved {p['achieved_rate']}x, queue max {p['max_queued']} / at end {p['queued_at_end']}, "
+                  f"{'sustained' if p['sustained'] else 'NOT sustained'}, p99 {p['latency_all_p99_ms']} ms, load {p['load_avg']:.1f}")
         print(f"highest replay rate without drops: {res['max_rate_without_drops']}x")
     if "latency_run" in res:
         lr = res["latency_run"]
@@ -282,6 +346,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"latency replay: {lr['seconds_of_data'] / 3600:.2f} h of data at {lr['rate']:g}x ({lr['transport']}, {lr['estimator']}): "
               f"{lr['messages']} messages in {lr['wall_s']:.0f} s, dropped {lr['dropped']}, contacts {lr['contacts_used']}/{lr['contacts_detected']}, "
               f"RSS {lr['rss_mb'][0]} -> {lr['rss_mb'][1]} MB")
+        print("  garbage-collector pauses: " + "; ".join(f"{g} n={v['n']} max {v['max_ms']} ms" for g, v in lr["gc_pauses"].items()))
         for k in ("outside_contacts", "at_contacts"):
             print(f"  {k:17s} p50 {la[k]['p50_ms']:.2f} ms  p99 {la[k]['p99_ms']:.2f} ms  max {la[k]['max_ms']:.1f} ms  (n={la[k]['n']})")
         for b in lr["blocks"]:

@@ -56,6 +56,7 @@ class Segment:
     gyro: list = field(default_factory=list)  # ImuBlocks whose yaw rates are not yet given to the smoother
     pending: list = field(default_factory=list)  # detected contacts waiting for their pulse end: (event, recv)
     ring: deque = field(default_factory=deque)  # recent ImuBlocks for the pulse ends
+    ring_n: int = 0  # samples in ring
     init: tuple = (None, None)  # initial pose and covariance
 
     def imu_span(self) -> float:
@@ -153,12 +154,12 @@ class Estimation:
     def _feed_imu(self, seg: Segment, b: ImuBlock) -> None:
         ring = seg.ring
         ring.append(b)
+        seg.ring_n += len(b)
         if seg.pending:
             self._resolve_contacts(seg, False)
-        t_last = float(b.t[-1])
-        n = sum(len(x) for x in ring)
-        while len(ring) > 1 and n - len(ring[0]) >= _RING_N and ring[0].t[-1] < t_last - _RING_S:
-            n -= len(ring.popleft())
+        lim = float(b.t[-1]) - _RING_S
+        while len(ring) > 1 and seg.ring_n - len(ring[0]) >= _RING_N and ring[0].t[-1] < lim:
+            seg.ring_n -= len(ring.popleft())
         if not seg.odom_t:
             return  # no odometry in this segment yet: the smoother cannot place a contact
         seg.imu.append(b)

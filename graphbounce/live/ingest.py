@@ -233,21 +233,29 @@ class Intake:
 
     # --- the solver side -----------------------------------------------------------------------------
     def handle(self, rs: list[Received]) -> None:
-        """Check, decode and admit samples (solver thread), then release what the watermark allows."""
+        """Check, decode and admit samples (solver thread), then release what the watermark allows.
+
+        The IMU samples between two initial-pose samples are admitted as one run after the other
+        topics' samples (admission is per stream; the merge restores the stamp order)."""
         imu = self.cfg.imu_topic
-        i, n = 0, len(rs)
-        while i < n:
-            j = i
-            if imu is not None:
-                while j < n and rs[j].topic == imu:
-                    j += 1
-            if j - i >= 2:
-                self._guard(self._imu_run, rs[i:j])
-                i = j
-            else:
-                self._guard(self._one, rs[i])
-                i += 1
+        run: list[Received] = []
+        for r in rs:
+            if r.topic == imu:
+                run.append(r)
+                continue
+            if run and r.topic != self.cfg.odom_topic:
+                self._imu(run)
+                run = []
+            self._guard(self._one, r)
+        if run:
+            self._imu(run)
         self._guard(self.release, False)
+
+    def _imu(self, run: list[Received]) -> None:
+        if len(run) >= 2:
+            self._guard(self._imu_run, run)
+        else:
+            self._guard(self._one, run[0])
 
     def _guard(self, fn: Callable[[Any], None], arg: Any) -> None:
         try:

@@ -6,7 +6,8 @@ The two high-rate inputs (Odometry, Imu) have a fixed layout after their frame-i
 little-endian CDR they are read with ``struct`` (much faster than the generic deserialiser,
 which would otherwise cap the sustainable replay rate) and checked against rosbags' deserialiser
 in the tests; anything else (big-endian, odd lengths) goes through ``store().deserialize_cdr``.
-Blocks of IMU samples of one layout are decoded at once (:func:`decode_imu_block`, numpy views on
+The three outputs have fixed layouts too and are written directly (byte-identical to rosbags'
+serialiser, checked in the tests). Blocks of IMU samples of one layout are decoded at once (:func:`decode_imu_block`, numpy views on
 the CDR layout), which is what keeps ``live``'s cost per IMU sample to a few microseconds.
 """
 
@@ -164,8 +165,7 @@ def decode_imu_block(payloads: list[bytes]) -> tuple[np.ndarray, np.ndarray, np.
         return None
     rows = np.frombuffer(buf, dtype=np.uint8).reshape(n, size)
     head = rows[:, :pos]
-    if n > 1 and not (np.array_equal(head[:, :4], np.broadcast_to(head[0, :4], (n, 4)))
-                      and np.array_equal(head[:, 12:], np.broadcast_to(head[0, 12:], (n, pos - 12)))):
+    if n > 1 and not ((head[:, :4] == head[0, :4]).all() and (head[:, 12:] == head[0, 12:]).all()):
         return None
     sec = np.ndarray((n,), dtype="<i4", buffer=buf, offset=4, strides=(size,))
     nsec = np.ndarray((n,), dtype="<u4", buffer=buf, offset=8, strides=(size,))
@@ -243,13 +243,53 @@ def _header(t: float, frame: str) -> Any:
     return store().types["std_msgs/msg/Header"](stamp=s_to_stamp(t), frame_id=frame)
 
 
-def encode_pose_with_covariance(t: float, pose: np.ndarray, pos_cov: np.ndarray, yaw_var: float, frame: str = "map") -> bytes:
+class _CdrWriter:
+    """Little-endian CDR (encapsulation CDR_LE) of the few fixed layouts ``live`` publishes."""
+
+    def __init__(self) -> None:
+        self.b = bytearray(b"\x00\x01\x00\x00")
+
+    def _align(self, n: int) -> None:
+        self.b += bytes((-(len(self.b) - 4)) % n)
+
+    def u32(self, v: int) -> None:
+        self._align(4)
+        self.b += _U32.pack(v)
+
+    def stamp(self, t: float) -> None:
+        ns = int(round(t * 1e9))
+        self._align(4)
+        self.b += struct.pack("<iI", ns // 1_000_000_000, ns % 1_000_000_000)
+
+    def string(self, s: str) -> None:
+        e = s.encode() + b"\x00"
+        self.u32(len(e))
+        self.b += e
+
+    def doubles(self, v: Any) -> None:
+        self._align(8)
+        self.b += struct.pack(f"<{len(v)}d", *v)
+
+
+def _pose7(x: float, y: float, yaw: float) -> tuple[float, ...]:
+    return (float(x), float(y), 0.0, 0.0, 0.0, math.sin(0.5 * yaw), math.cos(0.5 * yaw))
+
+
+def encode_pose_with_covariance(t: float, pose: np.ndarray, pos_cov: np.ndarray, yaw_var: float, frame: str = "map",
+                                fast: bool = True) -> bytes:
     """geometry_msgs/msg/PoseWithCovarianceStamped (CDR) of a planar pose; the 6x6 covariance holds
-    the 2x2 position block (m^2, ``frame``) and the yaw variance (rad^2); z/roll/pitch are 0 as AMCL's."""
-    ty = store().types
+    the 2x2 position block (m^2, ``frame``) and the yaw variance (rad^2); z/roll/pitch are 0 as AMCL's.
+    ``fast``: written directly (the bytes rosbags' serialiser gives, checked in the tests)."""
     c6 = np.zeros((6, 6))
     c6[:2, :2] = pos_cov
     c6[5, 5] = yaw_var
+    if fast:
+        w = _CdrWriter()
+        w.stamp(t)
+        w.string(frame)
+        w.doubles(_pose7(pose[0], pose[1], float(pose[2])) + tuple(c6.ravel().tolist()))
+        return bytes(w.b)
+    ty = store().types
     msg = ty[POSE_COV_STAMPED](
         header=_header(t, frame),
         pose=ty["geometry_msgs/msg/PoseWithCovariance"](
@@ -260,8 +300,16 @@ def encode_pose_with_covariance(t: float, pose: np.ndarray, pos_cov: np.ndarray,
     return bytes(store().serialize_cdr(msg, POSE_COV_STAMPED))
 
 
-def encode_transform(t: float, transform: np.ndarray, parent: str = "map", child: str = "odom") -> bytes:
+def encode_transform(t: float, transform: np.ndarray, parent: str = "map", child: str = "odom", fast: bool = True) -> bytes:
     """tf2_msgs/msg/TFMessage (CDR) with one planar transform ``parent -> child`` (x, y, yaw)."""
+    if fast:
+        w = _CdrWriter()
+        w.u32(1)
+        w.stamp(t)
+        w.string(parent)
+        w.string(child)
+        w.doubles(_pose7(transform[0], transform[1], float(transform[2])))
+        return bytes(w.b)
     ty = store().types
     ts = ty["geometry_msgs/msg/TransformStamped"](
         header=_header(t, parent), child_frame_id=child,
@@ -271,8 +319,14 @@ def encode_transform(t: float, transform: np.ndarray, parent: str = "map", child
     return bytes(store().serialize_cdr(ty[TF_MESSAGE](transforms=[ts]), TF_MESSAGE))
 
 
-def encode_pose_stamped(t: float, pose: np.ndarray, frame: str = "map") -> bytes:
+def encode_pose_stamped(t: float, pose: np.ndarray, frame: str = "map", fast: bool = True) -> bytes:
     """geometry_msgs/msg/PoseStamped (CDR) of a planar pose."""
+    if fast:
+        w = _CdrWriter()
+        w.stamp(t)
+        w.string(frame)
+        w.doubles(_pose7(pose[0], pose[1], float(pose[2])))
+        return bytes(w.b)
     ty = store().types
     msg = ty[POSE_STAMPED](header=_header(t, frame), pose=ty["geometry_msgs/msg/Pose"](
         position=ty["geometry_msgs/msg/Point"](x=float(pose[0]), y=float(pose[1]), z=0.0), orientation=_quat(float(pose[2]))))
