@@ -77,10 +77,11 @@ def _outputs(bus: InMemoryBus) -> dict[str, list[Received]]:
     return got
 
 
-def _feed(live: LiveLocalizer, msgs: list[RecordedMessage]) -> None:
-    """Synchronous delivery (the solver thread's code path without the queue)."""
-    for mm in msgs:
-        live.handle(Received(mm.topic, mm.payload, len(mm.payload), mm.msgtype, None, None, time.perf_counter(), mm.topic))
+def _feed(live: LiveLocalizer, msgs: list[RecordedMessage], chunk: int = 1) -> None:
+    """Synchronous delivery (the solver thread's code path without the queue), ``chunk`` samples at a time."""
+    rs = [Received(mm.topic, mm.payload, len(mm.payload), mm.msgtype, None, None, time.perf_counter(), mm.topic) for mm in msgs]
+    for i in range(0, len(rs), chunk):
+        live.handle(rs[i:i + chunk])
     live.flush()
 
 
@@ -198,6 +199,44 @@ def test_fast_decoders_agree_with_rosbags(sim: dict) -> None:
             m.decode_odometry(junk)
 
 
+def test_imu_block_decoder_and_output_encoders_agree_with_rosbags(sim: dict) -> None:
+    st = m.store()
+    imu = [x.payload for x in sim["msgs"] if x.topic == "/imu"][:3000:7]
+    t, acc, gyro, frame = m.decode_imu_block(imu)
+    assert t.shape == (len(imu),) and acc.shape == gyro.shape == (len(imu), 3) and frame == "base_link"
+    for k in (0, 1, len(imu) // 2, len(imu) - 1):
+        ref = st.deserialize_cdr(imu[k], m.IMU)
+        assert t[k] == m.stamp_to_s(ref.header.stamp)
+        np.testing.assert_array_equal(acc[k], [ref.linear_acceleration.x, ref.linear_acceleration.y, ref.linear_acceleration.z])
+        np.testing.assert_array_equal(gyro[k], [ref.angular_velocity.x, ref.angular_velocity.y, ref.angular_velocity.z])
+    one = [m.decode_imu(x, fast=False) for x in imu]
+    np.testing.assert_array_equal(t, [s.t for s in one])
+    np.testing.assert_array_equal(acc, [s.acc for s in one])
+    # anything unusual in a block: None (decoded one by one, which says what is wrong)
+    msg = st.deserialize_cdr(imu[5], m.IMU)
+    msg.angular_velocity.z = float("inf")
+    bad = bytes(st.serialize_cdr(msg, m.IMU))
+    msg = st.deserialize_cdr(imu[5], m.IMU)
+    msg.header.frame_id = "imu_link"  # another layout (length)
+    other = bytes(st.serialize_cdr(msg, m.IMU))
+    msg.header.frame_id = "base_lonk"  # same length, another frame
+    same_len = bytes(st.serialize_cdr(msg, m.IMU))
+    for block in (imu[:4] + [bad], imu[:4] + [other], imu[:4] + [same_len], [], [imu[0][:-8]] * 2):
+        assert m.decode_imu_block(block) is None
+    big = bytes(st.serialize_cdr(st.deserialize_cdr(imu[0], m.IMU), m.IMU, little_endian=False))
+    assert m.decode_imu_block([big, big]) is None
+    # the three outputs, written directly, are the bytes rosbags serialises
+    rng = np.random.default_rng(3)
+    for k in range(40):
+        tt = float(rng.uniform(-3.0, 2e9))
+        p = rng.normal(size=3) * [20.0, 20.0, 4.0]
+        c = rng.normal(size=(2, 2))
+        frame_k = ["map", "m", "world_frame", ""][k % 4]
+        assert m.encode_pose_with_covariance(tt, p, c @ c.T, 0.3, frame_k) == m.encode_pose_with_covariance(tt, p, c @ c.T, 0.3, frame_k, fast=False)
+        assert m.encode_transform(tt, p, frame_k, "odom" + "x" * (k % 5)) == m.encode_transform(tt, p, frame_k, "odom" + "x" * (k % 5), fast=False)
+        assert m.encode_pose_stamped(tt, p, frame_k) == m.encode_pose_stamped(tt, p, frame_k, fast=False)
+
+
 # --------------------------------------------------------------------------------------------
 # the localizer in memory
 
@@ -304,6 +343,46 @@ def test_full_queue_drops_and_counts(sim: dict) -> None:
     assert live.summary()["dropped_total"] == 7
 
 
+def test_paced_replay_keeps_up_and_the_summary_adds_up(sim: dict) -> None:
+    """20 s of data played at 10x (paced, like ``play``) through the queue and the solver thread with
+    a queue bound of 10 s of data: nothing dropped, every count in the summary consistent with what
+    was sent and published, and the trajectory the one a synchronous sample-by-sample feed gives
+    (within 1 mm: a stalled stream may be released by the watermark's timeout; exactly when fed in
+    blocks)."""
+    t0 = sim["msgs"][0].t
+    msgs = [x for x in sim["msgs"] if x.t < t0 + 20.0]
+    bus = InMemoryBus()
+    got = _outputs(bus)
+    live = LiveLocalizer(sim["esdf"], InMemoryTransport(bus), LiveConfig(queue_size=4500))
+    live.start()
+    stats = play(msgs, InMemoryTransport(bus), rate=10.0)
+    assert live.drain(60.0)
+    live.stop()
+    s = live.summary()
+    sent = {k: sum(x.topic == k for x in msgs) for k in ("/odom", "/imu", "/initialpose")}
+    assert stats["published"] == len(msgs) and s["received"] == sent
+    assert s["dropped_total"] == 0 and s["rejected_total"] == 0 and s["accepted"] == s["received"]
+    assert s["published"]["/graphbounce/pose"] == s["published"]["/tf"] == len(got["/graphbounce/pose"]) == len(got["/tf"])
+    lat = s["latency"]
+    assert lat["all"]["n"] == s["published"]["/graphbounce/pose"] == lat["outside_contacts"]["n"] + lat["at_contacts"]["n"]
+    assert s["published"].get("/graphbounce/contacts", 0) == len(got["/graphbounce/contacts"]) == s["contacts_used"] >= 1
+    assert s["keyframes"] > 20 and s["restarts"] == {"/odom": 0, "/imu": 0} and s["gaps"]["/odom"]["count"] == 0
+    t, pose = live.trajectory()
+    ref = _local(InMemoryBus(), sim["esdf"])
+    _feed(ref, msgs)
+    ref.estimation.finish()
+    t_ref, pose_ref = ref.trajectory()
+    np.testing.assert_array_equal(t, t_ref)
+    assert float(np.max(np.abs(pose[:, :2] - pose_ref[:, :2]))) < 1e-3
+    # IMU runs decoded, admitted and merged as blocks give exactly the sample-by-sample result
+    blocks = _local(InMemoryBus(), sim["esdf"])
+    _feed(blocks, msgs, chunk=256)
+    blocks.estimation.finish()
+    t_b, pose_b = blocks.trajectory()
+    np.testing.assert_array_equal(t_b, t_ref)
+    np.testing.assert_array_equal(pose_b, pose_ref)
+
+
 def _retime(payload: bytes, dt: float) -> bytes:
     """Shift a header stamp (little-endian CDR, stamp right after the encapsulation header)."""
     sec, ns = struct.unpack_from("<iI", payload, 4)
@@ -313,7 +392,10 @@ def _retime(payload: bytes, dt: float) -> bytes:
     return bytes(out)
 
 
-def test_network_faults_are_survived_and_counted(sim: dict) -> None:
+@pytest.mark.parametrize("chunk", [None, 1, 160])
+def test_network_faults_are_survived_and_counted(sim: dict, chunk: int | None) -> None:
+    """``chunk`` None: through the queue and the solver thread; else synchronously, that many samples
+    at a time (1: every IMU sample alone; 160: IMU runs decoded and admitted as blocks)."""
     st = m.store()
     msgs = list(sim["msgs"])
     t0 = msgs[0].t
@@ -353,8 +435,14 @@ def test_network_faults_are_survived_and_counted(sim: dict) -> None:
             RecordedMessage(t0 + 3, "/imu", m.IMU, bytes(100_000))]  # over the size bound
     faulty[3000:3000] = junk
     bus = InMemoryBus()
-    live = LiveLocalizer(sim["esdf"], InMemoryTransport(bus), LiveConfig())
-    live.start()
+    collected: list[Received] = []
+    if chunk is None:
+        live = LiveLocalizer(sim["esdf"], InMemoryTransport(bus), LiveConfig())
+        live.start()
+    else:
+        live = _local(bus, sim["esdf"])
+        for topic in ("/odom", "/imu", "/initialpose"):
+            bus.subscribe(topic, collected.append)
     pub = InMemoryTransport(bus)
     down = (t0 + 12.0, t0 + 14.0)  # 2 s link drop
 
@@ -370,8 +458,14 @@ def test_network_faults_are_survived_and_counted(sim: dict) -> None:
         link(mm)
         pubs[key].put(mm.payload)
     bus.set_link(True)
-    assert live.drain(60.0)
-    live.stop()
+    if chunk is None:
+        assert live.drain(60.0)
+        live.stop()
+    else:
+        for i in range(0, len(collected), chunk):
+            live.handle(collected[i:i + chunk])
+        live.flush()
+        live.estimation.finish()
     s = live.summary()
     rej = s["rejected"]
     assert rej["/odom: wrong type geometry_msgs/msg/PoseStamped (expected nav_msgs/msg/Odometry)"] == 1
