@@ -362,6 +362,7 @@ def test_paced_replay_keeps_up_and_the_summary_adds_up(sim: dict) -> None:
     sent = {k: sum(x.topic == k for x in msgs) for k in ("/odom", "/imu", "/initialpose")}
     assert stats["published"] == len(msgs) and s["received"] == sent
     assert s["dropped_total"] == 0 and s["rejected_total"] == 0 and s["accepted"] == s["received"]
+    assert 0 < s["queue_max"] <= 4500 and s["internal_errors"] == 0
     assert s["published"]["/graphbounce/pose"] == s["published"]["/tf"] == len(got["/graphbounce/pose"]) == len(got["/tf"])
     lat = s["latency"]
     assert lat["all"]["n"] == s["published"]["/graphbounce/pose"] == lat["outside_contacts"]["n"] + lat["at_contacts"]["n"]
@@ -468,6 +469,7 @@ def test_network_faults_are_survived_and_counted(sim: dict, chunk: int | None) -
         live.estimation.finish()
     s = live.summary()
     rej = s["rejected"]
+    assert s["internal_errors"] == 0
     assert rej["/odom: wrong type geometry_msgs/msg/PoseStamped (expected nav_msgs/msg/Odometry)"] == 1
     assert rej["/imu: payload over 65536 bytes"] == 1
     assert sum(v for k, v in rej.items() if k.startswith("/imu: not CDR") or k.startswith("/imu: undecodable")) == 1

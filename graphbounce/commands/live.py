@@ -73,7 +73,7 @@ def load_live_profile(params: str | None, overrides: list[str] | None = None) ->
     The profile (sections ``robot``, ``topics``, ``detection``, ``smoother``, ...) is read and
     validated by :mod:`graphbounce.params` (a file or a shipped name; ``--set`` overrides). A params
     file used with ``live`` may also have a ``live`` section, which the shared schema does not know:
-    ``initial_pose: [x, y, yaw]`` and any :class:`~graphbounce.live.node.LiveConfig` field; ``--set
+    ``initial_pose: [x, y, yaw]`` and any :class:`~graphbounce.live.config.LiveConfig` field; ``--set
     live.KEY=VALUE`` overrides those.
 
     Returns:

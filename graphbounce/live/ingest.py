@@ -175,6 +175,7 @@ class Intake:
         self.rejected: Counter[str] = Counter()
         self.notes: Counter[str] = Counter()
         self.errors = 0
+        self.queue_max = 0  # most samples queued at once (seen by the solver thread)
         self.streams = {c.odom_topic: _Stream(), **({c.imu_topic: _Stream()} if c.imu_topic else {})}
         self._odq: deque[tuple[float, Any, Received]] = deque()
         self._imuq = _ImuFifo()
@@ -203,6 +204,8 @@ class Intake:
     def take(self) -> list[Received]:
         """Up to ``TAKE_MAX`` queued samples, oldest first (empty: none)."""
         q = self._q
+        if len(q) > self.queue_max:
+            self.queue_max = len(q)
         out = []
         try:
             for _ in range(min(len(q), TAKE_MAX)):

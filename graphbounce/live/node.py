@@ -266,4 +266,6 @@ class LiveLocalizer:
             "link": {"up": self.transport.link.up, "down": self.transport.link.down},
             "latency": {"all": quantiles(lat), "outside_contacts": quantiles(lat[~at_c]), "at_contacts": quantiles(lat[at_c])},
             "queue_size": c.queue_size,
+            "queue_max": ink.queue_max,
+            "internal_errors": ink.errors,
         }
