@@ -8,13 +8,17 @@ in-memory transport (player in this process's main thread, the localizer's solve
 ``live``), or with ``--transport zenoh`` through a Zenoh session on loopback.
 
 1. latency: the replay (``--hours`` of message time, default 1) at ``--rate`` x real time with the
-   fixed-lag estimator; p50/p99 of receive-to-publish latency outside and at contacts, overall and
-   per ``--block-min`` minutes of message time (flat = bounded cost);
+   fixed-lag estimator and ``live``'s default settings; p50/p99 of receive-to-publish latency
+   outside and at contacts, overall and per ``--block-min`` minutes of message time (flat = bounded
+   cost), garbage-collector pauses and resident memory;
 2. throughput: how many seconds of data per second the solver processes when fed back to back
-   (the upper bound of the replay rate), then replays of ``--probe-s`` s of data at increasing
-   rates with a queue bound of one second of data: the highest rate with no drop is reported.
+   (256 samples at a time, as from a full queue: the upper bound of the replay rate), then a binary
+   search (``--rate-range``, to ``--rate-tol``) for the highest replay rate sustained over
+   ``--probe-s`` s of data: no drop, the player kept the pace, at most one second of data queued
+   at its end (queue bound ``--queue-s`` s of data, default ``live``'s).
 
-Prints medians and percentiles; ``--json`` prints one object.
+Prints medians and percentiles, with ``uptime`` at start and end (the machine may be shared);
+``--json`` prints one object.
 """
 
 from __future__ import annotations
