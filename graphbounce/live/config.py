@@ -62,7 +62,7 @@ class LiveConfig:
     gap_factor: float = 5.0
     min_gap: float = 0.1
     prestart_buffer: float = 1.0
-    imu_block_s: float = 0.04
+    imu_block_s: float = 0.1
     sync_wait: float = 0.2
     heading_window: float = 10.0
 
