@@ -6,8 +6,9 @@ named profiles in turn, seed by seed), localize it with an unknown start
 (:func:`graphbounce.globalloc.localize_global`, the robot profile's odometry noise, contacts from the
 IMU detector: never the ground truth), and score it against the ground truth:
 
-* converged within 8 contacts: the filter declared convergence (top mode >= 0.95, small
-  covariance) within 8 contacts and the top mode was < 0.10 m from the truth then;
+* converged within 8 contacts: at one of the first 8 contacts the filter was converged (top mode
+  >= 0.95, small covariance) and its top mode < 0.10 m from the truth ("first": already at the
+  contact of the first convergence);
 * contacts to converge (median over the converged runs);
 * wrong-confident: runs in which, at any contact, the filter reported convergence while its top
   mode was > 0.5 m wrong; "wrong top >= 0.95": runs in which a top mode held >= 0.95 while > 0.5 m
@@ -113,7 +114,11 @@ def build_job(map_name: str, seed: int, n_seeds: int, particles: int) -> dict[st
         o = res.outcomes[res.contacts_to_converge - 1]
         err_conv = _err(run, o.t, o.top_pose)
     out["error_at_convergence"] = err_conv
-    out["converged_within"] = bool(res.contacts_to_converge is not None and res.contacts_to_converge <= WITHIN and err_conv is not None and err_conv < GOOD)
+    out["converged_within_first"] = bool(res.contacts_to_converge is not None and res.contacts_to_converge <= WITHIN and err_conv is not None and err_conv < GOOD)
+    # converged (the filter confident: top mode >= 0.95, small covariance) and < 0.10 m from the truth at some contact <= 8
+    good = [k + 1 for k, o in enumerate(res.outcomes[:WITHIN]) if o.converged and _err(run, o.t, o.top_pose) < GOOD]
+    out["converged_within"] = bool(good)
+    out["contacts_to_good"] = good[0] if good else None
     wrong = [o for o in res.outcomes if o.converged and _err(run, o.t, o.top_pose) > WRONG]
     out["wrong_confident"] = len(wrong) > 0
     out["wrong_confident_errors"] = [round(_err(run, o.t, o.top_pose), 3) for o in wrong]
@@ -169,6 +174,7 @@ def summarize(rows: list[dict[str, Any]], maps: list[str]) -> list[dict[str, Any
         table.append({
             "map": m, "runs": len(r), "errors": len([x for x in rows if x.get("map") == m and "error" in x]),
             "converged_within_8": sum(x["converged_within"] for x in r) / len(r),
+            "converged_within_8_first": sum(x.get("converged_within_first", False) for x in r) / len(r),
             "converged_ever": sum(x["converged_ever"] for x in r) / len(r),
             "median_contacts_to_converge": float(np.median(conv)) if conv else None,
             "median_error_at_convergence": float(np.median([x["error_at_convergence"] for x in r if x["error_at_convergence"] is not None])) if conv else None,
@@ -192,12 +198,12 @@ def markdown(table: list[dict[str, Any]], seeds: int, particles: int) -> str:
             return "n/a"
         return f"{100 * v:.0f} %" if pct else (f"{v:.3g}" if isinstance(v, float) else str(v))
     lines = [f"{seeds} seeds per map, {particles} particles, contacts from the IMU detector, robots of the zoo in turn.", "",
-             "| map | runs | converged <= 8 contacts, < 0.10 m | converged at all | median contacts | median error at convergence (m) "
+             "| map | runs | converged <= 8 contacts, < 0.10 m | (< 0.10 m at the first convergence) | converged at all | median contacts | median error at convergence (m) "
              "| wrong-confident (converged, > 0.5 m) | wrong top >= 0.95 (> 0.5 m, > 3 sigma) | false kidnaps | kidnap runs | kidnap detected <= 3 contacts "
              "| re-converged | kidnap runs wrong-confident | real-time factor median / max |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for t in table:
-        lines.append(f"| {t['map']} | {t['runs']} | {f(t['converged_within_8'], True)} | {f(t['converged_ever'], True)} | "
+        lines.append(f"| {t['map']} | {t['runs']} | {f(t['converged_within_8'], True)} | {f(t['converged_within_8_first'], True)} | {f(t['converged_ever'], True)} | "
                      f"{f(t['median_contacts_to_converge'])} | {f(t['median_error_at_convergence'])} | {t['wrong_confident']} | {t['wrong_top95']} | "
                      f"{t['false_kidnaps']} | {t['kidnap_runs']} | {f(t['kidnap_detected_within_3'], True)} | {f(t['kidnap_reconverged'], True)} | "
                      f"{t['kidnap_wrong_confident']} | "

@@ -88,6 +88,12 @@ class GlobalConfig:
         kidnap_gate: chi-square (2 dof) of a contact under the top mode above which it counts as a
             failure of the tracked hypothesis (5.99: the 95 % quantile).
         kidnap_window, kidnap_failures: the kidnap test: failures among the last contacts.
+        dual_fraction: before convergence, this fraction of the particles is replaced at every
+            contact by a fresh draw from the contact manifold weighted by all contacts since the
+            anchor (the dual sample; 0 disables it): particles the filter lost near the truth come back.
+        history_contacts: most past contacts the backward test of a fresh draw evaluates.
+        keep_sigma_xy: while tracking, the filter reports itself converged only while the top
+            mode's 1-sigma position semi-major axis is at most this [m] (else: tracking, unsure).
     """
 
     n_particles: int = 20000
@@ -113,23 +119,30 @@ class GlobalConfig:
     mode_cell_xy: float = 0.5
     mode_cell_yaw: float = 0.5
     converge_probability: float = 0.95
-    converge_sigma_xy: float = 0.10
+    converge_sigma_xy: float = 0.15
     converge_sigma_yaw: float = 0.10
     keep_probability: float = 0.5
     kidnap_gate: float = 5.99
     kidnap_window: int = 3
     kidnap_failures: int = 2
+    dual_fraction: float = 0.25
+    history_contacts: int = 12
+    keep_sigma_xy: float = 0.30
 
     def __post_init__(self) -> None:
-        checks.integer(self, "n_particles", "children", "reset_candidates", "path_points", "kidnap_window", "kidnap_failures", minimum=1)
+        checks.integer(self, "n_particles", "children", "reset_candidates", "path_points", "kidnap_window", "kidnap_failures",
+                       "history_contacts", minimum=1)
         checks.positive(self, "noise_scale", "sigma_d", "sigma_f", "gate", "sigma_free", "step_distance", "step_yaw", "step_time",
-                        "mode_cell_xy", "mode_cell_yaw", "converge_sigma_xy", "converge_sigma_yaw", "kidnap_gate")
+                        "mode_cell_xy", "mode_cell_yaw", "converge_sigma_xy", "converge_sigma_yaw", "kidnap_gate",
+                        "keep_sigma_xy")
         checks.nonnegative(self, "rough_xy", "rough_yaw", "yaw_scale_sigma", "xy_scale_sigma", "yaw_bias_sigma")
         checks.instance(self, "noise", OdometryNoise)
         for name in ("outlier_probability", "ess_fraction", "converge_probability", "keep_probability"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and 0.0 < v <= 1.0):
                 raise ConfigError(f"GlobalConfig.{name} must be in (0, 1], got {v!r}")
+        if not (isinstance(self.dual_fraction, (int, float)) and 0.0 <= self.dual_fraction < 1.0):
+            raise ConfigError(f"GlobalConfig.dual_fraction must be in [0, 1), got {self.dual_fraction!r}")
         if self.kidnap_failures > self.kidnap_window:
             raise ConfigError(f"GlobalConfig.kidnap_failures ({self.kidnap_failures}) must be <= kidnap_window ({self.kidnap_window})")
 
@@ -139,7 +152,7 @@ class ContactOutcome:
     """What one contact did: stamp (s); chi2 under the top mode before the update (nan if not
     converged); best chi2 over the particles; whether it triggered a reset / a kidnap detection;
     after the update: the top mode's pose (3,), probability and 1-sigma semi-major axis (m), the
-    number of modes, and whether the filter is converged."""
+    heading sigma (rad), the number of modes, and whether the filter is converged."""
 
     t: float
     chi2_top: float
@@ -149,6 +162,7 @@ class ContactOutcome:
     top_pose: np.ndarray | None = None
     top_probability: float = 0.0
     top_sigma_xy: float = math.inf
+    top_sigma_yaw: float = math.inf
     n_modes: int = 0
     converged: bool = False
 
@@ -204,6 +218,8 @@ class GlobalLocalizer:
         self._anchor_is_start = True
         self._recent: list[tuple[float, bool]] = []  # (t, failed) of contacts since convergence
         self._band: np.ndarray | None = None
+        # contacts since the reset anchor: (stamp s, odometry pose at the contact, body-frame direction)
+        self._hist: list[tuple[float, np.ndarray, np.ndarray]] = []
         self._update_modes()
 
     # --- inputs ------------------------------------------------------------------------------------
@@ -272,8 +288,14 @@ class GlobalLocalizer:
                 self._reset(f)
                 reset = True
         was = self.converged
+        self._hist.append((t, self._odom_now.copy(), f.copy()))
+        self._hist = self._hist[-cfg.history_contacts:]
         self.contacts_since_reset += 1
         self._update_modes()
+        if not self.converged and not reset and cfg.dual_fraction > 0.0:
+            # after the modes and the convergence test of this contact: the dual particles are judged
+            # by the next contact together with the others before they count
+            self._inject_dual(f)
         if self.converged and not was:
             self.convergences.append((t, self.contacts_total - self._reset_contact_count))
         if self.converged and self.contacts_to_converge is None:
@@ -283,7 +305,9 @@ class GlobalLocalizer:
         top = self.modes[0] if self.modes else None
         out = ContactOutcome(t=t, chi2_top=float(chi2_top), chi2_best=float(chi2_best), reset=reset, kidnap=kidnap,
                              top_pose=None if top is None else top.pose.copy(), top_probability=0.0 if top is None else top.probability,
-                             top_sigma_xy=math.inf if top is None else top.sigma_xy, n_modes=len(self.modes), converged=self.converged)
+                             top_sigma_xy=math.inf if top is None else top.sigma_xy,
+                             top_sigma_yaw=math.inf if top is None else top.sigma_yaw, n_modes=len(self.modes),
+                             converged=self.confident)
         self.outcomes.append(out)
         return out
 
@@ -292,6 +316,11 @@ class GlobalLocalizer:
         """Propagate to the latest odometry and refresh the modes (call before reading them at the end)."""
         self._propagate()
         self._update_modes()
+
+    @property
+    def confident(self) -> bool:
+        """Converged and the top mode's 1-sigma position semi-major axis within ``keep_sigma_xy``."""
+        return bool(self.converged and self.modes and self.modes[0].sigma_xy <= self.cfg.keep_sigma_xy)
 
     def top_pose(self) -> np.ndarray | None:
         """(3,) top mode's mean at the latest odometry (map), or None without modes."""
@@ -372,18 +401,21 @@ class GlobalLocalizer:
         lw = np.log(np.maximum(self.w, 1e-300)) - np.where(inside, 0.5 * dv * dv / self.cfg.sigma_free**2, 0.0)
         self._set_log_weights(lw)
         if effective_sample_size(self.w) < self.cfg.ess_fraction * self.w.size:
-            self._resample(self.w, self.xy, self.yaw, self.scale)
+            # no roughening here: the odometry noise of the next block diversifies the copies, and
+            # roughening at every wall-hugging block would add a random walk the robot does not have
+            self._resample(self.w, self.xy, self.yaw, self.scale, rough=False)
 
     def _set_log_weights(self, lw: np.ndarray) -> None:
         lw = lw - lw.max()
         w = np.exp(lw)
         self.w = w / w.sum()
 
-    def _resample(self, w: np.ndarray, xy: np.ndarray, yaw: np.ndarray, scale: np.ndarray) -> None:
+    def _resample(self, w: np.ndarray, xy: np.ndarray, yaw: np.ndarray, scale: np.ndarray, rough: bool = True) -> None:
         n = self.cfg.n_particles
         idx = systematic_resample(w, self.rng, n=n)
-        self.xy = xy[idx] + self.cfg.rough_xy * self.rng.standard_normal((n, 2))
-        self.yaw = _wrap(yaw[idx] + self.cfg.rough_yaw * self.rng.standard_normal(n))
+        k = 1.0 if rough else 0.0
+        self.xy = xy[idx] + k * self.cfg.rough_xy * self.rng.standard_normal((n, 2))
+        self.yaw = _wrap(yaw[idx] + k * self.cfg.rough_yaw * self.rng.standard_normal(n))
         self.scale = scale[idx] + 0.05 * self._scale_sigmas() * self.rng.standard_normal((n, 3))
         self.w = np.full(n, 1.0 / n)
 
@@ -447,13 +479,15 @@ class GlobalLocalizer:
         i0 = keep[0]
         self._path_t = self._path_t[i0:]
         self._path = self._path[i0:]
+        self._hist = [h for h in self._hist if h[0] >= t - 1e-9]
         self._anchor_is_start = start
 
-    def _reset(self, f: np.ndarray) -> None:
-        """Draw the particles from the contact manifold of the current contact (see the module docstring)."""
+    def _candidates(self, f: np.ndarray, m: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``m`` poses drawn on the contact manifold of the contact ``f`` and their log importance
+        weights: the exact contact likelihood over the heading proposal, the backward free-space
+        test of the odometry path since the anchor and the backward contact test of the earlier
+        contacts since the anchor."""
         cfg = self.cfg
-        n = cfg.n_particles
-        m = cfg.reset_candidates * n
         band = self._band_cells()
         pick = band[self.rng.integers(0, band.shape[0], m)]
         uv = np.stack([pick[:, 1] + self.rng.random(m), pick[:, 0] + self.rng.random(m)], axis=-1)
@@ -466,6 +500,14 @@ class GlobalLocalizer:
         lq = -0.5 * (e / sq) ** 2  # heading proposal (constants cancel)
         lw = -0.5 * self._chi2(xy, yaw, f) - lq
         lw += self._path_loglik(xy, yaw)
+        lw += self._history_loglik(xy, yaw)
+        return xy, yaw, lw
+
+    def _reset(self, f: np.ndarray) -> None:
+        """Draw the particles from the contact manifold of the current contact (see the module docstring)."""
+        cfg = self.cfg
+        m = cfg.reset_candidates * cfg.n_particles
+        xy, yaw, lw = self._candidates(f, m)
         lw -= lw.max()
         w = np.exp(lw)
         self.converged = False
@@ -473,6 +515,72 @@ class GlobalLocalizer:
         self.contacts_since_reset = 0
         self.resets.append(self._t_now)
         self._resample(w / w.sum(), xy, yaw, self._scales(m))
+
+    def _inject_dual(self, f: np.ndarray) -> None:
+        """Replace ``dual_fraction`` of the (equally weighted, just resampled) particles by a fresh
+        draw from the contact manifold weighted by every contact since the anchor: the mixture of the
+        two posterior estimates keeps a mode the filter lost (particle depletion) in the set."""
+        cfg = self.cfg
+        n = cfg.n_particles
+        k = int(round(cfg.dual_fraction * n))
+        if k < 1:
+            return
+        m = max(cfg.reset_candidates // 2, 1) * n
+        xy, yaw, lw = self._candidates(f, m)
+        if not np.all(np.isfinite(lw)) and not np.any(np.isfinite(lw)):
+            return
+        lw -= lw.max()
+        w = np.exp(lw)
+        idx = systematic_resample(w / w.sum(), self.rng, n=k)
+        slot = self.rng.choice(n, size=k, replace=False)
+        self.xy[slot] = xy[idx] + cfg.rough_xy * self.rng.standard_normal((k, 2))
+        self.yaw[slot] = _wrap(yaw[idx] + cfg.rough_yaw * self.rng.standard_normal(k))
+        self.scale[slot] = self._scales(k)
+        self.w = np.full(n, 1.0 / n)
+
+    def _back_var(self, back: float, dt_back: float) -> tuple[float, float]:
+        """Position and heading variance (m^2, rad^2) of the odometry traced back over ``back`` m and
+        ``dt_back`` s: white noise, the heading noise's lateral effect and the scale errors."""
+        cfg = self.cfg
+        ks2 = cfg.noise_scale**2
+        var_yaw = ks2 * float(cfg.noise.yaw_var(back, dt_back)) + (cfg.yaw_bias_sigma * dt_back) ** 2
+        var_xy = (cfg.sigma_free**2 + ks2 * float(cfg.noise.position_cov(back, dt_back)[0, 0])
+                  + var_yaw * back**2 / 3.0 + (cfg.xy_scale_sigma * back) ** 2)
+        return var_xy, var_yaw
+
+    def _history_loglik(self, xy: np.ndarray, yaw: np.ndarray) -> np.ndarray:
+        """Backward contact test: each earlier contact since the anchor, at the pose the odometry traced
+        back from each candidate gives, with its distance and normal residuals widened by the traced
+        odometry's uncertainty (robust likelihood)."""
+        out = np.zeros(xy.shape[0])
+        if not self._hist or self._odom_now is None:
+            return out
+        cfg = self.cfg
+        now = self._odom_now
+        path = np.asarray(self._path) if self._path else now[None]
+        seg = np.hypot(*np.diff(path[:, :2], axis=0).T) if len(path) > 1 else np.zeros(0)
+        cum = np.concatenate([[0.0], np.cumsum(seg)])  # path length from the anchor (m)
+        ptt = np.asarray(self._path_t) if self._path_t else np.array([self._t_now])
+        c, s = np.cos(yaw), np.sin(yaw)
+        eps = cfg.outlier_probability
+        for tk, ok, fk in self._hist:
+            r = between(now, ok)
+            i = int(np.clip(np.searchsorted(ptt, tk), 0, len(cum) - 1))
+            back = float(cum[-1] - cum[i])
+            var_xy, var_yaw = self._back_var(back, max(self._t_now - tk, 0.0))
+            px = xy[:, 0] + c * r[0] - s * r[1]
+            py = xy[:, 1] + s * r[0] + c * r[1]
+            pk = np.column_stack([px, py])
+            dv = self.esdf.value(pk)
+            nvec = self.esdf.normal(pk)[0]
+            yk = yaw + r[2]
+            ck, sk = np.cos(yk), np.sin(yk)
+            fx = ck * fk[0] - sk * fk[1]
+            fy = sk * fk[0] + ck * fk[1]
+            chi2 = (dv * dv / (cfg.sigma_d**2 + var_xy)
+                    + ((nvec[:, 0] - fx) ** 2 + (nvec[:, 1] - fy) ** 2) / (cfg.sigma_f**2 + var_yaw))
+            out += np.logaddexp(math.log1p(-eps) - 0.5 * chi2, math.log(eps) - 0.5 * cfg.gate)
+        return out
 
     def _path_loglik(self, xy: np.ndarray, yaw: np.ndarray) -> np.ndarray:
         """Backward test: the odometry path since the anchor, traced back from each candidate, must
@@ -492,13 +600,11 @@ class GlobalLocalizer:
             idx = idx[back[idx] > 0.05] if back[0] > 0.05 else idx[:0]
         out = np.zeros(xy.shape[0])
         c, s = np.cos(yaw), np.sin(yaw)
-        ks = cfg.noise_scale
         for i in idx.tolist():
             r = rel[i]
             px = xy[:, 0] + c * r[0] - s * r[1]
             py = xy[:, 1] + s * r[0] + c * r[1]
-            var = (cfg.sigma_free**2 + ks**2 * float(cfg.noise.position_cov(back[i], dt_back[i])[0, 0])
-                   + ks**2 * float(cfg.noise.yaw_var(back[i], dt_back[i])) * back[i] ** 2 / 3.0)
+            var = self._back_var(float(back[i]), float(dt_back[i]))[0]
             dv = self.esdf.value(np.column_stack([px, py]))
             out -= np.where(dv < 0.0, 0.5 * dv * dv / var, 0.0)
             if i == 0 and self._anchor_is_start and self.region is not None:
