@@ -226,8 +226,13 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = command("navigate", "closed-loop navigation in the simulator: plan, drive, bump, smooth, replan")
     _add_map(p)
-    p.add_argument("--start", type=float, nargs=3, required=True, metavar=("X", "Y", "YAW"),
-                   help="true start pose in the map frame (m, m, rad), also the robot's known start")
+    p.add_argument("--start", nargs="+", required=True, metavar="X Y YAW | unknown",
+                   help="true start pose in the map frame (m, m, rad), also the robot's known start; or 'unknown': the robot "
+                        "does not know its start and first localizes itself by bumps chosen to split its pose hypotheses, then "
+                        "navigates (its true start is --true-start)")
+    p.add_argument("--true-start", type=float, nargs=3, default=None, metavar=("X", "Y", "YAW"),
+                   help="with --start unknown: the simulated robot's true start pose in the map frame (m, m, rad) "
+                        "(default: a free pose drawn from --seed)")
     p.add_argument("--goal", type=float, nargs=2, required=True, metavar=("X", "Y"), help="goal position in the map frame (m)")
     p.add_argument("--threshold", type=float, default=None, metavar="M",
                    help="uncertainty threshold in m (1-sigma semi-major axis) the bounce planner keeps to (default: nav.threshold, 0.25)")

@@ -103,8 +103,13 @@ def build_job(map_name: str, seed: int, n_seeds: int, particles: int) -> dict[st
     esdf = _esdf(path, float(run.meta["robot_radius"]))
     cfg = GlobalConfig(n_particles=particles, noise=load_profile(robot).odometry_noise)
     det = load_profile(robot).detection
+    from graphbounce.globalloc import GlobalLocalizer
+
+    ti = time.perf_counter()
+    GlobalLocalizer(esdf, cfg, np.random.default_rng(seed))  # the uniform initialisation alone
+    init_s = time.perf_counter() - ti
     res = localize_global(run, esdf, cfg, np.random.default_rng(seed), detection=det, handoff="none")
-    out: dict[str, Any] = {"map": map_name, "seed": seed, "robot": robot, "duration_s": run.duration, "runtime_s": res.runtime_s,
+    out: dict[str, Any] = {"map": map_name, "seed": seed, "robot": robot, "duration_s": run.duration, "runtime_s": res.runtime_s, "init_s": init_s,
                            "contacts": len(res.outcomes), "contact_source": res.contact_report["source"],
                            "converged_ever": res.converged_at_s is not None, "contacts_to_converge": res.contacts_to_converge,
                            "false_kidnaps": len(res.kidnaps), "final_modes": len(res.modes),
@@ -262,7 +267,7 @@ def main(argv: list[str] | None = None) -> int:
             if r.get("particles") == a.particles and "error" not in r:
                 rows.append(r)
                 done.add((r["map"], r["seed"]))
-    jobs = [(m, s, a.seeds, a.particles) for m in maps for s in range(a.seeds) if (m, s) not in done]
+    jobs = [(m, s, a.seeds, a.particles) for s in range(a.seeds) for m in maps if (m, s) not in done]  # seed-major: every map gets its seeds
     print(f"{len(jobs)} jobs ({len(done)} cached)", flush=True)
 
     def record(r: dict[str, Any]) -> None:

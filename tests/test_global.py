@@ -223,3 +223,61 @@ def test_cli_start_unknown(maps, asym_run, asym_result, tmp_path) -> None:
     with contextlib.redirect_stderr(err):
         assert main(["localize", str(bag), "--map", str(maps["asym"]), "--start", "unknown", "--start-region", "3", "1", "1", "2"]) == 1
     assert "--start-region" in err.getvalue() and len(err.getvalue().strip().splitlines()) == 1
+
+
+# --- active disambiguation ---------------------------------------------------------------------------
+
+def test_predicted_contact_of_a_body_motion(maps) -> None:
+    from graphbounce.globalloc.active import predict_outcomes
+
+    esdf = build_esdf(load_map(maps["sym"]), robot_radius=0.2)  # walls 0.2 m thick: contact at x = 0.4 / 7.6, y = 0.4 / 3.6
+    poses = np.array([[2.0, 2.0, 0.0], [2.0, 2.0, math.pi / 2], [2.0, 2.0, math.pi]])
+    arc, ang = predict_outcomes(esdf, poses, np.array([[0.0, 0.0], [3.0, 0.0], [3.0, -1.0]]), 0.02)
+    # straight ahead 3 m then 1 m to the right: facing +x no wall is hit; facing +y the top wall at 1.6 m
+    # (its outward normal points back at the robot: body angle pi); facing -x the left wall at 1.6 m
+    assert not np.isfinite(arc[0]) and np.isnan(ang[0])
+    assert arc[1] == pytest.approx(1.6, abs=0.03) and abs(abs(ang[1]) - math.pi) < 0.05
+    assert arc[2] == pytest.approx(1.6, abs=0.03) and abs(abs(ang[2]) - math.pi) < 0.05
+    arc, ang = predict_outcomes(esdf, poses[:1], np.array([[0.0, 0.0], [6.0, 0.0]]), 0.02)
+    assert arc[0] == pytest.approx(5.6, abs=0.03) and abs(abs(ang[0]) - math.pi) < 0.05
+
+
+def _two_cluster_filter(esdf, a: np.ndarray, b: np.ndarray) -> GlobalLocalizer:
+    gl = GlobalLocalizer(esdf, replace(CFG, n_particles=2000), np.random.default_rng(0))
+    rng = np.random.default_rng(1)
+    pts = np.vstack([a + rng.normal(0, [0.02, 0.02, 0.01], (1000, 3)), b + rng.normal(0, [0.02, 0.02, 0.01], (1000, 3))])
+    gl.xy, gl.yaw, gl.w = pts[:, :2].copy(), pts[:, 2].copy(), np.full(2000, 1 / 2000)
+    gl.contacts_total = 2
+    return gl
+
+
+def test_choose_bump_splits_hypotheses_only_where_the_map_can(maps) -> None:
+    from graphbounce.globalloc.active import ActiveConfig, choose_bump
+
+    acfg = ActiveConfig(hypotheses=200, length_weight=0.0)
+    # the symmetric room: a pose and its half turn about the centre predict the same contact for every motion
+    esdf = build_esdf(load_map(maps["sym"]), robot_radius=0.2)
+    gl = _two_cluster_filter(esdf, np.array([2.0, 1.5, 0.3]), np.array([6.0, 2.5, 0.3 + math.pi]))
+    d = choose_bump(gl, esdf, None, acfg, np.random.default_rng(0))
+    assert d is not None and d.modes == 2 and d.candidates >= 10
+    assert abs(d.gain_modes_bits) < 0.1  # nothing to gain between the modes: H(M) = 1 bit stays
+    assert d.gain_bits == pytest.approx(d.gain_modes_bits + acfg.within_weight * d.gain_within_bits)
+    # the L-shaped room with a box: the same two poses are told apart by some bump (about 1 bit)
+    esdf = build_esdf(load_map(maps["asym"]), robot_radius=0.2)
+    gl = _two_cluster_filter(esdf, np.array([2.0, 1.5, 0.3]), np.array([5.0, 4.5, 0.3 + math.pi]))
+    d = choose_bump(gl, esdf, None, acfg, np.random.default_rng(0))
+    assert d is not None and d.gain_modes_bits > 0.9
+
+
+def test_navigate_unknown_start_localizes_with_chosen_bumps_then_reaches_the_goal(maps) -> None:
+    from graphbounce.globalloc.active import navigate_unknown_sim
+
+    esdf = build_esdf(load_map(maps["asym"]), robot_radius=0.2)
+    start, goal = np.array([4.08, 5.25, -2.24]), np.array([6.5, 4.5])
+    tr = navigate_unknown_sim(esdf, start, goal, seed=1, global_config=CFG)
+    loc = tr.localization
+    assert loc.converged and tr.contacts_to_converge is not None and tr.error_at_convergence_m < 0.10
+    assert tr.contacts_to_converge <= 4 and loc.misses <= 1
+    assert len(loc.decisions) == tr.contacts_to_converge - 1 + loc.misses  # one chosen bump after each contact
+    assert all(d.gain_bits > 0.0 for d in loc.decisions)
+    assert tr.navigation is not None and tr.reached and tr.final_error_m < 0.3

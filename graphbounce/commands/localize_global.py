@@ -13,6 +13,7 @@ collision-factor smoother's, started at each surviving mode, the best kept (``ha
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from dataclasses import replace
 from typing import Any
@@ -100,3 +101,76 @@ def run_global(args: argparse.Namespace, profile: Profile) -> int:
         print(f"APE (m)     converged part: rmse {a['rmse']:.3f}  median {a['median']:.3f}  max {a['max']:.3f}  at convergence {a['at_convergence']:.3f}")
     print(f"runtime     {res.runtime_s:.3f} s (total {result['total_s']:.3f} s)")
     return 0
+
+
+def start_pose_arg(values: list[str]) -> np.ndarray | None:
+    """``navigate --start``: three numbers X Y YAW (m, m, rad), or the one word ``unknown`` (None).
+
+    Raises:
+        ConfigError: anything else.
+    """
+    if len(values) == 1 and values[0] == "unknown":
+        return None
+    try:
+        nums = [float(v) for v in values]
+    except ValueError:
+        nums = []
+    if len(nums) != 3 or not all(np.isfinite(nums)):
+        raise ConfigError(f"--start: expected X Y YAW (m, m, rad) or 'unknown', got {' '.join(values)!r}")
+    return np.asarray(nums, float)
+
+
+def _random_free_pose(esdf: Any, rng: np.random.Generator, clearance: float = 0.3) -> np.ndarray:
+    cells = np.argwhere(esdf.values >= clearance)
+    if cells.shape[0] == 0:
+        raise ConfigError(f"{esdf.map.source}: no free cell with {clearance} m clearance for a start")
+    c = cells[rng.integers(0, cells.shape[0])]
+    xy = esdf.map.grid_to_world(np.array([[c[1] + 0.5, c[0] + 0.5]]))[0]
+    return np.array([xy[0], xy[1], rng.uniform(-np.pi, np.pi)])
+
+
+def navigate_unknown(args: argparse.Namespace, profile: Profile, nav_cfg: Any, esdf: Any, planner: Any) -> int:
+    """``navigate --start unknown``: localize by chosen bumps, then navigate (JSON with ``--json``).
+
+    Exit status 0 when the true final position is within the goal tolerance, 3 when not (not
+    localized, or not reached).
+    """
+    from graphbounce.commands.common import require_free, warn_yaw
+    from graphbounce.errors import EXIT_NOT_MET
+    from graphbounce.globalloc.active import navigate_unknown_sim
+
+    if args.estimator == "odom":
+        raise ConfigError("--estimator odom: dead reckoning needs a known start; use fixed-lag or isam2 with --start unknown")
+    if args.planner != "bounce":
+        raise ConfigError("--planner shortest: --start unknown localizes by planned bumps; use --planner bounce")
+    if args.true_start is not None:
+        start = np.asarray(args.true_start, float)
+        require_free(esdf, start[:2], "--true-start")
+        warn_yaw("navigate", "--true-start", float(start[2]))
+    else:
+        start = _random_free_pose(esdf, np.random.default_rng(args.seed))
+    if args.rrd or args.connect:
+        warn("navigate", "--rrd/--connect: no recording for --start unknown yet; ignored")
+    if not args.json:
+        print(f"navigating from an unknown start (true {np.round(start, 2).tolist()}) -> {tuple(args.goal)}: bumping to localize first ...",
+              file=sys.stderr)
+    trial = navigate_unknown_sim(esdf, start, np.asarray(args.goal, float), nav_cfg, seed=args.seed, planner=planner,
+                                 global_config=GlobalConfig(noise=profile.odometry_noise), drive=profile.robot.drive,
+                                 smoother_config=profile.smoother, detection=profile.detection, estimator=args.estimator)
+    out = trial.to_dict()
+    out["true_start"] = [float(v) for v in start]
+    code = 0 if trial.reached else EXIT_NOT_MET
+    if args.json:
+        print(dumps(out))
+        return code
+    loc = trial.localization
+    if loc.converged:
+        print(f"localized      after {trial.contacts_to_converge} contacts ({loc.misses} missed bumps, {loc.duration_s:.1f} s), "
+              f"true error {trial.error_at_convergence_m:.3f} m")
+    else:
+        print(f"localized      no ({loc.contacts} contacts, {loc.misses} missed bumps)")
+    print(f"reached        {trial.reached} (true final error {trial.final_error_m:.3f} m)")
+    if trial.navigation is not None:
+        print(f"navigation     {trial.navigation.reason}, {trial.navigation.contacts} contacts, {trial.navigation.replans} replans")
+    print(f"computed in    {trial.wall_time_s:.1f} s")
+    return code

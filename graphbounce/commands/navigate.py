@@ -17,6 +17,7 @@ import numpy as np
 
 from graphbounce.commands.common import check_output_file, require_free, warn_yaw
 from graphbounce.commands.io_args import connect_to_viewer, recorder_from_args
+from graphbounce.commands.localize_global import navigate_unknown, start_pose_arg
 from graphbounce.core.esdf import build_esdf
 from graphbounce.core.maps import load_map
 from graphbounce.errors import EXIT_NOT_MET, ConfigError
@@ -53,6 +54,13 @@ def run(args: argparse.Namespace) -> int:
     nav_cfg = replace(profile.nav, threshold=float(args.threshold))
     check_output_file(args.rrd, "--rrd", suffix=".rrd")
     esdf = build_esdf(load_map(args.map), robot_radius=args.robot_radius)
+    start = start_pose_arg(args.start)
+    if start is None:  # --start unknown: localize by chosen bumps first
+        require_free(esdf, args.goal, "--goal")
+        return navigate_unknown(args, profile, nav_cfg, esdf, BouncePlanner(esdf, profile.planner))
+    if args.true_start is not None:
+        raise ConfigError("--true-start: only with --start unknown")
+    args.start = start
     require_free(esdf, args.start[:2], "--start")
     require_free(esdf, args.goal, "--goal")
     warn_yaw("navigate", "--start", float(args.start[2]))

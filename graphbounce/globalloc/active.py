@@ -17,13 +17,15 @@ and chooses *which* wall to bump next:
   hypothesis pose and marched through the ESDF (step ``step`` m): the first point inside the
   inflated obstacles is the predicted contact, with its arc length along the motion and the contact
   normal in the body frame; none: a predicted miss.
-* **Score**: outcomes are binned (``bin_distance`` m of arc length, ``bin_angle`` rad of body-frame
-  normal; a miss is its own bin). The expected entropy reduction of the mode set is
-  ``H(M) - sum_z p(z) H(M | z)`` (M: the mode label of the hypotheses, z: the binned outcome); since a
-  single broad mode also holds poses a contact would tell apart, the hypothesis-level reduction
-  ``H(z)`` (the outcome is a deterministic function of the pose up to the binning) is added with
-  weight ``within_weight``. The chosen candidate maximises ``gain - length_weight * path length``
-  (bits, bits per metre).
+* **Score**: two hypotheses' outcomes are alike by the Gaussian kernel
+  ``K = exp(-(da^2 / sigma_arc^2 + dn^2 / sigma_angle^2) / 2)`` of their arc-length and normal-angle
+  differences (two misses: 1; a miss and a contact: 0): ``K`` is the measurement's likelihood of one
+  hypothesis when the other is the truth. With each hypothesis in turn as the truth, the posterior
+  over the modes is ``p(m | z_h) ~ sum_{h' in m} w_h' K_hh'``; the expected entropy reduction of the
+  mode set is ``H(M) - sum_h w_h H(M | z_h)``. Since a single broad mode also holds poses a contact
+  would tell apart, the hypothesis-level reduction ``-sum_h w_h log2 sum_h' w_h' K_hh'`` (the
+  mutual information of pose and outcome for this kernel) is added with weight ``within_weight``.
+  The chosen candidate maximises ``gain - length_weight * path length`` (bits, bits per metre).
 * **Execution**: the navigation controller's motion primitives (:class:`graphbounce.nav.controller.Controller`:
   ``goto`` the approach point, ``bounce`` into the wall, back off); every contact, planned or not,
   goes to the particle filter; the next candidate is chosen after each contact or miss.
@@ -68,7 +70,7 @@ class ActiveConfig:
         approach: approach point distance off the wall along the normal [m].
         overshoot: drive this far past the bounce point before calling it a miss [m].
         step: ESDF march step of the outcome prediction [m].
-        bin_distance, bin_angle: outcome bins: arc length [m], body-frame normal angle [rad].
+        sigma_arc, sigma_angle: outcome similarity kernel: arc length [m], body-frame normal angle [rad].
         within_weight: weight of the hypothesis-level entropy reduction added to the mode-level one [-].
         length_weight: path-length cost [bits / m].
         clearance: the straight segment to the approach point must keep this ESDF value [m].
@@ -82,15 +84,15 @@ class ActiveConfig:
     approach: float = 0.4
     overshoot: float = 0.8
     step: float = 0.05
-    bin_distance: float = 0.3
-    bin_angle: float = 0.35
+    sigma_arc: float = 0.15
+    sigma_angle: float = 0.2
     within_weight: float = 0.5
     length_weight: float = 0.08
     clearance: float = 0.02
 
     def __post_init__(self) -> None:
         checks.integer(self, "max_contacts", "hypotheses", "candidates", "rays", minimum=1)
-        checks.positive(self, "reach", "approach", "overshoot", "step", "bin_distance", "bin_angle")
+        checks.positive(self, "reach", "approach", "overshoot", "step", "sigma_arc", "sigma_angle")
         checks.nonnegative(self, "within_weight", "length_weight", "clearance")
 
 
@@ -167,7 +169,8 @@ class GlobalEstimator:
 @dataclass
 class Decision:
     """One chosen bump: reference pose, candidate bounce point and normal (map, in the reference's
-    frame), its expected entropy reduction (bits), path length (m), candidates scored, modes."""
+    frame), its expected entropy reduction (bits: the score's gain, and its mode-level and
+    hypothesis-level parts), path length (m), candidates scored, modes."""
 
     t: float
     reference: np.ndarray
@@ -175,6 +178,8 @@ class Decision:
     normal: np.ndarray
     gain_bits: float
     length_m: float
+    gain_modes_bits: float
+    gain_within_bits: float
     candidates: int
     modes: int
     kind: str
@@ -183,27 +188,42 @@ class Decision:
         """JSON-ready."""
         return {"t": float(self.t), "reference": [float(v) for v in self.reference], "point": [float(v) for v in self.point],
                 "normal": [float(v) for v in self.normal], "gain_bits": float(self.gain_bits), "length_m": float(self.length_m),
+                "gain_modes_bits": float(self.gain_modes_bits), "gain_within_bits": float(self.gain_within_bits),
                 "candidates": int(self.candidates), "modes": int(self.modes), "kind": self.kind}
 
 
-def _entropy(labels: np.ndarray, w: np.ndarray) -> float:
-    if labels.size == 0:
-        return 0.0
-    _, inv = np.unique(labels, return_inverse=True)
-    p = np.bincount(inv, weights=w)
-    p = p[p > 0] / p.sum()
-    return float(-(p * np.log2(p)).sum())
+def outcome_gain(arc: np.ndarray, ang: np.ndarray, label: np.ndarray, w: np.ndarray, sigma_arc: float, sigma_angle: float) -> tuple[float, float]:
+    """Expected entropy reductions (bits) of the mode set and of the hypothesis set for one candidate.
 
+    Args:
+        arc, ang: (H,) predicted arc length (m; inf: miss) and body-frame normal angle (rad) per hypothesis.
+        label: (H,) mode label per hypothesis; w: (H,) weights (sum 1).
+        sigma_arc, sigma_angle: the similarity kernel (m, rad).
 
-def _cond_entropy(z: np.ndarray, m: np.ndarray, w: np.ndarray) -> float:
-    """sum_z p(z) H(M | z) for integer outcome ids ``z`` and mode labels ``m``."""
-    total = 0.0
-    wt = w.sum()
-    for zz in np.unique(z):
-        sel = z == zz
-        ws = w[sel]
-        total += float(ws.sum() / wt) * _entropy(m[sel], ws)
-    return total
+    Returns:
+        (mode-level reduction ``H(M) - E H(M | z)``, hypothesis-level ``-E log2 sum w K``).
+    """
+    hit = np.isfinite(arc)
+    a = np.where(hit, arc, 0.0)
+    g = np.where(hit, ang, 0.0)
+    da = (a[:, None] - a[None, :]) / sigma_arc
+    dg = ((g[:, None] - g[None, :] + math.pi) % (2 * math.pi) - math.pi) / sigma_angle
+    k = np.exp(-0.5 * (da * da + dg * dg))
+    k = np.where(hit[:, None] == hit[None, :], k, 0.0)
+    k = np.where(~hit[:, None] & ~hit[None, :], 1.0, k)
+    kw = k * w[None, :]
+    z = kw.sum(axis=1)  # (H,) sum_h' w_h' K_hh' >= w_h > 0
+    within = float(-(w * np.log2(z)).sum())
+    _, inv = np.unique(label, return_inverse=True)
+    m = int(inv.max()) + 1
+    onehot = np.zeros((w.size, m))
+    onehot[np.arange(w.size), inv] = 1.0
+    pm = (kw @ onehot) / z[:, None]  # (H, M) p(m | z_h)
+    hm = -np.where(pm > 0, pm * np.log2(np.maximum(pm, 1e-300)), 0.0).sum(axis=1)
+    prior = np.bincount(inv, weights=w, minlength=m)
+    prior = prior[prior > 0]
+    h0 = float(-(prior * np.log2(prior)).sum())
+    return h0 - float((w * hm).sum()), within
 
 
 def predict_outcomes(esdf: ESDF, poses: np.ndarray, path_body: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarray]:
@@ -321,8 +341,7 @@ def choose_bump(gl: GlobalLocalizer, esdf: ESDF, roadmap: Any, cfg: ActiveConfig
         cands.append((p, n, "ray"))
     if not cands:
         return None
-    h_modes = _entropy(label, hw)
-    best: tuple[float, int, float, float] | None = None
+    best: tuple[float, int, float, float, float, float] | None = None
     inv = rot2(float(ref[2])).T
     for ci, (p, n, kind) in enumerate(cands):
         if kind == "roadmap":
@@ -335,17 +354,17 @@ def choose_bump(gl: GlobalLocalizer, esdf: ESDF, roadmap: Any, cfg: ActiveConfig
         body = (pts_map - ref[None, :2]) @ inv.T
         length = float(np.hypot(*np.diff(pts_map[:-1], axis=0).T).sum())
         arc, ang = predict_outcomes(esdf, poses, body, cfg.step)
-        z = np.where(np.isfinite(arc), np.floor(arc / cfg.bin_distance) * 1000
-                     + np.floor((np.nan_to_num(ang) + math.pi) / cfg.bin_angle), -1.0)
-        gain = (h_modes - _cond_entropy(z, label, hw)) + cfg.within_weight * _entropy(z, hw)
+        g_modes, g_within = outcome_gain(arc, ang, label, hw, cfg.sigma_arc, cfg.sigma_angle)
+        gain = g_modes + cfg.within_weight * g_within
         score = gain - cfg.length_weight * length
         if best is None or score > best[0]:
-            best = (score, ci, gain, length)
+            best = (score, ci, gain, length, g_modes, g_within)
     assert best is not None
-    _, ci, gain, length = best
+    _, ci, gain, length, g_modes, g_within = best
     p, n, kind = cands[ci]
     return Decision(t=gl._t_now, reference=ref, point=np.asarray(p, float).copy(), normal=np.asarray(n, float).copy(),
-                    gain_bits=float(gain), length_m=float(length), candidates=len(cands), modes=len(gl.modes), kind=kind)
+                    gain_bits=float(gain), length_m=float(length),
+                    gain_modes_bits=float(g_modes), gain_within_bits=float(g_within), candidates=len(cands), modes=len(gl.modes), kind=kind)
 
 
 @dataclass

@@ -178,7 +178,7 @@ def localize_global(
                                     out_t_arr, out_pose_arr))
     runtime = time.perf_counter() - t0
     return GlobalResult(
-        converged=bool(gl.converged), converged_at_s=gl.converged_at, contacts_to_converge=gl.contacts_to_converge,
+        converged=bool(gl.confident), converged_at_s=gl.converged_at, contacts_to_converge=gl.contacts_to_converge,
         convergences=list(gl.convergences), kidnaps=list(gl.kidnaps), modes=list(gl.modes),
         t=out_t_arr, pose=out_pose_arr, outcomes=list(gl.outcomes), handoff=report,
         contact_report=resolved.report(used, {"before the first odometry or without a direction": before}),
