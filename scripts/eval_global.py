@@ -39,6 +39,7 @@ import math  # noqa: E402
 import time  # noqa: E402
 import traceback  # noqa: E402
 from concurrent.futures import ProcessPoolExecutor, as_completed  # noqa: E402
+from dataclasses import replace  # noqa: E402
 from pathlib import Path  # noqa: E402
 from typing import Any  # noqa: E402
 
@@ -159,6 +160,78 @@ def build_job(map_name: str, seed: int, n_seeds: int, particles: int) -> dict[st
     return out
 
 
+_PLANNERS: dict[str, Any] = {}
+
+
+def active_job(map_name: str, seed: int, particles: int) -> dict[str, Any]:
+    """``navigate --start unknown`` in the simulator (default robot): a random start and goal 8-25 m
+    apart; contacts until the filter is confident, its error then, and whether the goal is reached;
+    plus the same start and goal navigated with the start known (the usual rate)."""
+    from graphbounce.globalloc import GlobalConfig
+    from graphbounce.globalloc.active import navigate_unknown_sim
+    from graphbounce.nav.sim_robot import navigate_sim, pick_start_goal
+    from graphbounce.params import load_profile
+    from planner.api import BouncePlanner
+
+    prof = load_profile("default")
+    esdf = _esdf(MAPS[map_name], float(prof.robot.radius))
+    if map_name not in _PLANNERS:
+        _PLANNERS[map_name] = BouncePlanner(esdf, replace(prof.planner, progress=False))
+    pl = _PLANNERS[map_name]
+    start, goal = pick_start_goal(esdf, np.random.default_rng(10_000 + seed), min_dist=8.0, max_dist=25.0)
+    t0 = time.perf_counter()
+    tr = navigate_unknown_sim(esdf, start, goal, prof.nav, seed=seed, planner=pl,
+                              global_config=GlobalConfig(n_particles=particles, noise=prof.odometry_noise), drive=prof.robot.drive,
+                              smoother_config=prof.smoother, detection=prof.detection)
+    t_active = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    known = navigate_sim(esdf, start, goal, prof.nav, seed=seed, planner=pl, drive=prof.robot.drive, smoother_config=prof.smoother,
+                         detection=prof.detection)
+    loc = tr.localization
+    return {"map": map_name, "seed": seed, "mode": "active", "start": start.tolist(), "goal": goal.tolist(),
+            "converged": bool(loc.converged), "contacts_to_converge": tr.contacts_to_converge, "misses": loc.misses,
+            "error_at_convergence": tr.error_at_convergence_m,
+            "good": bool(loc.converged and tr.error_at_convergence_m is not None and tr.error_at_convergence_m < GOOD),
+            "wrong_confident": bool(loc.converged and tr.error_at_convergence_m is not None and tr.error_at_convergence_m > WRONG),
+            "localize_s": loc.duration_s, "reached": bool(tr.reached), "final_error_m": tr.final_error_m,
+            "nav_reason": None if tr.navigation is None else tr.navigation.reason, "job_s": t_active,
+            "known_reached": bool(known.reached), "known_final_error_m": known.final_error_m, "known_job_s": time.perf_counter() - t0,
+            "decisions": [d.as_dict() for d in loc.decisions]}
+
+
+def _median_censored(values: list[float | None]) -> float | None:
+    """Median with None (never) counted as larger than every number; None if that median is None."""
+    v = sorted(x if x is not None else math.inf for x in values)
+    if not v:
+        return None
+    m = v[len(v) // 2] if len(v) % 2 else 0.5 * (v[len(v) // 2 - 1] + v[len(v) // 2])
+    return None if not math.isfinite(m) else float(m)
+
+
+def active_markdown(rows: list[dict[str, Any]], tour_rows: list[dict[str, Any]], maps: list[str]) -> tuple[str, list[dict[str, Any]]]:
+    """Active disambiguation against the fixed bump tours of the same maps (Markdown, table rows)."""
+    lines = ["| map | runs | confident (< 0.10 m) | median contacts, active | median contacts, fixed tour (runs) | ratio | "
+             "wrong-confident | reached, unknown start | reached, known start |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    table = []
+    for m in maps:
+        r = [x for x in rows if x["map"] == m]
+        if not r:
+            continue
+        t = [x for x in tour_rows if x.get("map") == m and "error" not in x]
+        act = _median_censored([x["contacts_to_converge"] if x["good"] else None for x in r])
+        fix = _median_censored([x.get("contacts_to_good") for x in t]) if t else None
+        row = {"map": m, "runs": len(r), "good": sum(x["good"] for x in r) / len(r), "median_active": act, "median_tour": fix,
+               "tour_runs": len(t), "ratio": (act / fix) if (act is not None and fix) else None,
+               "wrong_confident": sum(x["wrong_confident"] for x in r), "reached": sum(x["reached"] for x in r) / len(r),
+               "known_reached": sum(x["known_reached"] for x in r) / len(r)}
+        table.append(row)
+        f = lambda v: "n/a" if v is None else f"{v:.3g}"  # noqa: E731
+        lines.append(f"| {m} | {row['runs']} | {100 * row['good']:.0f} % | {f(act)} | {f(fix)} ({len(t)}) | {f(row['ratio'])} | "
+                     f"{row['wrong_confident']} | {100 * row['reached']:.0f} % | {100 * row['known_reached']:.0f} % |")
+    return "\n".join(lines) + "\n", table
+
+
 def _run_job(args: tuple[str, int, int, int]) -> dict[str, Any]:
     try:
         return build_job(*args)
@@ -255,7 +328,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--workers", type=int, default=1)
     p.add_argument("--out-dir", default="docs")
     p.add_argument("--cache", default="out/global-cache.jsonl")
+    p.add_argument("--active-seeds", type=int, default=0, help="also run navigate --start unknown on --active-maps (seeds per map)")
+    p.add_argument("--active-maps", default="room,depot")
     a = p.parse_args(argv)
+    if a.active_seeds > 0:
+        return main_active(a)
     maps = [m for m in a.maps.split(",") if m]
     cache = Path(a.cache)
     cache.parent.mkdir(parents=True, exist_ok=True)
@@ -301,6 +378,47 @@ def main(argv: list[str] | None = None) -> int:
     write_text(out / "global_table.md", markdown(table, a.seeds, a.particles))
     figure(rows, maps, out / "global_convergence.png")
     print(markdown(table, a.seeds, a.particles))
+    return 0
+
+
+def main_active(a: argparse.Namespace) -> int:
+    """The active-disambiguation evaluation (its own cache next to ``--cache``), against the tours' cache."""
+    from graphbounce.io.atomic import write_json, write_text
+
+    maps = [m for m in a.active_maps.split(",") if m]
+    cache = Path(a.cache).with_name(Path(a.cache).stem + "-active.jsonl")
+    rows: list[dict[str, Any]] = []
+    if cache.exists():
+        rows = [r for r in (json.loads(x) for x in cache.read_text().splitlines()) if r.get("particles") == a.particles and "error" not in r]
+    done = {(r["map"], r["seed"]) for r in rows}
+    tour_rows = []
+    if Path(a.cache).exists():
+        tour_rows = [r for r in (json.loads(x) for x in Path(a.cache).read_text().splitlines()) if r.get("particles") == a.particles]
+    for s in range(a.active_seeds):
+        for m in maps:
+            if (m, s) in done:
+                continue
+            try:
+                r = active_job(m, s, a.particles)
+            except Exception as exc:  # noqa: BLE001 - one failed job is reported, the evaluation goes on
+                r = {"map": m, "seed": s, "error": f"{type(exc).__name__}: {exc}", "trace": traceback.format_exc(limit=3)}
+            r["particles"] = a.particles
+            with cache.open("a") as fh:
+                fh.write(json.dumps(r) + "\n")
+            if "error" in r:
+                print(f"active {m} seed {s}: ERROR {r['error']}", flush=True)
+                continue
+            rows.append(r)
+            print(f"active {m:6s} seed {s:2d} confident {r['converged']} contacts {r['contacts_to_converge']} misses {r['misses']} "
+                  f"err {r['error_at_convergence']} reached {r['reached']} (known start {r['known_reached']}) job {r['job_s']:.0f}+{r['known_job_s']:.0f}s",
+                  flush=True)
+    rows = [r for r in rows if r["map"] in maps and r["seed"] < a.active_seeds]
+    md, table = active_markdown(rows, [r for r in tour_rows if r.get("seed", 10**9) < a.seeds], maps)
+    out = Path(a.out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    write_json(out / "global_active.json", {"seeds": a.active_seeds, "particles": a.particles, "table": table})
+    write_text(out / "global_active.md", md)
+    print(md)
     return 0
 
 

@@ -281,3 +281,22 @@ def test_navigate_unknown_start_localizes_with_chosen_bumps_then_reaches_the_goa
     assert len(loc.decisions) == tr.contacts_to_converge - 1 + loc.misses  # one chosen bump after each contact
     assert all(d.gain_bits > 0.0 for d in loc.decisions)
     assert tr.navigation is not None and tr.reached and tr.final_error_m < 0.3
+
+
+def test_cli_navigate_start_argument_errors(maps) -> None:
+    def run(*extra: str) -> tuple[int, str]:
+        err = io.StringIO()
+        with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+            code = main(["navigate", "--map", str(maps["asym"]), "--goal", "6.5", "4.5", *extra])
+        return code, err.getvalue().strip()
+
+    code, err = run("--start", "1", "2")
+    assert code == 1 and "--start: expected X Y YAW (m, m, rad) or 'unknown'" in err and len(err.splitlines()) == 1
+    code, err = run("--start", "known")
+    assert code == 1 and "'known'" in err
+    code, err = run("--start", "1", "1", "0", "--true-start", "1", "1", "0")
+    assert code == 1 and "--true-start: only with --start unknown" in err
+    code, err = run("--start", "unknown", "--estimator", "odom")
+    assert code == 1 and "needs a known start" in err
+    code, err = run("--start", "unknown", "--true-start", "2.0", "4.0", "0")  # inside the box
+    assert code == 1 and "--true-start" in err and "inside an obstacle" in err
