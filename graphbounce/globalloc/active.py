@@ -86,8 +86,8 @@ class ActiveConfig:
     step: float = 0.05
     sigma_arc: float = 0.15
     sigma_angle: float = 0.2
-    within_weight: float = 0.5
-    length_weight: float = 0.08
+    within_weight: float = 0.2
+    length_weight: float = 0.15
     clearance: float = 0.02
 
     def __post_init__(self) -> None:
