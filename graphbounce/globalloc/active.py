@@ -79,7 +79,7 @@ class ActiveConfig:
     max_contacts: int = 16
     hypotheses: int = 300
     candidates: int = 80
-    reach: float = 8.0
+    reach: float = 12.0
     rays: int = 24
     approach: float = 0.4
     overshoot: float = 0.8
@@ -87,7 +87,7 @@ class ActiveConfig:
     sigma_arc: float = 0.15
     sigma_angle: float = 0.2
     within_weight: float = 0.2
-    length_weight: float = 0.15
+    length_weight: float = 0.05
     clearance: float = 0.02
 
     def __post_init__(self) -> None:

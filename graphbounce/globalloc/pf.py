@@ -9,7 +9,8 @@ State: N particles ``(x, y, yaw)`` in ``map`` with weights. Fed in time order, o
   own heading, with the noise of :class:`~graphbounce.core.noise.OdometryNoise` (times
   ``noise_scale``) for the block's distance and time.
 * **Free space**: after every block, particles inside the inflated obstacles (ESDF < 0) are
-  down-weighted by ``N(d; 0, sigma_free)`` (the robot cannot be there).
+  down-weighted by ``N(d; 0, sigma_free)`` (the robot cannot be there); resampled (no roughening)
+  when the effective sample size drops below ``ess_fraction * N``.
 * **Contact**: ``chi2 = d^2 / sigma_d^2 + |n - R(yaw) f|^2 / sigma_f^2`` with ``d`` the ESDF value and
   ``n`` the outward normal at the particle and ``f`` the measured force direction (``base_link``)
   rotated by the particle's heading; the likelihood is robust,
@@ -24,13 +25,22 @@ State: N particles ``(x, y, yaw)`` in ``map`` with weights. Fed in time order, o
   measured force direction and the normal there; each candidate is importance-weighted by the exact
   contact likelihood over its heading proposal, by the free-space likelihood of its odometry path
   traced backwards to the reset's anchor (the start, or the first contact a kidnap left
-  unexplained; the odometry noise of the traced distance widens the test), and, at the start, by
-  lying inside the start region. ``reset_candidates * N`` candidates are resampled to N.
+  unexplained), by the robust contact likelihood of every earlier contact since the anchor at the
+  pose the traced odometry gives (both tests widened by the traced odometry's uncertainty: white
+  noise, the heading noise's lateral effect, the translation-scale and heading-rate-bias spreads),
+  and, at the start, by lying inside the start region. ``reset_candidates * N`` candidates are
+  resampled to N.
+* **Dual draw** before convergence: after each contact's update and convergence test,
+  ``dual_fraction`` of the particles is replaced by such a fresh draw (a mixture of two estimates
+  of the same posterior); the next contact judges them with the others before they count. It keeps
+  a mode that particle depletion lost in the set.
 * **Modes** (:func:`~graphbounce.globalloc.modes.extract_modes`) after every update; **converged**
   once the top mode holds >= ``converge_probability`` with a 1-sigma position semi-major axis <=
   ``converge_sigma_xy`` and heading sigma <= ``converge_sigma_yaw``; then it stays converged
   (tracking, its covariance growing between contacts) while the top mode holds >=
-  ``keep_probability``, until the kidnap test fires.
+  ``keep_probability``, until the kidnap test fires; :attr:`GlobalLocalizer.confident` (and each
+  :class:`ContactOutcome`'s ``converged``) holds while it tracks with a top-mode 1-sigma position
+  semi-major axis <= ``keep_sigma_xy``.
 * **Kidnap test** while converged: the normalised innovation of each contact under the top mode
   (prediction before the update; distance and normal-angle residuals with the mode covariance
   mapped through the ESDF gradient); when ``kidnap_failures`` of the last ``kidnap_window`` contacts
