@@ -211,8 +211,8 @@ def _median_censored(values: list[float | None]) -> float | None:
 def active_markdown(rows: list[dict[str, Any]], tour_rows: list[dict[str, Any]], maps: list[str]) -> tuple[str, list[dict[str, Any]]]:
     """Active disambiguation against the fixed bump tours of the same maps (Markdown, table rows)."""
     lines = ["| map | runs | confident (< 0.10 m) | median contacts, active | median contacts, fixed tour (runs) | ratio | "
-             "wrong-confident | reached, unknown start | reached, known start |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "fixed tour, default robot only (runs) | wrong-confident | reached, unknown start | reached, known start |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     table = []
     for m in maps:
         r = [x for x in rows if x["map"] == m]
@@ -221,14 +221,16 @@ def active_markdown(rows: list[dict[str, Any]], tour_rows: list[dict[str, Any]],
         t = [x for x in tour_rows if x.get("map") == m and "error" not in x]
         act = _median_censored([x["contacts_to_converge"] if x["good"] else None for x in r])
         fix = _median_censored([x.get("contacts_to_good") for x in t]) if t else None
+        td = [x for x in t if x.get("robot") == "default"]
+        fix_d = _median_censored([x.get("contacts_to_good") for x in td]) if td else None
         row = {"map": m, "runs": len(r), "good": sum(x["good"] for x in r) / len(r), "median_active": act, "median_tour": fix,
-               "tour_runs": len(t), "ratio": (act / fix) if (act is not None and fix) else None,
+               "tour_runs": len(t), "median_tour_default_robot": fix_d, "tour_runs_default_robot": len(td), "ratio": (act / fix) if (act is not None and fix) else None,
                "wrong_confident": sum(x["wrong_confident"] for x in r), "reached": sum(x["reached"] for x in r) / len(r),
                "known_reached": sum(x["known_reached"] for x in r) / len(r)}
         table.append(row)
         f = lambda v: "n/a" if v is None else f"{v:.3g}"  # noqa: E731
         lines.append(f"| {m} | {row['runs']} | {100 * row['good']:.0f} % | {f(act)} | {f(fix)} ({len(t)}) | {f(row['ratio'])} | "
-                     f"{row['wrong_confident']} | {100 * row['reached']:.0f} % | {100 * row['known_reached']:.0f} % |")
+                     f"{f(fix_d)} ({len(td)}) | {row['wrong_confident']} | {100 * row['reached']:.0f} % | {100 * row['known_reached']:.0f} % |")
     return "\n".join(lines) + "\n", table
 
 

@@ -43,9 +43,10 @@ State: N particles ``(x, y, yaw)`` in ``map`` with weights. Fed in time order, o
   semi-major axis <= ``keep_sigma_xy``.
 * **Kidnap test** while converged: the normalised innovation of each contact under the top mode
   (prediction before the update; distance and normal-angle residuals with the mode covariance
-  mapped through the ESDF gradient); when ``kidnap_failures`` of the last ``kidnap_window`` contacts
-  exceed ``kidnap_gate``, the hypothesis no longer explains the contacts: the filter
-  leaves convergence and resets on the contact manifold, anchored at the first failed contact.
+  mapped through the ESDF gradient); a contact above ``kidnap_gate`` is a failure and does not
+  update the particles; when ``kidnap_failures`` of the last ``kidnap_window`` contacts failed, the
+  hypothesis no longer explains the contacts: the filter leaves convergence and resets on the
+  contact manifold, anchored at the first failed contact.
 """
 
 from __future__ import annotations
@@ -291,6 +292,11 @@ class GlobalLocalizer:
         elif self.contacts_since_reset == 0:
             self._reset(f)
             reset = True
+        elif failed:
+            # tracking and the top mode does not explain it: an outlier or the first sign of a kidnap;
+            # it does not move the cloud (a robust update would drag the tracked mode towards whatever
+            # part of its tail touches a wall and hide the kidnap from the next contacts' test)
+            chi2_best = float(self._chi2(self.xy, self.yaw, f).min())
         else:
             chi2_best = self._contact_update(f)
             if not self.converged and chi2_best > cfg.gate:
