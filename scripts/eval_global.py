@@ -15,8 +15,11 @@ IMU detector: never the ground truth), and score it against the ground truth:
   and > 3 of its own sigmas from the truth (a broad mode holding the truth inside is not counted);
 * false kidnaps: kidnap detections in these runs (none was kidnapped);
 * kidnapped runs: the run spliced (:func:`graphbounce.globalloc.splice_runs`) 5 s after its first
-  convergence with the tour of seed + 4 (same robot), the robot teleported; detected within 3
-  contacts of the teleport; re-converged (< 0.10 m) afterwards;
+  convergence with the tour of seed + 4 (same robot), the robot teleported, localized again with
+  another filter seed; detected within 3 contacts of the teleport (over the runs whose filter was
+  tracking at the teleport: the kidnap test runs while it tracks; one that had not converged yet
+  handles the teleport by its resets); re-converged: converged with the top mode < 0.10 m from the
+  truth at some contact after the teleport (and after the detection, if any), over all kidnapped runs;
 * speed: filter wall time over run duration (real-time factor; < 1 is faster than real time).
 
 Each finished job is appended to a JSON-lines cache so an interrupted evaluation resumes.
@@ -129,6 +132,9 @@ def build_job(map_name: str, seed: int, n_seeds: int, particles: int) -> dict[st
     out["wrong_confident"] = len(wrong) > 0
     out["wrong_confident_errors"] = [round(_err(run, o.t, o.top_pose), 3) for o in wrong]
     out["wrong_top95"] = any(_wrong_top(run, o) for o in res.outcomes)
+    # per contact: seconds since the start, true error of the top mode, its probability and 1-sigma, converged
+    out["trace"] = [[round(o.t - run.t0, 2), round(_err(run, o.t, o.top_pose), 4), round(o.top_probability, 4),
+                     round(min(o.top_sigma_xy, 99.0), 4), bool(o.converged)] for o in res.outcomes]
     # kidnapped run: 5 s after the first convergence, continue with the tour of seed + 4 (same robot)
     out["kidnap"] = None
     if res.converged_at_s is not None and res.converged_at_s - run.t0 + 5.0 < run.duration - 10.0:
@@ -143,13 +149,20 @@ def build_job(map_name: str, seed: int, n_seeds: int, particles: int) -> dict[st
         det_k = [k for k in kres.kidnaps if k > t_cut]
         detected = bool(det_k) and det_k[0] in after[:3]
         within = after.index(det_k[0]) + 1 if det_k and det_k[0] in after else None
-        re = [(t, c) for t, c in kres.convergences if det_k and t > det_k[0]]
-        re_ok = False
-        if re:
-            o = next(o for o in kres.outcomes if o.t == re[0][0])
-            re_ok = _err(kr, o.t, o.top_pose) < GOOD
+        # the kidnap test runs while the filter tracks: was it tracking at the teleport?
+        conv_before = [t for t, _ in kres.convergences if t <= t_cut]
+        resets_before = [t for t in kres.extras["resets"] if t <= t_cut]
+        tracking_at_cut = bool(conv_before) and max(conv_before) >= max(resets_before, default=-math.inf)
+        # re-converged: after the teleport (and after the detection, if any) the filter is converged
+        # with its top mode < 0.10 m from the truth at some contact
+        t_from = det_k[0] if det_k else t_cut
+        re_good = [i for i, o in enumerate(kres.outcomes) if o.t > t_from - 1e-9 and o.t > t_cut and o.converged
+                   and _err(kr, o.t, o.top_pose) < GOOD]
+        re_ok = bool(re_good)
+        re = [(o.t, after.index(o.t) + 1) for o in (kres.outcomes[i] for i in re_good[:1])]
         jump = float(np.hypot(*(np.asarray(kr.meta["kidnap"]["after"][:2]) - kr.meta["kidnap"]["before"][:2])))
         out["kidnap"] = {"partner": partner, "jump_m": jump, "contacts_after": len(after), "detected_within_3": detected,
+                         "tracking_at_cut": tracking_at_cut,
                          "detected_after_contacts": within, "early_detections": len([k for k in kres.kidnaps if k <= t_cut]),
                          "reconverged": re_ok, "reconverge_contacts": re[0][1] if re else None,
                          "wrong_confident": any(o.converged and o.t > t_cut and (not det_k or o.t > det_k[0])
@@ -262,7 +275,9 @@ def summarize(rows: list[dict[str, Any]], maps: list[str]) -> list[dict[str, Any
             "wrong_top95": sum(x["wrong_top95"] for x in r),
             "false_kidnaps": sum(x["false_kidnaps"] for x in r),
             "kidnap_runs": len(kid),
-            "kidnap_detected_within_3": (sum(k["detected_within_3"] for k in kid) / len(kid)) if kid else None,
+            "kidnap_tracking_runs": len([k for k in kid if k["tracking_at_cut"]]),
+            "kidnap_detected_within_3": (sum(k["detected_within_3"] for k in kid if k["tracking_at_cut"])
+                                         / max(len([k for k in kid if k["tracking_at_cut"]]), 1)) if kid else None,
             "kidnap_reconverged": (sum(k["reconverged"] for k in kid) / len(kid)) if kid else None,
             "kidnap_wrong_confident": sum(k["wrong_confident"] or k["wrong_top95"] for k in kid),
             "median_realtime_factor": float(np.median(rtf)), "max_realtime_factor": float(np.max(rtf)),
@@ -279,13 +294,13 @@ def markdown(table: list[dict[str, Any]], seeds: int, particles: int) -> str:
         return f"{100 * v:.0f} %" if pct else (f"{v:.3g}" if isinstance(v, float) else str(v))
     lines = [f"{seeds} seeds per map, {particles} particles, contacts from the IMU detector, robots of the zoo in turn.", "",
              "| map | runs | converged <= 8 contacts, < 0.10 m | (< 0.10 m at the first convergence) | converged at all | median contacts | median error at convergence (m) "
-             "| wrong-confident (converged, > 0.5 m) | wrong top >= 0.95 (> 0.5 m, > 3 sigma) | false kidnaps | kidnap runs | kidnap detected <= 3 contacts "
+             "| wrong-confident (converged, > 0.5 m) | wrong top >= 0.95 (> 0.5 m, > 3 sigma) | false kidnaps | kidnap runs (tracking at the teleport) | kidnap detected <= 3 contacts (of those tracking) "
              "| re-converged | kidnap runs wrong-confident | real-time factor median / max |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for t in table:
         lines.append(f"| {t['map']} | {t['runs']} | {f(t['converged_within_8'], True)} | {f(t['converged_within_8_first'], True)} | {f(t['converged_ever'], True)} | "
                      f"{f(t['median_contacts_to_converge'])} | {f(t['median_error_at_convergence'])} | {t['wrong_confident']} | {t['wrong_top95']} | "
-                     f"{t['false_kidnaps']} | {t['kidnap_runs']} | {f(t['kidnap_detected_within_3'], True)} | {f(t['kidnap_reconverged'], True)} | "
+                     f"{t['false_kidnaps']} | {t['kidnap_runs']} ({t['kidnap_tracking_runs']}) | {f(t['kidnap_detected_within_3'], True)} | {f(t['kidnap_reconverged'], True)} | "
                      f"{t['kidnap_wrong_confident']} | "
                      f"{t['median_realtime_factor']:.3f} / {t['max_realtime_factor']:.3f} |")
     return "\n".join(lines) + "\n"

@@ -121,7 +121,9 @@ def test_converges_on_asymmetric_map(asym_run, asym_result) -> None:
     # the trajectory starts at convergence, not before
     assert res.t[0] >= res.converged_at_s - 0.05 and len(res.t) > 100
     assert _err_at(run, res.t[0], res.pose[0]) < 0.10
-    assert not res.kidnaps and res.converged
+    assert not res.kidnaps and res.tracking
+    # at the end it still tracks the truth; it calls itself converged only while its 1-sigma is small
+    assert res.converged == (res.modes[0].sigma_xy <= CFG.keep_sigma_xy)
     assert res.modes[0].probability >= 0.95 and _err_at(run, float(run.odom.t[-1]), res.modes[0].pose) < 0.3
 
 
@@ -201,7 +203,8 @@ def test_cli_start_unknown(maps, asym_run, asym_result, tmp_path) -> None:
                      "--json", "--out", str(tum), "--handoff", "none"])
     assert code == 0
     res = json.loads(buf.getvalue())
-    assert res["converged"] is True and isinstance(res["converged_at_s"], float)
+    assert res["tracking"] is True and isinstance(res["converged_at_s"], float)
+    assert res["converged"] == (res["modes"][0]["particles"] > 0 and np.sqrt(np.linalg.eigvalsh(np.asarray(res["modes"][0]["cov"])[:2, :2]).max()) <= 0.25)
     assert 2 <= res["contacts_to_converge"] <= 8 and res["kidnaps"] == []
     m = res["modes"][0]
     assert set(m) >= {"x", "y", "yaw", "probability", "cov"} and m["probability"] >= 0.95
@@ -218,7 +221,7 @@ def test_cli_start_unknown(maps, asym_run, asym_result, tmp_path) -> None:
             assert main(["localize", str(bag), "--map", str(maps["asym"]), "--start", "unknown", "--particles", "2000", "--json", "--handoff", "none",
                          "--start-region", str(start[0] - 1), str(start[1] - 1), str(start[0] + 1), str(start[1] + 1)]) == 0
         r2 = json.loads(buf.getvalue())
-        assert r2["converged"] and r2["contacts_to_converge"] <= res["contacts_to_converge"]
+        assert r2["tracking"] and r2["contacts_to_converge"] <= res["contacts_to_converge"]
     err = io.StringIO()
     with contextlib.redirect_stderr(err):
         assert main(["localize", str(bag), "--map", str(maps["asym"]), "--start", "unknown", "--start-region", "3", "1", "1", "2"]) == 1

@@ -41,7 +41,8 @@ class GlobalResult:
     """Outcome of :func:`localize_global`.
 
     Attributes:
-        converged: converged at the end of the run.
+        converged: converged at the end of the run (tracking with the top mode's 1-sigma within
+            ``GlobalConfig.keep_sigma_xy``: a confident answer).
         converged_at_s: stamp (s) of the first convergence, or None.
         contacts_to_converge: contacts used until the first convergence, or None.
         convergences: (stamp s, contacts since the global (re)start) of every convergence.
@@ -52,6 +53,8 @@ class GlobalResult:
         contact_report: which contacts were used (see ``ResolvedContacts.report``).
         runtime_s: wall time of the filter (s).
         n_particles: particle count.
+        tracking: the filter tracks a converged hypothesis at the end (its covariance may have grown
+            beyond ``keep_sigma_xy`` since the last contact: then not ``converged``).
     """
 
     converged: bool
@@ -67,11 +70,12 @@ class GlobalResult:
     runtime_s: float
     n_particles: int
     extras: dict[str, Any] = field(default_factory=dict)
+    tracking: bool = False
     handoff: list[dict[str, Any]] = field(default_factory=list)
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-ready summary (no trajectory)."""
-        return {"converged": bool(self.converged), "converged_at_s": self.converged_at_s,
+        return {"converged": bool(self.converged), "tracking": bool(self.tracking), "converged_at_s": self.converged_at_s,
                 "contacts_to_converge": self.contacts_to_converge,
                 "convergences": [{"t": float(t), "contacts": int(c)} for t, c in self.convergences],
                 "kidnaps": [float(k) for k in self.kidnaps], "modes": [m.as_dict() for m in self.modes[:10]],
@@ -182,7 +186,8 @@ def localize_global(
         convergences=list(gl.convergences), kidnaps=list(gl.kidnaps), modes=list(gl.modes),
         t=out_t_arr, pose=out_pose_arr, outcomes=list(gl.outcomes), handoff=report,
         contact_report=resolved.report(used, {"before the first odometry or without a direction": before}),
-        runtime_s=runtime, n_particles=gl.cfg.n_particles, extras={"resets": list(gl.resets)})
+        runtime_s=runtime, n_particles=gl.cfg.n_particles, extras={"resets": list(gl.resets)},
+        tracking=bool(gl.converged))
 
 
 def _contact_cost(gl: GlobalLocalizer, t: np.ndarray, pose: np.ndarray, contacts: Contacts) -> float:

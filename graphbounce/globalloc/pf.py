@@ -138,7 +138,7 @@ class GlobalConfig:
     kidnap_failures: int = 2
     dual_fraction: float = 0.25
     history_contacts: int = 12
-    keep_sigma_xy: float = 0.50
+    keep_sigma_xy: float = 0.25
 
     def __post_init__(self) -> None:
         checks.integer(self, "n_particles", "children", "reset_candidates", "path_points", "kidnap_window", "kidnap_failures",
