@@ -281,6 +281,7 @@ def summarize(rows: list[dict[str, Any]], maps: list[str]) -> list[dict[str, Any
             "kidnap_reconverged": (sum(k["reconverged"] for k in kid) / len(kid)) if kid else None,
             "kidnap_wrong_confident": sum(k["wrong_confident"] or k["wrong_top95"] for k in kid),
             "median_realtime_factor": float(np.median(rtf)), "max_realtime_factor": float(np.max(rtf)),
+            "median_init_s": float(np.median([x["init_s"] for x in r])),
             "robots": sorted({x["robot"] for x in r}),
         })
     return table
@@ -295,31 +296,31 @@ def markdown(table: list[dict[str, Any]], seeds: int, particles: int) -> str:
     lines = [f"{seeds} seeds per map, {particles} particles, contacts from the IMU detector, robots of the zoo in turn.", "",
              "| map | runs | converged <= 8 contacts, < 0.10 m | (< 0.10 m at the first convergence) | converged at all | median contacts | median error at convergence (m) "
              "| wrong-confident (converged, > 0.5 m) | wrong top >= 0.95 (> 0.5 m, > 3 sigma) | false kidnaps | kidnap runs (tracking at the teleport) | kidnap detected <= 3 contacts (of those tracking) "
-             "| re-converged | kidnap runs wrong-confident | real-time factor median / max |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "| re-converged | kidnap runs wrong-confident | real-time factor median / max | uniform init (s, median) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for t in table:
         lines.append(f"| {t['map']} | {t['runs']} | {f(t['converged_within_8'], True)} | {f(t['converged_within_8_first'], True)} | {f(t['converged_ever'], True)} | "
                      f"{f(t['median_contacts_to_converge'])} | {f(t['median_error_at_convergence'])} | {t['wrong_confident']} | {t['wrong_top95']} | "
                      f"{t['false_kidnaps']} | {t['kidnap_runs']} ({t['kidnap_tracking_runs']}) | {f(t['kidnap_detected_within_3'], True)} | {f(t['kidnap_reconverged'], True)} | "
                      f"{t['kidnap_wrong_confident']} | "
-                     f"{t['median_realtime_factor']:.3f} / {t['max_realtime_factor']:.3f} |")
+                     f"{t['median_realtime_factor']:.3f} / {t['max_realtime_factor']:.3f} | {t['median_init_s']:.3f} |")
     return "\n".join(lines) + "\n"
 
 
 def figure(rows: list[dict[str, Any]], maps: list[str], path: Path) -> None:
-    """Cumulative fraction of runs converged (< 0.10 m) against the number of contacts, one line per map."""
+    """Cumulative fraction of runs converged and < 0.10 m from the truth against the number of contacts (first 8), per map."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(6.4, 3.6), dpi=120)
-    ks = np.arange(1, 17)
+    ks = np.arange(1, WITHIN + 1)
     for m in maps:
         r = [x for x in rows if x.get("map") == m and "error" not in x]
         if not r:
             continue
-        c = np.array([x["contacts_to_converge"] if (x["contacts_to_converge"] is not None and (x["error_at_convergence"] or 1) < GOOD) else 10**6 for x in r])
+        c = np.array([x["contacts_to_good"] if x.get("contacts_to_good") is not None else 10**6 for x in r])
         ax.step(ks, [(c <= k).mean() for k in ks], where="post", label=f"{m} ({len(r)} runs)")
     ax.axvline(WITHIN, color="0.6", lw=0.8, ls="--")
     ax.set_xlabel("contacts")
