@@ -5,6 +5,8 @@ Public API: :class:`~graphbounce.globalloc.pf.GlobalConfig`,
 :func:`~graphbounce.globalloc.localize.localize_global` (recorded runs),
 :func:`~graphbounce.globalloc.modes.extract_modes` and :class:`~graphbounce.globalloc.modes.Mode`,
 :func:`~graphbounce.globalloc.splice.splice_runs` (kidnapped-robot runs from two simulated runs).
+Active disambiguation (bumps chosen to split the hypotheses, then navigation to a goal) lives in
+:mod:`graphbounce.globalloc.active` (imported on demand: it pulls in the navigation loop).
 """
 
 from __future__ import annotations

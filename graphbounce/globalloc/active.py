@@ -362,7 +362,7 @@ def choose_bump(gl: GlobalLocalizer, esdf: ESDF, roadmap: Any, cfg: ActiveConfig
     assert best is not None
     _, ci, gain, length, g_modes, g_within = best
     p, n, kind = cands[ci]
-    return Decision(t=gl._t_now, reference=ref, point=np.asarray(p, float).copy(), normal=np.asarray(n, float).copy(),
+    return Decision(t=gl.now, reference=ref, point=np.asarray(p, float).copy(), normal=np.asarray(n, float).copy(),
                     gain_bits=float(gain), length_m=float(length),
                     gain_modes_bits=float(g_modes), gain_within_bits=float(g_within), candidates=len(cands), modes=len(gl.modes), kind=kind)
 

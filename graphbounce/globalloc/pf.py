@@ -334,6 +334,11 @@ class GlobalLocalizer:
         self._update_modes()
 
     @property
+    def now(self) -> float:
+        """Stamp (s) of the latest odometry message."""
+        return float(self._t_now)
+
+    @property
     def confident(self) -> bool:
         """Converged and the top mode's 1-sigma position semi-major axis within ``keep_sigma_xy``."""
         return bool(self.converged and self.modes and self.modes[0].sigma_xy <= self.cfg.keep_sigma_xy)
