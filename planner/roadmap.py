@@ -36,15 +36,18 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from graphbounce.core import checks
 from graphbounce.core.esdf import ESDF
 from graphbounce.core.types import FloatArray
 from graphbounce.errors import ConfigError
 from planner.cache import Progress
+
+if TYPE_CHECKING:
+    from scipy.spatial import cKDTree
 
 FREE = 0
 BOUNCE = 1
@@ -146,6 +149,10 @@ class Roadmap:
     cache_status: str = field(init=False, default="built")
 
     def __post_init__(self) -> None:
+        # scipy.spatial imported where used: importing the planner (the params file's planner
+        # section) must not cost a fresh `localize` process scipy.spatial's import
+        from scipy.spatial import cKDTree
+
         self.tree = cKDTree(self.points) if len(self.points) else cKDTree(np.zeros((1, 2)) + 1e9)
         v = self.esdf.values
         res = self.esdf.map.resolution
@@ -552,6 +559,8 @@ def _thin(points: np.ndarray, spacing: float) -> np.ndarray:
     _, first = np.unique(key, axis=0, return_index=True)
     first.sort()
     sel = points[first]
+    from scipy.spatial import cKDTree  # lazy: see Roadmap.__post_init__
+
     pairs = cKDTree(sel).query_pairs(0.5 * spacing, output_type="ndarray")
     keep = np.ones(len(sel), dtype=bool)
     if len(pairs):
@@ -600,6 +609,8 @@ def _free_samples(esdf: ESDF, cfg: RoadmapConfig) -> np.ndarray:
             q = q[_thin(q, cfg.skeleton_spacing)]
             # drop skeleton samples near a margin sample (the contour already covers that area)
             if len(parts[0]):
+                from scipy.spatial import cKDTree  # lazy: see Roadmap.__post_init__
+
                 dd, _ = cKDTree(parts[0]).query(q)
                 q = q[dd > 0.5 * cfg.skeleton_spacing]
             parts.append(q)

@@ -18,15 +18,18 @@ from graphbounce.io.bags import read_run, write_run
 from graphbounce.testing.room import default_world, synthetic_contacts
 
 # (config, [sum x, sum y, sum yaw, sum cov, x_end, y_end, yaw_end]) from the starting commit's PF,
-# default_world(0), synthetic contacts, numpy.random.default_rng(7)
+# default_world(0), synthetic contacts, numpy.random.default_rng(7). The starting commit had no
+# noise self-calibration and no yaw-scale / translation-scale states: with those off (OLD) the
+# filter must still reproduce it bit for bit.
+OLD = dict(noise_calibration="profile", yaw_bias_sigma=0.0, yaw_scale_sigma=0.0, scale_sigma=0.0)
 REFERENCE = [
-    (dict(n_particles=200),
+    (dict(OLD, n_particles=200),
      [29315.61300298717, 15301.501282786987, 4758.588415129822, 122.82208764682021,
       0.601637223203332, 0.6547874469887558, -3.139240523711139]),
-    (dict(n_particles=200, state="position"),
+    (dict(OLD, n_particles=200, state="position"),
      [29314.739167942727, 15576.345534967782, 5075.87820182109, 89.67979107958718,
       0.6068089385349873, 0.8910919913004942, 3.0735737561498695]),
-    (dict(n_particles=200, yaw_bias_sigma=0.002, resample="always"),
+    (dict(OLD, n_particles=200, yaw_bias_sigma=0.002, resample="always"),
      [29236.243679931566, 14009.21197593683, -1390.3005768930736, 228.6755588405613,
       0.6215220609496124, 0.47388612582623435, -3.0922361968413012]),
 ]

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from graphbounce.core.geometry import between, compose, inverse, wrap_angle
+from graphbounce.core.noise import OdometryNoise, measure_odometry_noise
 from graphbounce.errors import RunError
 from graphbounce.run import Contacts, Run
 
@@ -155,3 +156,29 @@ def compose_increments(start: np.ndarray, delta: np.ndarray) -> np.ndarray:
     out[1:, 1] = start[1] + np.cumsum(dy)
     out[:, 2] = np.asarray(wrap_angle(th))
     return out
+
+
+def calibrated_noise(run: Run, noise: OdometryNoise, mode: str, distance_factor: float,
+                     floor: float = 1e-5) -> tuple[OdometryNoise, dict[str, float] | None]:
+    """The process noise of a filter, calibrated from the run's own odometry.
+
+    ``mode="measured"``: the white odometry noise is measured from the odometry's high-frequency
+    content (:func:`graphbounce.core.noise.measure_odometry_noise`, the smoother's measurement);
+    it replaces the per-time terms (``xy_per_sqrt_s``, ``yaw_per_sqrt_s``, at least ``floor``),
+    and the per-distance terms (the unmodelled rest: slip, lateral scale) are multiplied by
+    ``distance_factor``. ``mode="profile"`` (or too few odometry messages to measure): ``noise``
+    unchanged.
+
+    Returns:
+        (noise, measured): the model to use and the measured values (None when not measured).
+    """
+    if mode == "profile":
+        return noise, None
+    m = measure_odometry_noise(np.asarray(run.odom.t, dtype=float), np.asarray(run.odom.pose, dtype=float))
+    if m is None:
+        return noise, None
+    out = OdometryNoise(xy_per_sqrt_m=noise.xy_per_sqrt_m * distance_factor, xy_per_sqrt_s=max(m.xy_per_sqrt_s, floor),
+                        yaw_per_sqrt_m=noise.yaw_per_sqrt_m * distance_factor, yaw_per_sqrt_s=max(m.yaw_per_sqrt_s, floor))
+    return out, {"vel_sigma": m.vel_sigma, "yaw_rate_sigma": m.yaw_rate_sigma, "dt": m.dt,
+                 "xy_per_sqrt_s": out.xy_per_sqrt_s, "yaw_per_sqrt_s": out.yaw_per_sqrt_s,
+                 "xy_per_sqrt_m": out.xy_per_sqrt_m, "yaw_per_sqrt_m": out.yaw_per_sqrt_m}

@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Callable
 
 import numpy as np
@@ -40,7 +40,7 @@ from graphbounce.errors import ConfigError
 from graphbounce.estimate import Estimate
 from graphbounce.contacts import resolve_contacts
 from graphbounce.detection import DetectionConfig
-from graphbounce.filters.common import compose_increments, contact_steps, initial_pose, odometry_steps, slip_corrected_steps
+from graphbounce.filters.common import calibrated_noise, compose_increments, contact_steps, initial_pose, odometry_steps, slip_corrected_steps
 from graphbounce.run import Contacts, Run
 
 
@@ -50,6 +50,16 @@ class EKFConfig:
 
     Attributes:
         noise: process noise model (Q of Eq. 6b).
+        noise_calibration: "measured" (the per-time terms of ``noise`` are replaced by the white
+            odometry noise measured from the run, the per-distance terms multiplied by
+            ``measured_distance_factor``; :func:`graphbounce.filters.common.calibrated_noise`) or
+            "profile" (``noise`` as given).
+        measured_distance_factor: that factor.
+        yaw_bias_sigma: pose state: prior 1-sigma of a heading-rate bias state (rad/s; a gyro
+            bias; 0: no such state).
+        yaw_scale_sigma: pose state: prior 1-sigma of a yaw-increment scale error state (fraction;
+            wheel-derived heading; 0: none).
+        scale_sigma: pose state: prior 1-sigma of a translation scale error state (fraction; 0: none).
         state: "position" (the paper's filter: x, y; heading from dead reckoning) or "pose" (x, y,
             heading; beyond the paper: the contact's force direction against the ESDF normal also
             measures the heading).
@@ -71,6 +81,11 @@ class EKFConfig:
     """
 
     noise: OdometryNoise = field(default_factory=OdometryNoise)
+    noise_calibration: str = "measured"
+    measured_distance_factor: float = 0.5
+    yaw_bias_sigma: float = 0.002
+    yaw_scale_sigma: float = 0.01
+    scale_sigma: float = 0.01
     state: str = "pose"
     initial_sigma_xy: float = 0.05
     initial_sigma_yaw: float = 0.02
@@ -100,6 +115,9 @@ class EKFConfig:
         checks.positive(self, "initial_sigma_yaw", "sigma_f", "direction_gate")
         checks.one_of(self, "contact_source", ("auto", "imu", "bumper", "truth", "none"))
         checks.flag(self, "collisionless")
+        checks.one_of(self, "noise_calibration", ("measured", "profile"))
+        checks.nonnegative(self, "measured_distance_factor", "yaw_scale_sigma", "scale_sigma")
+        checks.nonnegative(self, "yaw_bias_sigma", unit="rad/s")
         checks.instance(self, "noise", OdometryNoise)
 
 
@@ -186,17 +204,23 @@ def localize_ekf(
     dr = compose_increments(start, delta)
     dmap = np.zeros((n, 2))
     dmap[1:] = np.diff(dr[:, :2], axis=0)
-    q = cfg.noise.position_cov(steps.dist, steps.dt)[:, 0, 0]
+    noise, measured = calibrated_noise(run, cfg.noise, cfg.noise_calibration, cfg.measured_distance_factor)
+    cfg = replace(cfg, noise=noise)
+    process = {"xy_per_sqrt_m": noise.xy_per_sqrt_m, "xy_per_sqrt_s": noise.xy_per_sqrt_s, "yaw_per_sqrt_m": noise.yaw_per_sqrt_m,
+               "yaw_per_sqrt_s": noise.yaw_per_sqrt_s, "calibration": cfg.noise_calibration if measured is not None else "profile",
+               "measured": measured}
+    q = noise.position_cov(steps.dist, steps.dt)[:, 0, 0]
     n_at = np.bincount(cidx, minlength=n) if cidx.size else np.zeros(n, dtype=np.int64)
     drops = {f"no odometry within max_contact_gap ({cfg.max_contact_gap} s)": int((~keep).sum())}
     if cfg.state == "pose":
-        pose, cov, yaw_var, used, free_updates, more = _pose_ekf(run, esdf, cfg, start, steps, delta, cidx, cdir)
+        pose, cov, yaw_var, used, free_updates, more, params = _pose_ekf(run, esdf, cfg, start, steps, delta, cidx, cdir)
         drops.update(more)
         return Estimate(
             method="ekf", t=steps.t.copy(), pose=pose, cov=cov, yaw_var=yaw_var, contacts_detected=len(cts),
             contacts_used=int(used), runtime_s=time.perf_counter() - t_start,
             extras={"collisionless_updates": int(free_updates), "contact_steps": cidx, "contact_source": cts.source,
-                    "slip_corrected_steps": int(slip_steps), "state": "pose", "contact_report": resolved.report(int(used), drops)},
+                    "slip_corrected_steps": int(slip_steps), "state": "pose", "contact_report": resolved.report(int(used), drops),
+                    "process_noise": process, "odometry_errors": params},
         )
 
     if run.initial_cov is not None:
@@ -262,22 +286,25 @@ def localize_ekf(
         runtime_s=time.perf_counter() - t_start,
         extras={"collisionless_updates": int(free_updates), "contact_steps": cidx, "contact_source": cts.source,
                 "slip_corrected_steps": int(slip_steps),
-                "state": "position",
+                "state": "position", "process_noise": process,
                 "contact_report": resolved.report(int(used), {
                     **drops, f"ESDF gradient below min_grad_norm ({cfg.min_grad_norm}) at the prediction": int(flat)})},
     )
 
 
 def _pose_ekf(run: Run, esdf: ESDF, cfg: EKFConfig, start: np.ndarray, steps: Any, delta: np.ndarray, cidx: np.ndarray,
-              cdir: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, int, dict[str, int]]:
-    """The pose-state Collision-EKF: state (x, y, yaw) in ``map``, P (3, 3).
+              cdir: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, int, dict[str, int], dict[str, float]]:
+    """The pose-state Collision-EKF: state (x, y, yaw) in ``map`` plus optional odometry error
+    states (heading-rate bias b rad/s, yaw-increment scale g, translation scale k), P (D, D).
 
-    Prediction: ``s_k = s_{k-1} (+) delta_k`` (the body-frame odometry increment; without contacts
-    this is dead reckoning), ``P = F P F^T + Q`` with ``Q`` = diag(q_xy, q_xy, q_yaw) from the
-    odometry noise model. A contact applies, in turn, the distance update ``z = 0 = ESDF(p)``
+    Prediction: ``s_k = s_{k-1} (+) ((1 + k) dx, (1 + k) dy, (1 + g) dyaw + b dt)`` with
+    ``delta_k = (dx, dy, dyaw)`` the body-frame odometry increment (without contacts and with zero
+    error states this is dead reckoning), ``P = F P F^T + Q`` with ``Q`` = diag(q_xy, q_xy, q_yaw)
+    from the odometry noise model (the error states are constant). A contact applies, in turn, the distance update ``z = 0 = ESDF(p)``
     (``H = [grad, 0]``) and the direction update ``z = 0 = wrap(atan2(n(p)) - yaw - atan2(f))``
     with ``n`` the ESDF normal field and ``f`` the body-frame force direction
-    (``H = [-d atan2(n)/dp, 1]``), skipped beyond ``direction_gate``. The collisionless update as
+    (``H = [-d atan2(n)/dp, 1]``), skipped beyond ``direction_gate``; through the correlations
+    the prediction builds, successive contacts estimate the error states. The collisionless update as
     in the position filter, moving the position only (a Schmidt update: being inside an obstacle
     says where the robot is not, not which way it faces), and only for a penetration within 3 sigma
     of the predicted distance (a deeper one means the estimate is lost: snapping it to the nearest
@@ -285,16 +312,25 @@ def _pose_ekf(run: Run, esdf: ESDF, cfg: EKFConfig, start: np.ndarray, steps: An
 
     Returns:
         (pose (N, 3), position cov (N, 2, 2), yaw variance (N,), contacts used, collisionless
-        updates, drops per reason).
+        updates, drops per reason, final error-state estimates by name).
     """
     n = len(steps)
     qxy = cfg.noise.position_cov(steps.dist, steps.dt)[:, 0, 0]
     qyaw = cfg.noise.yaw_var(steps.dist, steps.dt)
+    extra = [(name, sig) for name, sig in (("yaw_bias", cfg.yaw_bias_sigma), ("yaw_scale", cfg.yaw_scale_sigma),
+                                           ("scale", cfg.scale_sigma)) if sig > 0]
+    ix = {name: 3 + j for j, (name, _) in enumerate(extra)}
+    dim = 3 + len(extra)
+    P = np.zeros((dim, dim))
     if run.initial_cov is not None:
-        P = np.array(run.initial_cov, dtype=float).reshape(3, 3).copy()
+        P[:3, :3] = np.array(run.initial_cov, dtype=float).reshape(3, 3)
     else:
-        P = np.diag([cfg.initial_sigma_xy**2, cfg.initial_sigma_xy**2, cfg.initial_sigma_yaw**2])
-    s = np.asarray(start, dtype=float).copy()
+        P[:3, :3] = np.diag([cfg.initial_sigma_xy**2, cfg.initial_sigma_xy**2, cfg.initial_sigma_yaw**2])
+    for name, sig in extra:
+        P[ix[name], ix[name]] = sig * sig
+    s = np.zeros(dim)
+    s[:3] = np.asarray(start, dtype=float)
+    ib, ig, ik = ix.get("yaw_bias"), ix.get("yaw_scale"), ix.get("scale")
     at: dict[int, list[np.ndarray]] = {}
     for k, f in zip(np.asarray(cidx).tolist(), np.asarray(cdir, dtype=float)):
         at.setdefault(k, []).append(f)
@@ -305,14 +341,16 @@ def _pose_ekf(run: Run, esdf: ESDF, cfg: EKFConfig, start: np.ndarray, steps: An
     yvar = np.empty(n)
     rd, rf, rfree = cfg.sigma_d**2, cfg.sigma_f**2, cfg.sigma_free**2
     used = free = flat = gated = 0
-    eye = np.eye(3)
+    eye = np.eye(dim)
+    dtl = steps.dt.tolist()
+    F = np.eye(dim)
 
     def scalar_update(s: np.ndarray, P: np.ndarray, h: np.ndarray, innov: float, r: float,
                       keep_heading: bool = False) -> tuple[np.ndarray, np.ndarray]:
         ph = P @ h
         k = ph / (h @ ph + r)
         if keep_heading:
-            k[2] = 0.0  # Schmidt update: the heading is a nuisance here (Joseph form stays valid for any gain)
+            k[2:] = 0.0  # Schmidt update: heading and error states are nuisances here (Joseph form stays valid for any gain)
         s = s + k * innov
         ikh = eye - np.outer(k, h)
         return s, ikh @ P @ ikh.T + r * np.outer(k, k)  # Joseph form: stays symmetric positive
@@ -321,15 +359,29 @@ def _pose_ekf(run: Run, esdf: ESDF, cfg: EKFConfig, start: np.ndarray, steps: An
         d, gx, gy = query(float(s[0]), float(s[1]))
         if gx * gx + gy * gy < cfg.min_grad_norm**2:
             return s, P, False
-        s, P = scalar_update(s, P, np.array([gx, gy, 0.0]), -d, r, keep_heading)
+        h = np.zeros(dim)
+        h[0], h[1] = gx, gy
+        s, P = scalar_update(s, P, h, -d, r, keep_heading)
         return s, P, True
 
     for k in range(n):
         if k:
             dx, dy, dth = delta[k]
+            sk = 1.0 + (s[ik] if ik is not None else 0.0)
             c, si = math.cos(s[2]), math.sin(s[2])
-            F = np.array([[1.0, 0.0, -si * dx - c * dy], [0.0, 1.0, c * dx - si * dy], [0.0, 0.0, 1.0]])
-            s = np.array([s[0] + c * dx - si * dy, s[1] + si * dx + c * dy, s[2] + dth])
+            ddx, ddy = c * dx - si * dy, si * dx + c * dy  # map-frame increment before the scale
+            F[0, 2] = -sk * ddy
+            F[1, 2] = sk * ddx
+            if ik is not None:
+                F[0, ik] = ddx
+                F[1, ik] = ddy
+            if ig is not None:
+                F[2, ig] = dth
+            if ib is not None:
+                F[2, ib] = dtl[k]
+            s[0] += sk * ddx
+            s[1] += sk * ddy
+            s[2] += dth * (1.0 + (s[ig] if ig is not None else 0.0)) + (s[ib] * dtl[k] if ib is not None else 0.0)
             P = F @ P @ F.T
             P[0, 0] += qxy[k]
             P[1, 1] += qxy[k]
@@ -351,7 +403,9 @@ def _pose_ekf(run: Run, esdf: ESDF, cfg: EKFConfig, start: np.ndarray, steps: An
                     continue
                 da_dx = (nx * jyx - ny * jxx) / nn
                 da_dy = (nx * jyy - ny * jxy) / nn
-                s, P = scalar_update(s, P, np.array([-da_dx, -da_dy, 1.0]), innov, rf)
+                h = np.zeros(dim)
+                h[0], h[1], h[2] = -da_dx, -da_dy, 1.0
+                s, P = scalar_update(s, P, h, innov, rf)
         elif cfg.collisionless:
             d, gx, gy = query(float(s[0]), float(s[1]))
             # only a penetration the covariance explains: a deep one means the estimate is lost
@@ -360,10 +414,11 @@ def _pose_ekf(run: Run, esdf: ESDF, cfg: EKFConfig, start: np.ndarray, steps: An
                 s, P, ok = distance_update(s, P, rfree, keep_heading=True)
                 free += ok
         s[2] = float(wrap_angle(s[2]))
-        out[k] = s
+        out[k] = s[:3]
         cov[k] = P[:2, :2]
         yvar[k] = P[2, 2]
     drops = {f"ESDF gradient below min_grad_norm ({cfg.min_grad_norm}) at the prediction": flat}
     if gated:
         drops["direction update gated (force direction vs ESDF normal)"] = 0  # distance update still used
-    return out, cov, yvar, used, free, {k: v for k, v in drops.items() if v}
+    params = {name: float(s[ix[name]]) for name, _ in extra}
+    return out, cov, yvar, used, free, {k: v for k, v in drops.items() if v}, params

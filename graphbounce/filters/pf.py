@@ -42,7 +42,7 @@ from graphbounce.errors import ConfigError, RunError
 from graphbounce.estimate import Estimate
 from graphbounce.contacts import resolve_contacts
 from graphbounce.detection import DetectionConfig
-from graphbounce.filters.common import compose_increments, contact_steps, odometry_steps, slip_corrected_steps
+from graphbounce.filters.common import calibrated_noise, compose_increments, contact_steps, odometry_steps, slip_corrected_steps
 from graphbounce.filters.resampling import effective_sample_size, systematic_resample
 from graphbounce.run import Contacts, Run
 
@@ -56,14 +56,24 @@ class PFConfig:
         state: "pose" (x, y, yaw per particle) or "position" (the paper's exact filter: x, y; heading from odometry).
         noise: prediction noise model (per step, from distance and time).
         noise_scale: multiplies the prediction noise's standard deviations.
+        noise_calibration: "measured" (the per-time terms of ``noise`` are replaced by the white
+            odometry noise measured from the run itself, the per-distance terms multiplied by
+            ``measured_distance_factor``; see :func:`graphbounce.filters.common.calibrated_noise`)
+            or "profile" (``noise`` as given).
+        measured_distance_factor: that factor.
         init: "gaussian" around the known start or "uniform" over free space (unknown start).
         initial_sigma_xy: start position 1-sigma (m) when the run gives no covariance.
         initial_sigma_yaw: start heading 1-sigma (rad) when the run gives no covariance (pose state).
         slip_window: after a contact, odometry into the obstacle is slip and is removed, until the
             robot stops pushing, at most this long (s; 0: off).
         yaw_bias_sigma: 1-sigma of a per-particle heading-rate bias drawn at the start (rad/s; pose
-            state; 0: none): the odometry heading's drift (gyro bias, yaw-scale error).
+            state; 0: none): the odometry heading's drift with time (a gyro bias).
         yaw_bias_jitter: 1-sigma added to each resampled particle's bias (rad/s).
+        yaw_scale_sigma: 1-sigma of a per-particle yaw-increment scale error (fraction; pose state;
+            0: none): heading drift with rotation (wheel-derived heading, gyro scale).
+        yaw_scale_jitter: 1-sigma added to each resampled particle's yaw scale (fraction).
+        scale_sigma: 1-sigma of a per-particle translation scale error (fraction; pose state; 0: none).
+        scale_jitter: 1-sigma added to each resampled particle's translation scale (fraction).
         sigma_d: contact distance standard deviation of Eq. 2 (m).
         sigma_f: force-direction standard deviation of Eq. 2 (on the unit-vector difference).
         use_direction: include the force-direction term of Eq. 2.
@@ -83,12 +93,18 @@ class PFConfig:
     state: str = "pose"
     noise: OdometryNoise = field(default_factory=OdometryNoise)
     noise_scale: float = 1.0
+    noise_calibration: str = "measured"
+    measured_distance_factor: float = 0.5
     init: str = "gaussian"
     initial_sigma_xy: float = 0.05
     initial_sigma_yaw: float = 0.02
     slip_window: float = 0.3
-    yaw_bias_sigma: float = 0.0
+    yaw_bias_sigma: float = 0.002
     yaw_bias_jitter: float = 0.0003
+    yaw_scale_sigma: float = 0.01
+    yaw_scale_jitter: float = 0.001
+    scale_sigma: float = 0.01
+    scale_jitter: float = 0.001
     sigma_d: float = 0.05
     sigma_f: float = 0.3
     use_direction: bool = True
@@ -127,6 +143,9 @@ class PFConfig:
         checks.nonnegative(self, "yaw_bias_sigma", unit="rad/s")
         checks.nonnegative(self, "slip_window", unit="s")
         checks.nonnegative(self, "yaw_bias_jitter", unit="rad/s")
+        checks.nonnegative(self, "yaw_scale_sigma", "yaw_scale_jitter", "scale_sigma", "scale_jitter")
+        checks.one_of(self, "noise_calibration", ("measured", "profile"))
+        checks.nonnegative(self, "measured_distance_factor")
         checks.positive(self, "max_contact_gap", unit="s")
         checks.one_of(self, "contact_source", ("auto", "imu", "bumper", "truth", "none"))
         checks.flag(self, "use_direction", "collisionless", "snapshots")
@@ -250,8 +269,9 @@ def localize_pf(
     dmap = np.zeros((n, 2))
     if dr is not None:
         dmap[1:] = np.diff(dr[:, :2], axis=0)
-    sxy32 = (np.sqrt(cfg.noise.position_cov(steps.dist, steps.dt)[:, 0, 0]) * cfg.noise_scale).astype(np.float32)
-    syaw32 = (np.sqrt(cfg.noise.yaw_var(steps.dist, steps.dt)) * cfg.noise_scale).astype(np.float32)
+    noise, measured = calibrated_noise(run, cfg.noise, cfg.noise_calibration, cfg.measured_distance_factor)
+    sxy32 = (np.sqrt(noise.position_cov(steps.dist, steps.dt)[:, 0, 0]) * cfg.noise_scale).astype(np.float32)
+    syaw32 = (np.sqrt(noise.yaw_var(steps.dist, steps.dt)) * cfg.noise_scale).astype(np.float32)
     dmap32 = dmap.astype(np.float32)
     contact_at: dict[int, list[int]] = {}
     for j, k in enumerate(cidx.tolist()):
@@ -261,6 +281,10 @@ def localize_pf(
     # per-particle heading-rate bias (pose state): the odometry heading drifts with the gyro bias or
     # a wheel yaw-scale error; contacts select the particles whose drift matches
     bias = (cfg.yaw_bias_sigma * rng.standard_normal(npart)).astype(np.float32) if pose_state and cfg.yaw_bias_sigma > 0 else None
+    # per-particle yaw-increment and translation scale errors (pose state): heading drift with
+    # rotation (wheel-derived heading) and distance error; contacts select them too
+    yscale = (cfg.yaw_scale_sigma * rng.standard_normal(npart)).astype(np.float32) if pose_state and cfg.yaw_scale_sigma > 0 else None
+    tscale = (1.0 + cfg.scale_sigma * rng.standard_normal(npart)).astype(np.float32) if pose_state and cfg.scale_sigma > 0 else None
     dt32 = steps.dt.astype(np.float32)
     w = np.full(npart, 1.0 / npart)
     out_pose = np.empty((n, 3))
@@ -326,6 +350,8 @@ def localize_pf(
             eth *= syaw32[rows][:, None]
             if bias is not None:
                 eth += dt32[rows][:, None] * bias[None, :]
+            if yscale is not None:
+                eth += d[:, 2:3] * yscale[None, :]
             th_all = th[None, :] + _cumsum_rows(d[:, 2:3] + eth)
             thx = np.empty((length + 1, npart), dtype=np.float32)
             thx[0] = th
@@ -335,9 +361,12 @@ def localize_pf(
             # dx = c d0 - s d1 + e0, dy = s d0 + c d1 + e1, evaluated in place in the same order
             dx = np.multiply(c[:-1], d[:, 0:1])
             dx -= s_[:-1] * d[:, 1:2]
-            dx += exy[0]
             dy = np.multiply(s_[:-1], d[:, 0:1])
             dy += c[:-1] * d[:, 1:2]
+            if tscale is not None:
+                dx *= tscale[None, :]
+                dy *= tscale[None, :]
+            dx += exy[0]
             dy += exy[1]
             cth, sth = c[1:], s_[1:]
         else:
@@ -386,6 +415,10 @@ def localize_pf(
             th = th[idx]
             if bias is not None:
                 bias = bias[idx] + (cfg.yaw_bias_jitter * rng.standard_normal(npart)).astype(np.float32)
+            if yscale is not None:
+                yscale = yscale[idx] + (cfg.yaw_scale_jitter * rng.standard_normal(npart)).astype(np.float32)
+            if tscale is not None:
+                tscale = tscale[idx] + (cfg.scale_jitter * rng.standard_normal(npart)).astype(np.float32)
             w = np.full(npart, 1.0 / npart)
             resamples += 1
         if before is not None:
@@ -411,6 +444,10 @@ def localize_pf(
             "snapshots": snapshots,
             "contact_source": cts.source,
             "slip_corrected_steps": int(slip_steps),
+            "process_noise": {"xy_per_sqrt_m": noise.xy_per_sqrt_m, "xy_per_sqrt_s": noise.xy_per_sqrt_s,
+                              "yaw_per_sqrt_m": noise.yaw_per_sqrt_m, "yaw_per_sqrt_s": noise.yaw_per_sqrt_s,
+                              "calibration": cfg.noise_calibration if measured is not None else "profile",
+                              "measured": measured},
             "contact_report": resolved.report(int(used), {
                 f"no odometry within max_contact_gap ({cfg.max_contact_gap} s)": int((~keep).sum())}),
         },

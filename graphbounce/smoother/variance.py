@@ -175,58 +175,8 @@ def update_scales(
     return out
 
 
-@dataclass(frozen=True)
-class OdometryWhiteNoise:
-    """White noise of an odometry stream measured from its high-frequency content.
-
-    Attributes:
-        vel_sigma: per-interval white noise of the linear velocity (m/s; the larger axis of a
-            holonomic base, the forward axis of a diff drive); yaw_rate_sigma: of the yaw rate (rad/s).
-        dt: median odometry interval (s).
-        xy_per_sqrt_s, yaw_per_sqrt_s: the equivalent random-walk densities (m/sqrt(s), rad/sqrt(s)):
-            ``sigma * sqrt(dt)``.
-        samples: intervals used.
-    """
-
-    vel_sigma: float
-    yaw_rate_sigma: float
-    dt: float
-    xy_per_sqrt_s: float
-    yaw_per_sqrt_s: float
-    samples: int
-
-
-def measure_odometry_noise(t: FloatArray, pose: FloatArray) -> OdometryWhiteNoise | None:
-    """White odometry noise from the second differences of the per-interval body velocity.
-
-    The body-frame velocity of each odometry interval (pose increments / dt) is a smooth signal
-    (bounded acceleration) plus white noise; ``v_k - (v_{k-1} + v_{k+1}) / 2`` has variance
-    ``1.5 sigma^2`` for white noise, and its median absolute value (x 1.4826) ignores impacts and
-    accelerations. Returns None with fewer than 30 intervals.
-
-    Args:
-        t: (N,) stamps (s); pose: (N, 3) odom-frame poses (x, y, yaw).
-    """
-    t = np.asarray(t, float)
-    p = np.asarray(pose, float)
-    if len(t) < 32:
-        return None
-    dt = np.diff(t)
-    ok = dt > 1e-6
-    c, s = np.cos(p[:-1, 2]), np.sin(p[:-1, 2])
-    dx, dy = np.diff(p[:, 0]), np.diff(p[:, 1])
-    bx = c * dx + s * dy
-    by = -s * dx + c * dy
-    dth = (np.diff(p[:, 2]) + np.pi) % (2 * np.pi) - np.pi
-    safe = np.where(ok, dt, 1.0)
-    v = np.stack([bx / safe, by / safe, dth / safe], 1)[ok]
-    if len(v) < 30:
-        return None
-    d = v[1:-1] - 0.5 * (v[:-2] + v[2:])
-    sig = 1.4826 * np.median(np.abs(d), axis=0) / np.sqrt(1.5)
-    vel = float(max(sig[0], sig[1]))
-    med_dt = float(np.median(dt[ok]))
-    return OdometryWhiteNoise(vel, float(sig[2]), med_dt, vel * np.sqrt(med_dt), float(sig[2]) * np.sqrt(med_dt), int(len(d)))
+# the white-noise measurement is numpy-only and shared with the filters: it lives in the core
+from graphbounce.core.noise import OdometryWhiteNoise, measure_odometry_noise  # noqa: E402,F401
 
 
 def _is_pose2(values: gtsam.Values, key: int) -> bool:
