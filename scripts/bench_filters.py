@@ -6,6 +6,14 @@ the EKF, the filters alone and end to end (``graphbounce localize`` in-process: 
 contact detection, filter, TUM writing). "Before" is the code at :data:`BEFORE_COMMIT`, loaded with
 ``git show`` (``graphbounce/filters/pf.py``, ``graphbounce/io/bags/read.py``); the EKF is unchanged.
 
+``--fresh`` measures what a user sees: ``python -m graphbounce localize RUN --method pf`` in a fresh
+process (interpreter start and every import included), medians of ``--repeat`` runs of the wall
+clock and of the process's CPU time (user + system: on a shared, loaded machine the better
+estimate of the quiet-machine wall time of this single-threaded command),
+for this checkout and, with ``--before-tree DIR``, for another checkout of the code (e.g. the main
+worktree), plus the import time of the command (``-X importtime``, the sum of the top-level
+imports, wall clock) and the CPU time of a process that only imports the command's modules.
+
 ``--detail`` prints the older detailed table:
 Reports, for the PF with 1000 and 10 000 particles (pose and position state) and for the EKF:
 time per odometry step (prediction only: no contacts, no collisionless update), time per contact
@@ -16,6 +24,7 @@ end-to-end ``graphbounce localize`` (bag reading, ESDF build, filter, TUM writin
 written as a ROS 2 bag. Targets: PF(1000) end to end <= 3 s for the 108 s run, EKF <= 1 s.
 
     .venv/bin/python scripts/bench_filters.py [--repeat 5] [--seed 0] [--detail [--no-cli]]
+    .venv/bin/python scripts/bench_filters.py --fresh [--before-tree /work/main] [--repeat 5]
 """
 
 from __future__ import annotations
@@ -210,6 +219,64 @@ def compare(seed: int, repeat: int) -> list[tuple[str, float | None, float]]:
     return rows
 
 
+def _import_seconds(stderr: str) -> float:
+    """Sum of the top-level cumulative import times (s) in ``python -X importtime`` output."""
+    import re
+
+    total = 0
+    for line in stderr.splitlines():
+        m = re.match(r"import time:\s+\d+ \|\s+(\d+) \| ( *)\S", line)
+        if m and len(m.group(2)) == 0:
+            total += int(m.group(1))
+    return total / 1e6
+
+
+def _child_cpu() -> float:
+    """CPU time (user + system, s) of the finished child processes so far."""
+    import resource
+
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+def fresh(seed: int, repeat: int, trees: Sequence[tuple[str, Path]]) -> None:
+    """Print fresh-process ``localize --method pf`` (1000 particles) wall medians and import times per checkout."""
+    import os
+
+    _, run = build_world(seed)
+    dur = float(run.duration)
+    from graphbounce.io.bags import write_run
+
+    with tempfile.TemporaryDirectory(prefix="bench_fresh_") as d:
+        bag = write_run(run, Path(d) / "run")
+        load = os.getloadavg()
+        print(f"paper-localization seed {seed}: {dur:.1f} s run; fresh `python -m graphbounce localize RUN --method pf "
+              f"--particles 1000`; medians of {repeat}; load average {load[0]:.1f} {load[1]:.1f} {load[2]:.1f} (2 cores)")
+        print(f"{'checkout':40s} {'wall s':>7s} {'x real':>7s} {'CPU s':>7s} {'x real':>7s} {'imports s':>10s} {'import CPU s':>13s}")
+        for label, tree in trees:
+            env = dict(os.environ, PYTHONPATH=str(tree), OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
+            map_path = str(tree / "graphbounce" / "data" / "maps" / Path(run.meta["map"]).name)
+            argv = [sys.executable, "-m", "graphbounce", "localize", str(bag), "--map", map_path, "--method", "pf",
+                    "--particles", "1000", "--out", str(Path(d) / "est.tum")]
+            walls, cpus, imps, icpus = [], [], [], []
+            imports_only = [sys.executable, "-c", "import graphbounce.cli, graphbounce.commands.localize"]
+            for _ in range(repeat):
+                c0 = _child_cpu()
+                t0 = time.perf_counter()
+                subprocess.run(argv, env=env, cwd=d, check=True, capture_output=True)
+                walls.append(time.perf_counter() - t0)
+                cpus.append(_child_cpu() - c0)
+                res = subprocess.run([argv[0], "-X", "importtime", *argv[1:]], env=env, cwd=d, check=True, capture_output=True, text=True)
+                imps.append(_import_seconds(res.stderr))
+                c0 = _child_cpu()
+                subprocess.run(imports_only, env=env, cwd=d, check=True, capture_output=True)
+                icpus.append(_child_cpu() - c0)
+            w, c = float(np.median(walls)), float(np.median(cpus))
+            print(f"{label:40s} {w:7.3f} {dur / w:7.1f} {c:7.3f} {dur / c:7.1f} {float(np.median(imps)):10.3f} {float(np.median(icpus)):13.3f}")
+        load = os.getloadavg()
+        print(f"load average after: {load[0]:.1f} {load[1]:.1f} {load[2]:.1f}")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Print the benchmark table (medians)."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
@@ -217,7 +284,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--detail", action="store_true", help="the older detailed table instead of before/after")
     ap.add_argument("--no-cli", action="store_true")
+    ap.add_argument("--fresh", action="store_true", help="fresh-process localize --method pf (imports included)")
+    ap.add_argument("--before-tree", default=None, help="with --fresh: another checkout to compare (e.g. /work/main)")
     args = ap.parse_args(argv)
+    if args.fresh:
+        trees = [("this checkout", REPO)]
+        if args.before_tree:
+            trees.insert(0, (f"before: {args.before_tree}", Path(args.before_tree).resolve()))
+        fresh(args.seed, args.repeat, trees)
+        return 0
     if not args.detail:
         _, run = build_world(args.seed)
         dur = float(run.duration)

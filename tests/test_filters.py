@@ -26,7 +26,7 @@ from graphbounce.testing.room import default_world, synthetic_contacts
 from graphbounce.run import Contacts, ImuSeries, OdomSeries, PoseSeries, Run
 
 T0 = 1.7e9
-PAPER_EKF = EKFConfig(state="position", collisionless=True, sigma_free=0.01, slip_window=0.0)  # the paper's Collision-EKF
+PAPER_EKF = EKFConfig(state="position", collisionless=True, sigma_free=0.01, slip_window=0.0, noise_calibration="profile")  # the paper's Collision-EKF
 
 
 def _wall_world():
@@ -96,18 +96,19 @@ def test_pose_ekf_contact_direction_corrects_the_heading() -> None:
     """Pose state: the force direction (-1, 0) against the wall's normal (-1, 0) says the heading is 0;
     the dead-reckoned heading drifted to atan(0.15 / (0.97 * 8.7)) = 0.0178 rad."""
     esdf = _wall_world()
+    # the profile's noise: the noise-free synthetic odometry would calibrate it to ~0
     run, k = _wall_run(x_contact=9.7, scale=0.97, drift_y=0.15)
     dr = dead_reckoned_poses(run, run.initial_pose)
     assert dr[k, 2] == pytest.approx(0.0178, abs=2e-4)
-    est = localize_ekf(run, esdf, EKFConfig(collisionless=False))
+    est = localize_ekf(run, esdf, EKFConfig(noise_calibration="profile", collisionless=False))
     assert est.extras["state"] == "pose" and est.contacts_used == 1
     assert abs(est.pose[k, 0] - 9.7) < 0.02
     assert 0.0 < est.pose[k, 2] < 0.9 * dr[k, 2]  # moved toward the true heading 0, by its Kalman weight
-    sharp = localize_ekf(run, esdf, EKFConfig(collisionless=False, sigma_f=0.005))
+    sharp = localize_ekf(run, esdf, EKFConfig(noise_calibration="profile", collisionless=False, sigma_f=0.005))
     assert abs(sharp.pose[k, 2]) < 0.3 * dr[k, 2]
     assert sharp.yaw_var[k] < 0.5 * sharp.yaw_var[k - 1]
     # without contacts the pose EKF is dead reckoning, with a heading variance that grows
-    est0 = localize_ekf(run, esdf, EKFConfig(collisionless=False), contacts=Contacts.empty())
+    est0 = localize_ekf(run, esdf, EKFConfig(noise_calibration="profile", collisionless=False), contacts=Contacts.empty())
     np.testing.assert_allclose(est0.pose, dr, atol=1e-9)
     assert est0.yaw_var[-1] > est0.yaw_var[0]
 
@@ -168,7 +169,7 @@ def test_pf_no_contacts_no_noise_is_dead_reckoning() -> None:
     quiet = OdometryNoise(0.0, 0.0, 0.0, 0.0)
     for state in ("pose", "position"):
         cfg = PFConfig(n_particles=50, state=state, noise=quiet, initial_sigma_xy=1e-9, initial_sigma_yaw=1e-9, collisionless=False,
-                       yaw_bias_sigma=0.0)
+                       yaw_bias_sigma=0.0, yaw_scale_sigma=0.0, scale_sigma=0.0, noise_calibration="profile")
         est = localize_pf(Run(odom=run.odom, imu=run.imu, initial_pose=run.initial_pose), esdf, cfg, np.random.default_rng(0), contacts=Contacts.empty())
         np.testing.assert_allclose(est.pose[:, :2], dr[:, :2], atol=1e-6)
 
@@ -177,7 +178,9 @@ def test_pf_wall_contact_weights_follow_eq2() -> None:
     esdf = _wall_world()
     run, k = _wall_run(scale=0.97, drift_y=0.0)
     for state in ("pose", "position"):
-        cfg = PFConfig(n_particles=500, state=state)
+        # the profile's noise (the noise-free synthetic odometry would calibrate it to ~0, and the
+        # prior would no longer cover the 3 % scale error this test needs)
+        cfg = PFConfig(n_particles=500, state=state, noise_calibration="profile")
         est = localize_pf(run, esdf, cfg, np.random.default_rng(3))
         assert est.contacts_used == 1
         snap = est.extras["snapshots"][0]
@@ -224,7 +227,9 @@ def seeded_results() -> dict[str, list[float]]:
         out["odom"].append(rmse(localize_dead_reckoning(run)))
         out["ekf"].append(rmse(localize_ekf(run, esdf, contacts=c)))
         out["pf"].append(rmse(localize_pf(run, esdf, PFConfig(n_particles=500), np.random.default_rng(seed), contacts=c)))
-        out["pf-position"].append(rmse(localize_pf(run, esdf, PFConfig(n_particles=500, state="position"), np.random.default_rng(seed), contacts=c)))
+        # the paper's position-state PF with its Table I settings (the defaults are chosen for the pose state)
+        paper_pf = PFConfig(n_particles=500, state="position", noise_calibration="profile", sigma_d=0.05, sigma_f=0.3)
+        out["pf-position"].append(rmse(localize_pf(run, esdf, paper_pf, np.random.default_rng(seed), contacts=c)))
     return out
 
 
@@ -236,3 +241,106 @@ def test_ekf_and_pf_beat_dead_reckoning_on_seeded_runs(seeded_results: dict[str,
         assert np.median(e / odom) < bound, (name, e / odom)
     # carrying heading per particle beats the paper's position-only PF
     assert np.median(np.array(seeded_results["pf"]) / np.array(seeded_results["pf-position"])) < 0.9
+
+
+def _noisy_odometry_run(vel_sigma: float, rate: float = 50.0, duration: float = 120.0, seed: int = 0) -> Run:
+    """A robot driving a slow figure of constant speed 0.25 m/s and turning rate; its odometry
+    carries white velocity noise ``vel_sigma`` (m/s, per interval, both axes) and yaw-rate noise
+    ``vel_sigma / 2`` (rad/s)."""
+    rng = np.random.default_rng(seed)
+    n = int(duration * rate) + 1
+    dt = 1.0 / rate
+    t = T0 + np.arange(n) * dt
+    w = 0.2 * np.sin(2 * np.pi * np.arange(n) * dt / 40.0)
+    th = np.concatenate([[0.0], np.cumsum(w[1:] * dt)])
+    v = np.full(n, 0.25)
+    gt = np.column_stack([np.concatenate([[0.0], np.cumsum(v[1:] * np.cos(th[:-1]) * dt)]),
+                          np.concatenate([[0.0], np.cumsum(v[1:] * np.sin(th[:-1]) * dt)]), th])
+    mv = v + vel_sigma * rng.standard_normal(n)
+    mvy = vel_sigma * rng.standard_normal(n)
+    mw = w + 0.5 * vel_sigma * rng.standard_normal(n)
+    oth = np.concatenate([[0.0], np.cumsum(mw[1:] * dt)])
+    ox = np.concatenate([[0.0], np.cumsum((mv[1:] * np.cos(oth[:-1]) - mvy[1:] * np.sin(oth[:-1])) * dt)])
+    oy = np.concatenate([[0.0], np.cumsum((mv[1:] * np.sin(oth[:-1]) + mvy[1:] * np.cos(oth[:-1])) * dt)])
+    return Run(odom=OdomSeries(t=t, pose=np.column_stack([ox, oy, oth]), twist=np.zeros((n, 3))),
+               imu=ImuSeries(t=np.zeros(0), acc=np.zeros((0, 3)), gyro=np.zeros((0, 3))),
+               initial_pose=np.zeros(3), ground_truth=PoseSeries(t=t, pose=gt))
+
+
+def test_filter_process_noise_is_calibrated_from_the_run() -> None:
+    """The per-time process noise follows the robot's measured white odometry noise (x10 noise ->
+    x10 density, within 15 % of sigma sqrt(dt)); the per-distance terms are the profile's times the
+    factor; "profile" keeps the profile's values; both filters report what they used."""
+    from graphbounce.core.noise import OdometryNoise
+    from graphbounce.filters.common import calibrated_noise
+
+    prof = OdometryNoise(xy_per_sqrt_m=0.04, xy_per_sqrt_s=0.002, yaw_per_sqrt_m=0.01, yaw_per_sqrt_s=0.002)
+    got = {}
+    for sigma in (0.004, 0.04):
+        run = _noisy_odometry_run(sigma)
+        noise, measured = calibrated_noise(run, prof, "measured", 0.25)
+        assert measured is not None
+        assert noise.xy_per_sqrt_s == pytest.approx(sigma * np.sqrt(0.02), rel=0.15)
+        assert noise.yaw_per_sqrt_s == pytest.approx(0.5 * sigma * np.sqrt(0.02), rel=0.15)
+        assert noise.xy_per_sqrt_m == pytest.approx(0.01) and noise.yaw_per_sqrt_m == pytest.approx(0.0025)
+        got[sigma] = noise.xy_per_sqrt_s
+        assert calibrated_noise(run, prof, "profile", 0.25) == (prof, None)
+    assert got[0.04] / got[0.004] == pytest.approx(10.0, rel=0.15)
+    esdf = _wall_world()
+    run = _noisy_odometry_run(0.04, duration=30.0)
+    run = Run(odom=run.odom, imu=run.imu, initial_pose=np.array([2.0, 2.0, 0.0]))
+    pf = localize_pf(run, esdf, PFConfig(n_particles=20, collisionless=False), np.random.default_rng(0), contacts=Contacts.empty())
+    ekf = localize_ekf(run, esdf, EKFConfig(), contacts=Contacts.empty())
+    for est in (pf, ekf):
+        pn = est.extras["process_noise"]
+        assert pn["calibration"] == "measured"
+        assert pn["xy_per_sqrt_s"] == pytest.approx(0.04 * np.sqrt(0.02), rel=0.2)
+    # the EKF's reported covariance grows with the calibrated, not the profile's, per-time noise
+    ekf_prof = localize_ekf(run, esdf, EKFConfig(noise_calibration="profile"), contacts=Contacts.empty())
+    assert ekf.cov[-1, 0, 0] != pytest.approx(ekf_prof.cov[-1, 0, 0], rel=0.05)
+    with pytest.raises(ConfigError):
+        PFConfig(noise_calibration="guess")
+    with pytest.raises(ConfigError):
+        EKFConfig(yaw_scale_sigma=-0.01)
+
+
+@pytest.fixture(scope="module")
+def zoo_run():
+    """A bump tour of a random zoo robot (``random_robot(5)``: omni drive, wheel-derived heading)
+    on the bundled room, seed 100 (a profile and seed outside the zoo evaluation's)."""
+    from graphbounce.contacts import resolve_contacts
+    from graphbounce.core.maps import load_map
+    from graphbounce.sim import default_map_path
+    from graphbounce.sim.robots import random_robot
+    from graphbounce.sim.scenarios import TourConfig, run_scenario
+
+    run = run_scenario("bump-tour", 100, map_path=default_map_path(), robot=random_robot(5),
+                       tour=TourConfig(bumps=6, close_passes=2, radius=5.0))
+    esdf = build_esdf(load_map(run.meta["map"]), robot_radius=float(run.meta["robot_radius"]))
+    return run, esdf, resolve_contacts(run).contacts
+
+
+def test_calibrated_filters_beat_the_uncalibrated_ones_on_a_zoo_robot(zoo_run) -> None:
+    """On another robot than the defaults describe, the self-calibrated filters (measured white
+    noise, odometry error states) reach the issue's ratios to dead reckoning and clearly beat the
+    same filters with the profile's noise and no error states."""
+    from graphbounce.evaluation import evaluate_estimate
+
+    run, esdf, c = zoo_run
+    dr = evaluate_estimate(localize_dead_reckoning(run), run.ground_truth).stats["rmse"]
+
+    def ratio(est) -> float:
+        return evaluate_estimate(est, run.ground_truth).stats["rmse"] / dr
+
+    off = dict(noise_calibration="profile", yaw_bias_sigma=0.0, yaw_scale_sigma=0.0, scale_sigma=0.0)
+    pf_new = ratio(localize_pf(run, esdf, PFConfig(), np.random.default_rng(100), contacts=c))
+    pf_old = ratio(localize_pf(run, esdf, PFConfig(**off), np.random.default_rng(100), contacts=c))
+    ekf_est = localize_ekf(run, esdf, EKFConfig(), contacts=c)
+    ekf_new = ratio(ekf_est)
+    ekf_old = ratio(localize_ekf(run, esdf, EKFConfig(**off), contacts=c))
+    assert pf_new < 0.45 and pf_new < 0.7 * pf_old, (pf_new, pf_old)
+    assert ekf_new < 0.45 and ekf_new < 0.7 * ekf_old, (ekf_new, ekf_old)
+    # the EKF's yaw-scale state finds the wheel heading's scale error: the odometry reports
+    # (1 + s) times the true rotation, the state g multiplies it by (1 + g), so g ~ -s
+    true_s = run.meta["odometry_errors"]["yaw_scale"]
+    assert abs(ekf_est.extras["odometry_errors"]["yaw_scale"] + true_s) < 0.5 * abs(true_s) + 0.002

@@ -21,7 +21,8 @@ from graphbounce.testing.room import default_world, synthetic_contacts
 # default_world(0), synthetic contacts, numpy.random.default_rng(7). The starting commit had no
 # noise self-calibration and no yaw-scale / translation-scale states: with those off (OLD) the
 # filter must still reproduce it bit for bit.
-OLD = dict(noise_calibration="profile", yaw_bias_sigma=0.0, yaw_scale_sigma=0.0, scale_sigma=0.0)
+OLD = dict(noise_calibration="profile", yaw_bias_sigma=0.0, yaw_scale_sigma=0.0, scale_sigma=0.0, sigma_d=0.05, sigma_f=0.3,
+           measured_distance_factor=0.5)
 REFERENCE = [
     (dict(OLD, n_particles=200),
      [29315.61300298717, 15301.501282786987, 4758.588415129822, 122.82208764682021,

@@ -3,7 +3,7 @@
 ``state="position"`` is the paper's filter: the 2-D robot position ``p`` in ``map`` (m) with
 covariance ``P`` (m^2); heading is not estimated but taken from dead reckoning (odometry composed
 from the known start). The paper's exact configuration is ``EKFConfig(state="position",
-collisionless=True, sigma_free=0.01, slip_window=0)``. ``state="pose"`` (beyond the paper) also estimates the heading:
+collisionless=True, sigma_free=0.01, slip_window=0, noise_calibration="profile")``. ``state="pose"`` (beyond the paper) also estimates the heading:
 at a contact the measured force direction, rotated by the heading, must equal the ESDF normal
 (see :func:`_pose_ekf`); heading drift is what limits the position-only filter.
 
@@ -82,10 +82,10 @@ class EKFConfig:
 
     noise: OdometryNoise = field(default_factory=OdometryNoise)
     noise_calibration: str = "measured"
-    measured_distance_factor: float = 0.5
+    measured_distance_factor: float = 0.25
     yaw_bias_sigma: float = 0.002
     yaw_scale_sigma: float = 0.01
-    scale_sigma: float = 0.01
+    scale_sigma: float = 0.0
     state: str = "pose"
     initial_sigma_xy: float = 0.05
     initial_sigma_yaw: float = 0.02

@@ -94,7 +94,7 @@ class PFConfig:
     noise: OdometryNoise = field(default_factory=OdometryNoise)
     noise_scale: float = 1.0
     noise_calibration: str = "measured"
-    measured_distance_factor: float = 0.5
+    measured_distance_factor: float = 0.1
     init: str = "gaussian"
     initial_sigma_xy: float = 0.05
     initial_sigma_yaw: float = 0.02
@@ -105,8 +105,8 @@ class PFConfig:
     yaw_scale_jitter: float = 0.001
     scale_sigma: float = 0.01
     scale_jitter: float = 0.001
-    sigma_d: float = 0.05
-    sigma_f: float = 0.3
+    sigma_d: float = 0.02
+    sigma_f: float = 0.05
     use_direction: bool = True
     normal_source: str = "normal"
     resample: str = "ess"

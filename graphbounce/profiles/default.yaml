@@ -106,6 +106,11 @@ smoother:  # collision-factor smoother
 
 filters:  # EKF, PF and dead-reckoning baselines
   ekf:  # Collision-EKF options
+    noise_calibration: measured  # "measured" (the per-time terms of noise are replaced by the white odometry noise measured from the run, ...
+    measured_distance_factor: 0.25  # that factor
+    yaw_bias_sigma: 0.002  # pose state: prior 1-sigma of a heading-rate bias state (rad/s; a gyro bias; 0: no such state)
+    yaw_scale_sigma: 0.01  # pose state: prior 1-sigma of a yaw-increment scale error state (fraction; wheel-derived heading; 0: none)
+    scale_sigma: 0.0  # pose state: prior 1-sigma of a translation scale error state (fraction; 0: none)
     state: pose  # "position" (the paper's filter: x, y; heading from dead reckoning) or "pose" (x, y, heading; beyond the ...
     initial_sigma_xy: 0.05  # 1-sigma of the start position (m) when the run carries no covariance
     initial_sigma_yaw: 0.02  # 1-sigma of the start heading (rad) when the run carries no covariance (pose state)
@@ -123,14 +128,20 @@ filters:  # EKF, PF and dead-reckoning baselines
     n_particles: 1000  # number of particles N
     state: pose  # "pose" (x, y, yaw per particle) or "position" (the paper's exact filter: x, y; heading from odometry)
     noise_scale: 1.0  # multiplies the prediction noise's standard deviations
+    noise_calibration: measured  # "measured" (the per-time terms of noise are replaced by the white odometry noise measured from the run ...
+    measured_distance_factor: 0.1  # that factor
     init: gaussian  # "gaussian" around the known start or "uniform" over free space (unknown start)
     initial_sigma_xy: 0.05  # start position 1-sigma (m) when the run gives no covariance
     initial_sigma_yaw: 0.02  # start heading 1-sigma (rad) when the run gives no covariance (pose state)
     slip_window: 0.3  # after a contact, odometry into the obstacle is slip and is removed, until the robot stops pushing, at most ...
-    yaw_bias_sigma: 0.0  # 1-sigma of a per-particle heading-rate bias drawn at the start (rad/s; pose state; 0: none): the odometry ...
+    yaw_bias_sigma: 0.002  # 1-sigma of a per-particle heading-rate bias drawn at the start (rad/s; pose state; 0: none): the odometry ...
     yaw_bias_jitter: 0.0003  # 1-sigma added to each resampled particle's bias (rad/s)
-    sigma_d: 0.05  # contact distance standard deviation of Eq. 2 (m)
-    sigma_f: 0.3  # force-direction standard deviation of Eq. 2 (on the unit-vector difference)
+    yaw_scale_sigma: 0.01  # 1-sigma of a per-particle yaw-increment scale error (fraction; pose state; 0: none): heading drift with ...
+    yaw_scale_jitter: 0.001  # 1-sigma added to each resampled particle's yaw scale (fraction)
+    scale_sigma: 0.01  # 1-sigma of a per-particle translation scale error (fraction; pose state; 0: none)
+    scale_jitter: 0.001  # 1-sigma added to each resampled particle's translation scale (fraction)
+    sigma_d: 0.02  # contact distance standard deviation of Eq. 2 (m)
+    sigma_f: 0.05  # force-direction standard deviation of Eq. 2 (on the unit-vector difference)
     use_direction: true  # include the force-direction term of Eq. 2
     normal_source: normal  # "normal" (ESDF normal field) or "gradient" (bilinear ESDF gradient, normalised)
     resample: ess  # "ess" (when ESS < ess_fraction * N) or "always" (after every update, the paper)
