@@ -1,10 +1,19 @@
 """The online collision-factor smoother: iSAM2 or a fixed-lag window, fed one message at a time.
 
-Graph: ``Pose2`` keyframes ``X(k)`` in ``map``; a prior on ``X(0)``; native ``BetweenFactorPose2``
-between consecutive keyframes carrying the preintegrated odometry and its propagated covariance;
-at each contact a contact-distance and a contact-normal ``CustomFactor`` (robust noise) on the
-contact keyframe; one-sided free-space factors on keyframes near obstacles. Python factors are
-thus few (two per contact plus the near-obstacle keyframes); everything else is native.
+Graph (:class:`~graphbounce.smoother.graph.KeyframeGraph`, which records it and builds its
+factors): ``Pose2`` keyframes ``X(k)`` in ``map``; a prior on ``X(0)``; between factors of the
+preintegrated odometry and its propagated covariance; at each contact a contact-distance and a
+contact-normal ``CustomFactor`` (robust noise) on the contact keyframe; one-sided free-space
+factors on keyframes near obstacles. This module decides when keyframes are made (odometry
+preintegration, contact gating, late contacts that split a preintegration) and runs the
+incremental solver; the corrected odometry stream (gyro fusion, impact windows) is
+:mod:`graphbounce.smoother.correction`, the online noise self-calibration :mod:`graphbounce.smoother.adapt`.
+It is a little over 600 lines because keyframing, the preintegration split at a contact stamp and
+the two incremental back-ends share the state of one message stream; splitting them further would
+spread that state over several objects.
+
+A contact that surprises the prediction triggers a rescue: the whole graph is re-solved by
+:func:`graphbounce.smoother.batch.batch_solve` and iSAM2 restarts from its solution.
 
 Contact keyframes are initialised from the best contact hypothesis (a grid search of the
 prediction's uncertainty region, :mod:`graphbounce.smoother.hypotheses`), so a contact at a
@@ -17,95 +26,36 @@ method here returns the 2x2 position block rotated into ``map``.
 
 from __future__ import annotations
 
-import math
 from collections import deque
-from dataclasses import dataclass, field
 from typing import Any
 
 import gtsam
 import numpy as np
 
-from factors.gtsam_factors import calibrated_between_factor, contact_distance_factor, contact_normal_factor, free_space_factor, robust_noise
 from graphbounce.core.esdf import ESDF
-from graphbounce.core.geometry import between, compose, rot2, wrap_angle
+from graphbounce.core.geometry import compose
 from graphbounce.core.types import FloatArray
 from graphbounce.detection import ContactDetector
 from graphbounce.errors import ConfigError
+from graphbounce.smoother.batch import batch_solve
 from graphbounce.smoother.config import SmootherConfig
+from graphbounce.smoother.adapt import OnlineNoise
+from graphbounce.smoother.correction import OdometryCorrector
+from graphbounce.smoother.graph import (  # noqa: F401 (X, C, the records and DEFAULT_INITIAL_COV: re-exported)
+    DEFAULT_INITIAL_COV,
+    C,
+    Between,
+    ContactRecord,
+    KeyframeGraph,
+    RejectedContact,
+    X,
+    body_to_map_cov,
+)
+from graphbounce.smoother.graph import pose_array as _pose_arr
 from graphbounce.smoother.hypotheses import Hypothesis, contact_hypotheses
 from graphbounce.smoother.preintegration import N_CALIB, Preintegrator, adjoint_inverse, corrected_delta, interpolate_odometry
 
-X = gtsam.symbol_shorthand.X
-C = gtsam.symbol_shorthand.C  # C(0): odometry calibration vector
 _MODES = ("isam2", "fixed-lag")
-DEFAULT_INITIAL_COV = np.diag([0.02**2, 0.02**2, 0.01**2])
-
-
-def _pose_arr(p: gtsam.Pose2) -> np.ndarray:
-    return np.array([p.x(), p.y(), p.theta()])
-
-
-def body_to_map_cov(cov3: FloatArray, theta: float) -> FloatArray:
-    """Rotate a Pose2 marginal's (body-frame) 2x2 position block into the map frame (m^2)."""
-    r = rot2(theta)
-    return r @ np.asarray(cov3)[:2, :2] @ r.T
-
-
-@dataclass
-class ContactRecord:
-    """A contact that entered the graph.
-
-    Attributes:
-        t: contact stamp (s); k: keyframe index; direction: (2,) base_link force direction.
-        hypotheses: candidate poses found at insertion (best first); empty if not searched.
-        predicted: (3,) predicted pose at insertion (map).
-    """
-
-    t: float
-    k: int
-    direction: np.ndarray
-    hypotheses: list[Hypothesis] = field(default_factory=list)
-    predicted: np.ndarray | None = None
-
-
-@dataclass
-class Between:
-    """An odometry between factor's data: keyframes i -> j, preintegrated delta (3,), calibration
-    Jacobian (3, 4) and the covariance components (translation, heading, impact; 3x3 each)."""
-
-    i: int
-    j: int
-    delta: np.ndarray
-    jac: np.ndarray
-    cov_t: np.ndarray
-    cov_y: np.ndarray
-    cov_i: np.ndarray
-
-    def cov(self, scale_t: float = 1.0, scale_y: float = 1.0) -> np.ndarray:
-        """(3, 3) covariance with the odometry noise variance scales applied (m^2, rad^2)."""
-        return scale_t * self.cov_t + scale_y * self.cov_y + self.cov_i + np.eye(3) * 1e-10
-
-
-@dataclass
-class RejectedContact:
-    """A contact that did not enter the graph: stamp (s), best hypothesis cost (nan if not searched),
-    keyframe (-1 if none), base_link direction (2,), and the reason ("before_odometry",
-    "bad_direction", "no_approach", "gate", "unmatched")."""
-
-    t: float
-    cost: float
-    k: int
-    direction: np.ndarray
-    reason: str
-
-
-@dataclass
-class _ImpactWindow:
-    t0: float
-    f: np.ndarray  # base_link force direction at t0
-    yaw0: float  # corrected odom yaw at t0
-    removed: float = 0.0
-    t_end: float | None = None
 
 
 class OnlineSmoother:
@@ -143,26 +93,14 @@ class OnlineSmoother:
         else:
             self._isam = None
             self._fls = gtsam.IncrementalFixedLagSmoother(self.cfg.lag, params)
-        c = self.cfg
-        self._n_dist = robust_noise(c.contact_distance_sigma, 1, c.robust, c.robust_k)
-        self._n_norm = robust_noise(c.contact_normal_sigma, 2, c.robust, c.robust_k)
-        self._n_free = robust_noise(c.free_space_sigma, 1, None)
-        # keyframes
-        self.kf_t: list[float] = []
-        self.kf_odom: list[np.ndarray] = []
-        self.kf_est: list[np.ndarray] = []
+        # what entered the graph (keyframes, betweens, contacts, free space): the batch solve's input
+        self.keyframe_graph = KeyframeGraph(esdf, self.cfg, self.initial_pose, self.initial_cov)
+        self.kf_est: list[np.ndarray] = []  # (3,) current estimate of each keyframe (map)
         self.kf_cov: list[np.ndarray] = []  # 3x3 body-frame marginal at insertion (filtered)
-        self.contacts: list[ContactRecord] = []
-        self.free_space_keys: list[int] = []
-        self.free_space_margins: list[float] = []
         self.rescues: list[float] = []  # wall time (s) of each batch rescue
-        self.betweens: list[Between] = []
-        self.contacts_rejected: list[RejectedContact] = []
         self.update_times: list[float] = []
-        # everything that went into the graph (for the batch re-solve)
-        self.graph = gtsam.NonlinearFactorGraph()
-        self.base_graph = gtsam.NonlinearFactorGraph()  # all factors except the contact factors
-        self.initial = gtsam.Values()
+        # every factor given to the incremental solver (after a rescue: the batch graph it restarted from)
+        self.factor_graph = gtsam.NonlinearFactorGraph()
         self._pg = gtsam.NonlinearFactorGraph()
         self._pv = gtsam.Values()
         self._pts: dict[int, float] = {}
@@ -176,28 +114,15 @@ class OnlineSmoother:
         self._rest: tuple[list, list] | None = None
         self.calib = np.zeros(N_CALIB)
         self._twist_hist: deque[tuple[float, float, float]] = deque()
-        # noise self-calibration: odometry variance scales (translation, heading) and their evidence
-        self.noise_scale = np.ones(2)
-        self._scale_sum = np.zeros(2)
-        self._scale_n = 0
         # corrected odometry (gyro heading, impact windows) at every odometry message
         self.fuse_gyro = self.cfg.heading_source == "wheels"
         self.odom_t: list[float] = []
         self.odom_corr: list[np.ndarray] = []
-        self._raw_last: np.ndarray | None = None
-        self._corr_last: np.ndarray | None = None
-        self._t_last = 0.0
-        self._impact: _ImpactWindow | None = None
-        self.impact_windows: list[tuple[float, float, float]] = []  # (start s, end s, removed m)
+        self._odo = OdometryCorrector(self.cfg, self.fuse_gyro)
         self._buf_raw: list[np.ndarray] = []
         self._kf_raw = np.zeros(3)  # raw odom pose at the latest keyframe
         self._buf_var: list[tuple[float, tuple[float, float] | None]] = []
-        self._gyro_t: deque[float] = deque()
-        self._gyro_int: deque[float] = deque()
-        self._gyro_rate = 0.0
-        self._raw_hist: deque[tuple[float, np.ndarray]] = deque(maxlen=1000)
-        self._measured_at = -math.inf
-        self.measured_noise: Any = None  # the latest OdometryWhiteNoise (online measurement)
+        self._noise = OnlineNoise(esdf, self.cfg, self.fuse_gyro)  # noise self-calibration
 
     def _isam_params(self) -> gtsam.ISAM2Params:
         """iSAM2 parameters (one relinearization threshold for all variables; a per-type threshold
@@ -211,7 +136,52 @@ class OnlineSmoother:
     @property
     def num_keyframes(self) -> int:
         """Keyframes so far."""
-        return len(self.kf_t)
+        return len(self.keyframe_graph.kf_t)
+
+    @property
+    def kf_t(self) -> list[float]:
+        """Keyframe stamps (s)."""
+        return self.keyframe_graph.kf_t
+
+    @property
+    def kf_odom(self) -> list[np.ndarray]:
+        """(3,) corrected odom-frame pose at each keyframe."""
+        return self.keyframe_graph.kf_odom
+
+    @property
+    def betweens(self) -> list[Between]:
+        """The odometry between factors' data, in keyframe order."""
+        return self.keyframe_graph.betweens
+
+    @property
+    def contacts(self) -> list[ContactRecord]:
+        """The contacts in the graph."""
+        return self.keyframe_graph.contacts
+
+    @property
+    def contacts_rejected(self) -> list[RejectedContact]:
+        """The contacts that did not enter the graph, with the reason."""
+        return self.keyframe_graph.contacts_rejected
+
+    @property
+    def free_space_keys(self) -> list[int]:
+        """Keyframes with a free-space factor (aligned with :attr:`free_space_margins`, m)."""
+        return self.keyframe_graph.free_space_keys
+
+    @property
+    def free_space_margins(self) -> list[float]:
+        """Margin (m) of each free-space factor."""
+        return self.keyframe_graph.free_space_margins
+
+    @property
+    def noise_scale(self) -> np.ndarray:
+        """(2,) running odometry variance scales (translation, heading) applied to new betweens."""
+        return self.keyframe_graph.noise_scale
+
+    @property
+    def measured_noise(self) -> Any:
+        """The latest online white-noise measurement (``OdometryWhiteNoise``), or None."""
+        return self._noise.measured
 
     @property
     def contacts_detected(self) -> int:
@@ -234,7 +204,7 @@ class OnlineSmoother:
             while self._twist_hist and self._twist_hist[0][0] < t - 2.0:
                 self._twist_hist.popleft()
         if self._pre is None:
-            self._raw_last, self._corr_last, self._t_last = pose_odom.copy(), pose_odom.copy(), float(t)
+            self._odo.reset(float(t), pose_odom.copy(), pose_odom.copy())
             self._kf_raw = pose_odom.copy()
             self.odom_t.append(float(t))
             self.odom_corr.append(pose_odom.copy())
@@ -243,8 +213,8 @@ class OnlineSmoother:
         if t < self._pre.t:
             return  # out of order: ignore (the run reader already rejects these)
         if self.cfg.noise_measure:
-            self._raw_hist.append((float(t), pose_odom.copy()))
-        corr, var, ndir = self._correct(float(t), pose_odom)
+            self._noise.add_odometry(float(t), pose_odom)
+        corr, var, ndir = self._odo.correct(float(t), pose_odom)
         self.odom_t.append(float(t))
         self.odom_corr.append(corr)
         self._pre.add(float(t), corr, var, ndir)
@@ -282,72 +252,12 @@ class OnlineSmoother:
         """Feed IMU yaw rates (rad/s, base_link z) at stamps ``t`` (s); used when the gyro is fused
         (``heading_source="wheels"``): the heading increment of each odometry step is the gyro's
         integral over it (bias and scale are estimated in the calibration variable)."""
-        tt = np.atleast_1d(np.asarray(t, dtype=float))
-        ww = np.atleast_1d(np.asarray(wz, dtype=float))
-        for ti, wi in zip(tt.tolist(), ww.tolist()):
-            if not (math.isfinite(ti) and math.isfinite(wi)):
-                continue  # a NaN sample would poison the running integral for the rest of the run
-            if self._gyro_t:
-                t_prev = self._gyro_t[-1]
-                if ti <= t_prev:
-                    continue
-                self._gyro_int.append(self._gyro_int[-1] + 0.5 * (wi + self._gyro_rate) * (ti - t_prev))
-            else:
-                self._gyro_int.append(0.0)
-            self._gyro_t.append(ti)
-            self._gyro_rate = wi
-        while len(self._gyro_t) > 2 and self._gyro_t[1] < self._t_last - 5.0:
-            self._gyro_t.popleft()
-            self._gyro_int.popleft()
+        self._odo.gyro.add(t, wz, self._odo.t_last)
 
-    def _gyro_heading(self, t: float) -> float | None:
-        """Integrated gyro heading at ``t`` (rad, arbitrary origin); extrapolated with the last rate."""
-        if not self._gyro_t:
-            return None
-        gt = self._gyro_t
-        if t >= gt[-1]:
-            return self._gyro_int[-1] + self._gyro_rate * (t - gt[-1])
-        if t <= gt[0]:
-            return self._gyro_int[0] - self._gyro_rate * (gt[0] - t)
-        return float(np.interp(t, np.asarray(gt), np.asarray(self._gyro_int)))
-
-    def _correct(self, t: float, raw: np.ndarray) -> tuple[np.ndarray, float, tuple[float, float] | None]:
-        """The odometry pose after gyro fusion and impact windows, and the step's impact variance
-        (m^2) and direction (body frame) for the preintegrator."""
-        assert self._raw_last is not None and self._corr_last is not None
-        step = between(self._raw_last, raw)
-        if self.fuse_gyro:
-            g1, g0 = self._gyro_heading(t), self._gyro_heading(self._t_last)
-            if g1 is not None and g0 is not None:
-                step[2] = g1 - g0
-        var, ndir = 0.0, None
-        imp = self._impact
-        c = self.cfg
-        if imp is not None and t > imp.t0:
-            if t - imp.t0 > c.impact_window + 1e-9:
-                self._close_impact(self._t_last)
-            else:
-                rel = float(self._corr_last[2] - imp.yaw0)
-                cr, sr = math.cos(rel), math.sin(rel)
-                fx, fy = cr * imp.f[0] + sr * imp.f[1], -sr * imp.f[0] + cr * imp.f[1]
-                inward = -(step[0] * fx + step[1] * fy)
-                dt = t - self._t_last
-                if inward > 0.0:
-                    step[0] += inward * fx
-                    step[1] += inward * fy
-                    var, ndir = inward**2, (fx, fy)
-                    imp.removed += inward
-                if c.impact_window_mode == "auto" and dt > 0 and max(inward, 0.0) / dt < c.impact_slip_speed:
-                    self._close_impact(t)
-        corr = compose(self._corr_last, step)
-        self._raw_last, self._corr_last, self._t_last = np.asarray(raw, float).copy(), corr, t
-        return corr, var, ndir
-
-    def _close_impact(self, t: float) -> None:
-        imp = self._impact
-        if imp is not None:
-            self.impact_windows.append((imp.t0, t, imp.removed))
-        self._impact = None
+    @property
+    def impact_windows(self) -> list[tuple[float, float, float]]:
+        """Every closed impact window: (start s, end s, odometry removed m)."""
+        return self._odo.windows
 
     def corrected_odometry(self) -> tuple[np.ndarray, np.ndarray]:
         """Stamps (N,) and odom-frame poses (N, 3) of every odometry message after gyro fusion and
@@ -399,15 +309,9 @@ class OnlineSmoother:
             self.contacts_rejected.append(RejectedContact(t, float("nan"), -1, f.copy(), "unmatched"))
             return -1
         self._add_contact_factors(k, f, t, None, [])
-        self._start_impact(t, f, float(self._corr_last[2]) if self._corr_last is not None else 0.0)
+        self._odo.start_impact(t, f, float(self._odo.corr_last[2]) if self._odo.corr_last is not None else 0.0)
         self._update(extra=self.cfg.contact_iterations)
         return k
-
-    def _start_impact(self, t: float, f: np.ndarray, yaw0: float) -> None:
-        if self.cfg.impact_window <= 0:
-            return
-        self._close_impact(t)
-        self._impact = _ImpactWindow(t0=t, f=np.asarray(f, float).copy(), yaw0=yaw0)
 
     def add_free_space_observation(self, t: float | None = None, margin: float = 0.0) -> int:
         """The robot is known to be in free space now (e.g. a planned contact did not happen).
@@ -425,12 +329,7 @@ class OnlineSmoother:
             k = self._keyframe(force_free=margin)
         else:
             k = len(self.kf_t) - 1
-            fac = free_space_factor(X(k), self.esdf, self._n_free, margin)
-            self._pg.add(fac)
-            self.graph.add(fac)
-            self.base_graph.add(fac)
-            self.free_space_keys.append(k)
-            self.free_space_margins.append(margin)
+            self._add_free(k, margin)
             self._update()
         return k
 
@@ -530,23 +429,14 @@ class OnlineSmoother:
     # --- internals ---------------------------------------------------------------------------------
     def _start(self, t: float, odom: np.ndarray) -> None:
         self._pre = Preintegrator(t, odom, self.cfg.odometry_noise)
-        k = 0
-        self.kf_t.append(t)
-        self.kf_odom.append(odom.copy())
+        k = self._insert(t, odom, self.initial_pose)
         self.kf_est.append(self.initial_pose.copy())
         self.kf_cov.append(self.initial_cov.copy())
-        prior = gtsam.PriorFactorPose2(X(k), gtsam.Pose2(*self.initial_pose), gtsam.noiseModel.Gaussian.Covariance(self.initial_cov))
-        self._pg.add(prior)
-        self.graph.add(prior)
-        self.base_graph.add(prior)
-        self._insert(k, self.initial_pose)
+        for fac in self.keyframe_graph.prior_factors(self.cfg.calibration):
+            self._add_factor(fac)
         if self.cfg.calibration:
-            cp = gtsam.PriorFactorVector(C(0), np.zeros(N_CALIB), gtsam.noiseModel.Diagonal.Sigmas(np.asarray(self.cfg.calib_sigmas, float)))
-            self._pg.add(cp)
-            self.graph.add(cp)
-            self.base_graph.add(cp)
             self._pv.insert(C(0), np.zeros(N_CALIB))
-            self.initial.insert(C(0), np.zeros(N_CALIB))
+            self.keyframe_graph.initial.insert(C(0), np.zeros(N_CALIB))
         if self.cfg.free_space == "all" or (self.cfg.free_space == "near" and self._near(self.initial_pose)):
             self._add_free(k)
         self._update()
@@ -555,17 +445,20 @@ class OnlineSmoother:
         d, _, _ = self.esdf.query_scalar(float(pose[0]), float(pose[1]))
         return d < self.cfg.free_space_near
 
-    def _insert(self, k: int, pose: np.ndarray) -> None:
-        v = gtsam.Pose2(float(pose[0]), float(pose[1]), float(pose[2]))
-        self._pv.insert(X(k), v)
-        self.initial.insert(X(k), v)
+    def _insert(self, t: float, odom: np.ndarray, pose: np.ndarray) -> int:
+        """A new keyframe at ``t`` (odom pose ``odom``) in the graph, its variable initialised at ``pose``."""
+        k = self.keyframe_graph.add_keyframe(t, odom, pose)
+        self._pv.insert(X(k), gtsam.Pose2(float(pose[0]), float(pose[1]), float(pose[2])))
         self._pts[X(k)] = self.kf_t[k]
+        return k
+
+    def _add_factor(self, fac: Any) -> None:
+        """A factor for the next incremental update."""
+        self._pg.add(fac)
+        self.factor_graph.add(fac)
 
     def _add_free(self, k: int, margin: float = 0.0) -> None:
-        fac = free_space_factor(X(k), self.esdf, self._n_free, margin)
-        self._pg.add(fac)
-        self.graph.add(fac)
-        self.base_graph.add(fac)
+        self._add_factor(self.keyframe_graph.free_space_factor(k, margin))
         self.free_space_keys.append(k)
         self.free_space_margins.append(margin)
 
@@ -578,13 +471,12 @@ class OnlineSmoother:
                 dt = t - pre.t
                 step = np.asarray(self._twist, float) * dt
                 pre.add(t, compose(pre.odom, step))
-                assert self._raw_last is not None
-                self._raw_last = compose(self._raw_last, step)
-                self._corr_last = pre.odom.copy()
-                self._t_last = t
+                odo = self._odo
+                assert odo.raw_last is not None
+                odo.reset(t, compose(odo.raw_last, step), pre.odom.copy())
                 self._buf_t.append(t)
                 self._buf_odom.append(pre.odom.copy())
-                self._buf_raw.append(self._raw_last.copy())
+                self._buf_raw.append(odo.raw_last.copy())
                 self._buf_var.append((0.0, None))
             return
         # t inside the buffer: re-integrate up to t, keep the rest (raw) for after the keyframe
@@ -609,7 +501,7 @@ class OnlineSmoother:
         self._buf_odom = [np.asarray(o) for o in bo[1 : 1 + n_before]] + [o_t]
         self._buf_raw = [np.asarray(o) for o in br[1 : 1 + n_before]] + [r_t]
         self._buf_var = old_var[:n_before] + [(0.0, None)]
-        self._raw_last, self._corr_last, self._t_last = r_t, o_t, t
+        self._odo.reset(t, r_t, o_t)
         self._rest = (rest_t, rest_r)
 
     def _keyframe(self, contact: np.ndarray | None = None, contact_t: float | None = None, force_free: float | None = None) -> int:
@@ -619,17 +511,8 @@ class OnlineSmoother:
         pred = compose(self.kf_est[-1], self._delta())
         b = Between(k - 1, k, pre.delta.copy(), pre.calib_jac.copy(), pre.cov_t, pre.cov_y, pre.cov_i)
         cov = b.cov(*self.noise_scale)
-        nm = gtsam.noiseModel.Gaussian.Covariance(cov)
-        if self.cfg.calibration:
-            between = calibrated_between_factor(X(k - 1), X(k), C(0), pre.delta, pre.calib_jac, nm)
-        else:
-            between = gtsam.BetweenFactorPose2(X(k - 1), X(k), gtsam.Pose2(*pre.delta), nm)
-        self._pg.add(between)
-        self.graph.add(between)
-        self.base_graph.add(between)
+        self._add_factor(self.keyframe_graph.between_factor(b, *self.noise_scale, calibrated=self.cfg.calibration))
         self.betweens.append(b)
-        self.kf_t.append(pre.t)
-        self.kf_odom.append(pre.odom.copy())
         init = pred
         hyps: list[Hypothesis] = []
         if contact is not None and self.cfg.contact_init:
@@ -655,29 +538,32 @@ class OnlineSmoother:
                 hyps = []
             else:
                 init = hyps[0].pose
-                if self.cfg.noise_adapt:
-                    self._adapt_noise(pred, c3, hyps[0])
+                scale = self._noise.contact_scales(pred, c3, hyps[0], self.noise_scale) if self.cfg.noise_adapt else None
+                if scale is not None:
+                    self.keyframe_graph.noise_scale = scale
+        self._insert(pre.t, pre.odom, init)
         self.kf_est.append(np.asarray(init, float))
         self.kf_cov.append(cov)
-        self._insert(k, init)
         if force_free is not None:
             self._add_free(k, force_free)
         elif contact is None and (self.cfg.free_space == "all" or (self.cfg.free_space == "near" and self._near(pred))):
             self._add_free(k)
         if contact is not None:
             self._add_contact_factors(k, contact, float(contact_t if contact_t is not None else pre.t), pred, hyps)
-        if self.cfg.noise_measure and pre.t - self._measured_at >= self.cfg.noise_measure_every and len(self._raw_hist) >= 100:
-            self._measure_noise(pre)
+        if self._noise.measure_due(pre.t):
+            measured = self._noise.measure(pre.t, self.cfg.odometry_noise)
+            if measured is not None:
+                pre.noise = measured
         # restart integration at this keyframe; replay odometry that arrived after a split point
         rest = self._rest
         self._rest = None
         pre.reset(pre.t, pre.odom)
         self._buf_t, self._buf_odom, self._buf_raw, self._buf_var = [], [], [], []
-        assert self._raw_last is not None
-        self._kf_raw = self._raw_last.copy()
+        assert self._odo.raw_last is not None
+        self._kf_raw = self._odo.raw_last.copy()
         if contact is not None and (not hyps or hyps[0].cost <= self.cfg.impact_max_cost):
             # only a contact the map explains well: a false detection must not edit the odometry
-            self._start_impact(float(contact_t if contact_t is not None else pre.t), contact, float(pre.odom[2]))
+            self._odo.start_impact(float(contact_t if contact_t is not None else pre.t), contact, float(pre.odom[2]))
         self._update(extra=self.cfg.contact_iterations if contact is not None else 0)
         if contact is not None and hyps and hyps[0].cost > self.cfg.rescue_cost and self._isam is not None \
                 and len(self.kf_t) <= self.cfg.rescue_max_keyframes:
@@ -685,7 +571,7 @@ class OnlineSmoother:
         if rest:
             n = len(rest[0])
             for i, (tt, raw) in enumerate(zip(*rest)):
-                corr, var, nd = self._correct(float(tt), raw)
+                corr, var, nd = self._odo.correct(float(tt), raw)
                 self.odom_corr[len(self.odom_corr) - n + i] = corr
                 pre.add(float(tt), corr, var, nd)
                 self._buf_t.append(float(tt))
@@ -694,64 +580,18 @@ class OnlineSmoother:
                 self._buf_var.append((var, nd))
         return k
 
-    def _measure_noise(self, pre: Preintegrator) -> None:
-        """Re-measure the white odometry noise from recent odometry; later steps use it."""
-        from dataclasses import replace
-
-        from graphbounce.smoother.variance import measure_odometry_noise
-
-        self._measured_at = pre.t
-        hist = list(self._raw_hist)
-        m = measure_odometry_noise(np.array([h[0] for h in hist]), np.array([h[1] for h in hist]))
-        if m is None:
-            return
-        self.measured_noise = m
-        base = self.cfg.odometry_noise
-        yaw = base.yaw_per_sqrt_s if self.fuse_gyro else max(m.yaw_per_sqrt_s, 1e-5)
-        pre.noise = replace(base, xy_per_sqrt_s=max(m.xy_per_sqrt_s, 1e-5), yaw_per_sqrt_s=yaw,
-                xy_per_sqrt_m=base.xy_per_sqrt_m * self.cfg.noise_measure_distance, yaw_per_sqrt_m=base.yaw_per_sqrt_m * self.cfg.noise_measure_distance)
-
-    def _adapt_noise(self, pred: np.ndarray, c3: np.ndarray, h: Hypothesis) -> None:
-        """Running estimate of the odometry variance scales from an accepted contact's innovation:
-        the offset of the best hypothesis from the prediction along the surface normal (position,
-        variance ``n^T P n + sigma_d^2``) and the heading the force direction requires (variance
-        ``P_yaw + sigma_n^2``); an inverse-gamma prior with ``noise_prior_dof`` pseudo-contacts at 1."""
-        c = self.cfg
-        n, _ = self.esdf.normal(h.pose[:2])
-        n = np.asarray(n, float).reshape(2)
-        nn = float(np.linalg.norm(n))
-        if nn < 0.5:
-            return
-        n = n / nn
-        pm = body_to_map_cov(c3, float(pred[2]))
-        vp = float(n @ pm @ n)
-        yv = float(c3[2, 2])
-        dn = float(n @ (h.pose[:2] - pred[:2]))
-        sa2 = c.contact_normal_sigma**2
-        dth = float(wrap_angle(h.pose[2] - pred[2])) * (yv + sa2) / max(yv, 1e-12)
-        cap = 50.0
-        st = self.noise_scale[0] * min(max(dn**2 - c.contact_distance_sigma**2, 0.0) / max(vp, 1e-12), cap)
-        sy = self.noise_scale[1] * min(max(dth**2 - sa2, 0.0) / max(yv, 1e-12), cap)
-        self._scale_sum += (st, sy)
-        self._scale_n += 1
-        nu = c.noise_prior_dof
-        lo, hi = c.noise_scale_bounds
-        self.noise_scale = np.clip((nu + self._scale_sum) / (nu + self._scale_n), max(lo, self.cfg.noise_adapt_floor), hi)
-
     def _rescue(self) -> None:
         """A contact surprised the prediction: the estimate may sit in a wrong basin. Re-solve the
         whole graph with the batch smoother (alternative hypotheses, outlier test) and restart
         iSAM2 from its solution. Costs one batch solve; counted in ``rescues``."""
         import time
 
-        from graphbounce.smoother.localize import batch_solve
-
         t0 = time.perf_counter()
-        vals, info = batch_solve(self)
+        res = batch_solve(self.keyframe_graph, self.estimate_values())
         self._isam = gtsam.ISAM2(self._isam_params())
-        self._isam.update(info["graph"], vals)
-        self.graph = info["graph"]
-        self.contacts = [r for r, a in zip(self.contacts, info["active"]) if a]
+        self._isam.update(res.graph, res.values)
+        self.factor_graph = res.graph
+        self.keyframe_graph.keep_contacts(res.active)
         est = self._isam.calculateEstimate()
         self.kf_est = [_pose_arr(est.atPose2(X(k))) for k in range(len(self.kf_t))]
         if self.cfg.calibration:
@@ -759,11 +599,8 @@ class OnlineSmoother:
         self.rescues.append(time.perf_counter() - t0)
 
     def _add_contact_factors(self, k: int, f: np.ndarray, t: float, pred: np.ndarray | None, hyps: list[Hypothesis]) -> None:
-        fd = contact_distance_factor(X(k), self.esdf, self._n_dist)
-        fn = contact_normal_factor(X(k), self.esdf, f, self._n_norm)
-        for fac in (fd, fn):
-            self._pg.add(fac)
-            self.graph.add(fac)
+        for fac in self.keyframe_graph.contact_factors(k, f):
+            self._add_factor(fac)
         self.contacts.append(ContactRecord(t=t, k=k, direction=f.copy(), hypotheses=hyps, predicted=pred))
 
     def _update(self, extra: int = 0) -> None:
