@@ -116,3 +116,17 @@ def test_mcap_fast_read_keeps_rosbags_order_for_out_of_order_records(world, tmp_
     monkeypatch.setattr(bagread, "_collect_mcap_fast", lambda *a: False)
     slow = read_run(tmp_path / "shuffled")
     _same_run(fast, slow)
+
+
+def test_localize_command_does_not_import_what_it_does_not_use() -> None:
+    """A fresh `localize` process imports neither scipy.spatial (the planner's k-d tree, reached
+    through the params file's planner section) nor gtsam (the smoother) before it runs a filter."""
+    import os
+    import subprocess
+    import sys
+
+    code = ("import sys, graphbounce.cli, graphbounce.commands.localize, graphbounce.filters.pf, graphbounce.filters.ekf, "
+            "graphbounce.params; print(sorted(m for m in ('scipy.spatial', 'gtsam') if m in sys.modules))")
+    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1]))
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"
