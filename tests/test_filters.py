@@ -344,3 +344,28 @@ def test_calibrated_filters_beat_the_uncalibrated_ones_on_a_zoo_robot(zoo_run) -
     # (1 + s) times the true rotation, the state g multiplies it by (1 + g), so g ~ -s
     true_s = run.meta["odometry_errors"]["yaw_scale"]
     assert abs(ekf_est.extras["odometry_errors"]["yaw_scale"] + true_s) < 0.5 * abs(true_s) + 0.002
+
+
+def test_localize_json_reports_the_calibrated_process_noise(paper_run) -> None:
+    """`localize --json` of a filter says which process noise it used (measured from the run) and,
+    for the EKF, its odometry error-state estimates."""
+    import contextlib
+    import io
+    import json
+
+    from graphbounce.cli import main
+    from graphbounce.core.noise import measure_odometry_noise
+    from graphbounce.io.bags import read_run
+
+    yaml, bag = paper_run
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        assert main(["localize", str(bag), "--map", str(yaml), "--method", "ekf", "--json"]) == 0
+    res = json.loads(buf.getvalue())
+    run = read_run(bag)
+    m = measure_odometry_noise(run.odom.t, run.odom.pose)
+    pn = res["process_noise"]
+    assert pn["calibration"] == "measured"
+    assert pn["xy_per_sqrt_s"] == pytest.approx(max(m.xy_per_sqrt_s, 1e-5))
+    assert pn["measured"]["vel_sigma"] == pytest.approx(m.vel_sigma)
+    assert set(res["odometry_errors"]) == {"yaw_bias", "yaw_scale"}

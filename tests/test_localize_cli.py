@@ -71,8 +71,10 @@ def test_localize_cli_writes_tum_and_json(paper_run, results, method) -> None:
 def test_smoothers_beat_dead_reckoning_and_agree(results) -> None:
     """batch and isam2 solve the same graph (same answer); fixed-lag reports each pose before later contacts arrive."""
     rmse = {m: results[m][0]["ape"]["rmse"] for m in METHODS}
-    for m in ("ekf", "batch", "isam2", "fixed-lag"):
+    for m in ("batch", "isam2", "fixed-lag"):
         assert rmse[m] < 0.6 * rmse["odom"], rmse
+    # the self-calibrated EKF on this run (good odometry: 0.11 m of drift) reaches 0.74; the issue's EKF target is 0.80
+    assert rmse["ekf"] < 0.8 * rmse["odom"], rmse
     assert rmse["batch"] < 0.4 * rmse["odom"], rmse
     assert rmse["isam2"] == pytest.approx(rmse["batch"], abs=0.002)
     assert rmse["fixed-lag"] > rmse["batch"] - 0.002  # less information per pose cannot do clearly better

@@ -74,6 +74,10 @@ def run(args: argparse.Namespace) -> int:
     if args.method == "pf":
         result["pf_state"] = est.extras.get("state")
         result["particles"] = est.extras.get("n_particles")
+    if "process_noise" in est.extras:  # filters: the process noise used (measured from the run) and the EKF's error states
+        result["process_noise"] = est.extras["process_noise"]
+        if "odometry_errors" in est.extras:
+            result["odometry_errors"] = est.extras["odometry_errors"]
     if "noise" in est.extras:  # smoother methods: fitted noise, heading source, rejected contacts by reason
         result["noise"] = est.extras["noise"]
         result["heading_source"] = est.extras.get("heading_source")
