@@ -20,7 +20,11 @@ class NavConfig:
         arrive_tolerance: a waypoint is reached when the estimate is within this distance (m).
         lookahead: the controller aims this far ahead along the current segment (m).
         bounce_overshoot: a planned contact counts as missed after driving this far past the
-            expected contact point (m).
+            expected contact point (m), or ``miss_sigmas`` standard deviations of the position
+            along the approach if that is further.
+        miss_sigmas: that many standard deviations (the wall may be that much further than the
+            estimate says; a contact tells more than a miss).
+        max_overshoot: but never further past the expected contact than this (m).
         backoff: distance to back off along the contact normal after a contact (m).
         settle: pause after a contact before backing off (s).
         replan_margin: replan at a waypoint whose estimated uncertainty exceeds the predicted
@@ -62,8 +66,26 @@ class NavConfig:
             search covers the alternatives); off: only the covariance the planner sees is inflated.
         arrive_max_uncertainty: declare arrival only when the position uncertainty (1-sigma
             semi-major, m) is at most this (None: the threshold plus ``replan_margin``).
-        max_confirmations: at most this many confirming re-plans at the goal; still doubtful
+        max_confirmations: at most this many confirming attempts at the goal; still doubtful
             after them, the loop stops with reason "uncertain_at_goal" (not arrived).
+        confirm_bump: a confirming attempt at the goal bumps the nearby wall whose normal carries
+            the most position variance (per metre of approach), then returns to the goal; off (or
+            no such wall within ``confirm_range``): it re-plans under a lower threshold instead.
+        confirm_range: how far from the estimate a wall may be for that bump (m).
+        recover_above: in bounce mode, before a plan from a position uncertainty (1-sigma
+            semi-major) above this multiple of the threshold, bump the nearby wall that best
+            reduces it first (the planner often finds no bounce plan from so wide a covariance in
+            clutter); None: never. At most ``max_recoveries`` such bumps per run.
+        max_recoveries: that limit.
+        confirm_prior_max: a consistent contact confirms the estimate only when its prior position
+            uncertainty (1-sigma semi-major, m) is at most this; under a wider prior the association
+            itself may be wrong, so it narrows the estimate without confirming it.
+        confirm_gate: ... and its innovation (Mahalanobis squared, 2 dof) at most this.
+        confirm_angle: ... and, in a planned bump, the felt force within this angle (deg) of the
+            planned wall normal (and the contact within three standard deviations of where it was expected).
+        confirm_after: the estimate is also doubtful at the goal when the robot has driven more
+            than this far (m, by the estimate) since its last consistent contact (None: no such
+            limit): the covariance of a long contact-free drive rests on the odometry model alone.
     """
 
     threshold: float = 0.25
@@ -72,6 +94,8 @@ class NavConfig:
     arrive_tolerance: float = 0.06
     lookahead: float = 0.3
     bounce_overshoot: float = 0.4
+    miss_sigmas: float = 3.0
+    max_overshoot: float = 1.5
     backoff: float = 0.2
     settle: float = 0.15
     replan_margin: float = 0.05
@@ -90,13 +114,22 @@ class NavConfig:
     alt_cost_gap: float = 4.0
     restart_estimator: bool = True
     arrive_max_uncertainty: float | None = None
-    max_confirmations: int = 4
+    max_confirmations: int = 6
+    confirm_bump: bool = True
+    confirm_range: float = 3.0
+    confirm_prior_max: float = 0.3
+    confirm_gate: float = 5.99
+    confirm_angle: float = 30.0
+    recover_above: float | None = 2.0
+    max_recoveries: int = 10
+    confirm_after: float | None = 5.0
 
     def __post_init__(self) -> None:
         checks.positive(self, "threshold", "arrive_tolerance", "lookahead", unit="m")
         checks.positive(self, "speed", unit="m/s")
         checks.positive(self, "control_dt", "max_duration", unit="s")
-        checks.nonnegative(self, "bounce_overshoot", "backoff", "replan_margin", unit="m")
+        checks.nonnegative(self, "bounce_overshoot", "backoff", "replan_margin", "max_overshoot", unit="m")
+        checks.nonnegative(self, "miss_sigmas")
         checks.nonnegative(self, "settle", unit="s")
         checks.integer(self, "max_replans", minimum=0)
         checks.in_range(self, "relax_factor", 1.0, math.inf, hi_open=True)
@@ -115,3 +148,12 @@ class NavConfig:
         checks.nonnegative(self, "miss_lateral_sigma", unit="m")
         checks.positive(self, "consistency_gate", "alt_cost_gap")
         checks.integer(self, "max_confirmations", minimum=0)
+        checks.flag(self, "confirm_bump")
+        checks.positive(self, "confirm_range", "confirm_prior_max", unit="m")
+        checks.positive(self, "confirm_gate")
+        checks.in_range(self, "confirm_angle", 0.0, 180.0, unit="deg", lo_open=True)
+        if self.recover_above is not None:
+            checks.positive(self, "recover_above")
+        checks.integer(self, "max_recoveries", minimum=0)
+        if self.confirm_after is not None:
+            checks.positive(self, "confirm_after", unit="m")

@@ -94,6 +94,11 @@ class Controller:
         self.inflations = 0
         self.unconfirmed = False
         self.pending: list[tuple[np.ndarray, np.ndarray, str]] = []
+        self.confirm_bumps = 0
+        self._aim: tuple[np.ndarray, float, float] | None = None  # (planned wall normal, expected distance m, sigma m) during a bounce
+        self._driven = 0.0
+        self.since_consistent = 0.0  # distance driven by the estimate since the last consistent contact (m)
+        self._last_xy: np.ndarray | None = None
 
     # --- sensing ---------------------------------------------------------------------------------
     def feed(self, batch: SensorBatch) -> int:
@@ -113,7 +118,11 @@ class Controller:
                 self.log.detections.append((float(ev.t), np.asarray(ev.direction, float), float(ev.magnitude)))
                 new += 1
         self.log.t.append(self.robot.now())
-        self.log.est.append(self.est.current_pose())
+        pose = self.est.current_pose()
+        if self._last_xy is not None and not new:
+            self.since_consistent += float(np.linalg.norm(pose[:2] - self._last_xy))
+        self._last_xy = pose[:2].copy()
+        self.log.est.append(pose)
         self.log.cov.append(self.est.current_position_cov())
         return new
 
@@ -142,10 +151,44 @@ class Controller:
             self.pending.append((extra, np.zeros(2), f"contact ambiguous ({len(alts)} uncovered alternative(s), cost gap {alts[0].cost - hyps[0].cost:.1f})"))
         elif nis > self.cfg.consistency_gate:
             self.pending.append((np.outer(d, d), np.zeros(2), f"contact innovation {np.linalg.norm(d):.2f} m, NIS {nis:.1f} > {self.cfg.consistency_gate}"))
+        elif (doubt := self._confirm_doubt(nis, cov, direction)) is not None:
+            # consistent, but not enough to confirm the estimate: it narrows the estimate without
+            # confirming it (a later contact may)
+            if self.unconfirmed or self.since_consistent > 0.0:
+                self.log.events.append((now, f"contact consistent (NIS {nis:.1f}) but {doubt}: not a confirmation"))
         else:
             if self.unconfirmed:
                 self.log.events.append((now, f"contact consistent (NIS {nis:.1f}): estimate confirmed"))
             self.unconfirmed = False
+            self.since_consistent = 0.0
+
+    def _confirm_doubt(self, nis: float, prior_cov: np.ndarray, direction: np.ndarray) -> str | None:
+        """Why a consistent contact does not confirm the estimate, or None when it does.
+
+        It confirms when its innovation is within ``confirm_gate``, its prior position uncertainty
+        within ``confirm_prior_max`` (under a wider prior the association itself may be wrong), and,
+        during a planned bump, the felt force (rotated into map by the estimated heading) is within
+        ``confirm_angle`` of the planned wall normal and the contact came within three standard
+        deviations (plus 0.1 m) of the expected distance: the robot touched the wall it aimed at.
+        """
+        cfg = self.cfg
+        if nis > cfg.confirm_gate:
+            return f"innovation above {cfg.confirm_gate}"
+        sig = float(semi_major_sigma(prior_cov))
+        if sig > cfg.confirm_prior_max:
+            return f"under a wide prior ({sig:.2f} m)"
+        if self._aim is not None:
+            n, expected, sigma_u = self._aim
+            yaw = float(self.est.current_pose()[2])
+            c, s_ = math.cos(yaw), math.sin(yaw)
+            f = np.asarray(direction, float).reshape(2)
+            fm = np.array([c * f[0] - s_ * f[1], s_ * f[0] + c * f[1]])
+            fn = float(np.linalg.norm(fm))
+            if fn > 1e-9 and float(fm @ n) / fn < math.cos(math.radians(cfg.confirm_angle)):
+                return f"felt at {math.degrees(math.acos(max(-1.0, min(1.0, float(fm @ n) / fn)))):.0f} deg from the planned wall normal"
+            if abs(self._driven - expected) > 3.0 * sigma_u + 0.1:
+                return f"met {self._driven - expected:+.2f} m from where the planned wall should be"
+        return None
 
     def apply_pending(self) -> None:
         """Apply the inflations the guards collected (after the robot has settled and backed off)."""
@@ -234,7 +277,8 @@ class Controller:
     def bounce(self, target: np.ndarray, normal: np.ndarray) -> tuple[bool, int]:
         """Drive towards the bounce point (map, m) and past it into the wall until a contact or a miss.
 
-        A miss (no contact within the expected distance plus ``bounce_overshoot``) inflates the
+        A miss (no contact within the expected distance plus the overshoot: ``bounce_overshoot``, or
+        ``miss_sigmas`` standard deviations along the approach up to ``max_overshoot``) inflates the
         covariance along the approach (consistency guard) and, with ``miss_free_space``, adds a
         free-space observation.
         """
@@ -244,13 +288,27 @@ class Controller:
         d = target - p0
         expected = float(np.linalg.norm(d))
         u = d / expected if expected > 1e-9 else -np.asarray(normal, float)
+        sigma_u = math.sqrt(max(float(u @ self.est.current_position_cov() @ u), 0.0))
+        overshoot = max(cfg.bounce_overshoot, min(cfg.miss_sigmas * sigma_u, cfg.max_overshoot))
+        nrm0 = np.asarray(normal, float).reshape(2)
+        nn0 = float(np.linalg.norm(nrm0))
+        self._aim = (nrm0 / nn0, expected, sigma_u) if nn0 > 1e-9 else None
+        try:
+            return self._bounce(target, normal, p0, expected, u, overshoot)
+        finally:
+            self._aim = None
+
+    def _bounce(self, target: np.ndarray, normal: np.ndarray, p0: np.ndarray, expected: float, u: np.ndarray, overshoot: float) -> tuple[bool, int]:
+        """The drive of :meth:`bounce` (approach direction ``u``, contact expected ``expected`` m ahead)."""
+        cfg = self.cfg
         driven = 0.0
         last = p0.copy()
         while True:
             p = self.est.current_pose()[:2]
             driven += float(np.linalg.norm(p - last))
+            self._driven = driven
             last = p
-            if driven > expected + cfg.bounce_overshoot or self.elapsed() > cfg.max_duration:
+            if driven > expected + overshoot or self.elapsed() > cfg.max_duration:
                 self.missed += 1
                 self.log.events.append((self.robot.now(), f"planned contact at ({target[0]:.2f}, {target[1]:.2f}) missed"))
                 self.feed(self.robot.command(0.0, 0.0, 0.0, cfg.settle))
@@ -277,6 +335,91 @@ class Controller:
             if n:
                 self.on_contact(planned=True, normal=normal)
                 return True, n
+
+    def confirm_wall(self) -> tuple[np.ndarray, np.ndarray, float] | None:
+        """The nearby wall to bump for a confirming contact (:meth:`wall_within` ``confirm_range``, else twice it), or None."""
+        for rng in (self.cfg.confirm_range, 2.0 * self.cfg.confirm_range):
+            pick = self.wall_within(rng)
+            if pick is not None:
+                return pick
+        return None
+
+    def wall_within(self, range_m: float) -> tuple[np.ndarray, np.ndarray, float] | None:
+        """The wall within ``range_m`` to bump for a confirming contact, or None.
+
+        Casts 32 rays from the estimated position through the ESDF (robot-radius inflated, so a
+        ray ends where the robot centre touches the wall) up to ``range_m`` plus three
+        standard deviations of the position; keeps hits met
+        within 55 degrees of head-on (a clear contact normal) on a wall that parallel rays offset
+        by up to two standard deviations of the position across the approach (at most 0.8 m) meet too (same
+        normal within 18 degrees, consistent range), so the bump hits the same flat wall wherever
+        in its uncertainty the robot truly is; and scores each by the position
+        variance along its wall normal per metre of approach, ``n^T P n / (0.5 + distance)``: the
+        wall whose contact removes the most uncertainty soonest.
+
+        Returns:
+            (contact point of the robot centre (2,), outward wall normal (2,), distance m), map frame.
+        """
+        p = self.est.current_pose()[:2]
+        cov = self.est.current_position_cov()
+        step = 0.5 * float(self.esdf.map.resolution)
+        rng = range_m + 3.0 * float(semi_major_sigma(cov))
+        ang = np.linspace(0.0, 2.0 * math.pi, 32, endpoint=False)
+        u = np.column_stack([np.cos(ang), np.sin(ang)])
+        hits = [self._ray(p, u[r], step, rng) for r in range(len(ang))]
+        best: tuple[float, np.ndarray, np.ndarray, float] | None = None
+        for r, h in enumerate(hits):
+            if h is None:
+                continue
+            dist, n = h
+            if float(-(n @ u[r])) < math.cos(math.radians(55.0)):
+                continue
+            # robust to the position error: parallel rays offset across the approach by up to two
+            # standard deviations must meet the same flat wall (same normal) at a consistent range
+            perp = np.array([-u[r][1], u[r][0]])
+            sig = min(max(math.sqrt(max(float(perp @ cov @ perp), 0.0)), 0.05), 0.4)
+            ok = True
+            for o in (-2.0 * sig, -sig, sig, 2.0 * sig):
+                h2 = self._ray(p + o * perp, u[r], step, rng + 1.0)
+                if h2 is None or float(h2[1] @ n) < 0.95 or abs(h2[0] - dist) > abs(o) * 1.5 + 0.1:
+                    ok = False
+                    break
+            if not ok:
+                continue
+            score = float(n @ cov @ n) / (0.5 + dist)
+            if best is None or score > best[0]:
+                best = (score, p + dist * u[r], n, dist)
+        if best is None:
+            return None
+        return best[1], best[2], best[3]
+
+    def _ray(self, p: np.ndarray, u: np.ndarray, step: float, rng: float) -> tuple[float, np.ndarray] | None:
+        """First contact of the robot centre moving from ``p`` along unit ``u`` (map, m) within ``rng``:
+        (distance m, unit outward wall normal), or None (no wall, a start at or in one, no clear normal)."""
+        s = np.arange(1, int(rng / step) + 1) * step
+        d = self.esdf.value(p[None, :] + s[:, None] * u[None, :])
+        hit = np.flatnonzero(d <= 0.0)
+        if hit.size == 0 or hit[0] < 2:
+            return None
+        i = int(hit[0])
+        dist = float(s[i - 1] + step * d[i - 1] / max(d[i - 1] - d[i], 1e-9))
+        n, _ = self.esdf.normal(p + (dist - step) * u)
+        nn = float(np.linalg.norm(n))
+        if nn < 0.5:
+            return None  # across a medial axis or a corner: no clear normal
+        return dist, n / nn
+
+    def confirm_bump(self, why: str = "confirming") -> bool:
+        """Bump the wall :meth:`confirm_wall` picks (a confirming contact at the goal, or a recovery
+        bump on the way); False when there is none."""
+        pick = self.confirm_wall()
+        if pick is None:
+            return False
+        q, n, dist = pick
+        self.confirm_bumps += 1
+        self.log.events.append((self.robot.now(), f"{why} bump of the wall at ({q[0]:.2f}, {q[1]:.2f}), {dist:.2f} m away, normal ({n[0]:.2f}, {n[1]:.2f})"))
+        self.bounce(q, n)
+        return True
 
     def on_contact(self, planned: bool, normal: np.ndarray | None = None) -> None:
         """Record a contact, settle, and back off along the (estimated) normal."""

@@ -123,6 +123,7 @@ class _Planning:
                     ctl.log.events.append((now, f"no bounce plan ({res.reason}); following the shortest path"))
                     res = fallback
         ctl.log.plans.append((now, res))
+        ctl.log.plan_states.append((now, np.asarray(pose[:2], float).copy(), np.asarray(cov, float).copy()))
         return res
 
 
@@ -168,6 +169,7 @@ def navigate(
     arrive_unc = cfg.arrive_max_uncertainty if cfg.arrive_max_uncertainty is not None else cfg.threshold + cfg.replan_margin
     replans = -1
     confirmations = 0
+    recoveries = 0
     reason = "timeout"
     arrived = False
     force_threshold: float | None = None
@@ -176,10 +178,21 @@ def navigate(
             reason = "too_many_replans"
             break
         ctl.apply_pending()
+        if (mode == "bounce" and cfg.recover_above is not None and recoveries < cfg.max_recoveries and force_threshold is None
+                and float(semi_major_sigma(est.current_position_cov())) > cfg.recover_above * cfg.threshold):
+            recoveries += 1
+            if ctl.confirm_bump("recovery"):
+                ctl.apply_pending()
         res = pl.plan(force_threshold)
         force_threshold = None
         replans += 1
         if not res.found:
+            if mode == "bounce" and cfg.recover_above is not None and recoveries < cfg.max_recoveries:
+                # e.g. the estimate sits where the roadmap cannot reach: bump a nearby wall and retry
+                recoveries += 1
+                log.events.append((robot.now(), f"no plan ({res.reason}): recovery bump"))
+                if ctl.confirm_bump("recovery"):
+                    continue
             reason = "no_plan"
             log.events.append((robot.now(), f"no plan: {res.reason}: {res.message}"))
             break
@@ -216,15 +229,22 @@ def navigate(
         p = est.current_pose()[:2]
         if float(np.linalg.norm(p - goal)) < cfg.arrive_tolerance * 1.5:
             unc = float(semi_major_sigma(est.current_position_cov()))
-            doubtful = mode == "bounce" and cfg.consistency and bool(ctl.pending or ctl.unconfirmed or unc > arrive_unc)
+            stale = cfg.confirm_after is not None and ctl.since_consistent > cfg.confirm_after
+            doubtful = mode == "bounce" and cfg.consistency and bool(ctl.pending or ctl.unconfirmed or unc > arrive_unc or stale)
             if doubtful:
                 if confirmations >= cfg.max_confirmations:
                     reason = "uncertain_at_goal"  # the loop knows it cannot confirm: not an arrival
                     log.events.append((robot.now(), f"at the goal but still uncertain ({unc:.3f} m) after {confirmations} confirmation plans: giving up"))
                     break
                 confirmations += 1
-                why = "unconfirmed after an inflation" if (ctl.pending or ctl.unconfirmed) else f"uncertainty {unc:.3f} m > {arrive_unc:.3f} m"
-                log.events.append((robot.now(), f"at the goal but {why}: replan for a confirming contact"))
+                why = ("unconfirmed after an inflation" if (ctl.pending or ctl.unconfirmed) else
+                       f"uncertainty {unc:.3f} m > {arrive_unc:.3f} m" if unc > arrive_unc else f"{ctl.since_consistent:.1f} m since the last consistent contact")
+                log.events.append((robot.now(), f"at the goal but {why}: confirm"))
+                if cfg.confirm_bump:
+                    ctl.apply_pending()
+                    if ctl.confirm_bump():
+                        continue  # replan back to the goal from the confirmed (or inflated) estimate
+                log.events.append((robot.now(), "no wall to bump nearby: replan for a confirming contact"))
                 # a threshold below the current uncertainty: the plan must bounce
                 force_threshold = max(min(0.9 * arrive_unc, 0.5 * unc) if unc <= arrive_unc else 0.9 * arrive_unc, 1e-3)
                 continue
@@ -248,4 +268,5 @@ def navigate(
         noise_scale=pl.noise_scale,
         inflations=ctl.inflations,
         confirmations=confirmations,
+        confirm_bumps=ctl.confirm_bumps,
     )

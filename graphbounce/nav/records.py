@@ -18,6 +18,8 @@ class NavLog:
         contacts: list of dicts {t, est_xy, planned (bool)} for detected contacts.
         events: list of (time, text) for replans, misses, relaxations and inflations.
         detections: (t, body-frame force direction, peak magnitude) of every IMU contact detection.
+        plan_states: (time, estimated position (2,), position covariance (2, 2)) the loop planned from,
+            one per (re)plan (map, m, m^2): the evaluation scores them against ground truth (NEES at replans).
     """
 
     t: list[float] = field(default_factory=list)
@@ -27,6 +29,7 @@ class NavLog:
     contacts: list[dict[str, Any]] = field(default_factory=list)
     events: list[tuple[float, str]] = field(default_factory=list)
     detections: list[tuple[float, np.ndarray, float]] = field(default_factory=list)
+    plan_states: list[tuple[float, np.ndarray, np.ndarray]] = field(default_factory=list)
 
     def detected_contacts(self) -> Any:
         """The IMU detections as :class:`graphbounce.run.Contacts` (base_link force directions)."""
@@ -55,7 +58,9 @@ class NavOutcome:
         log: the :class:`NavLog`.
         noise_scale: the planner-noise variance multiplier learned by the loop.
         inflations: covariance inflations applied by the consistency guards (misses, surprising
-            or ambiguous contacts); confirmations: re-plans at the goal for a confirming contact.
+            or ambiguous contacts); confirmations: confirming attempts at the goal (a bump of a nearby
+            wall, or a re-plan under a lower threshold).
+        confirm_bumps: nearby-wall bumps driven at the goal to confirm the estimate.
     """
 
     arrived: bool
@@ -73,3 +78,4 @@ class NavOutcome:
     noise_scale: float = 1.0
     inflations: int = 0
     confirmations: int = 0
+    confirm_bumps: int = 0

@@ -68,12 +68,19 @@ def position_nees(t: np.ndarray, est_xy: np.ndarray, cov: np.ndarray, gt_t: np.n
 
 def nees_summary(trial: Any) -> dict[str, float]:
     """NEES diagnostics of a :class:`~graphbounce.nav.sim_robot.NavTrial`'s online estimate: final value,
-    median over the run, and the fraction of control steps above the 99 % chi^2 quantile."""
+    median over the run, the fraction of control steps above the 99 % chi^2 quantile, and the NEES of
+    the estimate each (re)plan started from (``nees_replans``, its median and fraction above that quantile)."""
     log = trial.outcome.log
     if not log.t:
         return {}
     n = position_nees(np.asarray(log.t), np.asarray(log.est)[:, :2], np.asarray(log.cov), trial.gt_t, trial.gt_pose[:, :2])
-    return {"nees_final": float(n[-1]), "nees_median": float(np.median(n)), "nees_frac_above_99": float(np.mean(n > CHI2_2DOF_99))}
+    out = {"nees_final": float(n[-1]), "nees_median": float(np.median(n)), "nees_frac_above_99": float(np.mean(n > CHI2_2DOF_99))}
+    if log.plan_states:
+        ps = log.plan_states
+        r = position_nees(np.array([p[0] for p in ps]), np.array([p[1] for p in ps]), np.array([p[2] for p in ps]), trial.gt_t, trial.gt_pose[:, :2])
+        out.update({"nees_replans": [float(v) for v in r], "nees_replan_median": float(np.median(r)),
+                    "nees_replan_frac_above_99": float(np.mean(r > CHI2_2DOF_99))})
+    return out
 
 
 @dataclass(frozen=True)
@@ -176,7 +183,7 @@ def nav_trial_job(job: NavJob) -> dict[str, Any]:
                 "reached": outcome == "success",
                 "start": start.tolist(), "goal": goal.tolist(), "straight_line_m": float(np.hypot(*(start[:2] - goal)))})
     row.update(nees_summary(trial))
-    row.update({"inflations": int(o.inflations), "confirmations": int(o.confirmations)})
+    row.update({"inflations": int(o.inflations), "confirmations": int(o.confirmations), "confirm_bumps": int(o.confirm_bumps)})
     return row
 
 
@@ -204,6 +211,11 @@ def summarize(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
         if all("nees_final" in r for r in rs):
             row["nees_final_median"] = float(np.median([r["nees_final"] for r in rs]))
             row["nees_final_p90"] = float(np.percentile([r["nees_final"] for r in rs], 90))
+        rep = np.concatenate([np.asarray(r.get("nees_replans", []), float) for r in rs]) if rs else np.zeros(0)
+        if rep.size:
+            row["nees_replan_median"] = float(np.median(rep))
+            row["nees_replan_p90"] = float(np.percentile(rep, 90))
+            row["nees_replan_frac_above_99"] = float(np.mean(rep > CHI2_2DOF_99))
         out.append(row)
     return out
 
