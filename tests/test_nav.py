@@ -185,10 +185,23 @@ def test_missed_contact_covariance_covers_truth() -> None:
     """After a miss caused by a 0.5 m estimate error, the covariance the loop replans from covers the true
     position (NEES below the 99 % chi^2(2) quantile, 9.21); without the consistency guard it does not
     (the smoother's own covariance is a few cm: NEES in the hundreds)."""
+    from types import SimpleNamespace
+
+    from graphbounce.reproduce.navigation import nees_summary
+
     sim, out = _offset_start_run(consistency=True)
     assert out.missed_contacts >= 1 and out.inflations >= 1
     nees = _nees_after_miss(sim, out)
     assert nees < 9.21, nees
+    # the loop records the state every (re)plan starts from; the evaluation scores each against the truth
+    assert len(out.log.plan_states) == len(out.log.plans) >= 2
+    gt = sim.ground_truth()
+    ns = nees_summary(SimpleNamespace(outcome=out, gt_t=gt.t, gt_pose=gt.pose))
+    assert len(ns["nees_replans"]) == len(out.log.plans)
+    t_miss = next(t for t, text in out.log.events if "missed" in text)
+    i = next(j for j, (t, _, _) in enumerate(out.log.plan_states) if t >= t_miss)
+    # the first plan starts from the deliberately wrong 2 cm prior (0.5 m off); the replan after the miss is consistent
+    assert ns["nees_replans"][0] > 50.0 and ns["nees_replans"][i] < 9.21, ns["nees_replans"]
     sim0, out0 = _offset_start_run(consistency=False)
     assert out0.missed_contacts >= 1 and out0.inflations == 0
     assert _nees_after_miss(sim0, out0) > 50.0
@@ -259,3 +272,91 @@ def test_mixture_and_mahalanobis() -> None:
     m = mixture_cov(np.array([[0.0, 0.0], [0.0, 1.0]]), np.array([0.0, 4.0]), base, np.zeros(2))
     np.testing.assert_allclose(m, base + np.array([[0.0, 0.0], [0.0, w]]), atol=1e-12)
     assert abs(mahalanobis2(np.array([0.1, 0.4]), base) - (1.0 + 4.0)) < 1e-9
+
+
+class _ShortestOnly:
+    """A planner that never plans a bounce (the shortest path whatever the threshold)."""
+
+    def __init__(self, esdf) -> None:
+        from planner.api import BouncePlanner
+
+        self.inner = BouncePlanner(esdf)
+        self.esdf = esdf
+
+    def plan(self, start, goal, threshold, start_cov=None):
+        return self.inner.shortest_path(start, goal)
+
+
+def test_confirm_wall_picks_the_wall_along_the_uncertainty() -> None:
+    """In a 3 m x 6 m corridor (robot radius 0.2 m: the centre touches a wall 0.2 m before it), from (4.5, 1.5):
+    with the position variance along y the confirming bump aims at a side wall 1.3 m away (normal along y);
+    with it along x, at the end wall x = 6 (1.3 m away, normal (-1, 0)); not at the far end (x = 0, 4.3 m)."""
+    from graphbounce.nav.controller import Controller
+    from graphbounce.nav.records import NavLog
+
+    esdf = corridor(3.0, length=6.0)
+
+    class Est:
+        def __init__(self, cov):
+            self.cov = np.asarray(cov, float)
+
+        def current_pose(self):
+            return np.array([4.5, 1.5, 0.0])
+
+        def current_position_cov(self):
+            return self.cov
+
+    class Bot:
+        def now(self):
+            return 0.0
+
+    r = esdf.robot_radius
+    ctl = Controller(Bot(), Est(np.diag([1e-4, 0.04])), esdf, NavConfig(), "omni", "bounce", None, NavLog())
+    q, n, dist = ctl.confirm_wall()
+    assert abs(abs(n[1]) - 1.0) < 0.05 and abs(dist - (1.5 - r)) < 0.05, (q, n, dist)
+    assert abs(q[0] - 4.5) < 0.05 and abs(abs(q[1] - 1.5) - (1.5 - r)) < 0.05
+    ctl.est = Est(np.diag([0.04, 1e-4]))
+    q, n, dist = ctl.confirm_wall()
+    assert n[0] < -0.95 and abs(dist - (1.5 - r)) < 0.05 and abs(q[0] - (6.0 - r)) < 0.05, (q, n, dist)
+
+
+def _uncertain_start_run(confirm_bump: bool):
+    """The truth starts at (1.0, 1.5) in a 3 m x 6 m corridor, the estimator believes (1.15, 1.7) with a 0.2 m
+    prior; the planner never plans a bounce, so the estimate reaches the goal (4.5, 1.5) about 0.2 m uncertain,
+    above the 0.1 m arrival bound. Returns (simulator, outcome)."""
+    from graphbounce.nav.loop import navigate
+    from graphbounce.nav.sim_robot import SimulatedRobot
+    from graphbounce.sim import Simulator
+    from graphbounce.smoother.config import SmootherConfig
+    from graphbounce.smoother.online import OnlineSmoother
+
+    esdf = corridor(3.0, length=6.0)
+    sim = Simulator(esdf, rng=3, start_pose=(1.0, 1.5, 0.0))
+    cov0 = np.diag([0.04, 0.04, 1e-4])
+    est = OnlineSmoother(esdf, np.array([1.15, 1.7, 0.0]), cov0, replace(SmootherConfig(), detect_from_imu=False), mode="fixed-lag")
+    cfg = NavConfig(threshold=0.3, max_duration=200.0, adapt_noise=False, arrive_max_uncertainty=0.1, confirm_bump=confirm_bump,
+                    max_confirmations=4, recover_above=None)
+    out = navigate(SimulatedRobot(sim), est, _ShortestOnly(esdf), np.array([4.5, 1.5]), cfg)
+    return sim, out
+
+
+def test_uncertain_at_goal_bumps_a_nearby_wall_then_arrives() -> None:
+    """At the goal with 0.2 m uncertainty (> the 0.1 m bound) the loop bumps nearby walls until the bound holds,
+    then declares arrival, and the truth is within 0.3 m of the goal (a true success, with a consistent final
+    estimate: NEES below 9.21). Without confirming bumps, the same run can only re-plan (the planner plans no
+    bounce) and stops "uncertain_at_goal" instead of claiming an arrival it cannot confirm."""
+    from graphbounce.reproduce.navigation import classify, position_nees
+
+    sim, out = _uncertain_start_run(True)
+    goal = np.array([4.5, 1.5])
+    true_err = float(np.linalg.norm(sim.pose[:2] - goal))
+    assert out.confirm_bumps >= 1 and out.contacts >= 1
+    assert out.arrived and out.final_uncertainty <= 0.1, (out.reason, out.final_uncertainty, out.log.events)
+    assert true_err < 0.3, true_err
+    assert classify(out.arrived, out.reason, true_err, 0.3) == "success"
+    gt = sim.ground_truth()
+    nees = position_nees(np.array(out.log.t[-1:]), np.array(out.log.est[-1:])[:, :2], np.array(out.log.cov[-1:]), gt.t, gt.pose[:, :2])[0]
+    assert nees < 9.21, nees
+    sim0, out0 = _uncertain_start_run(False)
+    assert out0.confirm_bumps == 0 and not out0.arrived and out0.reason == "uncertain_at_goal"
+    assert classify(out0.arrived, out0.reason, float(np.linalg.norm(sim0.pose[:2] - goal)), 0.3) in ("success", "uncertain_at_goal")
