@@ -60,8 +60,10 @@ def build_jobs(maps: Sequence[str], seeds: int, threshold: float, methods: Seque
 def markdown_table(summary: list[dict[str, Any]]) -> str:
     """The summary as a Markdown table (success and believed-wrong judged by the true final position)."""
     nees = any("nees_final_median" in r for r in summary)
+    rep = any("nees_replan_median" in r for r in summary)
     head = "| map | method | trials | true success | believed arrived, wrong | gave up (timeout / no plan / replans / uncertain at goal) | final error median (m) | p90 (m) | contacts | path (m) | robot time (s) | compute (s) |"
-    lines = [head + (" final NEES median / p90 |" if nees else ""), "|---" * (12 + nees) + "|"]
+    lines = [head + (" final NEES median / p90 |" if nees else "") + (" NEES at replans median / p90 / > 9.21 |" if rep else ""),
+             "|---" * (12 + nees + rep) + "|"]
     for r in summary:
         o = r["outcomes"]
         line = (f"| {r['map']} | {r['method']} | {r['trials']} | {100 * r['success_rate']:.0f} % | {100 * r['believed_wrong_rate']:.0f} % | "
@@ -69,8 +71,18 @@ def markdown_table(summary: list[dict[str, Any]]) -> str:
                 f"{r['final_error_p90_m']:.3f} | {r['contacts_mean']:.1f} | {r['path_length_median_m']:.1f} | {r['duration_median_s']:.0f} | {r['wall_median_s']:.1f} |")
         if nees:
             line += f" {r.get('nees_final_median', float('nan')):.1f} / {r.get('nees_final_p90', float('nan')):.1f} |"
+        if rep:
+            line += (f" {r.get('nees_replan_median', float('nan')):.1f} / {r.get('nees_replan_p90', float('nan')):.1f} / "
+                     f"{100 * r.get('nees_replan_frac_above_99', float('nan')):.0f} % |")
         lines.append(line)
     return "\n".join(lines) + "\n"
+
+
+def _totals_text(tot: dict[str, dict[str, Any]]) -> str:
+    """One line per method: true success and believed-but-wrong counts over all maps."""
+    return "\n".join(f"- {m}: true success {t['success']}/{t['trials']} ({100 * t['success_rate']:.1f} %), "
+                     f"believed arrived but wrong {t['believed_wrong']}/{t['trials']} ({100 * t['believed_wrong_rate']:.1f} %)"
+                     for m, t in tot.items()) + "\n"
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -95,8 +107,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--robot", default=None, metavar="NAME|FILE",
                     help="zoo robot the simulator simulates (graphbounce.sim.robots; default: the --params name when it is a zoo robot, else the default simulator)")
     ap.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE", help="profile override (repeatable)")
+    ap.add_argument("--merge", nargs="+", default=None, metavar="JSON",
+                    help="run nothing: merge the trials of these earlier outputs into <out>/<name>.{json,md}")
     args = ap.parse_args(argv)
     from graphbounce.sim.robots import PROFILES
+
+    if args.merge:
+        rows = [r for f in args.merge for r in json.loads(Path(f).read_text())["trials"]]
+        out = Path(args.out)
+        summary, tot = summarize(rows), totals(rows)
+        write_json(out / f"{args.name}.json", {"merged_from": [Path(f).name for f in args.merge], "summary": summary, "totals": tot, "trials": rows})
+        table = markdown_table(summary) + "\n" + _totals_text(tot)
+        write_text(out / f"{args.name}.md", table)
+        print(table)
+        return 0
 
     robot = args.robot if args.robot is not None else (args.params if args.params in PROFILES else None)
     jobs = build_jobs(args.maps, args.seeds, args.threshold, args.methods, args.params, args.set, args.goal_tolerance, args.far, robot, args.first_seed)
@@ -107,10 +131,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     out = Path(args.out)
     write_json(out / f"{args.name}.json", {"threshold_m": args.threshold, "goal_tolerance_m": args.goal_tolerance, "seeds": args.seeds, "first_seed": args.first_seed,
                                           "params": args.params, "robot": robot, "set": args.set, "summary": summary, "totals": tot, "trials": rows})
-    table = markdown_table(summary)
-    table += "\n" + "\n".join(f"- {m}: true success {t['success']}/{t['trials']} ({100 * t['success_rate']:.1f} %), "
-                              f"believed arrived but wrong {t['believed_wrong']}/{t['trials']} ({100 * t['believed_wrong_rate']:.1f} %)"
-                              for m, t in tot.items()) + "\n"
+    table = markdown_table(summary) + "\n" + _totals_text(tot)
     if failed:
         table += f"\n{len(failed)} trial(s) raised errors: " + "; ".join(f"{r.get('job')}: {r.get('error')}" for r in failed[:5]) + "\n"
     write_text(out / f"{args.name}.md", table)

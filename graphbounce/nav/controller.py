@@ -17,8 +17,14 @@ covariance is inflated to cover the pre-contact prediction; after a contact the 
 explain by another pose almost as well (a hypothesis within ``alt_cost_gap`` of the best) that the
 posterior covariance does not cover (Mahalanobis squared above the gate), it is inflated to the
 moment-matched covariance of the mixture of those hypotheses (weights ``exp(-cost/2)``).
-Each leaves the estimate "unconfirmed" until a later contact is consistent and unambiguous; the
-loop does not declare arrival while unconfirmed. Frames: map (m, rad); velocities in base_link.
+Each leaves the estimate "unconfirmed" until a later contact confirms it: consistent and
+unambiguous, its innovation within ``confirm_gate``, from a prior no wider than
+``confirm_prior_max``, and (in a planned bump) felt along the planned wall normal near the expected
+distance; the loop does not declare arrival while unconfirmed. :meth:`Controller.confirm_wall`
+picks the nearby wall whose contact removes the most uncertainty and that the robot meets wherever
+in its uncertainty it truly is; :meth:`Controller.confirm_bump` bumps it. A planned bump is missed
+only after driving ``bounce_overshoot`` (or ``miss_sigmas`` standard deviations along the approach,
+at most ``max_overshoot``) past the expected contact. Frames: map (m, rad); velocities in base_link.
 """
 
 from __future__ import annotations

@@ -7,11 +7,15 @@ follow the plan's segments, drive into the wall at bounce nodes until the IMU de
 back off along the contact normal and replan. It also replans when the estimate's uncertainty
 exceeds what the plan predicted by a margin, and when a planned contact does not happen within the
 expected distance. Before each plan, the controller's consistency guards apply the covariance
-inflations they collected (misses, surprising or ambiguous contacts); the loop declares arrival
-only when the estimate is at the goal, its uncertainty is within the threshold and no inflation is
-left unconfirmed by a later consistent contact (else it replans under a lower threshold, for a
-confirming contact; after ``max_confirmations`` such plans it stops with reason
-"uncertain_at_goal" rather than claim an arrival it cannot confirm).
+inflations they collected (misses, surprising or ambiguous contacts); from a covariance wider than
+``recover_above`` times the threshold (where the planner rarely finds a bounce plan) or when no
+plan is found, the loop first bumps the nearby wall that best reduces it (a recovery bump). The
+loop declares arrival only when the estimate is at the goal, its uncertainty is within the arrival
+bound, no inflation is left unconfirmed by a later confirming contact, and the robot has not driven
+more than ``confirm_after`` since its last confirming contact; otherwise it bumps a nearby wall
+(:meth:`~graphbounce.nav.controller.Controller.confirm_bump`; without one in reach it replans
+under a lower threshold) and comes back; after ``max_confirmations`` such attempts it stops with
+reason "uncertain_at_goal" rather than claim an arrival it cannot confirm.
 
 Estimators live in :mod:`graphbounce.nav.estimators`, the parameters in :mod:`graphbounce.nav.config`.
 Success is judged by the caller with ground truth (see :func:`graphbounce.nav.sim_robot.navigate_sim`).
