@@ -286,7 +286,9 @@ class Controller:
         A miss (no contact within the expected distance plus the overshoot: ``bounce_overshoot``, or
         ``miss_sigmas`` standard deviations along the approach up to ``max_overshoot``) inflates the
         covariance along the approach (consistency guard) and, with ``miss_free_space``, adds a
-        free-space observation.
+        free-space observation. A bounce that neither contacts nor misses within three times its
+        driving time (plus 10 s) has stalled: the robot backs off and the covariance is inflated
+        isotropically (three standard deviations along the approach, at least 0.2 m).
         """
         cfg = self.cfg
         self.planned += 1
@@ -309,11 +311,25 @@ class Controller:
         cfg = self.cfg
         driven = 0.0
         last = p0.copy()
+        limit = self.elapsed() + 3.0 * (expected + overshoot) / cfg.speed + 10.0
         while True:
             p = self.est.current_pose()[:2]
             driven += float(np.linalg.norm(p - last))
             self._driven = driven
             last = p
+            if self.elapsed() > limit and cfg.consistency:
+                # no contact and no progress (pushing against something the detector did not feel,
+                # or blocked): the estimate's motion no longer tells where the robot is
+                self.missed += 1
+                sig_u = math.sqrt(max(float(u @ self.est.current_position_cov() @ u), 0.0))
+                s_iso = max(3.0 * sig_u, 0.2)
+                self.log.events.append((self.robot.now(), f"bounce towards ({target[0]:.2f}, {target[1]:.2f}) stalled after {driven:.2f} m of {expected:.2f} m"))
+                steps = int(math.ceil(cfg.backoff / (0.5 * cfg.speed * cfg.control_dt)))
+                for _ in range(steps):
+                    self.step(float(-u[0] * 0.5 * cfg.speed), float(-u[1] * 0.5 * cfg.speed), None)
+                self.feed(self.robot.command(0.0, 0.0, 0.0, cfg.settle))
+                self.pending.append((s_iso**2 * np.eye(2), np.zeros(2), f"stalled bounce: sigma {s_iso:.2f} m"))
+                return False, 0
             if driven > expected + overshoot or self.elapsed() > cfg.max_duration:
                 self.missed += 1
                 self.log.events.append((self.robot.now(), f"planned contact at ({target[0]:.2f}, {target[1]:.2f}) missed"))
