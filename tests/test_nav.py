@@ -360,3 +360,46 @@ def test_uncertain_at_goal_bumps_a_nearby_wall_then_arrives() -> None:
     sim0, out0 = _uncertain_start_run(False)
     assert out0.confirm_bumps == 0 and not out0.arrived and out0.reason == "uncertain_at_goal"
     assert classify(out0.arrived, out0.reason, float(np.linalg.norm(sim0.pose[:2] - goal)), 0.3) in ("success", "uncertain_at_goal")
+
+
+def test_stalled_bounce_backs_off_and_inflates() -> None:
+    """A robot that is blocked (it reports no motion and feels no impact) towards a wall 1 m ahead: the bounce
+    gives up after three times its driving time plus 10 s (never pushing until ``max_duration``), counts it
+    as missed, and queues an isotropic inflation of max(3 sigma along the approach, 0.2 m)."""
+    from graphbounce.nav.controller import Controller
+    from graphbounce.nav.records import NavLog
+    from graphbounce.run import ImuSeries, OdomSeries, SensorBatch
+
+    esdf = corridor(3.0, length=6.0)
+    sigma = 0.1
+
+    class Blocked:
+        t = 0.0
+
+        def now(self):
+            return self.t
+
+        def command(self, vx, vy, wz, duration):
+            self.t += duration
+            z = np.zeros((0, 3))
+            return SensorBatch(OdomSeries(np.zeros(0), z, z), ImuSeries(np.zeros(0), z, z))
+
+    class Est:
+        def current_pose(self):
+            return np.array([3.0, 1.5, 0.0])
+
+        def current_position_cov(self):
+            return np.eye(2) * sigma**2
+
+    cfg = NavConfig(max_duration=900.0)
+    bot = Blocked()
+    ctl = Controller(bot, Est(), esdf, cfg, "omni", "bounce", None, NavLog())
+    ok, n = ctl.bounce(np.array([3.0, 2.5]), np.array([0.0, -1.0]))
+    assert not ok and n == 0 and ctl.missed == 1 and ctl.planned == 1
+    overshoot = max(cfg.bounce_overshoot, cfg.miss_sigmas * sigma)
+    limit = 3.0 * (1.0 + overshoot) / cfg.speed + 10.0
+    assert limit < bot.t < limit + 2.0, bot.t  # gave up at the stall limit (plus the back-off), not at max_duration
+    assert any("stalled" in text for _, text in ctl.log.events)
+    (extra, shift, _), = ctl.pending
+    np.testing.assert_allclose(extra, np.eye(2) * max(3.0 * sigma, 0.2) ** 2)
+    np.testing.assert_allclose(shift, 0.0)
