@@ -191,8 +191,11 @@ def navigate(
         force_threshold = None
         replans += 1
         if not res.found:
-            if mode == "bounce" and cfg.recover_above is not None and recoveries < cfg.max_recoveries:
-                # e.g. the estimate sits where the roadmap cannot reach: bump a nearby wall and retry
+            doubt = ctl.unconfirmed or float(semi_major_sigma(est.current_position_cov())) > cfg.recover_above * cfg.threshold \
+                if cfg.recover_above is not None else False
+            if mode == "bounce" and doubt and recoveries < cfg.max_recoveries:
+                # the estimate is in doubt and may sit where the roadmap cannot reach: bump a nearby wall and retry
+                # (from a trusted estimate, an unreachable goal is a fact of the map: stop)
                 recoveries += 1
                 log.events.append((robot.now(), f"no plan ({res.reason}): recovery bump"))
                 if ctl.confirm_bump("recovery"):
