@@ -93,18 +93,49 @@ def test_measured_white_noise_matches_the_simulator(runs_by_noise):
 def test_localize_reports_fitted_noise_within_25_percent(runs_by_noise):
     """Batch self-calibration reports the white odometry noise (same units as the simulator's
     odom_vel_noise / odom_yaw_rate_noise) within 25 % at noise x1 and x3, starting from the same
-    profile, and the x3 run's fitted translation sigma is 2.2-3.8x the x1 run's."""
+    profile, and the x3 run's fitted translation sigma is 2.2-3.8x the x1 run's. With the gyro
+    fused (the default decides it: the IMU gyro is cleaner) the heading noise reported is the
+    gyro's, within 25 % of the simulated one; with the odometry heading kept it is the odometry's."""
     base = SimConfig()
     fitted = {}
     for f, run in runs_by_noise.items():
-        est = localize_run(run, _esdf(run), "batch", SmootherConfig(), contacts=truth_contacts(run), covariance=False)
+        esdf = _esdf(run)
+        est = localize_run(run, esdf, "batch", SmootherConfig(), contacts=truth_contacts(run), covariance=False)
         nz = est.extras["noise"]
         assert nz["method"] == "vce"
+        assert est.extras["heading_source"] == "wheels"
         assert nz["odom_vel_sigma"] == pytest.approx(f * base.odom_vel_noise, rel=0.25), (f, nz)
-        assert nz["odom_yaw_rate_sigma"] == pytest.approx(f * base.odom_yaw_rate_noise, rel=0.25), (f, nz)
+        assert nz["yaw_per_sqrt_s"] == pytest.approx(base.imu_gyro_noise / np.sqrt(base.imu_rate_hz), rel=0.25), (f, nz)
         assert 0.3 < nz["contact_distance_sigma"] / SmootherConfig().contact_distance_sigma < 3.0
         fitted[f] = nz["xy_per_sqrt_s"]
+        odo = localize_run(run, esdf, "batch", SmootherConfig(heading_source="gyro"), contacts=truth_contacts(run), covariance=False)
+        assert odo.extras["noise"]["odom_yaw_rate_sigma"] == pytest.approx(f * base.odom_yaw_rate_noise, rel=0.25), (f, odo.extras["noise"])
     assert 2.2 < fitted[3.0] / fitted[1.0] < 3.8
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["turtlebot3", "omni-large"])
+def test_self_calibration_on_zoo_robots(name):
+    """Two zoo robots unlike the default (30 Hz diff drive with a wheel heading and 1.5x noise;
+    100 Hz omni drive with a wheel heading, 3x noise and 0.25 s of full-speed slip), bump tours
+    of >= 100 s: the gyro is fused, the fitted white odometry velocity noise and the fused
+    heading noise are within 25 % of the simulated ones, and batch is at most 0.3x dead reckoning."""
+    from graphbounce.sim.robots import PROFILES
+    from graphbounce.sim.scenarios import TourConfig
+
+    robot = PROFILES[name]
+    sim = robot.sim_config()
+    run = run_scenario("bump-tour", 1, robot=robot, tour=TourConfig(bumps=6, close_passes=2, radius=5.0))
+    assert run.duration >= 100.0
+    est = localize_run(run, _esdf(run), "batch", SmootherConfig(), contacts=truth_contacts(run), covariance=False)
+    nz = est.extras["noise"]
+    assert est.extras["heading_source"] == "wheels"
+    assert nz["odom_vel_sigma"] == pytest.approx(sim.odom_vel_noise, rel=0.25), nz
+    assert nz["yaw_per_sqrt_s"] == pytest.approx(sim.imu_gyro_noise / np.sqrt(sim.imu_rate_hz), rel=0.25), nz
+    from graphbounce.filters.dead_reckoning import localize_dead_reckoning
+
+    dr = localize_dead_reckoning(run, _esdf(run))
+    assert _rmse(est, run) < 0.3 * _rmse(dr, run), (_rmse(est, run), _rmse(dr, run))
 
 
 def test_impact_windows_help_on_long_wheel_slip():
@@ -149,12 +180,45 @@ def _wheel_heading_run(run: Run, rng: np.random.Generator, yaw_rate_noise: float
     return replace(run, odom=OdomSeries(od.t.copy(), pose, twist))
 
 
+def _gyro_heading_run(run: Run) -> Run:
+    """``run`` with its odometry heading replaced by the integral of the run's own IMU gyro (an
+    on-board gyro-fused /odom); the odometry's body-frame translation steps are kept."""
+    od = run.odom
+    g = run.imu.gyro[:, 2]
+    cum = np.concatenate([[0.0], np.cumsum(0.5 * (g[1:] + g[:-1]) * np.diff(run.imu.t))])
+    yaw = od.pose[0, 2] + np.interp(od.t, run.imu.t, cum) - np.interp(od.t[0], run.imu.t, cum)
+    steps = between(od.pose[:-1], od.pose[1:])
+    steps[:, 2] = np.diff(yaw)
+    pose = [od.pose[0].copy()]
+    for s_ in steps:
+        pose.append(compose(pose[-1], s_))
+    pose = np.asarray(pose)
+    pose[:, 2] = wrap_angle(pose[:, 2])
+    return replace(run, odom=OdomSeries(od.t.copy(), pose, od.twist.copy()))
+
+
+def test_heading_source_detection():
+    """An odometry heading that integrates the IMU's own gyro is "gyro" (fusing it again would count
+    it twice); a wheel heading (zero at standstill) and the simulator's gyro-fused odometry, whose
+    yaw white noise is several times the IMU gyro's, are "wheels" (the gyro replaces them), the
+    latter by the white-noise test with both densities measured within 25 % of the simulated ones."""
+    run = run_scenario("paper-localization", 0)
+    assert detect_heading_source(_gyro_heading_run(run).odom, run.imu).source == "gyro"
+    hs = detect_heading_source(run.odom, run.imu)
+    assert (hs.source, hs.reason) == ("wheels", "noise")
+    sim = SimConfig()
+    odom_dt = float(np.median(np.diff(run.odom.t)))
+    imu_dt = float(np.median(np.diff(run.imu.t)))
+    assert hs.odom_density == pytest.approx(sim.odom_yaw_rate_noise * np.sqrt(odom_dt), rel=0.25)
+    assert hs.gyro_white_density == pytest.approx(sim.imu_gyro_noise * np.sqrt(imu_dt), rel=0.25)
+    assert detect_heading_source(_wheel_heading_run(run, np.random.default_rng(0)).odom, run.imu).source == "wheels"
+
+
 def test_gyro_fusion_improves_wheel_heading():
-    """A wheel-heading robot: detected as "wheels" (a gyro-fused one as "gyro"), and fusing the IMU
-    yaw rate (bias in the calibration) cuts the heading RMSE by at least a third on two seeds."""
+    """A wheel-heading robot: detected as "wheels", and fusing the IMU yaw rate (bias in the
+    calibration) cuts the heading RMSE by at least a third on two seeds."""
     for seed in (0, 1):
         run = run_scenario("paper-localization", seed)
-        assert detect_heading_source(run.odom, run.imu).source == "gyro"
         wr = _wheel_heading_run(run, np.random.default_rng(seed))
         assert detect_heading_source(wr.odom, wr.imu).source == "wheels"
         esdf = _esdf(run)
