@@ -47,6 +47,26 @@ def test_smoother_skips_non_finite_gyro_samples() -> None:
     assert g.at(0.04) == pytest.approx(0.1 * 0.02 + 0.1 * 0.02)  # extrapolated with the last finite rate
 
 
+def test_gyro_gap_falls_back_to_the_wheel_heading() -> None:
+    """An odometry step across a gap in the IMU (a dropped link) takes the wheels' heading step, not
+    an integral bridged across the gap; with the gyro present the gyro's increment is used."""
+    from graphbounce.smoother.config import SmootherConfig
+    from graphbounce.smoother.correction import GYRO_MAX_GAP_S, GyroHeading, OdometryCorrector
+
+    g = GyroHeading()
+    g.add(np.arange(0.0, 1.0, 0.01), np.full(100, 0.5), t_keep=0.0)
+    g.add(np.arange(3.0, 4.0, 0.01), np.full(100, 0.5), t_keep=3.0)  # nothing from 0.99 to 3.0 s
+    assert g.covers(0.2, 0.9) and g.covers(3.1, 3.9)
+    assert not g.covers(0.9, 3.1) and not g.covers(3.5, 3.9 + 2 * GYRO_MAX_GAP_S)
+    oc = OdometryCorrector(SmootherConfig(impact_window=0.0), fuse_gyro=True)
+    oc.gyro = g
+    oc.reset(0.5, np.zeros(3), np.zeros(3))
+    corr, _, _ = oc.correct(0.9, np.array([0.1, 0.0, 0.3]))  # covered: the gyro's 0.5 rad/s x 0.4 s
+    assert corr[2] == pytest.approx(0.2, abs=1e-9)
+    corr, _, _ = oc.correct(3.1, np.array([0.2, 0.0, 1.3]))  # across the gap: the wheels' +1.0 rad
+    assert corr[2] == pytest.approx(1.2, abs=1e-9)
+
+
 def test_play_stops_at_once_during_a_long_gap() -> None:
     bus = InMemoryBus()
     tr = InMemoryTransport(bus)

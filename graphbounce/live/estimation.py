@@ -58,6 +58,7 @@ class Segment:
     ring: deque = field(default_factory=deque)  # recent ImuBlocks for the pulse ends
     ring_n: int = 0  # samples in ring
     init: tuple = (None, None)  # initial pose and covariance
+    pre_odom: ImuBlock | None = None  # the last IMU block before the first odometry (it may reach past that stamp)
 
     def imu_span(self) -> float:
         """Stamp span of the IMU waiting for the detector (s)."""
@@ -136,17 +137,25 @@ class Estimation:
         sm = seg.sm
         assert sm is not None
         if seg.gyro:  # wheel-only odometry heading: the smoother fuses the IMU yaw rate up to this stamp
-            if sm.fuse_gyro:
-                g = ImuBlock.join(seg.gyro)
-                sm.add_gyro(g.t, g.wz)
-            seg.gyro = []
+            g = ImuBlock.join(seg.gyro)
+            k = int(np.searchsorted(g.t, t, side="left"))  # a block may reach the stamp or past it: keep those for later
+            if sm.fuse_gyro and k:
+                sm.add_gyro(g.t[:k], g.wz[:k])
+            seg.gyro = [g.select(slice(k, None))] if k < len(g) else []
         if seg.imu and seg.imu_span() >= self.cfg.imu_block_s:
             self._flush_imu(seg)
         used, twist, raw = payload
         nk = sm.num_keyframes
+        first = not seg.odom_t
         sm.add_odometry(t, used, twist)
         seg.odom_t.append(t)
         seg.odom_pose.append(used)
+        if first and seg.pre_odom is not None:  # the part of a block that came after this first stamp, as samples would
+            b, seg.pre_odom = seg.pre_odom, None
+            k = int(np.searchsorted(b.t, t, side="left"))  # samples at the stamp come after it (the merge's order)
+            if k < len(b):
+                seg.imu.append(b.select(slice(k, None)))
+                seg.gyro.append(b.select(slice(k, None)))
         self.last_odom = (t, used, raw)
         if sm.num_keyframes > nk or self.out.due():
             self._publish_pose(t_recv, False)
@@ -161,7 +170,8 @@ class Estimation:
         while len(ring) > 1 and seg.ring_n - len(ring[0]) >= _RING_N and ring[0].t[-1] < lim:
             seg.ring_n -= len(ring.popleft())
         if not seg.odom_t:
-            return  # no odometry in this segment yet: the smoother cannot place a contact
+            seg.pre_odom = b  # no odometry in this segment yet: the smoother cannot place a contact
+            return
         seg.imu.append(b)
         seg.gyro.append(b)
         if seg.imu_span() >= 2.0 * self.cfg.imu_block_s:  # odometry late or absent: do not stall detection

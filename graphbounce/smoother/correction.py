@@ -36,6 +36,12 @@ def _between3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.array([c * dx + s * dy, -s * dx + c * dy, (float(b[2]) - at + math.pi) % (2.0 * math.pi) - math.pi])
 
 
+#: s: a gap between gyro samples longer than this is missing data (IMU rates are >= 100 Hz); an
+#: odometry step that overlaps one takes its heading from the wheels, not from an integral bridged
+#: across the gap (a dropped link or a stalled driver would otherwise turn into heading error)
+GYRO_MAX_GAP_S = 0.1
+
+
 class GyroHeading:
     """Running trapezoidal integral of the IMU yaw rate (rad, arbitrary origin), kept for the last ~5 s."""
 
@@ -43,6 +49,13 @@ class GyroHeading:
         self.t: deque[float] = deque()  # sample stamps (s)
         self.integral: deque[float] = deque()  # integral at each stamp (rad)
         self.rate = 0.0  # latest yaw rate (rad/s)
+        self.gaps: deque[tuple[float, float]] = deque()  # (from, to) s: sample gaps longer than GYRO_MAX_GAP_S
+
+    def covers(self, t0: float, t1: float) -> bool:
+        """Whether the samples cover ``[t0, t1]`` (s) without a gap longer than :data:`GYRO_MAX_GAP_S`."""
+        if not self.t or self.t[-1] < t1 - GYRO_MAX_GAP_S or self.t[0] > t0 + GYRO_MAX_GAP_S:
+            return False
+        return not any(a < t1 and b > t0 for a, b in self.gaps)
 
     def add(self, t: float | FloatArray, wz: float | FloatArray, t_keep: float) -> None:
         """Yaw rates ``wz`` (rad/s) at stamps ``t`` (s); non-finite and out-of-order samples are
@@ -56,6 +69,8 @@ class GyroHeading:
                 t_prev = self.t[-1]
                 if ti <= t_prev:
                     continue
+                if ti - t_prev > GYRO_MAX_GAP_S:
+                    self.gaps.append((t_prev, ti))
                 self.integral.append(self.integral[-1] + 0.5 * (wi + self.rate) * (ti - t_prev))
             else:
                 self.integral.append(0.0)
@@ -64,6 +79,8 @@ class GyroHeading:
         while len(self.t) > 2 and self.t[1] < t_keep - 5.0:
             self.t.popleft()
             self.integral.popleft()
+        while self.gaps and self.gaps[0][1] < self.t[0]:
+            self.gaps.popleft()
 
     def at(self, t: float) -> float | None:
         """Integrated heading at ``t`` (rad); extrapolated with the last rate; None before any sample."""
@@ -124,7 +141,7 @@ class OdometryCorrector:
         variance (m^2) and direction (body frame) for the preintegrator (0, None outside a window)."""
         assert self.raw_last is not None and self.corr_last is not None
         step = _between3(self.raw_last, raw)
-        if self.fuse_gyro:
+        if self.fuse_gyro and self.gyro.covers(self.t_last, t):  # else (IMU data missing): the wheels' heading step
             g1, g0 = self.gyro.at(t), self.gyro.at(self.t_last)
             if g1 is not None and g0 is not None:
                 step[2] = g1 - g0
