@@ -18,15 +18,19 @@ from graphbounce.io.bags import read_run, write_run
 from graphbounce.testing.room import default_world, synthetic_contacts
 
 # (config, [sum x, sum y, sum yaw, sum cov, x_end, y_end, yaw_end]) from the starting commit's PF,
-# default_world(0), synthetic contacts, numpy.random.default_rng(7)
+# default_world(0), synthetic contacts, numpy.random.default_rng(7). The starting commit had no
+# noise self-calibration and no yaw-scale / translation-scale states: with those off (OLD) the
+# filter must still reproduce it bit for bit.
+OLD = dict(noise_calibration="profile", yaw_bias_sigma=0.0, yaw_scale_sigma=0.0, scale_sigma=0.0, sigma_d=0.05, sigma_f=0.3,
+           measured_distance_factor=0.5)
 REFERENCE = [
-    (dict(n_particles=200),
+    (dict(OLD, n_particles=200),
      [29315.61300298717, 15301.501282786987, 4758.588415129822, 122.82208764682021,
       0.601637223203332, 0.6547874469887558, -3.139240523711139]),
-    (dict(n_particles=200, state="position"),
+    (dict(OLD, n_particles=200, state="position"),
      [29314.739167942727, 15576.345534967782, 5075.87820182109, 89.67979107958718,
       0.6068089385349873, 0.8910919913004942, 3.0735737561498695]),
-    (dict(n_particles=200, yaw_bias_sigma=0.002, resample="always"),
+    (dict(OLD, n_particles=200, yaw_bias_sigma=0.002, resample="always"),
      [29236.243679931566, 14009.21197593683, -1390.3005768930736, 228.6755588405613,
       0.6215220609496124, 0.47388612582623435, -3.0922361968413012]),
 ]
@@ -112,3 +116,17 @@ def test_mcap_fast_read_keeps_rosbags_order_for_out_of_order_records(world, tmp_
     monkeypatch.setattr(bagread, "_collect_mcap_fast", lambda *a: False)
     slow = read_run(tmp_path / "shuffled")
     _same_run(fast, slow)
+
+
+def test_localize_command_does_not_import_what_it_does_not_use() -> None:
+    """A fresh `localize` process imports neither scipy.spatial (the planner's k-d tree, reached
+    through the params file's planner section) nor gtsam (the smoother) before it runs a filter."""
+    import os
+    import subprocess
+    import sys
+
+    code = ("import sys, graphbounce.cli, graphbounce.commands.localize, graphbounce.filters.pf, graphbounce.filters.ekf, "
+            "graphbounce.params; print(sorted(m for m in ('scipy.spatial', 'gtsam') if m in sys.modules))")
+    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1]))
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"

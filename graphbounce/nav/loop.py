@@ -7,11 +7,15 @@ follow the plan's segments, drive into the wall at bounce nodes until the IMU de
 back off along the contact normal and replan. It also replans when the estimate's uncertainty
 exceeds what the plan predicted by a margin, and when a planned contact does not happen within the
 expected distance. Before each plan, the controller's consistency guards apply the covariance
-inflations they collected (misses, surprising or ambiguous contacts); the loop declares arrival
-only when the estimate is at the goal, its uncertainty is within the threshold and no inflation is
-left unconfirmed by a later consistent contact (else it replans under a lower threshold, for a
-confirming contact; after ``max_confirmations`` such plans it stops with reason
-"uncertain_at_goal" rather than claim an arrival it cannot confirm).
+inflations they collected (misses, surprising or ambiguous contacts); from a covariance wider than
+``recover_above`` times the threshold (where the planner rarely finds a bounce plan) or when no
+plan is found, the loop first bumps the nearby wall that best reduces it (a recovery bump). The
+loop declares arrival only when the estimate is at the goal, its uncertainty is within the arrival
+bound, no inflation is left unconfirmed by a later confirming contact, and the robot has not driven
+more than ``confirm_after`` since its last confirming contact; otherwise it bumps a nearby wall
+(:meth:`~graphbounce.nav.controller.Controller.confirm_bump`; without one in reach it replans
+under a lower threshold) and comes back; after ``max_confirmations`` such attempts it stops with
+reason "uncertain_at_goal" rather than claim an arrival it cannot confirm.
 
 Estimators live in :mod:`graphbounce.nav.estimators`, the parameters in :mod:`graphbounce.nav.config`.
 Success is judged by the caller with ground truth (see :func:`graphbounce.nav.sim_robot.navigate_sim`).
@@ -123,6 +127,7 @@ class _Planning:
                     ctl.log.events.append((now, f"no bounce plan ({res.reason}); following the shortest path"))
                     res = fallback
         ctl.log.plans.append((now, res))
+        ctl.log.plan_states.append((now, np.asarray(pose[:2], float).copy(), np.asarray(cov, float).copy()))
         return res
 
 
@@ -168,6 +173,7 @@ def navigate(
     arrive_unc = cfg.arrive_max_uncertainty if cfg.arrive_max_uncertainty is not None else cfg.threshold + cfg.replan_margin
     replans = -1
     confirmations = 0
+    recoveries = 0
     reason = "timeout"
     arrived = False
     force_threshold: float | None = None
@@ -176,10 +182,24 @@ def navigate(
             reason = "too_many_replans"
             break
         ctl.apply_pending()
+        if (mode == "bounce" and cfg.recover_above is not None and recoveries < cfg.max_recoveries and force_threshold is None
+                and float(semi_major_sigma(est.current_position_cov())) > cfg.recover_above * cfg.threshold):
+            recoveries += 1
+            if ctl.confirm_bump("recovery"):
+                ctl.apply_pending()
         res = pl.plan(force_threshold)
         force_threshold = None
         replans += 1
         if not res.found:
+            doubt = ctl.unconfirmed or float(semi_major_sigma(est.current_position_cov())) > cfg.recover_above * cfg.threshold \
+                if cfg.recover_above is not None else False
+            if mode == "bounce" and doubt and recoveries < cfg.max_recoveries:
+                # the estimate is in doubt and may sit where the roadmap cannot reach: bump a nearby wall and retry
+                # (from a trusted estimate, an unreachable goal is a fact of the map: stop)
+                recoveries += 1
+                log.events.append((robot.now(), f"no plan ({res.reason}): recovery bump"))
+                if ctl.confirm_bump("recovery"):
+                    continue
             reason = "no_plan"
             log.events.append((robot.now(), f"no plan: {res.reason}: {res.message}"))
             break
@@ -216,15 +236,22 @@ def navigate(
         p = est.current_pose()[:2]
         if float(np.linalg.norm(p - goal)) < cfg.arrive_tolerance * 1.5:
             unc = float(semi_major_sigma(est.current_position_cov()))
-            doubtful = mode == "bounce" and cfg.consistency and bool(ctl.pending or ctl.unconfirmed or unc > arrive_unc)
+            stale = cfg.confirm_after is not None and ctl.since_consistent > cfg.confirm_after
+            doubtful = mode == "bounce" and cfg.consistency and bool(ctl.pending or ctl.unconfirmed or unc > arrive_unc or stale)
             if doubtful:
                 if confirmations >= cfg.max_confirmations:
                     reason = "uncertain_at_goal"  # the loop knows it cannot confirm: not an arrival
                     log.events.append((robot.now(), f"at the goal but still uncertain ({unc:.3f} m) after {confirmations} confirmation plans: giving up"))
                     break
                 confirmations += 1
-                why = "unconfirmed after an inflation" if (ctl.pending or ctl.unconfirmed) else f"uncertainty {unc:.3f} m > {arrive_unc:.3f} m"
-                log.events.append((robot.now(), f"at the goal but {why}: replan for a confirming contact"))
+                why = ("unconfirmed after an inflation" if (ctl.pending or ctl.unconfirmed) else
+                       f"uncertainty {unc:.3f} m > {arrive_unc:.3f} m" if unc > arrive_unc else f"{ctl.since_consistent:.1f} m since the last consistent contact")
+                log.events.append((robot.now(), f"at the goal but {why}: confirm"))
+                if cfg.confirm_bump:
+                    ctl.apply_pending()
+                    if ctl.confirm_bump():
+                        continue  # replan back to the goal from the confirmed (or inflated) estimate
+                log.events.append((robot.now(), "no wall to bump nearby: replan for a confirming contact"))
                 # a threshold below the current uncertainty: the plan must bounce
                 force_threshold = max(min(0.9 * arrive_unc, 0.5 * unc) if unc <= arrive_unc else 0.9 * arrive_unc, 1e-3)
                 continue
@@ -248,4 +275,5 @@ def navigate(
         noise_scale=pl.noise_scale,
         inflations=ctl.inflations,
         confirmations=confirmations,
+        confirm_bumps=ctl.confirm_bumps,
     )

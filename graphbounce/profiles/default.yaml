@@ -107,6 +107,11 @@ smoother:  # collision-factor smoother
 
 filters:  # EKF, PF and dead-reckoning baselines
   ekf:  # Collision-EKF options
+    noise_calibration: measured  # "measured" (the per-time terms of noise are replaced by the white odometry noise measured from the run, ...
+    measured_distance_factor: 0.25  # that factor
+    yaw_bias_sigma: 0.002  # pose state: prior 1-sigma of a heading-rate bias state (rad/s; a gyro bias; 0: no such state)
+    yaw_scale_sigma: 0.01  # pose state: prior 1-sigma of a yaw-increment scale error state (fraction; wheel-derived heading; 0: none)
+    scale_sigma: 0.0  # pose state: prior 1-sigma of a translation scale error state (fraction; 0: none)
     state: pose  # "position" (the paper's filter: x, y; heading from dead reckoning) or "pose" (x, y, heading; beyond the ...
     initial_sigma_xy: 0.05  # 1-sigma of the start position (m) when the run carries no covariance
     initial_sigma_yaw: 0.02  # 1-sigma of the start heading (rad) when the run carries no covariance (pose state)
@@ -124,14 +129,20 @@ filters:  # EKF, PF and dead-reckoning baselines
     n_particles: 1000  # number of particles N
     state: pose  # "pose" (x, y, yaw per particle) or "position" (the paper's exact filter: x, y; heading from odometry)
     noise_scale: 1.0  # multiplies the prediction noise's standard deviations
+    noise_calibration: measured  # "measured" (the per-time terms of noise are replaced by the white odometry noise measured from the run ...
+    measured_distance_factor: 0.1  # that factor
     init: gaussian  # "gaussian" around the known start or "uniform" over free space (unknown start)
     initial_sigma_xy: 0.05  # start position 1-sigma (m) when the run gives no covariance
     initial_sigma_yaw: 0.02  # start heading 1-sigma (rad) when the run gives no covariance (pose state)
     slip_window: 0.3  # after a contact, odometry into the obstacle is slip and is removed, until the robot stops pushing, at most ...
-    yaw_bias_sigma: 0.0  # 1-sigma of a per-particle heading-rate bias drawn at the start (rad/s; pose state; 0: none): the odometry ...
+    yaw_bias_sigma: 0.002  # 1-sigma of a per-particle heading-rate bias drawn at the start (rad/s; pose state; 0: none): the odometry ...
     yaw_bias_jitter: 0.0003  # 1-sigma added to each resampled particle's bias (rad/s)
-    sigma_d: 0.05  # contact distance standard deviation of Eq. 2 (m)
-    sigma_f: 0.3  # force-direction standard deviation of Eq. 2 (on the unit-vector difference)
+    yaw_scale_sigma: 0.01  # 1-sigma of a per-particle yaw-increment scale error (fraction; pose state; 0: none): heading drift with ...
+    yaw_scale_jitter: 0.001  # 1-sigma added to each resampled particle's yaw scale (fraction)
+    scale_sigma: 0.01  # 1-sigma of a per-particle translation scale error (fraction; pose state; 0: none)
+    scale_jitter: 0.001  # 1-sigma added to each resampled particle's translation scale (fraction)
+    sigma_d: 0.02  # contact distance standard deviation of Eq. 2 (m)
+    sigma_f: 0.05  # force-direction standard deviation of Eq. 2 (on the unit-vector difference)
     use_direction: true  # include the force-direction term of Eq. 2
     normal_source: normal  # "normal" (ESDF normal field) or "gradient" (bilinear ESDF gradient, normalised)
     resample: ess  # "ess" (when ESS < ess_fraction * N) or "always" (after every update, the paper)
@@ -184,7 +195,9 @@ nav:  # closed-loop navigation
   control_dt: 0.05  # control period (s)
   arrive_tolerance: 0.06  # a waypoint is reached when the estimate is within this distance (m)
   lookahead: 0.3  # the controller aims this far ahead along the current segment (m)
-  bounce_overshoot: 0.4  # a planned contact counts as missed after driving this far past the expected contact point (m)
+  bounce_overshoot: 0.4  # a planned contact counts as missed after driving this far past the expected contact point (m), or ...
+  miss_sigmas: 3.0  # that many standard deviations (the wall may be that much further than the estimate says; a contact tells ...
+  max_overshoot: 1.5  # but never further past the expected contact than this (m)
   backoff: 0.2  # distance to back off along the contact normal after a contact (m)
   settle: 0.15  # pause after a contact before backing off (s)
   replan_margin: 0.05  # replan at a waypoint whose estimated uncertainty exceeds the predicted one by more than this (m)
@@ -203,4 +216,12 @@ nav:  # closed-loop navigation
   alt_cost_gap: 4.0  # hypothesis cost gap (chi^2 units) under which an alternative face counts
   restart_estimator: true  # apply an inflation by restarting the online smoother from the current estimate with the inflated ...
   arrive_max_uncertainty: null  # declare arrival only when the position uncertainty (1-sigma semi-major, m) is at most this (None: the ...
-  max_confirmations: 4  # at most this many confirming re-plans at the goal; still doubtful after them, the loop stops with reason ...
+  max_confirmations: 6  # at most this many confirming attempts at the goal; still doubtful after them, the loop stops with reason ...
+  confirm_bump: true  # a confirming attempt at the goal bumps the nearby wall whose normal carries the most position variance ...
+  confirm_range: 3.0  # how far from the estimate a wall may be for that bump (m)
+  confirm_prior_max: 0.3  # a consistent contact confirms the estimate only when its prior position uncertainty (1-sigma semi-major, ...
+  confirm_gate: 5.99  # ... and its innovation (Mahalanobis squared, 2 dof) at most this
+  confirm_angle: 30.0  # ... and, in a planned bump, the felt force within this angle (deg) of the planned wall normal (and the ...
+  recover_above: 2.0  # in bounce mode, before a plan from a position uncertainty (1-sigma semi-major) above this multiple of the ...
+  max_recoveries: 10  # that limit
+  confirm_after: 5.0  # the estimate is also doubtful at the goal when the robot has driven more than this far (m, by the ...

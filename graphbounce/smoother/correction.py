@@ -10,14 +10,36 @@ while slipping against it) is removed and returned as extra variance for the pre
 from __future__ import annotations
 
 import math
+from bisect import bisect_right
 from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
 
-from graphbounce.core.geometry import between, compose
 from graphbounce.core.types import FloatArray
 from graphbounce.smoother.config import SmootherConfig
+
+
+def _compose3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """:func:`graphbounce.core.geometry.compose` of two single poses (3,), in scalar arithmetic (called per odometry message)."""
+    ax, ay, at = float(a[0]), float(a[1]), float(a[2])
+    bx, by, bt = float(b[0]), float(b[1]), float(b[2])
+    c, s = math.cos(at), math.sin(at)
+    return np.array([ax + c * bx - s * by, ay + s * bx + c * by, (at + bt + math.pi) % (2.0 * math.pi) - math.pi])
+
+
+def _between3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """:func:`graphbounce.core.geometry.between` of two single poses (3,), in scalar arithmetic."""
+    ax, ay, at = float(a[0]), float(a[1]), float(a[2])
+    c, s = math.cos(at), math.sin(at)
+    dx, dy = float(b[0]) - ax, float(b[1]) - ay
+    return np.array([c * dx + s * dy, -s * dx + c * dy, (float(b[2]) - at + math.pi) % (2.0 * math.pi) - math.pi])
+
+
+#: s: a gap between gyro samples longer than this is missing data (IMU rates are >= 100 Hz); an
+#: odometry step that overlaps one takes its heading from the wheels, not from an integral bridged
+#: across the gap (a dropped link or a stalled driver would otherwise turn into heading error)
+GYRO_MAX_GAP_S = 0.1
 
 
 class GyroHeading:
@@ -27,6 +49,13 @@ class GyroHeading:
         self.t: deque[float] = deque()  # sample stamps (s)
         self.integral: deque[float] = deque()  # integral at each stamp (rad)
         self.rate = 0.0  # latest yaw rate (rad/s)
+        self.gaps: deque[tuple[float, float]] = deque()  # (from, to) s: sample gaps longer than GYRO_MAX_GAP_S
+
+    def covers(self, t0: float, t1: float) -> bool:
+        """Whether the samples cover ``[t0, t1]`` (s) without a gap longer than :data:`GYRO_MAX_GAP_S`."""
+        if not self.t or self.t[-1] < t1 - GYRO_MAX_GAP_S or self.t[0] > t0 + GYRO_MAX_GAP_S:
+            return False
+        return not any(a < t1 and b > t0 for a, b in self.gaps)
 
     def add(self, t: float | FloatArray, wz: float | FloatArray, t_keep: float) -> None:
         """Yaw rates ``wz`` (rad/s) at stamps ``t`` (s); non-finite and out-of-order samples are
@@ -40,6 +69,8 @@ class GyroHeading:
                 t_prev = self.t[-1]
                 if ti <= t_prev:
                     continue
+                if ti - t_prev > GYRO_MAX_GAP_S:
+                    self.gaps.append((t_prev, ti))
                 self.integral.append(self.integral[-1] + 0.5 * (wi + self.rate) * (ti - t_prev))
             else:
                 self.integral.append(0.0)
@@ -48,6 +79,8 @@ class GyroHeading:
         while len(self.t) > 2 and self.t[1] < t_keep - 5.0:
             self.t.popleft()
             self.integral.popleft()
+        while self.gaps and self.gaps[0][1] < self.t[0]:
+            self.gaps.popleft()
 
     def at(self, t: float) -> float | None:
         """Integrated heading at ``t`` (rad); extrapolated with the last rate; None before any sample."""
@@ -58,7 +91,14 @@ class GyroHeading:
             return self.integral[-1] + self.rate * (t - gt[-1])
         if t <= gt[0]:
             return self.integral[0] - self.rate * (gt[0] - t)
-        return float(np.interp(t, np.asarray(gt), np.asarray(self.integral)))
+        # np.interp's arithmetic on the bracketing pair, found by bisection on the deque (converting
+        # the ~5 s of samples to arrays on every call made this quadratic-looking hot spot)
+        j = bisect_right(gt, t) - 1
+        x0, y0 = gt[j], self.integral[j]
+        if x0 == t:
+            return float(y0)
+        y1 = self.integral[j + 1]
+        return float((y1 - y0) / (gt[j + 1] - x0) * (t - x0) + y0)
 
 
 @dataclass
@@ -100,8 +140,8 @@ class OdometryCorrector:
         """The corrected pose (3,) for raw odometry ``raw`` at ``t`` (s), and the step's impact
         variance (m^2) and direction (body frame) for the preintegrator (0, None outside a window)."""
         assert self.raw_last is not None and self.corr_last is not None
-        step = between(self.raw_last, raw)
-        if self.fuse_gyro:
+        step = _between3(self.raw_last, raw)
+        if self.fuse_gyro and self.gyro.covers(self.t_last, t):  # else (IMU data missing): the wheels' heading step
             g1, g0 = self.gyro.at(t), self.gyro.at(self.t_last)
             if g1 is not None and g0 is not None:
                 step[2] = g1 - g0
@@ -124,7 +164,7 @@ class OdometryCorrector:
                     imp.removed += inward
                 if c.impact_window_mode == "auto" and dt > 0 and max(inward, 0.0) / dt < c.impact_slip_speed:
                     self.close_impact(t)
-        corr = compose(self.corr_last, step)
+        corr = _compose3(self.corr_last, step)
         self.raw_last, self.corr_last, self.t_last = np.asarray(raw, float).copy(), corr, t
         return corr, var, ndir
 
