@@ -110,6 +110,24 @@ def recorded_robot_radius(run: Run) -> float | None:
     return r if math.isfinite(r) and r > 0 else None
 
 
+#: where :func:`robot_radius_for` took the radius from
+RADIUS_FROM_USER, RADIUS_FROM_RUN, RADIUS_DEFAULT = "--robot-radius / --params", "meta.json", "default profile"
+
+
+def robot_radius_for(run: Run, given: float | None, default: float) -> tuple[float, str]:
+    """The radius (m) to inflate the map by for ``run``, and where it came from.
+
+    ``given`` (the user's, None when they named none) wins; else the radius the run's ``meta.json``
+    records; else ``default`` (the default profile's).
+    """
+    if given is not None:
+        return float(given), RADIUS_FROM_USER
+    recorded = recorded_robot_radius(run)
+    if recorded is not None:
+        return recorded, RADIUS_FROM_RUN
+    return float(default), RADIUS_DEFAULT
+
+
 def topic_substitutions(run: Run) -> list[str]:
     """One message per default topic the bag lacked and that was replaced by the bag's only topic of its type."""
     subs = run.meta.get("read_report", {}).get("topic_substitutions", {}) if isinstance(run.meta, dict) else {}

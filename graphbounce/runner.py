@@ -28,7 +28,7 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from graphbounce.checks import recorded_robot_radius, run_problems
+from graphbounce.checks import robot_radius_for, run_problems
 from graphbounce.core.esdf import ESDF, build_esdf
 from graphbounce.core.maps import load_map
 from graphbounce.errors import ConfigError, GraphBounceError, RunError
@@ -217,13 +217,7 @@ def localize_run_job(job: RunJob) -> dict[str, Any]:
     ``robot_radius`` / ``robot_radius_source`` say which radius inflated the map and where it came from.
     """
     run = read_run(job.run, **job.read)
-    recorded = recorded_robot_radius(run)
-    if job.robot_radius is not None:
-        radius, source = float(job.robot_radius), "--robot-radius / --params"
-    elif recorded is not None:
-        radius, source = recorded, "meta.json"
-    else:
-        radius, source = float(job.default_radius), "default profile"
+    radius, source = robot_radius_for(run, job.robot_radius, job.default_radius)
     esdf = cached_esdf(job.map, radius)
     warnings = run_problems(job.map, esdf, run, job.read.get("initial_pose"), job.read.get("initialpose_topic", "/initialpose"))
     est = localize(run, esdf, job.method, job.options)

@@ -27,7 +27,7 @@ from graphbounce.io.bags import read_run
 def run(args: argparse.Namespace) -> int:
     """Fit the profile of ``args.params`` to ``args.runs`` and write it to ``args.out``."""
     from graphbounce.commands.common import check_output_file
-    from graphbounce.checks import recorded_robot_radius
+    from graphbounce.checks import RADIUS_FROM_RUN, robot_radius_for
     from graphbounce.commands.common import note
     from graphbounce.commands.io_args import resolve_profile
     from graphbounce.params import dump_yaml, load_profile
@@ -43,13 +43,12 @@ def run(args: argparse.Namespace) -> int:
         if r.initial_pose is None:
             raise RunError(f"{path}: no initial pose (/initialpose topic or --initial-pose X Y YAW)")
         runs.append(r)
-    radius = float(args.robot_radius)
-    recorded = {recorded_robot_radius(r) for r in runs} - {None}
-    if not args.radius_given and recorded:
-        if len(recorded) > 1:
-            raise ConfigError(f"calibrate: the runs record different robot radii {sorted(recorded)} m (meta.json); "
-                              "calibrate one robot at a time or give --robot-radius")
-        radius = float(recorded.pop())
+    chosen = {robot_radius_for(r, args.robot_radius if args.radius_given else None, args.robot_radius) for r in runs}
+    if len(chosen) > 1:
+        raise ConfigError(f"calibrate: the runs record different robot radii {sorted(r for r, _ in chosen)} m (meta.json); "
+                          "calibrate one robot at a time or give --robot-radius")
+    radius, source = chosen.pop()
+    if source == RADIUS_FROM_RUN:
         note("calibrate", f"robot radius {radius:g} m from the runs' meta.json (written to the profile's robot.radius)")
     profile = replace(profile, robot=replace(profile.robot, radius=radius))
     esdf = build_esdf(occ, robot_radius=radius)

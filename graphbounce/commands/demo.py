@@ -101,7 +101,7 @@ def run(args: argparse.Namespace) -> int:
     quiet = bool(args.json)
     profile = profile_from_args(args)
     custom = bool(args.params or args.set)
-    robot = robot_from_profile(args)[0] if custom else load_robot("default")
+    robot = robot_from_profile(profile, f"--params {args.params or 'default'}")[0] if custom else load_robot("default")
     radius = float(profile.robot.radius)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

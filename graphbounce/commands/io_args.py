@@ -13,7 +13,7 @@ from __future__ import annotations
 import argparse
 from typing import TYPE_CHECKING, Any
 
-from graphbounce.checks import recorded_robot_radius
+from graphbounce.checks import robot_radius_for
 from graphbounce.commands.common import note, viewer_unreachable, warn
 from graphbounce.errors import ConfigError
 from graphbounce.io.bags import read_run
@@ -74,21 +74,17 @@ def read_run_from_args(args: argparse.Namespace) -> "Run":
 def take_recorded_radius(args: argparse.Namespace, run: "Run", command: str) -> str:
     """Use the robot radius the run's ``meta.json`` records unless the user named one; returns its source.
 
-    When ``args.radius_given`` is false (see :func:`resolve_profile`) and the run records its robot's
-    radius, ``args.robot_radius`` becomes that radius, with one note on stderr: the ESDF must be
-    inflated by the radius of the robot that recorded the run. Returns ``"--robot-radius / --params"``,
-    ``"meta.json"`` or ``"default profile"``.
+    :func:`graphbounce.checks.robot_radius_for` with the user's radius when ``args.radius_given``
+    (see :func:`resolve_profile`), else with ``args.robot_radius`` (the default profile's) as the
+    fallback; ``args.robot_radius`` becomes the result, with one note on stderr when the run's radius
+    replaces the default: the ESDF must be inflated by the radius of the robot that recorded the run.
     """
-    if args.radius_given:
-        return "--robot-radius / --params"
-    recorded = recorded_robot_radius(run)
-    if recorded is None:
-        return "default profile"
-    if recorded != args.robot_radius:
-        note(command, f"robot radius {recorded:g} m from the run's meta.json (the default profile's is {args.robot_radius:g} m; "
+    radius, source = robot_radius_for(run, args.robot_radius if args.radius_given else None, args.robot_radius)
+    if radius != args.robot_radius:
+        note(command, f"robot radius {radius:g} m from the run's meta.json (the default profile's is {args.robot_radius:g} m; "
                       "--robot-radius or --params override it)")
-        args.robot_radius = recorded
-    return "meta.json"
+        args.robot_radius = radius
+    return source
 
 
 def connect_to_viewer(args: argparse.Namespace, command: str) -> bool:

@@ -12,10 +12,13 @@ import argparse
 import sys
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from graphbounce.errors import ConfigError
 from graphbounce.io.atomic import dumps
+
+if TYPE_CHECKING:
+    from graphbounce.params import Profile
 
 
 def summarize(run: Any, out: str, wall_s: float, bumper_topic: str = "/hazard_detection") -> dict[str, Any]:
@@ -65,22 +68,21 @@ def pick_scenario(scenario: str | None, map_path: str | None) -> tuple[str, str 
     return "bump-tour", f"--map {map_path} without --scenario: generating a bump-tour on it (paper-localization runs on the bundled room only)"
 
 
-def robot_from_profile(args: argparse.Namespace) -> tuple[Any, dict[str, str]]:
-    """The simulated robot a params profile (``--params``/``--set``) describes, and its topic names.
+def robot_from_profile(profile: "Profile", source: str) -> tuple[Any, dict[str, str]]:
+    """The simulated robot a params profile describes, and its topic names.
 
     The robot is the profile's ``robot`` section over the simulator profile of the same name (or
     ``default``), with a bumper when ``topics.bumper`` is set; the topics are the profile's, so
-    ``localize --params`` reads the bag back with the same names.
+    ``localize --params`` reads the bag back with the same names. ``source`` names the profile in
+    error messages (e.g. ``--params turtlebot3``).
     """
     from dataclasses import asdict
 
-    from graphbounce.commands.io_args import profile_from_args
     from graphbounce.sim.robots import robot_from_dict
 
-    profile = profile_from_args(args)
     fields = asdict(profile.robot)
     fields["bumper"] = profile.topics.bumper is not None
-    robot = robot_from_dict(fields, profile.robot.name, f"--params {args.params or 'default'}: robot")
+    robot = robot_from_dict(fields, profile.robot.name, f"{source}: robot")
     t = profile.topics
     topics = {"odom_topic": t.odom, "imu_topic": t.imu, "initialpose_topic": t.initialpose, "ground_truth_topic": t.ground_truth}
     if t.bumper is not None:
@@ -101,19 +103,21 @@ def run(args: argparse.Namespace) -> int:
     radius = args.robot_radius
     if radius is not None and not (radius > 0):
         raise ConfigError(f"simulate: --robot-radius must be > 0 m, got {radius}")
+    from graphbounce.commands.common import note as print_note
+    from graphbounce.commands.io_args import profile_from_args
     from graphbounce.io.bags import write_run
     from graphbounce.sim.robots import load_robot
 
     topics: dict[str, str] = {}
     if args.params or args.set:
-        robot, topics = robot_from_profile(args)
+        robot, topics = robot_from_profile(profile_from_args(args), f"--params {args.params or 'default'}")
     if args.robot is not None:
         robot = load_robot(args.robot, seed=args.seed)  # --robot wins over --params for the simulated robot
     elif not topics:
         robot = load_robot("default")
     scenario, note = pick_scenario(args.scenario, args.map)
     if note and not args.json:
-        print(f"graphbounce simulate: note: {note}", file=sys.stderr)
+        print_note("simulate", note)
     t0 = time.perf_counter()
     sim_run = run_scenario(scenario, seed=args.seed, drive=args.drive, robot_radius=radius, map_path=args.map, robot=robot)
     wall = time.perf_counter() - t0
