@@ -17,7 +17,7 @@ from graphbounce.checks import robot_radius_for
 from graphbounce.commands.common import note, viewer_unreachable, warn
 from graphbounce.errors import ConfigError
 from graphbounce.io.bags import read_run
-from graphbounce.params import Profile, effective_profile
+from graphbounce.params import Profile, effective_profile, parse_override
 
 if TYPE_CHECKING:
     from graphbounce.run import Run
@@ -36,7 +36,7 @@ def radius_given(args: argparse.Namespace) -> bool:
     Call before :func:`resolve_profile` fills ``args.robot_radius`` from the profile.
     """
     return (args.robot_radius is not None or bool(args.params)
-            or any(item.replace(" ", "").startswith(("robot.radius=", "robot=")) for item in args.set))
+            or any(isinstance(r := parse_override(item).get("robot"), dict) and "radius" in r for item in args.set))
 
 
 def profile_from_args(args: argparse.Namespace) -> Profile:

@@ -95,8 +95,19 @@ def measure_odometry_noise(t: FloatArray, pose: FloatArray) -> OdometryWhiteNois
     v = np.stack([bx / safe, by / safe, dth / safe], 1)[ok]
     if len(v) < 30:
         return None
-    d = v[1:-1] - 0.5 * (v[:-2] + v[2:])
-    sig = 1.4826 * np.median(np.abs(d), axis=0) / np.sqrt(1.5)
+    sig = white_scale(v)
     vel = float(max(sig[0], sig[1]))
     med_dt = float(np.median(dt[ok]))
-    return OdometryWhiteNoise(vel, float(sig[2]), med_dt, vel * np.sqrt(med_dt), float(sig[2]) * np.sqrt(med_dt), int(len(d)))
+    return OdometryWhiteNoise(vel, float(sig[2]), med_dt, vel * np.sqrt(med_dt), float(sig[2]) * np.sqrt(med_dt), int(len(v) - 2))
+
+
+def white_scale(v: FloatArray) -> np.ndarray:
+    """Robust white-noise sigma per column of equally spaced samples ``v`` (n,) or (n, k): the
+    median absolute second difference ``v_k - (v_{k-1} + v_{k+1}) / 2`` (variance 1.5 sigma^2 for
+    white noise; the median ignores impacts and manoeuvres) scaled to a Gaussian sigma. Second
+    differences touching a non-finite sample are left out."""
+    v = np.asarray(v, float)
+    d = v[1:-1] - 0.5 * (v[:-2] + v[2:])
+    if np.isfinite(d).all():
+        return np.asarray(1.4826 * np.median(np.abs(d), axis=0) / np.sqrt(1.5))
+    return np.asarray(1.4826 * np.nanmedian(np.abs(np.where(np.isfinite(d), d, np.nan)), axis=0) / np.sqrt(1.5))

@@ -418,7 +418,6 @@ def _pose_ekf(run: Run, esdf: ESDF, cfg: EKFConfig, start: np.ndarray, steps: An
         cov[k] = P[:2, :2]
         yvar[k] = P[2, 2]
     drops = {f"ESDF gradient below min_grad_norm ({cfg.min_grad_norm}) at the prediction": flat}
-    if gated:
-        drops["direction update gated (force direction vs ESDF normal)"] = 0  # distance update still used
+    drops["direction update gated (force direction vs ESDF normal; distance update still used)"] = gated
     params = {name: float(s[ix[name]]) for name, _ in extra}
     return out, cov, yvar, used, free, {k: v for k, v in drops.items() if v}, params

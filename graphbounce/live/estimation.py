@@ -137,9 +137,9 @@ class Estimation:
         sm = seg.sm
         assert sm is not None
         if seg.gyro:  # wheel-only odometry heading: the smoother fuses the IMU yaw rate up to this stamp
-            g = ImuBlock.join(seg.gyro)
+            g = ImuBlock.join(seg.gyro)  # (only collected when the smoother fuses the gyro)
             k = int(np.searchsorted(g.t, t, side="left"))  # a block may reach the stamp or past it: keep those for later
-            if sm.fuse_gyro and k:
+            if k:
                 sm.add_gyro(g.t[:k], g.wz[:k])
             seg.gyro = [g.select(slice(k, None))] if k < len(g) else []
         if seg.imu and seg.imu_span() >= self.cfg.imu_block_s:
@@ -155,7 +155,8 @@ class Estimation:
             k = int(np.searchsorted(b.t, t, side="left"))  # samples at the stamp come after it (the merge's order)
             if k < len(b):
                 seg.imu.append(b.select(slice(k, None)))
-                seg.gyro.append(b.select(slice(k, None)))
+                if sm.fuse_gyro:
+                    seg.gyro.append(seg.imu[-1])
         self.last_odom = (t, used, raw)
         if sm.num_keyframes > nk or self.out.due():
             self._publish_pose(t_recv, False)
@@ -173,7 +174,8 @@ class Estimation:
             seg.pre_odom = b  # no odometry in this segment yet: the smoother cannot place a contact
             return
         seg.imu.append(b)
-        seg.gyro.append(b)
+        if seg.sm is not None and seg.sm.fuse_gyro:
+            seg.gyro.append(b)
         if seg.imu_span() >= 2.0 * self.cfg.imu_block_s:  # odometry late or absent: do not stall detection
             self._flush_imu(seg)
 

@@ -48,7 +48,6 @@ class Outputs:
         self._lat_t: list[float] = []  # per pose publication: message time (s), latency (s), at a contact
         self._lat: list[float] = []
         self._lat_c: list[bool] = []
-        self.contacts: list[tuple[float, np.ndarray]] = []
 
     def advertise(self, tr: Transport) -> None:
         """Declare the three publishers on ``tr``."""
@@ -90,7 +89,6 @@ class Outputs:
         p = np.array([pose[0], pose[1], yaw_n])
         self.pubs["contacts"].put(m.encode_pose_stamped(t_out, p, self.cfg.map_frame))
         self.published[self.cfg.contacts_topic] += 1
-        self.contacts.append((t, p))
         if self.on_publish is not None:
             self.on_publish("contact", t, p, {})
 

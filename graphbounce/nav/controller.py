@@ -324,9 +324,7 @@ class Controller:
                 sig_u = math.sqrt(max(float(u @ self.est.current_position_cov() @ u), 0.0))
                 s_iso = max(3.0 * sig_u, 0.2)
                 self.log.events.append((self.robot.now(), f"bounce towards ({target[0]:.2f}, {target[1]:.2f}) stalled after {driven:.2f} m of {expected:.2f} m"))
-                steps = int(math.ceil(cfg.backoff / (0.5 * cfg.speed * cfg.control_dt)))
-                for _ in range(steps):
-                    self.step(float(-u[0] * 0.5 * cfg.speed), float(-u[1] * 0.5 * cfg.speed), None)
+                self._back_off(-u)
                 self.feed(self.robot.command(0.0, 0.0, 0.0, cfg.settle))
                 self.pending.append((s_iso**2 * np.eye(2), np.zeros(2), f"stalled bounce: sigma {s_iso:.2f} m"))
                 return False, 0
@@ -443,6 +441,13 @@ class Controller:
         self.bounce(q, n)
         return True
 
+    def _back_off(self, direction: np.ndarray) -> None:
+        """Drive ``config.backoff`` m along the unit ``direction`` (map frame) at half speed."""
+        cfg = self.cfg
+        steps = int(math.ceil(cfg.backoff / (0.5 * cfg.speed * cfg.control_dt)))
+        for _ in range(steps):
+            self.step(float(direction[0] * 0.5 * cfg.speed), float(direction[1] * 0.5 * cfg.speed), None)
+
     def on_contact(self, planned: bool, normal: np.ndarray | None = None) -> None:
         """Record a contact, settle, and back off along the (estimated) normal."""
         cfg = self.cfg
@@ -454,7 +459,5 @@ class Controller:
         n, _ = self.esdf.normal(pose[:2])
         nn = float(np.linalg.norm(n))
         nrm = n / nn if nn > 0.3 else (np.asarray(normal, float) if normal is not None else np.zeros(2))
-        steps = int(math.ceil(cfg.backoff / (0.5 * cfg.speed * cfg.control_dt)))
-        for _ in range(steps):
-            self.step(float(nrm[0] * 0.5 * cfg.speed), float(nrm[1] * 0.5 * cfg.speed), None)
+        self._back_off(nrm)
         self.feed(self.robot.command(0.0, 0.0, 0.0, cfg.control_dt))

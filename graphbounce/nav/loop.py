@@ -191,8 +191,8 @@ def navigate(
         force_threshold = None
         replans += 1
         if not res.found:
-            doubt = ctl.unconfirmed or float(semi_major_sigma(est.current_position_cov())) > cfg.recover_above * cfg.threshold \
-                if cfg.recover_above is not None else False
+            doubt = ctl.unconfirmed or (cfg.recover_above is not None
+                                        and float(semi_major_sigma(est.current_position_cov())) > cfg.recover_above * cfg.threshold)
             if mode == "bounce" and doubt and recoveries < cfg.max_recoveries:
                 # the estimate is in doubt and may sit where the roadmap cannot reach: bump a nearby wall and retry
                 # (from a trusted estimate, an unreachable goal is a fact of the map: stop)

@@ -36,7 +36,6 @@ class OnlineNoise:
         self.esdf = esdf
         self.cfg = config
         self.fuse_gyro = fuse_gyro
-        self.measured: Any = None  # the latest OdometryWhiteNoise
         self._raw_hist: deque[tuple[float, np.ndarray]] = deque(maxlen=1000)
         self._measured_at = -math.inf
         self._scale_sum = np.zeros(2)
@@ -60,7 +59,6 @@ class OnlineNoise:
         m = measure_odometry_noise(np.array([h[0] for h in hist]), np.array([h[1] for h in hist]))
         if m is None:
             return None
-        self.measured = m
         yaw = base.yaw_per_sqrt_s if self.fuse_gyro else max(m.yaw_per_sqrt_s, 1e-5)
         return replace(base, xy_per_sqrt_s=max(m.xy_per_sqrt_s, 1e-5), yaw_per_sqrt_s=yaw,
                        xy_per_sqrt_m=base.xy_per_sqrt_m * self.cfg.noise_measure_distance,

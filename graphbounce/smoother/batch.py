@@ -20,7 +20,6 @@ from graphbounce.smoother.config import SmootherConfig
 from graphbounce.smoother.graph import C, X, FactorTag, KeyframeGraph
 from graphbounce.smoother.preintegration import corrected_delta
 
-NOISE_COMPONENTS = ("odom_t", "odom_y", "contact_d", "contact_n")
 
 
 @dataclass

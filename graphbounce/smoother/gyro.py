@@ -35,6 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from graphbounce.core.geometry import wrap_angle
+from graphbounce.core.noise import white_scale
 from graphbounce.run import ImuSeries, OdomSeries
 
 
@@ -69,18 +70,16 @@ class HeadingSource:
 
 def white_density(t: np.ndarray, x: np.ndarray) -> float:
     """White noise density (unit/sqrt(s)) of a sampled rate ``x(t)``: the robust scale of its second
-    differences ``x_k - (x_{k-1} + x_{k+1}) / 2`` (variance 1.5 sigma^2 for white noise; the median
-    ignores impacts and manoeuvres) times sqrt of the median sample period. nan with < 30 samples."""
+    differences (:func:`graphbounce.core.noise.white_scale`) times sqrt of the median sample period.
+    nan with < 30 finite second differences."""
     t = np.asarray(t, float)
     x = np.asarray(x, float)
     if len(x) < 32:
         return float("nan")
-    d = x[1:-1] - 0.5 * (x[:-2] + x[2:])
-    d = d[np.isfinite(d)]
-    if len(d) < 30:
+    if int(np.isfinite(x[1:-1] - 0.5 * (x[:-2] + x[2:])).sum()) < 30:
         return float("nan")
     dt = float(np.median(np.diff(t)))
-    return float(1.4826 * np.median(np.abs(d)) / np.sqrt(1.5) * np.sqrt(max(dt, 0.0)))
+    return float(white_scale(x) * np.sqrt(max(dt, 0.0)))
 
 
 def _interval_means(t_edges: np.ndarray, t: np.ndarray, x: np.ndarray) -> np.ndarray:

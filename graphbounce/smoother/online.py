@@ -179,11 +179,6 @@ class OnlineSmoother:
         return self.keyframe_graph.noise_scale
 
     @property
-    def measured_noise(self) -> Any:
-        """The latest online white-noise measurement (``OdometryWhiteNoise``), or None."""
-        return self._noise.measured
-
-    @property
     def contacts_detected(self) -> int:
         """Contacts offered (detected by the IMU detector or passed to :meth:`add_contact`)."""
         return self._contacts_detected

@@ -373,7 +373,7 @@ def _topic_listing(topics: dict[str, RawTopic]) -> str:
     return ", ".join(f"{t.name} ({t.msgtype}, {max(t.count, len(t.raws))} msgs)" for t in sorted(topics.values(), key=lambda x: x.name))
 
 
-def _substitute(topics: dict[str, RawTopic], name: str, default: str, types: Sequence[str], kind: str, option: str,
+def _substitute(topics: dict[str, RawTopic], name: str, default: str, types: Sequence[str], option: str,
                 report: dict[str, Any]) -> str:
     """``name``, or the bag's only topic of one of ``types`` when ``name`` is the default and the bag lacks it.
 
@@ -387,7 +387,7 @@ def _substitute(topics: dict[str, RawTopic], name: str, default: str, types: Seq
     candidates = [t.name for t in topics.values() if t.msgtype in types]
     if len(candidates) != 1:
         return name
-    report.setdefault("topic_substitutions", {})[name] = [candidates[0], kind, option]
+    report.setdefault("topic_substitutions", {})[name] = [candidates[0], types[0], option]
     return candidates[0]
 
 
@@ -455,7 +455,6 @@ def read_run(
 
     rejected: dict[str, int] = {}
     report: dict[str, Any] = {"path": str(p), "meta_json": meta_path}
-    wanted = [t for t in (odom_topic, imu_topic, initialpose_topic, ground_truth_topic, bumper_topic) if t]
     try:
         reader = AnyReader([bag], default_typestore=_LazyTypestore(False))
         reader.open()
@@ -476,15 +475,15 @@ def read_run(
         if not topics:
             raise RunError(f"{p}: bag is empty (no topics, no messages); expected {odom_topic} ({ODOMETRY}) and "
                            f"{imu_topic} ({IMU})")
-        odom_topic = _substitute(topics, odom_topic, "/odom", (ODOMETRY,), "nav_msgs/msg/Odometry", "odom-topic", report)
+        odom_topic = _substitute(topics, odom_topic, "/odom", (ODOMETRY,), "odom-topic", report)
         if imu_topic is not None:
-            imu_topic = _substitute(topics, imu_topic, "/imu", (IMU,), "sensor_msgs/msg/Imu", "imu-topic", report)
+            imu_topic = _substitute(topics, imu_topic, "/imu", (IMU,), "imu-topic", report)
         if initialpose_topic is not None and initial_pose is None:
             initialpose_topic = _substitute(topics, initialpose_topic, "/initialpose", (POSE_COV_STAMPED,),
-                                            "geometry_msgs/msg/PoseWithCovarianceStamped", "initialpose-topic", report)
+                                            "initialpose-topic", report)
         if ground_truth_topic is not None:
             ground_truth_topic = _substitute(topics, ground_truth_topic, "/ground_truth", (POSE_STAMPED,),
-                                             "geometry_msgs/msg/PoseStamped", "ground-truth-topic", report)
+                                             "ground-truth-topic", report)
         wanted = [t for t in (odom_topic, imu_topic, initialpose_topic, ground_truth_topic, bumper_topic) if t]
         conns = [c for c in reader.connections if c.topic in wanted]
         # Hot loop (~60 k messages): bound methods per connection, nothing else.
