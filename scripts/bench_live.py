@@ -24,7 +24,6 @@ Prints medians and percentiles, with ``uptime`` at start and end (the machine ma
 from __future__ import annotations
 
 import argparse
-import gc
 import json
 import math
 import os
@@ -40,6 +39,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from graphbounce.core.geometry import compose, inverse  # noqa: E402
+from graphbounce.io import rawmsg  # noqa: E402
 from graphbounce.live import messages as m  # noqa: E402
 from graphbounce.live.node import LiveConfig, LiveLocalizer  # noqa: E402
 from graphbounce.live.player import RecordedMessage, load_messages  # noqa: E402
@@ -72,11 +72,9 @@ def _set_stamp(buf: bytearray, t: float) -> None:
 
 
 def _odom_pose_offset(buf: bytes) -> int:
-    _, _, pos = m._fast_header(buf)  # noqa: SLF001 - the bench reuses the fixed layout
-    pos += (-(pos - 4)) % 4
-    n = struct.unpack_from("<I", buf, pos)[0]
-    end = pos + 4 + n
-    return end + (-(end - 4)) % 8
+    lay = rawmsg.read_layout(buf, m.ODOMETRY)
+    assert lay is not None
+    return lay.offsets["position"]
 
 
 def looped(base: list[RecordedMessage], seconds: float, bridge: np.ndarray | None = None) -> Iterator[RecordedMessage]:
@@ -162,30 +160,17 @@ def latency_run(base: list[RecordedMessage], esdf: Any, bridge: np.ndarray, seco
     """Long replay into ``live``; latency percentiles overall and per block of message time."""
     sink, source, closers = _transports(transport)
     live = LiveLocalizer(esdf, sink, LiveConfig(estimator=estimator, imu_block_s=IMU_BLOCK_S[0]))
-    pauses: dict[int, list[float]] = {0: [], 1: [], 2: []}
-    t_gc = [0.0]
-
-    def on_gc(phase: str, info: dict[str, Any]) -> None:  # garbage-collector pauses (all threads stop)
-        if phase == "start":
-            t_gc[0] = time.perf_counter()
-        else:
-            pauses[int(info["generation"])].append(time.perf_counter() - t_gc[0])
-
-    gc.callbacks.append(on_gc)
     live.start()
-    # record the message time of each latency sample (latency lists are appended in publish order)
     rss0 = _rss_mb()
     info = replay(live, source, looped(base, seconds, bridge), rate)
     live.drain(600.0)
     live.stop()
-    gc.callbacks.remove(on_gc)
     s = live.summary()
     out: dict[str, Any] = {"seconds_of_data": seconds, "rate": rate, "estimator": estimator, "transport": transport,
                            "wall_s": info["wall_s"], "messages": info["messages"], "dropped": s["dropped_total"],
                            "rejected": s["rejected_total"], "keyframes": s["keyframes"], "contacts_used": s["contacts_used"],
                            "contacts_detected": s["contacts_detected"], "latency": s["latency"], "rss_mb": [rss0, _rss_mb()],
-                           "gc_pauses": {f"gen{g}": {"n": len(v), "max_ms": round(1e3 * max(v), 2) if v else None,
-                                                     "total_ms": round(1e3 * sum(v), 1)} for g, v in pauses.items()}}
+                           "gc_pauses": s["profile"]["gc"], "profile": s["profile"]}
     t, lat, at_c = live.latency_samples()
     blocks = []
     if t.size:
@@ -350,7 +335,13 @@ def main(argv: list[str] | None = None) -> int:
         print(f"latency replay: {lr['seconds_of_data'] / 3600:.2f} h of data at {lr['rate']:g}x ({lr['transport']}, {lr['estimator']}): "
               f"{lr['messages']} messages in {lr['wall_s']:.0f} s, dropped {lr['dropped']}, contacts {lr['contacts_used']}/{lr['contacts_detected']}, "
               f"RSS {lr['rss_mb'][0]} -> {lr['rss_mb'][1]} MB")
-        print("  garbage-collector pauses: " + "; ".join(f"{g} n={v['n']} max {v['max_ms']} ms" for g, v in lr["gc_pauses"].items()))
+        print("  garbage-collector pauses: " + "; ".join(f"{g} n={v['n']} p99 {v['p99_ms']} max {v['max_ms']} ms total {v['total_s']} s"
+                                                     for g, v in lr["gc_pauses"].items()))
+        print("  solver stages (wall time per call):")
+        for k, v in lr["profile"]["stages"].items():
+            print(f"    {k:26s} n={v['n']:<8d} p50 {v['p50_ms']} ms  p99 {v['p99_ms']} ms  max {v['max_ms']} ms  total {v['total_s']} s")
+        for k, v in lr["profile"]["breakdown"].items():
+            print(f"  latency components, {k} (mean ms): " + ", ".join(f"{a} {b}" for a, b in v.items()))
         for k in ("outside_contacts", "at_contacts"):
             print(f"  {k:17s} p50 {la[k]['p50_ms']:.2f} ms  p99 {la[k]['p99_ms']:.2f} ms  max {la[k]['max_ms']:.1f} ms  (n={la[k]['n']})")
         for b in lr["blocks"]:

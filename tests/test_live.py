@@ -237,6 +237,51 @@ def test_imu_block_decoder_and_output_encoders_agree_with_rosbags(sim: dict) -> 
         assert m.encode_pose_stamped(tt, p, frame_k) == m.encode_pose_stamped(tt, p, frame_k, fast=False)
 
 
+def test_live_codecs_and_the_bag_codec_share_one_layout(sim: dict) -> None:
+    """live reads and writes single messages at graphbounce.io.rawmsg's offsets: its outputs are the
+    rows rawmsg.encode writes for the same values (and rosbags' bytes), its decoders read rawmsg's rows."""
+    from graphbounce.io import rawmsg
+
+    rng = np.random.default_rng(5)
+    n = 6
+    tt = rng.uniform(0.0, 2e9, n)
+    ns = np.round(tt * 1e9).astype(np.int64)
+    sec, nsec = ns // 1_000_000_000, ns % 1_000_000_000
+    p = np.column_stack([rng.normal(size=(n, 2)) * 20.0, rng.uniform(-3.1, 3.1, n)])
+    pos = np.column_stack([p[:, :2], np.zeros(n)])
+    quat = np.column_stack([np.zeros((n, 2)), np.sin(p[:, 2] / 2), np.cos(p[:, 2] / 2)])
+    cov = np.zeros((n, 36))
+    cov[:, [0, 1, 6, 7]] = rng.normal(size=(n, 4))
+    cov[:, 35] = rng.uniform(0.0, 1.0, n)
+    rows = {
+        m.POSE_COV_STAMPED: rawmsg.encode(m.POSE_COV_STAMPED, False, sec, nsec, {"position": pos, "orientation": quat, "pose_covariance": cov},
+                                          {"frame_id": "map"}),
+        m.POSE_STAMPED: rawmsg.encode(m.POSE_STAMPED, False, sec, nsec, {"position": pos, "orientation": quat}, {"frame_id": "map"}),
+        m.TF_MESSAGE: rawmsg.encode(m.TF_MESSAGE, False, sec, nsec, {"translation": pos, "rotation": quat},
+                                    {"frame_id": "map", "child_frame_id": "odom"}),
+    }
+    for i in range(n):
+        c6 = cov[i].reshape(6, 6)
+        live_pc = m.encode_pose_with_covariance(float(tt[i]), p[i], c6[:2, :2], float(c6[5, 5]), "map")
+        assert live_pc == rows[m.POSE_COV_STAMPED][i].tobytes() == m.encode_pose_with_covariance(float(tt[i]), p[i], c6[:2, :2], float(c6[5, 5]), "map", fast=False)
+        assert m.encode_pose_stamped(float(tt[i]), p[i], "map") == rows[m.POSE_STAMPED][i].tobytes()
+        assert m.encode_transform(float(tt[i]), p[i], "map", "odom") == rows[m.TF_MESSAGE][i].tobytes() \
+            == m.encode_transform(float(tt[i]), p[i], "map", "odom", fast=False)
+    # and the decoders read the bag codec's rows (frame strings of other lengths too)
+    od = rawmsg.encode(m.ODOMETRY, False, sec, nsec, {"position": pos, "orientation": quat, "linear": rng.normal(size=(n, 3)),
+                                                      "angular": rng.normal(size=(n, 3))}, {"frame_id": "odom_x", "child_frame_id": "base"})
+    lin = rawmsg.decode([r.tobytes() for r in od], m.ODOMETRY, False)
+    for i in range(n):
+        a = m.decode_odometry(od[i].tobytes())
+        assert a.frame_id == "odom_x" and a.child_frame_id == "base" and a.t == m.decode_odometry(od[i].tobytes(), fast=False).t
+        np.testing.assert_array_equal(a.twist, lin.floats["linear"][i][[0, 1]].tolist() + [lin.floats["angular"][i][2]])
+        np.testing.assert_allclose(a.pose, p[i], rtol=0, atol=1e-12)
+    im = rawmsg.encode(m.IMU, False, sec, nsec, {"linear_acceleration": pos, "angular_velocity": p}, {"frame_id": "imu"})
+    t, acc, gyro, frame = m.decode_imu_block([r.tobytes() for r in im])
+    assert frame == "imu" and np.array_equal(acc, pos) and np.array_equal(gyro, p) and np.array_equal(t, sec + 1e-9 * nsec)
+    np.testing.assert_array_equal(m.decode_imu(im[2].tobytes()).gyro, p[2])
+
+
 # --------------------------------------------------------------------------------------------
 # the localizer in memory
 
@@ -265,6 +310,11 @@ def test_live_in_memory_matches_offline_and_publishes_ros_messages(sim: dict) ->
     assert s["contacts_used"] == off.contacts_used == 3
     np.testing.assert_allclose([c.t for c in live.segments[0].sm.contacts], [c["t"] for c in off.extras["contacts"]], rtol=0, atol=1e-9)
     assert s["heading_source"]["used"] == off.extras["heading_source"] == "wheels" and s["heading_source"]["decided_by"].startswith("auto")
+    # the gyro's white noise is measured from the data (the first 10 s), as offline measures it from the
+    # whole run: the simulator's 0.003 rad/s per sample at 400 Hz is 1.5e-4 rad/sqrt(s); the prior is 3e-4
+    g_live, g_off = s["gyro_noise"]["used"], off.extras["heading_evidence"]["gyro_noise_measured"]
+    assert s["gyro_noise"]["source"].startswith("measured") and abs(g_live / g_off - 1.0) < 0.05 and abs(g_live / 1.5e-4 - 1.0) < 0.05
+    assert live.segments[0].sm.cfg.odometry_noise.yaw_per_sqrt_s == g_live
     # every published message decodes with rosbags into the right type and frames
     st = m.store()
     assert len(got["/graphbounce/pose"]) == s["published"]["/graphbounce/pose"] > 30
@@ -726,8 +776,29 @@ def test_heading_source_decided_online_or_taken_from_the_profile(sim: dict) -> N
     assert h["used"] == "wheels" and h["decided_by"].startswith("auto: the first 5.0 s") and h["evidence"]["standstill_intervals"] >= 10
     sm = live.segments[0].sm
     assert sm.fuse_gyro and sm.cfg.odometry_noise.yaw_per_sqrt_m == 0.0  # as localize_run configures a wheel heading
+    density = 0.002 * np.sqrt(1 / 400.0)  # the gyro's white noise: 0.002 rad/s per sample at 400 Hz
+    g = live.summary()["gyro_noise"]
+    assert g["source"].startswith("measured") and abs(g["used"] / density - 1.0) < 0.1 and sm.cfg.odometry_noise.yaw_per_sqrt_s == g["used"]
     t, _ = live.trajectory()
     assert len(t) == sum(x.topic == "/odom" for x in msgs)  # the held samples were replayed
+    # a wheel heading from the profile: the gyro noise is measured from the first gyro_noise_window s
+    live = LiveLocalizer(sim["esdf"], InMemoryTransport(InMemoryBus()), LiveConfig(gyro_noise_window=1.5),
+                         SmootherConfig(heading_source="wheels"), initial_pose=pose0)
+    live.outputs.pubs = _local(InMemoryBus(), sim["esdf"]).outputs.pubs
+    live.estimation.start_segment(pose0, None, None, "argument")
+    _feed(live, [x for x in msgs if x.t < 101.4])
+    assert live.segments[0].sm is None and live.summary()["gyro_noise"] is None
+    _feed(live, [x for x in msgs if x.t >= 101.4])
+    g = live.summary()["gyro_noise"]
+    assert "first 1.5 s" in g["source"] and abs(g["used"] / density - 1.0) < 0.15
+    assert live.segments[0].sm.cfg.odometry_noise.yaw_per_sqrt_s == g["used"]
+    assert len(live.trajectory()[0]) == sum(x.topic == "/odom" for x in msgs)
+    # noise_measure off: the profile's gyro_noise, at once
+    live = LiveLocalizer(sim["esdf"], InMemoryTransport(InMemoryBus()), LiveConfig(),
+                         SmootherConfig(heading_source="wheels", noise_measure=False, gyro_noise=4e-4))
+    live.estimation.start_segment(pose0, None, None, "argument")
+    assert live.segments[0].sm is not None and live.segments[0].sm.cfg.odometry_noise.yaw_per_sqrt_s == 4e-4
+    assert live.summary()["gyro_noise"]["used"] == 4e-4 and live.summary()["gyro_noise"]["source"].startswith("profile")
     # from the profile: used at once, said so
     live = LiveLocalizer(sim["esdf"], InMemoryTransport(InMemoryBus()), LiveConfig(), SmootherConfig(heading_source="gyro"))
     live.estimation.start_segment(pose0, None, None, "argument")

@@ -20,14 +20,20 @@ aligned to their size relative to the end of that header; ROS 1: packed, no alig
   twist linear (3), angular (3), covariance (36).
 - ``geometry_msgs/PoseStamped``: header, position (3), orientation (4).
 - ``geometry_msgs/PoseWithCovarianceStamped``: header, position (3), orientation (4), covariance (36).
+- ``tf2_msgs/TFMessage`` with one transform (written only, by ``live``): ``uint32`` count (= 1), then
+  a ``geometry_msgs/TransformStamped``: header, child_frame_id, translation (3), rotation (4).
 
 The encoder produces byte-identical output to ``rosbags``' ``serialize_cdr`` / ``serialize_ros1``
-(checked in tests/test_bags.py).
+(checked in tests/test_bags.py). :func:`layout` gives the byte offset of every field of one message
+(for given strings) from the same definitions: ``live`` reads and writes single messages with it
+(``struct`` at those offsets, the fastest way for one message), and :func:`encode` uses it too.
 """
 
 from __future__ import annotations
 
+import struct
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 
@@ -66,13 +72,137 @@ _BODIES: dict[str, list[Op]] = {
     ],
 }
 
-SUPPORTED_TYPES = frozenset(_BODIES)
+SUPPORTED_TYPES = frozenset(_BODIES)  # read (decode) and written (encode)
+
+TF_MESSAGE = "tf2_msgs/msg/TFMessage"
+_PREFIX: dict[str, list[Op]] = {TF_MESSAGE: [("u4", "count")]}  # fields before the header
+_WRITE_ONLY: dict[str, list[Op]] = {
+    TF_MESSAGE: [  # one geometry_msgs/msg/TransformStamped (sequence length 1)
+        ("str", "child_frame_id"),
+        ("f8", "translation", 3),
+        ("f8", "rotation", 4),
+    ],
+}
+LAYOUT_TYPES = SUPPORTED_TYPES | frozenset(_WRITE_ONLY)  # :func:`layout` and :func:`encode`
 
 _SIZE = {"u4": 4, "i4": 4, "f8": 8}
 
 
 def _ops(msgtype: str, ros1: bool) -> list[Op]:
-    return (_HEADER_ROS1 if ros1 else _HEADER_CDR) + _BODIES[msgtype]
+    body = _BODIES[msgtype] if msgtype in _BODIES else _WRITE_ONLY[msgtype]
+    return _PREFIX.get(msgtype, []) + (_HEADER_ROS1 if ros1 else _HEADER_CDR) + body
+
+
+@dataclass(frozen=True)
+class Layout:
+    """Where the fields of one message of ``msgtype`` sit, for given strings.
+
+    Attributes:
+        msgtype: ROS 2 style type name; ros1: ROS 1 serialisation (else little-endian CDR).
+        size: bytes of the message.
+        offsets: field name -> byte offset (a string: of its uint32 length).
+        counts: name of a double field -> number of doubles.
+        template: the message's bytes with the encapsulation header and the strings written and every
+            number zero (``count`` of a TFMessage: 1).
+        strings: the strings it was made for.
+    """
+
+    msgtype: str
+    ros1: bool
+    size: int
+    offsets: dict[str, int]
+    counts: dict[str, int]
+    template: bytes
+    strings: tuple[tuple[str, str], ...]
+
+
+def layout(msgtype: str, ros1: bool = False, strings: dict[str, str] | None = None) -> Layout:
+    """The :class:`Layout` of ``msgtype`` (one of :data:`LAYOUT_TYPES`) with ``strings`` (name ->
+    text: ``frame_id``, ``child_frame_id``; missing ones empty). Cached per type and strings."""
+    return _layout(msgtype, ros1, tuple(sorted((strings or {}).items())))
+
+
+@lru_cache(maxsize=512)
+def _layout(msgtype: str, ros1: bool, strings: tuple[tuple[str, str], ...]) -> Layout:
+    text = dict(strings)
+    offsets: dict[str, int] = {}
+    counts: dict[str, int] = {}
+    chunks: list[tuple[int, bytes]] = []
+    pos = 0 if ros1 else 4
+    for op in _ops(msgtype, ros1):
+        if op[0] == "str":
+            pos = _align(pos, 4, ros1)
+            data = text.get(op[1], "").encode()
+            if not ros1:
+                data += b"\x00"
+            offsets[op[1]] = pos
+            chunks.append((pos, struct.pack("<I", len(data)) + data))
+            pos += 4 + len(data)
+        elif op[0] in ("u4", "i4"):
+            pos = _align(pos, 4, ros1)
+            offsets[op[1]] = pos
+            if op[1] == "count":
+                chunks.append((pos, struct.pack("<I", 1)))
+            pos += 4
+        else:
+            pos = _align(pos, 8, ros1)
+            offsets[op[1]] = pos
+            counts[op[1]] = op[2]
+            pos += 8 * op[2]
+    buf = bytearray(pos)
+    if not ros1:
+        buf[1] = 1  # CDR_LE encapsulation
+    for p, data in chunks:
+        buf[p : p + len(data)] = data
+    return Layout(msgtype, ros1, pos, offsets, counts, bytes(buf), strings)
+
+
+def read_layout(buf: bytes, msgtype: str) -> Layout | None:
+    """The :class:`Layout` of one little-endian CDR message of ``msgtype`` (its strings read from
+    ``buf``); None when ``buf`` does not have that layout (another encapsulation, a bad string,
+    its length not the layout's plus at most 3 bytes of padding, as :func:`decode` accepts)."""
+    n = len(buf)
+    if n < 8 or buf[0] != 0 or buf[1] != 1:
+        return None
+    key: list = [msgtype]
+    pos = 4
+    for size, nbytes in _STRING_WALK[msgtype]:
+        pos = 4 + (pos - 4 + size - 1) // size * size
+        if nbytes:  # a fixed field
+            pos += nbytes
+            continue
+        if pos + 4 > n:
+            return None
+        k = _U32.unpack_from(buf, pos)[0]
+        end = pos + 4 + k
+        if k < 1 or end > n or buf[end - 1] != 0:
+            return None
+        key.append(buf[pos + 4 : end - 1])
+        pos = end
+    tkey = tuple(key)
+    lay = _READ_CACHE.get(tkey)
+    if lay is None:
+        names = [op[1] for op in _ops(msgtype, False) if op[0] == "str"]
+        lay = layout(msgtype, False, {nm: bytes(v).decode("utf-8", errors="replace") for nm, v in zip(names, key[1:])})
+        if len(_READ_CACHE) >= 512:
+            _READ_CACHE.clear()
+        _READ_CACHE[tkey] = lay
+    return lay if lay.size <= n <= lay.size + 3 else None
+
+
+_U32 = struct.Struct("<I")
+_READ_CACHE: dict[tuple, Layout] = {}
+
+
+def _string_walk(msgtype: str) -> list[tuple[int, int]]:
+    """The CDR fields of ``msgtype`` up to its last string, as (alignment, bytes; 0 = a string):
+    what :func:`read_layout` walks."""
+    ops = _ops(msgtype, False)
+    last = max(i for i, op in enumerate(ops) if op[0] == "str")
+    return [(4, 0) if op[0] == "str" else (_SIZE[op[0]], _SIZE[op[0]] * (op[2] if op[0] == "f8" else 1)) for op in ops[: last + 1]]
+
+
+_STRING_WALK = {mt: _string_walk(mt) for mt in sorted(LAYOUT_TYPES)}
 
 
 @dataclass
@@ -205,7 +335,7 @@ def encode(
     """Serialise ``n`` messages of ``msgtype`` with constant strings into an ``(n, length)`` uint8 array.
 
     Args:
-        msgtype: one of :data:`SUPPORTED_TYPES`.
+        msgtype: one of :data:`LAYOUT_TYPES`.
         ros1: True for ROS 1 serialisation (``seq`` is written as the row index), else CDR little-endian.
         sec, nsec: (n,) header stamp seconds and nanoseconds.
         floats: name -> (n, count) values; missing names are written as zeros.
@@ -215,41 +345,17 @@ def encode(
         One row of bytes per message, identical to ``rosbags``' serialisers.
     """
     n = len(sec)
-    ops = _ops(msgtype, ros1)
-    # First pass: layout (offsets) for the constant strings.
-    layout: list[tuple[Op, int, bytes | None]] = []
-    pos = 0 if ros1 else 4
-    for op in ops:
-        if op[0] == "str":
-            pos = _align(pos, 4, ros1)
-            data = strings.get(op[1], "").encode()
-            if not ros1:
-                data += b"\x00"
-            layout.append((op, pos, data))
-            pos += 4 + len(data)
-        elif op[0] in ("u4", "i4"):
-            pos = _align(pos, 4, ros1)
-            layout.append((op, pos, None))
-            pos += 4
-        else:
-            pos = _align(pos, 8, ros1)
-            layout.append((op, pos, None))
-            pos += 8 * op[2]
-    total = pos
-    buf = np.zeros((n, total), dtype=np.uint8)
-    if not ros1:
-        buf[:, 1] = 1  # CDR_LE encapsulation
+    lay = layout(msgtype, ros1, strings)  # offsets, and the strings written in the template
+    buf = np.tile(np.frombuffer(lay.template, dtype=np.uint8), (n, 1))
     scal = {"sec": sec, "nsec": nsec, "seq": np.arange(n)}
-    for op, p, data in layout:
-        if op[0] == "str":
-            assert data is not None
-            buf[:, p : p + 4] = np.frombuffer(np.uint32(len(data)).astype("<u4").tobytes(), dtype=np.uint8)
-            if data:
-                buf[:, p + 4 : p + 4 + len(data)] = np.frombuffer(data, dtype=np.uint8)
-        elif op[0] in ("u4", "i4"):
+    for op in _ops(msgtype, ros1):
+        p = lay.offsets[op[1]]
+        if op[0] in ("u4", "i4"):
+            if op[1] == "count":
+                continue  # 1, in the template
             vals = np.asarray(scal[op[1]]).astype("<" + op[0])
             buf[:, p : p + 4] = vals.view(np.uint8).reshape(n, 4)
-        else:
+        elif op[0] == "f8":
             count = op[2]
             vals = floats.get(op[1])
             if vals is None:

@@ -42,6 +42,9 @@ class LiveConfig:
             or gyro) is decided from the first this-many seconds of odometry and IMU (s of stamps),
             as :func:`~graphbounce.smoother.gyro.detect_heading_source` decides it offline from the
             whole run; nothing is estimated before (the samples are held and then replayed).
+        gyro_noise_window: with a wheel heading from the profile and ``SmootherConfig.noise_measure``,
+            the gyro's white noise density is measured from the first this-many seconds of IMU
+            (odometry stamps; held and replayed as above); with ``auto``, from the heading window.
     """
 
     odom_topic: str = "/odom"
@@ -65,11 +68,13 @@ class LiveConfig:
     imu_block_s: float = 0.1
     sync_wait: float = 0.2
     heading_window: float = 10.0
+    gyro_noise_window: float = 2.0
 
     def __post_init__(self) -> None:
         if self.estimator not in ESTIMATORS:
             raise ConfigError(f"LiveConfig.estimator: expected one of {ESTIMATORS}, got {self.estimator!r}")
-        for name in ("pose_rate", "transform_tolerance", "min_gap", "prestart_buffer", "sync_wait", "imu_block_s", "heading_window"):
+        for name in ("pose_rate", "transform_tolerance", "min_gap", "prestart_buffer", "sync_wait", "imu_block_s", "heading_window",
+                     "gyro_noise_window"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise ConfigError(f"LiveConfig.{name}: expected a finite number >= 0, got {v}")

@@ -6,7 +6,10 @@ As offline ``localize_run``: a detected contact enters the graph at the end of i
 (``SmootherConfig.contact_timing = "pulse-end"``, measured in the IMU, so it is given to the smoother
 once the IMU has reached the pulse-end search span past the onset); the heading source (wheels or
 gyro) comes from the profile, or, with ``heading_source: auto``, is decided from the first
-``heading_window`` s of data (held, then replayed). IMU samples reach the detector in blocks of
+``heading_window`` s of data (held, then replayed); with a wheel heading the gyro's white noise
+density is measured from the held IMU (the first ``heading_window`` s, or ``gyro_noise_window`` s
+when the profile names the heading source), as ``localize_run`` measures it from the whole run, and
+configures the smoother as it does (:func:`~graphbounce.smoother.localize.heading_config`). IMU samples reach the detector in blocks of
 ``imu_block_s`` s before the odometry message that follows, and the gyro (when the odometry heading
 comes from the wheels) before every odometry message.
 
@@ -17,8 +20,8 @@ pose, as AMCL re-initialises); :meth:`Estimation.trajectory` joins the segments.
 
 from __future__ import annotations
 
-import dataclasses
 import math
+import time
 from collections import deque
 from dataclasses import dataclass, field
 from typing import Any, Callable
@@ -29,10 +32,12 @@ from graphbounce.core.esdf import ESDF
 from graphbounce.detection import ContactDetector, DetectionConfig
 from graphbounce.live.config import LiveConfig
 from graphbounce.live.ingest import ImuBlock
+from graphbounce.live.profile import Profile
 from graphbounce.live.publish import Outputs
 from graphbounce.run import ImuSeries, OdomSeries
 from graphbounce.smoother.config import SmootherConfig
 from graphbounce.smoother.gyro import detect_heading_source
+from graphbounce.smoother.localize import heading_config, measured_gyro_noise
 from graphbounce.smoother.online import OnlineSmoother
 from graphbounce.smoother.preintegration import densify
 from graphbounce.smoother.timing import PULSE_SEARCH_S, pulse_end_times
@@ -76,15 +81,26 @@ class Estimation:
         out: the publishers.
         offset: internal timeline minus publisher clock (s) of a topic (for output stamps).
         status: one-line status messages.
+        prof: where the stage timings go (``gyro``, ``detector``, ``odometry``, ``keyframe``, ``contact``, ``heading``).
     """
 
     def __init__(self, esdf: ESDF, cfg: LiveConfig, smoother_cfg: SmootherConfig, detection_cfg: DetectionConfig,
-                 out: Outputs, offset: Callable[[str | None], float], status: Callable[[str], None]) -> None:
+                 out: Outputs, offset: Callable[[str | None], float], status: Callable[[str], None],
+                 prof: Profile | None = None) -> None:
+        self.prof = prof or Profile()
         self.esdf, self.cfg, self.smoother_cfg, self.detection_cfg = esdf, cfg, smoother_cfg, detection_cfg
         self.out, self.offset, self.status = out, offset, status
         self.heading: dict[str, Any] | None = None
         if smoother_cfg.heading_source != "auto":
             self.heading = {"used": smoother_cfg.heading_source, "decided_by": "profile (smoother.heading_source)"}
+        # the gyro's white noise (a wheel heading only): measured from the held first window, as
+        # localize_run measures it from the whole run, when noise_measure is on and there is an IMU
+        self._measure_gyro = bool(smoother_cfg.noise_measure and cfg.imu_topic)
+        self.gyro_noise: float | None = None  # measured (rad/sqrt(s)); None: the profile's
+        self.gyro_noise_info: dict[str, Any] | None = None
+        self._calibrated = not (self.heading is None or (self.heading["used"] == "wheels" and self._measure_gyro))
+        if self._calibrated and self.heading is not None and self.heading["used"] == "wheels":
+            self.gyro_noise_info = {"used": smoother_cfg.gyro_noise, "source": "profile (smoother.gyro_noise; nothing measured)"}
         self._hold: list[tuple[str, float, Any, float]] = []  # samples held until the heading is decided
         self._hold_t0: float | None = None  # first held odometry stamp
         self._recent: deque[tuple[str, float, Any, float]] = deque()  # the last prestart_buffer s
@@ -120,13 +136,13 @@ class Estimation:
 
     def _feed(self, kind: str, t: float, payload: Any, t_recv: float) -> None:
         seg = self.segments[-1]
-        if seg.sm is None:  # heading source not decided yet: hold the sample
+        if seg.sm is None:  # heading source or gyro noise not measured yet: hold the sample
             self._hold.append((kind, t, payload, t_recv))
             if kind == "odom":
                 if self._hold_t0 is None:
                     self._hold_t0 = t
-                if t - self._hold_t0 >= self.cfg.heading_window:
-                    self._decide_heading()
+                if t - self._hold_t0 >= self._window_s():
+                    self._calibrate()
             return
         if kind == "odom":
             self._feed_odom(seg, t, payload, t_recv)
@@ -140,14 +156,18 @@ class Estimation:
             g = ImuBlock.join(seg.gyro)  # (only collected when the smoother fuses the gyro)
             k = int(np.searchsorted(g.t, t, side="left"))  # a block may reach the stamp or past it: keep those for later
             if k:
+                t0 = time.perf_counter()
                 sm.add_gyro(g.t[:k], g.wz[:k])
+                self.prof.add("gyro", time.perf_counter() - t0)
             seg.gyro = [g.select(slice(k, None))] if k < len(g) else []
         if seg.imu and seg.imu_span() >= self.cfg.imu_block_s:
             self._flush_imu(seg)
         used, twist, raw = payload
         nk = sm.num_keyframes
         first = not seg.odom_t
+        t0 = time.perf_counter()
         sm.add_odometry(t, used, twist)
+        self.prof.add("keyframe" if sm.num_keyframes > nk else "odometry", time.perf_counter() - t0)
         seg.odom_t.append(t)
         seg.odom_pose.append(used)
         if first and seg.pre_odom is not None:  # the part of a block that came after this first stamp, as samples would
@@ -182,7 +202,9 @@ class Estimation:
     def _flush_imu(self, seg: Segment) -> None:
         b = ImuBlock.join(seg.imu)
         seg.imu = []
+        t0 = time.perf_counter()
         events = seg.detector.push(b.t, b.acc[:, :2])
+        self.prof.add("detector", time.perf_counter() - t0)
         for ev in events:
             # the sample that completed the event (first past its window): latency is counted from its arrival
             i = min(int(np.searchsorted(b.t, ev.t + self._window, side="right")), len(b) - 1)
@@ -212,7 +234,9 @@ class Estimation:
                     t_recv = max(t_recv, float(ring.recv[j]))
             n_before = len(sm.contacts)
             nk = sm.num_keyframes
+            t0 = time.perf_counter()
             sm.add_contact(t_c, ev.direction)
+            self.prof.add("contact", time.perf_counter() - t0)
             if len(sm.contacts) > n_before:
                 seg.contacts += 1
                 self.out.contact(sm, t_c, t_c - self.offset(self.cfg.imu_topic), ev.direction)
@@ -225,43 +249,51 @@ class Estimation:
         t, _, raw = self.last_odom
         self.out.pose(self.segments[-1].sm, t, t - self.offset(self.cfg.odom_topic), raw, t_recv, at_contact)
 
-    # --- the smoother and the heading source -----------------------------------------------------------
-    def _smoother_config(self, heading: str) -> SmootherConfig:
-        """The smoother configuration for a heading source, as ``localize_run`` makes it offline
-        (a wheel heading: the heading part of the odometry noise becomes the gyro's white noise)."""
-        cfg = self.smoother_cfg
-        rp = dataclasses.replace
-        if heading == "wheels":
-            if cfg.calibration:
-                cfg = rp(cfg, calibrated_noise=rp(cfg.calibrated_noise, yaw_per_sqrt_m=0.0, yaw_per_sqrt_s=cfg.gyro_noise))
-            else:
-                cfg = rp(cfg, noise=rp(cfg.noise, yaw_per_sqrt_m=0.0, yaw_per_sqrt_s=cfg.gyro_noise))
-        return rp(cfg, heading_source=heading) if cfg.heading_source != heading else cfg
+    # --- the smoother, the heading source and the gyro noise ---------------------------------------------
+    def _window_s(self) -> float:
+        """Seconds of odometry held before the smoother starts: the heading decision's window, or
+        (heading source from the profile) the gyro-noise window."""
+        return self.cfg.heading_window if self.heading is None else self.cfg.gyro_noise_window
 
     def _new_smoother(self, pose: np.ndarray, cov: np.ndarray | None) -> OnlineSmoother:
         assert self.heading is not None
-        return OnlineSmoother(self.esdf, pose, cov, self._smoother_config(self.heading["used"]), mode=self.cfg.estimator)
+        cfg = heading_config(self.smoother_cfg, self.heading["used"], self.gyro_noise)  # as localize_run configures it
+        return OnlineSmoother(self.esdf, pose, cov, cfg, mode=self.cfg.estimator)
 
-    def _decide_heading(self) -> None:
-        """Decide the heading source from the held samples, start the smoother and replay them."""
+    def _calibrate(self) -> None:
+        """Decide the heading source (``auto``) and measure the gyro's white noise (a wheel heading)
+        from the held samples, start the smoother and replay them."""
+        t_start = time.perf_counter()
         hold, self._hold, self._hold_t0 = self._hold, [], None
         od = [x for x in hold if x[0] == "odom"]
         im = ImuBlock.join([x[2] for x in hold if x[0] == "imu"]) if any(x[0] == "imu" for x in hold) else None
-        odom = OdomSeries(np.array([x[1] for x in od]), np.array([x[2][0] for x in od]).reshape(-1, 3),
-                          np.array([x[2][1] for x in od]).reshape(-1, 3))
-        if im is None:
-            imu = ImuSeries(np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3)))
-        else:
-            gyro = np.zeros((len(im), 3))
-            gyro[:, 2] = im.wz
-            imu = ImuSeries(im.t, im.acc, gyro)
-        hs = detect_heading_source(odom, imu)
-        span = float(odom.t[-1] - odom.t[0]) if len(odom) else 0.0
-        self.heading = {"used": hs.source, "decided_by": f"auto: the first {span:.1f} s of odometry and IMU",
-                        "evidence": {"standstill_intervals": hs.standstill_intervals, "odom_std": hs.odom_std,
-                                     "gyro_std": hs.gyro_std, "bias_offset": hs.bias_offset,
-                                     "bias_offset_sigma": hs.bias_offset_sigma}}
-        self.status(f"heading source: {hs.source} ({self.heading['decided_by']}; set smoother.heading_source to fix it)")
+        span = float(od[-1][1] - od[0][1]) if od else 0.0
+        if self.heading is None:
+            odom = OdomSeries(np.array([x[1] for x in od]), np.array([x[2][0] for x in od]).reshape(-1, 3),
+                              np.array([x[2][1] for x in od]).reshape(-1, 3))
+            if im is None:
+                imu = ImuSeries(np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3)))
+            else:
+                gyro = np.zeros((len(im), 3))
+                gyro[:, 2] = im.wz
+                imu = ImuSeries(im.t, im.acc, gyro)
+            hs = detect_heading_source(odom, imu)
+            self.heading = {"used": hs.source, "decided_by": f"auto: the first {span:.1f} s of odometry and IMU",
+                            "evidence": {"standstill_intervals": hs.standstill_intervals, "odom_std": hs.odom_std,
+                                         "gyro_std": hs.gyro_std, "bias_offset": hs.bias_offset,
+                                         "bias_offset_sigma": hs.bias_offset_sigma}}
+            self.status(f"heading source: {hs.source} ({self.heading['decided_by']}; set smoother.heading_source to fix it)")
+        if self.heading["used"] == "wheels":
+            g = measured_gyro_noise(self.smoother_cfg, im.t, im.wz) if (self._measure_gyro and im is not None) else None
+            self.gyro_noise = g
+            if g is not None:
+                self.gyro_noise_info = {"used": g, "source": f"measured: white density of the IMU yaw rate over the first "
+                                        f"{float(im.t[-1] - im.t[0]):.1f} s ({len(im)} samples)"}
+            else:
+                why = "nothing measured" if not self._measure_gyro else "too few IMU samples in the first window"
+                self.gyro_noise_info = {"used": self.smoother_cfg.gyro_noise, "source": f"profile (smoother.gyro_noise; {why})"}
+            self.status(f"gyro white noise: {self.gyro_noise_info['used']:.3g} rad/sqrt(s) ({self.gyro_noise_info['source']})")
+        self._calibrated = True
         for seg in self.segments:
             if seg.sm is None:
                 seg.sm = self._new_smoother(*seg.init)
@@ -273,6 +305,7 @@ class Estimation:
                 self._feed(kind, t, payload, t_recv)
         finally:
             self._replaying = False
+        self.prof.add("calibration + replay", time.perf_counter() - t_start)
         last_recv = next((x[3] for x in reversed(hold) if x[0] == "odom"), None)
         if last_recv is not None and self.last_odom is not None and self.segments[-1].sm is not None and self.segments[-1].sm.num_keyframes:
             self._publish_pose(last_recv, False)
@@ -284,11 +317,15 @@ class Estimation:
         if self.segments:
             self.reinitialisations += 1
             self.status(f"re-initialising from {source}: x {pose[0]:.3f} y {pose[1]:.3f} yaw {pose[2]:.3f}")
-        if self.heading is None:  # deciding: the new segment's samples restart the decision window
+        if not self._calibrated:  # measuring: the new segment's samples restart the window
             sm = None
             self._hold, self._hold_t0 = [], None
-            self.status(f"deciding the heading source (wheels or gyro) from the first {self.cfg.heading_window:g} s of data "
-                        "(set smoother.heading_source in the profile to skip)")
+            if self.heading is None:
+                self.status(f"deciding the heading source (wheels or gyro) from the first {self.cfg.heading_window:g} s of data "
+                            "(set smoother.heading_source in the profile to skip)")
+            else:
+                self.status(f"measuring the gyro's white noise from the first {self.cfg.gyro_noise_window:g} s of IMU "
+                            "(smoother.noise_measure: false uses smoother.gyro_noise)")
         else:
             sm = self._new_smoother(pose, cov)
         if self.segments and self.segments[-1].sm is not None and self.segments[-1].pending:
@@ -313,8 +350,8 @@ class Estimation:
     def finish(self) -> None:
         """End of the stream: decide the heading source with the data there is, give the smoother the
         contacts still waiting for IMU past their pulse."""
-        if self.heading is None and self._hold:
-            self._decide_heading()
+        if not self._calibrated and self._hold:
+            self._calibrate()
         seg = self.segments[-1] if self.segments else None
         if seg is not None and seg.sm is not None and seg.pending:
             self._resolve_contacts(seg, True)

@@ -33,6 +33,7 @@ from graphbounce.core.geometry import compose, inverse
 from graphbounce.errors import ConfigError
 from graphbounce.live import messages as m
 from graphbounce.live.config import LiveConfig
+from graphbounce.live.profile import Profile
 from graphbounce.live.transport import Received
 from graphbounce.live.typehash import rihs01
 
@@ -150,11 +151,13 @@ class Intake:
         on_initial_pose: called at once (not merged) with (pose (3,) map, covariance (3, 3) or None,
             stamp on the odometry's internal timeline or None when unstamped).
         status: one-line status messages (publisher restarts, internal errors).
+        prof: where the stage timings go (``decode``, ``merge``, ``queue_wait`` of odometry samples).
     """
 
     def __init__(self, cfg: LiveConfig, on_odom: OdomSink, on_imu: ImuSink, on_initial_pose: PoseSink,
-                 status: Callable[[str], None]) -> None:
+                 status: Callable[[str], None], prof: Profile | None = None) -> None:
         self.cfg = cfg
+        self.prof = prof or Profile()
         c = cfg
         self._types: dict[str, str] = {c.odom_topic: m.ODOMETRY, c.initialpose_topic: m.POSE_COV_STAMPED}
         if c.imu_topic:
@@ -240,19 +243,27 @@ class Intake:
 
         The IMU samples between two initial-pose samples are admitted as one run after the other
         topics' samples (admission is per stream; the merge restores the stamp order)."""
-        imu = self.cfg.imu_topic
+        imu, odom = self.cfg.imu_topic, self.cfg.odom_topic
+        prof = self.prof
+        t0 = time.perf_counter()
+        take = prof.t_take
         run: list[Received] = []
         for r in rs:
             if r.topic == imu:
                 run.append(r)
                 continue
-            if run and r.topic != self.cfg.odom_topic:
+            if r.topic == odom:
+                prof.add("queue_wait", take - r.t_recv)
+            elif run:
                 self._imu(run)
                 run = []
             self._guard(self._one, r)
         if run:
             self._imu(run)
+        t1 = time.perf_counter()
+        prof.add("decode", t1 - t0)
         self._guard(self.release, False)
+        prof.add("merge+estimate", time.perf_counter() - t1)
 
     def _imu(self, run: list[Received]) -> None:
         if len(run) >= 2:

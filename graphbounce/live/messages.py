@@ -21,11 +21,13 @@ from typing import Any
 
 import numpy as np
 
+from graphbounce.io import rawmsg
+
 ODOMETRY = "nav_msgs/msg/Odometry"
 IMU = "sensor_msgs/msg/Imu"
 POSE_COV_STAMPED = "geometry_msgs/msg/PoseWithCovarianceStamped"
 POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
-TF_MESSAGE = "tf2_msgs/msg/TFMessage"
+TF_MESSAGE = rawmsg.TF_MESSAGE
 CONTACT_TYPE = POSE_STAMPED  # a contact: robot centre at impact, orientation = outward wall normal (map)
 
 
@@ -96,84 +98,78 @@ class PoseSample:
     frame_id: str
 
 
-_HEAD = struct.Struct("<iII")  # header.stamp.sec, header.stamp.nanosec, frame_id length (incl. NUL)
-_U32 = struct.Struct("<I")
-_ODOM = struct.Struct("<85d")  # pose: position 3, orientation 4, cov 36; twist: linear 3, angular 3, cov 36
-_IMU = struct.Struct("<37d")  # orientation 4, cov 9, angular velocity 3, cov 9, linear acceleration 3, cov 9
+_STAMP = struct.Struct("<iI")  # header.stamp.sec, header.stamp.nanosec
+_D3 = struct.Struct("<3d")
+_D4 = struct.Struct("<4d")
 
 
-def _fast_header(buf: bytes) -> tuple[float, str, int]:
-    """(stamp s, frame_id, position after it) of a little-endian CDR message starting with a Header."""
-    if len(buf) < 17 or buf[0] != 0 or buf[1] != 1:
-        raise DecodeError("not little-endian CDR")
-    sec, nsec, n = _HEAD.unpack_from(buf, 4)
-    end = 16 + n
-    if n == 0 or end > len(buf) or buf[end - 1] != 0:
-        raise DecodeError("undecodable (bad string)")
-    return sec + 1e-9 * nsec, buf[16 : end - 1].decode("utf-8", "replace"), end
+@lru_cache(maxsize=64)
+def _doubles(n: int) -> struct.Struct:
+    return struct.Struct(f"<{n}d")
 
 
 def _fast_odometry(buf: bytes) -> OdomSample:
-    t, frame, pos = _fast_header(buf)
-    pos += (-(pos - 4)) % 4
-    n = _U32.unpack_from(buf, pos)[0]
-    end = pos + 4 + n
-    if n == 0 or end > len(buf) or buf[end - 1] != 0:
-        raise DecodeError("undecodable (bad string)")
-    child = buf[pos + 4 : end - 1].decode("utf-8", "replace")
-    pos = end + (-(end - 4)) % 8
-    if pos + _ODOM.size != len(buf):
-        raise DecodeError("undecodable (length)")
-    d = _ODOM.unpack_from(buf, pos)
-    if not (math.isfinite(d[0]) and math.isfinite(d[1]) and math.isfinite(d[43]) and math.isfinite(d[44]) and math.isfinite(d[48])):
+    lay = rawmsg.read_layout(buf, ODOMETRY)
+    if lay is None:
+        raise DecodeError("undecodable (layout)")
+    o = lay.offsets
+    sec, nsec = _STAMP.unpack_from(buf, o["sec"])
+    x, y, _ = _D3.unpack_from(buf, o["position"])
+    qx, qy, qz, qw = _D4.unpack_from(buf, o["orientation"])
+    vx, vy, _ = _D3.unpack_from(buf, o["linear"])
+    wz = _D3.unpack_from(buf, o["angular"])[2]
+    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(vx) and math.isfinite(vy) and math.isfinite(wz)):
         raise DecodeError("NaN/inf field")
-    yaw = _yaw_xyzw(d[3], d[4], d[5], d[6])
-    return OdomSample(t, np.array((d[0], d[1], yaw)), np.array((d[43], d[44], d[48])), frame, child)
+    s = dict(lay.strings)
+    return OdomSample(sec + 1e-9 * nsec, np.array((x, y, _yaw_xyzw(qx, qy, qz, qw))), np.array((vx, vy, wz)),
+                      s["frame_id"], s["child_frame_id"])
 
 
 def _fast_imu(buf: bytes) -> ImuSample:
-    t, frame, pos = _fast_header(buf)
-    pos += (-(pos - 4)) % 8
-    if pos + _IMU.size != len(buf):
-        raise DecodeError("undecodable (length)")
-    d = _IMU.unpack_from(buf, pos)
-    if not (math.isfinite(d[25]) and math.isfinite(d[26]) and math.isfinite(d[15])):
+    lay = rawmsg.read_layout(buf, IMU)
+    if lay is None:
+        raise DecodeError("undecodable (layout)")
+    o = lay.offsets
+    sec, nsec = _STAMP.unpack_from(buf, o["sec"])
+    acc = _D3.unpack_from(buf, o["linear_acceleration"])
+    gyro = _D3.unpack_from(buf, o["angular_velocity"])
+    if not (math.isfinite(acc[0]) and math.isfinite(acc[1]) and math.isfinite(gyro[2])):
         raise DecodeError("NaN/inf field")  # acceleration x, y (contacts) or gyro z (heading fusion)
-    return ImuSample(t, np.array(d[25:28]), np.array(d[13:16]), frame)
+    return ImuSample(sec + 1e-9 * nsec, np.array(acc), np.array(gyro), lay.strings[0][1])
 
 
 def decode_imu_block(payloads: list[bytes]) -> tuple[np.ndarray, np.ndarray, np.ndarray, str] | None:
     """Decode many little-endian CDR sensor_msgs/msg/Imu payloads of one layout at once (numpy views
-    on the joined bytes): stamps (n,) s, linear acceleration (n, 3) m/s^2, angular velocity (n, 3)
-    rad/s and the frame id. None when any payload differs from the first one's layout (length,
-    encapsulation, frame id) or has a NaN/inf acceleration x/y or gyro z: decode those one by one
-    with :func:`decode_imu`, which says what is wrong."""
+    on the joined bytes, at the offsets of :func:`graphbounce.io.rawmsg.layout`): stamps (n,) s,
+    linear acceleration (n, 3) m/s^2, angular velocity (n, 3) rad/s and the frame id. None when any
+    payload differs from the first one's layout (length, encapsulation, frame id) or has a NaN/inf
+    acceleration x/y or gyro z: decode those one by one with :func:`decode_imu`, which says what is wrong."""
     n = len(payloads)
     if n == 0:
         return None
     first = payloads[0]
     size = len(first)
-    try:
-        _, frame, pos = _fast_header(first)
-    except (DecodeError, struct.error):
-        return None
-    pos += (-(pos - 4)) % 8
-    if pos + _IMU.size != size:
+    lay = rawmsg.read_layout(first, IMU)
+    if lay is None:
         return None
     buf = b"".join(payloads)
     if len(buf) != n * size:
         return None
-    rows = np.frombuffer(buf, dtype=np.uint8).reshape(n, size)
-    head = rows[:, :pos]
-    if n > 1 and not ((head[:, :4] == head[0, :4]).all() and (head[:, 12:] == head[0, 12:]).all()):
-        return None
-    sec = np.ndarray((n,), dtype="<i4", buffer=buf, offset=4, strides=(size,))
-    nsec = np.ndarray((n,), dtype="<u4", buffer=buf, offset=8, strides=(size,))
-    d = np.ndarray((n, 37), dtype="<f8", buffer=buf, offset=pos, strides=(size, 8))
-    if not (np.isfinite(d[:, 25]).all() and np.isfinite(d[:, 26]).all() and np.isfinite(d[:, 15]).all()):
+    o = lay.offsets
+    fixed = o["orientation"]  # everything before the doubles but the stamp is the same in every payload
+    if n > 1:
+        rows = np.frombuffer(buf, dtype=np.uint8).reshape(n, size)
+        head = rows[:, :fixed]
+        if not ((head[:, : o["sec"]] == head[0, : o["sec"]]).all() and (head[:, o["frame_id"]:] == head[0, o["frame_id"]:]).all()):
+            return None
+    sec = np.ndarray((n,), dtype="<i4", buffer=buf, offset=o["sec"], strides=(size,))
+    nsec = np.ndarray((n,), dtype="<u4", buffer=buf, offset=o["nsec"], strides=(size,))
+    acc = np.ndarray((n, 3), dtype="<f8", buffer=buf, offset=o["linear_acceleration"], strides=(size, 8))
+    gyro = np.ndarray((n, 3), dtype="<f8", buffer=buf, offset=o["angular_velocity"], strides=(size, 8))
+    if not (np.isfinite(acc[:, 0]).all() and np.isfinite(acc[:, 1]).all() and np.isfinite(gyro[:, 2]).all()):
         return None
     t = sec.astype(np.float64) + 1e-9 * nsec.astype(np.float64)
-    return t, np.array(d[:, 25:28], dtype=np.float64), np.array(d[:, 13:16], dtype=np.float64), frame
+    return t, np.array(acc, dtype=np.float64), np.array(gyro, dtype=np.float64), lay.strings[0][1]
 
 
 def _yaw_xyzw(x: float, y: float, z: float, w: float) -> float:
@@ -190,8 +186,8 @@ def decode_odometry(payload: bytes, fast: bool = True) -> OdomSample:
     if fast:
         try:
             return _fast_odometry(payload)
-        except (DecodeError, struct.error) as exc:
-            if isinstance(exc, DecodeError) and str(exc) in ("NaN/inf field", "zero quaternion"):
+        except DecodeError as exc:
+            if str(exc) in ("NaN/inf field", "zero quaternion"):
                 raise
     m = _deserialize(payload, ODOMETRY)
     p, tw = m.pose.pose, m.twist.twist
@@ -210,8 +206,8 @@ def decode_imu(payload: bytes, fast: bool = True) -> ImuSample:
     if fast:
         try:
             return _fast_imu(payload)
-        except (DecodeError, struct.error) as exc:
-            if isinstance(exc, DecodeError) and str(exc) == "NaN/inf field":
+        except DecodeError as exc:
+            if str(exc) == "NaN/inf field":
                 raise
     m = _deserialize(payload, IMU)
     a, g = m.linear_acceleration, m.angular_velocity
@@ -243,36 +239,24 @@ def _header(t: float, frame: str) -> Any:
     return store().types["std_msgs/msg/Header"](stamp=s_to_stamp(t), frame_id=frame)
 
 
-class _CdrWriter:
-    """Little-endian CDR (encapsulation CDR_LE) of the few fixed layouts ``live`` publishes."""
-
-    def __init__(self) -> None:
-        self.b = bytearray(b"\x00\x01\x00\x00")
-
-    def _align(self, n: int) -> None:
-        self.b += bytes((-(len(self.b) - 4)) % n)
-
-    def u32(self, v: int) -> None:
-        self._align(4)
-        self.b += _U32.pack(v)
-
-    def stamp(self, t: float) -> None:
-        ns = int(round(t * 1e9))
-        self._align(4)
-        self.b += struct.pack("<iI", ns // 1_000_000_000, ns % 1_000_000_000)
-
-    def string(self, s: str) -> None:
-        e = s.encode() + b"\x00"
-        self.u32(len(e))
-        self.b += e
-
-    def doubles(self, v: Any) -> None:
-        self._align(8)
-        self.b += struct.pack(f"<{len(v)}d", *v)
+def _pack(msgtype: str, strings: dict[str, str], t: float, doubles: dict[str, tuple[float, ...]]) -> bytes:
+    """One little-endian CDR message written at the offsets of :func:`graphbounce.io.rawmsg.layout`
+    (the template holds the encapsulation header and the strings): stamp ``t`` s and the doubles."""
+    lay = rawmsg.layout(msgtype, False, strings)
+    b = bytearray(lay.template)
+    ns = int(round(t * 1e9))
+    _STAMP.pack_into(b, lay.offsets["sec"], ns // 1_000_000_000, ns % 1_000_000_000)
+    for name, v in doubles.items():
+        _doubles(len(v)).pack_into(b, lay.offsets[name], *v)
+    return bytes(b)
 
 
-def _pose7(x: float, y: float, yaw: float) -> tuple[float, ...]:
-    return (float(x), float(y), 0.0, 0.0, 0.0, math.sin(0.5 * yaw), math.cos(0.5 * yaw))
+def _position(x: float, y: float) -> tuple[float, float, float]:
+    return (float(x), float(y), 0.0)
+
+
+def _orientation(yaw: float) -> tuple[float, float, float, float]:
+    return (0.0, 0.0, math.sin(0.5 * yaw), math.cos(0.5 * yaw))
 
 
 def encode_pose_with_covariance(t: float, pose: np.ndarray, pos_cov: np.ndarray, yaw_var: float, frame: str = "map",
@@ -284,11 +268,8 @@ def encode_pose_with_covariance(t: float, pose: np.ndarray, pos_cov: np.ndarray,
     c6[:2, :2] = pos_cov
     c6[5, 5] = yaw_var
     if fast:
-        w = _CdrWriter()
-        w.stamp(t)
-        w.string(frame)
-        w.doubles(_pose7(pose[0], pose[1], float(pose[2])) + tuple(c6.ravel().tolist()))
-        return bytes(w.b)
+        return _pack(POSE_COV_STAMPED, {"frame_id": frame}, t, {"position": _position(pose[0], pose[1]),
+                     "orientation": _orientation(float(pose[2])), "pose_covariance": tuple(c6.ravel().tolist())})
     ty = store().types
     msg = ty[POSE_COV_STAMPED](
         header=_header(t, frame),
@@ -303,13 +284,8 @@ def encode_pose_with_covariance(t: float, pose: np.ndarray, pos_cov: np.ndarray,
 def encode_transform(t: float, transform: np.ndarray, parent: str = "map", child: str = "odom", fast: bool = True) -> bytes:
     """tf2_msgs/msg/TFMessage (CDR) with one planar transform ``parent -> child`` (x, y, yaw)."""
     if fast:
-        w = _CdrWriter()
-        w.u32(1)
-        w.stamp(t)
-        w.string(parent)
-        w.string(child)
-        w.doubles(_pose7(transform[0], transform[1], float(transform[2])))
-        return bytes(w.b)
+        return _pack(TF_MESSAGE, {"frame_id": parent, "child_frame_id": child}, t,
+                     {"translation": _position(transform[0], transform[1]), "rotation": _orientation(float(transform[2]))})
     ty = store().types
     ts = ty["geometry_msgs/msg/TransformStamped"](
         header=_header(t, parent), child_frame_id=child,
@@ -322,11 +298,8 @@ def encode_transform(t: float, transform: np.ndarray, parent: str = "map", child
 def encode_pose_stamped(t: float, pose: np.ndarray, frame: str = "map", fast: bool = True) -> bytes:
     """geometry_msgs/msg/PoseStamped (CDR) of a planar pose."""
     if fast:
-        w = _CdrWriter()
-        w.stamp(t)
-        w.string(frame)
-        w.doubles(_pose7(pose[0], pose[1], float(pose[2])))
-        return bytes(w.b)
+        return _pack(POSE_STAMPED, {"frame_id": frame}, t, {"position": _position(pose[0], pose[1]),
+                     "orientation": _orientation(float(pose[2]))})
     ty = store().types
     msg = ty[POSE_STAMPED](header=_header(t, frame), pose=ty["geometry_msgs/msg/Pose"](
         position=ty["geometry_msgs/msg/Point"](x=float(pose[0]), y=float(pose[1]), z=0.0), orientation=_quat(float(pose[2]))))

@@ -32,6 +32,7 @@ from graphbounce.errors import RunError
 from graphbounce.live.config import ESTIMATORS, LiveConfig
 from graphbounce.live.estimation import Estimation, Segment
 from graphbounce.live.ingest import Intake
+from graphbounce.live.profile import Profile
 from graphbounce.live.publish import Outputs, quantiles
 from graphbounce.live.transport import Received, Transport
 from graphbounce.smoother.config import SmootherConfig
@@ -69,12 +70,13 @@ class LiveLocalizer:
         self.cfg = config or LiveConfig()
         self.status = status or (lambda s: None)
         smoother_cfg = dataclasses.replace(smoother_config or SmootherConfig(), detect_from_imu=False)
-        self.outputs = Outputs(self.cfg)
+        self.profile = Profile()
+        self.outputs = Outputs(self.cfg, prof=self.profile)
         self.estimation: Estimation
         say = self._say  # reads self.status at each call (it may be replaced after construction)
-        self.intake = Intake(self.cfg, self._on_odom, self._on_imu, self._on_initial_pose, say)
+        self.intake = Intake(self.cfg, self._on_odom, self._on_imu, self._on_initial_pose, say, self.profile)
         self.estimation = Estimation(esdf, self.cfg, smoother_cfg, detection_config or DetectionConfig(), self.outputs,
-                                     self.intake.offset, say)
+                                     self.intake.offset, say, self.profile)
         self._busy = False
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -107,6 +109,7 @@ class LiveLocalizer:
         else:
             self.status(f"waiting for an initial pose on {c.initialpose_topic} (geometry_msgs/PoseWithCovarianceStamped "
                         f"in '{c.map_frame}', e.g. RViz's '2D Pose Estimate'), or pass --initial-pose X Y YAW")
+        self.profile.install()
         self._thread = threading.Thread(target=self._loop, name="graphbounce-live-solver", daemon=True)
         self._thread.start()
         for topic in self.intake.topics:
@@ -131,6 +134,8 @@ class LiveLocalizer:
         self.intake.wake.set()
         if self._thread is not None:
             self._thread.join(timeout)
+        if not self.running:
+            self.profile.uninstall()
         return not self.running
 
     @property
@@ -148,6 +153,7 @@ class LiveLocalizer:
         while not self._stop.is_set():
             self._busy = True
             rs = intake.take()
+            self.profile.t_take = time.perf_counter()
             if not rs:
                 if intake.merging:  # idle: release what a now-silent stream was holding back
                     try:
@@ -168,6 +174,7 @@ class LiveLocalizer:
 
     def handle(self, r: Received | list[Received]) -> None:
         """Check, decode and process samples (solver thread; public for synchronous use in tests)."""
+        self.profile.t_take = time.perf_counter()
         self.intake.handle(r if isinstance(r, list) else [r])
 
     def flush(self) -> None:
@@ -260,6 +267,7 @@ class LiveLocalizer:
             "published": dict(self.outputs.published),
             "notes": dict(ink.notes),
             "heading_source": est.heading,
+            "gyro_noise": est.gyro_noise_info,
             **est.counts(),
             "restarts": {k: v.restarts for k, v in ink.streams.items()},
             "gaps": {k: {"count": v.gaps, "seconds": round(v.gap_s, 3)} for k, v in ink.streams.items()},
@@ -268,4 +276,17 @@ class LiveLocalizer:
             "queue_size": c.queue_size,
             "queue_max": ink.queue_max,
             "internal_errors": ink.errors,
+            "profile": self.profile_summary(lat, at_c),
         }
+
+    def profile_summary(self, lat: np.ndarray | None = None, at_c: np.ndarray | None = None) -> dict[str, Any]:
+        """Stage timings, collector pauses, and the mean latency components of all poses published
+        outside contacts and of those at or above that latency's 99th percentile."""
+        if lat is None or at_c is None:
+            _, lat, at_c = self.latency_samples()
+        out = self.profile.summary()
+        out["breakdown"] = {"outside_contacts": self.profile.breakdown(~at_c)}
+        if np.any(~at_c):
+            p99 = float(np.percentile(lat[~at_c], 99))
+            out["breakdown"]["outside_contacts_p99_and_above"] = self.profile.breakdown(~at_c & (lat >= p99))
+        return out

@@ -19,6 +19,7 @@ import numpy as np
 from graphbounce.core.geometry import compose, inverse
 from graphbounce.live import messages as m
 from graphbounce.live.config import LiveConfig
+from graphbounce.live.profile import Profile
 from graphbounce.live.transport import Publisher, Transport
 
 
@@ -37,10 +38,13 @@ class Outputs:
         cfg: :class:`LiveConfig` (topics, frames, ``pose_rate``, ``transform_tolerance``).
         on_publish: optional observer called with ("pose" | "contact", t s internal, pose (3,) map,
             extras) after each publication (the rerun stream).
+        prof: where the stage timings (``covariance``, ``encode``) and the latency breakdown go.
     """
 
-    def __init__(self, cfg: LiveConfig, on_publish: Callable[[str, float, np.ndarray, dict[str, Any]], None] | None = None) -> None:
+    def __init__(self, cfg: LiveConfig, on_publish: Callable[[str, float, np.ndarray, dict[str, Any]], None] | None = None,
+                 prof: Profile | None = None) -> None:
         self.cfg = cfg
+        self.prof = prof or Profile()
         self.pubs: dict[str, Publisher] = {}
         self.published: Counter[str] = Counter()
         self.on_publish = on_publish
@@ -67,16 +71,22 @@ class Outputs:
         """Publish the smoother's current pose and ``map -> odom`` (``raw``: the odometry pose as
         received at ``t``) stamped ``t_out`` (publisher clock); latency from ``t_recv``."""
         c = self.cfg
+        t0 = time.perf_counter()
         pose = sm.current_pose()
         cov = sm.current_position_cov()
         yv = sm.current_yaw_var()
+        t1 = time.perf_counter()
         self.pubs["pose"].put(m.encode_pose_with_covariance(t_out, pose, cov, yv, c.map_frame))
         map_to_odom = compose(pose, inverse(raw))
         self.pubs["tf"].put(m.encode_transform(t_out + c.transform_tolerance, map_to_odom, c.map_frame, c.odom_frame))
         self.published[c.pose_topic] += 1
         self.published[c.tf_topic] += 1
         self.last_wall = time.monotonic()
-        self._lat.append(time.perf_counter() - t_recv)
+        t2 = time.perf_counter()
+        self.prof.add("covariance", t1 - t0)
+        self.prof.add("encode", t2 - t1)
+        self.prof.publication(t_recv, t0, t2)
+        self._lat.append(t2 - t_recv)
         self._lat_t.append(t)
         self._lat_c.append(at_contact)
         if self.on_publish is not None:

@@ -127,24 +127,10 @@ def localize_run(
         heading_info = {"standstill_intervals": hs.standstill_intervals, "odom_std": hs.odom_std, "gyro_std": hs.gyro_std,
                         "correlation": hs.correlation, "reason": hs.reason, "odom_density": hs.odom_density,
                         "gyro_density": hs.gyro_white_density}
-    if heading == "wheels":
-        from dataclasses import replace as _replace
-
-        from graphbounce.smoother.gyro import white_density
-
-        # the heading part of the odometry noise becomes the gyro's white noise (per time): measured
-        # from the gyro's own high-frequency content when noise_measure is on, else the profile's
-        g_noise = cfg.gyro_noise
-        if cfg.noise_measure and len(run.imu) > 32:
-            d = white_density(run.imu.t, run.imu.gyro[:, 2])
-            if np.isfinite(d):
-                g_noise = max(d, 1e-6)
-                heading_info["gyro_noise_measured"] = g_noise
-        if cfg.calibration:
-            cfg = _replace(cfg, calibrated_noise=_replace(cfg.calibrated_noise, yaw_per_sqrt_m=0.0, yaw_per_sqrt_s=g_noise))
-        else:
-            cfg = _replace(cfg, noise=_replace(cfg.noise, yaw_per_sqrt_m=0.0, yaw_per_sqrt_s=g_noise))
-    cfg = _with_heading(cfg, heading)
+    g_noise = measured_gyro_noise(cfg, run.imu.t, run.imu.gyro[:, 2]) if heading == "wheels" else None
+    if g_noise is not None:
+        heading_info["gyro_noise_measured"] = g_noise
+    cfg = heading_config(cfg, heading, g_noise)
     measured: dict[str, Any] = {}
     if cfg.noise_measure:
         from dataclasses import replace as _replace
@@ -259,6 +245,33 @@ def _calibration(sm: OnlineSmoother, values: gtsam.Values | None) -> list[float]
     if values is not None and values.exists(C(0)):
         return [float(v) for v in values.atVector(C(0))]
     return [float(v) for v in sm.calib]
+
+
+def measured_gyro_noise(cfg: SmootherConfig, t: np.ndarray, wz: np.ndarray) -> float | None:
+    """The gyro's white noise density (rad/sqrt(s)) measured from its yaw rates ``wz`` (rad/s) at
+    stamps ``t`` (s) by :func:`graphbounce.smoother.gyro.white_density`, when ``cfg.noise_measure`` is
+    on and there are more than 32 samples; None otherwise (use ``cfg.gyro_noise``)."""
+    if not cfg.noise_measure or len(t) <= 32:
+        return None
+    from graphbounce.smoother.gyro import white_density
+
+    d = white_density(t, wz)
+    return max(d, 1e-6) if np.isfinite(d) else None
+
+
+def heading_config(cfg: SmootherConfig, heading: str, gyro_noise: float | None = None) -> SmootherConfig:
+    """``cfg`` for the heading source ``heading`` ("wheels" or "gyro"): with a wheel heading the heading
+    part of the odometry noise becomes the gyro's white noise per time, ``gyro_noise`` (rad/sqrt(s);
+    None: the profile's ``cfg.gyro_noise``), and its per-distance part 0."""
+    if heading == "wheels":
+        from dataclasses import replace as _replace
+
+        g = cfg.gyro_noise if gyro_noise is None else float(gyro_noise)
+        if cfg.calibration:
+            cfg = _replace(cfg, calibrated_noise=_replace(cfg.calibrated_noise, yaw_per_sqrt_m=0.0, yaw_per_sqrt_s=g))
+        else:
+            cfg = _replace(cfg, noise=_replace(cfg.noise, yaw_per_sqrt_m=0.0, yaw_per_sqrt_s=g))
+    return _with_heading(cfg, heading)
 
 
 def _with_heading(cfg: SmootherConfig, heading: str) -> SmootherConfig:
