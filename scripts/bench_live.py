@@ -71,6 +71,12 @@ def _set_stamp(buf: bytearray, t: float) -> None:
     struct.pack_into("<iI", buf, 4, ns // 1_000_000_000, ns % 1_000_000_000)
 
 
+def _gyro_z_offset(buf: bytes) -> int:
+    lay = rawmsg.read_layout(buf, m.IMU)
+    assert lay is not None
+    return lay.offsets["angular_velocity"] + 16
+
+
 def _odom_pose_offset(buf: bytes) -> int:
     lay = rawmsg.read_layout(buf, m.ODOMETRY)
     assert lay is not None
@@ -81,28 +87,52 @@ def looped(base: list[RecordedMessage], seconds: float, bridge: np.ndarray | Non
     """``base`` repeated until ``seconds`` of message time, stamps and record times continued and
     each loop's odometry re-anchored at the previous loop's last odometry pose composed with
     ``bridge`` (the true motion from the tour's end pose back to its start pose: the tour ends at
-    its start position but turned, so the replayed robot turns back in place between loops)."""
+    its start position but turned, so the replayed robot turns back in place between loops).
+
+    The gyro turns too: the IMU samples strictly inside the one odometry period between loops get
+    the yaw rate whose trapezoidal integral (as the smoother integrates the gyro) is the bridge's
+    turn, so a smoother that fuses the gyro sees the same turn as the odometry."""
     bridge = np.zeros(3) if bridge is None else np.asarray(bridge, float)
     odo = [x for x in base if x.topic == "/odom"]
     first, last = m.decode_odometry(odo[0].payload), m.decode_odometry(odo[-1].payload)
     period = float(np.median(np.diff([m.decode_odometry(x.payload).t for x in odo[:200]])))
     span = last.t - first.t + period
     t_start = base[0].t
+    imu_t = np.array([m.decode_imu(x.payload).t for x in base if x.topic == "/imu"])
+    # the gap between loops on the continued timeline, relative to the last odometry stamp: (0, period)
+    rel = np.concatenate([imu_t[imu_t > last.t] - last.t, imu_t[imu_t < first.t] - first.t + period])
+    rel = np.concatenate([imu_t[imu_t <= last.t][-1:] - last.t, rel, imu_t[imu_t >= first.t][:1] - first.t + period])
+    inside = (rel > 0) & (rel < period)
+    if inside.any():  # the last one keeps its rate: the integral is extrapolated from it to the next odometry stamp
+        inside[np.flatnonzero(inside)[-1]] = False
+    w = np.zeros_like(rel)
+    w[1:-1] = 0.5 * (rel[2:] - rel[:-2])
+    extra = float(bridge[2] / w[inside].sum()) if inside.any() else 0.0  # rad/s added inside the gap
+    # which base IMU messages lie inside the gap: after the last odometry (their loop's tail) or
+    # before the first (the next loop's head)
+    stamp = {i: m.decode_imu(x.payload).t for i, x in enumerate(base) if x.topic == "/imu"}
+    lo, hi = (float(rel[inside].min()), float(rel[inside].max())) if inside.any() else (1.0, 0.0)
+    in_tail = {i for i, t in stamp.items() if lo - 1e-9 <= t - last.t <= hi + 1e-9}
+    in_head = {i for i, t in stamp.items() if lo - 1e-9 <= t - first.t + period <= hi + 1e-9}
     anchor = np.zeros(3)
     k = 0
     while True:
         shift = k * span
-        for x in base:
+        for i, x in enumerate(base):
             if k > 0 and x.topic == "/initialpose":
                 continue
             if x.t - t_start + shift >= seconds:
                 return
-            if k == 0:
+            turn = extra != 0.0 and (i in in_tail or (k > 0 and i in in_head))
+            if k == 0 and not turn:
                 yield x
                 continue
             buf = bytearray(x.payload)
             sec, ns = struct.unpack_from("<iI", buf, 4)
             _set_stamp(buf, sec + 1e-9 * ns + shift)
+            if turn:
+                off = _gyro_z_offset(x.payload)
+                struct.pack_into("<d", buf, off, struct.unpack_from("<d", x.payload, off)[0] + extra)
             if x.topic == "/odom":
                 off = _odom_pose_offset(x.payload)
                 d = struct.unpack_from("<7d", x.payload, off)

@@ -19,6 +19,7 @@ Every case of what the network does is counted in :meth:`LiveLocalizer.summary`.
 from __future__ import annotations
 
 import dataclasses
+import gc
 import threading
 import time
 from collections import Counter
@@ -78,6 +79,7 @@ class LiveLocalizer:
         self.estimation = Estimation(esdf, self.cfg, smoother_cfg, detection_config or DetectionConfig(), self.outputs,
                                      self.intake.offset, say, self.profile)
         self._busy = False
+        self._frozen_at = -float("inf")
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._initial = (None if initial_pose is None else np.asarray(initial_pose, float).reshape(3),
@@ -110,6 +112,8 @@ class LiveLocalizer:
             self.status(f"waiting for an initial pose on {c.initialpose_topic} (geometry_msgs/PoseWithCovarianceStamped "
                         f"in '{c.map_frame}', e.g. RViz's '2D Pose Estimate'), or pass --initial-pose X Y YAW")
         self.profile.install()
+        if c.gc_freeze:
+            self._freeze()
         self._thread = threading.Thread(target=self._loop, name="graphbounce-live-solver", daemon=True)
         self._thread.start()
         for topic in self.intake.topics:
@@ -136,6 +140,8 @@ class LiveLocalizer:
             self._thread.join(timeout)
         if not self.running:
             self.profile.uninstall()
+            if self.cfg.gc_freeze:
+                gc.unfreeze()  # the collector sees everything again (cycles made meanwhile are freed)
         return not self.running
 
     @property
@@ -148,8 +154,17 @@ class LiveLocalizer:
         """Whether an initial pose has been received."""
         return bool(self.estimation.segments)
 
+    def _freeze(self) -> None:
+        """A young collection, then everything alive is frozen out of the collector (``gc.freeze``)."""
+        t0 = time.perf_counter()
+        gc.collect(1)
+        gc.freeze()
+        self._frozen_at = time.monotonic()
+        self.profile.add("gc freeze (idle)", time.perf_counter() - t0)
+
     def _loop(self) -> None:
         intake = self.intake
+        freeze = self.cfg.gc_freeze
         while not self._stop.is_set():
             self._busy = True
             rs = intake.take()
@@ -161,6 +176,8 @@ class LiveLocalizer:
                     except Exception:  # noqa: BLE001 - never stop the localizer
                         intake.errors += 1
                         intake.drop_merge()
+                if freeze and time.monotonic() - self._frozen_at >= self.cfg.gc_freeze_every and not intake.queued:
+                    self._freeze()
                 self._busy = False
                 intake.wake.wait(0.05)
                 intake.wake.clear()
