@@ -200,7 +200,7 @@ def latency_run(base: list[RecordedMessage], esdf: Any, bridge: np.ndarray, seco
                            "wall_s": info["wall_s"], "messages": info["messages"], "dropped": s["dropped_total"],
                            "rejected": s["rejected_total"], "keyframes": s["keyframes"], "contacts_used": s["contacts_used"],
                            "contacts_detected": s["contacts_detected"], "latency": s["latency"], "rss_mb": [rss0, _rss_mb()],
-                           "gc_pauses": s["profile"]["gc"], "profile": s["profile"]}
+                           "gc_pauses": s["profile"]["gc"] if "profile" in s else {}, "profile": s.get("profile", {})}
     t, lat, at_c = live.latency_samples()
     blocks = []
     if t.size:
@@ -368,9 +368,9 @@ def main(argv: list[str] | None = None) -> int:
         print("  garbage-collector pauses: " + "; ".join(f"{g} n={v['n']} p99 {v['p99_ms']} max {v['max_ms']} ms total {v['total_s']} s"
                                                      for g, v in lr["gc_pauses"].items()))
         print("  solver stages (wall time per call):")
-        for k, v in lr["profile"]["stages"].items():
+        for k, v in lr["profile"].get("stages", {}).items():
             print(f"    {k:26s} n={v['n']:<8d} p50 {v['p50_ms']} ms  p99 {v['p99_ms']} ms  max {v['max_ms']} ms  total {v['total_s']} s")
-        for k, v in lr["profile"]["breakdown"].items():
+        for k, v in lr["profile"].get("breakdown", {}).items():
             print(f"  latency components, {k} (mean ms): " + ", ".join(f"{a} {b}" for a, b in v.items()))
         for k in ("outside_contacts", "at_contacts"):
             print(f"  {k:17s} p50 {la[k]['p50_ms']:.2f} ms  p99 {la[k]['p99_ms']:.2f} ms  max {la[k]['max_ms']:.1f} ms  (n={la[k]['n']})")
