@@ -806,6 +806,29 @@ def test_heading_source_decided_online_or_taken_from_the_profile(sim: dict) -> N
     assert live.summary()["heading_source"] == {"used": "gyro", "decided_by": "profile (smoother.heading_source)"}
 
 
+def test_held_window_replayed_in_slices_gives_the_same_estimate(sim: dict) -> None:
+    """The held first window is replayed in slices of solver time; what arrives meanwhile queues
+    behind it: the estimate is bit-identical to replaying it in one go."""
+    msgs = [x for x in sim["msgs"] if x.t < sim["msgs"][0].t + 14.0]
+    res = {}
+    for slice_s in (0.0, 1e9):
+        bus = InMemoryBus()
+        live = _local(bus, sim["esdf"], heading_window=3.0, replay_slice_s=slice_s)
+        rs = [Received(mm.topic, mm.payload, len(mm.payload), mm.msgtype, None, None, time.perf_counter(), mm.topic) for mm in msgs]
+        half = next(i for i, mm in enumerate(msgs) if mm.t > msgs[0].t + 5.0)
+        live.handle(rs[:half])
+        backlog = live.estimation.backlog  # the window ended at ~3 s; one sample per slice: most of it still held
+        live.handle(rs[half:])
+        assert live.estimation.backlog >= backlog  # later samples queued behind it
+        live.flush()
+        assert live.estimation.backlog == 0
+        res[slice_s] = (backlog, *live.trajectory(), live.published["/graphbounce/pose"])
+    assert res[0.0][0] > 100 and res[1e9][0] == 0
+    np.testing.assert_array_equal(res[0.0][1], res[1e9][1])
+    np.testing.assert_array_equal(res[0.0][2], res[1e9][2])
+    assert len(res[0.0][1]) == sum(x.topic == "/odom" for x in msgs)
+
+
 def test_samples_at_subscription_reach_the_initial_pose_segment_and_stop_unsubscribes(sim: dict) -> None:
     first = [x for x in sim["msgs"] if x.topic != "/initialpose" and x.t < sim["msgs"][0].t + 2.0]
 

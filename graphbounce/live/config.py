@@ -45,6 +45,9 @@ class LiveConfig:
         gyro_noise_window: with a wheel heading from the profile and ``SmootherConfig.noise_measure``,
             the gyro's white noise density is measured from the first this-many seconds of IMU
             (odometry stamps; held and replayed as above); with ``auto``, from the heading window.
+        replay_slice_s: the held window is replayed in slices of about this much solver time (s),
+            between which the solver thread takes what arrived from the subscriber queue (so a short
+            queue does not overflow during the replay; what arrives is processed after it, in order).
         gc_freeze: keep the garbage collector's full collections short: everything alive when the
             solver starts (modules, map, typestore) is frozen out of collection (``gc.freeze``), and
             again, after a young collection, every ``gc_freeze_every`` s (wall clock) when the solver
@@ -75,6 +78,7 @@ class LiveConfig:
     sync_wait: float = 0.2
     heading_window: float = 10.0
     gyro_noise_window: float = 2.0
+    replay_slice_s: float = 0.005
     gc_freeze: bool = True
     gc_freeze_every: float = 30.0
 
@@ -82,7 +86,7 @@ class LiveConfig:
         if self.estimator not in ESTIMATORS:
             raise ConfigError(f"LiveConfig.estimator: expected one of {ESTIMATORS}, got {self.estimator!r}")
         for name in ("pose_rate", "transform_tolerance", "min_gap", "prestart_buffer", "sync_wait", "imu_block_s", "heading_window",
-                     "gyro_noise_window", "gc_freeze_every"):
+                     "gyro_noise_window", "gc_freeze_every", "replay_slice_s"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise ConfigError(f"LiveConfig.{name}: expected a finite number >= 0, got {v}")

@@ -108,6 +108,9 @@ class Estimation:
         self.reinitialisations = 0
         self.last_odom: tuple[float, np.ndarray, np.ndarray] | None = None  # (t internal, used pose, raw pose)
         self._replaying = False
+        self._backlog: deque[tuple[str, float, Any, float]] | None = None  # held samples being replayed in slices
+        self._behind: deque[tuple[str, float, Any, float]] = deque()  # what arrived meanwhile (processed after, as usual)
+        self._backlog_recv: float | None = None  # arrival of the sample that ended the window
         self._window = float(detection_cfg.window)
 
     # --- from the merge ----------------------------------------------------------------------------
@@ -135,6 +138,12 @@ class Estimation:
             rec.popleft()
 
     def _feed(self, kind: str, t: float, payload: Any, t_recv: float) -> None:
+        if self._backlog is not None or self._behind:  # the held window is being replayed in slices: behind it, in order
+            self._behind.append((kind, t, payload, t_recv))
+            return
+        self._feed_now(kind, t, payload, t_recv)
+
+    def _feed_now(self, kind: str, t: float, payload: Any, t_recv: float) -> None:
         seg = self.segments[-1]
         if seg.sm is None:  # heading source or gyro noise not measured yet: hold the sample
             self._hold.append((kind, t, payload, t_recv))
@@ -298,22 +307,53 @@ class Estimation:
             if seg.sm is None:
                 seg.sm = self._new_smoother(*seg.init)
         # replay without publishing the history pose by pose (a stale burst, and latencies of the
-        # window's length); then one pose, its latency counted from the sample that ended the window
+        # window's length), in slices of solver time between takes from the subscriber queue (which
+        # keeps draining; what arrives meanwhile queues behind the held samples); then one pose, its
+        # latency counted from the sample that ended the window
         self._replaying = True
+        self._backlog = deque(hold)
+        self._backlog_recv = next((x[3] for x in reversed(hold) if x[0] == "odom"), None)
+        self.prof.add("calibration", time.perf_counter() - t_start)
+        self.work(self.cfg.replay_slice_s)
+
+    @property
+    def backlog(self) -> int:
+        """Held samples still to replay, and those that arrived meanwhile (0: none)."""
+        return (len(self._backlog) if self._backlog is not None else 0) + len(self._behind)
+
+    @property
+    def behind(self) -> int:
+        """Samples that arrived during the replay of the held window, waiting behind it."""
+        return len(self._behind)
+
+    def work(self, budget_s: float) -> None:
+        """Replay held samples (without publishing) for about ``budget_s`` s of solver time
+        (``math.inf``: all of them); once they are done, what arrived meanwhile (as usual)."""
+        if self._backlog is None and not self._behind:
+            return
+        t0 = time.perf_counter()
         try:
-            for kind, t, payload, t_recv in hold:
-                self._feed(kind, t, payload, t_recv)
+            bl = self._backlog
+            while bl:
+                self._feed_now(*bl.popleft())
+                if time.perf_counter() - t0 >= budget_s:
+                    return
+            if bl is not None:  # the held window is done: one pose
+                self._backlog, self._replaying = None, False
+                last_recv, self._backlog_recv = self._backlog_recv, None
+                if last_recv is not None and self.last_odom is not None and self.segments[-1].sm is not None \
+                        and self.segments[-1].sm.num_keyframes:
+                    self._publish_pose(last_recv, False)
+            while self._behind:  # at most the subscriber queue's bound (the solver loop stops taking there)
+                self._feed_now(*self._behind.popleft())
         finally:
-            self._replaying = False
-        self.prof.add("calibration + replay", time.perf_counter() - t_start)
-        last_recv = next((x[3] for x in reversed(hold) if x[0] == "odom"), None)
-        if last_recv is not None and self.last_odom is not None and self.segments[-1].sm is not None and self.segments[-1].sm.num_keyframes:
-            self._publish_pose(last_recv, False)
+            self.prof.add("replay slice", time.perf_counter() - t0)
 
     # --- initial poses ----------------------------------------------------------------------------------
     def start_segment(self, pose: np.ndarray, cov: np.ndarray | None, t_ip: float | None, source: str) -> None:
         """Start estimating from ``pose`` (map) with covariance ``cov`` (or the smoother's default) at
         internal stamp ``t_ip`` (None: from now), replaying the kept samples since ``t_ip``."""
+        self.work(math.inf)  # the previous segment's held samples first
         if self.segments:
             self.reinitialisations += 1
             self.status(f"re-initialising from {source}: x {pose[0]:.3f} y {pose[1]:.3f} yaw {pose[2]:.3f}")
@@ -352,6 +392,7 @@ class Estimation:
         contacts still waiting for IMU past their pulse."""
         if not self._calibrated and self._hold:
             self._calibrate()
+        self.work(math.inf)
         seg = self.segments[-1] if self.segments else None
         if seg is not None and seg.sm is not None and seg.pending:
             self._resolve_contacts(seg, True)

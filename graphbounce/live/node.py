@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 import gc
+import math
 import threading
 import time
 from collections import Counter
@@ -122,7 +123,7 @@ class LiveLocalizer:
     def drain(self, timeout: float = 30.0) -> bool:
         """Wait until every queued sample is processed (True) or ``timeout`` s pass (False)."""
         end = time.monotonic() + timeout
-        while self.intake.queued or self._busy or self.intake.merging:
+        while self.intake.queued or self._busy or self.intake.merging or self.estimation.backlog:
             if time.monotonic() > end:
                 return False
             time.sleep(0.002)
@@ -167,8 +168,12 @@ class LiveLocalizer:
         freeze = self.cfg.gc_freeze
         while not self._stop.is_set():
             self._busy = True
-            rs = intake.take()
+            # during a replay of the held window what arrives waits behind it, up to the queue's bound
+            rs = intake.take() if self.estimation.behind < self.cfg.queue_size else []
             self.profile.t_take = time.perf_counter()
+            if not rs and self.estimation.backlog:  # replaying the held window: the next slice
+                self._work()
+                continue
             if not rs:
                 if intake.merging:  # idle: release what a now-silent stream was holding back
                     try:
@@ -183,11 +188,20 @@ class LiveLocalizer:
                 intake.wake.clear()
                 continue
             intake.handle(rs)
+            if self.estimation.backlog:
+                self._work()
         try:
             self._finish()
         except Exception:  # noqa: BLE001
             intake.errors += 1
         self._busy = False
+
+    def _work(self) -> None:
+        try:
+            self.estimation.work(self.cfg.replay_slice_s)
+        except Exception:  # noqa: BLE001 - never stop the localizer
+            self.intake.errors += 1
+            self.intake.rejected["replay: internal error"] += 1
 
     def handle(self, r: Received | list[Received]) -> None:
         """Check, decode and process samples (solver thread; public for synchronous use in tests)."""
@@ -197,6 +211,7 @@ class LiveLocalizer:
     def flush(self) -> None:
         """Process every held sample now (synchronous use; the solver thread does it when idle)."""
         self.intake.release(True)
+        self.estimation.work(math.inf)
 
     def _finish(self) -> None:
         """End of the stream: process everything, then what the estimation still holds."""
