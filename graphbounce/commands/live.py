@@ -232,6 +232,9 @@ def run(args: argparse.Namespace) -> int:
         print(f"keyframes   {summary['keyframes']}   contacts {summary['contacts_used']} used of {summary['contacts_detected']} detected")
         hs = summary.get("heading_source")
         print(f"heading     {hs['used']} ({hs['decided_by']})" if hs else "heading     not decided (no data)")
+        gn = summary.get("gyro_noise")
+        if gn:
+            print(f"gyro noise  {gn['used']:.3g} rad/sqrt(s) ({gn['source']})")
         print(f"latency     p50 {lat['all']['p50_ms']} ms  p99 {lat['all']['p99_ms']} ms (receive to publish)")
         if out_path:
             print(f"trajectory  {out_path}")
