@@ -52,7 +52,7 @@ State: N particles ``(x, y, yaw)`` in ``map`` with weights. Fed in time order, o
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -105,6 +105,12 @@ class GlobalConfig:
         history_contacts: most past contacts the backward test of a fresh draw evaluates.
         keep_sigma_xy: while tracking, the filter reports itself converged only while the top
             mode's 1-sigma position semi-major axis is at most this [m] (else: tracking, unsure).
+        elsewhere_hazard: before convergence, prior probability per contact that the robot is not
+            where the particles are (a kidnap, or a truth the particles lost): the "elsewhere" mass
+            grows by this at each contact before the contact's Bayes update [-].
+        elsewhere_reset: when the "elsewhere" mass exceeds this after a contact's update, the
+            particles are re-drawn as the mixture of the contact manifold (that share) and the
+            updated particles (the rest), anchored at that contact [-].
     """
 
     n_particles: int = 20000
@@ -139,6 +145,8 @@ class GlobalConfig:
     dual_fraction: float = 0.25
     history_contacts: int = 12
     keep_sigma_xy: float = 0.25
+    elsewhere_hazard: float = 0.02
+    elsewhere_reset: float = 0.5
 
     def __post_init__(self) -> None:
         checks.integer(self, "n_particles", "children", "reset_candidates", "path_points", "kidnap_window", "kidnap_failures",
@@ -148,10 +156,12 @@ class GlobalConfig:
                         "keep_sigma_xy")
         checks.nonnegative(self, "rough_xy", "rough_yaw", "yaw_scale_sigma", "xy_scale_sigma", "yaw_bias_sigma")
         checks.instance(self, "noise", OdometryNoise)
-        for name in ("outlier_probability", "ess_fraction", "converge_probability", "keep_probability"):
+        for name in ("outlier_probability", "ess_fraction", "converge_probability", "keep_probability", "elsewhere_reset"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and 0.0 < v <= 1.0):
                 raise ConfigError(f"GlobalConfig.{name} must be in (0, 1], got {v!r}")
+        if not (isinstance(self.elsewhere_hazard, (int, float)) and 0.0 <= self.elsewhere_hazard < 1.0):
+            raise ConfigError(f"GlobalConfig.elsewhere_hazard must be in [0, 1), got {self.elsewhere_hazard!r}")
         if not (isinstance(self.dual_fraction, (int, float)) and 0.0 <= self.dual_fraction < 1.0):
             raise ConfigError(f"GlobalConfig.dual_fraction must be in [0, 1), got {self.dual_fraction!r}")
         if self.kidnap_failures > self.kidnap_window:
@@ -231,6 +241,8 @@ class GlobalLocalizer:
         self._band: np.ndarray | None = None
         # contacts since the reset anchor: (stamp s, odometry pose at the contact, body-frame direction)
         self._hist: list[tuple[float, np.ndarray, np.ndarray]] = []
+        self.elsewhere = 0.0  # probability that the robot is not where the particles are
+        self._else_lik: float | None = None
         self._update_modes()
 
     # --- inputs ------------------------------------------------------------------------------------
@@ -298,11 +310,24 @@ class GlobalLocalizer:
             # part of its tail touches a wall and hide the kidnap from the next contacts' test)
             chi2_best = float(self._chi2(self.xy, self.yaw, f).min())
         else:
-            chi2_best = self._contact_update(f)
-            if not self.converged and chi2_best > cfg.gate:
-                # no particle explains it: the earlier contacts misled the filter (e.g. a false detection)
-                self._reset(f)
+            prior_else = self.elsewhere + cfg.elsewhere_hazard * (1.0 - self.elsewhere) if not self.converged else 0.0
+            chi2_best, log_lpf, upd = self._contact_update(f, apply=False)
+            if not self.converged:
+                # Bayes update of the "elsewhere" mass: the contact's likelihood under the particles
+                # (their weighted mean) against that of a pose uniform over the free space
+                le = self._elsewhere_loglik()
+                a = math.log(max(prior_else, 1e-300)) + le
+                b = math.log(max(1.0 - prior_else, 1e-300)) + log_lpf
+                self.elsewhere = float(math.exp(a - np.logaddexp(a, b))) if prior_else > 0.0 else 0.0
+            if not self.converged and (chi2_best > cfg.gate or self.elsewhere > cfg.elsewhere_reset):
+                # the particles do not explain it (a kidnap, lost truth, or earlier contacts that misled
+                # the filter): re-draw, anchored here (earlier contacts may belong to another place)
+                share = 1.0 if chi2_best > cfg.gate else self.elsewhere
+                self._set_anchor(t, start=False)
+                self._reset(f, keep=None if share >= 1.0 else (upd, 1.0 - share))
                 reset = True
+            else:
+                self._resample(*upd)
         was = self.converged
         self._hist.append((t, self._odom_now.copy(), f.copy()))
         self._hist = self._hist[-cfg.history_contacts:]
@@ -357,7 +382,7 @@ class GlobalLocalizer:
         """JSON-ready state: converged, converged_at_s, contacts_to_converge, kidnaps, resets, modes (top 10)."""
         return {"converged": bool(self.converged), "converged_at_s": self.converged_at,
                 "contacts_to_converge": self.contacts_to_converge, "contacts": self.contacts_total,
-                "kidnaps": list(self.kidnaps), "resets": list(self.resets),
+                "kidnaps": list(self.kidnaps), "resets": list(self.resets), "elsewhere": float(self.elsewhere),
                 "modes": [m.as_dict() for m in self.modes[:10]]}
 
     # --- internals ---------------------------------------------------------------------------------
@@ -452,7 +477,10 @@ class GlobalLocalizer:
         eps = self.cfg.outlier_probability
         return np.logaddexp(math.log1p(-eps) - 0.5 * chi2, math.log(eps) - 0.5 * self.cfg.gate) if eps < 1.0 else -0.5 * chi2
 
-    def _contact_update(self, f: np.ndarray) -> float:
+    def _contact_update(self, f: np.ndarray, apply: bool = True) -> tuple[float, float, tuple]:
+        """Kernel-split the particles, weight them by the robust contact likelihood of ``f``; returns
+        (best chi2, log of the particles' mean contact likelihood, the weighted set) and resamples
+        the set into the particles when ``apply``."""
         cfg = self.cfg
         k = cfg.children
         n = self.xy.shape[0]
@@ -465,11 +493,31 @@ class GlobalLocalizer:
             yaw = _wrap(yaw + cfg.rough_yaw * self.rng.standard_normal(n * k))
         chi2 = self._chi2(xy, yaw, f)
         best = float(chi2.min())
-        lw = np.log(np.maximum(w, 1e-300)) + self._robust_loglik(chi2)
-        lw -= lw.max()
-        ww = np.exp(lw)
-        self._resample(ww / ww.sum(), xy, yaw, sc)
-        return best
+        lw = np.log(np.maximum(w / k, 1e-300)) + self._robust_loglik(chi2)
+        mx = float(lw.max())
+        ww = np.exp(lw - mx)
+        log_lpf = mx + math.log(float(ww.sum()))  # log of the weighted mean contact likelihood
+        upd = (ww / ww.sum(), xy, yaw, sc)
+        if apply:
+            self._resample(*upd)
+        return best, log_lpf, upd
+
+    def _elsewhere_loglik(self) -> float:
+        """Log of the robust contact likelihood averaged over a pose uniform over the free space
+        (ESDF > 0) and a uniform heading: the distance factor averaged over the free cells, the
+        normal factor ``exp(-|n - R f|^2 / (2 sigma_f^2))`` averaged over the heading in closed form
+        (``exp(-1/s^2) I0(1/s^2)``, ``s = sigma_f``)."""
+        if self._else_lik is None:
+            from scipy.special import i0e
+
+            cfg = self.cfg
+            v = self.esdf.values
+            d = v[v > 0.0]
+            a_pos = float(np.mean(np.exp(-0.5 * d * d / cfg.sigma_d**2))) if d.size else 0.0
+            a_ang = float(i0e(1.0 / cfg.sigma_f**2))
+            eps = cfg.outlier_probability
+            self._else_lik = math.log((1.0 - eps) * a_pos * a_ang + eps * math.exp(-0.5 * cfg.gate))
+        return self._else_lik
 
     def _mode_chi2(self, mode: Mode, f: np.ndarray) -> float:
         """Normalised innovation (chi2, 2 dof) of a contact under ``mode``: distance and normal angle."""
@@ -524,10 +572,13 @@ class GlobalLocalizer:
         lw += self._history_loglik(xy, yaw)
         return xy, yaw, lw
 
-    def _reset(self, f: np.ndarray) -> None:
-        """Draw the particles from the contact manifold of the current contact (see the module docstring)."""
+    def _reset(self, f: np.ndarray, keep: tuple[tuple, float] | None = None) -> None:
+        """Draw the particles from the contact manifold of the current contact (see the module
+        docstring); with ``keep = (weighted set, share)`` that share of the particles is resampled
+        from the weighted set instead (the mixture of the manifold and the updated particles)."""
         cfg = self.cfg
-        m = cfg.reset_candidates * cfg.n_particles
+        n = cfg.n_particles
+        m = cfg.reset_candidates * n
         xy, yaw, lw = self._candidates(f, m)
         lw -= lw.max()
         w = np.exp(lw)
@@ -535,7 +586,18 @@ class GlobalLocalizer:
         self._recent = []
         self.contacts_since_reset = 0
         self.resets.append(self._t_now)
+        self.elsewhere = 0.0
         self._resample(w / w.sum(), xy, yaw, self._scales(m))
+        if keep is not None:
+            (kw, kxy, kyaw, ksc), share = keep
+            k = int(round(share * n))
+            if k > 0:
+                idx = systematic_resample(kw, self.rng, n=k)
+                slot = self.rng.choice(n, size=k, replace=False)
+                self.xy[slot] = kxy[idx] + cfg.rough_xy * self.rng.standard_normal((k, 2))
+                self.yaw[slot] = _wrap(kyaw[idx] + cfg.rough_yaw * self.rng.standard_normal(k))
+                self.scale[slot] = ksc[idx]
+                self.contacts_since_reset = 0
 
     def _inject_dual(self, f: np.ndarray) -> None:
         """Replace ``dual_fraction`` of the (equally weighted, just resampled) particles by a fresh
@@ -642,6 +704,8 @@ class GlobalLocalizer:
     def _update_modes(self) -> None:
         cfg = self.cfg
         self.modes = extract_modes(self.xy, self.yaw, self.w, cfg.mode_cell_xy, cfg.mode_cell_yaw)
+        if self.elsewhere > 0.0:  # the particles hold 1 - elsewhere of the probability
+            self.modes = [replace(m, probability=m.probability * (1.0 - self.elsewhere)) for m in self.modes]
         if not self.modes:
             self.converged = False
             return
