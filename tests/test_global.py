@@ -17,6 +17,7 @@ from graphbounce.core.esdf import build_esdf
 from graphbounce.core.maps import load_map
 from graphbounce.errors import ConfigError
 from graphbounce.globalloc import GlobalConfig, GlobalLocalizer, extract_modes, localize_global, splice_runs
+from graphbounce.globalloc.modes import cluster_modes
 from graphbounce.io.bags import write_run
 from graphbounce.io.tum import read_tum
 from graphbounce.run import ImuSeries, OdomSeries, PoseSeries
@@ -94,6 +95,8 @@ def test_modes_of_two_clusters() -> None:
     assert modes[0].sigma_xy == pytest.approx(0.05, rel=0.15)
     assert modes[0].sigma_yaw == pytest.approx(0.03, rel=0.15)
     assert np.allclose(modes[1].pose, [5.0, -1.0, 0.5], atol=0.01)
+    modes2, labels = cluster_modes(xy, yaw, np.ones(4000))  # each particle labelled with its mode's index
+    assert len(modes2) == 2 and np.all(labels[:3000] == 0) and np.all(labels[3000:] == 1)
 
 
 def test_uniform_initialisation_in_free_space_and_region(maps) -> None:
@@ -251,7 +254,19 @@ def _two_cluster_filter(esdf, a: np.ndarray, b: np.ndarray) -> GlobalLocalizer:
     pts = np.vstack([a + rng.normal(0, [0.02, 0.02, 0.01], (1000, 3)), b + rng.normal(0, [0.02, 0.02, 0.01], (1000, 3))])
     gl.xy, gl.yaw, gl.w = pts[:, :2].copy(), pts[:, 2].copy(), np.full(2000, 1 / 2000)
     gl.contacts_total = 2
+    gl.finish()  # the modes (and each particle's mode label) of the planted clusters
     return gl
+
+
+def _ray(esdf):
+    """The navigation controller's ray march on ``esdf`` (the candidates' wall hits)."""
+    from types import SimpleNamespace
+
+    from graphbounce.nav.config import NavConfig
+    from graphbounce.nav.controller import Controller
+    from graphbounce.nav.records import NavLog
+
+    return Controller(SimpleNamespace(now=lambda: 0.0), None, esdf, NavConfig(), "omni", "bounce", None, NavLog())._ray
 
 
 def test_choose_bump_splits_hypotheses_only_where_the_map_can(maps) -> None:
@@ -261,14 +276,14 @@ def test_choose_bump_splits_hypotheses_only_where_the_map_can(maps) -> None:
     # the symmetric room: a pose and its half turn about the centre predict the same contact for every motion
     esdf = build_esdf(load_map(maps["sym"]), robot_radius=0.2)
     gl = _two_cluster_filter(esdf, np.array([2.0, 1.5, 0.3]), np.array([6.0, 2.5, 0.3 + math.pi]))
-    d = choose_bump(gl, esdf, None, acfg, np.random.default_rng(0))
+    d = choose_bump(gl, esdf, None, acfg, np.random.default_rng(0), ray=_ray(esdf))
     assert d is not None and d.modes == 2 and d.candidates >= 10
     assert abs(d.gain_modes_bits) < 0.1  # nothing to gain between the modes: H(M) = 1 bit stays
     assert d.gain_bits == pytest.approx(d.gain_modes_bits + acfg.within_weight * d.gain_within_bits)
     # the L-shaped room with a box: the same two poses are told apart by some bump (about 1 bit)
     esdf = build_esdf(load_map(maps["asym"]), robot_radius=0.2)
     gl = _two_cluster_filter(esdf, np.array([2.0, 1.5, 0.3]), np.array([5.0, 4.5, 0.3 + math.pi]))
-    d = choose_bump(gl, esdf, None, acfg, np.random.default_rng(0))
+    d = choose_bump(gl, esdf, None, acfg, np.random.default_rng(0), ray=_ray(esdf))
     assert d is not None and d.gain_modes_bits > 0.9
 
 
@@ -303,3 +318,30 @@ def test_cli_navigate_start_argument_errors(maps) -> None:
     assert code == 1 and "needs a known start" in err
     code, err = run("--start", "unknown", "--true-start", "2.0", "4.0", "0")  # inside the box
     assert code == 1 and "--true-start" in err and "inside an obstacle" in err
+
+
+def test_no_confident_wrong_mode_after_a_seeded_kidnap() -> None:
+    """The evaluation's room seed 3 (omni-large robot) teleported to seed 7's tour 61.87 s in, while the
+    filter (seed 1003) has not converged yet: a few particles explain the first contact after the
+    teleport by chance; without the "elsewhere" mass the filter then put >= 0.95 on a mode 5 m off.
+    Now the contacts' likelihood under the particles loses against a uniform pose, the set is
+    re-drawn, and no top mode >= 0.95 is more than 0.5 m (and 3 of its sigmas) wrong; it re-converges
+    near the truth."""
+    from graphbounce.params import load_profile
+
+    prof = load_profile("omni-large")
+    a = run_scenario("bump-tour", 3, robot="omni-large")
+    b = run_scenario("bump-tour", 7, robot="omni-large")
+    run = splice_runs(a, b, t_cut=61.87, b_from=2.0)
+    esdf = build_esdf(load_map(a.meta["map"]), robot_radius=float(a.meta["robot_radius"]))
+    cfg = GlobalConfig(n_particles=20000, noise=prof.odometry_noise)
+    res = localize_global(run, esdf, cfg, np.random.default_rng(1003), detection=prof.detection, handoff="none")
+    t_cut = run.meta["kidnap"]["t"]
+    after = [o for o in res.outcomes if o.t > t_cut]
+    assert len(after) >= 6
+    errs = [(_err_at(run, o.t, o.top_pose), o.top_probability) for o in after]
+    # a confident wrong mode (as scripts/eval_global.py counts it): >= 0.95, > 0.5 m and > 3 of its sigmas off
+    wrong = [(e, p, o.top_sigma_xy) for o, (e, p) in zip(after, errs) if p >= 0.95 and e > 0.5 and e > 3.0 * o.top_sigma_xy]
+    assert not wrong, wrong
+    assert any(o.reset for o in after[:2])  # the set was re-drawn within 2 contacts of the teleport
+    assert any(o.converged and e < 0.10 for o, (e, _) in zip(after, errs))  # re-converged near the truth

@@ -73,7 +73,6 @@ class ActiveConfig:
         sigma_arc, sigma_angle: outcome similarity kernel: arc length [m], body-frame normal angle [rad].
         within_weight: weight of the hypothesis-level entropy reduction added to the mode-level one [-].
         length_weight: path-length cost [bits / m].
-        clearance: the straight segment to the approach point must keep this ESDF value [m].
     """
 
     max_contacts: int = 16
@@ -88,12 +87,11 @@ class ActiveConfig:
     sigma_angle: float = 0.2
     within_weight: float = 0.2
     length_weight: float = 0.05
-    clearance: float = 0.02
 
     def __post_init__(self) -> None:
         checks.integer(self, "max_contacts", "hypotheses", "candidates", "rays", minimum=1)
         checks.positive(self, "reach", "approach", "overshoot", "step", "sigma_arc", "sigma_angle")
-        checks.nonnegative(self, "within_weight", "length_weight", "clearance")
+        checks.nonnegative(self, "within_weight", "length_weight")
 
 
 class GlobalEstimator:
@@ -268,27 +266,31 @@ def predict_outcomes(esdf: ESDF, poses: np.ndarray, path_body: np.ndarray, step:
     return arc, ang
 
 
-def _ray_candidates(esdf: ESDF, ref: np.ndarray, n_rays: int, reach: float, step: float) -> list[tuple[np.ndarray, np.ndarray]]:
+def _ray_candidates(ray: Any, ref: np.ndarray, n_rays: int, reach: float, step: float) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The first wall hit along ``n_rays`` directions from ``ref`` within ``reach`` m: (robot-centre
+    contact point, unit outward normal) pairs, by the navigation controller's ray march ``ray``."""
     out = []
-    s = np.arange(step, reach + 1e-9, step)
     for a in np.linspace(0.0, 2 * math.pi, n_rays, endpoint=False):
-        d = np.array([math.cos(a), math.sin(a)])
-        pts = ref[None, :2] + s[:, None] * d[None, :]
-        v = esdf.value(pts)
-        inside = np.nonzero(v < 0.0)[0]
-        if inside.size == 0 or inside[0] == 0:
-            continue
-        p = pts[inside[0] - 1]
-        n = esdf.normal(p[None])[0][0]
-        nn = float(np.hypot(n[0], n[1]))
-        if nn < 0.5:
-            continue
-        out.append((p, n / nn))
+        u = np.array([math.cos(a), math.sin(a)])
+        hit = ray(ref[:2], u, step, reach)
+        if hit is not None:
+            out.append((ref[:2] + hit[0] * u, hit[1]))
     return out
 
 
-def choose_bump(gl: GlobalLocalizer, esdf: ESDF, roadmap: Any, cfg: ActiveConfig, rng: np.random.Generator) -> Decision | None:
+def choose_bump(gl: GlobalLocalizer, esdf: ESDF, roadmap: Any, cfg: ActiveConfig, rng: np.random.Generator,
+                ray: Any = None) -> Decision | None:
     """Choose the next bump for the filter's current hypotheses (see the module docstring).
+
+    Args:
+        gl: the filter.
+        esdf: the map's ESDF inflated by the robot radius.
+        roadmap: the planner's roadmap (bounce samples; its ``segments_free`` checks the approach
+            segments), or None.
+        cfg: :class:`ActiveConfig`.
+        rng: randomness (the hypothesis draw).
+        ray: the navigation controller's ray march ``(p, u, step, range) -> (distance, normal) | None``
+            for the ray candidates (``Controller._ray``), or None (no ray candidates).
 
     Returns:
         the :class:`Decision` (in the reference hypothesis' map frame), or None without any candidate.
@@ -299,19 +301,16 @@ def choose_bump(gl: GlobalLocalizer, esdf: ESDF, roadmap: Any, cfg: ActiveConfig
     idx = systematic_resample(w, rng, n=h)
     poses = np.column_stack([xy[idx], yaw[idx]])
     hw = np.full(h, 1.0 / h)
-    # mode labels of the drawn hypotheses: the nearest mode mean (position and heading)
-    modes = gl.modes[:50]
+    # mode labels of the drawn hypotheses: the filter's own (particles of negligible modes: one more label)
+    modes = gl.modes
+    label = np.asarray(gl.mode_labels, dtype=np.int64)[idx]
+    label = np.where(label < 0, len(modes), label)
     if modes:
-        mp = np.array([m.pose for m in modes])
-        dxy = np.hypot(poses[:, None, 0] - mp[None, :, 0], poses[:, None, 1] - mp[None, :, 1])
-        dyaw = np.abs((poses[:, None, 2] - mp[None, :, 2] + math.pi) % (2 * math.pi) - math.pi)
-        label = np.argmin(dxy + dyaw, axis=1)
         top = modes[0].pose
         in_top = np.nonzero(label == 0)[0]
         cand_ref = in_top if in_top.size else np.arange(h)
         j = cand_ref[np.argmin(np.hypot(poses[cand_ref, 0] - top[0], poses[cand_ref, 1] - top[1]))]
     else:
-        label = np.zeros(h, dtype=int)
         j = 0
     ref = poses[j].copy()
     if float(esdf.value(ref[None, :2])[0]) < 0.0:  # the reference must be in free space
@@ -326,19 +325,19 @@ def choose_bump(gl: GlobalLocalizer, esdf: ESDF, roadmap: Any, cfg: ActiveConfig
             d = np.hypot(*(roadmap.points[b] - ref[None, :2]).T)
             near = b[d <= cfg.reach]
             near = near[np.argsort(d[d <= cfg.reach])][: 4 * cfg.candidates]
-            kept = 0
-            for i in near.tolist():
-                p = roadmap.points[i]
-                n = roadmap.normals[i]
-                a = p + cfg.approach * n
-                seg = np.linspace(ref[:2], a, max(int(np.hypot(*(a - ref[:2])) / cfg.step) + 2, 2))
-                if np.all(esdf.value(seg[1:]) >= cfg.clearance):
-                    cands.append((p, n, "roadmap"))
-                    kept += 1
-                    if kept >= cfg.candidates:
-                        break
-    for p, n in _ray_candidates(esdf, ref, cfg.rays, cfg.reach, cfg.step):
-        cands.append((p, n, "ray"))
+            if near.size:
+                # straight approach segments checked by the planner's collision check (the endpoints'
+                # bases: their own ESDF, at most the roadmap's edge clearance)
+                app = roadmap.points[near] + cfg.approach * roadmap.normals[near]
+                clear = float(roadmap.config.edge_clearance)
+                base_a = min(clear, max(float(esdf.value(ref[None, :2])[0]), 0.0))
+                base_b = np.clip(esdf.value(app), 0.0, clear)
+                ok = roadmap.segments_free(ref[:2], app, base_a, base_b)
+                for i in near[ok][: cfg.candidates].tolist():
+                    cands.append((roadmap.points[i], roadmap.normals[i], "roadmap"))
+    if ray is not None:
+        for p, n in _ray_candidates(ray, ref, cfg.rays, cfg.reach, cfg.step):
+            cands.append((p, n, "ray"))
     if not cands:
         return None
     best: tuple[float, int, float, float, float, float] | None = None
@@ -429,7 +428,7 @@ def localize_actively(robot: Any, esdf: ESDF, roadmap: Any, nav: NavConfig | Non
             ctl.hold_yaw = float(ref[2]) if drive == "omni" else None
             ctl.bounce(ahead, -np.array([math.cos(ref[2]), math.sin(ref[2])]))
             continue
-        d = choose_bump(gl, esdf, roadmap, cfg, rng)
+        d = choose_bump(gl, esdf, roadmap, cfg, rng, ray=ctl._ray)
         if d is None:
             break
         decisions.append(d)

@@ -196,7 +196,7 @@ def _contact_cost(gl: GlobalLocalizer, t: np.ndarray, pose: np.ndarray, contacts
     if not np.any(k):
         return 0.0
     i = np.clip(np.searchsorted(t, contacts.t[k]), 0, len(t) - 1)
-    chi2 = [float(gl._chi2(pose[ii:ii + 1, :2], pose[ii:ii + 1, 2], np.asarray(f, float))[0])
+    chi2 = [float(gl.contact_chi2(pose[ii:ii + 1, :2], pose[ii:ii + 1, 2], np.asarray(f, float))[0])
             for ii, f in zip(i.tolist(), contacts.direction[k])]
     return float(np.minimum(chi2, gl.cfg.gate).sum())
 

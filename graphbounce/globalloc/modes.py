@@ -76,7 +76,18 @@ class _UnionFind:
 
 def extract_modes(xy: np.ndarray, yaw: np.ndarray, weights: np.ndarray, cell_xy: float = 0.5, cell_yaw: float = 0.5,
                   min_probability: float = 1e-4) -> list[Mode]:
-    """Cluster weighted pose particles into modes (see the module docstring).
+    """Cluster weighted pose particles into modes (see the module docstring; arguments as
+    :func:`cluster_modes`).
+
+    Returns:
+        Modes sorted by probability, heaviest first.
+    """
+    return cluster_modes(xy, yaw, weights, cell_xy, cell_yaw, min_probability)[0]
+
+
+def cluster_modes(xy: np.ndarray, yaw: np.ndarray, weights: np.ndarray, cell_xy: float = 0.5, cell_yaw: float = 0.5,
+                  min_probability: float = 1e-4) -> tuple[list[Mode], np.ndarray]:
+    """Cluster weighted pose particles into modes and label each particle with its mode.
 
     Args:
         xy: (N, 2) positions in ``map`` (m).
@@ -87,12 +98,13 @@ def extract_modes(xy: np.ndarray, yaw: np.ndarray, weights: np.ndarray, cell_xy:
         min_probability: modes lighter than this are dropped.
 
     Returns:
-        Modes sorted by probability, heaviest first.
+        (modes sorted by probability, heaviest first; (N,) int index of each particle's mode in that
+        list, -1 for particles of modes lighter than ``min_probability``).
     """
     w = np.asarray(weights, dtype=float)
     total = w.sum()
     if w.size == 0 or not total > 0:
-        return []
+        return [], np.full(w.size, -1, dtype=np.int64)
     w = w / total
     ny = max(int(math.ceil(2 * math.pi / cell_yaw)), 1)
     ix = np.floor(xy[:, 0] / cell_xy).astype(np.int64)
@@ -138,10 +150,12 @@ def extract_modes(xy: np.ndarray, yaw: np.ndarray, weights: np.ndarray, cell_xy:
     mc = np.bincount(label, weights=w * c, minlength=k)
     ms = np.bincount(label, weights=w * s, minlength=k)
     modes: list[Mode] = []
+    rank = np.full(k, -1, dtype=np.int64)
     for lab in np.argsort(-prob):
         p = float(prob[lab])
         if p < min_probability:
             break
+        rank[lab] = len(modes)
         sel = label == lab
         ws = w[sel] / p
         mean = np.array([mx[lab] / p, my[lab] / p, math.atan2(ms[lab], mc[lab])])
@@ -149,4 +163,4 @@ def extract_modes(xy: np.ndarray, yaw: np.ndarray, weights: np.ndarray, cell_xy:
                                (yaw[sel] - mean[2] + math.pi) % (2 * math.pi) - math.pi])
         cov = (dev * ws[:, None]).T @ dev
         modes.append(Mode(pose=mean, cov=0.5 * (cov + cov.T), probability=p, particles=int(count[lab])))
-    return modes
+    return modes, rank[label]

@@ -63,7 +63,7 @@ from graphbounce.core.geometry import between
 from graphbounce.core.noise import OdometryNoise
 from graphbounce.errors import ConfigError
 from graphbounce.filters.resampling import effective_sample_size, systematic_resample
-from graphbounce.globalloc.modes import Mode, extract_modes
+from graphbounce.globalloc.modes import Mode, cluster_modes
 
 TWO_PI = 2.0 * math.pi
 
@@ -243,6 +243,7 @@ class GlobalLocalizer:
         self._hist: list[tuple[float, np.ndarray, np.ndarray]] = []
         self.elsewhere = 0.0  # probability that the robot is not where the particles are
         self._else_lik: float | None = None
+        self.mode_labels = np.zeros(n, dtype=np.int64)  # each particle's index in ``modes`` (-1: a negligible mode)
         self._update_modes()
 
     # --- inputs ------------------------------------------------------------------------------------
@@ -308,7 +309,7 @@ class GlobalLocalizer:
             # tracking and the top mode does not explain it: an outlier or the first sign of a kidnap;
             # it does not move the cloud (a robust update would drag the tracked mode towards whatever
             # part of its tail touches a wall and hide the kidnap from the next contacts' test)
-            chi2_best = float(self._chi2(self.xy, self.yaw, f).min())
+            chi2_best = float(self.contact_chi2(self.xy, self.yaw, f).min())
         else:
             prior_else = self.elsewhere + cfg.elsewhere_hazard * (1.0 - self.elsewhere) if not self.converged else 0.0
             chi2_best, log_lpf, upd = self._contact_update(f, apply=False)
@@ -465,13 +466,19 @@ class GlobalLocalizer:
         self.scale = scale[idx] + 0.05 * self._scale_sigmas() * self.rng.standard_normal((n, 3))
         self.w = np.full(n, 1.0 / n)
 
-    def _chi2(self, xy: np.ndarray, yaw: np.ndarray, f: np.ndarray) -> np.ndarray:
+    def contact_chi2(self, xy: np.ndarray, yaw: np.ndarray, f: np.ndarray, var_d: float | None = None,
+                     var_f: float | None = None) -> np.ndarray:
+        """Contact chi-square of poses ``xy`` (M, 2) m, ``yaw`` (M,) rad (map) for the body-frame force
+        direction ``f`` (2,): ``d^2 / var_d + |n - R(yaw) f|^2 / var_f`` (ESDF value ``d`` and outward
+        normal ``n`` at each pose); the variances default to ``sigma_d^2`` and ``sigma_f^2``."""
+        vd = self.cfg.sigma_d**2 if var_d is None else var_d
+        vf = self.cfg.sigma_f**2 if var_f is None else var_f
         dv = self.esdf.value(xy)
         nvec = self.esdf.normal(xy)[0]
         c, s = np.cos(yaw), np.sin(yaw)
         fx = c * f[0] - s * f[1]
         fy = s * f[0] + c * f[1]
-        return dv * dv / self.cfg.sigma_d**2 + ((nvec[:, 0] - fx) ** 2 + (nvec[:, 1] - fy) ** 2) / self.cfg.sigma_f**2
+        return dv * dv / vd + ((nvec[:, 0] - fx) ** 2 + (nvec[:, 1] - fy) ** 2) / vf
 
     def _robust_loglik(self, chi2: np.ndarray) -> np.ndarray:
         eps = self.cfg.outlier_probability
@@ -491,7 +498,7 @@ class GlobalLocalizer:
         if k > 1:
             xy = xy + cfg.rough_xy * self.rng.standard_normal((n * k, 2))
             yaw = _wrap(yaw + cfg.rough_yaw * self.rng.standard_normal(n * k))
-        chi2 = self._chi2(xy, yaw, f)
+        chi2 = self.contact_chi2(xy, yaw, f)
         best = float(chi2.min())
         lw = np.log(np.maximum(w / k, 1e-300)) + self._robust_loglik(chi2)
         mx = float(lw.max())
@@ -567,7 +574,7 @@ class GlobalLocalizer:
         e = sq * self.rng.standard_normal(m)
         yaw = _wrap(yaw_star + e)
         lq = -0.5 * (e / sq) ** 2  # heading proposal (constants cancel)
-        lw = -0.5 * self._chi2(xy, yaw, f) - lq
+        lw = -0.5 * self.contact_chi2(xy, yaw, f) - lq
         lw += self._path_loglik(xy, yaw)
         lw += self._history_loglik(xy, yaw)
         return xy, yaw, lw
@@ -645,7 +652,6 @@ class GlobalLocalizer:
         cum = np.concatenate([[0.0], np.cumsum(seg)])  # path length from the anchor (m)
         ptt = np.asarray(self._path_t) if self._path_t else np.array([self._t_now])
         c, s = np.cos(yaw), np.sin(yaw)
-        eps = cfg.outlier_probability
         for tk, ok, fk in self._hist:
             r = between(now, ok)
             i = int(np.clip(np.searchsorted(ptt, tk), 0, len(cum) - 1))
@@ -653,16 +659,8 @@ class GlobalLocalizer:
             var_xy, var_yaw = self._back_var(back, max(self._t_now - tk, 0.0))
             px = xy[:, 0] + c * r[0] - s * r[1]
             py = xy[:, 1] + s * r[0] + c * r[1]
-            pk = np.column_stack([px, py])
-            dv = self.esdf.value(pk)
-            nvec = self.esdf.normal(pk)[0]
-            yk = yaw + r[2]
-            ck, sk = np.cos(yk), np.sin(yk)
-            fx = ck * fk[0] - sk * fk[1]
-            fy = sk * fk[0] + ck * fk[1]
-            chi2 = (dv * dv / (cfg.sigma_d**2 + var_xy)
-                    + ((nvec[:, 0] - fx) ** 2 + (nvec[:, 1] - fy) ** 2) / (cfg.sigma_f**2 + var_yaw))
-            out += np.logaddexp(math.log1p(-eps) - 0.5 * chi2, math.log(eps) - 0.5 * cfg.gate)
+            chi2 = self.contact_chi2(np.column_stack([px, py]), yaw + r[2], fk, cfg.sigma_d**2 + var_xy, cfg.sigma_f**2 + var_yaw)
+            out += self._robust_loglik(chi2)
         return out
 
     def _path_loglik(self, xy: np.ndarray, yaw: np.ndarray) -> np.ndarray:
@@ -703,7 +701,7 @@ class GlobalLocalizer:
 
     def _update_modes(self) -> None:
         cfg = self.cfg
-        self.modes = extract_modes(self.xy, self.yaw, self.w, cfg.mode_cell_xy, cfg.mode_cell_yaw)
+        self.modes, self.mode_labels = cluster_modes(self.xy, self.yaw, self.w, cfg.mode_cell_xy, cfg.mode_cell_yaw)
         if self.elsewhere > 0.0:  # the particles hold 1 - elsewhere of the probability
             self.modes = [replace(m, probability=m.probability * (1.0 - self.elsewhere)) for m in self.modes]
         if not self.modes:
