@@ -30,6 +30,15 @@ State: N particles ``(x, y, yaw)`` in ``map`` with weights. Fed in time order, o
   noise, the heading noise's lateral effect, the translation-scale and heading-rate-bias spreads),
   and, at the start, by lying inside the start region. ``reset_candidates * N`` candidates are
   resampled to N.
+* **Elsewhere mass** before convergence: the probability that the robot is not where the particles
+  are (a kidnap, or a truth the particles lost). At each contact it grows by ``elsewhere_hazard``,
+  then its Bayes update weighs the contact's likelihood under the particles (their weighted mean,
+  robust) against that of a pose uniform over the free space and heading (the distance factor
+  averaged over the free cells, the normal factor averaged over the heading in closed form). The
+  modes' probabilities are scaled by ``1 - elsewhere``. Above ``elsewhere_reset`` (or when no
+  particle explains the contact) the set is re-drawn: that share from the contact manifold, the
+  rest from the updated particles, anchored at this contact (the contacts before it may belong to
+  another place).
 * **Dual draw** before convergence: after each contact's update and convergence test,
   ``dual_fraction`` of the particles is replaced by such a fresh draw (a mixture of two estimates
   of the same posterior); the next contact judges them with the others before they count. It keeps
@@ -98,7 +107,9 @@ class GlobalConfig:
             grow between contacts) while the top mode holds at least this, until a kidnap is detected.
         kidnap_gate: chi-square (2 dof) of a contact under the top mode above which it counts as a
             failure of the tracked hypothesis (5.99: the 95 % quantile).
-        kidnap_window, kidnap_failures: the kidnap test: failures among the last contacts.
+        kidnap_window, kidnap_failures: the kidnap test: failures among the last contacts (with
+            independent contacts under the model, a per-contact failure rate ``a = 0.05`` at the
+            95 % gate and 2 of 3: a false alarm rate of ``3 a^2 (1 - a) + a^3 = 0.7 %`` per contact).
         dual_fraction: before convergence, this fraction of the particles is replaced at every
             contact by a fresh draw from the contact manifold weighted by all contacts since the
             anchor (the dual sample; 0 disables it): particles the filter lost near the truth come back.
