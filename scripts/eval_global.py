@@ -274,6 +274,8 @@ def summarize(rows: list[dict[str, Any]], maps: list[str]) -> list[dict[str, Any
             "wrong_confident": sum(x["wrong_confident"] for x in r),
             "wrong_top95": sum(x["wrong_top95"] for x in r),
             "false_kidnaps": sum(x["false_kidnaps"] for x in r),
+            # per contact after the first convergence (the kidnap test's stated rate: 0.7 %)
+            "tracked_contacts": sum(x["contacts"] - x["contacts_to_converge"] for x in r if x["contacts_to_converge"] is not None),
             "kidnap_runs": len(kid),
             "kidnap_tracking_runs": len([k for k in kid if k["tracking_at_cut"]]),
             "kidnap_detected_within_3": (sum(k["detected_within_3"] for k in kid if k["tracking_at_cut"])
@@ -298,12 +300,17 @@ def markdown(table: list[dict[str, Any]], seeds: int, particles: int) -> str:
              "| wrong-confident (converged, > 0.5 m) | wrong top >= 0.95 (> 0.5 m, > 3 sigma) | false kidnaps | kidnap runs (tracking at the teleport) | kidnap detected <= 3 contacts (of those tracking) "
              "| re-converged | kidnap runs wrong-confident | real-time factor median / max | uniform init (s, median) |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    tracked = sum(t["tracked_contacts"] for t in table)
+    false_k = sum(t["false_kidnaps"] for t in table)
     for t in table:
         lines.append(f"| {t['map']} | {t['runs']} | {f(t['converged_within_8'], True)} | {f(t['converged_within_8_first'], True)} | {f(t['converged_ever'], True)} | "
                      f"{f(t['median_contacts_to_converge'])} | {f(t['median_error_at_convergence'])} | {t['wrong_confident']} | {t['wrong_top95']} | "
                      f"{t['false_kidnaps']} | {t['kidnap_runs']} ({t['kidnap_tracking_runs']}) | {f(t['kidnap_detected_within_3'], True)} | {f(t['kidnap_reconverged'], True)} | "
                      f"{t['kidnap_wrong_confident']} | "
                      f"{t['median_realtime_factor']:.3f} / {t['max_realtime_factor']:.3f} | {t['median_init_s']:.3f} |")
+    if tracked:
+        lines += ["", f"False kidnaps: {false_k} in {tracked} contacts after the first convergence of the un-kidnapped runs "
+                      f"({100 * false_k / tracked:.1f} % per contact; stated rate of the test under the model: 0.7 %)."]
     return "\n".join(lines) + "\n"
 
 
