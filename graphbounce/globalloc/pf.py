@@ -49,7 +49,7 @@ State: N particles ``(x, y, yaw)`` in ``map`` with weights. Fed in time order, o
   (tracking, its covariance growing between contacts) while the top mode holds >=
   ``keep_probability``, until the kidnap test fires; :attr:`GlobalLocalizer.confident` (and each
   :class:`ContactOutcome`'s ``converged``) holds while it tracks with a top-mode 1-sigma position
-  semi-major axis <= ``keep_sigma_xy``.
+  semi-major axis <= ``keep_sigma_xy`` and its latest contact passed the kidnap test.
 * **Kidnap test** while converged: the normalised innovation of each contact under the top mode
   (prediction before the update; distance and normal-angle residuals with the mode covariance
   mapped through the ESDF gradient); a contact above ``kidnap_gate`` is a failure and does not
@@ -377,8 +377,11 @@ class GlobalLocalizer:
 
     @property
     def confident(self) -> bool:
-        """Converged and the top mode's 1-sigma position semi-major axis within ``keep_sigma_xy``."""
-        return bool(self.converged and self.modes and self.modes[0].sigma_xy <= self.cfg.keep_sigma_xy)
+        """Converged, the top mode's 1-sigma position semi-major axis within ``keep_sigma_xy``, and the
+        latest contact not a failure of the kidnap test (a hypothesis that just failed its test is
+        tracked, not asserted, until a contact passes it or the test fires)."""
+        last_failed = bool(self._recent) and self._recent[-1][1]
+        return bool(self.converged and self.modes and self.modes[0].sigma_xy <= self.cfg.keep_sigma_xy and not last_failed)
 
     def top_pose(self) -> np.ndarray | None:
         """(3,) top mode's mean at the latest odometry (map), or None without modes."""
