@@ -363,16 +363,18 @@ def search_alg1(graph, start_cov: np.ndarray, threshold: float, q_per_m: float, 
 
 
 class _Labels:
-    """Growable label storage (``bn``: largest pre-update uncertainty along the label's path, m;
-    ``nxt``: CSR position of the next edge of its length-sorted row not yet expanded)."""
+    """Growable label storage. ``bn``: largest pre-update uncertainty along the label's path (m), the
+    bottleneck search's key (the length search's key is ``g``); ``lm``: largest eigenvalue of ``cov``
+    (m^2), computed once at creation; ``nxt``: CSR position of the next edge of its length-sorted row
+    not yet expanded."""
 
-    _FIELDS = ("node", "g", "key", "bn", "cov", "pre", "parent", "nxt", "alive")
+    _FIELDS = ("node", "g", "bn", "lm", "cov", "pre", "parent", "nxt", "alive")
 
     def __init__(self, cap: int = 1024) -> None:
         self.node = np.zeros(cap, dtype=np.int64)
         self.g = np.zeros(cap)
-        self.key = np.zeros(cap)
         self.bn = np.zeros(cap)
+        self.lm = np.zeros(cap)
         self.cov = np.zeros((cap, 3))
         self.pre = np.zeros((cap, 3))
         self.parent = np.zeros(cap, dtype=np.int64)
@@ -380,7 +382,7 @@ class _Labels:
         self.alive = np.zeros(cap, dtype=bool)
         self.n = 0
 
-    def add(self, node, g, key, bn, cov, pre, parent, nxt) -> np.ndarray:
+    def add(self, node, g, bn, lm, cov, pre, parent, nxt) -> np.ndarray:
         k = len(node)
         while self.n + k > len(self.g):
             cap = 2 * len(self.g)
@@ -392,8 +394,8 @@ class _Labels:
         ids = np.arange(self.n, self.n + k)
         self.node[ids] = node
         self.g[ids] = g
-        self.key[ids] = key
         self.bn[ids] = bn
+        self.lm[ids] = lm
         self.cov[ids] = cov
         self.pre[ids] = pre
         self.parent[ids] = parent
@@ -403,14 +405,33 @@ class _Labels:
         return ids
 
 
+def _outcome(lab: _Labels, found: int, expansions: int, evicted: int) -> SearchOutcome:
+    """The path of goal label ``found`` (parent chain) as a :class:`SearchOutcome`."""
+    chain = [found]
+    while lab.parent[chain[-1]] >= 0:
+        chain.append(int(lab.parent[chain[-1]]))
+    chain.reverse()
+    ids = np.array(chain)
+    cp = lab.pre[ids]
+    return SearchOutcome(True, [int(x) for x in lab.node[ids]], cp.copy(), lab.cov[ids].copy(), float(lab.g[found]),
+                         float(np.sqrt(max_eig(cp).max())), expansions, lab.n, evicted)
+
+
+# bottleneck search, order inside an uncertainty bucket: weighted A* on g + _F_WEIGHT * d_goal, batches of
+# every label within _F_BAND m of the smallest value but at least _MIN_BATCH labels (the bucket's own labels only)
+_F_WEIGHT = 2.0
+_F_BAND = 3.0
+_MIN_BATCH = 64
+
+
 def _label_search(graph, start_cov, threshold, q_per_m, contact_sigma, max_labels, mode, use_heuristic, cov_tol, key_tol, rel_tol,
                   band: float = 0.0, progress: Progress | None = None, bucket: float = 1.0e-3) -> SearchOutcome:
     """Batched label-setting search (see :func:`search_pareto` and :func:`search_bottleneck`).
 
     ``mode == "length"``: A* on length under ``threshold``; ``mode == "bottleneck"``: min-max
-    uncertainty, labels processed in buckets of ``bucket`` m. Rows of the CSR are sorted by edge length, so the
-    edges a label can take under a bound on the uncertainty are a prefix of its row (found by one
-    ``searchsorted``); a label keeps the position of its first edge not yet expanded (``nxt``).
+    uncertainty, labels processed in buckets of ``bucket`` m. Rows of the CSR are sorted by edge length, so the edges a label can take under a bound on the uncertainty are a
+    prefix of its row (found by one ``searchsorted``); a label keeps the position of its first edge
+    not yet expanded (``nxt``).
     """
     indptr, indices, lengths = _csr_of(graph)
     M = len(indptr) - 1
@@ -435,60 +456,65 @@ def _label_search(graph, start_cov, threshold, q_per_m, contact_sigma, max_label
         # CSR position after the last edge of each node's row shorter than budget (m)
         return np.searchsorted(rowkey, nodes_ * W + np.clip(budget, -0.5, W - 0.5), side="left")
 
+    stream = mode != "length"  # bottleneck order: labels stream their rows in uncertainty order
     K = int(max_labels)
     slot_id = np.full((M, K), -1, dtype=np.int64)
-    slot_key = np.full((M, K), np.inf)
+    slot_key = np.full((M, K), np.inf)  # the label's key (bn or g), gathered per candidate
     slot_cov = np.zeros((M, K, 3))
     slot_tr = np.full((M, K), np.inf)  # traces of the slot covariances (inf: empty)
+    slot_lm = np.zeros((M, K))  # largest eigenvalues of the slot covariances
     lab = _Labels()
-    u0 = float(np.sqrt(max(max_eig(start_cov), 0.0)))
-    k0 = 0.0 if mode == "length" else u0
-    (l0,) = lab.add(np.array([s]), np.array([0.0]), np.array([k0]), np.array([u0]), start_cov[None], start_cov[None], np.array([-1]),
+    lm0 = float(max(max_eig(start_cov), 0.0))
+    u0 = math.sqrt(lm0)
+    k0 = u0 if stream else 0.0
+    (l0,) = lab.add(np.array([s]), np.array([0.0]), np.array([u0]), np.array([lm0]), start_cov[None], start_cov[None], np.array([-1]),
                     indptr[[s]])
     slot_id[s, 0], slot_key[s, 0], slot_cov[s, 0] = l0, k0, start_cov
     slot_tr[s, 0] = start_cov[0] + start_cov[2]
+    slot_lm[s, 0] = lm0
     expansions = evicted = batches = 0
     found = -1
     cols = np.arange(K)[None, :]
     grow = 1.0 + rel_tol
-    stream = mode != "length"  # bottleneck order: labels stream their rows in uncertainty order
     thr = float(threshold)
+    bk = bucket  # bucket width (m) of the bottleneck search
 
     def next_prio(ids: np.ndarray) -> np.ndarray:
         # bottleneck priority of a label: max(its bottleneck, uncertainty at the end of its next edge)
         nx = lab.nxt[ids]
         has = nx < row_end[lab.node[ids]]
         L = lengths[np.minimum(nx, max(lengths.size - 1, 0))] if lengths.size else np.zeros(ids.size)
-        u = np.sqrt(np.maximum(max_eig(lab.cov[ids]) + q_per_m * L, 0.0))
-        p = np.maximum(lab.bn[ids], u)
+        p = np.maximum(lab.bn[ids], np.sqrt(np.maximum(lab.lm[ids] + q_per_m * L, 0.0)))
         return np.where(lab.node[ids] == goal, lab.bn[ids], np.where(has, p, np.inf))
 
     def push(ids: np.ndarray) -> None:
         if stream:
             pr = next_prio(ids)
             keep = np.isfinite(pr)
-            for f, lid in zip(pr[keep].tolist(), ids[keep].tolist()):
-                heapq.heappush(heap, (f, lid))
+            ids, pr = ids[keep], pr[keep]
+            fk = lab.g[ids] + _F_WEIGHT * h[lab.node[ids]]
+            for p_, f_, lid in zip(pr.tolist(), fk.tolist(), ids.tolist()):
+                heapq.heappush(heap, (math.floor(p_ / bk), f_, p_, lid))
         else:
-            fk = lab.key[ids] + h[lab.node[ids]]
+            fk = lab.g[ids] + h[lab.node[ids]]
             for f, lid in zip(fk.tolist(), ids.tolist()):
                 heapq.heappush(heap, (f, lid))
 
     heap: list = []
     push(np.array([l0]))
-    while heap:
+    while heap and found < 0:
         if stream:
-            level = math.floor(heap[0][0] / bucket)
-            lim = (level + 1) * bucket
-        else:
-            lim = heap[0][0] + band
-        batch = []
-        if stream:
-            while heap and heap[0][0] < lim:
-                _, li = heapq.heappop(heap)
+            level = heap[0][0]
+            lim = (level + 1) * bk
+            fcut = heap[0][1] + _F_BAND
+            batch = []
+            while heap and heap[0][0] == level and (heap[0][1] <= fcut or len(batch) < _MIN_BATCH):
+                li = heapq.heappop(heap)[3]
                 if lab.alive[li]:
                     batch.append(li)
         else:
+            lim = heap[0][0] + band
+            batch = []
             while heap and heap[0][0] <= lim:
                 _, li = heapq.heappop(heap)
                 if lab.alive[li]:
@@ -501,14 +527,13 @@ def _label_search(graph, start_cov, threshold, q_per_m, contact_sigma, max_label
         at_goal = nodes == goal
         if at_goal.any():
             gb = B[at_goal]
-            found = int(gb[np.lexsort((lab.g[gb], lab.bn[gb] if stream else lab.key[gb]))[0]])
+            found = int(gb[np.lexsort((lab.g[gb], lab.bn[gb] if stream else lab.g[gb]))[0]])
             expansions += int(gb.size)
             break
         expansions += int(B.size)
         if progress is not None:
-            bound = lim
-            progress.update(f"{'bottleneck' if stream else 'length'} search: {expansions} labels expanded, {lab.n} created, bound {bound:.3f} m")
-        lam_b = max_eig(lab.cov[B])
+            progress.update(f"{'bottleneck' if stream else 'length'} search: {expansions} labels expanded, {lab.n} created, bound {lim:.3f} m")
+        lam_b = lab.lm[B]
         if stream:
             cap2 = (lim * (1.0 + _AHEAD)) ** 2  # emit a little ahead: fewer pops, level-aware keys below
         else:
@@ -542,13 +567,14 @@ def _label_search(graph, start_cov, threshold, q_per_m, contact_sigma, max_label
         b = is_b[nb]
         if b.any():
             post[b] = contact_update(pre[b], normals[nb[b]], contact_sigma)
+        lmp = max_eig(post)
         if not stream and math.isfinite(thr):
-            live = max_eig(post) + q_per_m * md[nb] < thr * thr
+            live = lmp + q_per_m * md[nb] < thr * thr
             if not live.all():
                 idx = np.nonzero(live)[0]
                 if idx.size == 0:
                     continue
-                nb, L, pre, post, u_pre, par = nb[idx], L[idx], pre[idx], post[idx], u_pre[idx], par[idx]
+                nb, L, pre, post, u_pre, par, lmp = nb[idx], L[idx], pre[idx], post[idx], u_pre[idx], par[idx], lmp[idx]
         gn = lab.g[par] + L
         bnn = np.maximum(lab.bn[par], u_pre)
         key = bnn if stream else gn
@@ -558,13 +584,13 @@ def _label_search(graph, start_cov, threshold, q_per_m, contact_sigma, max_label
         if stream:
             # level-aware keys: every label still to come has a bottleneck >= this bucket, so keys are
             # compared as bucket indices raised to the current one (cov-only dominance inside a bucket)
-            ck = np.floor(key / bucket)
-            Ek = np.maximum(np.floor(slot_key[nb] / bucket), level)
+            ck_ = np.floor(key / bk)
+            Ek = np.maximum(np.floor(slot_key[nb] / bk), level)
             ktol = 0.0
         else:
-            ck, Ek, ktol = key, slot_key[nb], key_tol
+            ck_, Ek, ktol = key, slot_key[nb], key_tol
         tr = (post[:, 0] + post[:, 2]) * grow + 2.0 * cov_tol
-        kmask = (Ek <= ck[:, None] + ktol) & (ST <= tr[:, None])
+        kmask = (Ek <= ck_[:, None] + ktol) & (ST <= tr[:, None])
         rows = np.nonzero(kmask.any(axis=1))[0]
         if rows.size:
             acc = np.ones(nb.size, dtype=bool)
@@ -576,11 +602,11 @@ def _label_search(graph, start_cov, threshold, q_per_m, contact_sigma, max_label
                 idx = np.nonzero(acc)[0]
                 if idx.size == 0:
                     continue
-                nb, key, bnn, gn, pre, post, par, ck = nb[idx], key[idx], bnn[idx], gn[idx], pre[idx], post[idx], par[idx], ck[idx]
+                nb, key, bnn, gn, pre, post, par, ck_, lmp = nb[idx], key[idx], bnn[idx], gn[idx], pre[idx], post[idx], par[idx], ck_[idx], lmp[idx]
                 SI, ST, Ek = SI[idx], ST[idx], Ek[idx]
         # exact dominance among this batch's candidates at the same node (sorted by node, then key)
         o = np.lexsort((key, nb))
-        nb, key, bnn, gn, pre, post, par, ck = nb[o], key[o], bnn[o], gn[o], pre[o], post[o], par[o], ck[o]
+        nb, key, bnn, gn, pre, post, par, ck_, lmp = nb[o], key[o], bnn[o], gn[o], pre[o], post[o], par[o], ck_[o], lmp[o]
         SI, ST, Ek = SI[o], ST[o], Ek[o]
         C = nb.size
         dom = np.zeros(C, dtype=bool)
@@ -588,16 +614,16 @@ def _label_search(graph, start_cov, threshold, q_per_m, contact_sigma, max_label
             same = nb[d:] == nb[:-d]
             if not same.any():
                 break
-            dom[d:] |= same & (ck[:-d] <= ck[d:] + ktol) & psd_leq(post[:-d], post[d:], cov_tol)
+            dom[d:] |= same & (ck_[:-d] <= ck_[d:] + ktol) & psd_leq(post[:-d], post[d:], cov_tol)
         if dom.any():
             idx = np.nonzero(~dom)[0]
-            nb, key, bnn, gn, pre, post, par, ck = nb[idx], key[idx], bnn[idx], gn[idx], pre[idx], post[idx], par[idx], ck[idx]
+            nb, key, bnn, gn, pre, post, par, ck_, lmp = nb[idx], key[idx], bnn[idx], gn[idx], pre[idx], post[idx], par[idx], ck_[idx], lmp[idx]
             SI, ST, Ek = SI[idx], ST[idx], Ek[idx]
             C = nb.size
         # remove existing labels the new ones dominate (exact)
         E = SI
         trp = post[:, 0] + post[:, 2]
-        r_, c_ = np.nonzero((E >= 0) & (ck[:, None] <= Ek) & (trp[:, None] <= ST))
+        r_, c_ = np.nonzero((E >= 0) & (ck_[:, None] <= Ek) & (trp[:, None] <= ST))
         if r_.size:
             km = psd_leq(post[r_], slot_cov[nb[r_], c_], 0.0)
             r_, c_ = r_[km], c_[km]
@@ -615,23 +641,27 @@ def _label_search(graph, start_cov, threshold, q_per_m, contact_sigma, max_label
         nfree = K - vU.sum(axis=1)
         take = rank < nfree[gidx]
         new_ids = []
+
+        def put(sel: np.ndarray, slots: np.ndarray) -> None:
+            ids = lab.add(nb[sel], gn[sel], bnn[sel], lmp[sel], post[sel], pre[sel], par[sel], indptr[nb[sel]])
+            slot_id[nb[sel], slots] = ids
+            slot_key[nb[sel], slots] = key[sel]
+            slot_cov[nb[sel], slots] = post[sel]
+            slot_tr[nb[sel], slots] = post[sel, 0] + post[sel, 2]
+            slot_lm[nb[sel], slots] = lmp[sel]
+            new_ids.append(ids)
+
         if take.any():
             free_order = np.argsort(vU, axis=1, kind="stable")
             ti = np.nonzero(take)[0]
-            ts = free_order[gidx[ti], rank[ti]]
-            ids = lab.add(nb[ti], gn[ti], key[ti], bnn[ti], post[ti], pre[ti], par[ti], indptr[nb[ti]])
-            slot_id[nb[ti], ts] = ids
-            slot_key[nb[ti], ts] = key[ti]
-            slot_cov[nb[ti], ts] = post[ti]
-            slot_tr[nb[ti], ts] = post[ti, 0] + post[ti, 2]
-            new_ids.append(ids)
+            put(ti, free_order[gidx[ti], rank[ti]])
         over = np.nonzero(~take & (rank == nfree[gidx]))[0]
         evicted += int(C - take.sum())
         if over.size:
             # bounded label sets: the best remaining candidate may replace the label with the largest
             # key unless that one holds the node's smallest uncertainty; it must beat it on key or on uncertainty
             on = nb[over]
-            ue = max_eig(slot_cov[on])
+            ue = slot_lm[on]
             ke = slot_key[on]
             r_ = np.arange(over.size)
             if stream:
@@ -639,37 +669,33 @@ def _label_search(graph, start_cov, threshold, q_per_m, contact_sigma, max_label
                 # similar label of the set when it is less uncertain, which keeps the set diverse in direction
                 dv = slot_cov[on] - post[over][:, None, :]
                 victim = np.argmin(dv[..., 0] ** 2 + 2.0 * dv[..., 1] ** 2 + dv[..., 2] ** 2, axis=1)
-                win = max_eig(post[over]) < ue[r_, victim]
+                win = lmp[over] < ue[r_, victim]
             else:
                 best_u = np.argmin(ue, axis=1)
                 km = np.where(cols == best_u[:, None], -np.inf, ke) if K > 1 else ke
                 victim = np.argmax(km, axis=1)
-                win = (key[over] < ke[r_, victim]) | (max_eig(post[over]) < ue.min(axis=1))
+                win = (key[over] < ke[r_, victim]) | (lmp[over] < ue.min(axis=1))
             if win.any():
                 wi = over[win]
                 vs = victim[win]
                 lab.alive[slot_id[nb[wi], vs]] = False
-                ids = lab.add(nb[wi], gn[wi], key[wi], bnn[wi], post[wi], pre[wi], par[wi], indptr[nb[wi]])
-                slot_id[nb[wi], vs] = ids
-                slot_key[nb[wi], vs] = key[wi]
-                slot_cov[nb[wi], vs] = post[wi]
-                slot_tr[nb[wi], vs] = post[wi, 0] + post[wi, 2]
-                new_ids.append(ids)
+                put(wi, vs)
         if new_ids:
-            push(np.concatenate(new_ids))
+            nid = np.concatenate(new_ids)
+            if stream:
+                # reached the goal inside this bucket: every bucket below is exhausted, so no path is more than
+                # one bucket better (up to the label bound and epsilon)
+                gl = nid[(lab.node[nid] == goal) & (lab.bn[nid] < lim)]
+                if gl.size:
+                    found = int(gl[np.lexsort((lab.g[gl], lab.bn[gl]))[0]])
+                    break
+            push(nid)
     if progress is not None:
         progress.update(f"{mode} search done: {expansions} labels expanded in {batches} batches")
     _STATS["batches"] = batches
     if found < 0:
         return _empty(expansions, lab.n, evicted)
-    chain = [found]
-    while lab.parent[chain[-1]] >= 0:
-        chain.append(int(lab.parent[chain[-1]]))
-    chain.reverse()
-    ids = np.array(chain)
-    cp = lab.pre[ids]
-    return SearchOutcome(True, [int(x) for x in lab.node[ids]], cp, lab.cov[ids], float(lab.g[found]),
-                         float(np.sqrt(max_eig(cp).max())), expansions, lab.n, evicted)
+    return _outcome(lab, found, expansions, evicted)
 
 
 def search_pareto(graph, start_cov: np.ndarray, threshold: float, q_per_m: float, contact_sigma: float,
@@ -711,13 +737,20 @@ def search_bottleneck(graph, start_cov: np.ndarray, q_per_m: float, contact_sigm
                       progress: Progress | None = None) -> SearchOutcome:
     """Minimise the largest pre-update uncertainty along the path (no threshold).
 
-    Labels are processed in buckets of their bottleneck (``floor(key / band)``, ``band`` in m of
-    uncertainty). Each label streams its length-sorted edges in increasing end uncertainty: when
-    its bucket comes, it expands only the edges whose end uncertainty is below the bucket's upper
-    bound (times ``1 + _AHEAD``) and waits in the queue with the next one, so no edge is looked at
-    before its uncertainty can matter and none twice (no caps, no restarts). Inside a bucket keys
-    are compared as bucket indices raised to the current one (every label still to come has a
-    bottleneck at least that large), so only the covariance matters there.
+    Labels are processed in buckets of their bottleneck (``floor(bn / width)``, in m of
+    uncertainty), in increasing order. Each label streams its length-sorted edges in increasing end
+    uncertainty: when its bucket comes, it expands only the edges whose end uncertainty is below the
+    bucket's upper bound (times ``1 + _AHEAD``) and waits in the queue with the next one, so no edge
+    is looked at before its uncertainty can matter and none twice. Inside a bucket keys are compared
+    as bucket indices raised to the current one (every label still to come has a bottleneck at least
+    that large), so only the covariance matters there.
+
+    Inside a bucket the labels are expanded in weighted-A* order (``g + 2 d_goal``, ``d_goal`` the
+    exact roadmap distance to the goal; batches of every label within 3 m of the smallest value, at
+    least 64), and the search stops as soon as a goal label is created inside the current bucket.
+    Every lower bucket is exhausted by then, so the order inside a bucket changes only how soon the
+    goal is met, not what the result proves: the region behind the bottleneck is no longer flooded
+    breadth-first before the goal label is popped.
 
     ``outcome.bottleneck`` is the largest pre-update uncertainty of a real path (any threshold
     strictly above it admits that path). It exceeds the exact roadmap minimum by at most one
