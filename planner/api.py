@@ -83,7 +83,7 @@ class PlannerConfig:
     start_contact_tolerance: float = 0.05
     diagnose_failures: bool = True
     geodesic_heuristic: bool = True
-    diagnose_labels: int = 4
+    diagnose_labels: int = 5
     band: float = 0.3
     band_rel: float = 0.005
     bottleneck_band: float = 0.001

@@ -425,11 +425,13 @@ _MIN_BATCH = 64
 
 
 def _label_search(graph, start_cov, threshold, q_per_m, contact_sigma, max_labels, mode, use_heuristic, cov_tol, key_tol, rel_tol,
-                  band: float = 0.0, progress: Progress | None = None, bucket: float = 1.0e-3) -> SearchOutcome:
+                  band: float = 0.0, progress: Progress | None = None, bucket: float = 1.0e-3, directed: bool = True) -> SearchOutcome:
     """Batched label-setting search (see :func:`search_pareto` and :func:`search_bottleneck`).
 
     ``mode == "length"``: A* on length under ``threshold``; ``mode == "bottleneck"``: min-max
-    uncertainty, labels processed in buckets of ``bucket`` m. Rows of the CSR are sorted by edge length, so the edges a label can take under a bound on the uncertainty are a
+    uncertainty, labels processed in buckets of ``bucket`` m (``directed``: in weighted-A* order inside a bucket,
+    stopping at the first goal label created in the current bucket; else each bucket flooded breadth-first and the
+    search stops when a goal label is popped). Rows of the CSR are sorted by edge length, so the edges a label can take under a bound on the uncertainty are a
     prefix of its row (found by one ``searchsorted``); a label keeps the position of its first edge
     not yet expanded (``nxt``).
     """
@@ -492,7 +494,7 @@ def _label_search(graph, start_cov, threshold, q_per_m, contact_sigma, max_label
             pr = next_prio(ids)
             keep = np.isfinite(pr)
             ids, pr = ids[keep], pr[keep]
-            fk = lab.g[ids] + _F_WEIGHT * h[lab.node[ids]]
+            fk = lab.g[ids] + _F_WEIGHT * h[lab.node[ids]] if directed else np.zeros(ids.size)
             for p_, f_, lid in zip(pr.tolist(), fk.tolist(), ids.tolist()):
                 heapq.heappush(heap, (math.floor(p_ / bk), f_, p_, lid))
         else:
@@ -506,7 +508,7 @@ def _label_search(graph, start_cov, threshold, q_per_m, contact_sigma, max_label
         if stream:
             level = heap[0][0]
             lim = (level + 1) * bk
-            fcut = heap[0][1] + _F_BAND
+            fcut = heap[0][1] + _F_BAND if directed else math.inf
             batch = []
             while heap and heap[0][0] == level and (heap[0][1] <= fcut or len(batch) < _MIN_BATCH):
                 li = heapq.heappop(heap)[3]
@@ -682,7 +684,7 @@ def _label_search(graph, start_cov, threshold, q_per_m, contact_sigma, max_label
                 put(wi, vs)
         if new_ids:
             nid = np.concatenate(new_ids)
-            if stream:
+            if stream and directed:
                 # reached the goal inside this bucket: every bucket below is exhausted, so no path is more than
                 # one bucket better (up to the label bound and epsilon)
                 gl = nid[(lab.node[nid] == goal) & (lab.bn[nid] < lim)]
@@ -734,7 +736,7 @@ def search_pareto(graph, start_cov: np.ndarray, threshold: float, q_per_m: float
 
 def search_bottleneck(graph, start_cov: np.ndarray, q_per_m: float, contact_sigma: float, max_labels: int = 12,
                       cov_tol: float = 1e-6, rel_tol: float = 0.03, band: float = 1.0e-3,
-                      progress: Progress | None = None) -> SearchOutcome:
+                      progress: Progress | None = None, directed: bool = True) -> SearchOutcome:
     """Minimise the largest pre-update uncertainty along the path (no threshold).
 
     Labels are processed in buckets of their bottleneck (``floor(bn / width)``, in m of
@@ -750,7 +752,7 @@ def search_bottleneck(graph, start_cov: np.ndarray, q_per_m: float, contact_sigm
     least 64), and the search stops as soon as a goal label is created inside the current bucket.
     Every lower bucket is exhausted by then, so the order inside a bucket changes only how soon the
     goal is met, not what the result proves: the region behind the bottleneck is no longer flooded
-    breadth-first before the goal label is popped.
+    breadth-first before the goal label is popped (``directed=False``: the breadth-first order, for comparison).
 
     ``outcome.bottleneck`` is the largest pre-update uncertainty of a real path (any threshold
     strictly above it admits that path). It exceeds the exact roadmap minimum by at most one
@@ -759,7 +761,7 @@ def search_bottleneck(graph, start_cov: np.ndarray, q_per_m: float, contact_sigm
     ``outcome.evicted == 0``; with ``band -> 0``, ``rel_tol = 0`` and no evictions it is exact.
     """
     return _label_search(graph, np.asarray(start_cov, float), math.inf, q_per_m, contact_sigma, max_labels, "bottleneck", True,
-                         cov_tol, 0.0, rel_tol, 0.0, progress, bucket=band)
+                         cov_tol, 0.0, rel_tol, 0.0, progress, bucket=band, directed=directed)
 
 
 def shortest_outcome(graph: QueryGraph, start_cov: np.ndarray, q_per_m: float, contact_sigma: float) -> SearchOutcome:

@@ -659,3 +659,46 @@ def test_replans_reuse_the_goal_side_and_plan_the_same() -> None:
         h = g.heuristic()
         assert h[g.goal] == 0.0 and math.isfinite(h[g.start])
         assert h[g.start] == pytest.approx(bp.shortest_path(s, goal).length, abs=1e-9)
+
+
+def _exact_bisection(bp: BouncePlanner, graph, c0: np.ndarray, lo: float, hi: float, iters: int = 8) -> float:
+    """Smallest feasible threshold by bisection on [lo, hi] with a label search under the threshold as the oracle (does
+    any path stay below it: dominance by covariance alone, key_tol = inf, epsilon 1e-3, 128 labels, nothing evicted):
+    exact up to the epsilon, sqrt(1.001) per pruning (~0.05 %)."""
+
+    def feasible(t: float) -> bool:
+        out = search_pareto(graph, c0, t, bp.q_per_m, bp.config.contact_sigma, 128, key_tol=math.inf, rel_tol=1e-3, band=0.0)
+        assert out.evicted == 0
+        return out.found
+
+    assert feasible(hi) and not feasible(lo)
+    for _ in range(iters):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (lo, mid) if feasible(mid) else (mid, hi)
+    return hi
+
+
+def test_goal_directed_diagnosis_equals_the_exact_bisection(shared_maps: dict[str, Path]) -> None:
+    """The failure diagnosis (goal-directed bottleneck search) reports the smallest feasible threshold of an exact
+    bisection on fixed queries within its stated bound: not below it (it is the bottleneck of a real path) and at most
+    one bucket (1 mm) above. A diagnosis that stopped at a goal label of a later bucket, or reported a bucket's lower
+    edge instead of a path's bottleneck, would fail (the bisection's bracket [0.95, 1.001] x the answer is asserted)."""
+    from planner.search import search_bottleneck
+
+    room = build_esdf(box_room(6.0, 4.0, 0.05, box=(2.8, -0.5, 3.2, 3.0)), robot_radius=0.2)
+    tb3 = build_esdf(load_map(shared_maps["tb3_sandbox"]), robot_radius=0.2)
+    cases = [(room, (1.0, 1.0), (5.0, 1.0), 0.03), (tb3, (-0.025, 1.775), (0.775, -1.975), 0.05)]
+    for esdf, s, g, sigma in cases:
+        bp = BouncePlanner(esdf, PlannerConfig(cache=False))
+        graph = bp.query_graph(s, g)
+        c0 = cov_to_vec(sigma**2 * np.eye(2))
+        res = bp.plan(s, g, 0.5 * sigma, start_sigma=sigma)
+        assert res.reason == "threshold_infeasible"
+        lam = res.min_feasible_threshold
+        exact = _exact_bisection(bp, graph, c0, 0.95 * lam, 1.001 * lam)
+        assert exact * (1.0 - 1e-3) <= lam <= exact + bp.config.bottleneck_band, (s, g, lam, exact)
+        # without the goal-directed order (every bucket flooded breadth-first): within the same bound, on more expansions
+        flood = search_bottleneck(graph, c0, bp.q_per_m, bp.config.contact_sigma, bp.config.diagnose_labels,
+                                  rel_tol=bp.config.dominance_rel_tol, band=bp.config.bottleneck_band, directed=False)
+        assert exact * (1.0 - 1e-3) <= flood.bottleneck <= exact + bp.config.bottleneck_band
+        assert res.expansions <= flood.expansions + 50  # the failed length search (at 0.5 sigma: a few labels) included
