@@ -27,9 +27,15 @@ are those recorded in ``docs/bench_planner_sweep_before.json`` (``--record-sweep
 ``--replans``: the farthest sweep pair at 0.75x, then 6 replans to the same goal from points along
 the plan with new anisotropic covariances, timed with the goal side kept and recomputed.
 
+``--compare JSON``: a JSON this script wrote (``--json``) on another commit, e.g. ``main`` (run this same script
+with that commit's ``planner/`` first on ``PYTHONPATH``); prints one before -> after table of every fixed, sweep and
+replan query with wall and process CPU medians side by side, the diagnosis results (smallest feasible threshold)
+after / before, and the load averages (``os.getloadavg``, as ``uptime`` shows them) of both runs. Each run also
+records its commit and the load average before and after every map.
+
     PYTHONPATH=. .venv/bin/python scripts/bench_planner.py [--reps 5] [--cold-reps 1] [--maps depot willow]
         [--before-git 1781199] [--record-before docs/bench_planner_before.json] [--json OUT]
-        [--sweep | --sweep-only] [--sweep-reps 3] [--record-sweep-before JSON] [--replans]
+        [--sweep | --sweep-only] [--sweep-reps 3] [--record-sweep-before JSON] [--replans] [--compare JSON]
 """
 
 from __future__ import annotations
@@ -303,6 +309,55 @@ def _fmt_res(d: dict[str, Any]) -> str:
     return f"{d['reason']} (min {mft:.4f} m)" if mft is not None else d["reason"]
 
 
+def _rows(run: dict[str, Any]) -> dict[tuple[str, str], dict[str, Any]]:
+    """Every timed query of a ``--json`` run: (map, query) -> wall, CPU (s) and result."""
+    rows: dict[tuple[str, str], dict[str, Any]] = {}
+    for name, a in (run.get("after") or {}).items():
+        m = a["median_wall_cpu_s"]
+        for label, r in a["results"].items():
+            rows[(name, f"fixed {label}")] = {"wall_s": m[label][0], "cpu_s": m[label][1], **r}
+    for name, pairs in (run.get("sweep") or {}).items():
+        for k, p in enumerate(pairs):
+            for label, q in p["queries"].items():
+                rows[(name, f"sweep {k + 1} {label}")] = q
+    for name, r in (run.get("replans") or {}).items():
+        rows[(name, "replans first")] = {"wall_s": r["first_wall_s"], "cpu_s": r["first_cpu_s"], **r["first"]}
+        rr = r["replans"]
+        rows[(name, "replans median warm")] = {"wall_s": statistics.median(x["warm_wall_s"] for x in rr),
+                                               "cpu_s": statistics.median(x["warm_cpu_s"] for x in rr), "found": all(x["found"] for x in rr)}
+    return rows
+
+
+def print_compare(before: dict[str, Any], after: dict[str, Any]) -> None:
+    """Markdown: per map and query kind, before -> after medians of wall and CPU time over the queries both runs made,
+    the worst CPU time, and the results (length ratio of plans found by both, smallest feasible threshold ratio)."""
+    b_rows, a_rows = _rows(before), _rows(after)
+    print(f"\nbefore: commit {before.get('commit', '?')[:10]}, {before.get('conditions', '')}; "
+          f"after: commit {after.get('commit', '?')[:10]}, {after.get('conditions', '')}")
+    print("\n| map, queries (n) | before: median wall / CPU, worst CPU | after: median wall / CPU, worst CPU | "
+          "length after / before (worst) | smallest feasible after / before (min-max) |")
+    print("|---|---|---|---|---|")
+    groups: dict[tuple[str, str], list[tuple[str, str]]] = {}
+    for key in a_rows:
+        if key in b_rows:
+            name, q = key
+            kind = "sweep " + q.split(" ", 2)[-1] if q.startswith("sweep") else q
+            kind = "diagnosis (failure 0.25x)" if "failure" in kind else kind
+            groups.setdefault((name, kind), []).append(key)
+    for (name, kind), keys in groups.items():
+        cell = []
+        for rows in (b_rows, a_rows):
+            w = statistics.median(rows[k]["wall_s"] for k in keys)
+            c = [rows[k]["cpu_s"] for k in keys]
+            cell.append(f"{w:.3f} / {statistics.median(c):.3f} s, {max(c):.3f} s")
+        lr = [a_rows[k]["length_m"] / b_rows[k]["length_m"] for k in keys
+              if a_rows[k].get("length_m") and b_rows[k].get("length_m")]
+        mr = [a_rows[k]["min_feasible_threshold_m"] / b_rows[k]["min_feasible_threshold_m"] for k in keys
+              if a_rows[k].get("min_feasible_threshold_m") and b_rows[k].get("min_feasible_threshold_m")]
+        print(f"| {name}, {kind} ({len(keys)}) | {cell[0]} | {cell[1]} | {f'{max(lr):.4f}' if lr else '-'} | "
+              f"{f'{min(mr):.4f}-{max(mr):.4f}' if mr else '-'} |")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the benchmark and print markdown tables."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
@@ -317,6 +372,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--sweep-reps", type=int, default=3, help="repetitions per sweep query (medians)")
     ap.add_argument("--record-sweep-before", metavar="JSON", help="write the sweep figures to this file (as the 'before' of a later run)")
     ap.add_argument("--replans", action="store_true", help="also time replans to the same goal (farthest sweep pair per map, 0.75x)")
+    ap.add_argument("--compare", metavar="JSON", help="a --json output of this script on another commit: print before -> after")
     ap.add_argument("--worker", metavar="SPEC", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.worker:
@@ -342,11 +398,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     os.environ["GRAPHBOUNCE_CACHE_DIR"] = str(cache_root)  # a private cache: cold/disk/warm are controlled
     os.environ.setdefault("GRAPHBOUNCE_PROGRESS", "0")
     load0 = os.getloadavg()
-    out: dict[str, Any] = {"before": before, "after": {}}
+    import planner as _planner
+
+    head = subprocess.run(["git", "-C", str(Path(_planner.__file__).resolve().parents[1]), "rev-parse", "HEAD"], capture_output=True,
+                          text=True).stdout.strip()
+    out: dict[str, Any] = {"before": before, "after": {}, "commit": head, "planner_path": str(Path(_planner.__file__).resolve().parent),
+                           "load_by_map": {}}
     try:
         for name in args.maps if not args.sweep_only else ():
             b = before["maps"].get(name) if before else None
             out["after"][name] = bench_map(name, b, args.reps, args.cold_reps)
+            out["load_by_map"][f"{name} fixed"] = os.getloadavg()[0]
             print(f"{name} done", file=sys.stderr, flush=True)
         if args.sweep:
             sweep_before = json.loads(SWEEP_BEFORE_JSON.read_text()) if SWEEP_BEFORE_JSON.is_file() else None
@@ -355,6 +417,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 bm = sweep_before["maps"].get(name) if sweep_before else None
                 pairs = [{k: r[k] for k in ("start", "goal", "shortest_length_m", "u0")} for r in bm] if bm else sweep_pairs(name)
                 out["sweep"][name] = bench_sweep(name, pairs, args.sweep_reps)
+                out["load_by_map"][f"{name} sweep"] = os.getloadavg()[0]
             out["sweep_before"] = sweep_before
         if args.replans:
             sweep_before = json.loads(SWEEP_BEFORE_JSON.read_text()) if SWEEP_BEFORE_JSON.is_file() else None
@@ -367,6 +430,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     finally:
         shutil.rmtree(cache_root, ignore_errors=True)
     load1 = os.getloadavg()
+    out["conditions"] = (f"measured {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, load average {load0[0]:.1f} at start, "
+                         f"{load1[0]:.1f} at end, {os.cpu_count()} cores")
     print(f"\nLoad average {load0[0]:.1f} at start, {load1[0]:.1f} at end ({os.cpu_count()} cores); medians over {args.reps} "
           f"repetitions (cold build: {args.cold_reps}); before: commit {before['commit'][:10] if before else '-'} "
           f"({before.get('conditions', '') if before else ''}).")
@@ -376,6 +441,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         sha = subprocess.run(["git", "-C", str(REPO), "rev-parse", "HEAD"], capture_output=True, text=True).stdout.strip()
         write_json(args.record_sweep_before, {"commit": sha, "conditions": f"measured {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, "
                                               f"load {load0[0]:.1f} -> {load1[0]:.1f}, {args.sweep_reps} repetitions", "maps": out["sweep"]})
+    if args.compare:
+        print_compare(json.loads(Path(args.compare).read_text()), out)
     if args.sweep:
         print_sweep(out["sweep"], out.get("sweep_before"))
     if args.replans:
