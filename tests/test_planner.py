@@ -702,3 +702,25 @@ def test_goal_directed_diagnosis_equals_the_exact_bisection(shared_maps: dict[st
                                   rel_tol=bp.config.dominance_rel_tol, band=bp.config.bottleneck_band, directed=False)
         assert exact * (1.0 - 1e-3) <= flood.bottleneck <= exact + bp.config.bottleneck_band
         assert res.expansions <= flood.expansions + 50  # the failed length search (at 0.5 sigma: a few labels) included
+
+
+def test_plan_prints_search_progress_on_stderr_when_slow(monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture) -> None:
+    """A plan that runs past the progress delay reports its searches on stderr (here the delay is 0 s: a failure with its
+    diagnosis prints the length search, the bottleneck search and the reason), and nothing on stdout."""
+    import planner.api as api
+    from planner.cache import Progress
+
+    class Eager(Progress):
+        def __init__(self, label: str) -> None:
+            super().__init__(label, after=0.0, every=0.0)
+            self.enabled = True
+
+    monkeypatch.setattr(api, "Progress", Eager)
+    esdf = build_esdf(box_room(6.0, 4.0, 0.05, box=(2.8, -0.5, 3.2, 3.0)), robot_radius=0.2)
+    res = BouncePlanner(esdf, PlannerConfig(cache=False)).plan((1.0, 1.0), (5.0, 1.0), 0.05, start_sigma=0.03)
+    assert res.reason == "threshold_infeasible"
+    out, err = capsys.readouterr()
+    lines = err.splitlines()
+    assert out == "" and all(line.startswith("graphbounce plan: ") for line in lines)
+    assert any("length search" in line for line in lines) and any("bottleneck search" in line for line in lines)
+    assert lines[-1].startswith("graphbounce plan: threshold_infeasible after ")
