@@ -23,7 +23,8 @@ with one query's start and goal. Along an edge of length ``L`` the covariance gr
 * :func:`search_bottleneck` -- the same labels ordered by the largest pre-update uncertainty
   along the path: the smallest threshold for which a path exists (any threshold above it works).
   Rows are length-sorted, so each label streams its edges in increasing end uncertainty and no
-  edge is looked at before its uncertainty bucket comes.
+  edge is looked at before its uncertainty bucket comes; inside a bucket the labels go in
+  weighted-A* order and the search stops at the first goal label of the current bucket.
 
 The Pareto search is A* with the exact roadmap distance to the goal (:meth:`QueryGraph.heuristic`,
 computed once per goal and kept for replans, :func:`goal_side`); both label searches expand their
