@@ -30,12 +30,13 @@ State: N particles ``(x, y, yaw)`` in ``map`` with weights. Fed in time order, o
   noise, the heading noise's lateral effect, the translation-scale and heading-rate-bias spreads),
   and, at the start, by lying inside the start region. ``reset_candidates * N`` candidates are
   resampled to N.
-* **Elsewhere mass** before convergence: the probability that the robot is not where the particles
-  are (a kidnap, or a truth the particles lost). At each contact it grows by ``elsewhere_hazard``,
+* **Elsewhere mass**: the probability that the robot is not where the particles are (a kidnap, or
+  a truth the particles lost). At each contact (also while tracking, also for a contact that
+  fails the kidnap test and does not move the particles) it grows by ``elsewhere_hazard``,
   then its Bayes update weighs the contact's likelihood under the particles (their weighted mean,
   robust) against that of a pose uniform over the free space and heading (the distance factor
   averaged over the free cells, the normal factor averaged over the heading in closed form). The
-  modes' probabilities are scaled by ``1 - elsewhere``. Above ``elsewhere_reset`` (or when no
+  modes' probabilities are scaled by ``1 - elsewhere``. Before convergence, above ``elsewhere_reset`` (or when no
   particle explains the contact) the set is re-drawn: that share from the contact manifold, the
   rest from the updated particles, anchored at this contact (the contacts before it may belong to
   another place).
@@ -116,9 +117,9 @@ class GlobalConfig:
         history_contacts: most past contacts the backward test of a fresh draw evaluates.
         keep_sigma_xy: while tracking, the filter reports itself converged only while the top
             mode's 1-sigma position semi-major axis is at most this [m] (else: tracking, unsure).
-        elsewhere_hazard: before convergence, prior probability per contact that the robot is not
-            where the particles are (a kidnap, or a truth the particles lost): the "elsewhere" mass
-            grows by this at each contact before the contact's Bayes update [-].
+        elsewhere_hazard: prior probability per contact that the robot is not where the particles
+            are (a kidnap, or a truth the particles lost): the "elsewhere" mass grows by this at
+            each contact before the contact's Bayes update [-].
         elsewhere_reset: when the "elsewhere" mass exceeds this after a contact's update, the
             particles are re-drawn as the mixture of the contact manifold (that share) and the
             updated particles (the rest), anchored at that contact [-].
@@ -320,17 +321,14 @@ class GlobalLocalizer:
             # tracking and the top mode does not explain it: an outlier or the first sign of a kidnap;
             # it does not move the cloud (a robust update would drag the tracked mode towards whatever
             # part of its tail touches a wall and hide the kidnap from the next contacts' test)
-            chi2_best = float(self.contact_chi2(self.xy, self.yaw, f).min())
+            chi2 = self.contact_chi2(self.xy, self.yaw, f)
+            chi2_best = float(chi2.min())
+            # the failed contact still weighs the hypothesis against "elsewhere" (it reports, not moves)
+            lw = np.log(np.maximum(self.w, 1e-300)) + self._robust_loglik(chi2)
+            self._update_elsewhere(float(np.logaddexp.reduce(lw)))
         else:
-            prior_else = self.elsewhere + cfg.elsewhere_hazard * (1.0 - self.elsewhere) if not self.converged else 0.0
             chi2_best, log_lpf, upd = self._contact_update(f, apply=False)
-            if not self.converged:
-                # Bayes update of the "elsewhere" mass: the contact's likelihood under the particles
-                # (their weighted mean) against that of a pose uniform over the free space
-                le = self._elsewhere_loglik()
-                a = math.log(max(prior_else, 1e-300)) + le
-                b = math.log(max(1.0 - prior_else, 1e-300)) + log_lpf
-                self.elsewhere = float(math.exp(a - np.logaddexp(a, b))) if prior_else > 0.0 else 0.0
+            self._update_elsewhere(log_lpf)
             if not self.converged and (chi2_best > cfg.gate or self.elsewhere > cfg.elsewhere_reset):
                 # the particles do not explain it (a kidnap, lost truth, or earlier contacts that misled
                 # the filter): re-draw, anchored here (earlier contacts may belong to another place)
@@ -522,6 +520,18 @@ class GlobalLocalizer:
         if apply:
             self._resample(*upd)
         return best, log_lpf, upd
+
+    def _update_elsewhere(self, log_lpf: float) -> None:
+        """Bayes update of the "elsewhere" mass for one contact: its hazard-grown prior, the contact's
+        log likelihood under the particles ``log_lpf`` (their weighted mean) against that of a pose
+        uniform over the free space."""
+        prior = self.elsewhere + self.cfg.elsewhere_hazard * (1.0 - self.elsewhere)
+        if prior <= 0.0:
+            self.elsewhere = 0.0
+            return
+        a = math.log(prior) + self._elsewhere_loglik()
+        b = math.log(max(1.0 - prior, 1e-300)) + log_lpf
+        self.elsewhere = float(math.exp(a - np.logaddexp(a, b)))
 
     def _elsewhere_loglik(self) -> float:
         """Log of the robust contact likelihood averaged over a pose uniform over the free space
@@ -724,7 +734,8 @@ class GlobalLocalizer:
         top = self.modes[0]
         if self.converged:
             # latched: tracking continues until the kidnap test fires or the ambiguity comes back
-            self.converged = top.probability >= cfg.keep_probability
+            # among the particles (their own share, before the elsewhere scaling)
+            self.converged = top.probability >= cfg.keep_probability * (1.0 - self.elsewhere)
             return
         ok = top.probability >= cfg.converge_probability and top.sigma_xy <= cfg.converge_sigma_xy and top.sigma_yaw <= cfg.converge_sigma_yaw
         if ok:
