@@ -104,7 +104,8 @@ def run_job(job: dict[str, Any]) -> dict[str, Any]:
     out: dict[str, Any] = {"key": job["key"], "profile": job["profile"], "map": job["map"], "seed": job["seed"], "methods": {}}
     t0 = time.perf_counter()
     try:
-        run = run_scenario("bump-tour", job["seed"], map_path=job["map_path"], robot=robot, tour=TourConfig(**job["tour"]))
+        run = run_scenario("bump-tour", job["seed"], map_path=job["map_path"], robot=robot, tour=TourConfig(**job["tour"]),
+                           start_error=job.get("start_error", "none"))
     except Exception as exc:  # a tour that cannot be generated is reported, not fatal
         out["error"] = f"simulate: {type(exc).__name__}: {exc}"
         return out
@@ -124,6 +125,7 @@ def run_job(job: dict[str, Any]) -> dict[str, Any]:
                 "detected": int(est.contacts_detected),
                 "used": int(est.contacts_used),
                 "runtime_s": float(est.runtime_s),
+                "noise": {k: v for k, v in (est.extras or {}).get("noise", {}).items() if k in ("odom_vel_sigma", "odom_yaw_rate_sigma")},
             }
         except Exception as exc:
             out["methods"][m] = {"error": f"{type(exc).__name__}: {exc}", "trace": traceback.format_exc(limit=3)}
@@ -254,6 +256,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out-dir", default=str(REPO / "docs"), help="where zoo.md and zoo.json go (default docs/)")
     ap.add_argument("--cache", default=str(REPO / "out" / "zoo-cache.jsonl"), help="JSON-lines cache of finished runs (resumable)")
     ap.add_argument("--label", default="current estimators", help="what this evaluation measures (printed in zoo.md)")
+    ap.add_argument("--start", choices=["as-recorded", "drawn"], default="as-recorded",
+                    help="as-recorded: the reported start is the true start; drawn: the true start drawn from the reported initial_cov")
     args = ap.parse_args(argv)
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
     if not methods or any(m not in SCORED for m in methods):
@@ -282,9 +286,10 @@ def main(argv: list[str] | None = None) -> int:
         for mname in names:
             for s in range(args.first_seed, args.first_seed + args.seeds):
                 meta = r.to_meta()
-                key = json.dumps([version, p, mname, s, meta, asdict(TOUR), sorted(methods)], sort_keys=True)
+                start = "drawn" if args.start == "drawn" else "none"
+                key = json.dumps([version, p, mname, s, meta, asdict(TOUR), sorted(methods), *([start] if start != "none" else [])], sort_keys=True)
                 jobs.append({"key": key, "profile": p, "map": mname, "map_path": str(maps_all[mname]), "seed": s, "robot": meta,
-                             "tour": asdict(TOUR), "methods": methods})
+                             "tour": asdict(TOUR), "methods": methods, "start_error": start})
     cache = Path(args.cache)
     cache.parent.mkdir(parents=True, exist_ok=True)
     done: dict[str, dict[str, Any]] = {}
@@ -316,6 +321,7 @@ def main(argv: list[str] | None = None) -> int:
         "seeds": args.seeds,
         "first_seed": args.first_seed,
         "methods": methods,
+        "start": args.start,
         "maps": names,
         "workers": args.workers,
         "wall_s": wall,

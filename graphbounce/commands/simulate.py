@@ -2,7 +2,8 @@
 
 Writes ``/odom``, ``/imu``, ``/initialpose``, ``/ground_truth`` (and ``/hazard_detection`` for a
 robot with a bumper; with ``--params`` the profile's topic names) plus ``gt.tum`` and ``meta.json`` (scenario, seed, robot radius, drive, map,
-the robot model with every field, true contacts with time, position and outward normal) through
+the robot model with every field, true contacts with time, position and outward normal; with
+``--start-error drawn`` the drawn offset of the true start from ``/initialpose``) through
 :func:`graphbounce.io.bags.write_run`.
 """
 
@@ -48,6 +49,7 @@ def summarize(run: Any, out: str, wall_s: float, bumper_topic: str = "/hazard_de
         "imu_msgs": len(run.imu),
         "gt_poses": len(run.ground_truth) if run.ground_truth is not None else 0,
         "dr_ape_rmse_m": dr_ape_rmse(run),
+        "start_error": m.get("start_error", {}).get("true_minus_reported"),
         "sim_wall_s": wall_s,
     }
 
@@ -119,7 +121,8 @@ def run(args: argparse.Namespace) -> int:
     if note and not args.json:
         print_note("simulate", note)
     t0 = time.perf_counter()
-    sim_run = run_scenario(scenario, seed=args.seed, drive=args.drive, robot_radius=radius, map_path=args.map, robot=robot)
+    sim_run = run_scenario(scenario, seed=args.seed, drive=args.drive, robot_radius=radius, map_path=args.map, robot=robot,
+                           start_error=args.start_error)
     wall = time.perf_counter() - t0
     path = write_run(sim_run, args.out, storage=args.storage, **topics)
     s = summarize(sim_run, str(path), wall, topics.get("bumper_topic", "/hazard_detection"))

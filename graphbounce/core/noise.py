@@ -101,6 +101,23 @@ def measure_odometry_noise(t: FloatArray, pose: FloatArray) -> OdometryWhiteNois
     return OdometryWhiteNoise(vel, float(sig[2]), med_dt, vel * np.sqrt(med_dt), float(sig[2]) * np.sqrt(med_dt), int(len(v) - 2))
 
 
+def noise_from_white(base: OdometryNoise, white: OdometryWhiteNoise, distance_factor: float, keep_yaw: bool = False,
+                     floor: float = 1e-5) -> OdometryNoise:
+    """The odometry noise model ``base`` calibrated by a white-noise measurement.
+
+    The measured random-walk densities replace the per-time terms (``xy_per_sqrt_s`` and, unless
+    ``keep_yaw``, ``yaw_per_sqrt_s``; each at least ``floor``); the per-distance terms (the
+    unmodelled rest: slip, scale errors) are multiplied by ``distance_factor``. ``keep_yaw``: the
+    heading noise comes from elsewhere (e.g. a fused gyro) and ``base``'s is kept.
+    """
+    return OdometryNoise(
+        xy_per_sqrt_m=base.xy_per_sqrt_m * distance_factor,
+        xy_per_sqrt_s=max(white.xy_per_sqrt_s, floor),
+        yaw_per_sqrt_m=base.yaw_per_sqrt_m * distance_factor,
+        yaw_per_sqrt_s=base.yaw_per_sqrt_s if keep_yaw else max(white.yaw_per_sqrt_s, floor),
+    )
+
+
 def white_scale(v: FloatArray) -> np.ndarray:
     """Robust white-noise sigma per column of equally spaced samples ``v`` (n,) or (n, k): the
     median absolute second difference ``v_k - (v_{k-1} + v_{k+1}) / 2`` (variance 1.5 sigma^2 for

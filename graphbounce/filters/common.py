@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from graphbounce.core.geometry import between, compose, inverse, wrap_angle
-from graphbounce.core.noise import OdometryNoise, measure_odometry_noise
+from graphbounce.core.noise import OdometryNoise, measure_odometry_noise, noise_from_white
 from graphbounce.errors import RunError
 from graphbounce.run import Contacts, Run
 
@@ -177,8 +177,7 @@ def calibrated_noise(run: Run, noise: OdometryNoise, mode: str, distance_factor:
     m = measure_odometry_noise(np.asarray(run.odom.t, dtype=float), np.asarray(run.odom.pose, dtype=float))
     if m is None:
         return noise, None
-    out = OdometryNoise(xy_per_sqrt_m=noise.xy_per_sqrt_m * distance_factor, xy_per_sqrt_s=max(m.xy_per_sqrt_s, floor),
-                        yaw_per_sqrt_m=noise.yaw_per_sqrt_m * distance_factor, yaw_per_sqrt_s=max(m.yaw_per_sqrt_s, floor))
+    out = noise_from_white(noise, m, distance_factor, floor=floor)
     return out, {"vel_sigma": m.vel_sigma, "yaw_rate_sigma": m.yaw_rate_sigma, "dt": m.dt,
                  "xy_per_sqrt_s": out.xy_per_sqrt_s, "yaw_per_sqrt_s": out.yaw_per_sqrt_s,
                  "xy_per_sqrt_m": out.xy_per_sqrt_m, "yaw_per_sqrt_m": out.yaw_per_sqrt_m}

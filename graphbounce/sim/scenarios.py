@@ -265,6 +265,7 @@ def run_scenario(
     physics_esdf: ESDF | None = None,
     tour: TourConfig | None = None,
     robot: RobotModel | str | Path | None = None,
+    start_error: str = "none",
 ) -> Run:
     """Simulate scenario ``name`` with ``seed`` and return the run.
 
@@ -281,6 +282,11 @@ def run_scenario(
         tour: parameters of generated tours.
         robot: a :class:`RobotModel`, a profile name (``default``, ``turtlebot3``, ``create3``,
             ``omni-large``, ``random``) or a robot YAML file; ``None``: the robot ``config`` describes.
+        start_error: ``"none"``: the reported initial pose is the true start; ``"drawn"``: the true
+            start differs from the reported one by a draw from the reported ``initial_cov``
+            (``true - reported ~ N(0, initial_cov)``, seeded from ``seed`` on its own stream, so the
+            tour and every sensor error are those of ``"none"``); the offset is in
+            ``meta["start_error"]``.
 
     Returns:
         The run, with ``meta`` = scenario, seed, robot_radius, drive, map, contacts, tour summary and
@@ -292,6 +298,8 @@ def run_scenario(
     """
     if name not in _SCENARIOS:
         raise ConfigError(f"unknown scenario {name!r}; expected one of {sorted(_SCENARIOS)}")
+    if start_error not in START_ERRORS:
+        raise ConfigError(f"start_error must be one of {list(START_ERRORS)}, got {start_error!r}")
     info = _SCENARIOS[name]
     path = Path(map_path) if map_path is not None else (info.default_map or default_map_path())
     if name == "paper-localization" and path.resolve() != default_map_path().resolve():
@@ -342,7 +350,30 @@ def run_scenario(
     run = sim.to_run({"scenario": name, "seed": int(seed), "map": str(Path(path).resolve()), "tour": summary, "robot": model.to_meta()})
     if model.bumper:
         run = replace(run, bumper=sim.bumper_contacts())
+    if start_error == "drawn":
+        run = draw_start_error(run, rng.spawn(1)[0])
     return run
+
+
+#: ``run_scenario(start_error=...)`` choices
+START_ERRORS = ("none", "drawn")
+
+
+def draw_start_error(run: Run, rng: np.random.Generator) -> Run:
+    """``run`` with its reported initial pose moved off the true start by a draw from its ``initial_cov``.
+
+    The truth (ground truth, odometry, IMU, contacts) is unchanged; the reported pose becomes
+    ``true_start - e`` with ``e ~ N(0, initial_cov)`` (x, y in m, yaw in rad, ``map`` frame), so the
+    true start is a draw around the reported one, as the run's contract promises. ``e`` is
+    recorded in ``meta["start_error"]``.
+    """
+    if run.initial_pose is None or run.initial_cov is None:
+        raise ConfigError(f"{run.source}: start_error 'drawn' needs an initial pose and its covariance")
+    e = np.linalg.cholesky(np.asarray(run.initial_cov, float)) @ rng.standard_normal(3)
+    reported = np.asarray(run.initial_pose, float) - e
+    reported[2] = math.atan2(math.sin(reported[2]), math.cos(reported[2]))
+    meta = {**run.meta, "start_error": {"mode": "drawn", "true_minus_reported": [float(v) for v in e]}}
+    return replace(run, initial_pose=reported, meta=meta)
 
 
 def with_noise(config: SimConfig, factor: float) -> SimConfig:
@@ -350,4 +381,4 @@ def with_noise(config: SimConfig, factor: float) -> SimConfig:
     return config.scaled_odometry_noise(factor)
 
 
-__all__ = ["ScenarioInfo", "TourConfig", "default_map_path", "list_scenarios", "run_scenario", "with_noise"]
+__all__ = ["START_ERRORS", "ScenarioInfo", "TourConfig", "default_map_path", "draw_start_error", "list_scenarios", "run_scenario", "with_noise"]

@@ -10,14 +10,13 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import replace
 from typing import Any
 
 import numpy as np
 
 from graphbounce.core.esdf import ESDF
 from graphbounce.core.geometry import wrap_angle
-from graphbounce.core.noise import OdometryNoise
+from graphbounce.core.noise import OdometryNoise, noise_from_white
 from graphbounce.smoother.config import SmootherConfig
 from graphbounce.smoother.graph import body_to_map_cov
 from graphbounce.smoother.hypotheses import Hypothesis
@@ -59,10 +58,7 @@ class OnlineNoise:
         m = measure_odometry_noise(np.array([h[0] for h in hist]), np.array([h[1] for h in hist]))
         if m is None:
             return None
-        yaw = base.yaw_per_sqrt_s if self.fuse_gyro else max(m.yaw_per_sqrt_s, 1e-5)
-        return replace(base, xy_per_sqrt_s=max(m.xy_per_sqrt_s, 1e-5), yaw_per_sqrt_s=yaw,
-                       xy_per_sqrt_m=base.xy_per_sqrt_m * self.cfg.noise_measure_distance,
-                       yaw_per_sqrt_m=base.yaw_per_sqrt_m * self.cfg.noise_measure_distance)
+        return noise_from_white(base, m, self.cfg.noise_measure_distance, keep_yaw=self.fuse_gyro)
 
     def contact_scales(self, pred: np.ndarray, c3: np.ndarray, h: Hypothesis, scale: np.ndarray) -> np.ndarray | None:
         """Running estimate of the odometry variance scales (2,) after an accepted contact, or None

@@ -155,10 +155,9 @@ def localize_run(
         if m is not None:
             measured = {"vel_sigma": m.vel_sigma, "yaw_rate_sigma": m.yaw_rate_sigma, "dt": m.dt,
                         "xy_per_sqrt_s": m.xy_per_sqrt_s, "yaw_per_sqrt_s": m.yaw_per_sqrt_s}
-            base = cfg.odometry_noise
-            yaw = base.yaw_per_sqrt_s if heading == "wheels" else max(m.yaw_per_sqrt_s, 1e-5)
-            new = _replace(base, xy_per_sqrt_s=max(m.xy_per_sqrt_s, 1e-5), yaw_per_sqrt_s=yaw,
-                xy_per_sqrt_m=base.xy_per_sqrt_m * cfg.noise_measure_distance, yaw_per_sqrt_m=base.yaw_per_sqrt_m * cfg.noise_measure_distance)
+            from graphbounce.core.noise import noise_from_white
+
+            new = noise_from_white(cfg.odometry_noise, m, cfg.noise_measure_distance, keep_yaw=heading == "wheels")
             # the whole run is measured once here; the smoother does not re-measure
             cfg = _replace(cfg, noise_measure=False, **({"calibrated_noise": new} if cfg.calibration else {"noise": new}))
     mode = "fixed-lag" if method == "fixed-lag" else "isam2"
