@@ -187,7 +187,7 @@ def localize_run(
         _, kf_pose = sm.trajectory()
         kf_cov = None
         if covariance:
-            c3 = [sm.marginal3(k) if mode == "isam2" else sm.kf_cov[k] for k in range(sm.num_keyframes)]
+            c3 = [sm.marginal3(k) for k in range(sm.num_keyframes)]  # fixed-lag: in the window now, else at its edge
             kf_cov = np.array([body_to_map_cov(c, kf_pose[k, 2]) for k, c in enumerate(c3)])
             kf_yaw = np.array([c[2, 2] for c in c3])
     ot, op = sm.corrected_odometry()

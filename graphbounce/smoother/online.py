@@ -96,7 +96,8 @@ class OnlineSmoother:
         # what entered the graph (keyframes, betweens, contacts, free space): the batch solve's input
         self.keyframe_graph = KeyframeGraph(esdf, self.cfg, self.initial_pose, self.initial_cov)
         self.kf_est: list[np.ndarray] = []  # (3,) current estimate of each keyframe (map)
-        self.kf_cov: list[np.ndarray] = []  # 3x3 body-frame marginal at insertion (filtered)
+        self.kf_cov: list[np.ndarray] = []  # 3x3 body-frame marginal at insertion (filtered; fixed-lag: at the window edge)
+        self._fl_edge = 0  # fixed-lag: oldest keyframe whose marginal is not yet taken at the window edge
         self.rescues: list[float] = []  # wall time (s) of each batch rescue
         self.update_times: list[float] = []
         # every factor given to the incremental solver (after a rescue: the batch graph it restarted from)
@@ -628,6 +629,13 @@ class OnlineSmoother:
                     continue
                 self.kf_est[sym.index()] = _pose_arr(est.atPose2(key))
             self.kf_cov[k] = np.asarray(self._fls.marginalCovariance(X(k)))
+            # a keyframe's pose is re-smoothed while it is in the window: its covariance is the
+            # marginal at its last update there (the window edge), not the filtered one at insertion
+            edge = self.kf_t[-1] + self.cfg.keyframe_dt - self.cfg.lag
+            while self._fl_edge < k and self.kf_t[self._fl_edge] < edge:
+                if est.exists(X(self._fl_edge)):
+                    self.kf_cov[self._fl_edge] = np.asarray(self._fls.marginalCovariance(X(self._fl_edge)))
+                self._fl_edge += 1
         self._pg = gtsam.NonlinearFactorGraph()
         self._pv = gtsam.Values()
         self._pts = {}
