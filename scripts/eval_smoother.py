@@ -15,8 +15,9 @@ the time-averaged ANEES and the fraction of stamps inside the band.
 Start: the simulator starts every run exactly at the reported initial pose while reporting its
 ``initial_cov`` (2 cm, 0.01 rad by default) as the start's uncertainty, so an estimator that
 carries that uncertainty is over-cautious against the truth by construction (NEES biased low).
-``--start drawn`` makes a run consistent with its own contract: the reported initial pose is
-drawn from N(true start, initial_cov) (seeded per seed), for every method and dead reckoning alike;
+``--start drawn`` makes a run consistent with its own contract: the true start differs from the
+reported one by a draw from initial_cov (``graphbounce.sim.scenarios.draw_start_error``, seeded per
+seed), for every method and dead reckoning alike;
 ``--start as-recorded`` (default) uses the run as simulated.
 
 Usage: ``python scripts/eval_smoother.py --seeds 20 --methods isam2,batch,fixed-lag [--start drawn]``
@@ -41,6 +42,7 @@ from graphbounce.reproduce.smoother import (
     summarize,
 )
 from graphbounce.run import Contacts
+from graphbounce.sim.scenarios import draw_start_error
 from graphbounce.smoother.config import SmootherConfig
 
 
@@ -71,8 +73,7 @@ def main(argv: list[str] | None = None) -> int:
         t0 = time.perf_counter()
         run = build_run(seed, args.scenario, args.profile, args.robot)
         if args.start == "drawn" and run.initial_pose is not None and run.initial_cov is not None:
-            draw = np.linalg.cholesky(run.initial_cov) @ np.random.default_rng(3000 + seed).standard_normal(3)
-            run = replace(run, initial_pose=np.asarray(run.initial_pose, float) + draw)
+            run = draw_start_error(run, np.random.default_rng(3000 + seed))
         esdf = build_esdf_for(run) if (esdf is None or args.profile == "random" or args.robot) else esdf
         rng = np.random.default_rng(1000 + seed)
         contacts: Contacts | str | None = noisy_truth_contacts(run, rng) if args.contacts == "truth-noisy" else args.contacts

@@ -125,7 +125,7 @@ def run_job(job: dict[str, Any]) -> dict[str, Any]:
                 "detected": int(est.contacts_detected),
                 "used": int(est.contacts_used),
                 "runtime_s": float(est.runtime_s),
-                "noise": {k: v for k, v in (est.extras or {}).get("noise", {}).items() if k in ("odom_vel_sigma", "odom_yaw_rate_sigma")},
+                "noise": _fitted_noise(est.extras or {}),
             }
         except Exception as exc:
             out["methods"][m] = {"error": f"{type(exc).__name__}: {exc}", "trace": traceback.format_exc(limit=3)}
@@ -134,6 +134,15 @@ def run_job(job: dict[str, Any]) -> dict[str, Any]:
         if dr and "rmse" in r:
             r["ratio"] = r["rmse"] / dr
     return out
+
+
+def _fitted_noise(extras: dict[str, Any]) -> dict[str, Any]:
+    """The white noise an estimator fitted (its ``noise`` report) and its heading source, for the recovery table."""
+    n = extras.get("noise", {})
+    w = n.get("measured_white") or {}
+    return {"odom_vel_sigma": n.get("odom_vel_sigma"), "odom_yaw_rate_sigma": n.get("odom_yaw_rate_sigma"),
+            "measured_vel_sigma": w.get("vel_sigma"), "measured_yaw_rate_sigma": w.get("yaw_rate_sigma"),
+            "gyro_density": (extras.get("heading_evidence") or {}).get("gyro_noise_measured"), "heading_source": extras.get("heading_source")}
 
 
 def summarize(results: list[dict[str, Any]], profiles: list[str]) -> dict[str, Any]:

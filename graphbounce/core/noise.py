@@ -128,3 +128,64 @@ def white_scale(v: FloatArray) -> np.ndarray:
     if np.isfinite(d).all():
         return np.asarray(1.4826 * np.median(np.abs(d), axis=0) / np.sqrt(1.5))
     return np.asarray(1.4826 * np.nanmedian(np.abs(np.where(np.isfinite(d), d, np.nan)), axis=0) / np.sqrt(1.5))
+
+
+@dataclass(frozen=True)
+class StandstillBias:
+    """A rate sensor's bias measured while the robot stands still.
+
+    Attributes:
+        bias: mean rate at standstill (rad/s); sigma: its standard error (rad/s);
+        samples: rate samples used; seconds: standstill time (s).
+    """
+
+    bias: float
+    sigma: float
+    samples: int
+    seconds: float
+
+
+def standstill_rate_bias(t_odom: FloatArray, pose_odom: FloatArray, t_rate: FloatArray, rate: FloatArray,
+                         window: float = 0.5, still_speed: float = 0.01, still_rate: float = 0.01,
+                         min_seconds: float = 0.5) -> StandstillBias | None:
+    """The bias of a yaw-rate sensor (e.g. the IMU gyro z) from the time the robot stands still.
+
+    Standstill: windows of ``window`` s in which the odometry's mean speed is below ``still_speed``
+    (m/s) and its mean yaw rate, and the sensor's mean rate, are below ``still_rate`` (rad/s) (window
+    means, so white odometry noise does not hide or fake a standstill). The bias is the mean rate
+    over the standstill samples, its sigma the sample standard deviation over sqrt(samples).
+    Returns None with less than ``min_seconds`` of standstill.
+
+    Args:
+        t_odom: (N,) odometry stamps (s); pose_odom: (N, 3) odom-frame poses (x, y, yaw).
+        t_rate: (M,) sensor stamps (s); rate: (M,) yaw rate (rad/s).
+    """
+    t = np.asarray(t_odom, float)
+    p = np.asarray(pose_odom, float)
+    tr = np.asarray(t_rate, float)
+    w = np.asarray(rate, float)
+    if len(t) < 3 or len(tr) < 3:
+        return None
+    edges = np.arange(t[0], t[-1], window)
+    if len(edges) < 2:
+        return None
+    k0 = np.searchsorted(t, edges[:-1])
+    k1 = np.clip(np.searchsorted(t, edges[1:]), 0, len(t) - 1)
+    dur = t[k1] - t[k0]
+    ok = dur > 0.5 * window
+    dist = np.hypot(p[k1, 0] - p[k0, 0], p[k1, 1] - p[k0, 1])
+    dyaw = np.abs((p[k1, 2] - p[k0, 2] + np.pi) % (2 * np.pi) - np.pi)
+    safe = np.where(ok, dur, 1.0)
+    still = ok & (dist / safe < still_speed) & (dyaw / safe < still_rate)
+    fin = np.isfinite(w)
+    sel = np.zeros(len(tr), bool)
+    for a, b in zip(edges[:-1][still], edges[1:][still]):
+        i0, i1 = np.searchsorted(tr, a), np.searchsorted(tr, b)
+        if i1 - i0 >= 3 and fin[i0:i1].all() and abs(float(np.mean(w[i0:i1]))) < still_rate:
+            sel[i0:i1] = True
+    n = int(sel.sum())
+    seconds = n * float(np.median(np.diff(tr)))
+    if n < 10 or seconds < min_seconds:
+        return None
+    ws = w[sel]
+    return StandstillBias(float(ws.mean()), float(ws.std(ddof=1) / np.sqrt(n)), n, seconds)
