@@ -168,28 +168,3 @@ def test_filters_and_online_smoother_use_the_shared_mapping():
         assert hist_m is not None
         assert on.measure(float(run.odom.t[-1]), base) == noise_from_white(base, hist_m, cfg.noise_measure_distance, keep_yaw=fuse)
 
-
-# ---- the gyro bias at standstill ------------------------------------------------------------------
-def test_standstill_rate_bias_from_still_windows_only():
-    """2 s still, 3 s turning in place, 5 s driving: the bias is the mean rate of the still part
-    (within 4 standard errors, the error sigma / sqrt(n)); turning or driving is not standstill; a run
-    that never stands still gives None."""
-    from graphbounce.core.noise import standstill_rate_bias
-
-    rng = np.random.default_rng(3)
-    to = np.arange(0.0, 10.0, 0.02)
-    yaw = np.where(to < 2.0, 0.0, np.where(to < 5.0, 0.8 * (to - 2.0), 2.4))
-    x = np.where(to < 5.0, 0.0, 0.3 * (to - 5.0))
-    pose = np.stack([x + 0.0005 * rng.standard_normal(len(to)), np.zeros(len(to)), yaw], 1)
-    tg = np.arange(0.0, 10.0, 0.005)
-    true_rate = np.where((tg >= 2.0) & (tg < 5.0), 0.8, 0.0)
-    bias, sig = 0.0023, 0.01
-    w = true_rate + bias + sig * rng.standard_normal(len(tg))
-    sb = standstill_rate_bias(to, pose, tg, w)
-    assert sb is not None
-    assert 1.5 <= sb.seconds <= 2.01
-    assert sb.sigma == pytest.approx(sig / np.sqrt(sb.samples), rel=0.2)
-    assert abs(sb.bias - bias) < 4 * sb.sigma
-    moving = pose.copy()
-    moving[:, 0] = 0.3 * to
-    assert standstill_rate_bias(to, moving, tg, w) is None

@@ -119,7 +119,6 @@ def localize_run(
         feed = detect_contacts(run.imu)
     heading = cfg.heading_source
     heading_info: dict[str, Any] = {}
-    gyro_bias0 = 0.0  # gyro bias removed from the stream before the smoother (rad/s)
     if heading == "auto":
         from graphbounce.smoother.gyro import detect_heading_source
 
@@ -141,20 +140,6 @@ def localize_run(
             if np.isfinite(d):
                 g_noise = max(d, 1e-6)
                 heading_info["gyro_noise_measured"] = g_noise
-        if cfg.noise_measure and cfg.calibration and len(run.imu) > 32:
-            from graphbounce.core.noise import standstill_rate_bias
-
-            sb = standstill_rate_bias(run.odom.t, run.odom.pose, run.imu.t, run.imu.gyro[:, 2])
-            if sb is not None:
-                # the gyro bias measured at standstill: the stream is corrected by it, and the
-                # calibration's bias prior shrinks to its uncertainty (3 sigma, at least 1e-4 rad/s)
-                gyro = np.array(run.imu.gyro, float)
-                gyro[:, 2] -= sb.bias
-                run = _replace(run, imu=_replace(run.imu, gyro=gyro))
-                bias_sigma = min(cfg.gyro_calib_sigmas[1], max(3.0 * sb.sigma, 1e-4))
-                cfg = _replace(cfg, gyro_calib_sigmas=(cfg.gyro_calib_sigmas[0], bias_sigma))
-                gyro_bias0 = sb.bias
-                heading_info["standstill_gyro_bias"] = {"bias": sb.bias, "sigma": sb.sigma, "seconds": sb.seconds, "prior_sigma": bias_sigma}
         if cfg.calibration:
             cfg = _replace(cfg, calibrated_noise=_replace(cfg.calibrated_noise, yaw_per_sqrt_m=0.0, yaw_per_sqrt_s=g_noise))
         else:
@@ -259,21 +244,20 @@ def localize_run(
                 "contact_report": resolved.report(n_used, {f"smoother: {k}": v for k, v in reasons.items()}),
                 "free_space_factors": len(sm.free_space_keys),
                 "contacts_rejected": rejected, "rejection_reasons": reasons, "batch": res.summary() if res is not None else {},
-                "noise": noise, "calibration": _calibration(sm, vals if method == "batch" else None, gyro_bias0),
+                "noise": noise, "calibration": _calibration(sm, vals if method == "batch" else None),
                 "heading_source": heading, "heading_evidence": heading_info,
                 "impact_windows": [{"t": a, "duration_s": b - a, "removed_m": r} for a, b, r in sm.impact_windows],
                 "update_ms": np.asarray(sm.update_times) * 1e3},
     )
 
 
-def _calibration(sm: OnlineSmoother, values: gtsam.Values | None, bias0: float = 0.0) -> list[float] | None:
-    """The odometry calibration estimate (forward scale, lateral scale, yaw-rate scale, yaw-rate bias
-    correction rad/s, including the ``bias0`` rad/s removed from the gyro stream beforehand)."""
+def _calibration(sm: OnlineSmoother, values: gtsam.Values | None) -> list[float] | None:
+    """The odometry calibration estimate (forward scale, lateral scale, yaw-rate scale, yaw-rate bias rad/s)."""
     if not sm.cfg.calibration:
         return None
-    c = [float(v) for v in (values.atVector(C(0)) if values is not None and values.exists(C(0)) else sm.calib)]
-    c[3] -= bias0
-    return c
+    if values is not None and values.exists(C(0)):
+        return [float(v) for v in values.atVector(C(0))]
+    return [float(v) for v in sm.calib]
 
 
 def _with_heading(cfg: SmootherConfig, heading: str) -> SmootherConfig:
