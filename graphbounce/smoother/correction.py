@@ -10,6 +10,7 @@ while slipping against it) is removed and returned as extra variance for the pre
 from __future__ import annotations
 
 import math
+from bisect import bisect_right
 from collections import deque
 from dataclasses import dataclass
 
@@ -58,7 +59,14 @@ class GyroHeading:
             return self.integral[-1] + self.rate * (t - gt[-1])
         if t <= gt[0]:
             return self.integral[0] - self.rate * (gt[0] - t)
-        return float(np.interp(t, np.asarray(gt), np.asarray(self.integral)))
+        # np.interp's arithmetic on the bracketing pair, found by bisection on the deque (converting
+        # the ~5 s of samples to arrays on every call made this quadratic-looking hot spot)
+        j = bisect_right(gt, t) - 1
+        x0, y0 = gt[j], self.integral[j]
+        if x0 == t:
+            return float(y0)
+        y1 = self.integral[j + 1]
+        return float((y1 - y0) / (gt[j + 1] - x0) * (t - x0) + y0)
 
 
 @dataclass
