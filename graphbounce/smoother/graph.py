@@ -174,6 +174,27 @@ class KeyframeGraph:
         z = corrected_delta(b.delta, b.jac, frozen_calib) if frozen_calib is not None else b.delta
         return gtsam.BetweenFactorPose2(X(b.i), X(b.j), gtsam.Pose2(*z), nm)
 
+    def linear_between_factor(self, b: Between, scale_t: float, scale_y: float, xi: gtsam.Pose2, calib: np.ndarray,
+                              xj: gtsam.Pose2 | None = None) -> gtsam.LinearContainerFactor:
+        """The calibrated odometry factor of ``b`` as a native ``LinearContainerFactor``: its exact
+        linearization (whitened Jacobians on ``X(i), X(j), C(0)``) at ``X(i) = xi``, ``C(0) = calib``
+        and ``X(j) = xj`` (default: the calibrated prediction ``xi * Z(calib)``, zero error).
+
+        The Pose2 tangent is body-frame, so the linearization is exactly invariant to a rigid motion
+        of the pair (a heading or position correction of the whole chain); what it freezes is the
+        dependence on the pair's relative pose and on the calibration, whose changes are of the
+        order of the odometry residual: the neglected terms are second order in them. Its
+        relinearization inside iSAM2 is native (no Python callback, no copy of the Values)."""
+        fac = self.between_factor(b, scale_t, scale_y, calibrated=True)
+        c = np.asarray(calib, dtype=float)
+        if xj is None:
+            xj = xi.compose(gtsam.Pose2(*b.delta)).compose(gtsam.Pose2.Expmap(np.asarray(b.jac) @ c))
+        lin = gtsam.Values()
+        lin.insert(X(b.i), xi)
+        lin.insert(X(b.j), xj)
+        lin.insert(C(0), c)
+        return gtsam.LinearContainerFactor(fac.linearize(lin), lin)
+
     def contact_factors(self, k: int, direction: np.ndarray, widen: float = 1.0, var_d: float = 1.0, var_n: float = 1.0) -> list[Any]:
         """The contact-distance and contact-normal factors of a contact on ``X(k)`` with force
         direction ``direction`` (2,, base_link); sigmas widened by ``widen`` and variance scales ``var_d``/``var_n``."""
@@ -196,6 +217,7 @@ class KeyframeGraph:
         window: tuple[int, int] | None = None,
         anchor: gtsam.Values | None = None,
         tags: list[FactorTag] | None = None,
+        linear_at: gtsam.Values | None = None,
     ) -> gtsam.NonlinearFactorGraph:
         """The whole graph (or a window of it) from the bookkeeping.
 
@@ -209,6 +231,8 @@ class KeyframeGraph:
                 priors at ``anchor`` (except ``X(0)`` and the last keyframe).
             anchor: values of the window's end keyframes.
             tags: if given, filled with a :class:`FactorTag` per between and contact factor.
+            linear_at: with calibration, the between factors are :meth:`linear_between_factor`
+                linearized at these values (every ``X(k)`` and ``C(0)``) instead of Python factors.
         """
         ka, kb = window if window is not None else (0, self.num_keyframes - 1)
         inside = lambda k: ka <= k <= kb  # noqa: E731
@@ -223,7 +247,11 @@ class KeyframeGraph:
             if inside(b.i) and inside(b.j):
                 if tags is not None:
                     tags.append(FactorTag(int(g.size()), "between", bi))
-                g.add(self.between_factor(b, scales["odom_t"], scales["odom_y"], calibrated, calib))
+                if calibrated and linear_at is not None:
+                    g.add(self.linear_between_factor(b, scales["odom_t"], scales["odom_y"], linear_at.atPose2(X(b.i)),
+                                                     linear_at.atVector(C(0)), linear_at.atPose2(X(b.j))))
+                else:
+                    g.add(self.between_factor(b, scales["odom_t"], scales["odom_y"], calibrated, calib))
         for k, m in zip(self.free_space_keys, self.free_space_margins):
             if inside(k):
                 g.add(self.free_space_factor(k, m))

@@ -67,6 +67,12 @@ class OnlineSmoother:
         initial_cov: (3, 3) its covariance (m^2, rad^2; body-frame tangent), or None for a small default.
         config: :class:`SmootherConfig`.
         mode: "isam2" (full incremental smoothing) or "fixed-lag" (bounded window of ``config.lag`` s).
+        odometry_factor: with calibration in iSAM2 mode, the between factors given to iSAM2:
+            "linear" (native ``LinearContainerFactor``, :meth:`KeyframeGraph.linear_between_factor`,
+            linearized at the prediction when inserted: iSAM2's cost per update stays flat as the
+            graph grows) or "python" (the Python ``CustomFactor``, relinearized by iSAM2: every
+            relinearization calls back into Python with a copy of all Values). The fixed-lag
+            window always uses "python" (its Values are bounded).
     """
 
     def __init__(
@@ -76,14 +82,18 @@ class OnlineSmoother:
         initial_cov: FloatArray | None = None,
         config: SmootherConfig | None = None,
         mode: str = "isam2",
+        odometry_factor: str = "linear",
     ) -> None:
         if mode not in _MODES:
             raise ConfigError(f"OnlineSmoother: mode must be one of {_MODES}, got {mode!r}")
+        if odometry_factor not in ("linear", "python"):
+            raise ConfigError(f"OnlineSmoother: odometry_factor must be 'linear' or 'python', got {odometry_factor!r}")
         self.esdf = esdf
         self.cfg = config or SmootherConfig()
         if self.cfg.free_space not in ("none", "near", "all"):
             raise ConfigError(f"SmootherConfig.free_space: expected none|near|all, got {self.cfg.free_space!r}")
         self.mode = mode
+        self._linear_odometry = odometry_factor == "linear" and mode == "isam2" and self.cfg.calibration
         self.initial_pose = np.asarray(initial_pose, dtype=float).reshape(3)
         self.initial_cov = np.asarray(initial_cov if initial_cov is not None else DEFAULT_INITIAL_COV, dtype=float)
         params = self._isam_params()
@@ -513,7 +523,11 @@ class OnlineSmoother:
         pred = compose(self.kf_est[-1], self._delta())
         b = Between(k - 1, k, pre.delta.copy(), pre.calib_jac.copy(), pre.cov_t, pre.cov_y, pre.cov_i)
         cov = b.cov(*self.noise_scale)
-        self._add_factor(self.keyframe_graph.between_factor(b, *self.noise_scale, calibrated=self.cfg.calibration))
+        if self._linear_odometry:
+            xi = self.kf_est[k - 1]
+            self._add_factor(self.keyframe_graph.linear_between_factor(b, *self.noise_scale, gtsam.Pose2(*xi), self.calib))
+        else:
+            self._add_factor(self.keyframe_graph.between_factor(b, *self.noise_scale, calibrated=self.cfg.calibration))
         self.betweens.append(b)
         init = pred
         hyps: list[Hypothesis] = []
@@ -591,8 +605,11 @@ class OnlineSmoother:
         t0 = time.perf_counter()
         res = batch_solve(self.keyframe_graph, self.estimate_values())
         self._isam = gtsam.ISAM2(self._isam_params())
-        self._isam.update(res.graph, res.values)
-        self.factor_graph = res.graph
+        graph = res.graph
+        if self._linear_odometry:  # the restarted iSAM2 keeps native odometry factors, linearized at the solution
+            graph = self.keyframe_graph.build(res.scales, res.active, np.asarray(res.values.atVector(C(0))), linear_at=res.values)
+        self._isam.update(graph, res.values)
+        self.factor_graph = graph
         self.keyframe_graph.keep_contacts(res.active)
         est = self._isam.calculateEstimate()
         self.kf_est = [_pose_arr(est.atPose2(X(k))) for k in range(len(self.kf_t))]
