@@ -114,6 +114,33 @@ def free_space_factor(key: int, esdf: ESDF, noise: Any, margin: float = 0.0, kin
     return gtsam.CustomFactor(noise, [key], error)
 
 
+def _calibrated_between_eval(xi: gtsam.Pose2, xj: gtsam.Pose2, c: np.ndarray, z0: gtsam.Pose2, jac: np.ndarray,
+                             jacobians: bool) -> tuple[np.ndarray, list[np.ndarray] | None]:
+    """Error ``Log((Z0 Exp(J c))^-1 X_i^-1 X_j)`` (3,) and, if ``jacobians``, its Jacobians
+    (3x3, 3x3, 3xm) with respect to X_i, X_j (right tangent) and c."""
+    h1 = np.zeros((3, 3), order="F")
+    h2 = np.zeros((3, 3), order="F")
+    b = xi.between(xj, h1, h2)
+    he = np.zeros((3, 3), order="F")
+    zc = z0.compose(gtsam.Pose2.Expmap(jac @ c, he))
+    hz = np.zeros((3, 3), order="F")
+    hb = np.zeros((3, 3), order="F")
+    ee = zc.between(b, hz, hb)
+    hl = np.zeros((3, 3), order="F")
+    e = np.asarray(gtsam.Pose2.Logmap(ee, hl), dtype=float)
+    if not jacobians:
+        return e, None
+    lb = hl @ hb
+    return e, [lb @ h1, lb @ h2, hl @ hz @ he @ jac]
+
+
+def _calib_jac(calib_jac: FloatArray) -> np.ndarray:
+    jac = np.ascontiguousarray(np.asarray(calib_jac, dtype=float))
+    if jac.ndim != 2 or jac.shape[0] != 3:
+        raise ConfigError(f"calibrated_between_factor: calib_jac must be (3, m), got {jac.shape}")
+    return jac
+
+
 def calibrated_between_factor(
     key_i: int, key_j: int, key_c: int, delta: FloatArray, calib_jac: FloatArray, noise: Any
 ) -> gtsam.CustomFactor:
@@ -131,28 +158,55 @@ def calibrated_between_factor(
         noise: 3-D noise model (the propagated odometry covariance).
     """
     z0 = gtsam.Pose2(float(delta[0]), float(delta[1]), float(delta[2]))
-    jac = np.ascontiguousarray(np.asarray(calib_jac, dtype=float))
-    if jac.ndim != 2 or jac.shape[0] != 3:
-        raise ConfigError(f"calibrated_between_factor: calib_jac must be (3, m), got {jac.shape}")
+    jac = _calib_jac(calib_jac)
     m = jac.shape[1]
 
     def error(this: gtsam.CustomFactor, values: gtsam.Values, H: list | None) -> np.ndarray:
         xi = values.atPose2(key_i)
         xj = values.atPose2(key_j)
         c = np.asarray(values.atVector(key_c), dtype=float)
-        h1 = np.zeros((3, 3), order="F")
-        h2 = np.zeros((3, 3), order="F")
-        b = xi.between(xj, h1, h2)
-        he = np.zeros((3, 3), order="F")
-        zc = z0.compose(gtsam.Pose2.Expmap(jac @ c, he))
-        hz = np.zeros((3, 3), order="F")
-        hb = np.zeros((3, 3), order="F")
-        ee = zc.between(b, hz, hb)
-        hl = np.zeros((3, 3), order="F")
-        e = gtsam.Pose2.Logmap(ee, hl)
+        e, hs = _calibrated_between_eval(xi, xj, c, z0, jac, H is not None)
         if H is None:
-            return np.asarray(e, dtype=float)
-        lb = hl @ hb
-        return set_jacobians(H, [lb @ h1, lb @ h2, hl @ hz @ he @ jac], e, [3, 3, m], "calibrated_between")
+            return e
+        assert hs is not None
+        return set_jacobians(H, hs, e, [3, 3, m], "calibrated_between")
 
     return gtsam.CustomFactor(noise, [key_i, key_j, key_c], error)
+
+
+def calibrated_between_linear(
+    key_i: int, key_j: int, key_c: int, delta: FloatArray, calib_jac: FloatArray, noise: gtsam.noiseModel.Gaussian,
+    xi: gtsam.Pose2, c: FloatArray, xj: gtsam.Pose2 | None = None, point: gtsam.Values | None = None,
+) -> gtsam.LinearContainerFactor:
+    """:func:`calibrated_between_factor` linearized at ``X_i = xi``, ``c`` and ``X_j = xj`` (default:
+    the calibrated prediction ``xi * Z0 * Exp(J c)``, zero error), as a native ``LinearContainerFactor``.
+
+    Its whitened Jacobians and right-hand side are those gtsam's linearization of the CustomFactor
+    gives at that point (``R H``, ``-R e`` with ``R`` the noise model's square-root information);
+    away from it gtsam evaluates it natively through the local coordinates of the linearization
+    point, so an optimizer or iSAM2 never calls back into Python for it.
+
+    Args:
+        key_i, key_j, key_c, delta, calib_jac: as :func:`calibrated_between_factor`.
+        noise: its Gaussian noise model (no robust kernel).
+        xi, c, xj: the linearization point (Pose2, (m,), Pose2).
+        point: Values holding exactly that point at the three keys (and maybe others: the factor
+            keeps only its own); saves building a Values per factor when many share one.
+    """
+    z0 = gtsam.Pose2(float(delta[0]), float(delta[1]), float(delta[2]))
+    jac = _calib_jac(calib_jac)
+    cv = np.asarray(c, dtype=float).reshape(-1)
+    if cv.shape[0] != jac.shape[1]:
+        raise ConfigError(f"calibrated_between_linear: c must have {jac.shape[1]} entries, got {cv.shape[0]}")
+    if xj is None:
+        xj = xi.compose(z0.compose(gtsam.Pose2.Expmap(jac @ cv)))
+    e, hs = _calibrated_between_eval(xi, xj, cv, z0, jac, True)
+    assert hs is not None
+    r = np.asarray(noise.R())
+    if point is None:
+        point = gtsam.Values()
+        point.insert(key_i, xi)
+        point.insert(key_j, xj)
+        point.insert(key_c, cv)
+    jf = gtsam.JacobianFactor(key_i, r @ hs[0], key_j, r @ hs[1], key_c, r @ hs[2], -(r @ e), gtsam.noiseModel.Unit.Create(3))
+    return gtsam.LinearContainerFactor(jf, point)

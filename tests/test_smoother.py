@@ -140,12 +140,12 @@ def _step_map():
     return build_esdf(from_array(occ, res), robot_radius=0.2)
 
 
-def _ambiguous_run(cfg):
+def _ambiguous_run(cfg, odometry_factor="linear"):
     """Drive the step map: contact on block A's face (ambiguous with B), then the far wall."""
     esdf = _step_map()
     true_start = np.array([2.3, 1.3, math.pi])
     believed = np.array([2.45, 2.3, math.pi])  # 1 m off in y, toward block B
-    sm = OnlineSmoother(esdf, believed, np.diag([0.35**2, 0.6**2, 1e-4]), cfg)
+    sm = OnlineSmoother(esdf, believed, np.diag([0.35**2, 0.6**2, 1e-4]), cfg, odometry_factor=odometry_factor)
     t = 0.0
     odom = np.zeros(3)
     x = true_start.copy()
@@ -175,7 +175,7 @@ def test_batch_rebuild_is_the_online_graph():
     from graphbounce.smoother.online import C
 
     cfg = SmootherConfig(calibration=True, free_space="all", noise_adapt=False, rescue_cost=float("inf"))
-    sm = _ambiguous_run(cfg)
+    sm = _ambiguous_run(cfg, odometry_factor="python")  # the Python factors: equal to the rebuild away from the estimate too
     kg = sm.keyframe_graph
     assert len(kg.free_space_keys) > 0 and len(kg.contacts) >= 1
     n_rej = len(kg.candidate_contacts()) - len(kg.contacts)

@@ -92,6 +92,18 @@ def _optimize(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, cfg: Smoo
     raise ConfigError(f"SmootherConfig.batch_optimizer: expected 'gn' or 'lm', got {cfg.batch_optimizer!r}")
 
 
+def _optimize_linear(kg: KeyframeGraph, sc: dict[str, float], active: list[bool], calib: np.ndarray, values: gtsam.Values,
+                     cfg: SmootherConfig, rounds: int = 2) -> tuple[gtsam.Values, gtsam.NonlinearFactorGraph]:
+    """Optimise the calibrated graph with its odometry factors as native linearizations
+    (:meth:`KeyframeGraph.linear_between_factor`), re-linearized at the solution ``rounds`` times;
+    returns the solution and the graph linearized at it (whose error and linearization there are
+    the calibrated graph's exactly)."""
+    cur = values
+    for _ in range(rounds):
+        cur = _optimize(kg.build(sc, active, calib, linear_at=cur), cur, cfg)
+    return cur, kg.build(sc, active, calib, linear_at=cur)
+
+
 def _sub(v: gtsam.Values, w: tuple[int, int] | None) -> gtsam.Values:
     """The poses of window ``w`` (all of ``v`` when None)."""
     if w is None:
@@ -223,11 +235,13 @@ def batch_solve(kg: KeyframeGraph, start: gtsam.Values, scales: dict[str, float]
                 removed += 1
                 if w is None:
                     g = g2
-    graph = build(1.0, False, active)
     if calib is not None:
         best = gtsam.Values(best)
         best.insert(C(0), init.atVector(C(0)))
-    best = _optimize(graph, best, cfg)
+        best, graph = _optimize_linear(kg, sc, active, calib, best, cfg)
+    else:
+        graph = build(1.0, False, active)
+        best = _optimize(graph, best, cfg)
     return BatchResult(values=best, graph=graph, error=float(graph.error(best)), active=active, scales=dict(sc),
                        alternatives_tried=tried, alternatives_taken=taken, outliers_removed=removed)
 
@@ -285,8 +299,12 @@ def fit_noise(kg: KeyframeGraph, values: gtsam.Values, active: list[bool], scale
                 scaled.append(ScaledFactor(tag.index, ("contact_d",), (np.eye(1),), robust=True))
             else:
                 scaled.append(ScaledFactor(tag.index, ("contact_n",), (np.eye(2),), robust=True, rank=1))
-        cur = _optimize(g, cur, cfg)
-        stats = vce_step(g, cur, scaled, sc)
+        if calib is not None:
+            cur, g_lin = _optimize_linear(kg, sc, active, calib, cur, cfg)
+        else:
+            cur = _optimize(g, cur, cfg)
+            g_lin = g
+        stats = vce_step(g, cur, scaled, sc, lin_graph=g_lin)
         nu_o = cfg.noise_prior_dof_measured if measured else cfg.noise_prior_dof
         dof = {"odom_t": nu_o, "odom_y": nu_o, "contact_d": cfg.noise_prior_dof, "contact_n": cfg.noise_prior_dof}
         new = update_scales(stats, sc, dof, cfg.noise_scale_bounds, cfg.noise_fit_relax)

@@ -21,7 +21,7 @@ from typing import Any
 import gtsam
 import numpy as np
 
-from factors.gtsam_factors import calibrated_between_factor, contact_distance_factor, contact_normal_factor, free_space_factor, robust_noise
+from factors.gtsam_factors import calibrated_between_factor, calibrated_between_linear, contact_distance_factor, contact_normal_factor, free_space_factor, robust_noise
 from graphbounce.core.esdf import ESDF
 from graphbounce.core.geometry import rot2
 from graphbounce.core.types import FloatArray
@@ -175,7 +175,7 @@ class KeyframeGraph:
         return gtsam.BetweenFactorPose2(X(b.i), X(b.j), gtsam.Pose2(*z), nm)
 
     def linear_between_factor(self, b: Between, scale_t: float, scale_y: float, xi: gtsam.Pose2, calib: np.ndarray,
-                              xj: gtsam.Pose2 | None = None) -> gtsam.LinearContainerFactor:
+                              xj: gtsam.Pose2 | None = None, point: gtsam.Values | None = None) -> gtsam.LinearContainerFactor:
         """The calibrated odometry factor of ``b`` as a native ``LinearContainerFactor``: its exact
         linearization (whitened Jacobians on ``X(i), X(j), C(0)``) at ``X(i) = xi``, ``C(0) = calib``
         and ``X(j) = xj`` (default: the calibrated prediction ``xi * Z(calib)``, zero error).
@@ -184,16 +184,10 @@ class KeyframeGraph:
         of the pair (a heading or position correction of the whole chain); what it freezes is the
         dependence on the pair's relative pose and on the calibration, whose changes are of the
         order of the odometry residual: the neglected terms are second order in them. Its
-        relinearization inside iSAM2 is native (no Python callback, no copy of the Values)."""
-        fac = self.between_factor(b, scale_t, scale_y, calibrated=True)
-        c = np.asarray(calib, dtype=float)
-        if xj is None:
-            xj = xi.compose(gtsam.Pose2(*b.delta)).compose(gtsam.Pose2.Expmap(np.asarray(b.jac) @ c))
-        lin = gtsam.Values()
-        lin.insert(X(b.i), xi)
-        lin.insert(X(b.j), xj)
-        lin.insert(C(0), c)
-        return gtsam.LinearContainerFactor(fac.linearize(lin), lin)
+        relinearization inside iSAM2 is native (no Python callback, no copy of the Values).
+        ``point``: Values holding (at least) that linearization point, shared by many factors."""
+        nm = gtsam.noiseModel.Gaussian.Covariance(b.cov(scale_t, scale_y))
+        return calibrated_between_linear(X(b.i), X(b.j), C(0), b.delta, b.jac, nm, xi, calib, xj, point)
 
     def contact_factors(self, k: int, direction: np.ndarray, widen: float = 1.0, var_d: float = 1.0, var_n: float = 1.0) -> list[Any]:
         """The contact-distance and contact-normal factors of a contact on ``X(k)`` with force
@@ -243,13 +237,14 @@ class KeyframeGraph:
         for f in priors[1:]:
             g.add(f)
         calibrated = not native and calib is not None
+        c_lin = np.asarray(linear_at.atVector(C(0))) if calibrated and linear_at is not None else None
         for bi, b in enumerate(self.betweens):
             if inside(b.i) and inside(b.j):
                 if tags is not None:
                     tags.append(FactorTag(int(g.size()), "between", bi))
-                if calibrated and linear_at is not None:
+                if c_lin is not None and linear_at is not None:
                     g.add(self.linear_between_factor(b, scales["odom_t"], scales["odom_y"], linear_at.atPose2(X(b.i)),
-                                                     linear_at.atVector(C(0)), linear_at.atPose2(X(b.j))))
+                                                     c_lin, linear_at.atPose2(X(b.j)), linear_at))
                 else:
                     g.add(self.between_factor(b, scales["odom_t"], scales["odom_y"], calibrated, calib))
         for k, m in zip(self.free_space_keys, self.free_space_margins):

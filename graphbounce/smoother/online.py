@@ -33,7 +33,7 @@ import gtsam
 import numpy as np
 
 from graphbounce.core.esdf import ESDF
-from graphbounce.core.geometry import compose
+from graphbounce.core.geometry import between, compose, wrap_angle
 from graphbounce.core.types import FloatArray
 from graphbounce.detection import ContactDetector
 from graphbounce.errors import ConfigError
@@ -51,11 +51,79 @@ from graphbounce.smoother.graph import (  # noqa: F401 (X, C, the records and DE
     X,
     body_to_map_cov,
 )
+from graphbounce.smoother.graph import FactorTag
 from graphbounce.smoother.graph import pose_array as _pose_arr
 from graphbounce.smoother.hypotheses import Hypothesis, contact_hypotheses
 from graphbounce.smoother.preintegration import N_CALIB, Preintegrator, adjoint_inverse, corrected_delta, interpolate_odometry
 
 _MODES = ("isam2", "fixed-lag")
+
+
+class _LinearOdometry:
+    """Bookkeeping of the native (linearized) odometry factors in iSAM2: per between its iSAM2
+    factor index, linearization point (relative pose, first pose's heading, calibration) and noise
+    scales. A factor is stale (re-issued at the estimate) when, since its linearization, the pair's
+    relative pose moved by more than ``tol_rel`` (m and rad), the first pose's heading by more
+    than ``tol_yaw`` (rad) or any calibration component by more than ``tol_calib``; checked
+    after every contact and every ``check_every`` keyframes."""
+
+    tol_rel = 1e-3
+    tol_yaw = 0.02
+    tol_calib = 2e-3
+    check_every = 50
+
+    def __init__(self) -> None:
+        self.i: list[int] = []
+        self.j: list[int] = []
+        self.index: list[int] = []
+        self.rel: list[np.ndarray] = []
+        self.yaw: list[float] = []
+        self.calib: list[np.ndarray] = []
+        self.scale: list[np.ndarray] = []
+        self.pending: list[tuple[int, int]] = []  # (position in the next update's graph, between)
+        self.reissued = 0
+
+    def add(self, b: Between, xi: np.ndarray, rel: np.ndarray, calib: np.ndarray, scale: np.ndarray) -> None:
+        self.i.append(b.i)
+        self.j.append(b.j)
+        self.index.append(-1)
+        self.rel.append(np.asarray(rel, float).copy())
+        self.yaw.append(float(xi[2]))
+        self.calib.append(np.asarray(calib, float).copy())
+        self.scale.append(np.asarray(scale, float).copy())
+
+    def indexed(self, new_indices: Any) -> None:
+        """Record the iSAM2 indices of the pending factors (from ``ISAM2Result.getNewFactorsIndices``)."""
+        for pos, bi in self.pending:
+            self.index[bi] = int(new_indices[pos])
+        self.pending = []
+
+    def restart(self, betweens: list[Between], values: gtsam.Values, indices: list[int], scale: np.ndarray) -> None:
+        """A fresh iSAM2 holding every between linearized at ``values`` with factor ``indices``."""
+        self.__init__()
+        poses = gtsam.utilities.extractPose2(values)
+        calib = np.asarray(values.atVector(C(0)))
+        for b, idx in zip(betweens, indices):
+            self.add(b, poses[b.i], between(poses[b.i], poses[b.j]), calib, scale)
+            self.index[-1] = idx
+
+    def stale(self, poses: np.ndarray, calib: np.ndarray) -> np.ndarray:
+        """Indices of the betweens whose linearization point is stale at ``poses`` (K, 3) and ``calib``."""
+        if not self.i:
+            return np.zeros(0, int)
+        ii, jj = np.asarray(self.i), np.asarray(self.j)
+        d = between(poses[ii], poses[jj]) - np.asarray(self.rel)
+        d[:, 2] = wrap_angle(d[:, 2])
+        dy = np.abs(wrap_angle(poses[ii, 2] - np.asarray(self.yaw)))
+        dc = np.max(np.abs(np.asarray(self.calib) - calib), axis=1)
+        return np.nonzero((np.max(np.abs(d), axis=1) > self.tol_rel) | (dy > self.tol_yaw) | (dc > self.tol_calib))[0]
+
+    def relinearized(self, bi: int, index: int, poses: np.ndarray, calib: np.ndarray) -> None:
+        """Between ``bi`` was re-issued at ``poses``/``calib`` as iSAM2 factor ``index``."""
+        self.index[bi] = index
+        self.rel[bi] = between(poses[self.i[bi]], poses[self.j[bi]])
+        self.yaw[bi] = float(poses[self.i[bi], 2])
+        self.calib[bi] = np.asarray(calib, float).copy()
 
 
 class OnlineSmoother:
@@ -94,6 +162,8 @@ class OnlineSmoother:
             raise ConfigError(f"SmootherConfig.free_space: expected none|near|all, got {self.cfg.free_space!r}")
         self.mode = mode
         self._linear_odometry = odometry_factor == "linear" and mode == "isam2" and self.cfg.calibration
+        # native odometry factors: iSAM2 factor index, linearization point and noise scales per between
+        self._lin = _LinearOdometry()
         self.initial_pose = np.asarray(initial_pose, dtype=float).reshape(3)
         self.initial_cov = np.asarray(initial_cov if initial_cov is not None else DEFAULT_INITIAL_COV, dtype=float)
         params = self._isam_params()
@@ -525,6 +595,8 @@ class OnlineSmoother:
         cov = b.cov(*self.noise_scale)
         if self._linear_odometry:
             xi = self.kf_est[k - 1]
+            self._lin.pending.append((int(self._pg.size()), len(self.betweens)))
+            self._lin.add(b, xi, corrected_delta(b.delta, b.jac, self.calib), self.calib, self.noise_scale)
             self._add_factor(self.keyframe_graph.linear_between_factor(b, *self.noise_scale, gtsam.Pose2(*xi), self.calib))
         else:
             self._add_factor(self.keyframe_graph.between_factor(b, *self.noise_scale, calibrated=self.cfg.calibration))
@@ -607,7 +679,11 @@ class OnlineSmoother:
         self._isam = gtsam.ISAM2(self._isam_params())
         graph = res.graph
         if self._linear_odometry:  # the restarted iSAM2 keeps native odometry factors, linearized at the solution
-            graph = self.keyframe_graph.build(res.scales, res.active, np.asarray(res.values.atVector(C(0))), linear_at=res.values)
+            tags: list[FactorTag] = []
+            graph = self.keyframe_graph.build(res.scales, res.active, np.asarray(res.values.atVector(C(0))), linear_at=res.values,
+                                              tags=tags)
+            self._lin.restart(self.betweens, res.values, [t.index for t in tags if t.kind == "between"],
+                              np.array([res.scales["odom_t"], res.scales["odom_y"]]))
         self._isam.update(graph, res.values)
         self.factor_graph = graph
         self.keyframe_graph.keep_contacts(res.active)
@@ -616,6 +692,33 @@ class OnlineSmoother:
         if self.cfg.calibration:
             self.calib = np.asarray(est.atVector(C(0)))
         self.rescues.append(time.perf_counter() - t0)
+
+    def _refresh_linear(self) -> None:
+        """Re-issue the native odometry factors whose linearization point is stale (the pair's
+        relative pose, the first pose's heading or the calibration moved past the thresholds of
+        :class:`_LinearOdometry`): removed from iSAM2 and added again linearized at the estimate."""
+        assert self._isam is not None
+        est = self._isam.calculateEstimate()
+        poses = gtsam.utilities.extractPose2(est)
+        calib = np.asarray(est.atVector(C(0)))
+        sel = self._lin.stale(poses, calib)
+        if len(sel) == 0:
+            return
+        g = gtsam.NonlinearFactorGraph()
+        remove = []
+        kg = self.keyframe_graph
+        for bi in sel:
+            b = self.betweens[bi]
+            st, sy = self._lin.scale[bi]
+            g.add(kg.linear_between_factor(b, float(st), float(sy), est.atPose2(X(b.i)), calib, est.atPose2(X(b.j)), est))
+            remove.append(int(self._lin.index[bi]))
+        r = self._isam.update(g, gtsam.Values(), remove)
+        new = r.getNewFactorsIndices()
+        for n, bi in enumerate(sel):
+            self.factor_graph.remove(int(self._lin.index[bi]))
+            self.factor_graph.add(g.at(n))
+            self._lin.relinearized(int(bi), int(new[n]), poses, calib)
+        self._lin.reissued += len(sel)
 
     def _add_contact_factors(self, k: int, f: np.ndarray, t: float, pred: np.ndarray | None, hyps: list[Hypothesis]) -> None:
         for fac in self.keyframe_graph.contact_factors(k, f):
@@ -628,9 +731,13 @@ class OnlineSmoother:
         t0 = time.perf_counter()
         k = len(self.kf_t) - 1
         if self._isam is not None:
-            self._isam.update(self._pg, self._pv)
+            r = self._isam.update(self._pg, self._pv)
+            if self._lin.pending:
+                self._lin.indexed(r.getNewFactorsIndices())
             for _ in range(extra):
                 self._isam.update()
+            if self._linear_odometry and (extra > 0 or k % self._lin.check_every == 0):
+                self._refresh_linear()
             self.kf_est[k] = _pose_arr(self._isam.calculateEstimatePose2(X(k)))
             self.kf_cov[k] = np.asarray(self._isam.marginalCovariance(X(k)))
             if self.cfg.calibration:

@@ -65,6 +65,7 @@ def vce_step(
     factors: list[ScaledFactor],
     scales: dict[str, float],
     dense_limit: int = 3000,
+    lin_graph: gtsam.NonlinearFactorGraph | None = None,
 ) -> dict[str, ComponentStats]:
     """Residual and redundancy sums per component at ``values`` (the graph built with ``scales``).
 
@@ -75,11 +76,14 @@ def vce_step(
         scales: current variance scale per component name.
         dense_limit: up to this many state dimensions the state covariance is one dense inverse of
             the information matrix; above, per-factor joint marginals from ``gtsam.Marginals``.
+        lin_graph: a graph with the same factors in the same order whose linearization at ``values``
+            is ``graph``'s (e.g. native linearized odometry factors); linearized instead of ``graph``,
+            whose noise models are still read.
 
     Returns:
         {component: ComponentStats}.
     """
-    lin = graph.linearize(values)
+    lin = (lin_graph if lin_graph is not None else graph).linearize(values)
     blocks = [lin.at(i).jacobian() for i in range(lin.size())]
     keys_of = [list(lin.at(i).keys()) for i in range(lin.size())]
     dims: dict[int, int] = {}
@@ -102,7 +106,7 @@ def vce_step(
         with threadpool_limits(1):
             qfull = cho_solve(cho_factor(info + np.eye(n) * 1e-12, lower=True), np.eye(n))
     else:
-        marg = gtsam.Marginals(graph, values)
+        marg = gtsam.Marginals(lin_graph if lin_graph is not None else graph, values)
     acc: dict[str, list[float]] = {}
     for sf in factors:
         a, b = blocks[sf.index]

@@ -1,0 +1,88 @@
+"""The native calibrated odometry factor (a LinearContainerFactor of the calibrated between):
+its linearization is the Python CustomFactor's, it is exactly invariant to rigid motions, and the
+smoothers built on it reach the Python factor's solutions."""
+
+from __future__ import annotations
+
+import gtsam
+import numpy as np
+import pytest
+
+from factors.gtsam_factors import calibrated_between_factor, calibrated_between_linear
+from graphbounce.smoother.config import SmootherConfig
+from graphbounce.smoother.graph import C, X
+from graphbounce.smoother.localize import replay
+from graphbounce.smoother.online import OnlineSmoother
+from graphbounce.testing.bumps import synthetic_esdf, synthetic_run
+
+
+def _pair(seed: int = 1):
+    rng = np.random.default_rng(seed)
+    delta = np.array([0.3, 0.05, 0.2])
+    jac = rng.normal(size=(3, 4)) * 0.2
+    a = rng.normal(size=(3, 3))
+    nm = gtsam.noiseModel.Gaussian.Covariance(a @ a.T * 1e-4 + np.eye(3) * 1e-5)
+    return delta, jac, nm, rng
+
+
+def _values(xi, xj, c):
+    v = gtsam.Values()
+    v.insert(X(0), xi)
+    v.insert(X(1), xj)
+    v.insert(C(0), np.asarray(c, float))
+    return v
+
+
+def test_linearization_is_the_custom_factors_and_rigid_motion_is_exact():
+    delta, jac, nm, rng = _pair()
+    cf = calibrated_between_factor(X(0), X(1), C(0), delta, jac, nm)
+    xi, xj, c = gtsam.Pose2(1.0, 2.0, 0.4), gtsam.Pose2(1.2, 2.3, 0.65), rng.normal(size=4) * 0.05
+    lf = calibrated_between_linear(X(0), X(1), C(0), delta, jac, nm, xi, c, xj)
+    v = _values(xi, xj, c)
+    (a1, b1), (a2, b2) = cf.linearize(v).jacobian(), lf.linearize(v).jacobian()
+    np.testing.assert_allclose(a2, a1, atol=1e-12)
+    np.testing.assert_allclose(b2, b1, atol=1e-12)
+    assert lf.error(v) == pytest.approx(cf.error(v), rel=1e-12) and cf.error(v) > 100.0
+    # a rigid motion of the pair (the whole chain corrected by a contact) leaves both errors unchanged
+    for g in (gtsam.Pose2(3.0, -1.0, 0.7), gtsam.Pose2(-20.0, 15.0, -2.5)):
+        w = _values(g.compose(xi), g.compose(xj), c)
+        assert lf.error(w) == pytest.approx(cf.error(v), rel=1e-9)
+    # linearized at the prediction: zero error there; second-order agreement nearby, first-order gap grows
+    lp = calibrated_between_linear(X(0), X(1), C(0), delta, jac, nm, xi, c)
+    pred = xi.compose(gtsam.Pose2(*delta)).compose(gtsam.Pose2.Expmap(jac @ c))
+    assert lp.error(_values(xi, pred, c)) == pytest.approx(0.0, abs=1e-18)
+    gaps = []
+    for s in (1e-2, 1e-3):
+        u = _values(xi, pred.compose(gtsam.Pose2(3 * s, -2 * s, 4 * s)), c + s)
+        gaps.append(abs(lp.error(u) - cf.error(u)) / cf.error(u))
+    assert gaps[0] < 0.01 and gaps[1] < gaps[0] / 5  # relative gap shrinks with the offset
+
+
+def test_isam2_native_odometry_matches_python_factor_within_1mm():
+    """The same synthetic bump tour (calibration on, contacts from the bumper) through iSAM2 with the
+    native and with the Python calibrated odometry factors: keyframe trajectories within 1 mm."""
+    esdf = synthetic_esdf()
+    run = synthetic_run(esdf, seed=3, duration=60.0, rate=20.0)
+    cfg = SmootherConfig(calibration=True)
+    out = {}
+    for kind in ("linear", "python"):
+        sm = OnlineSmoother(esdf, run.initial_pose, run.initial_cov, cfg, mode="isam2", odometry_factor=kind)
+        replay(run, sm, run.bumper)
+        out[kind] = (sm.trajectory()[1], sm.calib.copy(), len(sm.contacts))
+    (pl, cl, nl), (pp, cp, npy) = out["linear"], out["python"]
+    assert nl == npy >= 3 and len(pl) == len(pp) > 50
+    d = np.hypot(*(pl[:, :2] - pp[:, :2]).T)
+    assert d.max() < 1e-3
+    np.testing.assert_allclose(cl, cp, atol=2e-3)
+    # and it is a different factor: the Python one's graph is not what iSAM2 holds
+    sm = OnlineSmoother(esdf, run.initial_pose, run.initial_cov, cfg, mode="isam2")
+    sm.add_odometry(0.0, np.zeros(3), np.zeros(3))
+    sm.add_odometry(1.0, np.array([0.5, 0.0, 0.0]), np.zeros(3))
+    assert any(isinstance(sm.factor_graph.at(i), gtsam.LinearContainerFactor) for i in range(sm.factor_graph.size()))
+
+
+def test_odometry_factor_option_is_checked():
+    from graphbounce.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="odometry_factor"):
+        OnlineSmoother(synthetic_esdf(), np.zeros(3), None, SmootherConfig(), odometry_factor="fast")
