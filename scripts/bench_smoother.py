@@ -4,15 +4,19 @@
    reading + ESDF + smoothing (contacts from the IMU detector), median of ``--repeats``.
 2. ``online``: per-keyframe update time (median, p95) of the online smoother around 1 k, 10 k and
    50 k keyframes on a long synthetic bump tour (``graphbounce.testing.bumps``), iSAM2 and
-   fixed-lag. Each update = one keyframe (plus contact factors and extra iterations at contacts).
+   fixed-lag; ``isam2-python`` is iSAM2 with the Python calibrated odometry factors (the "before" of
+   the native ones). Each update = one keyframe (plus contact factors and extra iterations at contacts).
 3. ``batch-hour``: batch smoothing of a 1-hour synthetic run.
 
-Usage: ``python scripts/bench_smoother.py [--parts e2e,online,batch-hour] [--max-keyframes 50000]``
+Usage: ``python scripts/bench_smoother.py [--parts e2e,online,batch-hour] [--max-keyframes 50000]
+[--modes fixed-lag,isam2,isam2-python]``. Every part prints the machine's load average (``os.getloadavg``)
+beside its figures: timings under load are not quiet-machine timings.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import tempfile
 import time
 from dataclasses import replace
@@ -22,6 +26,11 @@ from typing import Any
 import numpy as np
 
 from graphbounce.smoother.config import SmootherConfig
+
+
+def _load() -> str:
+    """The 1/5/15-minute load averages, e.g. "8.1 9.5 9.2" (2 cores here: above 2 the timings are loaded)."""
+    return " ".join(f"{v:.1f}" for v in os.getloadavg())
 
 
 def build_paper_bag(directory: Path, seed: int = 0) -> Path:
@@ -58,9 +67,11 @@ def bench_e2e(repeats: int = 3) -> dict[str, Any]:
                 times.append(t3 - t0)
                 parts.append((t1 - t0, t2 - t1, t3 - t2))
             p = np.median(np.array(parts), axis=0)
-            out[method] = {"total_s": float(np.median(times)), "read_s": float(p[0]), "esdf_s": float(p[1]), "localize_s": float(p[2]),
+            rt = float(run.odom.t[-1] - run.odom.t[0]) / float(np.median(times))
+            out[method] = {"x_real_time": rt, "total_s": float(np.median(times)), "read_s": float(p[0]), "esdf_s": float(p[1]), "localize_s": float(p[2]),
                            "keyframes": est.keyframes, "contacts_used": est.contacts_used, "contacts_detected": est.contacts_detected}
-            print(f"e2e {method}: total {out[method]['total_s']:.2f} s (read {p[0]:.2f}, esdf {p[1]:.2f}, localize {p[2]:.2f}); "
+            print(f"e2e {method}: total {out[method]['total_s']:.2f} s = {rt:.0f}x real time (read {p[0]:.2f}, esdf {p[1]:.2f}, "
+                  f"localize {p[2]:.2f}); load {_load()}; "
                   f"keyframes {est.keyframes}, contacts {est.contacts_used}/{est.contacts_detected}", flush=True)
     return out
 
@@ -80,7 +91,8 @@ def bench_online(max_keyframes: int, modes: list[str], config: SmootherConfig, t
     results: dict[str, Any] = {}
     marks = [m for m in (1000, 10000, 50000) if m <= max_keyframes]
     for mode in modes:
-        sm = OnlineSmoother(esdf, run.initial_pose, run.initial_cov, cfg, mode=mode)
+        sm = OnlineSmoother(esdf, run.initial_pose, run.initial_cov, cfg, mode="isam2" if mode.startswith("isam2") else mode,
+                            odometry_factor="python" if mode == "isam2-python" else "linear")
         ci = 0
         ct, cd = run.bumper.t, run.bumper.direction
         start = time.perf_counter()
@@ -119,9 +131,10 @@ def bench_online(max_keyframes: int, modes: list[str], config: SmootherConfig, t
         line = ", ".join(f"{m}: median {v[0]:.2f} ms p95 {v[1]:.2f} ms" for m, v in res.items() if isinstance(m, int))
         print(f"online {mode}: {line}; reached {res['keyframes']} keyframes in {res['wall_s']:.1f} s"
               + (" (time limit hit)" if stopped else "") + f"; latest marginal {res['latest_cov_ms']:.2f} ms; "
-              f"rescues {res['rescues']} ({res['rescue_s']:.1f} s)", flush=True)
-        if "fixed-lag" == mode and 1000 in res and 50000 in res:
-            print(f"online fixed-lag p95 ratio 50k/1k = {res[50000][1] / res[1000][1]:.2f}", flush=True)
+              f"rescues {res['rescues']} ({res['rescue_s']:.1f} s); load {_load()}", flush=True)
+        big = max((m for m in marks if m in res and m > 1000), default=None)
+        if 1000 in res and big is not None:
+            print(f"online {mode} p95 ratio {big // 1000}k/1k = {res[big][1] / res[1000][1]:.2f}", flush=True)
     return results
 
 
@@ -137,7 +150,7 @@ def bench_batch_hour(config: SmootherConfig) -> dict[str, Any]:
     wall = time.perf_counter() - t0
     e = est.pose[:, :2] - run.ground_truth.pose[:, :2]
     rmse = float(np.sqrt(np.mean(np.sum(e**2, 1))))
-    print(f"batch 1 h: {wall:.1f} s, {est.keyframes} keyframes, {est.contacts_used} contacts, APE RMSE {rmse:.3f} m, "
+    print(f"batch 1 h: {wall:.1f} s (load {_load()}), {est.keyframes} keyframes, {est.contacts_used} contacts, APE RMSE {rmse:.3f} m, "
           f"info {est.extras['batch']}", flush=True)
     return {"wall_s": wall, "keyframes": est.keyframes, "contacts": est.contacts_used, "rmse": rmse}
 

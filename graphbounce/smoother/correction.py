@@ -16,9 +16,24 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from graphbounce.core.geometry import between, compose
 from graphbounce.core.types import FloatArray
 from graphbounce.smoother.config import SmootherConfig
+
+
+def _compose3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """:func:`graphbounce.core.geometry.compose` of two single poses (3,), in scalar arithmetic (called per odometry message)."""
+    ax, ay, at = float(a[0]), float(a[1]), float(a[2])
+    bx, by, bt = float(b[0]), float(b[1]), float(b[2])
+    c, s = math.cos(at), math.sin(at)
+    return np.array([ax + c * bx - s * by, ay + s * bx + c * by, (at + bt + math.pi) % (2.0 * math.pi) - math.pi])
+
+
+def _between3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """:func:`graphbounce.core.geometry.between` of two single poses (3,), in scalar arithmetic."""
+    ax, ay, at = float(a[0]), float(a[1]), float(a[2])
+    c, s = math.cos(at), math.sin(at)
+    dx, dy = float(b[0]) - ax, float(b[1]) - ay
+    return np.array([c * dx + s * dy, -s * dx + c * dy, (float(b[2]) - at + math.pi) % (2.0 * math.pi) - math.pi])
 
 
 class GyroHeading:
@@ -108,7 +123,7 @@ class OdometryCorrector:
         """The corrected pose (3,) for raw odometry ``raw`` at ``t`` (s), and the step's impact
         variance (m^2) and direction (body frame) for the preintegrator (0, None outside a window)."""
         assert self.raw_last is not None and self.corr_last is not None
-        step = between(self.raw_last, raw)
+        step = _between3(self.raw_last, raw)
         if self.fuse_gyro:
             g1, g0 = self.gyro.at(t), self.gyro.at(self.t_last)
             if g1 is not None and g0 is not None:
@@ -132,7 +147,7 @@ class OdometryCorrector:
                     imp.removed += inward
                 if c.impact_window_mode == "auto" and dt > 0 and max(inward, 0.0) / dt < c.impact_slip_speed:
                     self.close_impact(t)
-        corr = compose(self.corr_last, step)
+        corr = _compose3(self.corr_last, step)
         self.raw_last, self.corr_last, self.t_last = np.asarray(raw, float).copy(), corr, t
         return corr, var, ndir
 
