@@ -300,7 +300,7 @@ def fit_noise(kg: KeyframeGraph, values: gtsam.Values, active: list[bool], scale
             else:
                 scaled.append(ScaledFactor(tag.index, ("contact_n",), (np.eye(2),), robust=True, rank=1))
         if calib is not None:
-            cur, g_lin = _optimize_linear(kg, sc, active, calib, cur, cfg)
+            cur, g_lin = _optimize_linear(kg, sc, active, calib, cur, cfg, rounds=1)  # the next iteration re-linearizes
         else:
             cur = _optimize(g, cur, cfg)
             g_lin = g
