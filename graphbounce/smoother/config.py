@@ -44,7 +44,9 @@ class SmootherConfig:
         contact_iterations: extra iSAM2 iterations after a contact (the ESDF is non-smooth).
         contact_match_dt: a contact reported after the keyframe that covers it attaches to the
             nearest keyframe if within this time (s).
-        lag: fixed-lag smoother window (s).
+        lag: fixed-lag smoother window (s): long enough to hold the keyframes between two contacts
+            (bump tours space them 10-40 s apart), so every keyframe is still in the window when the
+            next contact corrects it.
         relinearize_threshold: iSAM2 relinearization threshold (tangent units).
         relinearize_skip: iSAM2 relinearize every n updates.
         batch_optimizer: "gn" (Gauss-Newton, robust on the non-smooth ESDF) or "lm".
@@ -118,6 +120,11 @@ class SmootherConfig:
             the online smoother treats "auto" as "gyro" unless told).
         gyro_noise: white noise density of the IMU yaw rate (rad/sqrt(s)) used for the heading part
             when the gyro is fused (the prior; the noise fit rescales it).
+        gyro_calib_sigmas: prior 1-sigma of the yaw-rate scale (fraction) and bias (rad/s) of the
+            calibration when the gyro is fused: they then describe the gyro, not the wheels, and
+            replace the last two ``calib_sigmas`` (a MEMS gyro's sensitivity error is a fraction of
+            a wheel base's; with the loose wheel prior the stiff gyro heading leaves the yaw scale as
+            the cheapest way to rotate the trajectory onto a slightly wrong first contact).
     """
 
     keyframe_dt: float = 1.0
@@ -139,7 +146,7 @@ class SmootherConfig:
     hypothesis_sigmas: float = 3.5
     contact_iterations: int = 3
     contact_match_dt: float = 0.25
-    lag: float = 10.0
+    lag: float = 60.0
     relinearize_threshold: float = 0.01
     relinearize_skip: int = 1
     batch_optimizer: str = "gn"
@@ -183,6 +190,7 @@ class SmootherConfig:
     contact_timing: str = "pulse-end"
     heading_source: str = "auto"
     gyro_noise: float = 0.0003
+    gyro_calib_sigmas: tuple[float, float] = (0.01, 0.004)
 
 
     def __post_init__(self) -> None:
@@ -208,6 +216,7 @@ class SmootherConfig:
         checks.one_of(self, "batch_incremental", ("auto", "isam2", "fixed-lag"))
         checks.flag(self, "contact_init", "batch_hypotheses", "detect_from_imu", "calibration")
         checks.vector(self, "calib_sigmas", 4)
+        checks.vector(self, "gyro_calib_sigmas", 2)
         checks.instance(self, "noise", OdometryNoise)
         checks.instance(self, "calibrated_noise", OdometryNoise)
         checks.one_of(self, "impact_window_mode", ("auto", "fixed"))
@@ -232,3 +241,14 @@ class SmootherConfig:
     def odometry_noise(self) -> OdometryNoise:
         """The noise the between factors use (white residual when calibrating)."""
         return self.calibrated_noise if self.calibration else self.noise
+
+    def calibration_prior_sigmas(self) -> Any:
+        """Prior 1-sigma of the calibration c = (forward scale, lateral scale, yaw-rate scale, yaw-rate
+        bias rad/s): ``calib_sigmas``, with the yaw-rate terms from ``gyro_calib_sigmas`` when the IMU
+        gyro replaces the odometry heading (``heading_source="wheels"``)."""
+        import numpy as np
+
+        s = np.asarray(self.calib_sigmas, float).copy()
+        if self.heading_source == "wheels":
+            s[2:] = np.asarray(self.gyro_calib_sigmas, float)
+        return s
