@@ -14,8 +14,10 @@ through their re-weighted linearization. A profile's value is the prior: an inve
 clamped to ``[bounds[0], bounds[1]]``. The caller re-solves the graph with the new scales and
 calls again until the scales are stable.
 
-The per-factor blocks of ``J Q J^T`` come from one dense inverse of the information matrix for
-small graphs, else from ``gtsam.Marginals`` (joint marginals of each factor's keys; linear cost).
+The per-factor blocks of ``J Q J^T`` come from the linear-time selected inversion of a pose chain
+with a border (:class:`~graphbounce.smoother.chain_marginals.ChainCovariance`: the keyframe
+graph's structure); for graphs of another structure from one dense inverse of the information
+matrix when small, else ``gtsam.Marginals`` (joint marginals of each factor's keys).
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ from scipy.linalg import cho_factor, cho_solve
 from threadpoolctl import threadpool_limits
 
 from graphbounce.core.types import FloatArray
+from graphbounce.smoother.chain_marginals import ChainCovariance, NotAChainError
 
 
 @dataclass(frozen=True)
@@ -74,8 +77,9 @@ def vce_step(
         values: the solution.
         factors: the scaled factors (others, e.g. priors and free-space factors, only contribute to Q).
         scales: current variance scale per component name.
-        dense_limit: up to this many state dimensions the state covariance is one dense inverse of
-            the information matrix; above, per-factor joint marginals from ``gtsam.Marginals``.
+        dense_limit: for a graph that is not a pose chain with a border: up to this many state
+            dimensions the state covariance is one dense inverse of the information matrix;
+            above, per-factor joint marginals from ``gtsam.Marginals``.
         lin_graph: a graph with the same factors in the same order whose linearization at ``values``
             is ``graph``'s (e.g. native linearized odometry factors); linearized instead of ``graph``,
             whose noise models are still read.
@@ -96,7 +100,12 @@ def vce_step(
     for key, d in dims.items():
         offs[key] = n
         n += d
-    dense = n <= dense_limit
+    chain_cov: ChainCovariance | None = None
+    try:  # the keyframe graph is a pose chain with a border (calibration): linear-time blocks
+        chain_cov = ChainCovariance([a for a, _ in blocks], keys_of, dims, sorted(k for k in dims if _is_pose2(values, k)))
+    except (NotAChainError, np.linalg.LinAlgError):  # another structure, or a singular pivot
+        pass
+    dense = chain_cov is None and n <= dense_limit
     if dense:
         info = np.zeros((n, n))
         for (a, _), ks in zip(blocks, keys_of):
@@ -105,13 +114,15 @@ def vce_step(
         # one BLAS thread: on a loaded machine OpenBLAS' threads make this 10-20x slower
         with threadpool_limits(1):
             qfull = cho_solve(cho_factor(info + np.eye(n) * 1e-12, lower=True), np.eye(n))
-    else:
+    elif chain_cov is None:
         marg = gtsam.Marginals(lin_graph if lin_graph is not None else graph, values)
     acc: dict[str, list[float]] = {}
     for sf in factors:
         a, b = blocks[sf.index]
         keys = keys_of[sf.index]
-        if dense:
+        if chain_cov is not None:
+            q = chain_cov.joint(keys)
+        elif dense:
             cols = np.concatenate([np.arange(offs[k], offs[k] + dims[k]) for k in keys])
             q = qfull[np.ix_(cols, cols)]
         else:
