@@ -52,21 +52,26 @@ class BatchResult:
                 "outliers_removed": self.outliers_removed, "active": list(self.active), "scales": dict(self.scales)}
 
 
-def _reinit_from(kg: KeyframeGraph, values: gtsam.Values, kp: int, k0: int, new: np.ndarray, calib: np.ndarray | None) -> gtsam.Values:
-    """Copy of ``values`` re-initialised for a contact hypothesis: X(k0) = ``new``, later keyframes by
-    dead reckoning from it (the preintegrated odometry, calibration-corrected), keyframes after the
-    previous contact ``kp`` ramp linearly from their value to the dead-reckoned one (all of 0..k0
-    dead-reckoned backwards when kp < 0)."""
+def _reinit_from(kg: KeyframeGraph, values: gtsam.Values, kp: int, k0: int, new: np.ndarray, calib: np.ndarray | None,
+                 last: int | None = None) -> gtsam.Values:
+    """Copy of ``values`` re-initialised for a contact hypothesis: X(k0) = ``new``, later keyframes
+    (up to ``last``, default the last keyframe) by dead reckoning from it (the preintegrated
+    odometry, calibration-corrected), keyframes after the previous contact ``kp`` ramp linearly
+    from their value to the dead-reckoned one (all of 0..k0 dead-reckoned backwards when kp < 0)."""
     out = gtsam.Values(values)
-    z = [corrected_delta(b.delta, b.jac, calib) if calib is not None else b.delta for b in kg.betweens]
+    bw = kg.betweens
+
+    def z(k: int) -> np.ndarray:
+        return corrected_delta(bw[k].delta, bw[k].jac, calib) if calib is not None else bw[k].delta
+
     q = np.asarray(new, float)
     out.update(X(k0), gtsam.Pose2(*q))
-    for k in range(k0 + 1, kg.num_keyframes):
-        q = compose(q, z[k - 1])
+    for k in range(k0 + 1, (kg.num_keyframes - 1 if last is None else last) + 1):
+        q = compose(q, z(k - 1))
         out.update(X(k), gtsam.Pose2(*q))
     q = np.asarray(new, float)
     for k in range(k0 - 1, max(kp, -1), -1):
-        q = compose(q, between(z[k], np.zeros(3)))  # X(k) = X(k+1) * z_k^-1
+        q = compose(q, between(z(k), np.zeros(3)))  # X(k) = X(k+1) * z_k^-1
         p = values.atPose2(X(k))
         pa = np.array([p.x(), p.y(), p.theta()])
         a = 1.0 if kp < 0 else (k - kp) / (k0 - kp)
@@ -76,13 +81,59 @@ def _reinit_from(kg: KeyframeGraph, values: gtsam.Values, kp: int, k0: int, new:
     return out
 
 
-def _optimize(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, cfg: SmootherConfig, optimizer: str | None = None) -> gtsam.Values:
-    opt = optimizer or cfg.batch_optimizer
-    if opt == "gn":
+def _gauss_newton(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, cfg: SmootherConfig) -> gtsam.Values:
+    """Gauss-Newton exactly as ``gtsam.GaussNewtonOptimizer`` iterates it (linearize, COLAMD +
+    Cholesky-preferring multifrontal solve, retract; stop on a relative error decrease below 1e-6,
+    an absolute one below 1e-5, or ``batch_max_iterations``), but every Python ``CustomFactor`` is
+    evaluated on a Values holding only its own keys: gtsam copies the whole Values into each
+    Python callback, which made a linearization O(keyframes x Python factors)."""
+    native = gtsam.NonlinearFactorGraph()
+    custom: list[tuple[Any, list[int]]] = []
+    for i in range(graph.size()):
+        f = graph.at(i)
+        if f is None:
+            continue
+        if isinstance(f, gtsam.CustomFactor):
+            custom.append((f, list(f.keys())))
+        else:
+            native.add(f)
+    if not custom:
         p = gtsam.GaussNewtonParams()
         p.setMaxIterations(cfg.batch_max_iterations)
         p.setRelativeErrorTol(1e-6)
         return gtsam.GaussNewtonOptimizer(graph, values, p).optimize()
+
+    def own(v: gtsam.Values, keys: list[int]) -> gtsam.Values:
+        out = gtsam.Values()
+        for key in keys:
+            if chr(gtsam.Symbol(key).chr()) == "x":
+                out.insert(key, v.atPose2(key))
+            else:
+                out.insert(key, v.atVector(key))
+        return out
+
+    def error(v: gtsam.Values) -> float:
+        return float(native.error(v)) + sum(float(f.error(own(v, ks))) for f, ks in custom)
+
+    cur = values
+    err = error(cur)
+    for _ in range(cfg.batch_max_iterations):
+        lin = native.linearize(cur)
+        for f, ks in custom:
+            lin.push_back(f.linearize(own(cur, ks)))
+        cur = cur.retract(lin.optimize())
+        new = error(cur)
+        dec = err - new
+        if not np.isfinite(new) or dec <= 1e-5 or dec / err <= 1e-6:
+            break
+        err = new
+    return cur
+
+
+def _optimize(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, cfg: SmootherConfig, optimizer: str | None = None) -> gtsam.Values:
+    opt = optimizer or cfg.batch_optimizer
+    if opt == "gn":
+        return _gauss_newton(graph, values, cfg)
     if opt == "lm":
         p = gtsam.LevenbergMarquardtParams()
         p.setMaxIterations(cfg.batch_max_iterations)
@@ -197,7 +248,7 @@ def batch_solve(kg: KeyframeGraph, start: gtsam.Values, scales: dict[str, float]
                     continue
                 tried += 1
                 kp_w = kp if (w is None or kp < 0) else max(kp, w[0])
-                start_v = _sub(_reinit_from(kg, best, kp_w, r.k, h.pose, calib), w)
+                start_v = _sub(_reinit_from(kg, best, kp_w, r.k, h.pose, calib, None if w is None else w[1]), w)
                 if w is not None and w[1] < kg.num_keyframes - 1:
                     start_v.update(X(w[1]), best.atPose2(X(w[1])))
                 cand = _optimize(wide, start_v, cfg, cfg.hypothesis_optimizer)

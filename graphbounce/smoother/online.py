@@ -65,12 +65,21 @@ class _LinearOdometry:
     scales. A factor is stale (re-issued at the estimate) when, since its linearization, the pair's
     relative pose moved by more than ``tol_rel`` (m and rad), the first pose's heading by more
     than ``tol_yaw`` (rad) or any calibration component by more than ``tol_calib``; checked
-    after every contact and every ``check_every`` keyframes."""
+    after every contact and every ``check_every`` keyframes.
+
+    Sliding calibration window: only the betweens of the last ``live_window`` keyframes are
+    calibrated factors on ``C(0)`` ("live", from ``live_from`` on). Every ``check_every``
+    keyframes the live betweens older than that are frozen: replaced by native
+    ``BetweenFactorPose2`` of their delta corrected with the calibration estimate of that moment
+    (its uncertainty is not carried over), so ``C(0)`` stays out of the old part of the Bayes tree
+    and an update's cost does not grow with the graph. Runs shorter than the window keep every
+    between calibrated (identical to no window)."""
 
     tol_rel = 1e-3
     tol_yaw = 0.02
     tol_calib = 2e-3
     check_every = 50
+    live_window = 400
 
     def __init__(self) -> None:
         self.i: list[int] = []
@@ -82,6 +91,8 @@ class _LinearOdometry:
         self.scale: list[np.ndarray] = []
         self.pending: list[tuple[int, int]] = []  # (position in the next update's graph, between)
         self.reissued = 0
+        self.frozen = 0
+        self.live_from = 0  # betweens before this one are frozen native BetweenFactorPose2
 
     def add(self, b: Between, xi: np.ndarray, rel: np.ndarray, calib: np.ndarray, scale: np.ndarray) -> None:
         self.i.append(b.i)
@@ -107,22 +118,24 @@ class _LinearOdometry:
             self.add(b, poses[b.i], between(poses[b.i], poses[b.j]), calib, scale)
             self.index[-1] = idx
 
-    def stale(self, poses: np.ndarray, calib: np.ndarray) -> np.ndarray:
-        """Indices of the betweens whose linearization point is stale at ``poses`` (K, 3) and ``calib``."""
-        if not self.i:
+    def stale(self, poses: np.ndarray, base: int, calib: np.ndarray) -> np.ndarray:
+        """Indices of the live betweens whose linearization point is stale at ``calib`` and
+        ``poses`` (K, 3: the estimates of keyframes ``base``, ``base + 1``, ...)."""
+        lo = self.live_from
+        if lo >= len(self.i):
             return np.zeros(0, int)
-        ii, jj = np.asarray(self.i), np.asarray(self.j)
-        d = between(poses[ii], poses[jj]) - np.asarray(self.rel)
+        ii, jj = np.asarray(self.i[lo:]) - base, np.asarray(self.j[lo:]) - base
+        d = between(poses[ii], poses[jj]) - np.asarray(self.rel[lo:])
         d[:, 2] = wrap_angle(d[:, 2])
-        dy = np.abs(wrap_angle(poses[ii, 2] - np.asarray(self.yaw)))
-        dc = np.max(np.abs(np.asarray(self.calib) - calib), axis=1)
-        return np.nonzero((np.max(np.abs(d), axis=1) > self.tol_rel) | (dy > self.tol_yaw) | (dc > self.tol_calib))[0]
+        dy = np.abs(wrap_angle(poses[ii, 2] - np.asarray(self.yaw[lo:])))
+        dc = np.max(np.abs(np.asarray(self.calib[lo:]) - calib), axis=1)
+        return lo + np.nonzero((np.max(np.abs(d), axis=1) > self.tol_rel) | (dy > self.tol_yaw) | (dc > self.tol_calib))[0]
 
-    def relinearized(self, bi: int, index: int, poses: np.ndarray, calib: np.ndarray) -> None:
-        """Between ``bi`` was re-issued at ``poses``/``calib`` as iSAM2 factor ``index``."""
+    def relinearized(self, bi: int, index: int, poses: np.ndarray, base: int, calib: np.ndarray) -> None:
+        """Between ``bi`` was re-issued at ``poses`` (from keyframe ``base`` on) and ``calib`` as iSAM2 factor ``index``."""
         self.index[bi] = index
-        self.rel[bi] = between(poses[self.i[bi]], poses[self.j[bi]])
-        self.yaw[bi] = float(poses[self.i[bi], 2])
+        self.rel[bi] = between(poses[self.i[bi] - base], poses[self.j[bi] - base])
+        self.yaw[bi] = float(poses[self.i[bi] - base, 2])
         self.calib[bi] = np.asarray(calib, float).copy()
 
 
@@ -686,32 +699,67 @@ class OnlineSmoother:
             self.calib = np.asarray(est.atVector(C(0)))
         self.rescues.append(time.perf_counter() - t0)
 
-    def _refresh_linear(self) -> None:
-        """Re-issue the native odometry factors whose linearization point is stale (the pair's
+    def _refresh_linear(self, freeze: bool) -> None:
+        """Re-issue the live native odometry factors whose linearization point is stale (the pair's
         relative pose, the first pose's heading or the calibration moved past the thresholds of
-        :class:`_LinearOdometry`): removed from iSAM2 and added again linearized at the estimate."""
+        :class:`_LinearOdometry`): removed from iSAM2 and added again linearized at the estimate.
+        With ``freeze``, the live ones older than the calibration window become native
+        ``BetweenFactorPose2`` with the current calibration. Reads only the live window's estimates."""
         assert self._isam is not None
-        est = self._isam.calculateEstimate()
-        poses = gtsam.utilities.extractPose2(est)
-        calib = np.asarray(est.atVector(C(0)))
-        sel = self._lin.stale(poses, calib)
-        if len(sel) == 0:
+        lin = self._lin
+        k = self.num_keyframes - 1
+        lo = lin.live_from
+        if lo >= len(lin.i):
+            return
+        base = lin.i[lo]
+        est = self._isam
+        poses = np.array([_pose_arr(est.calculateEstimatePose2(X(q))) for q in range(base, k + 1)])
+        calib = np.asarray(est.calculateEstimateVector(C(0)))
+        hi = lo
+        if freeze:
+            while hi < len(lin.j) and lin.j[hi] <= k - lin.live_window:
+                hi += 1
+        sel = [int(bi) for bi in lin.stale(poses, base, calib) if bi >= hi]
+        if not sel and hi == lo:
             return
         g = gtsam.NonlinearFactorGraph()
-        remove = []
         kg = self.keyframe_graph
+        issued = list(range(lo, hi)) + sel
+        for bi in range(lo, hi):
+            st, sy = lin.scale[bi]
+            g.add(kg.between_factor(self.betweens[bi], float(st), float(sy), calibrated=False, frozen_calib=calib))
         for bi in sel:
             b = self.betweens[bi]
-            st, sy = self._lin.scale[bi]
-            g.add(kg.linear_between_factor(b, float(st), float(sy), est.atPose2(X(b.i)), calib, est.atPose2(X(b.j)), est))
-            remove.append(int(self._lin.index[bi]))
-        r = self._isam.update(g, gtsam.Values(), remove)
+            st, sy = lin.scale[bi]
+            g.add(kg.linear_between_factor(b, float(st), float(sy), gtsam.Pose2(*poses[b.i - base]), calib,
+                                           gtsam.Pose2(*poses[b.j - base])))
+        remove = [int(lin.index[bi]) for bi in issued]
+        r = self._isam_update(g, gtsam.Values(), remove)
         new = r.getNewFactorsIndices()
-        for n, bi in enumerate(sel):
-            self.factor_graph.remove(int(self._lin.index[bi]))
+        for n, bi in enumerate(issued):
+            self.factor_graph.remove(int(lin.index[bi]))
             self.factor_graph.add(g.at(n))
-            self._lin.relinearized(int(bi), int(new[n]), poses, calib)
-        self._lin.reissued += len(sel)
+            if bi >= hi:
+                lin.relinearized(bi, int(new[n]), poses, base, calib)
+            else:
+                lin.index[bi] = int(new[n])
+        lin.reissued += len(sel)
+        lin.frozen += hi - lo
+        lin.live_from = hi
+
+    def _isam_update(self, graph: gtsam.NonlinearFactorGraph | None = None, values: gtsam.Values | None = None,
+                     remove: list[int] | None = None) -> gtsam.ISAM2Result:
+        """One iSAM2 update. With the native odometry factors the calibration is never relinearized:
+        every factor on ``C(0)`` (the odometry containers, its priors) is linear in it, so its
+        relinearization changes nothing but would re-eliminate every clique holding it."""
+        assert self._isam is not None
+        g = graph if graph is not None else gtsam.NonlinearFactorGraph()
+        v = values if values is not None else gtsam.Values()
+        if self._linear_odometry:
+            no_relin = gtsam.KeyList()
+            no_relin.push_back(C(0))
+            return self._isam.update(g, v, remove or [], None, no_relin)
+        return self._isam.update(g, v, remove or [])
 
     def _add_contact_factors(self, k: int, f: np.ndarray, t: float, pred: np.ndarray | None, hyps: list[Hypothesis]) -> None:
         for fac in self.keyframe_graph.contact_factors(k, f):
@@ -724,13 +772,13 @@ class OnlineSmoother:
         t0 = time.perf_counter()
         k = len(self.kf_t) - 1
         if self._isam is not None:
-            r = self._isam.update(self._pg, self._pv)
+            r = self._isam_update(self._pg, self._pv)
             if self._lin.pending:
                 self._lin.indexed(r.getNewFactorsIndices())
             for _ in range(extra):
-                self._isam.update()
+                self._isam_update()
             if self._linear_odometry and (extra > 0 or k % self._lin.check_every == 0):
-                self._refresh_linear()
+                self._refresh_linear(freeze=k % self._lin.check_every == 0)
             self.kf_est[k] = _pose_arr(self._isam.calculateEstimatePose2(X(k)))
             self.kf_cov[k] = np.asarray(self._isam.marginalCovariance(X(k)))
             if self.cfg.calibration:
