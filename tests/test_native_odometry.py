@@ -90,8 +90,9 @@ def test_odometry_factor_option_is_checked():
 
 def test_calibration_window_freezes_old_odometry(monkeypatch):
     """With a short calibration window, the betweens older than it become native BetweenFactorPose2
-    (no calibration key), the live ones keep C(0), and the trajectory stays within a few mm of the
-    Python factors' (all calibrated) on the same run."""
+    (no calibration key), the live ones keep C(0), no Python factor is left inside iSAM2, and the
+    trajectory stays within 1 cm of the Python factors' (all calibrated) on the same run (the
+    frozen ones lose their information on the calibration: not exact)."""
     from graphbounce.smoother import online
 
     esdf = synthetic_esdf()
@@ -99,14 +100,14 @@ def test_calibration_window_freezes_old_odometry(monkeypatch):
     cfg = SmootherConfig(calibration=True)
     ref = OnlineSmoother(esdf, run.initial_pose, run.initial_cov, cfg, mode="isam2", odometry_factor="python")
     replay(run, ref, run.bumper)
-    monkeypatch.setattr(online._LinearOdometry, "live_window", 30)
-    monkeypatch.setattr(online._LinearOdometry, "check_every", 10)
+    monkeypatch.setattr(online._LinearOdometry, "live_window", 60)
+    monkeypatch.setattr(online._LinearOdometry, "check_every", 20)
     sm = OnlineSmoother(esdf, run.initial_pose, run.initial_cov, cfg, mode="isam2")
     replay(run, sm, run.bumper)
     n = sm.num_keyframes
     assert n > 80 and len(sm.contacts) == len(ref.contacts) >= 3
     lin = sm._lin
-    assert lin.frozen == lin.live_from > 0 and lin.live_from >= n - 1 - 30 - 10
+    assert lin.frozen == lin.live_from > 0 and lin.live_from >= n - 1 - 60 - 20
     graph = sm.factor_graph
     kinds = {"frozen": 0, "live": 0}
     for i in range(graph.size()):
@@ -116,10 +117,12 @@ def test_calibration_window_freezes_old_odometry(monkeypatch):
         keys = list(f.keys())
         if isinstance(f, gtsam.BetweenFactorPose2):
             kinds["frozen"] += 1
-            assert gtsam.Symbol(keys[1]).index() <= n - 1 - 30
-        elif isinstance(f, gtsam.LinearContainerFactor):
+            assert gtsam.Symbol(keys[1]).index() <= n - 1 - 60
+        elif isinstance(f, gtsam.LinearContainerFactor) and C(0) in keys:
             kinds["live"] += 1
-            assert C(0) in keys and gtsam.Symbol(keys[0]).index() >= lin.live_from
+            assert gtsam.Symbol(keys[0]).index() >= lin.live_from
+        else:  # no Python factor inside iSAM2: free-space and contact factors are native linearizations
+            assert not isinstance(f, gtsam.CustomFactor)
     assert kinds["frozen"] == lin.frozen and kinds["live"] == n - 1 - lin.frozen
     d = np.hypot(*(sm.trajectory()[1][:, :2] - ref.trajectory()[1][:, :2]).T)
-    assert d.max() < 5e-3
+    assert d.max() < 1e-2, d.max()

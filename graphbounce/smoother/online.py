@@ -139,6 +139,48 @@ class _LinearOdometry:
         self.calib[bi] = np.asarray(calib, float).copy()
 
 
+class _LinearPython:
+    """The Python factors of the graph (free-space and contact factors, one pose each) held in
+    iSAM2 as native ``LinearContainerFactor`` linearizations: gtsam copies the whole Values into
+    every Python callback, so iSAM2's own relinearization of them cost O(keyframes) each. A
+    linearization is re-issued (by the smoother, at contacts, between their extra iterations and
+    every ``_LinearOdometry.check_every`` keyframes) when its pose estimate moved by more than
+    ``tol`` (m, rad); those older than the calibration window keep their last linearization."""
+
+    tol = 1e-3
+
+    def __init__(self) -> None:
+        self.fac: list[Any] = []
+        self.key: list[int] = []
+        self.k: list[int] = []
+        self.index: list[int] = []
+        self.lin: list[np.ndarray] = []
+        self.pending: list[tuple[int, int]] = []
+        self.lo = 0  # proxies before this one are older than the live window
+        self.reissued = 0
+
+    @staticmethod
+    def linearized(fac: Any, key: int, pose: gtsam.Pose2) -> gtsam.LinearContainerFactor:
+        """``fac`` linearized at ``pose`` (its one key), as a native container."""
+        v = gtsam.Values()
+        v.insert(key, pose)
+        lin = fac.linearize(v)
+        assert lin is not None
+        return gtsam.LinearContainerFactor(lin, v)
+
+    def add(self, fac: Any, key: int, pose: gtsam.Pose2) -> None:
+        self.fac.append(fac)
+        self.key.append(key)
+        self.k.append(int(gtsam.Symbol(key).index()))
+        self.index.append(-1)
+        self.lin.append(_pose_arr(pose))
+
+    def indexed(self, new_indices: Any) -> None:
+        for pos, i in self.pending:
+            self.index[i] = int(new_indices[pos])
+        self.pending = []
+
+
 class OnlineSmoother:
     """Incremental collision-factor smoother (iSAM2 or fixed-lag), fed in time order.
 
@@ -177,6 +219,7 @@ class OnlineSmoother:
         self._linear_odometry = odometry_factor == "linear" and mode == "isam2" and self.cfg.calibration
         # native odometry factors: iSAM2 factor index, linearization point and noise scales per between
         self._lin = _LinearOdometry()
+        self._proxy = _LinearPython()  # and the Python factors, linearized (same condition)
         self.initial_pose = np.asarray(initial_pose, dtype=float).reshape(3)
         self.initial_cov = np.asarray(initial_cov if initial_cov is not None else DEFAULT_INITIAL_COV, dtype=float)
         params = self._isam_params()
@@ -541,7 +584,14 @@ class OnlineSmoother:
         return k
 
     def _add_factor(self, fac: Any) -> None:
-        """A factor for the next incremental update."""
+        """A factor for the next incremental update (a one-pose Python factor as its native
+        linearization at the pose's current value, with the native odometry factors)."""
+        if self._linear_odometry and isinstance(fac, gtsam.CustomFactor) and len(fac.keys()) == 1:
+            key = int(fac.keys()[0])
+            pose = self._pv.atPose2(key) if self._pv.exists(key) else gtsam.Pose2(*self.kf_est[gtsam.Symbol(key).index()])
+            self._proxy.pending.append((int(self._pg.size()), len(self._proxy.fac)))
+            self._proxy.add(fac, key, pose)
+            fac = _LinearPython.linearized(fac, key, pose)
         self._pg.add(fac)
         self.factor_graph.add(fac)
 
@@ -690,7 +740,20 @@ class OnlineSmoother:
                                               tags=tags)
             self._lin.restart(self.betweens, res.values, [t.index for t in tags if t.kind == "between"],
                               np.array([res.scales["odom_t"], res.scales["odom_y"]]))
-        self._isam.update(graph, res.values)
+            self._proxy = _LinearPython()
+            lin_graph = gtsam.NonlinearFactorGraph()
+            for i in range(graph.size()):
+                f = graph.at(i)
+                if isinstance(f, gtsam.CustomFactor) and len(f.keys()) == 1:
+                    key = int(f.keys()[0])
+                    self._proxy.pending.append((i, len(self._proxy.fac)))
+                    self._proxy.add(f, key, res.values.atPose2(key))
+                    f = _LinearPython.linearized(f, key, res.values.atPose2(key))
+                lin_graph.add(f)
+            graph = lin_graph
+        r = self._isam.update(graph, res.values)
+        if self._proxy.pending:
+            self._proxy.indexed(r.getNewFactorsIndices())
         self.factor_graph = graph
         self.keyframe_graph.keep_contacts(res.active)
         est = self._isam.calculateEstimate()
@@ -720,7 +783,16 @@ class OnlineSmoother:
             while hi < len(lin.j) and lin.j[hi] <= k - lin.live_window:
                 hi += 1
         sel = [int(bi) for bi in lin.stale(poses, base, calib) if bi >= hi]
-        if not sel and hi == lo:
+        px = self._proxy
+        while px.lo < len(px.k) and px.k[px.lo] < base:
+            px.lo += 1
+        psel = []
+        if px.lo < len(px.k):
+            pk = np.asarray(px.k[px.lo :]) - base
+            d = poses[pk] - np.asarray(px.lin[px.lo :])
+            d[:, 2] = wrap_angle(d[:, 2])
+            psel = [px.lo + int(i) for i in np.nonzero(np.max(np.abs(d), axis=1) > px.tol)[0]]
+        if not sel and hi == lo and not psel:
             return
         g = gtsam.NonlinearFactorGraph()
         kg = self.keyframe_graph
@@ -733,7 +805,9 @@ class OnlineSmoother:
             st, sy = lin.scale[bi]
             g.add(kg.linear_between_factor(b, float(st), float(sy), gtsam.Pose2(*poses[b.i - base]), calib,
                                            gtsam.Pose2(*poses[b.j - base])))
-        remove = [int(lin.index[bi]) for bi in issued]
+        for i in psel:
+            g.add(_LinearPython.linearized(px.fac[i], px.key[i], gtsam.Pose2(*poses[px.k[i] - base])))
+        remove = [int(lin.index[bi]) for bi in issued] + [px.index[i] for i in psel]
         r = self._isam_update(g, gtsam.Values(), remove)
         new = r.getNewFactorsIndices()
         for n, bi in enumerate(issued):
@@ -743,7 +817,13 @@ class OnlineSmoother:
                 lin.relinearized(bi, int(new[n]), poses, base, calib)
             else:
                 lin.index[bi] = int(new[n])
+        for n, i in enumerate(psel, start=len(issued)):
+            self.factor_graph.remove(px.index[i])
+            self.factor_graph.add(g.at(n))
+            px.index[i] = int(new[n])
+            px.lin[i] = poses[px.k[i] - base].copy()
         lin.reissued += len(sel)
+        px.reissued += len(psel)
         lin.frozen += hi - lo
         lin.live_from = hi
 
@@ -775,7 +855,11 @@ class OnlineSmoother:
             r = self._isam_update(self._pg, self._pv)
             if self._lin.pending:
                 self._lin.indexed(r.getNewFactorsIndices())
+            if self._proxy.pending:
+                self._proxy.indexed(r.getNewFactorsIndices())
             for _ in range(extra):
+                if self._linear_odometry:  # what iSAM2 relinearizes for the Python factors: re-issued here
+                    self._refresh_linear(freeze=False)
                 self._isam_update()
             if self._linear_odometry and (extra > 0 or k % self._lin.check_every == 0):
                 self._refresh_linear(freeze=k % self._lin.check_every == 0)
