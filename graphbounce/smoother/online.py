@@ -789,9 +789,10 @@ class OnlineSmoother:
         psel = []
         if px.lo < len(px.k):
             pk = np.asarray(px.k[px.lo :]) - base
-            d = poses[pk] - np.asarray(px.lin[px.lo :])
+            inside = pk >= 0  # (after a rescue the proxies are in graph order, not by keyframe)
+            d = poses[np.maximum(pk, 0)] - np.asarray(px.lin[px.lo :])
             d[:, 2] = wrap_angle(d[:, 2])
-            psel = [px.lo + int(i) for i in np.nonzero(np.max(np.abs(d), axis=1) > px.tol)[0]]
+            psel = [px.lo + int(i) for i in np.nonzero(inside & (np.max(np.abs(d), axis=1) > px.tol))[0]]
         if not sel and hi == lo and not psel:
             return
         g = gtsam.NonlinearFactorGraph()
