@@ -266,6 +266,10 @@ class OnlineSmoother:
         params = gtsam.ISAM2Params()
         params.setRelinearizeThreshold(self.cfg.relinearize_threshold)
         params.relinearizeSkip = self.cfg.relinearize_skip
+        if self._linear_odometry:
+            # every factor but the frozen odometry and the priors is a native linearization the
+            # smoother re-issues itself: check the tree top down (wildfire), not every variable
+            params.enablePartialRelinearizationCheck = True
         return params
 
     # --- properties ------------------------------------------------------------------------------
