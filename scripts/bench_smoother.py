@@ -55,22 +55,24 @@ def bench_e2e(repeats: int = 3) -> dict[str, Any]:
     with tempfile.TemporaryDirectory() as td:
         bag = build_paper_bag(Path(td))
         for method in ("isam2", "batch", "fixed-lag"):
-            times, parts = [], []
+            times, parts, cpus = [], [], []
             for _ in range(repeats):
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.process_time()
                 run = read_run(bag)
                 t1 = time.perf_counter()
                 esdf = build_esdf(load_map(run.meta["map"]), robot_radius=float(run.meta.get("robot_radius", 0.2)))
                 t2 = time.perf_counter()
                 est = localize_run(run, esdf, method)
                 t3 = time.perf_counter()
+                cpus.append(time.process_time() - c0)
                 times.append(t3 - t0)
                 parts.append((t1 - t0, t2 - t1, t3 - t2))
             p = np.median(np.array(parts), axis=0)
             rt = float(run.odom.t[-1] - run.odom.t[0]) / float(np.median(times))
-            out[method] = {"x_real_time": rt, "total_s": float(np.median(times)), "read_s": float(p[0]), "esdf_s": float(p[1]), "localize_s": float(p[2]),
+            rt_cpu = float(run.odom.t[-1] - run.odom.t[0]) / float(np.median(cpus))
+            out[method] = {"x_real_time": rt, "x_real_time_cpu": rt_cpu, "total_s": float(np.median(times)), "read_s": float(p[0]), "esdf_s": float(p[1]), "localize_s": float(p[2]),
                            "keyframes": est.keyframes, "contacts_used": est.contacts_used, "contacts_detected": est.contacts_detected}
-            print(f"e2e {method}: total {out[method]['total_s']:.2f} s = {rt:.0f}x real time (read {p[0]:.2f}, esdf {p[1]:.2f}, "
+            print(f"e2e {method}: total {out[method]['total_s']:.2f} s = {rt:.0f}x real time ({rt_cpu:.0f}x by CPU time) (read {p[0]:.2f}, esdf {p[1]:.2f}, "
                   f"localize {p[2]:.2f}); load {_load()}; "
                   f"keyframes {est.keyframes}, contacts {est.contacts_used}/{est.contacts_detected}", flush=True)
     return out
@@ -145,14 +147,15 @@ def bench_batch_hour(config: SmootherConfig) -> dict[str, Any]:
 
     esdf = synthetic_esdf()
     run = synthetic_run(esdf, seed=11, duration=3600.0, rate=50.0)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     est = localize_run(run, esdf, "batch", config, contacts="bumper")
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     e = est.pose[:, :2] - run.ground_truth.pose[:, :2]
     rmse = float(np.sqrt(np.mean(np.sum(e**2, 1))))
-    print(f"batch 1 h: {wall:.1f} s (load {_load()}), {est.keyframes} keyframes, {est.contacts_used} contacts, APE RMSE {rmse:.3f} m, "
-          f"info {est.extras['batch']}", flush=True)
-    return {"wall_s": wall, "keyframes": est.keyframes, "contacts": est.contacts_used, "rmse": rmse}
+    info = {k: v for k, v in est.extras["batch"].items() if k != "active"}
+    print(f"batch 1 h: {wall:.1f} s wall, {cpu:.1f} s CPU (load {_load()}), {est.keyframes} keyframes, {est.contacts_used} contacts, "
+          f"APE RMSE {rmse:.3f} m, info {info}", flush=True)
+    return {"wall_s": wall, "cpu_s": cpu, "keyframes": est.keyframes, "contacts": est.contacts_used, "rmse": rmse}
 
 
 def main(argv: list[str] | None = None) -> int:
