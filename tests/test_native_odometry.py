@@ -126,3 +126,33 @@ def test_calibration_window_freezes_old_odometry(monkeypatch):
     assert kinds["frozen"] == lin.frozen and kinds["live"] == n - 1 - lin.frozen
     d = np.hypot(*(sm.trajectory()[1][:, :2] - ref.trajectory()[1][:, :2]).T)
     assert d.max() < 1e-2, d.max()
+
+
+def test_chain_covariance_blocks_equal_the_dense_inverse():
+    """The selected inversion of a pose chain with a calibration border gives the dense inverse's
+    joint blocks (neighbouring poses with the border, single poses, the border); a factor on
+    non-neighbouring poses is refused."""
+    from graphbounce.smoother.chain_marginals import ChainCovariance, NotAChainError
+
+    rng = np.random.default_rng(0)
+    n, m, cb = 60, 4, 10_000
+    dims = {k: 3 for k in range(n)} | {cb: m}
+    blocks, keys_of = [rng.normal(size=(3, 3)) * 3, np.eye(m) * 2], [[0], [cb]]
+    for i in range(n - 1):
+        blocks.append(rng.normal(size=(3, 6 + m)))
+        keys_of.append([i, i + 1, cb])
+    for i in (3, 17, 40, 59):
+        blocks.append(rng.normal(size=(1, 3)))
+        keys_of.append([i])
+    cc = ChainCovariance(blocks, keys_of, dims, list(range(n)))
+    off = {k: 3 * k for k in range(n)} | {cb: 3 * n}
+    h = np.zeros((3 * n + m, 3 * n + m))
+    for a, ks in zip(blocks, keys_of):
+        cols = np.concatenate([np.arange(off[k], off[k] + dims[k]) for k in ks])
+        h[np.ix_(cols, cols)] += a.T @ a
+    q = np.linalg.inv(h)
+    for ks in ([5, 6, cb], [0, 1, cb], [n - 2, n - 1, cb], [17], [cb], [n - 1, n - 2]):
+        cols = np.concatenate([np.arange(off[k], off[k] + dims[k]) for k in ks])
+        np.testing.assert_allclose(cc.joint(ks), q[np.ix_(cols, cols)], rtol=1e-8, atol=1e-10 * np.abs(q).max())
+    with pytest.raises(NotAChainError):
+        ChainCovariance(blocks + [rng.normal(size=(3, 6))], keys_of + [[2, 5]], dims, list(range(n)))
