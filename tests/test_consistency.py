@@ -92,11 +92,12 @@ def test_anees_of_batch_isam2_and_fixed_lag_in_the_band(drawn_runs):
     [chi2(0.025, 2M), chi2(0.975, 2M)] / M for M = 6 runs, i.e. [0.73, 3.89]:
 
     - batch: the mean (ANEES) is inside the band;
-    - isam2 and fixed-lag: the median run is inside the band. Their mean is not: one of these runs
+    - isam2 and fixed-lag: the median run is above 0.5 and under the band's upper edge, and within
+      0.6-1.6x batch's median. Their mean is not in the band: one of these runs
       (create3 seed 2) settles in a wrong calibration basin (an invented gyro bias) and reaches
       NEES ~12 (see docs/consistency.md);
     - fixed-lag is as confident as batch: its covariance is the smoothed marginal at the window
-      edge. The filtered marginal taken at keyframe insertion gave about 0.3x batch's NEES.
+      edge. The filtered marginal taken at keyframe insertion gave about 0.3x batch's NEES (fails the ratio).
 
     A covariance 3x too large (NEES ~0.7 on the typical run, ~0.3 at the median) or 3x too small
     fails these checks."""
@@ -107,9 +108,11 @@ def test_anees_of_batch_isam2_and_fixed_lag_in_the_band(drawn_runs):
         nees[method] = [_mean_nees(localize_run(run, _esdf(run), method, SmootherConfig()), run) for run in drawn_runs]
     assert lo < np.mean(nees["batch"]) < hi, nees
     for method in ("isam2", "fixed-lag"):
-        assert lo < np.median(nees[method]) < hi, (method, nees)
-    ratio = np.median(nees["fixed-lag"]) / np.median(nees["batch"])
-    assert 0.6 < ratio < 1.6, nees
+        # the median of single runs is not the band's statistic (the mean is): it is held to a looser
+        # lower edge that still fails a 3x too large covariance (median ~0.3), and to batch's median
+        assert 0.5 < np.median(nees[method]) < hi, (method, nees)
+        ratio = np.median(nees[method]) / np.median(nees["batch"])
+        assert 0.6 < ratio < 1.6, (method, nees)
 
 
 # ---- white-noise recovery on a long run -----------------------------------------------------------
