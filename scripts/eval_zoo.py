@@ -73,11 +73,12 @@ def code_version() -> str:
 
 
 def zoo_maps() -> dict[str, Path]:
-    """Map name -> YAML: the bundled room and real maps, plus willow from the repository when present."""
+    """Map name -> YAML: the bundled room and real maps, plus willow and stata_basement from the repository when present."""
     out = {"room": default_map_path(), "depot": bundled_map_path("depot"), "warehouse": bundled_map_path("warehouse")}
-    willow = REPO / "maps" / "willow" / "willow-2010-02-18-0.10.yaml"
-    if willow.is_file():
-        out["willow"] = willow
+    for name, rel in (("willow", "willow/willow-2010-02-18-0.10.yaml"), ("stata_basement", "stata_basement/stata_basement.yaml")):
+        path = REPO / "maps" / rel
+        if path.is_file():
+            out[name] = path
     return out
 
 
@@ -246,7 +247,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--seeds", type=int, default=10, help="seeds per profile and map (default 10)")
     ap.add_argument("--random", type=int, default=4, help="random profiles random-1..N besides the named ones (default 4)")
-    ap.add_argument("--maps", default="room,depot,warehouse", help="comma-separated map names from: room, depot, warehouse, willow")
+    ap.add_argument("--maps", default="room,depot,warehouse", help="comma-separated map names from: room, depot, warehouse, willow, stata_basement")
     ap.add_argument("--profiles", default=None, help="comma-separated subset of the profiles (default all)")
     ap.add_argument("--methods", default=",".join(SCORED), help=f"comma-separated estimators to score (default all: {','.join(SCORED)}); dead reckoning always runs")
     ap.add_argument("--first-seed", type=int, default=0, help="first seed (default 0): seeds first..first+seeds-1, e.g. held-out seeds")

@@ -105,10 +105,12 @@ class SmootherConfig:
         impact_window: after an accepted contact, odometry motion into the surface (against the
             force direction) for at most this long (s) is not trusted: it is removed from the step
             and its size becomes variance along the normal (0 disables).
-        impact_window_mode: "auto" (the window ends at the first odometry step whose reported
-            speed into the surface is below ``impact_slip_speed``: the wheels stopped slipping) or
+        impact_window_mode: "auto" (the window ends once the odometry's mean speed into the surface
+            over the latest steps is below ``impact_slip_speed``: the wheels stopped slipping) or
             "fixed" (always ``impact_window`` s).
-        impact_slip_speed: that speed (m/s).
+        impact_slip_speed: that speed (m/s), as the mean over the last ``impact_close_span`` s (at
+            least 3 odometry steps): a single noisy step does not end a slip.
+        impact_close_span: that span (s; 0: the last 3 steps).
         impact_max_cost: only contacts whose best hypothesis costs at most this (chi^2) open a window.
         contact_timing: "pulse-end" (offline: a contact stamp is moved to the end of its impact
             pulse measured in the IMU, :func:`graphbounce.smoother.timing.pulse_end_times`, where the
@@ -186,6 +188,7 @@ class SmootherConfig:
     impact_window: float = 0.4
     impact_window_mode: str = "auto"
     impact_slip_speed: float = 0.03
+    impact_close_span: float = 0.06
     impact_max_cost: float = 12.0
     contact_timing: str = "pulse-end"
     heading_source: str = "auto"
@@ -225,6 +228,7 @@ class SmootherConfig:
         checks.positive(self, "gyro_noise", unit="rad/sqrt(s)")
         checks.nonnegative(self, "impact_window", unit="s")
         checks.nonnegative(self, "impact_slip_speed", unit="m/s")
+        checks.nonnegative(self, "impact_close_span", unit="s")
         checks.nonnegative(self, "noise_prior_dof", "impact_max_cost")
         checks.in_range(self, "gate_widen", 1.0, math.inf, hi_open=True)
         checks.positive(self, "noise_adapt_floor")

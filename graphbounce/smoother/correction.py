@@ -42,6 +42,10 @@ def _between3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 GYRO_MAX_GAP_S = 0.1
 
 
+#: the fewest odometry steps whose mean speed into the surface closes an "auto" impact window
+IMPACT_CLOSE_STEPS = 3
+
+
 class GyroHeading:
     """Running trapezoidal integral of the IMU yaw rate (rad, arbitrary origin), kept for the last ~5 s."""
 
@@ -107,6 +111,10 @@ class _ImpactWindow:
     f: np.ndarray  # base_link force direction at t0
     yaw0: float  # corrected odom yaw at t0
     removed: float = 0.0
+    recent: deque = None  # type: ignore[assignment]  # (dt s, signed inward m) of the latest steps
+
+    def __post_init__(self) -> None:
+        self.recent = deque()
 
 
 class OdometryCorrector:
@@ -162,11 +170,26 @@ class OdometryCorrector:
                     step[1] += inward * fy
                     var, ndir = inward**2, (fx, fy)
                     imp.removed += inward
-                if c.impact_window_mode == "auto" and dt > 0 and max(inward, 0.0) / dt < c.impact_slip_speed:
+                if c.impact_window_mode == "auto" and dt > 0 and self._slip_ended(imp, dt, inward):
                     self.close_impact(t)
         corr = _compose3(self.corr_last, step)
         self.raw_last, self.corr_last, self.t_last = np.asarray(raw, float).copy(), corr, t
         return corr, var, ndir
+
+    def _slip_ended(self, imp: _ImpactWindow, dt: float, inward: float) -> bool:
+        """Whether the wheels stopped slipping: the mean signed speed into the surface over the last
+        ``impact_close_span`` s (at least ``IMPACT_CLOSE_STEPS`` odometry steps) is below
+        ``impact_slip_speed``. One step alone is not enough: at 100 Hz a noisy odometry's single
+        step falls under the threshold by chance while the wheels still turn into the wall."""
+        rec = imp.recent
+        rec.append((dt, inward))
+        span = self.cfg.impact_close_span
+        while len(rec) > IMPACT_CLOSE_STEPS and sum(d for d, _ in rec) - rec[0][0] >= span - 1e-9:
+            rec.popleft()
+        if len(rec) < IMPACT_CLOSE_STEPS:
+            return False
+        total_dt = sum(d for d, _ in rec)
+        return sum(i for _, i in rec) / total_dt < self.cfg.impact_slip_speed
 
     def start_impact(self, t: float, f: np.ndarray, yaw0: float) -> None:
         """Open an impact window at ``t`` (s) for force direction ``f`` (2,, base_link) at corrected yaw ``yaw0`` (rad)."""
