@@ -178,16 +178,16 @@ class OdometryCorrector:
 
     def _slip_ended(self, imp: _ImpactWindow, dt: float, inward: float) -> bool:
         """Whether the wheels stopped slipping: the mean signed speed into the surface over the last
-        ``impact_close_span`` s (at least ``IMPACT_CLOSE_STEPS`` odometry steps) is below
-        ``impact_slip_speed``. One step alone is not enough: at 100 Hz a noisy odometry's single
-        step falls under the threshold by chance while the wheels still turn into the wall."""
+        ``impact_close_span`` s of the window (at least ``IMPACT_CLOSE_STEPS`` odometry steps once
+        that many exist) is below ``impact_slip_speed``. A first step with no slip closes the
+        window at once (e.g. a false detection); later, one step alone is not enough: at 100 Hz a
+        noisy odometry's single step falls under the threshold by chance while the wheels still
+        turn into the wall."""
         rec = imp.recent
         rec.append((dt, inward))
         span = self.cfg.impact_close_span
         while len(rec) > IMPACT_CLOSE_STEPS and sum(d for d, _ in rec) - rec[0][0] >= span - 1e-9:
             rec.popleft()
-        if len(rec) < IMPACT_CLOSE_STEPS:
-            return False
         total_dt = sum(d for d, _ in rec)
         return sum(i for _, i in rec) / total_dt < self.cfg.impact_slip_speed
 
