@@ -8,12 +8,12 @@ one resolver, :func:`graphbounce.contacts.resolve_contacts`, like every other es
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from graphbounce.core.geometry import between, compose, inverse, wrap_angle
+from graphbounce.core.impact import SlipRemoval, remove_slip
 from graphbounce.core.noise import OdometryNoise, measure_odometry_noise
 from graphbounce.errors import RunError
 from graphbounce.run import Contacts, Run
@@ -101,47 +101,24 @@ def circular_mean(theta: np.ndarray, w: np.ndarray) -> float:
     return float(wrap_angle(float(np.arctan2(w @ np.sin(theta), w @ np.cos(theta)))))
 
 
-def slip_corrected_steps(steps: OdometrySteps, odom_yaw: np.ndarray, cidx: np.ndarray, cdir: np.ndarray,
-                         max_window: float) -> tuple[np.ndarray, int]:
-    """Odometry increments with the wheel slip after each contact removed.
-
-    After a contact the robot cannot move further into the obstacle: odometry that keeps reporting
-    motion along the force's opposite (the wheels slipping against the obstacle) is phantom. From the
-    contact's step, every increment's component into the obstacle is removed until the first step
-    that does not move into it (the robot stopped pushing or backs off), at most ``max_window`` s.
+def slip_corrected_steps(steps: OdometrySteps, odom_yaw: np.ndarray, contact_t: np.ndarray, cdir: np.ndarray,
+                         max_window: float, mode: str = "auto", slip_speed: float = 0.03) -> SlipRemoval:
+    """Odometry increments with the wheel slip after each contact removed: the smoother's impact
+    windows (:func:`graphbounce.core.impact.remove_slip`, the same rules the online smoother applies).
 
     Args:
         steps: the odometry increments.
-        odom_yaw: (N,) odometry heading at each step (rad, ``odom`` frame), to carry the contact
-            direction through the robot's rotation during the window.
-        cidx: (K,) contact step indices; cdir: (K, 2) unit force directions in ``base_link``.
+        odom_yaw: (N,) odometry heading at each step (rad, ``odom`` frame).
+        contact_t: (K,) contact stamps (s); cdir: (K, 2) unit force directions in ``base_link``.
         max_window: the longest window (s); 0 disables the correction.
+        mode: "auto" (a window ends at the first step slower into the obstacle than ``slip_speed``
+            m/s) or "fixed".
+        slip_speed: that speed (m/s).
 
     Returns:
-        (delta, corrected): (N, 3) increments (dx, dy in the body frame at step k-1, dyaw) and the
-        number of increments changed.
+        :class:`graphbounce.core.impact.SlipRemoval` (increments, removed variance and its direction per step).
     """
-    delta = steps.delta.copy()
-    if max_window <= 0 or len(cidx) == 0:
-        return delta, 0
-    n = len(steps)
-    changed = 0
-    for k, f in zip(np.asarray(cidx).tolist(), np.asarray(cdir, dtype=float)):
-        th0 = float(odom_yaw[k])
-        fo = np.array([math.cos(th0) * f[0] - math.sin(th0) * f[1], math.sin(th0) * f[0] + math.cos(th0) * f[1]])
-        t_end = steps.t[k] + max_window
-        j = k + 1
-        while j < n and steps.t[j] <= t_end:
-            th = float(odom_yaw[j - 1])  # the increment j is expressed in the body frame of step j-1
-            fb = np.array([math.cos(th) * fo[0] + math.sin(th) * fo[1], -math.sin(th) * fo[0] + math.cos(th) * fo[1]])
-            into = -(delta[j, 0] * fb[0] + delta[j, 1] * fb[1])
-            if into <= 0.0:
-                break
-            delta[j, 0] += into * fb[0]
-            delta[j, 1] += into * fb[1]
-            changed += 1
-            j += 1
-    return delta, changed
+    return remove_slip(steps.t, steps.delta, odom_yaw, contact_t, cdir, max_window, mode, slip_speed)
 
 
 def compose_increments(start: np.ndarray, delta: np.ndarray) -> np.ndarray:

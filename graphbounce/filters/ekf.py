@@ -35,6 +35,7 @@ import numpy as np
 from graphbounce.core import checks
 from graphbounce.core.esdf import ESDF
 from graphbounce.core.geometry import unit_rows, wrap_angle
+from graphbounce.core.impact import WINDOW_MODES, SlipRemoval
 from graphbounce.core.noise import OdometryNoise
 from graphbounce.errors import ConfigError
 from graphbounce.estimate import Estimate
@@ -75,8 +76,13 @@ class EKFConfig:
         iterations: 1 = the paper's EKF; > 1 iterated EKF (relinearise at the updated state).
         min_grad_norm: skip an update where |grad ESDF| is below this (medial axes, m/m).
         max_contact_gap: a contact farther than this from every odometry stamp is dropped (s).
-        slip_window: after a contact, odometry into the obstacle is slip and is removed, until the
-            robot stops pushing, at most this long (s; 0: off).
+        slip_window: after a contact, odometry into the obstacle is slip and is removed, at most
+            this long (s; 0: off); the smoother's impact windows (:mod:`graphbounce.core.impact`).
+        slip_window_mode: "auto" (a window ends at the first step slower into the obstacle than
+            ``slip_speed``) or "fixed" (always ``slip_window``).
+        slip_speed: that speed (m/s).
+        slip_inflation: the removed motion's square becomes process variance along the contact
+            normal (pose state): the removal is right for slip, wrong for true motion.
         contact_source: where contacts come from when none are given (see graphbounce.contacts.resolve_contacts).
     """
 
@@ -98,6 +104,9 @@ class EKFConfig:
     min_grad_norm: float = 0.2
     max_contact_gap: float = 0.25
     slip_window: float = 0.3
+    slip_window_mode: str = "auto"
+    slip_speed: float = 0.03
+    slip_inflation: bool = True
     contact_source: str = "auto"
 
     def __post_init__(self) -> None:
@@ -111,6 +120,9 @@ class EKFConfig:
         checks.nonnegative(self, "min_grad_norm")
         checks.positive(self, "max_contact_gap", unit="s")
         checks.nonnegative(self, "slip_window", unit="s")
+        checks.one_of(self, "slip_window_mode", WINDOW_MODES)
+        checks.nonnegative(self, "slip_speed", unit="m/s")
+        checks.flag(self, "slip_inflation")
         checks.one_of(self, "state", ("position", "pose"))
         checks.positive(self, "initial_sigma_yaw", "sigma_f", "direction_gate")
         checks.one_of(self, "contact_source", ("auto", "imu", "bumper", "truth", "none"))
@@ -200,7 +212,10 @@ def localize_ekf(
     n = len(steps)
     cidx, keep = contact_steps(steps.t, cts, cfg.max_contact_gap)
     cdir = unit_rows(np.asarray(cts.direction, dtype=float).reshape(-1, 2)[keep]) if len(cts) else np.zeros((0, 2))
-    delta, slip_steps = slip_corrected_steps(steps, np.asarray(run.odom.pose, dtype=float)[:, 2], cidx, cdir, cfg.slip_window)
+    ctimes = np.asarray(cts.t, dtype=float)[keep] if len(cts) else np.zeros(0)
+    slip = slip_corrected_steps(steps, np.asarray(run.odom.pose, dtype=float)[:, 2], ctimes, cdir, cfg.slip_window,
+                                cfg.slip_window_mode, cfg.slip_speed)
+    delta, slip_steps = slip.delta, slip.changed
     dr = compose_increments(start, delta)
     dmap = np.zeros((n, 2))
     dmap[1:] = np.diff(dr[:, :2], axis=0)
@@ -213,7 +228,8 @@ def localize_ekf(
     n_at = np.bincount(cidx, minlength=n) if cidx.size else np.zeros(n, dtype=np.int64)
     drops = {f"no odometry within max_contact_gap ({cfg.max_contact_gap} s)": int((~keep).sum())}
     if cfg.state == "pose":
-        pose, cov, yaw_var, used, free_updates, more, params = _pose_ekf(run, esdf, cfg, start, steps, delta, cidx, cdir)
+        pose, cov, yaw_var, used, free_updates, more, params = _pose_ekf(run, esdf, cfg, start, steps, delta, cidx, cdir,
+                                                                         slip if cfg.slip_inflation else None)
         drops.update(more)
         return Estimate(
             method="ekf", t=steps.t.copy(), pose=pose, cov=cov, yaw_var=yaw_var, contacts_detected=len(cts),
@@ -293,7 +309,7 @@ def localize_ekf(
 
 
 def _pose_ekf(run: Run, esdf: ESDF, cfg: EKFConfig, start: np.ndarray, steps: Any, delta: np.ndarray, cidx: np.ndarray,
-              cdir: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, int, dict[str, int], dict[str, float]]:
+              cdir: np.ndarray, slip: SlipRemoval | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, int, dict[str, int], dict[str, float]]:
     """The pose-state Collision-EKF: state (x, y, yaw) in ``map`` plus optional odometry error
     states (heading-rate bias b rad/s, yaw-increment scale g, translation scale k), P (D, D).
 
@@ -386,6 +402,15 @@ def _pose_ekf(run: Run, esdf: ESDF, cfg: EKFConfig, start: np.ndarray, steps: An
             P[0, 0] += qxy[k]
             P[1, 1] += qxy[k]
             P[2, 2] += qyaw[k]
+            if slip is not None and slip.var[k] > 0.0:
+                # the removed slip as variance along the contact normal (map frame)
+                bn = slip.normal[k]
+                mx, my = c * bn[0] - si * bn[1], si * bn[0] + c * bn[1]
+                v = float(slip.var[k])
+                P[0, 0] += v * mx * mx
+                P[0, 1] += v * mx * my
+                P[1, 0] += v * mx * my
+                P[1, 1] += v * my * my
         if k in at:
             for f in at[k]:
                 s, P, ok = distance_update(s, P, rd)

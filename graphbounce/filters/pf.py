@@ -37,6 +37,7 @@ import numpy as np
 from graphbounce.core import checks
 from graphbounce.core.esdf import ESDF
 from graphbounce.core.geometry import unit_rows
+from graphbounce.core.impact import WINDOW_MODES
 from graphbounce.core.noise import OdometryNoise
 from graphbounce.errors import ConfigError, RunError
 from graphbounce.estimate import Estimate
@@ -64,8 +65,13 @@ class PFConfig:
         init: "gaussian" around the known start or "uniform" over free space (unknown start).
         initial_sigma_xy: start position 1-sigma (m) when the run gives no covariance.
         initial_sigma_yaw: start heading 1-sigma (rad) when the run gives no covariance (pose state).
-        slip_window: after a contact, odometry into the obstacle is slip and is removed, until the
-            robot stops pushing, at most this long (s; 0: off).
+        slip_window: after a contact, odometry into the obstacle is slip and is removed, at most
+            this long (s; 0: off); the smoother's impact windows (:mod:`graphbounce.core.impact`).
+        slip_window_mode: "auto" (a window ends at the first step slower into the obstacle than
+            ``slip_speed``) or "fixed" (always ``slip_window``).
+        slip_speed: that speed (m/s).
+        slip_inflation: the removed motion becomes prediction noise along the contact normal (its
+            size as 1-sigma): the removal is right for slip, wrong for true motion.
         yaw_bias_sigma: 1-sigma of a per-particle heading-rate bias drawn at the start (rad/s; pose
             state; 0: none): the odometry heading's drift with time (a gyro bias).
         yaw_bias_jitter: 1-sigma added to each resampled particle's bias (rad/s).
@@ -99,6 +105,9 @@ class PFConfig:
     initial_sigma_xy: float = 0.05
     initial_sigma_yaw: float = 0.02
     slip_window: float = 0.3
+    slip_window_mode: str = "auto"
+    slip_speed: float = 0.03
+    slip_inflation: bool = True
     yaw_bias_sigma: float = 0.002
     yaw_bias_jitter: float = 0.0003
     yaw_scale_sigma: float = 0.01
@@ -142,13 +151,15 @@ class PFConfig:
         checks.positive(self, "noise_scale")
         checks.nonnegative(self, "yaw_bias_sigma", unit="rad/s")
         checks.nonnegative(self, "slip_window", unit="s")
+        checks.one_of(self, "slip_window_mode", WINDOW_MODES)
+        checks.nonnegative(self, "slip_speed", unit="m/s")
         checks.nonnegative(self, "yaw_bias_jitter", unit="rad/s")
         checks.nonnegative(self, "yaw_scale_sigma", "yaw_scale_jitter", "scale_sigma", "scale_jitter")
         checks.one_of(self, "noise_calibration", ("measured", "profile"))
         checks.nonnegative(self, "measured_distance_factor")
         checks.positive(self, "max_contact_gap", unit="s")
         checks.one_of(self, "contact_source", ("auto", "imu", "bumper", "truth", "none"))
-        checks.flag(self, "use_direction", "collisionless", "snapshots")
+        checks.flag(self, "use_direction", "collisionless", "snapshots", "slip_inflation")
         checks.instance(self, "noise", OdometryNoise)
 
 
@@ -262,7 +273,12 @@ def localize_pf(
     cdir = unit_rows(cdir[:, :2]) if cdir.size else cdir
     order = np.argsort(cidx, kind="stable")
     cidx, cdir = cidx[order], cdir[order]
-    delta, slip_steps = slip_corrected_steps(steps, np.asarray(run.odom.pose, dtype=float)[:, 2], cidx, cdir, cfg.slip_window)
+    ctimes = np.asarray(cts.t, dtype=float)[keep][order] if len(cts) else np.zeros(0)
+    slip = slip_corrected_steps(steps, np.asarray(run.odom.pose, dtype=float)[:, 2], ctimes, cdir, cfg.slip_window,
+                                cfg.slip_window_mode, cfg.slip_speed)
+    delta, slip_steps = slip.delta, slip.changed
+    # removed slip as 1-sigma noise along the normal (body frame of the step's start), per step
+    slip_n = (np.sqrt(slip.var)[:, None] * slip.normal).astype(np.float32) if cfg.slip_inflation and slip.changed else None
     dr = compose_increments(np.asarray(run.initial_pose, dtype=float), delta) if run.initial_pose is not None else None
     if not pose_state and dr is None:
         raise RunError(f"{run.source}: PF state 'position' needs the initial pose for the dead-reckoned heading")
@@ -366,6 +382,11 @@ def localize_pf(
             if tscale is not None:
                 dx *= tscale[None, :]
                 dy *= tscale[None, :]
+            if slip_n is not None and np.any(slip_n[rows, 0] != 0.0) | np.any(slip_n[rows, 1] != 0.0):
+                a = rng.standard_normal((length, npart), dtype=np.float32)
+                sn = slip_n[rows]
+                dx += a * (c[:-1] * sn[:, 0:1] - s_[:-1] * sn[:, 1:2])
+                dy += a * (s_[:-1] * sn[:, 0:1] + c[:-1] * sn[:, 1:2])
             dx += exy[0]
             dy += exy[1]
             cth, sth = c[1:], s_[1:]

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from graphbounce.core.impact import slip_ended, slip_step, window_expired
 from graphbounce.core.types import FloatArray
 from graphbounce.smoother.config import SmootherConfig
 
@@ -149,20 +150,14 @@ class OdometryCorrector:
         imp = self._impact
         c = self.cfg
         if imp is not None and t > imp.t0:
-            if t - imp.t0 > c.impact_window + 1e-9:
+            if window_expired(t, imp.t0, c.impact_window):
                 self.close_impact(self.t_last)
             else:
-                rel = float(self.corr_last[2] - imp.yaw0)
-                cr, sr = math.cos(rel), math.sin(rel)
-                fx, fy = cr * imp.f[0] + sr * imp.f[1], -sr * imp.f[0] + cr * imp.f[1]
-                inward = -(step[0] * fx + step[1] * fy)
-                dt = t - self.t_last
+                inward, fx, fy = slip_step(step, imp.f, float(self.corr_last[2] - imp.yaw0))
                 if inward > 0.0:
-                    step[0] += inward * fx
-                    step[1] += inward * fy
                     var, ndir = inward**2, (fx, fy)
                     imp.removed += inward
-                if c.impact_window_mode == "auto" and dt > 0 and max(inward, 0.0) / dt < c.impact_slip_speed:
+                if slip_ended(inward, t - self.t_last, c.impact_window_mode, c.impact_slip_speed):
                     self.close_impact(t)
         corr = _compose3(self.corr_last, step)
         self.raw_last, self.corr_last, self.t_last = np.asarray(raw, float).copy(), corr, t

@@ -1,0 +1,142 @@
+"""Impact windows: wheel odometry that keeps moving into an obstacle after a contact is slip.
+
+After a contact the robot cannot move further into the obstacle, so an odometry increment's
+component into it (against the contact's force direction) is phantom motion of wheels slipping
+against the surface. One implementation serves every estimator: the online smoother applies
+:func:`slip_step` and :func:`slip_ended` per odometry message
+(``graphbounce.smoother.correction.OdometryCorrector``), the filters run the same rules over a
+whole recorded run with :func:`remove_slip`.
+
+Frames: ``f`` is the unit force direction in ``base_link`` at the window's start (pointing away
+from the obstacle); an increment ``(dx, dy, dyaw)`` is expressed in the body frame at its start;
+``rel_yaw`` is the heading change (rad) from the window's start to the increment's start.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from graphbounce.core.types import FloatArray
+
+#: the window modes: "auto" ends at the first step slower than the slip speed, "fixed" lasts the whole window
+WINDOW_MODES = ("auto", "fixed")
+
+
+def slip_step(step: np.ndarray, f: np.ndarray, rel_yaw: float) -> tuple[float, float, float]:
+    """Remove the motion into the obstacle from one odometry increment, in place.
+
+    Args:
+        step: (3,) increment (dx, dy m in the body frame at its start; dyaw rad); its (dx, dy) lose
+            their component against the force direction when that component points into the obstacle.
+        f: (2,) unit force direction in ``base_link`` at the window's start.
+        rel_yaw: heading change from the window's start to the increment's start (rad).
+
+    Returns:
+        (inward, fx, fy): the motion into the obstacle the increment reported (m; removed only when
+        > 0) and the force direction in the increment's frame.
+    """
+    cr, sr = math.cos(rel_yaw), math.sin(rel_yaw)
+    fx, fy = cr * f[0] + sr * f[1], -sr * f[0] + cr * f[1]
+    inward = -(step[0] * fx + step[1] * fy)
+    if inward > 0.0:
+        step[0] += inward * fx
+        step[1] += inward * fy
+    return inward, fx, fy
+
+
+def window_expired(t: float, t0: float, window: float) -> bool:
+    """Whether an odometry stamp ``t`` (s) lies beyond a window of ``window`` s opened at ``t0``."""
+    return t - t0 > window + 1e-9
+
+
+def slip_ended(inward: float, dt: float, mode: str, slip_speed: float) -> bool:
+    """Whether the window closes after a step that moved ``inward`` m into the obstacle in ``dt`` s:
+    in ``"auto"`` mode when that speed is below ``slip_speed`` (m/s; the wheels stopped slipping)."""
+    return mode == "auto" and dt > 0 and max(inward, 0.0) / dt < slip_speed
+
+
+@dataclass(frozen=True)
+class SlipRemoval:
+    """The odometry of a run with each impact window's slip removed (:func:`remove_slip`).
+
+    Attributes:
+        delta: (N, 3) increments (delta[k] from step k-1 to k, body frame at step k-1).
+        var: (N,) variance of the removed motion per increment (m^2, ``inward^2``; 0 outside windows).
+        normal: (N, 2) force direction in each increment's frame where ``var > 0`` (else 0).
+        changed: number of increments changed.
+        windows: (start s, end s, removed m) of each window.
+    """
+
+    delta: np.ndarray
+    var: np.ndarray
+    normal: np.ndarray
+    changed: int
+    windows: list[tuple[float, float, float]]
+
+
+def remove_slip(t: FloatArray, delta: FloatArray, yaw: FloatArray, contact_t: FloatArray, contact_dir: FloatArray,
+                window: float, mode: str = "auto", slip_speed: float = 0.03) -> SlipRemoval:
+    """The impact windows of a whole run, by the rules of :func:`slip_step` and :func:`slip_ended`.
+
+    A window opens at each contact time and covers the increments ending after it (the first one
+    is the increment that contains the contact); it closes when the next stamp lies beyond
+    ``window`` s, when a step is slower into the obstacle than ``slip_speed`` (``"auto"``) or at the
+    next contact (which opens its own window).
+
+    Args:
+        t: (N,) odometry stamps (s, increasing).
+        delta: (N, 3) increments (delta[0] unused).
+        yaw: (N,) odometry heading at each stamp (rad), to carry the force direction through the
+            robot's rotation during a window.
+        contact_t: (K,) contact stamps (s); contact_dir: (K, 2) unit force directions in ``base_link``.
+        window: the longest window (s; 0 disables).
+        mode: "auto" or "fixed" (:data:`WINDOW_MODES`).
+        slip_speed: the "auto" mode's speed (m/s).
+
+    Returns:
+        :class:`SlipRemoval`.
+    """
+    t = np.asarray(t, dtype=float)
+    out = np.array(delta, dtype=float, copy=True)
+    n = out.shape[0]
+    var = np.zeros(n)
+    normal = np.zeros((n, 2))
+    windows: list[tuple[float, float, float]] = []
+    tc = np.asarray(contact_t, dtype=float).reshape(-1)
+    fd = np.asarray(contact_dir, dtype=float).reshape(-1, 2)
+    if window <= 0 or tc.size == 0 or n < 2:
+        return SlipRemoval(out, var, normal, 0, windows)
+    order = np.argsort(tc, kind="stable")
+    tc, fd = tc[order], fd[order]
+    yaw_l = np.asarray(yaw, dtype=float).tolist()
+    t_l = t.tolist()
+    changed = 0
+    for i in range(tc.size):
+        t0 = float(tc[i])
+        t_next = float(tc[i + 1]) if i + 1 < tc.size else math.inf
+        j = int(np.searchsorted(t, t0, side="right"))  # first stamp after the contact
+        if j < 1:
+            j = 1
+        yaw0 = yaw_l[j - 1]
+        removed = 0.0
+        t_close = t_l[j - 1] if j - 1 < n else t0
+        while j < n:
+            tj = t_l[j]
+            if window_expired(tj, t0, window) or tj > t_next:
+                break
+            step = out[j]
+            inward, fx, fy = slip_step(step, fd[i], yaw_l[j - 1] - yaw0)
+            if inward > 0.0:
+                var[j] += inward * inward
+                normal[j] = (fx, fy)
+                removed += inward
+                changed += 1
+            t_close = tj
+            if slip_ended(inward, tj - t_l[j - 1], mode, slip_speed):
+                break
+            j += 1
+        windows.append((t0, t_close, removed))
+    return SlipRemoval(out, var, normal, changed, windows)
