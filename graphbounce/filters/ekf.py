@@ -70,6 +70,22 @@ class EKFConfig:
         sigma_f: measurement noise of the contact direction (rad): the force direction rotated by
             the heading equals the ESDF normal (pose state).
         direction_gate: a direction innovation larger than this is not applied (rad; pose state).
+        contact_update: pose state: "joint" (distance and direction as one 2-D measurement,
+            linearised at the surface point of a face whose normal agrees with the measured force
+            direction, searched within ``contact_search_sigma`` of the prediction, iterated, and
+            gated on its chi^2 cost) or "sequential" (distance then direction, each linearised at
+            the current estimate, the direction gated by ``direction_gate``).
+        contact_search_sigma: the face search covers the prediction's position ellipse out to this
+            many sigmas ("joint").
+        contact_gate: chi^2 (2 dof) bound on a contact's cost (prior Mahalanobis plus whitened
+            residuals at the update): a contact the filter's own covariance cannot explain is not
+            applied ("joint"; 13.8 = the 99.9 % point).
+        contact_iterations: Gauss-Newton iterations of the "joint" update.
+        contact_inflation: a contact above the gate inflates the covariance by cost / gate and is
+            retried (the filter was over-confident), up to ``contact_max_inflation`` in all.
+        contact_max_inflation: that bound (factor on the covariance).
+        normal_spread: the direction's variance also carries the spread of the ESDF normal over the
+            face's plausible contact points (prior-weighted; "joint").
         collisionless: apply the Fig. 3b update when the prediction is inside an obstacle (off by
             default: with a drifting heading it can pin the estimate to the wrong obstacle; the paper uses it).
         sigma_free: measurement noise of the collisionless update (m).
@@ -98,6 +114,13 @@ class EKFConfig:
     sigma_d: float = 0.03
     sigma_f: float = 0.05
     direction_gate: float = 0.6
+    contact_update: str = "joint"
+    contact_search_sigma: float = 3.5
+    contact_gate: float = 13.8
+    contact_iterations: int = 3
+    contact_inflation: bool = True
+    normal_spread: bool = True
+    contact_max_inflation: float = 100.0
     collisionless: bool = False
     sigma_free: float = 0.05
     iterations: int = 1
@@ -124,6 +147,11 @@ class EKFConfig:
         checks.nonnegative(self, "slip_speed", unit="m/s")
         checks.flag(self, "slip_inflation")
         checks.one_of(self, "state", ("position", "pose"))
+        checks.one_of(self, "contact_update", ("joint", "sequential"))
+        checks.positive(self, "contact_search_sigma", "contact_gate")
+        checks.integer(self, "contact_iterations", minimum=1)
+        checks.flag(self, "contact_inflation", "normal_spread")
+        checks.positive(self, "contact_max_inflation")
         checks.positive(self, "initial_sigma_yaw", "sigma_f", "direction_gate")
         checks.one_of(self, "contact_source", ("auto", "imu", "bumper", "truth", "none"))
         checks.flag(self, "collisionless")
@@ -356,7 +384,7 @@ def _pose_ekf(run: Run, esdf: ESDF, cfg: EKFConfig, start: np.ndarray, steps: An
     cov = np.empty((n, 2, 2))
     yvar = np.empty(n)
     rd, rf, rfree = cfg.sigma_d**2, cfg.sigma_f**2, cfg.sigma_free**2
-    used = free = flat = gated = 0
+    used = free = flat = gated = gated_joint = 0
     eye = np.eye(dim)
     dtl = steps.dt.tolist()
     F = np.eye(dim)
@@ -411,7 +439,13 @@ def _pose_ekf(run: Run, esdf: ESDF, cfg: EKFConfig, start: np.ndarray, steps: An
                 P[0, 1] += v * mx * my
                 P[1, 0] += v * mx * my
                 P[1, 1] += v * my * my
-        if k in at:
+        if k in at and cfg.contact_update == "joint":
+            for f in at[k]:
+                s, P, status = joint_contact_update(esdf, s, P, f, cfg)
+                used += status == "used"
+                flat += status == "flat"
+                gated_joint += status == "gated"
+        elif k in at:
             for f in at[k]:
                 s, P, ok = distance_update(s, P, rd)
                 if not ok:
@@ -444,5 +478,143 @@ def _pose_ekf(run: Run, esdf: ESDF, cfg: EKFConfig, start: np.ndarray, steps: An
         yvar[k] = P[2, 2]
     drops = {f"ESDF gradient below min_grad_norm ({cfg.min_grad_norm}) at the prediction": flat}
     drops["direction update gated (force direction vs ESDF normal; distance update still used)"] = gated
+    drops[f"contact cost above contact_gate ({cfg.contact_gate}): inconsistent with the filter's covariance"] = gated_joint
     params = {name: float(s[ix[name]]) for name, _ in extra}
     return out, cov, yvar, used, free, {k: v for k, v in drops.items() if v}, params
+
+
+def _direction_rows(esdf: ESDF, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Distance, gradient, normal angle and its position gradient at points (M, 2) in ``map``:
+    (d (M,), grad (M, 2), angle (M,) rad, dangle/dp (M, 2) 1/m; NaN angle where |n| < 0.5)."""
+    d, g = esdf.query(xy)
+    nvec, jac = esdf.normal(xy)
+    nx, ny = nvec[:, 0], nvec[:, 1]
+    nn = nx * nx + ny * ny
+    ok = nn >= 0.25
+    ang = np.where(ok, np.arctan2(ny, nx), np.nan)
+    safe = np.where(ok, nn, 1.0)
+    da = np.stack([(nx * jac[:, 1, 0] - ny * jac[:, 0, 0]) / safe, (nx * jac[:, 1, 1] - ny * jac[:, 0, 1]) / safe], axis=-1)
+    return d, g, ang, da
+
+
+def joint_contact_update(esdf: ESDF, s: np.ndarray, P: np.ndarray, f: np.ndarray, cfg: EKFConfig) -> tuple[np.ndarray, np.ndarray, str]:
+    """:func:`_joint_contact_once`; a contact whose cost exceeds ``contact_gate`` says the filter's
+    covariance is too small for its error (the process noise was under-estimated): with
+    ``contact_inflation`` the covariance is scaled by cost / gate (at most ``contact_max_inflation``
+    in all) and the update retried, up to three times; still inconsistent, it is not applied."""
+    status = "gated"
+    scale = 1.0
+    for _ in range(4 if cfg.contact_inflation else 1):
+        x, Pn, status, cost = _joint_contact_once(esdf, s, P * scale, f, cfg)
+        if status != "gated":
+            return x, Pn, status
+        grow = min(cost / cfg.contact_gate, cfg.contact_max_inflation / scale)
+        if grow <= 1.0 + 1e-9:
+            break
+        scale *= grow
+    return s, P, status
+
+
+def _joint_contact_once(esdf: ESDF, s: np.ndarray, P: np.ndarray, f: np.ndarray, cfg: EKFConfig) -> tuple[np.ndarray, np.ndarray, str, float]:
+    """One contact as a 2-D measurement of the pose EKF, linearised on a face that agrees with it.
+
+    The measurement: ``r(x) = (ESDF(p), wrap(angle(n(p)) - yaw - angle(f))) = 0`` with ``n`` the
+    ESDF normal field, ``f`` the body-frame force direction, R = diag(sigma_d^2, sigma_f^2). The
+    nearest surface to the prediction may belong to another face than the one touched (a corner, a
+    drifted estimate): candidate points on a grid over the prediction's position ellipse (out to
+    ``contact_search_sigma``) are projected onto the surface, and the one of least cost (prior
+    Mahalanobis distance plus the direction residual whitened by sigma_f^2 + P_yaw) is the first
+    linearisation point of an iterated EKF update (Gauss-Newton on the MAP cost). The update is
+    applied only when its cost, ``(x - x0)' P^-1 (x - x0) + r(x)' R^-1 r(x)`` (chi^2 with 2 dof for a
+    consistent filter), is at most ``contact_gate``. The direction row is dropped where the normal
+    is undefined (medial axes) or its residual exceeds ``direction_gate``.
+
+    Args:
+        esdf: the map's ESDF.
+        s: (D,) state (x, y, yaw, error states...); P: (D, D) covariance.
+        f: (2,) unit force direction in ``base_link``.
+        cfg: sigma_d, sigma_f, direction_gate, contact_search_sigma, contact_gate, contact_iterations, min_grad_norm.
+
+    Returns:
+        (s, P, status, cost): status "used", "flat" (no usable ESDF gradient anywhere searched) or
+        "gated"; cost the chi^2 cost (inf when flat).
+    """
+    dim = s.shape[0]
+    fa = math.atan2(float(f[1]), float(f[0]))
+    pxy = P[:2, :2]
+    try:
+        lxy = np.linalg.cholesky(pxy + 1e-12 * np.eye(2))
+    except np.linalg.LinAlgError:
+        lxy = np.diag(np.sqrt(np.maximum(np.diag(pxy), 1e-12)))
+    m = cfg.contact_search_sigma
+    u = np.linspace(-m, m, 11)
+    uu = np.stack(np.meshgrid(u, u), axis=-1).reshape(-1, 2)
+    uu = uu[np.einsum("ij,ij->i", uu, uu) <= m * m + 1e-9]
+    cand = s[:2] + uu @ lxy.T
+    d, g, _, _ = _direction_rows(esdf, cand)
+    gn = np.hypot(g[:, 0], g[:, 1])
+    good = gn >= cfg.min_grad_norm
+    if not np.any(good):
+        return s, P, "flat", math.inf
+    cand, d, g, gn = cand[good], d[good], g[good], gn[good]
+    q = cand - (d / gn)[:, None] * (g / gn[:, None])  # one Newton step onto the surface
+    dq, gq, aq, _ = _direction_rows(esdf, q)
+    ipxy = np.linalg.inv(pxy + 1e-12 * np.eye(2))
+    e = q - s[:2]
+    res_a = np.where(np.isnan(aq), 0.0, (aq - s[2] - fa + np.pi) % (2 * np.pi) - np.pi)
+    cost = np.einsum("ij,jk,ik->i", e, ipxy, e) + dq * dq / (cfg.sigma_d**2 + 1e-12) \
+        + np.where(np.isnan(aq), 0.0, res_a * res_a / (cfg.sigma_f**2 + P[2, 2]))
+    best = int(np.argmin(cost))
+    # how much the normal varies over the plausible contact points of this face (prior-weighted,
+    # direction within the gate): a curved or interpolated normal field measures the heading less
+    mahal = np.einsum("ij,jk,ik->i", e, ipxy, e)
+    face = ~np.isnan(aq) & (np.abs(res_a) <= cfg.direction_gate)
+    var_n = 0.0
+    if cfg.normal_spread and np.count_nonzero(face) > 1:
+        w = np.exp(-0.5 * (mahal[face] - mahal[face].min()))
+        w /= w.sum()
+        ra = res_a[face]
+        var_n = float(w @ (ra - w @ ra) ** 2)
+    x0 = s.copy()
+    x = s.copy()
+    x[:2] = q[best]
+    rvar = np.array([cfg.sigma_d**2, cfg.sigma_f**2 + var_n])
+    H = K = r = None
+    use_dir = False
+    for _ in range(cfg.contact_iterations):
+        dd, gg, aa, da = _direction_rows(esdf, x[None, :2])
+        if math.hypot(float(gg[0, 0]), float(gg[0, 1])) < cfg.min_grad_norm:
+            break
+        res = float((aa[0] - x[2] - fa + np.pi) % (2 * np.pi) - np.pi) if not np.isnan(aa[0]) else math.nan
+        use_dir = math.isfinite(res) and abs(res) <= cfg.direction_gate
+        rows = 2 if use_dir else 1
+        H = np.zeros((rows, dim))
+        H[0, :2] = gg[0]
+        r = np.array([float(dd[0])] + ([res] if use_dir else []))
+        if use_dir:
+            H[1, :2] = da[0]
+            H[1, 2] = -1.0
+        R = np.diag(rvar[:rows])
+        S = H @ P @ H.T + R
+        K = np.linalg.solve(S, H @ P).T
+        x = x0 + K @ (-r - H @ (x0 - x))
+    if H is None or K is None:
+        return s, P, "flat", math.inf
+    # the MAP cost at the solution: prior Mahalanobis plus whitened residuals
+    dd, _, aa, _ = _direction_rows(esdf, x[None, :2])
+    rr = [float(dd[0]) ** 2 / rvar[0]]
+    if use_dir and not np.isnan(aa[0]):
+        ra = float((aa[0] - x[2] - fa + np.pi) % (2 * np.pi) - np.pi)
+        rr.append(ra * ra / rvar[1])
+    dx = x - x0
+    try:
+        prior = float(dx @ np.linalg.solve(P, dx))
+    except np.linalg.LinAlgError:
+        prior = float(dx @ np.linalg.pinv(P) @ dx)
+    cost = prior + sum(rr)
+    if cost > cfg.contact_gate:
+        return s, P, "gated", cost
+    ikh = np.eye(dim) - K @ H
+    R = np.diag(rvar[:H.shape[0]])
+    P = ikh @ P @ ikh.T + K @ R @ K.T
+    return x, 0.5 * (P + P.T), "used", cost
