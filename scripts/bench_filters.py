@@ -7,7 +7,8 @@ contact detection, filter, TUM writing). "Before" is the code at :data:`BEFORE_C
 ``git show`` (``graphbounce/filters/pf.py``, ``graphbounce/io/bags/read.py``); the EKF is unchanged.
 
 ``--fresh`` measures what a user sees: ``python -m graphbounce localize RUN --method pf`` in a fresh
-process (interpreter start and every import included), medians of ``--repeat`` runs of the wall
+process (interpreter start and every import included; compiled bytecode cached outside the tree and
+warmed by one unmeasured run, as an installed package has it, unless ``--no-bytecode``), medians of ``--repeat`` runs of the wall
 clock and of the process's CPU time (user + system: on a shared, loaded machine the better
 estimate of the quiet-machine wall time of this single-threaded command),
 for this checkout and, with ``--before-tree DIR``, for another checkout of the code (e.g. the main
@@ -239,8 +240,9 @@ def _child_cpu() -> float:
     return r.ru_utime + r.ru_stime
 
 
-def fresh(seed: int, repeat: int, trees: Sequence[tuple[str, Path]]) -> None:
-    """Print fresh-process ``localize --method pf`` (1000 particles) wall medians and import times per checkout."""
+def fresh(seed: int, repeat: int, trees: Sequence[tuple[str, Path]], bytecode: bool = True) -> None:
+    """Print fresh-process ``localize --method pf`` (1000 particles) wall medians and import times per checkout
+    (``bytecode``: with compiled bytecode cached, as an installed package has it; else as the environment says)."""
     import os
 
     _, run = build_world(seed)
@@ -251,14 +253,22 @@ def fresh(seed: int, repeat: int, trees: Sequence[tuple[str, Path]]) -> None:
         bag = write_run(run, Path(d) / "run")
         load = os.getloadavg()
         print(f"paper-localization seed {seed}: {dur:.1f} s run; fresh `python -m graphbounce localize RUN --method pf "
-              f"--particles 1000`; medians of {repeat}; load average {load[0]:.1f} {load[1]:.1f} {load[2]:.1f} (2 cores)")
+              f"--particles 1000`; bytecode {'cached' if bytecode else 'as the environment says'}; medians of {repeat}; load average {load[0]:.1f} {load[1]:.1f} {load[2]:.1f} (2 cores)")
         print(f"{'checkout':40s} {'wall s':>7s} {'x real':>7s} {'CPU s':>7s} {'x real':>7s} {'imports s':>10s} {'import CPU s':>13s}")
         for label, tree in trees:
             env = dict(os.environ, PYTHONPATH=str(tree), OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
+            if bytecode:
+                # an installed package has compiled bytecode (pip compiles it); a source checkout run
+                # with PYTHONDONTWRITEBYTECODE recompiles every module in every process. Cache it
+                # outside the tree and warm it once, so that the figures are what a user's install sees.
+                env.pop("PYTHONDONTWRITEBYTECODE", None)
+                env["PYTHONPYCACHEPREFIX"] = str(Path(d) / f"pycache-{len(label)}-{abs(hash(str(tree)))}")
             map_path = str(tree / "graphbounce" / "data" / "maps" / Path(run.meta["map"]).name)
             argv = [sys.executable, "-m", "graphbounce", "localize", str(bag), "--map", map_path, "--method", "pf",
                     "--particles", "1000", "--out", str(Path(d) / "est.tum")]
             walls, cpus, imps, icpus = [], [], [], []
+            if bytecode:
+                subprocess.run(argv, env=env, cwd=d, check=True, capture_output=True)  # warm the bytecode cache
             imports_only = [sys.executable, "-c", "import graphbounce.cli, graphbounce.commands.localize"]
             for _ in range(repeat):
                 c0 = _child_cpu()
@@ -286,12 +296,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--no-cli", action="store_true")
     ap.add_argument("--fresh", action="store_true", help="fresh-process localize --method pf (imports included)")
     ap.add_argument("--before-tree", default=None, help="with --fresh: another checkout to compare (e.g. /work/main)")
+    ap.add_argument("--no-bytecode", action="store_true", help="with --fresh: keep the environment's bytecode setting "
+                    "(PYTHONDONTWRITEBYTECODE recompiles every module per process) instead of a warmed bytecode cache")
     args = ap.parse_args(argv)
     if args.fresh:
         trees = [("this checkout", REPO)]
         if args.before_tree:
             trees.insert(0, (f"before: {args.before_tree}", Path(args.before_tree).resolve()))
-        fresh(args.seed, args.repeat, trees)
+        fresh(args.seed, args.repeat, trees, bytecode=not args.no_bytecode)
         return 0
     if not args.detail:
         _, run = build_world(args.seed)

@@ -5,6 +5,17 @@ counted), of the runs both files share (same profile, map and seed) and, for the
 all its runs. Prints Markdown.
 
     python scripts/compare_zoo_filters.py BEFORE.json AFTER.json
+
+``run`` mode evaluates the filters alone on eval_zoo's zoo (the same profiles, maps, tour and
+per-run scoring as ``scripts/eval_zoo.py --methods pf,ekf``) and writes an eval_zoo-format JSON.
+The simulated runs are kept in a pickle cache (``--sim-cache``; the simulator is deterministic per
+profile, map and seed, and the cache is tied to the simulator's code by its git tree hash), so that
+filter changes are re-scored without re-simulating; finished runs go to a JSON-lines cache keyed by
+the filters' code version. Runs go seed by seed; ``--until HH:MM`` (UTC) starts no run after that
+time, and only complete seeds (every profile and map) are written.
+
+    python scripts/compare_zoo_filters.py run [--seeds 10] [--first-seed 0] [--random 4] [--maps room,depot,warehouse]
+        [--sim-cache out/zoo-sims] [--cache out/filters-zoo.jsonl] [--until 12:40] --out AFTER.json
 """
 
 from __future__ import annotations
@@ -40,9 +51,137 @@ def _fmt(c: dict[str, Any] | None, method: str) -> str:
     return f"{c['median']:.2f} / {c['worst']:.2f}{mark} | {c['anees']:.2f} {'✓' if c['in_band'] else '✗'}"
 
 
+def _sim_version(repo: Path) -> str:
+    """The git tree hash of the simulator's code (graphbounce/sim) plus its uncommitted diff."""
+    import hashlib
+    import subprocess
+
+    tree = subprocess.run(["git", "rev-parse", "HEAD:graphbounce/sim"], cwd=repo, capture_output=True, text=True, check=True).stdout
+    diff = subprocess.run(["git", "diff", "HEAD", "--", "graphbounce/sim"], cwd=repo, capture_output=True, text=True, check=True).stdout
+    return hashlib.sha1((tree + diff).encode()).hexdigest()[:12]
+
+
+def run_mode(argv: Sequence[str]) -> int:
+    """Score pf and ekf on the zoo from cached simulations; write an eval_zoo-format JSON."""
+    import argparse
+    import math
+    import os
+    import pickle
+    import time
+    from pathlib import Path
+
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    repo = Path(__file__).resolve().parents[1]
+    sys.path.insert(0, str(repo / "scripts"))
+    import eval_zoo as ez  # noqa: E402
+
+    from graphbounce.core.esdf import build_esdf
+    from graphbounce.core.maps import load_map
+    from graphbounce.evaluation import evaluate_estimate
+    from graphbounce.io.atomic import write_json
+    from graphbounce.methods import localize
+    from graphbounce.sim.scenarios import run_scenario
+
+    ap = argparse.ArgumentParser(prog="compare_zoo_filters.py run")
+    ap.add_argument("--seeds", type=int, default=10)
+    ap.add_argument("--first-seed", type=int, default=0)
+    ap.add_argument("--random", type=int, default=4)
+    ap.add_argument("--maps", default="room,depot,warehouse")
+    ap.add_argument("--sim-cache", default=str(repo / "out" / "zoo-sims"))
+    ap.add_argument("--cache", default=str(repo / "out" / "filters-zoo.jsonl"))
+    ap.add_argument("--until", default=None, help="HH:MM UTC: start no run after it")
+    ap.add_argument("--out", required=True)
+    a = ap.parse_args(list(argv))
+    robots = ez.zoo_profiles(a.random)
+    maps = ez.zoo_maps()
+    names = [m for m in a.maps.split(",") if m]
+    sims = Path(a.sim_cache)
+    sims.mkdir(parents=True, exist_ok=True)
+    sv = _sim_version(repo)
+    stamp = sims / "SIM_VERSION"
+    if stamp.is_file() and stamp.read_text().strip() != sv:
+        print(f"compare_zoo_filters: {sims} holds runs of other simulator code ({stamp.read_text().strip()} != {sv})", file=sys.stderr)
+        return 1
+    stamp.write_text(sv + "\n")
+    version = ez.code_version()
+    cache = Path(a.cache)
+    cache.parent.mkdir(parents=True, exist_ok=True)
+    done = {}
+    if cache.is_file():
+        for line in cache.read_text().splitlines():
+            if line.strip():
+                r = json.loads(line)
+                done[r["key"]] = r
+    deadline = None
+    if a.until:
+        hh, mm = (int(x) for x in a.until.split(":"))
+        now = time.gmtime()
+        deadline = time.time() + ((hh * 60 + mm) - (now.tm_hour * 60 + now.tm_min)) * 60 - now.tm_sec
+    esdfs: dict = {}
+    complete = []
+    t_start = time.perf_counter()
+    with cache.open("a") as fh:
+        for seed in range(a.first_seed, a.first_seed + a.seeds):
+            runs_seed = []
+            for p, robot in robots.items():
+                for mname in names:
+                    key = json.dumps([version, p, mname, seed, robot.to_meta(), ez.TOUR.__dict__, ["ekf", "pf"]], sort_keys=True, default=str)
+                    if key in done:
+                        runs_seed.append(done[key])
+                        continue
+                    if deadline is not None and time.time() > deadline:
+                        break
+                    out = {"key": key, "profile": p, "map": mname, "seed": seed, "methods": {}}
+                    f = sims / f"{p}_{mname}_{seed}.pkl"
+                    t0 = time.perf_counter()
+                    if f.is_file():
+                        run = pickle.loads(f.read_bytes())
+                    else:
+                        run = run_scenario("bump-tour", seed, map_path=str(maps[mname]), robot=robot, tour=ez.TOUR)
+                        tmp = f.with_suffix(".tmp")
+                        tmp.write_bytes(pickle.dumps(run))
+                        os.replace(tmp, f)
+                    out["sim_s"] = time.perf_counter() - t0
+                    out["duration_s"] = run.duration
+                    out["true_contacts"] = len(run.meta["contacts"])
+                    out["length_m"] = float(run.meta["tour"]["length_m"])
+                    ek = (mname, float(run.meta["robot_radius"]))
+                    if ek not in esdfs:
+                        esdfs[ek] = build_esdf(load_map(run.meta["map"]), robot_radius=ek[1])
+                    for m in ("odom", "pf", "ekf"):
+                        est = localize(run, esdfs[ek], m, {"seed": seed})
+                        ev = evaluate_estimate(est, run.ground_truth)
+                        out["methods"][m] = {"rmse": float(ev.stats["rmse"]), "heading_rmse": float(ev.heading["rmse"]),
+                                             "nees": float(ev.nees["mean"]) if ev.nees else None, "detected": int(est.contacts_detected),
+                                             "used": int(est.contacts_used), "runtime_s": float(est.runtime_s)}
+                    dr = out["methods"]["odom"]["rmse"]
+                    for r in out["methods"].values():
+                        r["ratio"] = r["rmse"] / dr if dr else math.nan
+                    done[key] = out
+                    fh.write(json.dumps(out) + "\n")
+                    fh.flush()
+                    runs_seed.append(out)
+                    print(f"[{time.perf_counter() - t_start:.0f}s] {p} {mname} seed {seed}: pf {out['methods']['pf']['ratio']:.2f} "
+                          f"ekf {out['methods']['ekf']['ratio']:.2f}", flush=True)
+            if len(runs_seed) == len(robots) * len(names):
+                complete += runs_seed
+            else:
+                break
+    seeds_done = sorted({r["seed"] for r in complete})
+    meta = {"command": "python scripts/compare_zoo_filters.py run " + " ".join(argv), "code_version": version, "sim_version": sv,
+            "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "seeds": seeds_done, "maps": names, "methods": ["pf", "ekf"],
+            "wall_s": time.perf_counter() - t_start, "tour": ez.TOUR.__dict__}
+    write_json(Path(a.out), {"meta": meta, "robots": {p: r.to_meta() for p, r in robots.items()},
+                             "runs": [{k: v for k, v in r.items() if k != "key"} for r in complete]})
+    print(f"wrote {a.out}: {len(complete)} runs, seeds {seeds_done}")
+    return 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Print the before/after Markdown tables."""
+    """Print the before/after Markdown tables (or, with ``run``, evaluate the filters on the zoo)."""
     args = list(sys.argv[1:] if argv is None else argv)
+    if args and args[0] == "run":
+        return run_mode(args[1:])
     if len(args) != 2:
         print(__doc__, file=sys.stderr)
         return 1

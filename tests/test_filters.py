@@ -369,3 +369,153 @@ def test_localize_json_reports_the_calibrated_process_noise(paper_run) -> None:
     assert pn["xy_per_sqrt_s"] == pytest.approx(max(m.xy_per_sqrt_s, 1e-5))
     assert pn["measured"]["vel_sigma"] == pytest.approx(m.vel_sigma)
     assert set(res["odometry_errors"]) == {"yaw_bias", "yaw_scale"}
+
+
+# --- impact windows: one implementation for the smoother and the filters ---------------------------
+
+
+def _slip_stream(rate: float = 50.0):
+    """Odometry (t, poses) of a robot driving east at 0.3 m/s while turning slowly, hitting a wall
+    at t = 1 s and then reporting 0.12 s of wheel slip into it (0.2 m/s along the force's
+    opposite), then 0.01 m/s (stopped slipping), then backing off; the force direction in base_link at the contact."""
+    t = np.arange(0.0, 2.0, 1.0 / rate)
+    v = np.where(t < 1.0, 0.3, np.where(t < 1.12, 0.2, np.where(t < 1.4, 0.01, -0.2)))
+    yaw = 0.05 * t
+    pose = np.zeros((t.size, 3))
+    for k in range(1, t.size):
+        dt = t[k] - t[k - 1]
+        pose[k, 0] = pose[k - 1, 0] + v[k] * dt * np.cos(yaw[k - 1])
+        pose[k, 1] = pose[k - 1, 1] + v[k] * dt * np.sin(yaw[k - 1])
+        pose[k, 2] = yaw[k]
+    f_body = np.array([-np.cos(0.05), np.sin(0.05)])  # the wall's normal (-1, 0) in base_link at t = 1 s (yaw 0.05)
+    return t, pose, f_body
+
+
+def test_filters_and_smoother_share_one_impact_window() -> None:
+    """The filters' slip removal and the online smoother's impact window are one implementation:
+    the same stream gives the same corrected increments, bit for bit; the removed motion is the
+    slip the odometry reported into the wall, and the window ends at the first slow step."""
+    from graphbounce.core.geometry import between
+    from graphbounce.core.impact import remove_slip
+    from graphbounce.filters.common import OdometrySteps, slip_corrected_steps
+    from graphbounce.smoother.config import SmootherConfig
+    from graphbounce.smoother.correction import OdometryCorrector
+
+    t, pose, f = _slip_stream()
+    tc = 1.0 + 1e-6
+    cfg = SmootherConfig(impact_window=0.4, impact_window_mode="auto", impact_slip_speed=0.03)
+    corr = OdometryCorrector(cfg, fuse_gyro=False)
+    corr.reset(float(t[0]), pose[0], pose[0].copy())
+    out = [pose[0].copy()]
+    opened = False
+    for k in range(1, t.size):
+        if not opened and t[k] > tc:
+            corr.start_impact(tc, f, float(corr.corr_last[2]))
+            opened = True
+        out.append(corr.correct(float(t[k]), pose[k])[0])
+    smoother_steps = between(np.array(out[:-1]), np.array(out[1:]))
+
+    delta = np.zeros_like(pose)
+    delta[1:] = between(pose[:-1], pose[1:])
+    steps = OdometrySteps(t=t, delta=delta, dist=np.hypot(delta[:, 0], delta[:, 1]), dt=np.r_[0.0, np.diff(t)])
+    got = slip_corrected_steps(steps, pose[:, 2], np.array([tc]), f[None], 0.4, "auto", 0.03)
+    np.testing.assert_allclose(got.delta[1:, :2], smoother_steps[:, :2], atol=1e-12)
+    assert got.windows[0][2] == pytest.approx(corr.windows[0][2], abs=1e-12)
+    # the five 20 ms steps at 0.2 m/s after the contact were slip (4 mm each, heading 0.05 rad off
+    # the normal); the first slow step (0.2 mm at 0.01 m/s) is removed too and closes the window
+    assert got.windows[0][2] == pytest.approx((5 * 0.004 + 0.0002) * np.cos(0.05), abs=2e-5)
+    assert got.windows[0][1] == pytest.approx(1.12, abs=1e-6)
+    assert got.changed == 6
+    # the removed variance sits on those steps only, along the force direction
+    assert np.count_nonzero(got.var) == got.changed and np.all(np.abs(np.hypot(*got.normal[got.var > 0].T) - 1) < 1e-9)
+    # "fixed" keeps the window open for its whole length (the 0.01 m/s creep is removed too)
+    fixed = remove_slip(t, delta, pose[:, 2], np.array([tc]), f[None], 0.4, "fixed")
+    assert fixed.windows[0][2] > got.windows[0][2] + 0.002
+
+
+# --- pose EKF: the contact on the face the force direction names ------------------------------------
+
+
+def _corner_state(dx: float = -0.2, dy: float = 0.35, sigma: float = 0.2):
+    """True contact on the east wall of ``_wall_world`` (surface x = 9.7) at y = 3.2, heading 0, with
+    the prediction 0.2 m west and 0.35 m north of it: its nearest surface is the north wall (y = 3.7)."""
+    s = np.array([9.7 + dx, 3.2 + dy, 0.0, 0.0, 0.0])
+    P = np.diag([sigma**2, sigma**2, 0.02**2, 0.002**2, 0.01**2])
+    return s, P, np.array([-1.0, 0.0])  # the east wall pushes back west: force direction (-1, 0) at heading 0
+
+
+def test_pose_ekf_contact_lands_on_the_face_the_force_direction_names() -> None:
+    """Near a corner the prediction's nearest surface is the other wall. The joint update finds
+    the face whose normal matches the measured force direction and lands on it; the sequential
+    update (linearised at the prediction) snaps to the wrong wall."""
+    from graphbounce.filters.ekf import joint_contact_update
+
+    esdf = _wall_world()
+    s, P, f = _corner_state()
+    assert esdf.query_scalar(float(s[0]), float(s[1]))[2] < -0.9  # nearest surface: the north wall
+    cfg = EKFConfig()
+    x, Pn, status = joint_contact_update(esdf, s, P, f, cfg)
+    assert status == "used"
+    assert abs(x[0] - 9.7) < 0.02, x  # on the east wall
+    assert abs(x[2]) < 0.02, x  # the heading was right and stays right
+    assert Pn[0, 0] < 0.05**2 and Pn[1, 1] > 0.1**2  # pinned along the east wall's normal only
+    # a run of one such contact through localize_ekf: sequential lands on the north wall
+    n = 3
+    t = T0 + np.arange(n) * 0.02
+    odom = np.tile(s[:3], (n, 1))
+    run = Run(odom=OdomSeries(t=t, pose=odom, twist=np.zeros((n, 3))),
+              imu=ImuSeries(t=np.zeros(0), acc=np.zeros((0, 3)), gyro=np.zeros((0, 3))),
+              initial_pose=s[:3].copy(), initial_cov=P[:3, :3].copy())
+    c = Contacts(t=np.array([t[1]]), direction=f[None], magnitude=np.array([20.0]), source="truth")
+    base = dict(noise_calibration="profile", yaw_bias_sigma=0.002, yaw_scale_sigma=0.01, slip_window=0.0)
+    joint = localize_ekf(run, esdf, EKFConfig(**base), contacts=c)
+    seq = localize_ekf(run, esdf, EKFConfig(**base, contact_update="sequential"), contacts=c)
+    assert abs(joint.pose[-1, 0] - 9.7) < 0.02 and 3.2 < joint.pose[-1, 1] < 3.6  # east wall, below the corner arc
+    assert abs(seq.pose[-1, 1] - 3.7) < 0.02 and abs(seq.pose[-1, 0] - 9.5) < 0.05  # the wrong wall
+
+
+def test_pose_ekf_gates_a_contact_its_covariance_cannot_explain() -> None:
+    """A contact 1.5 m from the prediction (sigma 2 cm) costs far above the chi^2 gate: without
+    inflation it is not applied; with inflation bounded at 100x (sigma x10 = 0.2 m) still not; with
+    a bound large enough to explain it, the covariance is inflated and the contact applied."""
+    from graphbounce.filters.ekf import joint_contact_update
+
+    esdf = _wall_world()
+    s = np.array([8.2, 2.0, 0.0])
+    P = np.diag([0.02**2, 0.02**2, 0.01**2])
+    f = np.array([-1.0, 0.0])
+    x, Pn, status = joint_contact_update(esdf, s, P, f, EKFConfig(contact_inflation=False))
+    assert status == "gated" and np.array_equal(x, s) and np.array_equal(Pn, P)
+    assert joint_contact_update(esdf, s, P, f, EKFConfig())[2] == "gated"
+    x, Pn, status = joint_contact_update(esdf, s, P, f, EKFConfig(contact_max_inflation=1e5, contact_search_sigma=4.0))
+    assert status == "used" and abs(x[0] - 9.7) < 0.05
+
+
+# --- pose-PF: the robust floor of Eq. 2 ---------------------------------------------------------------
+
+
+def test_pf_contact_likelihood_floor_keeps_an_outlier_direction_from_turning_the_cloud() -> None:
+    """A force direction 25 deg off the wall normal (friction, ringing) with the cloud's headings
+    spread 2 deg: the plain Gaussian term pulls the weighted heading to the cloud's tail, the
+    floored one leaves it almost where it was; a consistent direction is used the same by both."""
+    from graphbounce.filters.pf import contact_log_likelihood
+
+    esdf = _wall_world()
+    rng = np.random.default_rng(0)
+    n = 4000
+    xy = np.column_stack([np.full(n, 9.7), 2.0 + 0.05 * rng.standard_normal(n)])
+    heading = np.radians(2.0) * rng.standard_normal(n)
+
+    def mean_heading(direction_deg: float, floor: float) -> float:
+        a = np.radians(180.0 + direction_deg)
+        ll = contact_log_likelihood(esdf, xy, heading, np.array([[np.cos(a), np.sin(a)]]), PFConfig(robust_floor=floor))
+        w = np.exp(ll - ll.max())
+        return float(np.degrees(w @ heading / w.sum()))
+
+    base = float(np.degrees(heading.mean()))
+    assert abs(mean_heading(25.0, 0.0) - base) > 2.0  # one outlier pulls the cloud a sigma and more
+    assert abs(mean_heading(25.0, 3.0) - base) < 0.2
+    # a consistent direction (the robot's heading is really -2 deg): sigma_f 2.9 deg against the
+    # cloud's 2 deg moves the mean about 2 * 4 / (4 + 8.2) deg, with or without the floor
+    assert mean_heading(2.0, 3.0) - base == pytest.approx(-0.66, abs=0.12)
+    assert mean_heading(2.0, 3.0) == pytest.approx(mean_heading(2.0, 0.0), abs=0.05)

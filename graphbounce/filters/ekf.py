@@ -81,7 +81,7 @@ class EKFConfig:
             residuals at the update): a contact the filter's own covariance cannot explain is not
             applied ("joint"; 13.8 = the 99.9 % point).
         contact_iterations: Gauss-Newton iterations of the "joint" update.
-        contact_inflation: a contact above the gate inflates the covariance by cost / gate and is
+        contact_inflation: a contact above the gate inflates the covariance by 2 cost / gate and is
             retried (the filter was over-confident), up to ``contact_max_inflation`` in all.
         contact_max_inflation: that bound (factor on the covariance).
         normal_spread: the direction's variance also carries the spread of the ESDF normal over the
@@ -500,15 +500,16 @@ def _direction_rows(esdf: ESDF, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray,
 def joint_contact_update(esdf: ESDF, s: np.ndarray, P: np.ndarray, f: np.ndarray, cfg: EKFConfig) -> tuple[np.ndarray, np.ndarray, str]:
     """:func:`_joint_contact_once`; a contact whose cost exceeds ``contact_gate`` says the filter's
     covariance is too small for its error (the process noise was under-estimated): with
-    ``contact_inflation`` the covariance is scaled by cost / gate (at most ``contact_max_inflation``
-    in all) and the update retried, up to three times; still inconsistent, it is not applied."""
+    ``contact_inflation`` the covariance is scaled by 2 cost / gate (the prior part of the cost
+    falls to half the gate; at most ``contact_max_inflation`` in all) and the update retried, up to
+    three times; still inconsistent, it is not applied."""
     status = "gated"
     scale = 1.0
     for _ in range(4 if cfg.contact_inflation else 1):
         x, Pn, status, cost = _joint_contact_once(esdf, s, P * scale, f, cfg)
         if status != "gated":
             return x, Pn, status
-        grow = min(cost / cfg.contact_gate, cfg.contact_max_inflation / scale)
+        grow = min(2.0 * cost / cfg.contact_gate, cfg.contact_max_inflation / scale)
         if grow <= 1.0 + 1e-9:
             break
         scale *= grow

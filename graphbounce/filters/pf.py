@@ -82,6 +82,10 @@ class PFConfig:
         scale_jitter: 1-sigma added to each resampled particle's translation scale (fraction).
         sigma_d: contact distance standard deviation of Eq. 2 (m).
         sigma_f: force-direction standard deviation of Eq. 2 (on the unit-vector difference).
+        robust_floor: each term of Eq. 2 is floored at the Gaussian's value this many sigmas out
+            (``max(N(x; 0, s), N(k s; 0, s))``): a contact that no particle explains (a false
+            detection, a force direction tilted by friction or ringing) reweights the cloud by
+            at most ``exp(k^2 / 2)`` instead of pulling it to its tail (0: the plain Gaussian).
         use_direction: include the force-direction term of Eq. 2.
         normal_source: "normal" (ESDF normal field) or "gradient" (bilinear ESDF gradient, normalised).
         resample: "ess" (when ESS < ess_fraction * N) or "always" (after every update, the paper).
@@ -116,6 +120,7 @@ class PFConfig:
     scale_jitter: float = 0.001
     sigma_d: float = 0.02
     sigma_f: float = 0.05
+    robust_floor: float = 3.0
     use_direction: bool = True
     normal_source: str = "normal"
     resample: str = "ess"
@@ -153,6 +158,7 @@ class PFConfig:
         checks.nonnegative(self, "slip_window", unit="s")
         checks.one_of(self, "slip_window_mode", WINDOW_MODES)
         checks.nonnegative(self, "slip_speed", unit="m/s")
+        checks.nonnegative(self, "robust_floor")
         checks.nonnegative(self, "yaw_bias_jitter", unit="rad/s")
         checks.nonnegative(self, "yaw_scale_sigma", "yaw_scale_jitter", "scale_sigma", "scale_jitter")
         checks.one_of(self, "noise_calibration", ("measured", "profile"))
@@ -207,8 +213,9 @@ def _init_particles(run: Run, esdf: ESDF, cfg: PFConfig, rng: np.random.Generato
 def contact_log_likelihood(esdf: ESDF, xy: np.ndarray, heading: np.ndarray, directions: np.ndarray, cfg: PFConfig) -> np.ndarray:
     """Log of Eq. 2 (up to a constant) for particles at one contact step.
 
-    ``sum_j [-d_i^2 / (2 sigma_d^2) - |n_i - R(heading_i) f_j|^2 / (2 sigma_f^2)]`` over the contacts j
-    detected at this step, with ``d_i``/``n_i`` the ESDF value and outward normal at particle i.
+    ``sum_j [-min(d_i^2 / (2 sigma_d^2), c) - min(|n_i - R(heading_i) f_j|^2 / (2 sigma_f^2), c)]`` over
+    the contacts j detected at this step, with ``d_i``/``n_i`` the ESDF value and outward normal at
+    particle i and ``c = robust_floor^2 / 2`` (no cap when ``robust_floor`` is 0).
 
     Args:
         esdf: the signed distance field.
@@ -221,7 +228,8 @@ def contact_log_likelihood(esdf: ESDF, xy: np.ndarray, heading: np.ndarray, dire
         (N,) log-likelihoods.
     """
     dv, grad = esdf.query(xy)
-    loglik = -(0.5 / cfg.sigma_d**2) * dv * dv * len(directions)
+    cap = 0.5 * cfg.robust_floor**2 if cfg.robust_floor > 0 else math.inf
+    loglik = -np.minimum((0.5 / cfg.sigma_d**2) * dv * dv, cap) * len(directions)
     if cfg.use_direction and len(directions):
         nvec = esdf.normal(xy)[0] if cfg.normal_source == "normal" else unit_rows(grad)
         ch, sh = np.cos(heading), np.sin(heading)
@@ -229,7 +237,7 @@ def contact_log_likelihood(esdf: ESDF, xy: np.ndarray, heading: np.ndarray, dire
         for fb in np.asarray(directions, dtype=float):
             fx = ch * fb[0] - sh * fb[1]
             fy = sh * fb[0] + ch * fb[1]
-            loglik = loglik - inv2sf * ((nvec[:, 0] - fx) ** 2 + (nvec[:, 1] - fy) ** 2)
+            loglik = loglik - np.minimum(inv2sf * ((nvec[:, 0] - fx) ** 2 + (nvec[:, 1] - fy) ** 2), cap)
     return loglik
 
 
