@@ -180,7 +180,8 @@ def test_pf_wall_contact_weights_follow_eq2() -> None:
     for state in ("pose", "position"):
         # the profile's noise (the noise-free synthetic odometry would calibrate it to ~0, and the
         # prior would no longer cover the 3 % scale error this test needs)
-        cfg = PFConfig(n_particles=500, state=state, noise_calibration="profile")
+        # (robust_floor 0: the paper's Gaussian Eq. 2, whose posterior is checked below; the floor has its own test)
+        cfg = PFConfig(n_particles=500, state=state, noise_calibration="profile", robust_floor=0.0)
         est = localize_pf(run, esdf, cfg, np.random.default_rng(3))
         assert est.contacts_used == 1
         snap = est.extras["snapshots"][0]

@@ -19,10 +19,10 @@ from graphbounce.testing.room import default_world, synthetic_contacts
 
 # (config, [sum x, sum y, sum yaw, sum cov, x_end, y_end, yaw_end]) from the starting commit's PF,
 # default_world(0), synthetic contacts, numpy.random.default_rng(7). The starting commit had no
-# noise self-calibration and no yaw-scale / translation-scale states: with those off (OLD) the
+# noise self-calibration, no yaw-scale / translation-scale states and no robust floor: with those off (OLD) the
 # filter must still reproduce it bit for bit.
 OLD = dict(noise_calibration="profile", yaw_bias_sigma=0.0, yaw_scale_sigma=0.0, scale_sigma=0.0, sigma_d=0.05, sigma_f=0.3,
-           measured_distance_factor=0.5)
+           measured_distance_factor=0.5, robust_floor=0.0)
 REFERENCE = [
     (dict(OLD, n_particles=200),
      [29315.61300298717, 15301.501282786987, 4758.588415129822, 122.82208764682021,

@@ -84,6 +84,10 @@ class EKFConfig:
         contact_inflation: a contact above the gate inflates the covariance by 2 cost / gate and is
             retried (the filter was over-confident), up to ``contact_max_inflation`` in all.
         contact_max_inflation: that bound (factor on the covariance).
+        normal_jacobian: "joint": the direction row also carries the normal field's derivative
+            along the surface (position information from the normal's turn); off, the direction
+            measures the heading only, on the chosen face (a rasterised map's normal field turns
+            with its pixel steps, which that derivative would take for position information).
         normal_spread: the direction's variance also carries the spread of the ESDF normal over the
             face's plausible contact points (prior-weighted; "joint").
         collisionless: apply the Fig. 3b update when the prediction is inside an obstacle (off by
@@ -120,6 +124,7 @@ class EKFConfig:
     contact_iterations: int = 3
     contact_inflation: bool = True
     normal_spread: bool = True
+    normal_jacobian: bool = False
     contact_max_inflation: float = 100.0
     collisionless: bool = False
     sigma_free: float = 0.05
@@ -150,7 +155,7 @@ class EKFConfig:
         checks.one_of(self, "contact_update", ("joint", "sequential"))
         checks.positive(self, "contact_search_sigma", "contact_gate")
         checks.integer(self, "contact_iterations", minimum=1)
-        checks.flag(self, "contact_inflation", "normal_spread")
+        checks.flag(self, "contact_inflation", "normal_spread", "normal_jacobian")
         checks.positive(self, "contact_max_inflation")
         checks.positive(self, "initial_sigma_yaw", "sigma_f", "direction_gate")
         checks.one_of(self, "contact_source", ("auto", "imu", "bumper", "truth", "none"))
@@ -593,7 +598,8 @@ def _joint_contact_once(esdf: ESDF, s: np.ndarray, P: np.ndarray, f: np.ndarray,
         H[0, :2] = gg[0]
         r = np.array([float(dd[0])] + ([res] if use_dir else []))
         if use_dir:
-            H[1, :2] = da[0]
+            if cfg.normal_jacobian:
+                H[1, :2] = da[0]
             H[1, 2] = -1.0
         R = np.diag(rvar[:rows])
         S = H @ P @ H.T + R
