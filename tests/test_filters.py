@@ -520,3 +520,29 @@ def test_pf_contact_likelihood_floor_keeps_an_outlier_direction_from_turning_the
     # cloud's 2 deg moves the mean about 2 * 4 / (4 + 8.2) deg, with or without the floor
     assert mean_heading(2.0, 3.0) - base == pytest.approx(-0.66, abs=0.12)
     assert mean_heading(2.0, 3.0) == pytest.approx(mean_heading(2.0, 0.0), abs=0.05)
+
+
+def test_pose_ekf_stays_consistent_where_the_sequential_update_diverged() -> None:
+    """The zoo's random-2 robot (gyro-fused heading with a 0.003 rad/s bias, 3.3x odometry noise)
+    in the room, seed 1: dead reckoning is 0.64 m and 12 deg off at the first contact and the
+    prediction's nearest surface is another wall. The sequential update diverged there (heading
+    through 180 deg, NEES in the thousands); the face-consistent update stays within half of dead
+    reckoning with a time-averaged NEES (2 dof) inside a loose band."""
+    from dataclasses import replace as dreplace
+
+    from graphbounce.contacts import resolve_contacts
+    from graphbounce.core.maps import load_map
+    from graphbounce.evaluation import evaluate_estimate
+    from graphbounce.sim import default_map_path
+    from graphbounce.sim.robots import random_robot
+    from graphbounce.sim.scenarios import TourConfig, run_scenario
+
+    run = run_scenario("bump-tour", 1, map_path=default_map_path(), robot=dreplace(random_robot(2), name="random-2"),
+                       tour=TourConfig(bumps=6, close_passes=2, radius=5.0))
+    esdf = build_esdf(load_map(run.meta["map"]), robot_radius=float(run.meta["robot_radius"]))
+    c = resolve_contacts(run).contacts
+    dr = evaluate_estimate(localize_dead_reckoning(run), run.ground_truth).stats["rmse"]
+    new = evaluate_estimate(localize_ekf(run, esdf, EKFConfig(), contacts=c), run.ground_truth)
+    old = evaluate_estimate(localize_ekf(run, esdf, EKFConfig(contact_update="sequential"), contacts=c), run.ground_truth)
+    assert new.stats["rmse"] / dr < 0.5 and 0.5 < new.nees["mean"] < 6.0, (new.stats["rmse"] / dr, new.nees["mean"])
+    assert old.stats["rmse"] / dr > 2.0 and old.nees["mean"] > 100.0, (old.stats["rmse"] / dr, old.nees["mean"])
