@@ -21,6 +21,13 @@ Both remove wheel slip after a contact from the odometry (``slip_window``, see
 
 The update is the standard (single-linearisation) EKF step; ``iterations > 1`` gives an iterated
 EKF (not in the paper) for experiments. Covariance is reported at every odometry step.
+
+The pose state's contact (default ``contact_update="joint"``, :func:`joint_contact_update`) is one
+2-D measurement (distance and direction), linearised on the face whose normal agrees with the
+measured force direction (searched over the prediction's position ellipse, so that a prediction
+whose nearest surface is another wall is not snapped onto it), iterated, and applied only when its
+chi^2 cost is consistent with the filter's covariance (else the covariance is inflated and the
+update retried, or the contact is not applied).
 """
 
 from __future__ import annotations
