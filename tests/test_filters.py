@@ -546,3 +546,24 @@ def test_pose_ekf_stays_consistent_where_the_sequential_update_diverged() -> Non
     old = evaluate_estimate(localize_ekf(run, esdf, EKFConfig(contact_update="sequential"), contacts=c), run.ground_truth)
     assert new.stats["rmse"] / dr < 0.5 and 0.5 < new.nees["mean"] < 6.0, (new.stats["rmse"] / dr, new.nees["mean"])
     assert old.stats["rmse"] / dr > 2.0 and old.nees["mean"] > 100.0, (old.stats["rmse"] / dr, old.nees["mean"])
+
+
+def test_pose_ekf_on_paper_localization_seeds() -> None:
+    """paper-localization seeds 3-6: the face-consistent EKF is at least as accurate as the sequential
+    update (median ratio to dead reckoning) and consistent (ANEES below 6), where the sequential
+    update's ANEES is dominated by one over-confident run (seed 6, NEES about 300)."""
+    from graphbounce.contacts import resolve_contacts
+    from graphbounce.evaluation import evaluate_estimate
+    from graphbounce.runner import scenario_world
+
+    out: dict[str, list[tuple[float, float]]] = {"joint": [], "sequential": []}
+    for seed in range(3, 7):
+        esdf, run = scenario_world("paper-localization", seed)
+        c = resolve_contacts(run).contacts
+        dr = evaluate_estimate(localize_dead_reckoning(run), run.ground_truth).stats["rmse"]
+        for mode in out:
+            ev = evaluate_estimate(localize_ekf(run, esdf, EKFConfig(contact_update=mode), contacts=c), run.ground_truth)
+            out[mode].append((ev.stats["rmse"] / dr, ev.nees["mean"]))
+    j, s = np.array(out["joint"]), np.array(out["sequential"])
+    assert np.median(j[:, 0]) < 0.4 and np.median(j[:, 0]) <= np.median(s[:, 0]) + 0.05, (j, s)
+    assert j[:, 1].mean() < 6.0 and s[:, 1].mean() > 20.0, (j, s)
