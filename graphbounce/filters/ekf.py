@@ -21,6 +21,13 @@ Both remove wheel slip after a contact from the odometry (``slip_window``, see
 
 The update is the standard (single-linearisation) EKF step; ``iterations > 1`` gives an iterated
 EKF (not in the paper) for experiments. Covariance is reported at every odometry step.
+
+The pose state's contact (default ``contact_update="joint"``, :func:`joint_contact_update`) is one
+2-D measurement (distance and direction), linearised on the face whose normal agrees with the
+measured force direction (searched over the prediction's position ellipse, so that a prediction
+whose nearest surface is another wall is not snapped onto it), iterated, and applied only when its
+chi^2 cost is consistent with the filter's covariance (else the covariance is inflated and the
+update retried, or the contact is not applied).
 """
 
 from __future__ import annotations
@@ -35,6 +42,7 @@ import numpy as np
 from graphbounce.core import checks
 from graphbounce.core.esdf import ESDF
 from graphbounce.core.geometry import unit_rows, wrap_angle
+from graphbounce.core.impact import WINDOW_MODES, SlipRemoval
 from graphbounce.core.noise import OdometryNoise
 from graphbounce.errors import ConfigError
 from graphbounce.estimate import Estimate
@@ -69,14 +77,39 @@ class EKFConfig:
         sigma_f: measurement noise of the contact direction (rad): the force direction rotated by
             the heading equals the ESDF normal (pose state).
         direction_gate: a direction innovation larger than this is not applied (rad; pose state).
+        contact_update: pose state: "joint" (distance and direction as one 2-D measurement,
+            linearised at the surface point of a face whose normal agrees with the measured force
+            direction, searched within ``contact_search_sigma`` of the prediction, iterated, and
+            gated on its chi^2 cost) or "sequential" (distance then direction, each linearised at
+            the current estimate, the direction gated by ``direction_gate``).
+        contact_search_sigma: the face search covers the prediction's position ellipse out to this
+            many sigmas ("joint").
+        contact_gate: chi^2 (2 dof) bound on a contact's cost (prior Mahalanobis plus whitened
+            residuals at the update): a contact the filter's own covariance cannot explain is not
+            applied ("joint"; 13.8 = the 99.9 % point).
+        contact_iterations: Gauss-Newton iterations of the "joint" update.
+        contact_inflation: a contact above the gate inflates the covariance by 2 cost / gate and is
+            retried (the filter was over-confident), up to ``contact_max_inflation`` in all.
+        contact_max_inflation: that bound (factor on the covariance).
+        normal_jacobian: "joint": the direction row also carries the normal field's derivative
+            along the surface (position information from the normal's turn); off, the direction
+            measures the heading only, on the chosen face (a rasterised map's normal field turns
+            with its pixel steps, which that derivative would take for position information).
+        normal_spread: the direction's variance also carries the spread of the ESDF normal over the
+            face's plausible contact points (prior-weighted; "joint").
         collisionless: apply the Fig. 3b update when the prediction is inside an obstacle (off by
             default: with a drifting heading it can pin the estimate to the wrong obstacle; the paper uses it).
         sigma_free: measurement noise of the collisionless update (m).
         iterations: 1 = the paper's EKF; > 1 iterated EKF (relinearise at the updated state).
         min_grad_norm: skip an update where |grad ESDF| is below this (medial axes, m/m).
         max_contact_gap: a contact farther than this from every odometry stamp is dropped (s).
-        slip_window: after a contact, odometry into the obstacle is slip and is removed, until the
-            robot stops pushing, at most this long (s; 0: off).
+        slip_window: after a contact, odometry into the obstacle is slip and is removed, at most
+            this long (s; 0: off); the smoother's impact windows (:mod:`graphbounce.core.impact`).
+        slip_window_mode: "auto" (a window ends when its slip tail, the mean over the last 0.06 s, is slower into the obstacle than
+            ``slip_speed``) or "fixed" (always ``slip_window``).
+        slip_speed: that speed (m/s).
+        slip_inflation: the removed motion's square becomes process variance along the contact
+            normal (pose state): the removal is right for slip, wrong for true motion.
         contact_source: where contacts come from when none are given (see graphbounce.contacts.resolve_contacts).
     """
 
@@ -92,12 +125,23 @@ class EKFConfig:
     sigma_d: float = 0.03
     sigma_f: float = 0.05
     direction_gate: float = 0.6
+    contact_update: str = "joint"
+    contact_search_sigma: float = 3.5
+    contact_gate: float = 13.8
+    contact_iterations: int = 3
+    contact_inflation: bool = True
+    normal_spread: bool = True
+    normal_jacobian: bool = False
+    contact_max_inflation: float = 100.0
     collisionless: bool = False
     sigma_free: float = 0.05
     iterations: int = 1
     min_grad_norm: float = 0.2
     max_contact_gap: float = 0.25
     slip_window: float = 0.3
+    slip_window_mode: str = "auto"
+    slip_speed: float = 0.03
+    slip_inflation: bool = True
     contact_source: str = "auto"
 
     def __post_init__(self) -> None:
@@ -111,7 +155,15 @@ class EKFConfig:
         checks.nonnegative(self, "min_grad_norm")
         checks.positive(self, "max_contact_gap", unit="s")
         checks.nonnegative(self, "slip_window", unit="s")
+        checks.one_of(self, "slip_window_mode", WINDOW_MODES)
+        checks.nonnegative(self, "slip_speed", unit="m/s")
+        checks.flag(self, "slip_inflation")
         checks.one_of(self, "state", ("position", "pose"))
+        checks.one_of(self, "contact_update", ("joint", "sequential"))
+        checks.positive(self, "contact_search_sigma", "contact_gate")
+        checks.integer(self, "contact_iterations", minimum=1)
+        checks.flag(self, "contact_inflation", "normal_spread", "normal_jacobian")
+        checks.positive(self, "contact_max_inflation")
         checks.positive(self, "initial_sigma_yaw", "sigma_f", "direction_gate")
         checks.one_of(self, "contact_source", ("auto", "imu", "bumper", "truth", "none"))
         checks.flag(self, "collisionless")
@@ -200,7 +252,10 @@ def localize_ekf(
     n = len(steps)
     cidx, keep = contact_steps(steps.t, cts, cfg.max_contact_gap)
     cdir = unit_rows(np.asarray(cts.direction, dtype=float).reshape(-1, 2)[keep]) if len(cts) else np.zeros((0, 2))
-    delta, slip_steps = slip_corrected_steps(steps, np.asarray(run.odom.pose, dtype=float)[:, 2], cidx, cdir, cfg.slip_window)
+    ctimes = np.asarray(cts.t, dtype=float)[keep] if len(cts) else np.zeros(0)
+    slip = slip_corrected_steps(steps, np.asarray(run.odom.pose, dtype=float)[:, 2], ctimes, cdir, cfg.slip_window,
+                                cfg.slip_window_mode, cfg.slip_speed)
+    delta, slip_steps = slip.delta, slip.changed
     dr = compose_increments(start, delta)
     dmap = np.zeros((n, 2))
     dmap[1:] = np.diff(dr[:, :2], axis=0)
@@ -213,7 +268,8 @@ def localize_ekf(
     n_at = np.bincount(cidx, minlength=n) if cidx.size else np.zeros(n, dtype=np.int64)
     drops = {f"no odometry within max_contact_gap ({cfg.max_contact_gap} s)": int((~keep).sum())}
     if cfg.state == "pose":
-        pose, cov, yaw_var, used, free_updates, more, params = _pose_ekf(run, esdf, cfg, start, steps, delta, cidx, cdir)
+        pose, cov, yaw_var, used, free_updates, more, params = _pose_ekf(run, esdf, cfg, start, steps, delta, cidx, cdir,
+                                                                         slip if cfg.slip_inflation else None)
         drops.update(more)
         return Estimate(
             method="ekf", t=steps.t.copy(), pose=pose, cov=cov, yaw_var=yaw_var, contacts_detected=len(cts),
@@ -293,7 +349,7 @@ def localize_ekf(
 
 
 def _pose_ekf(run: Run, esdf: ESDF, cfg: EKFConfig, start: np.ndarray, steps: Any, delta: np.ndarray, cidx: np.ndarray,
-              cdir: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, int, dict[str, int], dict[str, float]]:
+              cdir: np.ndarray, slip: SlipRemoval | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, int, dict[str, int], dict[str, float]]:
     """The pose-state Collision-EKF: state (x, y, yaw) in ``map`` plus optional odometry error
     states (heading-rate bias b rad/s, yaw-increment scale g, translation scale k), P (D, D).
 
@@ -340,7 +396,7 @@ def _pose_ekf(run: Run, esdf: ESDF, cfg: EKFConfig, start: np.ndarray, steps: An
     cov = np.empty((n, 2, 2))
     yvar = np.empty(n)
     rd, rf, rfree = cfg.sigma_d**2, cfg.sigma_f**2, cfg.sigma_free**2
-    used = free = flat = gated = 0
+    used = free = flat = gated = gated_joint = 0
     eye = np.eye(dim)
     dtl = steps.dt.tolist()
     F = np.eye(dim)
@@ -386,7 +442,22 @@ def _pose_ekf(run: Run, esdf: ESDF, cfg: EKFConfig, start: np.ndarray, steps: An
             P[0, 0] += qxy[k]
             P[1, 1] += qxy[k]
             P[2, 2] += qyaw[k]
-        if k in at:
+            if slip is not None and slip.var[k] > 0.0:
+                # the removed slip as variance along the contact normal (map frame)
+                bn = slip.normal[k]
+                mx, my = c * bn[0] - si * bn[1], si * bn[0] + c * bn[1]
+                v = float(slip.var[k])
+                P[0, 0] += v * mx * mx
+                P[0, 1] += v * mx * my
+                P[1, 0] += v * mx * my
+                P[1, 1] += v * my * my
+        if k in at and cfg.contact_update == "joint":
+            for f in at[k]:
+                s, P, status = joint_contact_update(esdf, s, P, f, cfg)
+                used += status == "used"
+                flat += status == "flat"
+                gated_joint += status == "gated"
+        elif k in at:
             for f in at[k]:
                 s, P, ok = distance_update(s, P, rd)
                 if not ok:
@@ -419,5 +490,145 @@ def _pose_ekf(run: Run, esdf: ESDF, cfg: EKFConfig, start: np.ndarray, steps: An
         yvar[k] = P[2, 2]
     drops = {f"ESDF gradient below min_grad_norm ({cfg.min_grad_norm}) at the prediction": flat}
     drops["direction update gated (force direction vs ESDF normal; distance update still used)"] = gated
+    drops[f"contact cost above contact_gate ({cfg.contact_gate}): inconsistent with the filter's covariance"] = gated_joint
     params = {name: float(s[ix[name]]) for name, _ in extra}
     return out, cov, yvar, used, free, {k: v for k, v in drops.items() if v}, params
+
+
+def _direction_rows(esdf: ESDF, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Distance, gradient, normal angle and its position gradient at points (M, 2) in ``map``:
+    (d (M,), grad (M, 2), angle (M,) rad, dangle/dp (M, 2) 1/m; NaN angle where |n| < 0.5)."""
+    d, g = esdf.query(xy)
+    nvec, jac = esdf.normal(xy)
+    nx, ny = nvec[:, 0], nvec[:, 1]
+    nn = nx * nx + ny * ny
+    ok = nn >= 0.25
+    ang = np.where(ok, np.arctan2(ny, nx), np.nan)
+    safe = np.where(ok, nn, 1.0)
+    da = np.stack([(nx * jac[:, 1, 0] - ny * jac[:, 0, 0]) / safe, (nx * jac[:, 1, 1] - ny * jac[:, 0, 1]) / safe], axis=-1)
+    return d, g, ang, da
+
+
+def joint_contact_update(esdf: ESDF, s: np.ndarray, P: np.ndarray, f: np.ndarray, cfg: EKFConfig) -> tuple[np.ndarray, np.ndarray, str]:
+    """:func:`_joint_contact_once`; a contact whose cost exceeds ``contact_gate`` says the filter's
+    covariance is too small for its error (the process noise was under-estimated): with
+    ``contact_inflation`` the covariance is scaled by 2 cost / gate (the prior part of the cost
+    falls to half the gate; at most ``contact_max_inflation`` in all) and the update retried, up to
+    three times; still inconsistent, it is not applied."""
+    status = "gated"
+    scale = 1.0
+    for _ in range(4 if cfg.contact_inflation else 1):
+        x, Pn, status, cost = _joint_contact_once(esdf, s, P * scale, f, cfg)
+        if status != "gated":
+            return x, Pn, status
+        grow = min(2.0 * cost / cfg.contact_gate, cfg.contact_max_inflation / scale)
+        if grow <= 1.0 + 1e-9:
+            break
+        scale *= grow
+    return s, P, status
+
+
+def _joint_contact_once(esdf: ESDF, s: np.ndarray, P: np.ndarray, f: np.ndarray, cfg: EKFConfig) -> tuple[np.ndarray, np.ndarray, str, float]:
+    """One contact as a 2-D measurement of the pose EKF, linearised on a face that agrees with it.
+
+    The measurement: ``r(x) = (ESDF(p), wrap(angle(n(p)) - yaw - angle(f))) = 0`` with ``n`` the
+    ESDF normal field, ``f`` the body-frame force direction, R = diag(sigma_d^2, sigma_f^2). The
+    nearest surface to the prediction may belong to another face than the one touched (a corner, a
+    drifted estimate): candidate points on a grid over the prediction's position ellipse (out to
+    ``contact_search_sigma``) are projected onto the surface, and the one of least cost (prior
+    Mahalanobis distance plus the direction residual whitened by sigma_f^2 + P_yaw) is the first
+    linearisation point of an iterated EKF update (Gauss-Newton on the MAP cost). The update is
+    applied only when its cost, ``(x - x0)' P^-1 (x - x0) + r(x)' R^-1 r(x)`` (chi^2 with 2 dof for a
+    consistent filter), is at most ``contact_gate``. The direction row is dropped where the normal
+    is undefined (medial axes) or its residual exceeds ``direction_gate``.
+
+    Args:
+        esdf: the map's ESDF.
+        s: (D,) state (x, y, yaw, error states...); P: (D, D) covariance.
+        f: (2,) unit force direction in ``base_link``.
+        cfg: sigma_d, sigma_f, direction_gate, contact_search_sigma, contact_gate, contact_iterations, min_grad_norm.
+
+    Returns:
+        (s, P, status, cost): status "used", "flat" (no usable ESDF gradient anywhere searched) or
+        "gated"; cost the chi^2 cost (inf when flat).
+    """
+    dim = s.shape[0]
+    fa = math.atan2(float(f[1]), float(f[0]))
+    pxy = P[:2, :2]
+    try:
+        lxy = np.linalg.cholesky(pxy + 1e-12 * np.eye(2))
+    except np.linalg.LinAlgError:
+        lxy = np.diag(np.sqrt(np.maximum(np.diag(pxy), 1e-12)))
+    m = cfg.contact_search_sigma
+    u = np.linspace(-m, m, 11)
+    uu = np.stack(np.meshgrid(u, u), axis=-1).reshape(-1, 2)
+    uu = uu[np.einsum("ij,ij->i", uu, uu) <= m * m + 1e-9]
+    cand = s[:2] + uu @ lxy.T
+    d, g, _, _ = _direction_rows(esdf, cand)
+    gn = np.hypot(g[:, 0], g[:, 1])
+    good = gn >= cfg.min_grad_norm
+    if not np.any(good):
+        return s, P, "flat", math.inf
+    cand, d, g, gn = cand[good], d[good], g[good], gn[good]
+    q = cand - (d / gn)[:, None] * (g / gn[:, None])  # one Newton step onto the surface
+    dq, gq, aq, _ = _direction_rows(esdf, q)
+    ipxy = np.linalg.inv(pxy + 1e-12 * np.eye(2))
+    e = q - s[:2]
+    res_a = np.where(np.isnan(aq), 0.0, (aq - s[2] - fa + np.pi) % (2 * np.pi) - np.pi)
+    cost = np.einsum("ij,jk,ik->i", e, ipxy, e) + dq * dq / (cfg.sigma_d**2 + 1e-12) \
+        + np.where(np.isnan(aq), 0.0, res_a * res_a / (cfg.sigma_f**2 + P[2, 2]))
+    best = int(np.argmin(cost))
+    # how much the normal varies over the plausible contact points of this face (prior-weighted,
+    # direction within the gate): a curved or interpolated normal field measures the heading less
+    mahal = np.einsum("ij,jk,ik->i", e, ipxy, e)
+    face = ~np.isnan(aq) & (np.abs(res_a) <= cfg.direction_gate)
+    var_n = 0.0
+    if cfg.normal_spread and np.count_nonzero(face) > 1:
+        w = np.exp(-0.5 * (mahal[face] - mahal[face].min()))
+        w /= w.sum()
+        ra = res_a[face]
+        var_n = float(w @ (ra - w @ ra) ** 2)
+    x0 = s.copy()
+    x = s.copy()
+    x[:2] = q[best]
+    rvar = np.array([cfg.sigma_d**2, cfg.sigma_f**2 + var_n])
+    H = K = r = None
+    use_dir = False
+    for _ in range(cfg.contact_iterations):
+        dd, gg, aa, da = _direction_rows(esdf, x[None, :2])
+        if math.hypot(float(gg[0, 0]), float(gg[0, 1])) < cfg.min_grad_norm:
+            break
+        res = float((aa[0] - x[2] - fa + np.pi) % (2 * np.pi) - np.pi) if not np.isnan(aa[0]) else math.nan
+        use_dir = math.isfinite(res) and abs(res) <= cfg.direction_gate
+        rows = 2 if use_dir else 1
+        H = np.zeros((rows, dim))
+        H[0, :2] = gg[0]
+        r = np.array([float(dd[0])] + ([res] if use_dir else []))
+        if use_dir:
+            if cfg.normal_jacobian:
+                H[1, :2] = da[0]
+            H[1, 2] = -1.0
+        R = np.diag(rvar[:rows])
+        S = H @ P @ H.T + R
+        K = np.linalg.solve(S, H @ P).T
+        x = x0 + K @ (-r - H @ (x0 - x))
+    if H is None or K is None:
+        return s, P, "flat", math.inf
+    # the MAP cost at the solution: prior Mahalanobis plus whitened residuals
+    dd, _, aa, _ = _direction_rows(esdf, x[None, :2])
+    rr = [float(dd[0]) ** 2 / rvar[0]]
+    if use_dir and not np.isnan(aa[0]):
+        ra = float((aa[0] - x[2] - fa + np.pi) % (2 * np.pi) - np.pi)
+        rr.append(ra * ra / rvar[1])
+    dx = x - x0
+    try:
+        prior = float(dx @ np.linalg.solve(P, dx))
+    except np.linalg.LinAlgError:
+        prior = float(dx @ np.linalg.pinv(P) @ dx)
+    cost = prior + sum(rr)
+    if cost > cfg.contact_gate:
+        return s, P, "gated", cost
+    ikh = np.eye(dim) - K @ H
+    R = np.diag(rvar[:H.shape[0]])
+    P = ikh @ P @ ikh.T + K @ R @ K.T
+    return x, 0.5 * (P + P.T), "used", cost

@@ -37,6 +37,7 @@ import numpy as np
 from graphbounce.core import checks
 from graphbounce.core.esdf import ESDF
 from graphbounce.core.geometry import unit_rows
+from graphbounce.core.impact import WINDOW_MODES
 from graphbounce.core.noise import OdometryNoise
 from graphbounce.errors import ConfigError, RunError
 from graphbounce.estimate import Estimate
@@ -64,8 +65,13 @@ class PFConfig:
         init: "gaussian" around the known start or "uniform" over free space (unknown start).
         initial_sigma_xy: start position 1-sigma (m) when the run gives no covariance.
         initial_sigma_yaw: start heading 1-sigma (rad) when the run gives no covariance (pose state).
-        slip_window: after a contact, odometry into the obstacle is slip and is removed, until the
-            robot stops pushing, at most this long (s; 0: off).
+        slip_window: after a contact, odometry into the obstacle is slip and is removed, at most
+            this long (s; 0: off); the smoother's impact windows (:mod:`graphbounce.core.impact`).
+        slip_window_mode: "auto" (a window ends when its slip tail, the mean over the last 0.06 s, is slower into the obstacle than
+            ``slip_speed``) or "fixed" (always ``slip_window``).
+        slip_speed: that speed (m/s).
+        slip_inflation: the removed motion becomes prediction noise along the contact normal (its
+            size as 1-sigma): the removal is right for slip, wrong for true motion.
         yaw_bias_sigma: 1-sigma of a per-particle heading-rate bias drawn at the start (rad/s; pose
             state; 0: none): the odometry heading's drift with time (a gyro bias).
         yaw_bias_jitter: 1-sigma added to each resampled particle's bias (rad/s).
@@ -76,6 +82,10 @@ class PFConfig:
         scale_jitter: 1-sigma added to each resampled particle's translation scale (fraction).
         sigma_d: contact distance standard deviation of Eq. 2 (m).
         sigma_f: force-direction standard deviation of Eq. 2 (on the unit-vector difference).
+        robust_floor: each term of Eq. 2 is floored at the Gaussian's value this many sigmas out
+            (``max(N(x; 0, s), N(k s; 0, s))``): a contact that no particle explains (a false
+            detection, a force direction tilted by friction or ringing) reweights the cloud by
+            at most ``exp(k^2 / 2)`` instead of pulling it to its tail (0: the plain Gaussian).
         use_direction: include the force-direction term of Eq. 2.
         normal_source: "normal" (ESDF normal field) or "gradient" (bilinear ESDF gradient, normalised).
         resample: "ess" (when ESS < ess_fraction * N) or "always" (after every update, the paper).
@@ -99,6 +109,9 @@ class PFConfig:
     initial_sigma_xy: float = 0.05
     initial_sigma_yaw: float = 0.02
     slip_window: float = 0.3
+    slip_window_mode: str = "auto"
+    slip_speed: float = 0.03
+    slip_inflation: bool = True
     yaw_bias_sigma: float = 0.002
     yaw_bias_jitter: float = 0.0003
     yaw_scale_sigma: float = 0.01
@@ -107,6 +120,7 @@ class PFConfig:
     scale_jitter: float = 0.001
     sigma_d: float = 0.02
     sigma_f: float = 0.05
+    robust_floor: float = 3.0
     use_direction: bool = True
     normal_source: str = "normal"
     resample: str = "ess"
@@ -142,13 +156,16 @@ class PFConfig:
         checks.positive(self, "noise_scale")
         checks.nonnegative(self, "yaw_bias_sigma", unit="rad/s")
         checks.nonnegative(self, "slip_window", unit="s")
+        checks.one_of(self, "slip_window_mode", WINDOW_MODES)
+        checks.nonnegative(self, "slip_speed", unit="m/s")
+        checks.nonnegative(self, "robust_floor")
         checks.nonnegative(self, "yaw_bias_jitter", unit="rad/s")
         checks.nonnegative(self, "yaw_scale_sigma", "yaw_scale_jitter", "scale_sigma", "scale_jitter")
         checks.one_of(self, "noise_calibration", ("measured", "profile"))
         checks.nonnegative(self, "measured_distance_factor")
         checks.positive(self, "max_contact_gap", unit="s")
         checks.one_of(self, "contact_source", ("auto", "imu", "bumper", "truth", "none"))
-        checks.flag(self, "use_direction", "collisionless", "snapshots")
+        checks.flag(self, "use_direction", "collisionless", "snapshots", "slip_inflation")
         checks.instance(self, "noise", OdometryNoise)
 
 
@@ -196,8 +213,9 @@ def _init_particles(run: Run, esdf: ESDF, cfg: PFConfig, rng: np.random.Generato
 def contact_log_likelihood(esdf: ESDF, xy: np.ndarray, heading: np.ndarray, directions: np.ndarray, cfg: PFConfig) -> np.ndarray:
     """Log of Eq. 2 (up to a constant) for particles at one contact step.
 
-    ``sum_j [-d_i^2 / (2 sigma_d^2) - |n_i - R(heading_i) f_j|^2 / (2 sigma_f^2)]`` over the contacts j
-    detected at this step, with ``d_i``/``n_i`` the ESDF value and outward normal at particle i.
+    ``sum_j [-min(d_i^2 / (2 sigma_d^2), c) - min(|n_i - R(heading_i) f_j|^2 / (2 sigma_f^2), c)]`` over
+    the contacts j detected at this step, with ``d_i``/``n_i`` the ESDF value and outward normal at
+    particle i and ``c = robust_floor^2 / 2`` (no cap when ``robust_floor`` is 0).
 
     Args:
         esdf: the signed distance field.
@@ -210,7 +228,8 @@ def contact_log_likelihood(esdf: ESDF, xy: np.ndarray, heading: np.ndarray, dire
         (N,) log-likelihoods.
     """
     dv, grad = esdf.query(xy)
-    loglik = -(0.5 / cfg.sigma_d**2) * dv * dv * len(directions)
+    cap = 0.5 * cfg.robust_floor**2 if cfg.robust_floor > 0 else math.inf
+    loglik = -np.minimum((0.5 / cfg.sigma_d**2) * dv * dv, cap) * len(directions)
     if cfg.use_direction and len(directions):
         nvec = esdf.normal(xy)[0] if cfg.normal_source == "normal" else unit_rows(grad)
         ch, sh = np.cos(heading), np.sin(heading)
@@ -218,7 +237,7 @@ def contact_log_likelihood(esdf: ESDF, xy: np.ndarray, heading: np.ndarray, dire
         for fb in np.asarray(directions, dtype=float):
             fx = ch * fb[0] - sh * fb[1]
             fy = sh * fb[0] + ch * fb[1]
-            loglik = loglik - inv2sf * ((nvec[:, 0] - fx) ** 2 + (nvec[:, 1] - fy) ** 2)
+            loglik = loglik - np.minimum(inv2sf * ((nvec[:, 0] - fx) ** 2 + (nvec[:, 1] - fy) ** 2), cap)
     return loglik
 
 
@@ -262,7 +281,12 @@ def localize_pf(
     cdir = unit_rows(cdir[:, :2]) if cdir.size else cdir
     order = np.argsort(cidx, kind="stable")
     cidx, cdir = cidx[order], cdir[order]
-    delta, slip_steps = slip_corrected_steps(steps, np.asarray(run.odom.pose, dtype=float)[:, 2], cidx, cdir, cfg.slip_window)
+    ctimes = np.asarray(cts.t, dtype=float)[keep][order] if len(cts) else np.zeros(0)
+    slip = slip_corrected_steps(steps, np.asarray(run.odom.pose, dtype=float)[:, 2], ctimes, cdir, cfg.slip_window,
+                                cfg.slip_window_mode, cfg.slip_speed)
+    delta, slip_steps = slip.delta, slip.changed
+    # removed slip as 1-sigma noise along the normal (body frame of the step's start), per step
+    slip_n = (np.sqrt(slip.var)[:, None] * slip.normal).astype(np.float32) if cfg.slip_inflation and slip.changed else None
     dr = compose_increments(np.asarray(run.initial_pose, dtype=float), delta) if run.initial_pose is not None else None
     if not pose_state and dr is None:
         raise RunError(f"{run.source}: PF state 'position' needs the initial pose for the dead-reckoned heading")
@@ -366,6 +390,11 @@ def localize_pf(
             if tscale is not None:
                 dx *= tscale[None, :]
                 dy *= tscale[None, :]
+            if slip_n is not None and np.any(slip_n[rows, 0] != 0.0) | np.any(slip_n[rows, 1] != 0.0):
+                a = rng.standard_normal((length, npart), dtype=np.float32)
+                sn = slip_n[rows]
+                dx += a * (c[:-1] * sn[:, 0:1] - s_[:-1] * sn[:, 1:2])
+                dy += a * (s_[:-1] * sn[:, 0:1] + c[:-1] * sn[:, 1:2])
             dx += exy[0]
             dy += exy[1]
             cth, sth = c[1:], s_[1:]

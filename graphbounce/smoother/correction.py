@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from graphbounce.core.impact import SlipTail, slip_step, window_expired
 from graphbounce.core.types import FloatArray
 from graphbounce.smoother.config import SmootherConfig
 
@@ -110,11 +111,8 @@ class _ImpactWindow:
     t0: float
     f: np.ndarray  # base_link force direction at t0
     yaw0: float  # corrected odom yaw at t0
+    tail: SlipTail  # the "auto" closing rule's recent steps
     removed: float = 0.0
-    recent: deque = None  # type: ignore[assignment]  # (dt s, signed inward m) of the latest steps
-
-    def __post_init__(self) -> None:
-        self.recent = deque()
 
 
 class OdometryCorrector:
@@ -157,46 +155,27 @@ class OdometryCorrector:
         imp = self._impact
         c = self.cfg
         if imp is not None and t > imp.t0:
-            if t - imp.t0 > c.impact_window + 1e-9:
+            if window_expired(t, imp.t0, c.impact_window):
                 self.close_impact(self.t_last)
             else:
-                rel = float(self.corr_last[2] - imp.yaw0)
-                cr, sr = math.cos(rel), math.sin(rel)
-                fx, fy = cr * imp.f[0] + sr * imp.f[1], -sr * imp.f[0] + cr * imp.f[1]
-                inward = -(step[0] * fx + step[1] * fy)
                 dt = t - self.t_last
+                inward, fx, fy = slip_step(step, imp.f, float(self.corr_last[2] - imp.yaw0))
                 if inward > 0.0:
-                    step[0] += inward * fx
-                    step[1] += inward * fy
                     var, ndir = inward**2, (fx, fy)
                     imp.removed += inward
-                if c.impact_window_mode == "auto" and dt > 0 and self._slip_ended(imp, dt, inward):
+                if c.impact_window_mode == "auto" and dt > 0 and imp.tail.ended(dt, inward):
                     self.close_impact(t)
         corr = _compose3(self.corr_last, step)
         self.raw_last, self.corr_last, self.t_last = np.asarray(raw, float).copy(), corr, t
         return corr, var, ndir
-
-    def _slip_ended(self, imp: _ImpactWindow, dt: float, inward: float) -> bool:
-        """Whether the wheels stopped slipping: the mean signed speed into the surface over the last
-        ``impact_close_span`` s of the window (at least ``IMPACT_CLOSE_STEPS`` odometry steps once
-        that many exist) is below ``impact_slip_speed``. A first step with no slip closes the
-        window at once (e.g. a false detection); later, one step alone is not enough: at 100 Hz a
-        noisy odometry's single step falls under the threshold by chance while the wheels still
-        turn into the wall."""
-        rec = imp.recent
-        rec.append((dt, inward))
-        span = self.cfg.impact_close_span
-        while len(rec) > IMPACT_CLOSE_STEPS and sum(d for d, _ in rec) - rec[0][0] >= span - 1e-9:
-            rec.popleft()
-        total_dt = sum(d for d, _ in rec)
-        return sum(i for _, i in rec) / total_dt < self.cfg.impact_slip_speed
 
     def start_impact(self, t: float, f: np.ndarray, yaw0: float) -> None:
         """Open an impact window at ``t`` (s) for force direction ``f`` (2,, base_link) at corrected yaw ``yaw0`` (rad)."""
         if self.cfg.impact_window <= 0:
             return
         self.close_impact(t)
-        self._impact = _ImpactWindow(t0=t, f=np.asarray(f, float).copy(), yaw0=yaw0)
+        tail = SlipTail(self.cfg.impact_close_span, self.cfg.impact_slip_speed, IMPACT_CLOSE_STEPS)
+        self._impact = _ImpactWindow(t0=t, f=np.asarray(f, float).copy(), yaw0=yaw0, tail=tail)
 
     def close_impact(self, t: float) -> None:
         """Close the open impact window (if any) at ``t`` (s)."""
