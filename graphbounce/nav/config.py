@@ -60,7 +60,11 @@ class NavConfig:
             gate, or whose runner-up hypothesis costs less than ``alt_cost_gap`` more than the
             best, is surprising: the covariance is inflated to cover the prediction (or the
             alternatives, moment-matched) and a confirming contact is required before arrival.
-        alt_cost_gap: hypothesis cost gap (chi^2 units) under which an alternative face counts.
+        alt_cost_gap: hypothesis cost gap (chi^2 units) under which an alternative face counts; a
+            contact the estimator settles on at a cost this much above the prior's best face is
+            moved to that face (per-face check of every contact).
+        hypothesis_gap: the per-face hypothesis search keeps faces within this cost of the best
+            (chi^2 units; at least ``alt_cost_gap``).
         restart_estimator: apply an inflation by restarting the online smoother from the current
             estimate with the inflated covariance as its prior (so the next contact's hypothesis
             search covers the alternatives); off: only the covariance the planner sees is inflated.
@@ -86,6 +90,12 @@ class NavConfig:
         confirm_after: the estimate is also doubtful at the goal when the robot has driven more
             than this far (m, by the estimate) since its last consistent contact (None: no such
             limit): the covariance of a long contact-free drive rests on the odometry model alone.
+        smoother_free_space: the online smoother's free-space factors during navigation ("none",
+            "near", "all"; None: the smoother configuration's own). Default "none": navigation
+            drives its estimate into walls on purpose (every bounce overshoots its expected contact
+            by up to ``miss_sigmas`` standard deviations), and a one-sided free-space factor on a
+            keyframe estimated inside an obstacle pulls it out along the ESDF gradient, which in
+            clutter points to another face (a silent wrong association, metres off).
     """
 
     threshold: float = 0.25
@@ -112,6 +122,7 @@ class NavConfig:
     miss_lateral_sigma: float = 0.15
     consistency_gate: float = 13.8
     alt_cost_gap: float = 4.0
+    hypothesis_gap: float = 9.0
     restart_estimator: bool = True
     arrive_max_uncertainty: float | None = None
     max_confirmations: int = 6
@@ -123,6 +134,8 @@ class NavConfig:
     recover_above: float | None = 2.0
     max_recoveries: int = 10
     confirm_after: float | None = 5.0
+
+    smoother_free_space: str | None = "none"
 
     def __post_init__(self) -> None:
         checks.positive(self, "threshold", "arrive_tolerance", "lookahead", unit="m")
@@ -146,7 +159,9 @@ class NavConfig:
         if self.arrive_max_uncertainty is not None:
             checks.positive(self, "arrive_max_uncertainty", unit="m")
         checks.nonnegative(self, "miss_lateral_sigma", unit="m")
-        checks.positive(self, "consistency_gate", "alt_cost_gap")
+        checks.positive(self, "consistency_gate", "alt_cost_gap", "hypothesis_gap")
+        if self.hypothesis_gap < self.alt_cost_gap:
+            raise ConfigError(f"NavConfig.hypothesis_gap must be >= alt_cost_gap ({self.alt_cost_gap}), got {self.hypothesis_gap!r}")
         checks.integer(self, "max_confirmations", minimum=0)
         checks.flag(self, "confirm_bump")
         checks.positive(self, "confirm_range", "confirm_prior_max", unit="m")
@@ -155,5 +170,7 @@ class NavConfig:
         if self.recover_above is not None:
             checks.positive(self, "recover_above")
         checks.integer(self, "max_recoveries", minimum=0)
+        if self.smoother_free_space is not None:
+            checks.one_of(self, "smoother_free_space", ("none", "near", "all"))
         if self.confirm_after is not None:
             checks.positive(self, "confirm_after", unit="m")

@@ -35,13 +35,14 @@ from typing import Any
 import numpy as np
 
 from graphbounce.core.esdf import ESDF
-from graphbounce.core.geometry import semi_major_sigma, wrap_angle
+from graphbounce.core.geometry import between, compose, semi_major_sigma, wrap_angle
 from graphbounce.detection import ContactDetector, DetectionConfig
 from graphbounce.nav.config import NavConfig
 from graphbounce.nav.estimators import Estimator
 from graphbounce.nav.records import NavLog
 from graphbounce.nav.robot import Robot
 from graphbounce.run import SensorBatch
+from graphbounce.smoother.hypotheses import Hypothesis, contact_hypotheses, face_hypotheses, grid_step, pose_cost, same_face
 
 
 def mahalanobis2(d: np.ndarray, cov: np.ndarray) -> float:
@@ -66,6 +67,22 @@ def mixture_cov(points: np.ndarray, costs: np.ndarray, cov: np.ndarray, center: 
     w = w / w.sum()
     d = p - np.asarray(center, float).reshape(1, 2)
     return np.asarray(cov, float).reshape(2, 2) + (w[:, None, None] * d[:, :, None] * d[:, None, :]).sum(axis=0)
+
+
+def face_update(esdf: ESDF, cov: np.ndarray, xy: np.ndarray, sigma_d: float) -> np.ndarray:
+    """The prior position covariance ``cov`` (2, 2, m^2) after a contact on the face at ``xy`` (map, m):
+    the Kalman update of a distance measurement (sigma ``sigma_d`` m) along the face's ESDF normal
+    (unchanged where the normal is unclear)."""
+    c = np.asarray(cov, float).reshape(2, 2)
+    n, _ = esdf.normal(np.asarray(xy, float).reshape(1, 2))
+    n = np.asarray(n, float).reshape(2)
+    nn = float(np.linalg.norm(n))
+    if nn < 0.3:
+        return c.copy()
+    n = n / nn
+    pn = c @ n
+    out = c - np.outer(pn, pn) / (float(n @ pn) + sigma_d**2)
+    return 0.5 * (out + out.T)
 
 
 class Controller:
@@ -99,12 +116,27 @@ class Controller:
         self.missed = 0
         self.inflations = 0
         self.unconfirmed = False
+        # inflations to apply: (extra position covariance (2, 2), shift (x, y[, yaw]), reason)
         self.pending: list[tuple[np.ndarray, np.ndarray, str]] = []
+        self._pending_yaw_var = 0.0  # heading variance the next restart must have at least (rad^2)
+        self._pending_pose: tuple[np.ndarray, np.ndarray] | None = None  # (pose to reset to (map), odometry pose then)
+        self._odom_pose = np.zeros(3)  # latest raw odometry pose (odom frame)
         self.confirm_bumps = 0
         self._aim: tuple[np.ndarray, float, float] | None = None  # (planned wall normal, expected distance m, sigma m) during a bounce
         self._driven = 0.0
         self.since_consistent = 0.0  # distance driven by the estimate since the last consistent contact (m)
         self._last_xy: np.ndarray | None = None
+        self.odom_dist = 0.0  # distance driven by the odometry (m)
+        self._odom_xy: np.ndarray | None = None
+        self.wrong_face = 0  # contacts the estimator settled on a worse face than the prediction's best (corrected)
+        self.ambiguous = 0  # contacts with an uncovered runner-up face
+        self._refresh()
+
+    # --- state -----------------------------------------------------------------------------------
+    def _refresh(self) -> None:
+        """Read the estimator's pose and position covariance once (after every change of the estimator)."""
+        self.pose = np.asarray(self.est.current_pose(), float)
+        self.cov = np.asarray(self.est.current_position_cov(), float)
 
     # --- sensing ---------------------------------------------------------------------------------
     def feed(self, batch: SensorBatch) -> int:
@@ -116,6 +148,11 @@ class Controller:
         odom, imu = batch.odom, batch.imu
         for j in range(len(odom)):
             self.est.add_odometry(float(odom.t[j]), odom.pose[j], odom.twist[j])
+            xy = np.asarray(odom.pose[j][:2], float)
+            if self._odom_xy is not None:
+                self.odom_dist += float(np.hypot(*(xy - self._odom_xy)))
+            self._odom_xy = xy
+            self._odom_pose = np.asarray(odom.pose[j], float).copy()
         new = 0
         if len(imu):
             self.est.add_gyro(np.asarray(imu.t, float), np.asarray(imu.gyro, float)[:, 2])
@@ -124,32 +161,78 @@ class Controller:
                 self.log.detections.append((float(ev.t), np.asarray(ev.direction, float), float(ev.magnitude)))
                 new += 1
         self.log.t.append(self.robot.now())
-        pose = self.est.current_pose()
+        self._refresh()
+        pose = self.pose
         if self._last_xy is not None and not new:
             self.since_consistent += float(np.linalg.norm(pose[:2] - self._last_xy))
         self._last_xy = pose[:2].copy()
-        self.log.est.append(pose)
-        self.log.cov.append(self.est.current_position_cov())
+        self.log.est.append(pose.copy())
+        self.log.cov.append(self.cov.copy())
         return new
 
+    def face_hypotheses(self, pose: np.ndarray, cov: np.ndarray, yaw_var: float, direction: np.ndarray) -> tuple[list[Hypothesis], float]:
+        """Per-face contact hypotheses of a contact felt along ``direction`` (base_link) from the
+        prediction ``pose`` (3,, map), ``cov`` (2, 2, m^2), ``yaw_var`` (rad^2): the best hypothesis
+        of each distinct wall face within ``hypothesis_gap`` of the best, best first, and the
+        search's grid step (m)."""
+        f = np.asarray(direction, float).reshape(2)
+        f = f / max(float(np.linalg.norm(f)), 1e-12)
+        sd, sn, nsig = self.est.contact_model()
+        hyps = contact_hypotheses(self.esdf, pose, cov, yaw_var, f, sd, sn, nsig, max_alternatives=8, alt_cost_gap=self.cfg.hypothesis_gap)
+        return face_hypotheses(self.esdf, hyps), grid_step(self.esdf, cov, nsig)
+
     def _contact(self, t: float, direction: np.ndarray) -> None:
-        """Pass one contact to the estimator and check its innovation against the prior covariance."""
-        before = self.est.current_pose()[:2]
-        cov = self.est.current_position_cov()
+        """Pass one contact to the estimator and check it against the per-face hypotheses of the prior.
+
+        The prior (the estimate, its position covariance and heading variance just before the
+        contact) is searched for the best pose on every wall face that explains the contact
+        (:meth:`face_hypotheses`). When the estimator settles on a position the prior explains
+        worse than the best face by more than ``alt_cost_gap`` (e.g. a Gauss-Newton slide across a
+        thin wall, or a contact attached without a search), its estimate is moved to the best face
+        and its covariance widened to the faces' mixture; when a runner-up face costs less than
+        ``alt_cost_gap`` more and the posterior does not cover it, the covariance is widened to
+        cover it; either leaves the estimate unconfirmed until a confirming contact.
+        """
+        pose_b = self.pose.copy()
+        before = pose_b[:2]
+        cov = self.cov.copy()
+        yaw_var = float(self.est.current_yaw_var())
         k = self.est.add_contact(t, direction)
         if k < 0 or not self.cfg.consistency:
             return
-        after = self.est.current_pose()[:2]
+        after = np.asarray(self.est.current_pose(), float)[:2]
+        post = np.asarray(self.est.current_position_cov(), float)
         d = after - before
         nis = mahalanobis2(d, cov)
         now = self.robot.now()
-        rec = self.est.last_contact()
-        hyps = list(rec.hypotheses) if rec is not None and rec.k == k else []
-        post = self.est.current_position_cov()
-        # alternatives almost as likely as the best that the posterior does not already cover
-        alts = [h for h in hyps[1:] if h.cost - hyps[0].cost < self.cfg.alt_cost_gap
+        faces, step = self.face_hypotheses(pose_b, cov, yaw_var, direction)
+        f = np.asarray(direction, float).reshape(2)
+        f = f / max(float(np.linalg.norm(f)), 1e-12)
+        sd, sn, _ = self.est.contact_model()
+        best = faces[0]
+        c_after = pose_cost(self.esdf, pose_b, cov, yaw_var, f, sd, sn, after, step)
+        gap = self.cfg.alt_cost_gap
+        if c_after > best.cost + gap and not same_face(self.esdf, best.pose, after):
+            # the estimator settled on a face the prior explains clearly worse than the best one:
+            # move it there, with the covariance of the faces' mixture about it
+            self.wrong_face += 1
+            sel = [h for h in faces if h.cost - best.cost < gap]
+            pts = np.array([h.pose[:2] for h in sel])
+            costs = np.array([h.cost for h in sel])
+            target = mixture_cov(pts, costs, face_update(self.esdf, cov, best.pose[:2], sd), best.pose[:2])
+            extra = target - post
+            self._pending_yaw_var = max(self._pending_yaw_var, yaw_var)
+            # the estimate is reset to the best face's pose carried forward by the odometry since
+            self._pending_pose = (np.asarray(best.pose, float).copy(), self._odom_pose.copy())
+            self.pending.append((extra, np.zeros(2),
+                                 f"contact settled {np.hypot(*(best.pose[:2] - after)):.2f} m from the best face (cost {c_after:.1f} vs {best.cost:.1f})"))
+            return
+        # runner-up faces almost as likely as the best that the posterior does not already cover
+        alts = [h for h in faces[1:] if h.cost - best.cost < gap
                 and mahalanobis2(np.asarray(h.pose[:2]) - after, post) > self.cfg.consistency_gate]
+        hyps = faces
         if alts:
+            self.ambiguous += 1
             sel = [hyps[0]] + alts
             pts = np.array([h.pose[:2] for h in sel])
             costs = np.array([h.cost for h in sel])
@@ -201,17 +284,24 @@ class Controller:
         if not self.pending:
             return
         extra = sum(e for e, _, _ in self.pending)
-        shift = sum(m for _, m, _ in self.pending)
-        self.est.inflate(extra, shift)
+        shift = sum(np.pad(np.asarray(m, float), (0, 3 - len(m))) for _, m, _ in self.pending)
+        if self._pending_pose is not None:
+            ref, odo = self._pending_pose
+            now_pose = compose(ref, between(odo, self._odom_pose))
+            shift = shift + np.array([*(now_pose[:2] - self.pose[:2]), float(wrap_angle(float(now_pose[2]) - float(self.pose[2])))])
+            self._pending_pose = None
+        self.est.inflate(extra, shift, self._pending_yaw_var or None)
+        self._pending_yaw_var = 0.0
+        self._refresh()
         self.inflations += 1
         self.unconfirmed = True
-        unc = float(semi_major_sigma(self.est.current_position_cov()))
+        unc = float(semi_major_sigma(self.cov))
         self.log.events.append((self.robot.now(), "inflate covariance (" + "; ".join(r for _, _, r in self.pending) + f"): uncertainty now {unc:.3f} m"))
         self.pending = []
 
     def step(self, vx_world: float, vy_world: float, yaw_target: float | None) -> int:
         """One control period with a desired map-frame velocity (m/s); returns new contacts."""
-        pose = self.est.current_pose()
+        pose = self.pose
         c, s = math.cos(pose[2]), math.sin(pose[2])
         bx = c * vx_world + s * vy_world
         by = -s * vx_world + c * vy_world
@@ -251,7 +341,7 @@ class Controller:
         u = seg / seg_len if seg_len > 1e-9 else np.zeros(2)
         limit = self.elapsed() + 3.0 * (seg_len + 1.0) / cfg.speed + 10.0
         while True:
-            p = self.est.current_pose()[:2]
+            p = self.pose[:2]
             d = target - p
             dist = float(np.linalg.norm(d))
             if dist < cfg.arrive_tolerance:
@@ -275,7 +365,7 @@ class Controller:
             if pred is not None and self.mode == "bounce" and seg_len > 1e-9:
                 frac = min(1.0, s_proj / seg_len)
                 expected = pred[0] + (pred[1] - pred[0]) * frac
-                unc = float(semi_major_sigma(self.est.current_position_cov()))
+                unc = float(semi_major_sigma(self.cov))
                 if unc > expected + cfg.replan_margin:
                     self.log.events.append((self.robot.now(), f"uncertainty {unc:.3f} m exceeds predicted {expected:.3f} m mid-segment: replan"))
                     return False, contacts
@@ -292,11 +382,11 @@ class Controller:
         """
         cfg = self.cfg
         self.planned += 1
-        p0 = self.est.current_pose()[:2]
+        p0 = self.pose[:2].copy()
         d = target - p0
         expected = float(np.linalg.norm(d))
         u = d / expected if expected > 1e-9 else -np.asarray(normal, float)
-        sigma_u = math.sqrt(max(float(u @ self.est.current_position_cov() @ u), 0.0))
+        sigma_u = math.sqrt(max(float(u @ self.cov @ u), 0.0))
         overshoot = max(cfg.bounce_overshoot, min(cfg.miss_sigmas * sigma_u, cfg.max_overshoot))
         nrm0 = np.asarray(normal, float).reshape(2)
         nn0 = float(np.linalg.norm(nrm0))
@@ -309,19 +399,19 @@ class Controller:
     def _bounce(self, target: np.ndarray, normal: np.ndarray, p0: np.ndarray, expected: float, u: np.ndarray, overshoot: float) -> tuple[bool, int]:
         """The drive of :meth:`bounce` (approach direction ``u``, contact expected ``expected`` m ahead)."""
         cfg = self.cfg
-        driven = 0.0
-        last = p0.copy()
+        # distance driven by the odometry (a jump of the estimate, e.g. a free-space factor pushing
+        # it out of an obstacle, is not driving)
+        odo0 = self.odom_dist
         limit = self.elapsed() + 3.0 * (expected + overshoot) / cfg.speed + 10.0
         while True:
-            p = self.est.current_pose()[:2]
-            driven += float(np.linalg.norm(p - last))
+            p = self.pose[:2]
+            driven = self.odom_dist - odo0
             self._driven = driven
-            last = p
             if self.elapsed() > limit and cfg.consistency:
                 # no contact and no progress (pushing against something the detector did not feel,
                 # or blocked): the estimate's motion no longer tells where the robot is
                 self.missed += 1
-                sig_u = math.sqrt(max(float(u @ self.est.current_position_cov() @ u), 0.0))
+                sig_u = math.sqrt(max(float(u @ self.cov @ u), 0.0))
                 s_iso = max(3.0 * sig_u, 0.2)
                 self.log.events.append((self.robot.now(), f"bounce towards ({target[0]:.2f}, {target[1]:.2f}) stalled after {driven:.2f} m of {expected:.2f} m"))
                 self._back_off(-u)
@@ -334,6 +424,7 @@ class Controller:
                 self.feed(self.robot.command(0.0, 0.0, 0.0, cfg.settle))
                 if cfg.miss_free_space:
                     self.est.add_free_space_observation(None, cfg.miss_margin)
+                    self._refresh()
                 if cfg.consistency:
                     # the wall was further along its normal than the estimate said: inflate along the normal
                     nrm = np.asarray(normal, float).reshape(2)
@@ -380,8 +471,8 @@ class Controller:
         Returns:
             (contact point of the robot centre (2,), outward wall normal (2,), distance m), map frame.
         """
-        p = self.est.current_pose()[:2]
-        cov = self.est.current_position_cov()
+        p = self.pose[:2]
+        cov = self.cov
         step = 0.5 * float(self.esdf.map.resolution)
         rng = range_m + 3.0 * float(semi_major_sigma(cov))
         ang = np.linspace(0.0, 2.0 * math.pi, 32, endpoint=False)
@@ -451,11 +542,11 @@ class Controller:
     def on_contact(self, planned: bool, normal: np.ndarray | None = None) -> None:
         """Record a contact, settle, and back off along the (estimated) normal."""
         cfg = self.cfg
-        pose = self.est.current_pose()
+        pose = self.pose
         self.contacts_seen += 1
         self.log.contacts.append({"t": self.robot.now(), "est_xy": pose[:2].copy(), "planned": planned})
         self.feed(self.robot.command(0.0, 0.0, 0.0, cfg.settle))
-        pose = self.est.current_pose()
+        pose = self.pose
         n, _ = self.esdf.normal(pose[:2])
         nn = float(np.linalg.norm(n))
         nrm = n / nn if nn > 0.3 else (np.asarray(normal, float) if normal is not None else np.zeros(2))

@@ -22,7 +22,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from graphbounce.core.geometry import between, compose, rot2
+from graphbounce.core.geometry import between, compose, rot2, wrap_angle
 from graphbounce.core.noise import OdometryNoise
 from graphbounce.smoother.online import OnlineSmoother
 
@@ -45,7 +45,11 @@ class Estimator(Protocol):
 
     def current_position_cov(self) -> np.ndarray: ...
 
-    def inflate(self, extra_cov: np.ndarray, shift: np.ndarray | None = None) -> None: ...
+    def current_yaw_var(self) -> float: ...
+
+    def contact_model(self) -> tuple[float, float, float]: ...
+
+    def inflate(self, extra_cov: np.ndarray, shift: np.ndarray | None = None, yaw_var: float | None = None) -> None: ...
 
     def last_contact(self) -> Any: ...
 
@@ -61,6 +65,7 @@ class DeadReckoningEstimator:
         self.noise = noise or OdometryNoise()
         c = np.asarray(initial_cov, dtype=float) if initial_cov is not None else np.diag([1e-4, 1e-4, 1e-4])
         self._cov = c[:2, :2].copy()
+        self._yaw_var = float(c[2, 2])
         self._odom0: np.ndarray | None = None
         self._last: tuple[float, np.ndarray] | None = None
         self._pose = self.initial_pose.copy()
@@ -102,16 +107,49 @@ class DeadReckoningEstimator:
         """(2, 2) position covariance in map (m^2)."""
         return self._cov.copy()
 
-    def inflate(self, extra_cov: np.ndarray, shift: np.ndarray | None = None) -> None:
-        """Add ``extra_cov`` (2, 2, map, m^2) to the position covariance and ``shift`` (2,) m to the position."""
+    def current_yaw_var(self) -> float:
+        """Heading variance (rad^2): the start's (dead reckoning does not grow it)."""
+        return self._yaw_var
+
+    def contact_model(self) -> tuple[float, float, float]:
+        """(contact distance sigma m, normal sigma rad, hypothesis search half-width in sigmas): the smoother's defaults."""
+        from graphbounce.smoother.config import SmootherConfig
+
+        c = SmootherConfig()
+        return float(c.contact_distance_sigma), float(c.contact_normal_sigma), float(c.hypothesis_sigmas)
+
+    def inflate(self, extra_cov: np.ndarray, shift: np.ndarray | None = None, yaw_var: float | None = None) -> None:
+        """Add ``extra_cov`` (2, 2, map, m^2) to the position covariance and ``shift[:2]`` (m) to the
+        position (a heading shift and ``yaw_var`` are ignored: dead reckoning keeps the odometry heading)."""
         self._cov = self._cov + np.asarray(extra_cov, float).reshape(2, 2)
         if shift is not None:
-            self.initial_pose[:2] += np.asarray(shift, float).reshape(2)
-            self._pose[:2] += np.asarray(shift, float).reshape(2)
+            sh = np.asarray(shift, float).reshape(-1)[:2]
+            self.initial_pose[:2] += sh
+            self._pose[:2] += sh
 
     def last_contact(self) -> None:
         """Always None: no contacts enter dead reckoning."""
         return None
+
+
+def free_point(esdf: Any, xy: np.ndarray, margin: float = 0.02, steps: int = 8) -> np.ndarray:
+    """``xy`` (2,, map, m) if it is free (ESDF >= 0), else the point reached by stepping out along
+    the ESDF normal until the ESDF is ``margin`` (at most ``steps`` steps; the robot's centre is
+    always in free space, so an estimate inside an obstacle is moved to the nearest free point)."""
+    p = np.asarray(xy, float).reshape(2).copy()
+    for _ in range(steps):
+        d, _ = esdf.query(p[None, :])
+        d0 = float(np.asarray(d).reshape(-1)[0])
+        if d0 >= 0.0:
+            return p
+        n, _ = esdf.normal(p[None, :])
+        n = np.asarray(n, float).reshape(2)
+        nn = float(np.linalg.norm(n))
+        if nn < 1e-6:
+            return np.asarray(xy, float).reshape(2).copy()
+        p = p + n / nn * (margin - d0)
+    d, _ = esdf.query(p[None, :])
+    return p if float(np.asarray(d).reshape(-1)[0]) >= 0.0 else np.asarray(xy, float).reshape(2).copy()
 
 
 class ConsistentSmoother:
@@ -184,6 +222,15 @@ class ConsistentSmoother:
         self._last_good = (np.asarray(self.smoother.current_pose(), float).copy(), cov.copy())
         return cov
 
+    def current_yaw_var(self) -> float:
+        """Heading variance (rad^2) of the current pose."""
+        return float(self.smoother.current_yaw_var())
+
+    def contact_model(self) -> tuple[float, float, float]:
+        """(contact distance sigma m, normal sigma rad, hypothesis search half-width in sigmas) of the smoother."""
+        c = self.smoother.cfg
+        return float(c.contact_distance_sigma), float(c.contact_normal_sigma), float(c.hypothesis_sigmas)
+
     def _recover(self) -> None:
         """The smoother's solver failed (gtsam raised an indeterminate linear system): restart it from
         the last pose and covariance the loop read, counted in ``solver_failures``."""
@@ -214,8 +261,10 @@ class ConsistentSmoother:
         cs = self.smoother.contacts
         return cs[-1] if cs else None
 
-    def inflate(self, extra_cov: np.ndarray, shift: np.ndarray | None = None) -> None:
-        """Make the position covariance larger by ``extra_cov`` (2, 2, map, m^2) and move the position by ``shift`` (2,, m).
+    def inflate(self, extra_cov: np.ndarray, shift: np.ndarray | None = None, yaw_var: float | None = None) -> None:
+        """Make the position covariance larger by ``extra_cov`` (2, 2, map, m^2) and move the pose by
+        ``shift`` ((2,) m, or (3,) m, m, rad with a heading change); the restart's heading variance
+        is at least ``yaw_var`` (rad^2) when given.
 
         With ``restart``: a new smoother starts at the current pose plus ``shift`` with the current
         covariance plus ``extra_cov`` as its prior (heading variance kept; body-frame tangent), fed
@@ -229,6 +278,11 @@ class ConsistentSmoother:
         old = self.smoother
         pose = np.asarray(old.current_pose(), float).copy()
         if shift is not None:
-            pose[:2] += np.asarray(shift, float).reshape(2)
+            sh = np.asarray(shift, float).reshape(-1)
+            pose[:2] += sh[:2]
+            if len(sh) > 2:
+                pose[2] = float(wrap_angle(float(pose[2]) + float(sh[2])))
+        pose[:2] = free_point(old.esdf, pose[:2])
         pmap = np.asarray(old.current_position_cov(), float) + self.extra_cov + extra
-        self._start_new(old, pose, pmap, float(old.current_yaw_var()))
+        yv = float(old.current_yaw_var())
+        self._start_new(old, pose, pmap, max(yv, float(yaw_var)) if yaw_var is not None else yv)

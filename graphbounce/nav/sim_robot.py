@@ -160,6 +160,8 @@ def navigate_sim(
 
         # the loop runs the IMU contact detector itself and passes contacts in
         sc = replace(smoother_config, detect_from_imu=False)
+        if cfg.smoother_free_space is not None:
+            sc = replace(sc, free_space=cfg.smoother_free_space)
         est = OnlineSmoother(esdf, start_arr, cov0, sc, mode=estimator)
     pl = planner or BouncePlanner(esdf, PlannerConfig(noise=noise))
     out = navigate(SimulatedRobot(sim), est, pl, np.asarray(goal, float), cfg, mode=planner_mode, drive=drive, detection=detection)
