@@ -315,7 +315,7 @@ def test_confirm_wall_picks_the_wall_along_the_uncertainty() -> None:
     q, n, dist = ctl.confirm_wall()
     assert abs(abs(n[1]) - 1.0) < 0.05 and abs(dist - (1.5 - r)) < 0.05, (q, n, dist)
     assert abs(q[0] - 4.5) < 0.05 and abs(abs(q[1] - 1.5) - (1.5 - r)) < 0.05
-    ctl.est = Est(np.diag([0.04, 1e-4]))
+    ctl = Controller(Bot(), Est(np.diag([0.04, 1e-4])), esdf, NavConfig(), "omni", "bounce", None, NavLog())
     q, n, dist = ctl.confirm_wall()
     assert n[0] < -0.95 and abs(dist - (1.5 - r)) < 0.05 and abs(q[0] - (6.0 - r)) < 0.05, (q, n, dist)
 
@@ -403,3 +403,129 @@ def test_stalled_bounce_backs_off_and_inflates() -> None:
     (extra, shift, _), = ctl.pending
     np.testing.assert_allclose(extra, np.eye(2) * max(3.0 * sigma, 0.2) ** 2)
     np.testing.assert_allclose(shift, 0.0)
+
+
+def two_shelves():
+    """A 6 m x 6 m room with two thin walls (0.1 m) across x = 1..5 at y = 1.5 and y = 3.0; with the
+    0.2 m robot radius the upward-facing faces the robot centre touches are y = 1.8 and y = 3.3."""
+    w = h = int(round(8.0 / RES))
+    x = (np.arange(w) + 0.5) * RES - 1.0
+    X, Y = np.meshgrid(x, x)
+    inside = (X > 0) & (X < 6) & (Y > 0) & (Y < 6)
+    walls = ~inside & (X > -0.2) & (X < 6.2) & (Y > -0.2) & (Y < 6.2)
+    for y0 in (1.5, 3.0):
+        walls |= (X > 1.0) & (X < 5.0) & (Y > y0) & (Y < y0 + 0.1)
+    return build_esdf(from_array(walls, RES, origin=(-1.0, -1.0, 0.0), unknown=~inside & ~walls))
+
+
+def test_face_hypotheses_one_per_face_and_pose_cost_on_the_same_scale() -> None:
+    """A contact felt along +y (yaw 0) from a prediction between two parallel faces: the grid search
+    returns several points, one best per face survives (y = 1.8 and y = 3.3), each face's cost is the
+    prediction's Mahalanobis distance to it (the contact terms near 0), and pose_cost gives a grid
+    hypothesis exactly its grid cost."""
+    from graphbounce.smoother.config import SmootherConfig
+    from graphbounce.smoother.hypotheses import contact_hypotheses, face_hypotheses, grid_step, pose_cost, same_face
+
+    esdf = two_shelves()
+    c = SmootherConfig()
+    pred = np.array([3.0, 2.55, 0.0])
+    cov = np.diag([0.01, 0.16])
+    f = np.array([0.0, 1.0])
+    hyps = contact_hypotheses(esdf, pred, cov, 1e-4, f, c.contact_distance_sigma, c.contact_normal_sigma, max_alternatives=8, alt_cost_gap=9.0)
+    faces = face_hypotheses(esdf, hyps)
+    assert len(faces) == 2 < len(hyps)
+    ys = sorted(float(h.pose[1]) for h in faces)
+    assert abs(ys[0] - 1.8) < 0.05 and abs(ys[1] - 3.3) < 0.05, ys
+    for h in faces:  # Mahalanobis distance to the face (0.75 m at sigma 0.4: 3.5) plus small contact terms
+        assert 3.0 < h.cost < 5.5, h.cost
+    assert not same_face(esdf, faces[0].pose, faces[1].pose)
+    assert same_face(esdf, np.array([2.0, 1.8]), np.array([4.0, 1.81]))  # along one face
+    step = grid_step(esdf, cov)
+    for h in hyps:
+        assert abs(pose_cost(esdf, pred, cov, 1e-4, f, c.contact_distance_sigma, c.contact_normal_sigma, h.pose[:2], step) - h.cost) < 1e-6
+    # the wrong side of a wall (normal against the felt force) costs far more
+    assert pose_cost(esdf, pred, cov, 1e-4, f, c.contact_distance_sigma, c.contact_normal_sigma, np.array([3.0, 2.8]), step) > 20.0
+
+
+class _FaceEst:
+    """A scripted estimator: ``add_contact`` moves the estimate to ``settle`` (map) with covariance ``post``."""
+
+    def __init__(self, pose, cov, settle, post):
+        self.pose = np.asarray(pose, float)
+        self.cov = np.asarray(cov, float)
+        self.settle = np.asarray(settle, float)
+        self.post = np.asarray(post, float)
+        self.inflated = []
+
+    def current_pose(self):
+        return self.pose.copy()
+
+    def current_position_cov(self):
+        return self.cov.copy()
+
+    def current_yaw_var(self):
+        return 1e-4
+
+    def contact_model(self):
+        from graphbounce.smoother.config import SmootherConfig
+
+        c = SmootherConfig()
+        return c.contact_distance_sigma, c.contact_normal_sigma, c.hypothesis_sigmas
+
+    def add_contact(self, t, direction):
+        self.pose = np.array([self.settle[0], self.settle[1], self.pose[2]])
+        self.cov = self.post.copy()
+        return 1
+
+    def last_contact(self):
+        return None
+
+    def inflate(self, extra, shift=None, yaw_var=None):
+        self.inflated.append((np.asarray(extra).copy(), None if shift is None else np.asarray(shift).copy(), yaw_var))
+        self.cov = self.cov + extra
+        if shift is not None:
+            sh = np.pad(np.asarray(shift, float), (0, 3 - len(shift)))
+            self.pose = self.pose + sh
+
+
+def _face_controller(est):
+    from graphbounce.nav.controller import Controller
+    from graphbounce.nav.records import NavLog
+
+    class Bot:
+        def now(self):
+            return 0.0
+
+    return Controller(Bot(), est, two_shelves(), NavConfig(), "omni", "bounce", None, NavLog())
+
+
+def test_contact_on_a_worse_face_is_reset_to_the_best_face() -> None:
+    """The prediction (3.0, 2.2), sigma 0.4 m along y, feels a contact along +y: the face y = 1.8 costs about 1,
+    the face y = 3.3 about 7.6. An estimator that settles on y = 3.3 (as a Gauss-Newton slide or a contact
+    attached without a search can) is reset to y = 1.8, with the prior's variance along the wall kept and
+    the variance along the normal that of a contact; the estimate is then unconfirmed."""
+    est = _FaceEst([3.0, 2.2, 0.0], np.diag([0.01, 0.16]), settle=[3.0, 3.3], post=np.diag([0.01, 1e-4]))
+    ctl = _face_controller(est)
+    ctl._contact(0.0, np.array([0.0, 1.0]))
+    assert ctl.wrong_face == 1 and len(ctl.pending) == 1
+    ctl.apply_pending()
+    assert ctl.unconfirmed and ctl.inflations == 1
+    assert abs(est.pose[1] - 1.8) < 0.05 and abs(est.pose[0] - 3.0) < 0.05, est.pose
+    assert abs(est.cov[0, 0] - 0.01) < 1e-3 and est.cov[1, 1] < 1e-3, est.cov
+    # the same contact settled on the best face: no reset, no inflation
+    est2 = _FaceEst([3.0, 2.2, 0.0], np.diag([0.01, 0.16]), settle=[3.0, 1.8], post=np.diag([0.01, 1e-4]))
+    ctl2 = _face_controller(est2)
+    ctl2._contact(0.0, np.array([0.0, 1.0]))
+    assert ctl2.wrong_face == 0 and ctl2.ambiguous == 0 and not ctl2.pending
+
+
+def test_runner_up_face_widens_the_covariance() -> None:
+    """Halfway between the two faces (costs about equal) the runner-up face is kept: the covariance grows
+    to the two faces' mixture (variance along y at least a quarter of their 1.5 m spacing squared)."""
+    est = _FaceEst([3.0, 2.55, 0.0], np.diag([0.01, 0.16]), settle=[3.0, 1.8], post=np.diag([0.01, 1e-4]))
+    ctl = _face_controller(est)
+    ctl._contact(0.0, np.array([0.0, 1.0]))
+    assert ctl.wrong_face == 0 and ctl.ambiguous == 1
+    ctl.apply_pending()
+    assert est.cov[1, 1] > 0.25 * 1.5**2 * 0.5, est.cov
+    assert abs(est.pose[1] - 1.8) < 1e-9  # the mean stays on the best face

@@ -288,7 +288,8 @@ class Controller:
         if self._pending_pose is not None:
             ref, odo = self._pending_pose
             now_pose = compose(ref, between(odo, self._odom_pose))
-            shift = shift + np.array([*(now_pose[:2] - self.pose[:2]), float(wrap_angle(float(now_pose[2]) - float(self.pose[2])))])
+            cur = np.asarray(self.est.current_pose(), float)
+            shift = shift + np.array([*(now_pose[:2] - cur[:2]), float(wrap_angle(float(now_pose[2]) - float(cur[2])))])
             self._pending_pose = None
         self.est.inflate(extra, shift, self._pending_yaw_var or None)
         self._pending_yaw_var = 0.0

@@ -276,4 +276,6 @@ def navigate(
         inflations=ctl.inflations,
         confirmations=confirmations,
         confirm_bumps=ctl.confirm_bumps,
+        wrong_face=ctl.wrong_face,
+        ambiguous=ctl.ambiguous,
     )

@@ -61,6 +61,9 @@ class NavOutcome:
             or ambiguous contacts); confirmations: confirming attempts at the goal (a bump of a nearby
             wall, or a re-plan under a lower threshold).
         confirm_bumps: nearby-wall bumps driven at the goal to confirm the estimate.
+        wrong_face: contacts the estimator settled on a face the prior explained clearly worse
+            than its best face (the loop reset the estimate to the best face).
+        ambiguous: contacts with a runner-up face the posterior did not cover (covariance widened).
     """
 
     arrived: bool
@@ -79,3 +82,5 @@ class NavOutcome:
     inflations: int = 0
     confirmations: int = 0
     confirm_bumps: int = 0
+    wrong_face: int = 0
+    ambiguous: int = 0

@@ -183,7 +183,8 @@ def nav_trial_job(job: NavJob) -> dict[str, Any]:
                 "reached": outcome == "success",
                 "start": start.tolist(), "goal": goal.tolist(), "straight_line_m": float(np.hypot(*(start[:2] - goal)))})
     row.update(nees_summary(trial))
-    row.update({"inflations": int(o.inflations), "confirmations": int(o.confirmations), "confirm_bumps": int(o.confirm_bumps)})
+    row.update({"inflations": int(o.inflations), "confirmations": int(o.confirmations), "confirm_bumps": int(o.confirm_bumps),
+                "wrong_face": int(o.wrong_face), "ambiguous": int(o.ambiguous)})
     return row
 
 
