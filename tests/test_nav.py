@@ -529,3 +529,20 @@ def test_runner_up_face_widens_the_covariance() -> None:
     ctl.apply_pending()
     assert est.cov[1, 1] > 0.25 * 1.5**2 * 0.5, est.cov
     assert abs(est.pose[1] - 1.8) < 1e-9  # the mean stays on the best face
+
+
+def test_seeded_depot_trial_that_failed_now_truly_succeeds() -> None:
+    """Navigation Monte Carlo trial depot, seed 16 (start (29.02, 5.18), goal (6.82, 1.78)): the confirming bump's
+    contact was attached to a keyframe without a hypothesis search and the smoother slid across the thin wall
+    to its far face, 0.75 m from the truth (NEES about 2900); the loop then found no plan from inside the
+    obstacle and stopped 1.4 m from the goal. With the per-face check the estimate is reset to the face the prior
+    explains best, a confirming contact follows, and the truth ends within the 0.3 m tolerance."""
+    from pathlib import Path
+
+    from graphbounce.reproduce.navigation import NavJob, nav_trial_job
+
+    depot = Path(__file__).resolve().parents[1] / "maps" / "depot" / "depot.yaml"
+    row = nav_trial_job(NavJob(str(depot), "depot", 16, "bounce"))
+    assert row["wrong_face"] >= 1, row
+    assert row["outcome"] == "success" and row["reached"] and row["believed_arrived"], row
+    assert row["final_error_m"] < 0.3 and row["final_estimate_error_m"] < 0.2, row
