@@ -170,16 +170,16 @@ class Controller:
         self.log.cov.append(self.cov.copy())
         return new
 
-    def face_hypotheses(self, pose: np.ndarray, cov: np.ndarray, yaw_var: float, direction: np.ndarray) -> tuple[list[Hypothesis], float]:
-        """Per-face contact hypotheses of a contact felt along ``direction`` (base_link) from the
-        prediction ``pose`` (3,, map), ``cov`` (2, 2, m^2), ``yaw_var`` (rad^2): the best hypothesis
-        of each distinct wall face within ``hypothesis_gap`` of the best, best first, and the
-        search's grid step (m)."""
+    def face_hypotheses(self, pose: np.ndarray, cov: np.ndarray, yaw_var: float, direction: np.ndarray) -> tuple[list[Hypothesis], list[Hypothesis], float]:
+        """Contact hypotheses of a contact felt along ``direction`` (base_link) from the prediction
+        ``pose`` (3,, map), ``cov`` (2, 2, m^2), ``yaw_var`` (rad^2): every hypothesis within
+        ``hypothesis_gap`` of the best (at least 0.25 m apart), the best of each distinct wall face
+        among them (both best first), and the search's grid step (m)."""
         f = np.asarray(direction, float).reshape(2)
         f = f / max(float(np.linalg.norm(f)), 1e-12)
         sd, sn, nsig = self.est.contact_model()
         hyps = contact_hypotheses(self.esdf, pose, cov, yaw_var, f, sd, sn, nsig, max_alternatives=8, alt_cost_gap=self.cfg.hypothesis_gap)
-        return face_hypotheses(self.esdf, hyps), grid_step(self.esdf, cov, nsig)
+        return hyps, face_hypotheses(self.esdf, hyps), grid_step(self.esdf, cov, nsig)
 
     def _contact(self, t: float, direction: np.ndarray) -> None:
         """Pass one contact to the estimator and check it against the per-face hypotheses of the prior.
@@ -189,9 +189,10 @@ class Controller:
         (:meth:`face_hypotheses`). When the estimator settles on a position the prior explains
         worse than the best face by more than ``alt_cost_gap`` (e.g. a Gauss-Newton slide across a
         thin wall, or a contact attached without a search), its estimate is moved to the best face
-        and its covariance widened to the faces' mixture; when a runner-up face costs less than
+        and its covariance widened to the hypotheses' mixture; when an alternative costs less than
         ``alt_cost_gap`` more and the posterior does not cover it, the covariance is widened to
-        cover it; either leaves the estimate unconfirmed until a confirming contact.
+        cover it (any hypothesis, also a second one on the same face); either leaves the estimate
+        unconfirmed until a confirming contact.
         """
         pose_b = self.pose.copy()
         before = pose_b[:2]
@@ -205,7 +206,7 @@ class Controller:
         d = after - before
         nis = mahalanobis2(d, cov)
         now = self.robot.now()
-        faces, step = self.face_hypotheses(pose_b, cov, yaw_var, direction)
+        hyps, faces, step = self.face_hypotheses(pose_b, cov, yaw_var, direction)
         f = np.asarray(direction, float).reshape(2)
         f = f / max(float(np.linalg.norm(f)), 1e-12)
         sd, sn, _ = self.est.contact_model()
@@ -216,7 +217,7 @@ class Controller:
             # the estimator settled on a face the prior explains clearly worse than the best one:
             # move it there, with the covariance of the faces' mixture about it
             self.wrong_face += 1
-            sel = [h for h in faces if h.cost - best.cost < gap]
+            sel = [h for h in hyps if h.cost - best.cost < gap]
             pts = np.array([h.pose[:2] for h in sel])
             costs = np.array([h.cost for h in sel])
             target = mixture_cov(pts, costs, face_update(self.esdf, cov, best.pose[:2], sd), best.pose[:2])
@@ -227,10 +228,11 @@ class Controller:
             self.pending.append((extra, np.zeros(2),
                                  f"contact settled {np.hypot(*(best.pose[:2] - after)):.2f} m from the best face (cost {c_after:.1f} vs {best.cost:.1f})"))
             return
-        # runner-up faces almost as likely as the best that the posterior does not already cover
-        alts = [h for h in faces[1:] if h.cost - best.cost < gap
+        # alternatives almost as likely as the best that the posterior does not already cover (every
+        # hypothesis, not one per face: along a rounded corner the normal pins the position, so two
+        # points of one face can both explain the contact)
+        alts = [h for h in hyps[1:] if h.cost - best.cost < gap
                 and mahalanobis2(np.asarray(h.pose[:2]) - after, post) > self.cfg.consistency_gate]
-        hyps = faces
         if alts:
             self.ambiguous += 1
             sel = [hyps[0]] + alts
