@@ -90,6 +90,10 @@ class NavConfig:
         confirm_after: the estimate is also doubtful at the goal when the robot has driven more
             than this far (m, by the estimate) since its last consistent contact (None: no such
             limit): the covariance of a long contact-free drive rests on the odometry model alone.
+        flat_face_widen: when every uncovered alternative of a contact lies on the best hypothesis'
+            own flat face (normals within 10 deg, offsets within 5 cm), widen the covariance along
+            the wall to the prior's update by a contact on that face, without marking the estimate
+            unconfirmed (the association is not in doubt); off: such a contact is ambiguous like any.
         smoother_free_space: the online smoother's free-space factors during navigation ("none",
             "near", "all"; None: the smoother configuration's own). Default "none": navigation
             drives its estimate into walls on purpose (every bounce overshoots its expected contact
@@ -136,6 +140,7 @@ class NavConfig:
     confirm_after: float | None = 5.0
 
     smoother_free_space: str | None = "none"
+    flat_face_widen: bool = True
 
     def __post_init__(self) -> None:
         checks.positive(self, "threshold", "arrive_tolerance", "lookahead", unit="m")
@@ -153,7 +158,7 @@ class NavConfig:
         if lo > hi:
             raise ConfigError(f"NavConfig.noise_scale_bounds must be (low, high) with low <= high, got {self.noise_scale_bounds!r}")
         checks.in_range(self, "noise_scale0", float(lo), float(hi))
-        checks.flag(self, "consistency", "restart_estimator")
+        checks.flag(self, "consistency", "restart_estimator", "flat_face_widen")
         if self.miss_sigma is not None:
             checks.positive(self, "miss_sigma", unit="m")
         if self.arrive_max_uncertainty is not None:

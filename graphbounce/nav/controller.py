@@ -119,6 +119,7 @@ class Controller:
         # inflations to apply: (extra position covariance (2, 2), shift (x, y[, yaw]), reason)
         self.pending: list[tuple[np.ndarray, np.ndarray, str]] = []
         self._pending_yaw_var = 0.0  # heading variance the next restart must have at least (rad^2)
+        self._widen_only: list[int] = []  # indices of pending entries that widen without doubting the estimate
         self._pending_pose: tuple[np.ndarray, np.ndarray] | None = None  # (pose to reset to (map), odometry pose then)
         self._odom_pose = np.zeros(3)  # latest raw odometry pose (odom frame)
         self.confirm_bumps = 0
@@ -233,7 +234,17 @@ class Controller:
         # points of one face can both explain the contact)
         alts = [h for h in hyps[1:] if h.cost - best.cost < gap
                 and mahalanobis2(np.asarray(h.pose[:2]) - after, post) > self.cfg.consistency_gate]
-        if alts:
+        if alts and self.cfg.flat_face_widen and all(same_face(self.esdf, best.pose, h.pose, 10.0, 0.05) for h in alts):
+            # every alternative lies on the best face itself (a flat wall): the association is not in
+            # doubt, only the position along the wall, which the posterior claims more precisely than a
+            # contact on that face can tell; widen it to the prior's update by that contact (no doubt)
+            self.ambiguous += 1
+            target = face_update(self.esdf, cov, best.pose[:2], sd)
+            w, v = np.linalg.eigh(0.5 * ((target - post) + (target - post).T))
+            extra = (v * np.clip(w, 0.0, None)) @ v.T
+            self._widen_only.append(len(self.pending))
+            self.pending.append((extra, np.zeros(2), f"contact on one flat face, {len(alts)} uncovered position(s) along it: widened along the wall"))
+        elif alts:
             self.ambiguous += 1
             sel = [hyps[0]] + alts
             pts = np.array([h.pose[:2] for h in sel])
@@ -297,7 +308,9 @@ class Controller:
         self._pending_yaw_var = 0.0
         self._refresh()
         self.inflations += 1
-        self.unconfirmed = True
+        if any(i not in self._widen_only for i in range(len(self.pending))):
+            self.unconfirmed = True
+        self._widen_only = []
         unc = float(semi_major_sigma(self.cov))
         self.log.events.append((self.robot.now(), "inflate covariance (" + "; ".join(r for _, _, r in self.pending) + f"): uncertainty now {unc:.3f} m"))
         self.pending = []
