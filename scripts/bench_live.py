@@ -24,7 +24,6 @@ Prints medians and percentiles, with ``uptime`` at start and end (the machine ma
 from __future__ import annotations
 
 import argparse
-import gc
 import json
 import math
 import os
@@ -40,6 +39,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from graphbounce.core.geometry import compose, inverse  # noqa: E402
+from graphbounce.io import rawmsg  # noqa: E402
 from graphbounce.live import messages as m  # noqa: E402
 from graphbounce.live.node import LiveConfig, LiveLocalizer  # noqa: E402
 from graphbounce.live.player import RecordedMessage, load_messages  # noqa: E402
@@ -71,40 +71,68 @@ def _set_stamp(buf: bytearray, t: float) -> None:
     struct.pack_into("<iI", buf, 4, ns // 1_000_000_000, ns % 1_000_000_000)
 
 
+def _gyro_z_offset(buf: bytes) -> int:
+    lay = rawmsg.read_layout(buf, m.IMU)
+    assert lay is not None
+    return lay.offsets["angular_velocity"] + 16
+
+
 def _odom_pose_offset(buf: bytes) -> int:
-    _, _, pos = m._fast_header(buf)  # noqa: SLF001 - the bench reuses the fixed layout
-    pos += (-(pos - 4)) % 4
-    n = struct.unpack_from("<I", buf, pos)[0]
-    end = pos + 4 + n
-    return end + (-(end - 4)) % 8
+    lay = rawmsg.read_layout(buf, m.ODOMETRY)
+    assert lay is not None
+    return lay.offsets["position"]
 
 
 def looped(base: list[RecordedMessage], seconds: float, bridge: np.ndarray | None = None) -> Iterator[RecordedMessage]:
     """``base`` repeated until ``seconds`` of message time, stamps and record times continued and
     each loop's odometry re-anchored at the previous loop's last odometry pose composed with
     ``bridge`` (the true motion from the tour's end pose back to its start pose: the tour ends at
-    its start position but turned, so the replayed robot turns back in place between loops)."""
+    its start position but turned, so the replayed robot turns back in place between loops).
+
+    The gyro turns too: the IMU samples strictly inside the one odometry period between loops get
+    the yaw rate whose trapezoidal integral (as the smoother integrates the gyro) is the bridge's
+    turn, so a smoother that fuses the gyro sees the same turn as the odometry."""
     bridge = np.zeros(3) if bridge is None else np.asarray(bridge, float)
     odo = [x for x in base if x.topic == "/odom"]
     first, last = m.decode_odometry(odo[0].payload), m.decode_odometry(odo[-1].payload)
     period = float(np.median(np.diff([m.decode_odometry(x.payload).t for x in odo[:200]])))
     span = last.t - first.t + period
     t_start = base[0].t
+    imu_t = np.array([m.decode_imu(x.payload).t for x in base if x.topic == "/imu"])
+    # the gap between loops on the continued timeline, relative to the last odometry stamp: (0, period)
+    rel = np.concatenate([imu_t[imu_t > last.t] - last.t, imu_t[imu_t < first.t] - first.t + period])
+    rel = np.concatenate([imu_t[imu_t <= last.t][-1:] - last.t, rel, imu_t[imu_t >= first.t][:1] - first.t + period])
+    inside = (rel > 0) & (rel < period)
+    if inside.any():  # the last one keeps its rate: the integral is extrapolated from it to the next odometry stamp
+        inside[np.flatnonzero(inside)[-1]] = False
+    w = np.zeros_like(rel)
+    w[1:-1] = 0.5 * (rel[2:] - rel[:-2])
+    extra = float(bridge[2] / w[inside].sum()) if inside.any() else 0.0  # rad/s added inside the gap
+    # which base IMU messages lie inside the gap: after the last odometry (their loop's tail) or
+    # before the first (the next loop's head)
+    stamp = {i: m.decode_imu(x.payload).t for i, x in enumerate(base) if x.topic == "/imu"}
+    lo, hi = (float(rel[inside].min()), float(rel[inside].max())) if inside.any() else (1.0, 0.0)
+    in_tail = {i for i, t in stamp.items() if lo - 1e-9 <= t - last.t <= hi + 1e-9}
+    in_head = {i for i, t in stamp.items() if lo - 1e-9 <= t - first.t + period <= hi + 1e-9}
     anchor = np.zeros(3)
     k = 0
     while True:
         shift = k * span
-        for x in base:
+        for i, x in enumerate(base):
             if k > 0 and x.topic == "/initialpose":
                 continue
             if x.t - t_start + shift >= seconds:
                 return
-            if k == 0:
+            turn = extra != 0.0 and (i in in_tail or (k > 0 and i in in_head))
+            if k == 0 and not turn:
                 yield x
                 continue
             buf = bytearray(x.payload)
             sec, ns = struct.unpack_from("<iI", buf, 4)
             _set_stamp(buf, sec + 1e-9 * ns + shift)
+            if turn:
+                off = _gyro_z_offset(x.payload)
+                struct.pack_into("<d", buf, off, struct.unpack_from("<d", x.payload, off)[0] + extra)
             if x.topic == "/odom":
                 off = _odom_pose_offset(x.payload)
                 d = struct.unpack_from("<7d", x.payload, off)
@@ -162,30 +190,17 @@ def latency_run(base: list[RecordedMessage], esdf: Any, bridge: np.ndarray, seco
     """Long replay into ``live``; latency percentiles overall and per block of message time."""
     sink, source, closers = _transports(transport)
     live = LiveLocalizer(esdf, sink, LiveConfig(estimator=estimator, imu_block_s=IMU_BLOCK_S[0]))
-    pauses: dict[int, list[float]] = {0: [], 1: [], 2: []}
-    t_gc = [0.0]
-
-    def on_gc(phase: str, info: dict[str, Any]) -> None:  # garbage-collector pauses (all threads stop)
-        if phase == "start":
-            t_gc[0] = time.perf_counter()
-        else:
-            pauses[int(info["generation"])].append(time.perf_counter() - t_gc[0])
-
-    gc.callbacks.append(on_gc)
     live.start()
-    # record the message time of each latency sample (latency lists are appended in publish order)
     rss0 = _rss_mb()
     info = replay(live, source, looped(base, seconds, bridge), rate)
     live.drain(600.0)
     live.stop()
-    gc.callbacks.remove(on_gc)
     s = live.summary()
     out: dict[str, Any] = {"seconds_of_data": seconds, "rate": rate, "estimator": estimator, "transport": transport,
                            "wall_s": info["wall_s"], "messages": info["messages"], "dropped": s["dropped_total"],
                            "rejected": s["rejected_total"], "keyframes": s["keyframes"], "contacts_used": s["contacts_used"],
                            "contacts_detected": s["contacts_detected"], "latency": s["latency"], "rss_mb": [rss0, _rss_mb()],
-                           "gc_pauses": {f"gen{g}": {"n": len(v), "max_ms": round(1e3 * max(v), 2) if v else None,
-                                                     "total_ms": round(1e3 * sum(v), 1)} for g, v in pauses.items()}}
+                           "gc_pauses": s["profile"]["gc"] if "profile" in s else {}, "profile": s.get("profile", {})}
     t, lat, at_c = live.latency_samples()
     blocks = []
     if t.size:
@@ -350,7 +365,13 @@ def main(argv: list[str] | None = None) -> int:
         print(f"latency replay: {lr['seconds_of_data'] / 3600:.2f} h of data at {lr['rate']:g}x ({lr['transport']}, {lr['estimator']}): "
               f"{lr['messages']} messages in {lr['wall_s']:.0f} s, dropped {lr['dropped']}, contacts {lr['contacts_used']}/{lr['contacts_detected']}, "
               f"RSS {lr['rss_mb'][0]} -> {lr['rss_mb'][1]} MB")
-        print("  garbage-collector pauses: " + "; ".join(f"{g} n={v['n']} max {v['max_ms']} ms" for g, v in lr["gc_pauses"].items()))
+        print("  garbage-collector pauses: " + "; ".join(f"{g} n={v['n']} p99 {v['p99_ms']} max {v['max_ms']} ms total {v['total_s']} s"
+                                                     for g, v in lr["gc_pauses"].items()))
+        print("  solver stages (wall time per call):")
+        for k, v in lr["profile"].get("stages", {}).items():
+            print(f"    {k:26s} n={v['n']:<8d} p50 {v['p50_ms']} ms  p99 {v['p99_ms']} ms  max {v['max_ms']} ms  total {v['total_s']} s")
+        for k, v in lr["profile"].get("breakdown", {}).items():
+            print(f"  latency components, {k} (mean ms): " + ", ".join(f"{a} {b}" for a, b in v.items()))
         for k in ("outside_contacts", "at_contacts"):
             print(f"  {k:17s} p50 {la[k]['p50_ms']:.2f} ms  p99 {la[k]['p99_ms']:.2f} ms  max {la[k]['max_ms']:.1f} ms  (n={la[k]['n']})")
         for b in lr["blocks"]:

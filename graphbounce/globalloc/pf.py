@@ -30,6 +30,16 @@ State: N particles ``(x, y, yaw)`` in ``map`` with weights. Fed in time order, o
   noise, the heading noise's lateral effect, the translation-scale and heading-rate-bias spreads),
   and, at the start, by lying inside the start region. ``reset_candidates * N`` candidates are
   resampled to N.
+* **Elsewhere mass**: the probability that the robot is not where the particles are (a kidnap, or
+  a truth the particles lost). At each contact (also while tracking, also for a contact that
+  fails the kidnap test and does not move the particles) it grows by ``elsewhere_hazard``,
+  then its Bayes update weighs the contact's likelihood under the particles (their weighted mean,
+  robust) against that of a pose uniform over the free space and heading (the distance factor
+  averaged over the free cells, the normal factor averaged over the heading in closed form). The
+  modes' probabilities are scaled by ``1 - elsewhere``. Before convergence, above ``elsewhere_reset`` (or when no
+  particle explains the contact) the set is re-drawn: that share from the contact manifold, the
+  rest from the updated particles, anchored at this contact (the contacts before it may belong to
+  another place).
 * **Dual draw** before convergence: after each contact's update and convergence test,
   ``dual_fraction`` of the particles is replaced by such a fresh draw (a mixture of two estimates
   of the same posterior); the next contact judges them with the others before they count. It keeps
@@ -40,7 +50,7 @@ State: N particles ``(x, y, yaw)`` in ``map`` with weights. Fed in time order, o
   (tracking, its covariance growing between contacts) while the top mode holds >=
   ``keep_probability``, until the kidnap test fires; :attr:`GlobalLocalizer.confident` (and each
   :class:`ContactOutcome`'s ``converged``) holds while it tracks with a top-mode 1-sigma position
-  semi-major axis <= ``keep_sigma_xy``.
+  semi-major axis <= ``keep_sigma_xy`` and its latest contact passed the kidnap test.
 * **Kidnap test** while converged: the normalised innovation of each contact under the top mode
   (prediction before the update; distance and normal-angle residuals with the mode covariance
   mapped through the ESDF gradient); a contact above ``kidnap_gate`` is a failure and does not
@@ -52,7 +62,7 @@ State: N particles ``(x, y, yaw)`` in ``map`` with weights. Fed in time order, o
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -63,7 +73,7 @@ from graphbounce.core.geometry import between
 from graphbounce.core.noise import OdometryNoise
 from graphbounce.errors import ConfigError
 from graphbounce.filters.resampling import effective_sample_size, systematic_resample
-from graphbounce.globalloc.modes import Mode, extract_modes
+from graphbounce.globalloc.modes import Mode, cluster_modes
 
 TWO_PI = 2.0 * math.pi
 
@@ -98,13 +108,21 @@ class GlobalConfig:
             grow between contacts) while the top mode holds at least this, until a kidnap is detected.
         kidnap_gate: chi-square (2 dof) of a contact under the top mode above which it counts as a
             failure of the tracked hypothesis (5.99: the 95 % quantile).
-        kidnap_window, kidnap_failures: the kidnap test: failures among the last contacts.
+        kidnap_window, kidnap_failures: the kidnap test: failures among the last contacts (with
+            independent contacts under the model, a per-contact failure rate ``a = 0.05`` at the
+            95 % gate and 2 of 3: a false alarm rate of ``3 a^2 (1 - a) + a^3 = 0.7 %`` per contact).
         dual_fraction: before convergence, this fraction of the particles is replaced at every
             contact by a fresh draw from the contact manifold weighted by all contacts since the
             anchor (the dual sample; 0 disables it): particles the filter lost near the truth come back.
         history_contacts: most past contacts the backward test of a fresh draw evaluates.
         keep_sigma_xy: while tracking, the filter reports itself converged only while the top
             mode's 1-sigma position semi-major axis is at most this [m] (else: tracking, unsure).
+        elsewhere_hazard: prior probability per contact that the robot is not where the particles
+            are (a kidnap, or a truth the particles lost): the "elsewhere" mass grows by this at
+            each contact before the contact's Bayes update [-].
+        elsewhere_reset: when the "elsewhere" mass exceeds this after a contact's update, the
+            particles are re-drawn as the mixture of the contact manifold (that share) and the
+            updated particles (the rest), anchored at that contact [-].
     """
 
     n_particles: int = 20000
@@ -139,6 +157,8 @@ class GlobalConfig:
     dual_fraction: float = 0.25
     history_contacts: int = 12
     keep_sigma_xy: float = 0.25
+    elsewhere_hazard: float = 0.02
+    elsewhere_reset: float = 0.5
 
     def __post_init__(self) -> None:
         checks.integer(self, "n_particles", "children", "reset_candidates", "path_points", "kidnap_window", "kidnap_failures",
@@ -148,10 +168,12 @@ class GlobalConfig:
                         "keep_sigma_xy")
         checks.nonnegative(self, "rough_xy", "rough_yaw", "yaw_scale_sigma", "xy_scale_sigma", "yaw_bias_sigma")
         checks.instance(self, "noise", OdometryNoise)
-        for name in ("outlier_probability", "ess_fraction", "converge_probability", "keep_probability"):
+        for name in ("outlier_probability", "ess_fraction", "converge_probability", "keep_probability", "elsewhere_reset"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and 0.0 < v <= 1.0):
                 raise ConfigError(f"GlobalConfig.{name} must be in (0, 1], got {v!r}")
+        if not (isinstance(self.elsewhere_hazard, (int, float)) and 0.0 <= self.elsewhere_hazard < 1.0):
+            raise ConfigError(f"GlobalConfig.elsewhere_hazard must be in [0, 1), got {self.elsewhere_hazard!r}")
         if not (isinstance(self.dual_fraction, (int, float)) and 0.0 <= self.dual_fraction < 1.0):
             raise ConfigError(f"GlobalConfig.dual_fraction must be in [0, 1), got {self.dual_fraction!r}")
         if self.kidnap_failures > self.kidnap_window:
@@ -231,6 +253,9 @@ class GlobalLocalizer:
         self._band: np.ndarray | None = None
         # contacts since the reset anchor: (stamp s, odometry pose at the contact, body-frame direction)
         self._hist: list[tuple[float, np.ndarray, np.ndarray]] = []
+        self.elsewhere = 0.0  # probability that the robot is not where the particles are
+        self._else_lik: float | None = None
+        self.mode_labels = np.zeros(n, dtype=np.int64)  # each particle's index in ``modes`` (-1: a negligible mode)
         self._update_modes()
 
     # --- inputs ------------------------------------------------------------------------------------
@@ -296,13 +321,23 @@ class GlobalLocalizer:
             # tracking and the top mode does not explain it: an outlier or the first sign of a kidnap;
             # it does not move the cloud (a robust update would drag the tracked mode towards whatever
             # part of its tail touches a wall and hide the kidnap from the next contacts' test)
-            chi2_best = float(self._chi2(self.xy, self.yaw, f).min())
+            chi2 = self.contact_chi2(self.xy, self.yaw, f)
+            chi2_best = float(chi2.min())
+            # the failed contact still weighs the hypothesis against "elsewhere" (it reports, not moves)
+            lw = np.log(np.maximum(self.w, 1e-300)) + self._robust_loglik(chi2)
+            self._update_elsewhere(float(np.logaddexp.reduce(lw)))
         else:
-            chi2_best = self._contact_update(f)
-            if not self.converged and chi2_best > cfg.gate:
-                # no particle explains it: the earlier contacts misled the filter (e.g. a false detection)
-                self._reset(f)
+            chi2_best, log_lpf, upd = self._contact_update(f, apply=False)
+            self._update_elsewhere(log_lpf)
+            if not self.converged and (chi2_best > cfg.gate or self.elsewhere > cfg.elsewhere_reset):
+                # the particles do not explain it (a kidnap, lost truth, or earlier contacts that misled
+                # the filter): re-draw, anchored here (earlier contacts may belong to another place)
+                share = 1.0 if chi2_best > cfg.gate else self.elsewhere
+                self._set_anchor(t, start=False)
+                self._reset(f, keep=None if share >= 1.0 else (upd, 1.0 - share))
                 reset = True
+            else:
+                self._resample(*upd)
         was = self.converged
         self._hist.append((t, self._odom_now.copy(), f.copy()))
         self._hist = self._hist[-cfg.history_contacts:]
@@ -340,8 +375,11 @@ class GlobalLocalizer:
 
     @property
     def confident(self) -> bool:
-        """Converged and the top mode's 1-sigma position semi-major axis within ``keep_sigma_xy``."""
-        return bool(self.converged and self.modes and self.modes[0].sigma_xy <= self.cfg.keep_sigma_xy)
+        """Converged, the top mode's 1-sigma position semi-major axis within ``keep_sigma_xy``, and the
+        latest contact not a failure of the kidnap test (a hypothesis that just failed its test is
+        tracked, not asserted, until a contact passes it or the test fires)."""
+        last_failed = bool(self._recent) and self._recent[-1][1]
+        return bool(self.converged and self.modes and self.modes[0].sigma_xy <= self.cfg.keep_sigma_xy and not last_failed)
 
     def top_pose(self) -> np.ndarray | None:
         """(3,) top mode's mean at the latest odometry (map), or None without modes."""
@@ -357,7 +395,7 @@ class GlobalLocalizer:
         """JSON-ready state: converged, converged_at_s, contacts_to_converge, kidnaps, resets, modes (top 10)."""
         return {"converged": bool(self.converged), "converged_at_s": self.converged_at,
                 "contacts_to_converge": self.contacts_to_converge, "contacts": self.contacts_total,
-                "kidnaps": list(self.kidnaps), "resets": list(self.resets),
+                "kidnaps": list(self.kidnaps), "resets": list(self.resets), "elsewhere": float(self.elsewhere),
                 "modes": [m.as_dict() for m in self.modes[:10]]}
 
     # --- internals ---------------------------------------------------------------------------------
@@ -440,19 +478,28 @@ class GlobalLocalizer:
         self.scale = scale[idx] + 0.05 * self._scale_sigmas() * self.rng.standard_normal((n, 3))
         self.w = np.full(n, 1.0 / n)
 
-    def _chi2(self, xy: np.ndarray, yaw: np.ndarray, f: np.ndarray) -> np.ndarray:
+    def contact_chi2(self, xy: np.ndarray, yaw: np.ndarray, f: np.ndarray, var_d: float | None = None,
+                     var_f: float | None = None) -> np.ndarray:
+        """Contact chi-square of poses ``xy`` (M, 2) m, ``yaw`` (M,) rad (map) for the body-frame force
+        direction ``f`` (2,): ``d^2 / var_d + |n - R(yaw) f|^2 / var_f`` (ESDF value ``d`` and outward
+        normal ``n`` at each pose); the variances default to ``sigma_d^2`` and ``sigma_f^2``."""
+        vd = self.cfg.sigma_d**2 if var_d is None else var_d
+        vf = self.cfg.sigma_f**2 if var_f is None else var_f
         dv = self.esdf.value(xy)
         nvec = self.esdf.normal(xy)[0]
         c, s = np.cos(yaw), np.sin(yaw)
         fx = c * f[0] - s * f[1]
         fy = s * f[0] + c * f[1]
-        return dv * dv / self.cfg.sigma_d**2 + ((nvec[:, 0] - fx) ** 2 + (nvec[:, 1] - fy) ** 2) / self.cfg.sigma_f**2
+        return dv * dv / vd + ((nvec[:, 0] - fx) ** 2 + (nvec[:, 1] - fy) ** 2) / vf
 
     def _robust_loglik(self, chi2: np.ndarray) -> np.ndarray:
         eps = self.cfg.outlier_probability
         return np.logaddexp(math.log1p(-eps) - 0.5 * chi2, math.log(eps) - 0.5 * self.cfg.gate) if eps < 1.0 else -0.5 * chi2
 
-    def _contact_update(self, f: np.ndarray) -> float:
+    def _contact_update(self, f: np.ndarray, apply: bool = True) -> tuple[float, float, tuple]:
+        """Kernel-split the particles, weight them by the robust contact likelihood of ``f``; returns
+        (best chi2, log of the particles' mean contact likelihood, the weighted set) and resamples
+        the set into the particles when ``apply``."""
         cfg = self.cfg
         k = cfg.children
         n = self.xy.shape[0]
@@ -463,13 +510,45 @@ class GlobalLocalizer:
         if k > 1:
             xy = xy + cfg.rough_xy * self.rng.standard_normal((n * k, 2))
             yaw = _wrap(yaw + cfg.rough_yaw * self.rng.standard_normal(n * k))
-        chi2 = self._chi2(xy, yaw, f)
+        chi2 = self.contact_chi2(xy, yaw, f)
         best = float(chi2.min())
-        lw = np.log(np.maximum(w, 1e-300)) + self._robust_loglik(chi2)
-        lw -= lw.max()
-        ww = np.exp(lw)
-        self._resample(ww / ww.sum(), xy, yaw, sc)
-        return best
+        lw = np.log(np.maximum(w / k, 1e-300)) + self._robust_loglik(chi2)
+        mx = float(lw.max())
+        ww = np.exp(lw - mx)
+        log_lpf = mx + math.log(float(ww.sum()))  # log of the weighted mean contact likelihood
+        upd = (ww / ww.sum(), xy, yaw, sc)
+        if apply:
+            self._resample(*upd)
+        return best, log_lpf, upd
+
+    def _update_elsewhere(self, log_lpf: float) -> None:
+        """Bayes update of the "elsewhere" mass for one contact: its hazard-grown prior, the contact's
+        log likelihood under the particles ``log_lpf`` (their weighted mean) against that of a pose
+        uniform over the free space."""
+        prior = self.elsewhere + self.cfg.elsewhere_hazard * (1.0 - self.elsewhere)
+        if prior <= 0.0:
+            self.elsewhere = 0.0
+            return
+        a = math.log(prior) + self._elsewhere_loglik()
+        b = math.log(max(1.0 - prior, 1e-300)) + log_lpf
+        self.elsewhere = float(math.exp(a - np.logaddexp(a, b)))
+
+    def _elsewhere_loglik(self) -> float:
+        """Log of the robust contact likelihood averaged over a pose uniform over the free space
+        (ESDF > 0) and a uniform heading: the distance factor averaged over the free cells, the
+        normal factor ``exp(-|n - R f|^2 / (2 sigma_f^2))`` averaged over the heading in closed form
+        (``exp(-1/s^2) I0(1/s^2)``, ``s = sigma_f``)."""
+        if self._else_lik is None:
+            from scipy.special import i0e
+
+            cfg = self.cfg
+            v = self.esdf.values
+            d = v[v > 0.0]
+            a_pos = float(np.mean(np.exp(-0.5 * d * d / cfg.sigma_d**2))) if d.size else 0.0
+            a_ang = float(i0e(1.0 / cfg.sigma_f**2))
+            eps = cfg.outlier_probability
+            self._else_lik = math.log((1.0 - eps) * a_pos * a_ang + eps * math.exp(-0.5 * cfg.gate))
+        return self._else_lik
 
     def _mode_chi2(self, mode: Mode, f: np.ndarray) -> float:
         """Normalised innovation (chi2, 2 dof) of a contact under ``mode``: distance and normal angle."""
@@ -519,15 +598,18 @@ class GlobalLocalizer:
         e = sq * self.rng.standard_normal(m)
         yaw = _wrap(yaw_star + e)
         lq = -0.5 * (e / sq) ** 2  # heading proposal (constants cancel)
-        lw = -0.5 * self._chi2(xy, yaw, f) - lq
+        lw = -0.5 * self.contact_chi2(xy, yaw, f) - lq
         lw += self._path_loglik(xy, yaw)
         lw += self._history_loglik(xy, yaw)
         return xy, yaw, lw
 
-    def _reset(self, f: np.ndarray) -> None:
-        """Draw the particles from the contact manifold of the current contact (see the module docstring)."""
+    def _reset(self, f: np.ndarray, keep: tuple[tuple, float] | None = None) -> None:
+        """Draw the particles from the contact manifold of the current contact (see the module
+        docstring); with ``keep = (weighted set, share)`` that share of the particles is resampled
+        from the weighted set instead (the mixture of the manifold and the updated particles)."""
         cfg = self.cfg
-        m = cfg.reset_candidates * cfg.n_particles
+        n = cfg.n_particles
+        m = cfg.reset_candidates * n
         xy, yaw, lw = self._candidates(f, m)
         lw -= lw.max()
         w = np.exp(lw)
@@ -535,7 +617,18 @@ class GlobalLocalizer:
         self._recent = []
         self.contacts_since_reset = 0
         self.resets.append(self._t_now)
+        self.elsewhere = 0.0
         self._resample(w / w.sum(), xy, yaw, self._scales(m))
+        if keep is not None:
+            (kw, kxy, kyaw, ksc), share = keep
+            k = int(round(share * n))
+            if k > 0:
+                idx = systematic_resample(kw, self.rng, n=k)
+                slot = self.rng.choice(n, size=k, replace=False)
+                self.xy[slot] = kxy[idx] + cfg.rough_xy * self.rng.standard_normal((k, 2))
+                self.yaw[slot] = _wrap(kyaw[idx] + cfg.rough_yaw * self.rng.standard_normal(k))
+                self.scale[slot] = ksc[idx]
+                self.contacts_since_reset = 0
 
     def _inject_dual(self, f: np.ndarray) -> None:
         """Replace ``dual_fraction`` of the (equally weighted, just resampled) particles by a fresh
@@ -583,7 +676,6 @@ class GlobalLocalizer:
         cum = np.concatenate([[0.0], np.cumsum(seg)])  # path length from the anchor (m)
         ptt = np.asarray(self._path_t) if self._path_t else np.array([self._t_now])
         c, s = np.cos(yaw), np.sin(yaw)
-        eps = cfg.outlier_probability
         for tk, ok, fk in self._hist:
             r = between(now, ok)
             i = int(np.clip(np.searchsorted(ptt, tk), 0, len(cum) - 1))
@@ -591,16 +683,8 @@ class GlobalLocalizer:
             var_xy, var_yaw = self._back_var(back, max(self._t_now - tk, 0.0))
             px = xy[:, 0] + c * r[0] - s * r[1]
             py = xy[:, 1] + s * r[0] + c * r[1]
-            pk = np.column_stack([px, py])
-            dv = self.esdf.value(pk)
-            nvec = self.esdf.normal(pk)[0]
-            yk = yaw + r[2]
-            ck, sk = np.cos(yk), np.sin(yk)
-            fx = ck * fk[0] - sk * fk[1]
-            fy = sk * fk[0] + ck * fk[1]
-            chi2 = (dv * dv / (cfg.sigma_d**2 + var_xy)
-                    + ((nvec[:, 0] - fx) ** 2 + (nvec[:, 1] - fy) ** 2) / (cfg.sigma_f**2 + var_yaw))
-            out += np.logaddexp(math.log1p(-eps) - 0.5 * chi2, math.log(eps) - 0.5 * cfg.gate)
+            chi2 = self.contact_chi2(np.column_stack([px, py]), yaw + r[2], fk, cfg.sigma_d**2 + var_xy, cfg.sigma_f**2 + var_yaw)
+            out += self._robust_loglik(chi2)
         return out
 
     def _path_loglik(self, xy: np.ndarray, yaw: np.ndarray) -> np.ndarray:
@@ -641,14 +725,17 @@ class GlobalLocalizer:
 
     def _update_modes(self) -> None:
         cfg = self.cfg
-        self.modes = extract_modes(self.xy, self.yaw, self.w, cfg.mode_cell_xy, cfg.mode_cell_yaw)
+        self.modes, self.mode_labels = cluster_modes(self.xy, self.yaw, self.w, cfg.mode_cell_xy, cfg.mode_cell_yaw)
+        if self.elsewhere > 0.0:  # the particles hold 1 - elsewhere of the probability
+            self.modes = [replace(m, probability=m.probability * (1.0 - self.elsewhere)) for m in self.modes]
         if not self.modes:
             self.converged = False
             return
         top = self.modes[0]
         if self.converged:
             # latched: tracking continues until the kidnap test fires or the ambiguity comes back
-            self.converged = top.probability >= cfg.keep_probability
+            # among the particles (their own share, before the elsewhere scaling)
+            self.converged = top.probability >= cfg.keep_probability * (1.0 - self.elsewhere)
             return
         ok = top.probability >= cfg.converge_probability and top.sigma_xy <= cfg.converge_sigma_xy and top.sigma_yaw <= cfg.converge_sigma_yaw
         if ok:

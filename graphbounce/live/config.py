@@ -42,6 +42,18 @@ class LiveConfig:
             or gyro) is decided from the first this-many seconds of odometry and IMU (s of stamps),
             as :func:`~graphbounce.smoother.gyro.detect_heading_source` decides it offline from the
             whole run; nothing is estimated before (the samples are held and then replayed).
+        gyro_noise_window: with a wheel heading from the profile and ``SmootherConfig.noise_measure``,
+            the gyro's white noise density is measured from the first this-many seconds of IMU
+            (odometry stamps; held and replayed as above); with ``auto``, from the heading window.
+        replay_slice_s: the held window is replayed in slices of about this much solver time (s),
+            between which the solver thread takes what arrived from the subscriber queue (so a short
+            queue does not overflow during the replay; what arrives is processed after it, in order).
+        gc_freeze: keep the garbage collector's full collections short: everything alive when the
+            solver starts (modules, map, typestore) is frozen out of collection (``gc.freeze``), and
+            again, after a young collection, every ``gc_freeze_every`` s (wall clock) when the solver
+            is idle; the collector then scans only what was made since (objects frozen while in a
+            reference cycle are freed at exit only: ``live`` keeps its long-lived data acyclic).
+        gc_freeze_every: that period (s).
     """
 
     odom_topic: str = "/odom"
@@ -65,11 +77,16 @@ class LiveConfig:
     imu_block_s: float = 0.1
     sync_wait: float = 0.2
     heading_window: float = 10.0
+    gyro_noise_window: float = 2.0
+    replay_slice_s: float = 0.005
+    gc_freeze: bool = True
+    gc_freeze_every: float = 30.0
 
     def __post_init__(self) -> None:
         if self.estimator not in ESTIMATORS:
             raise ConfigError(f"LiveConfig.estimator: expected one of {ESTIMATORS}, got {self.estimator!r}")
-        for name in ("pose_rate", "transform_tolerance", "min_gap", "prestart_buffer", "sync_wait", "imu_block_s", "heading_window"):
+        for name in ("pose_rate", "transform_tolerance", "min_gap", "prestart_buffer", "sync_wait", "imu_block_s", "heading_window",
+                     "gyro_noise_window", "gc_freeze_every", "replay_slice_s"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise ConfigError(f"LiveConfig.{name}: expected a finite number >= 0, got {v}")

@@ -19,6 +19,8 @@ Every case of what the network does is counted in :meth:`LiveLocalizer.summary`.
 from __future__ import annotations
 
 import dataclasses
+import gc
+import math
 import threading
 import time
 from collections import Counter
@@ -32,6 +34,7 @@ from graphbounce.errors import RunError
 from graphbounce.live.config import ESTIMATORS, LiveConfig
 from graphbounce.live.estimation import Estimation, Segment
 from graphbounce.live.ingest import Intake
+from graphbounce.live.profile import Profile
 from graphbounce.live.publish import Outputs, quantiles
 from graphbounce.live.transport import Received, Transport
 from graphbounce.smoother.config import SmootherConfig
@@ -69,13 +72,15 @@ class LiveLocalizer:
         self.cfg = config or LiveConfig()
         self.status = status or (lambda s: None)
         smoother_cfg = dataclasses.replace(smoother_config or SmootherConfig(), detect_from_imu=False)
-        self.outputs = Outputs(self.cfg)
+        self.profile = Profile()
+        self.outputs = Outputs(self.cfg, prof=self.profile)
         self.estimation: Estimation
         say = self._say  # reads self.status at each call (it may be replaced after construction)
-        self.intake = Intake(self.cfg, self._on_odom, self._on_imu, self._on_initial_pose, say)
+        self.intake = Intake(self.cfg, self._on_odom, self._on_imu, self._on_initial_pose, say, self.profile)
         self.estimation = Estimation(esdf, self.cfg, smoother_cfg, detection_config or DetectionConfig(), self.outputs,
-                                     self.intake.offset, say)
+                                     self.intake.offset, say, self.profile)
         self._busy = False
+        self._frozen_at = -float("inf")
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._initial = (None if initial_pose is None else np.asarray(initial_pose, float).reshape(3),
@@ -107,6 +112,9 @@ class LiveLocalizer:
         else:
             self.status(f"waiting for an initial pose on {c.initialpose_topic} (geometry_msgs/PoseWithCovarianceStamped "
                         f"in '{c.map_frame}', e.g. RViz's '2D Pose Estimate'), or pass --initial-pose X Y YAW")
+        self.profile.install()
+        if c.gc_freeze:
+            self._freeze()
         self._thread = threading.Thread(target=self._loop, name="graphbounce-live-solver", daemon=True)
         self._thread.start()
         for topic in self.intake.topics:
@@ -115,7 +123,7 @@ class LiveLocalizer:
     def drain(self, timeout: float = 30.0) -> bool:
         """Wait until every queued sample is processed (True) or ``timeout`` s pass (False)."""
         end = time.monotonic() + timeout
-        while self.intake.queued or self._busy or self.intake.merging:
+        while self.intake.queued or self._busy or self.intake.merging or self.estimation.backlog:
             if time.monotonic() > end:
                 return False
             time.sleep(0.002)
@@ -131,6 +139,10 @@ class LiveLocalizer:
         self.intake.wake.set()
         if self._thread is not None:
             self._thread.join(timeout)
+        if not self.running:
+            self.profile.uninstall()
+            if self.cfg.gc_freeze:
+                gc.unfreeze()  # the collector sees everything again (cycles made meanwhile are freed)
         return not self.running
 
     @property
@@ -143,11 +155,25 @@ class LiveLocalizer:
         """Whether an initial pose has been received."""
         return bool(self.estimation.segments)
 
+    def _freeze(self) -> None:
+        """A young collection, then everything alive is frozen out of the collector (``gc.freeze``)."""
+        t0 = time.perf_counter()
+        gc.collect(1)
+        gc.freeze()
+        self._frozen_at = time.monotonic()
+        self.profile.add("gc freeze (idle)", time.perf_counter() - t0)
+
     def _loop(self) -> None:
         intake = self.intake
+        freeze = self.cfg.gc_freeze
         while not self._stop.is_set():
             self._busy = True
-            rs = intake.take()
+            # during a replay of the held window what arrives waits behind it, up to the queue's bound
+            rs = intake.take() if self.estimation.behind < self.cfg.queue_size else []
+            self.profile.t_take = time.perf_counter()
+            if not rs and self.estimation.backlog:  # replaying the held window: the next slice
+                self._work()
+                continue
             if not rs:
                 if intake.merging:  # idle: release what a now-silent stream was holding back
                     try:
@@ -155,24 +181,37 @@ class LiveLocalizer:
                     except Exception:  # noqa: BLE001 - never stop the localizer
                         intake.errors += 1
                         intake.drop_merge()
+                if freeze and time.monotonic() - self._frozen_at >= self.cfg.gc_freeze_every and not intake.queued:
+                    self._freeze()
                 self._busy = False
                 intake.wake.wait(0.05)
                 intake.wake.clear()
                 continue
             intake.handle(rs)
+            if self.estimation.backlog:
+                self._work()
         try:
             self._finish()
         except Exception:  # noqa: BLE001
             intake.errors += 1
         self._busy = False
 
+    def _work(self) -> None:
+        try:
+            self.estimation.work(self.cfg.replay_slice_s)
+        except Exception:  # noqa: BLE001 - never stop the localizer
+            self.intake.errors += 1
+            self.intake.rejected["replay: internal error"] += 1
+
     def handle(self, r: Received | list[Received]) -> None:
         """Check, decode and process samples (solver thread; public for synchronous use in tests)."""
+        self.profile.t_take = time.perf_counter()
         self.intake.handle(r if isinstance(r, list) else [r])
 
     def flush(self) -> None:
         """Process every held sample now (synchronous use; the solver thread does it when idle)."""
         self.intake.release(True)
+        self.estimation.work(math.inf)
 
     def _finish(self) -> None:
         """End of the stream: process everything, then what the estimation still holds."""
@@ -260,6 +299,7 @@ class LiveLocalizer:
             "published": dict(self.outputs.published),
             "notes": dict(ink.notes),
             "heading_source": est.heading,
+            "gyro_noise": est.gyro_noise_info,
             **est.counts(),
             "restarts": {k: v.restarts for k, v in ink.streams.items()},
             "gaps": {k: {"count": v.gaps, "seconds": round(v.gap_s, 3)} for k, v in ink.streams.items()},
@@ -268,4 +308,17 @@ class LiveLocalizer:
             "queue_size": c.queue_size,
             "queue_max": ink.queue_max,
             "internal_errors": ink.errors,
+            "profile": self.profile_summary(lat, at_c),
         }
+
+    def profile_summary(self, lat: np.ndarray | None = None, at_c: np.ndarray | None = None) -> dict[str, Any]:
+        """Stage timings, collector pauses, and the mean latency components of all poses published
+        outside contacts and of those at or above that latency's 99th percentile."""
+        if lat is None or at_c is None:
+            _, lat, at_c = self.latency_samples()
+        out = self.profile.summary()
+        out["breakdown"] = {"outside_contacts": self.profile.breakdown(~at_c)}
+        if np.any(~at_c):
+            p99 = float(np.percentile(lat[~at_c], 99))
+            out["breakdown"]["outside_contacts_p99_and_above"] = self.profile.breakdown(~at_c & (lat >= p99))
+        return out

@@ -52,21 +52,26 @@ class BatchResult:
                 "outliers_removed": self.outliers_removed, "active": list(self.active), "scales": dict(self.scales)}
 
 
-def _reinit_from(kg: KeyframeGraph, values: gtsam.Values, kp: int, k0: int, new: np.ndarray, calib: np.ndarray | None) -> gtsam.Values:
-    """Copy of ``values`` re-initialised for a contact hypothesis: X(k0) = ``new``, later keyframes by
-    dead reckoning from it (the preintegrated odometry, calibration-corrected), keyframes after the
-    previous contact ``kp`` ramp linearly from their value to the dead-reckoned one (all of 0..k0
-    dead-reckoned backwards when kp < 0)."""
+def _reinit_from(kg: KeyframeGraph, values: gtsam.Values, kp: int, k0: int, new: np.ndarray, calib: np.ndarray | None,
+                 last: int | None = None) -> gtsam.Values:
+    """Copy of ``values`` re-initialised for a contact hypothesis: X(k0) = ``new``, later keyframes
+    (up to ``last``, default the last keyframe) by dead reckoning from it (the preintegrated
+    odometry, calibration-corrected), keyframes after the previous contact ``kp`` ramp linearly
+    from their value to the dead-reckoned one (all of 0..k0 dead-reckoned backwards when kp < 0)."""
     out = gtsam.Values(values)
-    z = [corrected_delta(b.delta, b.jac, calib) if calib is not None else b.delta for b in kg.betweens]
+    bw = kg.betweens
+
+    def z(k: int) -> np.ndarray:
+        return corrected_delta(bw[k].delta, bw[k].jac, calib) if calib is not None else bw[k].delta
+
     q = np.asarray(new, float)
     out.update(X(k0), gtsam.Pose2(*q))
-    for k in range(k0 + 1, kg.num_keyframes):
-        q = compose(q, z[k - 1])
+    for k in range(k0 + 1, (kg.num_keyframes - 1 if last is None else last) + 1):
+        q = compose(q, z(k - 1))
         out.update(X(k), gtsam.Pose2(*q))
     q = np.asarray(new, float)
     for k in range(k0 - 1, max(kp, -1), -1):
-        q = compose(q, between(z[k], np.zeros(3)))  # X(k) = X(k+1) * z_k^-1
+        q = compose(q, between(z(k), np.zeros(3)))  # X(k) = X(k+1) * z_k^-1
         p = values.atPose2(X(k))
         pa = np.array([p.x(), p.y(), p.theta()])
         a = 1.0 if kp < 0 else (k - kp) / (k0 - kp)
@@ -76,19 +81,77 @@ def _reinit_from(kg: KeyframeGraph, values: gtsam.Values, kp: int, k0: int, new:
     return out
 
 
-def _optimize(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, cfg: SmootherConfig, optimizer: str | None = None) -> gtsam.Values:
-    opt = optimizer or cfg.batch_optimizer
-    if opt == "gn":
+def _gauss_newton(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, cfg: SmootherConfig) -> gtsam.Values:
+    """Gauss-Newton exactly as ``gtsam.GaussNewtonOptimizer`` iterates it (linearize, COLAMD +
+    Cholesky-preferring multifrontal solve, retract; stop on a relative error decrease below 1e-6,
+    an absolute one below 1e-5, or ``batch_max_iterations``), but every Python ``CustomFactor`` is
+    evaluated on a Values holding only its own keys: gtsam copies the whole Values into each
+    Python callback, which made a linearization O(keyframes x Python factors)."""
+    native = gtsam.NonlinearFactorGraph()
+    custom: list[tuple[Any, list[int]]] = []
+    for i in range(graph.size()):
+        f = graph.at(i)
+        if f is None:
+            continue
+        if isinstance(f, gtsam.CustomFactor):
+            custom.append((f, list(f.keys())))
+        else:
+            native.add(f)
+    if not custom:
         p = gtsam.GaussNewtonParams()
         p.setMaxIterations(cfg.batch_max_iterations)
         p.setRelativeErrorTol(1e-6)
         return gtsam.GaussNewtonOptimizer(graph, values, p).optimize()
+
+    def own(v: gtsam.Values, keys: list[int]) -> gtsam.Values:
+        out = gtsam.Values()
+        for key in keys:
+            if chr(gtsam.Symbol(key).chr()) == "x":
+                out.insert(key, v.atPose2(key))
+            else:
+                out.insert(key, v.atVector(key))
+        return out
+
+    def error(v: gtsam.Values) -> float:
+        return float(native.error(v)) + sum(float(f.error(own(v, ks))) for f, ks in custom)
+
+    cur = values
+    err = error(cur)
+    for _ in range(cfg.batch_max_iterations):
+        lin = native.linearize(cur)
+        for f, ks in custom:
+            lin.push_back(f.linearize(own(cur, ks)))
+        cur = cur.retract(lin.optimize())
+        new = error(cur)
+        dec = err - new
+        if not np.isfinite(new) or dec <= 1e-5 or dec / err <= 1e-6:
+            break
+        err = new
+    return cur
+
+
+def _optimize(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, cfg: SmootherConfig, optimizer: str | None = None) -> gtsam.Values:
+    opt = optimizer or cfg.batch_optimizer
+    if opt == "gn":
+        return _gauss_newton(graph, values, cfg)
     if opt == "lm":
         p = gtsam.LevenbergMarquardtParams()
         p.setMaxIterations(cfg.batch_max_iterations)
         p.setRelativeErrorTol(1e-6)
         return gtsam.LevenbergMarquardtOptimizer(graph, values, p).optimize()
     raise ConfigError(f"SmootherConfig.batch_optimizer: expected 'gn' or 'lm', got {cfg.batch_optimizer!r}")
+
+
+def _optimize_linear(kg: KeyframeGraph, sc: dict[str, float], active: list[bool], calib: np.ndarray, values: gtsam.Values,
+                     cfg: SmootherConfig, rounds: int = 2) -> tuple[gtsam.Values, gtsam.NonlinearFactorGraph]:
+    """Optimise the calibrated graph with its odometry factors as native linearizations
+    (:meth:`KeyframeGraph.linear_between_factor`), re-linearized at the solution ``rounds`` times;
+    returns the solution and the graph linearized at it (whose error and linearization there are
+    the calibrated graph's exactly)."""
+    cur = values
+    for _ in range(rounds):
+        cur = _optimize(kg.build(sc, active, calib, linear_at=cur), cur, cfg)
+    return cur, kg.build(sc, active, calib, linear_at=cur)
 
 
 def _sub(v: gtsam.Values, w: tuple[int, int] | None) -> gtsam.Values:
@@ -185,7 +248,7 @@ def batch_solve(kg: KeyframeGraph, start: gtsam.Values, scales: dict[str, float]
                     continue
                 tried += 1
                 kp_w = kp if (w is None or kp < 0) else max(kp, w[0])
-                start_v = _sub(_reinit_from(kg, best, kp_w, r.k, h.pose, calib), w)
+                start_v = _sub(_reinit_from(kg, best, kp_w, r.k, h.pose, calib, None if w is None else w[1]), w)
                 if w is not None and w[1] < kg.num_keyframes - 1:
                     start_v.update(X(w[1]), best.atPose2(X(w[1])))
                 cand = _optimize(wide, start_v, cfg, cfg.hypothesis_optimizer)
@@ -222,11 +285,13 @@ def batch_solve(kg: KeyframeGraph, start: gtsam.Values, scales: dict[str, float]
                 removed += 1
                 if w is None:
                     g = g2
-    graph = build(1.0, False, active)
     if calib is not None:
         best = gtsam.Values(best)
         best.insert(C(0), init.atVector(C(0)))
-    best = _optimize(graph, best, cfg)
+        best, graph = _optimize_linear(kg, sc, active, calib, best, cfg)
+    else:
+        graph = build(1.0, False, active)
+        best = _optimize(graph, best, cfg)
     return BatchResult(values=best, graph=graph, error=float(graph.error(best)), active=active, scales=dict(sc),
                        alternatives_tried=tried, alternatives_taken=taken, outliers_removed=removed)
 
@@ -284,8 +349,12 @@ def fit_noise(kg: KeyframeGraph, values: gtsam.Values, active: list[bool], scale
                 scaled.append(ScaledFactor(tag.index, ("contact_d",), (np.eye(1),), robust=True))
             else:
                 scaled.append(ScaledFactor(tag.index, ("contact_n",), (np.eye(2),), robust=True, rank=1))
-        cur = _optimize(g, cur, cfg)
-        stats = vce_step(g, cur, scaled, sc)
+        if calib is not None:
+            cur, g_lin = _optimize_linear(kg, sc, active, calib, cur, cfg, rounds=1)  # the next iteration re-linearizes
+        else:
+            cur = _optimize(g, cur, cfg)
+            g_lin = g
+        stats = vce_step(g, cur, scaled, sc, lin_graph=g_lin)
         nu_o = cfg.noise_prior_dof_measured if measured else cfg.noise_prior_dof
         dof = {"odom_t": nu_o, "odom_y": nu_o, "contact_d": cfg.noise_prior_dof, "contact_n": cfg.noise_prior_dof}
         new = update_scales(stats, sc, dof, cfg.noise_scale_bounds, cfg.noise_fit_relax)

@@ -127,24 +127,10 @@ def localize_run(
         heading_info = {"standstill_intervals": hs.standstill_intervals, "odom_std": hs.odom_std, "gyro_std": hs.gyro_std,
                         "correlation": hs.correlation, "reason": hs.reason, "odom_density": hs.odom_density,
                         "gyro_density": hs.gyro_white_density}
-    if heading == "wheels":
-        from dataclasses import replace as _replace
-
-        from graphbounce.smoother.gyro import white_density
-
-        # the heading part of the odometry noise becomes the gyro's white noise (per time): measured
-        # from the gyro's own high-frequency content when noise_measure is on, else the profile's
-        g_noise = cfg.gyro_noise
-        if cfg.noise_measure and len(run.imu) > 32:
-            d = white_density(run.imu.t, run.imu.gyro[:, 2])
-            if np.isfinite(d):
-                g_noise = max(d, 1e-6)
-                heading_info["gyro_noise_measured"] = g_noise
-        if cfg.calibration:
-            cfg = _replace(cfg, calibrated_noise=_replace(cfg.calibrated_noise, yaw_per_sqrt_m=0.0, yaw_per_sqrt_s=g_noise))
-        else:
-            cfg = _replace(cfg, noise=_replace(cfg.noise, yaw_per_sqrt_m=0.0, yaw_per_sqrt_s=g_noise))
-    cfg = _with_heading(cfg, heading)
+    g_noise = measured_gyro_noise(cfg, run.imu.t, run.imu.gyro[:, 2]) if heading == "wheels" else None
+    if g_noise is not None:
+        heading_info["gyro_noise_measured"] = g_noise
+    cfg = heading_config(cfg, heading, g_noise)
     measured: dict[str, Any] = {}
     if cfg.noise_measure:
         from dataclasses import replace as _replace
@@ -155,10 +141,9 @@ def localize_run(
         if m is not None:
             measured = {"vel_sigma": m.vel_sigma, "yaw_rate_sigma": m.yaw_rate_sigma, "dt": m.dt,
                         "xy_per_sqrt_s": m.xy_per_sqrt_s, "yaw_per_sqrt_s": m.yaw_per_sqrt_s}
-            base = cfg.odometry_noise
-            yaw = base.yaw_per_sqrt_s if heading == "wheels" else max(m.yaw_per_sqrt_s, 1e-5)
-            new = _replace(base, xy_per_sqrt_s=max(m.xy_per_sqrt_s, 1e-5), yaw_per_sqrt_s=yaw,
-                xy_per_sqrt_m=base.xy_per_sqrt_m * cfg.noise_measure_distance, yaw_per_sqrt_m=base.yaw_per_sqrt_m * cfg.noise_measure_distance)
+            from graphbounce.core.noise import noise_from_white
+
+            new = noise_from_white(cfg.odometry_noise, m, cfg.noise_measure_distance, keep_yaw=heading == "wheels")
             # the whole run is measured once here; the smoother does not re-measure
             cfg = _replace(cfg, noise_measure=False, **({"calibrated_noise": new} if cfg.calibration else {"noise": new}))
     mode = "fixed-lag" if method == "fixed-lag" else "isam2"
@@ -188,7 +173,7 @@ def localize_run(
         _, kf_pose = sm.trajectory()
         kf_cov = None
         if covariance:
-            c3 = [sm.marginal3(k) if mode == "isam2" else sm.kf_cov[k] for k in range(sm.num_keyframes)]
+            c3 = [sm.marginal3(k) for k in range(sm.num_keyframes)]  # fixed-lag: in the window now, else at its edge
             kf_cov = np.array([body_to_map_cov(c, kf_pose[k, 2]) for k, c in enumerate(c3)])
             kf_yaw = np.array([c[2, 2] for c in c3])
     ot, op = sm.corrected_odometry()
@@ -259,6 +244,33 @@ def _calibration(sm: OnlineSmoother, values: gtsam.Values | None) -> list[float]
     if values is not None and values.exists(C(0)):
         return [float(v) for v in values.atVector(C(0))]
     return [float(v) for v in sm.calib]
+
+
+def measured_gyro_noise(cfg: SmootherConfig, t: np.ndarray, wz: np.ndarray) -> float | None:
+    """The gyro's white noise density (rad/sqrt(s)) measured from its yaw rates ``wz`` (rad/s) at
+    stamps ``t`` (s) by :func:`graphbounce.smoother.gyro.white_density`, when ``cfg.noise_measure`` is
+    on and there are more than 32 samples; None otherwise (use ``cfg.gyro_noise``)."""
+    if not cfg.noise_measure or len(t) <= 32:
+        return None
+    from graphbounce.smoother.gyro import white_density
+
+    d = white_density(t, wz)
+    return max(d, 1e-6) if np.isfinite(d) else None
+
+
+def heading_config(cfg: SmootherConfig, heading: str, gyro_noise: float | None = None) -> SmootherConfig:
+    """``cfg`` for the heading source ``heading`` ("wheels" or "gyro"): with a wheel heading the heading
+    part of the odometry noise becomes the gyro's white noise per time, ``gyro_noise`` (rad/sqrt(s);
+    None: the profile's ``cfg.gyro_noise``), and its per-distance part 0."""
+    if heading == "wheels":
+        from dataclasses import replace as _replace
+
+        g = cfg.gyro_noise if gyro_noise is None else float(gyro_noise)
+        if cfg.calibration:
+            cfg = _replace(cfg, calibrated_noise=_replace(cfg.calibrated_noise, yaw_per_sqrt_m=0.0, yaw_per_sqrt_s=g))
+        else:
+            cfg = _replace(cfg, noise=_replace(cfg.noise, yaw_per_sqrt_m=0.0, yaw_per_sqrt_s=g))
+    return _with_heading(cfg, heading)
 
 
 def _with_heading(cfg: SmootherConfig, heading: str) -> SmootherConfig:
