@@ -198,7 +198,8 @@ class Controller:
         pose_b = self.pose.copy()
         before = pose_b[:2]
         cov = self.cov.copy()
-        yaw_var = float(self.est.current_yaw_var())
+        # (an estimator without the consistency guards, e.g. the global localizer's, need not report it)
+        yaw_var = float(self.est.current_yaw_var()) if self.cfg.consistency else 0.0
         k = self.est.add_contact(t, direction)
         if k < 0 or not self.cfg.consistency:
             return
