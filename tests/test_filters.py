@@ -395,7 +395,7 @@ def _slip_stream(rate: float = 50.0):
 def test_filters_and_smoother_share_one_impact_window() -> None:
     """The filters' slip removal and the online smoother's impact window are one implementation:
     the same stream gives the same corrected increments, bit for bit; the removed motion is the
-    slip the odometry reported into the wall, and the window ends at the first slow step."""
+    slip the odometry reported into the wall, and the window ends once its 0.06 s slip tail is slow."""
     from graphbounce.core.geometry import between
     from graphbounce.core.impact import remove_slip
     from graphbounce.filters.common import OdometrySteps, slip_corrected_steps
@@ -423,10 +423,11 @@ def test_filters_and_smoother_share_one_impact_window() -> None:
     np.testing.assert_allclose(got.delta[1:, :2], smoother_steps[:, :2], atol=1e-12)
     assert got.windows[0][2] == pytest.approx(corr.windows[0][2], abs=1e-12)
     # the five 20 ms steps at 0.2 m/s after the contact were slip (4 mm each, heading 0.05 rad off
-    # the normal); the first slow step (0.2 mm at 0.01 m/s) is removed too and closes the window
-    assert got.windows[0][2] == pytest.approx((5 * 0.004 + 0.0002) * np.cos(0.05), abs=2e-5)
-    assert got.windows[0][1] == pytest.approx(1.12, abs=1e-6)
-    assert got.changed == 6
+    # the normal); the slow steps (0.2 mm at 0.01 m/s) are removed too until the mean speed into
+    # the wall over the last 0.06 s (3 steps) is under 0.03 m/s: the third slow step closes the window
+    assert got.windows[0][2] == pytest.approx((5 * 0.004 + 3 * 0.0002) * np.cos(0.05), abs=2e-5)
+    assert got.windows[0][1] == pytest.approx(1.16, abs=1e-6)
+    assert got.changed == 8
     # the removed variance sits on those steps only, along the force direction
     assert np.count_nonzero(got.var) == got.changed and np.all(np.abs(np.hypot(*got.normal[got.var > 0].T) - 1) < 1e-9)
     # "fixed" keeps the window open for its whole length (the 0.01 m/s creep is removed too)

@@ -263,13 +263,11 @@ def _two_cluster_filter(esdf, a: np.ndarray, b: np.ndarray) -> GlobalLocalizer:
 
 def _ray(esdf):
     """The navigation controller's ray march on ``esdf`` (the candidates' wall hits)."""
-    from types import SimpleNamespace
+    from functools import partial
 
-    from graphbounce.nav.config import NavConfig
-    from graphbounce.nav.controller import Controller
-    from graphbounce.nav.records import NavLog
+    from graphbounce.nav.controller import first_wall_hit
 
-    return Controller(SimpleNamespace(now=lambda: 0.0), None, esdf, NavConfig(), "omni", "bounce", None, NavLog())._ray
+    return partial(first_wall_hit, esdf)
 
 
 def test_choose_bump_splits_hypotheses_only_where_the_map_can(maps) -> None:

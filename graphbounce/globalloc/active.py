@@ -290,7 +290,7 @@ def choose_bump(gl: GlobalLocalizer, esdf: ESDF, roadmap: Any, cfg: ActiveConfig
         cfg: :class:`ActiveConfig`.
         rng: randomness (the hypothesis draw).
         ray: the navigation controller's ray march ``(p, u, step, range) -> (distance, normal) | None``
-            for the ray candidates (``Controller._ray``), or None (no ray candidates).
+            for the ray candidates (``graphbounce.nav.controller.first_wall_hit`` on the map), or None (no ray candidates).
 
     Returns:
         the :class:`Decision` (in the reference hypothesis' map frame), or None without any candidate.

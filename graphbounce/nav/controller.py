@@ -85,6 +85,24 @@ def face_update(esdf: ESDF, cov: np.ndarray, xy: np.ndarray, sigma_d: float) -> 
     return 0.5 * (out + out.T)
 
 
+def first_wall_hit(esdf: ESDF, p: np.ndarray, u: np.ndarray, step: float, rng: float) -> tuple[float, np.ndarray] | None:
+    """First contact of the robot centre moving from ``p`` along unit ``u`` (map, m) within ``rng`` m,
+    marched in ``step`` m on the radius-inflated ``esdf``: (distance m, unit outward wall normal), or
+    None (no wall, a start at or in one, no clear normal)."""
+    s = np.arange(1, int(rng / step) + 1) * step
+    d = esdf.value(p[None, :] + s[:, None] * u[None, :])
+    hit = np.flatnonzero(d <= 0.0)
+    if hit.size == 0 or hit[0] < 2:
+        return None
+    i = int(hit[0])
+    dist = float(s[i - 1] + step * d[i - 1] / max(d[i - 1] - d[i], 1e-9))
+    n, _ = esdf.normal(p + (dist - step) * u)
+    nn = float(np.linalg.norm(n))
+    if nn < 0.5:
+        return None  # across a medial axis or a corner: no clear normal
+    return dist, n / nn
+
+
 class Controller:
     """Sensing, motion primitives and consistency guards of one navigation run.
 
@@ -522,20 +540,8 @@ class Controller:
         return best[1], best[2], best[3]
 
     def _ray(self, p: np.ndarray, u: np.ndarray, step: float, rng: float) -> tuple[float, np.ndarray] | None:
-        """First contact of the robot centre moving from ``p`` along unit ``u`` (map, m) within ``rng``:
-        (distance m, unit outward wall normal), or None (no wall, a start at or in one, no clear normal)."""
-        s = np.arange(1, int(rng / step) + 1) * step
-        d = self.esdf.value(p[None, :] + s[:, None] * u[None, :])
-        hit = np.flatnonzero(d <= 0.0)
-        if hit.size == 0 or hit[0] < 2:
-            return None
-        i = int(hit[0])
-        dist = float(s[i - 1] + step * d[i - 1] / max(d[i - 1] - d[i], 1e-9))
-        n, _ = self.esdf.normal(p + (dist - step) * u)
-        nn = float(np.linalg.norm(n))
-        if nn < 0.5:
-            return None  # across a medial axis or a corner: no clear normal
-        return dist, n / nn
+        """:func:`first_wall_hit` on this controller's ESDF."""
+        return first_wall_hit(self.esdf, p, u, step, rng)
 
     def confirm_bump(self, why: str = "confirming") -> bool:
         """Bump the wall :meth:`confirm_wall` picks (a confirming contact at the goal, or a recovery
