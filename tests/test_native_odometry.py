@@ -156,3 +156,27 @@ def test_chain_covariance_blocks_equal_the_dense_inverse():
         np.testing.assert_allclose(cc.joint(ks), q[np.ix_(cols, cols)], rtol=1e-8, atol=1e-10 * np.abs(q).max())
     with pytest.raises(NotAChainError):
         ChainCovariance(blocks + [rng.normal(size=(3, 6))], keys_of + [[2, 5]], dims, list(range(n)))
+
+
+def test_python_odometry_stays_nonlinear_after_a_rescue() -> None:
+    """After a rescue (a batch re-solve and an iSAM2 restart), the Python-factor mode hands iSAM2 the
+    nonlinear graph again: the batch's final graph holds odometry factors linearized at its
+    solution (LinearContainerFactor), which iSAM2 would never relinearize. The native mode keeps
+    its linearized odometry factors (re-issued by its own staleness check)."""
+    import importlib.util
+    from pathlib import Path
+
+    spec = importlib.util.spec_from_file_location("_smoother_tests", Path(__file__).with_name("test_smoother.py"))
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    _ambiguous_run = mod._ambiguous_run  # the step map's ambiguous contact, which triggers a rescue
+
+    for kind, linear_expected in (("python", 0), ("linear", None)):
+        sm = _ambiguous_run(SmootherConfig(calibration=True), odometry_factor=kind)
+        assert len(sm.rescues) >= 1
+        fg = sm._isam.getFactorsUnsafe()
+        kinds = [type(fg.at(i)).__name__ for i in range(fg.size()) if fg.at(i) is not None]
+        if linear_expected == 0:
+            assert "LinearContainerFactor" not in kinds and kinds.count("CustomFactor") > 10, kinds
+        else:
+            assert kinds.count("LinearContainerFactor") > 10, kinds

@@ -7,6 +7,13 @@ against the surface. One implementation serves every estimator: the online smoot
 (``graphbounce.smoother.correction.OdometryCorrector``), the filters run the same rules over a
 whole recorded run with :func:`remove_slip`.
 
+Where the two differ (by design): the online smoother splits the odometry increment that contains
+a contact at the contact's stamp and corrects only the part after it, while :func:`remove_slip`
+corrects that whole increment; the online smoother opens a window only for a contact whose best
+hypothesis is plausible (``SmootherConfig.impact_max_cost``) and measures the heading change from
+its gyro-corrected heading; the filters use :func:`remove_slip`'s default averaging span (0.06 s,
+``SmootherConfig.impact_close_span``'s default).
+
 Frames: ``f`` is the unit force direction in ``base_link`` at the window's start (pointing away
 from the obstacle); an increment ``(dx, dy, dyaw)`` is expressed in the body frame at its start;
 ``rel_yaw`` is the heading change (rad) from the window's start to the increment's start.

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from graphbounce.core.impact import SlipTail, slip_step, window_expired
+from graphbounce.core.impact import CLOSE_STEPS, SlipTail, slip_step, window_expired
 from graphbounce.core.types import FloatArray
 from graphbounce.smoother.config import SmootherConfig
 
@@ -44,7 +44,7 @@ GYRO_MAX_GAP_S = 0.1
 
 
 #: the fewest odometry steps whose mean speed into the surface closes an "auto" impact window
-IMPACT_CLOSE_STEPS = 3
+IMPACT_CLOSE_STEPS = CLOSE_STEPS
 
 
 class GyroHeading:

@@ -756,6 +756,8 @@ class OnlineSmoother:
                     f = _LinearPython.linearized(f, key, res.values.atPose2(key))
                 lin_graph.add(f)
             graph = lin_graph
+        elif res.values.exists(C(0)):  # res.graph's odometry factors are linearized at the batch solution: iSAM2 relinearizes the nonlinear ones
+            graph = self.keyframe_graph.build(res.scales, res.active, np.asarray(res.values.atVector(C(0))))
         r = self._isam.update(graph, res.values)
         if self._proxy.pending:
             self._proxy.indexed(r.getNewFactorsIndices())
