@@ -180,3 +180,21 @@ def test_python_odometry_stays_nonlinear_after_a_rescue() -> None:
             assert "LinearContainerFactor" not in kinds and kinds.count("CustomFactor") > 10, kinds
         else:
             assert kinds.count("LinearContainerFactor") > 10, kinds
+
+
+def test_current_pose_cov_is_the_three_calls_in_one() -> None:
+    """The live publisher's one-solve accessor returns exactly what current_pose,
+    current_position_cov and current_yaw_var return (before the first odometry, and mid-run with
+    the calibration's joint marginal), for iSAM2 and fixed-lag."""
+    esdf = synthetic_esdf()
+    run = synthetic_run(esdf, seed=2, duration=20.0, rate=20.0)
+    for mode in ("isam2", "fixed-lag"):
+        sm = OnlineSmoother(esdf, run.initial_pose, run.initial_cov, SmootherConfig(calibration=True), mode=mode)
+        for check in range(2):
+            pose, cov, yv = sm.current_pose_cov()
+            np.testing.assert_array_equal(pose, sm.current_pose())
+            np.testing.assert_array_equal(cov, sm.current_position_cov())
+            assert yv == sm.current_yaw_var()
+            assert cov.shape == (2, 2) and yv > 0 and np.all(np.linalg.eigvalsh(cov) > 0)
+            if check == 0:
+                replay(run, sm, run.bumper)

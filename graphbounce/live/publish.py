@@ -72,9 +72,7 @@ class Outputs:
         received at ``t``) stamped ``t_out`` (publisher clock); latency from ``t_recv``."""
         c = self.cfg
         t0 = time.perf_counter()
-        pose = sm.current_pose()
-        cov = sm.current_position_cov()
-        yv = sm.current_yaw_var()
+        pose, cov, yv = sm.current_pose_cov()
         t1 = time.perf_counter()
         self.pubs["pose"].put(m.encode_pose_with_covariance(t_out, pose, cov, yv, c.map_frame))
         map_to_odom = compose(pose, inverse(raw))

@@ -512,6 +512,16 @@ class OnlineSmoother:
             return float(self.initial_cov[2, 2])
         return float(self._current_cov3()[2, 2])
 
+    def current_pose_cov(self) -> tuple[np.ndarray, np.ndarray, float]:
+        """:meth:`current_pose` (map, m, rad), :meth:`current_position_cov` (2, 2; map, m^2) and
+        :meth:`current_yaw_var` (rad^2) from one covariance solve (each of the two alone solves the
+        same joint marginal)."""
+        pose = self.current_pose()
+        if self._pre is None:
+            return pose, body_to_map_cov(self.initial_cov, float(self.initial_pose[2])), float(self.initial_cov[2, 2])
+        c3 = self._current_cov3()
+        return pose, body_to_map_cov(c3, float(pose[2])), float(c3[2, 2])
+
     def _marginal3(self, k: int) -> np.ndarray:
         try:
             if self._isam is not None:
