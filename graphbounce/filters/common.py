@@ -104,7 +104,8 @@ def circular_mean(theta: np.ndarray, w: np.ndarray) -> float:
 def slip_corrected_steps(steps: OdometrySteps, odom_yaw: np.ndarray, contact_t: np.ndarray, cdir: np.ndarray,
                          max_window: float, mode: str = "auto", slip_speed: float = 0.03) -> SlipRemoval:
     """Odometry increments with the wheel slip after each contact removed: the smoother's impact
-    windows (:func:`graphbounce.core.impact.remove_slip`, the same rules the online smoother applies).
+    windows (:func:`graphbounce.core.impact.remove_slip`, the online smoother's rules over a whole run;
+    :mod:`graphbounce.core.impact` says where the two differ).
 
     Args:
         steps: the odometry increments.

@@ -168,12 +168,16 @@ class _LinearPython:
         assert lin is not None
         return gtsam.LinearContainerFactor(lin, v)
 
-    def add(self, fac: Any, key: int, pose: gtsam.Pose2) -> None:
+    def add(self, fac: Any, key: int, pose: gtsam.Pose2, pos: int) -> gtsam.LinearContainerFactor:
+        """Hold ``fac`` (one key), going into iSAM2 at position ``pos`` of the next update's new
+        factors (its factor index is recorded by :meth:`indexed`); returns its linearization at ``pose``."""
+        self.pending.append((pos, len(self.fac)))
         self.fac.append(fac)
         self.key.append(key)
         self.k.append(int(gtsam.Symbol(key).index()))
         self.index.append(-1)
         self.lin.append(_pose_arr(pose))
+        return self.linearized(fac, key, pose)
 
     def indexed(self, new_indices: Any) -> None:
         for pos, i in self.pending:
@@ -502,20 +506,16 @@ class OnlineSmoother:
 
     def current_position_cov(self) -> np.ndarray:
         """(2, 2) position covariance of :meth:`current_pose`, map frame (m^2)."""
-        if self._pre is None:
-            return body_to_map_cov(self.initial_cov, float(self.initial_pose[2]))
-        return body_to_map_cov(self._current_cov3(), float(self.current_pose()[2]))
+        return self.current_pose_cov()[1]
 
     def current_yaw_var(self) -> float:
         """Heading variance (rad^2) of :meth:`current_pose`."""
-        if self._pre is None:
-            return float(self.initial_cov[2, 2])
-        return float(self._current_cov3()[2, 2])
+        return self.current_pose_cov()[2]
 
     def current_pose_cov(self) -> tuple[np.ndarray, np.ndarray, float]:
         """:meth:`current_pose` (map, m, rad), :meth:`current_position_cov` (2, 2; map, m^2) and
-        :meth:`current_yaw_var` (rad^2) from one covariance solve (each of the two alone solves the
-        same joint marginal)."""
+        :meth:`current_yaw_var` (rad^2) from one covariance solve (a caller that needs both
+        covariances asks once: each is one joint-marginal solve)."""
         pose = self.current_pose()
         if self._pre is None:
             return pose, body_to_map_cov(self.initial_cov, float(self.initial_pose[2])), float(self.initial_cov[2, 2])
@@ -604,9 +604,7 @@ class OnlineSmoother:
         if self._linear_odometry and isinstance(fac, gtsam.CustomFactor) and len(fac.keys()) == 1:
             key = int(fac.keys()[0])
             pose = self._pv.atPose2(key) if self._pv.exists(key) else gtsam.Pose2(*self.kf_est[gtsam.Symbol(key).index()])
-            self._proxy.pending.append((int(self._pg.size()), len(self._proxy.fac)))
-            self._proxy.add(fac, key, pose)
-            fac = _LinearPython.linearized(fac, key, pose)
+            fac = self._proxy.add(fac, key, pose, int(self._pg.size()))
         self._pg.add(fac)
         self.factor_graph.add(fac)
 
@@ -761,9 +759,7 @@ class OnlineSmoother:
                 f = graph.at(i)
                 if isinstance(f, gtsam.CustomFactor) and len(f.keys()) == 1:
                     key = int(f.keys()[0])
-                    self._proxy.pending.append((i, len(self._proxy.fac)))
-                    self._proxy.add(f, key, res.values.atPose2(key))
-                    f = _LinearPython.linearized(f, key, res.values.atPose2(key))
+                    f = self._proxy.add(f, key, res.values.atPose2(key), i)
                 lin_graph.add(f)
             graph = lin_graph
         elif res.values.exists(C(0)):  # res.graph's odometry factors are linearized at the batch solution: iSAM2 relinearizes the nonlinear ones
