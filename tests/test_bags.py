@@ -729,12 +729,12 @@ def test_ros1_two_publishers_and_compressed_chunks(tmp_path: Path) -> None:
     assert len(fast.odom) == len(o.t)
     from rosbags.highlevel import AnyReader
 
-    from graphbounce.io.bags.read import _collect_ros1_fast
+    from graphbounce.io.bags import collect
     from graphbounce.io.bags.schema import RawTopic
 
     with AnyReader([path]) as reader:  # the fast path really ran (it returns False to fall back)
         topics = {c.topic: RawTopic(c.topic, c.msgtype, [], []) for c in reader.connections}
-        assert _collect_ros1_fast(reader, reader.connections, topics) is True
+        assert collect.ros1(reader, reader.connections, topics) is True
         assert len(topics["/imu"].raws) == len(i.t) and topics["/imu"].rec_ns == ns(i.t)
 
 

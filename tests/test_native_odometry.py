@@ -93,20 +93,20 @@ def test_calibration_window_freezes_old_odometry(monkeypatch):
     (no calibration key), the live ones keep C(0), no Python factor is left inside iSAM2, and the
     trajectory stays within 1 cm of the Python factors' (all calibrated) on the same run (the
     frozen ones lose their information on the calibration: not exact)."""
-    from graphbounce.smoother import online
+    from graphbounce.smoother import native
 
     esdf = synthetic_esdf()
     run = synthetic_run(esdf, seed=3, duration=90.0, rate=20.0)
     cfg = SmootherConfig(calibration=True)
     ref = OnlineSmoother(esdf, run.initial_pose, run.initial_cov, cfg, mode="isam2", odometry_factor="python")
     replay(run, ref, run.bumper)
-    monkeypatch.setattr(online._LinearOdometry, "live_window", 60)
-    monkeypatch.setattr(online._LinearOdometry, "check_every", 20)
+    monkeypatch.setattr(native.LinearOdometry, "live_window", 60)
     sm = OnlineSmoother(esdf, run.initial_pose, run.initial_cov, cfg, mode="isam2")
+    sm.native.check_every = 20
     replay(run, sm, run.bumper)
     n = sm.num_keyframes
     assert n > 80 and len(sm.contacts) == len(ref.contacts) >= 3
-    lin = sm._lin
+    lin = sm.native.odometry
     assert lin.frozen == lin.live_from > 0 and lin.live_from >= n - 1 - 60 - 20
     graph = sm.factor_graph
     kinds = {"frozen": 0, "live": 0}
@@ -174,7 +174,7 @@ def test_python_odometry_stays_nonlinear_after_a_rescue() -> None:
     for kind, linear_expected in (("python", 0), ("linear", None)):
         sm = _ambiguous_run(SmootherConfig(calibration=True), odometry_factor=kind)
         assert len(sm.rescues) >= 1
-        fg = sm._isam.getFactorsUnsafe()
+        fg = sm.solver.isam.getFactorsUnsafe()
         kinds = [type(fg.at(i)).__name__ for i in range(fg.size()) if fg.at(i) is not None]
         if linear_expected == 0:
             assert "LinearContainerFactor" not in kinds and kinds.count("CustomFactor") > 10, kinds

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import graphbounce.io.bags.read as bagread
+import graphbounce.io.bags.collect as bagcollect
 from graphbounce.filters.pf import PFConfig, _cumsum_rows, localize_pf
 from graphbounce.io.bags import read_run, write_run
 from graphbounce.testing.room import default_world, synthetic_contacts
@@ -73,15 +73,15 @@ def test_mcap_fast_read_equals_rosbags_iteration(world, tmp_path: Path, monkeypa
     _, run, _ = world
     bag = write_run(run, tmp_path / "run")
     calls = []
-    real = bagread._collect_mcap_fast
-    monkeypatch.setattr(bagread, "_collect_mcap_fast", lambda *a: calls.append(1) or real(*a))
+    real = bagcollect.mcap
+    monkeypatch.setattr(bagcollect, "mcap", lambda *a: calls.append(1) or real(*a))
     fast = read_run(bag)
     assert calls  # the fast path ran
-    real_index = bagread._mcap_index
-    monkeypatch.setattr(bagread, "_mcap_index", lambda *a: None)
+    real_index = bagcollect.mcap_index
+    monkeypatch.setattr(bagcollect, "mcap_index", lambda *a: None)
     walked = read_run(bag)  # no message index: records walked
-    monkeypatch.setattr(bagread, "_mcap_index", real_index)
-    monkeypatch.setattr(bagread, "_collect_mcap_fast", lambda *a: False)
+    monkeypatch.setattr(bagcollect, "mcap_index", real_index)
+    monkeypatch.setattr(bagcollect, "mcap", lambda *a: False)
     slow = read_run(bag)
     _same_run(fast, slow)
     _same_run(walked, slow)
@@ -113,7 +113,7 @@ def test_mcap_fast_read_keeps_rosbags_order_for_out_of_order_records(world, tmp_
             w.write(conns[topic], int(t), raw)
     (tmp_path / "shuffled" / "meta.json").write_text((src / "meta.json").read_text())
     fast = read_run(tmp_path / "shuffled")
-    monkeypatch.setattr(bagread, "_collect_mcap_fast", lambda *a: False)
+    monkeypatch.setattr(bagcollect, "mcap", lambda *a: False)
     slow = read_run(tmp_path / "shuffled")
     _same_run(fast, slow)
 

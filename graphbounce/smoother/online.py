@@ -5,12 +5,14 @@ factors): ``Pose2`` keyframes ``X(k)`` in ``map``; a prior on ``X(0)``; between 
 preintegrated odometry and its propagated covariance; at each contact a contact-distance and a
 contact-normal ``CustomFactor`` (robust noise) on the contact keyframe; one-sided free-space
 factors on keyframes near obstacles. This module decides when keyframes are made (odometry
-preintegration, contact gating, late contacts that split a preintegration) and runs the
-incremental solver; the corrected odometry stream (gyro fusion, impact windows) is
-:mod:`graphbounce.smoother.correction`, the online noise self-calibration :mod:`graphbounce.smoother.adapt`.
-It is a little over 600 lines because keyframing, the preintegration split at a contact stamp and
-the two incremental back-ends share the state of one message stream; splitting them further would
-spread that state over several objects.
+preintegration, contact gating, late contacts that split a preintegration) and which factors they
+get; the solver (iSAM2 or fixed-lag, its pending factors and estimates) is
+:mod:`graphbounce.smoother.incremental`, full iSAM2's native linearizations of the Python factors and
+their re-issue policy :mod:`graphbounce.smoother.native`, the corrected odometry stream (gyro fusion,
+impact windows) :mod:`graphbounce.smoother.correction`, the online noise self-calibration
+:mod:`graphbounce.smoother.adapt`. It is a little over 600 lines because keyframing and the
+preintegration split at a contact stamp share the state of one message stream; splitting them
+further would spread that state over several objects.
 
 A contact that surprises the prediction triggers a rescue: the whole graph is re-solved by
 :func:`graphbounce.smoother.batch.batch_solve` and iSAM2 restarts from its solution.
@@ -33,7 +35,7 @@ import gtsam
 import numpy as np
 
 from graphbounce.core.esdf import ESDF
-from graphbounce.core.geometry import between, compose, wrap_angle
+from graphbounce.core.geometry import compose
 from graphbounce.core.types import FloatArray
 from graphbounce.detection import ContactDetector
 from graphbounce.errors import ConfigError
@@ -51,138 +53,13 @@ from graphbounce.smoother.graph import (  # noqa: F401 (X, C, the records and DE
     X,
     body_to_map_cov,
 )
-from graphbounce.smoother.graph import FactorTag
 from graphbounce.smoother.graph import pose_array as _pose_arr
+from graphbounce.smoother import native
+from graphbounce.smoother.incremental import IncrementalSolver
 from graphbounce.smoother.hypotheses import Hypothesis, contact_hypotheses
 from graphbounce.smoother.preintegration import N_CALIB, Preintegrator, adjoint_inverse, corrected_delta, interpolate_odometry
 
 _MODES = ("isam2", "fixed-lag")
-
-
-class _LinearOdometry:
-    """Bookkeeping of the native (linearized) odometry factors in iSAM2: per between its iSAM2
-    factor index, linearization point (relative pose, first pose's heading, calibration) and noise
-    scales. A factor is stale (re-issued at the estimate) when, since its linearization, the pair's
-    relative pose moved by more than ``tol_rel`` (m and rad), the first pose's heading by more
-    than ``tol_yaw`` (rad) or any calibration component by more than ``tol_calib``; checked
-    after every contact and every ``check_every`` keyframes.
-
-    Sliding calibration window: only the betweens of the last ``live_window`` keyframes are
-    calibrated factors on ``C(0)`` ("live", from ``live_from`` on). Every ``check_every``
-    keyframes the live betweens older than that are frozen: replaced by native
-    ``BetweenFactorPose2`` of their delta corrected with the calibration estimate of that moment
-    (its uncertainty is not carried over), so ``C(0)`` stays out of the old part of the Bayes tree
-    and an update's cost does not grow with the graph. Runs shorter than the window keep every
-    between calibrated (identical to no window)."""
-
-    tol_rel = 1e-3
-    tol_yaw = 0.02
-    tol_calib = 2e-3
-    check_every = 50
-    live_window = 400
-
-    def __init__(self) -> None:
-        self.i: list[int] = []
-        self.j: list[int] = []
-        self.index: list[int] = []
-        self.rel: list[np.ndarray] = []
-        self.yaw: list[float] = []
-        self.calib: list[np.ndarray] = []
-        self.scale: list[np.ndarray] = []
-        self.pending: list[tuple[int, int]] = []  # (position in the next update's graph, between)
-        self.reissued = 0
-        self.frozen = 0
-        self.live_from = 0  # betweens before this one are frozen native BetweenFactorPose2
-
-    def add(self, b: Between, xi: np.ndarray, rel: np.ndarray, calib: np.ndarray, scale: np.ndarray) -> None:
-        self.i.append(b.i)
-        self.j.append(b.j)
-        self.index.append(-1)
-        self.rel.append(np.asarray(rel, float).copy())
-        self.yaw.append(float(xi[2]))
-        self.calib.append(np.asarray(calib, float).copy())
-        self.scale.append(np.asarray(scale, float).copy())
-
-    def indexed(self, new_indices: Any) -> None:
-        """Record the iSAM2 indices of the pending factors (from ``ISAM2Result.getNewFactorsIndices``)."""
-        for pos, bi in self.pending:
-            self.index[bi] = int(new_indices[pos])
-        self.pending = []
-
-    def restart(self, betweens: list[Between], values: gtsam.Values, indices: list[int], scale: np.ndarray) -> None:
-        """A fresh iSAM2 holding every between linearized at ``values`` with factor ``indices``."""
-        self.__init__()
-        poses = gtsam.utilities.extractPose2(values)
-        calib = np.asarray(values.atVector(C(0)))
-        for b, idx in zip(betweens, indices):
-            self.add(b, poses[b.i], between(poses[b.i], poses[b.j]), calib, scale)
-            self.index[-1] = idx
-
-    def stale(self, poses: np.ndarray, base: int, calib: np.ndarray) -> np.ndarray:
-        """Indices of the live betweens whose linearization point is stale at ``calib`` and
-        ``poses`` (K, 3: the estimates of keyframes ``base``, ``base + 1``, ...)."""
-        lo = self.live_from
-        if lo >= len(self.i):
-            return np.zeros(0, int)
-        ii, jj = np.asarray(self.i[lo:]) - base, np.asarray(self.j[lo:]) - base
-        d = between(poses[ii], poses[jj]) - np.asarray(self.rel[lo:])
-        d[:, 2] = wrap_angle(d[:, 2])
-        dy = np.abs(wrap_angle(poses[ii, 2] - np.asarray(self.yaw[lo:])))
-        dc = np.max(np.abs(np.asarray(self.calib[lo:]) - calib), axis=1)
-        return lo + np.nonzero((np.max(np.abs(d), axis=1) > self.tol_rel) | (dy > self.tol_yaw) | (dc > self.tol_calib))[0]
-
-    def relinearized(self, bi: int, index: int, poses: np.ndarray, base: int, calib: np.ndarray) -> None:
-        """Between ``bi`` was re-issued at ``poses`` (from keyframe ``base`` on) and ``calib`` as iSAM2 factor ``index``."""
-        self.index[bi] = index
-        self.rel[bi] = between(poses[self.i[bi] - base], poses[self.j[bi] - base])
-        self.yaw[bi] = float(poses[self.i[bi] - base, 2])
-        self.calib[bi] = np.asarray(calib, float).copy()
-
-
-class _LinearPython:
-    """The Python factors of the graph (free-space and contact factors, one pose each) held in
-    iSAM2 as native ``LinearContainerFactor`` linearizations: gtsam copies the whole Values into
-    every Python callback, so iSAM2's own relinearization of them cost O(keyframes) each. A
-    linearization is re-issued (by the smoother, at contacts, between their extra iterations and
-    every ``_LinearOdometry.check_every`` keyframes) when its pose estimate moved by more than
-    ``tol`` (m, rad); those older than the calibration window keep their last linearization."""
-
-    tol = 1e-3
-
-    def __init__(self) -> None:
-        self.fac: list[Any] = []
-        self.key: list[int] = []
-        self.k: list[int] = []
-        self.index: list[int] = []
-        self.lin: list[np.ndarray] = []
-        self.pending: list[tuple[int, int]] = []
-        self.lo = 0  # proxies before this one are older than the live window
-        self.reissued = 0
-
-    @staticmethod
-    def linearized(fac: Any, key: int, pose: gtsam.Pose2) -> gtsam.LinearContainerFactor:
-        """``fac`` linearized at ``pose`` (its one key), as a native container."""
-        v = gtsam.Values()
-        v.insert(key, pose)
-        lin = fac.linearize(v)
-        assert lin is not None
-        return gtsam.LinearContainerFactor(lin, v)
-
-    def add(self, fac: Any, key: int, pose: gtsam.Pose2, pos: int) -> gtsam.LinearContainerFactor:
-        """Hold ``fac`` (one key), going into iSAM2 at position ``pos`` of the next update's new
-        factors (its factor index is recorded by :meth:`indexed`); returns its linearization at ``pose``."""
-        self.pending.append((pos, len(self.fac)))
-        self.fac.append(fac)
-        self.key.append(key)
-        self.k.append(int(gtsam.Symbol(key).index()))
-        self.index.append(-1)
-        self.lin.append(_pose_arr(pose))
-        return self.linearized(fac, key, pose)
-
-    def indexed(self, new_indices: Any) -> None:
-        for pos, i in self.pending:
-            self.index[i] = int(new_indices[pos])
-        self.pending = []
 
 
 class OnlineSmoother:
@@ -221,30 +98,16 @@ class OnlineSmoother:
             raise ConfigError(f"SmootherConfig.free_space: expected none|near|all, got {self.cfg.free_space!r}")
         self.mode = mode
         self._linear_odometry = odometry_factor == "linear" and mode == "isam2" and self.cfg.calibration
-        # native odometry factors: iSAM2 factor index, linearization point and noise scales per between
-        self._lin = _LinearOdometry()
-        self._proxy = _LinearPython()  # and the Python factors, linearized (same condition)
         self.initial_pose = np.asarray(initial_pose, dtype=float).reshape(3)
         self.initial_cov = np.asarray(initial_cov if initial_cov is not None else DEFAULT_INITIAL_COV, dtype=float)
-        params = self._isam_params()
-        if mode == "isam2":
-            self._isam = gtsam.ISAM2(params)
-            self._fls = None
-        else:
-            self._isam = None
-            self._fls = gtsam.IncrementalFixedLagSmoother(self.cfg.lag, params)
+        # the solver (iSAM2 or fixed-lag), its pending factors and, natively, the linearizations
+        self.solver = IncrementalSolver(self.cfg, mode, self._linear_odometry)
         # what entered the graph (keyframes, betweens, contacts, free space): the batch solve's input
         self.keyframe_graph = KeyframeGraph(esdf, self.cfg, self.initial_pose, self.initial_cov)
         self.kf_est: list[np.ndarray] = []  # (3,) current estimate of each keyframe (map)
         self.kf_cov: list[np.ndarray] = []  # 3x3 body-frame marginal at insertion (filtered; fixed-lag: at the window edge)
-        self._fl_edge = 0  # fixed-lag: oldest keyframe whose marginal is not yet taken at the window edge
         self.rescues: list[float] = []  # wall time (s) of each batch rescue
         self.update_times: list[float] = []
-        # every factor given to the incremental solver (after a rescue: the batch graph it restarted from)
-        self.factor_graph = gtsam.NonlinearFactorGraph()
-        self._pg = gtsam.NonlinearFactorGraph()
-        self._pv = gtsam.Values()
-        self._pts: dict[int, float] = {}
         self._pre: Preintegrator | None = None
         self._buf_t: list[float] = []
         self._buf_odom: list[np.ndarray] = []
@@ -265,19 +128,17 @@ class OnlineSmoother:
         self._buf_var: list[tuple[float, tuple[float, float] | None]] = []
         self._noise = OnlineNoise(esdf, self.cfg, self.fuse_gyro)  # noise self-calibration
 
-    def _isam_params(self) -> gtsam.ISAM2Params:
-        """iSAM2 parameters (one relinearization threshold for all variables; a per-type threshold
-        freezing the calibration's linearization point measured no speed-up and hurt robustness)."""
-        params = gtsam.ISAM2Params()
-        params.setRelinearizeThreshold(self.cfg.relinearize_threshold)
-        params.relinearizeSkip = self.cfg.relinearize_skip
-        if self._linear_odometry:
-            # every factor but the frozen odometry and the priors is a native linearization the
-            # smoother re-issues itself: check the tree top down (wildfire), not every variable
-            params.enablePartialRelinearizationCheck = True
-        return params
-
     # --- properties ------------------------------------------------------------------------------
+    @property
+    def factor_graph(self) -> gtsam.NonlinearFactorGraph:
+        """Every factor given to the incremental solver (after a rescue: the graph it restarted from)."""
+        return self.solver.factor_graph
+
+    @property
+    def native(self) -> native.NativeFactors:
+        """The native linearizations (full iSAM2 with ``odometry_factor="linear"``) and their re-issue policy."""
+        return self.solver.native
+
     @property
     def num_keyframes(self) -> int:
         """Keyframes so far."""
@@ -491,8 +352,7 @@ class OnlineSmoother:
         if self.cfg.calibration:
             try:
                 keys = gtsam.KeyVector([X(k), C(0)])
-                eng = self._isam if self._isam is not None else self._fls.getISAM2()
-                joint = np.asarray(eng.jointMarginalCovariance(keys).fullMatrix())
+                joint = np.asarray(self.solver.engine().jointMarginalCovariance(keys).fullMatrix())
                 m = np.hstack([a, p.calib_jac])
                 return m @ joint @ m.T + p.scaled_cov(*self.noise_scale)
             except (RuntimeError, IndexError):
@@ -524,9 +384,7 @@ class OnlineSmoother:
 
     def _marginal3(self, k: int) -> np.ndarray:
         try:
-            if self._isam is not None:
-                return np.asarray(self._isam.marginalCovariance(X(k)))
-            return np.asarray(self._fls.marginalCovariance(X(k)))
+            return self.solver.marginal(k)
         except (RuntimeError, IndexError):
             return self.kf_cov[k]
 
@@ -542,21 +400,21 @@ class OnlineSmoother:
         return body_to_map_cov(self._marginal3(k), float(pose[2]))
 
     def _estimate(self, k: int) -> np.ndarray:
-        if self._isam is not None:
-            return _pose_arr(self._isam.calculateEstimatePose2(X(k)))
+        if self.solver.isam is not None:
+            return _pose_arr(self.solver.isam.calculateEstimatePose2(X(k)))
         return self.kf_est[k]
 
     def trajectory(self) -> tuple[np.ndarray, np.ndarray]:
         """Smoothed keyframe trajectory so far: stamps (K,) s and poses (K, 3) in ``map``."""
-        if self._isam is not None and self.kf_t:
-            est = self._isam.calculateEstimate()
+        if self.solver.isam is not None and self.kf_t:
+            est = self.solver.isam.calculateEstimate()
             self.kf_est = [_pose_arr(est.atPose2(X(k))) for k in range(len(self.kf_t))]
         return np.asarray(self.kf_t), np.asarray(self.kf_est).reshape(-1, 3)
 
     def estimate_values(self) -> gtsam.Values:
         """The current estimate of every keyframe ``X(k)`` (and the calibration ``C(0)``) as gtsam Values."""
-        if self._isam is not None:
-            return self._isam.calculateEstimate()
+        if self.solver.isam is not None:
+            return self.solver.isam.calculateEstimate()
         v = gtsam.Values()
         for k, p in enumerate(self.kf_est):
             v.insert(X(k), gtsam.Pose2(*p))
@@ -581,7 +439,7 @@ class OnlineSmoother:
         for fac in self.keyframe_graph.prior_factors(self.cfg.calibration):
             self._add_factor(fac)
         if self.cfg.calibration:
-            self._pv.insert(C(0), np.zeros(N_CALIB))
+            self.solver.insert(C(0), np.zeros(N_CALIB), t)
             self.keyframe_graph.initial.insert(C(0), np.zeros(N_CALIB))
         if self.cfg.free_space == "all" or (self.cfg.free_space == "near" and self._near(self.initial_pose)):
             self._add_free(k)
@@ -594,19 +452,12 @@ class OnlineSmoother:
     def _insert(self, t: float, odom: np.ndarray, pose: np.ndarray) -> int:
         """A new keyframe at ``t`` (odom pose ``odom``) in the graph, its variable initialised at ``pose``."""
         k = self.keyframe_graph.add_keyframe(t, odom, pose)
-        self._pv.insert(X(k), gtsam.Pose2(float(pose[0]), float(pose[1]), float(pose[2])))
-        self._pts[X(k)] = self.kf_t[k]
+        self.solver.insert(X(k), gtsam.Pose2(float(pose[0]), float(pose[1]), float(pose[2])), self.kf_t[k])
         return k
 
     def _add_factor(self, fac: Any) -> None:
-        """A factor for the next incremental update (a one-pose Python factor as its native
-        linearization at the pose's current value, with the native odometry factors)."""
-        if self._linear_odometry and isinstance(fac, gtsam.CustomFactor) and len(fac.keys()) == 1:
-            key = int(fac.keys()[0])
-            pose = self._pv.atPose2(key) if self._pv.exists(key) else gtsam.Pose2(*self.kf_est[gtsam.Symbol(key).index()])
-            fac = self._proxy.add(fac, key, pose, int(self._pg.size()))
-        self._pg.add(fac)
-        self.factor_graph.add(fac)
+        """A factor for the next incremental update."""
+        self.solver.add_factor(fac, self.kf_est)
 
     def _add_free(self, k: int, margin: float = 0.0) -> None:
         self._add_factor(self.keyframe_graph.free_space_factor(k, margin))
@@ -664,9 +515,7 @@ class OnlineSmoother:
         cov = b.cov(*self.noise_scale)
         if self._linear_odometry:
             xi = self.kf_est[k - 1]
-            self._lin.pending.append((int(self._pg.size()), len(self.betweens)))
-            self._lin.add(b, xi, corrected_delta(b.delta, b.jac, self.calib), self.calib, self.noise_scale)
-            self._add_factor(self.keyframe_graph.linear_between_factor(b, *self.noise_scale, gtsam.Pose2(*xi), self.calib))
+            self.solver.add_between(self.keyframe_graph, b, xi, corrected_delta(b.delta, b.jac, self.calib), self.calib, self.noise_scale)
         else:
             self._add_factor(self.keyframe_graph.between_factor(b, *self.noise_scale, calibrated=self.cfg.calibration))
         self.betweens.append(b)
@@ -722,7 +571,7 @@ class OnlineSmoother:
             # only a contact the map explains well: a false detection must not edit the odometry
             self._odo.start_impact(float(contact_t if contact_t is not None else pre.t), contact, float(pre.odom[2]))
         self._update(extra=self.cfg.contact_iterations if contact is not None else 0)
-        if contact is not None and hyps and hyps[0].cost > self.cfg.rescue_cost and self._isam is not None \
+        if contact is not None and hyps and hyps[0].cost > self.cfg.rescue_cost and self.solver.isam is not None \
                 and len(self.kf_t) <= self.cfg.rescue_max_keyframes:
             self._rescue()
         if rest:
@@ -745,115 +594,12 @@ class OnlineSmoother:
 
         t0 = time.perf_counter()
         res = batch_solve(self.keyframe_graph, self.estimate_values())
-        self._isam = gtsam.ISAM2(self._isam_params())
-        graph = res.graph
-        if self._linear_odometry:  # the restarted iSAM2 keeps native odometry factors, linearized at the solution
-            tags: list[FactorTag] = []
-            graph = self.keyframe_graph.build(res.scales, res.active, np.asarray(res.values.atVector(C(0))), linear_at=res.values,
-                                              tags=tags)
-            self._lin.restart(self.betweens, res.values, [t.index for t in tags if t.kind == "between"],
-                              np.array([res.scales["odom_t"], res.scales["odom_y"]]))
-            self._proxy = _LinearPython()
-            lin_graph = gtsam.NonlinearFactorGraph()
-            for i in range(graph.size()):
-                f = graph.at(i)
-                if isinstance(f, gtsam.CustomFactor) and len(f.keys()) == 1:
-                    key = int(f.keys()[0])
-                    f = self._proxy.add(f, key, res.values.atPose2(key), i)
-                lin_graph.add(f)
-            graph = lin_graph
-        elif res.values.exists(C(0)):  # res.graph's odometry factors are linearized at the batch solution: iSAM2 relinearizes the nonlinear ones
-            graph = self.keyframe_graph.build(res.scales, res.active, np.asarray(res.values.atVector(C(0))))
-        r = self._isam.update(graph, res.values)
-        if self._proxy.pending:
-            self._proxy.indexed(r.getNewFactorsIndices())
-        self.factor_graph = graph
+        est = self.solver.restart(self.keyframe_graph, res)
         self.keyframe_graph.keep_contacts(res.active)
-        est = self._isam.calculateEstimate()
         self.kf_est = [_pose_arr(est.atPose2(X(k))) for k in range(len(self.kf_t))]
         if self.cfg.calibration:
             self.calib = np.asarray(est.atVector(C(0)))
         self.rescues.append(time.perf_counter() - t0)
-
-    def _refresh_linear(self, freeze: bool) -> None:
-        """Re-issue the live native odometry factors whose linearization point is stale (the pair's
-        relative pose, the first pose's heading or the calibration moved past the thresholds of
-        :class:`_LinearOdometry`): removed from iSAM2 and added again linearized at the estimate.
-        With ``freeze``, the live ones older than the calibration window become native
-        ``BetweenFactorPose2`` with the current calibration. Reads only the live window's estimates."""
-        assert self._isam is not None
-        lin = self._lin
-        k = self.num_keyframes - 1
-        lo = lin.live_from
-        if lo >= len(lin.i):
-            return
-        base = lin.i[lo]
-        est = self._isam
-        poses = np.array([_pose_arr(est.calculateEstimatePose2(X(q))) for q in range(base, k + 1)])
-        calib = np.asarray(est.calculateEstimateVector(C(0)))
-        hi = lo
-        if freeze:
-            while hi < len(lin.j) and lin.j[hi] <= k - lin.live_window:
-                hi += 1
-        sel = [int(bi) for bi in lin.stale(poses, base, calib) if bi >= hi]
-        px = self._proxy
-        while px.lo < len(px.k) and px.k[px.lo] < base:
-            px.lo += 1
-        psel = []
-        if px.lo < len(px.k):
-            pk = np.asarray(px.k[px.lo :]) - base
-            inside = pk >= 0  # (after a rescue the proxies are in graph order, not by keyframe)
-            d = poses[np.maximum(pk, 0)] - np.asarray(px.lin[px.lo :])
-            d[:, 2] = wrap_angle(d[:, 2])
-            psel = [px.lo + int(i) for i in np.nonzero(inside & (np.max(np.abs(d), axis=1) > px.tol))[0]]
-        if not sel and hi == lo and not psel:
-            return
-        g = gtsam.NonlinearFactorGraph()
-        kg = self.keyframe_graph
-        issued = list(range(lo, hi)) + sel
-        for bi in range(lo, hi):
-            st, sy = lin.scale[bi]
-            g.add(kg.between_factor(self.betweens[bi], float(st), float(sy), calibrated=False, frozen_calib=calib))
-        for bi in sel:
-            b = self.betweens[bi]
-            st, sy = lin.scale[bi]
-            g.add(kg.linear_between_factor(b, float(st), float(sy), gtsam.Pose2(*poses[b.i - base]), calib,
-                                           gtsam.Pose2(*poses[b.j - base])))
-        for i in psel:
-            g.add(_LinearPython.linearized(px.fac[i], px.key[i], gtsam.Pose2(*poses[px.k[i] - base])))
-        remove = [int(lin.index[bi]) for bi in issued] + [px.index[i] for i in psel]
-        r = self._isam_update(g, gtsam.Values(), remove)
-        new = r.getNewFactorsIndices()
-        for n, bi in enumerate(issued):
-            self.factor_graph.remove(int(lin.index[bi]))
-            self.factor_graph.add(g.at(n))
-            if bi >= hi:
-                lin.relinearized(bi, int(new[n]), poses, base, calib)
-            else:
-                lin.index[bi] = int(new[n])
-        for n, i in enumerate(psel, start=len(issued)):
-            self.factor_graph.remove(px.index[i])
-            self.factor_graph.add(g.at(n))
-            px.index[i] = int(new[n])
-            px.lin[i] = poses[px.k[i] - base].copy()
-        lin.reissued += len(sel)
-        px.reissued += len(psel)
-        lin.frozen += hi - lo
-        lin.live_from = hi
-
-    def _isam_update(self, graph: gtsam.NonlinearFactorGraph | None = None, values: gtsam.Values | None = None,
-                     remove: list[int] | None = None) -> gtsam.ISAM2Result:
-        """One iSAM2 update. With the native odometry factors the calibration is never relinearized:
-        every factor on ``C(0)`` (the odometry containers, its priors) is linear in it, so its
-        relinearization changes nothing but would re-eliminate every clique holding it."""
-        assert self._isam is not None
-        g = graph if graph is not None else gtsam.NonlinearFactorGraph()
-        v = values if values is not None else gtsam.Values()
-        if self._linear_odometry:
-            no_relin = gtsam.KeyList()
-            no_relin.push_back(C(0))
-            return self._isam.update(g, v, remove or [], None, no_relin)
-        return self._isam.update(g, v, remove or [])
 
     def _add_contact_factors(self, k: int, f: np.ndarray, t: float, pred: np.ndarray | None, hyps: list[Hypothesis]) -> None:
         for fac in self.keyframe_graph.contact_factors(k, f):
@@ -864,48 +610,7 @@ class OnlineSmoother:
         import time
 
         t0 = time.perf_counter()
-        k = len(self.kf_t) - 1
-        if self._isam is not None:
-            r = self._isam_update(self._pg, self._pv)
-            if self._lin.pending:
-                self._lin.indexed(r.getNewFactorsIndices())
-            if self._proxy.pending:
-                self._proxy.indexed(r.getNewFactorsIndices())
-            for _ in range(extra):
-                if self._linear_odometry:  # what iSAM2 relinearizes for the Python factors: re-issued here
-                    self._refresh_linear(freeze=False)
-                self._isam_update()
-            if self._linear_odometry and (extra > 0 or k % self._lin.check_every == 0):
-                self._refresh_linear(freeze=k % self._lin.check_every == 0)
-            self.kf_est[k] = _pose_arr(self._isam.calculateEstimatePose2(X(k)))
-            self.kf_cov[k] = np.asarray(self._isam.marginalCovariance(X(k)))
-            if self.cfg.calibration:
-                self.calib = np.asarray(self._isam.calculateEstimateVector(C(0)))
-        else:
-            ts = gtsam.FixedLagSmootherKeyTimestampMap()
-            for key, tt in self._pts.items():
-                ts.insert((key, tt))
-            if self.cfg.calibration:
-                ts.insert((C(0), self.kf_t[-1]))  # never marginalise the calibration
-            self._fls.update(self._pg, self._pv, ts)
-            for _ in range(extra):
-                self._fls.update(gtsam.NonlinearFactorGraph(), gtsam.Values(), gtsam.FixedLagSmootherKeyTimestampMap())
-            est = self._fls.calculateEstimate()
-            for key in est.keys():
-                sym = gtsam.Symbol(key)
-                if chr(sym.chr()) == "c":
-                    self.calib = np.asarray(est.atVector(key))
-                    continue
-                self.kf_est[sym.index()] = _pose_arr(est.atPose2(key))
-            self.kf_cov[k] = np.asarray(self._fls.marginalCovariance(X(k)))
-            # a keyframe's pose is re-smoothed while it is in the window: its covariance is the
-            # marginal at its last update there (the window edge), not the filtered one at insertion
-            edge = self.kf_t[-1] + self.cfg.keyframe_dt - self.cfg.lag
-            while self._fl_edge < k and self.kf_t[self._fl_edge] < edge:
-                if est.exists(X(self._fl_edge)):
-                    self.kf_cov[self._fl_edge] = np.asarray(self._fls.marginalCovariance(X(self._fl_edge)))
-                self._fl_edge += 1
-        self._pg = gtsam.NonlinearFactorGraph()
-        self._pv = gtsam.Values()
-        self._pts = {}
+        calib = self.solver.update(self.keyframe_graph, self.kf_est, self.kf_cov, extra)
+        if calib is not None:
+            self.calib = calib
         self.update_times.append(time.perf_counter() - t0)

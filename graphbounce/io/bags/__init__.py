@@ -44,7 +44,7 @@ start pose, odometry or IMU unusable). Single bad messages are dropped or fixed 
 ``run.meta["read_report"]`` also lists the topics found, frame-id warnings and the start-pose source.
 
 Modules: :mod:`.schema` (message types, typestore, stamps, :class:`BagReadConfig`), :mod:`.read`
-(:func:`read_run`), :mod:`.clean` (per-topic cleaning and checks), :mod:`.bumper` (bumper/hazard
+(:func:`read_run`), :mod:`.collect` (the fast raw-message collection from ROS 1 and mcap files), :mod:`.clean` (per-topic cleaning and checks), :mod:`.bumper` (bumper/hazard
 topics), :mod:`.write` (:func:`write_run`), :mod:`.summary` (:func:`run_summary`).
 """
 

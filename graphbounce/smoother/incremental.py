@@ -1,0 +1,173 @@
+"""The online smoother's incremental back-end: full iSAM2 or gtsam's fixed-lag smoother.
+
+:class:`IncrementalSolver` holds the solver, the factors and values waiting for the next update, the
+record of every factor handed to the solver (:attr:`IncrementalSolver.factor_graph`) and, in the
+native mode of full iSAM2, the native linearizations of the Python factors with their re-issue
+policy (:class:`~graphbounce.smoother.native.NativeFactors`). The keyframing itself (when keyframes
+are made, which factors they get) is :class:`~graphbounce.smoother.online.OnlineSmoother`'s.
+
+Marginal covariances are gtsam's: body frame of the pose (m^2, rad^2).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gtsam
+import numpy as np
+
+from graphbounce.smoother import native
+from graphbounce.smoother.batch import BatchResult
+from graphbounce.smoother.config import SmootherConfig
+from graphbounce.smoother.graph import C, FactorTag, KeyframeGraph, X
+from graphbounce.smoother.graph import pose_array as _pose_arr
+
+
+class IncrementalSolver:
+    """Full iSAM2 (``mode="isam2"``) or a fixed-lag window of ``cfg.lag`` s (``mode="fixed-lag"``).
+
+    Args:
+        cfg: the smoother configuration (relinearization, lag, calibration).
+        mode: "isam2" or "fixed-lag".
+        linear: full iSAM2 with native linearizations of the calibrated odometry and one-pose
+            Python factors (:mod:`graphbounce.smoother.native`) instead of the Python factors.
+    """
+
+    def __init__(self, cfg: SmootherConfig, mode: str, linear: bool) -> None:
+        self.cfg = cfg
+        self.linear = linear
+        self.native = native.NativeFactors()
+        self.isam: gtsam.ISAM2 | None = gtsam.ISAM2(self.params()) if mode == "isam2" else None
+        self.fls: Any = None if mode == "isam2" else gtsam.IncrementalFixedLagSmoother(cfg.lag, self.params())
+        # every factor given to the solver (after a restart: the graph it restarted from)
+        self.factor_graph = gtsam.NonlinearFactorGraph()
+        self.pending = gtsam.NonlinearFactorGraph()
+        self.pending_values = gtsam.Values()
+        self.pending_stamps: dict[int, float] = {}
+        self.fl_edge = 0  # fixed-lag: oldest keyframe whose marginal is not yet taken at the window edge
+
+    def params(self) -> gtsam.ISAM2Params:
+        """iSAM2 parameters (one relinearization threshold for all variables; a per-type threshold
+        freezing the calibration's linearization point measured no speed-up and hurt robustness)."""
+        params = gtsam.ISAM2Params()
+        params.setRelinearizeThreshold(self.cfg.relinearize_threshold)
+        params.relinearizeSkip = self.cfg.relinearize_skip
+        if self.linear:
+            # every factor but the frozen odometry and the priors is a native linearization the
+            # smoother re-issues itself: check the tree top down (wildfire), not every variable
+            params.enablePartialRelinearizationCheck = True
+        return params
+
+    # --- inputs ------------------------------------------------------------------------------------
+    def insert(self, key: int, value: Any, stamp: float) -> None:
+        """A new variable ``key`` initialised at ``value`` (``Pose2`` or calibration vector), stamped ``stamp`` (s)."""
+        self.pending_values.insert(key, value)
+        self.pending_stamps[key] = stamp
+
+    def add_factor(self, fac: Any, kf_est: list[np.ndarray]) -> None:
+        """A factor for the next update; in the native mode a one-pose Python factor goes in as its
+        linearization at the pose's current value (pending, else ``kf_est``)."""
+        if self.linear and isinstance(fac, gtsam.CustomFactor) and len(fac.keys()) == 1:
+            key = int(fac.keys()[0])
+            v = self.pending_values
+            pose = v.atPose2(key) if v.exists(key) else gtsam.Pose2(*kf_est[gtsam.Symbol(key).index()])
+            fac = self.native.add_python(fac, key, pose, int(self.pending.size()))
+        self.pending.add(fac)
+        self.factor_graph.add(fac)
+
+    def add_between(self, kg: KeyframeGraph, b: Any, xi: np.ndarray, rel: np.ndarray, calib: np.ndarray,
+                    scale: np.ndarray) -> None:
+        """The native odometry between ``b`` (first pose ``xi``, relative pose ``rel``, calibration
+        ``calib``, noise scales ``scale``; :meth:`NativeFactors.add_between`) for the next update."""
+        fac = self.native.add_between(kg, b, xi, rel, calib, scale, int(self.pending.size()))
+        self.pending.add(fac)
+        self.factor_graph.add(fac)
+
+    # --- solving -----------------------------------------------------------------------------------
+    def isam_update(self, graph: gtsam.NonlinearFactorGraph | None = None, values: gtsam.Values | None = None,
+                    remove: list[int] | None = None) -> gtsam.ISAM2Result:
+        """One iSAM2 update (native mode: never relinearizing the calibration, :func:`native.update`)."""
+        assert self.isam is not None
+        if self.linear:
+            return native.update(self.isam, graph, values, remove)
+        return self.isam.update(graph if graph is not None else gtsam.NonlinearFactorGraph(),
+                                values if values is not None else gtsam.Values(), remove or [])
+
+    def update(self, kg: KeyframeGraph, kf_est: list[np.ndarray], kf_cov: list[np.ndarray], extra: int) -> np.ndarray | None:
+        """Solve with the pending factors and values, then ``extra`` more iterations. Writes the new
+        estimates into ``kf_est`` (the latest keyframe's; fixed-lag: every keyframe in the window)
+        and marginals into ``kf_cov`` (the latest; fixed-lag: also those reaching the window edge).
+        Returns the calibration estimate (None without calibration)."""
+        k = len(kg.kf_t) - 1
+        calib = None
+        if self.isam is not None:
+            r = self.isam_update(self.pending, self.pending_values)
+            self.native.indexed(r)
+            for _ in range(extra):
+                if self.linear:  # what iSAM2 relinearizes for the Python factors: re-issued here
+                    self.native.refresh(self.isam, kg, self.factor_graph, freeze=False)
+                self.isam_update()
+            if self.linear and (extra > 0 or self.native.due(k)):
+                self.native.refresh(self.isam, kg, self.factor_graph, freeze=self.native.due(k))
+            kf_est[k] = _pose_arr(self.isam.calculateEstimatePose2(X(k)))
+            kf_cov[k] = np.asarray(self.isam.marginalCovariance(X(k)))
+            if self.cfg.calibration:
+                calib = np.asarray(self.isam.calculateEstimateVector(C(0)))
+        else:
+            ts = gtsam.FixedLagSmootherKeyTimestampMap()
+            for key, tt in self.pending_stamps.items():
+                ts.insert((key, tt))
+            if self.cfg.calibration:
+                ts.insert((C(0), kg.kf_t[-1]))  # never marginalise the calibration
+            self.fls.update(self.pending, self.pending_values, ts)
+            for _ in range(extra):
+                self.fls.update(gtsam.NonlinearFactorGraph(), gtsam.Values(), gtsam.FixedLagSmootherKeyTimestampMap())
+            est = self.fls.calculateEstimate()
+            for key in est.keys():
+                sym = gtsam.Symbol(key)
+                if chr(sym.chr()) == "c":
+                    calib = np.asarray(est.atVector(key))
+                    continue
+                kf_est[sym.index()] = _pose_arr(est.atPose2(key))
+            kf_cov[k] = np.asarray(self.fls.marginalCovariance(X(k)))
+            # a keyframe's pose is re-smoothed while it is in the window: its covariance is the
+            # marginal at its last update there (the window edge), not the filtered one at insertion
+            edge = kg.kf_t[-1] + self.cfg.keyframe_dt - self.cfg.lag
+            while self.fl_edge < k and kg.kf_t[self.fl_edge] < edge:
+                if est.exists(X(self.fl_edge)):
+                    kf_cov[self.fl_edge] = np.asarray(self.fls.marginalCovariance(X(self.fl_edge)))
+                self.fl_edge += 1
+        self.pending = gtsam.NonlinearFactorGraph()
+        self.pending_values = gtsam.Values()
+        self.pending_stamps = {}
+        return calib
+
+    def restart(self, kg: KeyframeGraph, res: BatchResult) -> gtsam.Values:
+        """A fresh iSAM2 from a batch solution ``res`` of ``kg``; returns its estimate. The native
+        mode keeps native odometry factors, linearized at the solution; otherwise iSAM2 gets the
+        nonlinear graph (``res.graph``'s odometry factors are linearized at the batch solution, which
+        iSAM2 would never relinearize)."""
+        self.isam = gtsam.ISAM2(self.params())
+        graph = res.graph
+        if self.linear:
+            tags: list[FactorTag] = []
+            graph = kg.build(res.scales, res.active, np.asarray(res.values.atVector(C(0))), linear_at=res.values, tags=tags)
+            graph = self.native.restart(kg, graph, res.values, [t.index for t in tags if t.kind == "between"],
+                                        np.array([res.scales["odom_t"], res.scales["odom_y"]]))
+        elif res.values.exists(C(0)):
+            graph = kg.build(res.scales, res.active, np.asarray(res.values.atVector(C(0))))
+        self.native.indexed(self.isam.update(graph, res.values))
+        self.factor_graph = graph
+        return self.isam.calculateEstimate()
+
+    # --- outputs -----------------------------------------------------------------------------------
+    def engine(self) -> gtsam.ISAM2:
+        """The iSAM2 holding the current graph (fixed-lag: the window's)."""
+        return self.isam if self.isam is not None else self.fls.getISAM2()
+
+    def marginal(self, k: int) -> np.ndarray:
+        """(3, 3) marginal of keyframe ``k`` (body frame); raises RuntimeError/IndexError when the
+        solver no longer holds it (marginalised out of the window)."""
+        if self.isam is not None:
+            return np.asarray(self.isam.marginalCovariance(X(k)))
+        return np.asarray(self.fls.marginalCovariance(X(k)))
