@@ -210,3 +210,88 @@ def calibrated_between_linear(
         point.insert(key_c, cv)
     jf = gtsam.JacobianFactor(key_i, r @ hs[0], key_j, r @ hs[1], key_c, r @ hs[2], -(r @ e), gtsam.noiseModel.Unit.Create(3))
     return gtsam.LinearContainerFactor(jf, point)
+
+
+def _adjoint(p: np.ndarray) -> np.ndarray:
+    """(N, 3, 3) ``Pose2.AdjointMap`` of poses (N, 3)."""
+    c, s = np.cos(p[:, 2]), np.sin(p[:, 2])
+    a = np.zeros((len(p), 3, 3))
+    a[:, 0, 0], a[:, 0, 1], a[:, 0, 2] = c, -s, p[:, 1]
+    a[:, 1, 0], a[:, 1, 1], a[:, 1, 2] = s, c, -p[:, 0]
+    a[:, 2, 2] = 1.0
+    return a
+
+
+def _expmap_jr(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``Pose2.Expmap`` (N, 3) of tangent vectors ``v`` (N, 3) and its right Jacobian (N, 3, 3)
+    (``Pose2.ExpmapDerivative``); series expansions below |theta| 1e-5."""
+    x, y, t = v[:, 0], v[:, 1], v[:, 2]
+    small = np.abs(t) < 1e-5
+    ts = np.where(small, 1.0, t)
+    s, c = np.sin(t), np.cos(t)
+    a = np.where(small, 1.0 - t * t / 6.0, s / ts)  # sin t / t
+    b = np.where(small, t / 2.0 - t**3 / 24.0, (1.0 - c) / ts)  # (1 - cos t) / t
+    p = np.where(small, t / 6.0, (t - s) / ts**2)  # (t - sin t) / t^2
+    q = np.where(small, 0.5 - t * t / 24.0, (1.0 - c) / ts**2)  # (1 - cos t) / t^2
+    pose = np.stack([a * x - b * y, b * x + a * y, t], axis=1)
+    j = np.zeros((len(v), 3, 3))
+    j[:, 0, 0], j[:, 0, 1], j[:, 0, 2] = a, b, x * p - y * q
+    j[:, 1, 0], j[:, 1, 1], j[:, 1, 2] = -b, a, x * q + y * p
+    j[:, 2, 2] = 1.0
+    return pose, j
+
+
+def _logmap(p: np.ndarray) -> np.ndarray:
+    """``Pose2.Logmap`` (N, 3) of poses (N, 3)."""
+    x, y, t = p[:, 0], p[:, 1], p[:, 2]
+    small = np.abs(t) < 1e-5
+    ts = np.where(small, 1.0, t)
+    # inverse of V = [[a, -b], [b, a]] (the translation part of Expmap): V^-1 = [[a, b], [-b, a]] / (a^2 + b^2)
+    a = np.where(small, 1.0 - t * t / 6.0, np.sin(t) / ts)
+    b = np.where(small, t / 2.0 - t**3 / 24.0, (1.0 - np.cos(t)) / ts)
+    d = a * a + b * b
+    return np.stack([(a * x + b * y) / d, (-b * x + a * y) / d, t], axis=1)
+
+
+def calibrated_between_linear_many(
+    keys_i: list[int], keys_j: list[int], key_c: int, deltas: FloatArray, calib_jacs: FloatArray, covs: FloatArray,
+    xi: FloatArray, c: FloatArray, xj: FloatArray, point: gtsam.Values,
+) -> list[gtsam.LinearContainerFactor]:
+    """:func:`calibrated_between_linear` of N betweens at once (the same factors to rounding: the
+    pose algebra, Jacobians and noise square roots in vectorised numpy, one native factor each).
+
+    Args:
+        keys_i, keys_j: Pose2 keys (N each); key_c: the calibration key.
+        deltas: (N, 3) preintegrated relative poses; calib_jacs: (N, 3, m); covs: (N, 3, 3) covariances.
+        xi, xj: (N, 3) the linearization point of each pair (x, y, yaw); c: (m,) the calibration there.
+        point: Values holding that linearization point at every key (each factor keeps its own keys).
+    """
+    dl = np.asarray(deltas, float).reshape(-1, 3)
+    jac = np.asarray(calib_jacs, float)
+    cv = np.asarray(c, float).reshape(-1)
+    pi, pj = np.asarray(xi, float).reshape(-1, 3), np.asarray(xj, float).reshape(-1, 3)
+    n = len(dl)
+    if n == 0:
+        return []
+    if jac.shape != (n, 3, cv.shape[0]):
+        raise ConfigError(f"calibrated_between_linear_many: calib_jacs must be ({n}, 3, {cv.shape[0]}), got {jac.shape}")
+    from graphbounce.core.geometry import between, compose
+
+    b = between(pi, pj)  # X_i^-1 X_j; d b / d X_i = -Ad(b^-1), d b / d X_j = I
+    ev, he = _expmap_jr(jac @ cv)
+    zc = compose(dl, ev)  # Z0 Exp(J c); d zc / d Exp = I
+    ee = between(zc, b)  # zc^-1 b; d ee / d zc = -Ad(ee^-1), d ee / d b = I
+    e = _logmap(ee)
+    _, jr = _expmap_jr(e)
+    hl = np.linalg.inv(jr)  # LogmapDerivative
+    inv_b = between(b, np.zeros_like(b))
+    inv_ee = between(ee, np.zeros_like(ee))
+    h_i = -hl @ _adjoint(inv_b)
+    h_c = -hl @ _adjoint(inv_ee) @ he @ jac
+    # square-root information as gtsam's Gaussian.Covariance: R upper with R^T R = cov^-1
+    r = np.swapaxes(np.linalg.cholesky(np.linalg.inv(np.asarray(covs, float))), 1, 2)
+    a_i, a_j, a_c = r @ h_i, r @ hl, r @ h_c
+    rhs = -np.einsum("nij,nj->ni", r, e)
+    unit = gtsam.noiseModel.Unit.Create(3)
+    return [gtsam.LinearContainerFactor(gtsam.JacobianFactor(keys_i[k], a_i[k], keys_j[k], a_j[k], key_c, a_c[k], rhs[k], unit), point)
+            for k in range(n)]

@@ -17,7 +17,7 @@ import numpy as np
 from graphbounce.core.geometry import between, compose
 from graphbounce.errors import ConfigError
 from graphbounce.smoother.config import SmootherConfig
-from graphbounce.smoother.graph import C, X, FactorTag, KeyframeGraph
+from graphbounce.smoother.graph import C, X, FactorTag, FreeSpaceBlock, KeyframeGraph
 from graphbounce.smoother.preintegration import corrected_delta
 
 
@@ -81,29 +81,28 @@ def _reinit_from(kg: KeyframeGraph, values: gtsam.Values, kp: int, k0: int, new:
     return out
 
 
-def _gauss_newton(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, cfg: SmootherConfig) -> gtsam.Values:
-    """Gauss-Newton exactly as ``gtsam.GaussNewtonOptimizer`` iterates it (linearize, COLAMD +
-    Cholesky-preferring multifrontal solve, retract; stop on a relative error decrease below 1e-6,
-    an absolute one below 1e-5, or ``batch_max_iterations``), but every Python ``CustomFactor`` is
-    evaluated on a Values holding only its own keys: gtsam copies the whole Values into each
-    Python callback, which made a linearization O(keyframes x Python factors)."""
-    native = gtsam.NonlinearFactorGraph()
-    custom: list[tuple[Any, list[int]]] = []
-    for i in range(graph.size()):
-        f = graph.at(i)
-        if f is None:
-            continue
-        if isinstance(f, gtsam.CustomFactor):
-            custom.append((f, list(f.keys())))
-        else:
-            native.add(f)
-    if not custom:
-        p = gtsam.GaussNewtonParams()
-        p.setMaxIterations(cfg.batch_max_iterations)
-        p.setRelativeErrorTol(1e-6)
-        return gtsam.GaussNewtonOptimizer(graph, values, p).optimize()
+class _Split:
+    """A graph split for evaluation: its native factors as one graph, its Python factors each with
+    its own keys (gtsam copies the whole Values into every Python callback, which made a
+    linearization O(keyframes x Python factors)), and its free-space factors as one vectorised
+    :class:`~graphbounce.smoother.graph.FreeSpaceBlock` (when given)."""
 
-    def own(v: gtsam.Values, keys: list[int]) -> gtsam.Values:
+    def __init__(self, graph: gtsam.NonlinearFactorGraph, free: FreeSpaceBlock | None = None) -> None:
+        skip = set(free.index) if free is not None else set()
+        self.free = free
+        self.native = gtsam.NonlinearFactorGraph()
+        self.custom: list[tuple[Any, list[int]]] = []
+        for i in range(graph.size()):
+            f = graph.at(i)
+            if f is None or i in skip:
+                continue
+            if isinstance(f, gtsam.CustomFactor):
+                self.custom.append((f, list(f.keys())))
+            else:
+                self.native.add(f)
+
+    @staticmethod
+    def _own(v: gtsam.Values, keys: list[int]) -> gtsam.Values:
         out = gtsam.Values()
         for key in keys:
             if chr(gtsam.Symbol(key).chr()) == "x":
@@ -112,17 +111,40 @@ def _gauss_newton(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, cfg: 
                 out.insert(key, v.atVector(key))
         return out
 
-    def error(v: gtsam.Values) -> float:
-        return float(native.error(v)) + sum(float(f.error(own(v, ks))) for f, ks in custom)
+    def error(self, v: gtsam.Values) -> float:
+        """The graph's total error at ``v``."""
+        e = float(self.native.error(v)) + sum(float(f.error(self._own(v, ks))) for f, ks in self.custom)
+        return e + (self.free.error(v) if self.free is not None else 0.0)
 
+    def linearize(self, v: gtsam.Values) -> gtsam.GaussianFactorGraph:
+        """The graph's linearization at ``v``."""
+        lin = self.native.linearize(v)
+        for f, ks in self.custom:
+            lin.push_back(f.linearize(self._own(v, ks)))
+        if self.free is not None:
+            for jf in self.free.linearize(v):
+                lin.push_back(jf)
+        return lin
+
+
+def _gauss_newton(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, cfg: SmootherConfig,
+                  free: FreeSpaceBlock | None = None) -> gtsam.Values:
+    """Gauss-Newton exactly as ``gtsam.GaussNewtonOptimizer`` iterates it (linearize, COLAMD +
+    Cholesky-preferring multifrontal solve, retract; stop on a relative error decrease below 1e-6,
+    an absolute one below 1e-5, or ``batch_max_iterations``), but every Python ``CustomFactor`` is
+    evaluated on a Values holding only its own keys, and the free-space factors ``free`` (positions
+    in ``graph``) together (:class:`_Split`)."""
+    sp = _Split(graph, free)
+    if not sp.custom and (free is None or not free.index):
+        p = gtsam.GaussNewtonParams()
+        p.setMaxIterations(cfg.batch_max_iterations)
+        p.setRelativeErrorTol(1e-6)
+        return gtsam.GaussNewtonOptimizer(graph, values, p).optimize()
     cur = values
-    err = error(cur)
+    err = sp.error(cur)
     for _ in range(cfg.batch_max_iterations):
-        lin = native.linearize(cur)
-        for f, ks in custom:
-            lin.push_back(f.linearize(own(cur, ks)))
-        cur = cur.retract(lin.optimize())
-        new = error(cur)
+        cur = cur.retract(sp.linearize(cur).optimize())
+        new = sp.error(cur)
         dec = err - new
         if not np.isfinite(new) or dec <= 1e-5 or dec / err <= 1e-6:
             break
@@ -130,10 +152,11 @@ def _gauss_newton(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, cfg: 
     return cur
 
 
-def _optimize(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, cfg: SmootherConfig, optimizer: str | None = None) -> gtsam.Values:
+def _optimize(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, cfg: SmootherConfig, optimizer: str | None = None,
+              free: FreeSpaceBlock | None = None) -> gtsam.Values:
     opt = optimizer or cfg.batch_optimizer
     if opt == "gn":
-        return _gauss_newton(graph, values, cfg)
+        return _gauss_newton(graph, values, cfg, free)
     if opt == "lm":
         p = gtsam.LevenbergMarquardtParams()
         p.setMaxIterations(cfg.batch_max_iterations)
@@ -150,7 +173,9 @@ def _optimize_linear(kg: KeyframeGraph, sc: dict[str, float], active: list[bool]
     the calibrated graph's exactly)."""
     cur = values
     for _ in range(rounds):
-        cur = _optimize(kg.build(sc, active, calib, linear_at=cur), cur, cfg)
+        tags: list[FactorTag] = []
+        g = kg.build(sc, active, calib, linear_at=cur, tags=tags)
+        cur = _optimize(g, cur, cfg, free=kg.free_space_block(tags))
     return cur, kg.build(sc, active, calib, linear_at=cur)
 
 
@@ -210,9 +235,17 @@ def batch_solve(kg: KeyframeGraph, start: gtsam.Values, scales: dict[str, float]
     init = start
     calib = np.asarray(init.atVector(C(0))) if cfg.calibration and init.exists(C(0)) else None
 
+    blocks: dict[int, FreeSpaceBlock] = {}  # id of a graph built here -> its free-space factors
+
     def build(widen: float, native: bool, active: list[bool], window: tuple[int, int] | None = None,
               anchor: gtsam.Values | None = None) -> gtsam.NonlinearFactorGraph:
-        return kg.build(sc, active, calib, native=native, widen=widen, window=window, anchor=anchor)
+        tags: list[FactorTag] = []
+        g = kg.build(sc, active, calib, native=native, widen=widen, window=window, anchor=anchor, tags=tags)
+        blocks[id(g)] = kg.free_space_block(tags)
+        return g
+
+    def solve(g: gtsam.NonlinearFactorGraph, v: gtsam.Values, optimizer: str | None = None) -> gtsam.Values:
+        return _optimize(g, v, cfg, optimizer, blocks[id(g)])
 
     def own_error(v: gtsam.Values, k: int, f: np.ndarray) -> float:
         return sum(fac.error(v) for fac in kg.contact_factors(k, f, 1.0, sc["contact_d"], sc["contact_n"]))
@@ -233,7 +266,7 @@ def batch_solve(kg: KeyframeGraph, start: gtsam.Values, scales: dict[str, float]
     tried = taken = removed = 0
     if cfg.batch_hypotheses and any(len(r.hypotheses) >= 2 for r in kg.contacts):
         wide_full = build(cfg.hypothesis_widen, True, active)
-        best = _optimize(wide_full, best, cfg)
+        best = solve(wide_full, best)
         for ci, r in enumerate(kg.contacts):
             kp = kg.contacts[ci - 1].k if ci > 0 else -1
             if len(r.hypotheses) < 2:
@@ -251,7 +284,7 @@ def batch_solve(kg: KeyframeGraph, start: gtsam.Values, scales: dict[str, float]
                 start_v = _sub(_reinit_from(kg, best, kp_w, r.k, h.pose, calib, None if w is None else w[1]), w)
                 if w is not None and w[1] < kg.num_keyframes - 1:
                     start_v.update(X(w[1]), best.atPose2(X(w[1])))
-                cand = _optimize(wide, start_v, cfg, cfg.hypothesis_optimizer)
+                cand = solve(wide, start_v, cfg.hypothesis_optimizer)
                 err = wide.error(cand)
                 if err < best_err - 1e-6:
                     best, best_err = _merge(best, cand, w), err
@@ -263,7 +296,7 @@ def batch_solve(kg: KeyframeGraph, start: gtsam.Values, scales: dict[str, float]
         active[ci] = own_error(best, k, fd) < cfg.outlier_check
     if cfg.outlier_check < float("inf") and contacts:
         g = build(1.0, True, active)
-        best = _optimize(g, best, cfg)
+        best = solve(g, best)
         own = [own_error(best, k, fd) for k, fd in contacts]
         checks = 0
         for ci in np.argsort(own)[::-1]:
@@ -278,7 +311,7 @@ def batch_solve(kg: KeyframeGraph, start: gtsam.Values, scales: dict[str, float]
             trial = list(active)
             trial[ci] = False
             g2 = build(1.0, True, trial, w, best)
-            cand = _optimize(g2, _sub(best, w), cfg)
+            cand = solve(g2, _sub(best, w))
             e2 = g2.error(cand)
             if err - e2 > cfg.outlier_drop:
                 active, best = trial, _merge(best, cand, w)
@@ -291,7 +324,7 @@ def batch_solve(kg: KeyframeGraph, start: gtsam.Values, scales: dict[str, float]
         best, graph = _optimize_linear(kg, sc, active, calib, best, cfg)
     else:
         graph = build(1.0, False, active)
-        best = _optimize(graph, best, cfg)
+        best = solve(graph, best)
     return BatchResult(values=best, graph=graph, error=float(graph.error(best)), active=active, scales=dict(sc),
                        alternatives_tried=tried, alternatives_taken=taken, outliers_removed=removed)
 
@@ -347,12 +380,12 @@ def fit_noise(kg: KeyframeGraph, values: gtsam.Values, active: list[bool], scale
                 scaled.append(ScaledFactor(tag.index, ("odom_t", "odom_y", None), (b.cov_t, b.cov_y, b.cov_i + eps)))
             elif tag.kind == "contact_d":
                 scaled.append(ScaledFactor(tag.index, ("contact_d",), (np.eye(1),), robust=True))
-            else:
+            elif tag.kind == "contact_n":
                 scaled.append(ScaledFactor(tag.index, ("contact_n",), (np.eye(2),), robust=True, rank=1))
         if calib is not None:
             cur, g_lin = _optimize_linear(kg, sc, active, calib, cur, cfg, rounds=1)  # the next iteration re-linearizes
         else:
-            cur = _optimize(g, cur, cfg)
+            cur = _optimize(g, cur, cfg, free=kg.free_space_block(tags))
             g_lin = g
         stats = vce_step(g, cur, scaled, sc, lin_graph=g_lin)
         nu_o = cfg.noise_prior_dof_measured if measured else cfg.noise_prior_dof

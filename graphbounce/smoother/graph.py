@@ -21,7 +21,7 @@ from typing import Any
 import gtsam
 import numpy as np
 
-from factors.gtsam_factors import calibrated_between_factor, calibrated_between_linear, contact_distance_factor, contact_normal_factor, free_space_factor, robust_noise
+from factors.gtsam_factors import calibrated_between_factor, calibrated_between_linear, calibrated_between_linear_many, contact_distance_factor, contact_normal_factor, free_space_factor, robust_noise
 from graphbounce.core.esdf import ESDF
 from graphbounce.core.geometry import rot2
 from graphbounce.core.types import FloatArray
@@ -101,6 +101,49 @@ class FactorTag:
     index: int
     kind: str
     item: int
+
+
+class FreeSpaceBlock:
+    """The free-space factors of a built graph evaluated together: one vectorised ESDF lookup for
+    all their poses instead of a Python callback each (the same error and linearization as
+    :meth:`KeyframeGraph.free_space_factor`'s ``CustomFactor``: one-sided ``e = ESDF - margin < 0``,
+    sigma ``free_space_sigma``, Gaussian).
+
+    Args:
+        esdf: the map's ESDF; sigma: the factors' sigma (m).
+        index: (n,) their positions in the graph; keys: (n,) their Pose2 keys; margins: (n,) m.
+    """
+
+    def __init__(self, esdf: ESDF, sigma: float, index: list[int], keys: list[int], margins: list[float]) -> None:
+        self.esdf = esdf
+        self.sigma = float(sigma)
+        self.index = list(index)
+        self.keys = list(keys)
+        self.margins = np.asarray(margins, float)
+
+    def _eval(self, values: gtsam.Values) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Active mask (n,), whitened residual (n,) and whitened Jacobian rows (n, 3) at ``values``."""
+        p = np.array([pose_array(values.atPose2(k)) for k in self.keys]).reshape(-1, 3)
+        d, grad = self.esdf.query(p[:, :2])
+        active = d < self.margins
+        c, s = np.cos(p[:, 2]), np.sin(p[:, 2])
+        a = np.stack([grad[:, 0] * c + grad[:, 1] * s, -grad[:, 0] * s + grad[:, 1] * c, np.zeros(len(p))], axis=1)
+        return active, np.where(active, d - self.margins, 0.0) / self.sigma, a / self.sigma
+
+    def error(self, values: gtsam.Values) -> float:
+        """Their total error ``0.5 sum (e / sigma)^2`` at ``values``."""
+        if not self.keys:
+            return 0.0
+        _, r, _ = self._eval(values)
+        return float(0.5 * r @ r)
+
+    def linearize(self, values: gtsam.Values) -> list[gtsam.JacobianFactor]:
+        """The linearizations at ``values`` of the active ones (an inactive one's is zero)."""
+        if not self.keys:
+            return []
+        active, r, a = self._eval(values)
+        unit = gtsam.noiseModel.Unit.Create(1)
+        return [gtsam.JacobianFactor(self.keys[i], a[i : i + 1], np.array([-r[i]]), unit) for i in np.nonzero(active)[0]]
 
 
 class KeyframeGraph:
@@ -189,6 +232,23 @@ class KeyframeGraph:
         nm = gtsam.noiseModel.Gaussian.Covariance(b.cov(scale_t, scale_y))
         return calibrated_between_linear(X(b.i), X(b.j), C(0), b.delta, b.jac, nm, xi, calib, xj, point)
 
+    def linear_between_factors(self, items: list[int], scale_t: float, scale_y: float,
+                               at: gtsam.Values) -> list[gtsam.LinearContainerFactor]:
+        """:meth:`linear_between_factor` of the betweens ``items`` (indices into :attr:`betweens`),
+        each linearized at ``at`` (its two poses and ``C(0)``), computed together
+        (:func:`factors.gtsam_factors.calibrated_between_linear_many`: equal to the one-by-one
+        factors to rounding)."""
+        if not items:
+            return []
+        bw = [self.betweens[bi] for bi in items]
+        poses = {k: at.atPose2(X(k)) for k in {b.i for b in bw} | {b.j for b in bw}}
+        pi = np.array([[p.x(), p.y(), p.theta()] for p in (poses[b.i] for b in bw)])
+        pj = np.array([[p.x(), p.y(), p.theta()] for p in (poses[b.j] for b in bw)])
+        covs = (scale_t * np.array([b.cov_t for b in bw]) + scale_y * np.array([b.cov_y for b in bw])
+                + np.array([b.cov_i for b in bw]) + np.eye(3) * 1e-10)
+        return calibrated_between_linear_many([X(b.i) for b in bw], [X(b.j) for b in bw], C(0), np.array([b.delta for b in bw]),
+                                              np.array([b.jac for b in bw]), covs, pi, np.asarray(at.atVector(C(0))), pj, at)
+
     def contact_factors(self, k: int, direction: np.ndarray, widen: float = 1.0, var_d: float = 1.0, var_n: float = 1.0) -> list[Any]:
         """The contact-distance and contact-normal factors of a contact on ``X(k)`` with force
         direction ``direction`` (2,, base_link); sigmas widened by ``widen`` and variance scales ``var_d``/``var_n``."""
@@ -200,6 +260,12 @@ class KeyframeGraph:
     def free_space_factor(self, k: int, margin: float = 0.0) -> Any:
         """The one-sided factor ESDF(X(k)) >= ``margin`` (m)."""
         return free_space_factor(X(k), self.esdf, robust_noise(self.cfg.free_space_sigma, 1, None), margin)
+
+    def free_space_block(self, tags: list[FactorTag]) -> FreeSpaceBlock:
+        """The free-space factors named by ``tags`` (of a :meth:`build` graph) as one :class:`FreeSpaceBlock`."""
+        fs = [t for t in tags if t.kind == "free_space"]
+        return FreeSpaceBlock(self.esdf, self.cfg.free_space_sigma, [t.index for t in fs],
+                              [X(self.free_space_keys[t.item]) for t in fs], [self.free_space_margins[t.item] for t in fs])
 
     def build(
         self,
@@ -224,7 +290,7 @@ class KeyframeGraph:
             window: keyframes ``(ka, kb)`` inclusive (None: all); its inner ends are held by tight
                 priors at ``anchor`` (except ``X(0)`` and the last keyframe).
             anchor: values of the window's end keyframes.
-            tags: if given, filled with a :class:`FactorTag` per between and contact factor.
+            tags: if given, filled with a :class:`FactorTag` per between, free-space and contact factor.
             linear_at: with calibration, the between factors are :meth:`linear_between_factor`
                 linearized at these values (every ``X(k)`` and ``C(0)``) instead of Python factors.
         """
@@ -237,18 +303,19 @@ class KeyframeGraph:
         for f in priors[1:]:
             g.add(f)
         calibrated = not native and calib is not None
-        c_lin = np.asarray(linear_at.atVector(C(0))) if calibrated and linear_at is not None else None
-        for bi, b in enumerate(self.betweens):
-            if inside(b.i) and inside(b.j):
-                if tags is not None:
-                    tags.append(FactorTag(int(g.size()), "between", bi))
-                if c_lin is not None and linear_at is not None:
-                    g.add(self.linear_between_factor(b, scales["odom_t"], scales["odom_y"], linear_at.atPose2(X(b.i)),
-                                                     c_lin, linear_at.atPose2(X(b.j)), linear_at))
-                else:
-                    g.add(self.between_factor(b, scales["odom_t"], scales["odom_y"], calibrated, calib))
-        for k, m in zip(self.free_space_keys, self.free_space_margins):
+        sel = [bi for bi, b in enumerate(self.betweens) if inside(b.i) and inside(b.j)]
+        if calibrated and linear_at is not None:
+            facs = self.linear_between_factors(sel, scales["odom_t"], scales["odom_y"], linear_at)
+        else:
+            facs = [self.between_factor(self.betweens[bi], scales["odom_t"], scales["odom_y"], calibrated, calib) for bi in sel]
+        for bi, fac in zip(sel, facs):
+            if tags is not None:
+                tags.append(FactorTag(int(g.size()), "between", bi))
+            g.add(fac)
+        for fi, (k, m) in enumerate(zip(self.free_space_keys, self.free_space_margins)):
             if inside(k):
+                if tags is not None:
+                    tags.append(FactorTag(int(g.size()), "free_space", fi))
                 g.add(self.free_space_factor(k, m))
         if window is not None and anchor is not None:
             tight = gtsam.noiseModel.Diagonal.Sigmas(np.array([1e-3, 1e-3, 1e-3]))

@@ -31,11 +31,16 @@ class IncrementalSolver:
         mode: "isam2" or "fixed-lag".
         linear: full iSAM2 with native linearizations of the calibrated odometry and one-pose
             Python factors (:mod:`graphbounce.smoother.native`) instead of the Python factors.
+        marginals: fixed-lag: take each keyframe's marginal at insertion and at the window edge
+            (what answers for it once it is marginalised out); off when only the graph and the
+            estimate are wanted (the batch's initialisation). Full iSAM2 holds every keyframe and
+            answers its marginals itself: it takes none per update.
     """
 
-    def __init__(self, cfg: SmootherConfig, mode: str, linear: bool) -> None:
+    def __init__(self, cfg: SmootherConfig, mode: str, linear: bool, marginals: bool = True) -> None:
         self.cfg = cfg
         self.linear = linear
+        self.marginals = marginals
         self.native = native.NativeFactors()
         self.isam: gtsam.ISAM2 | None = gtsam.ISAM2(self.params()) if mode == "isam2" else None
         self.fls: Any = None if mode == "isam2" else gtsam.IncrementalFixedLagSmoother(cfg.lag, self.params())
@@ -96,7 +101,8 @@ class IncrementalSolver:
     def update(self, kg: KeyframeGraph, kf_est: list[np.ndarray], kf_cov: list[np.ndarray], extra: int) -> np.ndarray | None:
         """Solve with the pending factors and values, then ``extra`` more iterations. Writes the new
         estimates into ``kf_est`` (the latest keyframe's; fixed-lag: every keyframe in the window)
-        and marginals into ``kf_cov`` (the latest; fixed-lag: also those reaching the window edge).
+        and, fixed-lag with :attr:`marginals`, marginals into ``kf_cov`` (the latest and those
+        reaching the window edge).
         Returns the calibration estimate (None without calibration)."""
         k = len(kg.kf_t) - 1
         calib = None
@@ -110,7 +116,6 @@ class IncrementalSolver:
             if self.linear and (extra > 0 or self.native.due(k)):
                 self.native.refresh(self.isam, kg, self.factor_graph, freeze=self.native.due(k))
             kf_est[k] = _pose_arr(self.isam.calculateEstimatePose2(X(k)))
-            kf_cov[k] = np.asarray(self.isam.marginalCovariance(X(k)))
             if self.cfg.calibration:
                 calib = np.asarray(self.isam.calculateEstimateVector(C(0)))
         else:
@@ -129,14 +134,15 @@ class IncrementalSolver:
                     calib = np.asarray(est.atVector(key))
                     continue
                 kf_est[sym.index()] = _pose_arr(est.atPose2(key))
-            kf_cov[k] = np.asarray(self.fls.marginalCovariance(X(k)))
-            # a keyframe's pose is re-smoothed while it is in the window: its covariance is the
-            # marginal at its last update there (the window edge), not the filtered one at insertion
-            edge = kg.kf_t[-1] + self.cfg.keyframe_dt - self.cfg.lag
-            while self.fl_edge < k and kg.kf_t[self.fl_edge] < edge:
-                if est.exists(X(self.fl_edge)):
-                    kf_cov[self.fl_edge] = np.asarray(self.fls.marginalCovariance(X(self.fl_edge)))
-                self.fl_edge += 1
+            if self.marginals:
+                kf_cov[k] = np.asarray(self.fls.marginalCovariance(X(k)))
+                # a keyframe's pose is re-smoothed while it is in the window: its covariance is the
+                # marginal at its last update there (the window edge), not the filtered one at insertion
+                edge = kg.kf_t[-1] + self.cfg.keyframe_dt - self.cfg.lag
+                while self.fl_edge < k and kg.kf_t[self.fl_edge] < edge:
+                    if est.exists(X(self.fl_edge)):
+                        kf_cov[self.fl_edge] = np.asarray(self.fls.marginalCovariance(X(self.fl_edge)))
+                    self.fl_edge += 1
         self.pending = gtsam.NonlinearFactorGraph()
         self.pending_values = gtsam.Values()
         self.pending_stamps = {}

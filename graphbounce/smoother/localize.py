@@ -149,7 +149,7 @@ def localize_run(
     mode = "fixed-lag" if method == "fixed-lag" else "isam2"
     if method == "batch" and (cfg.batch_incremental == "fixed-lag" or (cfg.batch_incremental == "auto" and run.duration > cfg.batch_auto_fixed_lag_s)):
         mode = "fixed-lag"  # bounded-cost initialisation for long runs; the batch solve is global
-    sm = OnlineSmoother(esdf, run.initial_pose, run.initial_cov, cfg, mode=mode)
+    sm = OnlineSmoother(esdf, run.initial_pose, run.initial_cov, cfg, mode=mode, marginals=method != "batch")
     replay(run, sm, feed)
     kg = sm.keyframe_graph
     res: BatchResult | None = None

@@ -77,6 +77,9 @@ class OnlineSmoother:
             graph grows) or "python" (the Python ``CustomFactor``, relinearized by iSAM2: every
             relinearization calls back into Python with a copy of all Values). The fixed-lag
             window always uses "python" (its Values are bounded).
+        marginals: fixed-lag: keep each keyframe's marginal for after it leaves the window
+            (:meth:`marginal3`); False when only the graph and the estimate are wanted (the batch
+            solve's initialisation pass computes its own marginals). Full iSAM2 needs none.
     """
 
     def __init__(
@@ -87,6 +90,7 @@ class OnlineSmoother:
         config: SmootherConfig | None = None,
         mode: str = "isam2",
         odometry_factor: str = "linear",
+        marginals: bool = True,
     ) -> None:
         if mode not in _MODES:
             raise ConfigError(f"OnlineSmoother: mode must be one of {_MODES}, got {mode!r}")
@@ -101,11 +105,13 @@ class OnlineSmoother:
         self.initial_pose = np.asarray(initial_pose, dtype=float).reshape(3)
         self.initial_cov = np.asarray(initial_cov if initial_cov is not None else DEFAULT_INITIAL_COV, dtype=float)
         # the solver (iSAM2 or fixed-lag), its pending factors and, natively, the linearizations
-        self.solver = IncrementalSolver(self.cfg, mode, self._linear_odometry)
+        self.solver = IncrementalSolver(self.cfg, mode, self._linear_odometry, marginals)
         # what entered the graph (keyframes, betweens, contacts, free space): the batch solve's input
         self.keyframe_graph = KeyframeGraph(esdf, self.cfg, self.initial_pose, self.initial_cov)
         self.kf_est: list[np.ndarray] = []  # (3,) current estimate of each keyframe (map)
-        self.kf_cov: list[np.ndarray] = []  # 3x3 body-frame marginal at insertion (filtered; fixed-lag: at the window edge)
+        # 3x3 body-frame covariance per keyframe for marginals the solver cannot answer (fixed-lag:
+        # the marginal at the window edge; otherwise the between's covariance at insertion)
+        self.kf_cov: list[np.ndarray] = []
         self.rescues: list[float] = []  # wall time (s) of each batch rescue
         self.update_times: list[float] = []
         self._pre: Preintegrator | None = None
