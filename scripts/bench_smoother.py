@@ -7,8 +7,10 @@
    fixed-lag; ``isam2-python`` is iSAM2 with the Python calibrated odometry factors (the "before" of
    the native ones). Each update = one keyframe (plus contact factors and extra iterations at contacts).
 3. ``batch-hour``: batch smoothing of a 1-hour synthetic run.
+4. ``staleness`` (not in the default parts): full iSAM2's native factors with the default re-issue
+   check against a check at every keyframe and against the Python factors, on fixed synthetic tours.
 
-Usage: ``python scripts/bench_smoother.py [--parts e2e,online,batch-hour] [--max-keyframes 50000]
+Usage: ``python scripts/bench_smoother.py [--parts e2e,online,batch-hour,staleness] [--max-keyframes 50000]
 [--modes fixed-lag,isam2,isam2-python]``. Every part prints the machine's load average (``os.getloadavg``)
 beside its figures: timings under load are not quiet-machine timings.
 """
@@ -158,6 +160,45 @@ def bench_batch_hour(config: SmootherConfig) -> dict[str, Any]:
     return {"wall_s": wall, "cpu_s": cpu, "keyframes": est.keyframes, "contacts": est.contacts_used, "rmse": rmse}
 
 
+def bench_staleness(seeds: list[int], duration: float = 600.0) -> dict[str, Any]:
+    """The native factors' staleness: full iSAM2 with the default re-issue check (every
+    ``NativeFactors.check_every`` keyframes and at contacts, 1 mm) against the same check at every
+    keyframe, and against the Python factors (iSAM2 relinearizing them itself), on fixed synthetic
+    bump tours: keyframe-trajectory differences and APE, re-issued counts, replay time."""
+    from graphbounce.smoother.localize import replay
+    from graphbounce.smoother.online import OnlineSmoother
+    from graphbounce.testing.bumps import synthetic_esdf, synthetic_run
+
+    esdf = synthetic_esdf()
+    out: dict[str, Any] = {}
+    for seed in seeds:
+        run = synthetic_run(esdf, seed=seed, duration=duration, rate=20.0)
+        res: dict[str, Any] = {}
+        for name, kind, every in (("default", "linear", None), ("every", "linear", 1), ("python", "python", None)):
+            sm = OnlineSmoother(esdf, run.initial_pose, run.initial_cov, SmootherConfig(), mode="isam2", odometry_factor=kind)
+            if every is not None:
+                sm.native.check_every = every
+            c0 = time.process_time()
+            replay(run, sm, run.bumper)
+            t, pose = sm.trajectory()
+            gt = np.array([np.interp(t, run.ground_truth.t, run.ground_truth.pose[:, i]) for i in range(2)]).T
+            res[name] = {"pose": pose, "cpu_s": time.process_time() - c0, "ape": float(np.sqrt(np.mean(np.sum((pose[:, :2] - gt) ** 2, 1)))),
+                         "reissued": sm.native.odometry.reissued + sm.native.python.reissued}
+        row: dict[str, Any] = {"keyframes": len(res["default"]["pose"]), "contacts": len(run.bumper)}
+        for name in ("default", "every", "python"):
+            row[name] = {k: v for k, v in res[name].items() if k != "pose"}
+        for a, b in (("default", "every"), ("default", "python"), ("every", "python")):
+            d = np.hypot(*(res[a]["pose"][:, :2] - res[b]["pose"][:, :2]).T)
+            row[f"{a}-{b}"] = {"max_mm": float(d.max() * 1e3), "rms_mm": float(np.sqrt(np.mean(d**2)) * 1e3)}
+        out[seed] = row
+        print(f"staleness seed {seed} ({row['keyframes']} keyframes, {row['contacts']} contacts): "
+              + "; ".join(f"{n} APE {row[n]['ape'] * 1e3:.2f} mm, {row[n]['reissued']} re-issued, {row[n]['cpu_s']:.1f} s CPU"
+                          for n in ("default", "every", "python"))
+              + "; differences " + ", ".join(f"{k} max {v['max_mm']:.3f} / rms {v['rms_mm']:.3f} mm" for k, v in row.items() if "-" in k)
+              + f"; load {_load()}", flush=True)
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--parts", default="e2e,online,batch-hour")
@@ -167,6 +208,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--time-limit", type=float, default=900.0, help="per online mode (s)")
     ap.add_argument("--no-calibration", action="store_true")
     ap.add_argument("--no-rescue", action="store_true", help="disable the iSAM2 batch rescue")
+    ap.add_argument("--staleness-seeds", default="1,2,3", help="seeds of the staleness part's synthetic tours")
+    ap.add_argument("--staleness-duration", type=float, default=600.0, help="length of each staleness tour (s)")
     args = ap.parse_args(argv)
     cfg = SmootherConfig(calibration=not args.no_calibration)
     if args.no_rescue:
@@ -178,6 +221,8 @@ def main(argv: list[str] | None = None) -> int:
         bench_online(args.max_keyframes, args.modes.split(","), cfg, args.time_limit)
     if "batch-hour" in parts:
         bench_batch_hour(cfg)
+    if "staleness" in parts:
+        bench_staleness([int(v) for v in args.staleness_seeds.split(",")], args.staleness_duration)
     return 0
 
 
