@@ -50,6 +50,8 @@ class IncrementalSolver:
         self.pending_values = gtsam.Values()
         self.pending_stamps: dict[int, float] = {}
         self.fl_edge = 0  # fixed-lag: oldest keyframe whose marginal is not yet taken at the window edge
+        self.fl_read = 0  # fixed-lag: oldest keyframe that may still be in the window
+        self.fl_now = -np.inf  # fixed-lag: the latest stamp given to the smoother (s)
 
     def params(self) -> gtsam.ISAM2Params:
         """iSAM2 parameters (one relinearization threshold for all variables; a per-type threshold
@@ -100,7 +102,8 @@ class IncrementalSolver:
 
     def update(self, kg: KeyframeGraph, kf_est: list[np.ndarray], kf_cov: list[np.ndarray], extra: int) -> np.ndarray | None:
         """Solve with the pending factors and values, then ``extra`` more iterations. Writes the new
-        estimates into ``kf_est`` (the latest keyframe's; fixed-lag: every keyframe in the window)
+        estimates into ``kf_est`` (the latest keyframe's; fixed-lag: also those of the keyframes the
+        update marginalises, the others in the window by :meth:`sync`)
         and, fixed-lag with :attr:`marginals`, marginals into ``kf_cov`` (the latest and those
         reaching the window edge).
         Returns the calibration estimate (None without calibration)."""
@@ -122,19 +125,24 @@ class IncrementalSolver:
             ts = gtsam.FixedLagSmootherKeyTimestampMap()
             for key, tt in self.pending_stamps.items():
                 ts.insert((key, tt))
+                self.fl_now = max(self.fl_now, tt)
             if self.cfg.calibration:
                 ts.insert((C(0), kg.kf_t[-1]))  # never marginalise the calibration
+                self.fl_now = max(self.fl_now, kg.kf_t[-1])
+            # gtsam marginalises the keys stamped before (latest stamp - lag): their last estimate
+            # is the one before this update (the others are read from the window when asked, sync)
+            while self.fl_read < k and kg.kf_t[self.fl_read] < self.fl_now - self.cfg.lag:
+                if self.fls.getISAM2().valueExists(X(self.fl_read)):
+                    kf_est[self.fl_read] = _pose_arr(self.fls.calculateEstimatePose2(X(self.fl_read)))
+                self.fl_read += 1
             self.fls.update(self.pending, self.pending_values, ts)
             for _ in range(extra):
                 self.fls.update(gtsam.NonlinearFactorGraph(), gtsam.Values(), gtsam.FixedLagSmootherKeyTimestampMap())
-            est = self.fls.calculateEstimate()
-            for key in est.keys():
-                sym = gtsam.Symbol(key)
-                if chr(sym.chr()) == "c":
-                    calib = np.asarray(est.atVector(key))
-                    continue
-                kf_est[sym.index()] = _pose_arr(est.atPose2(key))
+            kf_est[k] = _pose_arr(self.fls.calculateEstimatePose2(X(k)))
+            if self.cfg.calibration:
+                calib = np.asarray(self.fls.calculateEstimateVector(C(0)))
             if self.marginals:
+                est = self.fls.calculateEstimate()
                 kf_cov[k] = np.asarray(self.fls.marginalCovariance(X(k)))
                 # a keyframe's pose is re-smoothed while it is in the window: its covariance is the
                 # marginal at its last update there (the window edge), not the filtered one at insertion
@@ -167,6 +175,24 @@ class IncrementalSolver:
         return self.isam.calculateEstimate()
 
     # --- outputs -----------------------------------------------------------------------------------
+    def sync(self, kf_est: list[np.ndarray]) -> None:
+        """Fixed-lag: write the window's current estimates into ``kf_est`` (an update writes only the
+        latest keyframe's and those of the keyframes it marginalises); full iSAM2: nothing."""
+        if self.fls is None:
+            return
+        isam = self.fls.getISAM2()
+        for i in range(self.fl_read, len(kf_est)):
+            if isam.valueExists(X(i)):
+                kf_est[i] = _pose_arr(self.fls.calculateEstimatePose2(X(i)))
+
+    def estimate_pose(self, k: int, kf_est: list[np.ndarray]) -> np.ndarray:
+        """(3,) the current estimate of keyframe ``k`` (fixed-lag, once marginalised: its last, ``kf_est[k]``)."""
+        if self.isam is not None:
+            return _pose_arr(self.isam.calculateEstimatePose2(X(k)))
+        if k >= self.fl_read and self.fls.getISAM2().valueExists(X(k)):
+            return _pose_arr(self.fls.calculateEstimatePose2(X(k)))
+        return kf_est[k]
+
     def engine(self) -> gtsam.ISAM2:
         """The iSAM2 holding the current graph (fixed-lag: the window's)."""
         return self.isam if self.isam is not None else self.fls.getISAM2()

@@ -406,21 +406,21 @@ class OnlineSmoother:
         return body_to_map_cov(self._marginal3(k), float(pose[2]))
 
     def _estimate(self, k: int) -> np.ndarray:
-        if self.solver.isam is not None:
-            return _pose_arr(self.solver.isam.calculateEstimatePose2(X(k)))
-        return self.kf_est[k]
+        return self.solver.estimate_pose(k, self.kf_est)
 
     def trajectory(self) -> tuple[np.ndarray, np.ndarray]:
         """Smoothed keyframe trajectory so far: stamps (K,) s and poses (K, 3) in ``map``."""
         if self.solver.isam is not None and self.kf_t:
             est = self.solver.isam.calculateEstimate()
             self.kf_est = [_pose_arr(est.atPose2(X(k))) for k in range(len(self.kf_t))]
+        self.solver.sync(self.kf_est)
         return np.asarray(self.kf_t), np.asarray(self.kf_est).reshape(-1, 3)
 
     def estimate_values(self) -> gtsam.Values:
         """The current estimate of every keyframe ``X(k)`` (and the calibration ``C(0)``) as gtsam Values."""
         if self.solver.isam is not None:
             return self.solver.isam.calculateEstimate()
+        self.solver.sync(self.kf_est)
         v = gtsam.Values()
         for k, p in enumerate(self.kf_est):
             v.insert(X(k), gtsam.Pose2(*p))
