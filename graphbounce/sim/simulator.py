@@ -21,28 +21,17 @@ of sub-0.1 mm amplitude, not applied to the centre), and with ``wheel_slip`` the
 turning for ``slip_time`` after the impact (their normal speed decaying, or at full speed with
 ``slip_mode="full"``), so the odometry reports motion that did not happen.
 
-Sensors. Odometry (``odom_rate_hz``): the dead-reckoned pose in ``odom`` (integrated at the physics
-rate from the measured twist) and the mean measured twist over the interval in ``base_link``.
-Measured twist = wheel twist with per-run scale errors (clipped to ``scale_error_limit``), white
-noise held per odometry interval and, with a gyro-fused heading (``heading_source``), the gyro bias
-on yaw; diff drive measures no lateral velocity. IMU (``imu_rate_hz``): the mean
-body-frame acceleration over the sample period, plus ringing, bias, white noise and rolling
-vibration (noise growing with speed), z = +gravity;
-gyro z = true yaw rate + the same bias + noise.
+Sensors (odometry, IMU, bumper) are modelled in :mod:`graphbounce.sim.sensors`, which reads the
+per-step buffer this module writes (true pose and velocity, measured twist, dead-reckoned odom pose).
 
 Fast path: while the robot is free, a constant command is integrated in closed form over up to
 2000 steps at once (numpy), the ESDF is queried for all of them, and the chunk is cut at the first
 step that starts an impact; contact phases run a tight scalar loop.
-
-One module on purpose although it is long: the physics step, the contact phases and the sensor
-models share the integrator's state (one private per-step buffer whose column layout is local to
-this file).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from typing import Any, Literal
 
 import numpy as np
@@ -51,44 +40,15 @@ from graphbounce.core.esdf import ESDF
 from graphbounce.errors import ConfigError
 from graphbounce.run import Contacts, ImuSeries, OdomSeries, PoseSeries, Run, SensorBatch
 from graphbounce.sim.config import SimConfig
+from graphbounce.sim.sensors import (
+    FLAG, MVX, MVY, MW, NCOL, OTH, OX, OY, PX, PY, TH, VX, VY, W, OdometryErrors, SensorModel,
+)
 
 Drive = Literal["omni", "diff"]
 
-# buffer columns
-_PX, _PY, _TH, _VX, _VY, _W, _OX, _OY, _OTH, _MVX, _MVY, _MW, _FLAG = range(13)
-_NCOL = 13
 _CHUNK = 2000
 _SECOND_HIT_SPEED = 0.05  # m/s: pressing into another surface faster than this is a new (hard) contact
 _SECOND_HIT_COS = math.cos(math.radians(30.0))
-
-
-@dataclass(frozen=True)
-class OdometryErrors:
-    """The per-run odometry/IMU error constants drawn at construction (fractions, rad/s, m/s^2)."""
-
-    wheel_scale: float
-    lateral_scale: float
-    yaw_scale: float
-    gyro_bias: float
-    acc_bias_x: float
-    acc_bias_y: float
-
-
-class _BlockNoise:
-    """Standard-normal noise indexed by sample number, generated in order in blocks (reproducible
-    whatever the polling pattern)."""
-
-    def __init__(self, rng: np.random.Generator, width: int, block: int = 4096) -> None:
-        self._rng = rng
-        self._width = width
-        self._block = block
-        self._data = np.zeros((0, width))
-
-    def get(self, idx: np.ndarray) -> np.ndarray:
-        need = int(idx.max()) + 1 if idx.size else 0
-        while self._data.shape[0] < need:
-            self._data = np.concatenate([self._data, self._rng.standard_normal((self._block, self._width))])
-        return self._data[idx]
 
 
 class _Impact:
@@ -138,26 +98,15 @@ class Simulator:
                 f"simulator start pose {tuple(np.round(start, 3))} is not in free space of {esdf.map.source} "
                 f"(ESDF {d0:.3f} m for robot radius {esdf.robot_radius} m; expected > 0)"
             )
-        e = g_err.standard_normal(6)
-        lim = cfg.scale_error_limit
-        self.errors = OdometryErrors(
-            wheel_scale=float(np.clip(cfg.wheel_scale_sigma * e[0], -lim, lim)),
-            lateral_scale=float(np.clip(cfg.lateral_scale_sigma * e[1], -lim, lim)),
-            yaw_scale=float(np.clip(cfg.yaw_scale_sigma * e[2], -lim, lim)),
-            gyro_bias=cfg.gyro_bias_sigma * e[3],
-            acc_bias_x=cfg.imu_acc_bias_sigma * e[4],
-            acc_bias_y=cfg.imu_acc_bias_sigma * e[5],
-        )
-        self._odom_noise = _BlockNoise(g_odom, 3)
-        self._imu_noise = _BlockNoise(g_imu, 6)
+        self.errors = OdometryErrors.draw(cfg, g_err)
+        self.sensors = SensorModel(cfg, self.errors, g_odom, g_imu, drive)
         self._ring_rng = g_ring
         self._dt = 1.0 / cfg.physics_rate_hz
-        self._odom_every = int(round(cfg.physics_rate_hz / cfg.odom_rate_hz))
         self._gt_every = int(round(cfg.physics_rate_hz / cfg.gt_rate_hz))
         self.start_pose = start.copy()
-        self._buf = np.zeros((4096, _NCOL))
-        self._buf[0, _PX:_TH + 1] = start
-        self._buf[0, _OX:_OTH + 1] = cfg.odom_start
+        self._buf = np.zeros((4096, NCOL))
+        self._buf[0, PX:TH + 1] = start
+        self._buf[0, OX:OTH + 1] = cfg.odom_start
         self._k = 0
         # state (python floats for the scalar loop)
         self._p = [float(start[0]), float(start[1])]
@@ -168,7 +117,6 @@ class Simulator:
         self._impact: _Impact | None = None
         self._in_contact = False
         self._rest_normal = (0.0, 0.0)
-        self._rings: list[tuple[float, float, float, float]] = []  # (t_rel start, amplitude, dir x, dir y)
         self.contacts: list[dict[str, Any]] = []
         self._odom_next = 0
         self._imu_next = 0
@@ -438,7 +386,7 @@ class Simulator:
         self.contacts.append(record)
         peak = 0.5 * math.pi * speed / cfg.stop_time
         ang = math.atan2(ny, nx) + cfg.ring_angle_sigma * float(self._ring_rng.standard_normal())
-        self._rings.append((k * self._dt + cfg.stop_time, cfg.ring_ratio * peak, math.cos(ang), math.sin(ang)))
+        self.sensors.add_ring(k * self._dt + cfg.stop_time, cfg.ring_ratio * peak, math.cos(ang), math.sin(ang))
         return record
 
     def _append(
@@ -450,134 +398,53 @@ class Simulator:
         k0 = self._k
         need = k0 + 1 + m
         if need > self._buf.shape[0]:
-            nb = np.zeros((max(need, 2 * self._buf.shape[0]), _NCOL))
+            nb = np.zeros((max(need, 2 * self._buf.shape[0]), NCOL))
             nb[: k0 + 1] = self._buf[: k0 + 1]
             self._buf = nb
-        cfg = self.config
-        e = self.errors
         dt = self._dt
-        idx = (np.arange(k0, k0 + m)) // self._odom_every  # odometry interval of each step
-        nz = self._odom_noise.get(idx)
-        mvx = (1.0 + e.wheel_scale) * vbx + cfg.odom_vel_noise * nz[:, 0]
-        if self.drive == "diff":
-            mvy = np.zeros(m)
-        else:
-            mvy = (1.0 + e.lateral_scale) * vby + cfg.odom_vel_noise * nz[:, 1]
-        bias = e.gyro_bias if cfg.heading_source == "gyro-fused" else 0.0
-        mw = (1.0 + e.yaw_scale) * w + bias + cfg.odom_yaw_rate_noise * nz[:, 2]
+        mvx, mvy, mw = self.sensors.measure_twist(k0, vbx, vby, w)
         prev = self._buf[k0]
-        oth = prev[_OTH] + np.cumsum(mw) * dt
+        oth = prev[OTH] + np.cumsum(mw) * dt
         co, so = np.cos(oth), np.sin(oth)
-        ox = prev[_OX] + np.cumsum(co * mvx - so * mvy) * dt
-        oy = prev[_OY] + np.cumsum(so * mvx + co * mvy) * dt
+        ox = prev[OX] + np.cumsum(co * mvx - so * mvy) * dt
+        oy = prev[OY] + np.cumsum(so * mvx + co * mvy) * dt
         rows = self._buf[k0 + 1 : k0 + 1 + m]
-        rows[:, _PX] = px
-        rows[:, _PY] = py
-        rows[:, _TH] = th
-        rows[:, _VX] = vx
-        rows[:, _VY] = vy
-        rows[:, _W] = w
-        rows[:, _OX] = ox
-        rows[:, _OY] = oy
-        rows[:, _OTH] = oth
-        rows[:, _MVX] = mvx
-        rows[:, _MVY] = mvy
-        rows[:, _MW] = mw
-        rows[:, _FLAG] = flag
+        rows[:, PX] = px
+        rows[:, PY] = py
+        rows[:, TH] = th
+        rows[:, VX] = vx
+        rows[:, VY] = vy
+        rows[:, W] = w
+        rows[:, OX] = ox
+        rows[:, OY] = oy
+        rows[:, OTH] = oth
+        rows[:, MVX] = mvx
+        rows[:, MVY] = mvy
+        rows[:, MW] = mw
+        rows[:, FLAG] = flag
         self._k = k0 + m
 
     # --- sensor output ---------------------------------------------------------------------------
-    def _odom_messages(self, j0: int, j1: int) -> OdomSeries:
-        cfg = self.config
-        js = np.arange(j0, j1)
-        ks = js * self._odom_every
-        b = self._buf
-        pose = b[ks][:, [_OX, _OY, _OTH]].copy()
-        pose[:, 2] = (pose[:, 2] + np.pi) % (2 * np.pi) - np.pi
-        twist = np.zeros((js.size, 3))
-        pos = js >= 1  # message 0 (at t0) reports zero twist
-        if np.any(pos):
-            r = self._odom_every
-            j_first = int(js[pos][0])
-            j_last = int(js[-1])
-            rows = b[(j_first - 1) * r + 1 : j_last * r + 1, _MVX:_MW + 1]
-            twist[pos] = rows.reshape(-1, r, 3).mean(axis=1)  # mean measured twist over each interval
-        return OdomSeries(t=cfg.t0 + ks * self._dt, pose=pose, twist=twist)
-
-    def _imu_samples(self, j0: int, j1: int) -> ImuSeries:
-        cfg = self.config
-        dt = self._dt
-        js = np.arange(j0, j1)
-        period = 1.0 / cfg.imu_rate_hz
-        r = js * period  # time since t0
-        if js.size == 0:
-            return ImuSeries(t=np.zeros(0), acc=np.zeros((0, 3)), gyro=np.zeros((0, 3)))
-        klo = max(int((r[0] - period) / dt) - 3, 0)
-        khi = min(int(r[-1] / dt) + 3, self._k)
-        b = self._buf[klo : khi + 1]
-        kk = np.arange(klo, khi + 1)
-        # per-step velocities at mid-step times; the robot is at rest before t0
-        if klo == 0:
-            tm = np.concatenate([[0.0], (kk[1:] - 0.5) * dt])
-            vxm = np.concatenate([[0.0], b[1:, _VX]])
-            vym = np.concatenate([[0.0], b[1:, _VY]])
-            wm = np.concatenate([[0.0], b[1:, _W]])
-        else:
-            tm = (kk - 0.5) * dt
-            vxm, vym, wm = b[:, _VX], b[:, _VY], b[:, _W]
-        ra = np.maximum(r - period, 0.0)
-        ax = (np.interp(r, tm, vxm) - np.interp(ra, tm, vxm)) / period
-        ay = (np.interp(r, tm, vym) - np.interp(ra, tm, vym)) / period
-        for (rs, amp, dx, dy) in self._rings:
-            tau = r - rs
-            sel = (tau >= 0.0) & (tau <= cfg.ring_duration)
-            if np.any(sel):
-                ts = tau[sel]
-                a = -amp * np.sin(2 * np.pi * cfg.ring_freq_hz * ts) * np.exp(-ts / cfg.ring_tau)
-                ax[sel] += a * dx
-                ay[sel] += a * dy
-        th = np.interp(r, kk * dt, b[:, _TH])
-        c, s = np.cos(th), np.sin(th)
-        e = self.errors
-        nz = self._imu_noise.get(js)
-        acc = np.empty((js.size, 3))
-        sig = cfg.imu_acc_noise + cfg.imu_vibration * np.hypot(np.interp(r, tm, vxm), np.interp(r, tm, vym))
-        acc[:, 0] = c * ax + s * ay + e.acc_bias_x + sig * nz[:, 0]
-        acc[:, 1] = -s * ax + c * ay + e.acc_bias_y + sig * nz[:, 1]
-        acc[:, 2] = cfg.gravity + cfg.imu_acc_noise * nz[:, 2]
-        gyro = np.empty((js.size, 3))
-        gyro[:, 0] = cfg.imu_gyro_noise * nz[:, 3]
-        gyro[:, 1] = cfg.imu_gyro_noise * nz[:, 4]
-        gyro[:, 2] = np.interp(r, tm, wm) + e.gyro_bias + cfg.imu_gyro_noise * nz[:, 5]
-        return ImuSeries(t=cfg.t0 + r, acc=acc, gyro=gyro)
-
-    def _available(self) -> tuple[int, int]:
-        """(odometry messages, IMU samples) that can be produced from the steps taken so far."""
-        n_odom = self._k // self._odom_every + 1
-        period = 1.0 / self.config.imu_rate_hz
-        # one physics step of margin so that a sample never depends on a step not yet taken
-        n_imu = int(math.floor(((self._k - 1) * self._dt) / period + 1e-9)) + 1 if self._k >= 1 else 0
-        return n_odom, max(n_imu, 0)
-
     def poll(self) -> SensorBatch:
         """Odometry messages and IMU samples produced since the previous call (the robot interface)."""
-        n_odom, n_imu = self._available()
-        batch = SensorBatch(self._odom_messages(self._odom_next, n_odom), self._imu_samples(self._imu_next, n_imu))
+        n_odom, n_imu = self.sensors.available(self._k)
+        batch = SensorBatch(self.sensors.odom_messages(self._buf, self._odom_next, n_odom),
+                            self.sensors.imu_samples(self._buf, self._k, self._imu_next, n_imu))
         self._odom_next, self._imu_next = n_odom, n_imu
         return batch
 
     def odometry(self) -> OdomSeries:
         """All odometry messages so far."""
-        return self._odom_messages(0, self._available()[0])
+        return self.sensors.odom_messages(self._buf, 0, self.sensors.available(self._k)[0])
 
     def imu(self) -> ImuSeries:
         """All IMU samples so far."""
-        return self._imu_samples(0, self._available()[1])
+        return self.sensors.imu_samples(self._buf, self._k, 0, self.sensors.available(self._k)[1])
 
     def ground_truth(self) -> PoseSeries:
         """True poses in ``map`` at ``gt_rate_hz`` so far."""
         ks = np.arange(0, self._k + 1, self._gt_every)
-        pose = self._buf[ks][:, [_PX, _PY, _TH]].copy()
+        pose = self._buf[ks][:, [PX, PY, TH]].copy()
         pose[:, 2] = (pose[:, 2] + np.pi) % (2 * np.pi) - np.pi
         return PoseSeries(t=self.config.t0 + ks * self._dt, pose=pose)
 
@@ -586,26 +453,16 @@ class Simulator:
         b = self._buf[: self._k + 1]
         return {
             "t": self.config.t0 + np.arange(self._k + 1) * self._dt,
-            "pose": b[:, [_PX, _PY, _TH]].copy(),
-            "velocity": b[:, [_VX, _VY]].copy(),
-            "yaw_rate": b[:, _W].copy(),
-            "in_contact": b[:, _FLAG] > 0.5,
+            "pose": b[:, [PX, PY, TH]].copy(),
+            "velocity": b[:, [VX, VY]].copy(),
+            "yaw_rate": b[:, W].copy(),
+            "in_contact": b[:, FLAG] > 0.5,
         }
 
     def bumper_contacts(self) -> Contacts:
         """The true contacts as a bumper reports them: onset stamps (s), unit outward normal in
         ``base_link`` at the onset (the force direction), magnitude NaN (a bumper measures no force)."""
-        if not self.contacts:
-            return Contacts.empty("bumper")
-        t = np.array([c["t"] for c in self.contacts])
-        k = np.clip(np.round((t - self.config.t0) / self._dt).astype(int), 0, self._k)
-        th = self._buf[k, _TH]
-        nx = np.array([c["nx"] for c in self.contacts])
-        ny = np.array([c["ny"] for c in self.contacts])
-        c, s = np.cos(th), np.sin(th)
-        d = np.stack([c * nx + s * ny, -s * nx + c * ny], axis=1)
-        d /= np.linalg.norm(d, axis=1, keepdims=True)
-        return Contacts(t=t, direction=d, magnitude=np.full(t.size, np.nan), source="bumper")
+        return self.sensors.bumper_contacts(self._buf, self._k, self.contacts)
 
     def initial_cov(self) -> np.ndarray:
         """Covariance (3x3; m^2, rad^2) reported with the known start."""
