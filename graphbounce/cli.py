@@ -64,6 +64,17 @@ def _int_at_least(minimum: int, what: str) -> Callable[[str], int]:
     return parse
 
 
+def _positive_float(text: str) -> float:
+    """argparse type: a finite number > 0 (a tolerance or a duration)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}") from None
+    if not (value > 0.0 and value < float("inf")):
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text}")
+    return value
+
+
 _non_negative_int = _int_at_least(0, "non-negative")  # seeds
 _positive_int = _int_at_least(1, "positive")  # counts
 
@@ -182,7 +193,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "each surviving mode (best kept by contact cost); none = the particle filter's tracking trajectory")
     _add_topics(p)
     p.add_argument("--out", metavar="EST.tum", help="write the trajectory as a TUM file (t x y z qx qy qz qw; default: none)")
-    p.add_argument("--max-dt", type=float, default=0.01, metavar="S", help="ground-truth association tolerance for the APE in s")
+    p.add_argument("--max-dt", type=_positive_float, default=0.01, metavar="S", help="ground-truth association tolerance for the APE in s")
     _add_rerun(p)
     _add_json(p)
 
@@ -197,7 +208,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = command("evaluate", "absolute position error of an estimate against a reference (no alignment)")
     p.add_argument("est", metavar="EST.tum", help="estimated trajectory (TUM)")
     p.add_argument("ref", metavar="REF.tum", help="reference trajectory (TUM), e.g. a run's gt.tum")
-    p.add_argument("--max-dt", type=float, default=0.01, metavar="S", help="timestamp association tolerance in s")
+    p.add_argument("--max-dt", type=_positive_float, default=0.01, metavar="S", help="timestamp association tolerance in s")
     _add_json(p)
 
     p = command("batch", "localize many runs in parallel (dask)")
@@ -290,6 +301,12 @@ def _stdout_gone() -> int:
     return EXIT_ERROR
 
 
+def _one_line(text: str) -> str:
+    """``text`` with every run of whitespace (newlines included) made one space: an error is one stderr
+    line even when a library's message (a YAML parser's, say) spans several."""
+    return " ".join(text.split())
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``graphbounce`` console script; returns the exit code (see the module docstring)."""
     parser = build_parser()
@@ -304,11 +321,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except BrokenPipeError:
         return _stdout_gone()
     except GraphBounceError as exc:
-        print(f"graphbounce {args.command}: error: {exc}", file=sys.stderr)
+        print(f"graphbounce {args.command}: error: {_one_line(str(exc))}", file=sys.stderr)
         return EXIT_ERROR
     except OSError as exc:  # a file that cannot be written or read: name it, no traceback
         where = f"{exc.filename}: " if exc.filename else ""
-        print(f"graphbounce {args.command}: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        print(f"graphbounce {args.command}: error: {_one_line(where + str(exc.strerror or exc))}", file=sys.stderr)
         return EXIT_ERROR
     except KeyboardInterrupt:
         print(f"graphbounce {args.command}: interrupted", file=sys.stderr)

@@ -33,18 +33,21 @@ def note(command: str, message: str) -> None:
     print(f"graphbounce {command}: note: {' '.join(message.split())}", file=sys.stderr)
 
 
-def _check_parent(p: Path, option: str) -> None:
-    """The nearest existing ancestor of ``p`` must be a directory in which a file can be created (tried, then removed)."""
+def _check_parent(p: Path, option: str, shown: Path | None = None) -> None:
+    """The nearest existing ancestor of ``p`` must be a directory in which a file can be created (tried, then removed).
+
+    ``shown`` is the path the message names (default ``p``)."""
+    shown = p if shown is None else shown
     parent = p.parent
     while not parent.exists():
         parent = parent.parent
     if not parent.is_dir():
-        raise ConfigError(f"{option} {p}: {parent} is a file, not a directory")
+        raise ConfigError(f"{option} {shown}: {parent} is a file, not a directory")
     try:
         with tempfile.TemporaryFile(dir=parent):
             pass
     except OSError as exc:
-        raise ConfigError(f"{option} {p}: cannot create files in {parent} ({exc.strerror or exc})") from None
+        raise ConfigError(f"{option} {shown}: cannot create files in {parent} ({exc.strerror or exc})") from None
 
 
 def check_output_file(path: str | Path | None, option: str, suffix: str | None = None) -> Path | None:
@@ -74,7 +77,7 @@ def check_output_dir(path: str | Path, option: str) -> Path:
     p = Path(path)
     if p.exists() and not p.is_dir():
         raise ConfigError(f"{option} {p}: is a file; expected a directory")
-    _check_parent(p / "summary.json", option)
+    _check_parent(p / "summary.json", option, shown=p)
     return p
 
 

@@ -93,7 +93,7 @@ def run(args: argparse.Namespace) -> int:
     from graphbounce.methods import LocalizeOptions, localize
     from graphbounce.sim import default_map_path, run_scenario
 
-    from graphbounce.commands.common import require_free
+    from graphbounce.commands.common import check_output_dir, require_free
     from graphbounce.commands.simulate import robot_from_profile
     from graphbounce.commands.io_args import profile_from_args
     from graphbounce.sim.robots import load_robot
@@ -103,7 +103,7 @@ def run(args: argparse.Namespace) -> int:
     custom = bool(args.params or args.set)
     robot = robot_from_profile(profile, f"--params {args.params or 'default'}")[0] if custom else load_robot("default")
     radius = float(profile.robot.radius)
-    out = Path(args.out)
+    out = check_output_dir(args.out, "--out")
     out.mkdir(parents=True, exist_ok=True)
     st = _Stages(quiet)
     files: dict[str, str] = {}

@@ -47,7 +47,7 @@ def add_parsers(sub: Any) -> None:
     p.add_argument("--odom-topic", default=None, help="nav_msgs/Odometry topic (default: profile, else /odom)")
     p.add_argument("--imu-topic", default=None, help="sensor_msgs/Imu topic (default: profile, else /imu)")
     p.add_argument("--initialpose-topic", default=None, help="PoseWithCovarianceStamped topic (default /initialpose)")
-    p.add_argument("--initial-pose", type=float, nargs=3, metavar=("X", "Y", "YAW"), help="start pose in map (else profile, else wait for /initialpose)")
+    p.add_argument("--initial-pose", type=float, nargs=3, metavar=("X", "Y", "YAW"), help="start pose in the map frame (m, m, rad) (else profile, else wait for /initialpose)")
     p.add_argument("--pose-rate", type=float, default=None, metavar="HZ", help="pose/TF publications per second (wall clock) between keyframes (0: keyframes only) (default: live.pose_rate, 10)")
     p.add_argument("--max-payload", type=int, default=None, metavar="BYTES", help="reject samples larger than this (default: live.max_payload, 65536)")
     p.add_argument("--queue-size", type=int, default=None, metavar="N", help="subscriber -> solver queue bound (drops beyond, counted) (default: live.queue_size, 20000)")

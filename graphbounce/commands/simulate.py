@@ -105,11 +105,13 @@ def run(args: argparse.Namespace) -> int:
     radius = args.robot_radius
     if radius is not None and not (radius > 0):
         raise ConfigError(f"simulate: --robot-radius must be > 0 m, got {radius}")
+    from graphbounce.commands.common import check_output_dir
     from graphbounce.commands.common import note as print_note
     from graphbounce.commands.io_args import profile_from_args
     from graphbounce.io.bags import write_run
     from graphbounce.sim.robots import load_robot
 
+    check_output_dir(args.out, "--out")  # before the simulation: a parent that is a file or not writable
     topics: dict[str, str] = {}
     if args.params or args.set:
         robot, topics = robot_from_profile(profile_from_args(args), f"--params {args.params or 'default'}")
