@@ -24,3 +24,33 @@ def test_readme_python_block_runs(index: int, tmp_path, monkeypatch) -> None:
     with contextlib.redirect_stdout(out):
         exec(compile(BLOCKS[index], f"README.md python block {index}", "exec"), {"__name__": f"readme_block_{index}"})
     assert out.getvalue().strip(), "every README block prints what it computed"
+
+
+def _expected_prints(block: str) -> list[str]:
+    """The outputs a block states in a trailing comment, ``print(...)  # 0.17 5.0 True`` (quotes stripped), in order."""
+    out = []
+    for line in block.splitlines():
+        m = re.match(r"\s*print\(.*\)\s+#\s*(.+)$", line)
+        if m:
+            out.append(m.group(1).strip().strip('"'))
+    return out
+
+
+def test_readme_outputs_match_their_comments(tmp_path, monkeypatch) -> None:
+    """Where the README writes what a print shows, the block prints exactly that."""
+    checked = 0
+    for index, block in enumerate(BLOCKS):
+        expected = _expected_prints(block)
+        if not expected or any(e.startswith(("graphbounce", "the ")) for e in expected):
+            continue  # a comment that explains, not an output
+        monkeypatch.chdir(tmp_path)
+        out = io.StringIO()
+        with contextlib.redirect_stdout(out):
+            exec(compile(block, f"README.md python block {index}", "exec"), {"__name__": f"readme_block_{index}"})
+        assert out.getvalue().splitlines() == expected, (index, out.getvalue())
+        checked += 1
+    assert checked >= 1
+
+
+def test_expected_prints_parser() -> None:
+    assert _expected_prints('x = 1\nprint(a, b)  # 0.17 5.0 True\nprint(c)\nprint(d)  # "  name: x  # y"\n') == ["0.17 5.0 True", "  name: x  # y"]
