@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 from pathlib import Path
 from typing import Any, Sequence
@@ -25,7 +26,9 @@ import numpy as np
 
 from graphbounce.core.esdf import ESDF, build_esdf
 from graphbounce.core.maps import load_map
+from graphbounce.io.atomic import write_text
 from graphbounce.reproduce.fig7 import build_planner, build_world
+from graphbounce.viz.figures import fig7_plans
 from planner import BouncePlanner, PlannerConfig, PlanResult
 from planner.roadmap import free_pair
 
@@ -114,70 +117,8 @@ def pick_panels(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
 
 def draw(esdf: ESDF, panels: list[dict[str, Any]], path: Path, start: Sequence[float], goal: Sequence[float], title: str) -> Path:
-    """Draw the panels (map, roadmap samples, path, bounces, uncertainty ellipses) to ``path`` (PNG).
-
-    Uses the project's figure module (``graphbounce.viz.figures.fig7_plans``) when it is available,
-    else draws with matplotlib here.
-    """
-    try:
-        from graphbounce.viz.figures import fig7_plans
-    except ImportError:
-        fig7_plans = None
-    if fig7_plans is not None:
-        try:
-            return Path(fig7_plans(esdf, [r["pareto"] for r in panels], path, start=start, goal=goal, title=title))
-        except Exception as exc:  # the shared figure module is optional here: fall back, but say so
-            print(f"graphbounce.viz.figures.fig7_plans failed ({exc!r}); drawing with the script's own code", file=sys.stderr)
-    return _draw_own(esdf, panels, path, start, goal, title)
-
-
-def _draw_own(esdf: ESDF, panels: list[dict[str, Any]], path: Path, start: Sequence[float], goal: Sequence[float], title: str) -> Path:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    m = esdf.map
-    x0, y0, x1, y1 = m.bounds()
-    fig, axes = plt.subplots(1, len(panels), figsize=(6.2 * len(panels), 6.4), squeeze=False)
-    occ = m.obstacle_mask()
-    rm = panels[0]["pareto"].roadmap
-    for ax, row, tag in zip(axes[0], panels, "abc"):
-        r: PlanResult = row["pareto"]
-        ax.imshow(np.where(occ, 0.25, 1.0), origin="lower", extent=(x0, x1, y0, y1), cmap="gray", vmin=0, vmax=1, interpolation="nearest")
-        b = rm.is_bounce
-        ax.scatter(rm.points[b, 0], rm.points[b, 1], s=2, c="tab:red", alpha=0.5, label="bounce samples", linewidths=0)
-        ax.scatter(rm.points[~b, 0], rm.points[~b, 1], s=2, c="tab:blue", alpha=0.5, label="free samples", linewidths=0)
-        p = r.path_xy()
-        ax.plot(p[:, 0], p[:, 1], "-", color="tab:green", lw=2, label="path")
-        t = np.linspace(0, 2 * np.pi, 60)
-        circ = np.stack([np.cos(t), np.sin(t)])
-        for w in r.waypoints:
-            vals, vecs = np.linalg.eigh(w.cov)
-            e = vecs @ (np.sqrt(np.maximum(vals, 0))[:, None] * circ)
-            ax.plot(w.x + e[0], w.y + e[1], color="tab:orange", lw=1)
-        bx = np.array([[w.x, w.y] for w in r.waypoints if w.bounce]).reshape(-1, 2)
-        ax.scatter(bx[:, 0], bx[:, 1], s=60, c="red", edgecolors="k", zorder=5, label="bounce")
-        ax.plot(*start, "k^", ms=10, label="start")
-        ax.plot(*goal, "y*", ms=16, mec="k", label="goal")
-        ax.set_title(f"({tag}) threshold {row['threshold']:.3f} m: {r.bounces} bounce(s)\n"
-                     f"goal uncertainty {r.goal_uncertainty:.3f} m, length {r.length:.1f} m", fontsize=10)
-        ax.set_xlabel("x (m)")
-        ax.set_ylabel("y (m)")
-        span = max(x1 - x0, y1 - y0)
-        if span <= 30:
-            ax.set_xticks(np.arange(math.ceil(x0), math.floor(x1) + 1, 1.0), minor=True)
-            ax.set_yticks(np.arange(math.ceil(y0), math.floor(y1) + 1, 1.0), minor=True)
-            ax.grid(which="minor", lw=0.3, alpha=0.4)
-        ax.set_aspect("equal")
-    handles, labels = axes[0][0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=8, markerscale=1.5, frameon=False)
-    fig.suptitle(title, fontsize=11)
-    fig.tight_layout(rect=(0, 0.06, 1, 0.93))
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    """Draw the panels (map, roadmap samples, path, bounces, uncertainty ellipses) to ``path`` (PNG, atomically)."""
+    return Path(fig7_plans(esdf, [r["pareto"] for r in panels], path, start=start, goal=goal, title=title))
 
 
 def run_real_map(name: str, xy_noise: float, start_sigma: float, seed: int, out_dir: Path | None) -> str:
@@ -197,12 +138,12 @@ def run_real_map(name: str, xy_noise: float, start_sigma: float, seed: int, out_
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the Fig. 7 sweep, draw the PNG, then the real-map sweeps; print markdown."""
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--seed", type=int, default=0)
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    ap.add_argument("--seed", type=int, default=0, help="seed of the random cluttered map and of the real maps' start/goal draws")
     ap.add_argument("--xy-noise", type=float, default=0.07, help="odometry position noise, m/sqrt(m)")
-    ap.add_argument("--start-sigma", type=float, default=0.05)
-    ap.add_argument("--out", default=str(REPO / "docs/fig7.png"))
-    ap.add_argument("--maps", nargs="*", default=["warehouse", "willow"], choices=sorted(REAL_MAPS))
+    ap.add_argument("--start-sigma", type=float, default=0.05, help="isotropic 1-sigma of the start position, m")
+    ap.add_argument("--out", default=str(REPO / "docs/fig7.png"), help="PNG of the 22 x 22 m sweep (real maps: fig7_<map>.png beside it)")
+    ap.add_argument("--maps", nargs="*", default=["warehouse", "willow"], choices=sorted(REAL_MAPS), help="shared real maps swept after the 22 x 22 m map")
     ap.add_argument("--md", default=str(REPO / "docs/fig7.md"), help="write the 22 x 22 m table here (real maps: fig7_<map>.md beside it)")
     args = ap.parse_args(argv)
     occ, esdf = build_world(args.seed)
@@ -212,7 +153,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     head = (f"## Fig. 7 reproduction: random cluttered 22 x 22 m map at 0.04 m (seed {args.seed}), start {START}, goal {GOAL}\n\n"
             f"speed 0.3 m/s, range 15 m, odometry noise {args.xy_noise} m/sqrt(m), start sigma {args.start_sigma} m, "
             f"contact sigma {bp.config.contact_sigma} m; roadmap {c['total']} samples ({c['bounce']} bounce, {c['free']} free), "
-            f"built in {bp.roadmap.build_time_s:.3f} s\n")
+            f"built in {bp.roadmap.build_time_s:.3f} s; times are wall clock at load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores\n")
     text = head + "\n" + format_rows(free, rows)
     print(text, flush=True)
     panels = pick_panels(rows)
@@ -225,13 +166,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     mono = sum(1 for u, v in zip(b[:-1], b[1:]) if v < u)
     text += f"\n\ngoal uncertainty below threshold in every row: {ok_below}; bounce count decreases as the threshold tightens in {mono} of {max(len(b) - 1, 0)} steps\n"
     if args.md:
-        Path(args.md).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.md).write_text(text + "\n")
+        write_text(args.md, text + "\n")
     for name in args.maps:
         sec = run_real_map(name, args.xy_noise, args.start_sigma, args.seed, Path(args.out).parent)
         print("\n" + sec, flush=True)
         if args.md:
-            Path(args.md).with_name(f"fig7_{name}.md").write_text(sec + "\n")
+            write_text(Path(args.md).with_name(f"fig7_{name}.md"), sec + "\n")
     return 0
 
 

@@ -14,6 +14,7 @@ the per-seed ratios, and the median runtime. The jobs go through ``graphbounce.r
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -25,26 +26,28 @@ from graphbounce.runner import run_batch, scenario_job
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the seeds, print the table, write Markdown, JSON and the PNG."""
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--seeds", type=int, default=20)
-    ap.add_argument("--first-seed", type=int, default=0)
-    ap.add_argument("--scenario", default="paper-localization")
-    ap.add_argument("--particles", type=int, default=1000)
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    ap.add_argument("--seeds", type=int, default=20, help="number of seeds (simulated runs)")
+    ap.add_argument("--first-seed", type=int, default=0, help="first seed; seeds are first .. first + seeds - 1")
+    ap.add_argument("--scenario", default="paper-localization", help="scenario simulated per seed")
+    ap.add_argument("--particles", type=int, default=1000, help="particles of both Collision-PF variants")
     ap.add_argument("--no-smoother", action="store_true", help="filters only")
     ap.add_argument("--no-diagnose", action="store_true", help="skip the true-heading diagnostic rows")
-    ap.add_argument("--workers", type=int, default=None, help="local dask workers (default cores; 0 = in-process)")
-    ap.add_argument("--scheduler", default=None, help="existing dask scheduler address")
-    ap.add_argument("--out", default="docs/table1.md")
-    ap.add_argument("--png", default="docs/table1.png")
-    ap.add_argument("--json", default="docs/table1.json")
+    ap.add_argument("--workers", type=int, default=None, help="local dask workers (None: one per core; 0: in-process, serially)")
+    ap.add_argument("--scheduler", default=None, help="existing dask scheduler address (None: a local cluster)")
+    ap.add_argument("--out", default="docs/table1.md", help="Markdown table")
+    ap.add_argument("--png", default="docs/table1.png", help="APE-over-time and trajectory plot of --plot-seed")
+    ap.add_argument("--json", default="docs/table1.json", help="table and per-seed results")
     ap.add_argument("--plot-seed", type=int, default=None, help="seed shown in the PNG (default: the seed with the median dead-reckoning RMSE)")
     args = ap.parse_args(argv)
     seeds = list(range(args.first_seed, args.first_seed + args.seeds))
     methods = build_methods(args.particles, smoother=not args.no_smoother, diagnose=not args.no_diagnose)
     jobs = build_jobs(seeds, methods, args.scenario, args.plot_seed)
     t0 = time.perf_counter()
+    load0 = os.getloadavg()[0]
     rows = run_batch(jobs, scenario_job, scheduler=args.scheduler, workers=args.workers, desc="table1")
     wall = time.perf_counter() - t0
+    load = max(load0, os.getloadavg()[0])  # runtimes were measured under at least this load
     failed = [r for r in rows if not r.get("ok")]
     for r in failed:
         print(f"seed {r['job']} failed: {r['error']}", file=sys.stderr)
@@ -55,7 +58,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     table = build_table(rows, methods)
     plot_seed = args.plot_seed if args.plot_seed is not None else median_seed(rows)
     meta = {"scenario": args.scenario, "seeds": len(seeds), "particles": args.particles, "wall_s": wall,
-            "contact_source": contact_source(rows), "plot_seed": plot_seed}
+            "contact_source": contact_source(rows), "plot_seed": plot_seed, "load_avg": load, "cores": os.cpu_count()}
     md = format_markdown(table, meta)
     if plot_seed is not None:
         md += f"\n![APE over time and trajectories, seed {plot_seed}]({Path(args.png).name})\n\nThe plot shows seed {plot_seed}" + (", the seed whose dead-reckoning RMSE is nearest the median" if args.plot_seed is None else "") + ".\n"
