@@ -12,8 +12,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from graphbounce.cli import _subcommands, build_parser, main
+from graphbounce.cli import _one_line, _subcommands, build_parser, main
 from graphbounce.core.maps import OccupancyMap, save_map
+from graphbounce.errors import ConfigError
 
 REPO = Path(__file__).resolve().parents[1]
 TB3 = REPO / "maps" / "tb3_sandbox" / "tb3_sandbox.yaml"
@@ -338,3 +339,60 @@ def test_batch_warns_per_run(paper_run, tmp_path, capsys) -> None:
     assert len(w) == 2  # (-0.7, -1.9) is free space in tb3_sandbox
     row = json.loads(out)["rows"][0]
     assert row["warnings"] == [x.removeprefix("graphbounce batch: warning: run: ") for x in w]
+
+
+# --- found by trying each command as a new user would -----------------------------------------------
+# One stderr line, exit 1, before any work: a bag whose metadata.yaml is not YAML (the parser's message
+# spans lines), --out under a file or where nothing can be created (simulate, demo), --max-dt <= 0.
+
+def test_bag_metadata_that_is_not_yaml(tmp_path, capsys) -> None:
+    bag = tmp_path / "run"
+    bag.mkdir()
+    (bag / "metadata.yaml").write_text("rosbag2_bagfile_information:\n  version: [5\n")
+    (bag / "run.mcap").write_bytes(b"")
+    code, out, err = run_main(capsys, "localize", str(bag), "--map", str(ROOM), "--method", "odom")
+    assert code == 1 and out == ""
+    line = one_error_line(err, "localize")
+    assert "metadata.yaml" in line and "line 2" in line
+
+
+def test_one_line_joins_a_multi_line_message() -> None:
+    assert _one_line("while parsing\n  in <string>, line 2\n   ^\nexpected ','") == "while parsing in <string>, line 2 ^ expected ','"
+    assert _one_line(str(ConfigError("a\tb\n\nc"))) == "a b c"
+
+
+@pytest.mark.parametrize("command", ["simulate", "demo"])
+def test_out_under_a_file(tmp_path, capsys, command: str) -> None:
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    code, out, err = run_main(capsys, command, "--out", str(blocker / "run"))
+    assert code == 1
+    line = one_error_line(err, command)
+    assert line.endswith(f"--out {blocker / 'run'}: {blocker} is a file, not a directory")
+    assert not (tmp_path / "file" / "run").exists()
+
+
+@pytest.mark.parametrize("command", ["simulate", "demo"])
+def test_out_where_no_file_can_be_created(capsys, command: str) -> None:
+    code, out, err = run_main(capsys, command, "--out", "/proc/graphbounce-out")
+    assert code == 1
+    assert "--out /proc/graphbounce-out: cannot create files in /proc" in one_error_line(err, command)
+
+
+def test_demo_out_is_a_file(tmp_path, capsys) -> None:
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    code, _, err = run_main(capsys, "demo", "--out", str(blocker))
+    assert code == 1 and one_error_line(err, "demo").endswith(f"--out {blocker}: is a file; expected a directory")
+
+
+@pytest.mark.parametrize("argv", [
+    ["evaluate", "a.tum", "b.tum", "--max-dt", "-1"],
+    ["localize", "r", "--map", str(ROOM), "--max-dt", "0"],
+    ["evaluate", "a.tum", "b.tum", "--max-dt", "nan"],
+])
+def test_max_dt_must_be_positive(capsys, argv: list[str]) -> None:
+    code, out, err = run_main(capsys, *argv)
+    assert code == 1 and out == ""
+    line = one_error_line(err, argv[0])
+    assert "argument --max-dt: expected a positive number, got" in line and line.endswith(f"(see graphbounce {argv[0]} --help)")
