@@ -396,3 +396,16 @@ def test_max_dt_must_be_positive(capsys, argv: list[str]) -> None:
     assert code == 1 and out == ""
     line = one_error_line(err, argv[0])
     assert "argument --max-dt: expected a positive number, got" in line and line.endswith(f"(see graphbounce {argv[0]} --help)")
+
+
+def test_batch_exit_1_when_a_run_fails(paper_run, tmp_path, capsys) -> None:
+    """One good run and one unreadable: the good one is localized and written, the command exits 1 with one error line."""
+    yaml, bag = paper_run
+    broken = tmp_path / "broken"
+    broken.mkdir()
+    (broken / "metadata.yaml").write_text("rosbag2_bagfile_information:\n  version: [5\n")
+    code, out, err = run_main(capsys, "batch", str(bag), str(broken), "--map", str(yaml), "--method", "odom",
+                              "--out", str(tmp_path / "out"), "--workers", "0", "--no-progress")
+    assert code == 1
+    assert one_error_line(err, "batch") == f"graphbounce batch: error: 1 of 2 runs failed (each run's error: {tmp_path / 'out' / 'summary.csv'})"
+    assert "1 of 2 runs ok" in out and (tmp_path / "out" / f"{bag.name}.tum").is_file()

@@ -13,6 +13,7 @@ from pathlib import Path
 from graphbounce.commands.common import check_output_dir, warn
 from graphbounce.commands.io_args import read_kwargs, resolve_profile
 from graphbounce.commands.localize import options_from_args
+from graphbounce.errors import EXIT_ERROR
 from graphbounce.io.atomic import dumps
 from graphbounce.runner import RunJob, localize_run_job, run_batch, write_summary
 
@@ -65,6 +66,6 @@ def run(args: argparse.Namespace) -> int:
                 print(f"FAILED {r['job']}: {r['error']}")
         print(f"{len(rows) - len(failed)} of {len(rows)} runs ok; summary {csv_path}, {json_path}")
     if failed:
-        print(f"graphbounce batch: {len(failed)} run(s) failed", file=sys.stderr)
-        return 1
+        print(f"graphbounce batch: error: {len(failed)} of {len(rows)} runs failed (each run's error: {csv_path})", file=sys.stderr)
+        return EXIT_ERROR
     return 0
