@@ -263,7 +263,7 @@ def test_loop_feeds_no_accelerometer_to_the_estimator() -> None:
 def test_mixture_and_mahalanobis() -> None:
     """Moment matching about the best hypothesis: two equally likely poses 2 m apart add 0.5 * 2^2 m^2 along
     their separation; a 4-unit cost gap weights the far one by exp(-2) / (1 + exp(-2))."""
-    from graphbounce.nav.controller import mahalanobis2, mixture_cov
+    from graphbounce.nav.guards import mahalanobis2, mixture_cov
 
     base = np.diag([0.01, 0.04])
     m = mixture_cov(np.array([[0.0, 0.0], [2.0, 0.0]]), np.array([1.0, 1.0]), base, np.zeros(2))

@@ -24,13 +24,14 @@ distance; the loop does not declare arrival while unconfirmed. :meth:`Controller
 picks the nearby wall whose contact removes the most uncertainty and that the robot meets wherever
 in its uncertainty it truly is; :meth:`Controller.confirm_bump` bumps it. A planned bump is missed
 only after driving ``bounce_overshoot`` (or ``miss_sigmas`` standard deviations along the approach,
-at most ``max_overshoot``) past the expected contact. Frames: map (m, rad); velocities in base_link.
+at most ``max_overshoot``) past the expected contact. The guards' covariance arithmetic is in
+:mod:`graphbounce.nav.guards`, the ray march and the wall choice in :mod:`graphbounce.nav.walls`.
+Frames: map (m, rad); velocities in base_link.
 """
 
 from __future__ import annotations
 
 import math
-from typing import Any
 
 import numpy as np
 
@@ -39,68 +40,12 @@ from graphbounce.core.geometry import between, compose, semi_major_sigma, wrap_a
 from graphbounce.detection import ContactDetector, DetectionConfig
 from graphbounce.nav.config import NavConfig
 from graphbounce.nav.estimators import Estimator
+from graphbounce.nav.guards import face_update, mahalanobis2, mixture_cov
 from graphbounce.nav.records import NavLog
 from graphbounce.nav.robot import Robot
+from graphbounce.nav.walls import first_wall_hit, wall_within
 from graphbounce.run import SensorBatch
 from graphbounce.smoother.hypotheses import Hypothesis, contact_hypotheses, face_hypotheses, grid_step, pose_cost, same_face
-
-
-def mahalanobis2(d: np.ndarray, cov: np.ndarray) -> float:
-    """``d^T cov^-1 d`` for a (2,) offset (m) and a (2, 2) covariance (m^2); inf for a singular covariance."""
-    d = np.asarray(d, float).reshape(2)
-    try:
-        return float(d @ np.linalg.solve(np.asarray(cov, float).reshape(2, 2) + np.eye(2) * 1e-12, d))
-    except np.linalg.LinAlgError:
-        return math.inf
-
-
-def mixture_cov(points: np.ndarray, costs: np.ndarray, cov: np.ndarray, center: np.ndarray) -> np.ndarray:
-    """Moment-matched covariance (2, 2, m^2) of a Gaussian mixture about ``center`` (2,).
-
-    Components: means ``points`` (n, 2), each with covariance ``cov``, weights ``exp(-cost/2)``
-    normalised. Returned about ``center`` (not the mixture mean): ``cov + sum w (p - c)(p - c)^T``,
-    which covers every component whose weight is not negligible.
-    """
-    p = np.asarray(points, float).reshape(-1, 2)
-    c = np.asarray(costs, float).reshape(-1)
-    w = np.exp(-0.5 * (c - c.min()))
-    w = w / w.sum()
-    d = p - np.asarray(center, float).reshape(1, 2)
-    return np.asarray(cov, float).reshape(2, 2) + (w[:, None, None] * d[:, :, None] * d[:, None, :]).sum(axis=0)
-
-
-def face_update(esdf: ESDF, cov: np.ndarray, xy: np.ndarray, sigma_d: float) -> np.ndarray:
-    """The prior position covariance ``cov`` (2, 2, m^2) after a contact on the face at ``xy`` (map, m):
-    the Kalman update of a distance measurement (sigma ``sigma_d`` m) along the face's ESDF normal
-    (unchanged where the normal is unclear)."""
-    c = np.asarray(cov, float).reshape(2, 2)
-    n, _ = esdf.normal(np.asarray(xy, float).reshape(1, 2))
-    n = np.asarray(n, float).reshape(2)
-    nn = float(np.linalg.norm(n))
-    if nn < 0.3:
-        return c.copy()
-    n = n / nn
-    pn = c @ n
-    out = c - np.outer(pn, pn) / (float(n @ pn) + sigma_d**2)
-    return 0.5 * (out + out.T)
-
-
-def first_wall_hit(esdf: ESDF, p: np.ndarray, u: np.ndarray, step: float, rng: float) -> tuple[float, np.ndarray] | None:
-    """First contact of the robot centre moving from ``p`` along unit ``u`` (map, m) within ``rng`` m,
-    marched in ``step`` m on the radius-inflated ``esdf``: (distance m, unit outward wall normal), or
-    None (no wall, a start at or in one, no clear normal)."""
-    s = np.arange(1, int(rng / step) + 1) * step
-    d = esdf.value(p[None, :] + s[:, None] * u[None, :])
-    hit = np.flatnonzero(d <= 0.0)
-    if hit.size == 0 or hit[0] < 2:
-        return None
-    i = int(hit[0])
-    dist = float(s[i - 1] + step * d[i - 1] / max(d[i - 1] - d[i], 1e-9))
-    n, _ = esdf.normal(p + (dist - step) * u)
-    nn = float(np.linalg.norm(n))
-    if nn < 0.5:
-        return None  # across a medial axis or a corner: no clear normal
-    return dist, n / nn
 
 
 class Controller:
@@ -491,53 +436,8 @@ class Controller:
         return None
 
     def wall_within(self, range_m: float) -> tuple[np.ndarray, np.ndarray, float] | None:
-        """The wall within ``range_m`` to bump for a confirming contact, or None.
-
-        Casts 32 rays from the estimated position through the ESDF (robot-radius inflated, so a
-        ray ends where the robot centre touches the wall) up to ``range_m`` plus three
-        standard deviations of the position; keeps hits met
-        within 55 degrees of head-on (a clear contact normal) on a wall that parallel rays offset
-        by up to two standard deviations of the position across the approach (at most 0.8 m) meet too (same
-        normal within 18 degrees, consistent range), so the bump hits the same flat wall wherever
-        in its uncertainty the robot truly is; and scores each by the position
-        variance along its wall normal per metre of approach, ``n^T P n / (0.5 + distance)``: the
-        wall whose contact removes the most uncertainty soonest.
-
-        Returns:
-            (contact point of the robot centre (2,), outward wall normal (2,), distance m), map frame.
-        """
-        p = self.pose[:2]
-        cov = self.cov
-        step = 0.5 * float(self.esdf.map.resolution)
-        rng = range_m + 3.0 * float(semi_major_sigma(cov))
-        ang = np.linspace(0.0, 2.0 * math.pi, 32, endpoint=False)
-        u = np.column_stack([np.cos(ang), np.sin(ang)])
-        hits = [self._ray(p, u[r], step, rng) for r in range(len(ang))]
-        best: tuple[float, np.ndarray, np.ndarray, float] | None = None
-        for r, h in enumerate(hits):
-            if h is None:
-                continue
-            dist, n = h
-            if float(-(n @ u[r])) < math.cos(math.radians(55.0)):
-                continue
-            # robust to the position error: parallel rays offset across the approach by up to two
-            # standard deviations must meet the same flat wall (same normal) at a consistent range
-            perp = np.array([-u[r][1], u[r][0]])
-            sig = min(max(math.sqrt(max(float(perp @ cov @ perp), 0.0)), 0.05), 0.4)
-            ok = True
-            for o in (-2.0 * sig, -sig, sig, 2.0 * sig):
-                h2 = self._ray(p + o * perp, u[r], step, rng + 1.0)
-                if h2 is None or float(h2[1] @ n) < 0.95 or abs(h2[0] - dist) > abs(o) * 1.5 + 0.1:
-                    ok = False
-                    break
-            if not ok:
-                continue
-            score = float(n @ cov @ n) / (0.5 + dist)
-            if best is None or score > best[0]:
-                best = (score, p + dist * u[r], n, dist)
-        if best is None:
-            return None
-        return best[1], best[2], best[3]
+        """:func:`graphbounce.nav.walls.wall_within` from the current estimate and its position covariance."""
+        return wall_within(self.esdf, self.pose[:2], self.cov, range_m)
 
     def _ray(self, p: np.ndarray, u: np.ndarray, step: float, rng: float) -> tuple[float, np.ndarray] | None:
         """:func:`first_wall_hit` on this controller's ESDF."""
