@@ -43,8 +43,12 @@ def build_jobs(maps: Sequence[str], seeds: int, threshold: float, methods: Seque
     """One :class:`~graphbounce.reproduce.navigation.NavJob` per (map, seed, method) with random pairs, plus one per
     (far map, seed, method) with the fixed query of :data:`FAR_QUERIES` (map name ``<map>-far``); ``robot``: the zoo robot simulated."""
     from graphbounce.params import Profile, apply_overrides, load_profile
-    from graphbounce.reproduce.navigation import NavJob
+    from graphbounce.reproduce.navigation import NavJob, zoo_robot
 
+    if robot is not None and params is None:
+        # a zoo robot without a profile: the loop and the planner take its radius and drive
+        model = zoo_robot(robot)
+        overrides = [f"robot.radius={model.radius}", f"robot.drive={model.drive}", *overrides]
     profile = apply_overrides(load_profile(params) if params else Profile(), list(overrides)) if (params or overrides) else None
     radius = None if profile is not None else 0.2  # a profile brings its robot radius
     jobs = [NavJob(str(MAPS[m]), m, s, meth, threshold=threshold, robot_radius=radius, profile=profile, goal_tolerance=goal_tolerance, robot=robot)
@@ -105,7 +109,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--name", default="navigation_mc", help="output file stem (default navigation_mc)")
     ap.add_argument("--params", default=None, metavar="FILE|NAME", help="robot profile (default: built-in defaults)")
     ap.add_argument("--robot", default=None, metavar="NAME|FILE",
-                    help="zoo robot the simulator simulates (graphbounce.sim.robots; default: the --params name when it is a zoo robot, else the default simulator)")
+                    help="zoo robot the simulator simulates (a graphbounce.sim.robots name, a robot YAML or random-K, the fixed draw random_robot(K); "
+                         "without --params the loop takes its radius and drive; default: the --params name when it is a zoo robot, else the default simulator)")
     ap.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE", help="profile override (repeatable)")
     ap.add_argument("--merge", nargs="+", default=None, metavar="JSON",
                     help="run nothing: merge the trials of these earlier outputs into <out>/<name>.{json,md}")

@@ -93,8 +93,8 @@ class NavJob:
     None takes the profile's. ``start`` (x, y) and ``goal`` (x, y), map frame, fix the query (the
     start yaw still comes from the seed); None picks a random pair ``min_dist``..``max_dist`` apart.
     ``goal_tolerance``: the true final position must be this close to the goal for success (m).
-    ``robot``: a robot of the simulator's zoo (:data:`graphbounce.sim.robots.PROFILES` name) to
-    simulate (its sensor rates, noise, slip and impacts); None: the default simulator.
+    ``robot``: a robot of the simulator's zoo to simulate (its sensor rates, noise, slip and
+    impacts; :func:`zoo_robot`); None: the default simulator.
     ``arrive_sigmas``: the loop declares arrival only when its 1-sigma uncertainty is at most
     ``goal_tolerance / arrive_sigmas`` (3: a consistent estimate is then outside the tolerance about
     1 % of the time); None keeps the profile's ``nav.arrive_max_uncertainty``.
@@ -116,6 +116,20 @@ class NavJob:
     goal: tuple[float, float] | None = None
     robot: str | None = None
     arrive_sigmas: float | None = 3.0
+
+
+def zoo_robot(spec: str) -> Any:
+    """The simulator robot ``spec`` names: a :data:`graphbounce.sim.robots.PROFILES` name, a robot
+    YAML file, or ``random-K``, the fixed random draw ``random_robot(K)`` (the zoo's naming, as
+    ``scripts/eval_zoo.py`` uses it)."""
+    from dataclasses import replace
+
+    from graphbounce.sim.robots import load_robot
+
+    head, _, k = spec.partition("-")
+    if head == "random" and k.isdigit():
+        return replace(load_robot("random", seed=int(k)), name=spec)
+    return load_robot(spec)
 
 
 def _radius(job: NavJob) -> float:
@@ -165,9 +179,7 @@ def nav_trial_job(job: NavJob) -> dict[str, Any]:
     mode, estimator = METHODS[job.method]
     sim_config = None
     if job.robot is not None:
-        from graphbounce.sim.robots import load_robot
-
-        sim_config = load_robot(job.robot).sim_config()
+        sim_config = zoo_robot(job.robot).sim_config()
     nav = replace(p.nav if p is not None else NavConfig(), threshold=job.threshold, max_duration=job.max_duration, miss_free_space=job.miss_free_space)
     if job.arrive_sigmas is not None:
         nav = replace(nav, arrive_max_uncertainty=job.goal_tolerance / job.arrive_sigmas)
