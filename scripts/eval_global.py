@@ -89,6 +89,31 @@ def _esdf(path: str, radius: float) -> Any:
     return _ESDF[key]
 
 
+def _truth_probe(run: Any, rows: list[list[Any]]) -> Any:
+    """An observer for :func:`localize_global` (ground truth read by the evaluation only): per contact,
+    the particle mass within 0.5 m / 0.3 rad of the truth, the rank of the mode holding most of it
+    (-1: none), the number of modes, the chi-square under
+    the top mode, reset / kidnap flags and the elsewhere mass."""
+    gt = run.ground_truth
+
+    def probe(gl: Any, o: Any) -> None:
+        i = int(np.argmin(np.abs(gt.t - o.t)))
+        p = gt.pose[i]
+        xy, yaw, w = gl.particles()
+        near = (np.hypot(xy[:, 0] - p[0], xy[:, 1] - p[1]) < 0.5) & (np.abs((yaw - p[2] + math.pi) % (2 * math.pi) - math.pi) < 0.3)
+        mass = float(w[near].sum())
+        rank = -1
+        if np.any(near):
+            lab = gl.mode_labels[near]
+            lab = lab[lab >= 0]
+            if lab.size:
+                rank = int(np.bincount(lab, weights=w[near][gl.mode_labels[near] >= 0]).argmax())
+        f = gl.outcomes[-1]
+        rows.append([round(mass, 4), rank, f.n_modes, None if not math.isfinite(f.chi2_top) else round(f.chi2_top, 2), bool(f.reset), bool(f.kidnap),
+                     round(float(gl.elsewhere), 4)])
+    return probe
+
+
 def robot_of(seed: int) -> str:
     """The zoo robot of a seed (the named profiles in turn)."""
     return ROBOTS[seed % len(ROBOTS)]
@@ -112,7 +137,8 @@ def build_job(map_name: str, seed: int, n_seeds: int, particles: int) -> dict[st
     ti = time.perf_counter()
     GlobalLocalizer(esdf, cfg, np.random.default_rng(seed))  # the uniform initialisation alone
     init_s = time.perf_counter() - ti
-    res = localize_global(run, esdf, cfg, np.random.default_rng(seed), detection=det, handoff="none")
+    probe: list[list[Any]] = []
+    res = localize_global(run, esdf, cfg, np.random.default_rng(seed), detection=det, handoff="none", on_contact=_truth_probe(run, probe))
     out: dict[str, Any] = {"map": map_name, "seed": seed, "robot": robot, "duration_s": run.duration, "runtime_s": res.runtime_s, "init_s": init_s,
                            "contacts": len(res.outcomes), "contact_source": res.contact_report["source"],
                            "converged_ever": res.converged_at_s is not None, "contacts_to_converge": res.contacts_to_converge,
@@ -134,7 +160,7 @@ def build_job(map_name: str, seed: int, n_seeds: int, particles: int) -> dict[st
     out["wrong_top95"] = any(_wrong_top(run, o) for o in res.outcomes)
     # per contact: seconds since the start, true error of the top mode, its probability and 1-sigma, converged
     out["trace"] = [[round(o.t - run.t0, 2), round(_err(run, o.t, o.top_pose), 4), round(o.top_probability, 4),
-                     round(min(o.top_sigma_xy, 99.0), 4), bool(o.converged)] for o in res.outcomes]
+                     round(min(o.top_sigma_xy, 99.0), 4), bool(o.converged)] + q for o, q in zip(res.outcomes, probe)]
     # kidnapped run: 5 s after the first convergence, continue with the tour of seed + 4 (same robot)
     out["kidnap"] = None
     if res.converged_at_s is not None and res.converged_at_s - run.t0 + 5.0 < run.duration - 10.0:
@@ -144,7 +170,9 @@ def build_job(map_name: str, seed: int, n_seeds: int, particles: int) -> dict[st
         b = run_scenario("bump-tour", partner, map_path=REPO / path, robot=robot)
         kr = splice_runs(run, b, t_cut=res.converged_at_s - run.t0 + 5.0, b_from=2.0)
         t_cut = kr.meta["kidnap"]["t"]
-        kres = localize_global(kr, esdf, cfg, np.random.default_rng(seed + 1000), detection=det, handoff="none")
+        kprobe: list[list[Any]] = []
+        kres = localize_global(kr, esdf, cfg, np.random.default_rng(seed + 1000), detection=det, handoff="none",
+                               on_contact=_truth_probe(kr, kprobe))
         after = [o.t for o in kres.outcomes if o.t > t_cut]
         det_k = [k for k in kres.kidnaps if k > t_cut]
         detected = bool(det_k) and det_k[0] in after[:3]
@@ -168,7 +196,9 @@ def build_job(map_name: str, seed: int, n_seeds: int, particles: int) -> dict[st
                          "wrong_confident": any(o.converged and o.t > t_cut and (not det_k or o.t > det_k[0])
                                                 and _err(kr, o.t, o.top_pose) > WRONG for o in kres.outcomes),
                          "wrong_top95": any(o.t > t_cut and (not det_k or o.t > det_k[0]) and _wrong_top(kr, o) for o in kres.outcomes),
-                         "runtime_s": kres.runtime_s, "duration_s": kr.duration}
+                         "runtime_s": kres.runtime_s, "duration_s": kr.duration, "t_cut": round(t_cut - kr.t0, 2),
+                         "trace": [[round(o.t - kr.t0, 2), round(_err(kr, o.t, o.top_pose), 4), round(o.top_probability, 4),
+                                    round(min(o.top_sigma_xy, 99.0), 4), bool(o.converged)] + q for o, q in zip(kres.outcomes, kprobe)]}
     out["job_s"] = time.perf_counter() - t0
     return out
 

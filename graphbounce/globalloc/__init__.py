@@ -1,6 +1,6 @@
 """Global localization by contacts alone: unknown start pose, modes, convergence, kidnap recovery.
 
-Public API: :class:`~graphbounce.globalloc.pf.GlobalConfig`,
+Public API: :class:`~graphbounce.globalloc.config.GlobalConfig`,
 :class:`~graphbounce.globalloc.pf.GlobalLocalizer` (online: ``add_odometry`` / ``add_contact``),
 :func:`~graphbounce.globalloc.localize.localize_global` (recorded runs),
 :func:`~graphbounce.globalloc.modes.extract_modes` and :class:`~graphbounce.globalloc.modes.Mode`,

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -97,6 +97,7 @@ def localize_global(
     handoff: str = "smoother",
     smoother: Any = None,
     handoff_min_probability: float = 0.01,
+    on_contact: Callable[[GlobalLocalizer, ContactOutcome], None] | None = None,
 ) -> GlobalResult:
     """Localize ``run`` without a start pose.
 
@@ -113,6 +114,8 @@ def localize_global(
             docstring) or "none" (the filter's tracking trajectory).
         smoother: :class:`graphbounce.smoother.config.SmootherConfig` of the hand-off (None: defaults).
         handoff_min_probability: modes at convergence at least this heavy get a smoother.
+        on_contact: called with the filter and the outcome after each contact it used (an observer,
+            e.g. an evaluation scoring the particles against a ground truth; it must not change them).
 
     Returns:
         :class:`GlobalResult`.
@@ -153,6 +156,8 @@ def localize_global(
                 before += 1
             else:
                 used += 1
+                if on_contact is not None:
+                    on_contact(gl, res)
             anchor = None
             j += 1
         if gl.converged and not was:
@@ -168,10 +173,13 @@ def localize_global(
         else:
             anchor = None
     while j < nc:  # contacts after the last odometry message
-        if gl.add_contact(ct[j], cd[j]) is None:
+        res = gl.add_contact(ct[j], cd[j])
+        if res is None:
             before += 1
         else:
             used += 1
+            if on_contact is not None:
+                on_contact(gl, res)
         j += 1
     gl.finish()
     out_t_arr = np.asarray(out_t)

@@ -57,127 +57,30 @@ State: N particles ``(x, y, yaw)`` in ``map`` with weights. Fed in time order, o
   update the particles; when ``kidnap_failures`` of the last ``kidnap_window`` contacts failed, the
   hypothesis no longer explains the contacts: the filter leaves convergence and resets on the
   contact manifold, anchored at the first failed contact.
+
+The options are :class:`~graphbounce.globalloc.config.GlobalConfig`; the contact likelihoods live in
+:mod:`graphbounce.globalloc.likelihood`, the contact-manifold draws and their backward tests in
+:mod:`graphbounce.globalloc.manifold`, the modes in :mod:`graphbounce.globalloc.modes`.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 
-from graphbounce.core import checks
 from graphbounce.core.esdf import ESDF
 from graphbounce.core.geometry import between
-from graphbounce.core.noise import OdometryNoise
 from graphbounce.errors import ConfigError
 from graphbounce.filters.resampling import effective_sample_size, systematic_resample
+from graphbounce.globalloc.config import GlobalConfig
+from graphbounce.globalloc.likelihood import contact_chi2, mode_chi2, robust_loglik, uniform_pose_loglik, wrap
+from graphbounce.globalloc.manifold import ContactManifold
 from graphbounce.globalloc.modes import Mode, cluster_modes
 
-TWO_PI = 2.0 * math.pi
-
-
-@dataclass(frozen=True)
-class GlobalConfig:
-    """Options of the global-localization particle filter (units in brackets).
-
-    Attributes:
-        n_particles: particles N.
-        noise: odometry noise model (the robot profile's ``odometry_noise``).
-        noise_scale: multiplies its standard deviations (a filter needs some inflation).
-        sigma_d: contact distance sigma [m].
-        sigma_f: contact force-direction sigma, on the unit-vector difference [-] (~ rad).
-        outlier_probability: eps of the robust contact likelihood (false detections).
-        gate: per-contact chi-square gate (2 dof) for "explained" and the kidnap test.
-        sigma_free: one-sided free-space sigma [m].
-        yaw_scale_sigma, xy_scale_sigma: spread of each particle's own odometry scale errors
-            (heading increment and translation multiplied by ``1 + s``) [-]: systematic wheel and
-            gyro scale errors that a random-walk noise model cannot follow.
-        yaw_bias_sigma: spread of each particle's own heading-rate bias [rad/s] (gyro bias).
-        step_distance, step_yaw, step_time: largest prediction block [m, rad, s].
-        children: kernel copies per particle at a contact update.
-        rough_xy, rough_yaw: kernel / roughening sigma [m, rad].
-        ess_fraction: resample after a free-space update when ESS < this * N.
-        reset_candidates: candidates per particle at a contact-manifold reset.
-        path_points: odometry poses the backward free-space test checks.
-        mode_cell_xy, mode_cell_yaw: mode hashing cell [m, rad].
-        converge_probability: top-mode probability for convergence.
-        converge_sigma_xy, converge_sigma_yaw: largest top-mode 1-sigma for convergence [m, rad].
-        keep_probability: once converged, the filter stays converged (tracking: its covariance may
-            grow between contacts) while the top mode holds at least this, until a kidnap is detected.
-        kidnap_gate: chi-square (2 dof) of a contact under the top mode above which it counts as a
-            failure of the tracked hypothesis (5.99: the 95 % quantile).
-        kidnap_window, kidnap_failures: the kidnap test: failures among the last contacts (with
-            independent contacts under the model, a per-contact failure rate ``a = 0.05`` at the
-            95 % gate and 2 of 3: a false alarm rate of ``3 a^2 (1 - a) + a^3 = 0.7 %`` per contact).
-        dual_fraction: before convergence, this fraction of the particles is replaced at every
-            contact by a fresh draw from the contact manifold weighted by all contacts since the
-            anchor (the dual sample; 0 disables it): particles the filter lost near the truth come back.
-        history_contacts: most past contacts the backward test of a fresh draw evaluates.
-        keep_sigma_xy: while tracking, the filter reports itself converged only while the top
-            mode's 1-sigma position semi-major axis is at most this [m] (else: tracking, unsure).
-        elsewhere_hazard: prior probability per contact that the robot is not where the particles
-            are (a kidnap, or a truth the particles lost): the "elsewhere" mass grows by this at
-            each contact before the contact's Bayes update [-].
-        elsewhere_reset: when the "elsewhere" mass exceeds this after a contact's update, the
-            particles are re-drawn as the mixture of the contact manifold (that share) and the
-            updated particles (the rest), anchored at that contact [-].
-    """
-
-    n_particles: int = 20000
-    noise: OdometryNoise = field(default_factory=OdometryNoise)
-    noise_scale: float = 1.0
-    sigma_d: float = 0.05
-    sigma_f: float = 0.10
-    outlier_probability: float = 0.05
-    gate: float = 13.8
-    sigma_free: float = 0.03
-    yaw_scale_sigma: float = 0.02
-    xy_scale_sigma: float = 0.02
-    yaw_bias_sigma: float = 0.005
-    step_distance: float = 0.25
-    step_yaw: float = 0.25
-    step_time: float = 1.0
-    children: int = 4
-    rough_xy: float = 0.02
-    rough_yaw: float = 0.02
-    ess_fraction: float = 0.5
-    reset_candidates: int = 4
-    path_points: int = 60
-    mode_cell_xy: float = 0.5
-    mode_cell_yaw: float = 0.5
-    converge_probability: float = 0.95
-    converge_sigma_xy: float = 0.15
-    converge_sigma_yaw: float = 0.10
-    keep_probability: float = 0.5
-    kidnap_gate: float = 5.99
-    kidnap_window: int = 3
-    kidnap_failures: int = 2
-    dual_fraction: float = 0.25
-    history_contacts: int = 12
-    keep_sigma_xy: float = 0.25
-    elsewhere_hazard: float = 0.02
-    elsewhere_reset: float = 0.5
-
-    def __post_init__(self) -> None:
-        checks.integer(self, "n_particles", "children", "reset_candidates", "path_points", "kidnap_window", "kidnap_failures",
-                       "history_contacts", minimum=1)
-        checks.positive(self, "noise_scale", "sigma_d", "sigma_f", "gate", "sigma_free", "step_distance", "step_yaw", "step_time",
-                        "mode_cell_xy", "mode_cell_yaw", "converge_sigma_xy", "converge_sigma_yaw", "kidnap_gate",
-                        "keep_sigma_xy")
-        checks.nonnegative(self, "rough_xy", "rough_yaw", "yaw_scale_sigma", "xy_scale_sigma", "yaw_bias_sigma")
-        checks.instance(self, "noise", OdometryNoise)
-        for name in ("outlier_probability", "ess_fraction", "converge_probability", "keep_probability", "elsewhere_reset"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and 0.0 < v <= 1.0):
-                raise ConfigError(f"GlobalConfig.{name} must be in (0, 1], got {v!r}")
-        if not (isinstance(self.elsewhere_hazard, (int, float)) and 0.0 <= self.elsewhere_hazard < 1.0):
-            raise ConfigError(f"GlobalConfig.elsewhere_hazard must be in [0, 1), got {self.elsewhere_hazard!r}")
-        if not (isinstance(self.dual_fraction, (int, float)) and 0.0 <= self.dual_fraction < 1.0):
-            raise ConfigError(f"GlobalConfig.dual_fraction must be in [0, 1), got {self.dual_fraction!r}")
-        if self.kidnap_failures > self.kidnap_window:
-            raise ConfigError(f"GlobalConfig.kidnap_failures ({self.kidnap_failures}) must be <= kidnap_window ({self.kidnap_window})")
+__all__ = ["ContactOutcome", "GlobalConfig", "GlobalLocalizer"]
 
 
 @dataclass
@@ -198,10 +101,6 @@ class ContactOutcome:
     top_sigma_yaw: float = math.inf
     n_modes: int = 0
     converged: bool = False
-
-
-def _wrap(a: np.ndarray) -> np.ndarray:
-    return (a + math.pi) % TWO_PI - math.pi
 
 
 class GlobalLocalizer:
@@ -245,14 +144,8 @@ class GlobalLocalizer:
         self._odom_now: np.ndarray | None = None
         self._t_last = 0.0
         self._t_now = 0.0
-        # odometry path since the reset anchor: (t, odom pose) thinned to >= 5 cm apart
-        self._path_t: list[float] = []
-        self._path: list[np.ndarray] = []
-        self._anchor_is_start = True
+        self.manifold = ContactManifold(esdf, self.cfg, self.region)  # draws, and the odometry/contacts since the anchor
         self._recent: list[tuple[float, bool]] = []  # (t, failed) of contacts since convergence
-        self._band: np.ndarray | None = None
-        # contacts since the reset anchor: (stamp s, odometry pose at the contact, body-frame direction)
-        self._hist: list[tuple[float, np.ndarray, np.ndarray]] = []
         self.elsewhere = 0.0  # probability that the robot is not where the particles are
         self._else_lik: float | None = None
         self.mode_labels = np.zeros(n, dtype=np.int64)  # each particle's index in ``modes`` (-1: a negligible mode)
@@ -265,12 +158,8 @@ class GlobalLocalizer:
         t = float(t)
         if self._odom_last is None:
             self._odom_last, self._t_last = p.copy(), t
-            self._path_t.append(t)
-            self._path.append(p.copy())
         self._odom_now, self._t_now = p, t
-        if not self._path or math.hypot(*(p[:2] - self._path[-1][:2])) >= 0.05 or abs(_wrap(np.array(p[2] - self._path[-1][2]))) > 0.1:
-            self._path_t.append(t)
-            self._path.append(p.copy())
+        self.manifold.record_odometry(t, p)
         d = between(self._odom_last, p)
         if (math.hypot(d[0], d[1]) >= self.cfg.step_distance or abs(d[2]) >= self.cfg.step_yaw
                 or t - self._t_last >= self.cfg.step_time):
@@ -297,7 +186,7 @@ class GlobalLocalizer:
         chi2_top = math.nan
         failed = False
         if self.converged and self.modes:
-            chi2_top = self._mode_chi2(self.modes[0], f)
+            chi2_top = mode_chi2(self.esdf, cfg, self.modes[0], f)
             failed = chi2_top > cfg.kidnap_gate
             self._recent.append((t, failed))
             self._recent = self._recent[-cfg.kidnap_window:]
@@ -311,7 +200,7 @@ class GlobalLocalizer:
             self._reset_contact_count = self.contacts_total - (len(self._recent) - first)
             anchor = next(tt for tt, fl in self._recent if fl)
             self._leave_convergence()
-            self._set_anchor(anchor, start=False)
+            self.manifold.set_anchor(anchor, start=False)
             self._reset(f)
             reset = True
         elif self.contacts_since_reset == 0:
@@ -333,14 +222,13 @@ class GlobalLocalizer:
                 # the particles do not explain it (a kidnap, lost truth, or earlier contacts that misled
                 # the filter): re-draw, anchored here (earlier contacts may belong to another place)
                 share = 1.0 if chi2_best > cfg.gate else self.elsewhere
-                self._set_anchor(t, start=False)
+                self.manifold.set_anchor(t, start=False)
                 self._reset(f, keep=None if share >= 1.0 else (upd, 1.0 - share))
                 reset = True
             else:
                 self._resample(*upd)
         was = self.converged
-        self._hist.append((t, self._odom_now.copy(), f.copy()))
-        self._hist = self._hist[-cfg.history_contacts:]
+        self.manifold.record_contact(t, self._odom_now, f)
         self.contacts_since_reset += 1
         self._update_modes()
         if not self.converged and not reset and cfg.dual_fraction > 0.0:
@@ -450,7 +338,7 @@ class GlobalLocalizer:
         mid = self.yaw + 0.5 * eyaw
         c, s = np.cos(mid), np.sin(mid)
         self.xy = self.xy + np.column_stack([c * gx - s * gy, s * gx + c * gy]) + sxy * self.rng.standard_normal((n, 2))
-        self.yaw = _wrap(self.yaw + d[2] + eyaw)
+        self.yaw = wrap(self.yaw + d[2] + eyaw)
 
     def _free_space(self) -> None:
         dv = self.esdf.value(self.xy)
@@ -474,27 +362,18 @@ class GlobalLocalizer:
         idx = systematic_resample(w, self.rng, n=n)
         k = 1.0 if rough else 0.0
         self.xy = xy[idx] + k * self.cfg.rough_xy * self.rng.standard_normal((n, 2))
-        self.yaw = _wrap(yaw[idx] + k * self.cfg.rough_yaw * self.rng.standard_normal(n))
+        self.yaw = wrap(yaw[idx] + k * self.cfg.rough_yaw * self.rng.standard_normal(n))
         self.scale = scale[idx] + 0.05 * self._scale_sigmas() * self.rng.standard_normal((n, 3))
         self.w = np.full(n, 1.0 / n)
 
-    def contact_chi2(self, xy: np.ndarray, yaw: np.ndarray, f: np.ndarray, var_d: float | None = None,
-                     var_f: float | None = None) -> np.ndarray:
-        """Contact chi-square of poses ``xy`` (M, 2) m, ``yaw`` (M,) rad (map) for the body-frame force
-        direction ``f`` (2,): ``d^2 / var_d + |n - R(yaw) f|^2 / var_f`` (ESDF value ``d`` and outward
-        normal ``n`` at each pose); the variances default to ``sigma_d^2`` and ``sigma_f^2``."""
-        vd = self.cfg.sigma_d**2 if var_d is None else var_d
-        vf = self.cfg.sigma_f**2 if var_f is None else var_f
-        dv = self.esdf.value(xy)
-        nvec = self.esdf.normal(xy)[0]
-        c, s = np.cos(yaw), np.sin(yaw)
-        fx = c * f[0] - s * f[1]
-        fy = s * f[0] + c * f[1]
-        return dv * dv / vd + ((nvec[:, 0] - fx) ** 2 + (nvec[:, 1] - fy) ** 2) / vf
+    def contact_chi2(self, xy: np.ndarray, yaw: np.ndarray, f: np.ndarray) -> np.ndarray:
+        """Contact chi-square (:func:`~graphbounce.globalloc.likelihood.contact_chi2`) of poses ``xy``
+        (M, 2) m, ``yaw`` (M,) rad (map) for the body-frame force direction ``f`` (2,), with this
+        filter's ``sigma_d`` and ``sigma_f``."""
+        return contact_chi2(self.esdf, xy, yaw, f, self.cfg.sigma_d**2, self.cfg.sigma_f**2)
 
     def _robust_loglik(self, chi2: np.ndarray) -> np.ndarray:
-        eps = self.cfg.outlier_probability
-        return np.logaddexp(math.log1p(-eps) - 0.5 * chi2, math.log(eps) - 0.5 * self.cfg.gate) if eps < 1.0 else -0.5 * chi2
+        return robust_loglik(chi2, self.cfg.outlier_probability, self.cfg.gate)
 
     def _contact_update(self, f: np.ndarray, apply: bool = True) -> tuple[float, float, tuple]:
         """Kernel-split the particles, weight them by the robust contact likelihood of ``f``; returns
@@ -509,7 +388,7 @@ class GlobalLocalizer:
         sc = np.repeat(self.scale, k, axis=0)
         if k > 1:
             xy = xy + cfg.rough_xy * self.rng.standard_normal((n * k, 2))
-            yaw = _wrap(yaw + cfg.rough_yaw * self.rng.standard_normal(n * k))
+            yaw = wrap(yaw + cfg.rough_yaw * self.rng.standard_normal(n * k))
         chi2 = self.contact_chi2(xy, yaw, f)
         best = float(chi2.min())
         lw = np.log(np.maximum(w / k, 1e-300)) + self._robust_loglik(chi2)
@@ -529,79 +408,11 @@ class GlobalLocalizer:
         if prior <= 0.0:
             self.elsewhere = 0.0
             return
-        a = math.log(prior) + self._elsewhere_loglik()
+        if self._else_lik is None:
+            self._else_lik = uniform_pose_loglik(self.esdf, self.cfg)
+        a = math.log(prior) + self._else_lik
         b = math.log(max(1.0 - prior, 1e-300)) + log_lpf
         self.elsewhere = float(math.exp(a - np.logaddexp(a, b)))
-
-    def _elsewhere_loglik(self) -> float:
-        """Log of the robust contact likelihood averaged over a pose uniform over the free space
-        (ESDF > 0) and a uniform heading: the distance factor averaged over the free cells, the
-        normal factor ``exp(-|n - R f|^2 / (2 sigma_f^2))`` averaged over the heading in closed form
-        (``exp(-1/s^2) I0(1/s^2)``, ``s = sigma_f``)."""
-        if self._else_lik is None:
-            from scipy.special import i0e
-
-            cfg = self.cfg
-            v = self.esdf.values
-            d = v[v > 0.0]
-            a_pos = float(np.mean(np.exp(-0.5 * d * d / cfg.sigma_d**2))) if d.size else 0.0
-            a_ang = float(i0e(1.0 / cfg.sigma_f**2))
-            eps = cfg.outlier_probability
-            self._else_lik = math.log((1.0 - eps) * a_pos * a_ang + eps * math.exp(-0.5 * cfg.gate))
-        return self._else_lik
-
-    def _mode_chi2(self, mode: Mode, f: np.ndarray) -> float:
-        """Normalised innovation (chi2, 2 dof) of a contact under ``mode``: distance and normal angle."""
-        p = mode.pose
-        d, gx, gy = self.esdf.query_scalar(float(p[0]), float(p[1]))
-        n = self.esdf.normal(p[None, :2])[0][0]
-        ang_n = math.atan2(n[1], n[0])
-        ang_f = p[2] + math.atan2(f[1], f[0])
-        da = float(_wrap(np.array(ang_n - ang_f)))
-        g = np.array([gx, gy])
-        var_d = self.cfg.sigma_d**2 + float(g @ mode.cov[:2, :2] @ g)
-        var_a = self.cfg.sigma_f**2 + float(mode.cov[2, 2])
-        return d * d / var_d + da * da / var_a
-
-    def _band_cells(self) -> np.ndarray:
-        if self._band is None:
-            lim = 3.0 * self.cfg.sigma_d + self.esdf.map.resolution
-            self._band = np.argwhere(np.abs(self.esdf.values) <= lim)
-            if self._band.shape[0] == 0:
-                raise ConfigError(f"{self.esdf.map.source}: the ESDF has no cell near an obstacle boundary")
-        return self._band
-
-    def _set_anchor(self, t: float, start: bool) -> None:
-        """Keep the odometry path from stamp ``t`` on for the backward free-space test."""
-        keep = [i for i, tt in enumerate(self._path_t) if tt >= t - 1e-9]
-        if not keep:
-            keep = [len(self._path_t) - 1]
-        i0 = keep[0]
-        self._path_t = self._path_t[i0:]
-        self._path = self._path[i0:]
-        self._hist = [h for h in self._hist if h[0] >= t - 1e-9]
-        self._anchor_is_start = start
-
-    def _candidates(self, f: np.ndarray, m: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``m`` poses drawn on the contact manifold of the contact ``f`` and their log importance
-        weights: the exact contact likelihood over the heading proposal, the backward free-space
-        test of the odometry path since the anchor and the backward contact test of the earlier
-        contacts since the anchor."""
-        cfg = self.cfg
-        band = self._band_cells()
-        pick = band[self.rng.integers(0, band.shape[0], m)]
-        uv = np.stack([pick[:, 1] + self.rng.random(m), pick[:, 0] + self.rng.random(m)], axis=-1)
-        xy = self.esdf.map.grid_to_world(uv)
-        nvec = self.esdf.normal(xy)[0]
-        yaw_star = np.arctan2(nvec[:, 1], nvec[:, 0]) - math.atan2(f[1], f[0])
-        sq = 1.5 * cfg.sigma_f
-        e = sq * self.rng.standard_normal(m)
-        yaw = _wrap(yaw_star + e)
-        lq = -0.5 * (e / sq) ** 2  # heading proposal (constants cancel)
-        lw = -0.5 * self.contact_chi2(xy, yaw, f) - lq
-        lw += self._path_loglik(xy, yaw)
-        lw += self._history_loglik(xy, yaw)
-        return xy, yaw, lw
 
     def _reset(self, f: np.ndarray, keep: tuple[tuple, float] | None = None) -> None:
         """Draw the particles from the contact manifold of the current contact (see the module
@@ -610,7 +421,7 @@ class GlobalLocalizer:
         cfg = self.cfg
         n = cfg.n_particles
         m = cfg.reset_candidates * n
-        xy, yaw, lw = self._candidates(f, m)
+        xy, yaw, lw = self.manifold.draw(f, m, self.rng, self._odom_now, self._t_now)
         lw -= lw.max()
         w = np.exp(lw)
         self.converged = False
@@ -626,7 +437,7 @@ class GlobalLocalizer:
                 idx = systematic_resample(kw, self.rng, n=k)
                 slot = self.rng.choice(n, size=k, replace=False)
                 self.xy[slot] = kxy[idx] + cfg.rough_xy * self.rng.standard_normal((k, 2))
-                self.yaw[slot] = _wrap(kyaw[idx] + cfg.rough_yaw * self.rng.standard_normal(k))
+                self.yaw[slot] = wrap(kyaw[idx] + cfg.rough_yaw * self.rng.standard_normal(k))
                 self.scale[slot] = ksc[idx]
                 self.contacts_since_reset = 0
 
@@ -640,7 +451,7 @@ class GlobalLocalizer:
         if k < 1:
             return
         m = max(cfg.reset_candidates // 2, 1) * n
-        xy, yaw, lw = self._candidates(f, m)
+        xy, yaw, lw = self.manifold.draw(f, m, self.rng, self._odom_now, self._t_now)
         if not np.all(np.isfinite(lw)) and not np.any(np.isfinite(lw)):
             return
         lw -= lw.max()
@@ -648,76 +459,9 @@ class GlobalLocalizer:
         idx = systematic_resample(w / w.sum(), self.rng, n=k)
         slot = self.rng.choice(n, size=k, replace=False)
         self.xy[slot] = xy[idx] + cfg.rough_xy * self.rng.standard_normal((k, 2))
-        self.yaw[slot] = _wrap(yaw[idx] + cfg.rough_yaw * self.rng.standard_normal(k))
+        self.yaw[slot] = wrap(yaw[idx] + cfg.rough_yaw * self.rng.standard_normal(k))
         self.scale[slot] = self._scales(k)
         self.w = np.full(n, 1.0 / n)
-
-    def _back_var(self, back: float, dt_back: float) -> tuple[float, float]:
-        """Position and heading variance (m^2, rad^2) of the odometry traced back over ``back`` m and
-        ``dt_back`` s: white noise, the heading noise's lateral effect and the scale errors."""
-        cfg = self.cfg
-        ks2 = cfg.noise_scale**2
-        var_yaw = ks2 * float(cfg.noise.yaw_var(back, dt_back)) + (cfg.yaw_bias_sigma * dt_back) ** 2
-        var_xy = (cfg.sigma_free**2 + ks2 * float(cfg.noise.position_cov(back, dt_back)[0, 0])
-                  + var_yaw * back**2 / 3.0 + (cfg.xy_scale_sigma * back) ** 2)
-        return var_xy, var_yaw
-
-    def _history_loglik(self, xy: np.ndarray, yaw: np.ndarray) -> np.ndarray:
-        """Backward contact test: each earlier contact since the anchor, at the pose the odometry traced
-        back from each candidate gives, with its distance and normal residuals widened by the traced
-        odometry's uncertainty (robust likelihood)."""
-        out = np.zeros(xy.shape[0])
-        if not self._hist or self._odom_now is None:
-            return out
-        cfg = self.cfg
-        now = self._odom_now
-        path = np.asarray(self._path) if self._path else now[None]
-        seg = np.hypot(*np.diff(path[:, :2], axis=0).T) if len(path) > 1 else np.zeros(0)
-        cum = np.concatenate([[0.0], np.cumsum(seg)])  # path length from the anchor (m)
-        ptt = np.asarray(self._path_t) if self._path_t else np.array([self._t_now])
-        c, s = np.cos(yaw), np.sin(yaw)
-        for tk, ok, fk in self._hist:
-            r = between(now, ok)
-            i = int(np.clip(np.searchsorted(ptt, tk), 0, len(cum) - 1))
-            back = float(cum[-1] - cum[i])
-            var_xy, var_yaw = self._back_var(back, max(self._t_now - tk, 0.0))
-            px = xy[:, 0] + c * r[0] - s * r[1]
-            py = xy[:, 1] + s * r[0] + c * r[1]
-            chi2 = self.contact_chi2(np.column_stack([px, py]), yaw + r[2], fk, cfg.sigma_d**2 + var_xy, cfg.sigma_f**2 + var_yaw)
-            out += self._robust_loglik(chi2)
-        return out
-
-    def _path_loglik(self, xy: np.ndarray, yaw: np.ndarray) -> np.ndarray:
-        """Backward test: the odometry path since the anchor, traced back from each candidate, must
-        lie in free space (and start inside the start region when the anchor is the start)."""
-        cfg = self.cfg
-        if not self._path or self._odom_now is None:
-            return np.zeros(xy.shape[0])
-        path = np.asarray(self._path)
-        now = self._odom_now
-        rel = between(np.broadcast_to(now, path.shape), path)  # poses of the path in the current body frame
-        seg = np.hypot(*np.diff(path[:, :2], axis=0).T) if len(path) > 1 else np.zeros(0)
-        back = np.concatenate([np.cumsum(seg[::-1])[::-1], [0.0]]) if seg.size else np.zeros(1)  # distance to now (m)
-        tt = np.asarray(self._path_t)
-        dt_back = self._t_now - tt
-        idx = np.unique(np.linspace(0, len(path) - 1, min(cfg.path_points, len(path))).round().astype(int))
-        if not self._anchor_is_start or self.region is None:
-            idx = idx[back[idx] > 0.05] if back[0] > 0.05 else idx[:0]
-        out = np.zeros(xy.shape[0])
-        c, s = np.cos(yaw), np.sin(yaw)
-        for i in idx.tolist():
-            r = rel[i]
-            px = xy[:, 0] + c * r[0] - s * r[1]
-            py = xy[:, 1] + s * r[0] + c * r[1]
-            var = self._back_var(float(back[i]), float(dt_back[i]))[0]
-            dv = self.esdf.value(np.column_stack([px, py]))
-            out -= np.where(dv < 0.0, 0.5 * dv * dv / var, 0.0)
-            if i == 0 and self._anchor_is_start and self.region is not None:
-                x0, y0, x1, y1 = self.region
-                ox = np.maximum(np.maximum(x0 - px, px - x1), 0.0)
-                oy = np.maximum(np.maximum(y0 - py, py - y1), 0.0)
-                out -= 0.5 * (ox * ox + oy * oy) / var
-        return out
 
     def _leave_convergence(self) -> None:
         self.converged = False

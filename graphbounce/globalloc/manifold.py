@@ -1,0 +1,171 @@
+"""Contact-manifold draws of the global-localization filter, weighted by the odometry's past.
+
+The uniform prior pushed through the odometry is still uniform over the free space, so the
+posterior after a contact can be drawn directly: positions from the band ``|ESDF| <= 3 sigma_d``
+around the inflated obstacles, headings from the measured force direction and the normal there.
+Each candidate is importance-weighted by
+
+* the exact contact likelihood over its heading proposal;
+* the backward free-space test: the odometry path since the anchor (the start, or the contact a
+  reset was anchored at), traced back from the candidate, must lie in free space (and, when the
+  anchor is the start and a start region is given, start inside it);
+* the backward contact test: each earlier contact since the anchor, at the pose the traced
+  odometry gives, robust;
+
+both tests widened by the traced odometry's uncertainty (white noise, the heading noise's lateral
+effect, the translation-scale and heading-rate-bias spreads). :class:`ContactManifold` keeps the
+odometry path (thinned to >= 5 cm / 0.1 rad) and the contacts since the anchor for these tests.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from graphbounce.core.esdf import ESDF
+from graphbounce.core.geometry import between
+from graphbounce.errors import ConfigError
+from graphbounce.globalloc.config import GlobalConfig
+from graphbounce.globalloc.likelihood import contact_chi2, robust_loglik, wrap
+
+
+class ContactManifold:
+    """Draws on the contact manifold and their backward tests (see the module docstring).
+
+    Args:
+        esdf: the map's ESDF (inflated by the robot radius).
+        cfg: filter options.
+        region: start region ``(x0, y0, x1, y1)`` in ``map`` (m, ordered), or None.
+    """
+
+    def __init__(self, esdf: ESDF, cfg: GlobalConfig, region: tuple[float, float, float, float] | None) -> None:
+        self.esdf = esdf
+        self.cfg = cfg
+        self.region = region
+        self.path_t: list[float] = []  # odometry path since the anchor: stamps (s) ...
+        self.path: list[np.ndarray] = []  # ... and odometry poses, >= 5 cm / 0.1 rad apart
+        self.anchor_is_start = True
+        # contacts since the anchor: (stamp s, odometry pose at the contact, body-frame direction)
+        self.hist: list[tuple[float, np.ndarray, np.ndarray]] = []
+        self._band: np.ndarray | None = None
+
+    # --- what the backward tests remember ----------------------------------------------------------
+    def record_odometry(self, t: float, p: np.ndarray) -> None:
+        """One odometry pose ``p`` (odom) at stamp ``t`` (s): kept when >= 5 cm or 0.1 rad from the last kept."""
+        if not self.path or math.hypot(*(p[:2] - self.path[-1][:2])) >= 0.05 or abs(wrap(np.array(p[2] - self.path[-1][2]))) > 0.1:
+            self.path_t.append(t)
+            self.path.append(p.copy())
+
+    def record_contact(self, t: float, odom: np.ndarray, f: np.ndarray) -> None:
+        """A contact at stamp ``t`` (s), odometry pose ``odom``, body-frame direction ``f`` (the last
+        ``history_contacts`` are kept)."""
+        self.hist.append((t, odom.copy(), f.copy()))
+        self.hist = self.hist[-self.cfg.history_contacts:]
+
+    def set_anchor(self, t: float, start: bool) -> None:
+        """Keep the odometry path and the contacts from stamp ``t`` (s) on; ``start``: the anchor is the start."""
+        keep = [i for i, tt in enumerate(self.path_t) if tt >= t - 1e-9]
+        if not keep:
+            keep = [len(self.path_t) - 1]
+        i0 = keep[0]
+        self.path_t = self.path_t[i0:]
+        self.path = self.path[i0:]
+        self.hist = [h for h in self.hist if h[0] >= t - 1e-9]
+        self.anchor_is_start = start
+
+    # --- draws ---------------------------------------------------------------------------------------
+    def band_cells(self) -> np.ndarray:
+        """(K, 2) grid (row, col) of the cells with ``|ESDF| <= 3 sigma_d + resolution``."""
+        if self._band is None:
+            lim = 3.0 * self.cfg.sigma_d + self.esdf.map.resolution
+            self._band = np.argwhere(np.abs(self.esdf.values) <= lim)
+            if self._band.shape[0] == 0:
+                raise ConfigError(f"{self.esdf.map.source}: the ESDF has no cell near an obstacle boundary")
+        return self._band
+
+    def draw(self, f: np.ndarray, m: int, rng: np.random.Generator, odom_now: np.ndarray | None,
+             t_now: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``m`` poses on the contact manifold of the contact ``f`` (body frame) at odometry pose
+        ``odom_now`` and stamp ``t_now``: positions (m, 2) m, headings (m,) rad and log importance weights."""
+        cfg = self.cfg
+        band = self.band_cells()
+        pick = band[rng.integers(0, band.shape[0], m)]
+        uv = np.stack([pick[:, 1] + rng.random(m), pick[:, 0] + rng.random(m)], axis=-1)
+        xy = self.esdf.map.grid_to_world(uv)
+        nvec = self.esdf.normal(xy)[0]
+        yaw_star = np.arctan2(nvec[:, 1], nvec[:, 0]) - math.atan2(f[1], f[0])
+        sq = 1.5 * cfg.sigma_f
+        e = sq * rng.standard_normal(m)
+        yaw = wrap(yaw_star + e)
+        lq = -0.5 * (e / sq) ** 2  # heading proposal (constants cancel)
+        lw = -0.5 * contact_chi2(self.esdf, xy, yaw, f, cfg.sigma_d**2, cfg.sigma_f**2) - lq
+        lw += self.path_loglik(xy, yaw, odom_now, t_now)
+        lw += self.history_loglik(xy, yaw, odom_now, t_now)
+        return xy, yaw, lw
+
+    # --- backward tests ------------------------------------------------------------------------------
+    def back_var(self, back: float, dt_back: float) -> tuple[float, float]:
+        """Position and heading variance (m^2, rad^2) of the odometry traced back over ``back`` m and
+        ``dt_back`` s: white noise, the heading noise's lateral effect and the scale errors."""
+        cfg = self.cfg
+        ks2 = cfg.noise_scale**2
+        var_yaw = ks2 * float(cfg.noise.yaw_var(back, dt_back)) + (cfg.yaw_bias_sigma * dt_back) ** 2
+        var_xy = (cfg.sigma_free**2 + ks2 * float(cfg.noise.position_cov(back, dt_back)[0, 0])
+                  + var_yaw * back**2 / 3.0 + (cfg.xy_scale_sigma * back) ** 2)
+        return var_xy, var_yaw
+
+    def history_loglik(self, xy: np.ndarray, yaw: np.ndarray, odom_now: np.ndarray | None, t_now: float) -> np.ndarray:
+        """Backward contact test of poses ``xy`` (M, 2), ``yaw`` (M,) at ``odom_now``: each earlier
+        contact since the anchor at the pose the traced odometry gives, its residuals widened by the
+        traced odometry's uncertainty (robust likelihood, summed logs)."""
+        out = np.zeros(xy.shape[0])
+        if not self.hist or odom_now is None:
+            return out
+        cfg = self.cfg
+        path = np.asarray(self.path) if self.path else odom_now[None]
+        seg = np.hypot(*np.diff(path[:, :2], axis=0).T) if len(path) > 1 else np.zeros(0)
+        cum = np.concatenate([[0.0], np.cumsum(seg)])  # path length from the anchor (m)
+        ptt = np.asarray(self.path_t) if self.path_t else np.array([t_now])
+        c, s = np.cos(yaw), np.sin(yaw)
+        for tk, ok, fk in self.hist:
+            r = between(odom_now, ok)
+            i = int(np.clip(np.searchsorted(ptt, tk), 0, len(cum) - 1))
+            back = float(cum[-1] - cum[i])
+            var_xy, var_yaw = self.back_var(back, max(t_now - tk, 0.0))
+            px = xy[:, 0] + c * r[0] - s * r[1]
+            py = xy[:, 1] + s * r[0] + c * r[1]
+            chi2 = contact_chi2(self.esdf, np.column_stack([px, py]), yaw + r[2], fk, cfg.sigma_d**2 + var_xy, cfg.sigma_f**2 + var_yaw)
+            out += robust_loglik(chi2, cfg.outlier_probability, cfg.gate)
+        return out
+
+    def path_loglik(self, xy: np.ndarray, yaw: np.ndarray, odom_now: np.ndarray | None, t_now: float) -> np.ndarray:
+        """Backward free-space test of poses ``xy`` (M, 2), ``yaw`` (M,) at ``odom_now``: the odometry
+        path since the anchor, traced back from each pose, must lie in free space (and start inside
+        the start region when the anchor is the start)."""
+        cfg = self.cfg
+        if not self.path or odom_now is None:
+            return np.zeros(xy.shape[0])
+        path = np.asarray(self.path)
+        rel = between(np.broadcast_to(odom_now, path.shape), path)  # poses of the path in the current body frame
+        seg = np.hypot(*np.diff(path[:, :2], axis=0).T) if len(path) > 1 else np.zeros(0)
+        back = np.concatenate([np.cumsum(seg[::-1])[::-1], [0.0]]) if seg.size else np.zeros(1)  # distance to now (m)
+        dt_back = t_now - np.asarray(self.path_t)
+        idx = np.unique(np.linspace(0, len(path) - 1, min(cfg.path_points, len(path))).round().astype(int))
+        if not self.anchor_is_start or self.region is None:
+            idx = idx[back[idx] > 0.05] if back[0] > 0.05 else idx[:0]
+        out = np.zeros(xy.shape[0])
+        c, s = np.cos(yaw), np.sin(yaw)
+        for i in idx.tolist():
+            r = rel[i]
+            px = xy[:, 0] + c * r[0] - s * r[1]
+            py = xy[:, 1] + s * r[0] + c * r[1]
+            var = self.back_var(float(back[i]), float(dt_back[i]))[0]
+            dv = self.esdf.value(np.column_stack([px, py]))
+            out -= np.where(dv < 0.0, 0.5 * dv * dv / var, 0.0)
+            if i == 0 and self.anchor_is_start and self.region is not None:
+                x0, y0, x1, y1 = self.region
+                ox = np.maximum(np.maximum(x0 - px, px - x1), 0.0)
+                oy = np.maximum(np.maximum(y0 - py, py - y1), 0.0)
+                out -= 0.5 * (ox * ox + oy * oy) / var
+        return out
