@@ -340,7 +340,7 @@ def markdown(table: list[dict[str, Any]], seeds: int, particles: int) -> str:
                      f"{t['median_realtime_factor']:.3f} / {t['max_realtime_factor']:.3f} | {t['median_init_s']:.3f} |")
     if tracked:
         lines += ["", f"False kidnaps: {false_k} in {tracked} contacts after the first convergence of the un-kidnapped runs "
-                      f"({100 * false_k / tracked:.1f} % per contact; stated rate of the test under the model: 0.7 %)."]
+                      f"({100 * false_k / tracked:.1f} % per contact; stated rate of the test under the model: <= 0.7 %, 2.8 % with 5 % false detections)."]
     return "\n".join(lines) + "\n"
 
 

@@ -160,7 +160,7 @@ def test_kidnap_detected_and_reconverged(maps, asym_run, asym_result) -> None:
     assert len(res.kidnaps) == 1
     after = [o.t for o in res.outcomes if o.t > t_cut]
     assert res.kidnaps[0] in after[:3]  # detected within 3 contacts of the teleport
-    failed = [o for o in res.outcomes if t_cut < o.t and np.isfinite(o.chi2_top) and o.chi2_top > CFG.kidnap_gate]
+    failed = [o for o in res.outcomes if t_cut < o.t and np.isfinite(o.explained_top) and o.explained_top < CFG.kidnap_mass]
     assert failed and not any(o.converged for o in failed)  # a contact the tracked mode fails: not confident
     re = [(t, c) for t, c in res.convergences if t > res.kidnaps[0]]
     assert re, "not re-converged after the kidnap"

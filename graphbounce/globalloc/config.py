@@ -40,14 +40,21 @@ class GlobalConfig:
         converge_sigma_xy, converge_sigma_yaw: largest top-mode 1-sigma for convergence [m, rad].
         keep_probability: once converged, the filter stays converged (tracking: its covariance may
             grow between contacts) while the top mode holds at least this, until a kidnap is detected.
-        kidnap_gate: chi-square (2 dof) of a contact under the top mode above which it counts as a
-            failure of the tracked hypothesis (5.99: the 95 % quantile).
-        kidnap_window, kidnap_failures: the kidnap test: failures among the last contacts (with
-            independent contacts under the model, a per-contact failure rate ``a = 0.05`` at the
-            95 % gate and 2 of 3: a false alarm rate of ``3 a^2 (1 - a) + a^3 = 0.7 %`` per contact).
+        kidnap_gate: contact chi-square (2 dof) within which a particle explains a contact (5.99:
+            the 95 % quantile).
+        kidnap_mass: while tracking, a contact fails the tracked hypothesis when less than this
+            share of the top mode's weight explains it within ``kidnap_gate`` [-].
+        kidnap_window, kidnap_failures: the kidnap test: failures among the last contacts. Stated
+            false-alarm rate: with the top mode's particles a sample of the posterior holding the
+            truth, a contact that follows the model fails at most when its chi-square at the truth
+            exceeds the gate (``a <= 0.05``; a cloud wider than the contact noise explains more), so
+            2 of 3 fail with ``3 a^2 (1 - a) + a^3 <= 0.7 %`` per contact; false detections
+            (``outlier_probability``) add to ``a``: with ``a = 0.10``, 2.8 %.
         dual_fraction: before convergence, this fraction of the particles is replaced at every
             contact by a fresh draw from the contact manifold weighted by all contacts since the
             anchor (the dual sample; 0 disables it): particles the filter lost near the truth come back.
+        dual_weight: the share of the probability the dual sample carries (at most its particle
+            share ``dual_fraction``); the next contact's likelihood decides how much it gains [-].
         history_contacts: most past contacts the backward test of a fresh draw evaluates.
         keep_sigma_xy: while tracking, the filter reports itself converged only while the top
             mode's 1-sigma position semi-major axis is at most this [m] (else: tracking, unsure).
@@ -82,13 +89,15 @@ class GlobalConfig:
     mode_cell_xy: float = 0.5
     mode_cell_yaw: float = 0.5
     converge_probability: float = 0.95
-    converge_sigma_xy: float = 0.15
+    converge_sigma_xy: float = 0.25
     converge_sigma_yaw: float = 0.10
     keep_probability: float = 0.5
     kidnap_gate: float = 5.99
+    kidnap_mass: float = 0.05
     kidnap_window: int = 3
     kidnap_failures: int = 2
     dual_fraction: float = 0.25
+    dual_weight: float = 0.05
     history_contacts: int = 12
     keep_sigma_xy: float = 0.25
     elsewhere_hazard: float = 0.02
@@ -102,7 +111,8 @@ class GlobalConfig:
                         "keep_sigma_xy")
         checks.nonnegative(self, "rough_xy", "rough_yaw", "yaw_scale_sigma", "xy_scale_sigma", "yaw_bias_sigma")
         checks.instance(self, "noise", OdometryNoise)
-        for name in ("outlier_probability", "ess_fraction", "converge_probability", "keep_probability", "elsewhere_reset"):
+        for name in ("outlier_probability", "ess_fraction", "converge_probability", "keep_probability", "elsewhere_reset",
+                     "dual_weight", "kidnap_mass"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and 0.0 < v <= 1.0):
                 raise ConfigError(f"GlobalConfig.{name} must be in (0, 1], got {v!r}")

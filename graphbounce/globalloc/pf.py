@@ -85,8 +85,9 @@ __all__ = ["ContactOutcome", "GlobalConfig", "GlobalLocalizer"]
 
 @dataclass
 class ContactOutcome:
-    """What one contact did: stamp (s); chi2 under the top mode before the update (nan if not
-    converged); best chi2 over the particles; whether it triggered a reset / a kidnap detection;
+    """What one contact did: stamp (s); chi2 under the top mode's mean and covariance before the
+    update (nan if not converged); best chi2 over the particles; the share of the top mode's weight
+    that explains it within the kidnap gate (the kidnap test's statistic; nan if not converged); whether it triggered a reset / a kidnap detection;
     after the update: the top mode's pose (3,), probability and 1-sigma semi-major axis (m), the
     heading sigma (rad), the number of modes, and whether the filter is converged."""
 
@@ -95,6 +96,7 @@ class ContactOutcome:
     chi2_best: float
     reset: bool
     kidnap: bool
+    explained_top: float = math.nan
     top_pose: np.ndarray | None = None
     top_probability: float = 0.0
     top_sigma_xy: float = math.inf
@@ -185,9 +187,11 @@ class GlobalLocalizer:
         cfg = self.cfg
         chi2_top = math.nan
         failed = False
+        explained = math.nan
         if self.converged and self.modes:
             chi2_top = mode_chi2(self.esdf, cfg, self.modes[0], f)
-            failed = chi2_top > cfg.kidnap_gate
+            explained = self._explained_by_top(f)
+            failed = explained < cfg.kidnap_mass
             self._recent.append((t, failed))
             self._recent = self._recent[-cfg.kidnap_window:]
         kidnap = self.converged and sum(fl for _, fl in self._recent) >= cfg.kidnap_failures
@@ -242,7 +246,7 @@ class GlobalLocalizer:
         if self.converged and self.converged_at is None:
             self.converged_at = t
         top = self.modes[0] if self.modes else None
-        out = ContactOutcome(t=t, chi2_top=float(chi2_top), chi2_best=float(chi2_best), reset=reset, kidnap=kidnap,
+        out = ContactOutcome(t=t, chi2_top=float(chi2_top), chi2_best=float(chi2_best), reset=reset, kidnap=kidnap, explained_top=explained,
                              top_pose=None if top is None else top.pose.copy(), top_probability=0.0 if top is None else top.probability,
                              top_sigma_xy=math.inf if top is None else top.sigma_xy,
                              top_sigma_yaw=math.inf if top is None else top.sigma_yaw, n_modes=len(self.modes),
@@ -372,6 +376,18 @@ class GlobalLocalizer:
         filter's ``sigma_d`` and ``sigma_f``."""
         return contact_chi2(self.esdf, xy, yaw, f, self.cfg.sigma_d**2, self.cfg.sigma_f**2)
 
+    def _explained_by_top(self, f: np.ndarray) -> float:
+        """Share of the top mode's weight whose contact chi-square for ``f`` is within ``kidnap_gate``
+        (the kidnap test's statistic: the mode's particles, not a Gaussian around its mean, so a wide
+        or curved mode at a corner is judged by where its particles are)."""
+        sel = self.mode_labels == 0
+        if not np.any(sel):
+            return 0.0
+        ws = self.w[sel]
+        chi2 = self.contact_chi2(self.xy[sel], self.yaw[sel], f)
+        tot = float(ws.sum())
+        return float(ws[chi2 <= self.cfg.kidnap_gate].sum() / tot) if tot > 0.0 else 0.0
+
     def _robust_loglik(self, chi2: np.ndarray) -> np.ndarray:
         return robust_loglik(chi2, self.cfg.outlier_probability, self.cfg.gate)
 
@@ -443,8 +459,9 @@ class GlobalLocalizer:
 
     def _inject_dual(self, f: np.ndarray) -> None:
         """Replace ``dual_fraction`` of the (equally weighted, just resampled) particles by a fresh
-        draw from the contact manifold weighted by every contact since the anchor: the mixture of the
-        two posterior estimates keeps a mode the filter lost (particle depletion) in the set."""
+        draw from the contact manifold weighted by every contact since the anchor, carrying
+        ``dual_weight`` of the probability: the mixture of the two posterior estimates keeps a mode
+        the filter lost (particle depletion) in the set without diluting the modes it holds."""
         cfg = self.cfg
         n = cfg.n_particles
         k = int(round(cfg.dual_fraction * n))
@@ -461,7 +478,12 @@ class GlobalLocalizer:
         self.xy[slot] = xy[idx] + cfg.rough_xy * self.rng.standard_normal((k, 2))
         self.yaw[slot] = wrap(yaw[idx] + cfg.rough_yaw * self.rng.standard_normal(k))
         self.scale[slot] = self._scales(k)
-        self.w = np.full(n, 1.0 / n)
+        # the draw carries ``dual_weight`` of the probability, whatever its particle count: it is a
+        # wider posterior (backward tests widened by the traced odometry's uncertainty), so equal
+        # weights would hand it a quarter of the mass at every contact and cap the top mode
+        share = min(cfg.dual_weight, k / n)
+        self.w = np.full(n, (1.0 - share) / (n - k))
+        self.w[slot] = share / k
 
     def _leave_convergence(self) -> None:
         self.converged = False
