@@ -130,6 +130,44 @@ def test_converges_on_asymmetric_map(asym_run, asym_result) -> None:
     assert res.modes[0].probability >= 0.95 and _err_at(run, float(run.odom.t[-1]), res.modes[0].pose) < 0.3
 
 
+def test_kidnap_statistic_is_the_top_modes_share_that_explains_the_contact(maps) -> None:
+    """The kidnap test judges the top mode by its particles: half of it touching the left wall (inflated
+    boundary at x = 0.4 m), half 0.3 m off it, heading pi; the mode's mean (0.15 m off the wall) would
+    fail a Gaussian test about the mean (chi2 ~ 9 > 5.99), the particles' share is ~0.5."""
+    esdf = build_esdf(load_map(maps["asym"]), robot_radius=0.2)
+    gl = GlobalLocalizer(esdf, replace(CFG, n_particles=3000), np.random.default_rng(0))
+    rng = np.random.default_rng(1)
+    n = 3000
+    gl.xy = np.repeat([[0.40, 3.0], [0.70, 3.0], [4.0, 3.0]], 1000, axis=0)  # at the wall, 0.3 m off, mid-room
+    gl.xy += np.array([0.003, 0.01]) * rng.standard_normal((n, 2))
+    gl.yaw = np.full(n, math.pi) + 0.01 * rng.standard_normal(n)
+    gl.w = np.full(n, 1.0 / n)
+    gl._update_modes()
+    assert len(gl.modes) == 2 and gl.modes[0].probability == pytest.approx(2 / 3, abs=0.01)
+    into_wall = np.array([-1.0, 0.0])  # the wall pushes back along the body's -x: outward normal +x in map
+    assert gl._explained_by_top(into_wall) == pytest.approx(0.5, abs=0.02)
+    assert gl._explained_by_top(np.array([0.0, 1.0])) == 0.0  # a push from the side: no particle explains it
+
+
+def test_dual_draw_carries_dual_weight(maps, asym_run) -> None:
+    """Before convergence each contact re-draws dual_fraction of the particles from the contact manifold;
+    together they carry dual_weight of the probability (not their particle share)."""
+    esdf = build_esdf(load_map(maps["asym"]), robot_radius=0.2)
+    cfg = replace(CFG, n_particles=4000)
+    seen = []
+
+    def probe(gl: GlobalLocalizer, o) -> None:
+        if not o.reset and not gl.converged:
+            w = gl.w
+            small = np.isclose(w, w.min())
+            seen.append((int(small.sum()), float(w[small].sum()), float(w.sum())))
+
+    localize_global(asym_run, esdf, cfg, np.random.default_rng(0), contact_source="imu", handoff="none", on_contact=probe)
+    assert seen, "no contact before convergence without a reset"
+    for k, share, tot in seen:
+        assert k == round(cfg.dual_fraction * cfg.n_particles) and share == pytest.approx(cfg.dual_weight, rel=1e-6) and tot == pytest.approx(1.0)
+
+
 def test_symmetric_map_stays_multimodal(maps) -> None:
     run = run_scenario("bump-tour", 3, map_path=maps["sym"])
     esdf = build_esdf(load_map(maps["sym"]), robot_radius=0.2)
