@@ -18,13 +18,16 @@ keyframes; a linearization is stale when its linearization point moved by more t
 space and contacts: pose ``tol``, m and rad). The calibration variable is never relinearized by
 iSAM2 (every factor on it is linear in it, :func:`update`).
 
-Staleness. Between two checks a factor keeps its last linearization, so the native mode is not
-iSAM2 with the Python factors: a factor's Jacobian and error are those of a point up to the
-thresholds away, or further when the estimate moves between two checks without a contact (a slow
-drift of a free-space keyframe). The error this causes is second order in the distance to the
-linearization point for the odometry factors and first order in the change of the ESDF gradient
-for a free-space factor; the README's smoother-speed section gives the measured effect against a
-re-issue at every keyframe.
+Staleness (the trade-off of checking every ``check_every`` keyframes). Between two checks a factor
+keeps its last linearization, so the native mode is not iSAM2 relinearizing the Python factors: a
+factor's Jacobian and error are those of a point up to the thresholds away, or further when the
+estimate drifts between two checks without a contact. For an odometry between the neglected terms
+are second order in the change of the pair's relative pose and of the calibration; for a free-space
+or contact factor, the change of the ESDF value and gradient between the linearization point and
+the estimate (first order in the distance moved, through the field's curvature near corners). The
+trajectory therefore differs by millimetres from one re-issued at every keyframe
+(``check_every=1``, at a higher update cost); ``scripts/bench_smoother.py --parts staleness``
+measures it and the README's smoother-speed section gives the figures.
 
 Sliding calibration window: only the betweens of the last ``live_window`` keyframes are calibrated
 factors on ``C(0)`` ("live", from ``live_from`` on). At each check the live betweens older than that
