@@ -139,4 +139,11 @@ class ChainCovariance:
 
     def joint(self, keys: Sequence[int]) -> np.ndarray:
         """The joint covariance of ``keys`` (at most two chain keys, neighbours), blocks in that order."""
-        return np.block([[self._block(a, b) for b in keys] for a in keys])
+        off = [0]
+        for k in keys:
+            off.append(off[-1] + self._dims[k])
+        out = np.empty((off[-1], off[-1]))
+        for i, a in enumerate(keys):
+            for j, b in enumerate(keys):
+                out[off[i] : off[i + 1], off[j] : off[j + 1]] = self._block(a, b)
+        return out
