@@ -35,6 +35,10 @@ of the raw XY samples, in time (so the same detector works at 100-1000 Hz):
    the event direction, linearly interpolated (s, the IMU's clock).
 6. **Impulse**: an event whose pulse lobe changes the velocity by less than ``min_impulse`` (m/s)
    is rejected (counted).
+7. **Direction sigma**: white noise of ``sigma_a`` per raw sample (the measured quiet-time noise)
+   on the ``n`` lobe samples moves the lobe's vector sum ``S`` across itself by ``sigma_a sqrt(n)``,
+   so the direction's 1-sigma error is ``sigma_a sqrt(n) / |S|`` (rad): the pulse's signal-to-noise
+   ratio. It is reported per event (``direction_sigma``) for the estimators' contact factors.
 
 :class:`ContactDetector` is the streaming form (``push`` samples, get an event when the first sample
 after its window arrives); :func:`detect_contacts` runs the same detector over a whole
@@ -130,6 +134,9 @@ class ContactEvent:
         impulse: velocity change of the pulse lobe (m/s).
         threshold: threshold that opened the event (m/s^2).
         noise: measured noise of the smoothed signal when it opened (m/s^2).
+        direction_sigma: 1-sigma of the direction from the white noise of the lobe samples (rad):
+            raw per-sample noise times sqrt(lobe samples) over the lobe's vector sum.
+        lobe_samples: samples in the pulse lobe.
     """
 
     t: float
@@ -140,6 +147,8 @@ class ContactEvent:
     impulse: float = math.nan
     threshold: float = math.nan
     noise: float = math.nan
+    direction_sigma: float = math.nan
+    lobe_samples: int = 0
 
 
 def _lobe(acc: np.ndarray, lobe_fraction: float) -> tuple[np.ndarray, int, int]:
@@ -226,6 +235,7 @@ class ContactDetector:
         self._open_t: float | None = None  # opening time of the event being collected
         self._open_thr = 0.0
         self._open_noise = 0.0
+        self._open_raw_noise = math.nan
         self._buf_t: list[np.ndarray] = []
         self._buf_a: list[np.ndarray] = []
         self._quiet_until = -math.inf
@@ -235,8 +245,9 @@ class ContactDetector:
         self._block_f: list[np.ndarray] = []  # variance factor of the signal per quiet sample (this block)
         self._prev_raw = np.zeros(2)  # the last sample, raw, and whether it was quiet
         self._prev_quiet = False
-        self._history: list[tuple[float, float]] = []  # (block end time, noise)
+        self._history: list[tuple[float, float, float]] = []  # (block end time, noise, raw per-sample noise)
         self._noise = self.config.initial_noise
+        self._raw_noise = math.nan  # per raw sample (m/s^2); unknown before the first block
         self._thr = self._threshold_for(self._noise)
 
     @property
@@ -264,15 +275,16 @@ class ContactDetector:
                 raw = _robust_sigma(d) / math.sqrt(2.0)
                 f = float(np.mean(np.concatenate(self._block_f)))
                 end = self._t_first + (self._block + 1) * cfg.noise_block  # type: ignore[operator]
-                self._history.append((end, raw * math.sqrt(f)))
+                self._history.append((end, raw * math.sqrt(f), raw))
         self._block_d, self._block_f = [], []
         if len(self._history) > 64:
-            self._history = [(te, v) for (te, v) in self._history if te > t_now - cfg.noise_history] or self._history[-1:]
-        recent = [v for (te, v) in self._history if te > t_now - cfg.noise_history]
+            self._history = [h for h in self._history if h[0] > t_now - cfg.noise_history] or self._history[-1:]
+        recent = [h for h in self._history if h[0] > t_now - cfg.noise_history]
         if recent:
-            self._noise = max(recent)
+            self._noise = max(h[1] for h in recent)
+            self._raw_noise = max(h[2] for h in recent)
         elif self._history:
-            self._noise = self._history[-1][1]
+            self._noise, self._raw_noise = self._history[-1][1], self._history[-1][2]
         self._thr = self._threshold_for(self._noise)
         st = self.stats
         if self._history:
@@ -416,6 +428,7 @@ class ContactDetector:
         self._open_t = t_cross
         self._open_thr = self._thr
         self._open_noise = self._noise
+        self._open_raw_noise = self._raw_noise
         self._open_base = np.array(base, dtype=float)
         self._ev_peak = 0.0
         self._quiet_until = t_cross + cfg.refractory
@@ -463,8 +476,11 @@ class ContactDetector:
             st.rejected["impulse below min_impulse"] = st.rejected.get("impulse below min_impulse", 0) + 1
             return None
         st.events += 1
+        n_lobe = lb - la + 1
+        sig_dir = self._open_raw_noise * math.sqrt(n_lobe) / nv if nv > 0 else math.nan
         return ContactEvent(t=t_on, direction=direction, magnitude=float(m[ip]), t_peak=float(ts[ip]), t_end=t_end,
-                            impulse=impulse, threshold=self._open_thr, noise=self._open_noise)
+                            impulse=impulse, threshold=self._open_thr, noise=self._open_noise,
+                            direction_sigma=sig_dir, lobe_samples=n_lobe)
 
     def flush(self) -> list[ContactEvent]:
         """Close an event still collecting at the end of the data."""
@@ -484,6 +500,7 @@ def events_to_contacts(events: list[ContactEvent]) -> Contacts:
         direction=np.array([events[i].direction for i in order]),
         magnitude=np.array([events[i].magnitude for i in order]),
         source="imu",
+        direction_sigma=np.array([events[i].direction_sigma for i in order]),
     )
 
 

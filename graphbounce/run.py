@@ -64,12 +64,14 @@ class PoseSeries:
 class Contacts:
     """Contact events. t (K,) s; direction (K, 2) unit force direction in ``base_link`` (the outward
     normal of the obstacle, as the IMU measures it); magnitude (K,) peak XY acceleration (m/s^2);
-    source: "imu", "bumper" or "truth"."""
+    source: "imu", "bumper" or "truth"; direction_sigma: (K,) the detector's 1-sigma of each
+    direction from the pulse's signal-to-noise ratio (rad), or None when the source has none."""
 
     t: np.ndarray
     direction: np.ndarray
     magnitude: np.ndarray
     source: str = "imu"
+    direction_sigma: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(self.t.shape[0])

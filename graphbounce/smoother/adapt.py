@@ -60,7 +60,8 @@ class OnlineNoise:
             return None
         return noise_from_white(base, m, self.cfg.noise_measure_distance, keep_yaw=self.fuse_gyro)
 
-    def contact_scales(self, pred: np.ndarray, c3: np.ndarray, h: Hypothesis, scale: np.ndarray) -> np.ndarray | None:
+    def contact_scales(self, pred: np.ndarray, c3: np.ndarray, h: Hypothesis, scale: np.ndarray,
+                       sigma_n: float | None = None) -> np.ndarray | None:
         """Running estimate of the odometry variance scales (2,) after an accepted contact, or None
         (no usable surface normal).
 
@@ -68,7 +69,8 @@ class OnlineNoise:
         map; covariance ``c3`` 3x3 body frame) along the surface normal (position, variance
         ``n^T P n + sigma_d^2``) and the heading the force direction requires (variance
         ``P_yaw + sigma_n^2``); ``scale`` is the current estimate; an inverse-gamma prior with
-        ``noise_prior_dof`` pseudo-contacts at 1.
+        ``noise_prior_dof`` pseudo-contacts at 1. ``sigma_n``: the contact's normal sigma (rad;
+        None: ``contact_normal_sigma``).
         """
         c = self.cfg
         n, _ = self.esdf.normal(h.pose[:2])
@@ -81,7 +83,7 @@ class OnlineNoise:
         vp = float(n @ pm @ n)
         yv = float(c3[2, 2])
         dn = float(n @ (h.pose[:2] - pred[:2]))
-        sa2 = c.contact_normal_sigma**2
+        sa2 = (c.contact_normal_sigma if sigma_n is None else sigma_n) ** 2
         dth = float(wrap_angle(h.pose[2] - pred[2])) * (yv + sa2) / max(yv, 1e-12)
         cap = 50.0
         st = scale[0] * min(max(dn**2 - c.contact_distance_sigma**2, 0.0) / max(vp, 1e-12), cap)

@@ -22,7 +22,15 @@ class SmootherConfig:
         keyframe_yaw: ... or every this much rotation (rad). Every contact makes a keyframe too.
         noise: odometry error model (shared with the planner); propagated into the between factors.
         contact_distance_sigma: contact ESDF = 0 sigma (m).
-        contact_normal_sigma: ESDF normal vs measured force direction sigma (unit-vector components ~ rad).
+        contact_normal_sigma: ESDF normal vs measured force direction sigma (unit-vector components ~ rad)
+            of a contact without its own (bumper, true contacts, or ``contact_normal_model="fixed"``).
+        contact_normal_model: "detector" (a contact with the IMU detector's direction sigma, the
+            white noise of its pulse lobe, gets the normal sigma
+            ``sqrt((contact_normal_gain * direction_sigma)^2 + contact_normal_floor^2)``; the noise
+            fit rescales all of them together) or "fixed" (``contact_normal_sigma`` for every contact).
+        contact_normal_gain: ratio of the direction error to the detector's white-noise sigma
+            (unmodelled parts of the pulse: drive acceleration, the lobe's edges).
+        contact_normal_floor: smallest normal sigma (rad): the map normal's own error.
         robust: M-estimator on the contact factors: "huber", "cauchy" or None.
         robust_k: its threshold (sigmas).
         free_space: where one-sided free-space factors go: "none", "near" (keyframes whose predicted
@@ -127,6 +135,10 @@ class SmootherConfig:
             replace the last two ``calib_sigmas`` (a MEMS gyro's sensitivity error is a fraction of
             a wheel base's; with the loose wheel prior the stiff gyro heading leaves the yaw scale as
             the cheapest way to rotate the trajectory onto a slightly wrong first contact).
+        gyro_bias_standstill: when the gyro is fused, its bias measured while the robot stands
+            still (:func:`graphbounce.smoother.gyro.standstill_gyro_bias`) is fused with the bias
+            prior (mean ``gyro_bias``, sigma the last ``gyro_calib_sigmas``) before the run is solved.
+        gyro_bias: prior mean of the yaw-rate bias of the calibration when the gyro is fused (rad/s).
     """
 
     keyframe_dt: float = 1.0
@@ -135,6 +147,9 @@ class SmootherConfig:
     noise: OdometryNoise = field(default_factory=OdometryNoise)
     contact_distance_sigma: float = 0.0067
     contact_normal_sigma: float = 0.047
+    contact_normal_model: str = "detector"
+    contact_normal_gain: float = 1.36
+    contact_normal_floor: float = 0.003
     robust: str | None = "huber"
     robust_k: float = 1.345
     free_space: str = "near"
@@ -194,13 +209,17 @@ class SmootherConfig:
     heading_source: str = "auto"
     gyro_noise: float = 0.0003
     gyro_calib_sigmas: tuple[float, float] = (0.01, 0.004)
+    gyro_bias_standstill: bool = True
+    gyro_bias: float = 0.0
 
 
     def __post_init__(self) -> None:
         checks.positive(self, "keyframe_dt", "lag", "contact_approach_window", unit="s")
         checks.positive(self, "keyframe_distance", "contact_distance_sigma", "free_space_sigma", unit="m")
         checks.positive(self, "keyframe_yaw", unit="rad")
-        checks.positive(self, "contact_normal_sigma", "robust_k", "hypothesis_sigmas")
+        checks.positive(self, "contact_normal_sigma", "robust_k", "hypothesis_sigmas", "contact_normal_gain")
+        checks.positive(self, "contact_normal_floor", unit="rad")
+        checks.one_of(self, "contact_normal_model", ("detector", "fixed"))
         checks.nonnegative(self, "free_space_near", unit="m")
         checks.nonnegative(self, "contact_min_approach", unit="m/s")
         checks.nonnegative(self, "contact_match_dt", unit="s")
@@ -217,7 +236,9 @@ class SmootherConfig:
         checks.one_of(self, "batch_optimizer", ("gn", "lm"))
         checks.one_of(self, "hypothesis_optimizer", ("gn", "lm"))
         checks.one_of(self, "batch_incremental", ("auto", "isam2", "fixed-lag"))
-        checks.flag(self, "contact_init", "batch_hypotheses", "detect_from_imu", "calibration")
+        checks.flag(self, "contact_init", "batch_hypotheses", "detect_from_imu", "calibration", "gyro_bias_standstill")
+        if not (isinstance(self.gyro_bias, (int, float)) and math.isfinite(self.gyro_bias)):
+            raise ConfigError(f"SmootherConfig.gyro_bias: expected a finite number (rad/s), got {self.gyro_bias!r}")
         checks.vector(self, "calib_sigmas", 4)
         checks.vector(self, "gyro_calib_sigmas", 2)
         checks.instance(self, "noise", OdometryNoise)
@@ -240,6 +261,24 @@ class SmootherConfig:
         lo, hi = self.noise_scale_bounds
         if not 0 < lo <= 1 <= hi:
             raise ConfigError(f"SmootherConfig.noise_scale_bounds: expected 0 < lo <= 1 <= hi, got {self.noise_scale_bounds!r}")
+
+    def contact_normal_sigma_of(self, direction_sigma: float | None) -> float | None:
+        """The normal sigma (rad) of a contact whose direction has the detector's 1-sigma
+        ``direction_sigma`` (rad; None or not finite: none), or None when it takes ``contact_normal_sigma``."""
+        if self.contact_normal_model != "detector" or direction_sigma is None or not math.isfinite(direction_sigma) \
+                or direction_sigma <= 0:
+            return None
+        return math.hypot(self.contact_normal_gain * direction_sigma, self.contact_normal_floor)
+
+    def calibration_prior_mean(self) -> Any:
+        """Prior mean of the calibration c (4,): zero, with ``gyro_bias`` as the yaw-rate bias when
+        the IMU gyro replaces the odometry heading (``heading_source="wheels"``)."""
+        import numpy as np
+
+        m = np.zeros(4)
+        if self.heading_source == "wheels":
+            m[3] = self.gyro_bias
+        return m
 
     @property
     def odometry_noise(self) -> OdometryNoise:

@@ -128,6 +128,8 @@ class KeyframeGraph:
         self.free_space_margins: list[float] = []
         # running odometry variance scales (translation, heading) applied to new between factors
         self.noise_scale = np.ones(2)
+        # per contact keyframe: the contact-normal sigma (rad) of its contact when it has its own
+        self.normal_sigma: dict[int, float] = {}
 
     @property
     def num_keyframes(self) -> int:
@@ -161,7 +163,7 @@ class KeyframeGraph:
         """The prior on ``X(0)`` and, if ``calibration``, the zero-mean prior on ``C(0)``."""
         out: list[Any] = [gtsam.PriorFactorPose2(X(0), gtsam.Pose2(*self.initial_pose), gtsam.noiseModel.Gaussian.Covariance(self.initial_cov))]
         if calibration:
-            out.append(gtsam.PriorFactorVector(C(0), np.zeros(N_CALIB), gtsam.noiseModel.Diagonal.Sigmas(self.cfg.calibration_prior_sigmas())))
+            out.append(gtsam.PriorFactorVector(C(0), self.cfg.calibration_prior_mean(), gtsam.noiseModel.Diagonal.Sigmas(self.cfg.calibration_prior_sigmas())))
         return out
 
     def between_factor(self, b: Between, scale_t: float, scale_y: float, calibrated: bool, frozen_calib: np.ndarray | None = None) -> Any:
@@ -191,10 +193,11 @@ class KeyframeGraph:
 
     def contact_factors(self, k: int, direction: np.ndarray, widen: float = 1.0, var_d: float = 1.0, var_n: float = 1.0) -> list[Any]:
         """The contact-distance and contact-normal factors of a contact on ``X(k)`` with force
-        direction ``direction`` (2,, base_link); sigmas widened by ``widen`` and variance scales ``var_d``/``var_n``."""
+        direction ``direction`` (2,, base_link); sigmas widened by ``widen`` and variance scales ``var_d``/``var_n``;
+        the normal sigma is the contact's own (``normal_sigma[k]``) or ``contact_normal_sigma``."""
         c = self.cfg
         nd = robust_noise(c.contact_distance_sigma * widen * np.sqrt(var_d), 1, c.robust, c.robust_k)
-        nn = robust_noise(c.contact_normal_sigma * widen * np.sqrt(var_n), 2, c.robust, c.robust_k)
+        nn = robust_noise(self.normal_sigma.get(k, c.contact_normal_sigma) * widen * np.sqrt(var_n), 2, c.robust, c.robust_k)
         return [contact_distance_factor(X(k), self.esdf, nd), contact_normal_factor(X(k), self.esdf, direction, nn)]
 
     def free_space_factor(self, k: int, margin: float = 0.0) -> Any:

@@ -161,3 +161,61 @@ def detect_heading_source(odom: OdomSeries, imu: ImuSeries, still_speed: float =
     else:
         source, reason = "gyro", "none"
     return HeadingSource(source, n_still, odom_std, gyro_std, corr, density, offset, offset_sigma, odom_density, gyro_white, reason)
+
+
+@dataclass(frozen=True)
+class StandstillBias:
+    """The gyro's yaw-rate bias measured while the robot stands still.
+
+    Attributes:
+        bias: mean gyro yaw rate at standstill (rad/s).
+        sigma: its 1-sigma (rad/s): the white noise of the samples averaged (at least ``floor``).
+        samples: IMU samples averaged; seconds: standstill time they span (s).
+    """
+
+    bias: float
+    sigma: float
+    samples: int
+    seconds: float
+
+
+def standstill_gyro_bias(odom: OdomSeries, imu: ImuSeries, window: float = 0.5, still_speed: float = 0.01,
+                         still_odom_rate: float = 0.005, still_rate: float = 0.02, min_seconds: float = 1.0,
+                         floor: float = 5e-4) -> StandstillBias | None:
+    """The gyro bias from the times the robot stands still (rad/s), or None.
+
+    Standstill: a ``window`` s span over which the odometry moved less than ``still_speed``
+    (m/s, mean over the span: white odometry noise averages out, a slow drive does not) and turned
+    less than ``still_odom_rate`` (rad/s), and over which the mean gyro yaw rate is below
+    ``still_rate`` (rad/s). The bias is the mean of the gyro samples inside such spans; its sigma
+    the samples' robust scale over the square root of their number (white noise), at least
+    ``floor``: a slow rotation the noisy odometry cannot tell from standstill, and bias
+    instability. None with less than ``min_seconds`` of standstill.
+    """
+    if len(imu) < 10 or len(odom) < 10:
+        return None
+    t = odom.t
+    j = np.searchsorted(t, t + window, side="left")
+    ok = j < len(t)
+    i = np.nonzero(ok)[0]
+    j = j[ok]
+    span = t[j] - t[i]
+    good = span > 0.5 * window
+    i, j, span = i[good], j[good], span[good]
+    if i.size == 0:
+        return None
+    move = np.hypot(*(odom.pose[j, :2] - odom.pose[i, :2]).T) / span
+    turn = np.abs(wrap_angle(odom.pose[j, 2] - odom.pose[i, 2])) / span
+    w_gyro = _interval_means(np.column_stack([t[i], t[j]]).ravel(), imu.t, imu.gyro[:, 2])[::2]
+    still = (move < still_speed) & (turn < still_odom_rate) & np.isfinite(w_gyro) & (np.abs(np.nan_to_num(w_gyro, nan=1.0)) < still_rate)
+    in_still = np.zeros(len(imu), bool)
+    for a, b in zip(np.searchsorted(imu.t, t[i[still]], side="right"), np.searchsorted(imu.t, t[j[still]], side="right")):
+        in_still[a:b] = True
+    g = imu.gyro[in_still, 2]
+    g = g[np.isfinite(g)]
+    seconds = float(g.size * np.median(np.diff(imu.t))) if g.size else 0.0
+    if seconds < min_seconds or g.size < 10:
+        return None
+    scale = float(1.4826 * np.median(np.abs(g - np.median(g))))
+    sigma = max(scale / np.sqrt(g.size), floor)
+    return StandstillBias(float(np.mean(g)), float(sigma), int(g.size), seconds)

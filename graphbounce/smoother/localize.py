@@ -68,7 +68,8 @@ def replay(run: Run, smoother: OnlineSmoother, contacts: Contacts | None, imu_bl
                 j = int(cut[i])
             smoother.add_odometry(t, od.pose[i], od.twist[i])
         else:
-            smoother.add_contact(t, contacts.direction[i])  # type: ignore[union-attr]
+            sig = contacts.direction_sigma  # type: ignore[union-attr]
+            smoother.add_contact(t, contacts.direction[i], None if sig is None else float(sig[i]))  # type: ignore[union-attr]
     if use_imu and cut is not None and j < len(imu):
         smoother.add_imu(imu.t[j:], imu.acc[j:], None)
 
@@ -112,7 +113,8 @@ def localize_run(
     if feed is not None and len(feed) and cfg.contact_timing == "pulse-end" and len(run.imu):
         from graphbounce.smoother.timing import pulse_end_times
 
-        feed = Contacts(pulse_end_times(run.imu, feed.t, feed.direction), feed.direction, feed.magnitude, feed.source)
+        feed = Contacts(pulse_end_times(run.imu, feed.t, feed.direction), feed.direction, feed.magnitude, feed.source,
+                        feed.direction_sigma)
     if feed is None and method == "batch" and len(run.imu):
         from graphbounce.detection import detect_contacts  # vectorised detector for recorded runs
 
@@ -130,7 +132,15 @@ def localize_run(
     g_noise = measured_gyro_noise(cfg, run.imu.t, run.imu.gyro[:, 2]) if heading == "wheels" else None
     if g_noise is not None:
         heading_info["gyro_noise_measured"] = g_noise
-    cfg = heading_config(cfg, heading, g_noise)
+    bias = None
+    if heading == "wheels" and cfg.gyro_bias_standstill:
+        from graphbounce.smoother.gyro import standstill_gyro_bias
+
+        sb = standstill_gyro_bias(run.odom, run.imu)
+        if sb is not None:
+            bias = (sb.bias, sb.sigma)
+            heading_info["gyro_bias_standstill"] = {"bias": sb.bias, "sigma": sb.sigma, "seconds": sb.seconds}
+    cfg = heading_config(cfg, heading, g_noise, bias)
     measured: dict[str, Any] = {}
     if cfg.noise_measure:
         from dataclasses import replace as _replace
@@ -258,13 +268,20 @@ def measured_gyro_noise(cfg: SmootherConfig, t: np.ndarray, wz: np.ndarray) -> f
     return max(d, 1e-6) if np.isfinite(d) else None
 
 
-def heading_config(cfg: SmootherConfig, heading: str, gyro_noise: float | None = None) -> SmootherConfig:
+def heading_config(cfg: SmootherConfig, heading: str, gyro_noise: float | None = None,
+                   bias: tuple[float, float] | None = None) -> SmootherConfig:
     """``cfg`` for the heading source ``heading`` ("wheels" or "gyro"): with a wheel heading the heading
     part of the odometry noise becomes the gyro's white noise per time, ``gyro_noise`` (rad/sqrt(s);
-    None: the profile's ``cfg.gyro_noise``), and its per-distance part 0."""
+    None: the profile's ``cfg.gyro_noise``), and its per-distance part 0; a measured gyro ``bias``
+    (mean, sigma; rad/s) is fused with the bias prior (``gyro_bias``, last ``gyro_calib_sigmas``)."""
     if heading == "wheels":
         from dataclasses import replace as _replace
 
+        if bias is not None and cfg.gyro_bias_standstill:
+            s0 = float(cfg.gyro_calib_sigmas[1])
+            w0, w1 = 1.0 / s0**2, 1.0 / float(bias[1]) ** 2
+            cfg = _replace(cfg, gyro_bias=(w0 * cfg.gyro_bias + w1 * float(bias[0])) / (w0 + w1),
+                           gyro_calib_sigmas=(float(cfg.gyro_calib_sigmas[0]), float((w0 + w1) ** -0.5)))
         g = cfg.gyro_noise if gyro_noise is None else float(gyro_noise)
         if cfg.calibration:
             cfg = _replace(cfg, calibrated_noise=_replace(cfg.calibrated_noise, yaw_per_sqrt_m=0.0, yaw_per_sqrt_s=g))

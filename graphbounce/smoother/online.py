@@ -251,9 +251,10 @@ class OnlineSmoother:
         self._twist = np.zeros(3)
         self._detector: Any = None
         self._detector_tried = False
+        self._contact_sigma: float | None = None  # normal sigma of the contact being added (rad; None: the config's)
         self._contacts_detected = 0
         self._rest: tuple[list, list] | None = None
-        self.calib = np.zeros(N_CALIB)
+        self.calib = np.asarray(self.cfg.calibration_prior_mean(), float) if self.cfg.calibration else np.zeros(N_CALIB)
         self._twist_hist: deque[tuple[float, float, float]] = deque()
         # corrected odometry (gyro heading, impact windows) at every odometry message
         self.fuse_gyro = self.cfg.heading_source == "wheels"
@@ -386,7 +387,7 @@ class OnlineSmoother:
             return
         a = np.asarray(acc, dtype=float)
         for ev in self._get_detector().push(t, a[..., :2]):
-            self.add_contact(ev.t, ev.direction)
+            self.add_contact(ev.t, ev.direction, ev.direction_sigma)
 
     def add_gyro(self, t: float | FloatArray, wz: float | FloatArray) -> None:
         """Feed IMU yaw rates (rad/s, base_link z) at stamps ``t`` (s); used when the gyro is fused
@@ -410,8 +411,10 @@ class OnlineSmoother:
             self._detector = ContactDetector(self.cfg.detection)
         return self._detector
 
-    def add_contact(self, t: float, direction_body: FloatArray) -> int:
-        """A contact at stamp ``t`` with force direction ``direction_body`` (2,) in ``base_link``.
+    def add_contact(self, t: float, direction_body: FloatArray, direction_sigma: float | None = None) -> int:
+        """A contact at stamp ``t`` with force direction ``direction_body`` (2,) in ``base_link``
+        and, from the IMU detector, its direction's 1-sigma ``direction_sigma`` (rad; None: unknown,
+        the normal factor takes ``contact_normal_sigma``; see ``SmootherConfig.contact_normal_model``).
 
         Returns:
             the keyframe index the contact factors were attached to (-1 before the first odometry).
@@ -438,6 +441,7 @@ class OnlineSmoother:
                 self.contacts_rejected.append(RejectedContact(t, float("nan"), -1, f.copy(), "no_approach"))
                 return -1  # the robot was not moving toward any obstacle along -f: a false detection
         pre = self._pre
+        self._contact_sigma = self.cfg.contact_normal_sigma_of(direction_sigma)
         if t > pre.t0 + 1e-9 or not self.kf_t:
             self._split_at(t)
             k = self._keyframe(contact=f, contact_t=t)
@@ -448,6 +452,7 @@ class OnlineSmoother:
         if abs(times[k] - t) > self.cfg.contact_match_dt:
             self.contacts_rejected.append(RejectedContact(t, float("nan"), -1, f.copy(), "unmatched"))
             return -1
+        self._set_normal_sigma(k)
         self._add_contact_factors(k, f, t, None, [])
         self._odo.start_impact(t, f, float(self._odo.corr_last[2]) if self._odo.corr_last is not None else 0.0)
         self._update(extra=self.cfg.contact_iterations)
@@ -581,8 +586,8 @@ class OnlineSmoother:
         for fac in self.keyframe_graph.prior_factors(self.cfg.calibration):
             self._add_factor(fac)
         if self.cfg.calibration:
-            self._pv.insert(C(0), np.zeros(N_CALIB))
-            self.keyframe_graph.initial.insert(C(0), np.zeros(N_CALIB))
+            self._pv.insert(C(0), self.cfg.calibration_prior_mean())
+            self.keyframe_graph.initial.insert(C(0), self.cfg.calibration_prior_mean())
         if self.cfg.free_space == "all" or (self.cfg.free_space == "near" and self._near(self.initial_pose)):
             self._add_free(k)
         self._update()
@@ -659,6 +664,8 @@ class OnlineSmoother:
         pre = self._pre
         assert pre is not None
         k = len(self.kf_t)
+        if contact is not None:
+            self._set_normal_sigma(k)
         pred = compose(self.kf_est[-1], self._delta())
         b = Between(k - 1, k, pre.delta.copy(), pre.calib_jac.copy(), pre.cov_t, pre.cov_y, pre.cov_i)
         cov = b.cov(*self.noise_scale)
@@ -695,7 +702,8 @@ class OnlineSmoother:
                 hyps = []
             else:
                 init = hyps[0].pose
-                scale = self._noise.contact_scales(pred, c3, hyps[0], self.noise_scale) if self.cfg.noise_adapt else None
+                scale = self._noise.contact_scales(pred, c3, hyps[0], self.noise_scale, self.keyframe_graph.normal_sigma.get(k)) \
+                    if self.cfg.noise_adapt else None
                 if scale is not None:
                     self.keyframe_graph.noise_scale = scale
         self._insert(pre.t, pre.odom, init)
@@ -854,6 +862,13 @@ class OnlineSmoother:
             no_relin.push_back(C(0))
             return self._isam.update(g, v, remove or [], None, no_relin)
         return self._isam.update(g, v, remove or [])
+
+    def _set_normal_sigma(self, k: int) -> None:
+        """Record the normal sigma of the contact being added for keyframe ``k`` (the graph's builders read it)."""
+        if self._contact_sigma is None:
+            self.keyframe_graph.normal_sigma.pop(k, None)
+        else:
+            self.keyframe_graph.normal_sigma[k] = self._contact_sigma
 
     def _add_contact_factors(self, k: int, f: np.ndarray, t: float, pred: np.ndarray | None, hyps: list[Hypothesis]) -> None:
         for fac in self.keyframe_graph.contact_factors(k, f):

@@ -1,0 +1,114 @@
+"""Heading information for the smoother: the detector's direction sigma, its use in the contact
+factors, and the gyro bias measured at standstill."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from graphbounce.detection import detect_events
+from graphbounce.run import ImuSeries, OdomSeries
+from graphbounce.smoother.config import SmootherConfig
+from graphbounce.smoother.gyro import standstill_gyro_bias
+
+
+def _pulses(rng: np.random.Generator, peaks: np.ndarray, sigma_a: float, rate: float = 400.0, stop: float = 0.04,
+            spacing: float = 1.5) -> tuple[ImuSeries, np.ndarray, np.ndarray]:
+    """An IMU series with half-sine pulses of the given peaks (m/s^2) in random directions, white
+    noise ``sigma_a`` (m/s^2) on x and y; returns (imu, onset times, true directions (K, 2))."""
+    n = int((len(peaks) + 1) * spacing * rate)
+    t = np.arange(n) / rate
+    acc = np.zeros((n, 3))
+    acc[:, 2] = 9.81
+    ang = rng.uniform(-math.pi, math.pi, len(peaks))
+    t_on = (np.arange(len(peaks)) + 1) * spacing
+    for k, (t0, a, p) in enumerate(zip(t_on, ang, peaks)):
+        sel = (t >= t0) & (t < t0 + stop)
+        shape = p * np.sin(math.pi * (t[sel] - t0) / stop)
+        acc[sel, 0] += shape * math.cos(a)
+        acc[sel, 1] += shape * math.sin(a)
+    acc[:, :2] += rng.normal(0.0, sigma_a, (n, 2))
+    return ImuSeries(t=t, acc=acc, gyro=np.zeros((n, 3))), t_on, np.column_stack([np.cos(ang), np.sin(ang)])
+
+
+def _errors(events, t_on: np.ndarray, dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(angle error rad, predicted sigma rad, index of the true pulse) of each event matched within 0.1 s."""
+    err, sig, idx = [], [], []
+    for ev in events:
+        j = int(np.argmin(np.abs(t_on - ev.t)))
+        if abs(t_on[j] - ev.t) > 0.1:
+            continue
+        d = dirs[j]
+        err.append(math.atan2(d[0] * ev.direction[1] - d[1] * ev.direction[0], d @ ev.direction))
+        sig.append(ev.direction_sigma)
+        idx.append(j)
+    return np.asarray(err), np.asarray(sig), np.asarray(idx)
+
+
+def test_direction_sigma_recovers_known_direction_noise():
+    """Pulses of two strengths (4 and 12 m/s^2 peak) under 0.35 m/s^2 white noise at 400 Hz: in each
+    group the rms direction error equals the rms of the detector's predicted sigma within 25 %, and
+    the weak pulses' sigma is ~3x the strong ones' (a constant sigma, or one without the lobe's
+    sample count or the measured noise, misses one of the groups)."""
+    rng = np.random.default_rng(3)
+    peaks = np.tile([4.0, 12.0], 150)
+    imu, t_on, dirs = _pulses(rng, peaks, 0.35)
+    events, _ = detect_events(imu)
+    err, sig, idx = _errors(events, t_on, dirs)
+    assert len(err) >= 280  # nearly every pulse detected and matched
+    assert np.all(np.isfinite(sig)) and np.all(sig > 0)
+    ratios = {}
+    for p in (4.0, 12.0):
+        m = peaks[idx] == p
+        ratios[p] = float(np.sqrt(np.mean(err[m] ** 2)) / np.sqrt(np.mean(sig[m] ** 2)))
+        assert 0.75 <= ratios[p] <= 1.25, (p, ratios[p])
+    weak, strong = np.median(sig[peaks[idx] == 4.0]), np.median(sig[peaks[idx] == 12.0])
+    assert 2.4 < weak / strong < 3.6
+    # the white-noise prediction itself: sigma_a sqrt(n) / |S| with |S| ~ n * mean lobe force
+    assert 0.2 * math.pi / 180 < strong < 1.5 * math.pi / 180
+
+
+def test_contact_normal_sigma_model():
+    """The smoother's normal sigma of a contact follows the detector's sigma (gain, floor) and falls
+    back to the fixed sigma without one or with the model off."""
+    c = SmootherConfig()
+    assert abs(c.contact_normal_sigma_of(0.02) - math.hypot(c.contact_normal_gain * 0.02, c.contact_normal_floor)) < 1e-12
+    assert abs(c.contact_normal_sigma_of(1e-6) - c.contact_normal_floor) < 1e-6
+    assert c.contact_normal_sigma_of(None) is None and c.contact_normal_sigma_of(float("nan")) is None
+    assert SmootherConfig(contact_normal_model="fixed").contact_normal_sigma_of(0.02) is None
+
+
+def _standstill_run(rng: np.random.Generator, bias: float, odom_noise: float) -> tuple[OdomSeries, ImuSeries]:
+    """Drive 5 s / stand 2 s, four times (odometry 50 Hz with white noise, gyro 200 Hz with ``bias``)."""
+    t = np.arange(0, 28.0, 0.02)
+    moving = (t % 7.0) < 5.0
+    v = np.where(moving, 0.3, 0.0)
+    w = np.where(moving, 0.2 * np.sin(t), 0.0)
+    yaw = np.cumsum(w) * 0.02
+    x = np.cumsum(v * np.cos(yaw)) * 0.02
+    y = np.cumsum(v * np.sin(yaw)) * 0.02
+    vn = v + rng.normal(0, odom_noise, len(t))
+    wn = w + rng.normal(0, odom_noise, len(t))
+    yaw_o = np.cumsum(wn) * 0.02
+    pose = np.column_stack([np.cumsum(vn * np.cos(yaw_o)) * 0.02, np.cumsum(vn * np.sin(yaw_o)) * 0.02, yaw_o])
+    odom = OdomSeries(t=t, pose=pose, twist=np.column_stack([vn, np.zeros(len(t)), wn]))
+    ti = np.arange(0, 28.0, 0.005)
+    g = np.zeros((len(ti), 3))
+    g[:, 2] = np.interp(ti, t, w) + bias + rng.normal(0, 0.003, len(ti))
+    del x, y
+    return odom, ImuSeries(t=ti, acc=np.zeros((len(ti), 3)), gyro=g)
+
+
+def test_standstill_gyro_bias():
+    """Four 2 s standstills with a 0.003 rad/s bias and noisy wheel odometry (0.05 m/s, rad/s per
+    step): the bias is found within its sigma's 3x and the sigma is the stated floor; a run that
+    never stops gives None."""
+    rng = np.random.default_rng(1)
+    odom, imu = _standstill_run(rng, 0.003, 0.05)
+    sb = standstill_gyro_bias(odom, imu)
+    assert sb is not None and sb.seconds > 4.0
+    assert abs(sb.bias - 0.003) < 3 * sb.sigma
+    assert abs(sb.sigma - 5e-4) < 1e-12
+    moving = OdomSeries(t=odom.t, pose=odom.pose + np.column_stack([0.3 * odom.t, 0 * odom.t, 0 * odom.t]), twist=odom.twist)
+    assert standstill_gyro_bias(moving, imu) is None
