@@ -138,7 +138,8 @@ class SmootherConfig:
         gyro_bias_standstill: when the gyro is fused, its bias measured while the robot stands
             still (:func:`graphbounce.smoother.gyro.standstill_gyro_bias`) is fused with the bias
             prior (mean ``gyro_bias``, sigma the last ``gyro_calib_sigmas``) before the run is solved.
-        gyro_bias: prior mean of the yaw-rate bias of the calibration when the gyro is fused (rad/s).
+        gyro_bias: prior mean of the gyro's yaw-rate bias (rad/s, what it reads at rest) when the gyro
+            is fused: the calibration's yaw-rate bias correction has the prior mean ``-gyro_bias``.
     """
 
     keyframe_dt: float = 1.0
@@ -271,13 +272,14 @@ class SmootherConfig:
         return math.hypot(self.contact_normal_gain * direction_sigma, self.contact_normal_floor)
 
     def calibration_prior_mean(self) -> Any:
-        """Prior mean of the calibration c (4,): zero, with ``gyro_bias`` as the yaw-rate bias when
-        the IMU gyro replaces the odometry heading (``heading_source="wheels"``)."""
+        """Prior mean of the calibration c (4,): zero, with ``-gyro_bias`` as the yaw-rate bias correction
+        when the IMU gyro replaces the odometry heading (``heading_source="wheels"``; a corrected yaw step
+        is ``dyaw (1 + c2) + c3 dt``)."""
         import numpy as np
 
         m = np.zeros(4)
         if self.heading_source == "wheels":
-            m[3] = self.gyro_bias
+            m[3] = -self.gyro_bias
         return m
 
     @property
