@@ -37,8 +37,11 @@ of the raw XY samples, in time (so the same detector works at 100-1000 Hz):
    is rejected (counted).
 7. **Direction sigma**: white noise of ``sigma_a`` per raw sample (the measured quiet-time noise)
    on the ``n`` lobe samples moves the lobe's vector sum ``S`` across itself by ``sigma_a sqrt(n)``,
-   so the direction's 1-sigma error is ``sigma_a sqrt(n) / |S|`` (rad): the pulse's signal-to-noise
-   ratio. It is reported per event (``direction_sigma``) for the estimators' contact factors.
+   so the direction's white-noise error is ``sigma_a sqrt(n) / |S|`` (rad): the pulse's
+   signal-to-noise ratio. An acceleration that is not the wall's (the drive braking or turning
+   during the pulse) does not average out: ``direction_accel / F`` with ``F = |S| / n`` the lobe's
+   mean force. The event's ``direction_sigma`` is the root sum of squares of the two (rad), for
+   the estimators' contact factors.
 
 :class:`ContactDetector` is the streaming form (``push`` samples, get an event when the first sample
 after its window arrives); :func:`detect_contacts` runs the same detector over a whole
@@ -84,6 +87,8 @@ class DetectionConfig:
         noise_history: the noise in use is the largest block value within this time (s).
         noise_min_samples: fewest quiet samples a block needs to give a noise value.
         initial_noise: noise of the signal assumed before the first block is measured (m/s^2).
+        direction_accel: rms of the acceleration during a pulse that is not the wall's (m/s^2): the
+            part of the direction error that does not shrink with the samples averaged.
     """
 
     threshold: float = 2.0
@@ -101,13 +106,14 @@ class DetectionConfig:
     noise_history: float = 5.0
     noise_min_samples: int = 10
     initial_noise: float = 0.0
+    direction_accel: float = 0.2
 
     def __post_init__(self) -> None:
         for name in ("threshold", "smooth", "baseline", "window", "window_max", "refractory", "noise_block", "noise_history"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ConfigError(f"DetectionConfig.{name} must be a positive number, got {v!r}")
-        for name in ("noise_k", "drive_acc", "release", "min_impulse", "initial_noise"):
+        for name in ("noise_k", "drive_acc", "release", "min_impulse", "initial_noise", "direction_accel"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise ConfigError(f"DetectionConfig.{name} must be a number >= 0, got {v!r}")
@@ -134,8 +140,9 @@ class ContactEvent:
         impulse: velocity change of the pulse lobe (m/s).
         threshold: threshold that opened the event (m/s^2).
         noise: measured noise of the smoothed signal when it opened (m/s^2).
-        direction_sigma: 1-sigma of the direction from the white noise of the lobe samples (rad):
-            raw per-sample noise times sqrt(lobe samples) over the lobe's vector sum.
+        direction_sigma: 1-sigma of the direction (rad): the white noise of the lobe samples (raw
+            per-sample noise times sqrt(lobe samples) over the lobe's vector sum) and
+            ``direction_accel`` over the lobe's mean force, root sum of squares.
         lobe_samples: samples in the pulse lobe.
     """
 
@@ -477,7 +484,7 @@ class ContactDetector:
             return None
         st.events += 1
         n_lobe = lb - la + 1
-        sig_dir = self._open_raw_noise * math.sqrt(n_lobe) / nv if nv > 0 else math.nan
+        sig_dir = math.hypot(self._open_raw_noise * math.sqrt(n_lobe) / nv, cfg.direction_accel * n_lobe / nv) if nv > 0 else math.nan
         return ContactEvent(t=t_on, direction=direction, magnitude=float(m[ip]), t_peak=float(ts[ip]), t_end=t_end,
                             impulse=impulse, threshold=self._open_thr, noise=self._open_noise,
                             direction_sigma=sig_dir, lobe_samples=n_lobe)

@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 
-from graphbounce.detection import detect_events
+from graphbounce.detection import DetectionConfig, detect_events
 from graphbounce.run import ImuSeries, OdomSeries
 from graphbounce.smoother.config import SmootherConfig
 from graphbounce.smoother.gyro import standstill_gyro_bias
@@ -54,7 +54,7 @@ def test_direction_sigma_recovers_known_direction_noise():
     rng = np.random.default_rng(3)
     peaks = np.tile([4.0, 12.0], 150)
     imu, t_on, dirs = _pulses(rng, peaks, 0.35)
-    events, _ = detect_events(imu)
+    events, _ = detect_events(imu, DetectionConfig(direction_accel=0.0))  # white noise only
     err, sig, idx = _errors(events, t_on, dirs)
     assert len(err) >= 280  # nearly every pulse detected and matched
     assert np.all(np.isfinite(sig)) and np.all(sig > 0)
@@ -67,6 +67,13 @@ def test_direction_sigma_recovers_known_direction_noise():
     assert 2.4 < weak / strong < 3.6
     # the white-noise prediction itself: sigma_a sqrt(n) / |S| with |S| ~ n * mean lobe force
     assert 0.2 * math.pi / 180 < strong < 1.5 * math.pi / 180
+    # the default adds direction_accel over the lobe's mean force F = |S| / n = impulse / (n dt)
+    ev_def, _ = detect_events(imu)
+    by_t = {round(e.t, 6): e for e in events}
+    for e in ev_def[:20]:
+        w = by_t[round(e.t, 6)]
+        f_mean = e.impulse / (e.lobe_samples / 400.0)
+        assert abs(math.sqrt(e.direction_sigma**2 - w.direction_sigma**2) - 0.2 / f_mean) < 1e-9
 
 
 def test_contact_normal_sigma_model():

@@ -39,6 +39,7 @@ detection:  # IMU contact detector
   noise_history: 5.0  # the noise in use is the largest block value within this time (s)
   noise_min_samples: 10  # fewest quiet samples a block needs to give a noise value
   initial_noise: 0.0  # noise of the signal assumed before the first block is measured (m/s^2)
+  direction_accel: 0.2  # rms of the acceleration during a pulse that is not the wall's (m/s^2): the part of the direction error ...
 
 smoother:  # collision-factor smoother
   keyframe_dt: 1.0  # a keyframe at least every this many seconds of odometry (s)
@@ -47,7 +48,7 @@ smoother:  # collision-factor smoother
   contact_distance_sigma: 0.0067  # contact ESDF = 0 sigma (m)
   contact_normal_sigma: 0.047  # ESDF normal vs measured force direction sigma (unit-vector components ~ rad) of a contact without its own ...
   contact_normal_model: detector  # "detector" (a contact with the IMU detector's direction sigma, the white noise of its pulse lobe, gets the ...
-  contact_normal_gain: 1.36  # ratio of the direction error to the detector's white-noise sigma (unmodelled parts of the pulse: drive ...
+  contact_normal_gain: 1.0  # ratio of the direction error to the detector's direction sigma
   contact_normal_floor: 0.003  # smallest normal sigma (rad): the map normal's own error
   robust: huber  # M-estimator on the contact factors: "huber", "cauchy" or None
   robust_k: 1.345  # its threshold (sigmas)

@@ -28,8 +28,7 @@ class SmootherConfig:
             white noise of its pulse lobe, gets the normal sigma
             ``sqrt((contact_normal_gain * direction_sigma)^2 + contact_normal_floor^2)``; the noise
             fit rescales all of them together) or "fixed" (``contact_normal_sigma`` for every contact).
-        contact_normal_gain: ratio of the direction error to the detector's white-noise sigma
-            (unmodelled parts of the pulse: drive acceleration, the lobe's edges).
+        contact_normal_gain: ratio of the direction error to the detector's direction sigma.
         contact_normal_floor: smallest normal sigma (rad): the map normal's own error.
         robust: M-estimator on the contact factors: "huber", "cauchy" or None.
         robust_k: its threshold (sigmas).
@@ -149,7 +148,7 @@ class SmootherConfig:
     contact_distance_sigma: float = 0.0067
     contact_normal_sigma: float = 0.047
     contact_normal_model: str = "detector"
-    contact_normal_gain: float = 1.36
+    contact_normal_gain: float = 1.0
     contact_normal_floor: float = 0.003
     robust: str | None = "huber"
     robust_k: float = 1.345
