@@ -62,3 +62,20 @@ def test_default_robot_depot_seed1_first_contact_does_not_run_the_calibration_aw
     true_bias = float(run.meta["odometry_errors"]["gyro_bias"])
     assert abs(yaw_scale) < 0.01  # the simulated IMU gyro has no scale error
     assert bias == pytest.approx(-true_bias, abs=0.001)  # the calibration removes the gyro's bias
+
+
+def test_standstill_bias_is_fused_with_the_bias_prior() -> None:
+    """heading_config fuses a measured gyro bias (mean, sigma) with the prior (gyro_bias, last
+    gyro_calib_sigmas) by inverse variances; the calibration prior mean is minus the fused bias
+    (a corrected yaw step is dyaw (1 + c2) + c3 dt), only when the gyro is fused."""
+    from graphbounce.smoother.localize import heading_config
+
+    cfg = SmootherConfig(gyro_calib_sigmas=(0.01, 0.004))
+    fused = heading_config(cfg, "wheels", None, (0.003, 0.001))
+    w0, w1 = 1 / 0.004**2, 1 / 0.001**2
+    assert fused.gyro_bias == pytest.approx(w1 * 0.003 / (w0 + w1))
+    assert fused.gyro_calib_sigmas[1] == pytest.approx((w0 + w1) ** -0.5)
+    assert fused.calibration_prior_mean().tolist() == pytest.approx([0.0, 0.0, 0.0, -fused.gyro_bias])
+    assert heading_config(cfg, "gyro", None, (0.003, 0.001)).calibration_prior_mean().tolist() == [0.0] * 4
+    off = heading_config(SmootherConfig(gyro_bias_standstill=False), "wheels", None, (0.003, 0.001))
+    assert off.gyro_bias == 0.0

@@ -119,3 +119,36 @@ def test_standstill_gyro_bias():
     assert abs(sb.sigma - 5e-4) < 1e-12
     moving = OdomSeries(t=odom.t, pose=odom.pose + np.column_stack([0.3 * odom.t, 0 * odom.t, 0 * odom.t]), twist=odom.twist)
     assert standstill_gyro_bias(moving, imu) is None
+
+
+def test_per_contact_direction_sigma_beats_one_sigma_for_all():
+    """Default robot, paper room, a bump tour whose contact directions are the true ones rotated by
+    noise of a known per-contact sigma (alternately 0.2 and 6 deg, passed as the contacts'
+    ``direction_sigma``): weighting each normal factor by its own sigma ("detector") gives a
+    heading and position error well below one sigma for all ("fixed"), which lets the 6-deg
+    normals rotate the trajectory."""
+    from graphbounce.core.esdf import build_esdf
+    from graphbounce.core.maps import load_map
+    from graphbounce.evaluation import evaluate_estimate
+    from graphbounce.run import Contacts
+    from graphbounce.sim.robots import PROFILES
+    from graphbounce.sim.scenarios import TourConfig, run_scenario
+    from graphbounce.smoother.localize import localize_run, truth_contacts
+
+    run = run_scenario("bump-tour", 2, robot=PROFILES["default"], tour=TourConfig(bumps=8, close_passes=0, radius=5.0))
+    esdf = build_esdf(load_map(run.meta["map"]), robot_radius=float(run.meta["robot_radius"]))
+    tc = truth_contacts(run)
+    rng = np.random.default_rng(5)
+    sig = np.where(np.arange(len(tc)) % 2 == 0, np.radians(0.2), np.radians(6.0))
+    a = rng.normal(0.0, sig)
+    d = np.column_stack([np.cos(a) * tc.direction[:, 0] - np.sin(a) * tc.direction[:, 1],
+                         np.sin(a) * tc.direction[:, 0] + np.cos(a) * tc.direction[:, 1]])
+    noisy = Contacts(tc.t, d, tc.magnitude, "imu", sig)
+    out = {}
+    for model in ("fixed", "detector"):
+        est = localize_run(run, esdf, "batch", SmootherConfig(contact_normal_model=model), noisy, covariance=False)
+        ev = evaluate_estimate(est, run.ground_truth)
+        out[model] = (ev.stats["rmse"], ev.heading["rmse"])
+    # measured: position 0.0173 -> 0.0091 m, heading 0.0039 -> 0.0026 rad
+    assert out["detector"][1] < 0.8 * out["fixed"][1], out
+    assert out["detector"][0] < 0.7 * out["fixed"][0], out
