@@ -28,7 +28,9 @@ from graphbounce.core.types import FloatArray
 from graphbounce.errors import ConfigError, QueryError
 from planner.cache import Progress
 from planner.roadmap import BOUNCE, Roadmap, RoadmapConfig, build_roadmap
-from planner.search import QueryGraph, SearchOutcome, search_alg1, search_bottleneck, search_pareto, shortest_outcome
+from planner.outcome import SearchOutcome
+from planner.query import QueryGraph
+from planner.search import search_alg1, search_bottleneck, search_pareto, shortest_outcome
 from planner.uncertainty import cov_to_vec, process_var_per_metre, uncertainty, vec_to_cov
 
 REASON_OK = "ok"

@@ -101,13 +101,13 @@ def roadmap_key(esdf: Any, config: Any) -> str:
 
 
 def code_version() -> str:
-    """A hash of the source of the modules that build a roadmap (this one and :mod:`planner.roadmap`): a
-    roadmap built by other code is never a cache hit, with or without a bump of :data:`FORMAT_VERSION`."""
+    """A hash of the source of the modules that build a roadmap (this one, :mod:`planner.roadmap`, its sampling, edge
+    checks and spanner): a roadmap built by other code is never a cache hit, with or without a bump of :data:`FORMAT_VERSION`."""
     global _CODE_VERSION
     if _CODE_VERSION is None:
         h = hashlib.blake2b(digest_size=12)
         here = Path(__file__).resolve().parent
-        for name in ("cache.py", "roadmap.py"):
+        for name in ("cache.py", "roadmap.py", "freespace.py", "collision.py", "spanner.py"):
             h.update((here / name).read_bytes())
         _CODE_VERSION = h.hexdigest()
     return _CODE_VERSION

@@ -268,7 +268,7 @@ def bench_replans(name: str, pair: dict[str, Any], fraction: float = 0.75, n_rep
     bp = BouncePlanner(esdf, PlannerConfig())
     s, g = np.array(pair["start"], float), np.array(pair["goal"], float)
     thr = fraction * pair["u0"]
-    bp.roadmap.__dict__.pop("_goal_sides", None)
+    bp.roadmap.goal_sides.clear()
     first, w_first, c_first = _timed(lambda: bp.plan(s, g, thr, start_sigma=START_SIGMA))
     pts = first.path_xy() if first.found else np.array([s, g])
     seg = np.hypot(*np.diff(pts, axis=0).T)
@@ -283,7 +283,7 @@ def bench_replans(name: str, pair: dict[str, Any], fraction: float = 0.75, n_rep
         R = np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
         cov = R @ np.diag([(0.5 * thr) ** 2, (0.2 * thr) ** 2]) @ R.T
         warm, w_warm, c_warm = _timed(lambda: bp.plan(p, g, thr, start_cov=cov))
-        bp.roadmap.__dict__.pop("_goal_sides", None)
+        bp.roadmap.goal_sides.clear()
         cold, w_cold, c_cold = _timed(lambda: bp.plan(p, g, thr, start_cov=cov))
         assert warm.found == cold.found and (not warm.found or abs(warm.length - cold.length) < 1e-9)
         rows.append({"start": p.tolist(), "warm_wall_s": w_warm, "warm_cpu_s": c_warm, "cold_wall_s": w_cold, "cold_cpu_s": c_cold,

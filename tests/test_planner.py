@@ -89,6 +89,12 @@ class _Graph:
         if with_y:
             e[3].append((5, 1.0))
         self.edges = {k: (np.array([j for j, _ in v], dtype=np.int64), np.array([w for _, w in v], float)) for k, v in e.items()}
+        # the searches' CSR interface (rows sorted by length); no reach pruning: next bounce at distance 0
+        self.indptr = np.concatenate([[0], np.cumsum([len(e[k]) for k in range(6)])]).astype(np.int64)
+        rows = [sorted(e[k], key=lambda jw: (jw[1], jw[0])) for k in range(6)]
+        self.indices = np.array([j for r in rows for j, _ in r], dtype=np.int64)
+        self.lengths = np.array([w for r in rows for _, w in r], dtype=float)
+        self.next_bounce = np.zeros(6)
 
     def neighbours(self, i: int):
         return self.edges[i]
@@ -369,7 +375,7 @@ def test_cli_plan_json(tmp_path: Path) -> None:
 
 
 def test_geodesic_heuristic_is_admissible_and_tighter_than_euclid() -> None:
-    from planner.roadmap import geodesic_lower_bound
+    from planner.freespace import geodesic_lower_bound
 
     esdf = build_esdf(box_room(6.0, 4.0, 0.05, box=(2.8, -0.5, 3.2, 3.0)), robot_radius=0.2)
     start, goal = np.array([1.0, 1.0]), np.array([5.0, 1.0])
@@ -635,7 +641,7 @@ def test_failure_diagnosis_is_the_smallest_feasible_threshold(fig7_case, corrido
 def test_replans_reuse_the_goal_side_and_plan_the_same() -> None:
     """Replans to the same goal from new starts with new covariances reuse the goal's edges and distances (kept on the
     roadmap) and give exactly the plans of a fresh query."""
-    from planner.search import QueryGraph
+    from planner.query import QueryGraph
 
     esdf = build_esdf(box_room(6.0, 4.0, 0.05, box=(2.8, -0.5, 3.2, 3.0)), robot_radius=0.2)
     bp = BouncePlanner(esdf)
@@ -648,9 +654,9 @@ def test_replans_reuse_the_goal_side_and_plan_the_same() -> None:
         g = bp.query_graph(s, goal)
         assert isinstance(g, QueryGraph) and g.goal_cached
         warm = bp.plan(s, goal, 0.12, start_cov=P)
-        bp.roadmap.__dict__.pop("_goal_sides")
+        bp.roadmap.goal_sides.clear()
         assert not bp.query_graph(s, goal).goal_cached  # recomputed
-        bp.roadmap.__dict__.pop("_goal_sides")
+        bp.roadmap.goal_sides.clear()
         cold = bp.plan(s, goal, 0.12, start_cov=P)
         assert warm.found == cold.found and warm.reason == cold.reason
         if warm.found:
