@@ -69,6 +69,60 @@ class _Labels:
         return ids
 
 
+
+class _BucketQueue:
+    """Open labels of the bottleneck search by uncertainty bucket, as numpy arrays (no per-label heap entries).
+
+    ``push`` files labels under their bucket index with their in-bucket order key ``f``; ``pop`` takes from the
+    lowest non-empty bucket every live label whose ``f`` is within ``band`` of the bucket's smallest, and at least
+    the ``min_batch`` smallest (fewer if the bucket has fewer), leaving the others for later batches of that bucket.
+    """
+
+    def __init__(self, band: float, min_batch: int) -> None:
+        self.band = band
+        self.min_batch = min_batch
+        self.parts: dict[int, list[tuple[np.ndarray, np.ndarray]]] = {}
+        self.levels: list[int] = []  # heap of the bucket indices in ``parts``
+
+    def __bool__(self) -> bool:
+        return bool(self.levels)
+
+    def push(self, level: np.ndarray, f: np.ndarray, ids: np.ndarray) -> None:
+        if ids.size == 0:
+            return
+        lv0 = int(level[0])
+        groups = [(lv0, slice(None))] if bool(np.all(level == lv0)) else [(int(v), level == v) for v in np.unique(level)]
+        for lv, sel in groups:
+            part = self.parts.get(lv)
+            if part is None:
+                part = self.parts[lv] = []
+                heapq.heappush(self.levels, lv)
+            part.append((ids[sel], f[sel]))
+
+    def pop(self, alive: np.ndarray) -> tuple[int, np.ndarray]:
+        """(bucket index, sorted label ids) of the next batch; the ids may be empty when only dead labels were left."""
+        lv = self.levels[0]
+        part = self.parts[lv]
+        ids = np.concatenate([x[0] for x in part]) if len(part) > 1 else part[0][0]
+        f = np.concatenate([x[1] for x in part]) if len(part) > 1 else part[0][1]
+        live = alive[ids]
+        if not live.all():
+            ids, f = ids[live], f[live]
+        if ids.size == 0:
+            del self.parts[lv]
+            heapq.heappop(self.levels)
+            return lv, ids
+        take = f <= float(f.min()) + self.band
+        if int(take.sum()) < self.min_batch <= ids.size:
+            take = f <= float(np.partition(f, self.min_batch - 1)[self.min_batch - 1])
+        if take.all():
+            del self.parts[lv]
+            heapq.heappop(self.levels)
+            return lv, np.unique(ids)
+        self.parts[lv] = [(ids[~take], f[~take])]
+        return lv, np.unique(ids[take])
+
+
 def _outcome(lab: _Labels, found: int, expansions: int, evicted: int) -> SearchOutcome:
     """The path of goal label ``found`` (parent chain) as a :class:`SearchOutcome`."""
     chain = [found]
@@ -158,25 +212,25 @@ def label_search(graph, start_cov, threshold, q_per_m, contact_sigma, max_labels
             keep = np.isfinite(pr)
             ids, pr = ids[keep], pr[keep]
             fk = lab.g[ids] + _F_WEIGHT * h[lab.node[ids]] if directed else np.zeros(ids.size)
-            for p_, f_, lid in zip(pr.tolist(), fk.tolist(), ids.tolist()):
-                heapq.heappush(heap, (math.floor(p_ / bk), f_, p_, lid))
+            queue.push(np.floor(pr / bk).astype(np.int64), fk, ids)
         else:
             fk = lab.g[ids] + h[lab.node[ids]]
             for f, lid in zip(fk.tolist(), ids.tolist()):
                 heapq.heappush(heap, (f, lid))
 
     heap: list = []
+    queue = _BucketQueue(_F_BAND if directed else math.inf, _MIN_BATCH)
     push(np.array([l0]))
-    while heap and found < 0:
+    pending: list[np.ndarray] = []  # labels to queue before the next pop (bottleneck: the batch's rows' rest, new labels)
+    while found < 0:
+        if pending:
+            push(np.concatenate(pending) if len(pending) > 1 else pending[0])
+            pending = []
+        if not (queue if stream else heap):
+            break
         if stream:
-            level = heap[0][0]
+            level, B = queue.pop(lab.alive)
             lim = (level + 1) * bk
-            fcut = heap[0][1] + _F_BAND if directed else math.inf
-            batch = []
-            while heap and heap[0][0] == level and (heap[0][1] <= fcut or len(batch) < _MIN_BATCH):
-                li = heapq.heappop(heap)[3]
-                if lab.alive[li]:
-                    batch.append(li)
         else:
             lim = heap[0][0] + band
             batch = []
@@ -184,10 +238,10 @@ def label_search(graph, start_cov, threshold, q_per_m, contact_sigma, max_labels
                 _, li = heapq.heappop(heap)
                 if lab.alive[li]:
                     batch.append(li)
-        if not batch:
+            B = np.array(batch, dtype=np.int64)
+        if B.size == 0:
             continue
         batches += 1
-        B = np.unique(np.array(batch, dtype=np.int64)) if stream else np.array(batch, dtype=np.int64)
         nodes = lab.node[B]
         at_goal = nodes == goal
         if at_goal.any():
@@ -208,7 +262,7 @@ def label_search(graph, start_cov, threshold, q_per_m, contact_sigma, max_labels
         hi = np.maximum(hi, lo)
         lab.nxt[B] = hi
         if stream:
-            push(B)  # the rest of their rows, later
+            pending.append(B)  # the rest of their rows, later
         deg = hi - lo
         tot = int(deg.sum())
         if tot == 0:
@@ -275,11 +329,16 @@ def label_search(graph, start_cov, threshold, q_per_m, contact_sigma, max_labels
         SI, ST, Ek = SI[o], ST[o], Ek[o]
         C = nb.size
         dom = np.zeros(C, dtype=bool)
+        pa, pb = [], []  # pairs (i, i + d), d = 1..4, at the same node: i may dominate i + d
         for d in range(1, min(5, C)):
-            same = nb[d:] == nb[:-d]
-            if not same.any():
+            j = np.nonzero(nb[d:] == nb[:-d])[0]
+            if j.size == 0:
                 break
-            dom[d:] |= same & (ck_[:-d] <= ck_[d:] + ktol) & psd_leq(post[:-d], post[d:], cov_tol)
+            pa.append(j)
+            pb.append(j + d)
+        if pa:
+            ia, ib = np.concatenate(pa), np.concatenate(pb)
+            dom[ib[(ck_[ia] <= ck_[ib] + ktol) & psd_leq(post[ia], post[ib], cov_tol)]] = True
         if dom.any():
             idx = np.nonzero(~dom)[0]
             nb, key, bnn, gn, pre, post, par, ck_, lmp = nb[idx], key[idx], bnn[idx], gn[idx], pre[idx], post[idx], par[idx], ck_[idx], lmp[idx]
@@ -308,12 +367,13 @@ def label_search(graph, start_cov, threshold, q_per_m, contact_sigma, max_labels
         new_ids = []
 
         def put(sel: np.ndarray, slots: np.ndarray) -> None:
-            ids = lab.add(nb[sel], gn[sel], bnn[sel], lmp[sel], post[sel], pre[sel], par[sel], indptr[nb[sel]])
-            slot_id[nb[sel], slots] = ids
-            slot_key[nb[sel], slots] = key[sel]
-            slot_cov[nb[sel], slots] = post[sel]
-            slot_tr[nb[sel], slots] = post[sel, 0] + post[sel, 2]
-            slot_lm[nb[sel], slots] = lmp[sel]
+            v, ps, lms = nb[sel], post[sel], lmp[sel]
+            ids = lab.add(v, gn[sel], bnn[sel], lms, ps, pre[sel], par[sel], indptr[v])
+            slot_id[v, slots] = ids
+            slot_key[v, slots] = key[sel]
+            slot_cov[v, slots] = ps
+            slot_tr[v, slots] = ps[:, 0] + ps[:, 2]
+            slot_lm[v, slots] = lms
             new_ids.append(ids)
 
         if take.any():
@@ -354,7 +414,7 @@ def label_search(graph, start_cov, threshold, q_per_m, contact_sigma, max_labels
                 if gl.size:
                     found = int(gl[np.lexsort((lab.g[gl], lab.bn[gl]))[0]])
                     break
-            push(nid)
+            pending.append(nid)
     if progress is not None:
         progress.update(f"{mode} search done: {expansions} labels expanded in {batches} batches")
     _STATS["batches"] = batches

@@ -126,7 +126,11 @@ def contact_update(vec: FloatArray, normal: FloatArray, sigma: float) -> FloatAr
     u = v[..., 0] * nx + v[..., 1] * ny  # (P n)_x
     w = v[..., 1] * nx + v[..., 2] * ny  # (P n)_y
     s = nx * u + ny * w + sigma * sigma  # S = H P H^T + R
-    return np.stack([v[..., 0] - u * u / s, v[..., 1] - u * w / s, v[..., 2] - w * w / s], axis=-1)
+    out = np.empty(np.broadcast_shapes(v.shape, n.shape[:-1] + (3,)))
+    out[..., 0] = v[..., 0] - u * u / s
+    out[..., 1] = v[..., 1] - u * w / s
+    out[..., 2] = v[..., 2] - w * w / s
+    return out
 
 
 def psd_leq(a: FloatArray, b: FloatArray, tol: float = 1e-10) -> np.ndarray:
