@@ -730,3 +730,32 @@ def test_plan_prints_search_progress_on_stderr_when_slow(monkeypatch: pytest.Mon
     assert out == "" and all(line.startswith("graphbounce plan: ") for line in lines)
     assert any("length search" in line for line in lines) and any("bottleneck search" in line for line in lines)
     assert lines[-1].startswith("graphbounce plan: threshold_infeasible after ")
+
+
+def test_bucket_queue_pops_lowest_bucket_by_band_and_minimum_batch() -> None:
+    """The bottleneck search's queue: the lowest bucket first; inside it every live label within the band of the
+    smallest live key, at least ``min_batch`` of them; dead labels never come out and do not set the band; a bucket
+    is dropped once its live labels are taken (one holding only dead labels gives an empty pop), and the next follows."""
+    from planner.labels import _BucketQueue
+
+    q = _BucketQueue(band=1.0, min_batch=3)
+    alive = np.ones(20, dtype=bool)
+    q.push(np.array([5, 5, 5, 5, 5, 7]), np.array([0.0, 0.5, 2.0, 9.0, 9.5, -100.0]), np.array([0, 1, 2, 3, 4, 5]))
+    q.push(np.array([5, 6]), np.array([0.9, 0.0]), np.array([6, 7]))
+    lv, ids = q.pop(alive)  # bucket 5: keys 0.0, 0.5, 0.9 within 1.0 of 0.0 (3 >= min_batch)
+    assert lv == 5 and ids.tolist() == [0, 1, 6]
+    alive[2] = False  # key 2.0 dead: the band starts at 9.0, so 9.0 and 9.5, and nothing else qualifies
+    lv, ids = q.pop(alive)  # every live label of bucket 5 taken: the bucket is dropped with its dead label
+    assert lv == 5 and ids.tolist() == [3, 4]
+    q2 = _BucketQueue(band=0.1, min_batch=3)
+    q2.push(np.array([1, 1, 1, 1, 1]), np.array([4.0, 1.0, 3.0, 2.0, 5.0]), np.array([10, 11, 12, 13, 14]))
+    lv, ids = q2.pop(alive)  # band too narrow: the 3 smallest keys
+    assert lv == 1 and ids.tolist() == [11, 12, 13]
+    lv, ids = q.pop(alive)
+    assert lv == 6 and ids.tolist() == [7]
+    q.push(np.array([6]), np.array([0.0]), np.array([15]))
+    alive[15] = False
+    lv, ids = q.pop(alive)  # a bucket holding only dead labels: an empty pop, then it is gone
+    assert lv == 6 and ids.size == 0
+    lv, ids = q.pop(alive)
+    assert lv == 7 and ids.tolist() == [5] and not q
