@@ -73,9 +73,11 @@ class _Labels:
 class _BucketQueue:
     """Open labels of the bottleneck search by uncertainty bucket, as numpy arrays (no per-label heap entries).
 
-    ``push`` files labels under their bucket index with their in-bucket order key ``f``; ``pop`` takes from the
-    lowest non-empty bucket every live label whose ``f`` is within ``band`` of the bucket's smallest, and at least
-    the ``min_batch`` smallest (fewer if the bucket has fewer), leaving the others for later batches of that bucket.
+    ``push`` files labels under their bucket index with their in-bucket order key ``f``; ``pop`` takes, from the
+    lowest non-empty bucket, the entries in ``f`` order while ``f`` is within ``band`` of the bucket's smallest entry
+    or fewer than ``min_batch`` live labels were taken, and returns the live ones. Entries of labels that died since
+    they were queued count for the band (as the first entry of a heap does) and are dropped when taken, so a batch is
+    exactly what popping a heap of ``(bucket, f, ...)`` entries would give.
     """
 
     def __init__(self, band: float, min_batch: int) -> None:
@@ -100,27 +102,26 @@ class _BucketQueue:
             part.append((ids[sel], f[sel]))
 
     def pop(self, alive: np.ndarray) -> tuple[int, np.ndarray]:
-        """(bucket index, sorted label ids) of the next batch; the ids may be empty when only dead labels were left."""
+        """(bucket index, sorted live label ids) of the next batch; empty when only dead entries were taken."""
         lv = self.levels[0]
         part = self.parts[lv]
         ids = np.concatenate([x[0] for x in part]) if len(part) > 1 else part[0][0]
         f = np.concatenate([x[1] for x in part]) if len(part) > 1 else part[0][1]
         live = alive[ids]
-        if not live.all():
-            ids, f = ids[live], f[live]
-        if ids.size == 0:
-            del self.parts[lv]
-            heapq.heappop(self.levels)
-            return lv, ids
-        take = f <= float(f.min()) + self.band
-        if int(take.sum()) < self.min_batch <= ids.size:
-            take = f <= float(np.partition(f, self.min_batch - 1)[self.min_batch - 1])
+        cut = float(f.min()) + self.band
+        take = f <= cut
+        if int(np.count_nonzero(take & live)) < self.min_batch:
+            fl = f[live]
+            if fl.size <= self.min_batch:
+                take[:] = True
+            else:
+                take = f <= max(cut, float(np.partition(fl, self.min_batch - 1)[self.min_batch - 1]))
         if take.all():
             del self.parts[lv]
             heapq.heappop(self.levels)
-            return lv, np.unique(ids)
+            return lv, np.unique(ids[live])
         self.parts[lv] = [(ids[~take], f[~take])]
-        return lv, np.unique(ids[take])
+        return lv, np.unique(ids[take & live])
 
 
 def _outcome(lab: _Labels, found: int, expansions: int, evicted: int) -> SearchOutcome:

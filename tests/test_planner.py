@@ -733,23 +733,29 @@ def test_plan_prints_search_progress_on_stderr_when_slow(monkeypatch: pytest.Mon
 
 
 def test_bucket_queue_pops_lowest_bucket_by_band_and_minimum_batch() -> None:
-    """The bottleneck search's queue: the lowest bucket first; inside it every live label within the band of the
-    smallest live key, at least ``min_batch`` of them; dead labels never come out and do not set the band; a bucket
-    is dropped once its live labels are taken (one holding only dead labels gives an empty pop), and the next follows."""
+    """The bottleneck search's queue takes what popping a heap of (bucket, f) entries would: the lowest bucket first;
+    inside it the entries in f order while f is within the band of the bucket's smallest entry (a dead label's entry
+    too) or fewer than ``min_batch`` live labels were taken; dead labels never come out; a bucket is dropped once every
+    entry is taken (one holding only dead labels gives an empty pop), then the next bucket follows."""
     from planner.labels import _BucketQueue
 
     q = _BucketQueue(band=1.0, min_batch=3)
-    alive = np.ones(20, dtype=bool)
+    alive = np.ones(30, dtype=bool)
     q.push(np.array([5, 5, 5, 5, 5, 7]), np.array([0.0, 0.5, 2.0, 9.0, 9.5, -100.0]), np.array([0, 1, 2, 3, 4, 5]))
     q.push(np.array([5, 6]), np.array([0.9, 0.0]), np.array([6, 7]))
     lv, ids = q.pop(alive)  # bucket 5: keys 0.0, 0.5, 0.9 within 1.0 of 0.0 (3 >= min_batch)
     assert lv == 5 and ids.tolist() == [0, 1, 6]
-    alive[2] = False  # key 2.0 dead: the band starts at 9.0, so 9.0 and 9.5, and nothing else qualifies
-    lv, ids = q.pop(alive)  # every live label of bucket 5 taken: the bucket is dropped with its dead label
+    alive[2] = False  # key 2.0 dead: fewer than 3 live labels within its band, so on to 9.0 and 9.5 (all that is left)
+    lv, ids = q.pop(alive)
     assert lv == 5 and ids.tolist() == [3, 4]
-    q2 = _BucketQueue(band=0.1, min_batch=3)
-    q2.push(np.array([1, 1, 1, 1, 1]), np.array([4.0, 1.0, 3.0, 2.0, 5.0]), np.array([10, 11, 12, 13, 14]))
-    lv, ids = q2.pop(alive)  # band too narrow: the 3 smallest keys
+    q2 = _BucketQueue(band=1.0, min_batch=2)
+    q2.push(np.full(7, 1), np.array([0.0, 0.5, 0.8, 1.5, 1.6, 1.7, 1.8]), np.arange(20, 27))
+    alive[20] = False  # the dead entry at 0.0 sets the band: 0.5 and 0.8 (a band from the live 0.5 would take 1.5 too)
+    lv, ids = q2.pop(alive)
+    assert lv == 1 and ids.tolist() == [21, 22]
+    q3 = _BucketQueue(band=0.1, min_batch=3)
+    q3.push(np.array([1, 1, 1, 1, 1]), np.array([4.0, 1.0, 3.0, 2.0, 5.0]), np.array([10, 11, 12, 13, 14]))
+    lv, ids = q3.pop(alive)  # band too narrow: the 3 smallest keys
     assert lv == 1 and ids.tolist() == [11, 12, 13]
     lv, ids = q.pop(alive)
     assert lv == 6 and ids.tolist() == [7]
