@@ -179,14 +179,14 @@ def label_search(graph, start_cov, threshold, q_per_m, contact_sigma, max_labels
     stream = mode != "length"  # bottleneck order: labels stream their rows in uncertainty order
     K = int(max_labels)
     slot_id = np.full((M, K), -1, dtype=np.int64)
-    slot_key = np.full((M, K), np.inf)  # the label's key (bn or g), gathered per candidate
+    slot_key = np.full((M, K), np.inf)  # the label's key: g (length search) or the bucket index of bn (bottleneck)
     slot_cov = np.zeros((M, K, 3))
     slot_tr = np.full((M, K), np.inf)  # traces of the slot covariances (inf: empty)
     slot_lm = np.zeros((M, K))  # largest eigenvalues of the slot covariances
     lab = _Labels()
     lm0 = float(max(max_eig(start_cov), 0.0))
     u0 = math.sqrt(lm0)
-    k0 = u0 if stream else 0.0
+    k0 = float(np.floor(u0 / bucket)) if stream else 0.0
     (l0,) = lab.add(np.array([s]), np.array([0.0]), np.array([u0]), np.array([lm0]), start_cov[None], start_cov[None], np.array([-1]),
                     indptr[[s]])
     slot_id[s, 0], slot_key[s, 0], slot_cov[s, 0] = l0, k0, start_cov
@@ -305,7 +305,7 @@ def label_search(graph, start_cov, threshold, q_per_m, contact_sigma, max_labels
             # level-aware keys: every label still to come has a bottleneck >= this bucket, so keys are
             # compared as bucket indices raised to the current one (cov-only dominance inside a bucket)
             ck_ = np.floor(key / bk)
-            Ek = np.maximum(np.floor(slot_key[nb] / bk), level)
+            Ek = np.maximum(slot_key[nb], level)
             ktol = 0.0
         else:
             ck_, Ek, ktol = key, slot_key[nb], key_tol
@@ -371,7 +371,7 @@ def label_search(graph, start_cov, threshold, q_per_m, contact_sigma, max_labels
             v, ps, lms = nb[sel], post[sel], lmp[sel]
             ids = lab.add(v, gn[sel], bnn[sel], lms, ps, pre[sel], par[sel], indptr[v])
             slot_id[v, slots] = ids
-            slot_key[v, slots] = key[sel]
+            slot_key[v, slots] = ck_[sel]
             slot_cov[v, slots] = ps
             slot_tr[v, slots] = ps[:, 0] + ps[:, 2]
             slot_lm[v, slots] = lms
