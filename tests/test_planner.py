@@ -765,3 +765,30 @@ def test_bucket_queue_pops_lowest_bucket_by_band_and_minimum_batch() -> None:
     assert lv == 6 and ids.size == 0
     lv, ids = q.pop(alive)
     assert lv == 7 and ids.tolist() == [5] and not q
+
+
+# The issue's fixed far query on depot and tb3_sandbox's corner query as the session-4 planner answered them
+# (docs/bench_planner_session5_before.json, commit a2414d5): {threshold m: length m, or ("threshold_infeasible", smallest feasible m)}
+STORED_SESSION4 = {
+    "depot": (DEPOT_QUERY, {0.20279032857612275: 31.802707403236, 0.10139516428806138: 39.91646125425275,
+                            0.05069758214403069: ("threshold_infeasible", 0.09664940114314255)}),
+    "tb3_sandbox": (((-0.025, 1.775), (0.775, -1.975)), {0.08782811766055508: 4.531037113821642,
+                                                          0.04391405883027754: ("threshold_infeasible", 0.06255519126007873)}),
+}
+
+
+@pytest.mark.parametrize("name", list(STORED_SESSION4))
+def test_fixed_queries_plan_the_same_or_shorter_than_stored(name: str, shared_maps: dict[str, Path]) -> None:
+    """Plans no longer than the stored ones (to 1e-9 relative), failures diagnosed with a smallest feasible threshold no
+    higher than the stored one, and every plan passes the raw-grid checks."""
+    occ = load_map(shared_maps[name])
+    esdf = build_esdf(occ, robot_radius=0.2)
+    bp = BouncePlanner(esdf)
+    (s, g), refs = STORED_SESSION4[name]
+    for thr, ref in refs.items():
+        res = bp.plan(s, g, thr, start_sigma=0.05)
+        if isinstance(ref, tuple):
+            assert res.reason == ref[0] and res.min_feasible_threshold <= ref[1] * (1 + 1e-9), (thr, res.min_feasible_threshold)
+        else:
+            assert res.found and res.length <= ref * (1 + 1e-9), (thr, res.length, ref)
+            _assert_plan_edges_valid(occ, esdf, bp, res)
