@@ -42,7 +42,8 @@ class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
 
     def _get_help_string(self, action: argparse.Action) -> str:
         text = action.help or ""
-        if "default" in text or action.default is None or action.default is False or action.default is argparse.SUPPRESS:
+        if ("default" in text or action.default is None or action.default is False or action.default is argparse.SUPPRESS
+                or action.default == []):  # a repeatable option that starts empty: "(default: [])" says nothing
             return text
         if not action.option_strings and action.nargs not in ("?", "*"):
             return text

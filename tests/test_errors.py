@@ -95,7 +95,7 @@ def test_every_option_has_help_with_its_default() -> None:
             if a.dest == "help":
                 continue
             assert a.help and len(a.help) > 8, (name, a.dest)
-            has_default = a.default is not None and a.default is not False and not a.required
+            has_default = a.default is not None and a.default is not False and a.default != [] and not a.required
             if has_default:
                 assert "default" in a.help or f"(default: {a.default})" in text, (name, a.dest)
         assert "(default: 0)" in text or "--seed" not in text, name  # seeds show their default
@@ -103,6 +103,7 @@ def test_every_option_has_help_with_its_default() -> None:
     assert "(default: batch)" in localize  # the README calls --method optional; it is
     assert "nav.threshold, 0.25)" in " ".join(commands["navigate"].format_help().split())
     assert "m, m, rad" in localize  # --initial-pose units
+    assert "(default: [])" not in localize  # a repeatable option that starts empty shows no default
 
 
 # --- outputs ----------------------------------------------------------------------------------------
