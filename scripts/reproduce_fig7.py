@@ -129,7 +129,8 @@ def run_real_map(name: str, xy_noise: float, start_sigma: float, seed: int, out_
     free, rows = sweep(bp, s, g, start_sigma, step=0.04, with_alg1=True, max_rows=20)
     c = bp.roadmap.counts()
     text = (f"### {name}: start ({s[0]:.2f}, {s[1]:.2f}), goal ({g[0]:.2f}, {g[1]:.2f}); roadmap {c['total']} samples "
-            f"({c['bounce']} bounce, {c['free']} free), built in {bp.roadmap.build_time_s:.2f} s\n\n" + format_rows(free, rows))
+            f"({c['bounce']} bounce, {c['free']} free), built in {bp.roadmap.build_time_s:.2f} s; "
+            f"times are wall clock at load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores\n\n" + format_rows(free, rows))
     panels = pick_panels(rows)
     if out_dir is not None and panels:
         draw(esdf, panels, out_dir / f"fig7_{name}.png", s, g, f"{name}: bounce plans for falling thresholds")
