@@ -233,10 +233,8 @@ def zenoh_config(connect: list[str] | None, listen: list[str] | None, scout: boo
     cfg.insert_json5("listen/endpoints", json.dumps(list(listen or [])))
     cfg.insert_json5("scouting/multicast/enabled", "true" if scout else "false")
     cfg.insert_json5("connect/exit_on_failure", "false")
-    try:  # retry a lost connect endpoint quickly (robot networks drop and return)
-        cfg.insert_json5("connect/retry", json.dumps({"period_init_ms": 250, "period_max_ms": 2000, "period_increase_factor": 2}))
-    except Exception:  # noqa: BLE001 - older zenoh config schema: its defaults apply
-        pass
+    # retry a lost connect endpoint quickly (robot networks drop and return)
+    cfg.insert_json5("connect/retry", json.dumps({"period_init_ms": 250, "period_max_ms": 2000, "period_increase_factor": 2}))
     return cfg
 
 
@@ -303,12 +301,8 @@ class ZenohTransport(Transport):
         self.tokens: list[Any] = []
         self._subs: list[Any] = []
         self._entity = 0
-        self._listener = None
-        try:
-            self._listener = self.session.info.declare_transport_events_listener(
-                lambda ev: self.link.record(ev.kind == zenoh.SampleKind.PUT), history=True)
-        except Exception:  # noqa: BLE001 - older zenoh without transport events: links not counted
-            self._listener = None
+        self._listener = self.session.info.declare_transport_events_listener(
+            lambda ev: self.link.record(ev.kind == zenoh.SampleKind.PUT), history=True)
         if keys == "rmw-zenoh":
             self.tokens.append(self.session.liveliness().declare_token(ros.node_token(self.domain, self.zid, node)))
 
