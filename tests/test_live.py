@@ -310,6 +310,10 @@ def test_live_in_memory_matches_offline_and_publishes_ros_messages(sim: dict) ->
     assert s["contacts_used"] == off.contacts_used == 3
     np.testing.assert_allclose([c.t for c in live.segments[0].sm.contacts], [c["t"] for c in off.extras["contacts"]], rtol=0, atol=1e-9)
     assert s["heading_source"]["used"] == off.extras["heading_source"] == "wheels" and s["heading_source"]["decided_by"].startswith("auto")
+    # each contact's normal factor takes the detector's per-contact direction sigma, as offline's do
+    sm_live = live.segments[0].sm
+    ns = sm_live.keyframe_graph.normal_sigma
+    assert len(ns) == 3 and len(set(ns.values())) == 3 and all(v >= sm_live.cfg.contact_normal_floor for v in ns.values())
     # the gyro's white noise is measured from the data (the first 10 s), as offline measures it from the
     # whole run: the simulator's 0.003 rad/s per sample at 400 Hz is 1.5e-4 rad/sqrt(s); the prior is 3e-4
     g_live, g_off = s["gyro_noise"]["used"], off.extras["heading_evidence"]["gyro_noise_measured"]
@@ -779,6 +783,10 @@ def test_heading_source_decided_online_or_taken_from_the_profile(sim: dict) -> N
     density = 0.002 * np.sqrt(1 / 400.0)  # the gyro's white noise: 0.002 rad/s per sample at 400 Hz
     g = live.summary()["gyro_noise"]
     assert g["source"].startswith("measured") and abs(g["used"] / density - 1.0) < 0.1 and sm.cfg.odometry_noise.yaw_per_sqrt_s == g["used"]
+    # the gyro bias where the held window stands still (0.01 rad/s simulated), fused with the bias prior as localize_run does
+    b = live.summary()["gyro_bias_standstill"]
+    assert b is not None and abs(b["bias"] - 0.01) < 5e-4 and b["sigma"] < 2e-3
+    assert abs(sm.cfg.gyro_bias - 0.01) < 1e-3 and sm.cfg.gyro_calib_sigmas[1] <= b["sigma"] + 1e-12
     t, _ = live.trajectory()
     assert len(t) == sum(x.topic == "/odom" for x in msgs)  # the held samples were replayed
     # a wheel heading from the profile: the gyro noise is measured from the first gyro_noise_window s

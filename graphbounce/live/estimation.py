@@ -36,7 +36,7 @@ from graphbounce.live.profile import Profile
 from graphbounce.live.publish import Outputs
 from graphbounce.run import ImuSeries, OdomSeries
 from graphbounce.smoother.config import SmootherConfig
-from graphbounce.smoother.gyro import detect_heading_source
+from graphbounce.smoother.gyro import detect_heading_source, standstill_gyro_bias
 from graphbounce.smoother.localize import heading_config, measured_gyro_noise
 from graphbounce.smoother.online import OnlineSmoother
 from graphbounce.smoother.preintegration import densify
@@ -97,6 +97,7 @@ class Estimation:
         # localize_run measures it from the whole run, when noise_measure is on and there is an IMU
         self._measure_gyro = bool(smoother_cfg.noise_measure and cfg.imu_topic)
         self.gyro_noise: float | None = None  # measured (rad/sqrt(s)); None: the profile's
+        self.gyro_bias: tuple[float, float] | None = None  # measured at standstill in the held window (rad/s: mean, sigma)
         self.gyro_noise_info: dict[str, Any] | None = None
         self._calibrated = not (self.heading is None or (self.heading["used"] == "wheels" and self._measure_gyro))
         if self._calibrated and self.heading is not None and self.heading["used"] == "wheels":
@@ -244,7 +245,7 @@ class Estimation:
             n_before = len(sm.contacts)
             nk = sm.num_keyframes
             t0 = time.perf_counter()
-            sm.add_contact(t_c, ev.direction)
+            sm.add_contact(t_c, ev.direction, ev.direction_sigma)
             self.prof.add("contact", time.perf_counter() - t0)
             if len(sm.contacts) > n_before:
                 seg.contacts += 1
@@ -266,7 +267,7 @@ class Estimation:
 
     def _new_smoother(self, pose: np.ndarray, cov: np.ndarray | None) -> OnlineSmoother:
         assert self.heading is not None
-        cfg = heading_config(self.smoother_cfg, self.heading["used"], self.gyro_noise)  # as localize_run configures it
+        cfg = heading_config(self.smoother_cfg, self.heading["used"], self.gyro_noise, self.gyro_bias)  # as localize_run configures it
         return OnlineSmoother(self.esdf, pose, cov, cfg, mode=self.cfg.estimator)
 
     def _calibrate(self) -> None:
@@ -277,15 +278,15 @@ class Estimation:
         od = [x for x in hold if x[0] == "odom"]
         im = ImuBlock.join([x[2] for x in hold if x[0] == "imu"]) if any(x[0] == "imu" for x in hold) else None
         span = float(od[-1][1] - od[0][1]) if od else 0.0
+        odom = OdomSeries(np.array([x[1] for x in od]), np.array([x[2][0] for x in od]).reshape(-1, 3),
+                          np.array([x[2][1] for x in od]).reshape(-1, 3))
+        if im is None:
+            imu = ImuSeries(np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3)))
+        else:
+            gyro = np.zeros((len(im), 3))
+            gyro[:, 2] = im.wz
+            imu = ImuSeries(im.t, im.acc, gyro)
         if self.heading is None:
-            odom = OdomSeries(np.array([x[1] for x in od]), np.array([x[2][0] for x in od]).reshape(-1, 3),
-                              np.array([x[2][1] for x in od]).reshape(-1, 3))
-            if im is None:
-                imu = ImuSeries(np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3)))
-            else:
-                gyro = np.zeros((len(im), 3))
-                gyro[:, 2] = im.wz
-                imu = ImuSeries(im.t, im.acc, gyro)
             hs = detect_heading_source(odom, imu)
             self.heading = {"used": hs.source, "decided_by": f"auto: the first {span:.1f} s of odometry and IMU",
                             "evidence": {"standstill_intervals": hs.standstill_intervals, "odom_std": hs.odom_std,
@@ -302,6 +303,12 @@ class Estimation:
                 why = "nothing measured" if not self._measure_gyro else "too few IMU samples in the first window"
                 self.gyro_noise_info = {"used": self.smoother_cfg.gyro_noise, "source": f"profile (smoother.gyro_noise; {why})"}
             self.status(f"gyro white noise: {self.gyro_noise_info['used']:.3g} rad/sqrt(s) ({self.gyro_noise_info['source']})")
+            if self.smoother_cfg.gyro_bias_standstill:  # the gyro bias where the held window stands still, as localize_run does over the run
+                sb = standstill_gyro_bias(odom, imu)
+                if sb is not None:
+                    self.gyro_bias = (sb.bias, sb.sigma)
+                    self.status(f"gyro bias at standstill: {sb.bias:.3g} +- {sb.sigma:.2g} rad/s ({sb.seconds:.1f} s still "
+                                f"in the first {span:.1f} s)")
         self._calibrated = True
         for seg in self.segments:
             if seg.sm is None:
