@@ -89,6 +89,12 @@ class _Graph:
         if with_y:
             e[3].append((5, 1.0))
         self.edges = {k: (np.array([j for j, _ in v], dtype=np.int64), np.array([w for _, w in v], float)) for k, v in e.items()}
+        # the searches' CSR interface (rows sorted by length); no reach pruning: next bounce at distance 0
+        self.indptr = np.concatenate([[0], np.cumsum([len(e[k]) for k in range(6)])]).astype(np.int64)
+        rows = [sorted(e[k], key=lambda jw: (jw[1], jw[0])) for k in range(6)]
+        self.indices = np.array([j for r in rows for j, _ in r], dtype=np.int64)
+        self.lengths = np.array([w for r in rows for _, w in r], dtype=float)
+        self.next_bounce = np.zeros(6)
 
     def neighbours(self, i: int):
         return self.edges[i]
@@ -369,7 +375,7 @@ def test_cli_plan_json(tmp_path: Path) -> None:
 
 
 def test_geodesic_heuristic_is_admissible_and_tighter_than_euclid() -> None:
-    from planner.roadmap import geodesic_lower_bound
+    from planner.freespace import geodesic_lower_bound
 
     esdf = build_esdf(box_room(6.0, 4.0, 0.05, box=(2.8, -0.5, 3.2, 3.0)), robot_radius=0.2)
     start, goal = np.array([1.0, 1.0]), np.array([5.0, 1.0])
@@ -635,7 +641,7 @@ def test_failure_diagnosis_is_the_smallest_feasible_threshold(fig7_case, corrido
 def test_replans_reuse_the_goal_side_and_plan_the_same() -> None:
     """Replans to the same goal from new starts with new covariances reuse the goal's edges and distances (kept on the
     roadmap) and give exactly the plans of a fresh query."""
-    from planner.search import QueryGraph
+    from planner.query import QueryGraph
 
     esdf = build_esdf(box_room(6.0, 4.0, 0.05, box=(2.8, -0.5, 3.2, 3.0)), robot_radius=0.2)
     bp = BouncePlanner(esdf)
@@ -648,9 +654,9 @@ def test_replans_reuse_the_goal_side_and_plan_the_same() -> None:
         g = bp.query_graph(s, goal)
         assert isinstance(g, QueryGraph) and g.goal_cached
         warm = bp.plan(s, goal, 0.12, start_cov=P)
-        bp.roadmap.__dict__.pop("_goal_sides")
+        bp.roadmap.goal_sides.clear()
         assert not bp.query_graph(s, goal).goal_cached  # recomputed
-        bp.roadmap.__dict__.pop("_goal_sides")
+        bp.roadmap.goal_sides.clear()
         cold = bp.plan(s, goal, 0.12, start_cov=P)
         assert warm.found == cold.found and warm.reason == cold.reason
         if warm.found:
@@ -724,3 +730,65 @@ def test_plan_prints_search_progress_on_stderr_when_slow(monkeypatch: pytest.Mon
     assert out == "" and all(line.startswith("graphbounce plan: ") for line in lines)
     assert any("length search" in line for line in lines) and any("bottleneck search" in line for line in lines)
     assert lines[-1].startswith("graphbounce plan: threshold_infeasible after ")
+
+
+def test_bucket_queue_pops_lowest_bucket_by_band_and_minimum_batch() -> None:
+    """The bottleneck search's queue takes what popping a heap of (bucket, f) entries would: the lowest bucket first;
+    inside it the entries in f order while f is within the band of the bucket's smallest entry (a dead label's entry
+    too) or fewer than ``min_batch`` live labels were taken; dead labels never come out; a bucket is dropped once every
+    entry is taken (one holding only dead labels gives an empty pop), then the next bucket follows."""
+    from planner.labels import _BucketQueue
+
+    q = _BucketQueue(band=1.0, min_batch=3)
+    alive = np.ones(30, dtype=bool)
+    q.push(np.array([5, 5, 5, 5, 5, 7]), np.array([0.0, 0.5, 2.0, 9.0, 9.5, -100.0]), np.array([0, 1, 2, 3, 4, 5]))
+    q.push(np.array([5, 6]), np.array([0.9, 0.0]), np.array([6, 7]))
+    lv, ids = q.pop(alive)  # bucket 5: keys 0.0, 0.5, 0.9 within 1.0 of 0.0 (3 >= min_batch)
+    assert lv == 5 and ids.tolist() == [0, 1, 6]
+    alive[2] = False  # key 2.0 dead: fewer than 3 live labels within its band, so on to 9.0 and 9.5 (all that is left)
+    lv, ids = q.pop(alive)
+    assert lv == 5 and ids.tolist() == [3, 4]
+    q2 = _BucketQueue(band=1.0, min_batch=2)
+    q2.push(np.full(7, 1), np.array([0.0, 0.5, 0.8, 1.5, 1.6, 1.7, 1.8]), np.arange(20, 27))
+    alive[20] = False  # the dead entry at 0.0 sets the band: 0.5 and 0.8 (a band from the live 0.5 would take 1.5 too)
+    lv, ids = q2.pop(alive)
+    assert lv == 1 and ids.tolist() == [21, 22]
+    q3 = _BucketQueue(band=0.1, min_batch=3)
+    q3.push(np.array([1, 1, 1, 1, 1]), np.array([4.0, 1.0, 3.0, 2.0, 5.0]), np.array([10, 11, 12, 13, 14]))
+    lv, ids = q3.pop(alive)  # band too narrow: the 3 smallest keys
+    assert lv == 1 and ids.tolist() == [11, 12, 13]
+    lv, ids = q.pop(alive)
+    assert lv == 6 and ids.tolist() == [7]
+    q.push(np.array([6]), np.array([0.0]), np.array([15]))
+    alive[15] = False
+    lv, ids = q.pop(alive)  # a bucket holding only dead labels: an empty pop, then it is gone
+    assert lv == 6 and ids.size == 0
+    lv, ids = q.pop(alive)
+    assert lv == 7 and ids.tolist() == [5] and not q
+
+
+# The issue's fixed far query on depot and tb3_sandbox's corner query as the session-4 planner answered them
+# (docs/bench_planner_session5_before.json, commit a2414d5): {threshold m: length m, or ("threshold_infeasible", smallest feasible m)}
+STORED_SESSION4 = {
+    "depot": (DEPOT_QUERY, {0.20279032857612275: 31.802707403236, 0.10139516428806138: 39.91646125425275,
+                            0.05069758214403069: ("threshold_infeasible", 0.09664940114314255)}),
+    "tb3_sandbox": (((-0.025, 1.775), (0.775, -1.975)), {0.08782811766055508: 4.531037113821642,
+                                                          0.04391405883027754: ("threshold_infeasible", 0.06255519126007873)}),
+}
+
+
+@pytest.mark.parametrize("name", list(STORED_SESSION4))
+def test_fixed_queries_plan_the_same_or_shorter_than_stored(name: str, shared_maps: dict[str, Path]) -> None:
+    """Plans no longer than the stored ones (to 1e-9 relative), failures diagnosed with a smallest feasible threshold no
+    higher than the stored one, and every plan passes the raw-grid checks."""
+    occ = load_map(shared_maps[name])
+    esdf = build_esdf(occ, robot_radius=0.2)
+    bp = BouncePlanner(esdf)
+    (s, g), refs = STORED_SESSION4[name]
+    for thr, ref in refs.items():
+        res = bp.plan(s, g, thr, start_sigma=0.05)
+        if isinstance(ref, tuple):
+            assert res.reason == ref[0] and res.min_feasible_threshold <= ref[1] * (1 + 1e-9), (thr, res.min_feasible_threshold)
+        else:
+            assert res.found and res.length <= ref * (1 + 1e-9), (thr, res.length, ref)
+            _assert_plan_edges_valid(occ, esdf, bp, res)
