@@ -9,9 +9,10 @@ whole recorded run with :func:`remove_slip`.
 
 Where the two differ (by design): the online smoother splits the odometry increment that contains
 a contact at the contact's stamp and corrects only the part after it, while :func:`remove_slip`
-corrects that whole increment; the online smoother opens a window only for a contact whose best
-hypothesis is plausible (``SmootherConfig.impact_max_cost``) and measures the heading change from
-its gyro-corrected heading; the filters use :func:`remove_slip`'s default averaging span (0.06 s,
+corrects that whole increment; the online smoother opens a window only for a contact the IMU saw
+stop the robot (:func:`stop_confirmed` on :func:`pulse_impulse`) or whose best hypothesis is
+plausible (``SmootherConfig.impact_max_cost``), and measures the heading change from its
+gyro-corrected heading; the filters use :func:`remove_slip`'s default averaging span (0.06 s,
 ``SmootherConfig.impact_close_span``'s default).
 
 Frames: ``f`` is the unit force direction in ``base_link`` at the window's start (pointing away
@@ -58,6 +59,53 @@ def slip_step(step: np.ndarray, f: np.ndarray, rel_yaw: float) -> tuple[float, f
 def window_expired(t: float, t0: float, window: float) -> bool:
     """Whether an odometry stamp ``t`` (s) lies beyond a window of ``window`` s opened at ``t0``."""
     return t - t0 > window + 1e-9
+
+
+#: a contact stopped the robot when the IMU's velocity change along the force direction over the
+#: pulse is at least this fraction of the wheels' approach speed (a perfectly plastic impact gives
+#: 1, an elastic one up to 2; a vibration or a false detection while driving gives ~0)
+STOP_FRACTION = 0.5
+
+#: s: the pulse integral starts this long before the contact's onset stamp (the detector's onset
+#: is where the pulse crosses a fraction of its peak) and its baseline is the median over the
+#: ``PULSE_BASELINE_S`` before that
+PULSE_LEAD_S = 0.03
+PULSE_BASELINE_S = 0.3
+
+
+def pulse_impulse(t: FloatArray, acc_xy: FloatArray, t_on: float, t_end: float, f: FloatArray) -> float:
+    """The velocity change (m/s) the IMU measured along the force direction over one impact pulse.
+
+    Args:
+        t: (M,) IMU stamps (s, increasing); acc_xy: (M, 2) specific force in ``base_link`` (m/s^2).
+        t_on: the contact's onset stamp (s); t_end: the pulse's end (s, >= ``t_on``).
+        f: (2,) unit force direction in ``base_link`` (pointing away from the obstacle).
+
+    Returns:
+        the trapezoidal integral of ``acc . f`` minus its pre-contact median over
+        ``[t_on - PULSE_LEAD_S, t_end]`` (m/s); NaN with fewer than 2 samples in that span.
+    """
+    t = np.asarray(t, dtype=float)
+    fd = np.asarray(f, dtype=float)[:2]
+    a0, a1, b = np.searchsorted(t, [t_on - PULSE_LEAD_S - PULSE_BASELINE_S, t_on - PULSE_LEAD_S, t_end], side="left")
+    b = min(int(b) + 1, t.size)  # the first sample at or after the end closes the span
+    if b - a1 < 2:
+        return math.nan
+    proj = np.asarray(acc_xy, dtype=float)[a0:b, :2] @ fd
+    base = float(np.median(proj[: a1 - a0])) if a1 - a0 >= 3 else 0.0
+    p = proj[a1 - a0 :] - base
+    ts = t[a1:b]
+    return float(np.sum(0.5 * (p[1:] + p[:-1]) * np.diff(ts)))
+
+
+def stop_confirmed(impulse: float, approach: float, fraction: float = STOP_FRACTION) -> bool:
+    """Whether a contact stopped the robot: the IMU's velocity change along the force direction
+    ``impulse`` (m/s, :func:`pulse_impulse`) is at least ``fraction`` of the wheels' ``approach``
+    speed into the obstacle (m/s) before it. After such a contact any wheel motion into the
+    obstacle is slip, whatever the map says about the contact; False when either is not finite."""
+    if not (math.isfinite(impulse) and math.isfinite(approach)) or approach <= 0.0:
+        return False
+    return impulse >= fraction * approach
 
 
 #: the fewest odometry steps the "auto" mode averages over before one span is reached

@@ -21,6 +21,8 @@ import numpy as np
 from graphbounce.contacts import ResolvedContacts, truth_contacts  # noqa: F401 (truth_contacts: re-exported)
 from graphbounce.contacts import resolve_contacts as _resolve
 from graphbounce.core.esdf import ESDF
+from graphbounce.core.impact import pulse_impulse
+from graphbounce.core.types import FloatArray
 from graphbounce.estimate import Estimate
 from graphbounce.errors import ConfigError, RunError
 from graphbounce.run import Contacts, Run
@@ -41,12 +43,14 @@ def resolve_contacts(run: Run, contacts: Contacts | str | None, detection: Any =
     return _resolve(run, "auto", contacts, detection)
 
 
-def replay(run: Run, smoother: OnlineSmoother, contacts: Contacts | None, imu_block_s: float = 0.1) -> None:
+def replay(run: Run, smoother: OnlineSmoother, contacts: Contacts | None, imu_block_s: float = 0.1,
+           impulses: FloatArray | None = None) -> None:
     """Feed ``run`` to ``smoother`` in stamp order, message by message.
 
     IMU samples are handed to the streaming detector in blocks of ``imu_block_s`` (the same samples
     in the same order, before the odometry message that follows them; a contact detected in a block
-    is reported at most that late and attached at its own stamp). Contacts come after same-stamp odometry.
+    is reported at most that late and attached at its own stamp). Contacts come after same-stamp
+    odometry, each with its IMU pulse impulse (m/s, ``impulses[i]``; see :func:`contact_impulses`) when given.
     """
     od, imu = run.odom, run.imu
     use_imu = contacts is None and len(imu) > 0
@@ -68,7 +72,7 @@ def replay(run: Run, smoother: OnlineSmoother, contacts: Contacts | None, imu_bl
                 j = int(cut[i])
             smoother.add_odometry(t, od.pose[i], od.twist[i])
         else:
-            smoother.add_contact(t, contacts.direction[i])  # type: ignore[union-attr]
+            smoother.add_contact(t, contacts.direction[i], None if impulses is None else float(impulses[i]))  # type: ignore[union-attr]
     if use_imu and cut is not None and j < len(imu):
         smoother.add_imu(imu.t[j:], imu.acc[j:], None)
 
@@ -109,10 +113,14 @@ def localize_run(
     t0 = time.perf_counter()
     resolved = resolve_contacts(run, contacts, cfg.detection)
     feed, source = resolved.contacts, resolved.source
-    if feed is not None and len(feed) and cfg.contact_timing == "pulse-end" and len(run.imu):
+    impulses = None
+    if feed is not None and len(feed) and len(run.imu):
         from graphbounce.smoother.timing import pulse_end_times
 
-        feed = Contacts(pulse_end_times(run.imu, feed.t, feed.direction), feed.direction, feed.magnitude, feed.source)
+        t_end = pulse_end_times(run.imu, feed.t, feed.direction)
+        impulses = contact_impulses(run, feed.t, t_end, feed.direction)
+        if cfg.contact_timing == "pulse-end":
+            feed = Contacts(t_end, feed.direction, feed.magnitude, feed.source)
     if feed is None and method == "batch" and len(run.imu):
         from graphbounce.detection import detect_contacts  # vectorised detector for recorded runs
 
@@ -150,7 +158,7 @@ def localize_run(
     if method == "batch" and (cfg.batch_incremental == "fixed-lag" or (cfg.batch_incremental == "auto" and run.duration > cfg.batch_auto_fixed_lag_s)):
         mode = "fixed-lag"  # bounded-cost initialisation for long runs; the batch solve is global
     sm = OnlineSmoother(esdf, run.initial_pose, run.initial_cov, cfg, mode=mode)
-    replay(run, sm, feed)
+    replay(run, sm, feed, impulses=impulses)
     kg = sm.keyframe_graph
     res: BatchResult | None = None
     kf_t = np.asarray(sm.kf_t)
@@ -235,6 +243,16 @@ def localize_run(
                 "impact_windows": [{"t": a, "duration_s": b - a, "removed_m": r} for a, b, r in sm.impact_windows],
                 "update_ms": np.asarray(sm.update_times) * 1e3},
     )
+
+
+def contact_impulses(run: Run, t_on: FloatArray, t_end: FloatArray, direction: FloatArray) -> np.ndarray:
+    """Per contact, the IMU's velocity change along its force direction over its pulse (m/s):
+    :func:`graphbounce.core.impact.pulse_impulse` over ``[t_on[i], t_end[i]]`` (s) with the unit
+    ``direction[i]`` (base_link); (K,), NaN where the IMU has no samples there."""
+    d = np.asarray(direction, dtype=float).reshape(-1, 2)
+    acc = run.imu.acc[:, :2]
+    return np.array([pulse_impulse(run.imu.t, acc, float(a), float(b), d[i] / max(float(np.linalg.norm(d[i])), 1e-12))
+                     for i, (a, b) in enumerate(zip(np.asarray(t_on, float), np.asarray(t_end, float)))])
 
 
 def _calibration(sm: OnlineSmoother, values: gtsam.Values | None) -> list[float] | None:

@@ -34,6 +34,7 @@ import numpy as np
 
 from graphbounce.core.esdf import ESDF
 from graphbounce.core.geometry import between, compose, wrap_angle
+from graphbounce.core.impact import stop_confirmed
 from graphbounce.core.types import FloatArray
 from graphbounce.detection import ContactDetector
 from graphbounce.errors import ConfigError
@@ -386,7 +387,7 @@ class OnlineSmoother:
             return
         a = np.asarray(acc, dtype=float)
         for ev in self._get_detector().push(t, a[..., :2]):
-            self.add_contact(ev.t, ev.direction)
+            self.add_contact(ev.t, ev.direction, ev.impulse)
 
     def add_gyro(self, t: float | FloatArray, wz: float | FloatArray) -> None:
         """Feed IMU yaw rates (rad/s, base_link z) at stamps ``t`` (s); used when the gyro is fused
@@ -410,8 +411,13 @@ class OnlineSmoother:
             self._detector = ContactDetector(self.cfg.detection)
         return self._detector
 
-    def add_contact(self, t: float, direction_body: FloatArray) -> int:
+    def add_contact(self, t: float, direction_body: FloatArray, impulse: float | None = None) -> int:
         """A contact at stamp ``t`` with force direction ``direction_body`` (2,) in ``base_link``.
+
+        ``impulse`` (m/s): the IMU's velocity change along the force direction over the pulse
+        (:func:`graphbounce.core.impact.pulse_impulse`); when it shows the robot stopped
+        (:func:`~graphbounce.core.impact.stop_confirmed`) the contact opens an impact window whatever
+        its hypothesis cost.
 
         Returns:
             the keyframe index the contact factors were attached to (-1 before the first odometry).
@@ -427,20 +433,22 @@ class OnlineSmoother:
             self.contacts_rejected.append(RejectedContact(t, float("nan"), -1, f.copy(), "bad_direction"))
             return -1
         f = f / nf
-        if self.cfg.contact_min_approach > 0 and self._twist_hist:
+        stopped = False
+        if self._twist_hist:
             w = self.cfg.contact_approach_window
             # the odometry may lag the contact by an odometry interval (slow odometry, soft impacts)
             hist = list(self._twist_hist)
             gap = max((b[0] - a[0] for a, b in zip(hist, hist[1:])), default=0.0)
             after = max(0.05, 1.5 * gap)
             approach = max((-(vx * f[0] + vy * f[1]) for tt, vx, vy in hist if t - w <= tt <= t + after), default=0.0)
+            stopped = impulse is not None and stop_confirmed(float(impulse), approach)
             if approach < self.cfg.contact_min_approach:
                 self.contacts_rejected.append(RejectedContact(t, float("nan"), -1, f.copy(), "no_approach"))
                 return -1  # the robot was not moving toward any obstacle along -f: a false detection
         pre = self._pre
         if t > pre.t0 + 1e-9 or not self.kf_t:
             self._split_at(t)
-            k = self._keyframe(contact=f, contact_t=t)
+            k = self._keyframe(contact=f, contact_t=t, stopped=stopped)
             return k
         # reported after a keyframe covering it was made: attach to the nearest keyframe
         times = np.asarray(self.kf_t)
@@ -655,7 +663,8 @@ class OnlineSmoother:
         self._odo.reset(t, r_t, o_t)
         self._rest = (rest_t, rest_r)
 
-    def _keyframe(self, contact: np.ndarray | None = None, contact_t: float | None = None, force_free: float | None = None) -> int:
+    def _keyframe(self, contact: np.ndarray | None = None, contact_t: float | None = None, force_free: float | None = None,
+                  stopped: bool = False) -> int:
         pre = self._pre
         assert pre is not None
         k = len(self.kf_t)
@@ -718,8 +727,9 @@ class OnlineSmoother:
         self._buf_t, self._buf_odom, self._buf_raw, self._buf_var = [], [], [], []
         assert self._odo.raw_last is not None
         self._kf_raw = self._odo.raw_last.copy()
-        if contact is not None and (not hyps or hyps[0].cost <= self.cfg.impact_max_cost):
-            # only a contact the map explains well: a false detection must not edit the odometry
+        if contact is not None and (stopped or not hyps or hyps[0].cost <= self.cfg.impact_max_cost):
+            # only a contact the IMU saw stop the robot or that the map explains well: a false
+            # detection must not edit the odometry
             self._odo.start_impact(float(contact_t if contact_t is not None else pre.t), contact, float(pre.odom[2]))
         self._update(extra=self.cfg.contact_iterations if contact is not None else 0)
         if contact is not None and hyps and hyps[0].cost > self.cfg.rescue_cost and self._isam is not None \
