@@ -10,7 +10,7 @@ whole recorded run with :func:`remove_slip`.
 Where the two differ (by design): the online smoother splits the odometry increment that contains
 a contact at the contact's stamp and corrects only the part after it, while :func:`remove_slip`
 corrects that whole increment; the online smoother opens a window only for a contact the IMU saw
-stop the robot (:func:`stop_confirmed` on :func:`pulse_impulse`) or whose best hypothesis is
+stop the robot (:func:`stop_confirmed` on :func:`pulse_travel`'s velocity change) or whose best hypothesis is
 plausible (``SmootherConfig.impact_max_cost``), and measures the heading change from its
 gyro-corrected heading; the filters use :func:`remove_slip`'s default averaging span (0.06 s,
 ``SmootherConfig.impact_close_span``'s default).
@@ -34,25 +34,28 @@ from graphbounce.core.types import FloatArray
 WINDOW_MODES = ("auto", "fixed")
 
 
-def slip_step(step: np.ndarray, f: np.ndarray, rel_yaw: float) -> tuple[float, float, float]:
+def slip_step(step: np.ndarray, f: np.ndarray, rel_yaw: float, keep: float = 0.0) -> tuple[float, float, float]:
     """Remove the motion into the obstacle from one odometry increment, in place.
 
     Args:
         step: (3,) increment (dx, dy m in the body frame at its start; dyaw rad); its (dx, dy) lose
-            their component against the force direction when that component points into the obstacle.
+            their component against the force direction beyond ``keep`` when that component points
+            into the obstacle.
         f: (2,) unit force direction in ``base_link`` at the window's start.
         rel_yaw: heading change from the window's start to the increment's start (rad).
+        keep: motion into the obstacle that is real (m, >= 0; e.g. the robot's travel while an
+            impact pulse decelerates it, :func:`pulse_travel`): only the excess is removed.
 
     Returns:
-        (inward, fx, fy): the motion into the obstacle the increment reported (m; removed only when
-        > 0) and the force direction in the increment's frame.
+        (inward, fx, fy): the motion into the obstacle the increment reported (m; what exceeds
+        ``keep`` is removed when > 0) and the force direction in the increment's frame.
     """
     cr, sr = math.cos(rel_yaw), math.sin(rel_yaw)
     fx, fy = cr * f[0] + sr * f[1], -sr * f[0] + cr * f[1]
     inward = -(step[0] * fx + step[1] * fy)
-    if inward > 0.0:
-        step[0] += inward * fx
-        step[1] += inward * fy
+    if inward > keep:
+        step[0] += (inward - keep) * fx
+        step[1] += (inward - keep) * fy
     return inward, fx, fy
 
 
@@ -73,8 +76,31 @@ PULSE_LEAD_S = 0.03
 PULSE_BASELINE_S = 0.3
 
 
-def pulse_impulse(t: FloatArray, acc_xy: FloatArray, t_on: float, t_end: float, f: FloatArray) -> float:
-    """The velocity change (m/s) the IMU measured along the force direction over one impact pulse.
+def _pulse_dv(t: FloatArray, acc_xy: FloatArray, t_on: float, t_end: float, f: FloatArray) -> tuple[np.ndarray, np.ndarray]:
+    """Stamps (n,) over ``[t_on - PULSE_LEAD_S, t_end]`` (the first sample at or after ``t_end``
+    closes it) and the velocity change (m/s) along ``f`` accumulated up to each: the trapezoidal
+    integral of ``acc . f`` minus its median over the ``PULSE_BASELINE_S`` before; empty with
+    fewer than 2 samples."""
+    t = np.asarray(t, dtype=float)
+    fd = np.asarray(f, dtype=float)[:2]
+    a0, a1, b = np.searchsorted(t, [t_on - PULSE_LEAD_S - PULSE_BASELINE_S, t_on - PULSE_LEAD_S, t_end], side="left")
+    b = min(int(b) + 1, t.size)  # the first sample at or after the end closes the span
+    if b - a1 < 2:
+        return np.zeros(0), np.zeros(0)
+    proj = np.asarray(acc_xy, dtype=float)[a0:b, :2] @ fd
+    base = float(np.median(proj[: a1 - a0])) if a1 - a0 >= 3 else 0.0
+    p = proj[a1 - a0 :] - base
+    ts = t[a1:b]
+    return ts, np.concatenate([[0.0], np.cumsum(0.5 * (p[1:] + p[:-1]) * np.diff(ts))])
+
+
+def pulse_travel(t: FloatArray, acc_xy: FloatArray, t_on: float, t_end: float, f: FloatArray) -> tuple[float, float, float]:
+    """How far the robot truly moved into the obstacle while one impact pulse stopped it.
+
+    The robot's speed into the obstacle at ``t_on - PULSE_LEAD_S`` is taken as the pulse's whole
+    velocity change ``V`` (it ends the pulse at rest against the surface); its speed at each IMU
+    stamp is then ``max(V - dv(t), 0)`` and the travel is its integral. Wheels that keep turning
+    at the approach speed through the pulse report about twice that for a half-sine pulse.
 
     Args:
         t: (M,) IMU stamps (s, increasing); acc_xy: (M, 2) specific force in ``base_link`` (m/s^2).
@@ -82,25 +108,21 @@ def pulse_impulse(t: FloatArray, acc_xy: FloatArray, t_on: float, t_end: float, 
         f: (2,) unit force direction in ``base_link`` (pointing away from the obstacle).
 
     Returns:
-        the trapezoidal integral of ``acc . f`` minus its pre-contact median over
-        ``[t_on - PULSE_LEAD_S, t_end]`` (m/s); NaN with fewer than 2 samples in that span.
+        (t_start s, travel m, V m/s): the span's start ``t_on - PULSE_LEAD_S``, the travel over
+        ``[t_start, t_end]`` and ``V``; travel and V NaN with fewer than 2 samples.
     """
-    t = np.asarray(t, dtype=float)
-    fd = np.asarray(f, dtype=float)[:2]
-    a0, a1, b = np.searchsorted(t, [t_on - PULSE_LEAD_S - PULSE_BASELINE_S, t_on - PULSE_LEAD_S, t_end], side="left")
-    b = min(int(b) + 1, t.size)  # the first sample at or after the end closes the span
-    if b - a1 < 2:
-        return math.nan
-    proj = np.asarray(acc_xy, dtype=float)[a0:b, :2] @ fd
-    base = float(np.median(proj[: a1 - a0])) if a1 - a0 >= 3 else 0.0
-    p = proj[a1 - a0 :] - base
-    ts = t[a1:b]
-    return float(np.sum(0.5 * (p[1:] + p[:-1]) * np.diff(ts)))
+    ts, dv = _pulse_dv(t, acc_xy, t_on, t_end, f)
+    t_start = float(t_on - PULSE_LEAD_S)
+    if not dv.size:
+        return t_start, math.nan, math.nan
+    v = np.maximum(float(dv[-1]) - dv, 0.0)
+    travel = float(np.sum(0.5 * (v[1:] + v[:-1]) * np.diff(ts))) + float(v[0]) * max(float(ts[0]) - t_start, 0.0)
+    return t_start, travel, float(dv[-1])
 
 
 def stop_confirmed(impulse: float, approach: float, fraction: float = STOP_FRACTION) -> bool:
     """Whether a contact stopped the robot: the IMU's velocity change along the force direction
-    ``impulse`` (m/s, :func:`pulse_impulse`) is at least ``fraction`` of the wheels' ``approach``
+    ``impulse`` (m/s, :func:`pulse_travel`'s ``V``) is at least ``fraction`` of the wheels' ``approach``
     speed into the obstacle (m/s) before it. After such a contact any wheel motion into the
     obstacle is slip, whatever the map says about the contact; False when either is not finite."""
     if not (math.isfinite(impulse) and math.isfinite(approach)) or approach <= 0.0:
@@ -115,18 +137,24 @@ CLOSE_STEPS = 3
 class SlipTail:
     """The "auto" rule that closes an impact window: the wheels stopped slipping when the mean signed
     speed into the surface over the last ``span`` s of the window (at least ``min_steps`` odometry
-    steps once that many exist) is below ``slip_speed`` (m/s). A first step with no slip closes the
-    window at once (e.g. a false detection); later one step alone is not enough: at 100 Hz a noisy
-    odometry's single step falls under the threshold by chance while the wheels still turn into the wall."""
+    steps once that many exist) is below ``slip_speed`` (m/s). The window's first steps close it as
+    soon as they cover half a span with no slip (e.g. a false detection; one odometry step at
+    <= 33 Hz); before that nothing closes it: at 100 Hz a noisy odometry's single step, or the short
+    remainder of a step split at the contact's stamp, falls under the threshold by chance while the
+    wheels still turn into the wall."""
 
     def __init__(self, span: float, slip_speed: float, min_steps: int = CLOSE_STEPS) -> None:
         self.span, self.slip_speed, self.min_steps = float(span), float(slip_speed), int(min_steps)
         self._recent: deque[tuple[float, float]] = deque()
+        self._covered = 0.0
 
     def ended(self, dt: float, inward: float) -> bool:
         """Add one step (``dt`` s, ``inward`` m signed into the surface); whether the window closes."""
         rec = self._recent
         rec.append((dt, inward))
+        self._covered += dt
+        if self._covered < 0.5 * self.span - 1e-9:
+            return False
         while len(rec) > self.min_steps and sum(d for d, _ in rec) - rec[0][0] >= self.span - 1e-9:
             rec.popleft()
         return sum(i for _, i in rec) / sum(d for d, _ in rec) < self.slip_speed

@@ -113,6 +113,10 @@ class _ImpactWindow:
     yaw0: float  # corrected odom yaw at t0
     tail: SlipTail  # the "auto" closing rule's recent steps
     removed: float = 0.0
+    allow: float = 0.0  # m of motion into the obstacle still real (a pulse window's travel budget)
+    speed: float = 0.0  # m/s: the true speed into the obstacle at t0 (a pulse window)
+    hold_until: float | None = None  # a pulse window: lasts until this stamp (s), then closes unless a contact's window takes over
+    first: bool = True  # no step corrected yet
 
 
 class OdometryCorrector:
@@ -154,28 +158,56 @@ class OdometryCorrector:
         var, ndir = 0.0, None
         imp = self._impact
         c = self.cfg
+        if imp is not None and imp.hold_until is not None and t > imp.hold_until + 1e-9:
+            self.close_impact(self.t_last)  # a pulse window no contact window took over
+            imp = None
         if imp is not None and t > imp.t0:
             if window_expired(t, imp.t0, c.impact_window):
                 self.close_impact(self.t_last)
             else:
                 dt = t - self.t_last
-                inward, fx, fy = slip_step(step, imp.f, float(self.corr_last[2] - imp.yaw0))
-                if inward > 0.0:
-                    var, ndir = inward**2, (fx, fy)
-                    imp.removed += inward
-                if c.impact_window_mode == "auto" and dt > 0 and imp.tail.ended(dt, inward):
+                if imp.first and imp.speed > 0.0:  # the part of the first step before t0 was real motion
+                    imp.allow += imp.speed * max(imp.t0 - self.t_last, 0.0)
+                imp.first = False
+                inward, fx, fy = slip_step(step, imp.f, float(self.corr_last[2] - imp.yaw0), imp.allow)
+                kept = min(max(inward, 0.0), imp.allow)
+                imp.allow -= kept
+                if inward > kept:
+                    var, ndir = (inward - kept) ** 2, (fx, fy)
+                    imp.removed += inward - kept
+                if imp.hold_until is None and c.impact_window_mode == "auto" and dt > 0 and imp.tail.ended(dt, inward):
                     self.close_impact(t)
         corr = _compose3(self.corr_last, step)
         self.raw_last, self.corr_last, self.t_last = np.asarray(raw, float).copy(), corr, t
         return corr, var, ndir
 
     def start_impact(self, t: float, f: np.ndarray, yaw0: float) -> None:
-        """Open an impact window at ``t`` (s) for force direction ``f`` (2,, base_link) at corrected yaw ``yaw0`` (rad)."""
+        """Open an impact window at ``t`` (s) for force direction ``f`` (2,, base_link) at corrected yaw ``yaw0`` (rad).
+
+        An open pulse window (:meth:`start_pulse`) ending at about ``t`` is taken over: what it
+        removed is carried into this window's record."""
         if self.cfg.impact_window <= 0:
             return
+        prev = self._impact
+        carried = 0.0
+        if prev is not None and prev.hold_until is not None and t <= prev.hold_until + 1e-9:
+            carried, self._impact = prev.removed, None
         self.close_impact(t)
         tail = SlipTail(self.cfg.impact_close_span, self.cfg.impact_slip_speed, IMPACT_CLOSE_STEPS)
-        self._impact = _ImpactWindow(t0=t, f=np.asarray(f, float).copy(), yaw0=yaw0, tail=tail)
+        self._impact = _ImpactWindow(t0=t, f=np.asarray(f, float).copy(), yaw0=yaw0, tail=tail, removed=carried)
+
+    def start_pulse(self, t0: float, t1: float, f: np.ndarray, yaw0: float, travel: float, speed: float) -> None:
+        """Open a pulse window over ``[t0, t1]`` (s): the robot truly moved ``travel`` m into the
+        obstacle while the pulse stopped it from ``speed`` m/s (:func:`graphbounce.core.impact.pulse_travel`);
+        the wheels' motion into it beyond that (the approach speed kept through the pulse) is
+        removed. It closes at ``t1`` unless the contact's window (:meth:`start_impact`) takes over.
+        ``f``: (2,) base_link force direction; ``yaw0``: corrected yaw at ``t0`` (rad)."""
+        if self.cfg.impact_window <= 0 or not (math.isfinite(travel) and math.isfinite(speed)) or t1 <= t0:
+            return
+        self.close_impact(t0)
+        tail = SlipTail(self.cfg.impact_close_span, self.cfg.impact_slip_speed, IMPACT_CLOSE_STEPS)
+        self._impact = _ImpactWindow(t0=t0, f=np.asarray(f, float).copy(), yaw0=yaw0, tail=tail, allow=max(travel, 0.0),
+                                     speed=max(speed, 0.0), hold_until=t1)
 
     def close_impact(self, t: float) -> None:
         """Close the open impact window (if any) at ``t`` (s)."""

@@ -21,7 +21,7 @@ import numpy as np
 from graphbounce.contacts import ResolvedContacts, truth_contacts  # noqa: F401 (truth_contacts: re-exported)
 from graphbounce.contacts import resolve_contacts as _resolve
 from graphbounce.core.esdf import ESDF
-from graphbounce.core.impact import pulse_impulse
+from graphbounce.core.impact import pulse_travel
 from graphbounce.core.types import FloatArray
 from graphbounce.estimate import Estimate
 from graphbounce.errors import ConfigError, RunError
@@ -44,13 +44,15 @@ def resolve_contacts(run: Run, contacts: Contacts | str | None, detection: Any =
 
 
 def replay(run: Run, smoother: OnlineSmoother, contacts: Contacts | None, imu_block_s: float = 0.1,
-           impulses: FloatArray | None = None) -> None:
+           pulses: FloatArray | None = None) -> None:
     """Feed ``run`` to ``smoother`` in stamp order, message by message.
 
     IMU samples are handed to the streaming detector in blocks of ``imu_block_s`` (the same samples
     in the same order, before the odometry message that follows them; a contact detected in a block
     is reported at most that late and attached at its own stamp). Contacts come after same-stamp
-    odometry, each with its IMU pulse impulse (m/s, ``impulses[i]``; see :func:`contact_impulses`) when given.
+    odometry. ``pulses`` (K, 3), one row per contact (:func:`contact_pulses`: pulse start s, travel m,
+    velocity change m/s): each contact carries its velocity change, and a row with a finite start
+    before its contact's stamp is fed at that start (:meth:`OnlineSmoother.add_impact_pulse`).
     """
     od, imu = run.odom, run.imu
     use_imu = contacts is None and len(imu) > 0
@@ -61,9 +63,14 @@ def replay(run: Run, smoother: OnlineSmoother, contacts: Contacts | None, imu_bl
     streams: list[Any] = [zip(od.t.tolist(), [1] * len(od), range(len(od)))]
     if contacts is not None and len(contacts):
         streams.append(zip(contacts.t.tolist(), [2] * len(contacts), range(len(contacts))))
+        if pulses is not None:
+            ps = [i for i in range(len(contacts)) if np.isfinite(pulses[i, 0]) and pulses[i, 0] < contacts.t[i]]
+            streams.append(zip([float(pulses[i, 0]) for i in ps], [0] * len(ps), ps))
     j = 0
     for t, kind, i in heapq.merge(*streams):
-        if kind == 1:
+        if kind == 0:
+            smoother.add_impact_pulse(t, float(contacts.t[i]), contacts.direction[i], float(pulses[i, 1]), float(pulses[i, 2]))  # type: ignore[index,union-attr]
+        elif kind == 1:
             if gyro and cut is not None and cut[i] > jg:
                 smoother.add_gyro(imu.t[jg : cut[i]], imu.gyro[jg : cut[i], 2])
                 jg = int(cut[i])
@@ -72,7 +79,7 @@ def replay(run: Run, smoother: OnlineSmoother, contacts: Contacts | None, imu_bl
                 j = int(cut[i])
             smoother.add_odometry(t, od.pose[i], od.twist[i])
         else:
-            smoother.add_contact(t, contacts.direction[i], None if impulses is None else float(impulses[i]))  # type: ignore[union-attr]
+            smoother.add_contact(t, contacts.direction[i], None if pulses is None else float(pulses[i, 2]))  # type: ignore[union-attr]
     if use_imu and cut is not None and j < len(imu):
         smoother.add_imu(imu.t[j:], imu.acc[j:], None)
 
@@ -113,14 +120,16 @@ def localize_run(
     t0 = time.perf_counter()
     resolved = resolve_contacts(run, contacts, cfg.detection)
     feed, source = resolved.contacts, resolved.source
-    impulses = None
+    pulses = None
     if feed is not None and len(feed) and len(run.imu):
         from graphbounce.smoother.timing import pulse_end_times
 
         t_end = pulse_end_times(run.imu, feed.t, feed.direction)
-        impulses = contact_impulses(run, feed.t, t_end, feed.direction)
+        pulses = contact_pulses(run, feed.t, t_end, feed.direction)
         if cfg.contact_timing == "pulse-end":
             feed = Contacts(t_end, feed.direction, feed.magnitude, feed.source)
+        else:
+            pulses[:, 0] = np.nan  # a contact at its onset opens its window there: no pulse window before it
     if feed is None and method == "batch" and len(run.imu):
         from graphbounce.detection import detect_contacts  # vectorised detector for recorded runs
 
@@ -158,7 +167,7 @@ def localize_run(
     if method == "batch" and (cfg.batch_incremental == "fixed-lag" or (cfg.batch_incremental == "auto" and run.duration > cfg.batch_auto_fixed_lag_s)):
         mode = "fixed-lag"  # bounded-cost initialisation for long runs; the batch solve is global
     sm = OnlineSmoother(esdf, run.initial_pose, run.initial_cov, cfg, mode=mode)
-    replay(run, sm, feed, impulses=impulses)
+    replay(run, sm, feed, pulses=pulses)
     kg = sm.keyframe_graph
     res: BatchResult | None = None
     kf_t = np.asarray(sm.kf_t)
@@ -245,14 +254,16 @@ def localize_run(
     )
 
 
-def contact_impulses(run: Run, t_on: FloatArray, t_end: FloatArray, direction: FloatArray) -> np.ndarray:
-    """Per contact, the IMU's velocity change along its force direction over its pulse (m/s):
-    :func:`graphbounce.core.impact.pulse_impulse` over ``[t_on[i], t_end[i]]`` (s) with the unit
-    ``direction[i]`` (base_link); (K,), NaN where the IMU has no samples there."""
+def contact_pulses(run: Run, t_on: FloatArray, t_end: FloatArray, direction: FloatArray) -> np.ndarray:
+    """Per contact, its impact pulse from the IMU (:func:`graphbounce.core.impact.pulse_travel` over
+    ``[t_on[i], t_end[i]]`` s with the unit ``direction[i]``, base_link): (K, 3) rows of (pulse start
+    s, the robot's travel into the obstacle m, the velocity change m/s); NaN where the IMU has no samples."""
     d = np.asarray(direction, dtype=float).reshape(-1, 2)
     acc = run.imu.acc[:, :2]
-    return np.array([pulse_impulse(run.imu.t, acc, float(a), float(b), d[i] / max(float(np.linalg.norm(d[i])), 1e-12))
-                     for i, (a, b) in enumerate(zip(np.asarray(t_on, float), np.asarray(t_end, float)))])
+    out = np.full((d.shape[0], 3), np.nan)
+    for i, (a, b) in enumerate(zip(np.asarray(t_on, float), np.asarray(t_end, float))):
+        out[i] = pulse_travel(run.imu.t, acc, float(a), float(b), d[i] / max(float(np.linalg.norm(d[i])), 1e-12))
+    return out
 
 
 def _calibration(sm: OnlineSmoother, values: gtsam.Values | None) -> list[float] | None:

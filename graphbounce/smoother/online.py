@@ -415,7 +415,7 @@ class OnlineSmoother:
         """A contact at stamp ``t`` with force direction ``direction_body`` (2,) in ``base_link``.
 
         ``impulse`` (m/s): the IMU's velocity change along the force direction over the pulse
-        (:func:`graphbounce.core.impact.pulse_impulse`); when it shows the robot stopped
+        (``V`` of :func:`graphbounce.core.impact.pulse_travel`); when it shows the robot stopped
         (:func:`~graphbounce.core.impact.stop_confirmed`) the contact opens an impact window whatever
         its hypothesis cost.
 
@@ -435,12 +435,7 @@ class OnlineSmoother:
         f = f / nf
         stopped = False
         if self._twist_hist:
-            w = self.cfg.contact_approach_window
-            # the odometry may lag the contact by an odometry interval (slow odometry, soft impacts)
-            hist = list(self._twist_hist)
-            gap = max((b[0] - a[0] for a, b in zip(hist, hist[1:])), default=0.0)
-            after = max(0.05, 1.5 * gap)
-            approach = max((-(vx * f[0] + vy * f[1]) for tt, vx, vy in hist if t - w <= tt <= t + after), default=0.0)
+            approach = self._approach(t, f)
             stopped = impulse is not None and stop_confirmed(float(impulse), approach)
             if approach < self.cfg.contact_min_approach:
                 self.contacts_rejected.append(RejectedContact(t, float("nan"), -1, f.copy(), "no_approach"))
@@ -460,6 +455,35 @@ class OnlineSmoother:
         self._odo.start_impact(t, f, float(self._odo.corr_last[2]) if self._odo.corr_last is not None else 0.0)
         self._update(extra=self.cfg.contact_iterations)
         return k
+
+    def _approach(self, t: float, f: np.ndarray) -> float:
+        """The fastest odometry speed (m/s) against the unit force direction ``f`` within
+        ``contact_approach_window`` s before ``t`` (and one odometry interval after it)."""
+        w = self.cfg.contact_approach_window
+        # the odometry may lag the contact by an odometry interval (slow odometry, soft impacts)
+        hist = list(self._twist_hist)
+        gap = max((b[0] - a[0] for a, b in zip(hist, hist[1:])), default=0.0)
+        after = max(0.05, 1.5 * gap)
+        return max((-(vx * f[0] + vy * f[1]) for tt, vx, vy in hist if t - w <= tt <= t + after), default=0.0)
+
+    def add_impact_pulse(self, t0: float, t1: float, direction_body: FloatArray, travel: float, speed: float) -> bool:
+        """An impact pulse the IMU measured over ``[t0, t1]`` (s) with force direction
+        ``direction_body`` (2,, base_link), during which the robot truly moved ``travel`` m into the
+        obstacle while stopping from ``speed`` m/s (:func:`graphbounce.core.impact.pulse_travel`).
+        Fed at ``t0`` (before the odometry after it) by a recorded-run replay that knows the pulse;
+        when it stopped the robot (:func:`~graphbounce.core.impact.stop_confirmed`), the wheels'
+        motion into the obstacle beyond ``travel`` is removed until the contact at ``t1`` opens its
+        own window. Returns whether a pulse window was opened."""
+        f = np.asarray(direction_body, dtype=float)[:2]
+        nf = float(np.linalg.norm(f))
+        if self._pre is None or not self._twist_hist or not np.isfinite(nf) or nf < 1e-9:
+            return False
+        f = f / nf
+        if not stop_confirmed(float(speed), self._approach(float(t1), f)):
+            return False
+        yaw0 = float(self._odo.corr_last[2]) if self._odo.corr_last is not None else 0.0
+        self._odo.start_pulse(float(t0), float(t1), f, yaw0, float(travel), float(speed))
+        return True
 
     def add_free_space_observation(self, t: float | None = None, margin: float = 0.0) -> int:
         """The robot is known to be in free space now (e.g. a planned contact did not happen).
