@@ -12,8 +12,10 @@ a contact at the contact's stamp and corrects only the part after it, while :fun
 corrects that whole increment; the online smoother opens a window only for a contact the IMU saw
 stop the robot (:func:`stop_confirmed` on :func:`pulse_travel`'s velocity change) or whose best hypothesis is
 plausible (``SmootherConfig.impact_max_cost``), and measures the heading change from its
-gyro-corrected heading; the filters use :func:`remove_slip`'s default averaging span (0.06 s,
-``SmootherConfig.impact_close_span``'s default).
+gyro-corrected heading; on a recorded run the online smoother also corrects the odometry during
+the impact pulse before a pulse-end contact (:func:`pulse_travel`: only the wheels' motion into
+the obstacle beyond the IMU-integrated travel is removed), which :func:`remove_slip` does not; the
+filters use :func:`remove_slip`'s default averaging span (0.06 s, ``SmootherConfig.impact_close_span``'s default).
 
 Frames: ``f`` is the unit force direction in ``base_link`` at the window's start (pointing away
 from the obstacle); an increment ``(dx, dy, dyaw)`` is expressed in the body frame at its start;
