@@ -4,7 +4,9 @@
 the between factors integrate: with the gyro fused, the heading increment of each step is the
 gyro's integral over it (:class:`GyroHeading`); during an impact window after a contact, the
 step's motion into the obstacle (along the contact's force direction, which the wheels report
-while slipping against it) is removed and returned as extra variance for the preintegrator.
+while slipping against it) is removed and returned as extra variance for the preintegrator; a
+pulse window before a pulse-end contact removes only the wheels' motion into the obstacle beyond
+the robot's true travel while the pulse stopped it (:meth:`OdometryCorrector.start_pulse`).
 """
 
 from __future__ import annotations
