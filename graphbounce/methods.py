@@ -67,6 +67,16 @@ def _options(options: LocalizeOptions | Mapping[str, Any] | None) -> LocalizeOpt
     raise ConfigError(f"localize options must be LocalizeOptions or a mapping, got {type(options).__name__}")
 
 
+def _filter_heading(run: Run, cfg: Any) -> Any:
+    """A filter config (EKF or PF) with ``heading_source="auto"`` resolved by the smoother's detector
+    (:func:`graphbounce.smoother.gyro.detect_heading_source`: "wheels" fuses the IMU yaw rate)."""
+    if cfg.heading_source != "auto":
+        return cfg
+    from graphbounce.smoother.gyro import detect_heading_source
+
+    return replace(cfg, heading_source="wheels" if detect_heading_source(run.odom, run.imu).source == "wheels" else "gyro")
+
+
 def localize(run: Run, esdf: ESDF, method: str, options: LocalizeOptions | Mapping[str, Any] | None = None) -> Estimate:
     """Localize ``run`` in the map of ``esdf`` with ``method``.
 
@@ -91,14 +101,14 @@ def localize(run: Run, esdf: ESDF, method: str, options: LocalizeOptions | Mappi
     elif method == "ekf":
         from graphbounce.filters.ekf import EKFConfig, localize_ekf
 
-        cfg = opt.ekf or EKFConfig()
+        cfg = _filter_heading(run, opt.ekf or EKFConfig())
         if opt.contact_source is not None:
             cfg = replace(cfg, contact_source=opt.contact_source)
         est = localize_ekf(run, esdf, cfg, contacts=opt.contacts, detection=opt.detection)
     elif method == "pf":
         from graphbounce.filters.pf import PFConfig, localize_pf
 
-        cfg = opt.pf or PFConfig()
+        cfg = _filter_heading(run, opt.pf or PFConfig())
         changes: dict[str, Any] = {}
         if opt.pf_state is not None:
             changes["state"] = opt.pf_state

@@ -14,7 +14,7 @@ filter changes are re-scored without re-simulating; finished runs go to a JSON-l
 the filters' code version. Runs go seed by seed; ``--until HH:MM`` (UTC) starts no run after that
 time, and only complete seeds (every profile and map) are written.
 
-    python scripts/compare_zoo_filters.py run [--seeds 10] [--first-seed 0] [--random 4] [--maps room,depot,warehouse]
+    python scripts/compare_zoo_filters.py run [--seeds 10] [--first-seed 0] [--random 4] [--maps room,depot,warehouse] [--profiles random-5,random-6]
         [--sim-cache out/zoo-sims] [--cache out/filters-zoo.jsonl] [--until 12:40] --out AFTER.json
 """
 
@@ -87,12 +87,22 @@ def run_mode(argv: Sequence[str]) -> int:
     ap.add_argument("--first-seed", type=int, default=0)
     ap.add_argument("--random", type=int, default=4)
     ap.add_argument("--maps", default="room,depot,warehouse")
+    ap.add_argument("--profiles", default=None, help="comma-separated profile names (default: the named ones and random-1..--random)")
     ap.add_argument("--sim-cache", default=str(repo / "out" / "zoo-sims"))
     ap.add_argument("--cache", default=str(repo / "out" / "filters-zoo.jsonl"))
     ap.add_argument("--until", default=None, help="HH:MM UTC: start no run after it")
     ap.add_argument("--out", required=True)
     a = ap.parse_args(list(argv))
     robots = ez.zoo_profiles(a.random)
+    if a.profiles:
+        wanted = [x for x in a.profiles.split(",") if x]
+        extra = max([int(x.split("-")[1]) for x in wanted if x.startswith("random-")] + [0])
+        pool = ez.zoo_profiles(extra)
+        unknown = [x for x in wanted if x not in pool]
+        if unknown:
+            print(f"compare_zoo_filters: unknown profiles {unknown}; known: {sorted(pool)}", file=sys.stderr)
+            return 1
+        robots = {x: pool[x] for x in wanted}
     maps = ez.zoo_maps()
     names = [m for m in a.maps.split(",") if m]
     sims = Path(a.sim_cache)

@@ -8,13 +8,14 @@ one resolver, :func:`graphbounce.contacts.resolve_contacts`, like every other es
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from graphbounce.core.geometry import between, compose, inverse, wrap_angle
 from graphbounce.core.impact import SlipRemoval, remove_slip
-from graphbounce.core.noise import OdometryNoise, measure_odometry_noise, noise_from_white
+from graphbounce.core.noise import OdometryNoise, measure_odometry_noise, noise_from_white, white_scale
 from graphbounce.errors import RunError
 from graphbounce.run import Contacts, Run
 
@@ -102,7 +103,7 @@ def circular_mean(theta: np.ndarray, w: np.ndarray) -> float:
 
 
 def slip_corrected_steps(steps: OdometrySteps, odom_yaw: np.ndarray, contact_t: np.ndarray, cdir: np.ndarray,
-                         max_window: float, mode: str = "auto", slip_speed: float = 0.03) -> SlipRemoval:
+                         max_window: float, mode: str = "auto", slip_speed: float = 0.03, span: float = 0.06) -> SlipRemoval:
     """Odometry increments with the wheel slip after each contact removed: the smoother's impact
     windows (:func:`graphbounce.core.impact.remove_slip`, the online smoother's rules over a whole run;
     :mod:`graphbounce.core.impact` says where the two differ).
@@ -115,11 +116,12 @@ def slip_corrected_steps(steps: OdometrySteps, odom_yaw: np.ndarray, contact_t: 
         mode: "auto" (a window ends when its slip tail, the mean over the last 0.06 s, is slower into the obstacle than ``slip_speed``
             m/s) or "fixed".
         slip_speed: that speed (m/s).
+        span: the "auto" mode's averaging span (s; the filters' ``slip_span``).
 
     Returns:
         :class:`graphbounce.core.impact.SlipRemoval` (increments, removed variance and its direction per step).
     """
-    return remove_slip(steps.t, steps.delta, odom_yaw, contact_t, cdir, max_window, mode, slip_speed)
+    return remove_slip(steps.t, steps.delta, odom_yaw, contact_t, cdir, max_window, mode, slip_speed, span)
 
 
 def compose_increments(start: np.ndarray, delta: np.ndarray) -> np.ndarray:
@@ -159,3 +161,63 @@ def calibrated_noise(run: Run, noise: OdometryNoise, mode: str, distance_factor:
     return out, {"vel_sigma": m.vel_sigma, "yaw_rate_sigma": m.yaw_rate_sigma, "dt": m.dt,
                  "xy_per_sqrt_s": out.xy_per_sqrt_s, "yaw_per_sqrt_s": out.yaw_per_sqrt_s,
                  "xy_per_sqrt_m": out.xy_per_sqrt_m, "yaw_per_sqrt_m": out.yaw_per_sqrt_m}
+
+
+#: the filters' heading sources: "auto" (resolved by :func:`graphbounce.methods.localize` with the
+#: smoother's detector; a direct call keeps the odometry heading), "wheels" (the odometry heading
+#: comes from the wheels: the IMU yaw rate replaces its increments) or "gyro" (the odometry heading
+#: already integrates the gyro: keep it, never fuse the gyro twice)
+HEADING_SOURCES = ("auto", "wheels", "gyro")
+
+
+@dataclass(frozen=True)
+class GyroHeading:
+    """The odometry's yaw increments replaced by the integrated IMU yaw rate.
+
+    Attributes:
+        dyaw: (N,) yaw increment of each odometry step (rad; dyaw[0] = 0): the gyro's integral over
+            the step where the IMU covers it, the odometry's elsewhere.
+        density: the gyro's white noise density (rad/sqrt(s)), measured from its samples.
+        covered: odometry steps whose increment came from the gyro.
+    """
+
+    dyaw: np.ndarray
+    density: float
+    covered: int
+
+
+def gyro_heading(run: Run, steps: OdometrySteps, min_density: float = 1e-5) -> GyroHeading | None:
+    """Yaw increments from the IMU gyro (z) of ``run`` over each odometry interval (trapezoidal
+    integral, ``base_link`` yaw rate in rad/s), and the gyro's white noise density (robust second
+    differences, :func:`graphbounce.core.noise.white_scale`, times sqrt of the median sample period;
+    at least ``min_density``). None when the run has fewer than 32 IMU samples."""
+    ti = np.asarray(run.imu.t, dtype=float)
+    if ti.size < 32:
+        return None
+    wz = np.asarray(run.imu.gyro, dtype=float)[:, 2]
+    ok = np.isfinite(wz) & np.isfinite(ti)
+    ti, wz = ti[ok], wz[ok]
+    if ti.size < 32:
+        return None
+    cum = np.concatenate([[0.0], np.cumsum(0.5 * (wz[1:] + wz[:-1]) * np.diff(ti))])
+    g = np.interp(steps.t, ti, cum)
+    dyaw = steps.delta[:, 2].copy()
+    inside = np.zeros(len(steps), dtype=bool)
+    inside[1:] = (steps.t[:-1] >= ti[0]) & (steps.t[1:] <= ti[-1])
+    dyaw[inside] = np.diff(g)[inside[1:]]
+    dt = float(np.median(np.diff(ti)))
+    density = max(float(white_scale(wz)) * math.sqrt(max(dt, 0.0)), min_density)
+    return GyroHeading(dyaw=dyaw, density=density, covered=int(inside.sum()))
+
+
+def fuse_heading(run: Run, steps: OdometrySteps, source: str) -> tuple[OdometrySteps, GyroHeading | None]:
+    """``steps`` with the gyro's yaw increments when ``source`` is "wheels" (and the run has an IMU),
+    else unchanged; and the :class:`GyroHeading` used (None: not fused)."""
+    if source != "wheels":
+        return steps, None
+    gh = gyro_heading(run, steps)
+    if gh is None:
+        return steps, None
+    delta = steps.delta.copy()
+    delta[:, 2] = gh.dyaw
+    return OdometrySteps(t=steps.t, delta=delta, dist=steps.dist, dt=steps.dt), gh

@@ -48,7 +48,9 @@ from graphbounce.errors import ConfigError
 from graphbounce.estimate import Estimate
 from graphbounce.contacts import resolve_contacts
 from graphbounce.detection import DetectionConfig
-from graphbounce.filters.common import calibrated_noise, compose_increments, contact_steps, initial_pose, odometry_steps, slip_corrected_steps
+from graphbounce.filters.ekf_contact import joint_contact_update
+from graphbounce.filters.common import (HEADING_SOURCES, calibrated_noise, compose_increments, contact_steps, fuse_heading, initial_pose,
+                                        odometry_steps, slip_corrected_steps)
 from graphbounce.run import Contacts, Run
 
 
@@ -84,9 +86,11 @@ class EKFConfig:
             the current estimate, the direction gated by ``direction_gate``).
         contact_search_sigma: the face search covers the prediction's position ellipse out to this
             many sigmas ("joint").
-        contact_gate: chi^2 (2 dof) bound on a contact's cost (prior Mahalanobis plus whitened
-            residuals at the update): a contact the filter's own covariance cannot explain is not
-            applied ("joint"; 13.8 = the 99.9 % point).
+        contact_gate_prob: a contact is applied only when its cost (prior Mahalanobis plus whitened
+            residuals at the update) is below the chi^2 quantile of this probability with as many
+            degrees of freedom as the update has measurement rows (2: distance and direction; 1: the
+            distance alone, where the direction row is dropped): a contact the filter's own
+            covariance cannot explain is not applied ("joint"; :func:`contact_gate`).
         contact_iterations: Gauss-Newton iterations of the "joint" update.
         contact_inflation: a contact above the gate inflates the covariance by 2 cost / gate and is
             retried (the filter was over-confident), up to ``contact_max_inflation`` in all.
@@ -108,6 +112,16 @@ class EKFConfig:
         slip_window_mode: "auto" (a window ends when its slip tail, the mean over the last 0.06 s, is slower into the obstacle than
             ``slip_speed``) or "fixed" (always ``slip_window``).
         slip_speed: that speed (m/s).
+        slip_span: the "auto" mode's averaging span (s): a window closes when the mean speed into the
+            obstacle over its last ``slip_span`` s (at least 3 odometry steps) is below ``slip_speed``
+            (:class:`graphbounce.core.impact.SlipTail`); the filters' own, not the smoother's ``impact_close_span``.
+        heading_source: "auto", "wheels" or "gyro" (:data:`graphbounce.filters.common.HEADING_SOURCES`):
+            with "wheels" the odometry heading comes from the wheels and the IMU yaw rate replaces its
+            increments (yaw process noise: the gyro's measured white density per time, nothing per
+            distance; the heading-rate bias state then models the gyro bias); "gyro" keeps the odometry
+            heading (it integrates the gyro already); "auto" is resolved by
+            :func:`graphbounce.methods.localize` with the smoother's detector (a direct call keeps the
+            odometry heading).
         slip_inflation: the removed motion's square becomes process variance along the contact
             normal (pose state): the removal is right for slip, wrong for true motion.
         contact_source: where contacts come from when none are given (see graphbounce.contacts.resolve_contacts).
@@ -127,7 +141,7 @@ class EKFConfig:
     direction_gate: float = 0.6
     contact_update: str = "joint"
     contact_search_sigma: float = 3.5
-    contact_gate: float = 13.8
+    contact_gate_prob: float = 0.999
     contact_iterations: int = 3
     contact_inflation: bool = True
     normal_spread: bool = True
@@ -141,6 +155,8 @@ class EKFConfig:
     slip_window: float = 0.3
     slip_window_mode: str = "auto"
     slip_speed: float = 0.03
+    slip_span: float = 0.06
+    heading_source: str = "auto"
     slip_inflation: bool = True
     contact_source: str = "auto"
 
@@ -157,10 +173,14 @@ class EKFConfig:
         checks.nonnegative(self, "slip_window", unit="s")
         checks.one_of(self, "slip_window_mode", WINDOW_MODES)
         checks.nonnegative(self, "slip_speed", unit="m/s")
+        checks.positive(self, "slip_span", unit="s")
+        checks.one_of(self, "heading_source", HEADING_SOURCES)
         checks.flag(self, "slip_inflation")
         checks.one_of(self, "state", ("position", "pose"))
         checks.one_of(self, "contact_update", ("joint", "sequential"))
-        checks.positive(self, "contact_search_sigma", "contact_gate")
+        checks.positive(self, "contact_search_sigma")
+        if not (0.0 < self.contact_gate_prob < 1.0):
+            raise ConfigError(f"EKFConfig.contact_gate_prob must be in (0, 1), got {self.contact_gate_prob!r}")
         checks.integer(self, "contact_iterations", minimum=1)
         checks.flag(self, "contact_inflation", "normal_spread", "normal_jacobian")
         checks.positive(self, "contact_max_inflation")
@@ -248,22 +268,25 @@ def localize_ekf(
     cts = resolved.contacts
     t_start = time.perf_counter()
     start = initial_pose(run)
-    steps = odometry_steps(run)
+    steps, gyro = fuse_heading(run, odometry_steps(run), cfg.heading_source)
     n = len(steps)
     cidx, keep = contact_steps(steps.t, cts, cfg.max_contact_gap)
     cdir = unit_rows(np.asarray(cts.direction, dtype=float).reshape(-1, 2)[keep]) if len(cts) else np.zeros((0, 2))
     ctimes = np.asarray(cts.t, dtype=float)[keep] if len(cts) else np.zeros(0)
-    slip = slip_corrected_steps(steps, np.asarray(run.odom.pose, dtype=float)[:, 2], ctimes, cdir, cfg.slip_window,
-                                cfg.slip_window_mode, cfg.slip_speed)
+    yaw = float(np.asarray(run.odom.pose, dtype=float)[0, 2]) + np.cumsum(steps.delta[:, 2])
+    slip = slip_corrected_steps(steps, yaw, ctimes, cdir, cfg.slip_window, cfg.slip_window_mode, cfg.slip_speed, cfg.slip_span)
     delta, slip_steps = slip.delta, slip.changed
     dr = compose_increments(start, delta)
     dmap = np.zeros((n, 2))
     dmap[1:] = np.diff(dr[:, :2], axis=0)
     noise, measured = calibrated_noise(run, cfg.noise, cfg.noise_calibration, cfg.measured_distance_factor)
+    if gyro is not None:
+        noise = replace(noise, yaw_per_sqrt_m=0.0, yaw_per_sqrt_s=gyro.density)
     cfg = replace(cfg, noise=noise)
     process = {"xy_per_sqrt_m": noise.xy_per_sqrt_m, "xy_per_sqrt_s": noise.xy_per_sqrt_s, "yaw_per_sqrt_m": noise.yaw_per_sqrt_m,
                "yaw_per_sqrt_s": noise.yaw_per_sqrt_s, "calibration": cfg.noise_calibration if measured is not None else "profile",
                "measured": measured}
+    heading = {"source": cfg.heading_source, "gyro_fused": gyro is not None, "gyro_density": gyro.density if gyro is not None else None}
     q = noise.position_cov(steps.dist, steps.dt)[:, 0, 0]
     n_at = np.bincount(cidx, minlength=n) if cidx.size else np.zeros(n, dtype=np.int64)
     drops = {f"no odometry within max_contact_gap ({cfg.max_contact_gap} s)": int((~keep).sum())}
@@ -275,7 +298,7 @@ def localize_ekf(
             method="ekf", t=steps.t.copy(), pose=pose, cov=cov, yaw_var=yaw_var, contacts_detected=len(cts),
             contacts_used=int(used), runtime_s=time.perf_counter() - t_start,
             extras={"collisionless_updates": int(free_updates), "contact_steps": cidx, "contact_source": cts.source,
-                    "slip_corrected_steps": int(slip_steps), "state": "pose", "contact_report": resolved.report(int(used), drops),
+                    "slip_corrected_steps": int(slip_steps), "state": "pose", "heading": heading, "contact_report": resolved.report(int(used), drops),
                     "process_noise": process, "odometry_errors": params},
         )
 
@@ -341,7 +364,7 @@ def localize_ekf(
         contacts_used=int(used),
         runtime_s=time.perf_counter() - t_start,
         extras={"collisionless_updates": int(free_updates), "contact_steps": cidx, "contact_source": cts.source,
-                "slip_corrected_steps": int(slip_steps),
+                "slip_corrected_steps": int(slip_steps), "heading": heading,
                 "state": "position", "process_noise": process,
                 "contact_report": resolved.report(int(used), {
                     **drops, f"ESDF gradient below min_grad_norm ({cfg.min_grad_norm}) at the prediction": int(flat)})},
@@ -490,145 +513,6 @@ def _pose_ekf(run: Run, esdf: ESDF, cfg: EKFConfig, start: np.ndarray, steps: An
         yvar[k] = P[2, 2]
     drops = {f"ESDF gradient below min_grad_norm ({cfg.min_grad_norm}) at the prediction": flat}
     drops["direction update gated (force direction vs ESDF normal; distance update still used)"] = gated
-    drops[f"contact cost above contact_gate ({cfg.contact_gate}): inconsistent with the filter's covariance"] = gated_joint
+    drops[f"contact cost above the chi^2 gate (contact_gate_prob {cfg.contact_gate_prob}): inconsistent with the filter's covariance"] = gated_joint
     params = {name: float(s[ix[name]]) for name, _ in extra}
     return out, cov, yvar, used, free, {k: v for k, v in drops.items() if v}, params
-
-
-def _direction_rows(esdf: ESDF, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Distance, gradient, normal angle and its position gradient at points (M, 2) in ``map``:
-    (d (M,), grad (M, 2), angle (M,) rad, dangle/dp (M, 2) 1/m; NaN angle where |n| < 0.5)."""
-    d, g = esdf.query(xy)
-    nvec, jac = esdf.normal(xy)
-    nx, ny = nvec[:, 0], nvec[:, 1]
-    nn = nx * nx + ny * ny
-    ok = nn >= 0.25
-    ang = np.where(ok, np.arctan2(ny, nx), np.nan)
-    safe = np.where(ok, nn, 1.0)
-    da = np.stack([(nx * jac[:, 1, 0] - ny * jac[:, 0, 0]) / safe, (nx * jac[:, 1, 1] - ny * jac[:, 0, 1]) / safe], axis=-1)
-    return d, g, ang, da
-
-
-def joint_contact_update(esdf: ESDF, s: np.ndarray, P: np.ndarray, f: np.ndarray, cfg: EKFConfig) -> tuple[np.ndarray, np.ndarray, str]:
-    """:func:`_joint_contact_once`; a contact whose cost exceeds ``contact_gate`` says the filter's
-    covariance is too small for its error (the process noise was under-estimated): with
-    ``contact_inflation`` the covariance is scaled by 2 cost / gate (the prior part of the cost
-    falls to half the gate; at most ``contact_max_inflation`` in all) and the update retried, up to
-    three times; still inconsistent, it is not applied."""
-    status = "gated"
-    scale = 1.0
-    for _ in range(4 if cfg.contact_inflation else 1):
-        x, Pn, status, cost = _joint_contact_once(esdf, s, P * scale, f, cfg)
-        if status != "gated":
-            return x, Pn, status
-        grow = min(2.0 * cost / cfg.contact_gate, cfg.contact_max_inflation / scale)
-        if grow <= 1.0 + 1e-9:
-            break
-        scale *= grow
-    return s, P, status
-
-
-def _joint_contact_once(esdf: ESDF, s: np.ndarray, P: np.ndarray, f: np.ndarray, cfg: EKFConfig) -> tuple[np.ndarray, np.ndarray, str, float]:
-    """One contact as a 2-D measurement of the pose EKF, linearised on a face that agrees with it.
-
-    The measurement: ``r(x) = (ESDF(p), wrap(angle(n(p)) - yaw - angle(f))) = 0`` with ``n`` the
-    ESDF normal field, ``f`` the body-frame force direction, R = diag(sigma_d^2, sigma_f^2). The
-    nearest surface to the prediction may belong to another face than the one touched (a corner, a
-    drifted estimate): candidate points on a grid over the prediction's position ellipse (out to
-    ``contact_search_sigma``) are projected onto the surface, and the one of least cost (prior
-    Mahalanobis distance plus the direction residual whitened by sigma_f^2 + P_yaw) is the first
-    linearisation point of an iterated EKF update (Gauss-Newton on the MAP cost). The update is
-    applied only when its cost, ``(x - x0)' P^-1 (x - x0) + r(x)' R^-1 r(x)`` (chi^2 with 2 dof for a
-    consistent filter), is at most ``contact_gate``. The direction row is dropped where the normal
-    is undefined (medial axes) or its residual exceeds ``direction_gate``.
-
-    Args:
-        esdf: the map's ESDF.
-        s: (D,) state (x, y, yaw, error states...); P: (D, D) covariance.
-        f: (2,) unit force direction in ``base_link``.
-        cfg: sigma_d, sigma_f, direction_gate, contact_search_sigma, contact_gate, contact_iterations, min_grad_norm.
-
-    Returns:
-        (s, P, status, cost): status "used", "flat" (no usable ESDF gradient anywhere searched) or
-        "gated"; cost the chi^2 cost (inf when flat).
-    """
-    dim = s.shape[0]
-    fa = math.atan2(float(f[1]), float(f[0]))
-    pxy = P[:2, :2]
-    try:
-        lxy = np.linalg.cholesky(pxy + 1e-12 * np.eye(2))
-    except np.linalg.LinAlgError:
-        lxy = np.diag(np.sqrt(np.maximum(np.diag(pxy), 1e-12)))
-    m = cfg.contact_search_sigma
-    u = np.linspace(-m, m, 11)
-    uu = np.stack(np.meshgrid(u, u), axis=-1).reshape(-1, 2)
-    uu = uu[np.einsum("ij,ij->i", uu, uu) <= m * m + 1e-9]
-    cand = s[:2] + uu @ lxy.T
-    d, g, _, _ = _direction_rows(esdf, cand)
-    gn = np.hypot(g[:, 0], g[:, 1])
-    good = gn >= cfg.min_grad_norm
-    if not np.any(good):
-        return s, P, "flat", math.inf
-    cand, d, g, gn = cand[good], d[good], g[good], gn[good]
-    q = cand - (d / gn)[:, None] * (g / gn[:, None])  # one Newton step onto the surface
-    dq, gq, aq, _ = _direction_rows(esdf, q)
-    ipxy = np.linalg.inv(pxy + 1e-12 * np.eye(2))
-    e = q - s[:2]
-    res_a = np.where(np.isnan(aq), 0.0, (aq - s[2] - fa + np.pi) % (2 * np.pi) - np.pi)
-    cost = np.einsum("ij,jk,ik->i", e, ipxy, e) + dq * dq / (cfg.sigma_d**2 + 1e-12) \
-        + np.where(np.isnan(aq), 0.0, res_a * res_a / (cfg.sigma_f**2 + P[2, 2]))
-    best = int(np.argmin(cost))
-    # how much the normal varies over the plausible contact points of this face (prior-weighted,
-    # direction within the gate): a curved or interpolated normal field measures the heading less
-    mahal = np.einsum("ij,jk,ik->i", e, ipxy, e)
-    face = ~np.isnan(aq) & (np.abs(res_a) <= cfg.direction_gate)
-    var_n = 0.0
-    if cfg.normal_spread and np.count_nonzero(face) > 1:
-        w = np.exp(-0.5 * (mahal[face] - mahal[face].min()))
-        w /= w.sum()
-        ra = res_a[face]
-        var_n = float(w @ (ra - w @ ra) ** 2)
-    x0 = s.copy()
-    x = s.copy()
-    x[:2] = q[best]
-    rvar = np.array([cfg.sigma_d**2, cfg.sigma_f**2 + var_n])
-    H = K = r = None
-    use_dir = False
-    for _ in range(cfg.contact_iterations):
-        dd, gg, aa, da = _direction_rows(esdf, x[None, :2])
-        if math.hypot(float(gg[0, 0]), float(gg[0, 1])) < cfg.min_grad_norm:
-            break
-        res = float((aa[0] - x[2] - fa + np.pi) % (2 * np.pi) - np.pi) if not np.isnan(aa[0]) else math.nan
-        use_dir = math.isfinite(res) and abs(res) <= cfg.direction_gate
-        rows = 2 if use_dir else 1
-        H = np.zeros((rows, dim))
-        H[0, :2] = gg[0]
-        r = np.array([float(dd[0])] + ([res] if use_dir else []))
-        if use_dir:
-            if cfg.normal_jacobian:
-                H[1, :2] = da[0]
-            H[1, 2] = -1.0
-        R = np.diag(rvar[:rows])
-        S = H @ P @ H.T + R
-        K = np.linalg.solve(S, H @ P).T
-        x = x0 + K @ (-r - H @ (x0 - x))
-    if H is None or K is None:
-        return s, P, "flat", math.inf
-    # the MAP cost at the solution: prior Mahalanobis plus whitened residuals
-    dd, _, aa, _ = _direction_rows(esdf, x[None, :2])
-    rr = [float(dd[0]) ** 2 / rvar[0]]
-    if use_dir and not np.isnan(aa[0]):
-        ra = float((aa[0] - x[2] - fa + np.pi) % (2 * np.pi) - np.pi)
-        rr.append(ra * ra / rvar[1])
-    dx = x - x0
-    try:
-        prior = float(dx @ np.linalg.solve(P, dx))
-    except np.linalg.LinAlgError:
-        prior = float(dx @ np.linalg.pinv(P) @ dx)
-    cost = prior + sum(rr)
-    if cost > cfg.contact_gate:
-        return s, P, "gated", cost
-    ikh = np.eye(dim) - K @ H
-    R = np.diag(rvar[:H.shape[0]])
-    P = ikh @ P @ ikh.T + K @ R @ K.T
-    return x, 0.5 * (P + P.T), "used", cost

@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -43,7 +43,8 @@ from graphbounce.errors import ConfigError, RunError
 from graphbounce.estimate import Estimate
 from graphbounce.contacts import resolve_contacts
 from graphbounce.detection import DetectionConfig
-from graphbounce.filters.common import calibrated_noise, compose_increments, contact_steps, odometry_steps, slip_corrected_steps
+from graphbounce.filters.common import (HEADING_SOURCES, calibrated_noise, compose_increments, contact_steps, fuse_heading, odometry_steps,
+                                        slip_corrected_steps)
 from graphbounce.filters.resampling import effective_sample_size, systematic_resample
 from graphbounce.run import Contacts, Run
 
@@ -70,6 +71,16 @@ class PFConfig:
         slip_window_mode: "auto" (a window ends when its slip tail, the mean over the last 0.06 s, is slower into the obstacle than
             ``slip_speed``) or "fixed" (always ``slip_window``).
         slip_speed: that speed (m/s).
+        slip_span: the "auto" mode's averaging span (s): a window closes when the mean speed into the
+            obstacle over its last ``slip_span`` s (at least 3 odometry steps) is below ``slip_speed``
+            (:class:`graphbounce.core.impact.SlipTail`); the filters' own, not the smoother's ``impact_close_span``.
+        heading_source: "auto", "wheels" or "gyro" (:data:`graphbounce.filters.common.HEADING_SOURCES`):
+            with "wheels" the odometry heading comes from the wheels and the IMU yaw rate replaces its
+            increments (yaw process noise: the gyro's measured white density per time, nothing per
+            distance; the heading-rate bias state then models the gyro bias); "gyro" keeps the odometry
+            heading (it integrates the gyro already); "auto" is resolved by
+            :func:`graphbounce.methods.localize` with the smoother's detector (a direct call keeps the
+            odometry heading).
         slip_inflation: the removed motion becomes prediction noise along the contact normal (its
             size as 1-sigma): the removal is right for slip, wrong for true motion.
         yaw_bias_sigma: 1-sigma of a per-particle heading-rate bias drawn at the start (rad/s; pose
@@ -111,6 +122,8 @@ class PFConfig:
     slip_window: float = 0.3
     slip_window_mode: str = "auto"
     slip_speed: float = 0.03
+    slip_span: float = 0.06
+    heading_source: str = "auto"
     slip_inflation: bool = True
     yaw_bias_sigma: float = 0.002
     yaw_bias_jitter: float = 0.0003
@@ -158,6 +171,8 @@ class PFConfig:
         checks.nonnegative(self, "slip_window", unit="s")
         checks.one_of(self, "slip_window_mode", WINDOW_MODES)
         checks.nonnegative(self, "slip_speed", unit="m/s")
+        checks.positive(self, "slip_span", unit="s")
+        checks.one_of(self, "heading_source", HEADING_SOURCES)
         checks.nonnegative(self, "robust_floor")
         checks.nonnegative(self, "yaw_bias_jitter", unit="rad/s")
         checks.nonnegative(self, "yaw_scale_sigma", "yaw_scale_jitter", "scale_sigma", "scale_jitter")
@@ -272,7 +287,7 @@ def localize_pf(
     resolved = resolve_contacts(run, cfg.contact_source, contacts, detection)
     cts = resolved.contacts
     t_start = time.perf_counter()
-    steps = odometry_steps(run)
+    steps, gyro = fuse_heading(run, odometry_steps(run), cfg.heading_source)
     n = len(steps)
     npart = cfg.n_particles
     pose_state = cfg.state == "pose"
@@ -282,8 +297,8 @@ def localize_pf(
     order = np.argsort(cidx, kind="stable")
     cidx, cdir = cidx[order], cdir[order]
     ctimes = np.asarray(cts.t, dtype=float)[keep][order] if len(cts) else np.zeros(0)
-    slip = slip_corrected_steps(steps, np.asarray(run.odom.pose, dtype=float)[:, 2], ctimes, cdir, cfg.slip_window,
-                                cfg.slip_window_mode, cfg.slip_speed)
+    yaw = float(np.asarray(run.odom.pose, dtype=float)[0, 2]) + np.cumsum(steps.delta[:, 2])
+    slip = slip_corrected_steps(steps, yaw, ctimes, cdir, cfg.slip_window, cfg.slip_window_mode, cfg.slip_speed, cfg.slip_span)
     delta, slip_steps = slip.delta, slip.changed
     # removed slip as 1-sigma noise along the normal (body frame of the step's start), per step
     slip_n = (np.sqrt(slip.var)[:, None] * slip.normal).astype(np.float32) if cfg.slip_inflation and slip.changed else None
@@ -294,6 +309,8 @@ def localize_pf(
     if dr is not None:
         dmap[1:] = np.diff(dr[:, :2], axis=0)
     noise, measured = calibrated_noise(run, cfg.noise, cfg.noise_calibration, cfg.measured_distance_factor)
+    if gyro is not None:
+        noise = replace(noise, yaw_per_sqrt_m=0.0, yaw_per_sqrt_s=gyro.density)
     sxy32 = (np.sqrt(noise.position_cov(steps.dist, steps.dt)[:, 0, 0]) * cfg.noise_scale).astype(np.float32)
     syaw32 = (np.sqrt(noise.yaw_var(steps.dist, steps.dt)) * cfg.noise_scale).astype(np.float32)
     dmap32 = dmap.astype(np.float32)
@@ -473,6 +490,8 @@ def localize_pf(
             "snapshots": snapshots,
             "contact_source": cts.source,
             "slip_corrected_steps": int(slip_steps),
+            "heading": {"source": cfg.heading_source, "gyro_fused": gyro is not None,
+                        "gyro_density": gyro.density if gyro is not None else None},
             "process_noise": {"xy_per_sqrt_m": noise.xy_per_sqrt_m, "xy_per_sqrt_s": noise.xy_per_sqrt_s,
                               "yaw_per_sqrt_m": noise.yaw_per_sqrt_m, "yaw_per_sqrt_s": noise.yaw_per_sqrt_s,
                               "calibration": cfg.noise_calibration if measured is not None else "profile",
