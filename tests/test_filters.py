@@ -568,3 +568,136 @@ def test_pose_ekf_on_paper_localization_seeds() -> None:
     j, s = np.array(out["joint"]), np.array(out["sequential"])
     assert np.median(j[:, 0]) < 0.4 and np.median(j[:, 0]) <= np.median(s[:, 0]) + 0.05, (j, s)
     assert j[:, 1].mean() < 6.0 and s[:, 1].mean() > 20.0, (j, s)
+
+
+# --- gyro fusion, the contact gate's dof, the filters' own slip span ---------------------------------
+
+
+def _gyro_run(scale: float = 1.05, bias: float = 0.001, noise: float = 0.0005, seed: int = 0) -> tuple[Run, np.ndarray]:
+    """20 s of turning (true yaw rate 0.3 sin(0.5 t) rad/s) at 50 Hz odometry whose wheel heading
+    over-reads rotation by ``scale``, with a 400 Hz gyro (true rate + ``bias`` + white noise of
+    ``noise`` rad/s per sample). Returns the run and the true yaw at the odometry stamps."""
+    rng = np.random.default_rng(seed)
+    to = np.arange(0.0, 20.0 + 1e-9, 0.02)
+    ti = np.arange(0.0, 20.0 + 1e-9, 1.0 / 400.0)
+    yaw_true = 0.6 * (1.0 - np.cos(0.5 * to))  # integral of 0.3 sin(0.5 t)
+    pose = np.column_stack([0.2 * to, np.zeros_like(to), scale * yaw_true])
+    gyro = np.zeros((ti.size, 3))
+    gyro[:, 2] = 0.3 * np.sin(0.5 * ti) + bias + noise * rng.standard_normal(ti.size)
+    run = Run(odom=OdomSeries(t=T0 + to, pose=pose, twist=np.zeros((to.size, 3))),
+              imu=ImuSeries(t=T0 + ti, acc=np.zeros((ti.size, 3)), gyro=gyro),
+              initial_pose=np.zeros(3), initial_cov=np.diag([0.01, 0.01, 1e-4]))
+    return run, yaw_true
+
+
+def test_gyro_heading_replaces_the_wheel_yaw_increments_by_the_integrated_gyro() -> None:
+    """With a wheel heading 5 % over-reading rotation, the fused increments follow the gyro: their
+    sum is the true yaw change plus bias x time (the wheel one is 5 % off), each step's increment is
+    the gyro's integral over that step (not the neighbour's), and the measured white density is the
+    simulated one (0.0005 rad/s per 400 Hz sample = 2.5e-5 rad/sqrt(s)). Not fused for "gyro"."""
+    from graphbounce.filters.common import fuse_heading, odometry_steps
+
+    run, yaw_true = _gyro_run()
+    steps = odometry_steps(run)
+    fused, gh = fuse_heading(run, steps, "wheels")
+    assert gh is not None and gh.covered == len(steps) - 1
+    true_inc = np.diff(yaw_true)
+    assert np.sum(steps.delta[1:, 2]) - yaw_true[-1] == pytest.approx(0.05 * yaw_true[-1], abs=1e-9)  # the wheels' 5 %
+    assert np.sum(fused.delta[1:, 2]) == pytest.approx(yaw_true[-1] + 0.001 * 20.0, abs=2e-4)
+    # per step: true increment + bias dt, within the noise of ~8 gyro samples (2.5e-5 * sqrt(0.02) = 3.5e-6 rad)
+    resid = fused.delta[1:, 2] - true_inc - 0.001 * 0.02
+    assert np.max(np.abs(resid)) < 3e-5 and np.std(resid) < 6e-6
+    assert np.abs(np.corrcoef(fused.delta[2:, 2] - true_inc[1:], true_inc[:-1])[0, 1]) < 0.2  # no step shift
+    assert gh.density == pytest.approx(2.5e-5, rel=0.15)
+    assert np.array_equal(fused.delta[:, :2], steps.delta[:, :2])  # translation stays the wheels'
+    same, none = fuse_heading(run, steps, "gyro")
+    assert none is None and same is steps
+    with pytest.raises(ConfigError):
+        PFConfig(heading_source="imu")
+    with pytest.raises(ConfigError):
+        EKFConfig(heading_source="wheel")
+
+
+def test_gyro_fusion_improves_both_filters_on_a_wheel_heading_robot() -> None:
+    """The zoo's turtlebot3 profile (wheel heading, yaw scale error) in the room, seed 0: fusing the
+    IMU yaw rate (``heading_source="wheels"``, what ``methods.localize`` detects for it) makes the
+    PF's ratio to dead reckoning 0.33 instead of 0.49 and the EKF's 0.43 instead of 0.66, with the
+    heading error smaller and the NEES (2 dof) still consistent."""
+    from graphbounce.contacts import resolve_contacts
+    from graphbounce.core.maps import load_map
+    from graphbounce.evaluation import evaluate_estimate
+    from graphbounce.methods import localize
+    from graphbounce.sim import default_map_path
+    from graphbounce.sim.robots import PROFILES
+    from graphbounce.sim.scenarios import TourConfig, run_scenario
+
+    run = run_scenario("bump-tour", 0, map_path=default_map_path(), robot=PROFILES["turtlebot3"],
+                       tour=TourConfig(bumps=6, close_passes=2, radius=5.0))
+    esdf = build_esdf(load_map(run.meta["map"]), robot_radius=float(run.meta["robot_radius"]))
+    c = resolve_contacts(run).contacts
+    dr = evaluate_estimate(localize_dead_reckoning(run), run.ground_truth).stats["rmse"]
+    got = {}
+    for hs in ("gyro", "wheels"):
+        pf = evaluate_estimate(localize_pf(run, esdf, PFConfig(heading_source=hs), np.random.default_rng(0), contacts=c), run.ground_truth)
+        ekf = evaluate_estimate(localize_ekf(run, esdf, EKFConfig(heading_source=hs), contacts=c), run.ground_truth)
+        got[hs] = (pf.stats["rmse"] / dr, pf.heading["rmse"], pf.nees["mean"], ekf.stats["rmse"] / dr, ekf.heading["rmse"], ekf.nees["mean"])
+    g, w = got["gyro"], got["wheels"]
+    assert w[0] < 0.38 and g[0] > 0.45, got  # PF ratio
+    assert w[3] < 0.48 and g[3] > 0.6, got  # EKF ratio
+    assert w[1] < 0.85 * g[1] and w[4] < 0.7 * g[4], got  # heading RMSE (rad)
+    assert 0.5 < w[2] < 4.0 and 0.5 < w[5] < 4.0, got  # NEES (2 dof) stays in a loose band around 2
+    assert localize(run, esdf, "pf", {"seed": 0}).extras["heading"]["gyro_fused"]  # auto detects the wheel heading
+
+
+def test_ekf_contact_gate_counts_the_measurement_rows() -> None:
+    """A contact 0.125 m behind the east wall (position sigma 2 cm, sigma_d 3 cm): its cost is 12.0
+    whichever rows it has. With a force direction that names no face (90 deg off) only the distance
+    row remains: 1 dof, gate 10.83 (99.9 %): not applied. With the matching direction (2 rows, gate
+    13.82) it is applied. A gate fixed at the 2-dof value would apply both."""
+    from graphbounce.filters.ekf_contact import _joint_contact_once, contact_gate
+
+    assert contact_gate(0.999, 1) == pytest.approx(10.828, abs=1e-3)
+    assert contact_gate(0.999, 2) == pytest.approx(13.816, abs=1e-3)
+    esdf = _wall_world()
+    s = np.array([9.7 - 0.125, 2.0, 0.0])
+    P = np.diag([0.02**2, 0.02**2, 0.01**2])
+    cfg = EKFConfig(contact_inflation=False)
+    x1, P1, st1, c1, dof1 = _joint_contact_once(esdf, s, P, np.array([0.0, -1.0]), cfg)
+    x2, P2, st2, c2, dof2 = _joint_contact_once(esdf, s, P, np.array([-1.0, 0.0]), cfg)
+    assert (dof1, dof2) == (1, 2)
+    assert c1 == pytest.approx(0.125**2 / (0.02**2 + 0.03**2), rel=0.02) and c2 == pytest.approx(c1, rel=0.02)
+    assert st1 == "gated" and np.array_equal(x1, s) and np.array_equal(P1, P)
+    assert st2 == "used" and abs(x2[0] - (9.575 + 0.125 * 0.02**2 / 0.0013)) < 2e-3
+    assert 12.0 > contact_gate(cfg.contact_gate_prob, 1) and 12.0 < contact_gate(cfg.contact_gate_prob, 2)
+    for bad in (0.0, 1.0, 1.5):
+        with pytest.raises(ConfigError, match="contact_gate_prob"):
+            EKFConfig(contact_gate_prob=bad)
+
+
+def test_filters_slip_span_is_their_own_and_validated() -> None:
+    """``slip_span`` reaches the window rule: wheels that keep slipping at 0.05 m/s for 0.1 s and then
+    creep at 0.02 m/s. The slip tail over 0.06 s closes the window once the creep fills it; over
+    0.3 s it still averages the slip in and keeps removing the creep (more removed, later close).
+    Both filter configs carry it (default 0.06 s) and reject non-positive spans."""
+    from graphbounce.filters.common import odometry_steps, slip_corrected_steps
+
+    rate = 100.0
+    n = 101
+    t = T0 + np.arange(n) / rate
+    v = np.where(np.arange(n) / rate < 0.1, 0.05, 0.02)
+    x = np.concatenate([[0.0], np.cumsum(v[1:] / rate)])
+    pose = np.column_stack([x, np.zeros(n), np.zeros(n)])
+    run = Run(odom=OdomSeries(t=t, pose=pose, twist=np.zeros((n, 3))),
+              imu=ImuSeries(t=np.zeros(0), acc=np.zeros((0, 3)), gyro=np.zeros((0, 3))), initial_pose=np.zeros(3))
+    steps = odometry_steps(run)
+    f = np.array([[-1.0, 0.0]])  # the wall ahead (+x) pushes back
+    short = slip_corrected_steps(steps, pose[:, 2], np.array([t[0]]), f, 0.8, "auto", 0.03, 0.06)
+    long_ = slip_corrected_steps(steps, pose[:, 2], np.array([t[0]]), f, 0.8, "auto", 0.03, 0.3)
+    (_, end_s, rem_s), (_, end_l, rem_l) = short.windows[0], long_.windows[0]
+    assert end_s - T0 == pytest.approx(0.15, abs=0.021)  # 0.1 s of slip, then 0.06 s of creep averages < 0.03 m/s
+    assert end_l - end_s > 0.1 and rem_l > rem_s + 0.002
+    for cls in (PFConfig, EKFConfig):
+        assert cls().slip_span == 0.06
+        for bad in (0.0, -0.1, float("nan")):
+            with pytest.raises(ConfigError, match="slip_span"):
+                cls(slip_span=bad)
