@@ -22,7 +22,7 @@ Both remove wheel slip after a contact from the odometry (``slip_window``, see
 The update is the standard (single-linearisation) EKF step; ``iterations > 1`` gives an iterated
 EKF (not in the paper) for experiments. Covariance is reported at every odometry step.
 
-The pose state's contact (default ``contact_update="joint"``, :func:`joint_contact_update`) is one
+The pose state's contact (default ``contact_update="joint"``, :mod:`graphbounce.filters.ekf_contact`) is one
 2-D measurement (distance and direction), linearised on the face whose normal agrees with the
 measured force direction (searched over the prediction's position ellipse, so that a prediction
 whose nearest surface is another wall is not snapped onto it), iterated, and applied only when its
@@ -112,16 +112,11 @@ class EKFConfig:
         slip_window_mode: "auto" (a window ends when its slip tail, the mean over the last 0.06 s, is slower into the obstacle than
             ``slip_speed``) or "fixed" (always ``slip_window``).
         slip_speed: that speed (m/s).
-        slip_span: the "auto" mode's averaging span (s): a window closes when the mean speed into the
-            obstacle over its last ``slip_span`` s (at least 3 odometry steps) is below ``slip_speed``
-            (:class:`graphbounce.core.impact.SlipTail`); the filters' own, not the smoother's ``impact_close_span``.
-        heading_source: "auto", "wheels" or "gyro" (:data:`graphbounce.filters.common.HEADING_SOURCES`):
-            with "wheels" the odometry heading comes from the wheels and the IMU yaw rate replaces its
-            increments (yaw process noise: the gyro's measured white density per time, nothing per
-            distance; the heading-rate bias state then models the gyro bias); "gyro" keeps the odometry
-            heading (it integrates the gyro already); "auto" is resolved by
-            :func:`graphbounce.methods.localize` with the smoother's detector (a direct call keeps the
-            odometry heading).
+        slip_span: the "auto" mode's averaging span (s), as :class:`graphbounce.filters.pf.PFConfig`'s.
+        heading_source: "auto", "wheels" (fuse the IMU yaw rate) or "gyro" (keep the odometry heading),
+            as :class:`graphbounce.filters.pf.PFConfig`'s. Default "gyro": with the gyro fused the
+            heading-rate bias is observed by the contacts alone, and on held-out zoo runs whose wheel
+            heading is precise the EKF estimated it wrongly (docs/filters_zoo.md); "auto" or "wheels" fuse it.
         slip_inflation: the removed motion's square becomes process variance along the contact
             normal (pose state): the removal is right for slip, wrong for true motion.
         contact_source: where contacts come from when none are given (see graphbounce.contacts.resolve_contacts).
@@ -156,7 +151,7 @@ class EKFConfig:
     slip_window_mode: str = "auto"
     slip_speed: float = 0.03
     slip_span: float = 0.06
-    heading_source: str = "auto"
+    heading_source: str = "gyro"
     slip_inflation: bool = True
     contact_source: str = "auto"
 
