@@ -8,6 +8,7 @@ do not load gtsam).
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, replace
 from typing import Any, Mapping
@@ -69,12 +70,23 @@ def _options(options: LocalizeOptions | Mapping[str, Any] | None) -> LocalizeOpt
 
 def _filter_heading(run: Run, cfg: Any) -> Any:
     """A filter config (EKF or PF) with ``heading_source="auto"`` resolved by the smoother's detector
-    (:func:`graphbounce.smoother.gyro.detect_heading_source`: "wheels" fuses the IMU yaw rate)."""
+    (:func:`graphbounce.smoother.gyro.detect_heading_source`: "wheels" fuses the IMU yaw rate) and,
+    with ``gyro_bias_fit``, the gyro bias and the bias state's prior from its fitted offset (see
+    :class:`graphbounce.filters.pf.PFConfig`)."""
     if cfg.heading_source != "auto":
         return cfg
     from graphbounce.smoother.gyro import detect_heading_source
 
-    return replace(cfg, heading_source="wheels" if detect_heading_source(run.odom, run.imu).source == "wheels" else "gyro")
+    hs = detect_heading_source(run.odom, run.imu)
+    if hs.source != "wheels":
+        return replace(cfg, heading_source="gyro")
+    if not (cfg.gyro_bias_fit and math.isfinite(hs.bias_offset) and math.isfinite(hs.bias_offset_sigma)):
+        return replace(cfg, heading_source="wheels")
+    # the wheel yaw rate carries no gyro bias: the fitted offset (wheel minus gyro) is minus the bias
+    sigma = cfg.yaw_bias_sigma
+    if abs(hs.bias_offset) > max(5.0 * hs.bias_offset_sigma, 3e-4):
+        sigma = min(sigma, max(3.0 * hs.bias_offset_sigma, 3e-4))
+    return replace(cfg, heading_source="wheels", gyro_bias=-hs.bias_offset, yaw_bias_sigma=sigma)
 
 
 def localize(run: Run, esdf: ESDF, method: str, options: LocalizeOptions | Mapping[str, Any] | None = None) -> Estimate:

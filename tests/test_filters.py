@@ -701,3 +701,34 @@ def test_filters_slip_span_is_their_own_and_validated() -> None:
         for bad in (0.0, -0.1, float("nan")):
             with pytest.raises(ConfigError, match="slip_span"):
                 cls(slip_span=bad)
+
+
+def test_wheel_heading_gyro_bias_comes_from_the_runs_wheel_minus_gyro_offset() -> None:
+    """methods.localize resolves ``heading_source="auto"``: a wheel heading (5 % yaw scale error,
+    gyro bias 0.001 rad/s) is fused, with the gyro bias from the fitted wheel-minus-gyro offset
+    (within 1e-4 of the truth; subtracted, the fused heading over 20 s has no drift left: a wrong
+    sign would leave 0.04 rad) and the bias state's prior narrowed to the fit's 3e-4 floor. An
+    odometry heading that integrates the gyro (bias included) is kept. ``gyro_bias_fit=False``
+    fuses without the fit."""
+    from graphbounce.filters.common import fuse_heading, odometry_steps
+    from graphbounce.methods import _filter_heading
+
+    run, yaw_true = _gyro_run(scale=1.05, bias=0.001)
+    for cfg in (PFConfig(), EKFConfig()):
+        got = _filter_heading(run, cfg)
+        assert got.heading_source == "wheels"
+        assert abs(got.gyro_bias - 0.001) < 1e-4 and got.yaw_bias_sigma == pytest.approx(3e-4), (got.gyro_bias, got.yaw_bias_sigma)
+        off = _filter_heading(run, replace(cfg, gyro_bias_fit=False))
+        assert off.heading_source == "wheels" and off.gyro_bias == 0.0 and off.yaw_bias_sigma == cfg.yaw_bias_sigma
+    fused, _ = fuse_heading(run, odometry_steps(run), "wheels", got.gyro_bias)
+    assert abs(np.sum(fused.delta[1:, 2]) - yaw_true[-1]) < 2e-3
+    # the odometry heading integrating this gyro: not fused, prior unchanged
+    ti, wz = run.imu.t, run.imu.gyro[:, 2]
+    cum = np.concatenate([[0.0], np.cumsum(0.5 * (wz[1:] + wz[:-1]) * np.diff(ti))])
+    pose = run.odom.pose.copy()
+    pose[:, 2] = np.interp(run.odom.t, ti, cum)
+    gyro_odom = replace(run, odom=OdomSeries(t=run.odom.t, pose=pose, twist=run.odom.twist))
+    kept = _filter_heading(gyro_odom, PFConfig())
+    assert kept.heading_source == "gyro" and kept.gyro_bias == 0.0 and kept.yaw_bias_sigma == PFConfig().yaw_bias_sigma
+    with pytest.raises(ConfigError, match="gyro_bias"):
+        PFConfig(gyro_bias=2.0)

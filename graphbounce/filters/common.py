@@ -186,15 +186,15 @@ class GyroHeading:
     covered: int
 
 
-def gyro_heading(run: Run, steps: OdometrySteps, min_density: float = 1e-5) -> GyroHeading | None:
-    """Yaw increments from the IMU gyro (z) of ``run`` over each odometry interval (trapezoidal
-    integral, ``base_link`` yaw rate in rad/s), and the gyro's white noise density (robust second
+def gyro_heading(run: Run, steps: OdometrySteps, bias: float = 0.0, min_density: float = 1e-5) -> GyroHeading | None:
+    """Yaw increments from the IMU gyro (z) of ``run``, less ``bias`` (rad/s), over each odometry
+    interval (trapezoidal integral, ``base_link`` yaw rate in rad/s), and the gyro's white noise density (robust second
     differences, :func:`graphbounce.core.noise.white_scale`, times sqrt of the median sample period;
     at least ``min_density``). None when the run has fewer than 32 IMU samples."""
     ti = np.asarray(run.imu.t, dtype=float)
     if ti.size < 32:
         return None
-    wz = np.asarray(run.imu.gyro, dtype=float)[:, 2]
+    wz = np.asarray(run.imu.gyro, dtype=float)[:, 2] - bias
     ok = np.isfinite(wz) & np.isfinite(ti)
     ti, wz = ti[ok], wz[ok]
     if ti.size < 32:
@@ -210,12 +210,12 @@ def gyro_heading(run: Run, steps: OdometrySteps, min_density: float = 1e-5) -> G
     return GyroHeading(dyaw=dyaw, density=density, covered=int(inside.sum()))
 
 
-def fuse_heading(run: Run, steps: OdometrySteps, source: str) -> tuple[OdometrySteps, GyroHeading | None]:
-    """``steps`` with the gyro's yaw increments when ``source`` is "wheels" (and the run has an IMU),
-    else unchanged; and the :class:`GyroHeading` used (None: not fused)."""
+def fuse_heading(run: Run, steps: OdometrySteps, source: str, bias: float = 0.0) -> tuple[OdometrySteps, GyroHeading | None]:
+    """``steps`` with the gyro's yaw increments (its yaw rate less ``bias`` rad/s) when ``source`` is
+    "wheels" (and the run has an IMU), else unchanged; and the :class:`GyroHeading` used (None: not fused)."""
     if source != "wheels":
         return steps, None
-    gh = gyro_heading(run, steps)
+    gh = gyro_heading(run, steps, bias)
     if gh is None:
         return steps, None
     delta = steps.delta.copy()

@@ -67,6 +67,10 @@ class EKFConfig:
         measured_distance_factor: that factor.
         yaw_bias_sigma: pose state: prior 1-sigma of a heading-rate bias state (rad/s; a gyro
             bias; 0: no such state).
+        gyro_bias: the IMU yaw-rate bias subtracted before the gyro is integrated (rad/s), as
+            :class:`graphbounce.filters.pf.PFConfig`'s.
+        gyro_bias_fit: the gyro bias and the bias state's prior from the run's own fit on a detected
+            wheel heading, as :class:`graphbounce.filters.pf.PFConfig`'s.
         yaw_scale_sigma: pose state: prior 1-sigma of a yaw-increment scale error state (fraction;
             wheel-derived heading; 0: none).
         scale_sigma: pose state: prior 1-sigma of a translation scale error state (fraction; 0: none).
@@ -114,9 +118,7 @@ class EKFConfig:
         slip_speed: that speed (m/s).
         slip_span: the "auto" mode's averaging span (s), as :class:`graphbounce.filters.pf.PFConfig`'s.
         heading_source: "auto", "wheels" (fuse the IMU yaw rate) or "gyro" (keep the odometry heading),
-            as :class:`graphbounce.filters.pf.PFConfig`'s. Default "gyro": with the gyro fused the
-            heading-rate bias is observed by the contacts alone, and on held-out zoo runs whose wheel
-            heading is precise the EKF estimated it wrongly (docs/filters_zoo.md); "auto" or "wheels" fuse it.
+            as :class:`graphbounce.filters.pf.PFConfig`'s.
         slip_inflation: the removed motion's square becomes process variance along the contact
             normal (pose state): the removal is right for slip, wrong for true motion.
         contact_source: where contacts come from when none are given (see graphbounce.contacts.resolve_contacts).
@@ -126,6 +128,8 @@ class EKFConfig:
     noise_calibration: str = "measured"
     measured_distance_factor: float = 0.25
     yaw_bias_sigma: float = 0.002
+    gyro_bias: float = 0.0
+    gyro_bias_fit: bool = True
     yaw_scale_sigma: float = 0.01
     scale_sigma: float = 0.0
     state: str = "pose"
@@ -151,7 +155,7 @@ class EKFConfig:
     slip_window_mode: str = "auto"
     slip_speed: float = 0.03
     slip_span: float = 0.06
-    heading_source: str = "gyro"
+    heading_source: str = "auto"
     slip_inflation: bool = True
     contact_source: str = "auto"
 
@@ -185,6 +189,8 @@ class EKFConfig:
         checks.one_of(self, "noise_calibration", ("measured", "profile"))
         checks.nonnegative(self, "measured_distance_factor", "yaw_scale_sigma", "scale_sigma")
         checks.nonnegative(self, "yaw_bias_sigma", unit="rad/s")
+        checks.in_range(self, "gyro_bias", -1.0, 1.0, unit="rad/s")
+        checks.flag(self, "gyro_bias_fit")
         checks.instance(self, "noise", OdometryNoise)
 
 
@@ -263,7 +269,7 @@ def localize_ekf(
     cts = resolved.contacts
     t_start = time.perf_counter()
     start = initial_pose(run)
-    steps, gyro = fuse_heading(run, odometry_steps(run), cfg.heading_source)
+    steps, gyro = fuse_heading(run, odometry_steps(run), cfg.heading_source, cfg.gyro_bias)
     n = len(steps)
     cidx, keep = contact_steps(steps.t, cts, cfg.max_contact_gap)
     cdir = unit_rows(np.asarray(cts.direction, dtype=float).reshape(-1, 2)[keep]) if len(cts) else np.zeros((0, 2))
@@ -281,7 +287,8 @@ def localize_ekf(
     process = {"xy_per_sqrt_m": noise.xy_per_sqrt_m, "xy_per_sqrt_s": noise.xy_per_sqrt_s, "yaw_per_sqrt_m": noise.yaw_per_sqrt_m,
                "yaw_per_sqrt_s": noise.yaw_per_sqrt_s, "calibration": cfg.noise_calibration if measured is not None else "profile",
                "measured": measured}
-    heading = {"source": cfg.heading_source, "gyro_fused": gyro is not None, "gyro_density": gyro.density if gyro is not None else None}
+    heading = {"source": cfg.heading_source, "gyro_fused": gyro is not None, "gyro_density": gyro.density if gyro is not None else None,
+               "gyro_bias": cfg.gyro_bias, "yaw_bias_sigma": cfg.yaw_bias_sigma}
     q = noise.position_cov(steps.dist, steps.dt)[:, 0, 0]
     n_at = np.bincount(cidx, minlength=n) if cidx.size else np.zeros(n, dtype=np.int64)
     drops = {f"no odometry within max_contact_gap ({cfg.max_contact_gap} s)": int((~keep).sum())}

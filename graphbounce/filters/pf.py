@@ -85,6 +85,16 @@ class PFConfig:
             size as 1-sigma): the removal is right for slip, wrong for true motion.
         yaw_bias_sigma: 1-sigma of a per-particle heading-rate bias drawn at the start (rad/s; pose
             state; 0: none): the odometry heading's drift with time (a gyro bias).
+        gyro_bias: the IMU yaw-rate bias subtracted before the gyro is integrated (rad/s;
+            ``heading_source`` "wheels").
+        gyro_bias_fit: with ``heading_source`` "auto", :func:`graphbounce.methods.localize` sets
+            ``gyro_bias`` from the run itself on a detected wheel heading: the wheel yaw rate carries
+            no gyro bias, so the constant offset of wheel minus gyro yaw rate fitted over the whole run
+            (the smoother's detector, :func:`graphbounce.smoother.gyro.detect_heading_source`) is minus
+            the bias; when that offset is significant (above 5 sigma and 3e-4 rad/s, the detector's
+            own test) the heading-rate bias state's prior 1-sigma becomes ``max(3 x its sigma, 3e-4)``
+            rad/s (3x: the residuals are not white), else it stays ``yaw_bias_sigma`` (the offset is
+            then ambiguous: an odometry heading that integrates the gyro carries its bias too).
         yaw_bias_jitter: 1-sigma added to each resampled particle's bias (rad/s).
         yaw_scale_sigma: 1-sigma of a per-particle yaw-increment scale error (fraction; pose state;
             0: none): heading drift with rotation (wheel-derived heading, gyro scale).
@@ -126,6 +136,8 @@ class PFConfig:
     heading_source: str = "auto"
     slip_inflation: bool = True
     yaw_bias_sigma: float = 0.002
+    gyro_bias: float = 0.0
+    gyro_bias_fit: bool = True
     yaw_bias_jitter: float = 0.0003
     yaw_scale_sigma: float = 0.01
     yaw_scale_jitter: float = 0.001
@@ -168,6 +180,8 @@ class PFConfig:
         checks.integer(self, "n_particles", "free_every", "chunk_steps", minimum=1)
         checks.positive(self, "noise_scale")
         checks.nonnegative(self, "yaw_bias_sigma", unit="rad/s")
+        checks.in_range(self, "gyro_bias", -1.0, 1.0, unit="rad/s")
+        checks.flag(self, "gyro_bias_fit")
         checks.nonnegative(self, "slip_window", unit="s")
         checks.one_of(self, "slip_window_mode", WINDOW_MODES)
         checks.nonnegative(self, "slip_speed", unit="m/s")
@@ -287,7 +301,7 @@ def localize_pf(
     resolved = resolve_contacts(run, cfg.contact_source, contacts, detection)
     cts = resolved.contacts
     t_start = time.perf_counter()
-    steps, gyro = fuse_heading(run, odometry_steps(run), cfg.heading_source)
+    steps, gyro = fuse_heading(run, odometry_steps(run), cfg.heading_source, cfg.gyro_bias)
     n = len(steps)
     npart = cfg.n_particles
     pose_state = cfg.state == "pose"
@@ -491,7 +505,8 @@ def localize_pf(
             "contact_source": cts.source,
             "slip_corrected_steps": int(slip_steps),
             "heading": {"source": cfg.heading_source, "gyro_fused": gyro is not None,
-                        "gyro_density": gyro.density if gyro is not None else None},
+                        "gyro_density": gyro.density if gyro is not None else None, "gyro_bias": cfg.gyro_bias,
+                        "yaw_bias_sigma": cfg.yaw_bias_sigma},
             "process_noise": {"xy_per_sqrt_m": noise.xy_per_sqrt_m, "xy_per_sqrt_s": noise.xy_per_sqrt_s,
                               "yaw_per_sqrt_m": noise.yaw_per_sqrt_m, "yaw_per_sqrt_s": noise.yaw_per_sqrt_s,
                               "calibration": cfg.noise_calibration if measured is not None else "profile",
