@@ -801,12 +801,23 @@ def test_heading_source_decided_online_or_taken_from_the_profile(sim: dict) -> N
     assert "first 1.5 s" in g["source"] and abs(g["used"] / density - 1.0) < 0.15
     assert live.segments[0].sm.cfg.odometry_noise.yaw_per_sqrt_s == g["used"]
     assert len(live.trajectory()[0]) == sum(x.topic == "/odom" for x in msgs)
-    # noise_measure off: the profile's gyro_noise, at once
+    # noise_measure and the standstill bias off: the profile's gyro_noise, at once
     live = LiveLocalizer(sim["esdf"], InMemoryTransport(InMemoryBus()), LiveConfig(),
-                         SmootherConfig(heading_source="wheels", noise_measure=False, gyro_noise=4e-4))
+                         SmootherConfig(heading_source="wheels", noise_measure=False, gyro_noise=4e-4, gyro_bias_standstill=False))
     live.estimation.start_segment(pose0, None, None, "argument")
     assert live.segments[0].sm is not None and live.segments[0].sm.cfg.odometry_noise.yaw_per_sqrt_s == 4e-4
     assert live.summary()["gyro_noise"]["used"] == 4e-4 and live.summary()["gyro_noise"]["source"].startswith("profile")
+    # noise_measure off, standstill bias on (localize_run measures it regardless): the window is held for the bias alone
+    live = LiveLocalizer(sim["esdf"], InMemoryTransport(InMemoryBus()), LiveConfig(gyro_noise_window=1.5),
+                         SmootherConfig(heading_source="wheels", noise_measure=False, gyro_noise=4e-4), initial_pose=pose0)
+    live.outputs.pubs = _local(InMemoryBus(), sim["esdf"]).outputs.pubs
+    live.estimation.start_segment(pose0, None, None, "argument")
+    assert live.segments[0].sm is None
+    _feed(live, msgs)
+    sm = live.segments[0].sm
+    assert sm.cfg.odometry_noise.yaw_per_sqrt_s == 4e-4 and live.summary()["gyro_noise"]["source"].startswith("profile")
+    b = live.summary()["gyro_bias_standstill"]
+    assert b is not None and abs(b["bias"] - 0.01) < 5e-4 and abs(sm.cfg.gyro_bias - 0.01) < 1e-3
     # from the profile: used at once, said so
     live = LiveLocalizer(sim["esdf"], InMemoryTransport(InMemoryBus()), LiveConfig(), SmootherConfig(heading_source="gyro"))
     live.estimation.start_segment(pose0, None, None, "argument")

@@ -99,7 +99,9 @@ class Estimation:
         self.gyro_noise: float | None = None  # measured (rad/sqrt(s)); None: the profile's
         self.gyro_bias: tuple[float, float] | None = None  # measured at standstill in the held window (rad/s: mean, sigma)
         self.gyro_noise_info: dict[str, Any] | None = None
-        self._calibrated = not (self.heading is None or (self.heading["used"] == "wheels" and self._measure_gyro))
+        # a wheel heading holds the first window to measure the gyro's noise and, where the robot stands still, its bias
+        wheels_measure = self._measure_gyro or (smoother_cfg.gyro_bias_standstill and bool(cfg.imu_topic))
+        self._calibrated = not (self.heading is None or (self.heading["used"] == "wheels" and wheels_measure))
         if self._calibrated and self.heading is not None and self.heading["used"] == "wheels":
             self.gyro_noise_info = {"used": smoother_cfg.gyro_noise, "source": "profile (smoother.gyro_noise; nothing measured)"}
         self._hold: list[tuple[str, float, Any, float]] = []  # samples held until the heading is decided
