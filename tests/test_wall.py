@@ -158,8 +158,9 @@ def test_full_slip_contacts_over_the_cost_gate_get_their_windows(full_slip_run):
     run, esdf = full_slip_run
     n = len(run.meta["contacts"])
     assert n == 3
-    est = localize_run(run, esdf, "isam2", SmootherConfig(impact_max_cost=0.0), covariance=False)
-    off = localize_run(run, esdf, "isam2", SmootherConfig(impact_window=0.0), covariance=False)
+    fixed = SmootherConfig(contact_normal_model="fixed")  # the normal factor's sigma fixed: only the windows differ
+    est = localize_run(run, esdf, "isam2", replace(fixed, impact_max_cost=0.0), covariance=False)
+    off = localize_run(run, esdf, "isam2", replace(fixed, impact_window=0.0), covariance=False)
     wins = est.extras["impact_windows"]
     assert len(wins) == n and all(w["removed_m"] > 0.008 for w in wins), wins
     assert off.extras["impact_windows"] == []
