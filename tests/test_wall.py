@@ -152,7 +152,8 @@ def test_full_slip_contacts_over_the_cost_gate_get_their_windows(full_slip_run):
     """Every contact over the hypothesis-cost gate (``impact_max_cost=0``: none passes it) still
     opens its window because the IMU saw the robot stop; 1 s after each impact the error along the
     wall normal is under 3 mm (without windows the slip leaves 8-23 mm), and the run's RMSE is
-    under 0.6 x the RMSE without windows (a long-slip profile is more accurate with windows)."""
+    under 0.6 x the RMSE without windows (a long-slip profile is more accurate with windows); the
+    normal factor's sigma is fixed in both so that only the windows differ."""
     from graphbounce.smoother.localize import localize_run
 
     run, esdf = full_slip_run
