@@ -69,18 +69,22 @@ def _options(options: LocalizeOptions | Mapping[str, Any] | None) -> LocalizeOpt
 
 
 def _filter_heading(run: Run, cfg: Any) -> Any:
-    """A filter config (EKF or PF) with ``heading_source="auto"`` resolved by the smoother's detector
-    (:func:`graphbounce.smoother.gyro.detect_heading_source`: "wheels" fuses the IMU yaw rate) and,
-    with ``gyro_bias_fit``, the gyro bias and the bias state's prior from its fitted offset (see
-    :class:`graphbounce.filters.pf.PFConfig`)."""
-    if cfg.heading_source != "auto":
+    """A filter config (EKF or PF) with its heading resolved (see :class:`graphbounce.filters.pf.PFConfig`).
+
+    ``heading_source="auto"`` is decided by the smoother's detector
+    (:func:`graphbounce.smoother.gyro.detect_heading_source`: "wheels" fuses the IMU yaw rate, else
+    "gyro"). On a wheel heading (explicit or detected) with ``gyro_bias`` None and ``gyro_bias_fit``,
+    the gyro bias is minus the detector's whole-run offset of wheel minus gyro yaw rate (offline:
+    the fit sees the whole run) and the bias state's prior narrows when that offset is significant;
+    a ``gyro_bias`` the user set wins over the fit."""
+    if cfg.heading_source == "gyro":
         return cfg
     from graphbounce.smoother.gyro import detect_heading_source
 
     hs = detect_heading_source(run.odom, run.imu)
-    if hs.source != "wheels":
+    if cfg.heading_source == "auto" and hs.source != "wheels":
         return replace(cfg, heading_source="gyro")
-    if not (cfg.gyro_bias_fit and math.isfinite(hs.bias_offset) and math.isfinite(hs.bias_offset_sigma)):
+    if cfg.gyro_bias is not None or not (cfg.gyro_bias_fit and math.isfinite(hs.bias_offset) and math.isfinite(hs.bias_offset_sigma)):
         return replace(cfg, heading_source="wheels")
     # the wheel yaw rate carries no gyro bias: the fitted offset (wheel minus gyro) is minus the bias
     sigma = cfg.yaw_bias_sigma

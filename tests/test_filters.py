@@ -620,9 +620,9 @@ def test_gyro_heading_replaces_the_wheel_yaw_increments_by_the_integrated_gyro()
 
 def test_gyro_fusion_improves_both_filters_on_a_wheel_heading_robot() -> None:
     """The zoo's turtlebot3 profile (wheel heading, yaw scale error) in the room, seed 0: fusing the
-    IMU yaw rate (``heading_source="wheels"``, what ``methods.localize`` detects for it) makes the
-    PF's ratio to dead reckoning 0.33 instead of 0.49 and the EKF's 0.43 instead of 0.66, with the
-    heading error smaller and the NEES (2 dof) still consistent."""
+    IMU yaw rate (``heading_source="wheels"``, what ``methods.localize`` detects for it) lowers both
+    filters' error ratio to dead reckoning below the bounds asserted (which the kept odometry
+    heading stays above), with the heading error smaller and the NEES (2 dof) still consistent."""
     from graphbounce.contacts import resolve_contacts
     from graphbounce.core.maps import load_map
     from graphbounce.evaluation import evaluate_estimate
@@ -719,7 +719,7 @@ def test_wheel_heading_gyro_bias_comes_from_the_runs_wheel_minus_gyro_offset() -
         assert got.heading_source == "wheels"
         assert abs(got.gyro_bias - 0.001) < 1e-4 and got.yaw_bias_sigma == pytest.approx(3e-4), (got.gyro_bias, got.yaw_bias_sigma)
         off = _filter_heading(run, replace(cfg, gyro_bias_fit=False))
-        assert off.heading_source == "wheels" and off.gyro_bias == 0.0 and off.yaw_bias_sigma == cfg.yaw_bias_sigma
+        assert off.heading_source == "wheels" and off.gyro_bias is None and off.yaw_bias_sigma == cfg.yaw_bias_sigma
     fused, _ = fuse_heading(run, odometry_steps(run), "wheels", got.gyro_bias)
     assert abs(np.sum(fused.delta[1:, 2]) - yaw_true[-1]) < 2e-3
     # the odometry heading integrating this gyro: not fused, prior unchanged
@@ -729,6 +729,73 @@ def test_wheel_heading_gyro_bias_comes_from_the_runs_wheel_minus_gyro_offset() -
     pose[:, 2] = np.interp(run.odom.t, ti, cum)
     gyro_odom = replace(run, odom=OdomSeries(t=run.odom.t, pose=pose, twist=run.odom.twist))
     kept = _filter_heading(gyro_odom, PFConfig())
-    assert kept.heading_source == "gyro" and kept.gyro_bias == 0.0 and kept.yaw_bias_sigma == PFConfig().yaw_bias_sigma
+    assert kept.heading_source == "gyro" and kept.gyro_bias is None and kept.yaw_bias_sigma == PFConfig().yaw_bias_sigma
     with pytest.raises(ConfigError, match="gyro_bias"):
         PFConfig(gyro_bias=2.0)
+
+
+def test_explicit_wheel_heading_gets_the_bias_fit_and_a_set_gyro_bias_wins() -> None:
+    """The whole-run bias fit applies to an explicit ``heading_source="wheels"`` as to a detected one
+    (gyro bias 0.001 rad/s recovered within 1e-4, prior narrowed); a ``gyro_bias`` the user set is
+    kept as given under "auto" and "wheels" (no fit, prior unchanged); "gyro" is never fitted."""
+    from graphbounce.methods import _filter_heading
+
+    run, _ = _gyro_run(scale=1.05, bias=0.001)
+    for cfg in (PFConfig(heading_source="wheels"), EKFConfig(heading_source="wheels")):
+        got = _filter_heading(run, cfg)
+        assert got.heading_source == "wheels" and abs(got.gyro_bias - 0.001) < 1e-4, got.gyro_bias
+        assert got.yaw_bias_sigma == pytest.approx(3e-4)
+        for source in ("auto", "wheels"):
+            user = _filter_heading(run, replace(cfg, heading_source=source, gyro_bias=0.0005))
+            assert user.heading_source == "wheels" and user.gyro_bias == 0.0005 and user.yaw_bias_sigma == cfg.yaw_bias_sigma
+        assert _filter_heading(run, replace(cfg, heading_source="gyro")).gyro_bias is None
+
+
+def test_gyro_integrator_batch_queries_match_the_streaming_ones() -> None:
+    """:meth:`GyroIntegrator.increments` (the filters' whole-run query) equals :meth:`~GyroIntegrator.at`
+    and :meth:`~GyroIntegrator.covers` (the smoother's per-step queries) on a stream with two gaps
+    (0.3 s and 0.15 s, both longer than GYRO_MAX_GAP_S; one of 0.08 s is not a gap), queried on
+    irregular stamps that start before and end after the samples."""
+    from graphbounce.core.gyro import GYRO_MAX_GAP_S, GyroIntegrator
+
+    rng = np.random.default_rng(3)
+    ts = np.arange(0.0, 6.0, 0.005)
+    drop = ((ts > 1.0) & (ts < 1.3)) | ((ts > 3.0) & (ts < 3.15)) | ((ts > 4.5) & (ts < 4.58))
+    ts = ts[~drop]
+    wz = 0.4 * np.sin(ts) + 0.01 * rng.standard_normal(ts.size)
+    g = GyroIntegrator(keep_s=np.inf)
+    for chunk in np.array_split(np.arange(ts.size), 7):  # fed in pieces, as the smoother does
+        g.add(ts[chunk], wz[chunk], t_keep=-np.inf)
+    assert len(g.gaps) == 2 and all(b - a > GYRO_MAX_GAP_S for a, b in g.gaps)
+    tq = np.sort(rng.uniform(-0.2, 6.2, 400))
+    dyaw, covered = g.increments(tq)
+    want_cov = np.array([g.covers(a, b) for a, b in zip(tq[:-1], tq[1:])])
+    want = np.array([g.at(b) - g.at(a) for a, b in zip(tq[:-1], tq[1:])])
+    assert np.array_equal(covered, want_cov) and 0 < (~covered).sum() < 60
+    assert np.max(np.abs(dyaw - want)) < 1e-12
+
+
+def test_filters_gyro_fusion_does_not_bridge_an_imu_dropout() -> None:
+    """A 3 s IMU dropout while turning (exact wheels, noiseless unbiased gyro): the steps that overlap
+    the gap keep the wheels' increments, so the fused heading stays on the wheels' (exact) one; a
+    trapezoid bridged across the gap would end far off (more than 0.03 rad)."""
+    from graphbounce.filters.common import fuse_heading, odometry_steps
+
+    run, yaw_true = _gyro_run(scale=1.0, bias=0.0, noise=0.0)
+    ti = run.imu.t - T0
+    keep = ~((ti > 8.0) & (ti < 11.0))
+    gapped = replace(run, imu=ImuSeries(t=run.imu.t[keep], acc=run.imu.acc[keep], gyro=run.imu.gyro[keep]))
+    steps = odometry_steps(gapped)
+    fused, gh = fuse_heading(gapped, steps, "wheels")
+    assert gh is not None
+    a, b = run.imu.t[keep][ti[keep] <= 8.0][-1], run.imu.t[keep][ti[keep] >= 11.0][0]
+    over = (steps.t[1:] > a) & (steps.t[:-1] < b)
+    assert 140 <= over.sum() <= 160 and gh.covered == len(steps) - 1 - over.sum()
+    assert np.array_equal(fused.delta[1:, 2][over], steps.delta[1:, 2][over])
+    heading = np.cumsum(fused.delta[:, 2])
+    assert np.max(np.abs(heading - yaw_true)) < 1e-4
+    # the bridged integral this guards against
+    tk, wk = gapped.imu.t, gapped.imu.gyro[:, 2]
+    cum = np.concatenate([[0.0], np.cumsum(0.5 * (wk[1:] + wk[:-1]) * np.diff(tk))])
+    bridged = np.interp(steps.t, tk, cum)
+    assert abs(bridged[-1] - bridged[0] - yaw_true[-1]) > 0.03

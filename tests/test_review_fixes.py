@@ -38,9 +38,9 @@ def test_imu_decoders_reject_a_nan_gyro_z(fast: bool) -> None:
 
 def test_smoother_skips_non_finite_gyro_samples() -> None:
     """A NaN or inf yaw rate is skipped, not integrated (it would poison the heading for the rest of the run)."""
-    from graphbounce.smoother.correction import GyroHeading
+    from graphbounce.core.gyro import GyroIntegrator
 
-    g = GyroHeading()
+    g = GyroIntegrator()
     g.add(np.array([0.0, 0.01, 0.02, 0.03]), np.array([0.1, np.nan, 0.1, np.inf]), t_keep=0.03)
     assert np.all(np.isfinite(np.asarray(g.integral))) and list(g.t) == [0.0, 0.02]  # the two finite samples only
     assert g.integral[-1] == pytest.approx(0.1 * 0.02)
@@ -51,9 +51,10 @@ def test_gyro_gap_falls_back_to_the_wheel_heading() -> None:
     """An odometry step across a gap in the IMU (a dropped link) takes the wheels' heading step, not
     an integral bridged across the gap; with the gyro present the gyro's increment is used."""
     from graphbounce.smoother.config import SmootherConfig
-    from graphbounce.smoother.correction import GYRO_MAX_GAP_S, GyroHeading, OdometryCorrector
+    from graphbounce.core.gyro import GYRO_MAX_GAP_S, GyroIntegrator
+    from graphbounce.smoother.correction import OdometryCorrector
 
-    g = GyroHeading()
+    g = GyroIntegrator()
     g.add(np.arange(0.0, 1.0, 0.01), np.full(100, 0.5), t_keep=0.0)
     g.add(np.arange(3.0, 4.0, 0.01), np.full(100, 0.5), t_keep=3.0)  # nothing from 0.99 to 3.0 s
     assert g.covers(0.2, 0.9) and g.covers(3.1, 3.9)

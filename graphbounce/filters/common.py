@@ -15,7 +15,8 @@ import numpy as np
 
 from graphbounce.core.geometry import between, compose, inverse, wrap_angle
 from graphbounce.core.impact import SlipRemoval, remove_slip
-from graphbounce.core.noise import OdometryNoise, measure_odometry_noise, noise_from_white, white_scale
+from graphbounce.core.gyro import GyroIntegrator, white_density
+from graphbounce.core.noise import OdometryNoise, measure_odometry_noise, noise_from_white
 from graphbounce.errors import RunError
 from graphbounce.run import Contacts, Run
 
@@ -113,8 +114,8 @@ def slip_corrected_steps(steps: OdometrySteps, odom_yaw: np.ndarray, contact_t: 
         odom_yaw: (N,) odometry heading at each step (rad, ``odom`` frame).
         contact_t: (K,) contact stamps (s); cdir: (K, 2) unit force directions in ``base_link``.
         max_window: the longest window (s); 0 disables the correction.
-        mode: "auto" (a window ends when its slip tail, the mean over the last 0.06 s, is slower into the obstacle than ``slip_speed``
-            m/s) or "fixed".
+        mode: "auto" (a window ends when its slip tail, the mean speed into the obstacle over the
+            last ``span`` s, is slower than ``slip_speed`` m/s) or "fixed".
         slip_speed: that speed (m/s).
         span: the "auto" mode's averaging span (s; the filters' ``slip_span``).
 
@@ -171,12 +172,13 @@ HEADING_SOURCES = ("auto", "wheels", "gyro")
 
 
 @dataclass(frozen=True)
-class GyroHeading:
+class FusedGyro:
     """The odometry's yaw increments replaced by the integrated IMU yaw rate.
 
     Attributes:
         dyaw: (N,) yaw increment of each odometry step (rad; dyaw[0] = 0): the gyro's integral over
-            the step where the IMU covers it, the odometry's elsewhere.
+            the step where the IMU covers it, the odometry's elsewhere (outside the IMU's span and
+            across a gap in its samples, :data:`graphbounce.core.gyro.GYRO_MAX_GAP_S`).
         density: the gyro's white noise density (rad/sqrt(s)), measured from its samples.
         covered: odometry steps whose increment came from the gyro.
     """
@@ -186,36 +188,35 @@ class GyroHeading:
     covered: int
 
 
-def gyro_heading(run: Run, steps: OdometrySteps, bias: float = 0.0, min_density: float = 1e-5) -> GyroHeading | None:
-    """Yaw increments from the IMU gyro (z) of ``run``, less ``bias`` (rad/s), over each odometry
-    interval (trapezoidal integral, ``base_link`` yaw rate in rad/s), and the gyro's white noise density (robust second
-    differences, :func:`graphbounce.core.noise.white_scale`, times sqrt of the median sample period;
-    at least ``min_density``). None when the run has fewer than 32 IMU samples."""
+def gyro_heading(run: Run, steps: OdometrySteps, bias: float = 0.0, min_density: float = 1e-5) -> FusedGyro | None:
+    """Yaw increments from the IMU gyro (z, ``base_link`` yaw rate in rad/s) of ``run``, less ``bias``
+    (rad/s), over each odometry interval: :class:`graphbounce.core.gyro.GyroIntegrator` (the
+    smoother's integrator and gap rule: a step the samples do not cover keeps the wheels'
+    increment), and the gyro's white noise density (:func:`graphbounce.core.gyro.white_density`,
+    at least ``min_density``). None when the run has fewer than 32 finite IMU samples."""
     ti = np.asarray(run.imu.t, dtype=float)
-    if ti.size < 32:
-        return None
-    wz = np.asarray(run.imu.gyro, dtype=float)[:, 2] - bias
+    wz = np.asarray(run.imu.gyro, dtype=float)[:, 2] if ti.size else np.zeros(0)
     ok = np.isfinite(wz) & np.isfinite(ti)
     ti, wz = ti[ok], wz[ok]
     if ti.size < 32:
         return None
-    cum = np.concatenate([[0.0], np.cumsum(0.5 * (wz[1:] + wz[:-1]) * np.diff(ti))])
-    g = np.interp(steps.t, ti, cum)
+    density = white_density(ti, wz)
+    if not math.isfinite(density):
+        return None
+    integ = GyroIntegrator(keep_s=math.inf)
+    integ.add(ti, wz - bias, t_keep=-math.inf)
+    g, inside = integ.increments(steps.t)
     dyaw = steps.delta[:, 2].copy()
-    inside = np.zeros(len(steps), dtype=bool)
-    inside[1:] = (steps.t[:-1] >= ti[0]) & (steps.t[1:] <= ti[-1])
-    dyaw[inside] = np.diff(g)[inside[1:]]
-    dt = float(np.median(np.diff(ti)))
-    density = max(float(white_scale(wz)) * math.sqrt(max(dt, 0.0)), min_density)
-    return GyroHeading(dyaw=dyaw, density=density, covered=int(inside.sum()))
+    dyaw[1:][inside] = g[inside]
+    return FusedGyro(dyaw=dyaw, density=max(density, min_density), covered=int(inside.sum()))
 
 
-def fuse_heading(run: Run, steps: OdometrySteps, source: str, bias: float = 0.0) -> tuple[OdometrySteps, GyroHeading | None]:
-    """``steps`` with the gyro's yaw increments (its yaw rate less ``bias`` rad/s) when ``source`` is
-    "wheels" (and the run has an IMU), else unchanged; and the :class:`GyroHeading` used (None: not fused)."""
+def fuse_heading(run: Run, steps: OdometrySteps, source: str, bias: float | None = 0.0) -> tuple[OdometrySteps, FusedGyro | None]:
+    """``steps`` with the gyro's yaw increments (its yaw rate less ``bias`` rad/s; None: 0) when ``source``
+    is "wheels" (and the run has an IMU), else unchanged; and the :class:`FusedGyro` used (None: not fused)."""
     if source != "wheels":
         return steps, None
-    gh = gyro_heading(run, steps, bias)
+    gh = gyro_heading(run, steps, 0.0 if bias is None else bias)
     if gh is None:
         return steps, None
     delta = steps.delta.copy()

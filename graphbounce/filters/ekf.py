@@ -67,10 +67,10 @@ class EKFConfig:
         measured_distance_factor: that factor.
         yaw_bias_sigma: pose state: prior 1-sigma of a heading-rate bias state (rad/s; a gyro
             bias; 0: no such state).
-        gyro_bias: the IMU yaw-rate bias subtracted before the gyro is integrated (rad/s), as
-            :class:`graphbounce.filters.pf.PFConfig`'s.
-        gyro_bias_fit: the gyro bias and the bias state's prior from the run's own fit on a detected
-            wheel heading, as :class:`graphbounce.filters.pf.PFConfig`'s.
+        gyro_bias: the IMU yaw-rate bias subtracted before the gyro is integrated (rad/s; None: the
+            run's fit, else 0; a number wins over the fit), as :class:`graphbounce.filters.pf.PFConfig`'s.
+        gyro_bias_fit: the gyro bias and the bias state's prior from the run's own whole-run fit
+            (offline, non-causal) on a wheel heading, as :class:`graphbounce.filters.pf.PFConfig`'s.
         yaw_scale_sigma: pose state: prior 1-sigma of a yaw-increment scale error state (fraction;
             wheel-derived heading; 0: none).
         scale_sigma: pose state: prior 1-sigma of a translation scale error state (fraction; 0: none).
@@ -113,8 +113,8 @@ class EKFConfig:
         max_contact_gap: a contact farther than this from every odometry stamp is dropped (s).
         slip_window: after a contact, odometry into the obstacle is slip and is removed, at most
             this long (s; 0: off); the smoother's impact windows (:mod:`graphbounce.core.impact`).
-        slip_window_mode: "auto" (a window ends when its slip tail, the mean over the last 0.06 s, is slower into the obstacle than
-            ``slip_speed``) or "fixed" (always ``slip_window``).
+        slip_window_mode: "auto" (a window ends when its slip tail, the mean speed into the obstacle
+            over the last ``slip_span`` s, is slower than ``slip_speed``) or "fixed" (always ``slip_window``).
         slip_speed: that speed (m/s).
         slip_span: the "auto" mode's averaging span (s), as :class:`graphbounce.filters.pf.PFConfig`'s.
         heading_source: "auto", "wheels" (fuse the IMU yaw rate) or "gyro" (keep the odometry heading),
@@ -128,7 +128,7 @@ class EKFConfig:
     noise_calibration: str = "measured"
     measured_distance_factor: float = 0.25
     yaw_bias_sigma: float = 0.002
-    gyro_bias: float = 0.0
+    gyro_bias: float | None = None
     gyro_bias_fit: bool = True
     yaw_scale_sigma: float = 0.01
     scale_sigma: float = 0.0
@@ -189,7 +189,8 @@ class EKFConfig:
         checks.one_of(self, "noise_calibration", ("measured", "profile"))
         checks.nonnegative(self, "measured_distance_factor", "yaw_scale_sigma", "scale_sigma")
         checks.nonnegative(self, "yaw_bias_sigma", unit="rad/s")
-        checks.in_range(self, "gyro_bias", -1.0, 1.0, unit="rad/s")
+        if self.gyro_bias is not None:
+            checks.in_range(self, "gyro_bias", -1.0, 1.0, unit="rad/s")
         checks.flag(self, "gyro_bias_fit")
         checks.instance(self, "noise", OdometryNoise)
 
@@ -288,7 +289,7 @@ def localize_ekf(
                "yaw_per_sqrt_s": noise.yaw_per_sqrt_s, "calibration": cfg.noise_calibration if measured is not None else "profile",
                "measured": measured}
     heading = {"source": cfg.heading_source, "gyro_fused": gyro is not None, "gyro_density": gyro.density if gyro is not None else None,
-               "gyro_bias": cfg.gyro_bias, "yaw_bias_sigma": cfg.yaw_bias_sigma}
+               "gyro_bias": 0.0 if cfg.gyro_bias is None else cfg.gyro_bias, "yaw_bias_sigma": cfg.yaw_bias_sigma}
     q = noise.position_cov(steps.dist, steps.dt)[:, 0, 0]
     n_at = np.bincount(cidx, minlength=n) if cidx.size else np.zeros(n, dtype=np.int64)
     drops = {f"no odometry within max_contact_gap ({cfg.max_contact_gap} s)": int((~keep).sum())}

@@ -68,8 +68,8 @@ class PFConfig:
         initial_sigma_yaw: start heading 1-sigma (rad) when the run gives no covariance (pose state).
         slip_window: after a contact, odometry into the obstacle is slip and is removed, at most
             this long (s; 0: off); the smoother's impact windows (:mod:`graphbounce.core.impact`).
-        slip_window_mode: "auto" (a window ends when its slip tail, the mean over the last 0.06 s, is slower into the obstacle than
-            ``slip_speed``) or "fixed" (always ``slip_window``).
+        slip_window_mode: "auto" (a window ends when its slip tail, the mean speed into the obstacle
+            over the last ``slip_span`` s, is slower than ``slip_speed``) or "fixed" (always ``slip_window``).
         slip_speed: that speed (m/s).
         slip_span: the "auto" mode's averaging span (s): a window closes when the mean speed into the
             obstacle over its last ``slip_span`` s (at least 3 odometry steps) is below ``slip_speed``
@@ -86,15 +86,19 @@ class PFConfig:
         yaw_bias_sigma: 1-sigma of a per-particle heading-rate bias drawn at the start (rad/s; pose
             state; 0: none): the odometry heading's drift with time (a gyro bias).
         gyro_bias: the IMU yaw-rate bias subtracted before the gyro is integrated (rad/s;
-            ``heading_source`` "wheels").
-        gyro_bias_fit: with ``heading_source`` "auto", :func:`graphbounce.methods.localize` sets
-            ``gyro_bias`` from the run itself on a detected wheel heading: the wheel yaw rate carries
-            no gyro bias, so the constant offset of wheel minus gyro yaw rate fitted over the whole run
-            (the smoother's detector, :func:`graphbounce.smoother.gyro.detect_heading_source`) is minus
-            the bias; when that offset is significant (above 5 sigma and 3e-4 rad/s, the detector's
-            own test) the heading-rate bias state's prior 1-sigma becomes ``max(3 x its sigma, 3e-4)``
-            rad/s (3x: the residuals are not white), else it stays ``yaw_bias_sigma`` (the offset is
-            then ambiguous: an odometry heading that integrates the gyro carries its bias too).
+            ``heading_source`` "wheels"). None (default): set by :func:`graphbounce.methods.localize`
+            from the run's fit (``gyro_bias_fit``), else 0. A number wins over the fit.
+        gyro_bias_fit: with a wheel heading (``heading_source`` "wheels", or "auto" detected as
+            wheels) and ``gyro_bias`` None, :func:`graphbounce.methods.localize` sets ``gyro_bias``
+            from the run itself: the wheel yaw rate carries no gyro bias, so the constant offset of
+            wheel minus gyro yaw rate fitted over the whole run (the smoother's detector,
+            :func:`graphbounce.smoother.gyro.detect_heading_source`) is minus the bias. This is an
+            offline, non-causal choice: the bias at the start uses the whole run's data (the online
+            smoother and the live node use the standstill bias measured so far instead). When that
+            offset is significant (above 5 sigma and 3e-4 rad/s, the detector's own test) the
+            heading-rate bias state's prior 1-sigma becomes ``min(yaw_bias_sigma, max(3 x the
+            offset's sigma, 3e-4))`` rad/s (3x: the residuals are not white), else it stays
+            ``yaw_bias_sigma``. A direct :func:`localize_pf` call does not fit (0 when None).
         yaw_bias_jitter: 1-sigma added to each resampled particle's bias (rad/s).
         yaw_scale_sigma: 1-sigma of a per-particle yaw-increment scale error (fraction; pose state;
             0: none): heading drift with rotation (wheel-derived heading, gyro scale).
@@ -136,7 +140,7 @@ class PFConfig:
     heading_source: str = "auto"
     slip_inflation: bool = True
     yaw_bias_sigma: float = 0.002
-    gyro_bias: float = 0.0
+    gyro_bias: float | None = None
     gyro_bias_fit: bool = True
     yaw_bias_jitter: float = 0.0003
     yaw_scale_sigma: float = 0.01
@@ -180,7 +184,8 @@ class PFConfig:
         checks.integer(self, "n_particles", "free_every", "chunk_steps", minimum=1)
         checks.positive(self, "noise_scale")
         checks.nonnegative(self, "yaw_bias_sigma", unit="rad/s")
-        checks.in_range(self, "gyro_bias", -1.0, 1.0, unit="rad/s")
+        if self.gyro_bias is not None:
+            checks.in_range(self, "gyro_bias", -1.0, 1.0, unit="rad/s")
         checks.flag(self, "gyro_bias_fit")
         checks.nonnegative(self, "slip_window", unit="s")
         checks.one_of(self, "slip_window_mode", WINDOW_MODES)
@@ -505,7 +510,7 @@ def localize_pf(
             "contact_source": cts.source,
             "slip_corrected_steps": int(slip_steps),
             "heading": {"source": cfg.heading_source, "gyro_fused": gyro is not None,
-                        "gyro_density": gyro.density if gyro is not None else None, "gyro_bias": cfg.gyro_bias,
+                        "gyro_density": gyro.density if gyro is not None else None, "gyro_bias": 0.0 if cfg.gyro_bias is None else cfg.gyro_bias,
                         "yaw_bias_sigma": cfg.yaw_bias_sigma},
             "process_noise": {"xy_per_sqrt_m": noise.xy_per_sqrt_m, "xy_per_sqrt_s": noise.xy_per_sqrt_s,
                               "yaw_per_sqrt_m": noise.yaw_per_sqrt_m, "yaw_per_sqrt_s": noise.yaw_per_sqrt_s,

@@ -2,22 +2,21 @@
 
 :class:`OdometryCorrector` turns each raw odometry pose (``odom`` frame) into the corrected pose
 the between factors integrate: with the gyro fused, the heading increment of each step is the
-gyro's integral over it (:class:`GyroHeading`); during an impact window after a contact, the
-step's motion into the obstacle (along the contact's force direction, which the wheels report
-while slipping against it) is removed and returned as extra variance for the preintegrator.
+gyro's integral over it (:class:`graphbounce.core.gyro.GyroIntegrator`, the filters' integrator
+too, with its gap rule); during an impact window after a contact, the step's motion into the
+obstacle (along the contact's force direction, which the wheels report while slipping against
+it) is removed and returned as extra variance for the preintegrator.
 """
 
 from __future__ import annotations
 
 import math
-from bisect import bisect_right
-from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
 
+from graphbounce.core.gyro import GyroIntegrator
 from graphbounce.core.impact import CLOSE_STEPS, SlipTail, slip_step, window_expired
-from graphbounce.core.types import FloatArray
 from graphbounce.smoother.config import SmootherConfig
 
 
@@ -37,73 +36,8 @@ def _between3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.array([c * dx + s * dy, -s * dx + c * dy, (float(b[2]) - at + math.pi) % (2.0 * math.pi) - math.pi])
 
 
-#: s: a gap between gyro samples longer than this is missing data (IMU rates are >= 100 Hz); an
-#: odometry step that overlaps one takes its heading from the wheels, not from an integral bridged
-#: across the gap (a dropped link or a stalled driver would otherwise turn into heading error)
-GYRO_MAX_GAP_S = 0.1
-
-
 #: the fewest odometry steps whose mean speed into the surface closes an "auto" impact window
 IMPACT_CLOSE_STEPS = CLOSE_STEPS
-
-
-class GyroHeading:
-    """Running trapezoidal integral of the IMU yaw rate (rad, arbitrary origin), kept for the last ~5 s."""
-
-    def __init__(self) -> None:
-        self.t: deque[float] = deque()  # sample stamps (s)
-        self.integral: deque[float] = deque()  # integral at each stamp (rad)
-        self.rate = 0.0  # latest yaw rate (rad/s)
-        self.gaps: deque[tuple[float, float]] = deque()  # (from, to) s: sample gaps longer than GYRO_MAX_GAP_S
-
-    def covers(self, t0: float, t1: float) -> bool:
-        """Whether the samples cover ``[t0, t1]`` (s) without a gap longer than :data:`GYRO_MAX_GAP_S`."""
-        if not self.t or self.t[-1] < t1 - GYRO_MAX_GAP_S or self.t[0] > t0 + GYRO_MAX_GAP_S:
-            return False
-        return not any(a < t1 and b > t0 for a, b in self.gaps)
-
-    def add(self, t: float | FloatArray, wz: float | FloatArray, t_keep: float) -> None:
-        """Yaw rates ``wz`` (rad/s) at stamps ``t`` (s); non-finite and out-of-order samples are
-        skipped; samples older than ``t_keep - 5`` s are dropped (two are always kept)."""
-        tt = np.atleast_1d(np.asarray(t, dtype=float))
-        ww = np.atleast_1d(np.asarray(wz, dtype=float))
-        for ti, wi in zip(tt.tolist(), ww.tolist()):
-            if not (math.isfinite(ti) and math.isfinite(wi)):
-                continue  # a NaN sample would poison the running integral for the rest of the run
-            if self.t:
-                t_prev = self.t[-1]
-                if ti <= t_prev:
-                    continue
-                if ti - t_prev > GYRO_MAX_GAP_S:
-                    self.gaps.append((t_prev, ti))
-                self.integral.append(self.integral[-1] + 0.5 * (wi + self.rate) * (ti - t_prev))
-            else:
-                self.integral.append(0.0)
-            self.t.append(ti)
-            self.rate = wi
-        while len(self.t) > 2 and self.t[1] < t_keep - 5.0:
-            self.t.popleft()
-            self.integral.popleft()
-        while self.gaps and self.gaps[0][1] < self.t[0]:
-            self.gaps.popleft()
-
-    def at(self, t: float) -> float | None:
-        """Integrated heading at ``t`` (rad); extrapolated with the last rate; None before any sample."""
-        if not self.t:
-            return None
-        gt = self.t
-        if t >= gt[-1]:
-            return self.integral[-1] + self.rate * (t - gt[-1])
-        if t <= gt[0]:
-            return self.integral[0] - self.rate * (gt[0] - t)
-        # np.interp's arithmetic on the bracketing pair, found by bisection on the deque (converting
-        # the ~5 s of samples to arrays on every call made this quadratic-looking hot spot)
-        j = bisect_right(gt, t) - 1
-        x0, y0 = gt[j], self.integral[j]
-        if x0 == t:
-            return float(y0)
-        y1 = self.integral[j + 1]
-        return float((y1 - y0) / (gt[j + 1] - x0) * (t - x0) + y0)
 
 
 @dataclass
@@ -131,7 +65,7 @@ class OdometryCorrector:
     def __init__(self, config: SmootherConfig, fuse_gyro: bool) -> None:
         self.cfg = config
         self.fuse_gyro = fuse_gyro
-        self.gyro = GyroHeading()
+        self.gyro = GyroIntegrator()
         self.raw_last: np.ndarray | None = None
         self.corr_last: np.ndarray | None = None
         self.t_last = 0.0

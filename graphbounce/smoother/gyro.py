@@ -35,7 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from graphbounce.core.geometry import wrap_angle
-from graphbounce.core.noise import white_scale
+from graphbounce.core.gyro import white_density
 from graphbounce.run import ImuSeries, OdomSeries
 
 
@@ -66,20 +66,6 @@ class HeadingSource:
     odom_density: float = float("nan")
     gyro_white_density: float = float("nan")
     reason: str = "none"
-
-
-def white_density(t: np.ndarray, x: np.ndarray) -> float:
-    """White noise density (unit/sqrt(s)) of a sampled rate ``x(t)``: the robust scale of its second
-    differences (:func:`graphbounce.core.noise.white_scale`) times sqrt of the median sample period.
-    nan with < 30 finite second differences."""
-    t = np.asarray(t, float)
-    x = np.asarray(x, float)
-    if len(x) < 32:
-        return float("nan")
-    if int(np.isfinite(x[1:-1] - 0.5 * (x[:-2] + x[2:])).sum()) < 30:
-        return float("nan")
-    dt = float(np.median(np.diff(t)))
-    return float(white_scale(x) * np.sqrt(max(dt, 0.0)))
 
 
 def _interval_means(t_edges: np.ndarray, t: np.ndarray, x: np.ndarray) -> np.ndarray:
