@@ -30,6 +30,7 @@ from planner.cache import Progress
 from planner.roadmap import BOUNCE, Roadmap, RoadmapConfig, build_roadmap
 from planner.outcome import SearchOutcome
 from planner.query import QueryGraph
+from planner.rawgrid import RawClearance
 from planner.search import search_alg1, search_bottleneck, search_pareto, shortest_outcome
 from planner.uncertainty import cov_to_vec, process_var_per_metre, uncertainty, vec_to_cov
 
@@ -72,6 +73,13 @@ class PlannerConfig:
             feasible threshold is at most this much above the search's exact value.
         progress: print progress lines on stderr for calls running longer than 2 s.
         cache: use the roadmap cache (memory and disk, :mod:`planner.cache`).
+        raw_check: check every edge of a returned path (and of the diagnosis's path) exactly on the raw occupancy
+            grid (:mod:`planner.rawgrid`): at least the robot radius from every occupied square, except within
+            ``contact_zone`` of an endpoint at contact, where at least the radius minus one cell. An edge that
+            fails is removed from the query graph and the search runs again, until the path passes. The ESDF edge
+            checks alone cannot promise it: the interpolated field may exceed the true distance to the squares by
+            more than ``edge_clearance``, by an amount that grows with the cell size.
+        contact_zone: length (m) of the edge ends next to a contact where the raw check allows touching.
     """
 
     roadmap: RoadmapConfig = field(default_factory=RoadmapConfig)
@@ -91,6 +99,8 @@ class PlannerConfig:
     bottleneck_band: float = 0.001
     progress: bool = True
     cache: bool = True
+    raw_check: bool = True
+    contact_zone: float = 0.35
 
     def __post_init__(self) -> None:
         checks.instance(self, "roadmap", RoadmapConfig)
@@ -98,7 +108,8 @@ class PlannerConfig:
         checks.integer(self, "max_labels", "diagnose_labels", minimum=1)
         checks.nonnegative(self, "dominance_rel_tol")
         checks.nonnegative(self, "start_contact_tolerance", unit="m")
-        checks.flag(self, "use_heuristic", "diagnose_failures", "geodesic_heuristic")
+        checks.flag(self, "use_heuristic", "diagnose_failures", "geodesic_heuristic", "raw_check")
+        checks.nonnegative(self, "contact_zone", unit="m")
         self.validate()
 
     def validate(self) -> None:
@@ -164,6 +175,7 @@ class PlanResult:
         threshold: the threshold (m); search: ``pareto`` or ``alg1``, or ``bottleneck`` when the
             Pareto search hit its label bound and the min-max-uncertainty path was returned.
         expansions, labels, evicted: search statistics (summed over the searches run, diagnosis included).
+        repaired_edges: edges the raw-grid check removed from the query graph before the path passed it.
         roadmap: the roadmap used (samples, normals, kinds) for visualisation.
     """
 
@@ -182,6 +194,7 @@ class PlanResult:
     expansions: int = 0
     labels: int = 0
     evicted: int = 0
+    repaired_edges: int = 0
     roadmap: Roadmap | None = field(default=None, repr=False)
 
     def path_xy(self) -> np.ndarray:
@@ -210,6 +223,7 @@ class PlanResult:
             "expansions": self.expansions,
             "labels": self.labels,
             "evicted_labels": self.evicted,
+            "repaired_edges": self.repaired_edges,
             "waypoints": [
                 {
                     "x": w.x,
@@ -246,6 +260,7 @@ class BouncePlanner:
         if q.shape != (2, 2) or not np.allclose(q, q[0, 0] * np.eye(2), rtol=1e-12, atol=0.0):
             raise ConfigError(f"BouncePlanner: the odometry position noise must be isotropic (a multiple of I), got {q.tolist()} per metre")
         self.q_per_m = process_var_per_metre(self.config.noise, self.config.speed)
+        self._raw: RawClearance | None = None  # built on the first raw-grid check
 
     def query_graph(self, start: FloatArray, goal: FloatArray) -> QueryGraph:
         """The roadmap with ``start``/``goal`` attached (raises QueryError on non-finite points)."""
@@ -320,34 +335,27 @@ class BouncePlanner:
             return res
         progress = Progress("graphbounce plan") if cfg.progress else None
         graph = self.query_graph(s, g)
-        if method == "alg1":
-            out = search_alg1(graph, c0, float(threshold), self.q_per_m, cfg.contact_sigma, cfg.use_heuristic)
-        else:
-            # exact shortcut: if the unconstrained shortest path already satisfies the threshold it
-            # is the shortest feasible path (its uncertainty is checked with the same rule)
-            out = shortest_outcome(graph, c0, self.q_per_m, cfg.contact_sigma)
-            if not out.found:
-                res.expansions = out.expansions
-                res.reason = REASON_UNREACHABLE
-                res.message = "goal unreachable from start on the roadmap (no collision-free path)"
-                res.plan_time_s = time.perf_counter() - t0
-                return res
-            u_edge_ends = uncertainty(out.cov_pre[1:])
-            if not (u_edge_ends.size and u_edge_ends.max() < threshold):
-                n0 = out.expansions
-                out = search_pareto(graph, c0, float(threshold), self.q_per_m, cfg.contact_sigma, cfg.max_labels, cfg.use_heuristic,
-                                    rel_tol=cfg.dominance_rel_tol, band=min(cfg.band, cfg.band_rel * out.length), progress=progress)
-                out.expansions += n0
-        res.expansions, res.labels, res.evicted = out.expansions, out.labels, out.evicted
+        while True:
+            out, bn = self._search(graph, c0, float(threshold), method, progress)
+            res.expansions += out.expansions + (bn.expansions if bn else 0)
+            res.labels += out.labels + (bn.labels if bn else 0)
+            res.evicted += out.evicted + (bn.evicted if bn else 0)
+            path = out if out.found else bn
+            bad = self._unsafe_edges(graph, path.nodes) if path is not None and path.found else []
+            if not bad:
+                break
+            self._drop(graph, bad)
+            res.repaired_edges += len(bad)
+        if not out.found and bn is None and method != "alg1" and not math.isfinite(graph.heuristic()[graph.start]):
+            res.reason = REASON_UNREACHABLE
+            res.message = "goal unreachable from start on the roadmap (no collision-free path)"
+            res.plan_time_s = time.perf_counter() - t0
+            return res
         if out.found:
             self._fill(res, graph, out)
             res.reason = REASON_OK
             res.message = f"path of {res.length:.2f} m with {res.bounces} bounce(s), goal uncertainty {res.goal_uncertainty:.3f} m < {threshold} m"
-        elif cfg.diagnose_failures:
-            bn = self._bottleneck(graph, c0, progress)
-            res.expansions += bn.expansions
-            res.labels += bn.labels
-            res.evicted += bn.evicted
+        elif bn is not None:
             if not bn.found:
                 res.reason = REASON_UNREACHABLE
                 res.message = "goal unreachable from start on the roadmap (no collision-free path)"
@@ -375,6 +383,54 @@ class BouncePlanner:
             progress.done(f"{res.reason} after {res.expansions} expansions")
         return res
 
+    def _search(self, graph: QueryGraph, c0: np.ndarray, threshold: float, method: str,
+                progress: Progress | None) -> tuple[SearchOutcome, SearchOutcome | None]:
+        """The plan's searches on ``graph``: the plan's outcome, and the failure diagnosis's when it failed and
+        diagnosis is on (None otherwise, or when the goal is unreachable)."""
+        cfg = self.config
+        if method == "alg1":
+            out = search_alg1(graph, c0, threshold, self.q_per_m, cfg.contact_sigma, cfg.use_heuristic)
+        else:
+            # exact shortcut: if the unconstrained shortest path already satisfies the threshold it
+            # is the shortest feasible path (its uncertainty is checked with the same rule)
+            out = shortest_outcome(graph, c0, self.q_per_m, cfg.contact_sigma)
+            if not out.found:
+                return out, None
+            u_edge_ends = uncertainty(out.cov_pre[1:])
+            if not (u_edge_ends.size and u_edge_ends.max() < threshold):
+                n0 = out.expansions
+                out = search_pareto(graph, c0, threshold, self.q_per_m, cfg.contact_sigma, cfg.max_labels, cfg.use_heuristic,
+                                    rel_tol=cfg.dominance_rel_tol, band=min(cfg.band, cfg.band_rel * out.length), progress=progress)
+                out.expansions += n0
+        bn = self._bottleneck(graph, c0, progress) if not out.found and cfg.diagnose_failures else None
+        return out, bn
+
+    def _unsafe_edges(self, graph: QueryGraph, nodes: list[int]) -> list[tuple[int, int]]:
+        """Edges of the node path that fail the exact raw-grid clearance check (:mod:`planner.rawgrid`); [] when
+        ``raw_check`` is off. Endpoints at contact: bounce samples, and a start or goal whose ESDF is below the
+        edge clearance (its cone base)."""
+        cfg = self.config
+        if not cfg.raw_check:
+            return []
+        if self._raw is None:
+            self._raw = RawClearance(self.esdf.map)
+        clear = cfg.roadmap.edge_clearance
+        contact = graph.is_bounce.copy()
+        contact[graph.start] |= graph.start_base < clear
+        contact[graph.goal] |= graph.goal_base < clear
+        pts = graph.points
+        return [(u, v) for u, v in zip(nodes[:-1], nodes[1:])
+                if not self._raw.segment_clear(pts[u], pts[v], self.esdf.robot_radius, bool(contact[u]), bool(contact[v]),
+                                               cfg.contact_zone)]
+
+    def _drop(self, graph: QueryGraph, edges: list[tuple[int, int]]) -> None:
+        """Remove ``edges`` from the query graph (its distances to the goal recomputed; the Euclidean ordering kept when
+        the geodesic heuristic is off)."""
+        graph.drop_edges(edges)
+        if not self.config.geodesic_heuristic:
+            g = graph.goal_xy
+            graph._dist = np.where(np.isfinite(graph._dist), np.hypot(*(graph.points - g[None]).T), np.inf)
+
     def _bottleneck(self, graph: QueryGraph, c0: np.ndarray, progress: Progress | None) -> SearchOutcome:
         """Min-max-uncertainty search from the start (failure diagnosis): one streaming search, no caps or restarts."""
         cfg = self.config
@@ -384,13 +440,21 @@ class BouncePlanner:
     def shortest_path(self, start: FloatArray, goal: FloatArray) -> PlanResult:
         """Plain shortest path on the same roadmap (no uncertainty constraint): the length lower bound.
 
-        Uncertainties are still predicted (from a 0.05 m start sigma) but not constrained.
+        Uncertainties are still predicted (from a 0.05 m start sigma) but not constrained. With ``raw_check`` the
+        path's edges pass the raw-grid check (failing edges are removed and the path recomputed).
         """
         t0 = time.perf_counter()
         graph = self.query_graph(start, goal)
         c0 = cov_to_vec(0.05**2 * np.eye(2))
-        out = shortest_outcome(graph, c0, self.q_per_m, self.config.contact_sigma)
-        res = PlanResult(found=out.found, reason=REASON_OK if out.found else REASON_UNREACHABLE, message="", threshold=math.inf,
+        repaired = 0
+        while True:
+            out = shortest_outcome(graph, c0, self.q_per_m, self.config.contact_sigma)
+            bad = self._unsafe_edges(graph, out.nodes) if out.found else []
+            if not bad:
+                break
+            self._drop(graph, bad)
+            repaired += len(bad)
+        res = PlanResult(repaired_edges=repaired, found=out.found, reason=REASON_OK if out.found else REASON_UNREACHABLE, message="", threshold=math.inf,
                          search="shortest", roadmap=self.roadmap, expansions=out.expansions, labels=out.labels)
         if out.found:
             self._fill(res, graph, out)

@@ -140,6 +140,29 @@ class QueryGraph:
         via = sl + np.where(self.is_bounce[si], 0.0, np.concatenate([nbd, [np.inf, np.inf]])[si]) if si.size else np.zeros(0)
         self.next_bounce = np.concatenate([nbd, [float(via.min()) if via.size else np.inf, 0.0]])
 
+    def drop_edges(self, edges: list[tuple[int, int]]) -> None:
+        """Remove the directed edges ``(u, v)`` from this query's CSR (e.g. edges failing the raw-grid check) and
+        recompute the exact distances to the goal on what is left (one scipy Dijkstra on the reversed graph).
+        ``next_bounce`` is kept: distances only grow when edges go, so it stays a lower bound."""
+        from scipy.sparse import csr_matrix  # lazy: see Roadmap.__post_init__
+        from scipy.sparse.csgraph import dijkstra
+
+        m = len(self.indptr) - 1
+        rid = np.repeat(np.arange(m, dtype=np.int64), np.diff(self.indptr))
+        gone = np.zeros(rid.size, dtype=bool)
+        for u, v in edges:
+            a, b = int(self.indptr[u]), int(self.indptr[u + 1])
+            gone[a:b] |= self.indices[a:b] == v
+        keep = ~gone
+        self.indices = self.indices[keep]
+        self.lengths = self.lengths[keep]
+        self.indptr = np.zeros(m + 1, dtype=np.int64)
+        np.cumsum(np.bincount(rid[keep], minlength=m), out=self.indptr[1:])
+        R = csr_matrix((self.lengths, self.indices, self.indptr), shape=(m, m)).T.tocsr()
+        dist, pred = dijkstra(R, directed=True, indices=self.goal, return_predecessors=True)
+        self._dist = np.asarray(dist, dtype=float)
+        self._next = np.asarray(pred, dtype=np.int64)
+
     def neighbours(self, i: int) -> tuple[np.ndarray, np.ndarray]:
         """Valid edges out of node ``i``: (target indices, lengths in m)."""
         a, b = int(self.indptr[i]), int(self.indptr[i + 1])

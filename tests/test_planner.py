@@ -316,6 +316,49 @@ def test_every_returned_edge_is_collision_free_on_a_fine_grid(fig7_case) -> None
     _assert_plan_edges_valid(occ, esdf, bp, res)
 
 
+def test_raw_grid_check_repairs_edges_the_field_check_lets_too_close_on_a_coarse_grid() -> None:
+    """At 0.2 m cells the interpolated ESDF exceeds the distance to the occupied squares by more than the 0.05 m edge
+    clearance near pixel corners: the field check alone returns a shortest path and a plan passing 2.6 cm closer than
+    the radius; with the raw-grid check the failing edges are removed and every returned edge passes the raw checks."""
+    from dataclasses import replace
+
+    from planner.rawgrid import RawClearance
+
+    occ = random_cluttered(1, size_m=8.0, resolution=0.2, n_obstacles=10, keep_free=((-2.5, 0.5),), obstacle_size=(0.6, 1.6))
+    esdf = build_esdf(occ, robot_radius=0.2)
+    cfg = PlannerConfig(cache=False, progress=False)
+    bp = BouncePlanner(esdf, cfg)
+    old = BouncePlanner(esdf, replace(cfg, raw_check=False), roadmap=bp.roadmap)
+    s, g = (-3.1, -1.9), (2.9, 0.1)
+    before = old.shortest_path(s, g)
+    with pytest.raises(AssertionError):
+        _assert_plan_edges_valid(occ, esdf, old, before)
+    wps = before.path_xy()
+    worst = min(_square_distance(occ, a + np.linspace(0.0, 1.0, 400)[:, None] * (b - a)).min() for a, b in zip(wps[:-1], wps[1:]))
+    assert worst < 0.2 - 0.02
+    sp = bp.shortest_path(s, g)
+    assert sp.found and sp.repaired_edges >= 1
+    _assert_plan_edges_valid(occ, esdf, bp, sp)
+    assert before.length < sp.length < 1.05 * before.length  # the detour round the corner is short
+    thr = before.max_uncertainty  # needs a bounce (the shortest path ends at this uncertainty)
+    plan_old = old.plan(s, g, thr, start_sigma=0.05)
+    with pytest.raises(AssertionError):
+        _assert_plan_edges_valid(occ, esdf, old, plan_old)
+    for f in (1.0, 0.8):
+        r = bp.plan(s, g, f * thr, start_sigma=0.05)
+        assert r.found and r.bounces >= 1, r.message
+        _assert_plan_edges_valid(occ, esdf, bp, r)
+    assert bp.plan(s, g, thr, start_sigma=0.05).repaired_edges >= 1
+    # the point test agrees exactly with the brute-force distance to the squares, off the map included
+    rng = np.random.default_rng(3)
+    pts = rng.uniform(-4.5, 4.5, size=(4000, 2))
+    need = rng.uniform(0.0, 0.5, size=4000)
+    on = np.all(np.abs(pts) < 4.0, axis=1)
+    got = RawClearance(occ).points_clear(pts, need)
+    np.testing.assert_array_equal(got[on], _square_distance(occ, pts[on]) >= need[on])
+    assert not got[~on].any()
+
+
 def test_roadmap_is_reused_across_queries(fig7_case) -> None:
     _, esdf, bp = fig7_case
     r1 = bp.plan((-5.0, 1.0), (4.0, -3.0), 0.22)
