@@ -28,7 +28,7 @@ from graphbounce.core.types import FloatArray
 from graphbounce.errors import ConfigError, QueryError
 from planner.cache import Progress
 from planner.roadmap import BOUNCE, Roadmap, RoadmapConfig, build_roadmap
-from planner.outcome import SearchOutcome
+from planner.outcome import SearchOutcome, empty_outcome
 from planner.query import QueryGraph
 from planner.rawgrid import RawClearance
 from planner.search import search_alg1, search_bottleneck, search_pareto, shortest_outcome
@@ -260,7 +260,7 @@ class BouncePlanner:
         if q.shape != (2, 2) or not np.allclose(q, q[0, 0] * np.eye(2), rtol=1e-12, atol=0.0):
             raise ConfigError(f"BouncePlanner: the odometry position noise must be isotropic (a multiple of I), got {q.tolist()} per metre")
         self.q_per_m = process_var_per_metre(self.config.noise, self.config.speed)
-        self._raw: RawClearance | None = None  # built on the first raw-grid check
+        self._raw = RawClearance(esdf.map) if self.config.raw_check else None
 
     def query_graph(self, start: FloatArray, goal: FloatArray) -> QueryGraph:
         """The roadmap with ``start``/``goal`` attached (raises QueryError on non-finite points)."""
@@ -335,8 +335,8 @@ class BouncePlanner:
             return res
         progress = Progress("graphbounce plan") if cfg.progress else None
         graph = self.query_graph(s, g)
+        out, bn = self._search(graph, c0, float(threshold), method, progress)
         while True:
-            out, bn = self._search(graph, c0, float(threshold), method, progress)
             res.expansions += out.expansions + (bn.expansions if bn else 0)
             res.labels += out.labels + (bn.labels if bn else 0)
             res.evicted += out.evicted + (bn.evicted if bn else 0)
@@ -346,6 +346,10 @@ class BouncePlanner:
                 break
             self._drop(graph, bad)
             res.repaired_edges += len(bad)
+            if out.found:
+                out, bn = self._search(graph, c0, float(threshold), method, progress)
+            else:  # no plan on the larger graph, none on this one: only the diagnosis reruns
+                out, bn = empty_outcome(0, 0), self._bottleneck(graph, c0, progress)
         if not out.found and bn is None and method != "alg1" and not math.isfinite(graph.heuristic()[graph.start]):
             res.reason = REASON_UNREACHABLE
             res.message = "goal unreachable from start on the roadmap (no collision-free path)"
@@ -410,18 +414,14 @@ class BouncePlanner:
         ``raw_check`` is off. Endpoints at contact: bounce samples, and a start or goal whose ESDF is below the
         edge clearance (its cone base)."""
         cfg = self.config
-        if not cfg.raw_check:
-            return []
         if self._raw is None:
-            self._raw = RawClearance(self.esdf.map)
+            return []
         clear = cfg.roadmap.edge_clearance
         contact = graph.is_bounce.copy()
         contact[graph.start] |= graph.start_base < clear
         contact[graph.goal] |= graph.goal_base < clear
-        pts = graph.points
-        return [(u, v) for u, v in zip(nodes[:-1], nodes[1:])
-                if not self._raw.segment_clear(pts[u], pts[v], self.esdf.robot_radius, bool(contact[u]), bool(contact[v]),
-                                               cfg.contact_zone)]
+        ok = self._raw.path_clear(graph.points[nodes], contact[nodes], self.esdf.robot_radius, cfg.contact_zone)
+        return [(u, v) for u, v, good in zip(nodes[:-1], nodes[1:], ok) if not good]
 
     def _drop(self, graph: QueryGraph, edges: list[tuple[int, int]]) -> None:
         """Remove ``edges`` from the query graph (its distances to the goal recomputed; the Euclidean ordering kept when

@@ -349,14 +349,18 @@ def test_raw_grid_check_repairs_edges_the_field_check_lets_too_close_on_a_coarse
         assert r.found and r.bounces >= 1, r.message
         _assert_plan_edges_valid(occ, esdf, bp, r)
     assert bp.plan(s, g, thr, start_sigma=0.05).repaired_edges >= 1
-    # the point test agrees exactly with the brute-force distance to the squares, off the map included
+    # the distances agree with the brute-force distance to the squares (0 off the map), and so does the path test
     rng = np.random.default_rng(3)
     pts = rng.uniform(-4.5, 4.5, size=(4000, 2))
-    need = rng.uniform(0.0, 0.5, size=4000)
     on = np.all(np.abs(pts) < 4.0, axis=1)
-    got = RawClearance(occ).points_clear(pts, need)
-    np.testing.assert_array_equal(got[on], _square_distance(occ, pts[on]) >= need[on])
-    assert not got[~on].any()
+    raw = RawClearance(occ)
+    got = raw.distance(pts)
+    np.testing.assert_allclose(got[on], _square_distance(occ, pts[on]), atol=1e-12)
+    assert np.all(got[~on] == 0.0)
+    a, b = pts[:-1:2][:150], pts[1::2][:150]
+    ok = np.array([raw.path_clear(np.stack([p, q]), np.zeros(2, bool), 0.2, 0.35)[0] for p, q in zip(a, b)])
+    brute = np.array([_square_distance(occ, p + np.linspace(0.0, 1.0, 1000)[:, None] * (q - p)).min() >= 0.2 for p, q in zip(a, b)])
+    assert ok.sum() >= 5 and np.all(brute[ok])  # never passes an edge the dense brute force fails
 
 
 def test_roadmap_is_reused_across_queries(fig7_case) -> None:
