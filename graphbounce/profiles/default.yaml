@@ -218,6 +218,8 @@ planner:  # bounce planner
   bottleneck_band: 0.001  # uncertainty bucket (m) of the failure diagnosis, > 0: the reported smallest feasible threshold is at most ...
   progress: true  # print progress lines on stderr for calls running longer than 2 s
   cache: true  # use the roadmap cache (memory and disk, cache)
+  raw_check: true  # check every edge of a returned path (and of the diagnosis's path) exactly on the raw occupancy grid ...
+  contact_zone: 0.35  # length (m) of the edge ends next to a contact where the raw check allows touching
 
 nav:  # closed-loop navigation
   threshold: 0.25  # planner uncertainty threshold (m, 1-sigma semi-major axis)
