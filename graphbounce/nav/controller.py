@@ -156,7 +156,10 @@ class Controller:
         and its covariance widened to the hypotheses' mixture; when an alternative costs less than
         ``alt_cost_gap`` more and the posterior does not cover it, the covariance is widened to
         cover it (any hypothesis, also a second one on the same face); either leaves the estimate
-        unconfirmed until a confirming contact.
+        unconfirmed until a confirming contact. While a reset is pending (a second contact before
+        the robot has settled, e.g. a re-detection of the same impact), the estimator's state this
+        contact's prior comes from is already known wrong: the contact is not checked, and the
+        pending reset stands.
         """
         pose_b = self.pose.copy()
         before = pose_b[:2]
@@ -165,6 +168,9 @@ class Controller:
         yaw_var = float(self.est.current_yaw_var()) if self.cfg.consistency else 0.0
         k = self.est.add_contact(t, direction)
         if k < 0 or not self.cfg.consistency:
+            return
+        if self._pending_pose is not None:
+            self.log.events.append((self.robot.now(), "contact while a reset to the best face is pending: not checked"))
             return
         after = np.asarray(self.est.current_pose(), float)[:2]
         post = np.asarray(self.est.current_position_cov(), float)
@@ -193,12 +199,14 @@ class Controller:
             self.pending.append((extra, np.zeros(2),
                                  f"contact settled {np.hypot(*(best.pose[:2] - after)):.2f} m from the best face (cost {c_after:.1f} vs {best.cost:.1f})"))
             return
-        # alternatives almost as likely as the best that the posterior does not already cover (every
-        # hypothesis, not one per face: along a rounded corner the normal pins the position, so two
+        # hypotheses almost as likely as the best that the posterior does not already cover: the best
+        # one included (the estimator may have settled near a runner-up, within the gap), and every
+        # hypothesis, not one per face (along a rounded corner the normal pins the position, so two
         # points of one face can both explain the contact)
-        alts = [h for h in hyps[1:] if h.cost - best.cost < gap
+        alts = [h for h in hyps if h.cost - best.cost < gap
                 and mahalanobis2(np.asarray(h.pose[:2]) - after, post) > self.cfg.consistency_gate]
-        if alts and self.cfg.flat_face_widen and all(same_face(self.esdf, best.pose, h.pose, 10.0, 0.05) for h in alts):
+        if (alts and self.cfg.flat_face_widen and same_face(self.esdf, best.pose, after, 10.0, 0.05)
+                and all(same_face(self.esdf, best.pose, h.pose, 10.0, 0.05) for h in alts)):
             # every alternative lies on the best face itself (a flat wall): the association is not in
             # doubt, only the position along the wall, which the posterior claims more precisely than a
             # contact on that face can tell; widen it to the prior's update by that contact (no doubt)
@@ -210,11 +218,11 @@ class Controller:
             self.pending.append((extra, np.zeros(2), f"contact on one flat face, {len(alts)} uncovered position(s) along it: widened along the wall"))
         elif alts:
             self.ambiguous += 1
-            sel = [hyps[0]] + alts
-            pts = np.array([h.pose[:2] for h in sel])
-            costs = np.array([h.cost for h in sel])
+            # the mixture of the estimator's answer (scored on the hypotheses' scale) and the uncovered ones
+            pts = np.array([after] + [h.pose[:2] for h in alts])
+            costs = np.array([c_after] + [h.cost for h in alts])
             extra = mixture_cov(pts, costs, post, after) - post
-            self.pending.append((extra, np.zeros(2), f"contact ambiguous ({len(alts)} uncovered alternative(s), cost gap {alts[0].cost - hyps[0].cost:.1f})"))
+            self.pending.append((extra, np.zeros(2), f"contact ambiguous ({len(alts)} uncovered alternative(s), cost gap {alts[0].cost - c_after:+.1f})"))
         elif nis > self.cfg.consistency_gate:
             self.pending.append((np.outer(d, d), np.zeros(2), f"contact innovation {np.linalg.norm(d):.2f} m, NIS {nis:.1f} > {self.cfg.consistency_gate}"))
         elif (doubt := self._confirm_doubt(nis, cov, direction)) is not None:
