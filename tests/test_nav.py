@@ -531,6 +531,41 @@ def test_runner_up_face_widens_the_covariance() -> None:
     assert abs(est.pose[1] - 1.8) < 1e-9  # the mean stays on the best face
 
 
+def test_estimate_settled_near_the_runner_up_leaves_the_best_face_covered() -> None:
+    """Prediction (3.0, 2.4), sigma 0.4 m along y, a contact along +y: the face y = 1.8 costs about 2.3, the face
+    y = 3.3 about 5.1 (within the gap of 4, so no reset). An estimator that settles on y = 3.3 with a 1 cm
+    posterior must not leave the better face uncovered (the check used to skip the best hypothesis, assuming
+    the estimator had taken it; willow seed 47 then arrived 0.40 m off, believing it): the covariance grows to
+    the mixture, which covers y = 1.8, and the estimate is unconfirmed."""
+    from graphbounce.nav.guards import mahalanobis2
+
+    est = _FaceEst([3.0, 2.4, 0.0], np.diag([0.01, 0.16]), settle=[3.0, 3.3], post=np.diag([0.01, 1e-4]))
+    ctl = _face_controller(est)
+    ctl._contact(0.0, np.array([0.0, 1.0]))
+    assert ctl.wrong_face == 0 and ctl.ambiguous == 1 and len(ctl.pending) == 1, ctl.pending
+    ctl.apply_pending()
+    assert ctl.unconfirmed
+    assert abs(est.pose[1] - 3.3) < 1e-9  # the mean stays where the estimator put it
+    assert mahalanobis2(np.array([0.0, 1.8 - 3.3]), est.cov) < NavConfig().consistency_gate, est.cov
+
+
+def test_contact_while_a_reset_is_pending_keeps_the_reset() -> None:
+    """A second contact (a re-detection of the same impact) before the first contact's wrong-face reset is
+    applied comes from the already-wrong state: it is not checked, and the reset to the first contact's best
+    face stands (warehouse seed 43 had its reset overwritten by a second one from that state and arrived 6 m
+    off, believing it)."""
+    est = _FaceEst([3.0, 2.2, 0.0], np.diag([0.01, 0.16]), settle=[3.0, 3.3], post=np.diag([0.01, 1e-4]))
+    ctl = _face_controller(est)
+    ctl._contact(0.0, np.array([0.0, 1.0]))
+    assert ctl.wrong_face == 1
+    est.settle = np.array([3.0, 3.35])
+    ctl._refresh()
+    ctl._contact(0.1, np.array([0.0, 1.0]))
+    assert ctl.wrong_face == 1 and len(ctl.pending) == 1, ctl.pending
+    ctl.apply_pending()
+    assert abs(est.pose[1] - 1.8) < 0.05, est.pose
+
+
 def test_seeded_depot_trial_that_failed_now_truly_succeeds() -> None:
     """Navigation Monte Carlo trial depot, seed 16 (start (29.02, 5.18), goal (6.82, 1.78)): the confirming bump's
     contact was attached to a keyframe without a hypothesis search and the smoother slid across the thin wall
@@ -569,3 +604,19 @@ def test_zoo_robot_names_and_random_draws_carry_their_radius_into_the_jobs() -> 
     job = build_jobs(["paper_room"], 1, 0.2, ["bounce"], robot="random-1")[0]
     assert job.robot == "random-1" and abs(_radius(job) - random_robot(1).radius) < 1e-12 and job.profile.robot.drive == random_robot(1).drive
     assert abs(_radius(build_jobs(["paper_room"], 1, 0.2, ["bounce"])[0]) - 0.2) < 1e-12
+
+
+def test_seeded_willow_trial_that_arrived_wrong_now_truly_succeeds() -> None:
+    """Navigation Monte Carlo trial willow, seed 47: at its second contact the smoother settled 0.27 m along the
+    wall from the best hypothesis with a 1 cm posterior; the ambiguity check skipped the best hypothesis, so the
+    loop declared arrival 0.40 m from the goal (believed arrived, wrong). With the best hypothesis checked the
+    covariance is widened along the wall, confirming bumps follow, and the truth ends within the tolerance."""
+    from pathlib import Path
+
+    from graphbounce.reproduce.navigation import NavJob, nav_trial_job
+
+    willow = Path(__file__).resolve().parents[1] / "maps" / "willow" / "willow-2010-02-18-0.10.yaml"
+    row = nav_trial_job(NavJob(str(willow), "willow", 47, "bounce"))
+    assert row["ambiguous"] >= 1, row
+    assert row["outcome"] == "success" and row["believed_arrived"], row
+    assert row["final_error_m"] < 0.3, row
