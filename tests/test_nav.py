@@ -549,6 +549,22 @@ def test_estimate_settled_near_the_runner_up_leaves_the_best_face_covered() -> N
     assert mahalanobis2(np.array([0.0, 1.8 - 3.3]), est.cov) < NavConfig().consistency_gate, est.cov
 
 
+def test_inconsistent_jump_along_a_flat_face_is_not_widened_without_doubt() -> None:
+    """Prediction (2.0, 2.0), sigma 0.3 m along x, a contact along +y: the best hypothesis is (2.0, 1.8). An
+    estimator that jumps 1.6 m along the same flat face (NIS about 29, willow seed 14 jumped 0.87 m so and then
+    arrived 1.6 m off, believing it) must not get the flat-face widening, which keeps the estimate trusted: the
+    contact is ambiguous, the covariance covers the best hypothesis, and the estimate is unconfirmed."""
+    from graphbounce.nav.guards import mahalanobis2
+
+    est = _FaceEst([2.0, 2.0, 0.0], np.diag([0.09, 0.04]), settle=[3.6, 1.8], post=np.diag([1e-4, 1e-4]))
+    ctl = _face_controller(est)
+    ctl._contact(0.0, np.array([0.0, 1.0]))
+    assert ctl.wrong_face == 0 and ctl.ambiguous == 1 and len(ctl.pending) == 1, ctl.pending
+    ctl.apply_pending()
+    assert ctl.unconfirmed
+    assert mahalanobis2(np.array([2.0 - 3.6, 0.0]), est.cov) < NavConfig().consistency_gate, est.cov
+
+
 def test_contact_while_a_reset_is_pending_keeps_the_reset() -> None:
     """A second contact (a re-detection of the same impact) before the first contact's wrong-face reset is
     applied comes from the already-wrong state: it is not checked, and the reset to the first contact's best

@@ -205,10 +205,10 @@ class Controller:
         # points of one face can both explain the contact)
         alts = [h for h in hyps if h.cost - best.cost < gap
                 and mahalanobis2(np.asarray(h.pose[:2]) - after, post) > self.cfg.consistency_gate]
-        if (alts and self.cfg.flat_face_widen and same_face(self.esdf, best.pose, after, 10.0, 0.05)
+        if (alts and self.cfg.flat_face_widen and nis <= self.cfg.consistency_gate and same_face(self.esdf, best.pose, after, 10.0, 0.05)
                 and all(same_face(self.esdf, best.pose, h.pose, 10.0, 0.05) for h in alts)):
-            # every alternative lies on the best face itself (a flat wall): the association is not in
-            # doubt, only the position along the wall, which the posterior claims more precisely than a
+            # every alternative lies on the best face itself (a flat wall) and the estimator's jump is
+            # consistent with the prior: the association is not in doubt, only the position along the wall, which the posterior claims more precisely than a
             # contact on that face can tell; widen it to the prior's update by that contact (no doubt)
             self.ambiguous += 1
             target = face_update(self.esdf, cov, best.pose[:2], sd)
