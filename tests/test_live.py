@@ -310,6 +310,10 @@ def test_live_in_memory_matches_offline_and_publishes_ros_messages(sim: dict) ->
     assert s["contacts_used"] == off.contacts_used == 3
     np.testing.assert_allclose([c.t for c in live.segments[0].sm.contacts], [c["t"] for c in off.extras["contacts"]], rtol=0, atol=1e-9)
     assert s["heading_source"]["used"] == off.extras["heading_source"] == "wheels" and s["heading_source"]["decided_by"].startswith("auto")
+    # each contact's normal factor takes the detector's per-contact direction sigma, as offline's do
+    sm_live = live.segments[0].sm
+    ns = sm_live.keyframe_graph.normal_sigma
+    assert len(ns) == 3 and len(set(ns.values())) == 3 and all(v >= sm_live.cfg.contact_normal_floor for v in ns.values())
     # the gyro's white noise is measured from the data (the first 10 s), as offline measures it from the
     # whole run: the simulator's 0.003 rad/s per sample at 400 Hz is 1.5e-4 rad/sqrt(s); the prior is 3e-4
     g_live, g_off = s["gyro_noise"]["used"], off.extras["heading_evidence"]["gyro_noise_measured"]
@@ -779,6 +783,10 @@ def test_heading_source_decided_online_or_taken_from_the_profile(sim: dict) -> N
     density = 0.002 * np.sqrt(1 / 400.0)  # the gyro's white noise: 0.002 rad/s per sample at 400 Hz
     g = live.summary()["gyro_noise"]
     assert g["source"].startswith("measured") and abs(g["used"] / density - 1.0) < 0.1 and sm.cfg.odometry_noise.yaw_per_sqrt_s == g["used"]
+    # the gyro bias where the held window stands still (0.01 rad/s simulated), fused with the bias prior as localize_run does
+    b = live.summary()["gyro_bias_standstill"]
+    assert b is not None and abs(b["bias"] - 0.01) < 5e-4 and b["sigma"] < 2e-3
+    assert abs(sm.cfg.gyro_bias - 0.01) < 1e-3 and sm.cfg.gyro_calib_sigmas[1] <= b["sigma"] + 1e-12
     t, _ = live.trajectory()
     assert len(t) == sum(x.topic == "/odom" for x in msgs)  # the held samples were replayed
     # a wheel heading from the profile: the gyro noise is measured from the first gyro_noise_window s
@@ -793,12 +801,23 @@ def test_heading_source_decided_online_or_taken_from_the_profile(sim: dict) -> N
     assert "first 1.5 s" in g["source"] and abs(g["used"] / density - 1.0) < 0.15
     assert live.segments[0].sm.cfg.odometry_noise.yaw_per_sqrt_s == g["used"]
     assert len(live.trajectory()[0]) == sum(x.topic == "/odom" for x in msgs)
-    # noise_measure off: the profile's gyro_noise, at once
+    # noise_measure and the standstill bias off: the profile's gyro_noise, at once
     live = LiveLocalizer(sim["esdf"], InMemoryTransport(InMemoryBus()), LiveConfig(),
-                         SmootherConfig(heading_source="wheels", noise_measure=False, gyro_noise=4e-4))
+                         SmootherConfig(heading_source="wheels", noise_measure=False, gyro_noise=4e-4, gyro_bias_standstill=False))
     live.estimation.start_segment(pose0, None, None, "argument")
     assert live.segments[0].sm is not None and live.segments[0].sm.cfg.odometry_noise.yaw_per_sqrt_s == 4e-4
     assert live.summary()["gyro_noise"]["used"] == 4e-4 and live.summary()["gyro_noise"]["source"].startswith("profile")
+    # noise_measure off, standstill bias on (localize_run measures it regardless): the window is held for the bias alone
+    live = LiveLocalizer(sim["esdf"], InMemoryTransport(InMemoryBus()), LiveConfig(gyro_noise_window=1.5),
+                         SmootherConfig(heading_source="wheels", noise_measure=False, gyro_noise=4e-4), initial_pose=pose0)
+    live.outputs.pubs = _local(InMemoryBus(), sim["esdf"]).outputs.pubs
+    live.estimation.start_segment(pose0, None, None, "argument")
+    assert live.segments[0].sm is None
+    _feed(live, msgs)
+    sm = live.segments[0].sm
+    assert sm.cfg.odometry_noise.yaw_per_sqrt_s == 4e-4 and live.summary()["gyro_noise"]["source"].startswith("profile")
+    b = live.summary()["gyro_bias_standstill"]
+    assert b is not None and abs(b["bias"] - 0.01) < 5e-4 and abs(sm.cfg.gyro_bias - 0.01) < 1e-3
     # from the profile: used at once, said so
     live = LiveLocalizer(sim["esdf"], InMemoryTransport(InMemoryBus()), LiveConfig(), SmootherConfig(heading_source="gyro"))
     live.estimation.start_segment(pose0, None, None, "argument")
