@@ -25,7 +25,9 @@ and chooses *which* wall to bump next:
   mode set is ``H(M) - sum_h w_h H(M | z_h)``. Since a single broad mode also holds poses a contact
   would tell apart, the hypothesis-level reduction ``-sum_h w_h log2 sum_h' w_h' K_hh'`` (the
   mutual information of pose and outcome for this kernel) is added with weight ``within_weight``.
-  The chosen candidate maximises ``gain - length_weight * path length`` (bits, bits per metre).
+  The chosen candidate maximises ``gain - length_weight * L`` (bits, bits per metre), with ``L`` the
+  expected length driven: over the hypotheses, the arc length to each one's predicted contact (a
+  miss: the whole motion, overshoot included).
 * **Execution**: the navigation controller's motion primitives (:class:`graphbounce.nav.controller.Controller`:
   ``goto`` the approach point, ``bounce`` into the wall, back off); every contact, planned or not,
   goes to the particle filter; the next candidate is chosen after each contact or miss.
@@ -72,7 +74,7 @@ class ActiveConfig:
         step: ESDF march step of the outcome prediction [m].
         sigma_arc, sigma_angle: outcome similarity kernel: arc length [m], body-frame normal angle [rad].
         within_weight: weight of the hypothesis-level entropy reduction added to the mode-level one [-].
-        length_weight: path-length cost [bits / m].
+        length_weight: cost of the expected length driven [bits / m].
     """
 
     max_contacts: int = 16
@@ -168,7 +170,7 @@ class GlobalEstimator:
 class Decision:
     """One chosen bump: reference pose, candidate bounce point and normal (map, in the reference's
     frame), its expected entropy reduction (bits: the score's gain, and its mode-level and
-    hypothesis-level parts), path length (m), candidates scored, modes."""
+    hypothesis-level parts), expected length driven (m), candidates scored, modes."""
 
     t: float
     reference: np.ndarray
@@ -351,8 +353,11 @@ def choose_bump(gl: GlobalLocalizer, esdf: ESDF, roadmap: Any, cfg: ActiveConfig
             u = u / max(float(np.hypot(*u)), 1e-9)
             pts_map = np.array([ref[:2], p, p + cfg.overshoot * u])
         body = (pts_map - ref[None, :2]) @ inv.T
-        length = float(np.hypot(*np.diff(pts_map[:-1], axis=0).T).sum())
+        full = float(np.hypot(*np.diff(pts_map, axis=0).T).sum())  # to the wall and the overshoot past it
         arc, ang = predict_outcomes(esdf, poses, body, cfg.step)
+        # the expected length driven: each hypothesis drives until its predicted contact (a miss: the
+        # whole motion, overshoot included), not the planned length of the reference alone
+        length = float(np.sum(hw * np.minimum(np.where(np.isfinite(arc), arc, full), full)))
         g_modes, g_within = outcome_gain(arc, ang, label, hw, cfg.sigma_arc, cfg.sigma_angle)
         gain = g_modes + cfg.within_weight * g_within
         score = gain - cfg.length_weight * length

@@ -89,7 +89,7 @@ class GlobalConfig:
     mode_cell_xy: float = 0.5
     mode_cell_yaw: float = 0.5
     converge_probability: float = 0.95
-    converge_sigma_xy: float = 0.25
+    converge_sigma_xy: float = 0.15
     converge_sigma_yaw: float = 0.10
     keep_probability: float = 0.5
     kidnap_gate: float = 5.99
