@@ -56,6 +56,9 @@ class GlobalConfig:
         dual_weight: the share of the probability the dual sample carries (at most its particle
             share ``dual_fraction``); the next contact's likelihood decides how much it gains [-].
         history_contacts: most past contacts the backward test of a fresh draw evaluates.
+        dual_history: the dual draw's backward tests use only the last this many contacts (the
+            current one included) and the odometry since the first of them (0: every contact since
+            the anchor): a teleport before them cannot veto the truth's return [-].
         keep_sigma_xy: while tracking, the filter reports itself converged only while the top
             mode's 1-sigma position semi-major axis is at most this [m] (else: tracking, unsure).
         elsewhere_hazard: prior probability per contact that the robot is not where the particles
@@ -98,12 +101,14 @@ class GlobalConfig:
     kidnap_failures: int = 2
     dual_fraction: float = 0.25
     dual_weight: float = 0.05
+    dual_history: int = 4
     history_contacts: int = 12
     keep_sigma_xy: float = 0.25
     elsewhere_hazard: float = 0.02
     elsewhere_reset: float = 0.5
 
     def __post_init__(self) -> None:
+        checks.integer(self, "dual_history", minimum=0)
         checks.integer(self, "n_particles", "children", "reset_candidates", "path_points", "kidnap_window", "kidnap_failures",
                        "history_contacts", minimum=1)
         checks.positive(self, "noise_scale", "sigma_d", "sigma_f", "gate", "sigma_free", "step_distance", "step_yaw", "step_time",

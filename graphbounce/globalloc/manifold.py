@@ -85,9 +85,11 @@ class ContactManifold:
         return self._band
 
     def draw(self, f: np.ndarray, m: int, rng: np.random.Generator, odom_now: np.ndarray | None,
-             t_now: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+             t_now: float, since: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``m`` poses on the contact manifold of the contact ``f`` (body frame) at odometry pose
-        ``odom_now`` and stamp ``t_now``: positions (m, 2) m, headings (m,) rad and log importance weights."""
+        ``odom_now`` and stamp ``t_now``: positions (m, 2) m, headings (m,) rad and log importance
+        weights; with ``since`` (s) the backward tests use only the odometry and contacts from then on
+        (a draw that forgets what came before: a teleport there cannot veto it)."""
         cfg = self.cfg
         band = self.band_cells()
         pick = band[rng.integers(0, band.shape[0], m)]
@@ -100,8 +102,8 @@ class ContactManifold:
         yaw = wrap(yaw_star + e)
         lq = -0.5 * (e / sq) ** 2  # heading proposal (constants cancel)
         lw = -0.5 * contact_chi2(self.esdf, xy, yaw, f, cfg.sigma_d**2, cfg.sigma_f**2) - lq
-        lw += self.path_loglik(xy, yaw, odom_now, t_now)
-        lw += self.history_loglik(xy, yaw, odom_now, t_now)
+        lw += self.path_loglik(xy, yaw, odom_now, t_now, since)
+        lw += self.history_loglik(xy, yaw, odom_now, t_now, since)
         return xy, yaw, lw
 
     # --- backward tests ------------------------------------------------------------------------------
@@ -115,12 +117,14 @@ class ContactManifold:
                   + var_yaw * back**2 / 3.0 + (cfg.xy_scale_sigma * back) ** 2)
         return var_xy, var_yaw
 
-    def history_loglik(self, xy: np.ndarray, yaw: np.ndarray, odom_now: np.ndarray | None, t_now: float) -> np.ndarray:
+    def history_loglik(self, xy: np.ndarray, yaw: np.ndarray, odom_now: np.ndarray | None, t_now: float,
+                       since: float | None = None) -> np.ndarray:
         """Backward contact test of poses ``xy`` (M, 2), ``yaw`` (M,) at ``odom_now``: each earlier
-        contact since the anchor at the pose the traced odometry gives, its residuals widened by the
-        traced odometry's uncertainty (robust likelihood, summed logs)."""
+        contact since the anchor (and since ``since``, s) at the pose the traced odometry gives, its
+        residuals widened by the traced odometry's uncertainty (robust likelihood, summed logs)."""
         out = np.zeros(xy.shape[0])
-        if not self.hist or odom_now is None:
+        hist = self.hist if since is None else [h for h in self.hist if h[0] >= since - 1e-9]
+        if not hist or odom_now is None:
             return out
         cfg = self.cfg
         path = np.asarray(self.path) if self.path else odom_now[None]
@@ -128,7 +132,7 @@ class ContactManifold:
         cum = np.concatenate([[0.0], np.cumsum(seg)])  # path length from the anchor (m)
         ptt = np.asarray(self.path_t) if self.path_t else np.array([t_now])
         c, s = np.cos(yaw), np.sin(yaw)
-        for tk, ok, fk in self.hist:
+        for tk, ok, fk in hist:
             r = between(odom_now, ok)
             i = int(np.clip(np.searchsorted(ptt, tk), 0, len(cum) - 1))
             back = float(cum[-1] - cum[i])
@@ -139,20 +143,23 @@ class ContactManifold:
             out += robust_loglik(chi2, cfg.outlier_probability, cfg.gate)
         return out
 
-    def path_loglik(self, xy: np.ndarray, yaw: np.ndarray, odom_now: np.ndarray | None, t_now: float) -> np.ndarray:
+    def path_loglik(self, xy: np.ndarray, yaw: np.ndarray, odom_now: np.ndarray | None, t_now: float,
+                    since: float | None = None) -> np.ndarray:
         """Backward free-space test of poses ``xy`` (M, 2), ``yaw`` (M,) at ``odom_now``: the odometry
-        path since the anchor, traced back from each pose, must lie in free space (and start inside
-        the start region when the anchor is the start)."""
+        path since the anchor (and since ``since``, s), traced back from each pose, must lie in free
+        space (and start inside the start region when the anchor is the start and ``since`` is None)."""
         cfg = self.cfg
-        if not self.path or odom_now is None:
+        i0 = 0 if since is None else int(np.searchsorted(np.asarray(self.path_t), since - 1e-9))
+        if len(self.path) - i0 < 1 or odom_now is None:
             return np.zeros(xy.shape[0])
-        path = np.asarray(self.path)
+        from_start = self.anchor_is_start and since is None
+        path = np.asarray(self.path[i0:])
         rel = between(np.broadcast_to(odom_now, path.shape), path)  # poses of the path in the current body frame
         seg = np.hypot(*np.diff(path[:, :2], axis=0).T) if len(path) > 1 else np.zeros(0)
         back = np.concatenate([np.cumsum(seg[::-1])[::-1], [0.0]]) if seg.size else np.zeros(1)  # distance to now (m)
-        dt_back = t_now - np.asarray(self.path_t)
+        dt_back = t_now - np.asarray(self.path_t[i0:])
         idx = np.unique(np.linspace(0, len(path) - 1, min(cfg.path_points, len(path))).round().astype(int))
-        if not self.anchor_is_start or self.region is None:
+        if not from_start or self.region is None:
             idx = idx[back[idx] > 0.05] if back[0] > 0.05 else idx[:0]
         out = np.zeros(xy.shape[0])
         c, s = np.cos(yaw), np.sin(yaw)
@@ -163,7 +170,7 @@ class ContactManifold:
             var = self.back_var(float(back[i]), float(dt_back[i]))[0]
             dv = self.esdf.value(np.column_stack([px, py]))
             out -= np.where(dv < 0.0, 0.5 * dv * dv / var, 0.0)
-            if i == 0 and self.anchor_is_start and self.region is not None:
+            if i == 0 and from_start and self.region is not None:
                 x0, y0, x1, y1 = self.region
                 ox = np.maximum(np.maximum(x0 - px, px - x1), 0.0)
                 oy = np.maximum(np.maximum(y0 - py, py - y1), 0.0)

@@ -459,7 +459,8 @@ class GlobalLocalizer:
 
     def _inject_dual(self, f: np.ndarray) -> None:
         """Replace ``dual_fraction`` of the (equally weighted, just resampled) particles by a fresh
-        draw from the contact manifold weighted by every contact since the anchor, carrying
+        draw from the contact manifold weighted by the last ``dual_history`` contacts since the anchor
+        (all of them with 0) and the odometry since the first of them, carrying
         ``dual_weight`` of the probability: the mixture of the two posterior estimates keeps a mode
         the filter lost (particle depletion) in the set without diluting the modes it holds."""
         cfg = self.cfg
@@ -468,7 +469,9 @@ class GlobalLocalizer:
         if k < 1:
             return
         m = max(cfg.reset_candidates // 2, 1) * n
-        xy, yaw, lw = self.manifold.draw(f, m, self.rng, self._odom_now, self._t_now)
+        hist = self.manifold.hist
+        since = hist[-cfg.dual_history][0] if cfg.dual_history > 0 and len(hist) >= cfg.dual_history else None
+        xy, yaw, lw = self.manifold.draw(f, m, self.rng, self._odom_now, self._t_now, since)
         if not np.all(np.isfinite(lw)) and not np.any(np.isfinite(lw)):
             return
         lw -= lw.max()
