@@ -41,9 +41,11 @@ State: N particles ``(x, y, yaw)`` in ``map`` with weights. Fed in time order, o
   rest from the updated particles, anchored at this contact (the contacts before it may belong to
   another place).
 * **Dual draw** before convergence: after each contact's update and convergence test,
-  ``dual_fraction`` of the particles is replaced by such a fresh draw (a mixture of two estimates
-  of the same posterior); the next contact judges them with the others before they count. It keeps
-  a mode that particle depletion lost in the set.
+  ``dual_fraction`` of the particles is replaced by such a fresh draw, its backward tests limited
+  to the last ``dual_history`` contacts, carrying ``dual_weight`` of the probability (a mixture of
+  two estimates of the posterior; the draw's is wider, so it gets a small share); the next contact
+  judges them with the others before they count. It keeps a mode that particle depletion lost,
+  or that a teleport before those contacts moved, in the set.
 * **Modes** (:func:`~graphbounce.globalloc.modes.extract_modes`) after every update; **converged**
   once the top mode holds >= ``converge_probability`` with a 1-sigma position semi-major axis <=
   ``converge_sigma_xy`` and heading sigma <= ``converge_sigma_yaw``; then it stays converged
@@ -51,12 +53,13 @@ State: N particles ``(x, y, yaw)`` in ``map`` with weights. Fed in time order, o
   ``keep_probability``, until the kidnap test fires; :attr:`GlobalLocalizer.confident` (and each
   :class:`ContactOutcome`'s ``converged``) holds while it tracks with a top-mode 1-sigma position
   semi-major axis <= ``keep_sigma_xy`` and its latest contact passed the kidnap test.
-* **Kidnap test** while converged: the normalised innovation of each contact under the top mode
-  (prediction before the update; distance and normal-angle residuals with the mode covariance
-  mapped through the ESDF gradient); a contact above ``kidnap_gate`` is a failure and does not
-  update the particles; when ``kidnap_failures`` of the last ``kidnap_window`` contacts failed, the
-  hypothesis no longer explains the contacts: the filter leaves convergence and resets on the
-  contact manifold, anchored at the first failed contact.
+* **Kidnap test** while converged: the share of the top mode's weight (prediction before the
+  update) whose contact chi-square is within ``kidnap_gate``; a contact with a share below
+  ``kidnap_mass`` is a failure and does not update the particles; when ``kidnap_failures`` of the
+  last ``kidnap_window`` contacts failed, the hypothesis no longer explains the contacts: the
+  filter leaves convergence and resets on the contact manifold, anchored at the first failed
+  contact. (The mode's particles, not a Gaussian about its mean: a wide or curved mode at a corner
+  is judged by where its particles are.)
 
 The options are :class:`~graphbounce.globalloc.config.GlobalConfig`; the contact likelihoods live in
 :mod:`graphbounce.globalloc.likelihood`, the contact-manifold draws and their backward tests in
