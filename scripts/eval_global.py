@@ -22,7 +22,10 @@ IMU detector: never the ground truth), and score it against the ground truth:
   truth at some contact after the teleport (and after the detection, if any), over all kidnapped runs;
 * speed: filter wall time over run duration (real-time factor; < 1 is faster than real time).
 
-Each finished job is appended to a JSON-lines cache so an interrupted evaluation resumes.
+Each finished job is appended to a JSON-lines cache so an interrupted evaluation resumes. Every job
+is written with its per-contact trace (``global_runs.json``: the top mode's true error, probability
+and 1-sigma, and, from an observer that only the evaluation runs, the particle weight near the truth
+and the rank of the mode holding it; columns in ``trace_columns``).
 
 Usage:
     python scripts/eval_global.py [--seeds 20] [--maps room,depot,warehouse,willow,stata]
@@ -87,6 +90,10 @@ def _esdf(path: str, radius: float) -> Any:
     if key not in _ESDF:
         _ESDF[key] = build_esdf(load_map(REPO / path), robot_radius=radius)
     return _ESDF[key]
+
+
+TRACE_COLUMNS = ["t_s", "top_error_m", "top_probability", "top_sigma_xy_m", "converged", "weight_near_truth",
+                 "truth_mode_rank", "n_modes", "chi2_top_mean", "reset", "kidnap", "elsewhere"]
 
 
 def _truth_probe(run: Any, rows: list[list[Any]]) -> Any:
@@ -430,6 +437,8 @@ def main(argv: list[str] | None = None) -> int:
     from graphbounce.io.atomic import write_json, write_text
 
     write_json(out / "global_eval.json", {"seeds": a.seeds, "particles": a.particles, "table": table})
+    # every job with its per-contact traces (the diagnosis reads these; see _truth_probe for the columns)
+    write_json(out / "global_runs.json", {"trace_columns": TRACE_COLUMNS, "runs": sorted(rows, key=lambda r: (r["map"], r["seed"]))})
     write_text(out / "global_table.md", markdown(table, a.seeds, a.particles))
     figure(rows, maps, out / "global_convergence.png")
     print(markdown(table, a.seeds, a.particles))
