@@ -310,6 +310,8 @@ def test_live_in_memory_matches_offline_and_publishes_ros_messages(sim: dict) ->
     assert s["contacts_used"] == off.contacts_used == 3
     np.testing.assert_allclose([c.t for c in live.segments[0].sm.contacts], [c["t"] for c in off.extras["contacts"]], rtol=0, atol=1e-9)
     assert s["heading_source"]["used"] == off.extras["heading_source"] == "wheels" and s["heading_source"]["decided_by"].startswith("auto")
+    # every contact opens its impact window, as offline's do (the stop test on the detector's impulse)
+    assert len(live.segments[0].sm.impact_windows) == len(off.extras["impact_windows"]) == 3
     # each contact's normal factor takes the detector's per-contact direction sigma, as offline's do
     sm_live = live.segments[0].sm
     ns = sm_live.keyframe_graph.normal_sigma

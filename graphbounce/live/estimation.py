@@ -247,7 +247,7 @@ class Estimation:
             n_before = len(sm.contacts)
             nk = sm.num_keyframes
             t0 = time.perf_counter()
-            sm.add_contact(t_c, ev.direction, ev.direction_sigma)
+            sm.add_contact(t_c, ev.direction, ev.direction_sigma, ev.impulse)
             self.prof.add("contact", time.perf_counter() - t0)
             if len(sm.contacts) > n_before:
                 seg.contacts += 1
