@@ -8,6 +8,7 @@ do not load gtsam).
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, replace
 from typing import Any, Mapping
@@ -67,6 +68,31 @@ def _options(options: LocalizeOptions | Mapping[str, Any] | None) -> LocalizeOpt
     raise ConfigError(f"localize options must be LocalizeOptions or a mapping, got {type(options).__name__}")
 
 
+def _filter_heading(run: Run, cfg: Any) -> Any:
+    """A filter config (EKF or PF) with its heading resolved (see :class:`graphbounce.filters.pf.PFConfig`).
+
+    ``heading_source="auto"`` is decided by the smoother's detector
+    (:func:`graphbounce.smoother.gyro.detect_heading_source`: "wheels" fuses the IMU yaw rate, else
+    "gyro"). On a wheel heading (explicit or detected) with ``gyro_bias`` None and ``gyro_bias_fit``,
+    the gyro bias is minus the detector's whole-run offset of wheel minus gyro yaw rate (offline:
+    the fit sees the whole run) and the bias state's prior narrows when that offset is significant;
+    a ``gyro_bias`` the user set wins over the fit."""
+    if cfg.heading_source == "gyro":
+        return cfg
+    from graphbounce.smoother.gyro import detect_heading_source
+
+    hs = detect_heading_source(run.odom, run.imu)
+    if cfg.heading_source == "auto" and hs.source != "wheels":
+        return replace(cfg, heading_source="gyro")
+    if cfg.gyro_bias is not None or not (cfg.gyro_bias_fit and math.isfinite(hs.bias_offset) and math.isfinite(hs.bias_offset_sigma)):
+        return replace(cfg, heading_source="wheels")
+    # the wheel yaw rate carries no gyro bias: the fitted offset (wheel minus gyro) is minus the bias
+    sigma = cfg.yaw_bias_sigma
+    if abs(hs.bias_offset) > max(5.0 * hs.bias_offset_sigma, 3e-4):
+        sigma = min(sigma, max(3.0 * hs.bias_offset_sigma, 3e-4))
+    return replace(cfg, heading_source="wheels", gyro_bias=-hs.bias_offset, yaw_bias_sigma=sigma)
+
+
 def localize(run: Run, esdf: ESDF, method: str, options: LocalizeOptions | Mapping[str, Any] | None = None) -> Estimate:
     """Localize ``run`` in the map of ``esdf`` with ``method``.
 
@@ -91,14 +117,14 @@ def localize(run: Run, esdf: ESDF, method: str, options: LocalizeOptions | Mappi
     elif method == "ekf":
         from graphbounce.filters.ekf import EKFConfig, localize_ekf
 
-        cfg = opt.ekf or EKFConfig()
+        cfg = _filter_heading(run, opt.ekf or EKFConfig())
         if opt.contact_source is not None:
             cfg = replace(cfg, contact_source=opt.contact_source)
         est = localize_ekf(run, esdf, cfg, contacts=opt.contacts, detection=opt.detection)
     elif method == "pf":
         from graphbounce.filters.pf import PFConfig, localize_pf
 
-        cfg = opt.pf or PFConfig()
+        cfg = _filter_heading(run, opt.pf or PFConfig())
         changes: dict[str, Any] = {}
         if opt.pf_state is not None:
             changes["state"] = opt.pf_state

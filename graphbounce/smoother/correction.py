@@ -2,22 +2,23 @@
 
 :class:`OdometryCorrector` turns each raw odometry pose (``odom`` frame) into the corrected pose
 the between factors integrate: with the gyro fused, the heading increment of each step is the
-gyro's integral over it (:class:`GyroHeading`); during an impact window after a contact, the
-step's motion into the obstacle (along the contact's force direction, which the wheels report
-while slipping against it) is removed and returned as extra variance for the preintegrator.
+gyro's integral over it (:class:`graphbounce.core.gyro.GyroIntegrator`, the filters' integrator
+too, with its gap rule); during an impact window after a contact, the step's motion into the
+obstacle (along the contact's force direction, which the wheels report while slipping against
+it) is removed and returned as extra variance for the preintegrator; a pulse window before a
+pulse-end contact removes only the wheels' motion into the obstacle beyond the robot's true
+travel while the pulse stopped it (:meth:`OdometryCorrector.start_pulse`).
 """
 
 from __future__ import annotations
 
 import math
-from bisect import bisect_right
-from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
 
+from graphbounce.core.gyro import GyroIntegrator
 from graphbounce.core.impact import CLOSE_STEPS, SlipTail, slip_step, window_expired
-from graphbounce.core.types import FloatArray
 from graphbounce.smoother.config import SmootherConfig
 
 
@@ -37,73 +38,8 @@ def _between3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.array([c * dx + s * dy, -s * dx + c * dy, (float(b[2]) - at + math.pi) % (2.0 * math.pi) - math.pi])
 
 
-#: s: a gap between gyro samples longer than this is missing data (IMU rates are >= 100 Hz); an
-#: odometry step that overlaps one takes its heading from the wheels, not from an integral bridged
-#: across the gap (a dropped link or a stalled driver would otherwise turn into heading error)
-GYRO_MAX_GAP_S = 0.1
-
-
 #: the fewest odometry steps whose mean speed into the surface closes an "auto" impact window
 IMPACT_CLOSE_STEPS = CLOSE_STEPS
-
-
-class GyroHeading:
-    """Running trapezoidal integral of the IMU yaw rate (rad, arbitrary origin), kept for the last ~5 s."""
-
-    def __init__(self) -> None:
-        self.t: deque[float] = deque()  # sample stamps (s)
-        self.integral: deque[float] = deque()  # integral at each stamp (rad)
-        self.rate = 0.0  # latest yaw rate (rad/s)
-        self.gaps: deque[tuple[float, float]] = deque()  # (from, to) s: sample gaps longer than GYRO_MAX_GAP_S
-
-    def covers(self, t0: float, t1: float) -> bool:
-        """Whether the samples cover ``[t0, t1]`` (s) without a gap longer than :data:`GYRO_MAX_GAP_S`."""
-        if not self.t or self.t[-1] < t1 - GYRO_MAX_GAP_S or self.t[0] > t0 + GYRO_MAX_GAP_S:
-            return False
-        return not any(a < t1 and b > t0 for a, b in self.gaps)
-
-    def add(self, t: float | FloatArray, wz: float | FloatArray, t_keep: float) -> None:
-        """Yaw rates ``wz`` (rad/s) at stamps ``t`` (s); non-finite and out-of-order samples are
-        skipped; samples older than ``t_keep - 5`` s are dropped (two are always kept)."""
-        tt = np.atleast_1d(np.asarray(t, dtype=float))
-        ww = np.atleast_1d(np.asarray(wz, dtype=float))
-        for ti, wi in zip(tt.tolist(), ww.tolist()):
-            if not (math.isfinite(ti) and math.isfinite(wi)):
-                continue  # a NaN sample would poison the running integral for the rest of the run
-            if self.t:
-                t_prev = self.t[-1]
-                if ti <= t_prev:
-                    continue
-                if ti - t_prev > GYRO_MAX_GAP_S:
-                    self.gaps.append((t_prev, ti))
-                self.integral.append(self.integral[-1] + 0.5 * (wi + self.rate) * (ti - t_prev))
-            else:
-                self.integral.append(0.0)
-            self.t.append(ti)
-            self.rate = wi
-        while len(self.t) > 2 and self.t[1] < t_keep - 5.0:
-            self.t.popleft()
-            self.integral.popleft()
-        while self.gaps and self.gaps[0][1] < self.t[0]:
-            self.gaps.popleft()
-
-    def at(self, t: float) -> float | None:
-        """Integrated heading at ``t`` (rad); extrapolated with the last rate; None before any sample."""
-        if not self.t:
-            return None
-        gt = self.t
-        if t >= gt[-1]:
-            return self.integral[-1] + self.rate * (t - gt[-1])
-        if t <= gt[0]:
-            return self.integral[0] - self.rate * (gt[0] - t)
-        # np.interp's arithmetic on the bracketing pair, found by bisection on the deque (converting
-        # the ~5 s of samples to arrays on every call made this quadratic-looking hot spot)
-        j = bisect_right(gt, t) - 1
-        x0, y0 = gt[j], self.integral[j]
-        if x0 == t:
-            return float(y0)
-        y1 = self.integral[j + 1]
-        return float((y1 - y0) / (gt[j + 1] - x0) * (t - x0) + y0)
 
 
 @dataclass
@@ -113,6 +49,10 @@ class _ImpactWindow:
     yaw0: float  # corrected odom yaw at t0
     tail: SlipTail  # the "auto" closing rule's recent steps
     removed: float = 0.0
+    allow: float = 0.0  # m of motion into the obstacle still real (a pulse window's travel budget)
+    speed: float = 0.0  # m/s: the true speed into the obstacle at t0 (a pulse window)
+    hold_until: float | None = None  # a pulse window: lasts until this stamp (s), then closes unless a contact's window takes over
+    first: bool = True  # no step corrected yet
 
 
 class OdometryCorrector:
@@ -131,7 +71,7 @@ class OdometryCorrector:
     def __init__(self, config: SmootherConfig, fuse_gyro: bool) -> None:
         self.cfg = config
         self.fuse_gyro = fuse_gyro
-        self.gyro = GyroHeading()
+        self.gyro = GyroIntegrator()
         self.raw_last: np.ndarray | None = None
         self.corr_last: np.ndarray | None = None
         self.t_last = 0.0
@@ -154,28 +94,56 @@ class OdometryCorrector:
         var, ndir = 0.0, None
         imp = self._impact
         c = self.cfg
+        if imp is not None and imp.hold_until is not None and t > imp.hold_until + 1e-9:
+            self.close_impact(self.t_last)  # a pulse window no contact window took over
+            imp = None
         if imp is not None and t > imp.t0:
             if window_expired(t, imp.t0, c.impact_window):
                 self.close_impact(self.t_last)
             else:
                 dt = t - self.t_last
-                inward, fx, fy = slip_step(step, imp.f, float(self.corr_last[2] - imp.yaw0))
-                if inward > 0.0:
-                    var, ndir = inward**2, (fx, fy)
-                    imp.removed += inward
-                if c.impact_window_mode == "auto" and dt > 0 and imp.tail.ended(dt, inward):
+                if imp.first and imp.speed > 0.0:  # the part of the first step before t0 was real motion
+                    imp.allow += imp.speed * max(imp.t0 - self.t_last, 0.0)
+                imp.first = False
+                inward, fx, fy = slip_step(step, imp.f, float(self.corr_last[2] - imp.yaw0), imp.allow)
+                kept = min(max(inward, 0.0), imp.allow)
+                imp.allow -= kept
+                if inward > kept:
+                    var, ndir = (inward - kept) ** 2, (fx, fy)
+                    imp.removed += inward - kept
+                if imp.hold_until is None and c.impact_window_mode == "auto" and dt > 0 and imp.tail.ended(dt, inward):
                     self.close_impact(t)
         corr = _compose3(self.corr_last, step)
         self.raw_last, self.corr_last, self.t_last = np.asarray(raw, float).copy(), corr, t
         return corr, var, ndir
 
     def start_impact(self, t: float, f: np.ndarray, yaw0: float) -> None:
-        """Open an impact window at ``t`` (s) for force direction ``f`` (2,, base_link) at corrected yaw ``yaw0`` (rad)."""
+        """Open an impact window at ``t`` (s) for force direction ``f`` (2,, base_link) at corrected yaw ``yaw0`` (rad).
+
+        An open pulse window (:meth:`start_pulse`) ending at about ``t`` is taken over: what it
+        removed is carried into this window's record."""
         if self.cfg.impact_window <= 0:
             return
+        prev = self._impact
+        carried = 0.0
+        if prev is not None and prev.hold_until is not None and t <= prev.hold_until + 1e-9:
+            carried, self._impact = prev.removed, None
         self.close_impact(t)
         tail = SlipTail(self.cfg.impact_close_span, self.cfg.impact_slip_speed, IMPACT_CLOSE_STEPS)
-        self._impact = _ImpactWindow(t0=t, f=np.asarray(f, float).copy(), yaw0=yaw0, tail=tail)
+        self._impact = _ImpactWindow(t0=t, f=np.asarray(f, float).copy(), yaw0=yaw0, tail=tail, removed=carried)
+
+    def start_pulse(self, t0: float, t1: float, f: np.ndarray, yaw0: float, travel: float, speed: float) -> None:
+        """Open a pulse window over ``[t0, t1]`` (s): the robot truly moved ``travel`` m into the
+        obstacle while the pulse stopped it from ``speed`` m/s (:func:`graphbounce.core.impact.pulse_travel`);
+        the wheels' motion into it beyond that (the approach speed kept through the pulse) is
+        removed. It closes at ``t1`` unless the contact's window (:meth:`start_impact`) takes over.
+        ``f``: (2,) base_link force direction; ``yaw0``: corrected yaw at ``t0`` (rad)."""
+        if self.cfg.impact_window <= 0 or not (math.isfinite(travel) and math.isfinite(speed)) or t1 <= t0:
+            return
+        self.close_impact(t0)
+        tail = SlipTail(self.cfg.impact_close_span, self.cfg.impact_slip_speed, IMPACT_CLOSE_STEPS)
+        self._impact = _ImpactWindow(t0=t0, f=np.asarray(f, float).copy(), yaw0=yaw0, tail=tail, allow=max(travel, 0.0),
+                                     speed=max(speed, 0.0), hold_until=t1)
 
     def close_impact(self, t: float) -> None:
         """Close the open impact window (if any) at ``t`` (s)."""
