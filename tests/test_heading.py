@@ -152,3 +152,70 @@ def test_per_contact_direction_sigma_beats_one_sigma_for_all():
     # measured: position 0.0173 -> 0.0091 m, heading 0.0039 -> 0.0026 rad
     assert out["detector"][1] < 0.8 * out["fixed"][1], out
     assert out["detector"][0] < 0.7 * out["fixed"][0], out
+
+
+def _at_wall(cfg: SmootherConfig, yaw_sd: float = 0.02):
+    """An online smoother driven +x from x = 6.5 to the synthetic room's right wall (contact at x = 7.7),
+    standing there; returns (smoother, contact stamp s)."""
+    from graphbounce.smoother.online import OnlineSmoother
+    from graphbounce.testing.bumps import synthetic_esdf
+
+    sm = OnlineSmoother(synthetic_esdf(), np.array([6.5, 3.0, 0.0]), np.diag([0.05**2, 0.05**2, yaw_sd**2]), cfg)
+    xs = np.linspace(6.5, 7.7, 61)
+    for i, x in enumerate(xs):
+        sm.add_odometry(10.0 + 0.05 * i, np.array([x - 6.5, 0.0, 0.0]), np.array([0.3, 0.0, 0.0]))
+    t_c = 10.0 + 0.05 * 60
+    for j in range(1, 5):
+        sm.add_odometry(t_c + 0.02 * j, np.array([1.2, 0.0, 0.0]), np.zeros(3))
+    return sm, t_c
+
+
+def test_contact_gate_and_hypotheses_take_the_contacts_own_normal_sigma():
+    """The same contact (direction 0.08 rad off the wall's normal) with a strong pulse's sigma (the
+    floor) and a weak one's (0.05 rad from the detector): the hypothesis cost the gate compares is
+    the chi^2 of the contact's own normal sigma, so the precise contact pays far more for the same
+    misfit (with one fixed gate sigma both costs would be equal)."""
+    cfg = SmootherConfig(calibration=False, free_space="none", keyframe_dt=10.0, keyframe_distance=10.0,
+                         contact_gate=float("inf"), gate_widen=1.0, noise_adapt=False)
+    a = 0.08
+    f = np.array([-math.cos(a), math.sin(a)])
+    cost = {}
+    for ds in (1e-5, 0.05):
+        sm, t_c = _at_wall(cfg, yaw_sd=0.008)
+        sm.add_contact(t_c, f, direction_sigma=ds)
+        rec = sm.contacts[-1]
+        assert rec.normal_sigma == cfg.contact_normal_sigma_of(ds)
+        cost[ds] = rec.hypotheses[0].cost
+    sn_small, sn_large = cfg.contact_normal_sigma_of(1e-5), cfg.contact_normal_sigma_of(0.05)
+    assert sn_large / sn_small > 10
+    # the heading prior (0.008 rad) absorbs little of the 0.08 rad misfit: the precise contact's
+    # cost is many times the weak one's, and the weak one's is small
+    assert cost[1e-5] > 8 * cost[0.05], cost
+    assert cost[0.05] < 10.0, cost
+
+
+def test_two_contacts_on_one_keyframe_keep_their_own_normal_sigma():
+    """A contact makes a keyframe; a second one reported late attaches to the same keyframe with a
+    different detector sigma. Each record keeps its own sigma, and a rebuild of the whole graph gives
+    each contact-normal factor its own contact's sigma (not the last one's)."""
+    from graphbounce.smoother.graph import C, X  # noqa: F401
+
+    cfg = SmootherConfig(calibration=False, free_space="none", keyframe_dt=10.0, keyframe_distance=10.0, noise_adapt=False)
+    sm, t_c = _at_wall(cfg)
+    f = np.array([-1.0, 0.0])
+    k1 = sm.add_contact(t_c, f, direction_sigma=0.004)
+    k2 = sm.add_contact(t_c - 0.01, np.array([-math.cos(0.05), math.sin(0.05)]), direction_sigma=0.06)
+    assert k1 == k2 >= 0 and len(sm.contacts) == 2
+    s1, s2 = (c.normal_sigma for c in sm.contacts)
+    assert s1 == cfg.contact_normal_sigma_of(0.004) and s2 == cfg.contact_normal_sigma_of(0.06) and s2 > 3 * s1
+    kg = sm.keyframe_graph
+    tags: list = []
+    g = kg.build(kg.default_scales(), [True, True], None, native=True, tags=tags)
+    vals = sm.estimate_values()
+    normal = [t for t in tags if t.kind == "contact_n"]
+    assert [t.item for t in normal] == [0, 1]
+    for t, rec, other in zip(normal, sm.contacts, (s2, s1)):
+        e = g.at(t.index).error(vals)
+        own = kg.contact_factors(rec.k, rec.direction, normal_sigma=rec.normal_sigma)[1].error(vals)
+        wrong = kg.contact_factors(rec.k, rec.direction, normal_sigma=other)[1].error(vals)
+        assert abs(e - own) <= 1e-12 * max(1.0, own) and abs(own - wrong) > 1e-3 * max(own, wrong), (e, own, wrong)

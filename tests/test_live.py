@@ -312,7 +312,7 @@ def test_live_in_memory_matches_offline_and_publishes_ros_messages(sim: dict) ->
     assert s["heading_source"]["used"] == off.extras["heading_source"] == "wheels" and s["heading_source"]["decided_by"].startswith("auto")
     # each contact's normal factor takes the detector's per-contact direction sigma, as offline's do
     sm_live = live.segments[0].sm
-    ns = sm_live.keyframe_graph.normal_sigma
+    ns = {c.k: c.normal_sigma for c in sm_live.contacts}
     assert len(ns) == 3 and len(set(ns.values())) == 3 and all(v >= sm_live.cfg.contact_normal_floor for v in ns.values())
     # the gyro's white noise is measured from the data (the first 10 s), as offline measures it from the
     # whole run: the simulator's 0.003 rad/s per sample at 400 Hz is 1.5e-4 rad/sqrt(s); the prior is 3e-4

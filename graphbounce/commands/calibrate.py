@@ -2,8 +2,9 @@
 
 Each run is read with the profile's topics and localized with the batch smoother (noise
 self-calibration on); the fit (:mod:`graphbounce.smoother.calibrate`) sets in the written profile:
-``smoother.calibrated_noise`` (the white residual odometry noise), ``smoother.contact_distance_sigma``
-and ``contact_normal_sigma``, ``smoother.impact_window`` (the slip window), ``smoother.heading_source``
+``smoother.calibrated_noise`` (the white residual odometry noise), ``smoother.contact_distance_sigma``,
+``contact_normal_sigma`` (contacts without their own sigma) and ``contact_normal_gain`` (IMU contacts under
+``contact_normal_model="detector"``), ``smoother.impact_window`` (the slip window), ``smoother.heading_source``
 and, when the runs have ground truth, ``odometry_noise`` (the drift the filters, planner and
 navigation use). The detector's thresholds adapt to each run's IMU noise by themselves and are
 kept from the input profile. ``--json`` prints the fit.
@@ -58,6 +59,7 @@ def run(args: argparse.Namespace) -> int:
     a, b, c, d = cal.calibrated_noise
     sm = replace(sm, calibrated_noise=OdometryNoise(a, b, c, d), noise_measure_distance=1.0,
                  contact_distance_sigma=cal.contact_distance_sigma, contact_normal_sigma=cal.contact_normal_sigma,
+                 contact_normal_gain=cal.contact_normal_gain,
                  impact_window=cal.impact_window, heading_source=cal.heading_source)
     odo = profile.odometry_noise if cal.odometry_noise is None else OdometryNoise(*cal.odometry_noise)
     fitted = replace(profile, smoother=sm, odometry_noise=odo)
@@ -69,6 +71,7 @@ def run(args: argparse.Namespace) -> int:
         "out": str(out), "runs": len(fits),
         "calibrated_noise": dict(zip(("xy_per_sqrt_m", "xy_per_sqrt_s", "yaw_per_sqrt_m", "yaw_per_sqrt_s"), cal.calibrated_noise)),
         "contact_distance_sigma": cal.contact_distance_sigma, "contact_normal_sigma": cal.contact_normal_sigma,
+        "contact_normal_gain": cal.contact_normal_gain,
         "impact_window": cal.impact_window, "heading_source": cal.heading_source,
         "odometry_noise": None if cal.odometry_noise is None else dict(zip(("xy_per_sqrt_m", "xy_per_sqrt_s", "yaw_per_sqrt_m", "yaw_per_sqrt_s"),
                                                                           cal.odometry_noise)),
@@ -84,7 +87,8 @@ def run(args: argparse.Namespace) -> int:
     n = result["calibrated_noise"]
     print(f"white noise xy {n['xy_per_sqrt_m']:.4g} m/sqrt(m) + {n['xy_per_sqrt_s']:.4g} m/sqrt(s); "
           f"yaw {n['yaw_per_sqrt_m']:.4g} rad/sqrt(m) + {n['yaw_per_sqrt_s']:.4g} rad/sqrt(s)")
-    print(f"contacts    distance sigma {cal.contact_distance_sigma:.4g} m, normal sigma {cal.contact_normal_sigma:.4g}")
+    print(f"contacts    distance sigma {cal.contact_distance_sigma:.4g} m, normal sigma {cal.contact_normal_sigma:.4g}, "
+          f"normal gain {cal.contact_normal_gain:.4g}")
     print(f"slip window {cal.impact_window:.3f} s; heading from {cal.heading_source}")
     if cal.odometry_noise is not None:
         o = cal.odometry_noise

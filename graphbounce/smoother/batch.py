@@ -214,15 +214,15 @@ def batch_solve(kg: KeyframeGraph, start: gtsam.Values, scales: dict[str, float]
               anchor: gtsam.Values | None = None) -> gtsam.NonlinearFactorGraph:
         return kg.build(sc, active, calib, native=native, widen=widen, window=window, anchor=anchor)
 
-    def own_error(v: gtsam.Values, k: int, f: np.ndarray) -> float:
-        return sum(fac.error(v) for fac in kg.contact_factors(k, f, 1.0, sc["contact_d"], sc["contact_n"]))
+    def own_error(v: gtsam.Values, k: int, f: np.ndarray, sn: float | None) -> float:
+        return sum(fac.error(v) for fac in kg.contact_factors(k, f, 1.0, sc["contact_d"], sc["contact_n"], sn))
 
     use_windows = kg.num_keyframes > cfg.batch_window_keyframes
 
     def window_of(ci: int) -> tuple[int, int] | None:
         if not use_windows:
             return None
-        ks = sorted(k for k, _ in contacts)
+        ks = sorted(c[0] for c in contacts)
         i = ks.index(contacts[ci][0])
         ka = ks[i - 2] if i >= 2 else 0
         kb = ks[i + 2] if i + 2 < len(ks) else kg.num_keyframes - 1
@@ -259,12 +259,11 @@ def batch_solve(kg: KeyframeGraph, start: gtsam.Values, scales: dict[str, float]
                     cur = best.atPose2(X(r.k))
                     cur_a = np.array([cur.x(), cur.y(), cur.theta()])
     for ci in range(n_acc, len(contacts)):
-        k, fd = contacts[ci]
-        active[ci] = own_error(best, k, fd) < cfg.outlier_check
+        active[ci] = own_error(best, *contacts[ci]) < cfg.outlier_check
     if cfg.outlier_check < float("inf") and contacts:
         g = build(1.0, True, active)
         best = _optimize(g, best, cfg)
-        own = [own_error(best, k, fd) for k, fd in contacts]
+        own = [own_error(best, *c) for c in contacts]
         checks = 0
         for ci in np.argsort(own)[::-1]:
             if not active[ci]:
@@ -367,15 +366,23 @@ def fit_noise(kg: KeyframeGraph, values: gtsam.Values, active: list[bool], scale
                     calib=np.asarray(cur.atVector(C(0))) if calib is not None else None)
 
 
-def noise_report(cfg: SmootherConfig, scales: dict[str, float]) -> dict[str, float]:
+def noise_report(cfg: SmootherConfig, scales: dict[str, float], own_sigma: int = 0, fixed_sigma: int = 1) -> dict[str, float]:
     """Fitted noise values in physical units from variance scales (relative to ``cfg``):
-    the odometry white noise (the four ``OdometryNoise`` rates) and the contact sigmas."""
+    the odometry white noise (the four ``OdometryNoise`` rates) and the contact sigmas.
+
+    The ``contact_n`` scale multiplies the sigma of every contact-normal factor: ``own_sigma``
+    contacts had their own sigma (``contact_normal_gain`` times the detector's, so the fit rescales
+    the gain) and ``fixed_sigma`` contacts ``contact_normal_sigma``. Each of the two values is
+    rescaled only when contacts of its kind were in the fit, otherwise reported as configured."""
     n = cfg.odometry_noise
     rt, ry = float(np.sqrt(scales["odom_t"])), float(np.sqrt(scales["odom_y"]))
+    rn = float(np.sqrt(scales.get("contact_n", 1.0)))
     return {
         "odom_translation_scale": rt, "odom_heading_scale": ry,
         "xy_per_sqrt_m": n.xy_per_sqrt_m * rt, "xy_per_sqrt_s": n.xy_per_sqrt_s * rt,
         "yaw_per_sqrt_m": n.yaw_per_sqrt_m * ry, "yaw_per_sqrt_s": n.yaw_per_sqrt_s * ry,
         "contact_distance_sigma": cfg.contact_distance_sigma * float(np.sqrt(scales.get("contact_d", 1.0))),
-        "contact_normal_sigma": cfg.contact_normal_sigma * float(np.sqrt(scales.get("contact_n", 1.0))),
+        "contact_normal_sigma": cfg.contact_normal_sigma * (rn if fixed_sigma > 0 else 1.0),
+        "contact_normal_gain": cfg.contact_normal_gain * (rn if own_sigma > 0 else 1.0),
+        "contacts_own_normal_sigma": float(own_sigma), "contacts_fixed_normal_sigma": float(fixed_sigma),
     }

@@ -44,7 +44,10 @@ class Calibration:
     Attributes:
         calibrated_noise: (xy_per_sqrt_m, xy_per_sqrt_s, yaw_per_sqrt_m, yaw_per_sqrt_s) of the
             smoother's white residual noise.
-        contact_distance_sigma, contact_normal_sigma: fitted contact sigmas (m, rad).
+        contact_distance_sigma, contact_normal_sigma: fitted contact sigmas (m, rad); the normal sigma
+            is that of contacts without their own (bumper, truth), fitted only where runs had such contacts.
+        contact_normal_gain: fitted ratio of the direction error to the IMU detector's direction sigma
+            (``contact_normal_model="detector"``), fitted only where runs had contacts with their own sigma.
         impact_window: slip window for the profile (s): 1.5 x the 90th percentile of the windows
             seen, within [0.1, 0.5].
         heading_source: "wheels" or "gyro" (majority).
@@ -56,6 +59,7 @@ class Calibration:
     calibrated_noise: tuple[float, float, float, float]
     contact_distance_sigma: float
     contact_normal_sigma: float
+    contact_normal_gain: float
     impact_window: float
     heading_source: str
     odometry_noise: tuple[float, float, float, float] | None
@@ -181,8 +185,10 @@ def fit_run(run: Run, esdf: ESDF, config: SmootherConfig | None = None, contacts
 
 def combine(fits: list[RunFit]) -> Calibration:
     """Medians over runs (see :class:`Calibration`)."""
-    def med(key: str) -> float:
-        return float(np.median([f.noise[key] for f in fits]))
+    def med(key: str, among: str | None = None) -> float:
+        """Median of ``key`` over the runs whose count ``among`` is positive (all runs if none is)."""
+        some = [f for f in fits if among is None or f.noise[among] > 0] or fits
+        return float(np.median([f.noise[key] for f in some]))
     cal = (med("xy_per_sqrt_m"), med("xy_per_sqrt_s"), med("yaw_per_sqrt_m"), med("yaw_per_sqrt_s"))
     wins = [w for f in fits for w in f.impact_windows]
     window = float(np.clip(1.5 * np.percentile(wins, 90), 0.1, 0.5)) if wins else 0.4
@@ -192,4 +198,5 @@ def combine(fits: list[RunFit]) -> Calibration:
     odo = None
     if truths:
         odo = tuple(float(np.nanmedian([t[k] for t in truths])) for k in ("xy_per_sqrt_m", "xy_per_sqrt_s", "yaw_per_sqrt_m", "yaw_per_sqrt_s"))  # type: ignore[assignment]
-    return Calibration(cal, med("contact_distance_sigma"), med("contact_normal_sigma"), window, heading, odo, fits)
+    return Calibration(cal, med("contact_distance_sigma"), med("contact_normal_sigma", "contacts_fixed_normal_sigma"),
+                       med("contact_normal_gain", "contacts_own_normal_sigma"), window, heading, odo, fits)

@@ -53,6 +53,7 @@ class ContactRecord:
         t: contact stamp (s); k: keyframe index; direction: (2,) base_link force direction.
         hypotheses: candidate poses found at insertion (best first); empty if not searched.
         predicted: (3,) predicted pose at insertion (map).
+        normal_sigma: the contact's own normal-factor sigma (rad), or None for ``contact_normal_sigma``.
     """
 
     t: float
@@ -60,6 +61,7 @@ class ContactRecord:
     direction: np.ndarray
     hypotheses: list[Hypothesis] = field(default_factory=list)
     predicted: np.ndarray | None = None
+    normal_sigma: float | None = None
 
 
 @dataclass
@@ -84,13 +86,14 @@ class Between:
 class RejectedContact:
     """A contact that did not enter the graph: stamp (s), best hypothesis cost (nan if not searched),
     keyframe (-1 if none), base_link direction (2,), and the reason ("before_odometry",
-    "bad_direction", "no_approach", "gate", "unmatched")."""
+    "bad_direction", "no_approach", "gate", "unmatched"), and its own normal sigma (rad; None: ``contact_normal_sigma``)."""
 
     t: float
     cost: float
     k: int
     direction: np.ndarray
     reason: str
+    normal_sigma: float | None = None
 
 
 @dataclass(frozen=True)
@@ -128,8 +131,6 @@ class KeyframeGraph:
         self.free_space_margins: list[float] = []
         # running odometry variance scales (translation, heading) applied to new between factors
         self.noise_scale = np.ones(2)
-        # per contact keyframe: the contact-normal sigma (rad) of its contact when it has its own
-        self.normal_sigma: dict[int, float] = {}
 
     @property
     def num_keyframes(self) -> int:
@@ -140,10 +141,11 @@ class KeyframeGraph:
         """Variance scales of every noise component: the running odometry scales, contacts 1."""
         return {"odom_t": float(self.noise_scale[0]), "odom_y": float(self.noise_scale[1]), "contact_d": 1.0, "contact_n": 1.0}
 
-    def candidate_contacts(self) -> list[tuple[int, np.ndarray]]:
-        """(keyframe, base_link direction) of every accepted contact, then of every gate-rejected
-        contact that has a keyframe (the batch solve re-tests those)."""
-        return [(r.k, r.direction) for r in self.contacts] + [(r.k, r.direction) for r in self.contacts_rejected if r.k >= 0]
+    def candidate_contacts(self) -> list[tuple[int, np.ndarray, float | None]]:
+        """(keyframe, base_link direction, own normal sigma or None) of every accepted contact, then of
+        every gate-rejected contact that has a keyframe (the batch solve re-tests those)."""
+        return [(r.k, r.direction, r.normal_sigma) for r in self.contacts] + \
+            [(r.k, r.direction, r.normal_sigma) for r in self.contacts_rejected if r.k >= 0]
 
     def keep_contacts(self, active: list[bool]) -> None:
         """Drop the accepted contacts whose flag in ``active`` (aligned with :meth:`candidate_contacts`) is False."""
@@ -160,7 +162,7 @@ class KeyframeGraph:
 
     # --- factor builders ---------------------------------------------------------------------------
     def prior_factors(self, calibration: bool) -> list[Any]:
-        """The prior on ``X(0)`` and, if ``calibration``, the zero-mean prior on ``C(0)``."""
+        """The prior on ``X(0)`` and, if ``calibration``, the prior on ``C(0)`` (mean ``calibration_prior_mean()``)."""
         out: list[Any] = [gtsam.PriorFactorPose2(X(0), gtsam.Pose2(*self.initial_pose), gtsam.noiseModel.Gaussian.Covariance(self.initial_cov))]
         if calibration:
             out.append(gtsam.PriorFactorVector(C(0), self.cfg.calibration_prior_mean(), gtsam.noiseModel.Diagonal.Sigmas(self.cfg.calibration_prior_sigmas())))
@@ -191,13 +193,15 @@ class KeyframeGraph:
         nm = gtsam.noiseModel.Gaussian.Covariance(b.cov(scale_t, scale_y))
         return calibrated_between_linear(X(b.i), X(b.j), C(0), b.delta, b.jac, nm, xi, calib, xj, point)
 
-    def contact_factors(self, k: int, direction: np.ndarray, widen: float = 1.0, var_d: float = 1.0, var_n: float = 1.0) -> list[Any]:
+    def contact_factors(self, k: int, direction: np.ndarray, widen: float = 1.0, var_d: float = 1.0, var_n: float = 1.0,
+                        normal_sigma: float | None = None) -> list[Any]:
         """The contact-distance and contact-normal factors of a contact on ``X(k)`` with force
         direction ``direction`` (2,, base_link); sigmas widened by ``widen`` and variance scales ``var_d``/``var_n``;
-        the normal sigma is the contact's own (``normal_sigma[k]``) or ``contact_normal_sigma``."""
+        the normal sigma is the contact's own ``normal_sigma`` (rad) or, when None, ``contact_normal_sigma``."""
         c = self.cfg
         nd = robust_noise(c.contact_distance_sigma * widen * np.sqrt(var_d), 1, c.robust, c.robust_k)
-        nn = robust_noise(self.normal_sigma.get(k, c.contact_normal_sigma) * widen * np.sqrt(var_n), 2, c.robust, c.robust_k)
+        sn = c.contact_normal_sigma if normal_sigma is None else normal_sigma
+        nn = robust_noise(sn * widen * np.sqrt(var_n), 2, c.robust, c.robust_k)
         return [contact_distance_factor(X(k), self.esdf, nd), contact_normal_factor(X(k), self.esdf, direction, nn)]
 
     def free_space_factor(self, k: int, margin: float = 0.0) -> Any:
@@ -258,9 +262,9 @@ class KeyframeGraph:
             for k in {ka, kb}:
                 if k > 0 and not (k == kb and kb == self.num_keyframes - 1):
                     g.add(gtsam.PriorFactorPose2(X(k), anchor.atPose2(X(k)), tight))
-        for ci, ((k, f), a) in enumerate(zip(self.candidate_contacts(), active)):
+        for ci, ((k, f, sn), a) in enumerate(zip(self.candidate_contacts(), active)):
             if a and inside(k):
-                for kind, fac in zip(("contact_d", "contact_n"), self.contact_factors(k, f, widen, scales["contact_d"], scales["contact_n"])):
+                for kind, fac in zip(("contact_d", "contact_n"), self.contact_factors(k, f, widen, scales["contact_d"], scales["contact_n"], sn)):
                     if tags is not None:
                         tags.append(FactorTag(int(g.size()), kind, ci))
                     g.add(fac)

@@ -194,7 +194,10 @@ def localize_run(
     yaw_var = np.interp(run.odom.t, kf_t, kf_yaw) if kf_cov is not None else None
     runtime = time.perf_counter() - t0
     scales = fit.scales if fit is not None else kg.default_scales()
-    noise = {"method": "vce" if fit is not None else ("online" if cfg.noise_adapt else "prior"), **noise_report(cfg, scales),
+    used = [c for c, a in zip(kg.candidate_contacts(), res.active if res is not None else [True] * len(kg.contacts)) if a]
+    own = sum(c[2] is not None for c in used)
+    noise = {"method": "vce" if fit is not None else ("online" if cfg.noise_adapt else "prior"),
+             **noise_report(cfg, scales, own, len(used) - own),
              "measured_white": measured}
     if fit is not None:
         noise.update({"iterations": fit.iterations, "converged": fit.converged, "redundancy": fit.redundancy})

@@ -313,7 +313,6 @@ class OnlineSmoother:
         if abs(times[k] - t) > self.cfg.contact_match_dt:
             self.contacts_rejected.append(RejectedContact(t, float("nan"), -1, f.copy(), "unmatched"))
             return -1
-        self._set_normal_sigma(k)
         self._add_contact_factors(k, f, t, None, [])
         self._odo.start_impact(t, f, float(self._odo.corr_last[2]) if self._odo.corr_last is not None else 0.0)
         self._update(extra=self.cfg.contact_iterations)
@@ -515,8 +514,8 @@ class OnlineSmoother:
         pre = self._pre
         assert pre is not None
         k = len(self.kf_t)
-        if contact is not None:
-            self._set_normal_sigma(k)
+        # the gate, the hypotheses and the factor all take the contact's own normal sigma
+        sn = self.cfg.contact_normal_sigma if self._contact_sigma is None else self._contact_sigma
         pred = compose(self.kf_est[-1], self._delta())
         b = Between(k - 1, k, pre.delta.copy(), pre.calib_jac.copy(), pre.cov_t, pre.cov_y, pre.cov_i)
         cov = b.cov(*self.noise_scale)
@@ -532,7 +531,7 @@ class OnlineSmoother:
             c3 = self._cov_after(k - 1, pre)
             hyps = contact_hypotheses(
                 self.esdf, pred, body_to_map_cov(c3, float(pred[2])), float(c3[2, 2]), contact,
-                self.cfg.contact_distance_sigma, self.cfg.contact_normal_sigma, self.cfg.hypothesis_sigmas,
+                self.cfg.contact_distance_sigma, sn, self.cfg.hypothesis_sigmas,
             )
             if hyps[0].cost > self.cfg.contact_gate and self.cfg.gate_widen > 1.0:
                 # the gate must not reject a true contact because the noise is underestimated: a
@@ -540,18 +539,18 @@ class OnlineSmoother:
                 # (and its innovation raises the running noise estimate; the graph is re-solved)
                 wide = contact_hypotheses(
                     self.esdf, pred, body_to_map_cov(c3, float(pred[2])) * self.cfg.gate_widen, float(c3[2, 2]) * self.cfg.gate_widen,
-                    contact, self.cfg.contact_distance_sigma, self.cfg.contact_normal_sigma, self.cfg.hypothesis_sigmas,
+                    contact, self.cfg.contact_distance_sigma, sn, self.cfg.hypothesis_sigmas,
                 )
                 if wide[0].cost <= self.cfg.contact_gate:
                     hyps = [Hypothesis(h.pose, h.cost + self.cfg.rescue_cost) for h in wide]  # a surprise: rescue below
             if hyps[0].cost > self.cfg.contact_gate:
                 self.contacts_rejected.append(RejectedContact(float(contact_t if contact_t is not None else pre.t), hyps[0].cost, k,
-                                                              contact.copy(), "gate"))
+                                                              contact.copy(), "gate", self._contact_sigma))
                 contact = None  # no surface near the prediction explains it: a false detection
                 hyps = []
             else:
                 init = hyps[0].pose
-                scale = self._noise.contact_scales(pred, c3, hyps[0], self.noise_scale, self.keyframe_graph.normal_sigma.get(k)) \
+                scale = self._noise.contact_scales(pred, c3, hyps[0], self.noise_scale, self._contact_sigma) \
                     if self.cfg.noise_adapt else None
                 if scale is not None:
                     self.keyframe_graph.noise_scale = scale
@@ -609,17 +608,10 @@ class OnlineSmoother:
             self.calib = np.asarray(est.atVector(C(0)))
         self.rescues.append(time.perf_counter() - t0)
 
-    def _set_normal_sigma(self, k: int) -> None:
-        """Record the normal sigma of the contact being added for keyframe ``k`` (the graph's builders read it)."""
-        if self._contact_sigma is None:
-            self.keyframe_graph.normal_sigma.pop(k, None)
-        else:
-            self.keyframe_graph.normal_sigma[k] = self._contact_sigma
-
     def _add_contact_factors(self, k: int, f: np.ndarray, t: float, pred: np.ndarray | None, hyps: list[Hypothesis]) -> None:
-        for fac in self.keyframe_graph.contact_factors(k, f):
+        for fac in self.keyframe_graph.contact_factors(k, f, normal_sigma=self._contact_sigma):
             self._add_factor(fac)
-        self.contacts.append(ContactRecord(t=t, k=k, direction=f.copy(), hypotheses=hyps, predicted=pred))
+        self.contacts.append(ContactRecord(t=t, k=k, direction=f.copy(), hypotheses=hyps, predicted=pred, normal_sigma=self._contact_sigma))
 
     def _update(self, extra: int = 0) -> None:
         import time
