@@ -296,3 +296,30 @@ def test_calibrate_command_writes_a_profile_that_params_reads(tmp_path):
     true_xy = rob.odom_noise_scale * SimConfig().odom_vel_noise * np.sqrt(1.0 / rob.odom_rate_hz)
     assert sm.calibrated_noise.xy_per_sqrt_s == pytest.approx(true_xy, rel=0.25)
     assert prof.odometry_noise != load_profile("omni-large").odometry_noise  # drift fitted from ground truth
+    # IMU contacts under contact_normal_model="detector": the fit rescales the gain on the detector's
+    # sigma; the fixed sigma (for contacts without one) had no contact in the fit and is kept
+    given = load_profile("omni-large").smoother
+    assert sm.contact_normal_model == "detector"
+    assert sm.contact_normal_sigma == given.contact_normal_sigma
+    assert sm.contact_normal_gain != given.contact_normal_gain
+
+
+def test_noise_report_and_combine_rescale_the_normal_sigma_the_contacts_used():
+    """The contact_n variance scale (4: sigma x 2) rescales ``contact_normal_gain`` when the contacts
+    had the detector's sigma, ``contact_normal_sigma`` when they had none; ``combine`` takes each
+    from the runs that had contacts of its kind."""
+    from graphbounce.smoother.batch import noise_report
+    from graphbounce.smoother.calibrate import RunFit, combine
+
+    cfg = SmootherConfig()
+    sc = {"odom_t": 1.0, "odom_y": 1.0, "contact_d": 1.0, "contact_n": 4.0}
+    imu = noise_report(cfg, sc, own_sigma=5, fixed_sigma=0)
+    assert imu["contact_normal_gain"] == pytest.approx(2 * cfg.contact_normal_gain, rel=1e-12)
+    assert imu["contact_normal_sigma"] == cfg.contact_normal_sigma
+    bump = noise_report(cfg, {**sc, "contact_n": 0.25}, own_sigma=0, fixed_sigma=3)
+    assert bump["contact_normal_sigma"] == pytest.approx(0.5 * cfg.contact_normal_sigma, rel=1e-12)
+    assert bump["contact_normal_gain"] == cfg.contact_normal_gain
+    fits = [RunFit("a", imu, [], "wheels", 5, 5), RunFit("b", bump, [], "wheels", 3, 3)]
+    cal = combine(fits)
+    assert cal.contact_normal_gain == pytest.approx(2 * cfg.contact_normal_gain, rel=1e-12)
+    assert cal.contact_normal_sigma == pytest.approx(0.5 * cfg.contact_normal_sigma, rel=1e-12)
