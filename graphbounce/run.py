@@ -7,7 +7,7 @@ absolute header stamps in seconds (float64; never assume a run starts at 0).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -80,6 +80,19 @@ class Contacts:
     def empty(source: str = "imu") -> "Contacts":
         """No contacts."""
         return Contacts(np.zeros(0), np.zeros((0, 2)), np.zeros(0), source)
+
+    def select(self, rows: np.ndarray) -> "Contacts":
+        """The contacts at ``rows`` (a boolean mask or integer indices, in that order), with their
+        source and direction sigmas; a magnitude array not holding one value per contact becomes NaN."""
+        t = np.asarray(self.t, float)[rows]
+        mag = np.asarray(self.magnitude, float)
+        mag = mag[rows] if mag.shape == np.shape(self.t) else np.full(t.shape, np.nan)
+        sig = None if self.direction_sigma is None else np.asarray(self.direction_sigma, float)[rows]
+        return Contacts(t, np.asarray(self.direction, float).reshape(-1, 2)[rows], mag, self.source, sig)
+
+    def shifted(self, dt: float) -> "Contacts":
+        """The same contacts with every stamp moved by ``dt`` (s)."""
+        return replace(self, t=np.asarray(self.t, float) + float(dt))
 
 
 @dataclass(frozen=True)

@@ -219,3 +219,27 @@ def test_two_contacts_on_one_keyframe_keep_their_own_normal_sigma():
         own = kg.contact_factors(rec.k, rec.direction, normal_sigma=rec.normal_sigma)[1].error(vals)
         wrong = kg.contact_factors(rec.k, rec.direction, normal_sigma=other)[1].error(vals)
         assert abs(e - own) <= 1e-12 * max(1.0, own) and abs(own - wrong) > 1e-3 * max(own, wrong), (e, own, wrong)
+
+
+def test_contacts_select_and_shift_keep_the_direction_sigma():
+    """Selecting (mask or order) and shifting contacts keeps each contact's direction sigma with it,
+    as the global hand-off and the run splicer use them."""
+    from graphbounce.globalloc.splice import _cut_contacts
+    from graphbounce.run import Contacts
+
+    c = Contacts(np.array([3.0, 1.0, 2.0]), np.array([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0]]), np.array([5.0, 6.0, 7.0]), "imu",
+                 np.array([0.01, 0.02, 0.03]))
+    order = np.argsort(c.t)
+    s = c.select(order)
+    np.testing.assert_array_equal(s.t, [1.0, 2.0, 3.0])
+    np.testing.assert_array_equal(s.direction_sigma, [0.02, 0.03, 0.01])
+    np.testing.assert_array_equal(s.direction[:, 1], [1.0, 0.0, 0.0])
+    m = c.select(c.t > 1.5)
+    np.testing.assert_array_equal(m.direction_sigma, [0.01, 0.03])
+    np.testing.assert_array_equal(m.magnitude, [5.0, 7.0])
+    cut = _cut_contacts(c, 1.5, 2.5, 10.0)
+    assert cut is not None and cut.source == "imu"
+    np.testing.assert_array_equal(cut.t, [12.0])
+    np.testing.assert_array_equal(cut.direction_sigma, [0.03])
+    assert c.select(np.zeros(3, bool)).direction_sigma.shape == (0,)
+    assert Contacts.empty().select(np.zeros(0, int)).direction_sigma is None

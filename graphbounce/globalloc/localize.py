@@ -187,7 +187,7 @@ def localize_global(
     report: list[dict[str, Any]] = []
     if handoff == "smoother":
         for st in stretches:
-            report.append(_hand_off(run, esdf, st, Contacts(ct, cd, np.full(ct.size, np.nan), cts.source), smoother, gl,
+            report.append(_hand_off(run, esdf, st, cts.select(order), smoother, gl,
                                     out_t_arr, out_pose_arr))
     runtime = time.perf_counter() - t0
     return GlobalResult(
@@ -232,7 +232,7 @@ def _hand_off(run: Run, esdf: ESDF, st: dict[str, Any], contacts: Contacts, smoo
         g = (gt.t >= ta) & (gt.t <= tb)
         seg_gt = PoseSeries(gt.t[g], gt.pose[g])
     ck = (contacts.t > ta) & (contacts.t <= tb)
-    seg_c = Contacts(contacts.t[ck], contacts.direction[ck], contacts.magnitude[ck], contacts.source)
+    seg_c = contacts.select(ck)
     best: tuple[float, np.ndarray] | None = None
     for m in st["modes"]:
         c = np.asarray(m.cov, float).copy()

@@ -24,10 +24,7 @@ def _cut_contacts(c: Contacts | None, lo: float, hi: float, shift: float) -> Con
     if c is None:
         return None
     t = np.asarray(c.t, float)
-    k = (t >= lo) & (t < hi)
-    mag = np.asarray(c.magnitude, float)
-    return Contacts(t=t[k] + shift, direction=np.asarray(c.direction, float).reshape(-1, 2)[k],
-                    magnitude=mag[k] if mag.size == t.size else np.full(int(k.sum()), np.nan), source=c.source)
+    return c.select((t >= lo) & (t < hi)).shifted(shift)
 
 
 def splice_runs(a: Run, b: Run, t_cut: float, b_from: float = 0.0) -> Run:

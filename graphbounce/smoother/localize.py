@@ -113,8 +113,9 @@ def localize_run(
     if feed is not None and len(feed) and cfg.contact_timing == "pulse-end" and len(run.imu):
         from graphbounce.smoother.timing import pulse_end_times
 
-        feed = Contacts(pulse_end_times(run.imu, feed.t, feed.direction), feed.direction, feed.magnitude, feed.source,
-                        feed.direction_sigma)
+        from dataclasses import replace as _replace
+
+        feed = _replace(feed, t=pulse_end_times(run.imu, feed.t, feed.direction))  # keeps the direction sigmas
     if feed is None and method == "batch" and len(run.imu):
         from graphbounce.detection import detect_contacts  # vectorised detector for recorded runs
 
