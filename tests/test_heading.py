@@ -86,15 +86,13 @@ def test_contact_normal_sigma_model():
     assert SmootherConfig(contact_normal_model="fixed").contact_normal_sigma_of(0.02) is None
 
 
-def _standstill_run(rng: np.random.Generator, bias: float, odom_noise: float) -> tuple[OdomSeries, ImuSeries]:
-    """Drive 5 s / stand 2 s, four times (odometry 50 Hz with white noise, gyro 200 Hz with ``bias``)."""
+def _standstill_run(rng: np.random.Generator, bias: float, odom_noise: float, spin: float = 0.0) -> tuple[OdomSeries, ImuSeries]:
+    """Drive 5 s / stand 2 s, four times (odometry 50 Hz with white noise, gyro 200 Hz with ``bias``
+    and 0.003 rad/s white noise); while "standing" the robot turns in place at ``spin`` (rad/s)."""
     t = np.arange(0, 28.0, 0.02)
     moving = (t % 7.0) < 5.0
     v = np.where(moving, 0.3, 0.0)
-    w = np.where(moving, 0.2 * np.sin(t), 0.0)
-    yaw = np.cumsum(w) * 0.02
-    x = np.cumsum(v * np.cos(yaw)) * 0.02
-    y = np.cumsum(v * np.sin(yaw)) * 0.02
+    w = np.where(moving, 0.2 * np.sin(t), spin)
     vn = v + rng.normal(0, odom_noise, len(t))
     wn = w + rng.normal(0, odom_noise, len(t))
     yaw_o = np.cumsum(wn) * 0.02
@@ -103,20 +101,35 @@ def _standstill_run(rng: np.random.Generator, bias: float, odom_noise: float) ->
     ti = np.arange(0, 28.0, 0.005)
     g = np.zeros((len(ti), 3))
     g[:, 2] = np.interp(ti, t, w) + bias + rng.normal(0, 0.003, len(ti))
-    del x, y
     return odom, ImuSeries(t=ti, acc=np.zeros((len(ti), 3)), gyro=g)
 
 
 def test_standstill_gyro_bias():
-    """Four 2 s standstills with a 0.003 rad/s bias and noisy wheel odometry (0.05 m/s, rad/s per
-    step): the bias is found within its sigma's 3x and the sigma is the stated floor; a run that
-    never stops gives None."""
+    """Four 2 s standstills with a 0.003 rad/s bias. Exact wheel odometry: the bias to the gyro's
+    white-noise sigma (0.003 rad/s / sqrt(samples)), which is the sigma with the floor off. Noisy
+    odometry (0.01 per step): the odometry yaw rate's noise dominates the sigma, and over 40 runs
+    the errors' rms matches the sigmas' rms. A slow turn in place (0.004 rad/s, under the
+    still_odom_rate) is the odometry's and not the bias. A run that never stops gives None."""
     rng = np.random.default_rng(1)
-    odom, imu = _standstill_run(rng, 0.003, 0.05)
-    sb = standstill_gyro_bias(odom, imu)
-    assert sb is not None and sb.seconds > 4.0
-    assert abs(sb.bias - 0.003) < 3 * sb.sigma
-    assert abs(sb.sigma - 5e-4) < 1e-12
+    odom, imu = _standstill_run(rng, 0.003, 0.0)
+    sb = standstill_gyro_bias(odom, imu, floor=1e-9)
+    assert sb is not None and sb.seconds > 6.0
+    white = 0.003 / math.sqrt(sb.samples)
+    assert abs(sb.sigma / white - 1.0) < 0.1, (sb.sigma, white)
+    assert abs(sb.bias - 0.003) < 4 * white
+    assert standstill_gyro_bias(odom, imu).sigma == 5e-4  # the default floor
+    err, sig = [], []
+    for seed in range(40):
+        sb = standstill_gyro_bias(*_standstill_run(np.random.default_rng(100 + seed), 0.003, 0.01), floor=1e-9)
+        assert sb is not None
+        err.append(sb.bias - 0.003)
+        sig.append(sb.sigma)
+    ratio = float(np.sqrt(np.mean(np.square(err))) / np.sqrt(np.mean(np.square(sig))))
+    assert min(sig) > 4 * white and 0.75 < ratio < 1.3, (ratio, min(sig))
+    for seed in range(3):
+        sb = standstill_gyro_bias(*_standstill_run(np.random.default_rng(200 + seed), 0.003, 0.005, spin=0.004))
+        assert sb is not None and sb.seconds > 6.0
+        assert abs(sb.bias - 0.003) < 1e-3, sb  # counting the turn as bias gives ~0.007
     moving = OdomSeries(t=odom.t, pose=odom.pose + np.column_stack([0.3 * odom.t, 0 * odom.t, 0 * odom.t]), twist=odom.twist)
     assert standstill_gyro_bias(moving, imu) is None
 

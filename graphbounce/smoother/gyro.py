@@ -168,8 +168,9 @@ class StandstillBias:
     """The gyro's yaw-rate bias measured while the robot stands still.
 
     Attributes:
-        bias: mean gyro yaw rate at standstill (rad/s).
-        sigma: its 1-sigma (rad/s): the white noise of the samples averaged (at least ``floor``).
+        bias: mean of gyro minus odometry yaw rate at standstill (rad/s).
+        sigma: its 1-sigma (rad/s): the white noise of the gyro samples averaged and of the odometry
+            yaw rate over the standstill time (at least ``floor``).
         samples: IMU samples averaged; seconds: standstill time they span (s).
     """
 
@@ -184,17 +185,24 @@ def standstill_gyro_bias(odom: OdomSeries, imu: ImuSeries, window: float = 0.5, 
                          floor: float = 5e-4) -> StandstillBias | None:
     """The gyro bias from the times the robot stands still (rad/s), or None.
 
+    For a wheel heading (``heading_source="wheels"``): the odometry yaw rate then carries no gyro bias.
     Standstill: a ``window`` s span over which the odometry moved less than ``still_speed``
     (m/s, mean over the span: white odometry noise averages out, a slow drive does not) and turned
     less than ``still_odom_rate`` (rad/s), and over which the mean gyro yaw rate is below
-    ``still_rate`` (rad/s). The bias is the mean of the gyro samples inside such spans; its sigma
-    the samples' robust scale over the square root of their number (white noise), at least
-    ``floor``: a slow rotation the noisy odometry cannot tell from standstill, and bias
-    instability. None with less than ``min_seconds`` of standstill.
+    ``still_rate`` (rad/s). Overlapping spans are merged into disjoint standstill intervals; on each,
+    the mean gyro yaw rate minus the odometry's mean yaw rate (its heading change over the
+    interval's length) is the bias, so a slow turn in place the thresholds let through is subtracted
+    rather than counted as bias; the intervals are averaged weighted by their length. Its sigma
+    combines the gyro samples' robust scale over the square root of their number and the odometry
+    yaw rate's white density over the square root of the standstill time, at least ``floor`` (bias
+    instability); it is conservative when the odometry's rate noise over a ``window`` is comparable
+    to ``still_odom_rate`` (the still test then keeps the quieter spans). None with less than
+    ``min_seconds`` of standstill.
     """
     if len(imu) < 10 or len(odom) < 10:
         return None
     t = odom.t
+    yaw = np.unwrap(odom.pose[:, 2])
     j = np.searchsorted(t, t + window, side="left")
     ok = j < len(t)
     i = np.nonzero(ok)[0]
@@ -205,17 +213,36 @@ def standstill_gyro_bias(odom: OdomSeries, imu: ImuSeries, window: float = 0.5, 
     if i.size == 0:
         return None
     move = np.hypot(*(odom.pose[j, :2] - odom.pose[i, :2]).T) / span
-    turn = np.abs(wrap_angle(odom.pose[j, 2] - odom.pose[i, 2])) / span
+    turn = np.abs(yaw[j] - yaw[i]) / span
     w_gyro = _interval_means(np.column_stack([t[i], t[j]]).ravel(), imu.t, imu.gyro[:, 2])[::2]
     still = (move < still_speed) & (turn < still_odom_rate) & np.isfinite(w_gyro) & (np.abs(np.nan_to_num(w_gyro, nan=1.0)) < still_rate)
-    in_still = np.zeros(len(imu), bool)
-    for a, b in zip(np.searchsorted(imu.t, t[i[still]], side="right"), np.searchsorted(imu.t, t[j[still]], side="right")):
-        in_still[a:b] = True
-    g = imu.gyro[in_still, 2]
-    g = g[np.isfinite(g)]
-    seconds = float(g.size * np.median(np.diff(imu.t))) if g.size else 0.0
-    if seconds < min_seconds or g.size < 10:
+    # merge the overlapping still spans (odometry sample indices) into disjoint intervals
+    merged: list[list[int]] = []
+    for a, b in zip(i[still], j[still]):
+        if merged and a <= merged[-1][1]:
+            merged[-1][1] = max(merged[-1][1], int(b))
+        else:
+            merged.append([int(a), int(b)])
+    gyro = np.asarray(imu.gyro[:, 2], float)
+    n_all, g_sum, g_dev, seconds, odo_sum = 0, 0.0, [], 0.0, 0.0
+    for a, b in merged:
+        lo, hi = np.searchsorted(imu.t, t[a], side="right"), np.searchsorted(imu.t, t[b], side="right")
+        g = gyro[lo:hi]
+        g = g[np.isfinite(g)]
+        if g.size == 0:
+            continue
+        dur = float(t[b] - t[a])
+        w_odo = float(yaw[b] - yaw[a]) / dur
+        g_sum += dur * float(np.mean(g))
+        odo_sum += dur * w_odo
+        g_dev.append(g - np.median(g))
+        n_all += int(g.size)
+        seconds += dur
+    if seconds < min_seconds or n_all < 10:
         return None
-    scale = float(1.4826 * np.median(np.abs(g - np.median(g))))
-    sigma = max(scale / np.sqrt(g.size), floor)
-    return StandstillBias(float(np.mean(g)), float(sigma), int(g.size), seconds)
+    dev = np.concatenate(g_dev)
+    scale = float(1.4826 * np.median(np.abs(dev - np.median(dev))))
+    dens = white_density(t[1:], np.diff(yaw) / np.maximum(np.diff(t), 1e-9))
+    odo_var = dens**2 / seconds if np.isfinite(dens) else still_odom_rate**2 / 3.0
+    sigma = max(float(np.sqrt(scale**2 / n_all + odo_var)), floor)
+    return StandstillBias((g_sum - odo_sum) / seconds, sigma, n_all, seconds)
