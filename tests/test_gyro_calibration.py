@@ -79,3 +79,26 @@ def test_standstill_bias_is_fused_with_the_bias_prior() -> None:
     assert heading_config(cfg, "gyro", None, (0.003, 0.001)).calibration_prior_mean().tolist() == [0.0] * 4
     off = heading_config(SmootherConfig(gyro_bias_standstill=False), "wheels", None, (0.003, 0.001))
     assert off.gyro_bias == 0.0
+
+
+def test_gyro_bias_is_subtracted_without_the_calibration_variable() -> None:
+    """A robot standing still for 10 s, wheel heading, gyro reading a 0.004 rad/s bias: without the
+    calibration variable the configured ``gyro_bias`` is removed from the fused heading (the
+    corrected yaw stays ~0; with ``gyro_bias`` 0 it drifts by bias x time); with calibration the
+    corrector integrates the raw gyro and the C(0) prior mean carries the bias."""
+    from graphbounce.smoother.correction import OdometryCorrector
+
+    b = 0.004
+    t_imu = np.arange(0.0, 10.0, 0.005)
+    yaw = {}
+    for calib, gb in ((False, b), (False, 0.0), (True, b)):
+        odo = OdometryCorrector(SmootherConfig(heading_source="wheels", calibration=calib, gyro_bias=gb), fuse_gyro=True)
+        odo.gyro.add(t_imu, np.full(t_imu.size, b), 0.0)
+        odo.reset(0.0, np.zeros(3), np.zeros(3))
+        for t in np.arange(0.02, 9.99, 0.02):
+            corr, _, _ = odo.correct(float(t), np.zeros(3))
+        yaw[(calib, gb)] = float(corr[2])
+        elapsed = float(odo.t_last)
+    assert abs(yaw[(False, b)]) < 1e-9, yaw
+    assert yaw[(False, 0.0)] == pytest.approx(b * elapsed, rel=1e-6)
+    assert yaw[(True, b)] == pytest.approx(b * elapsed, rel=1e-6)

@@ -137,8 +137,10 @@ class SmootherConfig:
         gyro_bias_standstill: when the gyro is fused, its bias measured while the robot stands
             still (:func:`graphbounce.smoother.gyro.standstill_gyro_bias`) is fused with the bias
             prior (mean ``gyro_bias``, sigma the last ``gyro_calib_sigmas``) before the run is solved.
-        gyro_bias: prior mean of the gyro's yaw-rate bias (rad/s, what it reads at rest) when the gyro
-            is fused: the calibration's yaw-rate bias correction has the prior mean ``-gyro_bias``.
+        gyro_bias: the gyro's yaw-rate bias (rad/s, what it reads at rest) when the gyro is fused: with
+            ``calibration`` the prior mean of the calibration's yaw-rate bias correction is
+            ``-gyro_bias`` (the fit refines it); without, it is subtracted from the gyro's heading
+            increments as it stands.
     """
 
     keyframe_dt: float = 1.0

@@ -150,7 +150,9 @@ class OdometryCorrector:
         if self.fuse_gyro and self.gyro.covers(self.t_last, t):  # else (IMU data missing): the wheels' heading step
             g1, g0 = self.gyro.at(t), self.gyro.at(self.t_last)
             if g1 is not None and g0 is not None:
-                step[2] = g1 - g0
+                # without the calibration variable the configured bias is removed here; with it, the
+                # calibration's yaw-rate bias term (prior mean -gyro_bias) removes it
+                step[2] = g1 - g0 - (0.0 if self.cfg.calibration else self.cfg.gyro_bias * (t - self.t_last))
         var, ndir = 0.0, None
         imp = self._impact
         c = self.cfg

@@ -253,7 +253,8 @@ class OnlineSmoother:
     def add_gyro(self, t: float | FloatArray, wz: float | FloatArray) -> None:
         """Feed IMU yaw rates (rad/s, base_link z) at stamps ``t`` (s); used when the gyro is fused
         (``heading_source="wheels"``): the heading increment of each odometry step is the gyro's
-        integral over it (bias and scale are estimated in the calibration variable)."""
+        integral over it (bias and scale are estimated in the calibration variable; without it,
+        ``gyro_bias`` is subtracted)."""
         self._odo.gyro.add(t, wz, self._odo.t_last)
 
     @property
