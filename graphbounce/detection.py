@@ -39,8 +39,9 @@ of the raw XY samples, in time (so the same detector works at 100-1000 Hz):
    on the ``n`` lobe samples moves the lobe's vector sum ``S`` across itself by ``sigma_a sqrt(n)``,
    so the direction's white-noise error is ``sigma_a sqrt(n) / |S|`` (rad): the pulse's
    signal-to-noise ratio. An acceleration that is not the wall's (the drive braking or turning
-   during the pulse) does not average out: ``direction_accel / F`` with ``F = |S| / n`` the lobe's
-   mean force. The event's ``direction_sigma`` is the root sum of squares of the two (rad), for
+   during the pulse) does not average out: ``direction_accel / F`` with ``direction_accel`` its
+   rms perpendicular to the force and ``F = |S| / n`` the lobe's mean force. Before the first
+   noise block is measured, ``sigma_a`` is ``initial_noise``. The event's ``direction_sigma`` is the root sum of squares of the two (rad), for
    the estimators' contact factors.
 
 :class:`ContactDetector` is the streaming form (``push`` samples, get an event when the first sample
@@ -86,9 +87,12 @@ class DetectionConfig:
         noise_block: length of one noise-measurement block (s).
         noise_history: the noise in use is the largest block value within this time (s).
         noise_min_samples: fewest quiet samples a block needs to give a noise value.
-        initial_noise: noise of the signal assumed before the first block is measured (m/s^2).
-        direction_accel: rms of the acceleration during a pulse that is not the wall's (m/s^2): the
-            part of the direction error that does not shrink with the samples averaged.
+        initial_noise: noise of the signal assumed before the first block is measured (m/s^2); also
+            the per-sample noise the direction sigma's white part takes until then.
+        direction_accel: rms of the component perpendicular to the wall's force of the acceleration
+            during a pulse that is not the wall's (m/s^2; the drive braking or turning): the part of
+            the direction error that does not shrink with the samples averaged. For an isotropic
+            2-D disturbance of rms ``a`` (both axes together) it is ``a / sqrt(2)``.
     """
 
     threshold: float = 2.0
@@ -254,7 +258,7 @@ class ContactDetector:
         self._prev_quiet = False
         self._history: list[tuple[float, float, float]] = []  # (block end time, noise, raw per-sample noise)
         self._noise = self.config.initial_noise
-        self._raw_noise = math.nan  # per raw sample (m/s^2); unknown before the first block
+        self._raw_noise = self.config.initial_noise  # per raw sample (m/s^2); assumed until the first block
         self._thr = self._threshold_for(self._noise)
 
     @property

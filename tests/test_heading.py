@@ -256,3 +256,21 @@ def test_contacts_select_and_shift_keep_the_direction_sigma():
     np.testing.assert_array_equal(cut.direction_sigma, [0.03])
     assert c.select(np.zeros(3, bool)).direction_sigma.shape == (0,)
     assert Contacts.empty().select(np.zeros(0, int)).direction_sigma is None
+
+
+def test_direction_sigma_before_the_first_noise_block():
+    """A pulse 0.2 s into the stream, before any noise block has closed: its direction sigma is
+    finite; with ``initial_noise`` 0 it is the ``direction_accel`` part alone (direction_accel / F,
+    F = impulse / lobe duration), and with an ``initial_noise`` its white part is that noise
+    times sqrt(n) / |S| (|S| = n F)."""
+    rng = np.random.default_rng(2)
+    imu, t_on, _ = _pulses(rng, np.array([8.0]), 0.05, spacing=0.2)
+    assert t_on[0] < DetectionConfig().noise_block
+    for init in (0.0, 0.3):
+        ev, _ = detect_events(imu, DetectionConfig(initial_noise=init))
+        assert len(ev) == 1 and math.isfinite(ev[0].direction_sigma)
+        e = ev[0]
+        f_mean = e.impulse / (e.lobe_samples / 400.0)
+        white = init * math.sqrt(e.lobe_samples) / (e.lobe_samples * f_mean)
+        expected = math.hypot(white, DetectionConfig().direction_accel / f_mean)
+        assert abs(e.direction_sigma - expected) < 1e-9 * expected, (init, e.direction_sigma, expected)
