@@ -9,6 +9,8 @@ the gyro's rotation from the peak to the pulse end (a direction measured during 
 the body frame of the pulse, not of the keyframe). Prints per-profile rms error, the rms of the
 errors normalised by the predicted sigma (1 if the model is right), their correlation, and writes
 one JSON line per contact with ``--out``. Reads ground truth (a measurement tool, not an estimator).
+A run whose scenario cannot be generated (a ``GraphBounceError``) is counted and listed; any other
+error stops the script with a non-zero exit, as does a sample without any contact.
 
 Usage:
     python scripts/measure_directions.py [--profiles default,omni-large] [--maps room,depot] [--seeds 2] [--out FILE]
@@ -26,6 +28,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from graphbounce.errors import GraphBounceError  # noqa: E402
+from graphbounce.io.atomic import write_text  # noqa: E402
 from scripts.eval_zoo import TOUR, zoo_maps, zoo_profiles  # noqa: E402
 
 
@@ -126,16 +130,23 @@ def main(argv: list[str] | None = None) -> int:
     names = a.profiles.split(",") if a.profiles else [p for p in profs if p not in {f"random-{k}" for k in range(5, 9)}]
     maps = zoo_maps()
     rows: list[dict] = []
+    failed: list[str] = []
     for p in names:
         for m in a.maps.split(","):
             for s in range(a.first_seed, a.first_seed + a.seeds):
                 try:
                     rows.extend(measure_run(p, profs[p], Path(maps[m]), s))
-                except Exception as exc:  # noqa: BLE001 - a tour that cannot be generated is reported
-                    print(f"{p} {m} {s}: {type(exc).__name__}: {exc}", file=sys.stderr)
+                except GraphBounceError as exc:  # a tour the scenario cannot generate; any other error is a bug and stops the run
+                    failed.append(f"{p} {m} {s}: {type(exc).__name__}: {exc}")
+                    print(failed[-1], file=sys.stderr)
         print(f"{p}: {sum(r['profile'] == p for r in rows)} contacts", file=sys.stderr, flush=True)
     if a.out:
-        Path(a.out).write_text("".join(json.dumps(r) + "\n" for r in rows))
+        write_text(Path(a.out), "".join(json.dumps(r) + "\n" for r in rows))
+    runs = len(names) * len(a.maps.split(",")) * a.seeds
+    print(f"runs: {runs - len(failed)} measured, {len(failed)} failed (scenario errors, listed on stderr)")
+    if not rows:
+        print("no contacts measured", file=sys.stderr)
+        return 1
     summarize(rows)
     return 0
 

@@ -162,7 +162,6 @@ def test_per_contact_direction_sigma_beats_one_sigma_for_all():
         est = localize_run(run, esdf, "batch", SmootherConfig(contact_normal_model=model), noisy, covariance=False)
         ev = evaluate_estimate(est, run.ground_truth)
         out[model] = (ev.stats["rmse"], ev.heading["rmse"])
-    # measured: position 0.0173 -> 0.0091 m, heading 0.0039 -> 0.0026 rad
     assert out["detector"][1] < 0.8 * out["fixed"][1], out
     assert out["detector"][0] < 0.7 * out["fixed"][0], out
 
