@@ -14,9 +14,11 @@ from graphbounce.smoother.gyro import standstill_gyro_bias
 
 
 def _pulses(rng: np.random.Generator, peaks: np.ndarray, sigma_a: float, rate: float = 400.0, stop: float = 0.04,
-            spacing: float = 1.5) -> tuple[ImuSeries, np.ndarray, np.ndarray]:
+            spacing: float = 1.5, perp: float = 0.0) -> tuple[ImuSeries, np.ndarray, np.ndarray]:
     """An IMU series with half-sine pulses of the given peaks (m/s^2) in random directions, white
-    noise ``sigma_a`` (m/s^2) on x and y; returns (imu, onset times, true directions (K, 2))."""
+    noise ``sigma_a`` (m/s^2) on x and y and, during each pulse, a constant acceleration
+    perpendicular to it drawn with rms ``perp`` (m/s^2; not the wall's: the drive turning);
+    returns (imu, onset times, true directions (K, 2))."""
     n = int((len(peaks) + 1) * spacing * rate)
     t = np.arange(n) / rate
     acc = np.zeros((n, 3))
@@ -28,6 +30,10 @@ def _pulses(rng: np.random.Generator, peaks: np.ndarray, sigma_a: float, rate: f
         shape = p * np.sin(math.pi * (t[sel] - t0) / stop)
         acc[sel, 0] += shape * math.cos(a)
         acc[sel, 1] += shape * math.sin(a)
+        if perp > 0:
+            q = rng.normal(0.0, perp)
+            acc[sel, 0] += -q * math.sin(a)
+            acc[sel, 1] += q * math.cos(a)
     acc[:, :2] += rng.normal(0.0, sigma_a, (n, 2))
     return ImuSeries(t=t, acc=acc, gyro=np.zeros((n, 3))), t_on, np.column_stack([np.cos(ang), np.sin(ang)])
 
@@ -273,3 +279,21 @@ def test_direction_sigma_before_the_first_noise_block():
         white = init * math.sqrt(e.lobe_samples) / (e.lobe_samples * f_mean)
         expected = math.hypot(white, DetectionConfig().direction_accel / f_mean)
         assert abs(e.direction_sigma - expected) < 1e-9 * expected, (init, e.direction_sigma, expected)
+
+
+def test_direction_accel_predicts_a_perpendicular_disturbance():
+    """Pulses (8 m/s^2 peak) under little white noise with a constant perpendicular acceleration of
+    0.3 m/s^2 rms during each: with ``direction_accel`` 0.3 (its perpendicular rms) the predicted
+    sigma's rms matches the direction errors' rms within 25 %; without the term the prediction
+    is several times too small."""
+    rng = np.random.default_rng(4)
+    peaks = np.full(200, 8.0)
+    imu, t_on, dirs = _pulses(rng, peaks, 0.02, perp=0.3)
+    ratio = {}
+    for da in (0.3, 0.0):
+        events, _ = detect_events(imu, DetectionConfig(direction_accel=da))
+        err, sig, _ = _errors(events, t_on, dirs)
+        assert len(err) >= 190
+        ratio[da] = float(np.sqrt(np.mean(err**2)) / np.sqrt(np.mean(sig**2)))
+    assert 0.75 <= ratio[0.3] <= 1.25, ratio
+    assert ratio[0.0] > 3.0, ratio
