@@ -115,7 +115,8 @@ def test_standstill_gyro_bias():
     white-noise sigma (0.003 rad/s / sqrt(samples)), which is the sigma with the floor off. Noisy
     odometry (0.01 per step): the odometry yaw rate's noise dominates the sigma, and over 40 runs
     the errors' rms matches the sigmas' rms. A slow turn in place (0.004 rad/s, under the
-    still_odom_rate) is the odometry's and not the bias. A run that never stops gives None."""
+    still_odom_rate) is the odometry's and not the bias. A gyro-fused odometry heading is recognised
+    and not subtracted. A run that never stops gives None."""
     rng = np.random.default_rng(1)
     odom, imu = _standstill_run(rng, 0.003, 0.0)
     sb = standstill_gyro_bias(odom, imu, floor=1e-9)
@@ -136,6 +137,15 @@ def test_standstill_gyro_bias():
         sb = standstill_gyro_bias(*_standstill_run(np.random.default_rng(200 + seed), 0.003, 0.005, spin=0.004))
         assert sb is not None and sb.seconds > 6.0
         assert abs(sb.bias - 0.003) < 1e-3, sb  # counting the turn as bias gives ~0.007
+    # a gyro-fused odometry heading (integrating the IMU's own biased gyro) would cancel the bias
+    # in gyro minus odometry: it is recognised and the gyro mean is the bias
+    fo, fi = _standstill_run(np.random.default_rng(7), 0.003, 0.005)
+    yaw_f = np.interp(fo.t, fi.t, np.concatenate([[0.0], np.cumsum(0.5 * (fi.gyro[1:, 2] + fi.gyro[:-1, 2]) * np.diff(fi.t))]))
+    fused = OdomSeries(t=fo.t, pose=np.column_stack([fo.pose[:, :2], yaw_f]), twist=fo.twist)
+    sb = standstill_gyro_bias(fused, fi)
+    assert sb is not None and sb.odometry_shares_bias and abs(sb.bias - 0.003) < 3e-4, sb
+    assert not standstill_gyro_bias(odom, imu).odometry_shares_bias
+    assert abs(standstill_gyro_bias(fused, fi, shares_bias=False).bias) < 3e-4  # subtracting would cancel it
     moving = OdomSeries(t=odom.t, pose=odom.pose + np.column_stack([0.3 * odom.t, 0 * odom.t, 0 * odom.t]), twist=odom.twist)
     assert standstill_gyro_bias(moving, imu) is None
 

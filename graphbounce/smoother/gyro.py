@@ -30,6 +30,7 @@ The correlation of the high-passed rates while moving is reported as evidence on
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -168,32 +169,49 @@ class StandstillBias:
     """The gyro's yaw-rate bias measured while the robot stands still.
 
     Attributes:
-        bias: mean of gyro minus odometry yaw rate at standstill (rad/s).
-        sigma: its 1-sigma (rad/s): the white noise of the gyro samples averaged and of the odometry
-            yaw rate over the standstill time (at least ``floor``).
+        bias: mean gyro yaw rate at standstill, minus the odometry's yaw rate there unless the
+            odometry shares the gyro's bias (rad/s).
+        sigma: its 1-sigma (rad/s): the white noise of the gyro samples averaged and, when it is
+            subtracted, of the odometry yaw rate over the standstill time (at least ``floor``).
         samples: IMU samples averaged; seconds: standstill time they span (s).
+        odometry_shares_bias: whether the odometry heading was taken to carry the gyro's bias.
     """
 
     bias: float
     sigma: float
     samples: int
     seconds: float
+    odometry_shares_bias: bool = False
+
+
+def odometry_shares_gyro_bias(hs: HeadingSource, min_correlation: float = 0.2, max_offset_sigmas: float = 3.0) -> bool:
+    """Whether the odometry heading integrates a gyro with the IMU's bias (a gyro-fused odometry):
+    its high-passed yaw rate correlates with the IMU gyro's (above ``min_correlation``) and the
+    fitted odometry-minus-gyro rate offset is within ``max_offset_sigmas`` of 0. Wheel encoders'
+    yaw rate neither correlates with the gyro's noise nor carries its bias."""
+    c, off, sd = hs.correlation, hs.bias_offset, hs.bias_offset_sigma
+    if not (math.isfinite(c) and math.isfinite(off) and math.isfinite(sd)):
+        return False
+    return c > min_correlation and abs(off) <= max_offset_sigmas * sd
 
 
 def standstill_gyro_bias(odom: OdomSeries, imu: ImuSeries, window: float = 0.5, still_speed: float = 0.01,
                          still_odom_rate: float = 0.005, still_rate: float = 0.02, min_seconds: float = 1.0,
-                         floor: float = 5e-4) -> StandstillBias | None:
+                         floor: float = 5e-4, shares_bias: bool | None = None) -> StandstillBias | None:
     """The gyro bias from the times the robot stands still (rad/s), or None.
 
-    For a wheel heading (``heading_source="wheels"``): the odometry yaw rate then carries no gyro bias.
     Standstill: a ``window`` s span over which the odometry moved less than ``still_speed``
     (m/s, mean over the span: white odometry noise averages out, a slow drive does not) and turned
     less than ``still_odom_rate`` (rad/s), and over which the mean gyro yaw rate is below
     ``still_rate`` (rad/s). Overlapping spans are merged into disjoint standstill intervals; on each,
     the mean gyro yaw rate minus the odometry's mean yaw rate (its heading change over the
     interval's length) is the bias, so a slow turn in place the thresholds let through is subtracted
-    rather than counted as bias; the intervals are averaged weighted by their length. Its sigma
-    combines the gyro samples' robust scale over the square root of their number and the odometry
+    rather than counted as bias; the intervals are averaged weighted by their length. That needs an
+    odometry heading free of the gyro's bias (wheel encoders); one that integrates a gyro with the
+    same bias (``shares_bias``; None: decided by :func:`odometry_shares_gyro_bias` from
+    :func:`detect_heading_source`) would cancel it, and then the gyro mean alone is the bias (a
+    slow turn inside the thresholds then counts as bias). Its sigma combines the gyro samples'
+    robust scale over the square root of their number and (when subtracted) the odometry
     yaw rate's white density over the square root of the standstill time, at least ``floor`` (bias
     instability); it is conservative when the odometry's rate noise over a ``window`` is comparable
     to ``still_odom_rate`` (the still test then keeps the quieter spans). None with less than
@@ -240,9 +258,14 @@ def standstill_gyro_bias(odom: OdomSeries, imu: ImuSeries, window: float = 0.5, 
         seconds += dur
     if seconds < min_seconds or n_all < 10:
         return None
+    if shares_bias is None:
+        shares_bias = odometry_shares_gyro_bias(detect_heading_source(odom, imu))
     dev = np.concatenate(g_dev)
     scale = float(1.4826 * np.median(np.abs(dev - np.median(dev))))
-    dens = white_density(t[1:], np.diff(yaw) / np.maximum(np.diff(t), 1e-9))
-    odo_var = dens**2 / seconds if np.isfinite(dens) else still_odom_rate**2 / 3.0
+    odo_var = 0.0
+    if not shares_bias:
+        dens = white_density(t[1:], np.diff(yaw) / np.maximum(np.diff(t), 1e-9))
+        odo_var = dens**2 / seconds if np.isfinite(dens) else still_odom_rate**2 / 3.0
     sigma = max(float(np.sqrt(scale**2 / n_all + odo_var)), floor)
-    return StandstillBias((g_sum - odo_sum) / seconds, sigma, n_all, seconds)
+    bias = (g_sum - (0.0 if shares_bias else odo_sum)) / seconds
+    return StandstillBias(bias, sigma, n_all, seconds, bool(shares_bias))
