@@ -102,3 +102,24 @@ def test_gyro_bias_is_subtracted_without_the_calibration_variable() -> None:
     assert abs(yaw[(False, b)]) < 1e-9, yaw
     assert yaw[(False, 0.0)] == pytest.approx(b * elapsed, rel=1e-6)
     assert yaw[(True, b)] == pytest.approx(b * elapsed, rel=1e-6)
+
+
+def test_standstill_bias_lowers_the_heading_error_without_calibration() -> None:
+    """omni-large (wheel-encoder heading, the gyro fused), depot, seed 1, no contacts and no
+    calibration variable: the bias measured at standstill (gyro minus the wheels' yaw rate) is
+    subtracted from the fused gyro, and the heading error is well below that of the raw gyro."""
+    from graphbounce.smoother.localize import localize_run
+
+    run = run_scenario("bump-tour", 1, map_path=bundled_map_path("depot"), robot=PROFILES["omni-large"],
+                       tour=TourConfig(bumps=6, close_passes=2, radius=5.0))
+    esdf = build_esdf(load_map(run.meta["map"]), robot_radius=float(run.meta["robot_radius"]))
+    true_bias = float(run.meta["odometry_errors"]["gyro_bias"])
+    err = {}
+    for st in (True, False):
+        cfg = SmootherConfig(heading_source="wheels", calibration=False, gyro_bias_standstill=st)
+        est = localize_run(run, esdf, "isam2", cfg, contacts="none", covariance=False)
+        err[st] = evaluate_estimate(est, run.ground_truth).heading["rmse"]
+        if st:
+            sb = est.extras["heading_evidence"]["gyro_bias_standstill"]
+            assert not sb["odometry_shares_bias"] and abs(sb["bias"] - true_bias) < 2.5 * sb["sigma"], (sb, true_bias)
+    assert err[True] < 0.6 * err[False], err

@@ -140,7 +140,8 @@ def localize_run(
         sb = standstill_gyro_bias(run.odom, run.imu)
         if sb is not None:
             bias = (sb.bias, sb.sigma)
-            heading_info["gyro_bias_standstill"] = {"bias": sb.bias, "sigma": sb.sigma, "seconds": sb.seconds}
+            heading_info["gyro_bias_standstill"] = {"bias": sb.bias, "sigma": sb.sigma, "seconds": sb.seconds,
+                                                    "odometry_shares_bias": sb.odometry_shares_bias}
     cfg = heading_config(cfg, heading, g_noise, bias)
     measured: dict[str, Any] = {}
     if cfg.noise_measure:
