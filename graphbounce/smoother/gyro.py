@@ -184,15 +184,15 @@ class StandstillBias:
     odometry_shares_bias: bool = False
 
 
-def odometry_shares_gyro_bias(hs: HeadingSource, min_correlation: float = 0.2, max_offset_sigmas: float = 3.0) -> bool:
-    """Whether the odometry heading integrates a gyro with the IMU's bias (a gyro-fused odometry):
-    its high-passed yaw rate correlates with the IMU gyro's (above ``min_correlation``) and the
-    fitted odometry-minus-gyro rate offset is within ``max_offset_sigmas`` of 0. Wheel encoders'
-    yaw rate neither correlates with the gyro's noise nor carries its bias."""
-    c, off, sd = hs.correlation, hs.bias_offset, hs.bias_offset_sigma
-    if not (math.isfinite(c) and math.isfinite(off) and math.isfinite(sd)):
-        return False
-    return c > min_correlation and abs(off) <= max_offset_sigmas * sd
+def odometry_shares_gyro_bias(hs: HeadingSource, min_offset_sigmas: float = 3.0) -> bool:
+    """Whether the odometry heading is taken to carry the IMU gyro's bias (a gyro-fused odometry
+    integrating the same gyro): unless the fitted odometry-minus-gyro yaw-rate offset is more than
+    ``min_offset_sigmas`` of its sigma from 0 (the wheels then do not carry the gyro's bias). With
+    the evidence missing, or a bias too small to show in the offset, it is taken as shared."""
+    off, sd = hs.bias_offset, hs.bias_offset_sigma
+    if not (math.isfinite(off) and math.isfinite(sd)):
+        return True
+    return abs(off) <= min_offset_sigmas * sd
 
 
 def standstill_gyro_bias(odom: OdomSeries, imu: ImuSeries, window: float = 0.5, still_speed: float = 0.01,
@@ -210,7 +210,8 @@ def standstill_gyro_bias(odom: OdomSeries, imu: ImuSeries, window: float = 0.5, 
     odometry heading free of the gyro's bias (wheel encoders); one that integrates a gyro with the
     same bias (``shares_bias``; None: decided by :func:`odometry_shares_gyro_bias` from
     :func:`detect_heading_source`) would cancel it, and then the gyro mean alone is the bias (a
-    slow turn inside the thresholds then counts as bias). Its sigma combines the gyro samples'
+    slow turn inside the thresholds then counts as bias, as it does when the bias is too small
+    for the run's evidence to show that the odometry is free of it). Its sigma combines the gyro samples'
     robust scale over the square root of their number and (when subtracted) the odometry
     yaw rate's white density over the square root of the standstill time, at least ``floor`` (bias
     instability); it is conservative when the odometry's rate noise over a ``window`` is comparable
