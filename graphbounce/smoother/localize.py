@@ -126,10 +126,12 @@ def localize_run(
     if feed is not None and len(feed) and len(run.imu):
         from graphbounce.smoother.timing import pulse_end_times
 
+        from dataclasses import replace as _replace
+
         t_end = pulse_end_times(run.imu, feed.t, feed.direction)
         pulses = contact_pulses(run, feed.t, t_end, feed.direction)
         if cfg.contact_timing == "pulse-end":
-            feed = Contacts(t_end, feed.direction, feed.magnitude, feed.source, feed.direction_sigma)
+            feed = _replace(feed, t=t_end)  # keeps the direction sigmas
         else:
             pulses[:, 0] = np.nan  # a contact at its onset opens its window there: no pulse window before it
     if feed is None and method == "batch" and len(run.imu):
@@ -156,7 +158,8 @@ def localize_run(
         sb = standstill_gyro_bias(run.odom, run.imu)
         if sb is not None:
             bias = (sb.bias, sb.sigma)
-            heading_info["gyro_bias_standstill"] = {"bias": sb.bias, "sigma": sb.sigma, "seconds": sb.seconds}
+            heading_info["gyro_bias_standstill"] = {"bias": sb.bias, "sigma": sb.sigma, "seconds": sb.seconds,
+                                                    "odometry_shares_bias": sb.odometry_shares_bias}
     cfg = heading_config(cfg, heading, g_noise, bias)
     measured: dict[str, Any] = {}
     if cfg.noise_measure:
@@ -211,7 +214,10 @@ def localize_run(
     yaw_var = np.interp(run.odom.t, kf_t, kf_yaw) if kf_cov is not None else None
     runtime = time.perf_counter() - t0
     scales = fit.scales if fit is not None else kg.default_scales()
-    noise = {"method": "vce" if fit is not None else ("online" if cfg.noise_adapt else "prior"), **noise_report(cfg, scales),
+    used = [c for c, a in zip(kg.candidate_contacts(), res.active if res is not None else [True] * len(kg.contacts)) if a]
+    own = sum(c[2] is not None for c in used)
+    noise = {"method": "vce" if fit is not None else ("online" if cfg.noise_adapt else "prior"),
+             **noise_report(cfg, scales, own, len(used) - own),
              "measured_white": measured}
     if fit is not None:
         noise.update({"iterations": fit.iterations, "converged": fit.converged, "redundancy": fit.redundancy})
