@@ -18,6 +18,7 @@ from graphbounce.core.geometry import between, compose
 from graphbounce.errors import ConfigError
 from graphbounce.smoother.config import SmootherConfig
 from graphbounce.smoother.graph import C, X, FactorTag, KeyframeGraph
+from graphbounce.smoother.linsolve import solve_linear
 from graphbounce.smoother.preintegration import corrected_delta
 
 
@@ -101,7 +102,11 @@ def _gauss_newton(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, cfg: 
         p = gtsam.GaussNewtonParams()
         p.setMaxIterations(cfg.batch_max_iterations)
         p.setRelativeErrorTol(1e-6)
-        return gtsam.GaussNewtonOptimizer(graph, values, p).optimize()
+        try:
+            return gtsam.GaussNewtonOptimizer(graph, values, p).optimize()
+        except RuntimeError:  # Cholesky rejected an ill-conditioned system (graphbounce.smoother.linsolve)
+            p.setLinearSolverType("MULTIFRONTAL_QR")
+            return gtsam.GaussNewtonOptimizer(graph, values, p).optimize()
 
     def own(v: gtsam.Values, keys: list[int]) -> gtsam.Values:
         out = gtsam.Values()
@@ -121,7 +126,7 @@ def _gauss_newton(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, cfg: 
         lin = native.linearize(cur)
         for f, ks in custom:
             lin.push_back(f.linearize(own(cur, ks)))
-        cur = cur.retract(lin.optimize())
+        cur = cur.retract(solve_linear(lin))
         new = error(cur)
         dec = err - new
         if not np.isfinite(new) or dec <= 1e-5 or dec / err <= 1e-6:
@@ -138,7 +143,11 @@ def _optimize(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, cfg: Smoo
         p = gtsam.LevenbergMarquardtParams()
         p.setMaxIterations(cfg.batch_max_iterations)
         p.setRelativeErrorTol(1e-6)
-        return gtsam.LevenbergMarquardtOptimizer(graph, values, p).optimize()
+        try:
+            return gtsam.LevenbergMarquardtOptimizer(graph, values, p).optimize()
+        except RuntimeError:  # Cholesky rejected an ill-conditioned system (graphbounce.smoother.linsolve)
+            p.setLinearSolverType("MULTIFRONTAL_QR")
+            return gtsam.LevenbergMarquardtOptimizer(graph, values, p).optimize()
     raise ConfigError(f"SmootherConfig.batch_optimizer: expected 'gn' or 'lm', got {cfg.batch_optimizer!r}")
 
 

@@ -48,10 +48,13 @@ class IncrementalSolver:
 
     def params(self) -> gtsam.ISAM2Params:
         """iSAM2 parameters (one relinearization threshold for all variables; a per-type threshold
-        freezing the calibration's linearization point measured no speed-up and hurt robustness)."""
+        freezing the calibration's linearization point measured no speed-up and hurt robustness).
+        QR factorization: Cholesky rejects the well-posed but ill-conditioned systems of a stiff
+        gyro heading with a loosely known yaw-rate bias (:mod:`graphbounce.smoother.linsolve`)."""
         params = gtsam.ISAM2Params()
         params.setRelinearizeThreshold(self.cfg.relinearize_threshold)
         params.relinearizeSkip = self.cfg.relinearize_skip
+        params.setFactorization("QR")
         if self.linear:
             # every factor but the frozen odometry and the priors is a native linearization the
             # smoother re-issues itself: check the tree top down (wildfire), not every variable

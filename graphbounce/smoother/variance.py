@@ -31,6 +31,7 @@ from threadpoolctl import threadpool_limits
 
 from graphbounce.core.types import FloatArray
 from graphbounce.smoother.chain_marginals import ChainCovariance, NotAChainError
+from graphbounce.smoother.linsolve import marginals
 
 
 @dataclass(frozen=True)
@@ -115,7 +116,7 @@ def vce_step(
         with threadpool_limits(1):
             qfull = cho_solve(cho_factor(info + np.eye(n) * 1e-12, lower=True), np.eye(n))
     elif chain_cov is None:
-        marg = gtsam.Marginals(lin_graph if lin_graph is not None else graph, values)
+        marg = marginals(lin_graph if lin_graph is not None else graph, values)
     acc: dict[str, list[float]] = {}
     for sf in factors:
         a, b = blocks[sf.index]
