@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 
 from graphbounce.smoother.config import SmootherConfig
-from graphbounce.smoother.incremental import IncrementalSolver
 from graphbounce.smoother.linsolve import marginals, solve_linear
 
 #: the crashing run's numbers: 137 keyframes of 1 s, a gyro of 9.5e-5 rad/sqrt(s) white density,
@@ -57,7 +56,7 @@ def test_the_crashing_zoo_run_localizes() -> None:
     """random-6 on willow, seed 2 (the zoo's bump tour) without the standstill bias (the prior that
     hides the problem on this run; a robot that never stands still has none): iSAM2 raised
     "Indeterminate linear system" at keyframe 137; now it returns an estimate far better than dead
-    reckoning (measured ratio 0.048)."""
+    reckoning."""
     from dataclasses import replace
 
     from graphbounce.core.esdf import build_esdf
@@ -74,8 +73,10 @@ def test_the_crashing_zoo_run_localizes() -> None:
                        tour=TourConfig(bumps=6, close_passes=2, radius=5.0), start_error="none")
     esdf = build_esdf(load_map(run.meta["map"]), robot_radius=float(run.meta["robot_radius"]))
     dr = evaluate_estimate(localize(run, esdf, "odom", {"seed": 2}), run.ground_truth).stats["rmse"]
-    est = localize(run, esdf, "isam2", {"seed": 2, "smoother": replace(SmootherConfig(), gyro_bias_standstill=False)})
-    assert est.extras["heading_source"] == "wheels"
-    assert est.extras["heading_evidence"]["gyro_noise_measured"] < 1.2e-4  # the stiff gyro heading
-    rmse = evaluate_estimate(est, run.ground_truth).stats["rmse"]
-    assert dr > 0.5 and rmse / dr < 0.15, (rmse, dr)
+    assert dr > 0.5
+    for method in ("isam2", "fixed-lag"):  # iSAM2 factors with QR; the fixed-lag smoother falls back to it
+        est = localize(run, esdf, method, {"seed": 2, "smoother": replace(SmootherConfig(), gyro_bias_standstill=False)})
+        assert est.extras["heading_source"] == "wheels"
+        assert est.extras["heading_evidence"]["gyro_noise_measured"] < 1.2e-4  # the stiff gyro heading
+        rmse = evaluate_estimate(est, run.ground_truth).stats["rmse"]
+        assert rmse / dr < 0.15, (method, rmse, dr)

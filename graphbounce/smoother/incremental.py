@@ -37,8 +37,8 @@ class IncrementalSolver:
         self.cfg = cfg
         self.linear = linear
         self.native = native.NativeFactors()
-        self.isam: gtsam.ISAM2 | None = gtsam.ISAM2(self.params()) if mode == "isam2" else None
-        self.fls: Any = None if mode == "isam2" else gtsam.IncrementalFixedLagSmoother(cfg.lag, self.params())
+        self.isam: gtsam.ISAM2 | None = gtsam.ISAM2(self.params(qr=True)) if mode == "isam2" else None
+        self.fls: Any = None if mode == "isam2" else gtsam.IncrementalFixedLagSmoother(cfg.lag, self.params(qr=False))
         # every factor given to the solver (after a restart: the graph it restarted from)
         self.factor_graph = gtsam.NonlinearFactorGraph()
         self.pending = gtsam.NonlinearFactorGraph()
@@ -46,15 +46,19 @@ class IncrementalSolver:
         self.pending_stamps: dict[int, float] = {}
         self.fl_edge = 0  # fixed-lag: oldest keyframe whose marginal is not yet taken at the window edge
 
-    def params(self) -> gtsam.ISAM2Params:
+    def params(self, qr: bool = True) -> gtsam.ISAM2Params:
         """iSAM2 parameters (one relinearization threshold for all variables; a per-type threshold
         freezing the calibration's linearization point measured no speed-up and hurt robustness).
-        QR factorization: Cholesky rejects the well-posed but ill-conditioned systems of a stiff
-        gyro heading with a loosely known yaw-rate bias (:mod:`graphbounce.smoother.linsolve`)."""
+        ``qr``: QR factorization instead of Cholesky, which rejects the well-posed but
+        ill-conditioned systems of a stiff gyro heading with a loosely known yaw-rate bias
+        (:mod:`graphbounce.smoother.linsolve`). Full iSAM2 uses QR always; the fixed-lag smoother
+        (whose marginalization moves with the factorization) Cholesky until that fails
+        (:meth:`_fixed_lag_qr`)."""
         params = gtsam.ISAM2Params()
         params.setRelinearizeThreshold(self.cfg.relinearize_threshold)
         params.relinearizeSkip = self.cfg.relinearize_skip
-        params.setFactorization("QR")
+        if qr:
+            params.setFactorization("QR")
         if self.linear:
             # every factor but the frozen odometry and the priors is a native linearization the
             # smoother re-issues itself: check the tree top down (wildfire), not every variable
@@ -122,7 +126,10 @@ class IncrementalSolver:
                 ts.insert((key, tt))
             if self.cfg.calibration:
                 ts.insert((C(0), kg.kf_t[-1]))  # never marginalise the calibration
-            self.fls.update(self.pending, self.pending_values, ts)
+            try:
+                self.fls.update(self.pending, self.pending_values, ts)
+            except RuntimeError:  # Cholesky rejected the window (graphbounce.smoother.linsolve)
+                self._fixed_lag_qr(kg, kf_est)
             for _ in range(extra):
                 self.fls.update(gtsam.NonlinearFactorGraph(), gtsam.Values(), gtsam.FixedLagSmootherKeyTimestampMap())
             est = self.fls.calculateEstimate()
@@ -144,6 +151,26 @@ class IncrementalSolver:
         self.pending_values = gtsam.Values()
         self.pending_stamps = {}
         return calib
+
+    def _fixed_lag_qr(self, kg: KeyframeGraph, kf_est: list[np.ndarray]) -> None:
+        """A fresh fixed-lag smoother factoring with QR, given every factor so far
+        (:attr:`factor_graph`, the pending ones included) at the current estimate (``kf_est``; the
+        pending values for new variables) and every keyframe's stamp: it marginalizes what is
+        older than the lag at once. The failed smoother's state is not reused (gtsam leaves it
+        half-updated)."""
+        v = gtsam.Values()
+        ts = gtsam.FixedLagSmootherKeyTimestampMap()
+        old = self.fls.calculateEstimate()
+        for k, tk in enumerate(kg.kf_t):
+            key = X(k)
+            v.insert(key, self.pending_values.atPose2(key) if self.pending_values.exists(key) else gtsam.Pose2(*kf_est[k]))
+            ts.insert((key, float(tk)))
+        if self.cfg.calibration:
+            c = self.pending_values.atVector(C(0)) if self.pending_values.exists(C(0)) else old.atVector(C(0))
+            v.insert(C(0), np.asarray(c))
+            ts.insert((C(0), float(kg.kf_t[-1])))
+        self.fls = gtsam.IncrementalFixedLagSmoother(self.cfg.lag, self.params(qr=True))
+        self.fls.update(self.factor_graph, v, ts)
 
     def restart(self, kg: KeyframeGraph, res: BatchResult) -> gtsam.Values:
         """A fresh iSAM2 from a batch solution ``res`` of ``kg``; returns its estimate. The native
