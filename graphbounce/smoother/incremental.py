@@ -31,11 +31,16 @@ class IncrementalSolver:
         mode: "isam2" or "fixed-lag".
         linear: full iSAM2 with native linearizations of the calibrated odometry and one-pose
             Python factors (:mod:`graphbounce.smoother.native`) instead of the Python factors.
+        marginals: fixed-lag: take each keyframe's marginal at insertion and at the window edge
+            (what answers for it once it is marginalised out); off when only the graph and the
+            estimate are wanted (the batch's initialisation). Full iSAM2 holds every keyframe and
+            answers its marginals itself: it takes none per update.
     """
 
-    def __init__(self, cfg: SmootherConfig, mode: str, linear: bool) -> None:
+    def __init__(self, cfg: SmootherConfig, mode: str, linear: bool, marginals: bool = True) -> None:
         self.cfg = cfg
         self.linear = linear
+        self.marginals = marginals
         self.native = native.NativeFactors()
         self.isam: gtsam.ISAM2 | None = gtsam.ISAM2(self.params(qr=True)) if mode == "isam2" else None
         self.fls: Any = None if mode == "isam2" else gtsam.IncrementalFixedLagSmoother(cfg.lag, self.params(qr=False))
@@ -45,6 +50,8 @@ class IncrementalSolver:
         self.pending_values = gtsam.Values()
         self.pending_stamps: dict[int, float] = {}
         self.fl_edge = 0  # fixed-lag: oldest keyframe whose marginal is not yet taken at the window edge
+        self.fl_read = 0  # fixed-lag: oldest keyframe that may still be in the window
+        self.fl_now = -np.inf  # fixed-lag: the latest stamp given to the smoother (s)
 
     def params(self, qr: bool = True) -> gtsam.ISAM2Params:
         """iSAM2 parameters (one relinearization threshold for all variables; a per-type threshold
@@ -102,8 +109,10 @@ class IncrementalSolver:
 
     def update(self, kg: KeyframeGraph, kf_est: list[np.ndarray], kf_cov: list[np.ndarray], extra: int) -> np.ndarray | None:
         """Solve with the pending factors and values, then ``extra`` more iterations. Writes the new
-        estimates into ``kf_est`` (the latest keyframe's; fixed-lag: every keyframe in the window)
-        and marginals into ``kf_cov`` (the latest; fixed-lag: also those reaching the window edge).
+        estimates into ``kf_est`` (the latest keyframe's; fixed-lag: also those of the keyframes the
+        update marginalises, the others in the window by :meth:`sync`)
+        and, fixed-lag with :attr:`marginals`, marginals into ``kf_cov`` (the latest and those
+        reaching the window edge).
         Returns the calibration estimate (None without calibration)."""
         k = len(kg.kf_t) - 1
         calib = None
@@ -117,36 +126,41 @@ class IncrementalSolver:
             if self.linear and (extra > 0 or self.native.due(k)):
                 self.native.refresh(self.isam, kg, self.factor_graph, freeze=self.native.due(k))
             kf_est[k] = _pose_arr(self.isam.calculateEstimatePose2(X(k)))
-            kf_cov[k] = np.asarray(self.isam.marginalCovariance(X(k)))
             if self.cfg.calibration:
                 calib = np.asarray(self.isam.calculateEstimateVector(C(0)))
         else:
             ts = gtsam.FixedLagSmootherKeyTimestampMap()
             for key, tt in self.pending_stamps.items():
                 ts.insert((key, tt))
+                self.fl_now = max(self.fl_now, tt)
             if self.cfg.calibration:
                 ts.insert((C(0), kg.kf_t[-1]))  # never marginalise the calibration
+                self.fl_now = max(self.fl_now, kg.kf_t[-1])
+            # gtsam marginalises the keys stamped before (latest stamp - lag): their last estimate
+            # is the one before this update (the others are read from the window when asked, sync)
+            while self.fl_read < k and kg.kf_t[self.fl_read] < self.fl_now - self.cfg.lag:
+                if self.fls.getISAM2().valueExists(X(self.fl_read)):
+                    kf_est[self.fl_read] = _pose_arr(self.fls.calculateEstimatePose2(X(self.fl_read)))
+                self.fl_read += 1
             try:
                 self.fls.update(self.pending, self.pending_values, ts)
             except RuntimeError:  # Cholesky rejected the window (graphbounce.smoother.linsolve)
                 self._fixed_lag_qr(kg, kf_est)
             for _ in range(extra):
                 self.fls.update(gtsam.NonlinearFactorGraph(), gtsam.Values(), gtsam.FixedLagSmootherKeyTimestampMap())
-            est = self.fls.calculateEstimate()
-            for key in est.keys():
-                sym = gtsam.Symbol(key)
-                if chr(sym.chr()) == "c":
-                    calib = np.asarray(est.atVector(key))
-                    continue
-                kf_est[sym.index()] = _pose_arr(est.atPose2(key))
-            kf_cov[k] = np.asarray(self.fls.marginalCovariance(X(k)))
-            # a keyframe's pose is re-smoothed while it is in the window: its covariance is the
-            # marginal at its last update there (the window edge), not the filtered one at insertion
-            edge = kg.kf_t[-1] + self.cfg.keyframe_dt - self.cfg.lag
-            while self.fl_edge < k and kg.kf_t[self.fl_edge] < edge:
-                if est.exists(X(self.fl_edge)):
-                    kf_cov[self.fl_edge] = np.asarray(self.fls.marginalCovariance(X(self.fl_edge)))
-                self.fl_edge += 1
+            kf_est[k] = _pose_arr(self.fls.calculateEstimatePose2(X(k)))
+            if self.cfg.calibration:
+                calib = np.asarray(self.fls.calculateEstimateVector(C(0)))
+            if self.marginals:
+                est = self.fls.calculateEstimate()
+                kf_cov[k] = np.asarray(self.fls.marginalCovariance(X(k)))
+                # a keyframe's pose is re-smoothed while it is in the window: its covariance is the
+                # marginal at its last update there (the window edge), not the filtered one at insertion
+                edge = kg.kf_t[-1] + self.cfg.keyframe_dt - self.cfg.lag
+                while self.fl_edge < k and kg.kf_t[self.fl_edge] < edge:
+                    if est.exists(X(self.fl_edge)):
+                        kf_cov[self.fl_edge] = np.asarray(self.fls.marginalCovariance(X(self.fl_edge)))
+                    self.fl_edge += 1
         self.pending = gtsam.NonlinearFactorGraph()
         self.pending_values = gtsam.Values()
         self.pending_stamps = {}
@@ -160,10 +174,11 @@ class IncrementalSolver:
         half-updated)."""
         v = gtsam.Values()
         ts = gtsam.FixedLagSmootherKeyTimestampMap()
-        old = self.fls.calculateEstimate()
+        old = self.fls.getLinearizationPoint()  # the window's keys (the last linearization point)
         for k, tk in enumerate(kg.kf_t):
             key = X(k)
-            v.insert(key, self.pending_values.atPose2(key) if self.pending_values.exists(key) else gtsam.Pose2(*kf_est[k]))
+            src = self.pending_values if self.pending_values.exists(key) else old if old.exists(key) else None
+            v.insert(key, src.atPose2(key) if src is not None else gtsam.Pose2(*kf_est[k]))
             ts.insert((key, float(tk)))
         if self.cfg.calibration:
             c = self.pending_values.atVector(C(0)) if self.pending_values.exists(C(0)) else old.atVector(C(0))
@@ -191,6 +206,24 @@ class IncrementalSolver:
         return self.isam.calculateEstimate()
 
     # --- outputs -----------------------------------------------------------------------------------
+    def sync(self, kf_est: list[np.ndarray]) -> None:
+        """Fixed-lag: write the window's current estimates into ``kf_est`` (an update writes only the
+        latest keyframe's and those of the keyframes it marginalises); full iSAM2: nothing."""
+        if self.fls is None:
+            return
+        isam = self.fls.getISAM2()
+        for i in range(self.fl_read, len(kf_est)):
+            if isam.valueExists(X(i)):
+                kf_est[i] = _pose_arr(self.fls.calculateEstimatePose2(X(i)))
+
+    def estimate_pose(self, k: int, kf_est: list[np.ndarray]) -> np.ndarray:
+        """(3,) the current estimate of keyframe ``k`` (fixed-lag, once marginalised: its last, ``kf_est[k]``)."""
+        if self.isam is not None:
+            return _pose_arr(self.isam.calculateEstimatePose2(X(k)))
+        if k >= self.fl_read and self.fls.getISAM2().valueExists(X(k)):
+            return _pose_arr(self.fls.calculateEstimatePose2(X(k)))
+        return kf_est[k]
+
     def engine(self) -> gtsam.ISAM2:
         """The iSAM2 holding the current graph (fixed-lag: the window's)."""
         return self.isam if self.isam is not None else self.fls.getISAM2()

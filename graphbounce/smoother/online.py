@@ -78,6 +78,9 @@ class OnlineSmoother:
             graph grows) or "python" (the Python ``CustomFactor``, relinearized by iSAM2: every
             relinearization calls back into Python with a copy of all Values). The fixed-lag
             window always uses "python" (its Values are bounded).
+        marginals: fixed-lag: keep each keyframe's marginal for after it leaves the window
+            (:meth:`marginal3`); False when only the graph and the estimate are wanted (the batch
+            solve's initialisation pass computes its own marginals). Full iSAM2 needs none.
     """
 
     def __init__(
@@ -88,6 +91,7 @@ class OnlineSmoother:
         config: SmootherConfig | None = None,
         mode: str = "isam2",
         odometry_factor: str = "linear",
+        marginals: bool = True,
     ) -> None:
         if mode not in _MODES:
             raise ConfigError(f"OnlineSmoother: mode must be one of {_MODES}, got {mode!r}")
@@ -102,11 +106,13 @@ class OnlineSmoother:
         self.initial_pose = np.asarray(initial_pose, dtype=float).reshape(3)
         self.initial_cov = np.asarray(initial_cov if initial_cov is not None else DEFAULT_INITIAL_COV, dtype=float)
         # the solver (iSAM2 or fixed-lag), its pending factors and, natively, the linearizations
-        self.solver = IncrementalSolver(self.cfg, mode, self._linear_odometry)
+        self.solver = IncrementalSolver(self.cfg, mode, self._linear_odometry, marginals)
         # what entered the graph (keyframes, betweens, contacts, free space): the batch solve's input
         self.keyframe_graph = KeyframeGraph(esdf, self.cfg, self.initial_pose, self.initial_cov)
         self.kf_est: list[np.ndarray] = []  # (3,) current estimate of each keyframe (map)
-        self.kf_cov: list[np.ndarray] = []  # 3x3 body-frame marginal at insertion (filtered; fixed-lag: at the window edge)
+        # 3x3 body-frame covariance per keyframe for marginals the solver cannot answer (fixed-lag:
+        # the marginal at the window edge; otherwise the between's covariance at insertion)
+        self.kf_cov: list[np.ndarray] = []
         self.rescues: list[float] = []  # wall time (s) of each batch rescue
         self.update_times: list[float] = []
         self._pre: Preintegrator | None = None
@@ -438,21 +444,21 @@ class OnlineSmoother:
         return body_to_map_cov(self._marginal3(k), float(pose[2]))
 
     def _estimate(self, k: int) -> np.ndarray:
-        if self.solver.isam is not None:
-            return _pose_arr(self.solver.isam.calculateEstimatePose2(X(k)))
-        return self.kf_est[k]
+        return self.solver.estimate_pose(k, self.kf_est)
 
     def trajectory(self) -> tuple[np.ndarray, np.ndarray]:
         """Smoothed keyframe trajectory so far: stamps (K,) s and poses (K, 3) in ``map``."""
         if self.solver.isam is not None and self.kf_t:
             est = self.solver.isam.calculateEstimate()
             self.kf_est = [_pose_arr(est.atPose2(X(k))) for k in range(len(self.kf_t))]
+        self.solver.sync(self.kf_est)
         return np.asarray(self.kf_t), np.asarray(self.kf_est).reshape(-1, 3)
 
     def estimate_values(self) -> gtsam.Values:
         """The current estimate of every keyframe ``X(k)`` (and the calibration ``C(0)``) as gtsam Values."""
         if self.solver.isam is not None:
             return self.solver.isam.calculateEstimate()
+        self.solver.sync(self.kf_est)
         v = gtsam.Values()
         for k, p in enumerate(self.kf_est):
             v.insert(X(k), gtsam.Pose2(*p))
