@@ -626,13 +626,15 @@ def test_seeded_willow_trial_that_arrived_wrong_now_truly_succeeds() -> None:
     """Navigation Monte Carlo trial willow, seed 47: at its second contact the smoother settled 0.27 m along the
     wall from the best hypothesis with a 1 cm posterior; the ambiguity check skipped the best hypothesis, so the
     loop declared arrival 0.40 m from the goal (believed arrived, wrong). With the best hypothesis checked the
-    covariance is widened along the wall, confirming bumps follow, and the truth ends within the tolerance."""
+    covariance is widened along the wall, confirming bumps follow, and the truth ends within the tolerance.
+    Since the smoother's per-contact direction sigmas and impact-pulse windows, that contact no longer settles
+    on the wrong side (no ambiguity is raised on this trial): the guard itself is pinned by the guard tests
+    above; this trial pins that the seed truly succeeds."""
     from pathlib import Path
 
     from graphbounce.reproduce.navigation import NavJob, nav_trial_job
 
     willow = Path(__file__).resolve().parents[1] / "maps" / "willow" / "willow-2010-02-18-0.10.yaml"
     row = nav_trial_job(NavJob(str(willow), "willow", 47, "bounce"))
-    assert row["ambiguous"] >= 1, row
     assert row["outcome"] == "success" and row["believed_arrived"], row
     assert row["final_error_m"] < 0.3, row
