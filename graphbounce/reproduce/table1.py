@@ -41,12 +41,15 @@ def build_methods(particles: int = 1000, smoother: bool = True, diagnose: bool =
     from graphbounce.filters.ekf import EKFConfig
     from graphbounce.filters.pf import PFConfig
 
-    paper_ekf = EKFConfig(state="position", collisionless=True, sigma_free=0.01, slip_window=0.0, noise_calibration="profile")  # exactly the paper's
+    # exactly the paper's filters: the wheel odometry as it is (heading_source "gyro" keeps the odometry heading; no IMU yaw-rate fusion)
+    paper_ekf = EKFConfig(state="position", collisionless=True, sigma_free=0.01, slip_window=0.0, noise_calibration="profile", heading_source="gyro")
+    paper_pf = PFConfig(n_particles=particles, state="position", resample="always", slip_window=0.0, noise_calibration="profile", sigma_d=0.05,
+                        sigma_f=0.3, heading_source="gyro")
     specs = [
         MethodSpec("odom", "odom"),
         MethodSpec("ekf", "ekf", {"ekf": paper_ekf}),
         MethodSpec("ekf-nofree", "ekf", {"ekf": replace(paper_ekf, collisionless=False)}),
-        MethodSpec("pf-position", "pf", {"pf": PFConfig(n_particles=particles, state="position", resample="always", slip_window=0.0, noise_calibration="profile", sigma_d=0.05, sigma_f=0.3)}),
+        MethodSpec("pf-position", "pf", {"pf": paper_pf}),
         MethodSpec("pf", "pf", {"pf": PFConfig(n_particles=particles)}),
         MethodSpec("ekf-pose", "ekf", {"ekf": EKFConfig()}),
     ]
@@ -55,7 +58,7 @@ def build_methods(particles: int = 1000, smoother: bool = True, diagnose: bool =
         specs += [
             MethodSpec("odom-trueheading", "odom", true_heading=True),
             MethodSpec("ekf-trueheading", "ekf", {"ekf": paper_ekf}, true_heading=True),
-            MethodSpec("pf-position-trueheading", "pf", {"pf": PFConfig(n_particles=particles, state="position", resample="always", slip_window=0.0, noise_calibration="profile", sigma_d=0.05, sigma_f=0.3)}, true_heading=True),
+            MethodSpec("pf-position-trueheading", "pf", {"pf": paper_pf}, true_heading=True),
         ]
     if smoother:
         specs += [MethodSpec("batch", "batch"), MethodSpec("isam2", "isam2")]
