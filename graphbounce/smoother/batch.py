@@ -128,6 +128,20 @@ class _Split:
         return lin
 
 
+def _gtsam_optimize(optimizer: Any, p: Any, graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
+                    cfg: SmootherConfig) -> gtsam.Values:
+    """Run gtsam's ``optimizer`` class with params ``p`` (at most ``batch_max_iterations``, relative
+    error tolerance 1e-6); when Cholesky rejects an ill-conditioned system, again with QR
+    (:mod:`graphbounce.smoother.linsolve` states why)."""
+    p.setMaxIterations(cfg.batch_max_iterations)
+    p.setRelativeErrorTol(1e-6)
+    try:
+        return optimizer(graph, values, p).optimize()
+    except RuntimeError:
+        p.setLinearSolverType("MULTIFRONTAL_QR")
+        return optimizer(graph, values, p).optimize()
+
+
 def _gauss_newton(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, cfg: SmootherConfig,
                   free: FreeSpaceBlock | None = None) -> gtsam.Values:
     """Gauss-Newton exactly as ``gtsam.GaussNewtonOptimizer`` iterates it (linearize, COLAMD +
@@ -137,14 +151,7 @@ def _gauss_newton(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, cfg: 
     in ``graph``) together (:class:`_Split`)."""
     sp = _Split(graph, free)
     if not sp.custom and (free is None or not free.index):
-        p = gtsam.GaussNewtonParams()
-        p.setMaxIterations(cfg.batch_max_iterations)
-        p.setRelativeErrorTol(1e-6)
-        try:
-            return gtsam.GaussNewtonOptimizer(graph, values, p).optimize()
-        except RuntimeError:  # Cholesky rejected an ill-conditioned system (graphbounce.smoother.linsolve)
-            p.setLinearSolverType("MULTIFRONTAL_QR")
-            return gtsam.GaussNewtonOptimizer(graph, values, p).optimize()
+        return _gtsam_optimize(gtsam.GaussNewtonOptimizer, gtsam.GaussNewtonParams(), graph, values, cfg)
     cur = values
     err = sp.error(cur)
     for _ in range(cfg.batch_max_iterations):
@@ -163,14 +170,7 @@ def _optimize(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, cfg: Smoo
     if opt == "gn":
         return _gauss_newton(graph, values, cfg, free)
     if opt == "lm":
-        p = gtsam.LevenbergMarquardtParams()
-        p.setMaxIterations(cfg.batch_max_iterations)
-        p.setRelativeErrorTol(1e-6)
-        try:
-            return gtsam.LevenbergMarquardtOptimizer(graph, values, p).optimize()
-        except RuntimeError:  # Cholesky rejected an ill-conditioned system (graphbounce.smoother.linsolve)
-            p.setLinearSolverType("MULTIFRONTAL_QR")
-            return gtsam.LevenbergMarquardtOptimizer(graph, values, p).optimize()
+        return _gtsam_optimize(gtsam.LevenbergMarquardtOptimizer, gtsam.LevenbergMarquardtParams(), graph, values, cfg)
     raise ConfigError(f"SmootherConfig.batch_optimizer: expected 'gn' or 'lm', got {cfg.batch_optimizer!r}")
 
 
