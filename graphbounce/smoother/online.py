@@ -119,8 +119,7 @@ class OnlineSmoother:
         self._buf_t: list[float] = []
         self._buf_odom: list[np.ndarray] = []
         self._twist = np.zeros(3)
-        self._detector: Any = None
-        self._detector_tried = False
+        self._detector: ContactDetector | None = None  # the streaming detector of detect_from_imu, made on first use
         self._contact_sigma: float | None = None  # normal sigma of the contact being added (rad; None: the config's)
         self._contacts_detected = 0
         self._rest: tuple[list, list] | None = None
@@ -274,9 +273,8 @@ class OnlineSmoother:
         impact windows (what the between factors integrate; the frame of :meth:`keyframe_odometry`)."""
         return np.asarray(self.odom_t), np.asarray(self.odom_corr).reshape(-1, 3)
 
-    def _get_detector(self) -> Any:
-        if not self._detector_tried:
-            self._detector_tried = True
+    def _get_detector(self) -> ContactDetector:
+        if self._detector is None:
             self._detector = ContactDetector(self.cfg.detection)
         return self._detector
 
