@@ -96,10 +96,11 @@ def main(argv: Sequence[str] | None = None) -> int:
                     items.append((c["t"], f"UNDETECTED true contact at ({c['x']:.2f},{c['y']:.2f}) n ({c['nx']:.2f},{c['ny']:.2f}) speed {c['speed']:.2f}"))
             if wrappers:
                 for si, sm in enumerate(wrappers[-1].smoothers):
+                    _, kf_pose = sm.trajectory()  # brought up to date (fixed-lag keeps kf_est current only at its edges)
                     for rec in sm.contacts:
                         hy = "; ".join(f"({h.pose[0]:.2f},{h.pose[1]:.2f}) c {h.cost:.1f}" for h in rec.hypotheses)
                         pr = "" if rec.predicted is None else f"pred ({rec.predicted[0]:.2f},{rec.predicted[1]:.2f})"
-                        kf = sm.kf_est[rec.k]
+                        kf = kf_pose[rec.k]
                         items.append((rec.t + 1e-3, f"HYP smoother {si} k {rec.k} {pr} final ({kf[0]:.2f},{kf[1]:.2f}) hyps {hy}"))
             if args.trace is not None:
                 t0 = float(t[0])

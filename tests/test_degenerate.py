@@ -67,8 +67,6 @@ def test_the_crashing_zoo_run_localizes() -> None:
     from graphbounce.sim.scenarios import TourConfig, run_scenario
 
     willow = Path(__file__).resolve().parents[1] / "maps" / "willow" / "willow-2010-02-18-0.10.yaml"
-    if not willow.is_file():
-        pytest.skip("maps/willow is not in this checkout")
     run = run_scenario("bump-tour", 2, map_path=willow, robot=replace(random_robot(6), name="random-6"),
                        tour=TourConfig(bumps=6, close_passes=2, radius=5.0), start_error="none")
     esdf = build_esdf(load_map(run.meta["map"]), robot_radius=float(run.meta["robot_radius"]))
