@@ -67,6 +67,12 @@ class GlobalConfig:
         elsewhere_reset: when the "elsewhere" mass exceeds this after a contact's update, the
             particles are re-drawn as the mixture of the contact manifold (that share) and the
             updated particles (the rest), anchored at that contact [-].
+        outside_history: the "outside" probability (the truth left the particle set before one of
+            the last this many contacts and stayed away, moving with the odometry) weighs the
+            particles' predictive likelihood of those contacts against their marginal likelihood
+            under a robot anywhere on the map (0 disables it) [-].
+        outside_candidates: draws per particle for those marginal likelihoods (importance sampling
+            on the contact manifold) [-].
     """
 
     n_particles: int = 20000
@@ -106,14 +112,16 @@ class GlobalConfig:
     keep_sigma_xy: float = 0.25
     elsewhere_hazard: float = 0.02
     elsewhere_reset: float = 0.5
+    outside_history: int = 4
+    outside_candidates: float = 1.0
 
     def __post_init__(self) -> None:
-        checks.integer(self, "dual_history", minimum=0)
+        checks.integer(self, "dual_history", "outside_history", minimum=0)
         checks.integer(self, "n_particles", "children", "reset_candidates", "path_points", "kidnap_window", "kidnap_failures",
                        "history_contacts", minimum=1)
         checks.positive(self, "noise_scale", "sigma_d", "sigma_f", "gate", "sigma_free", "step_distance", "step_yaw", "step_time",
                         "mode_cell_xy", "mode_cell_yaw", "converge_sigma_xy", "converge_sigma_yaw", "kidnap_gate",
-                        "keep_sigma_xy")
+                        "keep_sigma_xy", "outside_candidates")
         checks.nonnegative(self, "rough_xy", "rough_yaw", "yaw_scale_sigma", "xy_scale_sigma", "yaw_bias_sigma")
         checks.instance(self, "noise", OdometryNoise)
         for name in ("outlier_probability", "ess_fraction", "converge_probability", "keep_probability", "elsewhere_reset",

@@ -90,6 +90,15 @@ class ContactManifold:
         ``odom_now`` and stamp ``t_now``: positions (m, 2) m, headings (m,) rad and log importance
         weights; with ``since`` (s) the backward tests use only the odometry and contacts from then on
         (a draw that forgets what came before: a teleport there cannot veto it)."""
+        xy, yaw, lw = self._propose(f, m, rng)
+        lw += self.path_loglik(xy, yaw, odom_now, t_now, since)
+        lw += self.history_loglik(xy, yaw, odom_now, t_now, since)
+        return xy, yaw, lw
+
+    def _propose(self, f: np.ndarray, m: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``m`` proposals on the band (uniform over its cells, heading Gaussian about the one the
+        normal gives) with log weights ``-chi2 / 2 - log q`` of the contact ``f`` (q's constants left out:
+        :meth:`log_proposal_constant`)."""
         cfg = self.cfg
         band = self.band_cells()
         pick = band[rng.integers(0, band.shape[0], m)]
@@ -100,11 +109,37 @@ class ContactManifold:
         sq = 1.5 * cfg.sigma_f
         e = sq * rng.standard_normal(m)
         yaw = wrap(yaw_star + e)
-        lq = -0.5 * (e / sq) ** 2  # heading proposal (constants cancel)
+        lq = -0.5 * (e / sq) ** 2  # heading proposal (constants: log_proposal_constant)
         lw = -0.5 * contact_chi2(self.esdf, xy, yaw, f, cfg.sigma_d**2, cfg.sigma_f**2) - lq
-        lw += self.path_loglik(xy, yaw, odom_now, t_now, since)
-        lw += self.history_loglik(xy, yaw, odom_now, t_now, since)
         return xy, yaw, lw
+
+    def log_proposal_constant(self) -> float:
+        """log of (uniform pose density over the free space and heading) / (the proposal's density
+        without the constants :meth:`_propose` leaves out): added to a mean importance weight it
+        gives a marginal likelihood under a pose uniform over the map's free space."""
+        sq = 1.5 * self.cfg.sigma_f
+        res2 = self.esdf.map.resolution ** 2
+        n_free = max(int(np.count_nonzero(self.esdf.values > 0.0)), 1)
+        a_band = self.band_cells().shape[0] * res2
+        return math.log(a_band * sq * math.sqrt(2.0 * math.pi)) - math.log(2.0 * math.pi * n_free * res2)
+
+    def window_logliks(self, f: np.ndarray, m: int, rng: np.random.Generator, odom_now: np.ndarray | None, t_now: float,
+                       starts: list[float]) -> np.ndarray:
+        """Log marginal likelihood of the contacts from each stamp in ``starts`` (s, ascending) to the
+        current one ``f`` (body frame, at ``odom_now``, ``t_now``) under a robot anywhere on the map
+        (uniform over the free space and heading at the window's start, moved by the odometry since):
+        one importance-sampled estimate per window, ``m`` draws on the contact manifold shared by the
+        windows, each with the backward tests of its own contacts and odometry (the same tests as
+        :meth:`draw` with ``since`` = the window's start, the contact tests normalised). Returns
+        (len(starts),)."""
+        xy, yaw, lw0 = self._propose(f, m, rng)
+        c = self.log_proposal_constant() - math.log(m)
+        out = np.empty(len(starts))
+        for k, s in enumerate(starts):
+            lw = lw0 + self.path_loglik(xy, yaw, odom_now, t_now, s) + self.history_loglik(xy, yaw, odom_now, t_now, s, normalized=True)
+            mx = float(lw.max())
+            out[k] = mx + math.log(float(np.exp(lw - mx).sum())) + c
+        return out
 
     # --- backward tests ------------------------------------------------------------------------------
     def back_var(self, back: float, dt_back: float) -> tuple[float, float]:
@@ -118,10 +153,13 @@ class ContactManifold:
         return var_xy, var_yaw
 
     def history_loglik(self, xy: np.ndarray, yaw: np.ndarray, odom_now: np.ndarray | None, t_now: float,
-                       since: float | None = None) -> np.ndarray:
+                       since: float | None = None, normalized: bool = False) -> np.ndarray:
         """Backward contact test of poses ``xy`` (M, 2), ``yaw`` (M,) at ``odom_now``: each earlier
         contact since the anchor (and since ``since``, s) at the pose the traced odometry gives, its
-        residuals widened by the traced odometry's uncertainty (robust likelihood, summed logs)."""
+        residuals widened by the traced odometry's uncertainty (robust likelihood, summed logs).
+        ``normalized``: the widened Gaussian keeps the normalisation of a density convolved with the
+        odometry's uncertainty (its peak lowered by ``sigma / sqrt(sigma^2 + var)`` per residual, in
+        the units of the unwidened likelihood): comparable with a likelihood evaluated unwidened."""
         out = np.zeros(xy.shape[0])
         hist = self.hist if since is None else [h for h in self.hist if h[0] >= since - 1e-9]
         if not hist or odom_now is None:
@@ -140,6 +178,8 @@ class ContactManifold:
             px = xy[:, 0] + c * r[0] - s * r[1]
             py = xy[:, 1] + s * r[0] + c * r[1]
             chi2 = contact_chi2(self.esdf, np.column_stack([px, py]), yaw + r[2], fk, cfg.sigma_d**2 + var_xy, cfg.sigma_f**2 + var_yaw)
+            if normalized:
+                chi2 = chi2 - math.log(cfg.sigma_d**2 / (cfg.sigma_d**2 + var_xy)) - math.log(cfg.sigma_f**2 / (cfg.sigma_f**2 + var_yaw))
             out += robust_loglik(chi2, cfg.outlier_probability, cfg.gate)
         return out
 

@@ -164,3 +164,4 @@ def cluster_modes(xy: np.ndarray, yaw: np.ndarray, weights: np.ndarray, cell_xy:
         cov = (dev * ws[:, None]).T @ dev
         modes.append(Mode(pose=mean, cov=0.5 * (cov + cov.T), probability=p, particles=int(count[lab])))
     return modes, rank[label]
+

@@ -92,7 +92,8 @@ class ContactOutcome:
     update (nan if not converged); best chi2 over the particles; the share of the top mode's weight
     that explains it within the kidnap gate (the kidnap test's statistic; nan if not converged); whether it triggered a reset / a kidnap detection;
     after the update: the top mode's pose (3,), probability and 1-sigma semi-major axis (m), the
-    heading sigma (rad), the number of modes, and whether the filter is converged."""
+    heading sigma (rad), the number of modes, whether the filter is converged, and the "outside"
+    probability (the truth left the particle set within the last contacts)."""
 
     t: float
     chi2_top: float
@@ -106,6 +107,7 @@ class ContactOutcome:
     top_sigma_yaw: float = math.inf
     n_modes: int = 0
     converged: bool = False
+    outside: float = 0.0
 
 
 class GlobalLocalizer:
@@ -153,6 +155,9 @@ class GlobalLocalizer:
         self._recent: list[tuple[float, bool]] = []  # (t, failed) of contacts since convergence
         self.elsewhere = 0.0  # probability that the robot is not where the particles are
         self._else_lik: float | None = None
+        self.outside = 0.0  # probability that the truth left the particles within the last contacts (persistently)
+        self._lpf: list[tuple[float, float]] = []  # (t, log predictive likelihood under the particles) since the last reset
+        self._dual_state = 0  # since the last reset: 0 no dual draw yet, 1 injected, 2 judged by a contact
         self.mode_labels = np.zeros(n, dtype=np.int64)  # each particle's index in ``modes`` (-1: a negligible mode)
         self._update_modes()
 
@@ -221,19 +226,40 @@ class GlobalLocalizer:
             chi2_best = float(chi2.min())
             # the failed contact still weighs the hypothesis against "elsewhere" (it reports, not moves)
             lw = np.log(np.maximum(self.w, 1e-300)) + self._robust_loglik(chi2)
-            self._update_elsewhere(float(np.logaddexp.reduce(lw)))
+            log_lpf = float(np.logaddexp.reduce(lw))
+            self._update_elsewhere(log_lpf)
+            since = self._update_outside(t, f, log_lpf)
+            if self.outside > cfg.elsewhere_reset:
+                # and a robot anywhere on the map explains the contacts since ``since`` better than the
+                # tracked particles: a kidnap, detected now rather than at the next failure
+                kidnap = True
+                self._declare_kidnap(t, since)
+                self.manifold.set_anchor(since, start=False)
+                self._reset(f)
+                reset = True
         else:
             chi2_best, log_lpf, upd = self._contact_update(f, apply=False)
             self._update_elsewhere(log_lpf)
-            if not self.converged and (chi2_best > cfg.gate or self.elsewhere > cfg.elsewhere_reset):
+            since = self._update_outside(t, f, log_lpf)
+            lost = max(self.elsewhere, self.outside)
+            if self.converged and self.outside > cfg.elsewhere_reset:
+                # tracking, and the contacts since ``since`` are better explained by a robot anywhere on
+                # the map than by the tracked particles: a kidnap the 2-of-3 test has not seen (yet)
+                kidnap = True
+                self._declare_kidnap(t, since)
+            if not self.converged and (chi2_best > cfg.gate or lost > cfg.elsewhere_reset):
                 # the particles do not explain it (a kidnap, lost truth, or earlier contacts that misled
-                # the filter): re-draw, anchored here (earlier contacts may belong to another place)
-                share = 1.0 if chi2_best > cfg.gate else self.elsewhere
-                self.manifold.set_anchor(t, start=False)
+                # the filter): re-draw, anchored here (earlier contacts may belong to another place), or
+                # at the start of the contacts the "outside" hypothesis explains better
+                share = 1.0 if chi2_best > cfg.gate else lost
+                anchor = since if (chi2_best <= cfg.gate and self.outside > self.elsewhere) else t
+                self.manifold.set_anchor(anchor, start=False)
                 self._reset(f, keep=None if share >= 1.0 else (upd, 1.0 - share))
                 reset = True
             else:
                 self._resample(*upd)
+        if not reset and self._dual_state == 1:
+            self._dual_state = 2  # this contact weighed the dual particles with the others
         was = self.converged
         self.manifold.record_contact(t, self._odom_now, f)
         self.contacts_since_reset += 1
@@ -253,7 +279,7 @@ class GlobalLocalizer:
                              top_pose=None if top is None else top.pose.copy(), top_probability=0.0 if top is None else top.probability,
                              top_sigma_xy=math.inf if top is None else top.sigma_xy,
                              top_sigma_yaw=math.inf if top is None else top.sigma_yaw, n_modes=len(self.modes),
-                             converged=self.confident)
+                             converged=self.confident, outside=float(self.outside))
         self.outcomes.append(out)
         return out
 
@@ -272,9 +298,11 @@ class GlobalLocalizer:
     def confident(self) -> bool:
         """Converged, the top mode's 1-sigma position semi-major axis within ``keep_sigma_xy``, and the
         latest contact not a failure of the kidnap test (a hypothesis that just failed its test is
-        tracked, not asserted, until a contact passes it or the test fires)."""
+        tracked, not asserted, until a contact passes it or the test fires), and the "outside"
+        probability at most ``1 - converge_probability``."""
         last_failed = bool(self._recent) and self._recent[-1][1]
-        return bool(self.converged and self.modes and self.modes[0].sigma_xy <= self.cfg.keep_sigma_xy and not last_failed)
+        return bool(self.converged and self.modes and self.modes[0].sigma_xy <= self.cfg.keep_sigma_xy and not last_failed
+                     and self.outside <= 1.0 - self.cfg.converge_probability)
 
     def top_pose(self) -> np.ndarray | None:
         """(3,) top mode's mean at the latest odometry (map), or None without modes."""
@@ -433,6 +461,32 @@ class GlobalLocalizer:
         b = math.log(max(1.0 - prior, 1e-300)) + log_lpf
         self.elsewhere = float(math.exp(a - np.logaddexp(a, b)))
 
+    def _update_outside(self, t: float, f: np.ndarray, log_lpf: float) -> float:
+        """The "outside" probability after the contact ``f`` at ``t`` (s) whose log predictive
+        likelihood under the particles is ``log_lpf``: a change-point posterior over the last
+        ``outside_history`` contacts since the reset, each the possible first contact after the truth
+        left the set (prior ``elsewhere_hazard`` each), with the contacts from there on explained by
+        a robot anywhere on the map (:meth:`ContactManifold.window_logliks`) against the particles'
+        product of predictive likelihoods. Unlike the elsewhere mass (a fresh uniform pose at every
+        contact), this "outside" robot keeps moving with the odometry, so a wrong place that
+        explains contact after contact competes with an equally persistent alternative. Returns
+        the stamp of the most likely change point (``t`` when disabled)."""
+        cfg = self.cfg
+        self._lpf.append((t, float(log_lpf)))
+        k = cfg.outside_history
+        if k < 1 or cfg.elsewhere_hazard <= 0.0:
+            self.outside = 0.0
+            return t
+        self._lpf = self._lpf[-k:]
+        starts = [tt for tt, _ in self._lpf]
+        m = max(int(cfg.outside_candidates * cfg.n_particles), 1)
+        log_m = self.manifold.window_logliks(f, m, self.rng, self._odom_now, self._t_now, starts)
+        lp = np.cumsum([v for _, v in self._lpf][::-1])[::-1]  # particles' log likelihood of contacts j..now
+        terms = math.log(cfg.elsewhere_hazard) + log_m - lp
+        log_odds = float(np.logaddexp.reduce(terms))
+        self.outside = float(1.0 / (1.0 + math.exp(-log_odds))) if log_odds > -700 else 0.0
+        return starts[int(np.argmax(terms))]
+
     def _reset(self, f: np.ndarray, keep: tuple[tuple, float] | None = None) -> None:
         """Draw the particles from the contact manifold of the current contact (see the module
         docstring); with ``keep = (weighted set, share)`` that share of the particles is resampled
@@ -448,6 +502,9 @@ class GlobalLocalizer:
         self.contacts_since_reset = 0
         self.resets.append(self._t_now)
         self.elsewhere = 0.0
+        self.outside = 0.0
+        self._lpf = []
+        self._dual_state = 0
         self._resample(w / w.sum(), xy, yaw, self._scales(m))
         if keep is not None:
             (kw, kxy, kyaw, ksc), share = keep
@@ -490,16 +547,34 @@ class GlobalLocalizer:
         share = min(cfg.dual_weight, k / n)
         self.w = np.full(n, (1.0 - share) / (n - k))
         self.w[slot] = share / k
+        self._dual_state = max(self._dual_state, 1)
+
+    def _declare_kidnap(self, t: float, since: float) -> None:
+        """A kidnap detected at ``t`` (s) by the "outside" probability, the robot moved before the
+        contact at ``since`` (s): the re-entered localization counts its contacts from there."""
+        self.kidnaps.append(t)
+        self._reset_contact_count = self.contacts_total - sum(1 for tt, _ in self._lpf if tt >= since - 1e-9)
+        self._leave_convergence()
 
     def _leave_convergence(self) -> None:
         self.converged = False
         self._recent = []
 
+    def _unjudged(self) -> float:
+        """The share of the probability a set not yet weighed against a dual draw leaves open: after
+        a reset (the particles one contact's manifold, thinned by the odometry since; on a large map a
+        truth the draw missed is not among them) until a contact has judged the first dual draw, the
+        dual draw's ``dual_weight`` (0 without dual draws, or before the first contact)."""
+        if self.cfg.dual_fraction <= 0.0 or not self.resets or self._dual_state == 2:
+            return 0.0
+        return self.cfg.dual_weight
+
     def _update_modes(self) -> None:
         cfg = self.cfg
         self.modes, self.mode_labels = cluster_modes(self.xy, self.yaw, self.w, cfg.mode_cell_xy, cfg.mode_cell_yaw)
-        if self.elsewhere > 0.0:  # the particles hold 1 - elsewhere of the probability
-            self.modes = [replace(m, probability=m.probability * (1.0 - self.elsewhere)) for m in self.modes]
+        lost = max(self.elsewhere, self.outside, self._unjudged())
+        if lost > 0.0:  # the particles hold 1 - lost of the probability
+            self.modes = [replace(m, probability=m.probability * (1.0 - lost)) for m in self.modes]
         if not self.modes:
             self.converged = False
             return
@@ -507,7 +582,7 @@ class GlobalLocalizer:
         if self.converged:
             # latched: tracking continues until the kidnap test fires or the ambiguity comes back
             # among the particles (their own share, before the elsewhere scaling)
-            self.converged = top.probability >= cfg.keep_probability * (1.0 - self.elsewhere)
+            self.converged = top.probability >= cfg.keep_probability * (1.0 - lost)
             return
         ok = top.probability >= cfg.converge_probability and top.sigma_xy <= cfg.converge_sigma_xy and top.sigma_yaw <= cfg.converge_sigma_yaw
         if ok:
