@@ -384,3 +384,67 @@ def test_no_confident_wrong_mode_after_a_seeded_kidnap() -> None:
     assert not wrong, wrong
     assert any(o.reset for o in after[:2])  # the set was re-drawn within 2 contacts of the teleport
     assert any(o.converged and e < 0.10 for o, (e, _) in zip(after, errs))  # re-converged near the truth
+
+
+def test_outside_marginal_is_the_uniform_pose_likelihood(maps) -> None:
+    """The "outside" hypothesis' marginal likelihood of one contact, importance-sampled on the contact
+    manifold, against a brute-force integral: positions on a 1 cm grid over the band the manifold
+    draws from (|ESDF| <= 3 sigma_d + one cell), the normal factor integrated over the heading in
+    closed form, over the free area and 2 pi (a wrong proposal constant is off by >= 1.5x)."""
+    from scipy.special import i0e
+
+    esdf = build_esdf(load_map(maps["asym"]), robot_radius=0.2)
+    cfg = replace(CFG, n_particles=2000)
+    gl = GlobalLocalizer(esdf, cfg, np.random.default_rng(0))
+    f = np.array([-1.0, 0.0])
+    est = gl.manifold.window_logliks(f, 200_000, np.random.default_rng(1), None, 0.0, [0.0])
+    assert est.shape == (1,)
+    band = gl.manifold.band_cells()
+    res = esdf.map.resolution
+    k = 5  # 5 x 5 sub-positions per 5 cm cell
+    sub = (np.arange(k) + 0.5) / k
+    uv = (band[:, None, None, ::-1] + np.stack(np.meshgrid(sub, sub, indexing="xy"), axis=-1)[None]).reshape(-1, 2)
+    d = esdf.value(esdf.map.grid_to_world(uv))
+    integral = float(np.exp(-0.5 * d * d / cfg.sigma_d**2).sum()) * (res / k) ** 2 * float(i0e(1.0 / cfg.sigma_f**2))
+    brute = integral / (np.count_nonzero(esdf.values > 0.0) * res**2)
+    assert math.exp(est[0]) == pytest.approx(brute, rel=0.1)
+
+
+def _stand_and_bump(esdf, cfg, start_xy, n_contacts: int):
+    """The robot stands at the left wall (inflated boundary x = 0.4 m, y = 3 m, heading pi) and bumps it
+    again and again (force direction -x in base_link); after the first contact every particle is put
+    at ``start_xy`` with heading pi; returns the outcomes of the later contacts and the filter."""
+    gl = GlobalLocalizer(esdf, cfg, np.random.default_rng(0))
+    f = np.array([-1.0, 0.0])
+    gl.add_odometry(0.0, np.zeros(3))
+    gl.add_contact(0.01, f)
+    n = cfg.n_particles
+    gl.xy = np.asarray(start_xy, float)[None] + 0.002 * np.random.default_rng(2).standard_normal((n, 2))
+    gl.yaw = np.full(n, math.pi)
+    gl.w = np.full(n, 1.0 / n)  # not converged yet (the kidnap test, which runs while tracking, stays out of it)
+    out = []
+    for k in range(1, n_contacts + 1):
+        gl.add_odometry(5.0 * k, np.zeros(3))
+        out.append((gl.add_contact(5.0 * k + 0.01, f), gl.elsewhere))
+    return out, gl
+
+
+def test_outside_probability_catches_a_wrong_set_that_explains_each_contact_a_little(maps) -> None:
+    """All particles 2.7 m from the truth, 0.15 m off the box's face whose outward normal is the
+    contact's (chi2 9 per contact: each contact far better explained than by a pose anywhere, so the
+    elsewhere mass stays < 1 %). Without the outside probability the set kept >= 0.95 contact after
+    contact (measured on the previous code: 0.996, 0.996); the change-point posterior over the last
+    contacts (a robot elsewhere that stays elsewhere explains them at chi2 ~ 0) drops it below 0.95
+    at the second contact and re-draws the set by the third. The same set at the truth keeps
+    >= 0.95 with an outside probability < 1 %. (Kernel split, roughening and dual draws off, so the
+    hand-placed set cannot drift to the wall.)"""
+    esdf = build_esdf(load_map(maps["asym"]), robot_radius=0.2)
+    cfg = replace(CFG, n_particles=2000, children=1, rough_xy=0.0, rough_yaw=0.0, dual_fraction=0.0)
+    wrong, _ = _stand_and_bump(esdf, cfg, (2.8 + 0.15, 4.0), 3)
+    assert all(e < 0.01 for _, e in wrong)
+    assert wrong[0][0].top_probability >= 0.95  # one contact cannot tell (a chi2-9 place is still a place)
+    assert wrong[1][0].top_probability < 0.95 and wrong[1][0].outside > 0.04 and not wrong[1][0].converged
+    assert any(o.reset for o, _ in wrong[1:])
+    right, gl = _stand_and_bump(esdf, cfg, (0.4, 3.0), 5)
+    assert all(o.top_probability >= 0.95 and o.outside < 0.01 and not o.reset for o, _ in right)
+    assert abs(gl.modes[0].pose[0] - 0.4) < 0.02
