@@ -249,7 +249,7 @@ def test_cli_start_unknown(maps, asym_run, asym_result, tmp_path) -> None:
     assert res["tracking"] is True and isinstance(res["converged_at_s"], float)
     assert res["converged"] == (res["modes"][0]["particles"] > 0 and np.sqrt(np.linalg.eigvalsh(np.asarray(res["modes"][0]["cov"])[:2, :2]).max()) <= 0.25)
     assert 2 <= res["contacts_to_converge"] <= 8 and res["kidnaps"] == []
-    assert 0.0 <= res["elsewhere"] < 0.05  # converged: the particles hold >= 0.95 of the probability
+    assert 0.0 <= res["elsewhere"] < 0.05 and 0.0 <= res["outside"] < 0.05  # converged: the particles hold >= 0.95
     m = res["modes"][0]
     assert set(m) >= {"x", "y", "yaw", "probability", "cov"} and m["probability"] >= 0.95
     assert np.asarray(m["cov"]).shape == (3, 3)

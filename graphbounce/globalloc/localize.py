@@ -80,6 +80,7 @@ class GlobalResult:
                 "convergences": [{"t": float(t), "contacts": int(c)} for t, c in self.convergences],
                 "kidnaps": [float(k) for k in self.kidnaps], "modes": [m.as_dict() for m in self.modes[:10]],
                 "n_modes": len(self.modes), "elsewhere": float(self.extras.get("elsewhere", 0.0)),
+                "outside": float(self.extras.get("outside", 0.0)),
                 "particles": int(self.n_particles), "runtime_s": float(self.runtime_s),
                 "handoff": self.handoff,
                 "contact_report": self.contact_report}
@@ -195,7 +196,8 @@ def localize_global(
         convergences=list(gl.convergences), kidnaps=list(gl.kidnaps), modes=list(gl.modes),
         t=out_t_arr, pose=out_pose_arr, outcomes=list(gl.outcomes), handoff=report,
         contact_report=resolved.report(used, {"before the first odometry or without a direction": before}),
-        runtime_s=runtime, n_particles=gl.cfg.n_particles, extras={"resets": list(gl.resets), "elsewhere": float(gl.elsewhere)},
+        runtime_s=runtime, n_particles=gl.cfg.n_particles, extras={"resets": list(gl.resets), "elsewhere": float(gl.elsewhere),
+                                                                            "outside": float(gl.outside)},
         tracking=bool(gl.converged))
 
 

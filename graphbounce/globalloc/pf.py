@@ -315,10 +315,12 @@ class GlobalLocalizer:
         return self.xy.copy(), self.yaw.copy(), self.w.copy()
 
     def summary(self) -> dict[str, Any]:
-        """JSON-ready state: converged, converged_at_s, contacts_to_converge, kidnaps, resets, modes (top 10)."""
+        """JSON-ready state: converged, converged_at_s, contacts_to_converge, kidnaps, resets, the elsewhere
+        and outside probabilities, modes (top 10)."""
         return {"converged": bool(self.converged), "converged_at_s": self.converged_at,
                 "contacts_to_converge": self.contacts_to_converge, "contacts": self.contacts_total,
                 "kidnaps": list(self.kidnaps), "resets": list(self.resets), "elsewhere": float(self.elsewhere),
+                "outside": float(self.outside),
                 "modes": [m.as_dict() for m in self.modes[:10]]}
 
     # --- internals ---------------------------------------------------------------------------------
