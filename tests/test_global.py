@@ -448,3 +448,18 @@ def test_outside_probability_catches_a_wrong_set_that_explains_each_contact_a_li
     right, gl = _stand_and_bump(esdf, cfg, (0.4, 3.0), 5)
     assert all(o.top_probability >= 0.95 and o.outside < 0.01 and not o.reset for o, _ in right)
     assert abs(gl.modes[0].pose[0] - 0.4) < 0.02
+
+
+def test_change_point_outside_by_hand() -> None:
+    """odds = sum_j h M_j / prod_{i >= j} L_i: two contacts, M = (5e-4, 1e-3), L = (0.1, 0.1), h = 0.02:
+    odds = 0.02 (5e-4 / 0.01) + 0.02 (1e-3 / 0.1) = 1.2e-3; the departure before the first contact
+    is the likelier one. Four contacts the particles explain at chi2 9 each (L = e^-4.5) against a
+    robot elsewhere that explains them at chi2 0 after the first (M = 1e-3): the odds grow with the
+    run of contacts, past even at the fourth."""
+    from graphbounce.globalloc.likelihood import change_point_outside
+
+    p, j = change_point_outside(np.log([5e-4, 1e-3]), np.log([0.1, 0.1]), 0.02)
+    assert p == pytest.approx(1.2e-3 / 1.0012, rel=1e-9) and j == 0
+    lo = np.full(4, -4.5)
+    ps = [change_point_outside(np.full(k, math.log(1e-3)), lo[:k], 0.02)[0] for k in range(1, 5)]
+    assert all(a < b for a, b in zip(ps, ps[1:])) and ps[0] < 0.01 and ps[3] > 0.5

@@ -9,7 +9,9 @@ ESDF's outward normal ``n`` there matches ``R(yaw) f``:
 * :func:`mode_chi2`: the normalised innovation (2 dof) of a contact under a mode's mean and
   covariance (distance through the ESDF gradient, normal angle through the heading variance);
 * :func:`uniform_pose_loglik`: the robust likelihood averaged over a pose uniform over the free
-  space and heading (the "elsewhere" hypothesis).
+  space and heading (the "elsewhere" hypothesis);
+* :func:`change_point_outside`: the "outside" probability from the marginal likelihoods of the last
+  contacts under a robot anywhere against the particles' predictive likelihoods.
 """
 
 from __future__ import annotations
@@ -78,3 +80,23 @@ def uniform_pose_loglik(esdf: ESDF, cfg: GlobalConfig) -> float:
     a_ang = float(i0e(1.0 / cfg.sigma_f**2))
     eps = cfg.outlier_probability
     return math.log((1.0 - eps) * a_pos * a_ang + eps * math.exp(-0.5 * cfg.gate))
+
+
+def change_point_outside(log_marginals: np.ndarray, log_predictive: np.ndarray, hazard: float) -> tuple[float, int]:
+    """The probability that the truth left the particle set before one of the last K contacts and
+    stayed away: a change-point posterior with prior ``hazard`` per contact.
+
+    Args:
+        log_marginals: (K,) log marginal likelihood of the contacts ``j..K-1`` under a robot anywhere
+            on the map at contact ``j`` (moved by the odometry since), for each ``j``.
+        log_predictive: (K,) log predictive likelihood of each contact under the particles.
+        hazard: prior probability that the departure happened before a given contact.
+
+    Returns:
+        (probability, the index ``j`` of the most likely departure).
+    """
+    lp = np.cumsum(np.asarray(log_predictive, dtype=float)[::-1])[::-1]  # the particles' log likelihood of contacts j..K-1
+    terms = math.log(hazard) + np.asarray(log_marginals, dtype=float) - lp
+    log_odds = float(np.logaddexp.reduce(terms))
+    p = float(1.0 / (1.0 + math.exp(-log_odds))) if log_odds > -700 else 0.0
+    return p, int(np.argmax(terms))

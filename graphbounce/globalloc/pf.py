@@ -40,6 +40,15 @@ State: N particles ``(x, y, yaw)`` in ``map`` with weights. Fed in time order, o
   particle explains the contact) the set is re-drawn: that share from the contact manifold, the
   rest from the updated particles, anchored at this contact (the contacts before it may belong to
   another place).
+* **Outside probability**: the probability that the truth left the set before one of the last
+  ``outside_history`` contacts and stays away, moving with the odometry: a change-point posterior
+  (prior ``elsewhere_hazard`` per contact) weighing the particles' predictive likelihoods of the
+  contacts since each possible departure against their marginal likelihood under a robot anywhere
+  on the map (:meth:`~graphbounce.globalloc.manifold.ContactManifold.window_logliks`). The modes
+  are scaled by ``1 - max(elsewhere, outside)``; not confident while it exceeds
+  ``1 - converge_probability``; above ``elsewhere_reset`` a re-draw (before convergence, anchored at
+  the most likely departure) or a kidnap (while tracking). After a reset, until a contact has judged
+  the first dual draw, the dual draw's ``dual_weight`` is held open as well.
 * **Dual draw** before convergence: after each contact's update and convergence test,
   ``dual_fraction`` of the particles is replaced by such a fresh draw, its backward tests limited
   to the last ``dual_history`` contacts, carrying ``dual_weight`` of the probability (a mixture of
@@ -79,7 +88,8 @@ from graphbounce.core.geometry import between
 from graphbounce.errors import ConfigError
 from graphbounce.filters.resampling import effective_sample_size, systematic_resample
 from graphbounce.globalloc.config import GlobalConfig
-from graphbounce.globalloc.likelihood import contact_chi2, mode_chi2, robust_loglik, uniform_pose_loglik, wrap
+from graphbounce.globalloc.likelihood import (change_point_outside, contact_chi2, mode_chi2, robust_loglik, uniform_pose_loglik,
+                                              wrap)
 from graphbounce.globalloc.manifold import ContactManifold
 from graphbounce.globalloc.modes import Mode, cluster_modes
 
@@ -483,11 +493,8 @@ class GlobalLocalizer:
         starts = [tt for tt, _ in self._lpf]
         m = max(int(cfg.outside_candidates * cfg.n_particles), 1)
         log_m = self.manifold.window_logliks(f, m, self.rng, self._odom_now, self._t_now, starts)
-        lp = np.cumsum([v for _, v in self._lpf][::-1])[::-1]  # particles' log likelihood of contacts j..now
-        terms = math.log(cfg.elsewhere_hazard) + log_m - lp
-        log_odds = float(np.logaddexp.reduce(terms))
-        self.outside = float(1.0 / (1.0 + math.exp(-log_odds))) if log_odds > -700 else 0.0
-        return starts[int(np.argmax(terms))]
+        self.outside, j = change_point_outside(log_m, np.array([v for _, v in self._lpf]), cfg.elsewhere_hazard)
+        return starts[j]
 
     def _reset(self, f: np.ndarray, keep: tuple[tuple, float] | None = None) -> None:
         """Draw the particles from the contact manifold of the current contact (see the module
