@@ -10,6 +10,7 @@ through ``Values.retract``; :func:`numerical_jacobian` does the same for a pure 
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+import math
 from typing import Any
 
 import numpy as np
@@ -39,16 +40,24 @@ def check_jacobian(jac: Any, error_dim: int, var_dim: int, what: str = "factor",
             f"{what}: Jacobian {index} has shape {a.shape}, expected ({error_dim}, {var_dim}) "
             "(error_dim x variable tangent dim); refusing to hand it to gtsam"
         )
-    if not np.all(np.isfinite(a)):
+    if not _finite(a):
         raise FactorShapeError(f"{what}: Jacobian {index} is not finite: {a.tolist()}")
     return np.ascontiguousarray(a)
+
+
+def _finite(a: np.ndarray) -> bool:
+    """Every entry of the float array ``a`` is finite. The sum is finite when every entry is (a NaN
+    or an infinity makes it non-finite), one cheap reduction on the callbacks' hot path; only a
+    non-finite sum (a bad entry, or finite entries overflowing it) pays the element-wise test."""
+    return math.isfinite(a.sum()) or bool(np.isfinite(a).all())
 
 
 def set_jacobians(H: Any, jacobians: Sequence[Any], error: Any, var_dims: Sequence[int], what: str = "factor") -> np.ndarray:
     """Check the error and every Jacobian, then fill gtsam's placeholder list ``H`` (if not None).
 
     Args:
-        H: the ``H`` argument of a CustomFactor callback (None when only the error is wanted).
+        H: the ``H`` argument of a CustomFactor callback (None when only the error is wanted: the
+            Jacobians are then not checked, since gtsam never sees them).
         jacobians: one (error_dim, var_dim) array per key.
         error: the unwhitened error vector.
         var_dims: tangent dimension per key.
@@ -60,16 +69,17 @@ def set_jacobians(H: Any, jacobians: Sequence[Any], error: Any, var_dims: Sequen
     e = np.asarray(error, dtype=float)
     if e.ndim != 1:
         raise FactorShapeError(f"{what}: error must be 1-D, got shape {e.shape}")
-    if not np.all(np.isfinite(e)):
+    if not _finite(e):
         raise FactorShapeError(f"{what}: error is not finite: {e.tolist()}")
     if len(jacobians) != len(var_dims):
         raise FactorShapeError(f"{what}: {len(jacobians)} Jacobians for {len(var_dims)} keys")
+    if H is None:
+        return e  # gtsam wants the error only: the Jacobians never reach it
     checked = [check_jacobian(j, e.shape[0], d, what, i) for i, (j, d) in enumerate(zip(jacobians, var_dims))]
-    if H is not None:
-        if len(H) != len(checked):
-            raise FactorShapeError(f"{what}: gtsam asked for {len(H)} Jacobians, factor has {len(checked)}")
-        for i, a in enumerate(checked):
-            H[i] = a
+    if len(H) != len(checked):
+        raise FactorShapeError(f"{what}: gtsam asked for {len(H)} Jacobians, factor has {len(checked)}")
+    for i, a in enumerate(checked):
+        H[i] = a
     return e
 
 

@@ -183,7 +183,19 @@ def test_shape_checker_raises_before_gtsam():
     with pytest.raises(FactorShapeError):
         set_jacobians([None], [np.zeros((2, 3))], np.zeros(1), [3])  # error/Jacobian rows disagree
     with pytest.raises(FactorShapeError):
-        set_jacobians(None, [np.full((1, 3), np.nan)], np.zeros(1), [3])
+        set_jacobians([None], [np.full((1, 3), np.nan)], np.zeros(1), [3])
+    with pytest.raises(FactorShapeError):
+        set_jacobians([None], [np.array([[0.0, np.inf, 1.0]])], np.zeros(1), [3])
+    with pytest.raises(FactorShapeError):
+        set_jacobians(None, [np.ones((1, 3))], np.array([np.nan]), [3])  # the error is checked for an error-only call
+    # an error-only call (H None) hands no Jacobian to gtsam: they are not checked
+    assert set_jacobians(None, [np.full((1, 3), np.nan)], np.zeros(1), [3]).shape == (1,)
+    # finite entries whose sum overflows are finite (the fast sum test falls back to the element-wise one)
+    big = np.full((1, 3), 1e308)
+    assert not np.isfinite(big.sum())
+    H = [None]
+    set_jacobians(H, [big], [0.0], [3])
+    assert np.array_equal(H[0], big)
     H = [None]
     e = set_jacobians(H, [np.ones((1, 3))], [0.5], [3])
     assert H[0].shape == (1, 3) and e.shape == (1,)

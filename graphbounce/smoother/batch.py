@@ -143,13 +143,13 @@ def _gtsam_optimize(optimizer: Any, p: Any, graph: gtsam.NonlinearFactorGraph, v
 
 
 def _gauss_newton(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, cfg: SmootherConfig,
-                  free: FreeSpaceBlock | None = None) -> gtsam.Values:
+                  free: FreeSpaceBlock | None = None, split: _Split | None = None) -> gtsam.Values:
     """Gauss-Newton exactly as ``gtsam.GaussNewtonOptimizer`` iterates it (linearize, COLAMD +
     Cholesky-preferring multifrontal solve, retract; stop on a relative error decrease below 1e-6,
     an absolute one below 1e-5, or ``batch_max_iterations``), but every Python ``CustomFactor`` is
     evaluated on a Values holding only its own keys, and the free-space factors ``free`` (positions
-    in ``graph``) together (:class:`_Split`)."""
-    sp = _Split(graph, free)
+    in ``graph``) together (:class:`_Split`; ``split``: that split of ``graph``, made once by the caller)."""
+    sp = split if split is not None else _Split(graph, free)
     if not sp.custom and (free is None or not free.index):
         return _gtsam_optimize(gtsam.GaussNewtonOptimizer, gtsam.GaussNewtonParams(), graph, values, cfg)
     cur = values
@@ -165,10 +165,10 @@ def _gauss_newton(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, cfg: 
 
 
 def _optimize(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, cfg: SmootherConfig, optimizer: str | None = None,
-              free: FreeSpaceBlock | None = None) -> gtsam.Values:
+              free: FreeSpaceBlock | None = None, split: _Split | None = None) -> gtsam.Values:
     opt = optimizer or cfg.batch_optimizer
     if opt == "gn":
-        return _gauss_newton(graph, values, cfg, free)
+        return _gauss_newton(graph, values, cfg, free, split)
     if opt == "lm":
         return _gtsam_optimize(gtsam.LevenbergMarquardtOptimizer, gtsam.LevenbergMarquardtParams(), graph, values, cfg)
     raise ConfigError(f"SmootherConfig.batch_optimizer: expected 'gn' or 'lm', got {cfg.batch_optimizer!r}")
@@ -244,20 +244,26 @@ def batch_solve(kg: KeyframeGraph, start: gtsam.Values, scales: dict[str, float]
     init = start
     calib = np.asarray(init.atVector(C(0))) if cfg.calibration and init.exists(C(0)) else None
 
-    blocks: dict[int, FreeSpaceBlock] = {}  # id of a graph built here -> its free-space factors
+    splits: dict[int, tuple[gtsam.NonlinearFactorGraph, _Split]] = {}  # id of a graph built here -> (it, its split)
 
     def build(widen: float, native: bool, active: list[bool], window: tuple[int, int] | None = None,
               anchor: gtsam.Values | None = None) -> gtsam.NonlinearFactorGraph:
         tags: list[FactorTag] = []
         g = kg.build(sc, active, calib, native=native, widen=widen, window=window, anchor=anchor, tags=tags)
-        blocks[id(g)] = kg.free_space_block(tags)
+        splits[id(g)] = (g, _Split(g, kg.free_space_block(tags)))
         return g
 
     def solve(g: gtsam.NonlinearFactorGraph, v: gtsam.Values, optimizer: str | None = None) -> gtsam.Values:
-        return _optimize(g, v, cfg, optimizer, blocks[id(g)])
+        sp = splits[id(g)][1]
+        return _optimize(g, v, cfg, optimizer, sp.free, sp)
+
+    def error(g: gtsam.NonlinearFactorGraph, v: gtsam.Values) -> float:
+        """``g.error(v)`` without gtsam copying ``v`` into every Python factor (:class:`_Split`)."""
+        return splits[id(g)][1].error(v)
 
     def own_error(v: gtsam.Values, k: int, f: np.ndarray, sn: float | None) -> float:
-        return sum(fac.error(v) for fac in kg.contact_factors(k, f, 1.0, sc["contact_d"], sc["contact_n"], sn))
+        own = _Split._own(v, [X(k)])
+        return sum(fac.error(own) for fac in kg.contact_factors(k, f, 1.0, sc["contact_d"], sc["contact_n"], sn))
 
     use_windows = kg.num_keyframes > cfg.batch_window_keyframes
 
@@ -282,7 +288,7 @@ def batch_solve(kg: KeyframeGraph, start: gtsam.Values, scales: dict[str, float]
                 continue
             w = window_of(ci)
             wide = wide_full if w is None else build(cfg.hypothesis_widen, True, active, w, best)
-            best_err = wide.error(_sub(best, w))
+            best_err = error(wide, _sub(best, w))
             cur = best.atPose2(X(r.k))
             cur_a = np.array([cur.x(), cur.y(), cur.theta()])
             for h in r.hypotheses:
@@ -294,7 +300,7 @@ def batch_solve(kg: KeyframeGraph, start: gtsam.Values, scales: dict[str, float]
                 if w is not None and w[1] < kg.num_keyframes - 1:
                     start_v.update(X(w[1]), best.atPose2(X(w[1])))
                 cand = solve(wide, start_v, cfg.hypothesis_optimizer)
-                err = wide.error(cand)
+                err = error(wide, cand)
                 if err < best_err - 1e-6:
                     best, best_err = _merge(best, cand, w), err
                     taken += 1
@@ -315,12 +321,12 @@ def batch_solve(kg: KeyframeGraph, start: gtsam.Values, scales: dict[str, float]
             checks += 1
             w = window_of(int(ci))
             g1 = g if w is None else build(1.0, True, active, w, best)
-            err = g1.error(_sub(best, w))
+            err = error(g1, _sub(best, w))
             trial = list(active)
             trial[ci] = False
             g2 = build(1.0, True, trial, w, best)
             cand = solve(g2, _sub(best, w))
-            e2 = g2.error(cand)
+            e2 = error(g2, cand)
             if err - e2 > cfg.outlier_drop:
                 active, best = trial, _merge(best, cand, w)
                 removed += 1
@@ -333,7 +339,7 @@ def batch_solve(kg: KeyframeGraph, start: gtsam.Values, scales: dict[str, float]
     else:
         graph = build(1.0, False, active)
         best = solve(graph, best)
-    return BatchResult(values=best, graph=graph, error=float(graph.error(best)), active=active, scales=dict(sc),
+    return BatchResult(values=best, graph=graph, error=_Split(graph).error(best), active=active, scales=dict(sc),
                        alternatives_tried=tried, alternatives_taken=taken, outliers_removed=removed)
 
 
