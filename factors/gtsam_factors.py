@@ -11,6 +11,7 @@ keep these to contacts and near-obstacle keyframes (the smoother does).
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import gtsam
@@ -134,6 +135,66 @@ def _calibrated_between_eval(xi: gtsam.Pose2, xj: gtsam.Pose2, c: np.ndarray, z0
     return e, [lb @ h1, lb @ h2, hl @ hz @ he @ jac]
 
 
+def _se2_mul(a: tuple[float, ...], b: tuple[float, ...]) -> tuple[float, ...]:
+    """Product of two 3x3 matrices of the form [[a0, a1, a2], [a3, a4, a5], [0, 0, 1]] (the Pose2
+    adjoints, Expmap and Logmap derivatives), each stored as its top two rows."""
+    return (a[0] * b[0] + a[1] * b[3], a[0] * b[1] + a[1] * b[4], a[0] * b[2] + a[1] * b[5] + a[2],
+            a[3] * b[0] + a[4] * b[3], a[3] * b[1] + a[4] * b[4], a[3] * b[2] + a[4] * b[5] + a[5])
+
+
+def _between_scalar(ax: float, ay: float, at: float, bx: float, by: float, bt: float) -> tuple[float, float, float]:
+    """``a^-1 b`` of two Pose2 (x, y, theta), the angle wrapped to [-pi, pi)."""
+    c, s = math.cos(at), math.sin(at)
+    dx, dy = bx - ax, by - ay
+    return c * dx + s * dy, -s * dx + c * dy, (bt - at + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def _ad_inv(x: float, y: float, t: float) -> tuple[float, ...]:
+    """Top rows of ``Ad(p^-1)`` of the Pose2 p = (x, y, t)."""
+    c, s = math.cos(t), math.sin(t)
+    ix, iy = -(c * x + s * y), -(-s * x + c * y)
+    return (c, s, iy, -s, c, -ix)
+
+
+def _exp_coeffs(t: float) -> tuple[float, float, float, float]:
+    """sin t / t, (1 - cos t) / t, (t - sin t) / t^2, (1 - cos t) / t^2 (series below |t| 1e-5)."""
+    if abs(t) < 1e-5:
+        return 1.0 - t * t / 6.0, t / 2.0 - t**3 / 24.0, t / 6.0, 0.5 - t * t / 24.0
+    s, c = math.sin(t), math.cos(t)
+    return s / t, (1.0 - c) / t, (t - s) / (t * t), (1.0 - c) / (t * t)
+
+
+def _calibrated_between_fast(xi: gtsam.Pose2, xj: gtsam.Pose2, c: np.ndarray, z0: tuple[float, float, float],
+                             jac: np.ndarray) -> tuple[np.ndarray, list[np.ndarray]]:
+    """:func:`_calibrated_between_eval` with Jacobians in scalar arithmetic (the same algebra:
+    ``b = X_i^-1 X_j``, ``zc = Z0 Exp(J c)``, ``e = Log(zc^-1 b)``; ``H_i = -L Ad(b^-1)``, ``H_j = L``,
+    ``H_c = -L Ad((zc^-1 b)^-1) Jr(J c) J`` with ``L`` the Logmap derivative ``Jr(e)^-1``): the odometry
+    factor's callback runs at every relinearization of a smoother window, and a dozen small numpy
+    and gtsam calls cost more than the arithmetic. Equal to it to rounding (tested)."""
+    bx, by, bt = _between_scalar(xi.x(), xi.y(), xi.theta(), xj.x(), xj.y(), xj.theta())
+    vx, vy, vt = (float(v) for v in jac @ c)
+    a, b, p, q = _exp_coeffs(vt)
+    ex, ey = a * vx - b * vy, b * vx + a * vy  # Exp(v)
+    he = (a, b, vx * p - vy * q, -b, a, vx * q + vy * p)  # Jr(v)
+    zt, cz, sz = z0[2], math.cos(z0[2]), math.sin(z0[2])
+    zx, zy = z0[0] + cz * ex - sz * ey, z0[1] + sz * ex + cz * ey
+    zt = (zt + vt + math.pi) % (2.0 * math.pi) - math.pi  # zc = Z0 Exp(v)
+    ux, uy, ut = _between_scalar(zx, zy, zt, bx, by, bt)  # zc^-1 b
+    a, b, p, q = _exp_coeffs(ut)
+    d = a * a + b * b
+    e0, e1 = (a * ux + b * uy) / d, (-b * ux + a * uy) / d  # Logmap
+    r0, r1 = e0 * p - e1 * q, e0 * q + e1 * p  # Jr(e) = [[a, b, r0], [-b, a, r1], [0, 0, 1]]
+    m = (a / d, -b / d, b / d, a / d)  # inverse of its 2x2 block
+    hl = (m[0], m[1], -(m[0] * r0 + m[1] * r1), m[2], m[3], -(m[2] * r0 + m[3] * r1))
+    hi = _se2_mul(hl, _ad_inv(bx, by, bt))
+    hc = _se2_mul(_se2_mul(hl, _ad_inv(ux, uy, ut)), he)
+    e = np.array([e0, e1, ut])
+    h_i = np.array([[-hi[0], -hi[1], -hi[2]], [-hi[3], -hi[4], -hi[5]], [0.0, 0.0, -1.0]])
+    h_j = np.array([[hl[0], hl[1], hl[2]], [hl[3], hl[4], hl[5]], [0.0, 0.0, 1.0]])
+    h_c = -np.array([[hc[0], hc[1], hc[2]], [hc[3], hc[4], hc[5]], [0.0, 0.0, 1.0]]) @ jac
+    return e, [h_i, h_j, h_c]
+
+
 def _calib_jac(calib_jac: FloatArray) -> np.ndarray:
     jac = np.ascontiguousarray(np.asarray(calib_jac, dtype=float))
     if jac.ndim != 2 or jac.shape[0] != 3:
@@ -157,18 +218,13 @@ def calibrated_between_factor(
         calib_jac: (3, m) d Z / d c in Z's right tangent.
         noise: 3-D noise model (the propagated odometry covariance).
     """
-    z0 = gtsam.Pose2(float(delta[0]), float(delta[1]), float(delta[2]))
+    z0 = (float(delta[0]), float(delta[1]), float(delta[2]))
     jac = _calib_jac(calib_jac)
     m = jac.shape[1]
 
     def error(this: gtsam.CustomFactor, values: gtsam.Values, H: list | None) -> np.ndarray:
-        xi = values.atPose2(key_i)
-        xj = values.atPose2(key_j)
         c = np.asarray(values.atVector(key_c), dtype=float)
-        e, hs = _calibrated_between_eval(xi, xj, c, z0, jac, H is not None)
-        if H is None:
-            return e
-        assert hs is not None
+        e, hs = _calibrated_between_fast(values.atPose2(key_i), values.atPose2(key_j), c, z0, jac)
         return set_jacobians(H, hs, e, [3, 3, m], "calibrated_between")
 
     return gtsam.CustomFactor(noise, [key_i, key_j, key_c], error)

@@ -128,6 +128,35 @@ class _Split:
         return lin
 
 
+def linearize_own(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values) -> gtsam.GaussianFactorGraph:
+    """``graph.linearize(values)`` (the same factors in the same order, the same numbers) with every
+    Python ``CustomFactor`` linearized on a Values of its own keys: gtsam's linearization copies the
+    whole ``values`` into every Python callback, which on a long run's graph costs far more than
+    the factors themselves."""
+    out = gtsam.GaussianFactorGraph()
+    for i in range(graph.size()):
+        f = graph.at(i)
+        if f is None:
+            continue
+        out.push_back(f.linearize(_Split._own(values, list(f.keys())) if isinstance(f, gtsam.CustomFactor) else values))
+    return out
+
+
+def _native_at(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values) -> gtsam.NonlinearFactorGraph:
+    """``graph`` with every Python ``CustomFactor`` replaced by its linearization at ``values`` (a
+    native ``LinearContainerFactor``, on its own keys): at ``values`` the two graphs linearize
+    to the same factors, in the same order (a container at its own linearization point returns
+    its factor unchanged), without a Python callback or a copy of ``values``."""
+    out = gtsam.NonlinearFactorGraph()
+    for i in range(graph.size()):
+        f = graph.at(i)
+        if isinstance(f, gtsam.CustomFactor):
+            own = _Split._own(values, list(f.keys()))
+            f = gtsam.LinearContainerFactor(f.linearize(own), own)
+        out.add(f)
+    return out
+
+
 def _gtsam_optimize(optimizer: Any, p: Any, graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
                     cfg: SmootherConfig) -> gtsam.Values:
     """Run gtsam's ``optimizer`` class with params ``p`` (at most ``batch_max_iterations``, relative
@@ -401,7 +430,7 @@ def fit_noise(kg: KeyframeGraph, values: gtsam.Values, active: list[bool], scale
         else:
             cur = _optimize(g, cur, cfg, free=kg.free_space_block(tags))
             g_lin = g
-        stats = vce_step(g, cur, scaled, sc, lin_graph=g_lin)
+        stats = vce_step(g, cur, scaled, sc, lin_graph=_native_at(g_lin, cur))
         nu_o = cfg.noise_prior_dof_measured if measured else cfg.noise_prior_dof
         dof = {"odom_t": nu_o, "odom_y": nu_o, "contact_d": cfg.noise_prior_dof, "contact_n": cfg.noise_prior_dof}
         new = update_scales(stats, sc, dof, cfg.noise_scale_bounds, cfg.noise_fit_relax)

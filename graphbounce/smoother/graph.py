@@ -174,6 +174,9 @@ class KeyframeGraph:
         self.free_space_margins: list[float] = []
         # running odometry variance scales (translation, heading) applied to new between factors
         self.noise_scale = np.ones(2)
+        # factors built for a graph, reused by the next build with the same parameters (a batch
+        # solve builds the whole graph a few dozen times): (kind, parameters) -> {item index: factor}
+        self._built: dict[tuple, dict[int, Any]] = {}
 
     @property
     def num_keyframes(self) -> int:
@@ -274,6 +277,15 @@ class KeyframeGraph:
         return FreeSpaceBlock(self.esdf, self.cfg.free_space_sigma, [t.index for t in fs],
                               [X(self.free_space_keys[t.item]) for t in fs], [self.free_space_margins[t.item] for t in fs])
 
+    def _cached(self, key: tuple) -> dict[int, Any]:
+        """The factors built so far for ``key`` (kind and parameters), by item index; a factor is
+        a function of its item and the parameters only, so a later build reuses it. The items only
+        grow (betweens, free-space observations), so an index keeps its factor. Few parameter sets
+        are kept (the batch's and the noise fit's current ones)."""
+        if key not in self._built and len(self._built) >= 6:
+            self._built.pop(next(iter(self._built)))
+        return self._built.setdefault(key, {})
+
     def build(
         self,
         scales: dict[str, float],
@@ -314,16 +326,21 @@ class KeyframeGraph:
         if calibrated and linear_at is not None:
             facs = self.linear_between_factors(sel, scales["odom_t"], scales["odom_y"], linear_at)
         else:
-            facs = [self.between_factor(self.betweens[bi], scales["odom_t"], scales["odom_y"], calibrated, calib) for bi in sel]
+            st, sy = float(scales["odom_t"]), float(scales["odom_y"])
+            frozen = None if calibrated or calib is None else tuple(np.asarray(calib, float).tolist())
+            cache = self._cached(("between", st, sy, calibrated, frozen))
+            facs = [cache[bi] if bi in cache else cache.setdefault(bi, self.between_factor(self.betweens[bi], st, sy, calibrated, calib))
+                    for bi in sel]
         for bi, fac in zip(sel, facs):
             if tags is not None:
                 tags.append(FactorTag(int(g.size()), "between", bi))
             g.add(fac)
+        free = self._cached(("free_space",))
         for fi, (k, m) in enumerate(zip(self.free_space_keys, self.free_space_margins)):
             if inside(k):
                 if tags is not None:
                     tags.append(FactorTag(int(g.size()), "free_space", fi))
-                g.add(self.free_space_factor(k, m))
+                g.add(free[fi] if fi in free else free.setdefault(fi, self.free_space_factor(k, m)))
         if window is not None and anchor is not None:
             tight = gtsam.noiseModel.Diagonal.Sigmas(np.array([1e-3, 1e-3, 1e-3]))
             for k in {ka, kb}:

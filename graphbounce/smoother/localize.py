@@ -26,7 +26,7 @@ from graphbounce.core.types import FloatArray
 from graphbounce.estimate import Estimate
 from graphbounce.errors import ConfigError, RunError
 from graphbounce.run import Contacts, Run
-from graphbounce.smoother.batch import BatchResult, batch_solve, fit_noise, noise_report
+from graphbounce.smoother.batch import BatchResult, batch_solve, fit_noise, linearize_own, noise_report
 from graphbounce.smoother.config import SmootherConfig
 from graphbounce.smoother.graph import C, X, body_to_map_cov
 from graphbounce.smoother.linsolve import marginals
@@ -197,7 +197,7 @@ def localize_run(
         kf_pose = np.array([[p.x(), p.y(), p.theta()] for p in (vals.atPose2(X(k)) for k in range(sm.num_keyframes))])
         kf_cov = None
         if covariance:
-            marg = marginals(res.graph, vals)
+            marg = marginals(linearize_own(res.graph, vals), vals)
             kf_cov = np.array([body_to_map_cov(marg.marginalCovariance(X(k)), kf_pose[k, 2]) for k in range(sm.num_keyframes)])
             kf_yaw = np.array([marg.marginalCovariance(X(k))[2, 2] for k in range(sm.num_keyframes)])
     else:
