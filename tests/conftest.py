@@ -1,10 +1,18 @@
-"""Shared fixtures: repository paths and the shared maps copied into ``maps/``."""
+"""Shared fixtures: repository paths, the shared maps copied into ``maps/``, and the step map's
+ambiguous-contact run (smoother and native-odometry tests)."""
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
+import numpy as np
 import pytest
+
+from graphbounce.core.esdf import build_esdf
+from graphbounce.core.geometry import compose
+from graphbounce.core.maps import from_array
+from graphbounce.smoother.online import OnlineSmoother
 
 REPO = Path(__file__).resolve().parents[1]
 MAPS = REPO / "maps"
@@ -50,3 +58,51 @@ def _private_roadmap_cache(tmp_path_factory: pytest.TempPathFactory):
         os.environ.pop("GRAPHBOUNCE_CACHE_DIR", None)
     else:
         os.environ["GRAPHBOUNCE_CACHE_DIR"] = old
+
+
+# --- the step map's ambiguous contact (shared by the smoother and native-odometry tests) ---------
+
+def step_map():
+    """6 x 4 m room with two +x-facing faces 0.5 m apart: an ambiguous first contact."""
+    res = 0.05
+    occ = np.zeros((80, 120), dtype=bool)
+    occ[:2, :] = occ[-2:, :] = True
+    occ[:, :2] = occ[:, -2:] = True
+    occ[:32, :22] = True  # block A: right face at x = 1.1 for y < 1.6
+    occ[48:, :32] = True  # block B: right face at x = 1.6 for y > 2.4
+    return build_esdf(from_array(occ, res), robot_radius=0.2)
+
+
+def ambiguous_run_of(cfg, odometry_factor="linear"):
+    """Drive the step map: contact on block A's face (ambiguous with B), then the far wall."""
+    esdf = step_map()
+    true_start = np.array([2.3, 1.3, math.pi])
+    believed = np.array([2.45, 2.3, math.pi])  # 1 m off in y, toward block B
+    sm = OnlineSmoother(esdf, believed, np.diag([0.35**2, 0.6**2, 1e-4]), cfg, odometry_factor=odometry_factor)
+    t = 0.0
+    odom = np.zeros(3)
+    x = true_start.copy()
+
+    def drive(dist, speed=0.3, dt=0.05):
+        nonlocal t, odom, x
+        n = int(round(abs(dist) / (speed * dt)))
+        step = np.array([math.copysign(speed * dt, dist), 0.0, 0.0])
+        for _ in range(n):
+            t += dt
+            odom = compose(odom, step)
+            x = compose(x, step)
+            sm.add_odometry(t, odom, step / dt)
+
+    sm.add_odometry(t, odom, np.zeros(3))
+    drive(1.0)  # heading pi: to x = 1.3, block A's contact
+    sm.add_contact(t, np.array([-1.0, 0.0]))  # outward normal +x in map = -x in body (heading pi)
+    drive(-4.4)  # back up to the far wall (contact x = 5.7): normal -x in map = +x in body
+    sm.add_contact(t, np.array([1.0, 0.0]))
+    return sm
+
+
+@pytest.fixture
+def ambiguous_run():
+    """:func:`ambiguous_run_of`: ``ambiguous_run(cfg, odometry_factor="linear")`` drives the step map
+    and returns the online smoother (an ambiguous first contact that triggers a rescue)."""
+    return ambiguous_run_of

@@ -194,7 +194,8 @@ def test_shape_checker_raises_before_gtsam():
     big = np.full((1, 3), 1e308)
     assert not np.isfinite(big.sum())
     H = [None]
-    set_jacobians(H, [big], [0.0], [3])
+    with np.errstate(over="ignore"):
+        set_jacobians(H, [big], [0.0], [3])
     assert np.array_equal(H[0], big)
     H = [None]
     e = set_jacobians(H, [np.ones((1, 3))], [0.5], [3])

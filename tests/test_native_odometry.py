@@ -158,21 +158,13 @@ def test_chain_covariance_blocks_equal_the_dense_inverse():
         ChainCovariance(blocks + [rng.normal(size=(3, 6))], keys_of + [[2, 5]], dims, list(range(n)))
 
 
-def test_python_odometry_stays_nonlinear_after_a_rescue() -> None:
+def test_python_odometry_stays_nonlinear_after_a_rescue(ambiguous_run) -> None:
     """After a rescue (a batch re-solve and an iSAM2 restart), the Python-factor mode hands iSAM2 the
     nonlinear graph again: the batch's final graph holds odometry factors linearized at its
     solution (LinearContainerFactor), which iSAM2 would never relinearize. The native mode keeps
     its linearized odometry factors (re-issued by its own staleness check)."""
-    import importlib.util
-    from pathlib import Path
-
-    spec = importlib.util.spec_from_file_location("_smoother_tests", Path(__file__).with_name("test_smoother.py"))
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    _ambiguous_run = mod._ambiguous_run  # the step map's ambiguous contact, which triggers a rescue
-
     for kind, linear_expected in (("python", 0), ("linear", None)):
-        sm = _ambiguous_run(SmootherConfig(calibration=True), odometry_factor=kind)
+        sm = ambiguous_run(SmootherConfig(calibration=True), odometry_factor=kind)  # the step map's ambiguous contact: a rescue
         assert len(sm.rescues) >= 1
         fg = sm.solver.isam.getFactorsUnsafe()
         kinds = [type(fg.at(i)).__name__ for i in range(fg.size()) if fg.at(i) is not None]

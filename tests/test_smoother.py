@@ -8,9 +8,7 @@ import gtsam
 import numpy as np
 import pytest
 
-from graphbounce.core.esdf import build_esdf
 from graphbounce.core.geometry import between, compose
-from graphbounce.core.maps import from_array
 from graphbounce.core.noise import OdometryNoise
 from graphbounce.smoother.config import SmootherConfig
 from graphbounce.smoother.localize import localize_run
@@ -129,53 +127,14 @@ def test_late_contact_splits_preintegration_and_free_space_pushes_out(room):
     assert d > -0.02 and p[1] > 3.65
 
 
-def _step_map():
-    """6 x 4 m room with two +x-facing faces 0.5 m apart: an ambiguous first contact."""
-    res = 0.05
-    occ = np.zeros((80, 120), dtype=bool)
-    occ[:2, :] = occ[-2:, :] = True
-    occ[:, :2] = occ[:, -2:] = True
-    occ[:32, :22] = True  # block A: right face at x = 1.1 for y < 1.6
-    occ[48:, :32] = True  # block B: right face at x = 1.6 for y > 2.4
-    return build_esdf(from_array(occ, res), robot_radius=0.2)
-
-
-def _ambiguous_run(cfg, odometry_factor="linear"):
-    """Drive the step map: contact on block A's face (ambiguous with B), then the far wall."""
-    esdf = _step_map()
-    true_start = np.array([2.3, 1.3, math.pi])
-    believed = np.array([2.45, 2.3, math.pi])  # 1 m off in y, toward block B
-    sm = OnlineSmoother(esdf, believed, np.diag([0.35**2, 0.6**2, 1e-4]), cfg, odometry_factor=odometry_factor)
-    t = 0.0
-    odom = np.zeros(3)
-    x = true_start.copy()
-
-    def drive(dist, speed=0.3, dt=0.05):
-        nonlocal t, odom, x
-        n = int(round(abs(dist) / (speed * dt)))
-        step = np.array([math.copysign(speed * dt, dist), 0.0, 0.0])
-        for _ in range(n):
-            t += dt
-            odom = compose(odom, step)
-            x = compose(x, step)
-            sm.add_odometry(t, odom, step / dt)
-
-    sm.add_odometry(t, odom, np.zeros(3))
-    drive(1.0)  # heading pi: to x = 1.3, block A's contact
-    sm.add_contact(t, np.array([-1.0, 0.0]))  # outward normal +x in map = -x in body (heading pi)
-    drive(-4.4)  # back up to the far wall (contact x = 5.7): normal -x in map = +x in body
-    sm.add_contact(t, np.array([1.0, 0.0]))
-    return sm
-
-
-def test_batch_rebuild_is_the_online_graph():
+def test_batch_rebuild_is_the_online_graph(ambiguous_run):
     """One factor builder: the graph the batch solve rebuilds from the keyframe bookkeeping (prior,
     calibration prior, calibrated betweens, free-space and contact factors) is the graph the online
     smoother fed iSAM2, factor for factor, at the estimate and away from it."""
     from graphbounce.smoother.online import C
 
     cfg = SmootherConfig(calibration=True, free_space="all", noise_adapt=False, rescue_cost=float("inf"))
-    sm = _ambiguous_run(cfg, odometry_factor="python")  # the Python factors: equal to the rebuild away from the estimate too
+    sm = ambiguous_run(cfg, odometry_factor="python")  # the Python factors: equal to the rebuild away from the estimate too
     kg = sm.keyframe_graph
     assert len(kg.free_space_keys) > 0 and len(kg.contacts) >= 1
     n_rej = len(kg.candidate_contacts()) - len(kg.contacts)
@@ -194,7 +153,7 @@ def test_batch_rebuild_is_the_online_graph():
     assert native.size() == g.size() - 1 and C(0) not in native.keys()
 
 
-def test_ambiguous_contact_batch_recovers_from_wrong_basin():
+def test_ambiguous_contact_batch_recovers_from_wrong_basin(ambiguous_run):
     """The first contact (normal +x) fits block A (true, x = 1.3) and block B (x = 1.8, nearer the
     biased start). The robot then drives +x to the far wall: only A is consistent. The batch
     smoother's alternative-hypothesis re-solve finds it; the single-hypothesis solution does not;
@@ -203,7 +162,7 @@ def test_ambiguous_contact_batch_recovers_from_wrong_basin():
     from graphbounce.smoother.batch import batch_solve
 
     cfg = SmootherConfig(calibration=False, free_space="none", rescue_cost=float("inf"))
-    sm = _ambiguous_run(cfg)
+    sm = ambiguous_run(cfg)
     c0 = sm.contacts[0]
     assert len(c0.hypotheses) >= 2
     assert any(abs(h.pose[0] - 1.3) < 0.06 and h.pose[1] < 1.6 for h in c0.hypotheses)
@@ -224,7 +183,7 @@ def test_ambiguous_contact_batch_recovers_from_wrong_basin():
     win = batch_solve(kg, sm.estimate_values()).values
     assert abs(win.atPose2(X(c0.k)).x() - 1.3) < 0.05 and win.atPose2(X(c0.k)).y() < 1.65
     # online with the default rescue: the surprising far-wall contact triggers a batch re-solve
-    sm2 = _ambiguous_run(SmootherConfig(calibration=False, free_space="none"))
+    sm2 = ambiguous_run(SmootherConfig(calibration=False, free_space="none"))
     assert len(sm2.rescues) == 1
     assert abs(sm2.trajectory()[1][sm2.contacts[0].k, 0] - 1.3) < 0.05
 

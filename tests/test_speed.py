@@ -120,3 +120,99 @@ def test_fast_gauss_newton_matches_gtsam_on_the_python_graph_within_1mm() -> Non
     moved = [np.hypot(start.atPose2(X(k)).x() - slow.atPose2(X(k)).x(), start.atPose2(X(k)).y() - slow.atPose2(X(k)).y())
              for k in range(kg.num_keyframes)]
     assert max(moved) > 5e-3 and max(d) < 1e-3, (max(moved), max(d))
+
+
+def test_scalar_odometry_callback_matches_gtsam_algebra_and_numerical_jacobians() -> None:
+    """The calibrated between's scalar callback against the gtsam-Pose2 evaluation it replaced, at
+    rotation errors where gtsam's Logmap derivative is exact (> 1e-2 rad), and against central
+    differences everywhere (gtsam's derivative is off by up to 1e-2 relative near 1e-5 rad)."""
+    from factors.gtsam_factors import _calibrated_between_eval, _calibrated_between_fast
+
+    rng = np.random.default_rng(4)
+    for it in range(300):
+        small = it % 3 == 0
+        xi = gtsam.Pose2(*rng.normal(0, 5, 2), rng.uniform(-np.pi, np.pi))
+        d = rng.normal(0, 0.4, 3)
+        d[2] = rng.uniform(-3.0, 3.0) if it % 5 == 0 else d[2]
+        if small:
+            d[2] *= 1e-4
+        xj = xi.compose(gtsam.Pose2(*d))
+        z = d + rng.normal(0, 1e-5 if small else 0.05, 3)
+        jac = rng.normal(0, 0.2, (3, 4))
+        c = rng.normal(0, 1e-6 if small else 0.05, 4)
+        e1, h1 = _calibrated_between_eval(xi, xj, c, gtsam.Pose2(*z), jac, True)
+        e2, h2 = _calibrated_between_fast(xi, xj, c, tuple(z), jac)
+        np.testing.assert_allclose(e2, e1, atol=1e-12)
+        if abs(e1[2]) > 1e-2:
+            for a, b in zip(h2, h1):
+                np.testing.assert_allclose(a, b, atol=1e-9)
+        eps = 1e-6
+        for k, pose in enumerate((xi, xj)):
+            num = np.zeros((3, 3))
+            for col in range(3):
+                dv = np.zeros(3)
+                dv[col] = eps
+                args = [xi, xj]
+                args[k] = pose.retract(dv)
+                ep, _ = _calibrated_between_fast(*args, c, tuple(z), jac)
+                args[k] = pose.retract(-dv)
+                em, _ = _calibrated_between_fast(*args, c, tuple(z), jac)
+                num[:, col] = (ep - em) / (2 * eps)
+            np.testing.assert_allclose(h2[k], num, atol=2e-6)
+        num_c = np.zeros((3, 4))
+        for col in range(4):
+            dc = np.zeros(4)
+            dc[col] = eps
+            num_c[:, col] = (_calibrated_between_fast(xi, xj, c + dc, tuple(z), jac)[0]
+                             - _calibrated_between_fast(xi, xj, c - dc, tuple(z), jac)[0]) / (2 * eps)
+        np.testing.assert_allclose(h2[2], num_c, atol=2e-6)
+
+
+def test_fixed_lag_with_scalar_callback_matches_the_gtsam_algebra_within_1mm(monkeypatch) -> None:
+    """The fixed-lag smoother (the batch's initialisation on long runs) with the scalar odometry
+    callback against the same run with the gtsam-Pose2 evaluation: keyframes within 1 mm."""
+    import factors.gtsam_factors as gf
+
+    esdf = synthetic_esdf()
+    run = synthetic_run(esdf, seed=5, duration=90.0, rate=20.0)
+
+    def traj() -> np.ndarray:
+        sm = OnlineSmoother(esdf, run.initial_pose, run.initial_cov, SmootherConfig(), mode="fixed-lag")
+        replay(run, sm, run.bumper)
+        return sm.trajectory()[1]
+
+    fast = traj()
+    monkeypatch.setattr(gf, "_calibrated_between_fast",
+                        lambda xi, xj, c, z0, jac: gf._calibrated_between_eval(xi, xj, c, gtsam.Pose2(*z0), jac, True))
+    slow = traj()
+    assert fast.shape == slow.shape and len(fast) > 100
+    assert np.hypot(*(fast[:, :2] - slow[:, :2]).T).max() < 1e-3
+
+
+def test_reused_factors_and_own_key_linearization_are_the_fresh_ones() -> None:
+    """A rebuild with the same parameters reuses the factors (the same objects) and equals a fresh
+    build; other scales build new ones. ``linearize_own`` and the native containers given to the
+    noise fit linearize exactly as gtsam linearizes the graph."""
+    kg, active, vals = _kg()
+    calib = np.asarray(vals.atVector(C(0)))
+    sc = kg.default_scales()
+    g1 = kg.build(sc, active, calib, native=True)
+    g2 = kg.build(sc, active, calib, native=True)
+    assert g1.size() == g2.size() > 100
+    assert all(g1.at(i) is g2.at(i) for i in range(g1.size()) if isinstance(g1.at(i), gtsam.BetweenFactorPose2))
+    sc2 = dict(sc, odom_t=2.0 * sc["odom_t"])
+    g3 = kg.build(sc2, active, calib, native=True)
+    assert not any(g1.at(i) is g3.at(i) for i in range(g1.size()) if isinstance(g1.at(i), gtsam.BetweenFactorPose2))
+    kg._built.clear()
+    fresh = kg.build(sc, active, calib, native=True)
+    assert abs(fresh.error(vals) - g2.error(vals)) <= 1e-12 * fresh.error(vals)
+    tags: list[FactorTag] = []
+    g = kg.build(sc, active, calib, tags=tags, linear_at=vals)
+    ref = g.linearize(vals)
+    for lin in (batch.linearize_own(g, vals), batch._native_at(g, vals).linearize(vals)):
+        assert lin.size() == ref.size()
+        for i in range(ref.size()):
+            assert list(lin.at(i).keys()) == list(ref.at(i).keys())
+            (a1, b1), (a2, b2) = lin.at(i).jacobian(), ref.at(i).jacobian()
+            np.testing.assert_array_equal(a1, a2)
+            np.testing.assert_array_equal(b1, b2)

@@ -3,9 +3,16 @@
 ``rosbags``' readers parse every record in Python, message by message; here the bag's own index
 (already read by ``rosbags``) locates the messages, which are sliced out chunk by chunk and put in the
 order ``rosbags`` would yield them. :func:`ros1` and :func:`mcap` fill ``topics`` and return True, or
-return False (nothing collected) when the reader does not look as expected, so the caller
-(:func:`graphbounce.io.bags.read.read_run`) falls back to ``reader.messages``. Tested against that
-fallback byte for byte.
+return False (nothing collected) for a bag they do not handle (several files, per-message
+compression, another storage plugin), so the caller (:func:`graphbounce.io.bags.read.read_run`)
+uses ``reader.messages``, rosbags' documented API. Tested against it byte for byte.
+
+rosbags documents no chunk-level API: the index is read from its reader objects' attributes
+(``rosbag1.Reader.indexes/chunks/bio``, ``storage_mcap.McapReader.chunks/channels/bio``; public by
+name, undocumented), accessed plainly on the reader classes checked with ``isinstance`` and pinned
+by the rosbags version range in ``pyproject.toml``: a rosbags release that changes them fails the
+byte-for-byte tests instead of silently taking the slow path. The public path costs about twice the
+read time (0.23 s against 0.12 s CPU on the 108 s paper run).
 """
 
 from __future__ import annotations
@@ -16,6 +23,11 @@ from typing import Any
 
 import numpy as np
 
+from rosbags.rosbag1 import Reader as Ros1Reader
+from rosbags.rosbag2.reader import DirectoryReader
+from rosbags.rosbag2.storage_mcap import McapReader, decompress, deserialize_uint32
+
+from graphbounce.errors import RunError
 from graphbounce.io.bags.schema import RawTopic
 
 
@@ -25,14 +37,13 @@ def ros1(reader: Any, conns: Sequence[Any], topics: dict[str, RawTopic]) -> bool
     ``rosbags``' ROS 1 reader parses every record header in Python, message by message; here the bag
     index (already read by ``rosbags``) gives each message's chunk and offset, chunks are visited in
     file order and the data is sliced after the record header. Returns False (nothing collected)
-    when the reader does not look as expected, so the caller uses ``reader.messages``.
+    for several files, so the caller uses ``reader.messages``.
     """
-    if len(reader.readers) != 1:
+    if len(reader.readers) != 1 or not isinstance(reader.readers[0], Ros1Reader):
         return False
     r1 = reader.readers[0]
-    indexes, chunks, bio = getattr(r1, "indexes", None), getattr(r1, "chunks", None), getattr(r1, "bio", None)
-    if not isinstance(indexes, dict) or not isinstance(chunks, dict) or bio is None:
-        return False
+    indexes, chunks, bio = r1.indexes, r1.chunks, r1.bio
+    assert bio is not None  # an open reader
     lists = [indexes.get(c.id, []) for c in conns]
     if not any(lists):
         return True
@@ -88,20 +99,13 @@ def mcap(reader: Any, conns: Sequence[Any], topics: dict[str, RawTopic]) -> bool
     if len(reader.readers) != 1:
         return False
     r2 = reader.readers[0]
-    mode = getattr(getattr(getattr(r2, "storage", None), "metadata", None), "compression_mode", "unknown")
-    if mode:  # per-message compression ("message"; rosbags decompresses in reader.messages) or unknown
+    if r2.compression_mode:  # per-message or whole-file compression: rosbags decompresses in reader.messages
         return False
-    storages = getattr(getattr(r2, "storage", None), "storages", None)
-    if not isinstance(storages, list) or len(storages) != 1:
-        return False
-    m = storages[0]
-    chunks, channels, bio = getattr(m, "chunks", None), getattr(m, "channels", None), getattr(m, "bio", None)
-    if not isinstance(chunks, list) or not isinstance(channels, dict) or bio is None:
-        return False
-    try:
-        from rosbags.rosbag2.storage_mcap import decompress, deserialize_uint32
-    except ImportError:
-        return False
+    if not isinstance(r2.storage, DirectoryReader) or len(r2.storage.storages) != 1 or not isinstance(r2.storage.storages[0], McapReader):
+        return False  # an sqlite3 bag, or several files
+    m = r2.storage.storages[0]
+    chunks, channels, bio = m.chunks, m.channels, m.bio
+    assert bio is not None  # an open reader
     wanted = {c.topic for c in conns}
     want = {int(cid): ch.topic for cid, ch in channels.items() if ch.topic in wanted}
     if not want:
@@ -110,8 +114,8 @@ def mcap(reader: Any, conns: Sequence[Any], topics: dict[str, RawTopic]) -> bool
     msg_head = struct.Struct("<HIQ")
     per_topic: dict[str, tuple[list[int], list[int], list[int], list[bytes]]] = {t: ([], [], [], []) for t in set(want.values())}
     for chunk in chunks:
-        cc = getattr(chunk, "channel_count", None)
-        if isinstance(cc, dict) and cc and not any(cid in want for cid in cc):
+        cc = chunk.channel_count
+        if cc and not any(cid in want for cid in cc):
             continue
         bio.seek(chunk.chunk_start_offset + 9 + 24)
         crc = deserialize_uint32(bio.read(4))[0]
@@ -167,10 +171,7 @@ def mcap_index(bio: Any, chunk: Any, want: dict[int, str], buf: bytes) -> dict[i
     """The wanted channels' (log times, record offsets, record lengths) in one mcap chunk, from its
     message index records, checked against the chunk; None when the index is absent or disagrees
     (the caller then walks the chunk)."""
-    offsets = getattr(chunk, "message_index_offsets", None)
-    counts = getattr(chunk, "channel_count", None)
-    if not isinstance(offsets, dict) or not isinstance(counts, dict):
-        return None
+    offsets, counts = chunk.message_index_offsets, chunk.channel_count
     out: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
     raw = np.frombuffer(buf, dtype=np.uint8)
     for cid in want:
