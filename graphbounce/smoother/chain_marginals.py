@@ -64,30 +64,48 @@ class ChainCovariance:
         ho = np.zeros((max(n - 1, 0), p, p))  # H_{i,i+1}
         hxc = np.zeros((n, p, m))
         hcc = np.zeros((m, m))
+        # factors of one shape (rows, and per key: chain or which border key) are accumulated together
+        groups: dict[tuple, tuple[list[np.ndarray], list[list[int]]]] = {}
         for a, ks in zip(blocks, keys_of):
             a = np.asarray(a, float)
-            cols: list[tuple[int, bool, int, int]] = []  # (chain pos or border offset, is chain, col0, dim)
-            c0 = 0
-            for k in ks:
-                dk = dims[k]
-                cols.append((pos[k], True, c0, dk) if k in pos else (boff[k], False, c0, dk))
-                c0 += dk
-            ch = [c for c in cols if c[1]]
-            if len(ch) > 2 or (len(ch) == 2 and abs(ch[0][0] - ch[1][0]) != 1):
-                raise NotAChainError(f"factor on chain positions {[c[0] for c in ch]}: not a chain")
-            g = a.T @ a
+            sig = (a.shape[0], tuple(-1 if k in pos else k for k in ks))
+            if sig not in groups:
+                if sum(k in pos for k in ks) > 2:
+                    raise NotAChainError(f"factor on {sum(k in pos for k in ks)} chain keys: not a chain")
+                groups[sig] = ([], [])
+            grp = groups[sig]
+            grp[0].append(a)
+            grp[1].append([pos[k] for k in ks if k in pos])
+        for (_, kinds), (mats, chain_pos) in groups.items():
+            a = np.array(mats)  # (G, rows, cols)
+            g = np.transpose(a, (0, 2, 1)) @ a  # (G, cols, cols)
+            cp = np.array(chain_pos, dtype=np.int64).reshape(len(mats), -1)  # (G, chain keys)
+            if cp.shape[1] == 2 and np.any(np.abs(cp[:, 0] - cp[:, 1]) != 1):
+                bad = cp[np.abs(cp[:, 0] - cp[:, 1]) != 1][0]
+                raise NotAChainError(f"factor on chain positions {bad.tolist()}: not a chain")
+            cols: list[tuple[int, bool, int, int]] = []  # (chain column of cp, or border offset; is chain; col0; dim)
+            c0, ci = 0, 0
+            for k in kinds:
+                if k == -1:
+                    cols.append((ci, True, c0, p))
+                    ci, c0 = ci + 1, c0 + p
+                else:
+                    cols.append((boff[k], False, c0, dims[k]))
+                    c0 += dims[k]
             for u in cols:
                 for v in cols:
-                    blk = g[u[2] : u[2] + u[3], v[2] : v[2] + v[3]]
+                    blk = g[:, u[2] : u[2] + u[3], v[2] : v[2] + v[3]]
                     if u[1] and v[1]:
+                        pu, pv = cp[:, u[0]], cp[:, v[0]]
                         if u[0] == v[0]:
-                            hd[u[0]] += blk
-                        elif v[0] == u[0] + 1:
-                            ho[u[0]] += blk
+                            np.add.at(hd, pu, blk)
+                        else:
+                            up = pv == pu + 1
+                            np.add.at(ho, pu[up], blk[up])
                     elif u[1]:
-                        hxc[u[0], :, v[0] : v[0] + v[3]] += blk
+                        np.add.at(hxc, (cp[:, u[0]], slice(None), slice(v[0], v[0] + v[3])), blk)
                     elif not v[1]:
-                        hcc[u[0] : u[0] + u[3], v[0] : v[0] + v[3]] += blk
+                        hcc[u[0] : u[0] + u[3], v[0] : v[0] + v[3]] += blk.sum(axis=0)
         self._pos, self._boff, self._dims, self._p, self._m = pos, boff, dims, p, m
         # block LDL^T of H_xx: pivots D_i, their inverses; forward sweep of the border columns
         dinv = np.zeros((n, p, p))

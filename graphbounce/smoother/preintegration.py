@@ -176,13 +176,12 @@ class Preintegrator:
             self._ci = _propagate(self._ci, c, s, ix, iy, 0.0, 0.0, 0.0, 0.0)
         # S^-1 S(c): translation change R^T (dx c0, dy c1) in the step's end frame, rotation change
         # (dyaw c2 + dt c3);  J <- A J + B
-        j0, j1, j2 = self._j
-        b0 = (c * sx, s * sy, 0.0, 0.0)
-        b1 = (-s * sx, c * sy, 0.0, 0.0)
+        (a0, a1, a2, a3), (b0, b1, b2, b3), j2 = self._j  # N_CALIB = 4 columns, unrolled
+        g0, g1, g2, g3 = j2
         self._j = [
-            [c * j0[i] + s * j1[i] + iy * j2[i] + b0[i] for i in range(N_CALIB)],
-            [-s * j0[i] + c * j1[i] - ix * j2[i] + b1[i] for i in range(N_CALIB)],
-            [j2[0], j2[1], j2[2] + sth, j2[3] + dt],
+            [c * a0 + s * b0 + iy * g0 + c * sx, c * a1 + s * b1 + iy * g1 + s * sy, c * a2 + s * b2 + iy * g2, c * a3 + s * b3 + iy * g3],
+            [-s * a0 + c * b0 - ix * g0 - s * sx, -s * a1 + c * b1 - ix * g1 + c * sy, -s * a2 + c * b2 - ix * g2, -s * a3 + c * b3 - ix * g3],
+            [g0, g1, g2 + sth, g3 + dt],
         ]
         qx, qy, qth = self._d
         cq, sq = math.cos(qth), math.sin(qth)
