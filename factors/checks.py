@@ -48,8 +48,15 @@ def check_jacobian(jac: Any, error_dim: int, var_dim: int, what: str = "factor",
 def _finite(a: np.ndarray) -> bool:
     """Every entry of the float array ``a`` is finite. The sum is finite when every entry is (a NaN
     or an infinity makes it non-finite), one cheap reduction on the callbacks' hot path; only a
-    non-finite sum (a bad entry, or finite entries overflowing it) pays the element-wise test."""
-    return math.isfinite(a.sum()) or bool(np.isfinite(a).all())
+    non-finite sum (a bad entry, or finite entries overflowing it) pays the element-wise test. For the
+    small arrays of a factor callback (a large one costs a Python float per entry)."""
+    return math.isfinite(_sum(a)) or bool(np.isfinite(a).all())
+
+
+def _sum(a: np.ndarray) -> float:
+    """The sum of a small float array's entries as Python floats (for an error vector or a
+    Jacobian, cheaper than a numpy reduction)."""
+    return float(sum(a.ravel().tolist()))
 
 
 def set_jacobians(H: Any, jacobians: Sequence[Any], error: Any, var_dims: Sequence[int], what: str = "factor") -> np.ndarray:
@@ -69,17 +76,29 @@ def set_jacobians(H: Any, jacobians: Sequence[Any], error: Any, var_dims: Sequen
     e = np.asarray(error, dtype=float)
     if e.ndim != 1:
         raise FactorShapeError(f"{what}: error must be 1-D, got shape {e.shape}")
-    if not _finite(e):
-        raise FactorShapeError(f"{what}: error is not finite: {e.tolist()}")
     if len(jacobians) != len(var_dims):
         raise FactorShapeError(f"{what}: {len(jacobians)} Jacobians for {len(var_dims)} keys")
-    if H is None:
-        return e  # gtsam wants the error only: the Jacobians never reach it
-    checked = [check_jacobian(j, e.shape[0], d, what, i) for i, (j, d) in enumerate(zip(jacobians, var_dims))]
-    if len(H) != len(checked):
-        raise FactorShapeError(f"{what}: gtsam asked for {len(H)} Jacobians, factor has {len(checked)}")
-    for i, a in enumerate(checked):
-        H[i] = a
+    if H is None:  # gtsam wants the error only: the Jacobians never reach it
+        if not _finite(e):
+            raise FactorShapeError(f"{what}: error is not finite: {e.tolist()}")
+        return e
+    if len(H) != len(jacobians):
+        raise FactorShapeError(f"{what}: gtsam asked for {len(H)} Jacobians, factor has {len(jacobians)}")
+    # the hot path (every relinearization of every Python factor): the shapes, then one sum over the
+    # error and all Jacobians for finiteness; :func:`check_jacobian` words the failures
+    rows = e.shape[0]
+    total = _sum(e)
+    for i, (j, d) in enumerate(zip(jacobians, var_dims)):
+        a = j if type(j) is np.ndarray and j.dtype == np.float64 else np.asarray(j, dtype=float)
+        if a.shape != (rows, d):
+            check_jacobian(a, rows, d, what, i)  # raises
+        total += _sum(a)
+        H[i] = a if a.flags.c_contiguous else np.ascontiguousarray(a)
+    if not math.isfinite(total):  # a NaN or infinity somewhere, or finite entries overflowing the sum
+        if not _finite(e):
+            raise FactorShapeError(f"{what}: error is not finite: {e.tolist()}")
+        for i, (j, d) in enumerate(zip(jacobians, var_dims)):
+            check_jacobian(j, rows, d, what, i)
     return e
 
 

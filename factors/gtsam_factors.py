@@ -172,7 +172,7 @@ def _calibrated_between_fast(xi: gtsam.Pose2, xj: gtsam.Pose2, c: np.ndarray, z0
     factor's callback runs at every relinearization of a smoother window, and a dozen small numpy
     and gtsam calls cost more than the arithmetic. Equal to it to rounding (tested)."""
     bx, by, bt = _between_scalar(xi.x(), xi.y(), xi.theta(), xj.x(), xj.y(), xj.theta())
-    vx, vy, vt = (float(v) for v in jac @ c)
+    vx, vy, vt = (jac @ c).tolist()
     a, b, p, q = _exp_coeffs(vt)
     ex, ey = a * vx - b * vy, b * vx + a * vy  # Exp(v)
     he = (a, b, vx * p - vy * q, -b, a, vx * q + vy * p)  # Jr(v)
