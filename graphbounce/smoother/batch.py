@@ -9,6 +9,7 @@ the graph's public bookkeeping and build factors with its builders only.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Any
 
 import gtsam
@@ -82,6 +83,12 @@ def _reinit_from(kg: KeyframeGraph, values: gtsam.Values, kp: int, k0: int, new:
     return out
 
 
+@lru_cache(maxsize=1 << 16)
+def _is_pose(key: int) -> bool:
+    """``key`` is a keyframe pose ``X(k)`` (else the calibration vector)."""
+    return chr(gtsam.Symbol(key).chr()) == "x"
+
+
 class _Split:
     """A graph split for evaluation: its native factors as one graph, its Python factors each with
     its own keys (gtsam copies the whole Values into every Python callback, which made a
@@ -106,7 +113,7 @@ class _Split:
     def _own(v: gtsam.Values, keys: list[int]) -> gtsam.Values:
         out = gtsam.Values()
         for key in keys:
-            if chr(gtsam.Symbol(key).chr()) == "x":
+            if _is_pose(key):
                 out.insert(key, v.atPose2(key))
             else:
                 out.insert(key, v.atVector(key))

@@ -239,19 +239,21 @@ class KeyframeGraph:
         nm = gtsam.noiseModel.Gaussian.Covariance(b.cov(scale_t, scale_y))
         return calibrated_between_linear(X(b.i), X(b.j), C(0), b.delta, b.jac, nm, xi, calib, xj, point)
 
-    def linear_between_factors(self, items: list[int], scale_t: float, scale_y: float,
+    def linear_between_factors(self, items: list[int], scale_t: float | FloatArray, scale_y: float | FloatArray,
                                at: gtsam.Values) -> list[gtsam.LinearContainerFactor]:
         """:meth:`linear_between_factor` of the betweens ``items`` (indices into :attr:`betweens`),
         each linearized at ``at`` (its two poses and ``C(0)``), computed together
         (:func:`factors.gtsam_factors.calibrated_between_linear_many`: equal to the one-by-one
-        factors to rounding)."""
+        factors to rounding). The variance scales are one for all or one per item ((N,) arrays)."""
         if not items:
             return []
         bw = [self.betweens[bi] for bi in items]
         poses = {k: at.atPose2(X(k)) for k in {b.i for b in bw} | {b.j for b in bw}}
         pi = np.array([[p.x(), p.y(), p.theta()] for p in (poses[b.i] for b in bw)])
         pj = np.array([[p.x(), p.y(), p.theta()] for p in (poses[b.j] for b in bw)])
-        covs = (scale_t * np.array([b.cov_t for b in bw]) + scale_y * np.array([b.cov_y for b in bw])
+        st = np.asarray(scale_t, float).reshape(-1, 1, 1)
+        sy = np.asarray(scale_y, float).reshape(-1, 1, 1)
+        covs = (st * np.array([b.cov_t for b in bw]) + sy * np.array([b.cov_y for b in bw])
                 + np.array([b.cov_i for b in bw]) + np.eye(3) * 1e-10)
         return calibrated_between_linear_many([X(b.i) for b in bw], [X(b.j) for b in bw], C(0), np.array([b.delta for b in bw]),
                                               np.array([b.jac for b in bw]), covs, pi, np.asarray(at.atVector(C(0))), pj, at)

@@ -261,11 +261,14 @@ class NativeFactors:
         for bi in range(lo, hi):
             st, sy = lin.scale[bi]
             g.add(kg.between_factor(kg.betweens[bi], float(st), float(sy), calibrated=False, frozen_calib=calib))
-        for bi in sel:
-            b = kg.betweens[bi]
-            st, sy = lin.scale[bi]
-            g.add(kg.linear_between_factor(b, float(st), float(sy), gtsam.Pose2(*poses[b.i - base]), calib,
-                                           gtsam.Pose2(*poses[b.j - base])))
+        if sel:  # linearized together at the estimate (equal to one by one to rounding)
+            at = gtsam.Values()
+            for q in sorted({kg.betweens[bi].i for bi in sel} | {kg.betweens[bi].j for bi in sel}):
+                at.insert(X(q), gtsam.Pose2(*poses[q - base]))
+            at.insert(C(0), calib)
+            sc = np.array([lin.scale[bi] for bi in sel], float)
+            for fac in kg.linear_between_factors(sel, sc[:, 0], sc[:, 1], at):
+                g.add(fac)
         for i in psel:
             g.add(LinearPython.linearized(px.fac[i], px.key[i], gtsam.Pose2(*poses[px.k[i] - base])))
         remove = [int(lin.index[bi]) for bi in issued] + [px.index[i] for i in psel]
