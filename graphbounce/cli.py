@@ -22,7 +22,7 @@ from graphbounce import __version__
 from graphbounce.errors import EXIT_ERROR, GraphBounceError
 
 DEFAULT_RADIUS = 0.2  # m
-METHODS = ["odom", "ekf", "pf", "batch", "isam2", "fixed-lag"]
+METHODS = ["odom", "ekf", "pf", "batch", "isam2", "fixed-lag"]  # graphbounce.methods.METHODS, not imported: --help stays instant
 
 
 class _Parser(argparse.ArgumentParser):
@@ -80,6 +80,14 @@ _non_negative_int = _int_at_least(0, "non-negative")  # seeds
 _positive_int = _int_at_least(1, "positive")  # counts
 
 
+class _StoreGiven(argparse.Action):
+    """``store``, and ``<dest>_given = True`` on the namespace: tells an option the user typed from its default."""
+
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace, values: Any, option_string: str | None = None) -> None:
+        setattr(namespace, self.dest, values)
+        setattr(namespace, f"{self.dest}_given", True)
+
+
 def _add_map(p: argparse.ArgumentParser, required: bool = True) -> None:
     p.add_argument("--map", required=required, metavar="MAP.yaml",
                    help="ROS map_server YAML (+ its PGM/PNG image), read with nav2 map_io semantics"
@@ -123,8 +131,9 @@ def _add_topics(p: argparse.ArgumentParser) -> None:
 
 
 def _add_localize_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--method", default="batch", choices=METHODS,
+    p.add_argument("--method", default="batch", choices=METHODS, action=_StoreGiven,
                    help="odom: dead reckoning; ekf / pf: the paper's Collision-EKF / -PF; batch / isam2 / fixed-lag: the GTSAM smoother")
+    p.set_defaults(method_given=False)
     p.add_argument("--pf-state", choices=["position", "pose"], default=None,
                    help="pf only: the paper's position-only state or position + heading (default: filters.pf.state, pose)")
     p.add_argument("--particles", type=_positive_int, default=None, metavar="N",

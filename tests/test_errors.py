@@ -159,6 +159,7 @@ def test_plan_exit_3_when_no_path(capsys) -> None:
 def test_navigate_exit_3_when_the_goal_is_not_reached(two_rooms, capsys) -> None:
     code, out, err = run_main(capsys, "navigate", "--map", str(two_rooms), "--start", "1", "1.5", "0", "--goal", "5", "1.5")
     assert code == 3
+    assert err == "navigating (1.00, 1.50, 0.000) -> (5.00, 1.50) with the bounce planner and fixed-lag ...\n"  # no np.float64 repr
     assert "reached        False" in out
     assert "not reached    no plan: unreachable" in out and "true final error 4.000 m" in out
     code, out, _ = run_main(capsys, "navigate", "--map", str(two_rooms), "--start", "1", "1.5", "0", "--goal", "5", "1.5", "--json")
@@ -410,3 +411,41 @@ def test_batch_exit_1_when_a_run_fails(paper_run, tmp_path, capsys) -> None:
     assert code == 1
     assert one_error_line(err, "batch") == f"graphbounce batch: error: 1 of 2 runs failed (each run's error: {tmp_path / 'out' / 'summary.csv'})"
     assert "1 of 2 runs ok" in out and (tmp_path / "out" / f"{bag.name}.tum").is_file()
+
+
+# --- session 6 re-audit: found by trying each command again --------------------------------------------
+
+def test_localize_start_unknown_refuses_an_explicit_method(capsys) -> None:
+    """``--start unknown`` runs the global particle filter whatever ``--method`` says: a typed ``--method`` is an
+    error (it was silently ignored), the default is not."""
+    code, out, err = run_main(capsys, "localize", "r", "--map", str(ROOM), "--start", "unknown", "--method", "odom")
+    assert code == 1 and out == ""
+    assert one_error_line(err, "localize").startswith("graphbounce localize: error: --method odom: not used with --start unknown")
+    code, _, err = run_main(capsys, "localize", "r", "--map", str(ROOM), "--start", "unknown")  # no --method: on to the run
+    assert code == 1 and one_error_line(err, "localize") == (
+        "graphbounce localize: error: r: run not found (expected a ROS 2 bag directory, a .mcap file or a ROS 1 .bag)")
+    args = build_parser().parse_args(["localize", "r", "--map", "m.yaml"])
+    assert args.method == "batch" and args.method_given is False
+    args = build_parser().parse_args(["localize", "r", "--map", "m.yaml", "--method", "batch"])
+    assert args.method == "batch" and args.method_given is True
+
+
+def test_cli_method_list_is_the_registry() -> None:
+    """cli.py keeps its own copy of the method names (importing the registry would load scipy for ``--help``)."""
+    from graphbounce import cli, methods
+
+    assert tuple(cli.METHODS) == methods.METHODS
+
+
+def test_simulate_broken_map_is_one_line_before_any_note(tmp_path, capsys) -> None:
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("image: x.pgm\nresolution: [0.05\n")
+    code, out, err = run_main(capsys, "simulate", "--map", str(bad), "--out", str(tmp_path / "run"))
+    assert code == 1 and out == ""
+    assert f"{bad}:3: not valid YAML" in one_error_line(err, "simulate")  # the bump-tour note is not printed first
+
+
+def test_evaluate_a_directory_says_so(tmp_path, capsys) -> None:
+    (tmp_path / "ref.tum").write_text("0 0 0 0 0 0 0 1\n")
+    code, _, err = run_main(capsys, "evaluate", str(tmp_path), str(tmp_path / "ref.tum"))
+    assert code == 1 and one_error_line(err, "evaluate") == f"graphbounce evaluate: error: {tmp_path}: a directory, not a TUM file"

@@ -42,6 +42,9 @@ def run(args: argparse.Namespace) -> int:
     check_output_file(args.out, "--out")
     check_output_file(args.rrd, "--rrd", suffix=".rrd")
     if args.start == "unknown":
+        if args.method_given:
+            raise ConfigError(f"--method {args.method}: not used with --start unknown (global localization runs its own "
+                              "particle filter; see --handoff); drop --method")
         from graphbounce.commands.localize_global import run_global
 
         return run_global(args, profile)

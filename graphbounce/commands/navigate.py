@@ -66,7 +66,9 @@ def run(args: argparse.Namespace) -> int:
     warn_yaw("navigate", "--start", float(args.start[2]))
     connect = connect_to_viewer(args, "navigate")  # before the long work
     if not args.json:
-        print(f"navigating {tuple(args.start)} -> {tuple(args.goal)} with the {args.planner} planner and {args.estimator} ...", file=sys.stderr)
+        (x, y, yaw), (gx, gy) = args.start, args.goal
+        print(f"navigating ({x:.2f}, {y:.2f}, {yaw:.3f}) -> ({gx:.2f}, {gy:.2f}) with the {args.planner} planner and {args.estimator} ...",
+              file=sys.stderr)
     trial = navigate_sim(esdf, np.asarray(args.start, float), np.asarray(args.goal, float), nav_cfg,
                          seed=args.seed, planner_mode=args.planner, estimator=args.estimator, goal_tolerance=GOAL_TOLERANCE,
                          drive=profile.robot.drive, planner=BouncePlanner(esdf, profile.planner),

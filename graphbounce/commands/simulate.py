@@ -120,6 +120,10 @@ def run(args: argparse.Namespace) -> int:
     elif not topics:
         robot = load_robot("default")
     scenario, note = pick_scenario(args.scenario, args.map)
+    if args.map is not None:
+        from graphbounce.core.maps import load_map
+
+        load_map(args.map)  # a broken --map is the one error line, before the note about its scenario
     if note and not args.json:
         print_note("simulate", note)
     t0 = time.perf_counter()

@@ -31,7 +31,7 @@ def read_tum(path: str | Path) -> PoseSeries:
     """
     p = Path(path)
     if not p.is_file():
-        raise RunError(f"{p}: TUM file not found")
+        raise RunError(f"{p}: {'a directory, not a TUM file' if p.is_dir() else 'TUM file not found'}")
     rows = []
     for lineno, line in enumerate(p.read_text().splitlines(), 1):
         s = line.strip()

@@ -40,7 +40,7 @@ def rrd_entities(path: str | Path, recording_id: str | None = None) -> dict[str,
     out: dict[str, dict[str, int]] = {}
     for ch in chunks:
         batch = ch.to_record_batch()
-        ent = out.setdefault(_chunk_entity(ch, batch), {})
+        ent = out.setdefault(ch.entity_path.lstrip("/"), {})
         for field in batch.schema:
             meta = field.metadata or {}
             comp = meta.get(b"rerun:component")
@@ -67,14 +67,6 @@ def rrd_time_range(path: str | Path, timeline: str = TIMELINE) -> tuple[float, f
             ns = batch.column(i).cast("int64").to_numpy()
             lo, hi = min(lo, float(ns.min()) * 1e-9), max(hi, float(ns.max()) * 1e-9)
     return (lo, hi) if lo <= hi else None
-
-
-def _chunk_entity(ch: Any, batch: Any) -> str:
-    ent = getattr(ch, "entity_path", None)
-    if ent is None:
-        meta = batch.schema.metadata or {}
-        ent = meta.get(b"rerun:entity_path", b"?").decode()
-    return str(ent).lstrip("/")
 
 
 def viewer_executable() -> Path:
