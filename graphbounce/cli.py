@@ -76,6 +76,17 @@ def _positive_float(text: str) -> float:
     return value
 
 
+def _port(text: str) -> int:
+    """argparse type: a TCP port number, 1..65535."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if not 1 <= value <= 65535:
+        raise argparse.ArgumentTypeError(f"expected a TCP port 1..65535, got {text!r}")
+    return value
+
+
 _non_negative_int = _int_at_least(0, "non-negative")  # seeds
 _positive_int = _int_at_least(1, "positive")  # counts
 
@@ -294,7 +305,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--window-size", default="1600x900", metavar="WxH", help="with --screenshot: window size in points")
     p.add_argument("--summary", action="store_true", help="print the recording's entities and row counts instead of opening it")
     p.add_argument("--web", action="store_true", help="serve the web viewer on http://127.0.0.1:PORT instead of a native window (no display needed)")
-    p.add_argument("--web-port", type=int, default=9090, metavar="PORT", help="with --web: HTTP port")
+    p.add_argument("--web-port", type=_port, default=9090, metavar="PORT", help="with --web: HTTP port")
     return parser
 
 

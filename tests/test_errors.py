@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import socket
 import subprocess
 import sys
@@ -208,7 +209,9 @@ def test_connect_without_a_viewer(tmp_path, capsys) -> None:
     assert code == 0
     assert warnings_of(err, "plan") == [next(ln for ln in err.splitlines() if "warning" in ln)]
     assert f"no rerun viewer listening at {url}" in err and f"writing {rrd} only" in err
-    assert err.count("\n") == 1  # nothing else on stderr (no rerun WARN lines)
+    progress = re.compile(r"graphbounce (roadmap|plan): (?!warning: ).* \([0-9.]+ s\)$")  # planner.cache.Progress
+    others = [ln for ln in err.splitlines()[1:] if not progress.match(ln)]
+    assert others == []  # nothing else on stderr (no rerun WARN lines; the planner's progress lines appear under load)
     assert rrd.is_file() and rrd.stat().st_size > 1000
 
 
@@ -449,3 +452,28 @@ def test_evaluate_a_directory_says_so(tmp_path, capsys) -> None:
     (tmp_path / "ref.tum").write_text("0 0 0 0 0 0 0 1\n")
     code, _, err = run_main(capsys, "evaluate", str(tmp_path), str(tmp_path / "ref.tum"))
     assert code == 1 and one_error_line(err, "evaluate") == f"graphbounce evaluate: error: {tmp_path}: a directory, not a TUM file"
+
+
+def test_view_checks_its_options_before_the_viewer(tmp_path, capsys) -> None:
+    """A static recording (a plan's) has no time line: ``--time`` is one error line (was a warning, then the viewer's
+    error); an unwritable ``--screenshot`` and a port out of range fail before any viewer starts."""
+    import rerun as rr
+
+    rrd = tmp_path / "static.rrd"
+    rec = rr.RecordingStream("graphbounce-test", recording_id="static")
+    rec.save(str(rrd))
+    rec.log("p", rr.Points2D([[0.0, 0.0]]), static=True)
+    rec.flush()
+    rec.disconnect()
+    png = str(tmp_path / "s.png")
+    for argv, message in [
+        (["--time", "5", "--screenshot", png], f"--time 5: {rrd} has no 'time' time line (nothing in it is logged over time); drop --time"),
+        (["--screenshot", "/proc/s.png"], "--screenshot /proc/s.png: cannot create files in /proc"),
+        (["--screenshot", str(tmp_path / "s.jpg")], "expected a file name ending in .png"),
+        (["--web", "--web-port", "-1"], "argument --web-port: expected a TCP port 1..65535, got '-1'"),
+        (["--web", "--web-port", "70000"], "argument --web-port: expected a TCP port 1..65535, got '70000'"),
+    ]:
+        code, out, err = run_main(capsys, "view", str(rrd), *argv)
+        assert code == 1 and out == "", argv
+        assert message in one_error_line(err, "view"), argv
+    assert not (tmp_path / "s.png").exists()

@@ -12,9 +12,8 @@ import argparse
 import time
 from pathlib import Path
 
-from graphbounce.commands.common import warn
+from graphbounce.commands.common import check_output_file, warn
 from graphbounce.errors import ConfigError, GraphBounceError
-
 
 
 def _window_size(text: str) -> tuple[int, int]:
@@ -37,14 +36,17 @@ def parse_time(text: str) -> tuple[float, bool]:
 
 
 def warn_time_outside(path: Path, text: str) -> None:
-    """Warn (one line) when ``--time`` lies outside the recording's time range, where the viewer shows nothing."""
+    """Warn (one line) when ``--time`` lies outside the recording's time range, where the viewer shows nothing.
+
+    Raises:
+        ConfigError: if the recording has no time line at all (a plan's recording is static): no cursor to set.
+    """
     from graphbounce.viz.rerun_log import TIMELINE, rrd_time_range
 
     value, relative = parse_time(text)
     span = rrd_time_range(path, TIMELINE)
     if span is None:
-        warn("view", f"--time {text}: {path} has no '{TIMELINE}' time line; the time cursor is ignored")
-        return
+        raise ConfigError(f"--time {text}: {path} has no '{TIMELINE}' time line (nothing in it is logged over time); drop --time")
     lo, hi = span
     t = lo + value if relative else value
     if not (lo - 1e-6 <= t <= hi + 1e-6):
@@ -66,6 +68,7 @@ def run(args: argparse.Namespace) -> int:
             counts = ", ".join(f"{c}={n}" for c, n in sorted(comps.items()))
             print(f"{entity}: {counts}")
         return 0
+    check_output_file(args.screenshot, "--screenshot", suffix=".png")
     if args.time is not None:
         if not args.screenshot:
             warn("view", "--time only applies with --screenshot; ignored")
