@@ -341,3 +341,17 @@ def test_simulate_and_localize_with_one_profile(tmp_path: Path, capsys: pytest.C
     capsys.readouterr()
     assert main(["localize", str(out), "--map", MAP, "--method", "odom", "--params", "create3", "--set", "topics.bumper=/bumper"]) == 1
     assert "/bumper" in capsys.readouterr().err
+
+
+def test_profile_robot_defaults_are_the_simulators() -> None:
+    """``params.RobotConfig`` (what estimators read) and ``sim.robots.RobotModel`` (what the simulator drives) list the
+    same body and sensor fields with their own defaults; a change to one must change the other, or the default
+    profile would describe a robot the default simulation is not."""
+    from dataclasses import fields
+
+    from graphbounce.sim.robots import PROFILES, RobotModel
+
+    shared = [f.name for f in fields(RobotConfig)]
+    assert {f.name for f in fields(RobotModel)} >= set(shared)
+    for robot in (RobotModel(), PROFILES["default"]):
+        assert {n: getattr(RobotConfig(), n) for n in shared} == {n: getattr(robot, n) for n in shared}
