@@ -331,7 +331,14 @@ def _one_line(text: str) -> str:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``graphbounce`` console script; returns the exit code (see the module docstring)."""
     parser = build_parser()
-    args, extra = parser.parse_known_args(argv)
+    try:
+        args, extra = parser.parse_known_args(argv)
+    except SystemExit:  # --help or --version printed (or a usage error on stderr): flush here, where a closed pipe is caught
+        try:
+            sys.stdout.flush()
+        except BrokenPipeError:
+            return _stdout_gone()
+        raise
     if extra:  # reported by the subcommand, so that the message names it and points at its --help
         _subcommands(parser)[args.command].error(f"unrecognized arguments: {' '.join(extra)}")
     module = importlib.import_module(f"graphbounce.commands.{args.command.replace('-', '_')}")

@@ -477,3 +477,13 @@ def test_view_checks_its_options_before_the_viewer(tmp_path, capsys) -> None:
         assert code == 1 and out == "", argv
         assert message in one_error_line(err, "view"), argv
     assert not (tmp_path / "s.png").exists()
+
+
+@pytest.mark.parametrize("argv", [["--help"], ["localize", "--help"], ["--version"], ["params", "--json"]])
+def test_help_and_small_outputs_into_a_closed_pipe(argv: list[str]) -> None:
+    """``graphbounce --help | head -0``: argparse's exit after the help used to end in "Exception ignored ...
+    BrokenPipeError" and exit 120; now, as for every command, exit 1 and nothing on stderr."""
+    proc = subprocess.Popen([sys.executable, "-m", "graphbounce", *argv], stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=REPO)
+    proc.stdout.close()
+    err = proc.stderr.read().decode()
+    assert proc.wait() == 1 and err == "", err
