@@ -480,10 +480,20 @@ def test_view_checks_its_options_before_the_viewer(tmp_path, capsys) -> None:
 
 
 @pytest.mark.parametrize("argv", [["--help"], ["localize", "--help"], ["--version"], ["params", "--json"]])
-def test_help_and_small_outputs_into_a_closed_pipe(argv: list[str]) -> None:
-    """``graphbounce --help | head -0``: argparse's exit after the help used to end in "Exception ignored ...
-    BrokenPipeError" and exit 120; now, as for every command, exit 1 and nothing on stderr."""
-    proc = subprocess.Popen([sys.executable, "-m", "graphbounce", *argv], stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=REPO)
-    proc.stdout.close()
-    err = proc.stderr.read().decode()
-    assert proc.wait() == 1 and err == "", err
+@pytest.mark.parametrize("buffered", [True, False])
+def test_help_and_small_outputs_into_a_closed_pipe(argv: list[str], buffered: bool) -> None:
+    """``graphbounce --help | head -0``: with Python's usual block-buffered stdout the help waited in the buffer
+    and the interpreter's last flush printed "Exception ignored ... BrokenPipeError" and exited 120; now nothing
+    is printed on stderr. Exit 1 as for every command whose stdout is gone, except where argparse itself writes
+    unbuffered (PYTHONUNBUFFERED) and swallows the error: then 0 (argparse's choice, nothing lost but the text)."""
+    import os
+
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONUNBUFFERED"} | ({} if buffered else {"PYTHONUNBUFFERED": "1"})
+    read_end, write_end = os.pipe()
+    os.close(read_end)  # the reader is gone before the command starts (no race with the pipe's buffer)
+    try:
+        proc = subprocess.run([sys.executable, "-m", "graphbounce", *argv], stdout=write_end, stderr=subprocess.PIPE, cwd=REPO, env=env)
+    finally:
+        os.close(write_end)
+    assert proc.stderr.decode() == ""
+    assert proc.returncode == (1 if buffered or argv[0] == "params" else 0)
