@@ -54,3 +54,20 @@ def test_readme_outputs_match_their_comments(tmp_path, monkeypatch) -> None:
 
 def test_expected_prints_parser() -> None:
     assert _expected_prints('x = 1\nprint(a, b)  # 0.17 5.0 True\nprint(c)\nprint(d)  # "  name: x  # y"\n') == ["0.17 5.0 True", "  name: x  # y"]
+
+
+def test_readme_and_docs_links_stay_in_the_repo_and_resolve() -> None:
+    """Every relative link of README.md and docs/*.md names a file of this repository (the paper link once
+    pointed outside it); web links are not followed."""
+    root = README.parent.resolve()
+    pages = [README, *sorted((root / "docs").glob("*.md"))]
+    checked, broken = 0, []
+    for page in pages:
+        for target in re.findall(r"\]\(([^)\s]+)\)", page.read_text()):
+            if re.match(r"[a-z][a-z0-9+.-]*:", target) or target.startswith("#"):
+                continue
+            path = (page.parent / target.split("#")[0]).resolve()
+            checked += 1
+            if not (path.is_relative_to(root) and path.exists()):
+                broken.append(f"{page.relative_to(root)}: {target}")
+    assert checked > 20 and broken == []
