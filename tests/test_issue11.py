@@ -3,7 +3,8 @@
 Read from the syntax trees of the three packages (``graphbounce``, ``factors``, ``planner``) and of
 ``tests/``: no probing of our own API (a literal-name ``getattr``/``hasattr`` only where the object is
 a third party's), every broad ``except`` says why or re-raises, no library module over 600 lines
-without its docstring saying why, no issue numbers in the code, one class per public class name, and
+without its docstring saying why, no module touching another's private fields, no issue numbers in the
+code, one class per public class name, and
 tests that import what they use (no ``importorskip`` of our modules, no module loaded by file path, no
 ``scripts/`` on ``sys.path``). The import layers are checked by ``tests/test_layers.py``.
 
@@ -43,6 +44,14 @@ LEFTOVERS = {
             "channel_count", "message_index_offsets")},
     },
     "class": {"Profile": "lead (graphbounce/live/profile.py: the live timing profiler shares its name with params.Profile)"},
+    "private": {  # (file, attribute): a module reading or writing another module's private field
+        ("planner/api.py", "_dist"): "planner (writes planner.query's goal distances)",
+        ("graphbounce/globalloc/active.py", "_ray"): "global (reads the nav controller's ray marcher)",
+        ("graphbounce/core/esdf/build.py", "_cos"): "core (reads OccupancyMap's cached rotation)",
+        ("graphbounce/core/esdf/build.py", "_sin"): "core, as above",
+        ("graphbounce/core/esdf/field.py", "_cos"): "core, as above",
+        ("graphbounce/core/esdf/field.py", "_sin"): "core, as above",
+    },
     "test_by_path": {
         "tests/test_native_odometry.py": "speed (loads tests/test_smoother.py by file path for its helpers)",
         "tests/test_nav.py": "nav (puts scripts/ on sys.path to import evaluate_navigation.build_jobs)",
@@ -104,6 +113,26 @@ def test_every_broad_except_says_why_or_reraises() -> None:
     assert bad == {}
     text = "try:\n    f()\nexcept Exception:\n    pass\n"
     assert _broad_handlers_without_reason(text, ast.parse(text)) == [3]
+
+
+# argparse has no public way to list a parser's subcommands
+STDLIB_PRIVATE = {("graphbounce/cli.py", "_SubParsersAction"), ("graphbounce/cli.py", "_actions")}
+
+
+def _foreign_private_fields(tree: ast.Module) -> set[str]:
+    """``obj._field`` read or written in this module, on an object other than ``self``/``cls``, where no ``self._field``
+    of this module defines it: another module's private state (the smoother once read ``sm._isam`` across modules)."""
+    own = {n.attr for n in ast.walk(tree) if isinstance(n, ast.Attribute) and isinstance(n.value, ast.Name) and n.value.id in ("self", "cls")}
+    return {n.attr for n in ast.walk(tree)
+            if isinstance(n, ast.Attribute) and n.attr.startswith("_") and not n.attr.startswith("__")
+            and isinstance(n.value, ast.Name) and n.value.id not in ("self", "cls") and n.attr not in own}
+
+
+def test_no_module_touches_another_modules_private_fields() -> None:
+    found = {(f, a) for f, _, tree in LIBRARY for a in _foreign_private_fields(tree)}
+    assert found - STDLIB_PRIVATE - set(LEFTOVERS["private"]) == set()
+    assert _foreign_private_fields(ast.parse("def f(sm):\n    return sm._isam, sm._n_free\n")) == {"_isam", "_n_free"}
+    assert _foreign_private_fields(ast.parse("class A:\n    def g(self, o):\n        self._x = 1\n        return o._x\n")) == set()
 
 
 def test_no_library_module_over_600_lines_without_a_reason() -> None:
