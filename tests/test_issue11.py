@@ -160,6 +160,29 @@ def test_one_class_per_public_class_name() -> None:
     assert twice == {}
 
 
+# public functions of one name in several modules, each a different thing named by its module
+SAME_NAME_FUNCTIONS = {
+    "run": "each graphbounce.commands.<name>.run is that subcommand's entry point (the CLI dispatch calls it)",
+    "summarize": "the simulate command's run summary, the smoother's and the navigation Monte Carlo's tables",
+    "evaluate": "graphbounce.evaluation.evaluate (APE of a trajectory) and reproduce.detection.evaluate (detection scores)",
+    "store": "live.messages.store (a decoded message) and planner.cache.store (a roadmap on disk)",
+    "synthetic_run": "the two synthetic worlds of graphbounce.testing (room: the filters', bumps: the smoother's)",
+    "resolve_contacts": "smoother.localize.resolve_contacts adapts the one resolver, graphbounce.contacts.resolve_contacts",
+}
+
+
+def test_one_module_per_public_function_name() -> None:
+    """One helper per concept (there were three semi-major-sigma helpers and two ``unit_rows``): a public function
+    name defined in two modules is either listed above with what each one is, or a second copy."""
+    where: dict[str, list[str]] = {}
+    for f, _, tree in LIBRARY:
+        for n in tree.body:
+            if isinstance(n, ast.FunctionDef) and not n.name.startswith("_"):
+                where.setdefault(n.name, []).append(f)
+    assert {name: files for name, files in where.items() if len(files) > 1 and name not in SAME_NAME_FUNCTIONS} == {}
+    assert where["semi_major_sigma"] == where["unit_rows"] == ["graphbounce/core/geometry.py"]
+
+
 def _loads_by_path(text: str, tree: ast.Module) -> bool:
     calls = {n.func.attr if isinstance(n.func, ast.Attribute) else getattr(n.func, "id", "")
              for n in ast.walk(tree) if isinstance(n, ast.Call)}
