@@ -20,9 +20,11 @@ from graphbounce.io.atomic import dumps
 
 if TYPE_CHECKING:
     from graphbounce.params import Profile
+    from graphbounce.run import Run
+    from graphbounce.sim.robots import RobotModel
 
 
-def summarize(run: Any, out: str, wall_s: float, bumper_topic: str = "/hazard_detection") -> dict[str, Any]:
+def summarize(run: "Run", out: str, wall_s: float, bumper_topic: str = "/hazard_detection") -> dict[str, Any]:
     """The ``--json`` summary of a simulated run written to ``out`` (``bumper_topic``: where its bumper contacts went)."""
     from graphbounce.evaluation import dr_ape_rmse
 
@@ -70,7 +72,7 @@ def pick_scenario(scenario: str | None, map_path: str | None) -> tuple[str, str 
     return "bump-tour", f"--map {map_path} without --scenario: generating a bump-tour on it (paper-localization runs on the bundled room only)"
 
 
-def robot_from_profile(profile: "Profile", source: str) -> tuple[Any, dict[str, str]]:
+def robot_from_profile(profile: "Profile", source: str) -> tuple["RobotModel", dict[str, str]]:
     """The simulated robot a params profile describes, and its topic names.
 
     The robot is the profile's ``robot`` section over the simulator profile of the same name (or

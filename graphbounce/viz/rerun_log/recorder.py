@@ -23,6 +23,7 @@ from graphbounce.core.esdf import ESDF
 from graphbounce.core.geometry import semi_major_sigma, unit_rows
 from graphbounce.errors import GraphBounceError
 from graphbounce.estimate import Estimate
+from graphbounce.run import PoseSeries
 from graphbounce.viz.common import (
     BOUNCE_SAMPLE_COLOR,
     CONTACT_ARROW_M,
@@ -425,7 +426,7 @@ class Recorder:
         self.send(entity, t[ok], rr.Scalars.columns(scalars=v[ok]))
         return int(ok.sum())
 
-    def log_error_and_sigma(self, est: Estimate, ground_truth: Any | None) -> dict[str, int]:
+    def log_error_and_sigma(self, est: Estimate, ground_truth: PoseSeries | None) -> dict[str, int]:
         """Log the position error against ground truth and the 1-sigma semi-major uncertainty of ``est`` over time.
 
         Returns:

@@ -17,7 +17,7 @@ import rerun as rr
 from graphbounce.core.esdf import ESDF
 from graphbounce.errors import GraphBounceError
 from graphbounce.estimate import Estimate
-from graphbounce.run import Contacts, Run
+from graphbounce.run import Contacts, PoseSeries, Run
 from graphbounce.viz.common import (
     COVARIANCE_PERIOD_S,
     GOAL_COLOR,
@@ -129,7 +129,7 @@ def localization_doc(run: Run, estimates: Sequence[Estimate], n_sigma: float = N
     return "\n".join(lines) + "\n"
 
 
-def log_estimate(rec: Recorder, est: Estimate, ground_truth: Any | None = None, n_sigma: float = N_SIGMA) -> dict[str, int]:
+def log_estimate(rec: Recorder, est: Estimate, ground_truth: PoseSeries | None = None, n_sigma: float = N_SIGMA) -> dict[str, int]:
     """Log everything of one estimate: trajectory, pose, covariances, keyframes, particles, error/sigma scalars.
 
     Keyframes come from ``est.extras["keyframe_t"]`` with ``extras["keyframe_pose"]`` ((K, 3), as
