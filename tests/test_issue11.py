@@ -4,7 +4,7 @@ Read from the syntax trees of the three packages (``graphbounce``, ``factors``, 
 ``tests/``: no probing of our own API (a literal-name ``getattr``/``hasattr`` only where the object is
 a third party's), every broad ``except`` says why or re-raises, no module touching another's private
 fields, no library module over 600 lines without its docstring saying why, no issue numbers in the
-code, one class per public class name, and tests that import what they use (no ``importorskip`` of
+code and no measured figures in docstrings, one class per public class name, and tests that import what they use (no ``importorskip`` of
 our modules, no module loaded by file path, no ``scripts/`` on ``sys.path``). The import layers are checked by ``tests/test_layers.py``.
 
 Where a known leftover is owned by someone else, it is listed in ``LEFTOVERS`` with its owner: the
@@ -147,6 +147,25 @@ def test_no_issue_numbers_in_the_code() -> None:
     hits = [f"{f}:{i}" for f, text, _ in LIBRARY for i, line in enumerate(text.splitlines(), 1)
             if re.search(r"\bissues? *#?\d", line, flags=re.I)]
     assert hits == []
+
+
+# the common forms of a measured figure: "RMSE 0.034", "median ratio 0.22", "143x real time", "13 of 20 seeds"
+FIGURE = re.compile(r"\b(rmse|median|ape|a?nees|ratio to|seeds?)\b[^.\n]{0,25}?\d+\.\d+|\d+(\.\d+)? ?x real time"
+                    r"|\b\d+ of \d+ (seeds|runs|trials)\b|\d+(\.\d+)? ?% of (seeds|runs|trials)", flags=re.I)
+FIGURE_LIKE_CONSTANTS = {("graphbounce/core/noise.py", "measure_odometry_noise")}  # "median absolute value (x 1.4826)": the MAD factor
+
+
+def _docstring_figures(tree: ast.Module) -> list[tuple[str, str]]:
+    nodes = [n for n in ast.walk(tree) if isinstance(n, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef))]
+    return [(getattr(n, "name", "<module>"), m.group(0)) for n in nodes for m in FIGURE.finditer(ast.get_docstring(n) or "")]
+
+
+def test_no_measured_figures_in_docstrings() -> None:
+    """Measured figures go to the README and docs/, where they are re-measured; in a docstring they go stale."""
+    hits = [(f, name, text) for f, _, tree in LIBRARY for name, text in _docstring_figures(tree) if (f, name) not in FIGURE_LIKE_CONSTANTS]
+    assert hits == []
+    caught = _docstring_figures(ast.parse('def f():\n    """Batch RMSE 0.034 m; 143x real time; 13 of 20 seeds."""\n'))
+    assert [t for _, t in caught] == ["RMSE 0.034", "143x real time", "13 of 20 seeds"]
 
 
 def test_one_class_per_public_class_name() -> None:
