@@ -4,8 +4,10 @@ Read from the syntax trees of the three packages (``graphbounce``, ``factors``, 
 ``tests/``: no probing of our own API (a literal-name ``getattr``/``hasattr`` only where the object is
 a third party's), every broad ``except`` says why or re-raises, no module touching another's private
 fields, no library module over 600 lines without its docstring saying why, no issue numbers in the
-code and no measured figures in docstrings, one class per public class name, and tests that import what they use (no ``importorskip`` of
-our modules, no module loaded by file path, no ``scripts/`` on ``sys.path``). The import layers are checked by ``tests/test_layers.py``.
+code and no measured figures in docstrings, one class per public class name and one module per
+public function name, and tests that import what they use (no ``importorskip`` of our modules, no
+module loaded by file path, no ``scripts/`` on ``sys.path``). The import layers are checked by
+``tests/test_layers.py``.
 
 Where a known leftover is owned by someone else, it is listed in ``LEFTOVERS`` with its owner: the
 check fails on anything new, and passes when a leftover goes.
