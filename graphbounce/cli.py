@@ -19,7 +19,11 @@ import sys
 from typing import Any, Callable, NoReturn, Sequence
 
 from graphbounce import __version__
+from graphbounce.commands.argtypes import int_at_least, port, positive_float
 from graphbounce.errors import EXIT_ERROR, GraphBounceError
+
+_non_negative_int = int_at_least(0, "non-negative")  # seeds
+_positive_int = int_at_least(1, "positive")  # counts
 
 DEFAULT_RADIUS = 0.2  # m
 METHODS = ["odom", "ekf", "pf", "batch", "isam2", "fixed-lag"]  # graphbounce.methods.METHODS, not imported: --help stays instant
@@ -48,47 +52,6 @@ class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
         if not action.option_strings and action.nargs not in ("?", "*"):
             return text
         return text + " (default: %(default)s)"
-
-
-def _int_at_least(minimum: int, what: str) -> Callable[[str], int]:
-    """argparse type: an integer >= ``minimum``, with ``what`` ("non-negative", "positive") in the message."""
-
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected a {what} integer, got {text!r}") from None
-        if value < minimum:
-            raise argparse.ArgumentTypeError(f"expected a {what} integer, got {value}")
-        return value
-
-    return parse
-
-
-def _positive_float(text: str) -> float:
-    """argparse type: a finite number > 0 (a tolerance or a duration)."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}") from None
-    if not (value > 0.0 and value < float("inf")):
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text}")
-    return value
-
-
-def _port(text: str) -> int:
-    """argparse type: a TCP port number, 1..65535."""
-    try:
-        value = int(text)
-    except ValueError:
-        value = -1
-    if not 1 <= value <= 65535:
-        raise argparse.ArgumentTypeError(f"expected a TCP port 1..65535, got {text!r}")
-    return value
-
-
-_non_negative_int = _int_at_least(0, "non-negative")  # seeds
-_positive_int = _int_at_least(1, "positive")  # counts
 
 
 class _StoreGiven(argparse.Action):
@@ -214,7 +177,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "each surviving mode (best kept by contact cost); none = the particle filter's tracking trajectory")
     _add_topics(p)
     p.add_argument("--out", metavar="EST.tum", help="write the trajectory as a TUM file (t x y z qx qy qz qw; default: none)")
-    p.add_argument("--max-dt", type=_positive_float, default=0.01, metavar="S", help="ground-truth association tolerance for the APE in s")
+    p.add_argument("--max-dt", type=positive_float, default=0.01, metavar="S", help="ground-truth association tolerance for the APE in s")
     _add_rerun(p)
     _add_json(p)
 
@@ -229,7 +192,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = command("evaluate", "absolute position error of an estimate against a reference (no alignment)")
     p.add_argument("est", metavar="EST.tum", help="estimated trajectory (TUM)")
     p.add_argument("ref", metavar="REF.tum", help="reference trajectory (TUM), e.g. a run's gt.tum")
-    p.add_argument("--max-dt", type=_positive_float, default=0.01, metavar="S", help="timestamp association tolerance in s")
+    p.add_argument("--max-dt", type=positive_float, default=0.01, metavar="S", help="timestamp association tolerance in s")
     _add_json(p)
 
     p = command("batch", "localize many runs in parallel (dask)")
@@ -305,7 +268,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--window-size", default="1600x900", metavar="WxH", help="with --screenshot: window size in points")
     p.add_argument("--summary", action="store_true", help="print the recording's entities and row counts instead of opening it")
     p.add_argument("--web", action="store_true", help="serve the web viewer on http://127.0.0.1:PORT instead of a native window (no display needed)")
-    p.add_argument("--web-port", type=_port, default=9090, metavar="PORT", help="with --web: HTTP port")
+    p.add_argument("--web-port", type=port, default=9090, metavar="PORT", help="with --web: HTTP port")
     return parser
 
 

@@ -497,3 +497,30 @@ def test_help_and_small_outputs_into_a_closed_pipe(argv: list[str], buffered: bo
         os.close(write_end)
     assert proc.stderr.decode() == ""
     assert proc.returncode == (1 if buffered or argv[0] == "params" else 0)
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["play", "r", "--rate", "0"], "argument --rate: expected a positive number, got 0"),
+    (["play", "r", "--wait", "-1"], "argument --wait: expected a non-negative number, got -1"),
+    (["play", "r", "--domain", "-2"], "argument --domain: expected a non-negative integer, got -2"),
+    (["live", "--map", str(ROOM), "--duration", "-1"], "argument --duration: expected a non-negative number, got -1"),
+    (["live", "--map", str(ROOM), "--pose-rate", "nan"], "argument --pose-rate: expected a non-negative number, got nan"),
+    (["live", "--map", str(ROOM), "--queue-size", "0"], "argument --queue-size: expected a positive integer, got 0"),
+])
+def test_live_and_play_numbers_are_checked_before_any_session(capsys, argv: list[str], needle: str) -> None:
+    """A bad number is a usage error at once (no 2 s wait for a Zenoh peer first)."""
+    code, out, err = run_main(capsys, *argv)
+    assert code == 1 and out == ""
+    assert needle in one_error_line(err, argv[0])
+
+
+def test_live_out_is_checked_before_waiting_for_data(capsys) -> None:
+    """``live --out`` somewhere no file can be created fails before the session, not 'not written' at exit 0."""
+    code, out, err = run_main(capsys, "live", "--map", str(ROOM), "--out", "/proc/graphbounce-x.tum", "--duration", "0.1")
+    assert code == 1 and out == ""
+    assert "--out /proc/graphbounce-x.tum: cannot create files in /proc" in one_error_line(err, "live")
+
+
+def test_play_help_has_a_description() -> None:
+    play = _subcommands(build_parser())["play"]
+    assert "without a robot" in (play.description or "")

@@ -10,7 +10,8 @@ from __future__ import annotations
 import argparse
 import re
 
-from graphbounce.cli import _positive_float, _subcommands, build_parser
+from graphbounce.cli import _subcommands, build_parser
+from graphbounce.commands.argtypes import non_negative_float, positive_float
 
 # A unit (or a unitless kind of number) named in the help text: m, s, rad, Hz, m/s, ..., or a
 # (m, m, rad) tuple, or "speed factor", "per second", "seconds".
@@ -18,7 +19,7 @@ UNIT = re.compile(r"\b(m|s|rad|Hz|deg|m/s|m/sqrt\(m\)|seconds?|metres?|meters?|p
 
 
 def _numeric(action: argparse.Action) -> bool:
-    return action.type in (float, _positive_float)
+    return action.type in (float, positive_float, non_negative_float)
 
 
 def test_every_numeric_option_names_its_unit() -> None:
@@ -45,7 +46,7 @@ def test_the_unit_check_catches_an_option_without_one() -> None:
     """The check is not vacuous: an option documented without a unit fails it, one with a unit passes."""
     p = argparse.ArgumentParser()
     bad = p.add_argument("--speed", type=float, help="how fast the robot drives")
-    good = p.add_argument("--speed2", type=_positive_float, help="how fast the robot drives in m/s")
+    good = p.add_argument("--speed2", type=positive_float, help="how fast the robot drives in m/s")
     assert _numeric(bad) and not UNIT.search(bad.help)
     assert _numeric(good) and UNIT.search(good.help)
 

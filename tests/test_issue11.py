@@ -44,7 +44,7 @@ LEFTOVERS = {
             "indexes", "chunks", "bio", "storage", "metadata", "compression_mode", "storages", "channels",
             "channel_count", "message_index_offsets")},
     },
-    "class": {"Profile": "lead (graphbounce/live/profile.py: the live timing profiler shares its name with params.Profile)"},
+    "class": {},
     "private": {  # (file, attribute): a module reading or writing another module's private field
         ("planner/api.py", "_dist"): "planner (writes planner.query's goal distances)",
         ("graphbounce/globalloc/active.py", "_ray"): "global (reads the nav controller's ray marcher)",

@@ -16,9 +16,9 @@ import signal
 import sys
 import threading
 import time
-from pathlib import Path
 from typing import Any
 
+from graphbounce.commands.argtypes import int_at_least, non_negative_float, positive_float
 from graphbounce.errors import ConfigError
 
 
@@ -28,7 +28,7 @@ def _add_zenoh(p: argparse.ArgumentParser) -> None:
     g.add_argument("--connect", action="append", metavar="ENDPOINT", help="Zenoh endpoint to connect to, e.g. tcp/192.168.1.5:7447 (repeatable)")
     g.add_argument("--listen", action="append", metavar="ENDPOINT", help="Zenoh endpoint to listen on, e.g. tcp/127.0.0.1:7448 (repeatable)")
     g.add_argument("--keys", choices=["rmw-zenoh", "bridge"], default="rmw-zenoh", help="key layout: rmw_zenoh's <domain>/<topic>/<type>/<hash> or zenoh-bridge-ros2dds' <topic>")
-    g.add_argument("--domain", type=int, default=None, metavar="N", help="ROS_DOMAIN_ID for rmw-zenoh keys (default $ROS_DOMAIN_ID or 0)")
+    g.add_argument("--domain", type=int_at_least(0, "non-negative"), default=None, metavar="N", help="ROS_DOMAIN_ID for rmw-zenoh keys (default $ROS_DOMAIN_ID or 0)")
     g.add_argument("--scout", action="store_true", help="enable UDP multicast scouting (off by default)")
     g.add_argument("--mode", choices=["peer", "client"], default="peer", help="Zenoh session mode (default peer, as rmw_zenoh)")
 
@@ -37,7 +37,7 @@ def add_parsers(sub: Any) -> None:
     """Register the ``live`` and ``play`` subcommands on the CLI's subparsers."""
     p = sub.add_parser("live", help="localize a running robot over Zenoh (rmw_zenoh or zenoh-bridge-ros2dds)")
     p.add_argument("--map", required=True, metavar="MAP.yaml", help="ROS map_server YAML (nav2 map_io semantics)")
-    p.add_argument("--robot-radius", type=float, default=None, metavar="R", help="robot radius in metres (default: profile, else 0.2)")
+    p.add_argument("--robot-radius", type=positive_float, default=None, metavar="R", help="robot radius in metres (default: profile, else 0.2)")
     p.add_argument("--params", metavar="FILE|NAME", help="robot profile: a params YAML or a shipped name (robot, topics, detection, smoother, "
                    "...; plus an optional live section: initial_pose [x, y, yaw] and LiveConfig fields)")
     p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
@@ -48,21 +48,22 @@ def add_parsers(sub: Any) -> None:
     p.add_argument("--imu-topic", default=None, help="sensor_msgs/Imu topic (default: profile, else /imu)")
     p.add_argument("--initialpose-topic", default=None, help="PoseWithCovarianceStamped topic (default /initialpose)")
     p.add_argument("--initial-pose", type=float, nargs=3, metavar=("X", "Y", "YAW"), help="start pose in the map frame (m, m, rad) (else profile, else wait for /initialpose)")
-    p.add_argument("--pose-rate", type=float, default=None, metavar="HZ", help="pose/TF publications per second (wall clock) between keyframes (0: keyframes only) (default: live.pose_rate, 10)")
-    p.add_argument("--max-payload", type=int, default=None, metavar="BYTES", help="reject samples larger than this (default: live.max_payload, 65536)")
-    p.add_argument("--queue-size", type=int, default=None, metavar="N", help="subscriber -> solver queue bound (drops beyond, counted) (default: live.queue_size, 20000)")
-    p.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds (default: run until SIGINT/SIGTERM)")
+    p.add_argument("--pose-rate", type=non_negative_float, default=None, metavar="HZ", help="pose/TF publications per second (wall clock) between keyframes (0: keyframes only) (default: live.pose_rate, 10)")
+    p.add_argument("--max-payload", type=int_at_least(1, "positive"), default=None, metavar="BYTES", help="reject samples larger than this (default: live.max_payload, 65536)")
+    p.add_argument("--queue-size", type=int_at_least(1, "positive"), default=None, metavar="N", help="subscriber -> solver queue bound (drops beyond, counted) (default: live.queue_size, 20000)")
+    p.add_argument("--duration", type=non_negative_float, default=None, metavar="S", help="stop after S seconds (default: run until SIGINT/SIGTERM)")
     p.add_argument("--out", metavar="EST.tum", help="write the trajectory (TUM) on exit")
     p.add_argument("--rrd", metavar="FILE", help="write a rerun recording of the published poses and contacts")
     p.add_argument("--viewer", metavar="URL", help="stream to a rerun viewer, e.g. rerun+http://127.0.0.1:9876/proxy")
     p.add_argument("--json", action="store_true", help="print one summary object on exit")
 
-    p = sub.add_parser("play", help="publish a recorded run over Zenoh with its original timing (like ros2 bag play)")
+    p = sub.add_parser("play", help="publish a recorded run over Zenoh with its original timing (like ros2 bag play)",
+                       description="Publish a recorded run's messages (their original CDR payloads) over Zenoh, spaced by their record times divided by --rate, so that `graphbounce live` can be tried without a robot.")
     p.add_argument("run", metavar="RUN", help="ROS 2 bag directory, .mcap or ROS 1 .bag")
-    p.add_argument("--rate", type=float, default=1.0, metavar="X", help="speed factor (default 1 = real time)")
+    p.add_argument("--rate", type=positive_float, default=1.0, metavar="X", help="speed factor (default 1 = real time)")
     p.add_argument("--loop", action="store_true", help="start again at the end, until SIGINT")
     p.add_argument("--topics", nargs="+", default=["/initialpose", "/odom", "/imu"], metavar="TOPIC", help="topics to publish")
-    p.add_argument("--wait", type=float, default=1.0, metavar="S", help="seconds to wait after connecting before the first message (discovery)")
+    p.add_argument("--wait", type=non_negative_float, default=1.0, metavar="S", help="seconds to wait after connecting before the first message (discovery)")
     _add_zenoh(p)
     p.add_argument("--json", action="store_true", help="print one summary object on exit")
 
@@ -133,6 +134,7 @@ def run(args: argparse.Namespace) -> int:
     """Run ``graphbounce live``; see the module docstring."""
     import numpy as np
 
+    from graphbounce.commands.common import check_output_file
     from graphbounce.core.esdf import build_esdf
     from graphbounce.core.maps import load_map
     from graphbounce.io.atomic import dumps
@@ -161,12 +163,8 @@ def run(args: argparse.Namespace) -> int:
         init = np.asarray(init, dtype=float).ravel()
         if init.shape != (3,) or not np.all(np.isfinite(init)):
             raise ConfigError(f"initial pose must be three finite numbers X Y YAW (m, m, rad), got {init.tolist()}")
-    if args.out:
-        out = Path(args.out)
-        if out.exists() and out.is_dir():
-            raise ConfigError(f"--out {out}: is a directory; expected a TUM file path")
-        if not out.parent.exists():
-            raise ConfigError(f"--out {out}: folder {out.parent} does not exist")
+    check_output_file(args.out, "--out")  # before waiting for data: the trajectory is written only at the end
+    check_output_file(args.rrd, "--rrd", suffix=".rrd")
     domain = args.domain if args.domain is not None else int(os.environ.get("ROS_DOMAIN_ID", "0") or 0)
     esdf = build_esdf(load_map(args.map), robot_radius=radius)
 

@@ -32,7 +32,7 @@ from graphbounce.core.esdf import ESDF
 from graphbounce.detection import ContactDetector, DetectionConfig
 from graphbounce.live.config import LiveConfig
 from graphbounce.live.ingest import ImuBlock
-from graphbounce.live.profile import Profile
+from graphbounce.live.profile import LatencyProfile
 from graphbounce.live.publish import Outputs
 from graphbounce.run import ImuSeries, OdomSeries
 from graphbounce.smoother.config import SmootherConfig
@@ -86,8 +86,8 @@ class Estimation:
 
     def __init__(self, esdf: ESDF, cfg: LiveConfig, smoother_cfg: SmootherConfig, detection_cfg: DetectionConfig,
                  out: Outputs, offset: Callable[[str | None], float], status: Callable[[str], None],
-                 prof: Profile | None = None) -> None:
-        self.prof = prof or Profile()
+                 prof: LatencyProfile | None = None) -> None:
+        self.prof = prof or LatencyProfile()
         self.esdf, self.cfg, self.smoother_cfg, self.detection_cfg = esdf, cfg, smoother_cfg, detection_cfg
         self.out, self.offset, self.status = out, offset, status
         self.heading: dict[str, Any] | None = None

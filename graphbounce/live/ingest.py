@@ -33,7 +33,7 @@ from graphbounce.core.geometry import compose, inverse
 from graphbounce.errors import ConfigError
 from graphbounce.live import messages as m
 from graphbounce.live.config import LiveConfig
-from graphbounce.live.profile import Profile
+from graphbounce.live.profile import LatencyProfile
 from graphbounce.live.transport import Received
 from graphbounce.live.typehash import rihs01
 
@@ -155,9 +155,9 @@ class Intake:
     """
 
     def __init__(self, cfg: LiveConfig, on_odom: OdomSink, on_imu: ImuSink, on_initial_pose: PoseSink,
-                 status: Callable[[str], None], prof: Profile | None = None) -> None:
+                 status: Callable[[str], None], prof: LatencyProfile | None = None) -> None:
         self.cfg = cfg
-        self.prof = prof or Profile()
+        self.prof = prof or LatencyProfile()
         c = cfg
         self._types: dict[str, str] = {c.odom_topic: m.ODOMETRY, c.initialpose_topic: m.POSE_COV_STAMPED}
         if c.imu_topic:

@@ -34,7 +34,7 @@ from graphbounce.errors import RunError
 from graphbounce.live.config import ESTIMATORS, LiveConfig
 from graphbounce.live.estimation import Estimation, Segment
 from graphbounce.live.ingest import Intake
-from graphbounce.live.profile import Profile
+from graphbounce.live.profile import LatencyProfile
 from graphbounce.live.publish import Outputs, quantiles
 from graphbounce.live.transport import Received, Transport
 from graphbounce.smoother.config import SmootherConfig
@@ -72,7 +72,7 @@ class LiveLocalizer:
         self.cfg = config or LiveConfig()
         self.status = status or (lambda s: None)
         smoother_cfg = dataclasses.replace(smoother_config or SmootherConfig(), detect_from_imu=False)
-        self.profile = Profile()
+        self.profile = LatencyProfile()
         self.outputs = Outputs(self.cfg, prof=self.profile)
         self.estimation: Estimation
         say = self._say  # reads self.status at each call (it may be replaced after construction)

@@ -66,7 +66,7 @@ class Histogram:
                 "max_ms": r(self.max) if self.n else None}
 
 
-class Profile:
+class LatencyProfile:
     """Stage histograms, collector pauses and the latency breakdown of every published pose.
 
     Stages are named by the caller (``decode``, ``merge``, ``gyro``, ``detector``, ``odometry``,

@@ -19,7 +19,7 @@ import numpy as np
 from graphbounce.core.geometry import compose, inverse
 from graphbounce.live import messages as m
 from graphbounce.live.config import LiveConfig
-from graphbounce.live.profile import Profile
+from graphbounce.live.profile import LatencyProfile
 from graphbounce.live.transport import Publisher, Transport
 
 
@@ -42,9 +42,9 @@ class Outputs:
     """
 
     def __init__(self, cfg: LiveConfig, on_publish: Callable[[str, float, np.ndarray, dict[str, Any]], None] | None = None,
-                 prof: Profile | None = None) -> None:
+                 prof: LatencyProfile | None = None) -> None:
         self.cfg = cfg
-        self.prof = prof or Profile()
+        self.prof = prof or LatencyProfile()
         self.pubs: dict[str, Publisher] = {}
         self.published: Counter[str] = Counter()
         self.on_publish = on_publish
