@@ -39,11 +39,7 @@ THIRD_PARTY_PROBES = {
 
 # known leftovers owned by others this session: what, and who owns it
 LEFTOVERS = {
-    "probe": {  # (file, attribute): rosbags' private reader internals, read to count messages without decoding them
-        **{("graphbounce/io/bags/collect.py", a): "speed" for a in (
-            "indexes", "chunks", "bio", "storage", "metadata", "compression_mode", "storages", "channels",
-            "channel_count", "message_index_offsets")},
-    },
+    "probe": {},
     "class": {},
     "private": {  # (file, attribute): a module reading or writing another module's private field
         ("planner/api.py", "_dist"): "planner (writes planner.query's goal distances)",
@@ -54,7 +50,6 @@ LEFTOVERS = {
         ("graphbounce/core/esdf/field.py", "_sin"): "core, as above",
     },
     "test_by_path": {
-        "tests/test_native_odometry.py": "speed (loads tests/test_smoother.py by file path for its helpers)",
         "tests/test_nav.py": "nav (puts scripts/ on sys.path to import evaluate_navigation.build_jobs)",
     },
 }
