@@ -170,7 +170,9 @@ def _calibrated_between_fast(xi: gtsam.Pose2, xj: gtsam.Pose2, c: np.ndarray, z0
     ``b = X_i^-1 X_j``, ``zc = Z0 Exp(J c)``, ``e = Log(zc^-1 b)``; ``H_i = -L Ad(b^-1)``, ``H_j = L``,
     ``H_c = -L Ad((zc^-1 b)^-1) Jr(J c) J`` with ``L`` the Logmap derivative ``Jr(e)^-1``): the odometry
     factor's callback runs at every relinearization of a smoother window, and a dozen small numpy
-    and gtsam calls cost more than the arithmetic. Equal to it to rounding (tested)."""
+    and gtsam calls cost more than the arithmetic. The error equals it to rounding; the Jacobians
+    equal central differences, and gtsam's where its ``Pose2.LogmapDerivative`` is accurate (it
+    loses accuracy at rotation errors of about 1e-5 to 1e-4 rad; tested against both)."""
     bx, by, bt = _between_scalar(xi.x(), xi.y(), xi.theta(), xj.x(), xj.y(), xj.theta())
     vx, vy, vt = (jac @ c).tolist()
     a, b, p, q = _exp_coeffs(vt)

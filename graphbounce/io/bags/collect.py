@@ -11,8 +11,8 @@ rosbags documents no chunk-level API: the index is read from its reader objects'
 (``rosbag1.Reader.indexes/chunks/bio``, ``storage_mcap.McapReader.chunks/channels/bio``; public by
 name, undocumented), accessed plainly on the reader classes checked with ``isinstance`` and pinned
 by the rosbags version range in ``pyproject.toml``: a rosbags release that changes them fails the
-byte-for-byte tests instead of silently taking the slow path. The public path costs about twice the
-read time (0.23 s against 0.12 s CPU on the 108 s paper run).
+byte-for-byte tests instead of silently taking the slow path (the public path costs about twice the
+read time; README, smoother speed).
 """
 
 from __future__ import annotations
