@@ -192,10 +192,9 @@ def test_shape_checker_raises_before_gtsam():
     assert set_jacobians(None, [np.full((1, 3), np.nan)], np.zeros(1), [3]).shape == (1,)
     # finite entries whose sum overflows are finite (the fast sum test falls back to the element-wise one)
     big = np.full((1, 3), 1e308)
-    assert not np.isfinite(big.sum())
+    assert not np.isfinite(sum(big.ravel().tolist()))
     H = [None]
-    with np.errstate(over="ignore"):
-        set_jacobians(H, [big], [0.0], [3])
+    set_jacobians(H, [big], [0.0], [3])
     assert np.array_equal(H[0], big)
     H = [None]
     e = set_jacobians(H, [np.ones((1, 3))], [0.5], [3])
