@@ -45,7 +45,25 @@ HARD_VARIANTS: dict[str, dict[str, Any]] = {
     "hard-r010": {"radius": 0.1},
     "hard-r035": {"radius": 0.35},
 }
-ZOO_PROFILES = (*PROFILES, "random-0", "random-1", "random-2", "random-3", *HARD_VARIANTS)
+#: variants of the default robot with another impact shape, IMU stamps or IMU mount
+SHAPE_VARIANTS: dict[str, dict[str, Any]] = {
+    "shape-triangular": {"impact_shape": "triangular"},
+    "shape-sawtooth": {"impact_shape": "sawtooth"},
+    "shape-two-stage": {"impact_shape": "two-stage"},
+    "shape-two-stage-soft": {"impact_shape": "two-stage", "stop_time": 0.075},
+    "shape-spring-e0": {"impact_shape": "spring-damper", "restitution": 0.0},
+    "shape-spring-e03": {"impact_shape": "spring-damper", "restitution": 0.3},
+    "shape-spring-e03-soft": {"impact_shape": "spring-damper", "restitution": 0.3, "stop_time": 0.06},
+    "shape-sawtooth-short": {"impact_shape": "sawtooth", "stop_time": 0.01},
+    "imu-late-20ms": {"imu_time_offset": 0.02},
+    "imu-early-20ms": {"imu_time_offset": -0.02},
+    "imu-jitter": {"imu_stamp_jitter": 0.001},
+    "imu-lever-0.1": {"imu_lever_x": 0.07, "imu_lever_y": -0.07},
+}
+HARD_VARIANTS.update(SHAPE_VARIANTS)
+#: the variant draws (random_robot(K), K >= 9: impact shapes, IMU stamps and mount, topics, storage)
+VARIANT_PROFILES = tuple(f"random-{k}" for k in range(9, 17))
+ZOO_PROFILES = (*PROFILES, "random-0", "random-1", "random-2", "random-3", *HARD_VARIANTS, *VARIANT_PROFILES)
 #: the zoo evaluation's bump tour (as scripts/eval_zoo.py)
 ZOO_TOUR = TourConfig(bumps=6, close_passes=2, radius=5.0)
 

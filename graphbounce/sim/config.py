@@ -11,6 +11,7 @@ import math
 from dataclasses import dataclass, fields, replace
 
 from graphbounce.errors import ConfigError
+from graphbounce.sim.impacts import IMPACT_SHAPES
 
 
 @dataclass(frozen=True)
@@ -31,6 +32,10 @@ class SimConfig:
     Contacts (frictionless along the surface, as the paper assumes; no penetration):
         stop_time: time for the normal velocity to go to zero at an impact (s); half-sine
             deceleration pulse, peak ``pi/2 * v_n / stop_time`` along the outward normal.
+        impact_shape: the pulse's shape (:data:`graphbounce.sim.impacts.IMPACT_SHAPES`):
+            ``half-sine`` (default), ``triangular``, ``sawtooth``, ``two-stage`` (bumper then
+            chassis) or ``spring-damper`` (bounces back off the wall with ``restitution``).
+        restitution: rebound speed over approach speed of a ``spring-damper`` impact (0-1).
         ring_ratio: amplitude of the decaying chassis ringing after the pulse, relative to the pulse peak.
         ring_freq_hz: ringing frequency (Hz).
         ring_tau: ringing decay time constant (s).
@@ -67,6 +72,12 @@ class SimConfig:
         imu_acc_bias_sigma: 1-sigma per-run accelerometer bias in x and y (m/s^2).
         imu_gyro_noise: white gyro noise per sample (rad/s).
         gravity: m/s^2.
+        imu_time_offset: constant offset of the IMU stamps against the true time and the odometry
+            (s; > 0: the IMU stamps are late).
+        imu_stamp_jitter: white jitter of the IMU stamps (s, uniform in +-this; at most 0.45 of the
+            IMU period, so the stamps stay in order).
+        imu_lever_arm: position (x, y) of the IMU in ``base_link`` (m): off the centre the IMU also
+            sees the centripetal (-w^2 r) and tangential (dw/dt x r) accelerations of turning.
 
     Start:
         initial_sigma_xy, initial_sigma_yaw: the 1-sigma of the known start reported as ``initial_cov``
@@ -93,6 +104,8 @@ class SimConfig:
     slip_time: float = 0.06
     slip_mode: str = "decaying"
     contact_release: float = 0.002
+    impact_shape: str = "half-sine"
+    restitution: float = 0.0
 
     wheel_scale_sigma: float = 0.015
     lateral_scale_sigma: float = 0.026
@@ -109,6 +122,9 @@ class SimConfig:
     imu_acc_bias_sigma: float = 0.03
     imu_gyro_noise: float = 0.003
     gravity: float = 9.80665
+    imu_time_offset: float = 0.0
+    imu_stamp_jitter: float = 0.0
+    imu_lever_arm: tuple[float, float] = (0.0, 0.0)
 
     initial_sigma_xy: float = 0.02
     initial_sigma_yaw: float = 0.01
@@ -147,6 +163,16 @@ class SimConfig:
             raise ConfigError(f"SimConfig.heading_source must be 'gyro-fused' or 'wheels', got {self.heading_source!r}")
         if not (self.scale_error_limit > 0):
             raise ConfigError(f"SimConfig.scale_error_limit must be > 0 (inf: no clipping), got {self.scale_error_limit}")
+        if self.impact_shape not in IMPACT_SHAPES:
+            raise ConfigError(f"SimConfig.impact_shape must be one of {list(IMPACT_SHAPES)}, got {self.impact_shape!r}")
+        if not (0.0 <= self.restitution <= 1.0):
+            raise ConfigError(f"SimConfig.restitution must be in [0, 1], got {self.restitution}")
+        if not (0.0 <= self.imu_stamp_jitter <= 0.45 / self.imu_rate_hz):
+            raise ConfigError(f"SimConfig.imu_stamp_jitter must be in [0, 0.45 / imu_rate_hz] s, got {self.imu_stamp_jitter}")
+        if abs(self.imu_time_offset) > 1.0:
+            raise ConfigError(f"SimConfig.imu_time_offset must be within +-1 s, got {self.imu_time_offset}")
+        if len(self.imu_lever_arm) != 2 or not all(math.isfinite(float(v)) for v in self.imu_lever_arm):
+            raise ConfigError(f"SimConfig.imu_lever_arm must be a finite (x, y) in m, got {self.imu_lever_arm!r}")
         if len(self.odom_start) != 3:
             raise ConfigError(f"SimConfig.odom_start must be (x, y, yaw), got {self.odom_start!r}")
 

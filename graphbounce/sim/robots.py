@@ -29,8 +29,10 @@ import numpy as np
 
 from graphbounce.errors import ConfigError
 from graphbounce.sim.config import SimConfig
+from graphbounce.sim.impacts import IMPACT_SHAPES
 
 DRIVES = ("omni", "diff")
+STORAGES = ("mcap", "sqlite3", "ros1")
 HEADING_SOURCES = ("wheels", "gyro-fused")
 SLIP_MODES = ("decaying", "full")
 
@@ -80,6 +82,14 @@ class RobotModel:
         odom_noise_scale: multiplier of the simulator's white odometry noise (velocity and yaw rate).
         gyro_bias_sigma: 1-sigma per-run gyro z bias (rad/s).
         bumper: the robot has a bumper/hazard contact topic (written as ``/hazard_detection``).
+        impact_shape: the impact pulse's shape (:data:`graphbounce.sim.impacts.IMPACT_SHAPES`).
+        restitution: rebound speed over approach speed of a ``spring-damper`` impact (0-1).
+        imu_time_offset: constant offset of the IMU stamps against the odometry (s; > 0: late).
+        imu_stamp_jitter: white jitter of the IMU stamps (s, uniform in +-this).
+        imu_lever_x, imu_lever_y: the IMU's position in ``base_link`` (m).
+        odom_covariance: the odometry messages carry a (diagonal) pose and twist covariance.
+        odom_topic, imu_topic: topic names the run is written with.
+        storage: bag storage the run is written as: ``mcap``, ``sqlite3`` (ROS 2) or ``ros1``.
     """
 
     name: str = "default"
@@ -100,6 +110,16 @@ class RobotModel:
     odom_noise_scale: float = 1.0
     gyro_bias_sigma: float = 0.002
     bumper: bool = False
+    impact_shape: str = "half-sine"
+    restitution: float = 0.0
+    imu_time_offset: float = 0.0
+    imu_stamp_jitter: float = 0.0
+    imu_lever_x: float = 0.0
+    imu_lever_y: float = 0.0
+    odom_covariance: bool = False
+    odom_topic: str = "/odom"
+    imu_topic: str = "/imu"
+    storage: str = "mcap"
 
     def __post_init__(self) -> None:
         where = f"robot '{self.name}'"
@@ -109,8 +129,17 @@ class RobotModel:
             raise ConfigError(f"{where}: heading_source must be one of {list(HEADING_SOURCES)}, got {self.heading_source!r}")
         if self.slip_mode not in SLIP_MODES:
             raise ConfigError(f"{where}: slip_mode must be one of {list(SLIP_MODES)}, got {self.slip_mode!r}")
-        if not isinstance(self.bumper, bool):
-            raise ConfigError(f"{where}: bumper must be true or false, got {self.bumper!r}")
+        for name in ("bumper", "odom_covariance"):
+            if not isinstance(getattr(self, name), bool):
+                raise ConfigError(f"{where}: {name} must be true or false, got {getattr(self, name)!r}")
+        if self.impact_shape not in IMPACT_SHAPES:
+            raise ConfigError(f"{where}: impact_shape must be one of {list(IMPACT_SHAPES)}, got {self.impact_shape!r}")
+        if self.storage not in STORAGES:
+            raise ConfigError(f"{where}: storage must be one of {list(STORAGES)}, got {self.storage!r}")
+        for name in ("odom_topic", "imu_topic"):
+            v = getattr(self, name)
+            if not (isinstance(v, str) and v.startswith("/") and len(v) > 1):
+                raise ConfigError(f"{where}: {name} must be a topic name starting with '/', got {v!r}")
         for f in fields(self):
             v = getattr(self, f.name)
             if f.type in ("float",) or isinstance(v, float):
@@ -132,6 +161,12 @@ class RobotModel:
             raise ConfigError(f"{where}: scale_error_limit must be > 0 (inf: no limit), got {self.scale_error_limit}")
         if not (self.odom_noise_scale >= 0):
             raise ConfigError(f"{where}: odom_noise_scale must be >= 0, got {self.odom_noise_scale}")
+        if not (0.0 <= self.restitution <= 1.0):
+            raise ConfigError(f"{where}: restitution must be in [0, 1], got {self.restitution}")
+        if not (0.0 <= self.imu_stamp_jitter <= 0.45 / self.imu_rate_hz):
+            raise ConfigError(f"{where}: imu_stamp_jitter must be in [0, 0.45 / imu_rate_hz] s, got {self.imu_stamp_jitter}")
+        if abs(self.imu_time_offset) > 1.0:
+            raise ConfigError(f"{where}: imu_time_offset must be within +-1 s, got {self.imu_time_offset}")
         for name in ("imu_acc_noise", "imu_vibration", "wheel_scale_sigma", "lateral_scale_sigma", "yaw_scale_sigma", "gyro_bias_sigma"):
             if getattr(self, name) < 0:
                 raise ConfigError(f"{where}: {name} must be >= 0, got {getattr(self, name)}")
@@ -166,7 +201,23 @@ class RobotModel:
             odom_vel_noise=d.odom_vel_noise * k,
             odom_yaw_rate_noise=d.odom_yaw_rate_noise * k,
             gyro_bias_sigma=self.gyro_bias_sigma,
+            impact_shape=self.impact_shape,
+            restitution=self.restitution,
+            imu_time_offset=self.imu_time_offset,
+            imu_stamp_jitter=self.imu_stamp_jitter,
+            imu_lever_arm=(self.imu_lever_x, self.imu_lever_y),
         )
+
+    def odom_covariance_diag(self) -> dict[str, list[float]] | None:
+        """The diagonal pose and twist covariances the odometry messages report (x, y, z, roll,
+        pitch, yaw; m^2, rad^2, (m/s)^2, (rad/s)^2), from the white noise of this robot, or None."""
+        if not self.odom_covariance:
+            return None
+        d = SimConfig()
+        sv = (d.odom_vel_noise * self.odom_noise_scale) ** 2
+        sw = (d.odom_yaw_rate_noise * self.odom_noise_scale) ** 2
+        big = 1e6  # not measured (z, roll, pitch), as ROS drivers report them
+        return {"pose": [1e-3, 1e-3, big, big, big, 1e-3], "twist": [sv, sv if self.drive == "omni" else 1e-6, big, big, big, sw]}
 
     def to_meta(self) -> dict[str, Any]:
         """Every field as JSON-ready values (``scale_error_limit`` inf -> None), for ``meta.json``."""
@@ -186,7 +237,9 @@ class RobotModel:
             stop_time=cfg.stop_time, imu_acc_noise=cfg.imu_acc_noise, imu_vibration=cfg.imu_vibration,
             wheel_scale_sigma=cfg.wheel_scale_sigma, lateral_scale_sigma=cfg.lateral_scale_sigma,
             yaw_scale_sigma=cfg.yaw_scale_sigma, scale_error_limit=cfg.scale_error_limit, odom_noise_scale=k,
-            gyro_bias_sigma=cfg.gyro_bias_sigma,
+            gyro_bias_sigma=cfg.gyro_bias_sigma, impact_shape=cfg.impact_shape, restitution=cfg.restitution,
+            imu_time_offset=cfg.imu_time_offset, imu_stamp_jitter=cfg.imu_stamp_jitter,
+            imu_lever_x=float(cfg.imu_lever_arm[0]), imu_lever_y=float(cfg.imu_lever_arm[1]),
         )
 
 
@@ -255,8 +308,49 @@ def _log_uniform(rng: np.random.Generator, lo: float, hi: float) -> float:
     return float(math.exp(rng.uniform(math.log(lo), math.log(hi))))
 
 
+#: Ranges of the fields a *variant* draw (``random_robot(seed)`` with ``seed >= VARIANT_FIRST_SEED``)
+#: adds: how an independent generator or a real robot may differ beyond :data:`RANDOM_RANGES`.
+VARIANT_RANGES: dict[str, Any] = {
+    "impact_shape": IMPACT_SHAPES,
+    "restitution": (0.0, 0.3),  # spring-damper only
+    "imu_time_offset": (-0.02, 0.02),
+    "imu_stamp_jitter": (0.0, 0.3),  # fraction of the IMU period, at most 2 ms
+    "imu_lever_arm": (0.0, 0.1),  # m, at a uniform angle
+    "odom_covariance": (False, True),
+    "odom_topic": ("/odom", "/wheel/odom", "/base/odometry", "/robot/odom"),
+    "imu_topic": ("/imu", "/imu/data", "/imu/data_raw", "/sensors/imu"),
+    "storage": STORAGES,
+}
+#: ``random_robot(seed)`` for seeds below this keeps the variant fields at their defaults (the
+#: zoo's tuning and held-out draws random-0 .. random-8 stay the robots they were)
+VARIANT_FIRST_SEED = 9
+
+
+def _variant_fields(seed: int, imu_rate_hz: float) -> dict[str, Any]:
+    """The variant fields of ``random_robot(seed)``, from their own stream (the other fields' draws are unchanged)."""
+    rng = np.random.default_rng([0x2B08, int(seed)])
+    V = VARIANT_RANGES
+    rng.integers(len(V["impact_shape"]))  # (kept so the later draws stay put)
+    shape = V["impact_shape"][int(seed) % len(V["impact_shape"])]  # in turn: any 5 consecutive seeds cover every shape
+    e = float(rng.uniform(*V["restitution"]))
+    offset = float(rng.uniform(*V["imu_time_offset"]))
+    jitter = min(float(rng.uniform(*V["imu_stamp_jitter"])) / imu_rate_hz, 0.002)
+    arm, ang = float(rng.uniform(*V["imu_lever_arm"])), float(rng.uniform(-math.pi, math.pi))
+    return dict(
+        impact_shape=shape, restitution=round(e, 3) if shape == "spring-damper" else 0.0,
+        imu_time_offset=round(offset, 4), imu_stamp_jitter=round(jitter, 5),
+        imu_lever_x=round(arm * math.cos(ang), 4), imu_lever_y=round(arm * math.sin(ang), 4),
+        odom_covariance=bool(V["odom_covariance"][int(rng.integers(2))]),
+        odom_topic=V["odom_topic"][int(rng.integers(len(V["odom_topic"])))],
+        imu_topic=V["imu_topic"][int(rng.integers(len(V["imu_topic"])))],
+        storage=V["storage"][(int(seed) + int(rng.integers(len(V["storage"])))) % len(V["storage"])],
+    )
+
+
 def random_robot(seed: int) -> RobotModel:
-    """A robot drawn from ``seed`` within :data:`RANDOM_RANGES` (independent of the scenario's own draws)."""
+    """A robot drawn from ``seed`` within :data:`RANDOM_RANGES` (independent of the scenario's own draws);
+    from ``VARIANT_FIRST_SEED`` on also the :data:`VARIANT_RANGES` fields (impact shape, IMU stamps
+    and mount, covariance, topic names, storage), drawn from a stream of their own."""
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ConfigError(f"random robot: seed must be an integer >= 0, got {seed!r}")
     rng = np.random.default_rng([0x2B07, int(seed)])
@@ -271,7 +365,7 @@ def random_robot(seed: int) -> RobotModel:
         return vals[int(rng.integers(len(vals)))]
 
     drive = pick("drive")
-    return RobotModel(
+    model = RobotModel(
         name="random",
         radius=round(u("radius"), 3),
         drive=drive,
@@ -291,6 +385,9 @@ def random_robot(seed: int) -> RobotModel:
         gyro_bias_sigma=round(u("gyro_bias_sigma"), 5),
         bumper=bool(pick("bumper")),
     )
+    if seed >= VARIANT_FIRST_SEED:
+        model = replace(model, **_variant_fields(int(seed), model.imu_rate_hz))
+    return model
 
 
 # fields of a params profile's ``robot`` section that map onto RobotModel fields

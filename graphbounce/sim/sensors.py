@@ -11,7 +11,9 @@ dead-reckoned ``odom`` pose, a contact flag); :class:`SensorModel` turns those r
   diff drive measures no lateral velocity.
 * IMU (``imu_rate_hz``): the mean body-frame acceleration over the sample period, plus the chassis
   ringing after each impact, bias, white noise and rolling vibration (noise growing with speed),
-  z = +gravity; gyro z = true yaw rate + the same bias + noise.
+  z = +gravity; gyro z = true yaw rate + the same bias + noise. Off the centre (``imu_lever_arm``)
+  the turning accelerations at the mount are added; the stamps may carry a constant offset
+  against the odometry and a white jitter (``imu_time_offset``, ``imu_stamp_jitter``).
 * Bumper: the true contacts at their onset, direction in ``base_link``, no magnitude.
 
 Noise is indexed by sample number (:class:`BlockNoise`), so the messages do not depend on how
@@ -66,17 +68,19 @@ class BlockNoise:
     """Standard-normal noise indexed by sample number, generated in order in blocks (reproducible
     whatever the polling pattern)."""
 
-    def __init__(self, rng: np.random.Generator, width: int, block: int = 4096) -> None:
+    def __init__(self, rng: np.random.Generator, width: int, block: int = 4096, uniform: bool = False) -> None:
         self._rng = rng
         self._width = width
         self._block = block
+        self._uniform = uniform  # uniform [0, 1) draws instead of standard normal ones
         self._data = np.zeros((0, width))
 
     def get(self, idx: np.ndarray) -> np.ndarray:
         """(len(idx), width) noise rows for sample numbers ``idx`` (the same rows for the same numbers)."""
         need = int(idx.max()) + 1 if idx.size else 0
         while self._data.shape[0] < need:
-            self._data = np.concatenate([self._data, self._rng.standard_normal((self._block, self._width))])
+            draw = self._rng.random if self._uniform else self._rng.standard_normal
+            self._data = np.concatenate([self._data, draw((self._block, self._width))])
         return self._data[idx]
 
 
@@ -88,10 +92,11 @@ class SensorModel:
         errors: the run's odometry/IMU error constants.
         odom_rng, imu_rng: the noise streams of odometry and IMU.
         drive: "omni" or "diff" (diff measures no lateral velocity).
+        jitter_rng: the stream of the IMU stamp jitter (needed when ``config.imu_stamp_jitter`` > 0).
     """
 
     def __init__(self, config: SimConfig, errors: OdometryErrors, odom_rng: np.random.Generator,
-                 imu_rng: np.random.Generator, drive: str) -> None:
+                 imu_rng: np.random.Generator, drive: str, jitter_rng: np.random.Generator | None = None) -> None:
         self.config = config
         self.errors = errors
         self.drive = drive
@@ -99,6 +104,8 @@ class SensorModel:
         self.odom_every = int(round(config.physics_rate_hz / config.odom_rate_hz))
         self._odom_noise = BlockNoise(odom_rng, 3)
         self._imu_noise = BlockNoise(imu_rng, 6)
+        self._jitter_rng = jitter_rng
+        self._stamp_noise: BlockNoise | None = None
         self.rings: list[tuple[float, float, float, float]] = []  # (t_rel start (s), amplitude (m/s^2), dir x, dir y)
 
     def add_ring(self, t_rel: float, amplitude: float, dx: float, dy: float) -> None:
@@ -189,12 +196,30 @@ class SensorModel:
         sig = cfg.imu_acc_noise + cfg.imu_vibration * np.hypot(np.interp(r, tm, vxm), np.interp(r, tm, vym))
         acc[:, 0] = c * ax + s * ay + e.acc_bias_x + sig * nz[:, 0]
         acc[:, 1] = -s * ax + c * ay + e.acc_bias_y + sig * nz[:, 1]
+        lx, ly = cfg.imu_lever_arm
+        if lx != 0.0 or ly != 0.0:
+            # off the centre: tangential (dw/dt x r) and centripetal (-w^2 r) acceleration, body frame
+            wr = np.interp(r, tm, wm)
+            alpha = (wr - np.interp(ra, tm, wm)) / period
+            acc[:, 0] += -alpha * ly - wr * wr * lx
+            acc[:, 1] += alpha * lx - wr * wr * ly
         acc[:, 2] = cfg.gravity + cfg.imu_acc_noise * nz[:, 2]
         gyro = np.empty((js.size, 3))
         gyro[:, 0] = cfg.imu_gyro_noise * nz[:, 3]
         gyro[:, 1] = cfg.imu_gyro_noise * nz[:, 4]
         gyro[:, 2] = np.interp(r, tm, wm) + e.gyro_bias + cfg.imu_gyro_noise * nz[:, 5]
-        return ImuSeries(t=cfg.t0 + r, acc=acc, gyro=gyro)
+        stamps = cfg.t0 + r
+        if cfg.imu_time_offset != 0.0:
+            stamps = stamps + cfg.imu_time_offset
+        if cfg.imu_stamp_jitter > 0.0:
+            stamps = stamps + cfg.imu_stamp_jitter * (2.0 * self._jitter().get(js)[:, 0] - 1.0)
+        return ImuSeries(t=stamps, acc=acc, gyro=gyro)
+
+    def _jitter(self) -> BlockNoise:
+        """Uniform [0, 1) stamp-jitter draws per IMU sample (their own stream, made on first use)."""
+        if self._stamp_noise is None:
+            self._stamp_noise = BlockNoise(self._jitter_rng, 1, uniform=True)
+        return self._stamp_noise
 
     def bumper_contacts(self, buf: np.ndarray, k: int, contacts: list[dict[str, Any]]) -> Contacts:
         """The true ``contacts`` as a bumper reports them: onset stamps (s), unit outward normal in

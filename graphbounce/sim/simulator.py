@@ -40,6 +40,7 @@ from graphbounce.core.esdf import ESDF
 from graphbounce.errors import ConfigError
 from graphbounce.run import Contacts, ImuSeries, OdomSeries, PoseSeries, Run, SensorBatch
 from graphbounce.sim.config import SimConfig
+from graphbounce.sim.impacts import MIN_RESTITUTION, peak_factor, speed_fraction, stop_fraction
 from graphbounce.sim.sensors import (
     FLAG, MVX, MVY, MW, NCOL, OTH, OX, OY, PX, PY, TH, VX, VY, W, OdometryErrors, SensorModel,
 )
@@ -52,7 +53,10 @@ _SECOND_HIT_COS = math.cos(math.radians(30.0))
 
 
 class _Impact:
-    __slots__ = ("k0", "vn0", "nx", "ny", "record")
+    """An impact in progress: onset step, approach speed, outward normal, its contact record and,
+    for a spring-damper rebound, the phase after the first pulse ("pulse", "return", "settle")."""
+
+    __slots__ = ("k0", "vn0", "nx", "ny", "record", "phase", "sub_k0", "sub_v")
 
     def __init__(self, k0: int, vn0: float, nx: float, ny: float, record: dict[str, Any] | None) -> None:
         self.k0 = k0
@@ -60,6 +64,9 @@ class _Impact:
         self.nx = nx
         self.ny = ny
         self.record = record
+        self.phase = "pulse"
+        self.sub_k0 = k0  # onset step of the second (settling) pulse of a rebound
+        self.sub_v = 0.0  # its approach speed (m/s)
 
 
 class Simulator:
@@ -99,9 +106,13 @@ class Simulator:
                 f"(ESDF {d0:.3f} m for robot radius {esdf.robot_radius} m; expected > 0)"
             )
         self.errors = OdometryErrors.draw(cfg, g_err)
-        self.sensors = SensorModel(cfg, self.errors, g_odom, g_imu, drive)
+        # the stamp-jitter stream is spawned only when used: the other streams stay those of a run without it
+        g_jit = gen.spawn(1)[0] if cfg.imu_stamp_jitter > 0.0 else None
+        self.sensors = SensorModel(cfg, self.errors, g_odom, g_imu, drive, g_jit)
         self._ring_rng = g_ring
         self._dt = 1.0 / cfg.physics_rate_hz
+        # distance per approach speed and stop time over which an impact stops the robot
+        self._stop_frac = 0.5 if cfg.impact_shape == "half-sine" else stop_fraction(cfg.impact_shape, cfg.restitution)
         self._gt_every = int(round(cfg.physics_rate_hz / cfg.gt_rate_hz))
         self.start_pose = start.copy()
         self._buf = np.zeros((4096, NCOL))
@@ -207,7 +218,7 @@ class Simulator:
         gn = np.hypot(g[:, 0], g[:, 1])
         gn = np.where(gn > 1e-9, gn, 1.0)
         vn = -(vx * g[:, 0] + vy * g[:, 1]) / gn
-        trig = (d <= np.maximum(vn, 0.0) * (0.5 * cfg.stop_time) + 1e-9) | (d < 0.0)
+        trig = (d <= np.maximum(vn, 0.0) * (self._stop_frac * cfg.stop_time) + 1e-9) | (d < 0.0)
         acc = int(np.argmax(trig)) if trig.any() else m
         if acc == 0:
             return 0
@@ -252,7 +263,9 @@ class Simulator:
             vdot = wx * nx + wy * ny
             tx, ty = wx - vdot * nx, wy - vdot * ny
             st = cfg.stop_time
-            if tau < st:
+            shape = cfg.impact_shape
+            vn = self._rebound_speed(imp, k, st) if imp.phase != "pulse" else None
+            if tau < st and shape == "half-sine":
                 vn = imp.vn0 * 0.5 * (1.0 + math.cos(math.pi * tau / st))
                 if cfg.wall_friction > 0.0:
                     # Coulomb friction while sliding: tangential impulse mu times the normal one
@@ -262,6 +275,21 @@ class Simulator:
                         f = max(vt - cfg.wall_friction * dvn, 0.0) / vt
                         tx, ty = tx * f, ty * f
                 ax, ay = tx - vn * nx, ty - vn * ny
+            elif tau < st:
+                e = cfg.restitution
+                vn = imp.vn0 * speed_fraction(shape, tau / st, e)
+                if cfg.wall_friction > 0.0:
+                    dvn = imp.vn0 * (speed_fraction(shape, max(tau - dt, 0.0) / st, e) - speed_fraction(shape, tau / st, e))
+                    vt = math.hypot(tx, ty)
+                    if vt > 0.0 and dvn > 0.0:
+                        f = max(vt - cfg.wall_friction * dvn, 0.0) / vt
+                        tx, ty = tx * f, ty * f
+                ax, ay = tx - vn * nx, ty - vn * ny
+            elif shape == "spring-damper" and imp.vn0 > 0.0 and imp.phase != "done":
+                if imp.phase == "pulse":
+                    imp.phase = "return"
+                    vn = self._rebound_speed(imp, k, st)
+                ax, ay = tx - vn * nx, ty - vn * ny  # type: ignore[operator]
             elif vdot < 0.0:
                 ax, ay = tx, ty
             else:
@@ -274,7 +302,7 @@ class Simulator:
                     wx, wy = tx - win * nx, ty - win * ny
                 else:
                     wx, wy = ax, ay
-            end_impact = tau >= max(st, slip_end) - 1e-12
+            end_impact = tau >= max(st, slip_end) - 1e-12 and imp.phase in ("pulse", "done")
         elif self._in_contact:
             flag = 1.0
             # the smooth normal field, not the cell-wise bilinear gradient: sliding along a curved
@@ -295,11 +323,17 @@ class Simulator:
             ax, ay = wx, wy
         qx, qy = px + ax * dt, py + ay * dt
         d, gx, gy = self.esdf.query_scalar(qx, qy)
+        if imp is not None and imp.phase == "return":
+            # a rebound: the drive pushes the robot back to the wall; meeting it again starts the
+            # settling pulse (part of the same contact)
+            vr = self._rebound_speed(imp, k, cfg.stop_time)
+            if vr > 0.0 and (d <= vr * 0.5 * cfg.stop_time + 1e-9 or d < 0.0):
+                imp.phase, imp.sub_k0, imp.sub_v = "settle", k, vr
         if imp is None and not self._in_contact:
             gn = math.hypot(gx, gy)
             gn = gn if gn > 1e-9 else 1.0
             vn = -(ax * gx + ay * gy) / gn
-            if d <= max(vn, 0.0) * 0.5 * cfg.stop_time + 1e-9 or d < 0.0:
+            if d <= max(vn, 0.0) * self._stop_frac * cfg.stop_time + 1e-9 or d < 0.0:
                 flag = 1.0
                 self._start_impact(k, ax, ay, qx, qy, gx / gn, gy / gn)
         if d < 0.0:
@@ -346,6 +380,22 @@ class Simulator:
         self._w = w
         self._v = [ax, ay]
 
+    def _rebound_speed(self, imp: _Impact, k: int, st: float) -> float:
+        """Normal speed (m/s, into the wall) after a spring-damper's first pulse at step ``k``:
+        rising from ``-e v0`` at the drive's acceleration limit ("return"), then a half-sine stop
+        of length ``st`` from the speed it meets the wall with ("settle")."""
+        cfg = self.config
+        if imp.phase == "return":
+            e = max(cfg.restitution, MIN_RESTITUTION)
+            return -e * imp.vn0 + cfg.max_lin_acc * ((k - imp.k0) * self._dt - st)
+        if imp.phase == "settle":
+            tau = (k - imp.sub_k0) * self._dt
+            if tau >= st:
+                imp.phase = "done"
+                return 0.0
+            return imp.sub_v * 0.5 * (1.0 + math.cos(math.pi * tau / st))
+        return 0.0
+
     def _project(self, x: float, y: float, d: float, gx: float, gy: float) -> tuple[float, float, float]:
         """Move (x, y) out along the ESDF gradient until ESDF >= 0 (Newton steps on the bilinear field)."""
         for _ in range(6):
@@ -384,7 +434,10 @@ class Simulator:
         cfg = self.config
         record = {"t": cfg.t0 + k * self._dt, "x": x, "y": y, "nx": nx, "ny": ny, "speed": speed, "t_rest": t_rest}
         self.contacts.append(record)
-        peak = 0.5 * math.pi * speed / cfg.stop_time
+        if cfg.impact_shape == "half-sine":
+            peak = 0.5 * math.pi * speed / cfg.stop_time
+        else:
+            peak = peak_factor(cfg.impact_shape, cfg.restitution) * speed / cfg.stop_time
         ang = math.atan2(ny, nx) + cfg.ring_angle_sigma * float(self._ring_rng.standard_normal())
         self.sensors.add_ring(k * self._dt + cfg.stop_time, cfg.ring_ratio * peak, math.cos(ang), math.sin(ang))
         return record
