@@ -176,7 +176,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--start-error", choices=["none", "drawn"], default="none",
                    help="none: /initialpose is the true start; drawn: the true start is drawn from the published "
                    "/initialpose covariance (recorded in meta.json as start_error)")
-    p.add_argument("--storage", choices=["mcap", "sqlite3"], default="mcap", help="ROS 2 bag storage plugin")
+    p.add_argument("--storage", choices=["mcap", "sqlite3", "ros1"], default=None,
+                   help="bag storage: ROS 2 mcap or sqlite3, or a ROS 1 .bag (default: the robot model's, mcap)")
     p.add_argument("--out", metavar="RUN", help="output bag directory (required unless --list-scenarios)")
     _add_json(p)
 

@@ -19,7 +19,7 @@ own drops (e.g. no odometry near the contact) with :meth:`ResolvedContacts.repor
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -138,10 +138,102 @@ def usable_bumper(run: Run) -> tuple[Contacts | None, int, str]:
     return c, int((~ok).sum()), ""
 
 
+#: the IMU clock offset is searched within +-this (s)
+CLOCK_SEARCH = 0.06
+#: ... on a grid of this step (s), refined by a parabola through the best three
+CLOCK_STEP = 0.001
+#: an offset is applied only when it explains the yaw rates this much better than none: the drop of
+#: the residual sum of squares over the residual variance (an F statistic of one parameter)
+CLOCK_MIN_F = 25.0
+#: ... and is at least this large (s): smaller offsets are below what the estimators resolve
+CLOCK_MIN_OFFSET = 0.002
+#: ``run.meta`` key of the offset (s) already subtracted from the run's IMU stamps
+CLOCK_META_KEY = "imu_clock_offset_s"
+
+
+def imu_clock_offset(run: Run) -> tuple[float, float]:
+    """The IMU's clock offset against the odometry (s; > 0: IMU stamps late), and its F statistic.
+
+    The odometry's yaw rate over each message interval (its yaw difference over the interval) is
+    compared with the gyro's mean yaw rate over the same interval shifted by ``delta`` (the
+    integrated gyro z, differenced): a regression ``w_odom = (1 + s) w_gyro(delta) + b`` (yaw scale
+    error ``s``, the gyro bias ``b`` in whichever sensor carries it) is fitted for each ``delta`` on a
+    grid of ``CLOCK_STEP`` within ``+-CLOCK_SEARCH``; the best ``delta`` is refined by a parabola.
+    Turns carry the information (a yaw-rate ramp shifted in time): without turns the statistic is
+    small and the offset is not to be trusted. The F statistic is ``(RSS(0) - RSS(delta)) /
+    (RSS(delta) / (N - 3))``; (0, 0) when the run has too few samples.
+    """
+    od, imu = run.odom, run.imu
+    if len(od) < 20 or len(imu) < 20:
+        return 0.0, 0.0
+    ti = np.asarray(imu.t, dtype=float)
+    g = np.asarray(imu.gyro[:, 2], dtype=float)
+    ok = np.isfinite(ti) & np.isfinite(g)
+    ti, g = ti[ok], g[ok]
+    if ti.size < 20 or np.any(np.diff(ti) <= 0):
+        return 0.0, 0.0
+    G = np.concatenate([[0.0], np.cumsum(0.5 * (g[1:] + g[:-1]) * np.diff(ti))])
+    to = np.asarray(od.t, dtype=float)
+    yaw = np.unwrap(np.asarray(od.pose[:, 2], dtype=float))
+    a, b = to[:-1], to[1:]
+    dt = b - a
+    sel = (dt > 0) & (a - CLOCK_SEARCH >= ti[0]) & (b + CLOCK_SEARCH <= ti[-1]) & np.isfinite(yaw[:-1]) & np.isfinite(yaw[1:])
+    if np.count_nonzero(sel) < 20:
+        return 0.0, 0.0
+    a, b, dt = a[sel], b[sel], dt[sel]
+    wo = (yaw[1:] - yaw[:-1])[sel] / dt
+    n = wo.size
+    grid = np.arange(-CLOCK_SEARCH, CLOCK_SEARCH + 0.5 * CLOCK_STEP, CLOCK_STEP)
+
+    yc = wo - wo.mean()
+    syy = float(yc @ yc)
+
+    def rss(deltas: np.ndarray) -> np.ndarray:
+        # residual sum of squares of the regression of wo on (wg, 1), per delta (closed form)
+        d = np.asarray(deltas, dtype=float)[:, None]
+        wg = (np.interp(b[None, :] + d, ti, G) - np.interp(a[None, :] + d, ti, G)) / dt[None, :]
+        xc = wg - wg.mean(axis=1, keepdims=True)
+        sxx = np.einsum("ij,ij->i", xc, xc)
+        sxy = xc @ yc
+        return syy - np.where(sxx > 0, sxy * sxy / np.maximum(sxx, 1e-300), 0.0)
+
+    costs = np.concatenate([rss(grid[k : k + 16]) for k in range(0, grid.size, 16)])
+    i = int(np.argmin(costs))
+    best = float(grid[i])
+    if 0 < i < grid.size - 1:
+        c0, c1, c2 = costs[i - 1], costs[i], costs[i + 1]
+        den = c0 - 2.0 * c1 + c2
+        if den > 0:
+            best += 0.5 * CLOCK_STEP * (c0 - c2) / den
+    r_best, r0 = (float(v) for v in rss(np.array([best, 0.0])))
+    f = (r0 - r_best) / max(r_best / max(n - 3, 1), 1e-300)
+    return best, float(f)
+
+
+def align_imu_clock(run: Run) -> tuple[Run, float]:
+    """``run`` with its IMU stamps moved onto the odometry's clock, and the offset subtracted (s).
+
+    The offset of :func:`imu_clock_offset` is applied when its F statistic is at least
+    ``CLOCK_MIN_F`` and it is at least ``CLOCK_MIN_OFFSET``; else the run is returned unchanged
+    (offset 0). The applied offset is recorded in ``run.meta[CLOCK_META_KEY]``; a run that has the
+    key already is returned as it is.
+    """
+    meta = run.meta if isinstance(run.meta, dict) else {}
+    if CLOCK_META_KEY in meta:
+        return run, float(meta[CLOCK_META_KEY])
+    delta, f = imu_clock_offset(run)
+    if f < CLOCK_MIN_F or abs(delta) < CLOCK_MIN_OFFSET:
+        delta = 0.0
+    imu = run.imu if delta == 0.0 else replace(run.imu, t=np.asarray(run.imu.t, dtype=float) - delta)
+    return replace(run, imu=imu, meta={**meta, CLOCK_META_KEY: delta}), delta
+
+
 def _imu(run: Run, detection: DetectionConfig | None, requested: str, why: str) -> ResolvedContacts:
+    run, delta = align_imu_clock(run)
     events, stats = detect_events(run.imu, detection)
     dropped = {f"imu detector: {k}": v for k, v in stats.rejected.items() if v}
-    return ResolvedContacts(events_to_contacts(events), "imu", requested, why, dropped, stats.as_dict())
+    summary = {**stats.as_dict(), CLOCK_META_KEY: delta}
+    return ResolvedContacts(events_to_contacts(events), "imu", requested, why, dropped, summary)
 
 
 def resolve_contacts(run: Run, source: str = "auto", contacts: Contacts | None = None,

@@ -126,7 +126,10 @@ def run(args: argparse.Namespace) -> int:
     sim_run = run_scenario(scenario, seed=args.seed, drive=args.drive, robot_radius=radius, map_path=args.map, robot=robot,
                            start_error=args.start_error)
     wall = time.perf_counter() - t0
-    path = write_run(sim_run, args.out, storage=args.storage, **topics)
+    if not topics:  # without --params: the robot model's topic names (a variant robot's may differ)
+        topics = {"odom_topic": robot.odom_topic, "imu_topic": robot.imu_topic}
+    storage = args.storage or robot.storage
+    path = write_run(sim_run, args.out, storage="mcap" if storage == "ros1" else storage, ros1=storage == "ros1", **topics)
     s = summarize(sim_run, str(path), wall, topics.get("bumper_topic", "/hazard_detection"))
     if args.json:
         print(dumps(s))

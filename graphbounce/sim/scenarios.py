@@ -347,7 +347,10 @@ def run_scenario(
     steps = sim.truth_steps()
     length = float(np.sum(np.hypot(*np.diff(steps["pose"][:, :2], axis=0).T)))
     summary.update({"length_m": length, "duration_s": sim.t - sim.config.t0, "missed_bumps": driver.missed_bumps})
-    run = sim.to_run({"scenario": name, "seed": int(seed), "map": str(Path(path).resolve()), "tour": summary, "robot": model.to_meta()})
+    meta = {"scenario": name, "seed": int(seed), "map": str(Path(path).resolve()), "tour": summary, "robot": model.to_meta()}
+    if model.odom_covariance:
+        meta["odom_covariance"] = model.odom_covariance_diag()  # what the written odometry messages carry
+    run = sim.to_run(meta)
     if model.bumper:
         run = replace(run, bumper=sim.bumper_contacts())
     if start_error == "drawn":

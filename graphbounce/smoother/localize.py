@@ -19,6 +19,7 @@ import gtsam
 import numpy as np
 
 from graphbounce.contacts import ResolvedContacts, truth_contacts  # noqa: F401 (truth_contacts: re-exported)
+from graphbounce.contacts import align_imu_clock
 from graphbounce.contacts import resolve_contacts as _resolve
 from graphbounce.core.esdf import ESDF
 from graphbounce.core.impact import pulse_travel
@@ -121,6 +122,7 @@ def localize_run(
         raise RunError(f"{run.source}: needs at least 2 odometry messages, got {len(run.odom)}")
     cfg = config or SmootherConfig()
     t0 = time.perf_counter()
+    run = align_imu_clock(run)[0]  # the IMU on the odometry's clock: contacts, pulses and gyro in one time
     resolved = resolve_contacts(run, contacts, cfg.detection)
     feed, source = resolved.contacts, resolved.source
     pulses = None

@@ -68,12 +68,18 @@ def _series_rows(run: Run, ros1: bool, topics: dict[str, str]) -> list[tuple[str
     n = len(o)
     sec, nsec = seconds_to_stamp(o.t)
     z = np.zeros(n)
-    rows = rawmsg.encode(ODOMETRY, ros1, sec, nsec, {
+    floats = {
         "position": np.column_stack([o.pose[:, 0], o.pose[:, 1], z]),
         "orientation": yaw_to_quaternion(o.pose[:, 2]),
         "linear": np.column_stack([o.twist[:, 0], o.twist[:, 1], z]),
         "angular": np.column_stack([z, z, o.twist[:, 2]]),
-    }, {"frame_id": "odom", "child_frame_id": "base_link"})
+    }
+    cov = run.meta.get("odom_covariance") if isinstance(run.meta, dict) else None
+    if isinstance(cov, dict):  # diagonal pose and twist covariances (6 each) the messages carry
+        for key, field in (("pose", "pose_covariance"), ("twist", "twist_covariance")):
+            if cov.get(key) is not None:
+                floats[field] = np.tile(np.diag(np.asarray(cov[key], dtype=float)).reshape(1, 36), (n, 1))
+    rows = rawmsg.encode(ODOMETRY, ros1, sec, nsec, floats, {"frame_id": "odom", "child_frame_id": "base_link"})
     out.append((topics["odom"], ODOMETRY, stamp_ns(sec, nsec), rows))
     if len(run.imu):
         m = len(run.imu)
