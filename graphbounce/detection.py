@@ -20,7 +20,7 @@ of the raw XY samples, in time (so the same detector works at 100-1000 Hz):
    driving acceleration has a small change; a change of driving acceleration has a small level.
    Crossings within ``refractory`` s of the previous opening or ``release`` s of its window's end
    belong to the previous contact (counted as ``debounced``): one event per physical contact.
-3. **Window**: the raw samples from ``smooth`` s before the opening to the close are collected; the
+3. **Window**: the raw samples from ``max(smooth, onset_lookback)`` s before the opening to the close are collected; the
    window lasts at least ``window`` s and is extended while level and change (against the held
    baseline) stay above the opening threshold (the pulse lobe), up to ``window_max`` s, so a long
    soft pulse is neither cut short nor split in two. A lobe still high at the cap is a change of
@@ -32,7 +32,10 @@ of the raw XY samples, in time (so the same detector works at 100-1000 Hz):
    sign. The event direction is that lobe's unit vector sum, in ``base_link``: the direction of the
    force on the robot, i.e. the obstacle's outward normal as seen from the body.
 5. **Onset**: the first crossing of ``lobe_fraction`` of the peak by the samples' projection on
-   the event direction, linearly interpolated (s, the IMU's clock).
+   the event direction, walked back to the pulse's foot (while the projection stays above
+   ``onset_noise_k`` times the per-sample noise and ``onset_floor`` of the peak, bridging dips
+   shorter than ``onset_gap``: a soft first stage belongs to the pulse), linearly interpolated
+   (s, the IMU's clock).
 6. **Impulse**: an event whose pulse lobe changes the velocity by less than ``min_impulse`` (m/s)
    is rejected (counted).
 7. **Direction sigma**: white noise of ``sigma_a`` per raw sample (the measured quiet-time noise)
@@ -93,6 +96,13 @@ class DetectionConfig:
             during a pulse that is not the wall's (m/s^2; the drive braking or turning): the part of
             the direction error that does not shrink with the samples averaged. For an isotropic
             2-D disturbance of rms ``a`` (both axes together) it is ``a / sqrt(2)``.
+        onset_noise_k: the onset is walked back from the ``lobe_fraction`` crossing while the
+            projected samples stay above ``onset_noise_k`` times the measured per-sample noise
+            (and ``onset_floor`` of the peak): the pulse's foot (0: no walk-back).
+        onset_floor: see ``onset_noise_k`` (fraction of the peak).
+        onset_gap: the walk-back bridges runs of samples below that level up to this long (s).
+        onset_lookback: an event's window starts at least this long before its opening (s), so the
+            walk-back can reach the foot of a pulse whose first part stays below the threshold.
     """
 
     threshold: float = 2.0
@@ -111,16 +121,22 @@ class DetectionConfig:
     noise_min_samples: int = 10
     initial_noise: float = 0.0
     direction_accel: float = 0.2
+    onset_noise_k: float = 3.0
+    onset_floor: float = 0.05
+    onset_gap: float = 0.006
+    onset_lookback: float = 0.06
 
     def __post_init__(self) -> None:
         for name in ("threshold", "smooth", "baseline", "window", "window_max", "refractory", "noise_block", "noise_history"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ConfigError(f"DetectionConfig.{name} must be a positive number, got {v!r}")
-        for name in ("noise_k", "drive_acc", "release", "min_impulse", "initial_noise", "direction_accel"):
+        for name in ("noise_k", "drive_acc", "release", "min_impulse", "initial_noise", "direction_accel", "onset_noise_k", "onset_gap", "onset_lookback"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise ConfigError(f"DetectionConfig.{name} must be a number >= 0, got {v!r}")
+        if not (0.0 <= self.onset_floor < 1.0):
+            raise ConfigError(f"DetectionConfig.onset_floor must be in [0, 1), got {self.onset_floor}")
         if not (0.0 < self.lobe_fraction < 1.0):
             raise ConfigError(f"DetectionConfig.lobe_fraction must be in (0, 1), got {self.lobe_fraction}")
         if self.refractory < self.window:
@@ -443,8 +459,8 @@ class ContactDetector:
         self._open_base = np.array(base, dtype=float)
         self._ev_peak = 0.0
         self._quiet_until = t_cross + cfg.refractory
-        # the rising edge: raw samples of the last ``smooth`` s before the opening sample
-        a0 = int(np.searchsorted(all_t, t_cross - cfg.smooth, side="right"))
+        # the rising edge: raw samples of the last ``smooth`` (at least ``onset_lookback``) s before the opening sample
+        a0 = int(np.searchsorted(all_t, t_cross - max(cfg.smooth, cfg.onset_lookback), side="right"))
         a0 = min(a0, j)
         self._buf_t = [all_t[a0:j].copy()]
         self._buf_a = [all_a[a0:j].copy()]
@@ -474,6 +490,19 @@ class ContactDetector:
         level = cfg.lobe_fraction * float(m[ip])
         up = np.nonzero(proj[: lb + 1] >= level)[0]
         j = int(up[0]) if up.size else la
+        # the pulse's foot: back from that crossing while the samples stay well above the noise
+        # (a slow first stage, e.g. a soft bumper before the chassis, belongs to the pulse)
+        foot = max(cfg.onset_noise_k * self._open_raw_noise, cfg.onset_floor * float(m[ip])) if cfg.onset_noise_k > 0 else math.inf
+        if math.isfinite(foot) and foot < level:
+            # gaps shorter than onset_gap are bridged (the zero between a bumper's and the chassis' lobes)
+            i = j
+            while i > 0:
+                i -= 1
+                if proj[i] >= foot:
+                    j = i
+                elif ts[j] - ts[i] > cfg.onset_gap:
+                    break
+            level = foot
         t_on = float(ts[j])
         if j > 0 and proj[j - 1] < level and ts[j] - ts[j - 1] < cfg.window:
             f = (level - proj[j - 1]) / (proj[j] - proj[j - 1])

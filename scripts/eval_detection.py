@@ -24,9 +24,10 @@ from typing import Any
 
 import numpy as np
 
-from graphbounce.detection import DetectionConfig, detect_contacts, detect_events
+from graphbounce.contacts import CLOCK_META_KEY, resolve_contacts
+from graphbounce.detection import DetectionConfig
 from graphbounce.io.atomic import write_text
-from graphbounce.reproduce.detection import MATCH_TOL, build_runs, evaluate, match_run
+from graphbounce.reproduce.detection import MATCH_TOL, build_runs, evaluate
 from graphbounce.run import Run
 from graphbounce.sim import bundled_map_path, default_map_path
 from graphbounce.sim.robots import PROFILES, RobotModel, random_robot
@@ -84,6 +85,67 @@ def zoo_map(name: str) -> str:
     return str(default_map_path() if name == "room" else bundled_map_path(name))
 
 
+def evaluate_resolved(runs: list[Run], config: DetectionConfig) -> dict[str, Any]:
+    """Detection figures of the contacts the estimators get (:func:`graphbounce.contacts.resolve_contacts`,
+    source imu: the IMU on the odometry's clock), matched one-to-one to the true contacts within
+    ``MATCH_TOL`` s: precision, recall, onset error (ms; |median| and signed median), direction
+    error (deg) and its ratio to the reported direction sigma (rms: 1 for honest sigmas), the
+    detector's rejections, debounced crossings, and its largest noise and threshold (m/s^2)."""
+    n_true = n_det = n_match = 0
+    dts: list[float] = []
+    angs: list[float] = []
+    zs: list[float] = []
+    missed: list[float] = []
+    rejected: dict[str, int] = {}
+    debounced = 0
+    noise = thr = 0.0
+    offsets: list[float] = []
+    for run in runs:
+        res = resolve_contacts(run, "imu", detection=config)
+        det = res.contacts
+        st = res.detector or {}
+        for k, v in (st.get("rejected") or {}).items():
+            rejected[k] = rejected.get(k, 0) + int(v)
+        debounced += int(st.get("debounced", 0))
+        noise, thr = max(noise, float(st.get("noise_max") or 0.0)), max(thr, float(st.get("threshold_max") or 0.0))
+        offsets.append(float(st.get(CLOCK_META_KEY, 0.0)))
+        truth = run.meta["contacts"]
+        gt = run.ground_truth
+        used = np.zeros(len(det), dtype=bool)
+        for c in truth:
+            cand = [i for i in range(len(det)) if not used[i] and abs(det.t[i] - c["t"]) <= MATCH_TOL]
+            if not cand:
+                missed.append(float(c["speed"]))
+                continue
+            i = min(cand, key=lambda j: abs(det.t[j] - c["t"]))
+            used[i] = True
+            dts.append(float(det.t[i] - c["t"]))
+            th = float(np.interp(c["t"], gt.t, np.unwrap(gt.pose[:, 2])))
+            co, si = math.cos(th), math.sin(th)
+            nb = np.array([co * c["nx"] + si * c["ny"], -si * c["nx"] + co * c["ny"]])
+            ang = math.acos(float(np.clip(nb @ det.direction[i], -1.0, 1.0)))
+            angs.append(math.degrees(ang))
+            sig = det.direction_sigma[i] if det.direction_sigma is not None else math.nan
+            zs.append(ang / sig if sig > 0 else math.nan)
+        n_true += len(truth)
+        n_det += len(det)
+        n_match += int(used.sum())
+    dt = np.array(dts) * 1e3 if dts else np.zeros(1)
+    ang = np.array(angs) if angs else np.zeros(1)
+    z = np.array([v for v in zs if math.isfinite(v)]) if zs else np.zeros(1)
+    return {
+        "runs": len(runs), "true_contacts": n_true, "detected": n_det, "matched": n_match,
+        "precision": n_match / n_det if n_det else 1.0, "recall": n_match / n_true if n_true else 1.0,
+        "timing_err_ms_median": float(np.median(np.abs(dt))), "timing_bias_ms": float(np.median(dt)),
+        "timing_err_ms_p95": float(np.percentile(np.abs(dt), 95)),
+        "direction_err_deg_median": float(np.median(ang)), "direction_err_deg_p95": float(np.percentile(ang, 95)),
+        "direction_z_rms": float(np.sqrt(np.mean(z * z))) if z.size else math.nan,
+        "missed_speed_max": float(max(missed)) if missed else None,
+        "rejected": rejected, "debounced": debounced, "noise_max": noise, "threshold_max": thr,
+        "clock_offset_ms": [round(o * 1e3, 1) for o in offsets],
+    }
+
+
 def evaluate_zoo(profiles: list[str], maps: list[str], seeds: list[int], config: DetectionConfig) -> list[dict[str, Any]]:
     """Per profile: the :func:`evaluate` figures over bump tours (maps x seeds), plus the detector's
     rejections (counts per reason) and the largest noise and threshold it measured (m/s^2)."""
@@ -97,16 +159,10 @@ def evaluate_zoo(profiles: list[str], maps: list[str], seeds: list[int], config:
                     runs.append(run_scenario("bump-tour", s, map_path=zoo_map(m), robot=robot, tour=ZOO_TOUR))
                 except Exception as exc:  # noqa: BLE001 - a tour that cannot be generated on a map is reported, not fatal
                     print(f"  {p} {m} seed {s}: not simulated ({type(exc).__name__}: {exc})")
-        res = evaluate(runs, config)
-        rejected: dict[str, int] = {}
-        noise = thr = 0.0
-        for r in runs:
-            _, st = detect_events(r.imu, config)
-            for k, v in st.rejected.items():
-                rejected[k] = rejected.get(k, 0) + v
-            noise, thr = max(noise, st.noise_max), max(thr, st.threshold_max)
+        res = evaluate_resolved(runs, config)
         res.update(profile=p, imu_rate_hz=robot.imu_rate_hz, stop_time=robot.stop_time, imu_acc_noise=robot.imu_acc_noise,
-                   imu_vibration=robot.imu_vibration, rejected=rejected, noise_max=noise, threshold_max=thr)
+                   imu_vibration=robot.imu_vibration, impact_shape=robot.impact_shape, restitution=robot.restitution,
+                   imu_time_offset=robot.imu_time_offset)
         rows.append(res)
         print(f"{p:14s} true {res['true_contacts']:3d} detected {res['detected']:3d} precision {res['precision']:.3f} "
               f"recall {res['recall']:.3f} dir {res['direction_err_deg_median']:.1f}/{res['direction_err_deg_p95']:.1f} deg", flush=True)
@@ -117,13 +173,18 @@ def zoo_markdown(rows: list[dict[str, Any]], maps: list[str], seeds: list[int]) 
     """The per-profile table as Markdown."""
     out = [f"Bump tours ({ZOO_TOUR.bumps} bumps) on {', '.join(maps)} x seeds {', '.join(map(str, seeds))} per profile; "
            f"default `DetectionConfig`; a detection matches a true contact within {MATCH_TOL} s.", "",
-           "| profile | IMU Hz | pulse s | noise m/s^2 | vib | true | detected | precision | recall | onset err ms (med) | dir err deg (med/p95) | rejected | max threshold m/s^2 |",
-           "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+           "| profile | shape | IMU Hz | pulse s | noise m/s^2 | vib | IMU offset ms (true / applied) | true | detected | precision | recall | "
+           "onset err ms (med, signed med) | dir err deg (med/p95) | dir err / sigma (rms) | rejected | debounced | max threshold m/s^2 |",
+           "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         rej = sum(r["rejected"].values())
-        out.append(f"| {r['profile']} | {r['imu_rate_hz']:g} | {r['stop_time']:g} | {r['imu_acc_noise']:g} | {r['imu_vibration']:g} | "
-                   f"{r['true_contacts']} | {r['detected']} | {r['precision']:.3f} | {r['recall']:.3f} | {r['timing_err_ms_median']:.1f} | "
-                   f"{r['direction_err_deg_median']:.1f} / {r['direction_err_deg_p95']:.1f} | {rej} | {r['threshold_max']:.2f} |")
+        shape = r["impact_shape"] + (f" e={r['restitution']:g}" if r["impact_shape"] == "spring-damper" else "")
+        offs = r["clock_offset_ms"]
+        applied = f"{min(offs):.1f}..{max(offs):.1f}" if offs and min(offs) != max(offs) else f"{offs[0] if offs else 0.0:.1f}"
+        out.append(f"| {r['profile']} | {shape} | {r['imu_rate_hz']:g} | {r['stop_time']:g} | {r['imu_acc_noise']:g} | {r['imu_vibration']:g} | "
+                   f"{r['imu_time_offset'] * 1e3:.1f} / {applied} | "
+                   f"{r['true_contacts']} | {r['detected']} | {r['precision']:.3f} | {r['recall']:.3f} | {r['timing_err_ms_median']:.1f}, {r['timing_bias_ms']:+.1f} | "
+                   f"{r['direction_err_deg_median']:.1f} / {r['direction_err_deg_p95']:.1f} | {r['direction_z_rms']:.2f} | {rej} | {r['debounced']} | {r['threshold_max']:.2f} |")
     n_true = sum(r["true_contacts"] for r in rows)
     n_det = sum(r["detected"] for r in rows)
     n_match = sum(r["matched"] for r in rows)

@@ -273,8 +273,8 @@ def test_long_soft_pulse_is_one_event_with_a_window_that_covers_it():
     assert len(events) == 10
     assert all(0.06 <= e.t_end - e.t <= 0.12 for e in events)
     # a fixed 40 ms window cuts the lobe: its first part is rejected (still high at the window's end),
-    # the rest opens a second, late event
-    fixed = DetectionConfig(window=0.04, window_max=0.04, refractory=0.04, release=0.0)
+    # the rest opens a second, late event (onset at the lobe_fraction crossing: no walk-back to the foot)
+    fixed = DetectionConfig(window=0.04, window_max=0.04, refractory=0.04, release=0.0, onset_noise_k=0.0, onset_lookback=0.02)
     cut, cut_stats = detect_events(imu, fixed)
     assert cut_stats.rejected == {"sustained acceleration (no pulse end within window_max)": 10}
     assert np.median([e.t for e in cut] - onsets) > 0.03 > np.median([e.t for e in events] - onsets)
