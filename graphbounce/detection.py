@@ -37,7 +37,9 @@ of the raw XY samples, in time (so the same detector works at 100-1000 Hz):
    shorter than ``onset_gap``: a soft first stage belongs to the pulse), linearly interpolated
    (s, the IMU's clock).
 6. **Impulse**: an event whose pulse lobe changes the velocity by less than ``min_impulse`` (m/s)
-   is rejected (counted).
+   is rejected (counted). **Rebound**: an event soon after the previous one (``rebound_window``),
+   in its direction and with a smaller impulse is the robot meeting the wall again after bouncing
+   off it (a sprung bumper, restitution > 0): rejected (counted), one contact.
 7. **Direction sigma**: white noise of ``sigma_a`` per raw sample (the measured quiet-time noise)
    on the ``n`` lobe samples moves the lobe's vector sum ``S`` across itself by ``sigma_a sqrt(n)``,
    so the direction's white-noise error is ``sigma_a sqrt(n) / |S|`` (rad): the pulse's
@@ -103,6 +105,13 @@ class DetectionConfig:
         onset_gap: the walk-back bridges runs of samples below that level up to this long (s).
         onset_lookback: an event's window starts at least this long before its opening (s), so the
             walk-back can reach the foot of a pulse whose first part stays below the threshold.
+        rebound_window: an event whose onset is within this time (s) of the previous accepted
+            event's window end, whose direction is within ``rebound_angle`` (rad) of that event's and
+            whose impulse is at most ``rebound_ratio`` of its impulse is the robot meeting the wall
+            again after bouncing off it: rejected as a rebound (counted), not a new contact
+            (0: off).
+        rebound_angle: see ``rebound_window`` (rad).
+        rebound_ratio: see ``rebound_window`` (fraction).
     """
 
     threshold: float = 2.0
@@ -125,13 +134,16 @@ class DetectionConfig:
     onset_floor: float = 0.05
     onset_gap: float = 0.006
     onset_lookback: float = 0.06
+    rebound_window: float = 0.8
+    rebound_angle: float = 0.5
+    rebound_ratio: float = 0.7
 
     def __post_init__(self) -> None:
         for name in ("threshold", "smooth", "baseline", "window", "window_max", "refractory", "noise_block", "noise_history"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ConfigError(f"DetectionConfig.{name} must be a positive number, got {v!r}")
-        for name in ("noise_k", "drive_acc", "release", "min_impulse", "initial_noise", "direction_accel", "onset_noise_k", "onset_gap", "onset_lookback"):
+        for name in ("noise_k", "drive_acc", "release", "min_impulse", "initial_noise", "direction_accel", "onset_noise_k", "onset_gap", "onset_lookback", "rebound_window", "rebound_angle", "rebound_ratio"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise ConfigError(f"DetectionConfig.{name} must be a number >= 0, got {v!r}")
@@ -276,6 +288,7 @@ class ContactDetector:
         self._noise = self.config.initial_noise
         self._raw_noise = self.config.initial_noise  # per raw sample (m/s^2); assumed until the first block
         self._thr = self._threshold_for(self._noise)
+        self._last: ContactEvent | None = None  # the last accepted event (rebound test)
 
     @property
     def noise(self) -> float:
@@ -515,12 +528,20 @@ class ContactDetector:
         if impulse < cfg.min_impulse:
             st.rejected["impulse below min_impulse"] = st.rejected.get("impulse below min_impulse", 0) + 1
             return None
+        prev = self._last
+        if (prev is not None and cfg.rebound_window > 0 and t_on - prev.t_end <= cfg.rebound_window
+                and float(direction @ prev.direction) >= math.cos(cfg.rebound_angle) and impulse <= cfg.rebound_ratio * prev.impulse):
+            key = "rebound (the wall met again after bouncing off: same direction, smaller impulse)"
+            st.rejected[key] = st.rejected.get(key, 0) + 1
+            return None
         st.events += 1
         n_lobe = lb - la + 1
         sig_dir = math.hypot(self._open_raw_noise * math.sqrt(n_lobe) / nv, cfg.direction_accel * n_lobe / nv) if nv > 0 else math.nan
-        return ContactEvent(t=t_on, direction=direction, magnitude=float(m[ip]), t_peak=float(ts[ip]), t_end=t_end,
-                            impulse=impulse, threshold=self._open_thr, noise=self._open_noise,
-                            direction_sigma=sig_dir, lobe_samples=n_lobe)
+        ev = ContactEvent(t=t_on, direction=direction, magnitude=float(m[ip]), t_peak=float(ts[ip]), t_end=t_end,
+                          impulse=impulse, threshold=self._open_thr, noise=self._open_noise,
+                          direction_sigma=sig_dir, lobe_samples=n_lobe)
+        self._last = ev
+        return ev
 
     def flush(self) -> list[ContactEvent]:
         """Close an event still collecting at the end of the data."""
