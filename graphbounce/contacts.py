@@ -11,6 +11,11 @@ Every estimator (smoother, EKF, PF, navigation replays) takes its contacts from
   finite, non-zero direction), else the IMU detector; never ground truth;
 * ``none``: no contacts.
 
+IMU contacts are reported on the odometry's clock: an IMU whose stamps are offset against the
+odometry (a late driver, another clock) is measured from the gyro against the odometry's yaw rate
+(:func:`imu_clock_offset`) and aligned (:func:`align_imu_clock`); the smoother aligns the whole
+run that way before anything reads the IMU.
+
 The result carries the source used, the reason it was chosen, and what was dropped on the way
 (counts per reason: detector rejections, bumper events without a direction). An estimator adds its
 own drops (e.g. no odometry near the contact) with :meth:`ResolvedContacts.report`.

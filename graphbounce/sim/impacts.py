@@ -14,7 +14,8 @@ remaining fraction of the approach speed and ``-v0 / T * f'`` the deceleration t
 * ``spring-damper``: a linear spring-damper with restitution ``e``: ``f = exp(-k pi u) (cos pi u
   - k sin pi u)`` with ``k = -ln(e) / pi`` (damping ratio ``k / sqrt(1 + k^2)``), so the robot
   leaves the bumper at ``-e v0`` (bouncing back off the wall) after the half period ``T``; the
-  deceleration jumps to ``2 k pi v0 / T`` at the touch (the damper). The drive then pushes the
+  deceleration jumps to ``2 k pi v0 / T`` at the touch (the damper); the speed away from the wall
+  peaks a little above ``e v0`` just before ``T``. The drive then pushes the
   robot back at its acceleration limit and it meets the wall a second time, stopped by a
   half-sine pulse of the same length: both are one contact (the simulator logs the first touch
   only). ``e`` below ``MIN_RESTITUTION`` is taken as ``MIN_RESTITUTION``.

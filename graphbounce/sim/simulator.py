@@ -9,7 +9,9 @@ approaching at normal speed ``v_n`` comes within ``v_n * stop_time / 2`` of the 
 an impact starts: the normal velocity follows a half-sine deceleration to zero over ``stop_time``
 (peak ``pi/2 * v_n / stop_time`` along the outward normal, e.g. 24 m/s^2 at 0.3 m/s), so the
 robot comes to rest with its centre on ESDF 0; any residual overshoot is projected out along the
-ESDF gradient. The wall is frictionless by default (the paper's assumption): the tangential velocity is kept;
+ESDF gradient. Other pulse shapes (``impact_shape``: triangular, sawtooth, two-stage, a
+spring-damper that bounces the robot back off the wall; :mod:`graphbounce.sim.impacts`) start the
+impact at their own stopping distance. The wall is frictionless by default (the paper's assumption): the tangential velocity is kept;
 ``wall_friction`` > 0 adds a Coulomb tangential impulse during the impact (tilting the spike by
 up to atan(mu) from the normal).
 While resting on a surface the inward component of the motion is blocked (the wheels stall).
