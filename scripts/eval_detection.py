@@ -27,7 +27,7 @@ import numpy as np
 from graphbounce.contacts import CLOCK_META_KEY, resolve_contacts
 from graphbounce.detection import DetectionConfig
 from graphbounce.io.atomic import write_text
-from graphbounce.reproduce.detection import MATCH_TOL, build_runs, evaluate
+from graphbounce.reproduce.detection import MATCH_TOL, build_runs, evaluate, match_run
 from graphbounce.run import Run
 from graphbounce.sim import bundled_map_path, default_map_path
 from graphbounce.sim.robots import PROFILES, RobotModel, random_robot
@@ -109,27 +109,13 @@ def evaluate_resolved(runs: list[Run], config: DetectionConfig) -> dict[str, Any
         debounced += int(st.get("debounced", 0))
         noise, thr = max(noise, float(st.get("noise_max") or 0.0)), max(thr, float(st.get("threshold_max") or 0.0))
         offsets.append(float(st.get(CLOCK_META_KEY, 0.0)))
-        truth = run.meta["contacts"]
-        gt = run.ground_truth
-        used = np.zeros(len(det), dtype=bool)
-        for c in truth:
-            cand = [i for i in range(len(det)) if not used[i] and abs(det.t[i] - c["t"]) <= MATCH_TOL]
-            if not cand:
-                missed.append(float(c["speed"]))
-                continue
-            i = min(cand, key=lambda j: abs(det.t[j] - c["t"]))
-            used[i] = True
-            dts.append(float(det.t[i] - c["t"]))
-            th = float(np.interp(c["t"], gt.t, np.unwrap(gt.pose[:, 2])))
-            co, si = math.cos(th), math.sin(th)
-            nb = np.array([co * c["nx"] + si * c["ny"], -si * c["nx"] + co * c["ny"]])
-            ang = math.acos(float(np.clip(nb @ det.direction[i], -1.0, 1.0)))
-            angs.append(math.degrees(ang))
-            sig = det.direction_sigma[i] if det.direction_sigma is not None else math.nan
-            zs.append(ang / sig if sig > 0 else math.nan)
-        n_true += len(truth)
-        n_det += len(det)
-        n_match += int(used.sum())
+        m = match_run(run, config, det)
+        dts += m["dt"]
+        angs += m["ang"]
+        missed += m["missed_speeds"]
+        sig = det.direction_sigma if det.direction_sigma is not None else np.full(len(det), np.nan)
+        zs += [math.radians(a) / sig[i] if sig[i] > 0 else math.nan for a, i in zip(m["ang"], m["idx"])]
+        n_true, n_det, n_match = n_true + m["n_true"], n_det + m["n_det"], n_match + m["n_match"]
     dt = np.array(dts) * 1e3 if dts else np.zeros(1)
     ang = np.array(angs) if angs else np.zeros(1)
     z = np.array([v for v in zs if math.isfinite(v)]) if zs else np.zeros(1)

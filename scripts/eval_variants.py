@@ -28,13 +28,13 @@ import json  # noqa: E402
 import shlex  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
-from dataclasses import asdict, fields, replace  # noqa: E402
+from dataclasses import fields, replace  # noqa: E402
 from pathlib import Path  # noqa: E402
 from typing import Any  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from eval_zoo import TOUR, code_version, run_job, summarize, zoo_maps  # noqa: E402
+from eval_zoo import code_version, make_job, read_cache, run_jobs, summarize, zoo_maps  # noqa: E402
 
 from graphbounce.io.atomic import write_json, write_text  # noqa: E402
 from graphbounce.sim.robots import VARIANT_RANGES, RobotModel, random_robot  # noqa: E402
@@ -109,33 +109,12 @@ def main(argv: list[str] | None = None) -> int:
             robots[r.name + "-base"] = replace(base_of(r), name=r.name + "-base")
     version = code_version()
     cache = Path(args.cache)
-    cache.parent.mkdir(parents=True, exist_ok=True)
-    done: dict[str, dict[str, Any]] = {}
-    if cache.is_file():
-        for line in cache.read_text().splitlines():
-            if line.strip():
-                rec = json.loads(line)
-                done[rec["key"]] = rec
-    jobs = []
-    for p, r in robots.items():
-        for mname in names:
-            for s in range(args.first_seed, args.first_seed + args.seeds):
-                meta = r.to_meta()
-                key = json.dumps([version, p, mname, s, meta, asdict(TOUR), sorted(methods)], sort_keys=True)
-                jobs.append({"key": key, "profile": p, "map": mname, "map_path": str(maps_all[mname]), "seed": s, "robot": meta,
-                             "tour": asdict(TOUR), "methods": methods, "start_error": "none"})
+    done = read_cache(cache)
+    jobs = [make_job(version, p, r, mname, maps_all[mname], s, methods) for p, r in robots.items() for mname in names
+            for s in range(args.first_seed, args.first_seed + args.seeds)]
     todo = [j for j in jobs if j["key"] not in done]
     print(f"{len(jobs)} runs, {len(jobs) - len(todo)} cached", flush=True)
-    t0 = time.perf_counter()
-    with cache.open("a") as fh:
-        for i, j in enumerate(todo, 1):
-            rec = run_job(j)
-            done[rec["key"]] = rec
-            fh.write(json.dumps(rec) + "\n")
-            fh.flush()
-            msg = rec.get("error") or " ".join(f"{m} {rec['methods'][m].get('ratio', float('nan')):.2f}" for m in methods if m in rec["methods"])
-            print(f"[{i}/{len(todo)} {time.perf_counter() - t0:.0f}s] {rec['profile']} {rec['map']} seed {rec['seed']}: {msg}", flush=True)
-    wall = time.perf_counter() - t0
+    wall = run_jobs(todo, cache, done, 1)
     results = [done[j["key"]] for j in jobs]
     summary = summarize(results, list(robots))
     before = None

@@ -90,6 +90,42 @@ def zoo_profiles(n_random: int) -> dict[str, RobotModel]:
     return out
 
 
+def make_job(version: str, profile: str, robot: RobotModel, map_name: str, map_path: Path, seed: int, methods: list[str],
+             start: str = "none") -> dict[str, Any]:
+    """One (profile, map, seed) job for :func:`run_job`, keyed by the code version and everything that makes the run."""
+    meta = robot.to_meta()
+    key = json.dumps([version, profile, map_name, seed, meta, asdict(TOUR), sorted(methods), *([start] if start != "none" else [])], sort_keys=True)
+    return {"key": key, "profile": profile, "map": map_name, "map_path": str(map_path), "seed": seed, "robot": meta,
+            "tour": asdict(TOUR), "methods": methods, "start_error": start}
+
+
+def read_cache(cache: Path) -> dict[str, dict[str, Any]]:
+    """Finished jobs of the JSON-lines ``cache`` by key (creating its folder)."""
+    cache.parent.mkdir(parents=True, exist_ok=True)
+    done: dict[str, dict[str, Any]] = {}
+    if cache.is_file():
+        for line in cache.read_text().splitlines():
+            if line.strip():
+                r = json.loads(line)
+                done[r["key"]] = r
+    return done
+
+
+def run_jobs(todo: list[dict[str, Any]], cache: Path, done: dict[str, dict[str, Any]], workers: int) -> float:
+    """Run ``todo`` over ``workers`` processes, appending each result to ``cache`` and ``done``; wall time (s)."""
+    t0 = time.perf_counter()
+    with cache.open("a") as fh, ProcessPoolExecutor(max_workers=workers) as pool:
+        futs = [pool.submit(run_job, j) for j in todo]
+        for i, f in enumerate(as_completed(futs), 1):
+            r = f.result()
+            done[r["key"]] = r
+            fh.write(json.dumps(r) + "\n")
+            fh.flush()
+            msg = r.get("error") or " ".join(f"{m} {r['methods'][m].get('ratio', float('nan')):.2f}" for m in SCORED if m in r["methods"])
+            print(f"[{i}/{len(todo)} {time.perf_counter() - t0:.0f}s] {r['profile']} {r['map']} seed {r['seed']}: {msg}", flush=True)
+    return time.perf_counter() - t0
+
+
 def run_job(job: dict[str, Any]) -> dict[str, Any]:
     """Simulate one (profile, map, seed) and localize it with every method; the per-method scores."""
     from graphbounce.core.esdf import build_esdf
@@ -295,32 +331,12 @@ def main(argv: list[str] | None = None) -> int:
     for p, r in robots.items():
         for mname in names:
             for s in range(args.first_seed, args.first_seed + args.seeds):
-                meta = r.to_meta()
-                start = "drawn" if args.start == "drawn" else "none"
-                key = json.dumps([version, p, mname, s, meta, asdict(TOUR), sorted(methods), *([start] if start != "none" else [])], sort_keys=True)
-                jobs.append({"key": key, "profile": p, "map": mname, "map_path": str(maps_all[mname]), "seed": s, "robot": meta,
-                             "tour": asdict(TOUR), "methods": methods, "start_error": start})
+                jobs.append(make_job(version, p, r, mname, maps_all[mname], s, methods, "drawn" if args.start == "drawn" else "none"))
     cache = Path(args.cache)
-    cache.parent.mkdir(parents=True, exist_ok=True)
-    done: dict[str, dict[str, Any]] = {}
-    if cache.is_file():
-        for line in cache.read_text().splitlines():
-            if line.strip():
-                r = json.loads(line)
-                done[r["key"]] = r
+    done = read_cache(cache)
     todo = [j for j in jobs if j["key"] not in done]
     print(f"{len(jobs)} runs ({len(robots)} profiles x {len(names)} maps x {args.seeds} seeds); {len(jobs) - len(todo)} cached, {len(todo)} to run", flush=True)
-    t0 = time.perf_counter()
-    with cache.open("a") as fh, ProcessPoolExecutor(max_workers=args.workers) as pool:
-        futs = [pool.submit(run_job, j) for j in todo]
-        for i, f in enumerate(as_completed(futs), 1):
-            r = f.result()
-            done[r["key"]] = r
-            fh.write(json.dumps(r) + "\n")
-            fh.flush()
-            msg = r.get("error") or " ".join(f"{m} {r['methods'][m].get('ratio', float('nan')):.2f}" for m in SCORED if m in r["methods"])
-            print(f"[{i}/{len(todo)} {time.perf_counter() - t0:.0f}s] {r['profile']} {r['map']} seed {r['seed']}: {msg}", flush=True)
-    wall = time.perf_counter() - t0
+    wall = run_jobs(todo, cache, done, args.workers)
     results = [done[j["key"]] for j in jobs]
     summary = summarize(results, list(robots))
     meta = {

@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from graphbounce.detection import DetectionConfig, detect_contacts
-from graphbounce.run import Run
+from graphbounce.run import Contacts, Run
 from graphbounce.sim.scenarios import run_scenario
 
 MATCH_TOL = 0.1  # s between a detected onset and the true onset
@@ -23,14 +23,15 @@ def build_runs(seeds: list[int], drives: list[str], scenarios: list[str]) -> lis
     return [run_scenario(sc, s, drive=d) for sc in scenarios for d in drives for s in seeds]  # type: ignore[arg-type]
 
 
-def match_run(run: Run, config: DetectionConfig) -> dict[str, Any]:
-    """Detect on one run and match to its true contacts (greedy in time, one-to-one, within MATCH_TOL).
+def match_run(run: Run, config: DetectionConfig, contacts: Contacts | None = None) -> dict[str, Any]:
+    """Detect on one run (or take ``contacts``) and match to its true contacts (greedy in time, one-to-one, within MATCH_TOL).
 
     Returns:
         dict with n_true, n_det, n_match, timing errors (s, detected - true), direction errors (deg),
-        and the impact speeds of missed true contacts (m/s).
+        the index of the detection matched to each of them (``idx``), and the impact speeds of
+        missed true contacts (m/s).
     """
-    det = detect_contacts(run.imu, config)
+    det = detect_contacts(run.imu, config) if contacts is None else contacts
     truth = run.meta["contacts"]
     gt = run.ground_truth
     assert gt is not None
@@ -38,6 +39,7 @@ def match_run(run: Run, config: DetectionConfig) -> dict[str, Any]:
     dt_err: list[float] = []
     ang_err: list[float] = []
     missed: list[float] = []
+    idx: list[int] = []
     for c in truth:
         cand = [i for i in range(len(det)) if not used[i] and abs(det.t[i] - c["t"]) <= MATCH_TOL]
         if not cand:
@@ -45,13 +47,14 @@ def match_run(run: Run, config: DetectionConfig) -> dict[str, Any]:
             continue
         i = min(cand, key=lambda j: abs(det.t[j] - c["t"]))
         used[i] = True
+        idx.append(i)
         dt_err.append(float(det.t[i] - c["t"]))
         th = float(np.interp(c["t"], gt.t, np.unwrap(gt.pose[:, 2])))
         co, si = math.cos(th), math.sin(th)
         nb = np.array([co * c["nx"] + si * c["ny"], -si * c["nx"] + co * c["ny"]])  # normal in base_link
         cosang = float(np.clip(nb @ det.direction[i], -1.0, 1.0))
         ang_err.append(math.degrees(math.acos(cosang)))
-    return {"n_true": len(truth), "n_det": len(det), "n_match": int(used.sum()), "dt": dt_err, "ang": ang_err, "missed_speeds": missed}
+    return {"n_true": len(truth), "n_det": len(det), "n_match": int(used.sum()), "dt": dt_err, "ang": ang_err, "idx": idx, "missed_speeds": missed}
 
 
 def evaluate(runs: list[Run], config: DetectionConfig) -> dict[str, Any]:
