@@ -93,6 +93,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--only-base", action="store_true", help="run only the random-K-base runs")
     ap.add_argument("--before", default=None, help="an earlier eval_zoo/eval_variants JSON: its medians as the 'before' columns")
     ap.add_argument("--cache", default="out/zoo-variants-after.jsonl")
+    ap.add_argument("--reuse-version", default=None,
+                    help="also take cached runs of this code version (one whose changes cannot touch the runs, e.g. an edit of eval-only code)")
     ap.add_argument("--json", default=None, help="write the summary JSON here")
     ap.add_argument("--markdown", default=None, help="write the table here")
     args = ap.parse_args(argv)
@@ -110,6 +112,11 @@ def main(argv: list[str] | None = None) -> int:
     version = code_version()
     cache = Path(args.cache)
     done = read_cache(cache)
+    if args.reuse_version:
+        for rec in list(done.values()):
+            k = json.loads(rec["key"])
+            if k[0] == args.reuse_version:
+                done.setdefault(json.dumps([version, *k[1:]], sort_keys=True), rec)
     jobs = [make_job(version, p, r, mname, maps_all[mname], s, methods) for p, r in robots.items() for mname in names
             for s in range(args.first_seed, args.first_seed + args.seeds)]
     todo = [j for j in jobs if j["key"] not in done]
