@@ -60,11 +60,13 @@ def markdown(summary: dict[str, Any], before: dict[str, Any] | None, robots: dic
              meta: dict[str, Any]) -> str:
     """The before/after table per variant: median / worst ratio to dead reckoning per method."""
     cols = []
+    with_base = any(n.endswith("-base") for n in robots)
     for m in methods:
         if before is not None:
             cols.append((f"{m} before", before, m, ""))
         cols.append((f"{m} after", summary, m, ""))
-        cols.append((f"{m} base (variant fields off)", summary, m, "-base"))
+        if with_base:
+            cols.append((f"{m} base (variant fields off)", summary, m, "-base"))
     out = [f"Produced by `{meta['command']}` ({meta['date']}, code version {meta['code_version']}; wall {meta['wall_s'] / 60:.1f} min, "
            f"load average {meta['load']}). Bump tours on {', '.join(meta['maps'])} x {meta['seeds']} seeds per profile; ratio = APE RMSE / "
            "dead-reckoning APE RMSE, median / worst run.", "",
