@@ -19,10 +19,14 @@ import sys
 from typing import Any, Callable, NoReturn, Sequence
 
 from graphbounce import __version__
+from graphbounce.commands.argtypes import int_at_least, port, positive_float
 from graphbounce.errors import EXIT_ERROR, GraphBounceError
 
+_non_negative_int = int_at_least(0, "non-negative")  # seeds
+_positive_int = int_at_least(1, "positive")  # counts
+
 DEFAULT_RADIUS = 0.2  # m
-METHODS = ["odom", "ekf", "pf", "batch", "isam2", "fixed-lag"]
+METHODS = ["odom", "ekf", "pf", "batch", "isam2", "fixed-lag"]  # graphbounce.methods.METHODS, not imported: --help stays instant
 
 
 class _Parser(argparse.ArgumentParser):
@@ -50,34 +54,12 @@ class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
         return text + " (default: %(default)s)"
 
 
-def _int_at_least(minimum: int, what: str) -> Callable[[str], int]:
-    """argparse type: an integer >= ``minimum``, with ``what`` ("non-negative", "positive") in the message."""
+class _StoreGiven(argparse.Action):
+    """``store``, and ``<dest>_given = True`` on the namespace: tells an option the user typed from its default."""
 
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected a {what} integer, got {text!r}") from None
-        if value < minimum:
-            raise argparse.ArgumentTypeError(f"expected a {what} integer, got {value}")
-        return value
-
-    return parse
-
-
-def _positive_float(text: str) -> float:
-    """argparse type: a finite number > 0 (a tolerance or a duration)."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}") from None
-    if not (value > 0.0 and value < float("inf")):
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text}")
-    return value
-
-
-_non_negative_int = _int_at_least(0, "non-negative")  # seeds
-_positive_int = _int_at_least(1, "positive")  # counts
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace, values: Any, option_string: str | None = None) -> None:
+        setattr(namespace, self.dest, values)
+        setattr(namespace, f"{self.dest}_given", True)
 
 
 def _add_map(p: argparse.ArgumentParser, required: bool = True) -> None:
@@ -123,8 +105,9 @@ def _add_topics(p: argparse.ArgumentParser) -> None:
 
 
 def _add_localize_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--method", default="batch", choices=METHODS,
+    p.add_argument("--method", default="batch", choices=METHODS, action=_StoreGiven,
                    help="odom: dead reckoning; ekf / pf: the paper's Collision-EKF / -PF; batch / isam2 / fixed-lag: the GTSAM smoother")
+    p.set_defaults(method_given=False)
     p.add_argument("--pf-state", choices=["position", "pose"], default=None,
                    help="pf only: the paper's position-only state or position + heading (default: filters.pf.state, pose)")
     p.add_argument("--particles", type=_positive_int, default=None, metavar="N",
@@ -195,7 +178,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "each surviving mode (best kept by contact cost); none = the particle filter's tracking trajectory")
     _add_topics(p)
     p.add_argument("--out", metavar="EST.tum", help="write the trajectory as a TUM file (t x y z qx qy qz qw; default: none)")
-    p.add_argument("--max-dt", type=_positive_float, default=0.01, metavar="S", help="ground-truth association tolerance for the APE in s")
+    p.add_argument("--max-dt", type=positive_float, default=0.01, metavar="S", help="ground-truth association tolerance for the APE in s")
     _add_rerun(p)
     _add_json(p)
 
@@ -210,7 +193,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = command("evaluate", "absolute position error of an estimate against a reference (no alignment)")
     p.add_argument("est", metavar="EST.tum", help="estimated trajectory (TUM)")
     p.add_argument("ref", metavar="REF.tum", help="reference trajectory (TUM), e.g. a run's gt.tum")
-    p.add_argument("--max-dt", type=_positive_float, default=0.01, metavar="S", help="timestamp association tolerance in s")
+    p.add_argument("--max-dt", type=positive_float, default=0.01, metavar="S", help="timestamp association tolerance in s")
     _add_json(p)
 
     p = command("batch", "localize many runs in parallel (dask)")
@@ -286,7 +269,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--window-size", default="1600x900", metavar="WxH", help="with --screenshot: window size in points")
     p.add_argument("--summary", action="store_true", help="print the recording's entities and row counts instead of opening it")
     p.add_argument("--web", action="store_true", help="serve the web viewer on http://127.0.0.1:PORT instead of a native window (no display needed)")
-    p.add_argument("--web-port", type=int, default=9090, metavar="PORT", help="with --web: HTTP port")
+    p.add_argument("--web-port", type=port, default=9090, metavar="PORT", help="with --web: HTTP port")
     return parser
 
 
@@ -312,7 +295,14 @@ def _one_line(text: str) -> str:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``graphbounce`` console script; returns the exit code (see the module docstring)."""
     parser = build_parser()
-    args, extra = parser.parse_known_args(argv)
+    try:
+        args, extra = parser.parse_known_args(argv)
+    except SystemExit:  # --help or --version printed (or a usage error on stderr): flush here, where a closed pipe is caught
+        try:
+            sys.stdout.flush()
+        except BrokenPipeError:
+            return _stdout_gone()
+        raise
     if extra:  # reported by the subcommand, so that the message names it and points at its --help
         _subcommands(parser)[args.command].error(f"unrecognized arguments: {' '.join(extra)}")
     module = importlib.import_module(f"graphbounce.commands.{args.command.replace('-', '_')}")
