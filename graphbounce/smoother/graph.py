@@ -86,7 +86,7 @@ class Between:
 class RejectedContact:
     """A contact that did not enter the graph: stamp (s), best hypothesis cost (nan if not searched),
     keyframe (-1 if none), base_link direction (2,), and the reason ("before_odometry",
-    "bad_direction", "no_approach", "gate", "unmatched"), and its own normal sigma (rad; None: ``contact_normal_sigma``)."""
+    "bad_direction", "no_approach", "gate", "unmatched", "outlier": dropped by a rescue's batch solve), and its own normal sigma (rad; None: ``contact_normal_sigma``)."""
 
     t: float
     cost: float
@@ -191,8 +191,15 @@ class KeyframeGraph:
             [(r.k, r.direction, r.normal_sigma) for r in self.contacts_rejected if r.k >= 0]
 
     def keep_contacts(self, active: list[bool]) -> None:
-        """Drop the accepted contacts whose flag in ``active`` (aligned with :meth:`candidate_contacts`) is False."""
-        self.contacts = [r for r, a in zip(self.contacts, active) if a]
+        """Drop the accepted contacts whose flag in ``active`` (aligned with :meth:`candidate_contacts`) is False.
+
+        A dropped contact is recorded as rejected ("outlier", with its keyframe): it is counted with a
+        reason, and a later batch solve re-tests it like a gate-rejected contact."""
+        n = len(self.contacts)
+        dropped = [r for r, a in zip(self.contacts, active[:n]) if not a]
+        self.contacts = [r for r, a in zip(self.contacts, active[:n]) if a]
+        self.contacts_rejected.extend(RejectedContact(r.t, float("nan"), r.k, r.direction.copy(), "outlier", r.normal_sigma)
+                                      for r in dropped)
 
     # --- recording ---------------------------------------------------------------------------------
     def add_keyframe(self, t: float, odom: np.ndarray, init: np.ndarray) -> int:
