@@ -47,8 +47,8 @@ def _zoo_run(profile: int, map_name: str, seed: int):
 
 def test_every_detected_contact_is_used_or_rejected_with_a_reason():
     """random-2 on depot, seed 1 (25 Hz odometry, 3.3x its noise): the online pass's rescue drops
-    the contact at t = 113.5 s as an outlier. It used to vanish ("not used (no reason given)");
-    now it is reported as an outlier and the counts add up."""
+    its fifth contact as an outlier. It used to vanish ("not used (no reason given)"); now it is
+    reported with a reason and the counts add up."""
     from graphbounce.smoother.localize import localize_run
 
     run, esdf = _zoo_run(2, "depot", 1)
@@ -63,8 +63,8 @@ def test_every_detected_contact_is_used_or_rejected_with_a_reason():
 
 def test_noisy_low_rate_robot_covariance_is_consistent():
     """random-2 (omni, 25 Hz odometry, 3.3x the white odometry noise, 0.24 m/s^2 IMU noise) on the
-    room, seeds 0-2: batch's mean position NEES (two degrees of freedom) is inside [0.95, 4.0]
-    (2.68 measured: 1.64, 1.37, 5.04): a covariance 3x too small or 3x too large fails."""
+    room, seeds 0-2: batch's mean position NEES (two degrees of freedom) is inside [0.95, 4.0], a
+    band that a covariance 3x too small or 3x too large misses (docs/zoo-slip.md has the runs)."""
     from graphbounce.smoother.localize import localize_run
 
     nees = []
