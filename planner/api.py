@@ -30,7 +30,7 @@ from planner.cache import Progress
 from planner.roadmap import BOUNCE, Roadmap, RoadmapConfig, build_roadmap
 from planner.outcome import SearchOutcome, empty_outcome
 from planner.query import QueryGraph
-from planner.rawgrid import RawClearance
+from planner.rawgrid import DEFAULT_CONTACT_ZONE
 from planner.search import search_alg1, search_bottleneck, search_pareto, shortest_outcome
 from planner.uncertainty import cov_to_vec, process_var_per_metre, uncertainty, vec_to_cov
 
@@ -73,12 +73,14 @@ class PlannerConfig:
             feasible threshold is at most this much above the search's exact value.
         progress: print progress lines on stderr for calls running longer than 2 s.
         cache: use the roadmap cache (memory and disk, :mod:`planner.cache`).
-        raw_check: check every edge of a returned path (and of the diagnosis's path) exactly on the raw occupancy
-            grid (:mod:`planner.rawgrid`): at least the robot radius from every occupied square, except within
-            ``contact_zone`` of an endpoint at contact, where at least the radius minus one cell. An edge that
-            fails is removed from the query graph and the search runs again, until the path passes. The ESDF edge
-            checks alone cannot promise it: the interpolated field may exceed the true distance to the squares by
-            more than ``edge_clearance``, by an amount that grows with the cell size.
+        raw_check: keep only edges that pass the exact clearance check on the raw occupancy grid
+            (:mod:`planner.rawgrid`): at least the robot radius from every occupied square, except within
+            ``contact_zone`` of an endpoint at contact, where at least the radius minus one cell. The roadmap's edges
+            are filtered once when it is built (cached with it), the start's and goal's edges when they are attached,
+            so the searches see only edges that pass. The ESDF edge checks alone cannot promise it: the interpolated
+            field may exceed the true distance to the squares by more than ``edge_clearance``, by an amount that grows
+            with the cell size. Every returned path is checked again; an edge failing there (not expected: the same
+            test) is removed from the query graph and the search runs again.
         contact_zone: length (m) of the edge ends next to a contact where the raw check allows touching.
     """
 
@@ -100,7 +102,7 @@ class PlannerConfig:
     progress: bool = True
     cache: bool = True
     raw_check: bool = True
-    contact_zone: float = 0.35
+    contact_zone: float = DEFAULT_CONTACT_ZONE
 
     def __post_init__(self) -> None:
         checks.instance(self, "roadmap", RoadmapConfig)
@@ -253,14 +255,15 @@ class BouncePlanner:
         self.config = config or PlannerConfig()
         self.config.validate()
         self.esdf = esdf
-        if roadmap is not None and (roadmap.esdf is not esdf or roadmap.config != self.config.roadmap):
-            raise ConfigError("BouncePlanner: the given roadmap was built on another ESDF or with another RoadmapConfig")
-        self.roadmap = roadmap or build_roadmap(esdf, self.config.roadmap, cache=self.config.cache)
+        zone = self.config.contact_zone if self.config.raw_check else None
+        if roadmap is not None and (roadmap.esdf is not esdf or roadmap.config != self.config.roadmap or roadmap.contact_zone != zone):
+            raise ConfigError("BouncePlanner: the given roadmap was built on another ESDF, with another RoadmapConfig or another "
+                              f"raw-grid contact zone (roadmap {roadmap.contact_zone}, planner {zone})")
+        self.roadmap = roadmap or build_roadmap(esdf, self.config.roadmap, cache=self.config.cache, contact_zone=zone)
         q = np.asarray(self.config.noise.position_cov(1.0, 1.0 / self.config.speed), dtype=float)
         if q.shape != (2, 2) or not np.allclose(q, q[0, 0] * np.eye(2), rtol=1e-12, atol=0.0):
             raise ConfigError(f"BouncePlanner: the odometry position noise must be isotropic (a multiple of I), got {q.tolist()} per metre")
         self.q_per_m = process_var_per_metre(self.config.noise, self.config.speed)
-        self._raw = RawClearance(esdf.map) if self.config.raw_check else None
 
     def query_graph(self, start: FloatArray, goal: FloatArray) -> QueryGraph:
         """The roadmap with ``start``/``goal`` attached (raises QueryError on non-finite points)."""
@@ -414,13 +417,13 @@ class BouncePlanner:
         ``raw_check`` is off. Endpoints at contact: bounce samples, and a start or goal whose ESDF is below the
         edge clearance (its cone base)."""
         cfg = self.config
-        if self._raw is None:
+        if not cfg.raw_check:
             return []
         clear = cfg.roadmap.edge_clearance
         contact = graph.is_bounce.copy()
         contact[graph.start] |= graph.start_base < clear
         contact[graph.goal] |= graph.goal_base < clear
-        ok = self._raw.path_clear(graph.points[nodes], contact[nodes], self.esdf.robot_radius, cfg.contact_zone)
+        ok = self.roadmap.raw_clearance().path_clear(graph.points[nodes], contact[nodes], self.esdf.robot_radius, cfg.contact_zone)
         return [(u, v) for u, v, good in zip(nodes[:-1], nodes[1:], ok) if not good]
 
     def _drop(self, graph: QueryGraph, edges: list[tuple[int, int]]) -> None:

@@ -1,9 +1,10 @@
 """Roadmap cache (in memory and on disk) and the stderr progress reporter of long planner calls.
 
-A roadmap depends only on the ESDF (values and normals on the map grid, the robot radius) and the
-:class:`~planner.roadmap.RoadmapConfig`. Its key is a BLAKE2b digest of the map's occupancy grid,
-resolution and origin, the robot radius, the ESDF values and normals, every roadmap parameter and
-the cache format version, so a changed map, radius or parameter never hits a stale entry.
+A roadmap depends only on the ESDF (values and normals on the map grid, the robot radius), the
+:class:`~planner.roadmap.RoadmapConfig` and the raw-grid contact zone of its edge filter. Its key is a BLAKE2b digest
+of the map's occupancy grid, resolution and origin, the robot radius, the ESDF values and normals, every roadmap
+parameter, the contact zone, the cache format version and the source of the modules that build it, so a changed map,
+radius, parameter or code never hits a stale entry.
 
 Disk location: ``$GRAPHBOUNCE_CACHE_DIR`` if set, else ``$XDG_CACHE_HOME/graphbounce``, else
 ``~/.cache/graphbounce``; one ``roadmap-<key>.npz`` per entry, written atomically (temporary file
@@ -31,7 +32,7 @@ from typing import Any, TextIO
 
 import numpy as np
 
-FORMAT_VERSION = 2  # 2: forward CSR rows sorted by edge length
+FORMAT_VERSION = 3  # 2: forward CSR rows sorted by edge length; 3: edges filtered by the raw-grid clearance
 _MEMORY: "OrderedDict[str, dict[str, Any]]" = OrderedDict()
 _MEMORY_MAX = 8
 _KEYS: "weakref.WeakKeyDictionary[Any, dict[Any, str]]" = weakref.WeakKeyDictionary()
@@ -85,8 +86,9 @@ def cache_dir() -> Path | None:
     return base / "graphbounce"
 
 
-def roadmap_key(esdf: Any, config: Any) -> str:
-    """Content key (hex) of the roadmap of ``esdf`` with ``config`` (see the module docstring).
+def roadmap_key(esdf: Any, config: Any, contact_zone: float | None = None) -> str:
+    """Content key (hex) of the roadmap of ``esdf`` with ``config`` and the raw-grid ``contact_zone`` (m; None: no raw-grid
+    filter) (see the module docstring).
 
     Memoised per ESDF object (the arrays of an ESDF are not modified after it is built).
     """
@@ -94,9 +96,9 @@ def roadmap_key(esdf: Any, config: Any) -> str:
         memo = _KEYS.setdefault(esdf, {})
     except TypeError:  # not weak-referenceable
         memo = {}
-    hit = memo.get(config)
+    hit = memo.get((config, contact_zone))
     if hit is None:
-        hit = memo[config] = _content_key(esdf, config)
+        hit = memo[(config, contact_zone)] = _content_key(esdf, config, contact_zone)
     return hit
 
 
@@ -107,7 +109,7 @@ def code_version() -> str:
     if _CODE_VERSION is None:
         h = hashlib.blake2b(digest_size=12)
         here = Path(__file__).resolve().parent
-        for name in ("cache.py", "roadmap.py", "freespace.py", "collision.py", "spanner.py"):
+        for name in ("cache.py", "roadmap.py", "freespace.py", "collision.py", "spanner.py", "rawgrid.py"):
             h.update((here / name).read_bytes())
         _CODE_VERSION = h.hexdigest()
     return _CODE_VERSION
@@ -116,14 +118,14 @@ def code_version() -> str:
 _CODE_VERSION: str | None = None
 
 
-def _content_key(esdf: Any, config: Any) -> str:
+def _content_key(esdf: Any, config: Any, contact_zone: float | None) -> str:
     h = hashlib.blake2b(digest_size=20)
     h.update(code_version().encode())
     m = esdf.map
     grid = np.ascontiguousarray(m.grid)
     h.update(json.dumps({"v": FORMAT_VERSION, "res": float(m.resolution), "origin": [float(x) for x in m.origin],
                          "shape": list(grid.shape), "dtype": str(grid.dtype), "radius": float(esdf.robot_radius),
-                         "config": asdict(config)}, sort_keys=True).encode())
+                         "config": asdict(config), "contact_zone": contact_zone}, sort_keys=True).encode())
     h.update(grid.tobytes())
     h.update(np.ascontiguousarray(esdf.values, dtype=float).tobytes())
     h.update(np.ascontiguousarray(esdf.normals, dtype=float).tobytes())
@@ -163,6 +165,7 @@ def load(key: str) -> dict[str, Any] | None:
         _check(d)
         d["build_time_s"] = float(meta.get("build_time_s", 0.0))
         d["edges_checked"] = int(meta.get("edges_checked", 0))
+        d["edges_raw_failed"] = int(meta.get("edges_raw_failed", 0))
     except Exception as exc:  # unreadable, truncated or tampered: rebuild
         warnings.warn(f"roadmap cache {path} is unreadable ({type(exc).__name__}: {exc}); rebuilding it", RuntimeWarning, stacklevel=3)
         return None
@@ -191,7 +194,7 @@ def store(key: str, d: dict[str, Any]) -> Path | None:
         try:
             with os.fdopen(fd, "wb") as f:
                 meta = {"key": key, "version": FORMAT_VERSION, "build_time_s": float(d.get("build_time_s", 0.0)),
-                        "edges_checked": int(d.get("edges_checked", 0))}
+                        "edges_checked": int(d.get("edges_checked", 0)), "edges_raw_failed": int(d.get("edges_raw_failed", 0))}
                 np.savez(f, meta=np.array(json.dumps(meta)), **{k: d[k] for k in _ARRAYS})
             os.replace(tmp, path)
         except BaseException:

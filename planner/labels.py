@@ -144,7 +144,8 @@ _MIN_BATCH = 64
 
 
 def label_search(graph, start_cov, threshold, q_per_m, contact_sigma, max_labels, mode, use_heuristic, cov_tol, key_tol, rel_tol,
-                  band: float = 0.0, progress: Progress | None = None, bucket: float = 1.0e-3, directed: bool = True) -> SearchOutcome:
+                  band: float = 0.0, progress: Progress | None = None, bucket: float = 1.0e-3, directed: bool = True,
+                  bound: bool = False) -> SearchOutcome:
     """Batched label-setting search (see :func:`search_pareto` and :func:`search_bottleneck`).
 
     ``mode == "length"``: A* on length under ``threshold``; ``mode == "bottleneck"``: min-max
@@ -199,13 +200,17 @@ def label_search(graph, start_cov, threshold, q_per_m, contact_sigma, max_labels
     thr = float(threshold)
     bk = bucket  # bucket width (m) of the bottleneck search
 
+    mdb = md if bound else np.zeros(M)  # bottleneck search: lower bound on the distance to drive before any update
+
     def next_prio(ids: np.ndarray) -> np.ndarray:
-        # bottleneck priority of a label: max(its bottleneck, uncertainty at the end of its next edge)
+        # bottleneck priority of a label: max(its key, uncertainty at the end of its next edge); the key is
+        # max(bottleneck, sqrt(lmax + q md)), a lower bound on the bottleneck of every continuation to the goal
         nx = lab.nxt[ids]
-        has = nx < row_end[lab.node[ids]]
+        nd = lab.node[ids]
+        has = nx < row_end[nd]
         L = lengths[np.minimum(nx, max(lengths.size - 1, 0))] if lengths.size else np.zeros(ids.size)
-        p = np.maximum(lab.bn[ids], np.sqrt(np.maximum(lab.lm[ids] + q_per_m * L, 0.0)))
-        return np.where(lab.node[ids] == goal, lab.bn[ids], np.where(has, p, np.inf))
+        p = np.maximum(lab.bn[ids], np.sqrt(np.maximum(lab.lm[ids] + q_per_m * np.maximum(L, mdb[nd]), 0.0)))
+        return np.where(nd == goal, lab.bn[ids], np.where(has, p, np.inf))
 
     def push(ids: np.ndarray) -> None:
         if stream:
@@ -297,7 +302,7 @@ def label_search(graph, start_cov, threshold, q_per_m, contact_sigma, max_labels
                 nb, L, pre, post, u_pre, par, lmp = nb[idx], L[idx], pre[idx], post[idx], u_pre[idx], par[idx], lmp[idx]
         gn = lab.g[par] + L
         bnn = np.maximum(lab.bn[par], u_pre)
-        key = bnn if stream else gn
+        key = np.maximum(bnn, np.sqrt(np.maximum(lmp + q_per_m * mdb[nb], 0.0))) if stream else gn
         # epsilon-dominance by the labels already at the node (trace pre-filter: P' <= cP implies tr P' <= c tr P)
         SI = slot_id[nb]  # (C, K) gathered once, carried through the filters below
         ST = slot_tr[nb]

@@ -111,8 +111,10 @@ class QueryGraph:
         side.hits += 1
         si, sl = rm.edges_from_point(self.start_xy, self.start_base, None)
         d_sg = float(np.hypot(*(self.goal_xy - self.start_xy)))
+        clear = rm.config.edge_clearance
         direct = d_sg <= rm.config.search_range and bool(
             rm.segments_free(self.start_xy, self.goal_xy[None], self.start_base, np.array([self.goal_base]))[0]
+            and rm.raw_clear(self.start_xy, self.goal_xy[None], self.start_base < clear, np.array([self.goal_base < clear]))[0]
         ) if d_sg > 1e-9 else True
         if direct:
             si = np.append(si, self.goal)

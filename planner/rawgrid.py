@@ -5,17 +5,21 @@ whose zero level is a smoothed sub-cell fit of the obstacle boundary. Near a sta
 protruding pixel corner the interpolated field can exceed the true distance to the occupied cell
 squares by more than ``edge_clearance`` (it grows with the cell size), so an edge accepted on the
 field may pass closer than the robot radius to an occupied square. :class:`RawClearance` decides
-exactly, on the raw grid, whether every point of a path's edges keeps a required distance from every
-occupied square (cells beyond the map edge count as occupied), :meth:`RawClearance.path_clear`:
+exactly, on the raw grid, whether every point of a segment keeps a required distance from every
+occupied square (cells beyond the map edge count as occupied), :meth:`RawClearance.segments_clear`
+(used for every roadmap, start and goal edge when the roadmap is built or a query attached) and
+:meth:`RawClearance.path_clear` (a returned path, checked again):
 
-* the distance to the squares is 1-Lipschitz: samples one cell apart get the exact distance, and an
-  interval between two of them is certified by the bound ``(d0 + d1 - l) / 2``; uncertified
-  intervals are sampled every ``step`` and each sample must keep the requirement plus half a step;
-* a sample's distance is bounded below by the Euclidean distance transform of the occupied cell
-  centres at its cell minus ``sqrt(2)`` cells (the point's offset from its cell centre and a
-  square's nearest point's offset from its centre); where that does not settle it, the exact
-  distance comes from a kd-tree of the occupied cells with a free 4-neighbour (the nearest point of
-  the squares to a free point lies on one of them; a point in an occupied square is at distance 0).
+* the distance to the squares is 1-Lipschitz: an interval between two samples with distances (or
+  lower bounds) ``d0``, ``d1`` is certified by ``(d0 + d1 - l) / 2``; groups of 8 one-cell intervals
+  first, then the one-cell intervals of the groups not certified, then fine samples every ``step``
+  in the intervals still not certified, each of which must keep the requirement plus half a step;
+* a point's distance is bounded below by the exact distances at the four corners of its cell minus
+  its distance to them: the nearest point of the squares to a lattice point is itself a lattice
+  point, so the corner distances are one Euclidean distance transform of the occupied squares'
+  corners; where the bound does not settle a fine sample, the exact distance comes from a kd-tree
+  of the occupied cells with a free 4-neighbour (the nearest point of the squares to a free point
+  lies on one of them; a point in an occupied square is at distance 0).
 
 Grid coordinates are used throughout, so a rotated map origin is handled.
 """
@@ -31,6 +35,8 @@ from graphbounce.core.types import FloatArray
 
 _HALF_DIAG = 0.5 * math.sqrt(2.0)
 _K = 16  # occupied centres fetched per sample (more are looked up when a farther one could hold a nearer square)
+_GROUP = 8  # unit intervals per group of the first (distance-transform) certification level
+DEFAULT_CONTACT_ZONE = 0.35  # m: edge ends next to a contact where touching is allowed (PlannerConfig.contact_zone)
 
 
 class RawClearance:
@@ -50,7 +56,16 @@ class RawClearance:
         self.step = float(step_cells) * self.res
         obs = np.pad(occ.obstacle_mask(), 1, constant_values=True)  # a ring of "outside" cells
         self._obs = obs
-        self._edt = ndimage.distance_transform_edt(~obs)  # cells, to the nearest occupied centre
+        # the exact distance (cells) from every cell corner to the occupied squares: the nearest point of a square to a
+        # lattice point is a lattice point of that square, so it is the distance transform of the corners of occupied
+        # squares (corner (I, J) at grid (J - 1, I - 1))
+        h, w = obs.shape
+        oc = np.zeros((h + 1, w + 1), dtype=bool)
+        oc[:-1, :-1] |= obs
+        oc[:-1, 1:] |= obs
+        oc[1:, :-1] |= obs
+        oc[1:, 1:] |= obs
+        self._corner = ndimage.distance_transform_edt(~oc)
         # the nearest point of the occupied squares to a free point lies on a square with a free 4-neighbour
         free = ~obs
         edge = np.zeros_like(obs)
@@ -67,7 +82,7 @@ class RawClearance:
 
     def _cells(self, uv: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Padded-grid (row, col) of grid points (M, 2) and whether they lie on the map."""
-        h, w = self._edt.shape
+        h, w = self._obs.shape
         on_map = (uv[:, 0] >= 0.0) & (uv[:, 0] <= w - 2.0) & (uv[:, 1] >= 0.0) & (uv[:, 1] <= h - 2.0)
         col = np.clip(np.floor(uv[:, 0]).astype(np.int64) + 1, 0, w - 1)
         row = np.clip(np.floor(uv[:, 1]).astype(np.int64) + 1, 0, h - 1)
@@ -77,7 +92,13 @@ class RawClearance:
         """(M,) distance (cells) of grid points to the occupied squares where it is below ``cap`` (cells); a lower
         bound of it, at least ``cap``, elsewhere; 0 off the map."""
         row, col, on_map = self._cells(uv)
-        d = np.maximum(self._edt[row, col] - math.sqrt(2.0), 0.0)  # point-to-centre <= sqrt(2)/2, square-to-centre too
+        # 1-Lipschitz lower bound from the exact distances at the four corners of the point's cell
+        fu = uv[:, 0] - (col - 1)
+        fv = uv[:, 1] - (row - 1)
+        c = self._corner
+        d = np.maximum.reduce([c[row, col] - np.hypot(fu, fv), c[row, col + 1] - np.hypot(1.0 - fu, fv),
+                               c[row + 1, col] - np.hypot(fu, 1.0 - fv), c[row + 1, col + 1] - np.hypot(1.0 - fu, 1.0 - fv)])
+        d = np.maximum(d, 0.0)
         d[~on_map | self._obs[row, col]] = 0.0
         todo = np.nonzero(on_map & ~self._obs[row, col] & (d < cap))[0]
         if todo.size == 0:
@@ -107,53 +128,94 @@ class RawClearance:
         return self._distance_cells(uv, np.full(len(uv), np.inf)) * self.res
 
     def path_clear(self, pts: FloatArray, contact: np.ndarray, radius: float, contact_zone: float) -> np.ndarray:
-        """(K - 1,) bool per edge of the polyline ``pts`` (K, 2) (map frame, m): the edge keeps ``radius`` (m) from
-        every occupied square, except within ``contact_zone`` (m) of an endpoint at contact (``contact`` (K,)),
-        where it keeps ``radius - resolution`` (it touches the obstacle there, penetrating by less than a cell).
-
-        Exact up to the sampling step: samples every cell get the exact distance; an interval between two samples
-        with distances ``d0``, ``d1`` (spacing ``l``) is certified when ``(d0 + d1 - l) / 2`` (the 1-Lipschitz lower
-        bound) reaches the requirement; the others are sampled every ``step`` and each sample must keep the
-        requirement plus half a step (certifying the half steps beside it).
-        """
+        """(K - 1,) bool per edge of the polyline ``pts`` (K, 2) (map frame, m): :meth:`segments_clear` of its edges,
+        ``contact`` (K,) marking the points at contact."""
         P = np.asarray(pts, dtype=float).reshape(-1, 2)
-        contact = np.asarray(contact, dtype=bool)
-        E = len(P) - 1
-        if E <= 0:
+        c = np.asarray(contact, dtype=bool)
+        if len(P) < 2:
             return np.ones(0, dtype=bool)
-        a, b = P[:-1], P[1:]
-        L = np.hypot(*(b - a).T)
-        res = self.res
-        n = np.maximum(np.ceil(L / res).astype(np.int64), 1)  # coarse intervals per edge (<= 1 cell)
-        cnt = n + 1
-        seg = np.repeat(np.arange(E), cnt)
-        off = np.concatenate([[0], np.cumsum(cnt)[:-1]])
-        t = (np.arange(seg.size) - off[seg]) / n[seg]
-        d = self._distance_cells(self._grid(a[seg] + t[:, None] * (b - a)[seg]), np.full(seg.size, (radius + res) / res + 1.0))
-        # intervals (every coarse sample but each edge's last starts one)
-        start = np.ones(seg.size, dtype=bool)
-        start[off + n] = False
-        iv = np.nonzero(start)[0]
-        sv = seg[iv]
-        s0, s1 = t[iv] * L[sv], t[iv + 1] * L[sv]
-        in_zone = (contact[:-1][sv] & (s1 <= contact_zone)) | (contact[1:][sv] & (s0 >= L[sv] - contact_zone))
-        need = (radius - np.where(in_zone, res, 0.0)) / res  # cells
-        ell = (s1 - s0) / res
+        return self.segments_clear(P[:-1], P[1:], c[:-1], c[1:], radius, contact_zone)
+
+    def segments_clear(self, a: FloatArray, b: FloatArray, contact_a: np.ndarray, contact_b: np.ndarray, radius: float,
+                       contact_zone: float) -> np.ndarray:
+        """(E,) bool per segment ``a[k] -> b[k]`` ((E, 2) each, map frame, m): it keeps ``radius`` (m) from every occupied
+        square, except within ``contact_zone`` (m) of an end at contact (``contact_a``, ``contact_b`` (E,)), where it keeps
+        ``radius - resolution`` (it touches the obstacle there, penetrating by less than a cell). Symmetric in the ends.
+
+        Exact up to the sampling step. Each segment is cut into ``n = ceil(L / resolution)`` equal intervals; groups of
+        ``_GROUP`` of them are first certified by the lower bound of the distance from the Euclidean distance transform
+        at their ends (no kd-tree), the 1-Lipschitz bound ``(d0 + d1 - l) / 2`` reaching the group's requirement (the
+        larger one where the group straddles a contact zone's edge); the intervals of the other groups get exact
+        distances at their ends and the same bound; those still uncertified are sampled every ``step`` and each sample
+        must keep the requirement plus half a step (certifying the half steps beside it).
+        """
+        a = np.asarray(a, dtype=float).reshape(-1, 2)
+        b = np.asarray(b, dtype=float).reshape(-1, 2)
+        ca = np.asarray(contact_a, dtype=bool).reshape(-1)
+        cb = np.asarray(contact_b, dtype=bool).reshape(-1)
+        E = len(a)
         ok = np.ones(E, dtype=bool)
-        weak = np.nonzero(0.5 * (d[iv] + d[iv + 1] - ell) < need)[0]
-        if weak.size == 0:
+        if E == 0:
             return ok
-        # fine samples in the uncertified intervals (both ends included)
-        m = np.maximum(np.ceil(ell[weak] / (self.step / res)).astype(np.int64), 1)
-        fseg = np.repeat(np.arange(weak.size), m + 1)
+        res = self.res
+        ab = b - a
+        L = np.hypot(ab[:, 0], ab[:, 1])
+        n = np.maximum(np.ceil(L / res).astype(np.int64), 1)  # intervals per segment (<= 1 cell)
+
+        def need_of(e: np.ndarray, s0: np.ndarray, s1: np.ndarray) -> np.ndarray:
+            # requirement (cells) of the pieces [s0, s1] (m along segment e): inside a contact zone radius - res
+            in_zone = (ca[e] & (s1 <= contact_zone)) | (cb[e] & (s0 >= L[e] - contact_zone))
+            return (radius - np.where(in_zone, res, 0.0)) / res
+
+        def split(e: np.ndarray, k0: np.ndarray, k1: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+            # the unit intervals k0..k1 - 1 of segments e: (segment, index of the interval's start, point offsets)
+            m = k1 - k0
+            seg = np.repeat(np.arange(e.size), m + 1)
+            off = np.concatenate([[0], np.cumsum(m + 1)[:-1]])
+            k = k0[seg] + np.arange(seg.size) - off[seg]
+            return seg, k, off
+
+        # level 1: groups of _GROUP intervals, EDT lower bound at their ends
+        ng = -(-n // _GROUP)
+        seg, g, goff = split(np.arange(E), np.zeros(E, dtype=np.int64), ng)
+        kk = np.minimum(g * _GROUP, n[seg])
+        t = kk / n[seg]
+        lb = self._distance_cells(self._grid(a[seg] + t[:, None] * ab[seg]), np.zeros(seg.size))
+        first = np.ones(seg.size, dtype=bool)
+        first[goff + ng] = False
+        iv = np.nonzero(first)[0]
+        e1 = seg[iv]
+        s0, s1 = t[iv] * L[e1], t[iv + 1] * L[e1]
+        weak = 0.5 * (lb[iv] + lb[iv + 1] - (s1 - s0) / res) < need_of(e1, s0, s1)
+        if not weak.any():
+            return ok
+        # level 2: the unit intervals of the uncertified groups, exact distances (capped) at their ends
+        w = iv[weak]
+        e2 = seg[w]
+        seg2, k2, off2 = split(e2, kk[w], kk[w + 1])
+        ee = e2[seg2]
+        t2 = k2 / n[ee]
+        d = self._distance_cells(self._grid(a[ee] + t2[:, None] * ab[ee]), np.zeros(seg2.size))
+        first = np.ones(seg2.size, dtype=bool)
+        first[off2 + (kk[w + 1] - kk[w])] = False
+        iv2 = np.nonzero(first)[0]
+        sv = ee[iv2]
+        s0, s1 = t2[iv2] * L[sv], t2[iv2 + 1] * L[sv]
+        need = need_of(sv, s0, s1)
+        ell = (s1 - s0) / res
+        weak2 = np.nonzero(0.5 * (d[iv2] + d[iv2 + 1] - ell) < need)[0]
+        if weak2.size == 0:
+            return ok
+        # level 3: fine samples in the intervals still uncertified (both ends included)
+        s0, s1, need, ell, sv = s0[weak2], s1[weak2], need[weak2], ell[weak2], sv[weak2]
+        m = np.maximum(np.ceil(ell / (self.step / res)).astype(np.int64), 1)
+        fseg = np.repeat(np.arange(m.size), m + 1)
         foff = np.concatenate([[0], np.cumsum(m + 1)[:-1]])
         ft = (np.arange(fseg.size) - foff[fseg]) / m[fseg]
-        w = weak[fseg]
-        sf = s0[w] + ft * (s1[w] - s0[w])
-        e = sv[w]
-        pf = a[e] + (sf / np.maximum(L[e], 1e-12))[:, None] * (b - a)[e]
-        fneed = need[w] + 0.5 * ell[w] / m[fseg]
+        sf = s0[fseg] + ft * (s1[fseg] - s0[fseg])
+        e = sv[fseg]
+        pf = a[e] + (sf / np.maximum(L[e], 1e-12))[:, None] * ab[e]
+        fneed = need[fseg] + 0.5 * ell[fseg] / m[fseg]
         df = self._distance_cells(self._grid(pf), fneed)
-        bad = e[df < fneed]
-        ok[bad] = False
+        ok[e[df < fneed]] = False
         return ok

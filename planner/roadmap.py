@@ -32,6 +32,7 @@ from graphbounce.errors import ConfigError
 from planner.cache import Progress
 from planner.collision import BOUNCE, FREE, EdgeChecks
 from planner.freespace import bounce_samples, free_samples
+from planner.rawgrid import DEFAULT_CONTACT_ZONE, RawClearance
 from planner.spanner import spanner_keep
 
 if TYPE_CHECKING:
@@ -131,13 +132,16 @@ class Roadmap(EdgeChecks):
     kinds: np.ndarray
     build_time_s: float = 0.0
     edges: tuple | None = field(default=None, repr=False)
+    contact_zone: float | None = DEFAULT_CONTACT_ZONE
     tree: cKDTree = field(init=False, repr=False)
     lipschitz: float = field(init=False)
     edges_checked: int = field(init=False, default=0)
     edges_full: int = field(init=False, default=0)
+    edges_raw_failed: int = field(init=False, default=0)
     cache_status: str = field(init=False, default="built")
     goal_sides: OrderedDict = field(init=False, repr=False, default_factory=OrderedDict)
     _next_bounce: np.ndarray | None = field(init=False, repr=False, default=None)
+    _raw: RawClearance | None = field(init=False, repr=False, default=None)
 
     def __post_init__(self) -> None:
         # scipy.spatial imported where used: importing the planner (the params file's planner
@@ -153,6 +157,7 @@ class Roadmap(EdgeChecks):
             for k in ("indptr", "indices", "lengths", "rindptr", "rindices", "rlengths"):
                 setattr(self, k, np.ascontiguousarray(self.edges[k]))
             self.edges_checked = int(self.edges.get("edges_checked", 0))
+            self.edges_raw_failed = int(self.edges.get("edges_raw_failed", 0))
         else:
             src, dst, ln = self.edges
             self._set_edges(np.asarray(src, np.int64), np.asarray(dst, np.int64), np.asarray(ln, float))
@@ -221,6 +226,15 @@ class Roadmap(EdgeChecks):
             if progress is not None:
                 progress.update(f"roadmap edges: {min(c0 + chunk, todo.size)}/{todo.size} segments checked")
         self.edges_checked = int(todo.size)
+        if self.contact_zone is not None:  # the exact raw-grid clearance of what the field check passed (symmetric)
+            rc = self.raw_clearance()
+            todo = np.nonzero(free)[0]
+            for c0 in range(0, todo.size, chunk):
+                t = todo[c0:c0 + chunk]
+                free[t] = rc.segments_clear(pi[t], pj[t], bi[t], bj[t], self.esdf.robot_radius, self.contact_zone)
+                if progress is not None:
+                    progress.update(f"roadmap edges: {min(c0 + chunk, todo.size)}/{todo.size} raw-grid clearances checked")
+            self.edges_raw_failed = int(todo.size - np.count_nonzero(free[todo]))
         fij = ij & free
         fji = ji & free
         src = np.concatenate([i[fij], j[fji]])
@@ -233,6 +247,23 @@ class Roadmap(EdgeChecks):
             src = np.repeat(np.arange(n, dtype=np.int64), np.diff(self.indptr))
             self._set_edges(src[keep], self.indices[keep], self.lengths[keep])
 
+
+    def raw_clearance(self) -> RawClearance:
+        """The exact raw-grid distances of this map (:class:`~planner.rawgrid.RawClearance`), made on first use."""
+        if self._raw is None:
+            self._raw = RawClearance(self.esdf.map)
+        return self._raw
+
+    def raw_clear(self, p: np.ndarray, q: np.ndarray, p_contact: bool, q_contact: np.ndarray) -> np.ndarray:
+        """(K,) bool: the segments from the point ``p`` (2,) to the points ``q`` (K, 2) (map frame, m) pass the raw-grid
+        clearance with this roadmap's ``contact_zone`` (all True when it is None); ``p_contact``, ``q_contact`` (K,)
+        mark the ends at contact (:meth:`~planner.rawgrid.RawClearance.segments_clear`)."""
+        q = np.asarray(q, dtype=float).reshape(-1, 2)
+        if self.contact_zone is None or len(q) == 0:
+            return np.ones(len(q), dtype=bool)
+        a = np.broadcast_to(np.asarray(p, dtype=float).reshape(1, 2), q.shape)
+        return self.raw_clearance().segments_clear(a, q, np.full(len(q), bool(p_contact)), np.asarray(q_contact, dtype=bool),
+                                                   self.esdf.robot_radius, self.contact_zone)
 
     def next_bounce_distance(self) -> np.ndarray:
         """(N,) shortest roadmap distance (m) from every sample, along at least one edge, to a bounce sample
@@ -293,6 +324,7 @@ class Roadmap(EdgeChecks):
         cand = cand[ok]
         f = self.segments_free(p, self.points[cand], base, self.base_of(cand))
         nb = cand[f]
+        nb = nb[self.raw_clear(p, self.points[nb], base < self.config.edge_clearance, self.kinds[nb] == BOUNCE)]
         return nb, np.hypot(*(self.points[nb] - p).T) if nb.size else np.zeros(0)
 
     def edges_to_point(self, q: FloatArray, base: float) -> tuple[np.ndarray, np.ndarray]:
@@ -310,18 +342,23 @@ class Roadmap(EdgeChecks):
         cand = cand[ok]
         f = self.segments_free(q, self.points[cand], base, self.base_of(cand))  # symmetric check
         nb = cand[f]
+        nb = nb[self.raw_clear(q, self.points[nb], base < self.config.edge_clearance, self.kinds[nb] == BOUNCE)]  # symmetric too
         return nb, np.hypot(*(self.points[nb] - q).T) if nb.size else np.zeros(0)
 
 
 
-def build_roadmap(esdf: ESDF, config: RoadmapConfig | None = None, cache: bool = True) -> Roadmap:
+def build_roadmap(esdf: ESDF, config: RoadmapConfig | None = None, cache: bool = True,
+                  contact_zone: float | None = DEFAULT_CONTACT_ZONE) -> Roadmap:
     """Sample the roadmap of one map (Sec. IV-A) and check all its edges, or load it from the cache.
 
     Args:
         esdf: the map's ESDF (robot radius included).
         config: sampling/pruning parameters.
         cache: use the roadmap cache of :mod:`planner.cache` (memory, then disk; keyed by the map
-            content, robot radius and ``config``); False always builds (and stores nothing).
+            content, robot radius, ``config`` and ``contact_zone``); False always builds (and stores nothing).
+        contact_zone: keep only edges (roadmap, start and goal edges) that pass the exact raw-grid clearance
+            (:meth:`~planner.rawgrid.RawClearance.segments_clear`) with this contact zone (m); None: the ESDF
+            field checks alone.
 
     Returns:
         The :class:`Roadmap` (bounce samples first, then free samples); ``cache_status`` is
@@ -334,10 +371,13 @@ def build_roadmap(esdf: ESDF, config: RoadmapConfig | None = None, cache: bool =
     cfg = config or RoadmapConfig()
     cfg.validate()
     t0 = time.perf_counter()
-    key = _cache.roadmap_key(esdf, cfg) if cache else None
+    zone = None if contact_zone is None else float(contact_zone)
+    if zone is not None and not (math.isfinite(zone) and zone >= 0):
+        raise ConfigError(f"build_roadmap: contact_zone must be >= 0 m or None, got {contact_zone}")
+    key = _cache.roadmap_key(esdf, cfg, zone) if cache else None
     hit = _cache.load(key) if key else None
     if hit is not None:
-        rm = Roadmap(esdf=esdf, config=cfg, points=hit["points"], normals=hit["normals"], kinds=hit["kinds"], edges=hit)
+        rm = Roadmap(esdf=esdf, config=cfg, points=hit["points"], normals=hit["normals"], kinds=hit["kinds"], edges=hit, contact_zone=zone)
         rm.cache_status = hit["cache_status"]
         rm.build_time_s = time.perf_counter() - t0
         return rm
@@ -346,12 +386,13 @@ def build_roadmap(esdf: ESDF, config: RoadmapConfig | None = None, cache: bool =
     pts = np.concatenate([bp, fp]) if len(fp) else bp
     normals = np.concatenate([bn, np.zeros_like(fp)]) if len(fp) else bn
     kinds = np.concatenate([np.full(len(bp), BOUNCE, np.int8), np.full(len(fp), FREE, np.int8)])
-    rm = Roadmap(esdf=esdf, config=cfg, points=pts, normals=normals, kinds=kinds)
+    rm = Roadmap(esdf=esdf, config=cfg, points=pts, normals=normals, kinds=kinds, contact_zone=zone)
     rm.build_time_s = time.perf_counter() - t0
     if key:
         _cache.store(key, {"points": rm.points, "normals": rm.normals, "kinds": rm.kinds, "indptr": rm.indptr, "indices": rm.indices,
                            "lengths": rm.lengths, "rindptr": rm.rindptr, "rindices": rm.rindices, "rlengths": rm.rlengths,
-                           "build_time_s": rm.build_time_s, "edges_checked": rm.edges_checked})
+                           "build_time_s": rm.build_time_s, "edges_checked": rm.edges_checked,
+                           "edges_raw_failed": rm.edges_raw_failed})
     return rm
 
 

@@ -16,6 +16,7 @@ from graphbounce.core.esdf import build_esdf
 from graphbounce.core.maps import load_map
 from graphbounce.core.noise import OdometryNoise
 from graphbounce.core.worlds import box_room, corridor, random_cluttered
+from graphbounce.errors import ConfigError
 from planner import BouncePlanner, PlannerConfig
 from planner.roadmap import free_pair
 from planner.search import search_alg1, search_pareto
@@ -316,10 +317,12 @@ def test_every_returned_edge_is_collision_free_on_a_fine_grid(fig7_case) -> None
     _assert_plan_edges_valid(occ, esdf, bp, res)
 
 
-def test_raw_grid_check_repairs_edges_the_field_check_lets_too_close_on_a_coarse_grid() -> None:
+def test_raw_grid_check_removes_edges_the_field_check_lets_too_close_on_a_coarse_grid() -> None:
     """At 0.2 m cells the interpolated ESDF exceeds the distance to the occupied squares by more than the 0.05 m edge
     clearance near pixel corners: the field check alone returns a shortest path and a plan passing 2.6 cm closer than
-    the radius; with the raw-grid check the failing edges are removed and every returned edge passes the raw checks."""
+    the radius; with the raw-grid check those edges are not in the roadmap (filtered when it is built, the start's and
+    goal's when they are attached), the searches never return one (no repair needed) and every returned edge passes the
+    raw checks."""
     from dataclasses import replace
 
     from planner.rawgrid import RawClearance
@@ -328,7 +331,11 @@ def test_raw_grid_check_repairs_edges_the_field_check_lets_too_close_on_a_coarse
     esdf = build_esdf(occ, robot_radius=0.2)
     cfg = PlannerConfig(cache=False, progress=False)
     bp = BouncePlanner(esdf, cfg)
-    old = BouncePlanner(esdf, replace(cfg, raw_check=False), roadmap=bp.roadmap)
+    old = BouncePlanner(esdf, replace(cfg, raw_check=False))
+    assert old.roadmap.contact_zone is None and bp.roadmap.contact_zone == cfg.contact_zone
+    assert bp.roadmap.edges_raw_failed >= 1 and bp.roadmap.n_edges < old.roadmap.n_edges
+    with pytest.raises(ConfigError):
+        BouncePlanner(esdf, cfg, roadmap=old.roadmap)  # a roadmap without the raw-grid filter is refused
     s, g = (-3.1, -1.9), (2.9, 0.1)
     before = old.shortest_path(s, g)
     with pytest.raises(AssertionError):
@@ -337,7 +344,7 @@ def test_raw_grid_check_repairs_edges_the_field_check_lets_too_close_on_a_coarse
     worst = min(_square_distance(occ, a + np.linspace(0.0, 1.0, 400)[:, None] * (b - a)).min() for a, b in zip(wps[:-1], wps[1:]))
     assert worst < 0.2 - 0.02
     sp = bp.shortest_path(s, g)
-    assert sp.found and sp.repaired_edges >= 1
+    assert sp.found and sp.repaired_edges == 0
     _assert_plan_edges_valid(occ, esdf, bp, sp)
     assert before.length < sp.length < 1.05 * before.length  # the detour round the corner is short
     thr = before.max_uncertainty  # needs a bounce (the shortest path ends at this uncertainty)
@@ -348,7 +355,18 @@ def test_raw_grid_check_repairs_edges_the_field_check_lets_too_close_on_a_coarse
         r = bp.plan(s, g, f * thr, start_sigma=0.05)
         assert r.found and r.bounces >= 1, r.message
         _assert_plan_edges_valid(occ, esdf, bp, r)
-    assert bp.plan(s, g, thr, start_sigma=0.05).repaired_edges >= 1
+    assert bp.plan(s, g, thr, start_sigma=0.05).repaired_edges == 0
+    # every kept roadmap edge passes the check (both directions); the field-only roadmap's edges that fail it are all gone
+    rm, rc = bp.roadmap, bp.roadmap.raw_clearance()
+    src = np.repeat(np.arange(rm.n), np.diff(rm.indptr))
+    con = rm.is_bounce
+    assert np.all(rc.segments_clear(rm.points[src], rm.points[rm.indices], con[src], con[rm.indices], 0.2, cfg.contact_zone))
+    assert np.all(rc.segments_clear(rm.points[rm.indices], rm.points[src], con[rm.indices], con[src], 0.2, cfg.contact_zone))
+    osrc = np.repeat(np.arange(old.roadmap.n), np.diff(old.roadmap.indptr))
+    odst = old.roadmap.indices
+    fail = ~rc.segments_clear(rm.points[osrc], rm.points[odst], con[osrc], con[odst], 0.2, cfg.contact_zone)
+    kept = set(zip(src.tolist(), rm.indices.tolist()))
+    assert fail.sum() >= 2 and not any((u, v) in kept for u, v in zip(osrc[fail].tolist(), odst[fail].tolist()))
     # the distances agree with the brute-force distance to the squares (0 off the map), and so does the path test
     rng = np.random.default_rng(3)
     pts = rng.uniform(-4.5, 4.5, size=(4000, 2))
