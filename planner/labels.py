@@ -93,7 +93,13 @@ class _BucketQueue:
         if ids.size == 0:
             return
         lv0 = int(level[0])
-        groups = [(lv0, slice(None))] if bool(np.all(level == lv0)) else [(int(v), level == v) for v in np.unique(level)]
+        if bool(np.all(level == lv0)):
+            groups = [(lv0, slice(None))]
+        else:  # one stable sort, then a slice per bucket (the order inside a bucket's part does not matter to pop)
+            o = np.argsort(level, kind="stable")
+            ls = level[o]
+            cut = np.flatnonzero(ls[1:] != ls[:-1]) + 1
+            groups = [(int(ls[a]), o[a:b]) for a, b in zip(np.r_[0, cut].tolist(), np.r_[cut, ls.size].tolist())]
         for lv, sel in groups:
             part = self.parts.get(lv)
             if part is None:
@@ -144,8 +150,7 @@ _MIN_BATCH = 64
 
 
 def label_search(graph, start_cov, threshold, q_per_m, contact_sigma, max_labels, mode, use_heuristic, cov_tol, key_tol, rel_tol,
-                  band: float = 0.0, progress: Progress | None = None, bucket: float = 1.0e-3, directed: bool = True,
-                  bound: bool = False) -> SearchOutcome:
+                  band: float = 0.0, progress: Progress | None = None, bucket: float = 1.0e-3, directed: bool = True) -> SearchOutcome:
     """Batched label-setting search (see :func:`search_pareto` and :func:`search_bottleneck`).
 
     ``mode == "length"``: A* on length under ``threshold``; ``mode == "bottleneck"``: min-max
@@ -182,6 +187,7 @@ def label_search(graph, start_cov, threshold, q_per_m, contact_sigma, max_labels
     slot_id = np.full((M, K), -1, dtype=np.int64)
     slot_key = np.full((M, K), np.inf)  # the label's key: g (length search) or the bucket index of bn (bottleneck)
     slot_cov = np.zeros((M, K, 3))
+    flat_cov = slot_cov.reshape(M * K, 3)  # a view: slot (v, k) is row v * K + k
     slot_tr = np.full((M, K), np.inf)  # traces of the slot covariances (inf: empty)
     slot_lm = np.zeros((M, K))  # largest eigenvalues of the slot covariances
     lab = _Labels()
@@ -200,17 +206,13 @@ def label_search(graph, start_cov, threshold, q_per_m, contact_sigma, max_labels
     thr = float(threshold)
     bk = bucket  # bucket width (m) of the bottleneck search
 
-    mdb = md if bound else np.zeros(M)  # bottleneck search: lower bound on the distance to drive before any update
-
     def next_prio(ids: np.ndarray) -> np.ndarray:
-        # bottleneck priority of a label: max(its key, uncertainty at the end of its next edge); the key is
-        # max(bottleneck, sqrt(lmax + q md)), a lower bound on the bottleneck of every continuation to the goal
+        # bottleneck priority of a label: max(its bottleneck, uncertainty at the end of its next edge)
         nx = lab.nxt[ids]
-        nd = lab.node[ids]
-        has = nx < row_end[nd]
+        has = nx < row_end[lab.node[ids]]
         L = lengths[np.minimum(nx, max(lengths.size - 1, 0))] if lengths.size else np.zeros(ids.size)
-        p = np.maximum(lab.bn[ids], np.sqrt(np.maximum(lab.lm[ids] + q_per_m * np.maximum(L, mdb[nd]), 0.0)))
-        return np.where(nd == goal, lab.bn[ids], np.where(has, p, np.inf))
+        p = np.maximum(lab.bn[ids], np.sqrt(np.maximum(lab.lm[ids] + q_per_m * L, 0.0)))
+        return np.where(lab.node[ids] == goal, lab.bn[ids], np.where(has, p, np.inf))
 
     def push(ids: np.ndarray) -> None:
         if stream:
@@ -302,7 +304,7 @@ def label_search(graph, start_cov, threshold, q_per_m, contact_sigma, max_labels
                 nb, L, pre, post, u_pre, par, lmp = nb[idx], L[idx], pre[idx], post[idx], u_pre[idx], par[idx], lmp[idx]
         gn = lab.g[par] + L
         bnn = np.maximum(lab.bn[par], u_pre)
-        key = np.maximum(bnn, np.sqrt(np.maximum(lmp + q_per_m * mdb[nb], 0.0))) if stream else gn
+        key = bnn if stream else gn
         # epsilon-dominance by the labels already at the node (trace pre-filter: P' <= cP implies tr P' <= c tr P)
         SI = slot_id[nb]  # (C, K) gathered once, carried through the filters below
         ST = slot_tr[nb]
@@ -316,13 +318,11 @@ def label_search(graph, start_cov, threshold, q_per_m, contact_sigma, max_labels
             ck_, Ek, ktol = key, slot_key[nb], key_tol
         tr = (post[:, 0] + post[:, 2]) * grow + 2.0 * cov_tol
         kmask = (Ek <= ck_[:, None] + ktol) & (ST <= tr[:, None])
-        rows = np.nonzero(kmask.any(axis=1))[0]
-        if rows.size:
+        r2, c2 = np.nonzero(kmask)
+        if r2.size:
             acc = np.ones(nb.size, dtype=bool)
-            km = kmask[rows]
-            r2, c2 = np.nonzero(km)
-            dm = psd_leq(slot_cov[nb[rows[r2]], c2], post[rows[r2]] * grow, cov_tol)
-            acc[rows[r2[dm]]] = False
+            dm = psd_leq(flat_cov[nb[r2] * K + c2], post[r2] * grow, cov_tol)
+            acc[r2[dm]] = False
             if not acc.all():
                 idx = np.nonzero(acc)[0]
                 if idx.size == 0:
@@ -355,14 +355,16 @@ def label_search(graph, start_cov, threshold, q_per_m, contact_sigma, max_labels
         trp = post[:, 0] + post[:, 2]
         r_, c_ = np.nonzero((E >= 0) & (ck_[:, None] <= Ek) & (trp[:, None] <= ST))
         if r_.size:
-            km = psd_leq(post[r_], slot_cov[nb[r_], c_], 0.0)
+            km = psd_leq(post[r_], flat_cov[nb[r_] * K + c_], 0.0)
             r_, c_ = r_[km], c_[km]
             lab.alive[E[r_, c_]] = False
             slot_id[nb[r_], c_] = -1
             slot_key[nb[r_], c_] = np.inf
             slot_tr[nb[r_], c_] = np.inf
         # insert into free slots, in key order per node
-        first = np.r_[True, nb[1:] != nb[:-1]]
+        first = np.empty(C, dtype=bool)  # first candidate of each node's run
+        first[0] = True
+        np.not_equal(nb[1:], nb[:-1], out=first[1:])
         gidx = np.cumsum(first) - 1
         fpos = np.nonzero(first)[0]
         rank = np.arange(C) - fpos[gidx]
