@@ -288,6 +288,7 @@ class BouncePlanner:
         start_cov: FloatArray | None = None,
         start_sigma: float | None = None,
         search: str | None = None,
+        progress: Progress | None = None,
     ) -> PlanResult:
         """Plan from ``start`` to ``goal`` (map frame, m) keeping the uncertainty below ``threshold`` (m).
 
@@ -297,6 +298,8 @@ class BouncePlanner:
             start_cov: (2, 2) start position covariance (m^2, map frame), e.g. the smoother's marginal.
             start_sigma: isotropic start sigma (m), used when ``start_cov`` is None (default 0.05).
             search: override ``config.search`` (``pareto`` or ``alg1``).
+            progress: the stderr reporter to use (e.g. a command's, so its 2 s count from the command's start); default a
+                new ``graphbounce plan`` reporter when ``config.progress``.
 
         Returns:
             A :class:`PlanResult` (``found`` False with a reason when no plan exists).
@@ -336,7 +339,8 @@ class BouncePlanner:
         if res.reason:
             res.plan_time_s = time.perf_counter() - t0
             return res
-        progress = Progress("graphbounce plan") if cfg.progress else None
+        if progress is None and cfg.progress:
+            progress = Progress("graphbounce plan")
         graph = self.query_graph(s, g)
         out, bn = self._search(graph, c0, float(threshold), method, progress)
         while True:

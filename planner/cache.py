@@ -12,7 +12,8 @@ in the same folder, then ``os.replace``). ``GRAPHBOUNCE_CACHE_DIR=off`` disables
 unreadable or inconsistent file is rebuilt with a :class:`RuntimeWarning`.
 
 Progress: :class:`Progress` prints ``label: message (elapsed s)`` lines to stderr, only once a call
-has run for more than 2 s (then at most once a second); ``GRAPHBOUNCE_PROGRESS=0`` silences it.
+has run for more than 2 s (then at most once a second); :meth:`Progress.step` does it from a timer
+thread for a block that cannot report from inside; ``GRAPHBOUNCE_PROGRESS=0`` silences it.
 """
 
 from __future__ import annotations
@@ -22,13 +23,15 @@ import json
 import os
 import sys
 import tempfile
+import threading
 import time
 import warnings
 import weakref
 from collections import OrderedDict
+from contextlib import contextmanager
 from dataclasses import asdict
 from pathlib import Path
-from typing import Any, TextIO
+from typing import Any, Iterator, TextIO
 
 import numpy as np
 
@@ -69,6 +72,29 @@ class Progress:
         self.last = now
         self.printed += 1
         print(f"{self.label}: {message} ({now:.1f} s)", file=self.stream or sys.stderr, flush=True)
+
+    @contextmanager
+    def step(self, message: str) -> Iterator[None]:
+        """Run a block that cannot report from inside (one long library call, e.g. building an ESDF): while it runs past
+        ``after`` s of this reporter's life, a timer thread prints ``message`` (then at most once every ``every`` s)."""
+        if not self.enabled:
+            yield
+            return
+        stop = threading.Event()
+
+        def watch() -> None:
+            wait = max(self.after - (time.perf_counter() - self.t0), 0.0)
+            while not stop.wait(wait):
+                self.update(message)
+                wait = max(self.every, 0.05)
+
+        th = threading.Thread(target=watch, name="graphbounce-progress", daemon=True)
+        th.start()
+        try:
+            yield
+        finally:
+            stop.set()
+            th.join()
 
     def done(self, message: str) -> None:
         """Final line, printed only if progress lines were printed (or the call ran longer than ``after``)."""

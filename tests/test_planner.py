@@ -640,6 +640,65 @@ def test_progress_lines_only_after_two_seconds() -> None:
     assert len(lines) == 2 and lines[0].startswith("plan: searching 10 labels (") and lines[1].startswith("plan: ok (")
 
 
+def test_progress_step_reports_a_long_block_from_a_timer() -> None:
+    """A block that cannot report from inside (one long library call) gets its message printed by the timer once the
+    reporter has run past ``after`` s, then at most every ``every`` s; a block that ends before prints nothing."""
+    import io
+    import time
+
+    from planner.cache import Progress
+
+    buf = io.StringIO()
+    p = Progress("plan", after=0.1, every=0.1, stream=buf)
+    p.enabled = True
+    with p.step("building the ESDF"):
+        pass  # well under 0.1 s
+    assert buf.getvalue() == ""
+    with p.step("building the ESDF"):
+        time.sleep(0.45)
+    lines = buf.getvalue().splitlines()
+    assert 2 <= len(lines) <= 5 and all(line.startswith("plan: building the ESDF (") for line in lines)
+    t = [float(line.split("(")[-1].split(" s")[0]) for line in lines]
+    assert t[0] >= 0.1 and all(b - a >= 0.1 - 1e-9 for a, b in zip(t[:-1], t[1:]))
+    n = len(lines)
+    time.sleep(0.25)
+    assert len(buf.getvalue().splitlines()) == n  # the timer stopped with the block
+
+
+def test_plan_command_reports_its_map_roadmap_and_search_steps_on_stderr(monkeypatch: pytest.MonkeyPatch,
+                                                                         capsys: pytest.CaptureFixture) -> None:
+    """``graphbounce plan`` counts the 2 s from the command's start: the ESDF build, the roadmap load and the searches
+    report on stderr with one reporter (here with no delay), the result goes to stdout."""
+    import time
+
+    import graphbounce.commands.plan as cmd
+    from graphbounce.cli import main
+    from planner.cache import Progress
+
+    class Eager(Progress):
+        def __init__(self, label: str) -> None:
+            super().__init__(label, after=0.0, every=0.0)
+            self.enabled = True
+
+    class SlowPlanner(BouncePlanner):  # long enough for the timer thread to report the block (a cold roadmap build)
+        def __init__(self, *a, **k) -> None:
+            time.sleep(0.2)
+            super().__init__(*a, **k)
+
+    real_esdf = cmd.build_esdf
+    monkeypatch.setattr(cmd, "Progress", Eager)
+    monkeypatch.setattr(cmd, "BouncePlanner", SlowPlanner)
+    monkeypatch.setattr(cmd, "build_esdf", lambda *a, **k: (time.sleep(0.2), real_esdf(*a, **k))[1])
+    code = main(["plan", "--map", str(REPO / "maps/tb3_sandbox/tb3_sandbox.yaml"), "--start", "-0.025", "1.775", "--goal",
+                 "0.775", "-1.975", "--threshold", "0.02", "--start-sigma", "0.03", "--json"])
+    out, err = capsys.readouterr()
+    assert code == 3 and json.loads(out)["reason"] == "threshold_infeasible"
+    lines = err.splitlines()
+    assert all(line.startswith("graphbounce plan: ") for line in lines)
+    assert any("building the ESDF of" in line for line in lines) and any("loading the roadmap" in line for line in lines)
+    assert any("bottleneck search" in line for line in lines) and lines[-1].startswith("graphbounce plan: threshold_infeasible after ")
+
+
 # Far-apart pairs of the benchmark sweep (scripts/bench_planner.py --sweep: of 50 random free pairs per map, seed 0,
 # the one whose plans were slowest), default PlannerConfig, start sigma 0.05 m, thresholds 0.75x and 0.5x of the
 # bounce-free goal uncertainty. Reference results from the planner of commit 77f82169e8184b72d88be4c833c3421a5e536b00

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import math
+from contextlib import nullcontext
 from dataclasses import replace
 
 import numpy as np
@@ -26,6 +27,7 @@ from graphbounce.errors import EXIT_NOT_MET, ConfigError
 from graphbounce.io.atomic import dumps, write_json
 from graphbounce.commands.io_args import resolve_profile
 from planner import BouncePlanner
+from planner.cache import Progress
 
 
 def run(args: argparse.Namespace) -> int:
@@ -39,13 +41,17 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--robot-radius must be >= 0 m, got {args.robot_radius}")
     check_output_file(args.out, "--out")
     check_output_file(args.rrd, "--rrd", suffix=".rrd")
-    esdf = build_esdf(load_map(args.map), robot_radius=args.robot_radius)
+    pcfg = profile.planner if not args.search else replace(profile.planner, search=args.search)
+    progress = Progress("graphbounce plan") if pcfg.progress else None  # lines on stderr once the command runs past 2 s
+    with progress.step(f"building the ESDF of {args.map} (robot radius {args.robot_radius} m)") if progress else nullcontext():
+        esdf = build_esdf(load_map(args.map), robot_radius=args.robot_radius)
     require_on_map(esdf, args.start, "--start")
     require_on_map(esdf, args.goal, "--goal")
     rec = recorder_from_args(args, "plan", recording_id="plan")
-    pcfg = profile.planner if not args.search else replace(profile.planner, search=args.search)
-    planner = BouncePlanner(esdf, pcfg)
-    res = planner.plan(np.array(args.start, float), np.array(args.goal, float), float(args.threshold), start_sigma=float(args.start_sigma))
+    with progress.step("loading the roadmap (cached per map and robot radius) or building it") if progress else nullcontext():
+        planner = BouncePlanner(esdf, pcfg)
+    res = planner.plan(np.array(args.start, float), np.array(args.goal, float), float(args.threshold), start_sigma=float(args.start_sigma),
+                       progress=progress)
     out = res.to_dict()
     out["map"] = str(args.map)
     out["start"] = [float(v) for v in args.start]
