@@ -92,20 +92,17 @@ class _BucketQueue:
     def push(self, level: np.ndarray, f: np.ndarray, ids: np.ndarray) -> None:
         if ids.size == 0:
             return
-        lv0 = int(level[0])
-        if bool(np.all(level == lv0)):
-            groups = [(lv0, slice(None))]
-        else:  # one stable sort, then a slice per bucket (the order inside a bucket's part does not matter to pop)
-            o = np.argsort(level, kind="stable")
-            ls = level[o]
-            cut = np.flatnonzero(ls[1:] != ls[:-1]) + 1
-            groups = [(int(ls[a]), o[a:b]) for a, b in zip(np.r_[0, cut].tolist(), np.r_[cut, ls.size].tolist())]
-        for lv, sel in groups:
+        # one stable sort by bucket, then a slice per bucket (the order inside a bucket's part does not matter to pop)
+        o = np.argsort(level, kind="stable")
+        ls, ids, f = level[o], ids[o], f[o]
+        cut = (np.flatnonzero(ls[1:] != ls[:-1]) + 1).tolist()
+        for a, b in zip([0] + cut, cut + [ls.size]):
+            lv = int(ls[a])
             part = self.parts.get(lv)
             if part is None:
                 part = self.parts[lv] = []
                 heapq.heappush(self.levels, lv)
-            part.append((ids[sel], f[sel]))
+            part.append((ids[a:b], f[a:b]))
 
     def pop(self, alive: np.ndarray) -> tuple[int, np.ndarray]:
         """(bucket index, sorted live label ids) of the next batch; empty when only dead entries were taken."""
@@ -206,20 +203,23 @@ def label_search(graph, start_cov, threshold, q_per_m, contact_sigma, max_labels
     thr = float(threshold)
     bk = bucket  # bucket width (m) of the bottleneck search
 
-    def next_prio(ids: np.ndarray) -> np.ndarray:
-        # bottleneck priority of a label: max(its bottleneck, uncertainty at the end of its next edge)
-        nx = lab.nxt[ids]
-        has = nx < row_end[lab.node[ids]]
-        L = lengths[np.minimum(nx, max(lengths.size - 1, 0))] if lengths.size else np.zeros(ids.size)
-        p = np.maximum(lab.bn[ids], np.sqrt(np.maximum(lab.lm[ids] + q_per_m * L, 0.0)))
-        return np.where(lab.node[ids] == goal, lab.bn[ids], np.where(has, p, np.inf))
+    last = max(lengths.size - 1, 0)
 
     def push(ids: np.ndarray) -> None:
         if stream:
-            pr = next_prio(ids)
-            keep = np.isfinite(pr)
-            ids, pr = ids[keep], pr[keep]
-            fk = lab.g[ids] + _F_WEIGHT * h[lab.node[ids]] if directed else np.zeros(ids.size)
+            # bottleneck priority: max(bottleneck, uncertainty at the end of the label's next edge); a goal label keeps
+            # its bottleneck; a label whose row is exhausted leaves the queue
+            nd = lab.node[ids]
+            nx = lab.nxt[ids]
+            isg = nd == goal
+            sel = (nx < row_end[nd]) | isg
+            if not sel.all():
+                ids, nd, nx, isg = ids[sel], nd[sel], nx[sel], isg[sel]
+            bn = lab.bn[ids]
+            pr = np.maximum(bn, np.sqrt(np.maximum(lab.lm[ids] + q_per_m * lengths[np.minimum(nx, last)], 0.0))) if lengths.size else bn.copy()
+            if isg.any():
+                pr[isg] = bn[isg]
+            fk = lab.g[ids] + _F_WEIGHT * h[nd] if directed else np.zeros(ids.size)
             queue.push(np.floor(pr / bk).astype(np.int64), fk, ids)
         else:
             fk = lab.g[ids] + h[lab.node[ids]]
@@ -319,37 +319,38 @@ def label_search(graph, start_cov, threshold, q_per_m, contact_sigma, max_labels
         tr = (post[:, 0] + post[:, 2]) * grow + 2.0 * cov_tol
         kmask = (Ek <= ck_[:, None] + ktol) & (ST <= tr[:, None])
         r2, c2 = np.nonzero(kmask)
+        sel = None  # candidates not dominated by a label at their node (None: all)
         if r2.size:
             acc = np.ones(nb.size, dtype=bool)
             dm = psd_leq(flat_cov[nb[r2] * K + c2], post[r2] * grow, cov_tol)
             acc[r2[dm]] = False
             if not acc.all():
-                idx = np.nonzero(acc)[0]
-                if idx.size == 0:
+                sel = np.nonzero(acc)[0]
+                if sel.size == 0:
                     continue
-                nb, key, bnn, gn, pre, post, par, ck_, lmp = nb[idx], key[idx], bnn[idx], gn[idx], pre[idx], post[idx], par[idx], ck_[idx], lmp[idx]
-                SI, ST, Ek = SI[idx], ST[idx], Ek[idx]
-        # exact dominance among this batch's candidates at the same node (sorted by node, then key)
-        o = np.lexsort((key, nb))
-        nb, key, bnn, gn, pre, post, par, ck_, lmp = nb[o], key[o], bnn[o], gn[o], pre[o], post[o], par[o], ck_[o], lmp[o]
-        SI, ST, Ek = SI[o], ST[o], Ek[o]
-        C = nb.size
-        dom = np.zeros(C, dtype=bool)
+        # exact dominance among this batch's candidates at the same node (sorted by node, then key); the surviving
+        # candidates are gathered once, in that order, at the end
+        o = np.lexsort((key, nb)) if sel is None else sel[np.lexsort((key[sel], nb[sel]))]
+        nbo, cko, posto = nb[o], ck_[o], post[o]
+        C = nbo.size
         pa, pb = [], []  # pairs (i, i + d), d = 1..4, at the same node: i may dominate i + d
         for d in range(1, min(5, C)):
-            j = np.nonzero(nb[d:] == nb[:-d])[0]
+            j = np.nonzero(nbo[d:] == nbo[:-d])[0]
             if j.size == 0:
                 break
             pa.append(j)
             pb.append(j + d)
         if pa:
             ia, ib = np.concatenate(pa), np.concatenate(pb)
-            dom[ib[(ck_[ia] <= ck_[ib] + ktol) & psd_leq(post[ia], post[ib], cov_tol)]] = True
-        if dom.any():
-            idx = np.nonzero(~dom)[0]
-            nb, key, bnn, gn, pre, post, par, ck_, lmp = nb[idx], key[idx], bnn[idx], gn[idx], pre[idx], post[idx], par[idx], ck_[idx], lmp[idx]
-            SI, ST, Ek = SI[idx], ST[idx], Ek[idx]
-            C = nb.size
+            dom = np.zeros(C, dtype=bool)
+            dom[ib[(cko[ia] <= cko[ib] + ktol) & psd_leq(posto[ia], posto[ib], cov_tol)]] = True
+            if dom.any():
+                keep = ~dom
+                o, nbo, cko, posto = o[keep], nbo[keep], cko[keep], posto[keep]
+                C = nbo.size
+        nb, ck_, post = nbo, cko, posto
+        key, bnn, gn, pre, par, lmp = key[o], bnn[o], gn[o], pre[o], par[o], lmp[o]
+        SI, ST, Ek = SI[o], ST[o], Ek[o]
         # remove existing labels the new ones dominate (exact)
         E = SI
         trp = post[:, 0] + post[:, 2]
