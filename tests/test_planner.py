@@ -891,28 +891,45 @@ def test_bucket_queue_pops_lowest_bucket_by_band_and_minimum_batch() -> None:
     assert lv == 7 and ids.tolist() == [5] and not q
 
 
-# The issue's fixed far query on depot and tb3_sandbox's corner query as the session-4 planner answered them
-# (docs/bench_planner_session5_before.json, commit a2414d5): {threshold m: length m, or ("threshold_infeasible", smallest feasible m)}
-STORED_SESSION4 = {
-    "depot": (DEPOT_QUERY, {0.20279032857612275: 31.802707403236, 0.10139516428806138: 39.91646125425275,
-                            0.05069758214403069: ("threshold_infeasible", 0.09664940114314255)}),
-    "tb3_sandbox": (((-0.025, 1.775), (0.775, -1.975)), {0.08782811766055508: 4.531037113821642,
-                                                          0.04391405883027754: ("threshold_infeasible", 0.06255519126007873)}),
+# The benchmark's fixed far queries (scripts/bench_planner.py QUERIES: depot the issue's pair, the geodesic diameters of
+# warehouse, stata_basement and willow, tb3_sandbox's corners) at 1.0x / 0.5x / 0.25x of the bounce-free goal uncertainty
+# as main answered them before the raw-grid roadmap filter and the faster diagnosis (commit 55f97a4,
+# docs/bench_planner_session6_before.json; start sigma 0.05 m, default PlannerConfig):
+# {threshold m: length m, or ("threshold_infeasible", smallest feasible threshold m)}
+STORED_MAIN = {
+    "depot": {0.20279032857612275: 31.802707403236, 0.10139516428806138: 39.91646125425275,
+              0.05069758214403069: ("threshold_infeasible", 0.09664940114314255)},
+    "warehouse": {0.34499346088385763: 94.44139368103828, 0.17249673044192881: 97.28825226816906,
+                  0.08624836522096441: ("threshold_infeasible", 0.0929594790625208)},
+    "stata_basement": {0.38660703337295255: 118.98853962177515, 0.19330351668647627: 121.88078692420295,
+                       0.09665175834323814: ("threshold_infeasible", 0.11397660055543618)},
+    "willow": {0.2091166399014372: 33.86478637188139, 0.1045583199507186: 39.16936535131832,
+               0.0522791599753593: ("threshold_infeasible", 0.07795916012530121)},
+    "tb3_sandbox": {0.08782811766055508: 4.531037113821642, 0.04391405883027754: ("threshold_infeasible", 0.06255519126007873),
+                    0.02195702941513877: ("threshold_infeasible", 0.06255519126007873)},
 }
 
 
-@pytest.mark.parametrize("name", list(STORED_SESSION4))
+@pytest.mark.parametrize("name", list(STORED_MAIN))
 def test_fixed_queries_plan_the_same_or_shorter_than_stored(name: str, shared_maps: dict[str, Path]) -> None:
-    """Plans no longer than the stored ones (to 1e-9 relative), failures diagnosed with a smallest feasible threshold no
-    higher than the stored one, and every plan passes the raw-grid checks."""
+    """On the five maps' fixed far queries: plans no longer than main's (to 1e-9 relative; the bound asked is 5 %) that
+    pass the raw-grid checks with no repair search (every edge was filtered when the roadmap was built), and failures
+    diagnosed with main's smallest feasible threshold within one bucket of the diagnosis (``bottleneck_band``, 1 mm)."""
+    import sys
+
+    sys.path.insert(0, str(REPO / "scripts"))
+    from bench_planner import QUERIES
+
     occ = load_map(shared_maps[name])
     esdf = build_esdf(occ, robot_radius=0.2)
     bp = BouncePlanner(esdf)
-    (s, g), refs = STORED_SESSION4[name]
-    for thr, ref in refs.items():
+    s, g = QUERIES[name]
+    for thr, ref in STORED_MAIN[name].items():
         res = bp.plan(s, g, thr, start_sigma=0.05)
+        assert res.repaired_edges == 0, (thr, res.repaired_edges)
         if isinstance(ref, tuple):
-            assert res.reason == ref[0] and res.min_feasible_threshold <= ref[1] * (1 + 1e-9), (thr, res.min_feasible_threshold)
+            assert res.reason == ref[0], (thr, res.reason)
+            assert abs(res.min_feasible_threshold - ref[1]) <= bp.config.bottleneck_band, (thr, res.min_feasible_threshold, ref[1])
         else:
             assert res.found and res.length <= ref * (1 + 1e-9), (thr, res.length, ref)
             _assert_plan_edges_valid(occ, esdf, bp, res)
