@@ -276,8 +276,7 @@ class BouncePlanner:
         dg = float(self.roadmap.values_at(g[None])[0])
         graph = QueryGraph(self.roadmap, s, g, min(ds, clear), min(dg, clear))
         if not self.config.geodesic_heuristic:
-            graph.heuristic()  # reachability still uses the roadmap distances; ordering uses the Euclidean distance
-            graph._dist = np.where(np.isfinite(graph._dist), np.hypot(*(graph.points - g[None]).T), np.inf)
+            graph.use_euclidean_heuristic()
         return graph
 
     def plan(
@@ -434,9 +433,6 @@ class BouncePlanner:
         """Remove ``edges`` from the query graph (its distances to the goal recomputed; the Euclidean ordering kept when
         the geodesic heuristic is off)."""
         graph.drop_edges(edges)
-        if not self.config.geodesic_heuristic:
-            g = graph.goal_xy
-            graph._dist = np.where(np.isfinite(graph._dist), np.hypot(*(graph.points - g[None]).T), np.inf)
 
     def _bottleneck(self, graph: QueryGraph, c0: np.ndarray, progress: Progress | None) -> SearchOutcome:
         """Min-max-uncertainty search from the start (failure diagnosis): one streaming search, no caps or restarts."""

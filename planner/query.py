@@ -98,6 +98,7 @@ class QueryGraph:
     normals: np.ndarray = field(init=False)
     start: int = field(init=False)
     goal: int = field(init=False)
+    _euclidean: bool = field(init=False, default=False, repr=False)
 
     def __post_init__(self) -> None:
         rm = self.roadmap
@@ -142,6 +143,12 @@ class QueryGraph:
         via = sl + np.where(self.is_bounce[si], 0.0, np.concatenate([nbd, [np.inf, np.inf]])[si]) if si.size else np.zeros(0)
         self.next_bounce = np.concatenate([nbd, [float(via.min()) if via.size else np.inf, 0.0]])
 
+    def use_euclidean_heuristic(self) -> None:
+        """Order the searches by the Euclidean distance to the goal instead of the roadmap distance (kept after
+        :meth:`drop_edges`); reachability (an infinite roadmap distance) is kept."""
+        self._euclidean = True
+        self._dist = np.where(np.isfinite(self._dist), np.hypot(*(self.points - self.goal_xy[None]).T), np.inf)
+
     def drop_edges(self, edges: list[tuple[int, int]]) -> None:
         """Remove the directed edges ``(u, v)`` from this query's CSR (e.g. edges failing the raw-grid check) and
         recompute the exact distances to the goal on what is left (one scipy Dijkstra on the reversed graph).
@@ -164,6 +171,8 @@ class QueryGraph:
         dist, pred = dijkstra(R, directed=True, indices=self.goal, return_predecessors=True)
         self._dist = np.asarray(dist, dtype=float)
         self._next = np.asarray(pred, dtype=np.int64)
+        if self._euclidean:
+            self.use_euclidean_heuristic()
 
     def neighbours(self, i: int) -> tuple[np.ndarray, np.ndarray]:
         """Valid edges out of node ``i``: (target indices, lengths in m)."""

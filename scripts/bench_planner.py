@@ -168,9 +168,10 @@ def bench_map(name: str, before: dict[str, Any] | None, reps: int, cold_reps: in
         for _ in range(reps):
             r, w, c = _timed(lambda: bp.plan(s, g, thr, start_sigma=START_SIGMA))
             times.setdefault(label, []).append((w, c))
-        results[label] = {"threshold_m": thr, **_result(r), "expansions": r.expansions, "evicted": r.evicted, "search": r.search}
+        results[label] = {"threshold_m": thr, **_result(r), "expansions": r.expansions, "evicted": r.evicted, "search": r.search,
+                          "repaired_edges": r.repaired_edges}
     med = {k: (statistics.median(x[0] for x in v), statistics.median(x[1] for x in v)) for k, v in times.items()}
-    return {"samples": rm.counts(), "edges": rm.n_edges, "edges_before_spanner": rm.edges_full, "u0": u0,
+    return {"samples": rm.counts(), "edges": rm.n_edges, "edges_before_spanner": rm.edges_full, "raw_grid_failed_pairs": rm.edges_raw_failed, "u0": u0,
             "shortest_length_m": float(sp.length), "median_wall_cpu_s": med, "results": results}
 
 
@@ -226,7 +227,7 @@ def bench_sweep(name: str, pairs: list[dict[str, Any]], reps: int, with_failure:
                 ws.append(w)
                 cs.append(c)
             row["queries"][label] = {"threshold_m": thr, "wall_s": statistics.median(ws), "cpu_s": statistics.median(cs), **_result(r),
-                                     "expansions": r.expansions, "evicted": r.evicted, "search": r.search}
+                                     "expansions": r.expansions, "evicted": r.evicted, "search": r.search, "repaired_edges": r.repaired_edges}
         out.append(row)
         print(f"{name} sweep pair {len(out)}/{len(pairs)} done", file=sys.stderr, flush=True)
     return out

@@ -454,6 +454,19 @@ def test_geodesic_heuristic_is_admissible_and_tighter_than_euclid() -> None:
     pts = sp.path_xy()
     remaining = np.concatenate([np.cumsum(np.hypot(*np.diff(pts[::-1], axis=0).T))[::-1], [0.0]])
     assert np.all(lb(pts) <= remaining + 1e-9)
+    # geodesic_heuristic=False: the searches order by the Euclidean distance (kept where the goal is reachable, also
+    # after edges are dropped) and plan the same shortest feasible path
+    eu = BouncePlanner(esdf, PlannerConfig(geodesic_heuristic=False), roadmap=bp.roadmap)
+    g = eu.query_graph(start, goal)
+    h_geo = bp.query_graph(start, goal).heuristic()
+    fin = np.isfinite(h_geo)
+    np.testing.assert_allclose(g.heuristic()[fin], np.hypot(*(g.points[fin] - goal).T))
+    assert np.all(np.isinf(g.heuristic()[~fin]))
+    nb, _ = g.neighbours(g.start)
+    g.drop_edges([(g.start, int(nb[0]))])
+    np.testing.assert_allclose(g.heuristic()[fin], np.hypot(*(g.points[fin] - goal).T))
+    r_eu, r_geo = eu.plan(start, goal, 0.12, start_sigma=0.03), bp.plan(start, goal, 0.12, start_sigma=0.03)
+    assert r_eu.found and r_geo.found and r_eu.length == pytest.approx(r_geo.length, rel=0.01)
 
 
 def test_map_frame_position_cov_rotates_body_marginal() -> None:
@@ -896,6 +909,13 @@ def test_bucket_queue_pops_lowest_bucket_by_band_and_minimum_batch() -> None:
 # as main answered them before the raw-grid roadmap filter and the faster diagnosis (commit 55f97a4,
 # docs/bench_planner_session6_before.json; start sigma 0.05 m, default PlannerConfig):
 # {threshold m: length m, or ("threshold_infeasible", smallest feasible threshold m)}
+STORED_MAIN_QUERIES = {  # map-frame start, goal (m), as in scripts/bench_planner.py
+    "depot": DEPOT_QUERY,
+    "warehouse": ((-12.925, 6.035), (-14.275, -24.235)),
+    "stata_basement": ((25.188406641855362, -2.7305316530352215), (-47.33259683242075, 31.85861300311423)),
+    "willow": ((33.45, 31.05), (28.15, 1.95)),
+    "tb3_sandbox": ((-0.025, 1.775), (0.775, -1.975)),
+}
 STORED_MAIN = {
     "depot": {0.20279032857612275: 31.802707403236, 0.10139516428806138: 39.91646125425275,
               0.05069758214403069: ("threshold_infeasible", 0.09664940114314255)},
@@ -915,15 +935,10 @@ def test_fixed_queries_plan_the_same_or_shorter_than_stored(name: str, shared_ma
     """On the five maps' fixed far queries: plans no longer than main's (to 1e-9 relative; the bound asked is 5 %) that
     pass the raw-grid checks with no repair search (every edge was filtered when the roadmap was built), and failures
     diagnosed with main's smallest feasible threshold within one bucket of the diagnosis (``bottleneck_band``, 1 mm)."""
-    import sys
-
-    sys.path.insert(0, str(REPO / "scripts"))
-    from bench_planner import QUERIES
-
     occ = load_map(shared_maps[name])
     esdf = build_esdf(occ, robot_radius=0.2)
     bp = BouncePlanner(esdf)
-    s, g = QUERIES[name]
+    s, g = STORED_MAIN_QUERIES[name]
     for thr, ref in STORED_MAIN[name].items():
         res = bp.plan(s, g, thr, start_sigma=0.05)
         assert res.repaired_edges == 0, (thr, res.repaired_edges)
