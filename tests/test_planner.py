@@ -336,6 +336,10 @@ def test_raw_grid_check_removes_edges_the_field_check_lets_too_close_on_a_coarse
     assert bp.roadmap.edges_raw_failed >= 1 and bp.roadmap.n_edges < old.roadmap.n_edges
     with pytest.raises(ConfigError):
         BouncePlanner(esdf, cfg, roadmap=old.roadmap)  # a roadmap without the raw-grid filter is refused
+    from planner import build_roadmap
+
+    with pytest.raises(ConfigError, match="contact_zone"):
+        build_roadmap(esdf, cache=False, contact_zone=-0.1)
     s, g = (-3.1, -1.9), (2.9, 0.1)
     before = old.shortest_path(s, g)
     with pytest.raises(AssertionError):
