@@ -43,6 +43,11 @@ REASON_ALG1_PRUNED = "alg1_pruned_feasible"
 REASON_NOT_FOUND = "not_found"
 
 
+def _depth(d: float) -> str:
+    """The ESDF value (m) at a point in collision, as a user reads it (no ``-inf`` where the field has no finite value)."""
+    return f"ESDF {d:.3f} m" if np.isfinite(d) else "deep inside an obstacle or unknown space (no finite ESDF there)"
+
+
 @dataclass(frozen=True)
 class PlannerConfig:
     """Bounce-planner configuration (units in the attribute names' docs).
@@ -331,10 +336,10 @@ class BouncePlanner:
         dg = float(self.roadmap.values_at(g[None])[0])
         if ds < -cfg.start_contact_tolerance:
             res.reason = REASON_START_COLLISION
-            res.message = f"start ({s[0]:.3f}, {s[1]:.3f}) is in collision: ESDF {ds:.3f} m (robot radius {self.esdf.robot_radius} m)"
+            res.message = f"start ({s[0]:.3f}, {s[1]:.3f}) is in collision: {_depth(ds)} (robot radius {self.esdf.robot_radius} m)"
         elif dg <= 0.0:
             res.reason = REASON_GOAL_COLLISION
-            res.message = f"goal ({g[0]:.3f}, {g[1]:.3f}) is in collision: ESDF {dg:.3f} m (robot radius {self.esdf.robot_radius} m)"
+            res.message = f"goal ({g[0]:.3f}, {g[1]:.3f}) is in collision: {_depth(dg)} (robot radius {self.esdf.robot_radius} m)"
         if res.reason:
             res.plan_time_s = time.perf_counter() - t0
             return res

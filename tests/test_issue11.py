@@ -46,7 +46,6 @@ LEFTOVERS = {
     },
     "class": {},
     "private": {  # (file, attribute): a module reading or writing another module's private field
-        ("planner/api.py", "_dist"): "planner (writes planner.query's goal distances)",
         ("graphbounce/globalloc/active.py", "_ray"): "global (reads the nav controller's ray marcher)",
         ("graphbounce/core/esdf/build.py", "_cos"): "core (reads OccupancyMap's cached rotation)",
         ("graphbounce/core/esdf/build.py", "_sin"): "core, as above",

@@ -952,3 +952,11 @@ def test_fixed_queries_plan_the_same_or_shorter_than_stored(name: str, shared_ma
         else:
             assert res.found and res.length <= ref * (1 + 1e-9), (thr, res.length, ref)
             _assert_plan_edges_valid(occ, esdf, bp, res)
+
+
+def test_collision_message_has_no_minus_inf() -> None:
+    """A start deep in an obstacle (no finite ESDF there) reads as words, not ``ESDF -inf m``."""
+    from planner.api import _depth
+
+    assert _depth(float("-inf")) == "deep inside an obstacle or unknown space (no finite ESDF there)"
+    assert _depth(-0.1234) == "ESDF -0.123 m"
