@@ -64,7 +64,7 @@ class ContactRecord:
     normal_sigma: float | None = None
 
 
-@dataclass
+@dataclass(frozen=True)
 class Between:
     """An odometry between factor's data: keyframes i -> j, preintegrated delta (3,), calibration
     Jacobian (3, 4) and the covariance components (translation, heading, impact; 3x3 each)."""

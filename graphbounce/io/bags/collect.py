@@ -43,7 +43,8 @@ def ros1(reader: Any, conns: Sequence[Any], topics: dict[str, RawTopic]) -> bool
         return False
     r1 = reader.readers[0]
     indexes, chunks, bio = r1.indexes, r1.chunks, r1.bio
-    assert bio is not None  # an open reader
+    if bio is None:  # a closed reader: let the caller read through reader.messages
+        return False
     lists = [indexes.get(c.id, []) for c in conns]
     if not any(lists):
         return True
@@ -105,7 +106,8 @@ def mcap(reader: Any, conns: Sequence[Any], topics: dict[str, RawTopic]) -> bool
         return False  # an sqlite3 bag, or several files
     m = r2.storage.storages[0]
     chunks, channels, bio = m.chunks, m.channels, m.bio
-    assert bio is not None  # an open reader
+    if bio is None:  # a closed reader: let the caller read through reader.messages
+        return False
     wanted = {c.topic for c in conns}
     want = {int(cid): ch.topic for cid, ch in channels.items() if ch.topic in wanted}
     if not want:
