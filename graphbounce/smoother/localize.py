@@ -19,6 +19,7 @@ import gtsam
 import numpy as np
 
 from graphbounce.contacts import ResolvedContacts, truth_contacts  # noqa: F401 (truth_contacts: re-exported)
+from graphbounce.contacts import align_imu_clock
 from graphbounce.contacts import resolve_contacts as _resolve
 from graphbounce.core.esdf import ESDF
 from graphbounce.core.impact import pulse_travel
@@ -26,7 +27,7 @@ from graphbounce.core.types import FloatArray
 from graphbounce.estimate import Estimate
 from graphbounce.errors import ConfigError, RunError
 from graphbounce.run import Contacts, Run
-from graphbounce.smoother.batch import BatchResult, batch_solve, fit_noise, noise_report
+from graphbounce.smoother.batch import BatchResult, batch_solve, fit_noise, linearize_own, noise_report
 from graphbounce.smoother.config import SmootherConfig
 from graphbounce.smoother.graph import C, X, body_to_map_cov
 from graphbounce.smoother.linsolve import marginals
@@ -121,6 +122,7 @@ def localize_run(
         raise RunError(f"{run.source}: needs at least 2 odometry messages, got {len(run.odom)}")
     cfg = config or SmootherConfig()
     t0 = time.perf_counter()
+    run = align_imu_clock(run)[0]  # the IMU on the odometry's clock: contacts, pulses and gyro in one time
     resolved = resolve_contacts(run, contacts, cfg.detection)
     feed, source = resolved.contacts, resolved.source
     pulses = None
@@ -197,7 +199,7 @@ def localize_run(
         kf_pose = np.array([[p.x(), p.y(), p.theta()] for p in (vals.atPose2(X(k)) for k in range(sm.num_keyframes))])
         kf_cov = None
         if covariance:
-            marg = marginals(res.graph, vals)
+            marg = marginals(linearize_own(res.graph, vals), vals)
             kf_cov = np.array([body_to_map_cov(marg.marginalCovariance(X(k)), kf_pose[k, 2]) for k in range(sm.num_keyframes)])
             kf_yaw = np.array([marg.marginalCovariance(X(k))[2, 2] for k in range(sm.num_keyframes)])
     else:
