@@ -166,6 +166,7 @@ class GlobalLocalizer:
         self.elsewhere = 0.0  # probability that the robot is not where the particles are
         self._else_lik: float | None = None
         self.outside = 0.0  # probability that the truth left the particles within the last contacts (persistently)
+        self._rng_outside = self.rng.spawn(1)[0]  # its draws: a stream of their own (the filter's draws stay as without it)
         self._lpf: list[tuple[float, float]] = []  # (t, log predictive likelihood under the particles) since the last reset
         self._dual_state = 0  # since the last reset: 0 no dual draw yet, 1 injected, 2 judged by a contact
         self.mode_labels = np.zeros(n, dtype=np.int64)  # each particle's index in ``modes`` (-1: a negligible mode)
@@ -492,7 +493,7 @@ class GlobalLocalizer:
         self._lpf = self._lpf[-k:]
         starts = [tt for tt, _ in self._lpf]
         m = max(int(cfg.outside_candidates * cfg.n_particles), 1)
-        log_m = self.manifold.window_logliks(f, m, self.rng, self._odom_now, self._t_now, starts)
+        log_m = self.manifold.window_logliks(f, m, self._rng_outside, self._odom_now, self._t_now, starts)
         self.outside, j = change_point_outside(log_m, np.array([v for _, v in self._lpf]), cfg.elsewhere_hazard)
         return starts[j]
 
