@@ -63,6 +63,9 @@ class SmootherConfig:
             full iSAM2 with Python odometry factors grows per update, the fixed-lag pass does not).
         batch_auto_fixed_lag_s: that run length (s).
         batch_hypotheses: batch re-solves from alternative hypotheses at ambiguous contacts.
+        batch_calib_restarts: with calibration, the batch solution is re-solved from starts moved
+            this many posterior sigmas along each calibration component (both signs) and the lowest
+            final error kept (:func:`graphbounce.smoother.restarts.calibration_restarts`; 0: off).
         rescue_cost: iSAM2 mode: a contact whose best hypothesis costs more than this (a surprise:
             the estimate may have locked into a wrong basin) triggers a batch re-solve and an iSAM2
             restart from it (inf disables).
@@ -173,6 +176,7 @@ class SmootherConfig:
     batch_incremental: str = "auto"
     batch_auto_fixed_lag_s: float = 600.0
     batch_hypotheses: bool = True
+    batch_calib_restarts: float = 2.0
     hypothesis_widen: float = 2.0
     hypothesis_optimizer: str = "lm"
     rescue_cost: float = 25.0
@@ -229,6 +233,7 @@ class SmootherConfig:
         checks.nonnegative(self, "relinearize_threshold")
         checks.positive(self, "contact_gate", "rescue_cost", "outlier_check", allow_inf=True)
         checks.nonnegative(self, "outlier_drop")
+        checks.in_range(self, "batch_calib_restarts", 0.0, 10.0, unit="sigmas")
         checks.in_range(self, "hypothesis_widen", 1.0, math.inf, hi_open=True)
         checks.in_range(self, "outlier_max_fraction", 0.0, 1.0)
         checks.integer(self, "contact_iterations", "outlier_max_checks", minimum=0)

@@ -32,6 +32,7 @@ from graphbounce.smoother.graph import C, X, body_to_map_cov
 from graphbounce.smoother.linsolve import marginals
 from graphbounce.smoother.online import OnlineSmoother
 from graphbounce.smoother.preintegration import densify, densify_cov
+from graphbounce.smoother.restarts import calibration_restarts
 
 METHODS = ("batch", "isam2", "fixed-lag")
 
@@ -186,13 +187,19 @@ def localize_run(
     res: BatchResult | None = None
     kf_t = np.asarray(sm.kf_t)
     fit = None
+    restart: dict[str, Any] = {}
     if method == "batch":
-        res = batch_solve(kg, sm.estimate_values())
+        res, rep = calibration_restarts(kg, batch_solve(kg, sm.estimate_values()), cfg.batch_calib_restarts)
         if cfg.noise_fit:
             fit = fit_noise(kg, res.values, res.active, res.scales, measured=bool(measured))
             if fit.calib is not None:
                 sm.calib = fit.calib  # the fixed-lag estimate's calibration: the re-solve starts from the fit's
-            res = batch_solve(kg, sm.estimate_values(), scales=fit.scales)
+            first = rep
+            res, rep = calibration_restarts(kg, batch_solve(kg, sm.estimate_values(), scales=fit.scales), cfg.batch_calib_restarts)
+            if first is not None:
+                restart["before_noise_fit"] = first.summary()
+        if rep is not None:
+            restart.update(rep.summary())
         vals = res.values
         kf_pose = np.array([[p.x(), p.y(), p.theta()] for p in (vals.atPose2(X(k)) for k in range(sm.num_keyframes))])
         kf_cov = None
@@ -264,7 +271,7 @@ def localize_run(
                 "contact_report": resolved.report(n_used, {f"smoother: {k}": v for k, v in reasons.items()}),
                 "free_space_factors": len(sm.free_space_keys),
                 "contacts_rejected": rejected, "rejection_reasons": reasons, "batch": res.summary() if res is not None else {},
-                "noise": noise, "calibration": _calibration(sm, vals if method == "batch" else None),
+                "noise": noise, "calibration": _calibration(sm, vals if method == "batch" else None), "calibration_restarts": restart,
                 "heading_source": heading, "heading_evidence": heading_info,
                 "impact_windows": [{"t": a, "duration_s": b - a, "removed_m": r} for a, b, r in sm.impact_windows],
                 "update_ms": np.asarray(sm.update_times) * 1e3},

@@ -1,0 +1,113 @@
+"""Calibration restarts of a batch solution: leave a local minimum along the calibration's uncertain directions.
+
+With odometry calibration the batch problem is not convex: the contact factors live on a
+non-smooth ESDF (corners, faces, rasterised normals) and the calibration c = (forward scale,
+lateral scale, yaw-rate scale, yaw-rate bias) moves every pose at once, along the track and in
+heading. Which minimum Gauss-Newton reaches depends on where the incremental pass left the poses,
+so a small change of any prior (a gyro bias measured at standstill within one sigma of the
+previous prior mean, say) can tip the whole run into another minimum whose calibration is several
+sigmas off. The test is the final cost: on the SAME graph (same factors, variance scales and
+contacts) a lower error is the better solution.
+
+:func:`calibration_restarts` re-solves the polished batch graph from starts displaced along each
+calibration component by ``k`` times its posterior sigma (both signs): the calibration is moved
+and every keyframe with it, as if the odometry between keyframes had been integrated with the
+moved calibration (each keyframe ``X(k)`` composed with the difference of the two dead-reckoned
+chains at ``k``), so the start carries the systematic along-track and heading shift the new
+calibration implies while keeping the solution's own corrections. Each start is polished like
+the batch solution (:func:`graphbounce.smoother.batch._optimize_linear`) and the lowest final
+error wins; the original solution stays unless a start ends strictly lower.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import gtsam
+import numpy as np
+
+from graphbounce.core.geometry import between, compose
+from graphbounce.smoother.batch import BatchResult, _optimize_linear
+from graphbounce.smoother.graph import C, X, KeyframeGraph
+from graphbounce.smoother.linsolve import marginals
+from graphbounce.smoother.preintegration import corrected_delta
+
+
+@dataclass(frozen=True)
+class RestartReport:
+    """What :func:`calibration_restarts` did.
+
+    Attributes:
+        starts: restarts solved; taken: whether one of them replaced the solution.
+        error_before, error_after: the graph's final error before and after (gtsam units, 0.5 chi^2).
+        calib_before, calib_after: the calibration estimate before and after (4,).
+        sigma: posterior 1-sigma of the calibration components at the original solution (4,).
+    """
+
+    starts: int
+    taken: bool
+    error_before: float
+    error_after: float
+    calib_before: list[float]
+    calib_after: list[float]
+    sigma: list[float]
+
+    def summary(self) -> dict[str, object]:
+        """Plain-dict copy for ``--json``."""
+        return {"starts": self.starts, "taken": self.taken, "error_before": self.error_before, "error_after": self.error_after,
+                "calib_before": self.calib_before, "calib_after": self.calib_after, "sigma": self.sigma}
+
+
+def shifted_start(kg: KeyframeGraph, values: gtsam.Values, calib: np.ndarray, moved: np.ndarray) -> gtsam.Values:
+    """``values`` with the calibration ``calib`` (4,) replaced by ``moved`` and every keyframe moved with it:
+    ``X'(k) = X(k) * (D_calib(k)^-1 * D_moved(k))``, where ``D_c(k)`` is the chain of the calibrated
+    odometry increments from keyframe 0 to ``k`` (``X'(0) = X(0)``)."""
+    out = gtsam.Values()
+    d_old = np.zeros(3)
+    d_new = np.zeros(3)
+    for k in range(kg.num_keyframes):
+        if k > 0:
+            b = kg.betweens[k - 1]
+            d_old = compose(d_old, corrected_delta(b.delta, b.jac, calib))
+            d_new = compose(d_new, corrected_delta(b.delta, b.jac, moved))
+        p = values.atPose2(X(k))
+        out.insert(X(k), gtsam.Pose2(*compose(np.array([p.x(), p.y(), p.theta()]), between(d_old, d_new))))
+    out.insert(C(0), np.asarray(moved, float))
+    return out
+
+
+def calibration_restarts(kg: KeyframeGraph, res: BatchResult, k_sigma: float) -> tuple[BatchResult, RestartReport | None]:
+    """``res`` (a :func:`~graphbounce.smoother.batch.batch_solve` result with calibration) or a
+    lower-error solution of the same graph from the restarts of the module docstring (``k_sigma``
+    posterior sigmas along each calibration component, both signs). Returns the result and its
+    report (None when there is nothing to restart: no calibration variable or ``k_sigma`` <= 0)."""
+    if k_sigma <= 0 or not res.values.exists(C(0)):
+        return res, None
+    cfg = kg.cfg
+    sc, active = res.scales, res.active
+    calib = np.asarray(res.values.atVector(C(0)), float)
+
+    def exact(v: gtsam.Values) -> tuple[float, gtsam.NonlinearFactorGraph]:
+        """The error at ``v`` of the graph linearized there (calibration included): exact at ``v``."""
+        g = kg.build(sc, active, np.asarray(v.atVector(C(0)), float), linear_at=v)
+        return float(g.error(v)), g
+
+    e0, g0 = exact(res.values)
+    sd = np.sqrt(np.maximum(np.diag(marginals(g0, res.values).marginalCovariance(C(0))), 0.0))
+    best_v, best_g, best_e = res.values, g0, e0
+    starts = 0
+    for j in range(calib.size):
+        if not np.isfinite(sd[j]) or sd[j] <= 0:
+            continue
+        for sign in (-1.0, 1.0):
+            moved = calib.copy()
+            moved[j] += sign * k_sigma * sd[j]
+            v, _ = _optimize_linear(kg, sc, active, moved, shifted_start(kg, res.values, calib, moved), cfg)
+            starts += 1
+            e, g = exact(v)
+            if np.isfinite(e) and e < best_e - 1e-6 * max(1.0, abs(best_e)):
+                best_v, best_g, best_e = v, g, e
+    taken = best_v is not res.values
+    rep = RestartReport(starts, taken, e0, best_e, calib.tolist(),
+                        np.asarray(best_v.atVector(C(0)), float).tolist(), sd.tolist())
+    return (replace(res, values=best_v, graph=best_g, error=best_e) if taken else res), rep
