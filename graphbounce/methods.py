@@ -8,7 +8,6 @@ do not load gtsam).
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass, replace
 from typing import Any, Mapping
@@ -16,6 +15,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from graphbounce.core.esdf import ESDF
+from graphbounce.core.heading import decide_heading
 from graphbounce.errors import ConfigError
 from graphbounce.estimate import Estimate
 from graphbounce.run import Contacts, Run
@@ -68,29 +68,25 @@ def _options(options: LocalizeOptions | Mapping[str, Any] | None) -> LocalizeOpt
     raise ConfigError(f"localize options must be LocalizeOptions or a mapping, got {type(options).__name__}")
 
 
-def _filter_heading(run: Run, cfg: Any) -> Any:
-    """A filter config (EKF or PF) with its heading resolved (see :class:`graphbounce.filters.pf.PFConfig`).
+def _filter_heading(run: Run, cfg: Any) -> tuple[Any, dict[str, Any] | None]:
+    """A filter config (EKF or PF) with its heading resolved (see :class:`graphbounce.filters.pf.PFConfig`),
+    and the decision's report (None when the config keeps the odometry heading).
 
-    ``heading_source="auto"`` is decided by the smoother's detector
-    (:func:`graphbounce.smoother.gyro.detect_heading_source`: "wheels" fuses the IMU yaw rate, else
-    "gyro"). On a wheel heading (explicit or detected) with ``gyro_bias`` None and ``gyro_bias_fit``,
-    the gyro bias is minus the detector's whole-run offset of wheel minus gyro yaw rate (offline:
-    the fit sees the whole run) and the bias state's prior narrows when that offset is significant;
-    a ``gyro_bias`` the user set wins over the fit."""
+    The heading source and the gyro bias are decided by the one owner,
+    :func:`graphbounce.core.heading.decide_heading` ("auto": "wheels" fuses the IMU yaw rate, else
+    "gyro"). On a wheel heading with ``gyro_bias`` None and ``gyro_bias_fit``, the gyro bias is its
+    estimate (:func:`graphbounce.core.heading.gyro_bias`: standstill and the run's offset; offline, it
+    sees the whole run) and the bias state's prior narrows to three of its sigmas (at least 3e-4
+    rad/s); a ``gyro_bias`` the user set wins over the estimate."""
     if cfg.heading_source == "gyro":
-        return cfg
-    from graphbounce.smoother.gyro import detect_heading_source
-
-    hs = detect_heading_source(run.odom, run.imu)
-    if cfg.heading_source == "auto" and hs.source != "wheels":
-        return replace(cfg, heading_source="gyro")
-    if cfg.gyro_bias is not None or not (cfg.gyro_bias_fit and math.isfinite(hs.bias_offset) and math.isfinite(hs.bias_offset_sigma)):
-        return replace(cfg, heading_source="wheels")
-    # the wheel yaw rate carries no gyro bias: the fitted offset (wheel minus gyro) is minus the bias
-    sigma = cfg.yaw_bias_sigma
-    if abs(hs.bias_offset) > max(5.0 * hs.bias_offset_sigma, 3e-4):
-        sigma = min(sigma, max(3.0 * hs.bias_offset_sigma, 3e-4))
-    return replace(cfg, heading_source="wheels", gyro_bias=-hs.bias_offset, yaw_bias_sigma=sigma)
+        return cfg, None
+    d = decide_heading(run.odom, run.imu, cfg.heading_source, estimate_bias=cfg.gyro_bias is None and cfg.gyro_bias_fit)
+    if d.source != "wheels":
+        return replace(cfg, heading_source="gyro"), d.report()
+    if d.bias is None:
+        return replace(cfg, heading_source="wheels"), d.report()
+    sigma = min(cfg.yaw_bias_sigma, max(3.0 * d.bias.sigma, 3e-4))
+    return replace(cfg, heading_source="wheels", gyro_bias=d.bias.bias, yaw_bias_sigma=sigma), d.report()
 
 
 def localize(run: Run, esdf: ESDF, method: str, options: LocalizeOptions | Mapping[str, Any] | None = None) -> Estimate:
@@ -117,14 +113,15 @@ def localize(run: Run, esdf: ESDF, method: str, options: LocalizeOptions | Mappi
     elif method == "ekf":
         from graphbounce.filters.ekf import EKFConfig, localize_ekf
 
-        cfg = _filter_heading(run, opt.ekf or EKFConfig())
+        cfg, heading = _filter_heading(run, opt.ekf or EKFConfig())
         if opt.contact_source is not None:
             cfg = replace(cfg, contact_source=opt.contact_source)
         est = localize_ekf(run, esdf, cfg, contacts=opt.contacts, detection=opt.detection)
+        est.extras["heading_evidence"] = heading
     elif method == "pf":
         from graphbounce.filters.pf import PFConfig, localize_pf
 
-        cfg = _filter_heading(run, opt.pf or PFConfig())
+        cfg, heading = _filter_heading(run, opt.pf or PFConfig())
         changes: dict[str, Any] = {}
         if opt.pf_state is not None:
             changes["state"] = opt.pf_state
@@ -135,6 +132,7 @@ def localize(run: Run, esdf: ESDF, method: str, options: LocalizeOptions | Mappi
         if changes:
             cfg = replace(cfg, **changes)
         est = localize_pf(run, esdf, cfg, np.random.default_rng(opt.seed), contacts=opt.contacts, detection=opt.detection)
+        est.extras["heading_evidence"] = heading
     elif method in SMOOTHER_METHODS:
         from graphbounce.smoother.localize import localize_run
 

@@ -120,6 +120,8 @@ def test_standstill_bias_lowers_the_heading_error_without_calibration() -> None:
         est = localize_run(run, esdf, "isam2", cfg, contacts="none", covariance=False)
         err[st] = evaluate_estimate(est, run.ground_truth).heading["rmse"]
         if st:
-            sb = est.extras["heading_evidence"]["gyro_bias_standstill"]
-            assert not sb["odometry_shares_bias"] and abs(sb["bias"] - true_bias) < 2.5 * sb["sigma"], (sb, true_bias)
+            gb = est.extras["heading_evidence"]["gyro_bias"]
+            sb = gb["standstill"]
+            assert not gb["odometry_shares_bias"] and abs(sb["bias"] - true_bias) < 2.5 * sb["sigma"], (gb, true_bias)
+            assert abs(gb["bias"] - true_bias) < 2.5 * gb["sigma"], (gb, true_bias)
     assert err[True] < 0.6 * err[False], err

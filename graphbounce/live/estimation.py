@@ -36,7 +36,7 @@ from graphbounce.live.profile import Profile
 from graphbounce.live.publish import Outputs
 from graphbounce.run import ImuSeries, OdomSeries
 from graphbounce.smoother.config import SmootherConfig
-from graphbounce.smoother.gyro import detect_heading_source, standstill_gyro_bias
+from graphbounce.smoother.gyro import decide_heading
 from graphbounce.smoother.localize import heading_config, measured_gyro_noise
 from graphbounce.smoother.online import OnlineSmoother
 from graphbounce.smoother.preintegration import densify
@@ -288,13 +288,12 @@ class Estimation:
             gyro = np.zeros((len(im), 3))
             gyro[:, 2] = im.wz
             imu = ImuSeries(im.t, im.acc, gyro)
+        configured = "auto" if self.heading is None else self.heading["used"]
+        decision = decide_heading(odom, imu, configured, estimate_bias=self.smoother_cfg.gyro_bias_standstill)
         if self.heading is None:
-            hs = detect_heading_source(odom, imu)
-            self.heading = {"used": hs.source, "decided_by": f"auto: the first {span:.1f} s of odometry and IMU",
-                            "evidence": {"standstill_intervals": hs.standstill_intervals, "odom_std": hs.odom_std,
-                                         "gyro_std": hs.gyro_std, "bias_offset": hs.bias_offset,
-                                         "bias_offset_sigma": hs.bias_offset_sigma}}
-            self.status(f"heading source: {hs.source} ({self.heading['decided_by']}; set smoother.heading_source to fix it)")
+            self.heading = {"used": decision.source, "decided_by": f"auto: the first {span:.1f} s of odometry and IMU",
+                            "evidence": decision.report()["evidence"]}
+            self.status(f"heading source: {decision.source} ({self.heading['decided_by']}; set smoother.heading_source to fix it)")
         if self.heading["used"] == "wheels":
             g = measured_gyro_noise(self.smoother_cfg, im.t, im.wz) if (self._measure_gyro and im is not None) else None
             self.gyro_noise = g
@@ -305,12 +304,11 @@ class Estimation:
                 why = "nothing measured" if not self._measure_gyro else "too few IMU samples in the first window"
                 self.gyro_noise_info = {"used": self.smoother_cfg.gyro_noise, "source": f"profile (smoother.gyro_noise; {why})"}
             self.status(f"gyro white noise: {self.gyro_noise_info['used']:.3g} rad/sqrt(s) ({self.gyro_noise_info['source']})")
-            if self.smoother_cfg.gyro_bias_standstill:  # the gyro bias where the held window stands still, as localize_run does over the run
-                sb = standstill_gyro_bias(odom, imu)
-                if sb is not None:
-                    self.gyro_bias = (sb.bias, sb.sigma)
-                    self.status(f"gyro bias at standstill: {sb.bias:.3g} +- {sb.sigma:.2g} rad/s ({sb.seconds:.1f} s still "
-                                f"in the first {span:.1f} s)")
+            if decision.bias is not None:  # the gyro bias of the held window, as localize_run estimates it over the run
+                self.gyro_bias = (decision.bias.bias, decision.bias.sigma)
+                self.heading["gyro_bias"] = decision.bias.report()
+                self.status(f"gyro bias: {decision.bias.bias:.3g} +- {decision.bias.sigma:.2g} rad/s ({decision.bias.method}, "
+                            f"the first {span:.1f} s)")
         self._calibrated = True
         for seg in self.segments:
             if seg.sm is None:

@@ -28,6 +28,7 @@ from graphbounce.errors import ConfigError, RunError
 from graphbounce.run import Contacts, Run
 from graphbounce.smoother.batch import BatchResult, batch_solve, fit_noise, noise_report
 from graphbounce.smoother.config import SmootherConfig
+from graphbounce.smoother.gyro import decide_heading, white_density
 from graphbounce.smoother.graph import C, X, body_to_map_cov
 from graphbounce.smoother.linsolve import marginals
 from graphbounce.smoother.online import OnlineSmoother
@@ -140,28 +141,13 @@ def localize_run(
         from graphbounce.detection import detect_contacts  # vectorised detector for recorded runs
 
         feed = detect_contacts(run.imu)
-    heading = cfg.heading_source
-    heading_info: dict[str, Any] = {}
-    if heading == "auto":
-        from graphbounce.smoother.gyro import detect_heading_source
-
-        hs = detect_heading_source(run.odom, run.imu)
-        heading = hs.source
-        heading_info = {"standstill_intervals": hs.standstill_intervals, "odom_std": hs.odom_std, "gyro_std": hs.gyro_std,
-                        "correlation": hs.correlation, "reason": hs.reason, "odom_density": hs.odom_density,
-                        "gyro_density": hs.gyro_white_density}
+    decision = decide_heading(run.odom, run.imu, cfg.heading_source, estimate_bias=cfg.gyro_bias_standstill)
+    heading = decision.source
+    heading_info: dict[str, Any] = decision.report()
     g_noise = measured_gyro_noise(cfg, run.imu.t, run.imu.gyro[:, 2]) if heading == "wheels" else None
     if g_noise is not None:
         heading_info["gyro_noise_measured"] = g_noise
-    bias = None
-    if heading == "wheels" and cfg.gyro_bias_standstill:
-        from graphbounce.smoother.gyro import standstill_gyro_bias
-
-        sb = standstill_gyro_bias(run.odom, run.imu)
-        if sb is not None:
-            bias = (sb.bias, sb.sigma)
-            heading_info["gyro_bias_standstill"] = {"bias": sb.bias, "sigma": sb.sigma, "seconds": sb.seconds,
-                                                    "odometry_shares_bias": sb.odometry_shares_bias}
+    bias = (decision.bias.bias, decision.bias.sigma) if decision.bias is not None else None
     cfg = heading_config(cfg, heading, g_noise, bias)
     measured: dict[str, Any] = {}
     if cfg.noise_measure:
@@ -305,8 +291,6 @@ def measured_gyro_noise(cfg: SmootherConfig, t: np.ndarray, wz: np.ndarray) -> f
     on and there are more than 32 samples; None otherwise (use ``cfg.gyro_noise``)."""
     if not cfg.noise_measure or len(t) <= 32:
         return None
-    from graphbounce.smoother.gyro import white_density
-
     d = white_density(t, wz)
     return max(d, 1e-6) if np.isfinite(d) else None
 
