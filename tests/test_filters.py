@@ -715,10 +715,10 @@ def test_wheel_heading_gyro_bias_comes_from_the_runs_wheel_minus_gyro_offset() -
 
     run, yaw_true = _gyro_run(scale=1.05, bias=0.001)
     for cfg in (PFConfig(), EKFConfig()):
-        got = _filter_heading(run, cfg)
+        got = _filter_heading(run, cfg)[0]
         assert got.heading_source == "wheels"
         assert abs(got.gyro_bias - 0.001) < 1e-4 and got.yaw_bias_sigma == pytest.approx(3e-4), (got.gyro_bias, got.yaw_bias_sigma)
-        off = _filter_heading(run, replace(cfg, gyro_bias_fit=False))
+        off = _filter_heading(run, replace(cfg, gyro_bias_fit=False))[0]
         assert off.heading_source == "wheels" and off.gyro_bias is None and off.yaw_bias_sigma == cfg.yaw_bias_sigma
     fused, _ = fuse_heading(run, odometry_steps(run), "wheels", got.gyro_bias)
     assert abs(np.sum(fused.delta[1:, 2]) - yaw_true[-1]) < 2e-3
@@ -728,7 +728,7 @@ def test_wheel_heading_gyro_bias_comes_from_the_runs_wheel_minus_gyro_offset() -
     pose = run.odom.pose.copy()
     pose[:, 2] = np.interp(run.odom.t, ti, cum)
     gyro_odom = replace(run, odom=OdomSeries(t=run.odom.t, pose=pose, twist=run.odom.twist))
-    kept = _filter_heading(gyro_odom, PFConfig())
+    kept = _filter_heading(gyro_odom, PFConfig())[0]
     assert kept.heading_source == "gyro" and kept.gyro_bias is None and kept.yaw_bias_sigma == PFConfig().yaw_bias_sigma
     with pytest.raises(ConfigError, match="gyro_bias"):
         PFConfig(gyro_bias=2.0)
@@ -742,13 +742,13 @@ def test_explicit_wheel_heading_gets_the_bias_fit_and_a_set_gyro_bias_wins() -> 
 
     run, _ = _gyro_run(scale=1.05, bias=0.001)
     for cfg in (PFConfig(heading_source="wheels"), EKFConfig(heading_source="wheels")):
-        got = _filter_heading(run, cfg)
+        got = _filter_heading(run, cfg)[0]
         assert got.heading_source == "wheels" and abs(got.gyro_bias - 0.001) < 1e-4, got.gyro_bias
         assert got.yaw_bias_sigma == pytest.approx(3e-4)
         for source in ("auto", "wheels"):
-            user = _filter_heading(run, replace(cfg, heading_source=source, gyro_bias=0.0005))
+            user = _filter_heading(run, replace(cfg, heading_source=source, gyro_bias=0.0005))[0]
             assert user.heading_source == "wheels" and user.gyro_bias == 0.0005 and user.yaw_bias_sigma == cfg.yaw_bias_sigma
-        assert _filter_heading(run, replace(cfg, heading_source="gyro")).gyro_bias is None
+        assert _filter_heading(run, replace(cfg, heading_source="gyro"))[0].gyro_bias is None
 
 
 def test_gyro_integrator_batch_queries_match_the_streaming_ones() -> None:
