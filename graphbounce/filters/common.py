@@ -165,7 +165,7 @@ def calibrated_noise(run: Run, noise: OdometryNoise, mode: str, distance_factor:
 
 
 #: the filters' heading sources: "auto" (resolved by :func:`graphbounce.methods.localize` with the
-#: smoother's detector; a direct call keeps the odometry heading), "wheels" (the odometry heading
+#: one decision, :func:`graphbounce.core.heading.decide_heading`; a direct call keeps the odometry heading), "wheels" (the odometry heading
 #: comes from the wheels: the IMU yaw rate replaces its increments) or "gyro" (the odometry heading
 #: already integrates the gyro: keep it, never fuse the gyro twice)
 HEADING_SOURCES = ("auto", "wheels", "gyro")

@@ -69,8 +69,8 @@ class EKFConfig:
             bias; 0: no such state).
         gyro_bias: the IMU yaw-rate bias subtracted before the gyro is integrated (rad/s; None: the
             run's fit, else 0; a number wins over the fit), as :class:`graphbounce.filters.pf.PFConfig`'s.
-        gyro_bias_fit: the gyro bias and the bias state's prior from the run's own whole-run fit
-            (offline, non-causal) on a wheel heading, as :class:`graphbounce.filters.pf.PFConfig`'s.
+        gyro_bias_fit: the gyro bias and the bias state's prior from the run's own gyro-bias estimate
+            (offline) on a wheel heading, as :class:`graphbounce.filters.pf.PFConfig`'s.
         yaw_scale_sigma: pose state: prior 1-sigma of a yaw-increment scale error state (fraction;
             wheel-derived heading; 0: none).
         scale_sigma: pose state: prior 1-sigma of a translation scale error state (fraction; 0: none).

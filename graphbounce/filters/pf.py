@@ -90,15 +90,12 @@ class PFConfig:
             from the run's fit (``gyro_bias_fit``), else 0. A number wins over the fit.
         gyro_bias_fit: with a wheel heading (``heading_source`` "wheels", or "auto" detected as
             wheels) and ``gyro_bias`` None, :func:`graphbounce.methods.localize` sets ``gyro_bias``
-            from the run itself: the wheel yaw rate carries no gyro bias, so the constant offset of
-            wheel minus gyro yaw rate fitted over the whole run (the smoother's detector,
-            :func:`graphbounce.smoother.gyro.detect_heading_source`) is minus the bias. This is an
-            offline, non-causal choice: the bias at the start uses the whole run's data (the online
-            smoother and the live node use the standstill bias measured so far instead). When that
-            offset is significant (above 5 sigma and 3e-4 rad/s, the detector's own test) the
-            heading-rate bias state's prior 1-sigma becomes ``min(yaw_bias_sigma, max(3 x the
-            offset's sigma, 3e-4))`` rad/s (3x: the residuals are not white), else it stays
-            ``yaw_bias_sigma``. A direct :func:`localize_pf` call does not fit (0 when None).
+            from the run itself with the one gyro-bias estimate the smoother and the live node use
+            (:func:`graphbounce.core.heading.gyro_bias`: standstill and, where the odometry does not
+            carry the gyro's bias, the whole run's wheel-minus-gyro offset). Offline here, it sees the
+            whole run (the live node sees its first window). The heading-rate bias state's prior
+            1-sigma becomes ``min(yaw_bias_sigma, max(3 x the estimate's sigma, 3e-4))`` rad/s. A
+            direct :func:`localize_pf` call does not fit (0 when None).
         yaw_bias_jitter: 1-sigma added to each resampled particle's bias (rad/s).
         yaw_scale_sigma: 1-sigma of a per-particle yaw-increment scale error (fraction; pose state;
             0: none): heading drift with rotation (wheel-derived heading, gyro scale).

@@ -128,7 +128,7 @@ class SmootherConfig:
         heading_source: where the odometry heading comes from: "gyro" (it integrates the IMU gyro:
             the IMU yaw rate is not fused again), "wheels" (the IMU yaw rate replaces the wheel yaw
             increments; its bias and scale are estimated in the calibration variable) or "auto"
-            (decided from the run: :func:`graphbounce.smoother.gyro.detect_heading_source`;
+            (decided from the run: :func:`graphbounce.core.heading.decide_heading`;
             the online smoother treats "auto" as "gyro" unless told).
         gyro_noise: white noise density of the IMU yaw rate (rad/sqrt(s)) used for the heading part
             when the gyro is fused (the prior; the noise fit rescales it).
@@ -138,7 +138,7 @@ class SmootherConfig:
             a wheel base's; with the loose wheel prior the stiff gyro heading leaves the yaw scale as
             the cheapest way to rotate the trajectory onto a slightly wrong first contact).
         gyro_bias_standstill: when the gyro is fused, its bias measured while the robot stands
-            still (:func:`graphbounce.smoother.gyro.standstill_gyro_bias`) is fused with the bias
+            still and from the run's offset (:func:`graphbounce.core.heading.gyro_bias`) is fused with the bias
             prior (mean ``gyro_bias``, sigma the last ``gyro_calib_sigmas``) before the run is solved.
         gyro_bias: the gyro's yaw-rate bias (rad/s, what it reads at rest) when the gyro is fused: with
             ``calibration`` the prior mean of the calibration's yaw-rate bias correction is
