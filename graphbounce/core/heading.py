@@ -40,7 +40,7 @@ The correlation of the high-passed rates while moving is reported as evidence on
 
 Gyro bias
 ---------
-Two measurements of the bias b (what the gyro reads at rest, rad/s), combined by
+Two measurements of the bias b (what the gyro reads at rest, rad/s), chosen between by
 :func:`gyro_bias`:
 
 - standstill (:func:`standstill_gyro_bias`): the mean gyro yaw rate where the robot stands still,
@@ -51,9 +51,12 @@ Two measurements of the bias b (what the gyro reads at rest, rad/s), combined by
   an effective sample size (lag-1 autocorrelation of the time-ordered residuals), and it is used
   only when the odometry is taken not to share the bias (:func:`odometry_shares_gyro_bias`).
 
-Both present and consistent (difference within 3 combined sigmas): their inverse-variance mean;
-inconsistent: the standstill one (a direct measurement; the offset's model, wheel yaw rate
-= true rate, may not hold); one present: that one.
+The standstill one is used when there is enough standstill (a direct measurement: the true yaw
+rate is zero there); the run's offset only without it. Fusing the two (inverse-variance mean when
+they agree within 3 combined sigmas) was tried and not kept: on the held-out zoo runs it made
+4 of 24 smoother runs worse and none better (the offset's sigma is over-confident, its residuals
+are not white: its z-scores against the simulated truth have rms 1.5 on 36 wheel-heading tuning
+runs, the standstill one's 0.8).
 """
 
 from __future__ import annotations
@@ -338,11 +341,10 @@ class GyroBias:
 
     Attributes:
         bias: rad/s; sigma: its 1-sigma (rad/s).
-        method: "standstill", "run offset", "standstill + run offset" or "standstill (run offset
-            inconsistent)".
+        method: "standstill" or "run offset" (no standstill).
         standstill: the standstill measurement (None without enough standstill).
-        offset_bias, offset_sigma: the run offset's estimate -offset and its sigma (nan when not used:
-            the odometry is taken to share the bias, or the fit is missing).
+        offset_bias, offset_sigma: the run offset's estimate -offset and its sigma, reported either way
+            (nan when the odometry is taken to share the bias, or the fit is missing).
         odometry_shares_bias: whether the odometry heading was taken to carry the gyro's bias.
     """
 
@@ -364,8 +366,8 @@ class GyroBias:
 
 
 def gyro_bias(odom: OdomLike, imu: ImuLike, hs: HeadingSource | None = None) -> GyroBias | None:
-    """The gyro bias from standstill and from the run's offset, combined (module docstring); None
-    when neither is available. ``hs``: the heading evidence of the same data (None: detected here)."""
+    """The gyro bias from standstill, else from the run's offset (module docstring); None when
+    neither is available. ``hs``: the heading evidence of the same data (None: detected here)."""
     hs = detect_heading_source(odom, imu) if hs is None else hs
     shares = odometry_shares_gyro_bias(hs)
     sb = standstill_gyro_bias(odom, imu, shares_bias=shares)
@@ -374,16 +376,11 @@ def gyro_bias(odom: OdomLike, imu: ImuLike, hs: HeadingSource | None = None) -> 
         ob = -hs.bias_offset
         os_ = hs.bias_offset_sigma * math.sqrt(hs.bias_offset_samples / hs.bias_offset_effective)
     have_o = math.isfinite(ob) and math.isfinite(os_) and os_ > 0
-    if sb is None and not have_o:
-        return None
-    if sb is None:
-        return GyroBias(ob, os_, "run offset", None, ob, os_, shares)
-    if not have_o:
+    if sb is not None:
         return GyroBias(sb.bias, sb.sigma, "standstill", sb, ob, os_, shares)
-    if abs(sb.bias - ob) > 3.0 * math.hypot(sb.sigma, os_):
-        return GyroBias(sb.bias, sb.sigma, "standstill (run offset inconsistent)", sb, ob, os_, shares)
-    w_s, w_o = sb.sigma**-2, os_**-2
-    return GyroBias((w_s * sb.bias + w_o * ob) / (w_s + w_o), (w_s + w_o) ** -0.5, "standstill + run offset", sb, ob, os_, shares)
+    if have_o:
+        return GyroBias(ob, os_, "run offset", None, ob, os_, shares)
+    return None
 
 
 @dataclass(frozen=True)
