@@ -16,6 +16,7 @@ from graphbounce.core.esdf import build_esdf
 from graphbounce.core.maps import load_map
 from graphbounce.core.noise import OdometryNoise
 from graphbounce.core.worlds import box_room, corridor, random_cluttered
+from graphbounce.errors import ConfigError
 from planner import BouncePlanner, PlannerConfig
 from planner.roadmap import free_pair
 from planner.search import search_alg1, search_pareto
@@ -316,10 +317,12 @@ def test_every_returned_edge_is_collision_free_on_a_fine_grid(fig7_case) -> None
     _assert_plan_edges_valid(occ, esdf, bp, res)
 
 
-def test_raw_grid_check_repairs_edges_the_field_check_lets_too_close_on_a_coarse_grid() -> None:
+def test_raw_grid_check_removes_edges_the_field_check_lets_too_close_on_a_coarse_grid() -> None:
     """At 0.2 m cells the interpolated ESDF exceeds the distance to the occupied squares by more than the 0.05 m edge
     clearance near pixel corners: the field check alone returns a shortest path and a plan passing 2.6 cm closer than
-    the radius; with the raw-grid check the failing edges are removed and every returned edge passes the raw checks."""
+    the radius; with the raw-grid check those edges are not in the roadmap (filtered when it is built, the start's and
+    goal's when they are attached), the searches never return one (no repair needed) and every returned edge passes the
+    raw checks."""
     from dataclasses import replace
 
     from planner.rawgrid import RawClearance
@@ -328,7 +331,15 @@ def test_raw_grid_check_repairs_edges_the_field_check_lets_too_close_on_a_coarse
     esdf = build_esdf(occ, robot_radius=0.2)
     cfg = PlannerConfig(cache=False, progress=False)
     bp = BouncePlanner(esdf, cfg)
-    old = BouncePlanner(esdf, replace(cfg, raw_check=False), roadmap=bp.roadmap)
+    old = BouncePlanner(esdf, replace(cfg, raw_check=False))
+    assert old.roadmap.contact_zone is None and bp.roadmap.contact_zone == cfg.contact_zone
+    assert bp.roadmap.edges_raw_failed >= 1 and bp.roadmap.n_edges < old.roadmap.n_edges
+    with pytest.raises(ConfigError):
+        BouncePlanner(esdf, cfg, roadmap=old.roadmap)  # a roadmap without the raw-grid filter is refused
+    from planner import build_roadmap
+
+    with pytest.raises(ConfigError, match="contact_zone"):
+        build_roadmap(esdf, cache=False, contact_zone=-0.1)
     s, g = (-3.1, -1.9), (2.9, 0.1)
     before = old.shortest_path(s, g)
     with pytest.raises(AssertionError):
@@ -337,7 +348,7 @@ def test_raw_grid_check_repairs_edges_the_field_check_lets_too_close_on_a_coarse
     worst = min(_square_distance(occ, a + np.linspace(0.0, 1.0, 400)[:, None] * (b - a)).min() for a, b in zip(wps[:-1], wps[1:]))
     assert worst < 0.2 - 0.02
     sp = bp.shortest_path(s, g)
-    assert sp.found and sp.repaired_edges >= 1
+    assert sp.found and sp.repaired_edges == 0
     _assert_plan_edges_valid(occ, esdf, bp, sp)
     assert before.length < sp.length < 1.05 * before.length  # the detour round the corner is short
     thr = before.max_uncertainty  # needs a bounce (the shortest path ends at this uncertainty)
@@ -348,7 +359,18 @@ def test_raw_grid_check_repairs_edges_the_field_check_lets_too_close_on_a_coarse
         r = bp.plan(s, g, f * thr, start_sigma=0.05)
         assert r.found and r.bounces >= 1, r.message
         _assert_plan_edges_valid(occ, esdf, bp, r)
-    assert bp.plan(s, g, thr, start_sigma=0.05).repaired_edges >= 1
+    assert bp.plan(s, g, thr, start_sigma=0.05).repaired_edges == 0
+    # every kept roadmap edge passes the check (both directions); the field-only roadmap's edges that fail it are all gone
+    rm, rc = bp.roadmap, bp.roadmap.raw_clearance()
+    src = np.repeat(np.arange(rm.n), np.diff(rm.indptr))
+    con = rm.is_bounce
+    assert np.all(rc.segments_clear(rm.points[src], rm.points[rm.indices], con[src], con[rm.indices], 0.2, cfg.contact_zone))
+    assert np.all(rc.segments_clear(rm.points[rm.indices], rm.points[src], con[rm.indices], con[src], 0.2, cfg.contact_zone))
+    osrc = np.repeat(np.arange(old.roadmap.n), np.diff(old.roadmap.indptr))
+    odst = old.roadmap.indices
+    fail = ~rc.segments_clear(rm.points[osrc], rm.points[odst], con[osrc], con[odst], 0.2, cfg.contact_zone)
+    kept = set(zip(src.tolist(), rm.indices.tolist()))
+    assert fail.sum() >= 2 and not any((u, v) in kept for u, v in zip(osrc[fail].tolist(), odst[fail].tolist()))
     # the distances agree with the brute-force distance to the squares (0 off the map), and so does the path test
     rng = np.random.default_rng(3)
     pts = rng.uniform(-4.5, 4.5, size=(4000, 2))
@@ -436,6 +458,19 @@ def test_geodesic_heuristic_is_admissible_and_tighter_than_euclid() -> None:
     pts = sp.path_xy()
     remaining = np.concatenate([np.cumsum(np.hypot(*np.diff(pts[::-1], axis=0).T))[::-1], [0.0]])
     assert np.all(lb(pts) <= remaining + 1e-9)
+    # geodesic_heuristic=False: the searches order by the Euclidean distance (kept where the goal is reachable, also
+    # after edges are dropped) and plan the same shortest feasible path
+    eu = BouncePlanner(esdf, PlannerConfig(geodesic_heuristic=False), roadmap=bp.roadmap)
+    g = eu.query_graph(start, goal)
+    h_geo = bp.query_graph(start, goal).heuristic()
+    fin = np.isfinite(h_geo)
+    np.testing.assert_allclose(g.heuristic()[fin], np.hypot(*(g.points[fin] - goal).T))
+    assert np.all(np.isinf(g.heuristic()[~fin]))
+    nb, _ = g.neighbours(g.start)
+    g.drop_edges([(g.start, int(nb[0]))])
+    np.testing.assert_allclose(g.heuristic()[fin], np.hypot(*(g.points[fin] - goal).T))
+    r_eu, r_geo = eu.plan(start, goal, 0.12, start_sigma=0.03), bp.plan(start, goal, 0.12, start_sigma=0.03)
+    assert r_eu.found and r_geo.found and r_eu.length == pytest.approx(r_geo.length, rel=0.01)
 
 
 def test_map_frame_position_cov_rotates_body_marginal() -> None:
@@ -620,6 +655,65 @@ def test_progress_lines_only_after_two_seconds() -> None:
     p.done("ok")
     lines = buf.getvalue().splitlines()
     assert len(lines) == 2 and lines[0].startswith("plan: searching 10 labels (") and lines[1].startswith("plan: ok (")
+
+
+def test_progress_step_reports_a_long_block_from_a_timer() -> None:
+    """A block that cannot report from inside (one long library call) gets its message printed by the timer once the
+    reporter has run past ``after`` s, then at most every ``every`` s; a block that ends before prints nothing."""
+    import io
+    import time
+
+    from planner.cache import Progress
+
+    buf = io.StringIO()
+    p = Progress("plan", after=0.1, every=0.1, stream=buf)
+    p.enabled = True
+    with p.step("building the ESDF"):
+        pass  # well under 0.1 s
+    assert buf.getvalue() == ""
+    with p.step("building the ESDF"):
+        time.sleep(0.45)
+    lines = buf.getvalue().splitlines()
+    assert 2 <= len(lines) <= 5 and all(line.startswith("plan: building the ESDF (") for line in lines)
+    t = [float(line.split("(")[-1].split(" s")[0]) for line in lines]
+    assert t[0] >= 0.1 and all(b - a >= 0.1 - 1e-9 for a, b in zip(t[:-1], t[1:]))
+    n = len(lines)
+    time.sleep(0.25)
+    assert len(buf.getvalue().splitlines()) == n  # the timer stopped with the block
+
+
+def test_plan_command_reports_its_map_roadmap_and_search_steps_on_stderr(monkeypatch: pytest.MonkeyPatch,
+                                                                         capsys: pytest.CaptureFixture) -> None:
+    """``graphbounce plan`` counts the 2 s from the command's start: the ESDF build, the roadmap load and the searches
+    report on stderr with one reporter (here with no delay), the result goes to stdout."""
+    import time
+
+    import graphbounce.commands.plan as cmd
+    from graphbounce.cli import main
+    from planner.cache import Progress
+
+    class Eager(Progress):
+        def __init__(self, label: str) -> None:
+            super().__init__(label, after=0.0, every=0.0)
+            self.enabled = True
+
+    class SlowPlanner(BouncePlanner):  # long enough for the timer thread to report the block (a cold roadmap build)
+        def __init__(self, *a, **k) -> None:
+            time.sleep(0.2)
+            super().__init__(*a, **k)
+
+    real_esdf = cmd.build_esdf
+    monkeypatch.setattr(cmd, "Progress", Eager)
+    monkeypatch.setattr(cmd, "BouncePlanner", SlowPlanner)
+    monkeypatch.setattr(cmd, "build_esdf", lambda *a, **k: (time.sleep(0.2), real_esdf(*a, **k))[1])
+    code = main(["plan", "--map", str(REPO / "maps/tb3_sandbox/tb3_sandbox.yaml"), "--start", "-0.025", "1.775", "--goal",
+                 "0.775", "-1.975", "--threshold", "0.02", "--start-sigma", "0.03", "--json"])
+    out, err = capsys.readouterr()
+    assert code == 3 and json.loads(out)["reason"] == "threshold_infeasible"
+    lines = err.splitlines()
+    assert all(line.startswith("graphbounce plan: ") for line in lines)
+    assert any("building the ESDF of" in line for line in lines) and any("loading the roadmap" in line for line in lines)
+    assert any("bottleneck search" in line for line in lines) and lines[-1].startswith("graphbounce plan: threshold_infeasible after ")
 
 
 # Far-apart pairs of the benchmark sweep (scripts/bench_planner.py --sweep: of 50 random free pairs per map, seed 0,
@@ -814,28 +908,55 @@ def test_bucket_queue_pops_lowest_bucket_by_band_and_minimum_batch() -> None:
     assert lv == 7 and ids.tolist() == [5] and not q
 
 
-# The issue's fixed far query on depot and tb3_sandbox's corner query as the session-4 planner answered them
-# (docs/bench_planner_session5_before.json, commit a2414d5): {threshold m: length m, or ("threshold_infeasible", smallest feasible m)}
-STORED_SESSION4 = {
-    "depot": (DEPOT_QUERY, {0.20279032857612275: 31.802707403236, 0.10139516428806138: 39.91646125425275,
-                            0.05069758214403069: ("threshold_infeasible", 0.09664940114314255)}),
-    "tb3_sandbox": (((-0.025, 1.775), (0.775, -1.975)), {0.08782811766055508: 4.531037113821642,
-                                                          0.04391405883027754: ("threshold_infeasible", 0.06255519126007873)}),
+# The benchmark's fixed far queries (scripts/bench_planner.py QUERIES: depot the issue's pair, the geodesic diameters of
+# warehouse, stata_basement and willow, tb3_sandbox's corners) at 1.0x / 0.5x / 0.25x of the bounce-free goal uncertainty
+# as main answered them before the raw-grid roadmap filter and the faster diagnosis (commit 55f97a4,
+# docs/bench_planner_session6_before.json; start sigma 0.05 m, default PlannerConfig):
+# {threshold m: length m, or ("threshold_infeasible", smallest feasible threshold m)}
+STORED_MAIN_QUERIES = {  # map-frame start, goal (m), as in scripts/bench_planner.py
+    "depot": DEPOT_QUERY,
+    "warehouse": ((-12.925, 6.035), (-14.275, -24.235)),
+    "stata_basement": ((25.188406641855362, -2.7305316530352215), (-47.33259683242075, 31.85861300311423)),
+    "willow": ((33.45, 31.05), (28.15, 1.95)),
+    "tb3_sandbox": ((-0.025, 1.775), (0.775, -1.975)),
+}
+STORED_MAIN = {
+    "depot": {0.20279032857612275: 31.802707403236, 0.10139516428806138: 39.91646125425275,
+              0.05069758214403069: ("threshold_infeasible", 0.09664940114314255)},
+    "warehouse": {0.34499346088385763: 94.44139368103828, 0.17249673044192881: 97.28825226816906,
+                  0.08624836522096441: ("threshold_infeasible", 0.0929594790625208)},
+    "stata_basement": {0.38660703337295255: 118.98853962177515, 0.19330351668647627: 121.88078692420295,
+                       0.09665175834323814: ("threshold_infeasible", 0.11397660055543618)},
+    "willow": {0.2091166399014372: 33.86478637188139, 0.1045583199507186: 39.16936535131832,
+               0.0522791599753593: ("threshold_infeasible", 0.07795916012530121)},
+    "tb3_sandbox": {0.08782811766055508: 4.531037113821642, 0.04391405883027754: ("threshold_infeasible", 0.06255519126007873),
+                    0.02195702941513877: ("threshold_infeasible", 0.06255519126007873)},
 }
 
 
-@pytest.mark.parametrize("name", list(STORED_SESSION4))
+@pytest.mark.parametrize("name", list(STORED_MAIN))
 def test_fixed_queries_plan_the_same_or_shorter_than_stored(name: str, shared_maps: dict[str, Path]) -> None:
-    """Plans no longer than the stored ones (to 1e-9 relative), failures diagnosed with a smallest feasible threshold no
-    higher than the stored one, and every plan passes the raw-grid checks."""
+    """On the five maps' fixed far queries: plans no longer than main's (to 1e-9 relative; the bound asked is 5 %) that
+    pass the raw-grid checks with no repair search (every edge was filtered when the roadmap was built), and failures
+    diagnosed with main's smallest feasible threshold within one bucket of the diagnosis (``bottleneck_band``, 1 mm)."""
     occ = load_map(shared_maps[name])
     esdf = build_esdf(occ, robot_radius=0.2)
     bp = BouncePlanner(esdf)
-    (s, g), refs = STORED_SESSION4[name]
-    for thr, ref in refs.items():
+    s, g = STORED_MAIN_QUERIES[name]
+    for thr, ref in STORED_MAIN[name].items():
         res = bp.plan(s, g, thr, start_sigma=0.05)
+        assert res.repaired_edges == 0, (thr, res.repaired_edges)
         if isinstance(ref, tuple):
-            assert res.reason == ref[0] and res.min_feasible_threshold <= ref[1] * (1 + 1e-9), (thr, res.min_feasible_threshold)
+            assert res.reason == ref[0], (thr, res.reason)
+            assert abs(res.min_feasible_threshold - ref[1]) <= bp.config.bottleneck_band, (thr, res.min_feasible_threshold, ref[1])
         else:
             assert res.found and res.length <= ref * (1 + 1e-9), (thr, res.length, ref)
             _assert_plan_edges_valid(occ, esdf, bp, res)
+
+
+def test_collision_message_has_no_minus_inf() -> None:
+    """A start deep in an obstacle (no finite ESDF there) reads as words, not ``ESDF -inf m``."""
+    from planner.api import _depth
+
+    assert _depth(float("-inf")) == "deep inside an obstacle or unknown space (no finite ESDF there)"
+    assert _depth(-0.1234) == "ESDF -0.123 m"
