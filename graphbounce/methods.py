@@ -75,12 +75,13 @@ def _filter_heading(run: Run, cfg: Any) -> tuple[Any, dict[str, Any] | None]:
     The heading source and the gyro bias are decided by the one owner,
     :func:`graphbounce.core.heading.decide_heading` ("auto": "wheels" fuses the IMU yaw rate, else
     "gyro"). On a wheel heading with ``gyro_bias`` None and ``gyro_bias_fit``, the gyro bias is its
-    estimate (:func:`graphbounce.core.heading.gyro_bias`: standstill and the run's offset; offline, it
-    sees the whole run) and the bias state's prior narrows to three of its sigmas (at least 3e-4
+    estimate (:func:`graphbounce.core.heading.gyro_bias` preferring the run's offset when significant,
+    else standstill; offline, it sees the whole run) and the bias state's prior narrows to three of its sigmas (at least 3e-4
     rad/s); a ``gyro_bias`` the user set wins over the estimate."""
     if cfg.heading_source == "gyro":
         return cfg, None
-    d = decide_heading(run.odom, run.imu, cfg.heading_source, estimate_bias=cfg.gyro_bias is None and cfg.gyro_bias_fit)
+    d = decide_heading(run.odom, run.imu, cfg.heading_source, estimate_bias=cfg.gyro_bias is None and cfg.gyro_bias_fit,
+                       bias_prefer="offset")
     if d.source != "wheels":
         return replace(cfg, heading_source="gyro"), d.report()
     if d.bias is None:

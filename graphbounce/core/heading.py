@@ -51,12 +51,15 @@ Two measurements of the bias b (what the gyro reads at rest, rad/s), chosen betw
   an effective sample size (lag-1 autocorrelation of the time-ordered residuals), and it is used
   only when the odometry is taken not to share the bias (:func:`odometry_shares_gyro_bias`).
 
-The standstill one is used when there is enough standstill (a direct measurement: the true yaw
-rate is zero there); the run's offset only without it. Fusing the two (inverse-variance mean when
-they agree within 3 combined sigmas) was tried and not kept: on the held-out zoo runs it made
-4 of 24 smoother runs worse and none better (the offset's sigma is over-confident, its residuals
-are not white: its z-scores against the simulated truth have rms 1.5 on 36 wheel-heading tuning
-runs, the standstill one's 0.8).
+``prefer="standstill"`` (the smoother and live) takes the standstill one when there is enough
+standstill (a direct measurement: the true yaw rate is zero there), the run's offset only without
+it. ``prefer="offset"`` (the filters) takes the run's offset when it is significant. Measured on
+the zoo: the offset is 3-5x more precise on the simulator but its sigma is over-confident (z-scores
+against the simulated truth rms 1.5 on 36 wheel-heading tuning runs, the standstill one's 0.8);
+fused into the smoother's bias prior (inverse-variance mean with the standstill one) it made 4 of
+24 held-out smoother runs worse and none better, while the filters, whose bias state has no other
+information than the contacts, lose without it (one seed of the tuning set: pose-PF random-1
+0.54 -> 1.09, random-3 0.82 -> 1.31 with the standstill estimate instead of the offset).
 """
 
 from __future__ import annotations
@@ -365,9 +368,14 @@ class GyroBias:
         return d
 
 
-def gyro_bias(odom: OdomLike, imu: ImuLike, hs: HeadingSource | None = None) -> GyroBias | None:
-    """The gyro bias from standstill, else from the run's offset (module docstring); None when
-    neither is available. ``hs``: the heading evidence of the same data (None: detected here)."""
+def gyro_bias(odom: OdomLike, imu: ImuLike, hs: HeadingSource | None = None, prefer: str = "standstill") -> GyroBias | None:
+    """The gyro bias (module docstring); None when neither measurement is available. ``hs``: the
+    heading evidence of the same data (None: detected here). ``prefer``: "standstill" (the
+    standstill measurement, the run's offset only without standstill) or "offset" (the run's offset
+    when it is significant, above 5 of its sigmas and 3e-4 rad/s, the heading detector's own test;
+    else as "standstill")."""
+    if prefer not in ("standstill", "offset"):
+        raise ConfigError(f"gyro bias: prefer must be 'standstill' or 'offset', got {prefer!r}")
     hs = detect_heading_source(odom, imu) if hs is None else hs
     shares = odometry_shares_gyro_bias(hs)
     sb = standstill_gyro_bias(odom, imu, shares_bias=shares)
@@ -376,6 +384,8 @@ def gyro_bias(odom: OdomLike, imu: ImuLike, hs: HeadingSource | None = None) -> 
         ob = -hs.bias_offset
         os_ = hs.bias_offset_sigma * math.sqrt(hs.bias_offset_samples / hs.bias_offset_effective)
     have_o = math.isfinite(ob) and math.isfinite(os_) and os_ > 0
+    if prefer == "offset" and have_o and abs(ob) > max(5.0 * hs.bias_offset_sigma, 3e-4):
+        return GyroBias(ob, os_, "run offset", sb, ob, os_, shares)
     if sb is not None:
         return GyroBias(sb.bias, sb.sigma, "standstill", sb, ob, os_, shares)
     if have_o:
@@ -408,10 +418,11 @@ class HeadingDecision:
                 "gyro_bias": None if self.bias is None else self.bias.report()}
 
 
-def decide_heading(odom: OdomLike, imu: ImuLike, configured: str = "auto", estimate_bias: bool = True) -> HeadingDecision:
+def decide_heading(odom: OdomLike, imu: ImuLike, configured: str = "auto", estimate_bias: bool = True,
+                   bias_prefer: str = "standstill") -> HeadingDecision:
     """The heading source ("auto": decided from the data by :func:`detect_heading_source`; "wheels" or
     "gyro": as configured) and, on a wheel heading with ``estimate_bias``, the gyro bias
-    (:func:`gyro_bias`). The one decision smoother, filters and live use."""
+    (:func:`gyro_bias` with ``prefer=bias_prefer``). The one decision smoother, filters and live use."""
     if configured not in ("auto", "wheels", "gyro"):
         raise ConfigError(f"heading_source: expected 'auto', 'wheels' or 'gyro', got {configured!r}")
     hs = None
@@ -420,5 +431,5 @@ def decide_heading(odom: OdomLike, imu: ImuLike, configured: str = "auto", estim
         hs = detect_heading_source(odom, imu)
         if configured == "auto":
             source = hs.source
-    bias = gyro_bias(odom, imu, hs) if source == "wheels" and estimate_bias and len(imu.t) >= 10 else None
+    bias = gyro_bias(odom, imu, hs, bias_prefer) if source == "wheels" and estimate_bias and len(imu.t) >= 10 else None
     return HeadingDecision(source, "auto" if configured == "auto" else "profile", hs, bias)

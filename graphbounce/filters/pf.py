@@ -90,10 +90,10 @@ class PFConfig:
             from the run's fit (``gyro_bias_fit``), else 0. A number wins over the fit.
         gyro_bias_fit: with a wheel heading (``heading_source`` "wheels", or "auto" detected as
             wheels) and ``gyro_bias`` None, :func:`graphbounce.methods.localize` sets ``gyro_bias``
-            from the run itself with the one gyro-bias estimate the smoother and the live node use
-            (:func:`graphbounce.core.heading.gyro_bias`: standstill and, where the odometry does not
-            carry the gyro's bias, the whole run's wheel-minus-gyro offset). Offline here, it sees the
-            whole run (the live node sees its first window). The heading-rate bias state's prior
+            from the run itself with the one gyro-bias estimator the smoother and the live node use
+            (:func:`graphbounce.core.heading.gyro_bias` with ``prefer="offset"``: the whole run's
+            wheel-minus-gyro offset when it is significant, else the standstill measurement; the
+            smoother and live prefer the standstill one). Offline here, it sees the whole run. The heading-rate bias state's prior
             1-sigma becomes ``min(yaw_bias_sigma, max(3 x the estimate's sigma, 3e-4))`` rad/s. A
             direct :func:`localize_pf` call does not fit (0 when None).
         yaw_bias_jitter: 1-sigma added to each resampled particle's bias (rad/s).
