@@ -96,12 +96,15 @@ def test_one_owner_decides_wheel_and_gyro_headings() -> None:
     to fuse, no bias estimated); create3's on-board gyro-fused heading (the gyro's bias, its own,
     larger noise) fuses the quieter IMU gyro ("wheels", by the noise test) and the bias is taken as
     shared (the gyro's mean at standstill), within 2.5 sigma of the truth. A heading source from
-    the profile is kept."""
+    the profile is kept. With ``bias_prefer="offset"`` (the filters) the significant run offset is
+    taken instead of the standstill measurement."""
     run, _ = _zoo(PROFILES["turtlebot3"], default_map_path(), 1)
     truth = float(run.meta["odometry_errors"]["gyro_bias"])
     d = decide_heading(run.odom, run.imu)
     assert d.source == "wheels" and d.decided_by == "auto" and d.bias is not None
     assert not d.bias.odometry_shares_bias and abs(d.bias.bias - truth) < 2.5 * d.bias.sigma, (d.bias, truth)
+    off = decide_heading(run.odom, run.imu, bias_prefer="offset").bias  # the filters' choice: the significant run offset
+    assert off.method == "run offset" and off.standstill == d.bias.standstill and abs(off.bias - truth) < 5e-4, (off, truth)
     rep = d.report()
     assert rep["source"] == "wheels" and rep["gyro_bias"]["sigma"] == d.bias.sigma and rep["evidence"]["reason"] == d.evidence.reason
     ti, wz = run.imu.t, run.imu.gyro[:, 2]
@@ -137,8 +140,8 @@ def test_smoother_filters_and_live_call_the_one_owner(monkeypatch: pytest.Monkey
     run, esdf = _zoo(PROFILES["turtlebot3"], default_map_path(), 0)
     calls: list[str] = []
 
-    def spy(odom, imu, configured="auto", estimate_bias=True):
-        calls.append(configured)
+    def spy(odom, imu, configured="auto", estimate_bias=True, bias_prefer="standstill"):
+        calls.append(f"{configured}/{bias_prefer}")
         return core_heading.HeadingDecision("gyro", "spy", None, None)
 
     monkeypatch.setattr(sm_localize, "decide_heading", spy)
@@ -147,7 +150,7 @@ def test_smoother_filters_and_live_call_the_one_owner(monkeypatch: pytest.Monkey
     assert est.extras["heading_source"] == "gyro" and est.extras["heading_evidence"]["decided_by"] == "spy"
     ekf = localize(run, esdf, "ekf", {"contact_source": "none"})
     assert not ekf.extras["heading"]["gyro_fused"] and ekf.extras["heading_evidence"]["decided_by"] == "spy"
-    assert calls == ["auto", "auto"]
+    assert calls == ["auto/standstill", "auto/offset"]  # the smoother prefers the standstill bias, the filters the run's offset
     monkeypatch.undo()
     real = localize(run, esdf, "ekf", {"contact_source": "none"})
     assert real.extras["heading"]["gyro_fused"] and real.extras["heading_evidence"]["source"] == "wheels"
