@@ -75,9 +75,11 @@ def _filter_heading(run: Run, cfg: Any) -> tuple[Any, dict[str, Any] | None]:
     The heading source and the gyro bias are decided by the one owner,
     :func:`graphbounce.core.heading.decide_heading` ("auto": "wheels" fuses the IMU yaw rate, else
     "gyro"). On a wheel heading with ``gyro_bias`` None and ``gyro_bias_fit``, the gyro bias is its
-    estimate (:func:`graphbounce.core.heading.gyro_bias` preferring the run's offset when significant,
-    else standstill; offline, it sees the whole run) and the bias state's prior narrows to three of its sigmas (at least 3e-4
-    rad/s); a ``gyro_bias`` the user set wins over the estimate."""
+    estimate (:func:`graphbounce.core.heading.gyro_bias` with ``prefer="offset"``: the run's
+    wheel-minus-gyro offset where the odometry does not share the bias, else the standstill
+    measurement; offline, it sees the whole run). The bias state's prior narrows to three sigmas of
+    a standstill estimate, or of a significant offset (above 5 sigma and 3e-4 rad/s), at least
+    3e-4 rad/s; a ``gyro_bias`` the user set wins over the estimate."""
     if cfg.heading_source == "gyro":
         return cfg, None
     d = decide_heading(run.odom, run.imu, cfg.heading_source, estimate_bias=cfg.gyro_bias is None and cfg.gyro_bias_fit,
@@ -86,8 +88,13 @@ def _filter_heading(run: Run, cfg: Any) -> tuple[Any, dict[str, Any] | None]:
         return replace(cfg, heading_source="gyro"), d.report()
     if d.bias is None:
         return replace(cfg, heading_source="wheels"), d.report()
-    sigma = min(cfg.yaw_bias_sigma, max(3.0 * d.bias.sigma, 3e-4))
-    return replace(cfg, heading_source="wheels", gyro_bias=d.bias.bias, yaw_bias_sigma=sigma), d.report()
+    b, ev = d.bias, d.evidence
+    sigma = cfg.yaw_bias_sigma
+    if b.method != "run offset":
+        sigma = min(sigma, max(3.0 * b.sigma, 3e-4))
+    elif ev is not None and abs(b.bias) > max(5.0 * ev.bias_offset_sigma, 3e-4):  # a significant offset (the detector's test)
+        sigma = min(sigma, max(3.0 * ev.bias_offset_sigma, 3e-4))  # 3x: its residuals are not white
+    return replace(cfg, heading_source="wheels", gyro_bias=b.bias, yaw_bias_sigma=sigma), d.report()
 
 
 def localize(run: Run, esdf: ESDF, method: str, options: LocalizeOptions | Mapping[str, Any] | None = None) -> Estimate:

@@ -53,13 +53,15 @@ Two measurements of the bias b (what the gyro reads at rest, rad/s), chosen betw
 
 ``prefer="standstill"`` (the smoother and live) takes the standstill one when there is enough
 standstill (a direct measurement: the true yaw rate is zero there), the run's offset only without
-it. ``prefer="offset"`` (the filters) takes the run's offset when it is significant. Measured on
+it. ``prefer="offset"`` (the filters) takes the run's offset whenever the odometry does not share
+the bias. Measured on
 the zoo: the offset is 3-5x more precise on the simulator but its sigma is over-confident (z-scores
 against the simulated truth rms 1.5 on 36 wheel-heading tuning runs, the standstill one's 0.8);
 fused into the smoother's bias prior (inverse-variance mean with the standstill one) it made 4 of
 24 held-out smoother runs worse and none better, while the filters, whose bias state has no other
 information than the contacts, lose without it (one seed of the tuning set: pose-PF random-1
-0.54 -> 1.09, random-3 0.82 -> 1.31 with the standstill estimate instead of the offset).
+0.54 -> 1.09, random-3 0.82 -> 1.31 with the standstill estimate instead of the offset; random-3
+0.82 -> 1.12 when the offset was taken only where significant).
 """
 
 from __future__ import annotations
@@ -384,7 +386,7 @@ def gyro_bias(odom: OdomLike, imu: ImuLike, hs: HeadingSource | None = None, pre
         ob = -hs.bias_offset
         os_ = hs.bias_offset_sigma * math.sqrt(hs.bias_offset_samples / hs.bias_offset_effective)
     have_o = math.isfinite(ob) and math.isfinite(os_) and os_ > 0
-    if prefer == "offset" and have_o and abs(ob) > max(5.0 * hs.bias_offset_sigma, 3e-4):
+    if prefer == "offset" and have_o:
         return GyroBias(ob, os_, "run offset", sb, ob, os_, shares)
     if sb is not None:
         return GyroBias(sb.bias, sb.sigma, "standstill", sb, ob, os_, shares)
