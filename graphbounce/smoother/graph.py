@@ -64,7 +64,7 @@ class ContactRecord:
     normal_sigma: float | None = None
 
 
-@dataclass
+@dataclass(frozen=True)
 class Between:
     """An odometry between factor's data: keyframes i -> j, preintegrated delta (3,), calibration
     Jacobian (3, 4) and the covariance components (translation, heading, impact; 3x3 each)."""
@@ -174,6 +174,9 @@ class KeyframeGraph:
         self.free_space_margins: list[float] = []
         # running odometry variance scales (translation, heading) applied to new between factors
         self.noise_scale = np.ones(2)
+        # factors built for a graph, reused by the next build with the same parameters (a batch
+        # solve builds the whole graph a few dozen times): (kind, parameters) -> {item index: factor}
+        self._built: dict[tuple, dict[int, Any]] = {}
 
     @property
     def num_keyframes(self) -> int:
@@ -243,19 +246,21 @@ class KeyframeGraph:
         nm = gtsam.noiseModel.Gaussian.Covariance(b.cov(scale_t, scale_y))
         return calibrated_between_linear(X(b.i), X(b.j), C(0), b.delta, b.jac, nm, xi, calib, xj, point)
 
-    def linear_between_factors(self, items: list[int], scale_t: float, scale_y: float,
+    def linear_between_factors(self, items: list[int], scale_t: float | FloatArray, scale_y: float | FloatArray,
                                at: gtsam.Values) -> list[gtsam.LinearContainerFactor]:
         """:meth:`linear_between_factor` of the betweens ``items`` (indices into :attr:`betweens`),
         each linearized at ``at`` (its two poses and ``C(0)``), computed together
         (:func:`factors.gtsam_factors.calibrated_between_linear_many`: equal to the one-by-one
-        factors to rounding)."""
+        factors to rounding). The variance scales are one for all or one per item ((N,) arrays)."""
         if not items:
             return []
         bw = [self.betweens[bi] for bi in items]
         poses = {k: at.atPose2(X(k)) for k in {b.i for b in bw} | {b.j for b in bw}}
         pi = np.array([[p.x(), p.y(), p.theta()] for p in (poses[b.i] for b in bw)])
         pj = np.array([[p.x(), p.y(), p.theta()] for p in (poses[b.j] for b in bw)])
-        covs = (scale_t * np.array([b.cov_t for b in bw]) + scale_y * np.array([b.cov_y for b in bw])
+        st = np.asarray(scale_t, float).reshape(-1, 1, 1)
+        sy = np.asarray(scale_y, float).reshape(-1, 1, 1)
+        covs = (st * np.array([b.cov_t for b in bw]) + sy * np.array([b.cov_y for b in bw])
                 + np.array([b.cov_i for b in bw]) + np.eye(3) * 1e-10)
         return calibrated_between_linear_many([X(b.i) for b in bw], [X(b.j) for b in bw], C(0), np.array([b.delta for b in bw]),
                                               np.array([b.jac for b in bw]), covs, pi, np.asarray(at.atVector(C(0))), pj, at)
@@ -280,6 +285,15 @@ class KeyframeGraph:
         fs = [t for t in tags if t.kind == "free_space"]
         return FreeSpaceBlock(self.esdf, self.cfg.free_space_sigma, [t.index for t in fs],
                               [X(self.free_space_keys[t.item]) for t in fs], [self.free_space_margins[t.item] for t in fs])
+
+    def _cached(self, key: tuple) -> dict[int, Any]:
+        """The factors built so far for ``key`` (kind and parameters), by item index; a factor is
+        a function of its item and the parameters only, so a later build reuses it. The items only
+        grow (betweens, free-space observations), so an index keeps its factor. Few parameter sets
+        are kept (the batch's and the noise fit's current ones)."""
+        if key not in self._built and len(self._built) >= 6:
+            self._built.pop(next(iter(self._built)))
+        return self._built.setdefault(key, {})
 
     def build(
         self,
@@ -321,16 +335,21 @@ class KeyframeGraph:
         if calibrated and linear_at is not None:
             facs = self.linear_between_factors(sel, scales["odom_t"], scales["odom_y"], linear_at)
         else:
-            facs = [self.between_factor(self.betweens[bi], scales["odom_t"], scales["odom_y"], calibrated, calib) for bi in sel]
+            st, sy = float(scales["odom_t"]), float(scales["odom_y"])
+            frozen = None if calibrated or calib is None else tuple(np.asarray(calib, float).tolist())
+            cache = self._cached(("between", st, sy, calibrated, frozen))
+            facs = [cache[bi] if bi in cache else cache.setdefault(bi, self.between_factor(self.betweens[bi], st, sy, calibrated, calib))
+                    for bi in sel]
         for bi, fac in zip(sel, facs):
             if tags is not None:
                 tags.append(FactorTag(int(g.size()), "between", bi))
             g.add(fac)
+        free = self._cached(("free_space",))
         for fi, (k, m) in enumerate(zip(self.free_space_keys, self.free_space_margins)):
             if inside(k):
                 if tags is not None:
                     tags.append(FactorTag(int(g.size()), "free_space", fi))
-                g.add(self.free_space_factor(k, m))
+                g.add(free[fi] if fi in free else free.setdefault(fi, self.free_space_factor(k, m)))
         if window is not None and anchor is not None:
             tight = gtsam.noiseModel.Diagonal.Sigmas(np.array([1e-3, 1e-3, 1e-3]))
             for k in {ka, kb}:
