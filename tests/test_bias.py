@@ -57,6 +57,22 @@ def test_calibration_restarts_leave_the_wrong_minimum(random3_warehouse0) -> Non
     assert rep["taken"] or rep["before_noise_fit"]["taken"], rep
 
 
+@pytest.mark.parametrize("profile,map_name,seed", [("turtlebot3", None, 1), ("random-3", None, 1), ("random-3", "warehouse", 0)])
+def test_standstill_bias_within_3e4_of_truth_on_wheel_headings(profile: str, map_name: str | None, seed: int, random3_warehouse0) -> None:
+    """The standstill gyro bias on seeded wheel-heading zoo runs is within 3e-4 rad/s of the simulated
+    truth. The estimator that subtracted the odometry's yaw rate (its white noise at rest) and let the
+    first interval reach into the first turn missed by -9.1e-4, -9.3e-4 and +6.7e-4 on these runs."""
+    if map_name == "warehouse":
+        run, _ = random3_warehouse0
+    else:
+        robot = PROFILES[profile] if profile in PROFILES else replace(random_robot(int(profile.split("-")[1])), name=profile)
+        run = run_scenario("bump-tour", seed, map_path=default_map_path(), robot=robot, tour=TOUR)
+    truth = float(run.meta["odometry_errors"]["gyro_bias"])
+    d = decide_heading(run.odom, run.imu)
+    assert d.source == "wheels" and d.bias is not None and d.bias.method == "standstill"
+    assert abs(d.bias.bias - truth) < 3e-4, (d.bias, truth)
+
+
 def test_shifted_start_moves_the_poses_with_the_calibration() -> None:
     """:func:`graphbounce.smoother.restarts.shifted_start`: the same calibration leaves every pose; a
     forward-scale change of +0.01 on a straight 1 m/keyframe chain moves keyframe k by 0.01 k m along
@@ -91,7 +107,7 @@ def test_shifted_start_moves_the_poses_with_the_calibration() -> None:
 
 def test_one_owner_decides_wheel_and_gyro_headings() -> None:
     """decide_heading on simulated runs: turtlebot3 (wheel-encoder heading) is "wheels" with a gyro bias
-    within 2.5 sigma of the truth (its odometry does not share the bias); the same run with the
+    within 3e-4 rad/s of the truth (its odometry does not share the bias); the same run with the
     odometry heading replaced by the integral of its own IMU gyro (bias included) is "gyro" (nothing
     to fuse, no bias estimated); create3's on-board gyro-fused heading (the gyro's bias, its own,
     larger noise) fuses the quieter IMU gyro ("wheels", by the noise test) and the bias is taken as
@@ -102,7 +118,7 @@ def test_one_owner_decides_wheel_and_gyro_headings() -> None:
     truth = float(run.meta["odometry_errors"]["gyro_bias"])
     d = decide_heading(run.odom, run.imu)
     assert d.source == "wheels" and d.decided_by == "auto" and d.bias is not None
-    assert not d.bias.odometry_shares_bias and abs(d.bias.bias - truth) < 2.5 * d.bias.sigma, (d.bias, truth)
+    assert not d.bias.odometry_shares_bias and abs(d.bias.bias - truth) < 3e-4, (d.bias, truth)  # 9.1e-4 off when it subtracted the odometry
     off = decide_heading(run.odom, run.imu, bias_prefer="offset").bias  # the filters' choice: the significant run offset
     assert off.method == "run offset" and off.standstill == d.bias.standstill and abs(off.bias - truth) < 5e-4, (off, truth)
     rep = d.report()

@@ -92,13 +92,16 @@ def test_contact_normal_sigma_model():
     assert SmootherConfig(contact_normal_model="fixed").contact_normal_sigma_of(0.02) is None
 
 
-def _standstill_run(rng: np.random.Generator, bias: float, odom_noise: float, spin: float = 0.0) -> tuple[OdomSeries, ImuSeries]:
+def _standstill_run(rng: np.random.Generator, bias: float, odom_noise: float, spin: float = 0.0,
+                    spin_stops: tuple[int, ...] = (0, 1, 2, 3)) -> tuple[OdomSeries, ImuSeries]:
     """Drive 5 s / stand 2 s, four times (odometry 50 Hz with white noise, gyro 200 Hz with ``bias``
-    and 0.003 rad/s white noise); while "standing" the robot turns in place at ``spin`` (rad/s)."""
+    and 0.003 rad/s white noise); while "standing" the robot turns in place at ``spin`` (rad/s)
+    during the stops numbered in ``spin_stops``."""
     t = np.arange(0, 28.0, 0.02)
     moving = (t % 7.0) < 5.0
     v = np.where(moving, 0.3, 0.0)
-    w = np.where(moving, 0.2 * np.sin(t), spin)
+    spinning = np.isin((t // 7.0).astype(int), spin_stops)
+    w = np.where(moving, 0.2 * np.sin(t), np.where(spinning, spin, 0.0))
     vn = v + rng.normal(0, odom_noise, len(t))
     wn = w + rng.normal(0, odom_noise, len(t))
     yaw_o = np.cumsum(wn) * 0.02
@@ -112,40 +115,44 @@ def _standstill_run(rng: np.random.Generator, bias: float, odom_noise: float, sp
 
 def test_standstill_gyro_bias():
     """Four 2 s standstills with a 0.003 rad/s bias. Exact wheel odometry: the bias to the gyro's
-    white-noise sigma (0.003 rad/s / sqrt(samples)), which is the sigma with the floor off. Noisy
-    odometry (0.01 per step): the odometry yaw rate's noise dominates the sigma, and over 40 runs
-    the errors' rms matches the sigmas' rms. A slow turn in place (0.004 rad/s, under the
-    still_odom_rate) is the odometry's and not the bias. A gyro-fused odometry heading is recognised
-    and not subtracted. A run that never stops gives None."""
+    white-noise sigma (0.003 rad/s / sqrt(samples)), which is the sigma with the floor off, over
+    the intervals trimmed by 0.1 s at both ends. Noisy odometry (0.01 per step): the odometry's
+    yaw-rate noise does not enter the estimate (it is not subtracted): over 40 runs the errors' rms
+    stays within 1.6 gyro white sigmas (subtracting it gave ~6) and the sigma covers it. A slow turn
+    in place (0.004 rad/s, under the still_odom_rate) during two of the four stops rejects those two
+    (counting them as bias gives ~0.005); on all four, nothing is left. A gyro-fused odometry heading
+    is recognised and the gyro mean is the bias; taken as wheels, it turns with the bias, so every
+    interval is rejected. A run that never stops gives None."""
     rng = np.random.default_rng(1)
     odom, imu = _standstill_run(rng, 0.003, 0.0)
     sb = standstill_gyro_bias(odom, imu, floor=1e-9)
-    assert sb is not None and sb.seconds > 6.0
+    assert sb is not None and 6.0 < sb.seconds < 4 * (2.0 - 0.2) + 0.1, sb  # trimmed
     white = 0.003 / math.sqrt(sb.samples)
-    assert abs(sb.sigma / white - 1.0) < 0.1, (sb.sigma, white)
+    assert sb.sigma > 0.9 * white and sb.sigma < 2.5 * white, (sb.sigma, white)  # the robust scale, or the spread if larger
     assert abs(sb.bias - 0.003) < 4 * white
     assert standstill_gyro_bias(odom, imu).sigma == 5e-4  # the default floor
     err, sig = [], []
     for seed in range(40):
         sb = standstill_gyro_bias(*_standstill_run(np.random.default_rng(100 + seed), 0.003, 0.01), floor=1e-9)
-        assert sb is not None
+        assert sb is not None and not sb.odometry_shares_bias
         err.append(sb.bias - 0.003)
         sig.append(sb.sigma)
-    ratio = float(np.sqrt(np.mean(np.square(err))) / np.sqrt(np.mean(np.square(sig))))
-    assert min(sig) > 4 * white and 0.75 < ratio < 1.3, (ratio, min(sig))
+    rms = float(np.sqrt(np.mean(np.square(err))))
+    assert rms < 1.6 * white and rms < float(np.sqrt(np.mean(np.square(sig)))) * 1.2, (rms, white, np.mean(sig))
     for seed in range(3):
-        sb = standstill_gyro_bias(*_standstill_run(np.random.default_rng(200 + seed), 0.003, 0.005, spin=0.004))
-        assert sb is not None and sb.seconds > 6.0
-        assert abs(sb.bias - 0.003) < 1e-3, sb  # counting the turn as bias gives ~0.007
-    # a gyro-fused odometry heading (integrating the IMU's own biased gyro) would cancel the bias
-    # in gyro minus odometry: it is recognised and the gyro mean is the bias
+        sb = standstill_gyro_bias(*_standstill_run(np.random.default_rng(200 + seed), 0.003, 0.005, spin=0.004, spin_stops=(1, 3)))
+        assert sb is not None and 3.0 < sb.seconds < 4.0, sb  # two of the four stops
+        assert abs(sb.bias - 0.003) < 3e-4, sb
+    assert standstill_gyro_bias(*_standstill_run(np.random.default_rng(200), 0.003, 0.005, spin=0.004)) is None
+    # a gyro-fused odometry heading (integrating the IMU's own biased gyro) turns with the bias:
+    # it is recognised and the gyro mean is the bias
     fo, fi = _standstill_run(np.random.default_rng(7), 0.003, 0.005)
     yaw_f = np.interp(fo.t, fi.t, np.concatenate([[0.0], np.cumsum(0.5 * (fi.gyro[1:, 2] + fi.gyro[:-1, 2]) * np.diff(fi.t))]))
     fused = OdomSeries(t=fo.t, pose=np.column_stack([fo.pose[:, :2], yaw_f]), twist=fo.twist)
     sb = standstill_gyro_bias(fused, fi)
     assert sb is not None and sb.odometry_shares_bias and abs(sb.bias - 0.003) < 3e-4, sb
     assert not standstill_gyro_bias(odom, imu).odometry_shares_bias
-    assert abs(standstill_gyro_bias(fused, fi, shares_bias=False).bias) < 3e-4  # subtracting would cancel it
+    assert standstill_gyro_bias(fused, fi, shares_bias=False) is None  # its turn is significant against its own noise
     moving = OdomSeries(t=odom.t, pose=odom.pose + np.column_stack([0.3 * odom.t, 0 * odom.t, 0 * odom.t]), twist=odom.twist)
     assert standstill_gyro_bias(moving, imu) is None
 

@@ -43,8 +43,9 @@ Gyro bias
 Two measurements of the bias b (what the gyro reads at rest, rad/s), chosen between by
 :func:`gyro_bias`:
 
-- standstill (:func:`standstill_gyro_bias`): the mean gyro yaw rate where the robot stands still,
-  less the odometry's yaw rate there unless the odometry shares the gyro's bias;
+- standstill (:func:`standstill_gyro_bias`): the mean gyro yaw rate where the robot stands still
+  (intervals trimmed at both ends; on a wheel heading, intervals where the odometry turns
+  significantly against its own noise are rejected, never subtracted);
 - the run's offset: on an odometry heading that does not carry the gyro's bias, the fitted constant
   of odometry minus gyro yaw rate over the whole run is -b (:func:`detect_heading_source`'s
   ``bias_offset``); its sigma is taken from the residuals' robust scale over the square root of
@@ -223,12 +224,12 @@ class StandstillBias:
     """The gyro's yaw-rate bias measured while the robot stands still.
 
     Attributes:
-        bias: mean gyro yaw rate at standstill, minus the odometry's yaw rate there unless the
-            odometry shares the gyro's bias (rad/s).
-        sigma: its 1-sigma (rad/s): the white noise of the gyro samples averaged and, when it is
-            subtracted, of the odometry yaw rate over the standstill time (at least ``floor``).
+        bias: mean gyro yaw rate over the trimmed standstill intervals (rad/s).
+        sigma: its 1-sigma (rad/s): the larger of the gyro samples' white noise averaged and the
+            spread of the per-interval means (at least ``floor``).
         samples: IMU samples averaged; seconds: standstill time they span (s).
-        odometry_shares_bias: whether the odometry heading was taken to carry the gyro's bias.
+        odometry_shares_bias: whether the odometry heading was taken to carry the gyro's bias (then
+            no interval is rejected for its odometry turn).
     """
 
     bias: float
@@ -251,26 +252,34 @@ def odometry_shares_gyro_bias(hs: HeadingSource, min_offset_sigmas: float = 3.0)
 
 def standstill_gyro_bias(odom: OdomLike, imu: ImuLike, window: float = 0.5, still_speed: float = 0.01,
                          still_odom_rate: float = 0.005, still_rate: float = 0.02, min_seconds: float = 1.0,
-                         floor: float = 5e-4, shares_bias: bool | None = None) -> StandstillBias | None:
+                         floor: float = 5e-4, shares_bias: bool | None = None, trim: float = 0.1,
+                         max_turn_sigmas: float = 3.0) -> StandstillBias | None:
     """The gyro bias from the times the robot stands still (rad/s), or None.
 
     Standstill: a ``window`` s span over which the odometry moved less than ``still_speed``
     (m/s, mean over the span: white odometry noise averages out, a slow drive does not) and turned
     less than ``still_odom_rate`` (rad/s), and over which the mean gyro yaw rate is below
-    ``still_rate`` (rad/s). Overlapping spans are merged into disjoint standstill intervals; on each,
-    the mean gyro yaw rate minus the odometry's mean yaw rate (its heading change over the
-    interval's length) is the bias, so a slow turn in place the thresholds let through is subtracted
-    rather than counted as bias; the intervals are averaged weighted by their length. That needs an
-    odometry heading free of the gyro's bias (wheel encoders); one that integrates a gyro with the
-    same bias (``shares_bias``; None: decided by :func:`odometry_shares_gyro_bias` from
-    :func:`detect_heading_source`) would cancel it, and then the gyro mean alone is the bias (a
-    slow turn inside the thresholds then counts as bias, as it does when the bias is too small
-    for the run's evidence to show that the odometry is free of it). Its sigma combines the gyro samples'
-    robust scale over the square root of their number and (when subtracted) the odometry
-    yaw rate's white density over the square root of the standstill time, at least ``floor`` (bias
-    instability); it is conservative when the odometry's rate noise over a ``window`` is comparable
-    to ``still_odom_rate`` (the still test then keeps the quieter spans). None with less than
-    ``min_seconds`` of standstill.
+    ``still_rate`` (rad/s). Overlapping spans are merged into disjoint standstill intervals and
+    each is trimmed by ``trim`` s at both ends: the still test judges ``window``-long means, so a
+    motion that starts (or ends) inside the last (first) part of a span still passes it, and the
+    gyro would integrate the start of that turn (and a 10-20 ms IMU clock offset shifts the edges).
+    The default 0.1 s was measured on ten wheel-heading bump tours of the zoo: untrimmed intervals
+    missed by up to 9e-4 rad/s (rms 4.3e-4), 0.1 s and 0.15 s by at most 1.3e-4 and 2.3e-4 (rms 0.8e-4
+    and 1.2e-4), while 0.25 s left less than ``min_seconds`` of standstill on every run (the
+    simulated stops are ~1 s); spans shorter than ``2 trim + 0.1`` s are dropped.
+
+    On a trimmed interval the bias is the mean gyro yaw rate: the odometry's yaw rate is NOT
+    subtracted (at rest a wheel odometry's yaw rate is its white noise, which would be subtracted
+    into the estimate). Instead, on an odometry heading free of the gyro's bias (``shares_bias``
+    False; None: decided by :func:`odometry_shares_gyro_bias`), an interval whose odometry turn is
+    more than ``max_turn_sigmas`` of the odometry's own heading noise over the interval (its white
+    yaw-rate density from :func:`graphbounce.core.gyro.white_density` times sqrt(duration)) is
+    rejected as a slow turn in place. (An odometry that integrates the same gyro turns with the
+    bias, so it cannot tell a slow turn from bias and no interval is rejected.) The intervals'
+    means are averaged weighted by their length. Sigma: the larger of the gyro samples' white noise
+    (robust scale over sqrt of their number) and the standard error from the spread of the
+    per-interval means (two or more intervals), at least ``floor`` (bias instability). None with
+    less than ``min_seconds`` of trimmed standstill.
     """
     if len(imu) < 10 or len(odom) < 10:
         return None
@@ -296,33 +305,47 @@ def standstill_gyro_bias(odom: OdomLike, imu: ImuLike, window: float = 0.5, stil
             merged[-1][1] = max(merged[-1][1], int(b))
         else:
             merged.append([int(a), int(b)])
+    if not merged:
+        return None
+    if shares_bias is None:
+        shares_bias = odometry_shares_gyro_bias(detect_heading_source(odom, imu))
+    dens = float("nan")
+    if not shares_bias:
+        dt = np.diff(t)
+        okd = dt > 0
+        dens = white_density(t[1:][okd], np.diff(yaw)[okd] / dt[okd])
     gyro = np.asarray(imu.gyro[:, 2], float)
-    n_all, g_sum, g_dev, seconds, odo_sum = 0, 0.0, [], 0.0, 0.0
+    means, durs, g_dev = [], [], []
     for a, b in merged:
-        lo, hi = np.searchsorted(imu.t, t[a], side="right"), np.searchsorted(imu.t, t[b], side="right")
+        ta, tb = float(t[a]) + trim, float(t[b]) - trim
+        if tb - ta < 0.1:
+            continue
+        lo, hi = np.searchsorted(imu.t, ta, side="right"), np.searchsorted(imu.t, tb, side="right")
         g = gyro[lo:hi]
         g = g[np.isfinite(g)]
         if g.size == 0:
             continue
-        dur = float(t[b] - t[a])
-        w_odo = float(yaw[b] - yaw[a]) / dur
-        g_sum += dur * float(np.mean(g))
-        odo_sum += dur * w_odo
+        dur = tb - ta
+        if not shares_bias and np.isfinite(dens):
+            odo_turn = float(np.interp(tb, t, yaw) - np.interp(ta, t, yaw))
+            if abs(odo_turn) > max_turn_sigmas * dens * math.sqrt(dur):
+                continue  # a slow turn in place the window thresholds let through
+        means.append(float(np.mean(g)))
+        durs.append(dur)
         g_dev.append(g - np.median(g))
-        n_all += int(g.size)
-        seconds += dur
+    seconds = float(np.sum(durs)) if durs else 0.0
+    n_all = int(sum(d.size for d in g_dev))
     if seconds < min_seconds or n_all < 10:
         return None
-    if shares_bias is None:
-        shares_bias = odometry_shares_gyro_bias(detect_heading_source(odom, imu))
+    w = np.asarray(durs) / seconds
+    m = np.asarray(means)
+    bias = float(w @ m)
     dev = np.concatenate(g_dev)
     scale = float(1.4826 * np.median(np.abs(dev - np.median(dev))))
-    odo_var = 0.0
-    if not shares_bias:
-        dens = white_density(t[1:], np.diff(yaw) / np.maximum(np.diff(t), 1e-9))
-        odo_var = dens**2 / seconds if np.isfinite(dens) else still_odom_rate**2 / 3.0
-    sigma = max(float(np.sqrt(scale**2 / n_all + odo_var)), floor)
-    bias = (g_sum - (0.0 if shares_bias else odo_sum)) / seconds
+    var = scale**2 / n_all
+    if len(m) >= 2:  # the spread of the interval means about their weighted mean, as a standard error
+        var = max(var, float(np.sum(w**2 * (m - bias) ** 2)) * len(m) / (len(m) - 1))
+    sigma = max(math.sqrt(var), floor)
     return StandstillBias(bias, sigma, n_all, seconds, bool(shares_bias))
 
 
