@@ -54,7 +54,7 @@ def test_calibration_restarts_leave_the_wrong_minimum(random3_warehouse0) -> Non
     assert ratio <= 0.35, ratio
     rep = est.extras["calibration_restarts"]
     assert rep["starts"] == 8 and rep["error_after"] <= rep["error_before"]
-    assert rep["taken"] or rep["before_noise_fit"]["taken"], rep
+    assert rep["taken"] and "before_noise_fit" not in rep, rep  # once, on the noise-fitted solve
 
 
 @pytest.mark.parametrize("profile,map_name,seed", [("turtlebot3", None, 1), ("random-3", None, 1), ("random-3", "warehouse", 0)])

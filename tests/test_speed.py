@@ -110,7 +110,7 @@ def test_fast_gauss_newton_matches_gtsam_on_the_python_graph_within_1mm() -> Non
         dx, dy, dt = rng.normal(size=3) * [0.01, 0.01, 0.005]
         start.update(X(k), gtsam.Pose2(p.x() + dx, p.y() + dy, p.theta() + dt))
     sc = kg.default_scales()
-    fast, _ = batch._optimize_linear(kg, sc, active, calib, start, kg.cfg, rounds=3)
+    fast, _ = batch.optimize_linear(kg, sc, active, calib, start, kg.cfg, rounds=3)
     p = gtsam.GaussNewtonParams()
     p.setMaxIterations(50)
     p.setRelativeErrorTol(1e-10)

@@ -135,6 +135,12 @@ class _Split:
         return lin
 
 
+def graph_error(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values) -> float:
+    """``graph.error(values)`` (gtsam units, 0.5 chi^2) without gtsam copying the whole ``values``
+    into every Python factor (:class:`_Split`)."""
+    return _Split(graph).error(values)
+
+
 def linearize_own(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values) -> gtsam.GaussianFactorGraph:
     """``graph.linearize(values)`` (the same factors in the same order, the same numbers) with every
     Python ``CustomFactor`` linearized on a Values of its own keys: gtsam's linearization copies the
@@ -210,7 +216,7 @@ def _optimize(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, cfg: Smoo
     raise ConfigError(f"SmootherConfig.batch_optimizer: expected 'gn' or 'lm', got {cfg.batch_optimizer!r}")
 
 
-def _optimize_linear(kg: KeyframeGraph, sc: dict[str, float], active: list[bool], calib: np.ndarray, values: gtsam.Values,
+def optimize_linear(kg: KeyframeGraph, sc: dict[str, float], active: list[bool], calib: np.ndarray, values: gtsam.Values,
                      cfg: SmootherConfig, rounds: int = 2) -> tuple[gtsam.Values, gtsam.NonlinearFactorGraph]:
     """Optimise the calibrated graph with its odometry factors as native linearizations
     (:meth:`KeyframeGraph.linear_between_factor`), re-linearized at the solution ``rounds`` times;
@@ -371,11 +377,11 @@ def batch_solve(kg: KeyframeGraph, start: gtsam.Values, scales: dict[str, float]
     if calib is not None:
         best = gtsam.Values(best)
         best.insert(C(0), init.atVector(C(0)))
-        best, graph = _optimize_linear(kg, sc, active, calib, best, cfg)
+        best, graph = optimize_linear(kg, sc, active, calib, best, cfg)
     else:
         graph = build(1.0, False, active)
         best = solve(graph, best)
-    return BatchResult(values=best, graph=graph, error=_Split(graph).error(best), active=active, scales=dict(sc),
+    return BatchResult(values=best, graph=graph, error=graph_error(graph, best), active=active, scales=dict(sc),
                        alternatives_tried=tried, alternatives_taken=taken, outliers_removed=removed)
 
 
@@ -433,7 +439,7 @@ def fit_noise(kg: KeyframeGraph, values: gtsam.Values, active: list[bool], scale
             elif tag.kind == "contact_n":
                 scaled.append(ScaledFactor(tag.index, ("contact_n",), (np.eye(2),), robust=True, rank=1))
         if calib is not None:
-            cur, g_lin = _optimize_linear(kg, sc, active, calib, cur, cfg, rounds=1)  # the next iteration re-linearizes
+            cur, g_lin = optimize_linear(kg, sc, active, calib, cur, cfg, rounds=1)  # the next iteration re-linearizes
         else:
             cur = _optimize(g, cur, cfg, free=kg.free_space_block(tags))
             g_lin = g

@@ -22,6 +22,8 @@ from graphbounce.contacts import ResolvedContacts, truth_contacts  # noqa: F401 
 from graphbounce.contacts import align_imu_clock
 from graphbounce.contacts import resolve_contacts as _resolve
 from graphbounce.core.esdf import ESDF
+from graphbounce.core.gyro import white_density
+from graphbounce.core.heading import decide_heading
 from graphbounce.core.impact import pulse_travel
 from graphbounce.core.types import FloatArray
 from graphbounce.estimate import Estimate
@@ -29,7 +31,6 @@ from graphbounce.errors import ConfigError, RunError
 from graphbounce.run import Contacts, Run
 from graphbounce.smoother.batch import BatchResult, batch_solve, fit_noise, linearize_own, noise_report
 from graphbounce.smoother.config import SmootherConfig
-from graphbounce.smoother.gyro import decide_heading, white_density
 from graphbounce.smoother.graph import C, X, body_to_map_cov
 from graphbounce.smoother.linsolve import marginals
 from graphbounce.smoother.online import OnlineSmoother
@@ -177,15 +178,14 @@ def localize_run(
     fit = None
     restart: dict[str, Any] = {}
     if method == "batch":
-        res, rep = calibration_restarts(kg, batch_solve(kg, sm.estimate_values()), cfg.batch_calib_restarts)
+        res = batch_solve(kg, sm.estimate_values())
         if cfg.noise_fit:
             fit = fit_noise(kg, res.values, res.active, res.scales, measured=bool(measured))
             if fit.calib is not None:
                 sm.calib = fit.calib  # the fixed-lag estimate's calibration: the re-solve starts from the fit's
-            first = rep
-            res, rep = calibration_restarts(kg, batch_solve(kg, sm.estimate_values(), scales=fit.scales), cfg.batch_calib_restarts)
-            if first is not None:
-                restart["before_noise_fit"] = first.summary()
+            res = batch_solve(kg, sm.estimate_values(), scales=fit.scales)
+        # the restarts once, on the final (noise-fitted) solve: the first solve only feeds the noise fit
+        res, rep = calibration_restarts(kg, res, cfg.batch_calib_restarts)
         if rep is not None:
             restart.update(rep.summary())
         vals = res.values
@@ -289,7 +289,7 @@ def _calibration(sm: OnlineSmoother, values: gtsam.Values | None) -> list[float]
 
 def measured_gyro_noise(cfg: SmootherConfig, t: np.ndarray, wz: np.ndarray) -> float | None:
     """The gyro's white noise density (rad/sqrt(s)) measured from its yaw rates ``wz`` (rad/s) at
-    stamps ``t`` (s) by :func:`graphbounce.smoother.gyro.white_density`, when ``cfg.noise_measure`` is
+    stamps ``t`` (s) by :func:`graphbounce.core.gyro.white_density`, when ``cfg.noise_measure`` is
     on and there are more than 32 samples; None otherwise (use ``cfg.gyro_noise``)."""
     if not cfg.noise_measure or len(t) <= 32:
         return None

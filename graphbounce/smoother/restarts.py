@@ -15,7 +15,7 @@ and every keyframe with it, as if the odometry between keyframes had been integr
 moved calibration (each keyframe ``X(k)`` composed with the difference of the two dead-reckoned
 chains at ``k``), so the start carries the systematic along-track and heading shift the new
 calibration implies while keeping the solution's own corrections. Each start is polished like
-the batch solution (:func:`graphbounce.smoother.batch._optimize_linear`) and the lowest final
+the batch solution (:func:`graphbounce.smoother.batch.optimize_linear`) and the lowest final
 error wins; the original solution stays unless a start ends strictly lower.
 """
 
@@ -27,7 +27,7 @@ import gtsam
 import numpy as np
 
 from graphbounce.core.geometry import between, compose
-from graphbounce.smoother.batch import BatchResult, _optimize_linear
+from graphbounce.smoother.batch import BatchResult, graph_error, linearize_own, optimize_linear
 from graphbounce.smoother.graph import C, X, KeyframeGraph
 from graphbounce.smoother.linsolve import marginals
 from graphbounce.smoother.preintegration import corrected_delta
@@ -87,14 +87,11 @@ def calibration_restarts(kg: KeyframeGraph, res: BatchResult, k_sigma: float) ->
     sc, active = res.scales, res.active
     calib = np.asarray(res.values.atVector(C(0)), float)
 
-    def exact(v: gtsam.Values) -> tuple[float, gtsam.NonlinearFactorGraph]:
-        """The error at ``v`` of the graph linearized there (calibration included): exact at ``v``."""
-        g = kg.build(sc, active, np.asarray(v.atVector(C(0)), float), linear_at=v)
-        return float(g.error(v)), g
-
-    e0, g0 = exact(res.values)
-    sd = np.sqrt(np.maximum(np.diag(marginals(g0, res.values).marginalCovariance(C(0))), 0.0))
-    best_v, best_g, best_e = res.values, g0, e0
+    # res.graph is the calibrated graph linearized at res.values (exact there), as optimize_linear
+    # returns it for every start: its error and marginals need no rebuild
+    e0 = float(res.error)
+    sd = np.sqrt(np.maximum(np.diag(marginals(linearize_own(res.graph, res.values), res.values).marginalCovariance(C(0))), 0.0))
+    best_v, best_g, best_e = res.values, res.graph, e0
     starts = 0
     for j in range(calib.size):
         if not np.isfinite(sd[j]) or sd[j] <= 0:
@@ -102,9 +99,9 @@ def calibration_restarts(kg: KeyframeGraph, res: BatchResult, k_sigma: float) ->
         for sign in (-1.0, 1.0):
             moved = calib.copy()
             moved[j] += sign * k_sigma * sd[j]
-            v, _ = _optimize_linear(kg, sc, active, moved, shifted_start(kg, res.values, calib, moved), cfg)
+            v, g = optimize_linear(kg, sc, active, moved, shifted_start(kg, res.values, calib, moved), cfg)
             starts += 1
-            e, g = exact(v)
+            e = graph_error(g, v)
             if np.isfinite(e) and e < best_e - 1e-6 * max(1.0, abs(best_e)):
                 best_v, best_g, best_e = v, g, e
     taken = best_v is not res.values
