@@ -121,6 +121,10 @@ def test_one_owner_decides_wheel_and_gyro_headings() -> None:
     assert not d.bias.odometry_shares_bias and abs(d.bias.bias - truth) < 3e-4, (d.bias, truth)  # 9.1e-4 off when it subtracted the odometry
     off = decide_heading(run.odom, run.imu, bias_prefer="offset").bias  # the filters' choice: the significant run offset
     assert off.method == "run offset" and off.standstill == d.bias.standstill and abs(off.bias - truth) < 5e-4, (off, truth)
+    # one offset sigma (over the effective sample size) in the heading test, the shared test and the report
+    ev = d.evidence
+    assert off.sigma == ev.bias_offset_sigma == d.bias.offset_sigma and 0 < ev.bias_offset_effective <= ev.bias_offset_samples
+    assert core_heading.odometry_shares_gyro_bias(ev) == (abs(ev.bias_offset) <= 3.0 * ev.bias_offset_sigma)
     rep = d.report()
     assert rep["source"] == "wheels" and rep["gyro_bias"]["sigma"] == d.bias.sigma and rep["evidence"]["reason"] == d.evidence.reason
     ti, wz = run.imu.t, run.imu.gyro[:, 2]

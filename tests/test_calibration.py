@@ -15,7 +15,7 @@ from graphbounce.run import OdomSeries, Run
 from graphbounce.sim.config import SimConfig
 from graphbounce.sim.scenarios import run_scenario
 from graphbounce.smoother.config import SmootherConfig
-from graphbounce.smoother.gyro import detect_heading_source
+from graphbounce.core.heading import detect_heading_source
 from graphbounce.smoother.localize import localize_run, truth_contacts
 from graphbounce.smoother.online import OnlineSmoother
 from graphbounce.smoother.variance import ScaledFactor, measure_odometry_noise, update_scales, vce_step

@@ -10,7 +10,7 @@ import numpy as np
 from graphbounce.detection import DetectionConfig, detect_events
 from graphbounce.run import ImuSeries, OdomSeries
 from graphbounce.smoother.config import SmootherConfig
-from graphbounce.smoother.gyro import standstill_gyro_bias
+from graphbounce.core.heading import standstill_gyro_bias
 
 
 def _pulses(rng: np.random.Generator, peaks: np.ndarray, sigma_a: float, rate: float = 400.0, stop: float = 0.04,
@@ -119,10 +119,11 @@ def test_standstill_gyro_bias():
     the intervals trimmed by 0.1 s at both ends. Noisy odometry (0.01 per step): the odometry's
     yaw-rate noise does not enter the estimate (it is not subtracted): over 40 runs the errors' rms
     stays within 1.6 gyro white sigmas (subtracting it gave ~6) and the sigma covers it. A slow turn
-    in place (0.004 rad/s, under the still_odom_rate) during two of the four stops rejects those two
-    (counting them as bias gives ~0.005); on all four, nothing is left. A gyro-fused odometry heading
-    is recognised and the gyro mean is the bias; taken as wheels, it turns with the bias, so every
-    interval is rejected. A run that never stops gives None."""
+    in place (0.004 rad/s, under the still_odom_rate) during one of the four stops rejects it
+    (counting it as bias gives ~0.004). A gyro-fused odometry heading is recognised and the gyro mean
+    is the bias; its drift at rest (this bias, or its own gyro's) is common to every stop, so no stop
+    is rejected for it whether the odometry is taken to share the bias or not. A run that never
+    stops gives None."""
     rng = np.random.default_rng(1)
     odom, imu = _standstill_run(rng, 0.003, 0.0)
     sb = standstill_gyro_bias(odom, imu, floor=1e-9)
@@ -140,10 +141,9 @@ def test_standstill_gyro_bias():
     rms = float(np.sqrt(np.mean(np.square(err))))
     assert rms < 1.6 * white and rms < float(np.sqrt(np.mean(np.square(sig)))) * 1.2, (rms, white, np.mean(sig))
     for seed in range(3):
-        sb = standstill_gyro_bias(*_standstill_run(np.random.default_rng(200 + seed), 0.003, 0.005, spin=0.004, spin_stops=(1, 3)))
-        assert sb is not None and 3.0 < sb.seconds < 4.0, sb  # two of the four stops
+        sb = standstill_gyro_bias(*_standstill_run(np.random.default_rng(200 + seed), 0.003, 0.005, spin=0.004, spin_stops=(2,)))
+        assert sb is not None and 3.0 < sb.seconds < 6.0, sb  # the spinning stop rejected (a quiet one may go with it at 3 sigma)
         assert abs(sb.bias - 0.003) < 3e-4, sb
-    assert standstill_gyro_bias(*_standstill_run(np.random.default_rng(200), 0.003, 0.005, spin=0.004)) is None
     # a gyro-fused odometry heading (integrating the IMU's own biased gyro) turns with the bias:
     # it is recognised and the gyro mean is the bias
     fo, fi = _standstill_run(np.random.default_rng(7), 0.003, 0.005)
@@ -152,7 +152,14 @@ def test_standstill_gyro_bias():
     sb = standstill_gyro_bias(fused, fi)
     assert sb is not None and sb.odometry_shares_bias and abs(sb.bias - 0.003) < 3e-4, sb
     assert not standstill_gyro_bias(odom, imu).odometry_shares_bias
-    assert standstill_gyro_bias(fused, fi, shares_bias=False) is None  # its turn is significant against its own noise
+    assert abs(standstill_gyro_bias(fused, fi, shares_bias=False).bias - 0.003) < 3e-4  # its drift at rest is common to every stop
+    # a gyro-fused odometry with a gyro of its own (bias 0.001, its own noise): whatever the shared
+    # flag says, the estimate is the IMU gyro's mean at rest
+    w2 = np.interp(fo.t, fi.t, fi.gyro[:, 2]) - 0.003 + 0.001 + np.random.default_rng(8).normal(0, 0.002, len(fo.t))
+    own = OdomSeries(t=fo.t, pose=np.column_stack([fo.pose[:, :2], np.cumsum(w2) * 0.02]), twist=fo.twist)
+    for shared in (True, False):
+        sb = standstill_gyro_bias(own, fi, shares_bias=shared)
+        assert sb is not None and sb.seconds > 6.0 and abs(sb.bias - 0.003) < 3e-4, (shared, sb)
     moving = OdomSeries(t=odom.t, pose=odom.pose + np.column_stack([0.3 * odom.t, 0 * odom.t, 0 * odom.t]), twist=odom.twist)
     assert standstill_gyro_bias(moving, imu) is None
 

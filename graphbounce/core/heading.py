@@ -49,7 +49,10 @@ Two measurements of the bias b (what the gyro reads at rest, rad/s), chosen betw
 - the run's offset: on an odometry heading that does not carry the gyro's bias, the fitted constant
   of odometry minus gyro yaw rate over the whole run is -b (:func:`detect_heading_source`'s
   ``bias_offset``); its sigma is taken from the residuals' robust scale over the square root of
-  an effective sample size (lag-1 autocorrelation of the time-ordered residuals), and it is used
+  an effective sample size (lag-1 autocorrelation of the time-ordered residuals), the same sigma
+  in the heading test, in :func:`odometry_shares_gyro_bias` and in the report. With a gyro scale
+  error the fit's constant is -(1 + k) b, k = (s_wheel - s_gyro) / (1 + s_gyro) (a few percent of
+  the bias: small against the 5e-4 rad/s floor). It is used
   only when the odometry is taken not to share the bias (:func:`odometry_shares_gyro_bias`).
 
 ``prefer="standstill"`` (the smoother and live) takes the standstill one when there is enough
@@ -101,7 +104,8 @@ class HeadingSource:
         odom_std: median absolute odometry yaw rate at standstill (rad/s); gyro_std: the gyro's (rad/s).
         correlation: correlation of the high-passed odometry and gyro yaw rates while moving (nan if unknown).
         gyro_density: white noise density of the gyro (rad/sqrt(s)) measured at standstill (nan if unknown).
-        bias_offset: fitted constant offset of odometry minus gyro yaw rate (rad/s); bias_offset_sigma: its 1-sigma.
+        bias_offset: fitted constant offset of odometry minus gyro yaw rate (rad/s); bias_offset_sigma: its
+            1-sigma over the effective sample size (used by every test of the offset and reported).
         odom_density: white yaw-rate noise density of the odometry (rad/sqrt(s), nan if unknown);
             gyro_white_density: the gyro's from its high-frequency content over the whole run (rad/sqrt(s)).
         reason: which test decided ("noise", "standstill", "bias", "none" or "no data").
@@ -200,11 +204,12 @@ def detect_heading_source(odom: OdomLike, imu: ImuLike, still_speed: float = 0.0
         coef, *_ = np.linalg.lstsq(a_mat, d, rcond=None)
         res = d - a_mat @ coef
         offset = float(coef[1])
-        offset_sigma = float(1.4826 * np.median(np.abs(res - np.median(res))) / np.sqrt(len(g)))
         r0 = res - np.mean(res)
         den = float(r0 @ r0)
         rho = float(np.clip((r0[1:] @ r0[:-1]) / den, 0.0, 0.99)) if den > 0 else 0.0
         offset_n_eff = float(len(g) * (1.0 - rho) / (1.0 + rho))
+        # the residuals are serially correlated: the sigma of their mean over the effective number
+        offset_sigma = float(1.4826 * np.median(np.abs(res - np.median(res))) / np.sqrt(offset_n_eff))
     odom_density = white_density(t[1:][ok], w_odom[ok])
     gyro_white = white_density(imu.t, imu.gyro[:, 2])
     if np.isfinite(odom_density) and np.isfinite(gyro_white) and gyro_white < noise_ratio * odom_density:
@@ -270,12 +275,15 @@ def standstill_gyro_bias(odom: OdomLike, imu: ImuLike, window: float = 0.5, stil
 
     On a trimmed interval the bias is the mean gyro yaw rate: the odometry's yaw rate is NOT
     subtracted (at rest a wheel odometry's yaw rate is its white noise, which would be subtracted
-    into the estimate). Instead, on an odometry heading free of the gyro's bias (``shares_bias``
-    False; None: decided by :func:`odometry_shares_gyro_bias`), an interval whose odometry turn is
-    more than ``max_turn_sigmas`` of the odometry's own heading noise over the interval (its white
-    yaw-rate density from :func:`graphbounce.core.gyro.white_density` times sqrt(duration)) is
-    rejected as a slow turn in place. (An odometry that integrates the same gyro turns with the
-    bias, so it cannot tell a slow turn from bias and no interval is rejected.) The intervals'
+    into the estimate). Instead an interval whose odometry turn, against the median odometry yaw
+    rate of the standstill intervals, is more than ``max_turn_sigmas`` of the odometry's own
+    heading noise over the interval (its white yaw-rate density from
+    :func:`graphbounce.core.gyro.white_density` times sqrt(duration)) is rejected as a slow turn in
+    place: the median removes a constant rate at rest, which a gyro inside the odometry (with this
+    bias or its own) gives every interval, so the estimate does not depend on whether the
+    odometry shares the bias (``shares_bias``; None: :func:`odometry_shares_gyro_bias`), except
+    with a single interval (then judged against 0 on a wheel heading, not at all on a shared
+    one). The intervals'
     means are averaged weighted by their length. Sigma: the larger of the gyro samples' white noise
     (robust scale over sqrt of their number) and the standard error from the spread of the
     per-interval means (two or more intervals), at least ``floor`` (bias instability). None with
@@ -309,13 +317,11 @@ def standstill_gyro_bias(odom: OdomLike, imu: ImuLike, window: float = 0.5, stil
         return None
     if shares_bias is None:
         shares_bias = odometry_shares_gyro_bias(detect_heading_source(odom, imu))
-    dens = float("nan")
-    if not shares_bias:
-        dt = np.diff(t)
-        okd = dt > 0
-        dens = white_density(t[1:][okd], np.diff(yaw)[okd] / dt[okd])
+    dt = np.diff(t)
+    okd = dt > 0
+    dens = white_density(t[1:][okd], np.diff(yaw)[okd] / dt[okd])
     gyro = np.asarray(imu.gyro[:, 2], float)
-    means, durs, g_dev = [], [], []
+    cand: list[tuple[float, float, np.ndarray]] = []  # (duration s, odometry yaw rate rad/s, gyro samples)
     for a, b in merged:
         ta, tb = float(t[a]) + trim, float(t[b]) - trim
         if tb - ta < 0.1:
@@ -323,13 +329,16 @@ def standstill_gyro_bias(odom: OdomLike, imu: ImuLike, window: float = 0.5, stil
         lo, hi = np.searchsorted(imu.t, ta, side="right"), np.searchsorted(imu.t, tb, side="right")
         g = gyro[lo:hi]
         g = g[np.isfinite(g)]
-        if g.size == 0:
-            continue
-        dur = tb - ta
-        if not shares_bias and np.isfinite(dens):
-            odo_turn = float(np.interp(tb, t, yaw) - np.interp(ta, t, yaw))
-            if abs(odo_turn) > max_turn_sigmas * dens * math.sqrt(dur):
-                continue  # a slow turn in place the window thresholds let through
+        if g.size:
+            cand.append((tb - ta, float(np.interp(tb, t, yaw) - np.interp(ta, t, yaw)) / (tb - ta), g))
+    # a constant odometry yaw rate at rest (a gyro inside the odometry, with this bias or its own) is
+    # common to the intervals; a slow turn in place is one interval's: the reference is the median
+    # rate (a wheel heading's ~0; with a single interval, 0 on a wheel heading, none on a shared one)
+    ref = float(np.median([c[1] for c in cand])) if len(cand) >= 2 else 0.0
+    means, durs, g_dev = [], [], []
+    for dur, w_odo, g in cand:
+        if np.isfinite(dens) and (len(cand) >= 2 or not shares_bias) and abs(w_odo - ref) * dur > max_turn_sigmas * dens * math.sqrt(dur):
+            continue  # a slow turn in place the window thresholds let through
         means.append(float(np.mean(g)))
         durs.append(dur)
         g_dev.append(g - np.median(g))
@@ -406,8 +415,7 @@ def gyro_bias(odom: OdomLike, imu: ImuLike, hs: HeadingSource | None = None, pre
     sb = standstill_gyro_bias(odom, imu, shares_bias=shares)
     ob = os_ = float("nan")
     if not shares and hs.bias_offset_samples > 0 and hs.bias_offset_effective > 0:
-        ob = -hs.bias_offset
-        os_ = hs.bias_offset_sigma * math.sqrt(hs.bias_offset_samples / hs.bias_offset_effective)
+        ob, os_ = -hs.bias_offset, hs.bias_offset_sigma
     have_o = math.isfinite(ob) and math.isfinite(os_) and os_ > 0
     if prefer == "offset" and have_o:
         return GyroBias(ob, os_, "run offset", sb, ob, os_, shares)

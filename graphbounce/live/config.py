@@ -40,7 +40,7 @@ class LiveConfig:
             pulse-end search span, so it includes that delay but not the wait for the pulse's IMU).
         heading_window: with ``SmootherConfig.heading_source = "auto"``, the heading source (wheels
             or gyro) is decided from the first this-many seconds of odometry and IMU (s of stamps),
-            as :func:`~graphbounce.smoother.gyro.detect_heading_source` decides it offline from the
+            as :func:`~graphbounce.core.heading.detect_heading_source` decides it offline from the
             whole run; nothing is estimated before (the samples are held and then replayed).
         gyro_noise_window: with a wheel heading from the profile and ``SmootherConfig.noise_measure``,
             the gyro's white noise density is measured from the first this-many seconds of IMU

@@ -36,7 +36,7 @@ from graphbounce.live.profile import LatencyProfile
 from graphbounce.live.publish import Outputs
 from graphbounce.run import ImuSeries, OdomSeries
 from graphbounce.smoother.config import SmootherConfig
-from graphbounce.smoother.gyro import decide_heading
+from graphbounce.core.heading import decide_heading
 from graphbounce.smoother.localize import heading_config, measured_gyro_noise
 from graphbounce.smoother.online import OnlineSmoother
 from graphbounce.smoother.preintegration import densify
