@@ -786,8 +786,8 @@ def test_heading_source_decided_online_or_taken_from_the_profile(sim: dict) -> N
     g = live.summary()["gyro_noise"]
     assert g["source"].startswith("measured") and abs(g["used"] / density - 1.0) < 0.1 and sm.cfg.odometry_noise.yaw_per_sqrt_s == g["used"]
     # the gyro bias where the held window stands still (0.01 rad/s simulated), fused with the bias prior as localize_run does
-    b = live.summary()["gyro_bias_standstill"]
-    assert b is not None and abs(b["bias"] - 0.01) < 5e-4 and b["sigma"] < 2e-3
+    b = live.summary()["heading_source"]["gyro_bias"]  # the heading owner's report, as localize --json has it
+    assert b is not None and b["method"] == "standstill" and abs(b["bias"] - 0.01) < 5e-4 and b["sigma"] < 2e-3
     assert abs(sm.cfg.gyro_bias - 0.01) < 1e-3 and sm.cfg.gyro_calib_sigmas[1] <= b["sigma"] + 1e-12
     t, _ = live.trajectory()
     assert len(t) == sum(x.topic == "/odom" for x in msgs)  # the held samples were replayed
@@ -818,8 +818,9 @@ def test_heading_source_decided_online_or_taken_from_the_profile(sim: dict) -> N
     _feed(live, msgs)
     sm = live.segments[0].sm
     assert sm.cfg.odometry_noise.yaw_per_sqrt_s == 4e-4 and live.summary()["gyro_noise"]["source"].startswith("profile")
-    b = live.summary()["gyro_bias_standstill"]
-    assert b is not None and abs(b["bias"] - 0.01) < 5e-4 and abs(sm.cfg.gyro_bias - 0.01) < 1e-3
+    b = live.summary()["heading_source"]["gyro_bias"]
+    assert b is not None and b["method"] == "standstill" and abs(b["bias"] - 0.01) < 5e-4 and abs(sm.cfg.gyro_bias - 0.01) < 1e-3
+    assert "gyro_bias_standstill" not in live.summary()
     # from the profile: used at once, said so
     live = LiveLocalizer(sim["esdf"], InMemoryTransport(InMemoryBus()), LiveConfig(), SmootherConfig(heading_source="gyro"))
     live.estimation.start_segment(pose0, None, None, "argument")

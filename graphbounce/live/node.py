@@ -300,7 +300,6 @@ class LiveLocalizer:
             "notes": dict(ink.notes),
             "heading_source": est.heading,
             "gyro_noise": est.gyro_noise_info,
-            "gyro_bias_standstill": None if est.gyro_bias is None else {"bias": est.gyro_bias[0], "sigma": est.gyro_bias[1]},
             **est.counts(),
             "restarts": {k: v.restarts for k, v in ink.streams.items()},
             "gaps": {k: {"count": v.gaps, "seconds": round(v.gap_s, 3)} for k, v in ink.streams.items()},
