@@ -83,13 +83,13 @@ def main(argv: Sequence[str] | None = None) -> int:
                   f"start {np.round(row['start'], 2).tolist()} goal {np.round(row['goal'], 2).tolist()}")
             items = [(te, "EV  " + txt) for te, txt in log.events]
             tc = np.array([c["t"] for c in tr.true_contacts]) if tr.true_contacts else np.zeros(0)
-            for td, dirn, mag in log.detections:
+            for td, dirn, mag, sig in log.detections:
                 near = ""
                 if tc.size:
                     k = int(np.argmin(np.abs(tc - td)))
                     c = tr.true_contacts[k]
                     near = f" | true contact dt {td - c['t']:+.2f}s at ({c['x']:.2f},{c['y']:.2f}) n ({c['nx']:.2f},{c['ny']:.2f})"
-                items.append((td, f"DET dir ({dirn[0]:.2f},{dirn[1]:.2f}) mag {mag:.1f}{near}"))
+                items.append((td, f"DET dir ({dirn[0]:.2f},{dirn[1]:.2f}) sigma {sig:.3f} rad mag {mag:.1f}{near}"))
             detected = {int(np.argmin(np.abs(tc - d[0]))) for d in log.detections} if tc.size else set()
             for k, c in enumerate(tr.true_contacts):
                 if k not in detected:

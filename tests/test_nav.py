@@ -5,6 +5,8 @@ from __future__ import annotations
 
 from dataclasses import replace
 
+import math
+
 import numpy as np
 import pytest
 
@@ -466,13 +468,13 @@ class _FaceEst:
     def current_yaw_var(self):
         return 1e-4
 
-    def contact_model(self):
+    def contact_model(self, direction_sigma=None):
         from graphbounce.smoother.config import SmootherConfig
 
         c = SmootherConfig()
         return c.contact_distance_sigma, c.contact_normal_sigma, c.hypothesis_sigmas
 
-    def add_contact(self, t, direction):
+    def add_contact(self, t, direction, direction_sigma=None):
         self.pose = np.array([self.settle[0], self.settle[1], self.pose[2]])
         self.cov = self.post.copy()
         return 1
@@ -638,3 +640,42 @@ def test_seeded_willow_trial_that_arrived_wrong_now_truly_succeeds() -> None:
     row = nav_trial_job(NavJob(str(willow), "willow", 47, "bounce"))
     assert row["outcome"] == "success" and row["believed_arrived"], row
     assert row["final_error_m"] < 0.3, row
+
+
+def test_detector_direction_sigma_reaches_the_smoothers_normal_factor(monkeypatch) -> None:
+    """In the loop, each contact's normal factor takes the detector's direction sigma as a recorded run's
+    does (``SmootherConfig.contact_normal_sigma_of``), not the config's fixed ``contact_normal_sigma``:
+    checked on the contact record and on the noise model of the normal factor handed to the solver."""
+    import gtsam
+
+    from graphbounce.nav.loop import navigate
+    from graphbounce.nav.sim_robot import SimulatedRobot
+    from graphbounce.sim import Simulator
+    from graphbounce.smoother.config import SmootherConfig
+    from graphbounce.smoother.graph import KeyframeGraph
+    from graphbounce.smoother.online import OnlineSmoother
+
+    made: list[float] = []
+    orig = KeyframeGraph.contact_factors
+
+    def spy(self, *a, **k):
+        facs = orig(self, *a, **k)
+        nm = facs[1].noiseModel()  # [distance, normal]
+        made.append(float((nm.noise() if isinstance(nm, gtsam.noiseModel.Robust) else nm).sigmas()[0]))
+        return facs
+
+    monkeypatch.setattr(KeyframeGraph, "contact_factors", spy)
+    esdf = corridor(3.0)
+    sim = Simulator(esdf, rng=2, start_pose=(1.0, 1.5, 0.0))
+    cfg = SmootherConfig()
+    est = OnlineSmoother(esdf, np.array([1.0, 1.5, 0.0]), sim.initial_cov(), cfg, mode="isam2")
+    out = navigate(SimulatedRobot(sim), est, _ScriptedPlanner(esdf), np.array([8.0, 1.5]), NavConfig(threshold=0.3, max_duration=60.0, adapt_noise=False))
+    assert len(est.contacts) >= 2 and len(made) >= len(est.contacts), (out.log.events, made)
+    det = {d[0]: d[3] for d in out.log.detections}
+    for rec in est.contacts:
+        s_det = det[rec.t]
+        assert np.isfinite(s_det) and s_det > 0
+        want = math.hypot(cfg.contact_normal_gain * s_det, cfg.contact_normal_floor)
+        assert abs(want - cfg.contact_normal_sigma) > 1e-3  # the config's fixed sigma would fail below
+        assert rec.normal_sigma is not None and abs(rec.normal_sigma - want) < 1e-12, (rec.normal_sigma, want)
+        assert min(abs(m - want) for m in made) < 1e-12, (want, made)

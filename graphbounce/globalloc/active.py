@@ -123,8 +123,8 @@ class GlobalEstimator:
     def add_gyro(self, t: np.ndarray, wz: np.ndarray) -> None:
         """Gyro yaw rates (unused: the odometry carries the heading)."""
 
-    def add_contact(self, t: float, direction_body: np.ndarray) -> int:
-        """A detected contact (stamp s, body-frame direction); returns its index or -1 if unused."""
+    def add_contact(self, t: float, direction_body: np.ndarray, direction_sigma: float | None = None) -> int:
+        """A detected contact (stamp s, body-frame direction; its direction sigma is unused); returns its index or -1 if unused."""
         out = self.gl.add_contact(float(t), np.asarray(direction_body, float))
         if out is None:
             return -1

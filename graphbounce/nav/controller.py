@@ -121,8 +121,8 @@ class Controller:
         if len(imu):
             self.est.add_gyro(np.asarray(imu.t, float), np.asarray(imu.gyro, float)[:, 2])
             for ev in self.detector.push(imu.t, imu.acc[:, :2]):
-                self._contact(float(ev.t), np.asarray(ev.direction, float))
-                self.log.detections.append((float(ev.t), np.asarray(ev.direction, float), float(ev.magnitude)))
+                self._contact(float(ev.t), np.asarray(ev.direction, float), float(ev.direction_sigma))
+                self.log.detections.append((float(ev.t), np.asarray(ev.direction, float), float(ev.magnitude), float(ev.direction_sigma)))
                 new += 1
         self.log.t.append(self.robot.now())
         self._refresh()
@@ -134,19 +134,23 @@ class Controller:
         self.log.cov.append(self.cov.copy())
         return new
 
-    def face_hypotheses(self, pose: np.ndarray, cov: np.ndarray, yaw_var: float, direction: np.ndarray) -> tuple[list[Hypothesis], list[Hypothesis], float]:
-        """Contact hypotheses of a contact felt along ``direction`` (base_link) from the prediction
+    def face_hypotheses(self, pose: np.ndarray, cov: np.ndarray, yaw_var: float, direction: np.ndarray,
+                        direction_sigma: float | None = None) -> tuple[list[Hypothesis], list[Hypothesis], float]:
+        """Contact hypotheses of a contact felt along ``direction`` (base_link; the detector's direction
+        1-sigma ``direction_sigma`` rad, None: unknown, sets its normal sigma) from the prediction
         ``pose`` (3,, map), ``cov`` (2, 2, m^2), ``yaw_var`` (rad^2): every hypothesis within
         ``hypothesis_gap`` of the best (at least 0.25 m apart), the best of each distinct wall face
         among them (both best first), and the search's grid step (m)."""
         f = np.asarray(direction, float).reshape(2)
         f = f / max(float(np.linalg.norm(f)), 1e-12)
-        sd, sn, nsig = self.est.contact_model()
+        sd, sn, nsig = self.est.contact_model(direction_sigma)
         hyps = contact_hypotheses(self.esdf, pose, cov, yaw_var, f, sd, sn, nsig, max_alternatives=8, alt_cost_gap=self.cfg.hypothesis_gap)
         return hyps, face_hypotheses(self.esdf, hyps), grid_step(self.esdf, cov, nsig)
 
-    def _contact(self, t: float, direction: np.ndarray) -> None:
-        """Pass one contact to the estimator and check it against the per-face hypotheses of the prior.
+    def _contact(self, t: float, direction: np.ndarray, direction_sigma: float | None = None) -> None:
+        """Pass one contact (with the detector's direction 1-sigma ``direction_sigma``, rad, or None) to
+        the estimator and check it against the per-face hypotheses of the prior, scored with the
+        contact's own normal sigma as the smoother scores it.
 
         The prior (the estimate, its position covariance and heading variance just before the
         contact) is searched for the best pose on every wall face that explains the contact
@@ -166,7 +170,7 @@ class Controller:
         cov = self.cov.copy()
         # (an estimator without the consistency guards, e.g. the global localizer's, need not report it)
         yaw_var = float(self.est.current_yaw_var()) if self.cfg.consistency else 0.0
-        k = self.est.add_contact(t, direction)
+        k = self.est.add_contact(t, direction, direction_sigma)
         if k < 0 or not self.cfg.consistency:
             return
         if self._pending_pose is not None:
@@ -177,10 +181,10 @@ class Controller:
         d = after - before
         nis = mahalanobis2(d, cov)
         now = self.robot.now()
-        hyps, faces, step = self.face_hypotheses(pose_b, cov, yaw_var, direction)
+        hyps, faces, step = self.face_hypotheses(pose_b, cov, yaw_var, direction, direction_sigma)
         f = np.asarray(direction, float).reshape(2)
         f = f / max(float(np.linalg.norm(f)), 1e-12)
-        sd, sn, _ = self.est.contact_model()
+        sd, sn, _ = self.est.contact_model(direction_sigma)
         best = faces[0]
         c_after = pose_cost(self.esdf, pose_b, cov, yaw_var, f, sd, sn, after, step)
         gap = self.cfg.alt_cost_gap

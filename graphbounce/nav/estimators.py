@@ -24,6 +24,7 @@ import numpy as np
 
 from graphbounce.core.geometry import between, compose, rot2, wrap_angle
 from graphbounce.core.noise import OdometryNoise
+from graphbounce.smoother.config import SmootherConfig
 from graphbounce.smoother.online import OnlineSmoother
 
 
@@ -37,7 +38,7 @@ class Estimator(Protocol):
 
     def add_gyro(self, t: np.ndarray, wz: np.ndarray) -> None: ...
 
-    def add_contact(self, t: float, direction_body: np.ndarray) -> int: ...
+    def add_contact(self, t: float, direction_body: np.ndarray, direction_sigma: float | None = None) -> int: ...
 
     def add_free_space_observation(self, t: float | None = None, margin: float = 0.0) -> int: ...
 
@@ -47,7 +48,7 @@ class Estimator(Protocol):
 
     def current_yaw_var(self) -> float: ...
 
-    def contact_model(self) -> tuple[float, float, float]: ...
+    def contact_model(self, direction_sigma: float | None = None) -> tuple[float, float, float]: ...
 
     def inflate(self, extra_cov: np.ndarray, shift: np.ndarray | None = None, yaw_var: float | None = None) -> None: ...
 
@@ -91,7 +92,7 @@ class DeadReckoningEstimator:
     def add_gyro(self, t: np.ndarray, wz: np.ndarray) -> None:
         """Ignored (the odometry heading is used as it is)."""
 
-    def add_contact(self, t: float, direction_body: np.ndarray) -> int:
+    def add_contact(self, t: float, direction_body: np.ndarray, direction_sigma: float | None = None) -> int:
         """Ignored (returns -1): dead reckoning uses no contacts."""
         return -1
 
@@ -111,12 +112,11 @@ class DeadReckoningEstimator:
         """Heading variance (rad^2): the start's (dead reckoning does not grow it)."""
         return self._yaw_var
 
-    def contact_model(self) -> tuple[float, float, float]:
-        """(contact distance sigma m, normal sigma rad, hypothesis search half-width in sigmas): the smoother's defaults."""
-        from graphbounce.smoother.config import SmootherConfig
-
-        c = SmootherConfig()
-        return float(c.contact_distance_sigma), float(c.contact_normal_sigma), float(c.hypothesis_sigmas)
+    def contact_model(self, direction_sigma: float | None = None) -> tuple[float, float, float]:
+        """(contact distance sigma m, normal sigma rad, hypothesis search half-width in sigmas) of a
+        contact whose direction has the detector's 1-sigma ``direction_sigma`` (rad; None: unknown), in
+        the smoother's default configuration (:func:`contact_model`)."""
+        return contact_model(SmootherConfig(), direction_sigma)
 
     def inflate(self, extra_cov: np.ndarray, shift: np.ndarray | None = None, yaw_var: float | None = None) -> None:
         """Add ``extra_cov`` (2, 2, map, m^2) to the position covariance and ``shift[:2]`` (m) to the
@@ -130,6 +130,15 @@ class DeadReckoningEstimator:
     def last_contact(self) -> None:
         """Always None: no contacts enter dead reckoning."""
         return None
+
+
+def contact_model(cfg: SmootherConfig, direction_sigma: float | None = None) -> tuple[float, float, float]:
+    """(contact distance sigma m, normal sigma rad, hypothesis search half-width in sigmas) that the
+    smoother configured by ``cfg`` gives a contact whose direction has the detector's 1-sigma
+    ``direction_sigma`` (rad; None or NaN: unknown): the normal sigma is
+    :meth:`SmootherConfig.contact_normal_sigma_of`'s, or ``contact_normal_sigma`` without one."""
+    sn = cfg.contact_normal_sigma_of(direction_sigma)
+    return float(cfg.contact_distance_sigma), float(cfg.contact_normal_sigma if sn is None else sn), float(cfg.hypothesis_sigmas)
 
 
 def free_point(esdf: Any, xy: np.ndarray, margin: float = 0.02, steps: int = 8) -> np.ndarray:
@@ -200,10 +209,12 @@ class ConsistentSmoother:
         if self.smoother.fuse_gyro:
             self.smoother.add_gyro(t, wz)
 
-    def add_contact(self, t: float, direction_body: np.ndarray) -> int:
-        """A contact (stamp s, base_link force direction); returns the smoother's keyframe or -1."""
+    def add_contact(self, t: float, direction_body: np.ndarray, direction_sigma: float | None = None) -> int:
+        """A contact (stamp s, base_link force direction, the detector's direction 1-sigma rad or None);
+        returns the smoother's keyframe or -1. The smoother turns ``direction_sigma`` into the
+        contact's normal-factor sigma as it does for a recorded run."""
         try:
-            return int(self.smoother.add_contact(t, direction_body))
+            return int(self.smoother.add_contact(t, direction_body, direction_sigma))
         except RuntimeError:  # gtsam: indeterminate linear system
             self._recover()
             return -1
@@ -226,10 +237,11 @@ class ConsistentSmoother:
         """Heading variance (rad^2) of the current pose."""
         return float(self.smoother.current_yaw_var())
 
-    def contact_model(self) -> tuple[float, float, float]:
-        """(contact distance sigma m, normal sigma rad, hypothesis search half-width in sigmas) of the smoother."""
-        c = self.smoother.cfg
-        return float(c.contact_distance_sigma), float(c.contact_normal_sigma), float(c.hypothesis_sigmas)
+    def contact_model(self, direction_sigma: float | None = None) -> tuple[float, float, float]:
+        """(contact distance sigma m, normal sigma rad, hypothesis search half-width in sigmas) the
+        smoother gives a contact whose direction has the detector's 1-sigma ``direction_sigma`` (rad;
+        None: unknown) (:func:`contact_model`)."""
+        return contact_model(self.smoother.cfg, direction_sigma)
 
     def _recover(self) -> None:
         """The smoother's solver failed (gtsam raised an indeterminate linear system): restart it from

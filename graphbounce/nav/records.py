@@ -17,7 +17,8 @@ class NavLog:
         plans: list of (time, PlanResult) for every (re)plan.
         contacts: list of dicts {t, est_xy, planned (bool)} for detected contacts.
         events: list of (time, text) for replans, misses, relaxations and inflations.
-        detections: (t, body-frame force direction, peak magnitude) of every IMU contact detection.
+        detections: (t, body-frame force direction, peak magnitude, direction 1-sigma rad) of every IMU
+            contact detection.
         plan_states: (time, estimated position (2,), position covariance (2, 2)) the loop planned from,
             one per (re)plan (map, m, m^2): the evaluation scores them against ground truth (NEES at replans).
     """
@@ -28,7 +29,7 @@ class NavLog:
     plans: list[tuple[float, Any]] = field(default_factory=list)
     contacts: list[dict[str, Any]] = field(default_factory=list)
     events: list[tuple[float, str]] = field(default_factory=list)
-    detections: list[tuple[float, np.ndarray, float]] = field(default_factory=list)
+    detections: list[tuple[float, np.ndarray, float, float]] = field(default_factory=list)
     plan_states: list[tuple[float, np.ndarray, np.ndarray]] = field(default_factory=list)
 
     def detected_contacts(self) -> Any:
@@ -41,6 +42,7 @@ class NavLog:
             t=np.array([d[0] for d in self.detections]),
             direction=np.array([d[1] for d in self.detections]).reshape(-1, 2),
             magnitude=np.array([d[2] for d in self.detections]),
+            direction_sigma=np.array([d[3] for d in self.detections]),
         )
 
 
