@@ -696,3 +696,30 @@ def test_seeded_warehouse_trial_that_gave_up_now_truly_succeeds() -> None:
     row = nav_trial_job(NavJob(str(wh), "warehouse", 37, "bounce"))
     assert row["outcome"] == "success" and row["believed_arrived"], row
     assert row["final_error_m"] < 0.3 and row["final_estimate_error_m"] < 0.2, row
+
+
+def test_seeded_depot_trial_that_arrived_wrong_on_a_wiggling_wall_now_truly_succeeds(monkeypatch) -> None:
+    """Navigation Monte Carlo trial depot, seed 5: with the detector's direction sigma (about 0.015 rad for a clean
+    impact) and the smoother's 0.003 rad normal floor, four confirming bumps of one straight wall shrank the posterior
+    along that wall (0.12 -> 0.05 m) by the ESDF normal's cell-to-cell wiggle, and the loop declared arrival 0.313 m
+    from the goal (believed arrived, wrong; NEES 38). With the navigation floor (``NavConfig.contact_normal_floor``,
+    0.03 rad, applied to the online smoother) the truth ends within the tolerance, and the smoother the loop built
+    carries that floor."""
+    from pathlib import Path
+
+    from graphbounce.reproduce.navigation import NavJob, nav_trial_job
+    from graphbounce.smoother import online
+
+    floors: list[float] = []
+    init0 = online.OnlineSmoother.__init__
+
+    def spy(self, esdf, pose, cov, cfg=None, *a, **k):
+        floors.append(float(cfg.contact_normal_floor))
+        init0(self, esdf, pose, cov, cfg, *a, **k)
+
+    monkeypatch.setattr(online.OnlineSmoother, "__init__", spy)
+    depot = Path(__file__).resolve().parents[1] / "maps" / "depot" / "depot.yaml"
+    row = nav_trial_job(NavJob(str(depot), "depot", 5, "bounce"))
+    assert floors and floors[0] == NavConfig().contact_normal_floor == 0.03, floors
+    assert row["outcome"] == "success" and row["believed_arrived"], row
+    assert row["final_error_m"] < 0.2 and row["nees_final"] < 9.21, row
