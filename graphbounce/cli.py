@@ -22,7 +22,7 @@ from graphbounce import __version__
 from graphbounce.errors import EXIT_ERROR, GraphBounceError
 
 DEFAULT_RADIUS = 0.2  # m
-METHODS = ["odom", "ekf", "pf", "batch", "isam2", "fixed-lag"]
+METHODS = ["odom", "ekf", "pf", "batch", "isam2", "fixed-lag"]  # graphbounce.methods.METHODS, not imported: --help stays instant
 
 
 class _Parser(argparse.ArgumentParser):
@@ -76,8 +76,27 @@ def _positive_float(text: str) -> float:
     return value
 
 
+def _port(text: str) -> int:
+    """argparse type: a TCP port number, 1..65535."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if not 1 <= value <= 65535:
+        raise argparse.ArgumentTypeError(f"expected a TCP port 1..65535, got {text!r}")
+    return value
+
+
 _non_negative_int = _int_at_least(0, "non-negative")  # seeds
 _positive_int = _int_at_least(1, "positive")  # counts
+
+
+class _StoreGiven(argparse.Action):
+    """``store``, and ``<dest>_given = True`` on the namespace: tells an option the user typed from its default."""
+
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace, values: Any, option_string: str | None = None) -> None:
+        setattr(namespace, self.dest, values)
+        setattr(namespace, f"{self.dest}_given", True)
 
 
 def _add_map(p: argparse.ArgumentParser, required: bool = True) -> None:
@@ -123,8 +142,9 @@ def _add_topics(p: argparse.ArgumentParser) -> None:
 
 
 def _add_localize_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--method", default="batch", choices=METHODS,
+    p.add_argument("--method", default="batch", choices=METHODS, action=_StoreGiven,
                    help="odom: dead reckoning; ekf / pf: the paper's Collision-EKF / -PF; batch / isam2 / fixed-lag: the GTSAM smoother")
+    p.set_defaults(method_given=False)
     p.add_argument("--pf-state", choices=["position", "pose"], default=None,
                    help="pf only: the paper's position-only state or position + heading (default: filters.pf.state, pose)")
     p.add_argument("--particles", type=_positive_int, default=None, metavar="N",
@@ -285,7 +305,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--window-size", default="1600x900", metavar="WxH", help="with --screenshot: window size in points")
     p.add_argument("--summary", action="store_true", help="print the recording's entities and row counts instead of opening it")
     p.add_argument("--web", action="store_true", help="serve the web viewer on http://127.0.0.1:PORT instead of a native window (no display needed)")
-    p.add_argument("--web-port", type=int, default=9090, metavar="PORT", help="with --web: HTTP port")
+    p.add_argument("--web-port", type=_port, default=9090, metavar="PORT", help="with --web: HTTP port")
     return parser
 
 
@@ -311,7 +331,14 @@ def _one_line(text: str) -> str:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``graphbounce`` console script; returns the exit code (see the module docstring)."""
     parser = build_parser()
-    args, extra = parser.parse_known_args(argv)
+    try:
+        args, extra = parser.parse_known_args(argv)
+    except SystemExit:  # --help or --version printed (or a usage error on stderr): flush here, where a closed pipe is caught
+        try:
+            sys.stdout.flush()
+        except BrokenPipeError:
+            return _stdout_gone()
+        raise
     if extra:  # reported by the subcommand, so that the message names it and points at its --help
         _subcommands(parser)[args.command].error(f"unrecognized arguments: {' '.join(extra)}")
     module = importlib.import_module(f"graphbounce.commands.{args.command.replace('-', '_')}")

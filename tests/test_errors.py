@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import socket
 import subprocess
 import sys
@@ -159,6 +160,7 @@ def test_plan_exit_3_when_no_path(capsys) -> None:
 def test_navigate_exit_3_when_the_goal_is_not_reached(two_rooms, capsys) -> None:
     code, out, err = run_main(capsys, "navigate", "--map", str(two_rooms), "--start", "1", "1.5", "0", "--goal", "5", "1.5")
     assert code == 3
+    assert err == "navigating (1.00, 1.50, 0.000) -> (5.00, 1.50) with the bounce planner and fixed-lag ...\n"  # no np.float64 repr
     assert "reached        False" in out
     assert "not reached    no plan: unreachable" in out and "true final error 4.000 m" in out
     code, out, _ = run_main(capsys, "navigate", "--map", str(two_rooms), "--start", "1", "1.5", "0", "--goal", "5", "1.5", "--json")
@@ -207,7 +209,9 @@ def test_connect_without_a_viewer(tmp_path, capsys) -> None:
     assert code == 0
     assert warnings_of(err, "plan") == [next(ln for ln in err.splitlines() if "warning" in ln)]
     assert f"no rerun viewer listening at {url}" in err and f"writing {rrd} only" in err
-    assert err.count("\n") == 1  # nothing else on stderr (no rerun WARN lines)
+    progress = re.compile(r"graphbounce (roadmap|plan): (?!warning: ).* \([0-9.]+ s\)$")  # planner.cache.Progress
+    others = [ln for ln in err.splitlines()[1:] if not progress.match(ln)]
+    assert others == []  # nothing else on stderr (no rerun WARN lines; the planner's progress lines appear under load)
     assert rrd.is_file() and rrd.stat().st_size > 1000
 
 
@@ -410,3 +414,86 @@ def test_batch_exit_1_when_a_run_fails(paper_run, tmp_path, capsys) -> None:
     assert code == 1
     assert one_error_line(err, "batch") == f"graphbounce batch: error: 1 of 2 runs failed (each run's error: {tmp_path / 'out' / 'summary.csv'})"
     assert "1 of 2 runs ok" in out and (tmp_path / "out" / f"{bag.name}.tum").is_file()
+
+
+# --- session 6 re-audit: found by trying each command again --------------------------------------------
+
+def test_localize_start_unknown_refuses_an_explicit_method(capsys) -> None:
+    """``--start unknown`` runs the global particle filter whatever ``--method`` says: a typed ``--method`` is an
+    error (it was silently ignored), the default is not."""
+    code, out, err = run_main(capsys, "localize", "r", "--map", str(ROOM), "--start", "unknown", "--method", "odom")
+    assert code == 1 and out == ""
+    assert one_error_line(err, "localize").startswith("graphbounce localize: error: --method odom: not used with --start unknown")
+    code, _, err = run_main(capsys, "localize", "r", "--map", str(ROOM), "--start", "unknown")  # no --method: on to the run
+    assert code == 1 and one_error_line(err, "localize") == (
+        "graphbounce localize: error: r: run not found (expected a ROS 2 bag directory, a .mcap file or a ROS 1 .bag)")
+    args = build_parser().parse_args(["localize", "r", "--map", "m.yaml"])
+    assert args.method == "batch" and args.method_given is False
+    args = build_parser().parse_args(["localize", "r", "--map", "m.yaml", "--method", "batch"])
+    assert args.method == "batch" and args.method_given is True
+
+
+def test_cli_method_list_is_the_registry() -> None:
+    """cli.py keeps its own copy of the method names (importing the registry would load scipy for ``--help``)."""
+    from graphbounce import cli, methods
+
+    assert tuple(cli.METHODS) == methods.METHODS
+
+
+def test_simulate_broken_map_is_one_line_before_any_note(tmp_path, capsys) -> None:
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("image: x.pgm\nresolution: [0.05\n")
+    code, out, err = run_main(capsys, "simulate", "--map", str(bad), "--out", str(tmp_path / "run"))
+    assert code == 1 and out == ""
+    assert f"{bad}:3: not valid YAML" in one_error_line(err, "simulate")  # the bump-tour note is not printed first
+
+
+def test_evaluate_a_directory_says_so(tmp_path, capsys) -> None:
+    (tmp_path / "ref.tum").write_text("0 0 0 0 0 0 0 1\n")
+    code, _, err = run_main(capsys, "evaluate", str(tmp_path), str(tmp_path / "ref.tum"))
+    assert code == 1 and one_error_line(err, "evaluate") == f"graphbounce evaluate: error: {tmp_path}: a directory, not a TUM file"
+
+
+def test_view_checks_its_options_before_the_viewer(tmp_path, capsys) -> None:
+    """A static recording (a plan's) has no time line: ``--time`` is one error line (was a warning, then the viewer's
+    error); an unwritable ``--screenshot`` and a port out of range fail before any viewer starts."""
+    import rerun as rr
+
+    rrd = tmp_path / "static.rrd"
+    rec = rr.RecordingStream("graphbounce-test", recording_id="static")
+    rec.save(str(rrd))
+    rec.log("p", rr.Points2D([[0.0, 0.0]]), static=True)
+    rec.flush()
+    rec.disconnect()
+    png = str(tmp_path / "s.png")
+    for argv, message in [
+        (["--time", "5", "--screenshot", png], f"--time 5: {rrd} has no 'time' time line (nothing in it is logged over time); drop --time"),
+        (["--screenshot", "/proc/s.png"], "--screenshot /proc/s.png: cannot create files in /proc"),
+        (["--screenshot", str(tmp_path / "s.jpg")], "expected a file name ending in .png"),
+        (["--web", "--web-port", "-1"], "argument --web-port: expected a TCP port 1..65535, got '-1'"),
+        (["--web", "--web-port", "70000"], "argument --web-port: expected a TCP port 1..65535, got '70000'"),
+    ]:
+        code, out, err = run_main(capsys, "view", str(rrd), *argv)
+        assert code == 1 and out == "", argv
+        assert message in one_error_line(err, "view"), argv
+    assert not (tmp_path / "s.png").exists()
+
+
+@pytest.mark.parametrize("argv", [["--help"], ["localize", "--help"], ["--version"], ["params", "--json"]])
+@pytest.mark.parametrize("buffered", [True, False])
+def test_help_and_small_outputs_into_a_closed_pipe(argv: list[str], buffered: bool) -> None:
+    """``graphbounce --help | head -0``: with Python's usual block-buffered stdout the help waited in the buffer
+    and the interpreter's last flush printed "Exception ignored ... BrokenPipeError" and exited 120; now nothing
+    is printed on stderr. Exit 1 as for every command whose stdout is gone, except where argparse itself writes
+    unbuffered (PYTHONUNBUFFERED) and swallows the error: then 0 (argparse's choice, nothing lost but the text)."""
+    import os
+
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONUNBUFFERED"} | ({} if buffered else {"PYTHONUNBUFFERED": "1"})
+    read_end, write_end = os.pipe()
+    os.close(read_end)  # the reader is gone before the command starts (no race with the pipe's buffer)
+    try:
+        proc = subprocess.run([sys.executable, "-m", "graphbounce", *argv], stdout=write_end, stderr=subprocess.PIPE, cwd=REPO, env=env)
+    finally:
+        os.close(write_end)
+    assert proc.stderr.decode() == ""
+    assert proc.returncode == (1 if buffered or argv[0] == "params" else 0)
