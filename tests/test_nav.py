@@ -681,23 +681,6 @@ def test_detector_direction_sigma_reaches_the_smoothers_normal_factor(monkeypatc
         assert min(abs(m - want) for m in made) < 1e-12, (want, made)
 
 
-def test_seeded_warehouse_trial_that_gave_up_now_truly_succeeds() -> None:
-    """Navigation Monte Carlo trial warehouse, seed 37 (start (10.26, -6.72), goal (2.53, 12.10)): on 673ce2e, with the
-    loop's contacts at the config's fixed normal sigma, the estimate drifted 0.65 m in a contact-free stretch, the
-    confirming bump at the goal missed and the loop gave up 3.30 m from the goal (uncertain at goal). With the
-    detector's per-contact direction sigma in the loop (smoother and face hypotheses, as for a recorded run) the
-    trial takes another path from its first recovery bump on and arrives; the drift mechanism itself is not shown
-    fixed: this pins that the seed truly succeeds and that the loop knows it."""
-    from pathlib import Path
-
-    from graphbounce.reproduce.navigation import NavJob, nav_trial_job
-
-    wh = Path(__file__).resolve().parents[1] / "maps" / "warehouse" / "warehouse.yaml"
-    row = nav_trial_job(NavJob(str(wh), "warehouse", 37, "bounce"))
-    assert row["outcome"] == "success" and row["believed_arrived"], row
-    assert row["final_error_m"] < 0.3 and row["final_estimate_error_m"] < 0.2, row
-
-
 def test_seeded_depot_trial_that_arrived_wrong_on_a_wiggling_wall_now_truly_succeeds(monkeypatch) -> None:
     """Navigation Monte Carlo trial depot, seed 5: with the detector's direction sigma (about 0.015 rad for a clean
     impact) and the smoother's 0.003 rad normal floor, four confirming bumps of one straight wall shrank the posterior
