@@ -20,7 +20,7 @@ of the raw XY samples, in time (so the same detector works at 100-1000 Hz):
    driving acceleration has a small change; a change of driving acceleration has a small level.
    Crossings within ``refractory`` s of the previous opening or ``release`` s of its window's end
    belong to the previous contact (counted as ``debounced``): one event per physical contact.
-3. **Window**: the raw samples from ``smooth`` s before the opening to the close are collected; the
+3. **Window**: the raw samples from ``max(smooth, onset_lookback)`` s before the opening to the close are collected; the
    window lasts at least ``window`` s and is extended while level and change (against the held
    baseline) stay above the opening threshold (the pulse lobe), up to ``window_max`` s, so a long
    soft pulse is neither cut short nor split in two. A lobe still high at the cap is a change of
@@ -32,9 +32,14 @@ of the raw XY samples, in time (so the same detector works at 100-1000 Hz):
    sign. The event direction is that lobe's unit vector sum, in ``base_link``: the direction of the
    force on the robot, i.e. the obstacle's outward normal as seen from the body.
 5. **Onset**: the first crossing of ``lobe_fraction`` of the peak by the samples' projection on
-   the event direction, linearly interpolated (s, the IMU's clock).
+   the event direction, walked back to the pulse's foot (while the projection stays above
+   ``onset_noise_k`` times the per-sample noise and ``onset_floor`` of the peak, bridging dips
+   shorter than ``onset_gap``: a soft first stage belongs to the pulse), linearly interpolated
+   (s, the IMU's clock).
 6. **Impulse**: an event whose pulse lobe changes the velocity by less than ``min_impulse`` (m/s)
-   is rejected (counted).
+   is rejected (counted). **Rebound**: an event soon after the previous one (``rebound_window``),
+   in its direction and with a smaller impulse is the robot meeting the wall again after bouncing
+   off it (a sprung bumper, restitution > 0): rejected (counted), one contact.
 7. **Direction sigma**: white noise of ``sigma_a`` per raw sample (the measured quiet-time noise)
    on the ``n`` lobe samples moves the lobe's vector sum ``S`` across itself by ``sigma_a sqrt(n)``,
    so the direction's white-noise error is ``sigma_a sqrt(n) / |S|`` (rad): the pulse's
@@ -93,6 +98,20 @@ class DetectionConfig:
             during a pulse that is not the wall's (m/s^2; the drive braking or turning): the part of
             the direction error that does not shrink with the samples averaged. For an isotropic
             2-D disturbance of rms ``a`` (both axes together) it is ``a / sqrt(2)``.
+        onset_noise_k: the onset is walked back from the ``lobe_fraction`` crossing while the
+            projected samples stay above ``onset_noise_k`` times the measured per-sample noise
+            (and ``onset_floor`` of the peak): the pulse's foot (0: no walk-back).
+        onset_floor: see ``onset_noise_k`` (fraction of the peak).
+        onset_gap: the walk-back bridges runs of samples below that level up to this long (s).
+        onset_lookback: an event's window starts at least this long before its opening (s), so the
+            walk-back can reach the foot of a pulse whose first part stays below the threshold.
+        rebound_window: an event whose onset is within this time (s) of the previous accepted
+            event's window end, whose direction is within ``rebound_angle`` (rad) of that event's and
+            whose impulse is at most ``rebound_ratio`` of its impulse is the robot meeting the wall
+            again after bouncing off it: rejected as a rebound (counted), not a new contact
+            (0: off).
+        rebound_angle: see ``rebound_window`` (rad).
+        rebound_ratio: see ``rebound_window`` (fraction).
     """
 
     threshold: float = 2.0
@@ -111,16 +130,25 @@ class DetectionConfig:
     noise_min_samples: int = 10
     initial_noise: float = 0.0
     direction_accel: float = 0.2
+    onset_noise_k: float = 3.0
+    onset_floor: float = 0.05
+    onset_gap: float = 0.006
+    onset_lookback: float = 0.06
+    rebound_window: float = 0.8
+    rebound_angle: float = 0.5
+    rebound_ratio: float = 0.7
 
     def __post_init__(self) -> None:
         for name in ("threshold", "smooth", "baseline", "window", "window_max", "refractory", "noise_block", "noise_history"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ConfigError(f"DetectionConfig.{name} must be a positive number, got {v!r}")
-        for name in ("noise_k", "drive_acc", "release", "min_impulse", "initial_noise", "direction_accel"):
+        for name in ("noise_k", "drive_acc", "release", "min_impulse", "initial_noise", "direction_accel", "onset_noise_k", "onset_gap", "onset_lookback", "rebound_window", "rebound_angle", "rebound_ratio"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise ConfigError(f"DetectionConfig.{name} must be a number >= 0, got {v!r}")
+        if not (0.0 <= self.onset_floor < 1.0):
+            raise ConfigError(f"DetectionConfig.onset_floor must be in [0, 1), got {self.onset_floor}")
         if not (0.0 < self.lobe_fraction < 1.0):
             raise ConfigError(f"DetectionConfig.lobe_fraction must be in (0, 1), got {self.lobe_fraction}")
         if self.refractory < self.window:
@@ -260,6 +288,7 @@ class ContactDetector:
         self._noise = self.config.initial_noise
         self._raw_noise = self.config.initial_noise  # per raw sample (m/s^2); assumed until the first block
         self._thr = self._threshold_for(self._noise)
+        self._last: ContactEvent | None = None  # the last accepted event (rebound test)
 
     @property
     def noise(self) -> float:
@@ -443,8 +472,8 @@ class ContactDetector:
         self._open_base = np.array(base, dtype=float)
         self._ev_peak = 0.0
         self._quiet_until = t_cross + cfg.refractory
-        # the rising edge: raw samples of the last ``smooth`` s before the opening sample
-        a0 = int(np.searchsorted(all_t, t_cross - cfg.smooth, side="right"))
+        # the rising edge: raw samples of the last ``smooth`` (at least ``onset_lookback``) s before the opening sample
+        a0 = int(np.searchsorted(all_t, t_cross - max(cfg.smooth, cfg.onset_lookback), side="right"))
         a0 = min(a0, j)
         self._buf_t = [all_t[a0:j].copy()]
         self._buf_a = [all_a[a0:j].copy()]
@@ -474,6 +503,19 @@ class ContactDetector:
         level = cfg.lobe_fraction * float(m[ip])
         up = np.nonzero(proj[: lb + 1] >= level)[0]
         j = int(up[0]) if up.size else la
+        # the pulse's foot: back from that crossing while the samples stay well above the noise
+        # (a slow first stage, e.g. a soft bumper before the chassis, belongs to the pulse)
+        foot = max(cfg.onset_noise_k * self._open_raw_noise, cfg.onset_floor * float(m[ip])) if cfg.onset_noise_k > 0 else math.inf
+        if math.isfinite(foot) and foot < level:
+            # gaps shorter than onset_gap are bridged (the zero between a bumper's and the chassis' lobes)
+            i = j
+            while i > 0:
+                i -= 1
+                if proj[i] >= foot:
+                    j = i
+                elif ts[j] - ts[i] > cfg.onset_gap:
+                    break
+            level = foot
         t_on = float(ts[j])
         if j > 0 and proj[j - 1] < level and ts[j] - ts[j - 1] < cfg.window:
             f = (level - proj[j - 1]) / (proj[j] - proj[j - 1])
@@ -486,12 +528,20 @@ class ContactDetector:
         if impulse < cfg.min_impulse:
             st.rejected["impulse below min_impulse"] = st.rejected.get("impulse below min_impulse", 0) + 1
             return None
+        prev = self._last
+        if (prev is not None and cfg.rebound_window > 0 and t_on - prev.t_end <= cfg.rebound_window
+                and float(direction @ prev.direction) >= math.cos(cfg.rebound_angle) and impulse <= cfg.rebound_ratio * prev.impulse):
+            key = "rebound (the wall met again after bouncing off: same direction, smaller impulse)"
+            st.rejected[key] = st.rejected.get(key, 0) + 1
+            return None
         st.events += 1
         n_lobe = lb - la + 1
         sig_dir = math.hypot(self._open_raw_noise * math.sqrt(n_lobe) / nv, cfg.direction_accel * n_lobe / nv) if nv > 0 else math.nan
-        return ContactEvent(t=t_on, direction=direction, magnitude=float(m[ip]), t_peak=float(ts[ip]), t_end=t_end,
-                            impulse=impulse, threshold=self._open_thr, noise=self._open_noise,
-                            direction_sigma=sig_dir, lobe_samples=n_lobe)
+        ev = ContactEvent(t=t_on, direction=direction, magnitude=float(m[ip]), t_peak=float(ts[ip]), t_end=t_end,
+                          impulse=impulse, threshold=self._open_thr, noise=self._open_noise,
+                          direction_sigma=sig_dir, lobe_samples=n_lobe)
+        self._last = ev
+        return ev
 
     def flush(self) -> list[ContactEvent]:
         """Close an event still collecting at the end of the data."""

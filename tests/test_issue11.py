@@ -39,14 +39,9 @@ THIRD_PARTY_PROBES = {
 
 # known leftovers owned by others this session: what, and who owns it
 LEFTOVERS = {
-    "probe": {  # (file, attribute): rosbags' private reader internals, read to count messages without decoding them
-        **{("graphbounce/io/bags/collect.py", a): "speed" for a in (
-            "indexes", "chunks", "bio", "storage", "metadata", "compression_mode", "storages", "channels",
-            "channel_count", "message_index_offsets")},
-    },
-    "class": {"Profile": "lead (graphbounce/live/profile.py: the live timing profiler shares its name with params.Profile)"},
+    "probe": {},
+    "class": {},
     "private": {  # (file, attribute): a module reading or writing another module's private field
-        ("planner/api.py", "_dist"): "planner (writes planner.query's goal distances)",
         ("graphbounce/globalloc/active.py", "_ray"): "global (reads the nav controller's ray marcher)",
         ("graphbounce/core/esdf/build.py", "_cos"): "core (reads OccupancyMap's cached rotation)",
         ("graphbounce/core/esdf/build.py", "_sin"): "core, as above",
@@ -54,7 +49,6 @@ LEFTOVERS = {
         ("graphbounce/core/esdf/field.py", "_sin"): "core, as above",
     },
     "test_by_path": {
-        "tests/test_native_odometry.py": "speed (loads tests/test_smoother.py by file path for its helpers)",
         "tests/test_nav.py": "nav (puts scripts/ on sys.path to import evaluate_navigation.build_jobs)",
     },
 }
