@@ -40,25 +40,12 @@ FAR_QUERIES = {
 def build_jobs(maps: Sequence[str], seeds: int, threshold: float, methods: Sequence[str], params: str | None = None,
                overrides: Sequence[str] = (), goal_tolerance: float = 0.3, far: Sequence[str] = (), robot: str | None = None,
                first_seed: int = 0) -> list[Any]:
-    """One :class:`~graphbounce.reproduce.navigation.NavJob` per (map, seed, method) with random pairs, plus one per
-    (far map, seed, method) with the fixed query of :data:`FAR_QUERIES` (map name ``<map>-far``); ``robot``: the zoo robot simulated."""
-    from graphbounce.params import Profile, apply_overrides, load_profile
-    from graphbounce.reproduce.navigation import NavJob, zoo_robot
+    """The jobs of :func:`graphbounce.reproduce.navigation.nav_jobs` for the maps named in :data:`MAPS`, with ``far``
+    naming the maps whose fixed query of :data:`FAR_QUERIES` is added."""
+    from graphbounce.reproduce.navigation import nav_jobs
 
-    if robot is not None and params is None:
-        # a zoo robot without a profile: the loop and the planner take its radius and drive
-        model = zoo_robot(robot)
-        overrides = [f"robot.radius={model.radius}", f"robot.drive={model.drive}", *overrides]
-    profile = apply_overrides(load_profile(params) if params else Profile(), list(overrides)) if (params or overrides) else None
-    radius = None if profile is not None else 0.2  # a profile brings its robot radius
-    jobs = [NavJob(str(MAPS[m]), m, s, meth, threshold=threshold, robot_radius=radius, profile=profile, goal_tolerance=goal_tolerance, robot=robot)
-            for m in maps for s in range(first_seed, first_seed + seeds) for meth in methods]
-    for m in far:
-        a, b = FAR_QUERIES[m]
-        jobs += [NavJob(str(MAPS[m]), f"{m}-far", s, meth, threshold=threshold, robot_radius=radius, profile=profile,
-                        goal_tolerance=goal_tolerance, start=a, goal=b, robot=robot)
-                 for s in range(first_seed, first_seed + seeds) for meth in methods]
-    return jobs
+    return nav_jobs({m: MAPS[m] for m in maps}, seeds, threshold, methods, params, overrides, goal_tolerance,
+                    {f"{m}-far": (MAPS[m], *FAR_QUERIES[m]) for m in far}, robot, first_seed)
 
 
 def markdown_table(summary: list[dict[str, Any]]) -> str:

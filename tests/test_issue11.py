@@ -41,16 +41,8 @@ THIRD_PARTY_PROBES = {
 LEFTOVERS = {
     "probe": {},
     "class": {},
-    "private": {  # (file, attribute): a module reading or writing another module's private field
-        ("graphbounce/globalloc/active.py", "_ray"): "global (reads the nav controller's ray marcher)",
-        ("graphbounce/core/esdf/build.py", "_cos"): "core (reads OccupancyMap's cached rotation)",
-        ("graphbounce/core/esdf/build.py", "_sin"): "core, as above",
-        ("graphbounce/core/esdf/field.py", "_cos"): "core, as above",
-        ("graphbounce/core/esdf/field.py", "_sin"): "core, as above",
-    },
-    "test_by_path": {
-        "tests/test_nav.py": "nav (puts scripts/ on sys.path to import evaluate_navigation.build_jobs)",
-    },
+    "private": {},
+    "test_by_path": {},
 }
 
 

@@ -605,24 +605,21 @@ def test_seeded_depot_trial_that_failed_now_truly_succeeds() -> None:
 def test_zoo_robot_names_and_random_draws_carry_their_radius_into_the_jobs() -> None:
     """``random-K`` is the fixed draw ``random_robot(K)`` (the zoo's naming); a zoo robot without a
     profile gives the Monte Carlo's loop and planner its radius and drive, not the 0.2 m default."""
-    import sys
-    from pathlib import Path
-
     from graphbounce.errors import ConfigError
-    from graphbounce.reproduce.navigation import _radius, zoo_robot
+    from graphbounce.reproduce.navigation import _radius, nav_jobs, zoo_robot
+    from graphbounce.sim import default_map_path
     from graphbounce.sim.robots import PROFILES, random_robot
 
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "scripts"))
-    from evaluate_navigation import build_jobs
+    room = {"paper_room": default_map_path()}
 
     r3 = zoo_robot("random-3")
     assert r3.name == "random-3" and r3.radius == random_robot(3).radius and r3.drive == random_robot(3).drive
     assert zoo_robot("create3") == PROFILES["create3"]
     with pytest.raises(ConfigError):
         zoo_robot("random-x")
-    job = build_jobs(["paper_room"], 1, 0.2, ["bounce"], robot="random-1")[0]
+    job = nav_jobs(room, 1, 0.2, ["bounce"], robot="random-1")[0]
     assert job.robot == "random-1" and abs(_radius(job) - random_robot(1).radius) < 1e-12 and job.profile.robot.drive == random_robot(1).drive
-    assert abs(_radius(build_jobs(["paper_room"], 1, 0.2, ["bounce"])[0]) - 0.2) < 1e-12
+    assert abs(_radius(nav_jobs(room, 1, 0.2, ["bounce"])[0]) - 0.2) < 1e-12
 
 
 def test_seeded_willow_trial_that_arrived_wrong_now_truly_succeeds() -> None:

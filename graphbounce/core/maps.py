@@ -46,16 +46,16 @@ class OccupancyMap:
     resolution: float
     origin: tuple[float, float, float] = (0.0, 0.0, 0.0)
     source: str = "<array>"
-    _cos: float = field(init=False, repr=False)
-    _sin: float = field(init=False, repr=False)
+    cos_yaw: float = field(init=False, repr=False)
+    sin_yaw: float = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         if self.grid.ndim != 2 or self.grid.size == 0:
             raise MapError(f"{self.source}: grid must be a non-empty 2-D array, got shape {self.grid.shape}")
         if not (isinstance(self.resolution, (int, float)) and math.isfinite(self.resolution) and self.resolution > 0):
             raise MapError(f"{self.source}: field 'resolution' must be a positive number, got {self.resolution!r}")
-        object.__setattr__(self, "_cos", math.cos(self.origin[2]))
-        object.__setattr__(self, "_sin", math.sin(self.origin[2]))
+        object.__setattr__(self, "cos_yaw", math.cos(self.origin[2]))
+        object.__setattr__(self, "sin_yaw", math.sin(self.origin[2]))
 
     @property
     def height(self) -> int:
@@ -86,15 +86,15 @@ class OccupancyMap:
         p = np.asarray(points, dtype=float)
         dx = p[..., 0] - self.origin[0]
         dy = p[..., 1] - self.origin[1]
-        u = (self._cos * dx + self._sin * dy) / self.resolution
-        v = (-self._sin * dx + self._cos * dy) / self.resolution
+        u = (self.cos_yaw * dx + self.sin_yaw * dy) / self.resolution
+        v = (-self.sin_yaw * dx + self.cos_yaw * dy) / self.resolution
         return np.stack([u, v], axis=-1)
 
     def grid_to_world(self, uv: FloatArray) -> FloatArray:
         """Continuous grid coordinates (..., 2) (col, row in cells) -> map-frame points (..., 2) in metres."""
         q = np.asarray(uv, dtype=float) * self.resolution
-        x = self.origin[0] + self._cos * q[..., 0] - self._sin * q[..., 1]
-        y = self.origin[1] + self._sin * q[..., 0] + self._cos * q[..., 1]
+        x = self.origin[0] + self.cos_yaw * q[..., 0] - self.sin_yaw * q[..., 1]
+        y = self.origin[1] + self.sin_yaw * q[..., 0] + self.cos_yaw * q[..., 1]
         return np.stack([x, y], axis=-1)
 
     def world_to_cell(self, points: FloatArray) -> IntArray:
@@ -115,12 +115,12 @@ class OccupancyMap:
     def vector_to_grid(self, vectors: FloatArray) -> FloatArray:
         """Rotate map-frame direction vectors (..., 2) into the grid frame (no scaling)."""
         v = np.asarray(vectors, dtype=float)
-        return np.stack([self._cos * v[..., 0] + self._sin * v[..., 1], -self._sin * v[..., 0] + self._cos * v[..., 1]], -1)
+        return np.stack([self.cos_yaw * v[..., 0] + self.sin_yaw * v[..., 1], -self.sin_yaw * v[..., 0] + self.cos_yaw * v[..., 1]], -1)
 
     def vector_to_world(self, vectors: FloatArray) -> FloatArray:
         """Rotate grid-frame direction vectors (..., 2) into the map frame (no scaling)."""
         v = np.asarray(vectors, dtype=float)
-        return np.stack([self._cos * v[..., 0] - self._sin * v[..., 1], self._sin * v[..., 0] + self._cos * v[..., 1]], -1)
+        return np.stack([self.cos_yaw * v[..., 0] - self.sin_yaw * v[..., 1], self.sin_yaw * v[..., 0] + self.cos_yaw * v[..., 1]], -1)
 
     def bounds(self) -> tuple[float, float, float, float]:
         """Axis-aligned bounds [xmin, ymin, xmax, ymax] (m) of the grid's four corners in the map frame."""

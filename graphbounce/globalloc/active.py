@@ -433,7 +433,7 @@ def localize_actively(robot: Any, esdf: ESDF, roadmap: Any, nav: NavConfig | Non
             ctl.hold_yaw = float(ref[2]) if drive == "omni" else None
             ctl.bounce(ahead, -np.array([math.cos(ref[2]), math.sin(ref[2])]))
             continue
-        d = choose_bump(gl, esdf, roadmap, cfg, rng, ray=ctl._ray)
+        d = choose_bump(gl, esdf, roadmap, cfg, rng, ray=ctl.ray)
         if d is None:
             break
         decisions.append(d)

@@ -451,7 +451,7 @@ class Controller:
         """:func:`graphbounce.nav.walls.wall_within` from the current estimate and its position covariance."""
         return wall_within(self.esdf, self.pose[:2], self.cov, range_m)
 
-    def _ray(self, p: np.ndarray, u: np.ndarray, step: float, rng: float) -> tuple[float, np.ndarray] | None:
+    def ray(self, p: np.ndarray, u: np.ndarray, step: float, rng: float) -> tuple[float, np.ndarray] | None:
         """:func:`first_wall_hit` on this controller's ESDF."""
         return first_wall_hit(self.esdf, p, u, step, rng)
 

@@ -177,7 +177,7 @@ def build_esdf(occupancy: OccupancyMap, robot_radius: float = 0.2, config: EsdfC
         raise MapError(f"{occupancy.source}: no free space for a robot of radius {r} m (largest clearance {raw.max():.3f} m)")
     np.negative(gx, out=gx, where=obst)
     np.negative(gy, out=gy, where=obst)
-    c, s_ = occupancy._cos, occupancy._sin
+    c, s_ = occupancy.cos_yaw, occupancy.sin_yaw
     normals = np.empty((h * w, 2))
     if s_ != 0.0 or c != 1.0:
         np.multiply(gx, f32(c), out=normals[:, 0])

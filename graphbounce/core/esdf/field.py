@@ -63,7 +63,7 @@ class ESDF:
         h, w = self.values.shape
         m = self.map
         inv = 1.0 / m.resolution
-        c, s = m._cos, m._sin
+        c, s = m.cos_yaw, m.sin_yaw
         # grid coordinate (cells, relative to the first cell centre): f = A p + b
         au, bu = c * inv, s * inv
         av, bv = -s * inv, c * inv
