@@ -149,16 +149,22 @@ def localize_global(
     was = False
     j = 0
     nc = ct.size
+
+    def feed(i: int) -> None:
+        """Give contact ``i`` to the filter; count it as used or as arriving before the filter's start."""
+        nonlocal used, before
+        res = gl.add_contact(ct[i], cd[i])
+        if res is None:
+            before += 1
+            return
+        used += 1
+        if on_contact is not None:
+            on_contact(gl, res)
+
     for k in range(ot.size):
         gl.add_odometry(ot[k], op[k])
         while j < nc and at[j] <= k + 1:
-            res = gl.add_contact(ct[j], cd[j])
-            if res is None:
-                before += 1
-            else:
-                used += 1
-                if on_contact is not None:
-                    on_contact(gl, res)
+            feed(j)
             anchor = None
             j += 1
         if gl.converged and not was:
@@ -174,13 +180,7 @@ def localize_global(
         else:
             anchor = None
     while j < nc:  # contacts after the last odometry message
-        res = gl.add_contact(ct[j], cd[j])
-        if res is None:
-            before += 1
-        else:
-            used += 1
-            if on_contact is not None:
-                on_contact(gl, res)
+        feed(j)
         j += 1
     gl.finish()
     out_t_arr = np.asarray(out_t)
