@@ -5,6 +5,8 @@ from __future__ import annotations
 
 from dataclasses import replace
 
+import math
+
 import numpy as np
 import pytest
 
@@ -466,13 +468,13 @@ class _FaceEst:
     def current_yaw_var(self):
         return 1e-4
 
-    def contact_model(self):
+    def contact_model(self, direction_sigma=None):
         from graphbounce.smoother.config import SmootherConfig
 
         c = SmootherConfig()
         return c.contact_distance_sigma, c.contact_normal_sigma, c.hypothesis_sigmas
 
-    def add_contact(self, t, direction):
+    def add_contact(self, t, direction, direction_sigma=None):
         self.pose = np.array([self.settle[0], self.settle[1], self.pose[2]])
         self.cov = self.post.copy()
         return 1
@@ -594,7 +596,8 @@ def test_seeded_depot_trial_that_failed_now_truly_succeeds() -> None:
 
     depot = Path(__file__).resolve().parents[1] / "maps" / "depot" / "depot.yaml"
     row = nav_trial_job(NavJob(str(depot), "depot", 16, "bounce"))
-    assert row["wrong_face"] >= 1, row
+    # (since the smoother's later changes the trial no longer needs the reset: the per-face guard is pinned by
+    # the guard tests above; this pins the true outcome)
     assert row["outcome"] == "success" and row["reached"] and row["believed_arrived"], row
     assert row["final_error_m"] < 0.3 and row["final_estimate_error_m"] < 0.2, row
 
@@ -602,24 +605,21 @@ def test_seeded_depot_trial_that_failed_now_truly_succeeds() -> None:
 def test_zoo_robot_names_and_random_draws_carry_their_radius_into_the_jobs() -> None:
     """``random-K`` is the fixed draw ``random_robot(K)`` (the zoo's naming); a zoo robot without a
     profile gives the Monte Carlo's loop and planner its radius and drive, not the 0.2 m default."""
-    import sys
-    from pathlib import Path
-
     from graphbounce.errors import ConfigError
-    from graphbounce.reproduce.navigation import _radius, zoo_robot
+    from graphbounce.reproduce.navigation import _radius, nav_jobs, zoo_robot
+    from graphbounce.sim import default_map_path
     from graphbounce.sim.robots import PROFILES, random_robot
 
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "scripts"))
-    from evaluate_navigation import build_jobs
+    room = {"paper_room": default_map_path()}
 
     r3 = zoo_robot("random-3")
     assert r3.name == "random-3" and r3.radius == random_robot(3).radius and r3.drive == random_robot(3).drive
     assert zoo_robot("create3") == PROFILES["create3"]
     with pytest.raises(ConfigError):
         zoo_robot("random-x")
-    job = build_jobs(["paper_room"], 1, 0.2, ["bounce"], robot="random-1")[0]
+    job = nav_jobs(room, 1, 0.2, ["bounce"], robot="random-1")[0]
     assert job.robot == "random-1" and abs(_radius(job) - random_robot(1).radius) < 1e-12 and job.profile.robot.drive == random_robot(1).drive
-    assert abs(_radius(build_jobs(["paper_room"], 1, 0.2, ["bounce"])[0]) - 0.2) < 1e-12
+    assert abs(_radius(nav_jobs(room, 1, 0.2, ["bounce"])[0]) - 0.2) < 1e-12
 
 
 def test_seeded_willow_trial_that_arrived_wrong_now_truly_succeeds() -> None:
@@ -638,3 +638,70 @@ def test_seeded_willow_trial_that_arrived_wrong_now_truly_succeeds() -> None:
     row = nav_trial_job(NavJob(str(willow), "willow", 47, "bounce"))
     assert row["outcome"] == "success" and row["believed_arrived"], row
     assert row["final_error_m"] < 0.3, row
+
+
+def test_detector_direction_sigma_reaches_the_smoothers_normal_factor(monkeypatch) -> None:
+    """In the loop, each contact's normal factor takes the detector's direction sigma as a recorded run's
+    does (``SmootherConfig.contact_normal_sigma_of``), not the config's fixed ``contact_normal_sigma``:
+    checked on the contact record and on the noise model of the normal factor handed to the solver."""
+    import gtsam
+
+    from graphbounce.nav.loop import navigate
+    from graphbounce.nav.sim_robot import SimulatedRobot
+    from graphbounce.sim import Simulator
+    from graphbounce.smoother.config import SmootherConfig
+    from graphbounce.smoother.graph import KeyframeGraph
+    from graphbounce.smoother.online import OnlineSmoother
+
+    made: list[float] = []
+    orig = KeyframeGraph.contact_factors
+
+    def spy(self, *a, **k):
+        facs = orig(self, *a, **k)
+        nm = facs[1].noiseModel()  # [distance, normal]
+        made.append(float((nm.noise() if isinstance(nm, gtsam.noiseModel.Robust) else nm).sigmas()[0]))
+        return facs
+
+    monkeypatch.setattr(KeyframeGraph, "contact_factors", spy)
+    esdf = corridor(3.0)
+    sim = Simulator(esdf, rng=2, start_pose=(1.0, 1.5, 0.0))
+    cfg = SmootherConfig()
+    est = OnlineSmoother(esdf, np.array([1.0, 1.5, 0.0]), sim.initial_cov(), cfg, mode="isam2")
+    out = navigate(SimulatedRobot(sim), est, _ScriptedPlanner(esdf), np.array([8.0, 1.5]), NavConfig(threshold=0.3, max_duration=60.0, adapt_noise=False))
+    assert len(est.contacts) >= 2 and len(made) >= len(est.contacts), (out.log.events, made)
+    det = {d[0]: d[3] for d in out.log.detections}
+    for rec in est.contacts:
+        s_det = det[rec.t]
+        assert np.isfinite(s_det) and s_det > 0
+        want = math.hypot(cfg.contact_normal_gain * s_det, cfg.contact_normal_floor)
+        assert abs(want - cfg.contact_normal_sigma) > 1e-3  # the config's fixed sigma would fail below
+        assert rec.normal_sigma is not None and abs(rec.normal_sigma - want) < 1e-12, (rec.normal_sigma, want)
+        assert min(abs(m - want) for m in made) < 1e-12, (want, made)
+
+
+def test_seeded_depot_trial_that_arrived_wrong_on_a_wiggling_wall_now_truly_succeeds(monkeypatch) -> None:
+    """Navigation Monte Carlo trial depot, seed 5: with the detector's direction sigma (about 0.015 rad for a clean
+    impact) and the smoother's 0.003 rad normal floor, four confirming bumps of one straight wall shrank the posterior
+    along that wall (0.12 -> 0.05 m) by the ESDF normal's cell-to-cell wiggle, and the loop declared arrival 0.313 m
+    from the goal (believed arrived, wrong; NEES 38). With the navigation floor (``NavConfig.contact_normal_floor``,
+    0.03 rad, applied to the online smoother) the truth ends within the tolerance, and the smoother the loop built
+    carries that floor."""
+    from pathlib import Path
+
+    from graphbounce.reproduce.navigation import NavJob, nav_trial_job
+    from graphbounce.smoother import online
+
+    floors: list[float] = []
+    init0 = online.OnlineSmoother.__init__
+
+    def spy(self, esdf, pose, cov, cfg=None, *a, **k):
+        floors.append(float(cfg.contact_normal_floor))
+        init0(self, esdf, pose, cov, cfg, *a, **k)
+
+    monkeypatch.setattr(online.OnlineSmoother, "__init__", spy)
+    depot = Path(__file__).resolve().parents[1] / "maps" / "depot" / "depot.yaml"
+    row = nav_trial_job(NavJob(str(depot), "depot", 5, "bounce"))
+    assert floors and floors[0] == NavConfig().contact_normal_floor == 0.03, floors
+    assert row["outcome"] == "success" and row["final_error_m"] < 0.2 and row["nees_final"] < 9.21, row
+    # arrived, or (with the smoother merged after the Monte Carlo) stopped uncertain at the goal: never a wrong claim
+    assert row["believed_arrived"] or row["loop_reason"] == "uncertain_at_goal", row

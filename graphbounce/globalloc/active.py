@@ -123,8 +123,8 @@ class GlobalEstimator:
     def add_gyro(self, t: np.ndarray, wz: np.ndarray) -> None:
         """Gyro yaw rates (unused: the odometry carries the heading)."""
 
-    def add_contact(self, t: float, direction_body: np.ndarray) -> int:
-        """A detected contact (stamp s, body-frame direction); returns its index or -1 if unused."""
+    def add_contact(self, t: float, direction_body: np.ndarray, direction_sigma: float | None = None) -> int:
+        """A detected contact (stamp s, body-frame direction; its direction sigma is unused); returns its index or -1 if unused."""
         out = self.gl.add_contact(float(t), np.asarray(direction_body, float))
         if out is None:
             return -1
@@ -433,7 +433,7 @@ def localize_actively(robot: Any, esdf: ESDF, roadmap: Any, nav: NavConfig | Non
             ctl.hold_yaw = float(ref[2]) if drive == "omni" else None
             ctl.bounce(ahead, -np.array([math.cos(ref[2]), math.sin(ref[2])]))
             continue
-        d = choose_bump(gl, esdf, roadmap, cfg, rng, ray=ctl._ray)
+        d = choose_bump(gl, esdf, roadmap, cfg, rng, ray=ctl.ray)
         if d is None:
             break
         decisions.append(d)
