@@ -268,10 +268,9 @@ def standstill_gyro_bias(odom: OdomLike, imu: ImuLike, window: float = 0.5, stil
     each is trimmed by ``trim`` s at both ends: the still test judges ``window``-long means, so a
     motion that starts (or ends) inside the last (first) part of a span still passes it, and the
     gyro would integrate the start of that turn (and a 10-20 ms IMU clock offset shifts the edges).
-    The default 0.1 s was measured on ten wheel-heading bump tours of the zoo: untrimmed intervals
-    missed by up to 9e-4 rad/s (rms 4.3e-4), 0.1 s and 0.15 s by at most 1.3e-4 and 2.3e-4 (rms 0.8e-4
-    and 1.2e-4), while 0.25 s left less than ``min_seconds`` of standstill on every run (the
-    simulated stops are ~1 s); spans shorter than ``2 trim + 0.1`` s are dropped.
+    The default 0.1 s is a fifth of the window and well above an IMU clock offset; it was chosen on
+    the zoo's wheel-heading bump tours against 0, 0.15 and 0.25 s (docs/zoo-bias.md: a longer trim
+    leaves too little of the ~1 s stops); spans shorter than ``2 trim + 0.1`` s are dropped.
 
     On a trimmed interval the bias is the mean gyro yaw rate: the odometry's yaw rate is NOT
     subtracted (at rest a wheel odometry's yaw rate is its white noise, which would be subtracted
