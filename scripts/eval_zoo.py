@@ -30,6 +30,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import argparse  # noqa: E402
+import ast  # noqa: E402
 import json  # noqa: E402
 import math  # noqa: E402
 import shlex  # noqa: E402
@@ -91,12 +92,14 @@ def zoo_profiles(n_random: int) -> dict[str, RobotModel]:
 
 
 def make_job(version: str, profile: str, robot: RobotModel, map_name: str, map_path: Path, seed: int, methods: list[str],
-             start: str = "none") -> dict[str, Any]:
-    """One (profile, map, seed) job for :func:`run_job`, keyed by the code version and everything that makes the run."""
+             start: str = "none", smoother_set: dict[str, Any] | None = None) -> dict[str, Any]:
+    """One (profile, map, seed) job for :func:`run_job`, keyed by the code version and everything that makes the run
+    (``smoother_set``: SmootherConfig fields overriding the defaults, a what-if)."""
     meta = robot.to_meta()
-    key = json.dumps([version, profile, map_name, seed, meta, asdict(TOUR), sorted(methods), *([start] if start != "none" else [])], sort_keys=True)
+    extra = ([start] if start != "none" else []) + ([smoother_set] if smoother_set else [])
+    key = json.dumps([version, profile, map_name, seed, meta, asdict(TOUR), sorted(methods), *extra], sort_keys=True)
     return {"key": key, "profile": profile, "map": map_name, "map_path": str(map_path), "seed": seed, "robot": meta,
-            "tour": asdict(TOUR), "methods": methods, "start_error": start}
+            "tour": asdict(TOUR), "methods": methods, "start_error": start, "smoother_set": dict(smoother_set or {})}
 
 
 def read_cache(cache: Path) -> dict[str, dict[str, Any]]:
@@ -153,7 +156,12 @@ def run_job(job: dict[str, Any]) -> dict[str, Any]:
     esdf = build_esdf(load_map(run.meta["map"]), robot_radius=float(run.meta["robot_radius"]))
     for m in ("odom", *[m for m in job.get("methods", SCORED) if m != "odom"]):
         try:
-            est = localize(run, esdf, m, {"seed": job["seed"]})
+            opts: dict[str, Any] = {"seed": job["seed"]}
+            if job.get("smoother_set"):
+                from graphbounce.smoother.config import SmootherConfig
+
+                opts["smoother"] = replace(SmootherConfig(), **job["smoother_set"])
+            est = localize(run, esdf, m, opts)
             ev = evaluate_estimate(est, run.ground_truth)
             out["methods"][m] = {
                 "rmse": float(ev.stats["rmse"]),
@@ -300,6 +308,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--first-seed", type=int, default=0, help="first seed (default 0): seeds first..first+seeds-1, e.g. held-out seeds")
     ap.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
     ap.add_argument("--out-dir", default=str(REPO / "docs"), help="where zoo.md and zoo.json go (default docs/)")
+    ap.add_argument("--set", action="append", default=[], help="SmootherConfig field=value (python literal) for every run, a what-if")
     ap.add_argument("--cache", default=str(REPO / "out" / "zoo-cache.jsonl"), help="JSON-lines cache of finished runs (resumable)")
     ap.add_argument("--label", default="current estimators", help="what this evaluation measures (printed in zoo.md)")
     ap.add_argument("--start", choices=["as-recorded", "drawn"], default="as-recorded",
@@ -326,12 +335,14 @@ def main(argv: list[str] | None = None) -> int:
             print(f"eval_zoo: unknown profile(s) {missing}; expected some of {sorted(robots)}", file=sys.stderr)
             return 1
         robots = {p: robots[p] for p in sel}
+    smoother_set = {k.removeprefix("smoother."): ast.literal_eval(v) for k, v in (x.split("=", 1) for x in args.set)}
     version = code_version()
     jobs = []
     for p, r in robots.items():
         for mname in names:
             for s in range(args.first_seed, args.first_seed + args.seeds):
-                jobs.append(make_job(version, p, r, mname, maps_all[mname], s, methods, "drawn" if args.start == "drawn" else "none"))
+                jobs.append(make_job(version, p, r, mname, maps_all[mname], s, methods, "drawn" if args.start == "drawn" else "none",
+                                     smoother_set))
     cache = Path(args.cache)
     done = read_cache(cache)
     todo = [j for j in jobs if j["key"] not in done]
