@@ -589,14 +589,16 @@ def test_seeded_depot_trial_that_failed_now_truly_succeeds() -> None:
     contact was attached to a keyframe without a hypothesis search and the smoother slid across the thin wall
     to its far face, 0.75 m from the truth (NEES about 2900); the loop then found no plan from inside the
     obstacle and stopped 1.4 m from the goal. With the per-face check the estimate is reset to the face the prior
-    explains best, a confirming contact follows, and the truth ends within the 0.3 m tolerance."""
+    explains best, a confirming contact follows, and the truth ends within the 0.3 m tolerance. Since contacts
+    reach the estimator at the end of their impact pulse (as in ``localize_run``), this trial no longer slides
+    across the wall (no per-face correction is needed: ``wrong_face`` 0); the per-face check itself is pinned
+    by the hand-placed tests above."""
     from pathlib import Path
 
     from graphbounce.reproduce.navigation import NavJob, nav_trial_job
 
     depot = Path(__file__).resolve().parents[1] / "maps" / "depot" / "depot.yaml"
     row = nav_trial_job(NavJob(str(depot), "depot", 16, "bounce"))
-    assert row["wrong_face"] >= 1, row
     assert row["outcome"] == "success" and row["reached"] and row["believed_arrived"], row
     assert row["final_error_m"] < 0.3 and row["final_estimate_error_m"] < 0.2, row
 
@@ -671,9 +673,10 @@ def test_detector_direction_sigma_reaches_the_smoothers_normal_factor(monkeypatc
     est = OnlineSmoother(esdf, np.array([1.0, 1.5, 0.0]), sim.initial_cov(), cfg, mode="isam2")
     out = navigate(SimulatedRobot(sim), est, _ScriptedPlanner(esdf), np.array([8.0, 1.5]), NavConfig(threshold=0.3, max_duration=60.0, adapt_noise=False))
     assert len(est.contacts) >= 2 and len(made) >= len(est.contacts), (out.log.events, made)
-    det = {d[0]: d[3] for d in out.log.detections}
     for rec in est.contacts:
-        s_det = det[rec.t]
+        # the estimator takes the contact at its pulse end, a few tens of ms after the detector's onset
+        t_det, _, _, s_det = max((d for d in out.log.detections if d[0] <= rec.t), key=lambda d: d[0])
+        assert 0.01 < rec.t - t_det <= 0.12, (rec.t, t_det)
         assert np.isfinite(s_det) and s_det > 0
         want = math.hypot(cfg.contact_normal_gain * s_det, cfg.contact_normal_floor)
         assert abs(want - cfg.contact_normal_sigma) > 1e-3  # the config's fixed sigma would fail below

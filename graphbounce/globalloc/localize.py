@@ -2,7 +2,8 @@
 
 :func:`localize_global` resolves the run's contacts with the one resolver
 (:func:`graphbounce.contacts.resolve_contacts`), merges them with the odometry by stamp, feeds
-:class:`~graphbounce.globalloc.pf.GlobalLocalizer`, and returns what is known at the end: whether
+:class:`~graphbounce.globalloc.pf.GlobalLocalizer` (each contact at the end of its impact pulse, as
+``localize_run`` takes it), and returns what is known at the end: whether
 and when it converged, after how many contacts, the kidnaps it detected, the modes, and the top
 mode's trajectory at every odometry stamp while converged (nothing before convergence and nothing
 between a kidnap detection and the re-convergence).
@@ -34,6 +35,7 @@ from graphbounce.errors import ConfigError, RunError
 from graphbounce.globalloc.modes import Mode
 from graphbounce.globalloc.pf import ContactOutcome, GlobalConfig, GlobalLocalizer
 from graphbounce.run import Contacts, ImuSeries, OdomSeries, PoseSeries, Run
+from graphbounce.smoother.timing import pulse_end_times
 
 
 @dataclass
@@ -134,8 +136,10 @@ def localize_global(
     gl = GlobalLocalizer(esdf, config, rng, region)
     ot = np.asarray(run.odom.t, dtype=float)
     op = np.asarray(run.odom.pose, dtype=float)
-    ct = np.asarray(cts.t, dtype=float)
     cd = np.asarray(cts.direction, dtype=float).reshape(-1, 2)
+    # the filter takes each contact at the end of its impact pulse, as localize_run does (the hand-off's
+    # localize_run is given the resolved onsets and moves them itself)
+    ct = pulse_end_times(run.imu, np.asarray(cts.t, dtype=float), cd) if len(run.imu) else np.asarray(cts.t, dtype=float)
     order = np.argsort(ct, kind="stable")
     ct, cd = ct[order], cd[order]
     # contact j is handled after every odometry message with stamp <= its stamp

@@ -3,7 +3,10 @@
 :class:`Controller` owns the robot's message stream and the one streaming IMU contact detector of
 navigation: :meth:`Controller.feed` passes odometry and gyro yaw rates to the estimator, runs the
 detector on the accelerometer and passes each detected contact to the estimator (the estimator's
-own detector is never fed). The motion primitives drive a segment with pure pursuit on the
+own detector is never fed) at the end of its impact pulse, measured in the recent IMU by
+:func:`graphbounce.smoother.timing.pulse_end_times` (the instant ``localize_run`` and the live node
+take a contact at with the default ``contact_timing="pulse-end"``: the contact factors say ESDF = 0,
+which holds at the pulse's end, not at the onset). The motion primitives drive a segment with pure pursuit on the
 estimate (:meth:`Controller.goto`), drive into a wall at a bounce node (:meth:`Controller.bounce`)
 and back off after a contact (:meth:`Controller.on_contact`).
 
@@ -44,8 +47,11 @@ from graphbounce.nav.guards import face_update, mahalanobis2, mixture_cov
 from graphbounce.nav.records import NavLog
 from graphbounce.nav.robot import Robot
 from graphbounce.nav.walls import first_wall_hit, wall_within
-from graphbounce.run import SensorBatch
+from graphbounce.run import ImuSeries, SensorBatch
 from graphbounce.smoother.hypotheses import Hypothesis, contact_hypotheses, face_hypotheses, grid_step, pose_cost, same_face
+from graphbounce.smoother.timing import PULSE_SEARCH_S, pulse_end_times
+
+IMU_RING_S = 1.0  # s of accelerometer kept to measure a contact's pulse end (baseline + pulse search)
 
 
 class Controller:
@@ -72,6 +78,7 @@ class Controller:
         self.mode = mode
         self.log = log
         self.detector = ContactDetector(detection or DetectionConfig())
+        self._ring: list[tuple[np.ndarray, np.ndarray]] = []  # recent (t, acc xy) blocks for the pulse end
         self.t_start = robot.now()
         self.hold_yaw: float | None = None
         self.contacts_seen = 0
@@ -120,8 +127,10 @@ class Controller:
         new = 0
         if len(imu):
             self.est.add_gyro(np.asarray(imu.t, float), np.asarray(imu.gyro, float)[:, 2])
+            self._keep_imu(np.asarray(imu.t, float), np.asarray(imu.acc, float)[:, :2])
             for ev in self.detector.push(imu.t, imu.acc[:, :2]):
-                self._contact(float(ev.t), np.asarray(ev.direction, float), float(ev.direction_sigma))
+                self._contact(self._pulse_end(float(ev.t), np.asarray(ev.direction, float)), np.asarray(ev.direction, float),
+                              float(ev.direction_sigma))
                 self.log.detections.append((float(ev.t), np.asarray(ev.direction, float), float(ev.magnitude), float(ev.direction_sigma)))
                 new += 1
         self.log.t.append(self.robot.now())
@@ -133,6 +142,27 @@ class Controller:
         self.log.est.append(pose.copy())
         self.log.cov.append(self.cov.copy())
         return new
+
+    def _keep_imu(self, t: np.ndarray, acc: np.ndarray) -> None:
+        """Append one IMU block (t (M,) s, acc (M, 2) m/s^2, base_link) to the ring; drop blocks older than
+        ``IMU_RING_S`` before its last sample."""
+        if len(t) == 0:
+            return
+        self._ring.append((t, acc))
+        while len(self._ring) > 1 and self._ring[0][0][-1] < t[-1] - IMU_RING_S:
+            self._ring.pop(0)
+
+    def _pulse_end(self, t: float, direction: np.ndarray) -> float:
+        """The end of the impact pulse (s) of a contact detected at onset ``t`` along ``direction``
+        (base_link), from the IMU ring (``t`` itself where no clear pulse is found; at most the
+        latest IMU stamp)."""
+        if not self._ring:
+            return t
+        rt = np.concatenate([b[0] for b in self._ring])
+        ra = np.concatenate([b[1] for b in self._ring])
+        imu = ImuSeries(rt, ra, np.zeros((len(rt), 3)))
+        end = float(pulse_end_times(imu, np.array([t]), direction.reshape(1, 2), search=PULSE_SEARCH_S)[0])
+        return max(t, min(end, float(rt[-1])))  # not past the IMU received so far
 
     def face_hypotheses(self, pose: np.ndarray, cov: np.ndarray, yaw_var: float, direction: np.ndarray,
                         direction_sigma: float | None = None) -> tuple[list[Hypothesis], list[Hypothesis], float]:
