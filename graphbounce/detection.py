@@ -39,7 +39,13 @@ of the raw XY samples, in time (so the same detector works at 100-1000 Hz):
 6. **Impulse**: an event whose pulse lobe changes the velocity by less than ``min_impulse`` (m/s)
    is rejected (counted). **Rebound**: an event soon after the previous one (``rebound_window``),
    in its direction and with a smaller impulse is the robot meeting the wall again after bouncing
-   off it (a sprung bumper, restitution > 0): rejected (counted), one contact.
+   off it (a sprung bumper, restitution > 0): rejected (counted), one contact, unless the robot
+   left the wall on its own between the two: a bounce only decelerates the robot back towards the
+   wall (its departure speed comes from the pulse), while backing off accelerates it away, so the
+   velocity change away from the wall accumulated after the first pulse's end (the raw
+   acceleration along the first event's direction minus that event's pre-pulse baseline,
+   integrated; its running maximum up to the second onset) above ``rebound_backoff`` makes the
+   second pulse a contact of its own (a deliberate re-bump).
 7. **Direction sigma**: white noise of ``sigma_a`` per raw sample (the measured quiet-time noise)
    on the ``n`` lobe samples moves the lobe's vector sum ``S`` across itself by ``sigma_a sqrt(n)``,
    so the direction's white-noise error is ``sigma_a sqrt(n) / |S|`` (rad): the pulse's
@@ -112,6 +118,9 @@ class DetectionConfig:
             (0: off).
         rebound_angle: see ``rebound_window`` (rad).
         rebound_ratio: see ``rebound_window`` (fraction).
+        rebound_backoff: an event that otherwise passes as a rebound is a new contact when the
+            robot accelerated away from the wall by more than this (m/s) between the previous
+            event's window end and its onset (the robot backed off and came back).
     """
 
     threshold: float = 2.0
@@ -137,13 +146,14 @@ class DetectionConfig:
     rebound_window: float = 0.8
     rebound_angle: float = 0.5
     rebound_ratio: float = 0.7
+    rebound_backoff: float = 0.05
 
     def __post_init__(self) -> None:
         for name in ("threshold", "smooth", "baseline", "window", "window_max", "refractory", "noise_block", "noise_history"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ConfigError(f"DetectionConfig.{name} must be a positive number, got {v!r}")
-        for name in ("noise_k", "drive_acc", "release", "min_impulse", "initial_noise", "direction_accel", "onset_noise_k", "onset_gap", "onset_lookback", "rebound_window", "rebound_angle", "rebound_ratio"):
+        for name in ("noise_k", "drive_acc", "release", "min_impulse", "initial_noise", "direction_accel", "onset_noise_k", "onset_gap", "onset_lookback", "rebound_window", "rebound_angle", "rebound_ratio", "rebound_backoff"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise ConfigError(f"DetectionConfig.{name} must be a number >= 0, got {v!r}")
@@ -289,6 +299,8 @@ class ContactDetector:
         self._raw_noise = self.config.initial_noise  # per raw sample (m/s^2); assumed until the first block
         self._thr = self._threshold_for(self._noise)
         self._last: ContactEvent | None = None  # the last accepted event (rebound test)
+        self._last_base = np.zeros(2)  # its pre-pulse baseline (m/s^2)
+        self._sep: list[tuple[np.ndarray, np.ndarray]] = []  # recent raw (t, acc) blocks (rebound test)
 
     @property
     def noise(self) -> float:
@@ -371,6 +383,11 @@ class ContactDetector:
         if (self._prev_t is not None and ts[0] < self._prev_t) or np.any(np.diff(ts) < 0):
             raise ConfigError("ContactDetector.push: samples must be in time order")
         cfg = self.config
+        if cfg.rebound_window > 0:  # raw samples back to the earliest window end a rebound test can look at
+            self._sep.append((ts, acc))
+            span = cfg.rebound_window + cfg.window_max + cfg.onset_lookback + cfg.smooth
+            while len(self._sep) > 1 and self._sep[0][0][-1] < ts[-1] - span:
+                self._sep.pop(0)
         if self._t_first is None:
             self._t_first = float(ts[0])
             self._block = 0
@@ -530,7 +547,8 @@ class ContactDetector:
             return None
         prev = self._last
         if (prev is not None and cfg.rebound_window > 0 and t_on - prev.t_end <= cfg.rebound_window
-                and float(direction @ prev.direction) >= math.cos(cfg.rebound_angle) and impulse <= cfg.rebound_ratio * prev.impulse):
+                and float(direction @ prev.direction) >= math.cos(cfg.rebound_angle) and impulse <= cfg.rebound_ratio * prev.impulse
+                and self._backoff(prev, t_on) <= cfg.rebound_backoff):
             key = "rebound (the wall met again after bouncing off: same direction, smaller impulse)"
             st.rejected[key] = st.rejected.get(key, 0) + 1
             return None
@@ -541,7 +559,23 @@ class ContactDetector:
                           impulse=impulse, threshold=self._open_thr, noise=self._open_noise,
                           direction_sigma=sig_dir, lobe_samples=n_lobe)
         self._last = ev
+        self._last_base = np.array(self._open_base, dtype=float)
         return ev
+
+    def _backoff(self, prev: ContactEvent, t_on: float) -> float:
+        """Largest velocity change away from the wall (m/s, along ``prev.direction``) accumulated from
+        ``prev.t_end`` up to any time before ``t_on``: the raw acceleration minus ``prev``'s pre-pulse
+        baseline, integrated (trapezoid)."""
+        if not self._sep:
+            return 0.0
+        t = np.concatenate([b[0] for b in self._sep])
+        a = np.concatenate([b[1] for b in self._sep])
+        k = (t >= prev.t_end) & (t < t_on)
+        if np.count_nonzero(k) < 2:
+            return 0.0
+        x = (a[k] - self._last_base) @ prev.direction
+        v = np.concatenate([[0.0], np.cumsum(0.5 * (x[1:] + x[:-1]) * np.diff(t[k]))])
+        return float(v.max())
 
     def flush(self) -> list[ContactEvent]:
         """Close an event still collecting at the end of the data."""

@@ -147,6 +147,37 @@ def test_rebound_is_one_contact(room):
     assert len(naive) == 4  # the test sees real second pulses
 
 
+def test_a_deliberate_second_bump_of_the_same_wall_is_kept(room):
+    """The default robot bumps the room's x = 0 wall at 0.3 m/s, backs off for 0.2 s and bumps it again at 0.12 m/s
+    about 0.5 s later: same direction, less than 0.7 of the impulse, within the rebound window, so the rebound rule's
+    three tests alone would drop it (checked with a huge ``rebound_backoff``); the velocity change away from the
+    wall between the two (the back-off, about 0.1 m/s, against 0 for a bounce) keeps it a contact of its own."""
+    sim = Simulator(room, SimConfig(), rng=3, start_pose=(START[0], START[1], 0.4))
+    sim.stop(1.0)
+    for vx, steps in ((-0.3, 400), (-0.12, 200)):
+        n0 = len(sim.contacts)
+        for _ in range(steps):
+            sim.step_command(*_body(sim, vx, 0.0), 0.0, 0.02)
+            if len(sim.contacts) > n0:
+                break
+        if n0 == 0:
+            for _ in range(10):  # back off 0.2 s
+                sim.step_command(*_body(sim, 0.1, 0.0), 0.0, 0.02)
+    sim.step_command(*_body(sim, -0.12, 0.0), 0.0, 0.2)
+    sim.stop(0.5)
+    true_t = np.array([c["t"] for c in sim.contacts])
+    assert len(true_t) == 2 and 0.4 < true_t[1] - true_t[0] < 0.6, true_t
+    cfg = DetectionConfig()
+    events, stats = detect_events(sim.imu(), cfg)
+    assert len(events) == 2 and not stats.rejected, stats.rejected
+    assert np.all(np.abs(np.array([e.t for e in events]) - true_t) < 0.01)
+    a, b = events
+    assert b.t - a.t_end <= cfg.rebound_window and float(a.direction @ b.direction) >= math.cos(cfg.rebound_angle)
+    assert b.impulse <= cfg.rebound_ratio * a.impulse
+    old, old_stats = detect_events(sim.imu(), replace(cfg, rebound_backoff=1e9))
+    assert len(old) == 1 and sum(v for k, v in old_stats.rejected.items() if k.startswith("rebound")) == 1
+
+
 @pytest.fixture(scope="module")
 def offset_runs():
     """One seeded bump tour on the room twice: IMU on the odometry clock, and IMU stamps 15 ms late."""
