@@ -450,6 +450,34 @@ def test_outside_probability_catches_a_wrong_set_that_explains_each_contact_a_li
     assert abs(gl.modes[0].pose[0] - 0.4) < 0.02
 
 
+def test_a_kidnap_declared_by_the_outside_probability_redraws_the_whole_set(maps, monkeypatch) -> None:
+    """Tracking (converged at the right place, the left wall), a contact the tracked set explains (it passes
+    the kidnap test) while the "outside" probability says 0.6 (forced here: the change-point posterior's
+    value for one contact, the contacts since the first after the reset): a kidnap declared on a passing
+    contact. The set is re-drawn from the contact manifold in full, as after the 2-of-3 failures: within
+    0.5 m of the place just declared wrong only the manifold's own share of that wall stays (71 of 2000
+    particles here); keeping 1 - 0.6 of the tracked cloud left 829 (the previous code)."""
+    esdf = build_esdf(load_map(maps["asym"]), robot_radius=0.2)
+    cfg = replace(CFG, n_particles=2000, children=1, rough_xy=0.0, rough_yaw=0.0, dual_fraction=0.0)
+    right, gl = _stand_and_bump(esdf, cfg, (0.4, 3.0), 2)
+    assert right[-1][0].converged and gl.converged
+    old_place = gl.modes[0].pose[:2].copy()
+    real = GlobalLocalizer._update_outside
+
+    def forced(self, t, f, log_lpf):
+        real(self, t, f, log_lpf)
+        self.outside = 0.6
+        return self._lpf[0][0]
+
+    monkeypatch.setattr(GlobalLocalizer, "_update_outside", forced)
+    gl.add_odometry(15.0, np.zeros(3))
+    o = gl.add_contact(15.01, np.array([-1.0, 0.0]))
+    assert o.explained_top > cfg.kidnap_mass  # the contact passed the tracked set's kidnap test
+    assert o.kidnap and o.reset and gl.kidnaps == [15.01]
+    near = int(np.count_nonzero(np.linalg.norm(gl.xy - old_place, axis=1) < 0.5))
+    assert near < 0.1 * cfg.n_particles, near
+
+
 def test_change_point_outside_by_hand() -> None:
     """odds = sum_j h M_j / prod_{i >= j} L_i: two contacts, M = (5e-4, 1e-3), L = (0.1, 0.1), h = 0.02:
     odds = 0.02 (5e-4 / 0.01) + 0.02 (1e-3 / 0.1) = 1.2e-3; the departure before the first contact

@@ -261,8 +261,10 @@ class GlobalLocalizer:
             if not self.converged and (chi2_best > cfg.gate or lost > cfg.elsewhere_reset):
                 # the particles do not explain it (a kidnap, lost truth, or earlier contacts that misled
                 # the filter): re-draw, anchored here (earlier contacts may belong to another place), or
-                # at the start of the contacts the "outside" hypothesis explains better
-                share = 1.0 if chi2_best > cfg.gate else lost
+                # at the start of the contacts the "outside" hypothesis explains better; a declared
+                # kidnap re-draws fully, as the two other kidnap paths do (the tracked cloud is the
+                # place just found wrong: a kept part would start again with a clean slate)
+                share = 1.0 if (chi2_best > cfg.gate or kidnap) else lost
                 anchor = since if (chi2_best <= cfg.gate and self.outside > self.elsewhere) else t
                 self.manifold.set_anchor(anchor, start=False)
                 self._reset(f, keep=None if share >= 1.0 else (upd, 1.0 - share))
