@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from graphbounce.core.noise import effective_samples
 from graphbounce.detection import DetectionConfig, detect_events, events_to_contacts
 from graphbounce.errors import ConfigError, RunError
 from graphbounce.run import Contacts, Run
@@ -166,7 +167,9 @@ def imu_clock_offset(run: Run) -> tuple[float, float]:
     grid of ``CLOCK_STEP`` within ``+-CLOCK_SEARCH``; the best ``delta`` is refined by a parabola.
     Turns carry the information (a yaw-rate ramp shifted in time): without turns the statistic is
     small and the offset is not to be trusted. The F statistic is ``(RSS(0) - RSS(delta)) /
-    (RSS(delta) / (N - 3))``; (0, 0) when the run has too few samples.
+    (RSS(delta) / (N_eff - 3))`` with ``N_eff`` the effective number of the N intervals' residuals at
+    ``delta`` (lag-1 autocorrelation, :func:`graphbounce.core.noise.effective_samples`): correlated
+    residuals do not make a small physical lag significant; (0, 0) when the run has too few samples.
     """
     od, imu = run.odom, run.imu
     if len(od) < 20 or len(imu) < 20:
@@ -211,7 +214,14 @@ def imu_clock_offset(run: Run) -> tuple[float, float]:
         if den > 0:
             best += 0.5 * CLOCK_STEP * (c0 - c2) / den
     r_best, r0 = (float(v) for v in rss(np.array([best, 0.0])))
-    f = (r0 - r_best) / max(r_best / max(n - 3, 1), 1e-300)
+    # the residuals at the best shift, in time order: their serial correlation (wheel slip in turns, the
+    # wheel-vs-gyro yaw model) makes fewer independent intervals than N
+    wg = (np.interp(b + best, ti, G) - np.interp(a + best, ti, G)) / dt
+    xc = wg - wg.mean()
+    sxx = float(xc @ xc)
+    res = yc - (xc * (float(xc @ yc) / sxx) if sxx > 0 else 0.0)
+    n_eff = effective_samples(res)
+    f = (r0 - r_best) / max(r_best / max(n_eff - 3.0, 1.0), 1e-300)
     return best, float(f)
 
 

@@ -205,6 +205,41 @@ def test_imu_clock_offset_is_measured_and_aligned(offset_runs):
     assert np.max(np.abs(a.t - b.t)) < 0.001
 
 
+def _odometry_yaw(run, lag: float, rho: float, sigma: float, seed: int = 0):
+    """``run`` with its odometry yaw delayed by ``lag`` (s) and an AR(1) yaw-rate error (coefficient ``rho``
+    per message, innovation ``sigma`` rad/s) added: a wheel heading's lag and its serially correlated
+    error (slip in turns)."""
+    od = run.odom
+    t = od.t
+    yaw = np.interp(t - lag, t, np.unwrap(od.pose[:, 2]))
+    rng = np.random.default_rng(seed)
+    e = np.zeros(len(t))
+    for i in range(1, len(t)):
+        e[i] = rho * e[i - 1] + sigma * rng.standard_normal()
+    pose = od.pose.copy()
+    pose[:, 2] = yaw + np.cumsum(e * np.diff(t, prepend=t[0]))
+    return replace(run, odom=replace(od, pose=pose))
+
+
+def test_imu_clock_offset_f_test_counts_correlated_residuals_once(offset_runs, monkeypatch):
+    """A run without a clock offset whose odometry yaw lags by 4 ms with an AR(1) yaw-rate error (0.95 per message):
+    the fit finds the 4 ms, but its F statistic over the effective number of intervals stays below CLOCK_MIN_F, so the
+    run is not aligned (counting every interval as independent, F is 143 and the run was shifted by 4 ms); the same
+    error on the 15 ms late run still gives the offset within 0.5 ms with F far above the bar."""
+    import graphbounce.contacts as contacts_mod
+    from graphbounce.contacts import CLOCK_MIN_F
+
+    lagged = _odometry_yaw(offset_runs[0.0], 0.004, 0.95, 0.003)
+    delta, f = imu_clock_offset(lagged)
+    assert abs(delta + 0.004) < 0.001 and f < CLOCK_MIN_F, (delta, f)
+    assert align_imu_clock(lagged)[1] == 0.0
+    late = _odometry_yaw(offset_runs[0.015], 0.0, 0.95, 0.003)
+    d15, f15 = imu_clock_offset(late)
+    assert abs(d15 - 0.015) < 0.0005 and f15 > 4 * CLOCK_MIN_F, (d15, f15)
+    monkeypatch.setattr(contacts_mod, "effective_samples", lambda r: float(np.asarray(r).size))
+    assert imu_clock_offset(lagged)[1] > 4 * CLOCK_MIN_F  # every interval independent: the lag looked like a clock
+
+
 def test_imu_clock_offset_does_not_move_the_batch_pose(offset_runs):
     """15 ms late IMU stamps move the batch estimate by at most 3 mm anywhere (and its APE RMSE by 0.5 mm);
     without the alignment the same offset moves the APE RMSE by more than 1 mm."""

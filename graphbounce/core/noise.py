@@ -128,3 +128,17 @@ def white_scale(v: FloatArray) -> np.ndarray:
     if np.isfinite(d).all():
         return np.asarray(1.4826 * np.median(np.abs(d), axis=0) / np.sqrt(1.5))
     return np.asarray(1.4826 * np.nanmedian(np.abs(np.where(np.isfinite(d), d, np.nan)), axis=0) / np.sqrt(1.5))
+
+
+def effective_samples(residuals: FloatArray) -> float:
+    """Effective number of independent samples of a time-ordered residual series (n,): ``n (1 - rho) /
+    (1 + rho)`` with ``rho`` its lag-1 autocorrelation clipped to [0, 0.99] (an AR(1) series' variance
+    of the mean); ``n`` for white residuals, 0 for an empty series."""
+    r = np.asarray(residuals, dtype=float).ravel()
+    n = r.size
+    if n < 2:
+        return float(n)
+    r0 = r - r.mean()
+    den = float(r0 @ r0)
+    rho = float(np.clip((r0[1:] @ r0[:-1]) / den, 0.0, 0.99)) if den > 0 else 0.0
+    return float(n * (1.0 - rho) / (1.0 + rho))
