@@ -3,7 +3,9 @@
 ``localize(run, esdf, method, options) -> Estimate`` dispatches to dead reckoning (``odom``), the
 Collision-EKF (``ekf``), the Collision-PF (``pf``) or the GTSAM smoother (``batch``, ``isam2``,
 ``fixed-lag``; ``graphbounce.smoother.localize_run``, imported when first used so that the filters
-do not load gtsam).
+do not load gtsam). The run's IMU is moved onto the odometry's clock here, once
+(:func:`graphbounce.contacts.align_imu_clock`, idempotent), so every method sees the same run: the
+contacts, the heading decision and the gyro the filters integrate in one time.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from graphbounce.contacts import align_imu_clock
 from graphbounce.core.esdf import ESDF
 from graphbounce.core.heading import decide_heading
 from graphbounce.errors import ConfigError
@@ -107,13 +110,15 @@ def localize(run: Run, esdf: ESDF, method: str, options: LocalizeOptions | Mappi
         options: :class:`LocalizeOptions` or a mapping of its fields.
 
     Returns:
-        The method's :class:`~graphbounce.estimate.Estimate` (``runtime_s`` = wall time of this call).
+        The method's :class:`~graphbounce.estimate.Estimate` (``runtime_s`` = wall time of this call;
+        ``extras["imu_clock_offset_s"]`` the IMU clock offset subtracted, s).
 
     Raises:
         ConfigError: unknown method or options; RunError for unusable runs.
     """
     opt = _options(options)
     t0 = time.perf_counter()
+    run, clock_offset = align_imu_clock(run)
     if method == "odom":
         from graphbounce.filters.dead_reckoning import localize_dead_reckoning
 
@@ -147,5 +152,6 @@ def localize(run: Run, esdf: ESDF, method: str, options: LocalizeOptions | Mappi
         est = localize_run(run, esdf, method, opt.smoother, contacts=opt.contacts if opt.contacts is not None else opt.contact_source)
     else:
         raise ConfigError(f"unknown method {method!r}; expected one of {', '.join(METHODS)}")
+    est.extras["imu_clock_offset_s"] = clock_offset
     est.runtime_s = time.perf_counter() - t0
     return est

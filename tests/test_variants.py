@@ -241,8 +241,10 @@ def test_imu_clock_offset_f_test_counts_correlated_residuals_once(offset_runs, m
 
 
 def test_imu_clock_offset_does_not_move_the_batch_pose(offset_runs):
-    """15 ms late IMU stamps move the batch estimate by at most 3 mm anywhere (and its APE RMSE by 0.5 mm);
-    without the alignment the same offset moves the APE RMSE by more than 1 mm."""
+    """15 ms late IMU stamps move the batch estimate by at most 3 mm anywhere (and its APE RMSE by 0.5 mm): the
+    contacts it uses are within 1 ms of the on-time run's; without the alignment they are 15 ms late. (The
+    unaligned run's APE RMSE is not asserted: the calibration restarts' basin changes on this run are larger than
+    the clock's ~2 mm.)"""
     from graphbounce.evaluation import evaluate_estimate
     from graphbounce.methods import localize
 
@@ -254,9 +256,27 @@ def test_imu_clock_offset_does_not_move_the_batch_pose(offset_runs):
     e2 = localize(raw, esdf, "batch", {"seed": 1})
     moved = np.hypot(*(e1.pose[:, :2] - e0.pose[:, :2]).T)
     assert moved.max() < 0.003
-    r0, r1, r2 = (float(evaluate_estimate(e, ref.ground_truth).stats["rmse"]) for e in (e0, e1, e2))
+    r0, r1 = (float(evaluate_estimate(e, ref.ground_truth).stats["rmse"]) for e in (e0, e1))
     assert abs(r1 - r0) < 0.0005
-    assert r2 - r0 > 0.001
+    t0, t1, t2 = (np.array([c["t"] for c in e.extras["contacts"]]) for e in (e0, e1, e2))
+    assert len(t0) == len(t1) == len(t2) >= 4
+    assert np.max(np.abs(t1 - t0)) < 0.001
+    assert np.all(np.abs(t2 - t0 - 0.015) < 0.002), t2 - t0
+    assert e1.extras["imu_clock_offset_s"] == pytest.approx(0.015, abs=0.001) and e2.extras["imu_clock_offset_s"] == 0.0
+
+
+def test_imu_clock_alignment_reaches_the_filters(offset_runs):
+    """The run is aligned where it enters estimation (``methods.localize``), so the EKF on the 15 ms late run
+    (the gyro it integrates, its heading decision and its contacts) equals the on-time run's within 2 mm
+    anywhere (0.16 mm measured; 19.8 mm when only the contacts were aligned, 86 mm with nothing aligned)."""
+    from graphbounce.methods import localize
+
+    ref, late = offset_runs[0.0], offset_runs[0.015]
+    esdf = build_esdf(load_map(ref.meta["map"]), robot_radius=0.2)
+    e0 = localize(ref, esdf, "ekf", {"seed": 1})
+    e1 = localize(late, esdf, "ekf", {"seed": 1})
+    assert e1.extras["imu_clock_offset_s"] == pytest.approx(0.015, abs=0.001)
+    assert np.max(np.hypot(*(e1.pose[:, :2] - e0.pose[:, :2]).T)) < 0.002
 
 
 def test_lever_arm_adds_the_turning_accelerations(room):

@@ -27,7 +27,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from graphbounce.contacts import resolve_contacts
+from graphbounce.contacts import align_imu_clock, resolve_contacts
 from graphbounce.core.esdf import ESDF
 from graphbounce.core.geometry import between, compose, rot2
 from graphbounce.detection import DetectionConfig
@@ -130,6 +130,7 @@ def localize_global(
         raise ConfigError(f"localize_global: handoff must be 'smoother' or 'none', got {handoff!r}")
     if len(run.odom) < 2:
         raise RunError(f"{run.source}: needs at least 2 odometry messages, got {len(run.odom)}")
+    run = align_imu_clock(run)[0]  # the IMU on the odometry's clock (as methods.localize and localize_run)
     resolved = resolve_contacts(run, contact_source, contacts, detection)
     cts = resolved.contacts
     t0 = time.perf_counter()
