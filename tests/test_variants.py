@@ -147,6 +147,37 @@ def test_rebound_is_one_contact(room):
     assert len(naive) == 4  # the test sees real second pulses
 
 
+def test_a_deliberate_second_bump_of_the_same_wall_is_kept(room):
+    """The default robot bumps the room's x = 0 wall at 0.3 m/s, backs off for 0.2 s and bumps it again at 0.12 m/s
+    about 0.5 s later: same direction, less than 0.7 of the impulse, within the rebound window, so the rebound rule's
+    three tests alone would drop it (checked with a huge ``rebound_backoff``); the velocity change away from the
+    wall between the two (the back-off, about 0.1 m/s, against 0 for a bounce) keeps it a contact of its own."""
+    sim = Simulator(room, SimConfig(), rng=3, start_pose=(START[0], START[1], 0.4))
+    sim.stop(1.0)
+    for vx, steps in ((-0.3, 400), (-0.12, 200)):
+        n0 = len(sim.contacts)
+        for _ in range(steps):
+            sim.step_command(*_body(sim, vx, 0.0), 0.0, 0.02)
+            if len(sim.contacts) > n0:
+                break
+        if n0 == 0:
+            for _ in range(10):  # back off 0.2 s
+                sim.step_command(*_body(sim, 0.1, 0.0), 0.0, 0.02)
+    sim.step_command(*_body(sim, -0.12, 0.0), 0.0, 0.2)
+    sim.stop(0.5)
+    true_t = np.array([c["t"] for c in sim.contacts])
+    assert len(true_t) == 2 and 0.4 < true_t[1] - true_t[0] < 0.6, true_t
+    cfg = DetectionConfig()
+    events, stats = detect_events(sim.imu(), cfg)
+    assert len(events) == 2 and not stats.rejected, stats.rejected
+    assert np.all(np.abs(np.array([e.t for e in events]) - true_t) < 0.01)
+    a, b = events
+    assert b.t - a.t_end <= cfg.rebound_window and float(a.direction @ b.direction) >= math.cos(cfg.rebound_angle)
+    assert b.impulse <= cfg.rebound_ratio * a.impulse
+    old, old_stats = detect_events(sim.imu(), replace(cfg, rebound_backoff=1e9))
+    assert len(old) == 1 and sum(v for k, v in old_stats.rejected.items() if k.startswith("rebound")) == 1
+
+
 @pytest.fixture(scope="module")
 def offset_runs():
     """One seeded bump tour on the room twice: IMU on the odometry clock, and IMU stamps 15 ms late."""
@@ -174,10 +205,46 @@ def test_imu_clock_offset_is_measured_and_aligned(offset_runs):
     assert np.max(np.abs(a.t - b.t)) < 0.001
 
 
+def _odometry_yaw(run, lag: float, rho: float, sigma: float, seed: int = 0):
+    """``run`` with its odometry yaw delayed by ``lag`` (s) and an AR(1) yaw-rate error (coefficient ``rho``
+    per message, innovation ``sigma`` rad/s) added: a wheel heading's lag and its serially correlated
+    error (slip in turns)."""
+    od = run.odom
+    t = od.t
+    yaw = np.interp(t - lag, t, np.unwrap(od.pose[:, 2]))
+    rng = np.random.default_rng(seed)
+    e = np.zeros(len(t))
+    for i in range(1, len(t)):
+        e[i] = rho * e[i - 1] + sigma * rng.standard_normal()
+    pose = od.pose.copy()
+    pose[:, 2] = yaw + np.cumsum(e * np.diff(t, prepend=t[0]))
+    return replace(run, odom=replace(od, pose=pose))
+
+
+def test_imu_clock_offset_f_test_counts_correlated_residuals_once(offset_runs, monkeypatch):
+    """A run without a clock offset whose odometry yaw lags by 4 ms with an AR(1) yaw-rate error (0.95 per message):
+    the fit finds the 4 ms, but its F statistic over the effective number of intervals stays below CLOCK_MIN_F, so the
+    run is not aligned (counting every interval as independent, F is 143 and the run was shifted by 4 ms); the same
+    error on the 15 ms late run still gives the offset within 0.5 ms with F far above the bar."""
+    import graphbounce.contacts as contacts_mod
+    from graphbounce.contacts import CLOCK_MIN_F
+
+    lagged = _odometry_yaw(offset_runs[0.0], 0.004, 0.95, 0.003)
+    delta, f = imu_clock_offset(lagged)
+    assert abs(delta + 0.004) < 0.001 and f < CLOCK_MIN_F, (delta, f)
+    assert align_imu_clock(lagged)[1] == 0.0
+    late = _odometry_yaw(offset_runs[0.015], 0.0, 0.95, 0.003)
+    d15, f15 = imu_clock_offset(late)
+    assert abs(d15 - 0.015) < 0.0005 and f15 > 4 * CLOCK_MIN_F, (d15, f15)
+    monkeypatch.setattr(contacts_mod, "effective_samples", lambda r: float(np.asarray(r).size))
+    assert imu_clock_offset(lagged)[1] > 4 * CLOCK_MIN_F  # every interval independent: the lag looked like a clock
+
+
 def test_imu_clock_offset_does_not_move_the_batch_pose(offset_runs):
-    """15 ms late IMU stamps move the batch estimate by at most 3 mm anywhere (and its APE RMSE by 0.5 mm);
-    without the alignment the contacts the estimators get are 15 ms late (what the offset changes; the
-    unaligned run's RMSE depends on which minimum the calibrated solve lands in, so it is not asserted)."""
+    """15 ms late IMU stamps move the batch estimate by at most 3 mm anywhere (and its APE RMSE by 0.5 mm): the
+    contacts it uses are within 1 ms of the on-time run's; without the alignment they are 15 ms late. (The
+    unaligned run's APE RMSE is not asserted: the calibration restarts' basin changes on this run are larger than
+    the clock's ~2 mm.)"""
     from graphbounce.evaluation import evaluate_estimate
     from graphbounce.methods import localize
 
@@ -189,10 +256,27 @@ def test_imu_clock_offset_does_not_move_the_batch_pose(offset_runs):
     e2 = localize(raw, esdf, "batch", {"seed": 1})
     moved = np.hypot(*(e1.pose[:, :2] - e0.pose[:, :2]).T)
     assert moved.max() < 0.003
-    r0, r1, r2 = (float(evaluate_estimate(e, ref.ground_truth).stats["rmse"]) for e in (e0, e1, e2))
+    r0, r1 = (float(evaluate_estimate(e, ref.ground_truth).stats["rmse"]) for e in (e0, e1))
     assert abs(r1 - r0) < 0.0005
-    late_t, ref_t = resolve_contacts(raw, "imu").contacts.t, resolve_contacts(ref, "imu").contacts.t
-    assert len(late_t) == len(ref_t) >= 4 and np.all(np.abs(late_t - ref_t - 0.015) < 0.002), late_t - ref_t
+    t0, t1, t2 = (np.array([c["t"] for c in e.extras["contacts"]]) for e in (e0, e1, e2))
+    assert len(t0) == len(t1) == len(t2) >= 4
+    assert np.max(np.abs(t1 - t0)) < 0.001
+    assert np.all(np.abs(t2 - t0 - 0.015) < 0.002), t2 - t0
+    assert e1.extras["imu_clock_offset_s"] == pytest.approx(0.015, abs=0.001) and e2.extras["imu_clock_offset_s"] == 0.0
+
+
+def test_imu_clock_alignment_reaches_the_filters(offset_runs):
+    """The run is aligned where it enters estimation (``methods.localize``), so the EKF on the 15 ms late run
+    (the gyro it integrates, its heading decision and its contacts) equals the on-time run's within 2 mm
+    anywhere (0.16 mm measured; 19.8 mm when only the contacts were aligned, 86 mm with nothing aligned)."""
+    from graphbounce.methods import localize
+
+    ref, late = offset_runs[0.0], offset_runs[0.015]
+    esdf = build_esdf(load_map(ref.meta["map"]), robot_radius=0.2)
+    e0 = localize(ref, esdf, "ekf", {"seed": 1})
+    e1 = localize(late, esdf, "ekf", {"seed": 1})
+    assert e1.extras["imu_clock_offset_s"] == pytest.approx(0.015, abs=0.001)
+    assert np.max(np.hypot(*(e1.pose[:, :2] - e0.pose[:, :2]).T)) < 0.002
 
 
 def test_lever_arm_adds_the_turning_accelerations(room):

@@ -47,6 +47,7 @@ detection:  # IMU contact detector
   rebound_window: 0.8  # an event whose onset is within this time (s) of the previous accepted event's window end, whose direction ...
   rebound_angle: 0.5  # see rebound_window (rad)
   rebound_ratio: 0.7  # see rebound_window (fraction)
+  rebound_backoff: 0.05  # an event that otherwise passes as a rebound is a new contact when the robot accelerated away from the wall ...
 
 smoother:  # collision-factor smoother
   keyframe_dt: 1.0  # a keyframe at least every this many seconds of odometry (s)
