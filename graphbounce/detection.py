@@ -70,10 +70,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from graphbounce.core.pulse import robust_sigma_xy, strongest_lobe
 from graphbounce.errors import ConfigError
 from graphbounce.run import Contacts, ImuSeries
 
-_MAD_TO_SIGMA = 1.4826
 
 
 @dataclass(frozen=True)
@@ -200,47 +200,6 @@ class ContactEvent:
     lobe_samples: int = 0
 
 
-def _lobe(acc: np.ndarray, lobe_fraction: float) -> tuple[np.ndarray, int, int]:
-    """Strongest lobe of ``acc`` (n, 2): (vector sum, first index, last index)."""
-    mag = np.hypot(acc[:, 0], acc[:, 1])
-    floor = lobe_fraction * float(mag.max())
-    best = np.zeros(2)
-    best_n = -1.0
-    best_ab = (0, 0)
-    run = np.zeros(2)
-    start = 0
-    for i in range(acc.shape[0]):
-        a = acc[i]
-        if mag[i] < floor:
-            run = np.zeros(2)
-            continue
-        if run @ a <= 0.0 and (run[0] != 0.0 or run[1] != 0.0):
-            run = np.zeros(2)
-        if run[0] == 0.0 and run[1] == 0.0:
-            start = i
-        run = run + a
-        n = float(np.hypot(run[0], run[1]))
-        if n > best_n:
-            best_n = n
-            best = run.copy()
-            best_ab = (start, i)
-    return best, best_ab[0], best_ab[1]
-
-
-def _lobe_direction(acc: np.ndarray, lobe_fraction: float) -> np.ndarray:
-    """Unit vector sum of the strongest lobe of ``acc`` (n, 2)."""
-    best = _lobe(acc, lobe_fraction)[0]
-    nb = float(np.hypot(best[0], best[1]))
-    return best / nb if nb > 0 else np.array([1.0, 0.0])
-
-
-def _robust_sigma(v: np.ndarray) -> float:
-    """MAD standard deviation of the rows of ``v`` (n, 2), combined over x and y."""
-    d = np.abs(v - np.median(v, axis=0))
-    mad = np.median(d, axis=0) * _MAD_TO_SIGMA
-    return float(math.sqrt(0.5 * (mad[0] ** 2 + mad[1] ** 2)))
-
-
 @dataclass
 class DetectorStats:
     """What the detector did: events, rejections and debounced crossings (counts with reasons),
@@ -324,7 +283,7 @@ class ContactDetector:
             if d.shape[0] >= cfg.noise_min_samples:
                 # white noise: a difference of two samples has sqrt(2) sigma; the signal (mean of n1
                 # samples minus the mean of n2) has sigma * sqrt(1/n1 + 1/n2)
-                raw = _robust_sigma(d) / math.sqrt(2.0)
+                raw = robust_sigma_xy(d) / math.sqrt(2.0)
                 f = float(np.mean(np.concatenate(self._block_f)))
                 end = self._t_first + (self._block + 1) * cfg.noise_block  # type: ignore[operator]
                 self._history.append((end, raw * math.sqrt(f), raw))
@@ -510,7 +469,7 @@ class ContactDetector:
             return None
         m = np.hypot(a[:, 0], a[:, 1])
         ip = int(np.argmax(m))
-        vec, la, lb = _lobe(a, cfg.lobe_fraction)
+        vec, la, lb = strongest_lobe(a, cfg.lobe_fraction)
         nv = float(np.hypot(vec[0], vec[1]))
         direction = vec / nv if nv > 0 else np.array([1.0, 0.0])
         dt = float(np.median(np.diff(ts))) if ts.size > 1 else cfg.smooth

@@ -42,7 +42,7 @@ def build_jobs(maps: Sequence[str], seeds: int, threshold: float, methods: Seque
                first_seed: int = 0) -> list[Any]:
     """The jobs of :func:`graphbounce.reproduce.navigation.nav_jobs` for the maps named in :data:`MAPS`, with ``far``
     naming the maps whose fixed query of :data:`FAR_QUERIES` is added."""
-    from graphbounce.reproduce.navigation import nav_jobs
+    from graphbounce.reproduce.navjobs import nav_jobs
 
     return nav_jobs({m: MAPS[m] for m in maps}, seeds, threshold, methods, params, overrides, goal_tolerance,
                     {f"{m}-far": (MAPS[m], *FAR_QUERIES[m]) for m in far}, robot, first_seed)

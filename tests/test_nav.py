@@ -607,7 +607,8 @@ def test_zoo_robot_names_and_random_draws_carry_their_radius_into_the_jobs() -> 
     """``random-K`` is the fixed draw ``random_robot(K)`` (the zoo's naming); a zoo robot without a
     profile gives the Monte Carlo's loop and planner its radius and drive, not the 0.2 m default."""
     from graphbounce.errors import ConfigError
-    from graphbounce.reproduce.navigation import _radius, nav_jobs, zoo_robot
+    from graphbounce.reproduce.navigation import _radius, zoo_robot
+    from graphbounce.reproduce.navjobs import nav_jobs
     from graphbounce.sim import default_map_path
     from graphbounce.sim.robots import PROFILES, random_robot
 

@@ -72,7 +72,9 @@ State: N particles ``(x, y, yaw)`` in ``map`` with weights. Fed in time order, o
 
 The options are :class:`~graphbounce.globalloc.config.GlobalConfig`; the contact likelihoods live in
 :mod:`graphbounce.globalloc.likelihood`, the contact-manifold draws and their backward tests in
-:mod:`graphbounce.globalloc.manifold`, the modes in :mod:`graphbounce.globalloc.modes`.
+:mod:`graphbounce.globalloc.manifold`, the modes in :mod:`graphbounce.globalloc.modes`. The module is a little
+over 600 lines because what is left is one state machine (prediction, contact update, resets, kidnap) over one set of
+particle arrays; splitting it would pass those arrays between modules.
 """
 
 from __future__ import annotations
