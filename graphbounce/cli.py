@@ -16,14 +16,12 @@ import argparse
 import importlib
 import os
 import sys
-from typing import Any, Callable, NoReturn, Sequence
+from typing import Any, NoReturn, Sequence
 
 from graphbounce import __version__
-from graphbounce.commands.argtypes import int_at_least, port, positive_float
+from graphbounce.commands.argtypes import non_negative_int, port, positive_float, positive_int
 from graphbounce.errors import EXIT_ERROR, GraphBounceError
 
-_non_negative_int = int_at_least(0, "non-negative")  # seeds
-_positive_int = int_at_least(1, "positive")  # counts
 
 DEFAULT_RADIUS = 0.2  # m
 METHODS = ["odom", "ekf", "pf", "batch", "isam2", "fixed-lag"]  # graphbounce.methods.METHODS, not imported: --help stays instant
@@ -79,7 +77,7 @@ def _add_params(p: argparse.ArgumentParser) -> None:
 
 
 def _add_seed(p: argparse.ArgumentParser, what: str) -> None:
-    p.add_argument("--seed", type=_non_negative_int, default=0, metavar="N", help=f"non-negative integer seed of {what}")
+    p.add_argument("--seed", type=non_negative_int, default=0, metavar="N", help=f"non-negative integer seed of {what}")
 
 
 def _add_json(p: argparse.ArgumentParser) -> None:
@@ -110,7 +108,7 @@ def _add_localize_options(p: argparse.ArgumentParser) -> None:
     p.set_defaults(method_given=False)
     p.add_argument("--pf-state", choices=["position", "pose"], default=None,
                    help="pf only: the paper's position-only state or position + heading (default: filters.pf.state, pose)")
-    p.add_argument("--particles", type=_positive_int, default=None, metavar="N",
+    p.add_argument("--particles", type=positive_int, default=None, metavar="N",
                    help="pf only: number of particles (default: filters.pf.n_particles, 1000)")
     _add_params(p)
     _add_seed(p, "the stochastic methods (pf)")

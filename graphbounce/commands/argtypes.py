@@ -61,3 +61,7 @@ def port(text: str) -> int:
     if not 1 <= value <= 65535:
         raise argparse.ArgumentTypeError(f"expected a TCP port 1..65535, got {text!r}")
     return value
+
+
+non_negative_int = int_at_least(0, "non-negative")  # seeds, domain ids
+positive_int = int_at_least(1, "positive")  # counts, sizes

@@ -18,7 +18,7 @@ import threading
 import time
 from typing import Any
 
-from graphbounce.commands.argtypes import int_at_least, non_negative_float, positive_float
+from graphbounce.commands.argtypes import non_negative_float, non_negative_int, positive_float, positive_int
 from graphbounce.errors import ConfigError
 
 
@@ -28,7 +28,7 @@ def _add_zenoh(p: argparse.ArgumentParser) -> None:
     g.add_argument("--connect", action="append", metavar="ENDPOINT", help="Zenoh endpoint to connect to, e.g. tcp/192.168.1.5:7447 (repeatable)")
     g.add_argument("--listen", action="append", metavar="ENDPOINT", help="Zenoh endpoint to listen on, e.g. tcp/127.0.0.1:7448 (repeatable)")
     g.add_argument("--keys", choices=["rmw-zenoh", "bridge"], default="rmw-zenoh", help="key layout: rmw_zenoh's <domain>/<topic>/<type>/<hash> or zenoh-bridge-ros2dds' <topic>")
-    g.add_argument("--domain", type=int_at_least(0, "non-negative"), default=None, metavar="N", help="ROS_DOMAIN_ID for rmw-zenoh keys (default $ROS_DOMAIN_ID or 0)")
+    g.add_argument("--domain", type=non_negative_int, default=None, metavar="N", help="ROS_DOMAIN_ID for rmw-zenoh keys (default $ROS_DOMAIN_ID or 0)")
     g.add_argument("--scout", action="store_true", help="enable UDP multicast scouting (off by default)")
     g.add_argument("--mode", choices=["peer", "client"], default="peer", help="Zenoh session mode (default peer, as rmw_zenoh)")
 
@@ -49,8 +49,8 @@ def add_parsers(sub: Any) -> None:
     p.add_argument("--initialpose-topic", default=None, help="PoseWithCovarianceStamped topic (default /initialpose)")
     p.add_argument("--initial-pose", type=float, nargs=3, metavar=("X", "Y", "YAW"), help="start pose in the map frame (m, m, rad) (else profile, else wait for /initialpose)")
     p.add_argument("--pose-rate", type=non_negative_float, default=None, metavar="HZ", help="pose/TF publications per second (wall clock) between keyframes (0: keyframes only) (default: live.pose_rate, 10)")
-    p.add_argument("--max-payload", type=int_at_least(1, "positive"), default=None, metavar="BYTES", help="reject samples larger than this (default: live.max_payload, 65536)")
-    p.add_argument("--queue-size", type=int_at_least(1, "positive"), default=None, metavar="N", help="subscriber -> solver queue bound (drops beyond, counted) (default: live.queue_size, 20000)")
+    p.add_argument("--max-payload", type=positive_int, default=None, metavar="BYTES", help="reject samples larger than this (default: live.max_payload, 65536)")
+    p.add_argument("--queue-size", type=positive_int, default=None, metavar="N", help="subscriber -> solver queue bound (drops beyond, counted) (default: live.queue_size, 20000)")
     p.add_argument("--duration", type=non_negative_float, default=None, metavar="S", help="stop after S seconds (default: run until SIGINT/SIGTERM)")
     p.add_argument("--out", metavar="EST.tum", help="write the trajectory (TUM) on exit")
     p.add_argument("--rrd", metavar="FILE", help="write a rerun recording of the published poses and contacts")
