@@ -100,6 +100,17 @@ class NavConfig:
             cell; against a clean impact's direction sigma the normal factor then ranks positions
             *along* a flat wall by that wiggle and the posterior collapses along the wall onto one of
             several narrow modes (docs/navigation_failures.md measures the wiggle on the shipped maps).
+        contact_timing: the instant a detected contact is passed to the online estimator: "onset"
+            (the detector's stamp, default) or "pulse-end" (the end of its impact pulse, measured in
+            the recent IMU, as ``localize_run`` takes a recorded run's contacts). Offline, a contact
+            at its pulse end comes with the pulse's own window, fed at the onset before the odometry
+            after it (``OnlineSmoother.add_impact_pulse``, the motion into the wall during the pulse
+            bounded by the pulse's measured travel) and with its velocity change. In the loop the
+            detector reports a contact only after its window closed, when the odometry through the
+            pulse is already in the estimator, so neither can be given: a pulse-end contact then
+            differs from the offline one, and it measured worse in closed loop
+            (docs/navigation_regression.md). At the onset the contact's impact window opens where
+            the pulse starts.
         smoother_free_space: the online smoother's free-space factors during navigation ("none",
             "near", "all"; None: the smoother configuration's own). Default "none": navigation
             drives its estimate into walls on purpose (every bounce overshoots its expected contact
@@ -148,6 +159,7 @@ class NavConfig:
     smoother_free_space: str | None = "none"
     flat_face_widen: bool = True
     contact_normal_floor: float | None = 0.03
+    contact_timing: str = "onset"
 
     def __post_init__(self) -> None:
         checks.positive(self, "threshold", "arrive_tolerance", "lookahead", unit="m")
@@ -184,6 +196,7 @@ class NavConfig:
         checks.integer(self, "max_recoveries", minimum=0)
         if self.contact_normal_floor is not None:
             checks.positive(self, "contact_normal_floor", unit="rad")
+        checks.one_of(self, "contact_timing", ("onset", "pulse-end"))
         if self.smoother_free_space is not None:
             checks.one_of(self, "smoother_free_space", ("none", "near", "all"))
         if self.confirm_after is not None:

@@ -3,10 +3,10 @@
 :class:`Controller` owns the robot's message stream and the one streaming IMU contact detector of
 navigation: :meth:`Controller.feed` passes odometry and gyro yaw rates to the estimator, runs the
 detector on the accelerometer and passes each detected contact to the estimator (the estimator's
-own detector is never fed) at the end of its impact pulse, measured in the recent IMU by
-:func:`graphbounce.smoother.timing.pulse_end_times` (the instant ``localize_run`` and the live node
-take a contact at with the default ``contact_timing="pulse-end"``: the contact factors say ESDF = 0,
-which holds at the pulse's end, not at the onset). The motion primitives drive a segment with pure pursuit on the
+own detector is never fed) at the detector's onset stamp (``NavConfig.contact_timing``; "pulse-end"
+gives it at the end of its impact pulse, measured in the recent IMU by
+:func:`graphbounce.smoother.timing.pulse_end_times`, without the pulse window a recorded run's
+replay opens before it: see :class:`~graphbounce.nav.config.NavConfig`). The motion primitives drive a segment with pure pursuit on the
 estimate (:meth:`Controller.goto`), drive into a wall at a bounce node (:meth:`Controller.bounce`)
 and back off after a contact (:meth:`Controller.on_contact`).
 
@@ -129,7 +129,8 @@ class Controller:
             self.est.add_gyro(np.asarray(imu.t, float), np.asarray(imu.gyro, float)[:, 2])
             self._keep_imu(np.asarray(imu.t, float), np.asarray(imu.acc, float)[:, :2])
             for ev in self.detector.push(imu.t, imu.acc[:, :2]):
-                self._contact(self._pulse_end(float(ev.t), np.asarray(ev.direction, float)), np.asarray(ev.direction, float),
+                t_c = float(ev.t) if self.cfg.contact_timing == "onset" else self._pulse_end(float(ev.t), np.asarray(ev.direction, float))
+                self._contact(t_c, np.asarray(ev.direction, float),
                               float(ev.direction_sigma))
                 self.log.detections.append((float(ev.t), np.asarray(ev.direction, float), float(ev.magnitude), float(ev.direction_sigma)))
                 new += 1
