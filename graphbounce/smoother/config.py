@@ -29,7 +29,12 @@ class SmootherConfig:
             ``sqrt((contact_normal_gain * direction_sigma)^2 + contact_normal_floor^2)``; the noise
             fit rescales all of them together) or "fixed" (``contact_normal_sigma`` for every contact).
         contact_normal_gain: ratio of the direction error to the detector's direction sigma.
-        contact_normal_floor: smallest normal sigma (rad): the map normal's own error.
+        contact_normal_floor: smallest normal sigma (rad): the map normal's own error. The ESDF normal
+            of a rasterised straight wall wiggles from cell to cell; against a clean impact's direction
+            sigma the normal factor would rank positions *along* a flat wall by that wiggle and the
+            posterior collapse along the wall onto one of several narrow modes
+            (docs/navigation_failures.md measures the wiggle on the shipped maps). One value for
+            every reader: the offline smoother, the online smoothers and the navigation loop.
         robust: M-estimator on the contact factors: "huber", "cauchy" or None.
         robust_k: its threshold (sigmas).
         free_space: where one-sided free-space factors go: "none", "near" (keyframes whose predicted
