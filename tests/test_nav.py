@@ -686,10 +686,9 @@ def test_seeded_depot_trial_that_arrived_wrong_on_a_wiggling_wall_now_truly_succ
     """Navigation Monte Carlo trial depot, seed 5: with the detector's direction sigma (about 0.015 rad for a clean
     impact) and the smoother's 0.003 rad normal floor, four confirming bumps of one straight wall shrank the posterior
     along that wall (0.12 -> 0.05 m) by the ESDF normal's cell-to-cell wiggle, and the loop declared arrival 0.313 m
-    from the goal (believed arrived, wrong; NEES 38); a navigation-only floor of 0.03 rad fixed it then. The loop now
-    reads the one floor, ``SmootherConfig.contact_normal_floor`` (the profile's smoother section; the same trial
-    succeeds at 0.003 and 0.03 rad since contacts are taken at the pulse end): the truth ends within the tolerance,
-    and the smoother the loop built carries the smoother section's floor."""
+    from the goal (believed arrived, wrong; NEES 38). With the navigation floor (``NavConfig.contact_normal_floor``,
+    0.03 rad, applied to the online smoother) the truth ends within the tolerance, and the smoother the loop built
+    carries that floor."""
     from pathlib import Path
 
     from graphbounce.reproduce.navigation import NavJob, nav_trial_job
@@ -705,9 +704,7 @@ def test_seeded_depot_trial_that_arrived_wrong_on_a_wiggling_wall_now_truly_succ
     monkeypatch.setattr(online.OnlineSmoother, "__init__", spy)
     depot = Path(__file__).resolve().parents[1] / "maps" / "depot" / "depot.yaml"
     row = nav_trial_job(NavJob(str(depot), "depot", 5, "bounce"))
-    from graphbounce.smoother.config import SmootherConfig
-
-    assert floors and floors[0] == SmootherConfig().contact_normal_floor, floors
+    assert floors and floors[0] == NavConfig().contact_normal_floor == 0.03, floors
     assert row["outcome"] == "success" and row["final_error_m"] < 0.2 and row["nees_final"] < 9.21, row
     # arrived (with the detector's onset walk-back and contacts taken at the onset it stopped uncertain at the
     # goal, 0.161 m; at the pulse end, as localize_run takes them, 0.064 m)

@@ -1,5 +1,6 @@
-"""The contact-normal floor has one owner: ``SmootherConfig.contact_normal_floor`` (the profile's ``smoother``
-section), read by the offline smoother and the navigation loop alike."""
+"""The two contact-normal floors: ``SmootherConfig.contact_normal_floor`` (an independent per-contact map-normal
+error, every smoother) and ``NavConfig.contact_normal_floor`` (the navigation loop's bound for repeated contacts on
+one face), each set from its own profile section, and how the loop combines them."""
 
 from __future__ import annotations
 
@@ -22,22 +23,22 @@ def _corridor(width: float = 1.2, length: float = 6.0, pad: float = 1.0, res: fl
     return build_esdf(from_array(walls, res, origin=(-pad, -pad, 0.0), unknown=~inside & ~walls))
 
 
-def test_navigation_has_no_second_floor_field() -> None:
-    """NavConfig no longer carries its own floor: a params file that sets ``nav.contact_normal_floor`` is an
-    unknown key (one line naming it), and the smoother's field is the only one."""
+def test_each_floor_is_set_from_its_own_section() -> None:
+    """``--set smoother.contact_normal_floor`` and ``--set nav.contact_normal_floor`` reach their own fields only;
+    the navigation floor may be switched off (None) and must otherwise be positive."""
     from graphbounce.params import Profile, apply_overrides
 
-    with pytest.raises(TypeError):
-        NavConfig(contact_normal_floor=0.03)  # type: ignore[call-arg]
-    with pytest.raises(ConfigError, match="nav.contact_normal_floor"):
-        apply_overrides(Profile(), ["nav.contact_normal_floor=0.03"])
-    p = apply_overrides(Profile(), ["smoother.contact_normal_floor=0.02"])
-    assert p.smoother.contact_normal_floor == 0.02
+    p = apply_overrides(Profile(), ["smoother.contact_normal_floor=0.004", "nav.contact_normal_floor=0.05"])
+    assert p.smoother.contact_normal_floor == 0.004 and p.nav.contact_normal_floor == 0.05
+    assert Profile().smoother.contact_normal_floor != Profile().nav.contact_normal_floor
+    assert NavConfig(contact_normal_floor=None).contact_normal_floor is None
+    with pytest.raises(ConfigError, match="contact_normal_floor"):
+        NavConfig(contact_normal_floor=-0.01)
 
 
-def test_navigation_loop_smoother_takes_the_profiles_floor(monkeypatch) -> None:
-    """The online smoother the navigation loop builds carries the smoother section's floor unchanged, below and
-    above the value navigation used to force (the old loop raised any floor to 0.03 rad)."""
+def test_navigation_loop_raises_the_smoothers_floor_to_its_own(monkeypatch) -> None:
+    """The online smoother the navigation loop builds carries max(smoother floor, navigation floor); with the
+    navigation floor off, the smoother's unchanged. The offline smoother is not touched by NavConfig."""
     from graphbounce.nav.sim_robot import navigate_sim
     from graphbounce.smoother import online
 
@@ -50,14 +51,14 @@ def test_navigation_loop_smoother_takes_the_profiles_floor(monkeypatch) -> None:
 
     monkeypatch.setattr(online.OnlineSmoother, "__init__", spy)
     esdf = _corridor()
-    for floor in (0.004, 0.05):
-        sc = SmootherConfig(contact_normal_floor=floor)
-        navigate_sim(esdf, (0.8, 0.6, 0.0), (1.6, 0.6), NavConfig(threshold=0.3, max_duration=2.0, adapt_noise=False),
-                     seed=1, estimator="isam2", smoother_config=sc)
-    assert floors == [0.004, 0.05], floors
+    for smoother_floor, nav_floor in ((0.004, 0.03), (0.05, 0.03), (0.004, None)):
+        sc = SmootherConfig(contact_normal_floor=smoother_floor)
+        nav = NavConfig(threshold=0.3, max_duration=2.0, adapt_noise=False, contact_normal_floor=nav_floor)
+        navigate_sim(esdf, (0.8, 0.6, 0.0), (1.6, 0.6), nav, seed=1, estimator="isam2", smoother_config=sc)
+    assert floors == [0.03, 0.05, 0.004], floors
 
 
-def test_normal_sigma_of_a_contact_uses_the_one_floor() -> None:
+def test_normal_sigma_of_a_contact_takes_the_smoothers_floor() -> None:
     """A clean impact's normal sigma is the floor (not the detector's tiny white-noise sigma), and the floor
     adds in quadrature to a noisy one."""
     c = SmootherConfig(contact_normal_floor=0.02, contact_normal_gain=1.0)

@@ -94,6 +94,17 @@ class NavConfig:
             own flat face (normals within 10 deg, offsets within 5 cm), widen the covariance along
             the wall to the prior's update by a contact on that face, without marking the estimate
             unconfirmed (the association is not in doubt); off: such a contact is ambiguous like any.
+        contact_normal_floor: smallest contact-normal sigma of the online smoother during navigation
+            (rad; the smoother's ``contact_normal_floor`` is raised to it; None: the smoother
+            configuration's own). The ESDF normal of a rasterised straight wall wiggles from cell to
+            cell; against a clean impact's direction sigma the normal factor then ranks positions
+            *along* a flat wall by that wiggle and the posterior collapses along the wall onto one of
+            several narrow modes (docs/navigation_failures.md measures the wiggle on the shipped maps).
+            Not the smoother's floor under a second name: the loop bumps the same stretch of wall again
+            to confirm its arrival, and there the map normal's error is one and the same for every
+            contact, so it does not average down the way the smoother's independent per-contact floor
+            lets it; this floor bounds the along-wall confidence of such repeated contacts, on which the
+            arrival decision rests (docs/zoo-session7.md measures both values in both uses).
         smoother_free_space: the online smoother's free-space factors during navigation ("none",
             "near", "all"; None: the smoother configuration's own). Default "none": navigation
             drives its estimate into walls on purpose (every bounce overshoots its expected contact
@@ -141,6 +152,7 @@ class NavConfig:
 
     smoother_free_space: str | None = "none"
     flat_face_widen: bool = True
+    contact_normal_floor: float | None = 0.03
 
     def __post_init__(self) -> None:
         checks.positive(self, "threshold", "arrive_tolerance", "lookahead", unit="m")
@@ -175,6 +187,8 @@ class NavConfig:
         if self.recover_above is not None:
             checks.positive(self, "recover_above")
         checks.integer(self, "max_recoveries", minimum=0)
+        if self.contact_normal_floor is not None:
+            checks.positive(self, "contact_normal_floor", unit="rad")
         if self.smoother_free_space is not None:
             checks.one_of(self, "smoother_free_space", ("none", "near", "all"))
         if self.confirm_after is not None:

@@ -162,6 +162,8 @@ def navigate_sim(
         sc = replace(smoother_config, detect_from_imu=False)
         if cfg.smoother_free_space is not None:
             sc = replace(sc, free_space=cfg.smoother_free_space)
+        if cfg.contact_normal_floor is not None:
+            sc = replace(sc, contact_normal_floor=max(sc.contact_normal_floor, cfg.contact_normal_floor))
         est = OnlineSmoother(esdf, start_arr, cov0, sc, mode=estimator)
     pl = planner or BouncePlanner(esdf, PlannerConfig(noise=noise))
     out = navigate(SimulatedRobot(sim), est, pl, np.asarray(goal, float), cfg, mode=planner_mode, drive=drive, detection=detection)

@@ -33,8 +33,11 @@ class SmootherConfig:
             of a rasterised straight wall wiggles from cell to cell; against a clean impact's direction
             sigma the normal factor would rank positions *along* a flat wall by that wiggle and the
             posterior collapse along the wall onto one of several narrow modes
-            (docs/navigation_failures.md measures the wiggle on the shipped maps). One value for
-            every reader: the offline smoother, the online smoothers and the navigation loop.
+            (docs/navigation_failures.md measures the wiggle on the shipped maps). This floor treats
+            that error as independent from contact to contact, which holds for contacts spread over
+            different walls (a bump tour): a larger one discards heading information the contacts
+            carry. The navigation loop raises it to ``NavConfig.contact_normal_floor`` (a different
+            quantity: see there; docs/zoo-session7.md compares both values on both uses).
         robust: M-estimator on the contact factors: "huber", "cauchy" or None.
         robust_k: its threshold (sigmas).
         free_space: where one-sided free-space factors go: "none", "near" (keyframes whose predicted
