@@ -216,3 +216,33 @@ def test_reused_factors_and_own_key_linearization_are_the_fresh_ones() -> None:
             (a1, b1), (a2, b2) = lin.at(i).jacobian(), ref.at(i).jacobian()
             np.testing.assert_array_equal(a1, a2)
             np.testing.assert_array_equal(b1, b2)
+
+
+def test_vectorised_shifted_start_is_the_keyframe_loop() -> None:
+    """:func:`restarts.shifted_start` (the two dead-reckoned chains by cumulative sums) against the
+    per-keyframe composition it replaced, on a real run's betweens with every calibration component
+    moved: the same poses to 1e-9 m / rad, the moved calibration inserted."""
+    from graphbounce.core.geometry import between, compose
+    from graphbounce.smoother.preintegration import corrected_delta
+    from graphbounce.smoother.restarts import shifted_start
+
+    kg, _, vals = _kg()
+    calib = np.asarray(vals.atVector(C(0)))
+    moved = calib + np.array([0.01, -0.02, 0.015, 2e-4])
+    fast = shifted_start(kg, vals, calib, moved)
+    d_old, d_new = np.zeros(3), np.zeros(3)
+    far = 0.0
+    for k in range(kg.num_keyframes):
+        if k > 0:
+            b = kg.betweens[k - 1]
+            d_old = compose(d_old, corrected_delta(b.delta, b.jac, calib))
+            d_new = compose(d_new, corrected_delta(b.delta, b.jac, moved))
+        p = vals.atPose2(X(k))
+        ref = compose(np.array([p.x(), p.y(), p.theta()]), between(d_old, d_new))
+        q = fast.atPose2(X(k))
+        got = np.array([q.x(), q.y(), q.theta()])
+        dyaw = (got[2] - ref[2] + np.pi) % (2 * np.pi) - np.pi
+        assert np.abs(got[:2] - ref[:2]).max() < 1e-9 and abs(dyaw) < 1e-9
+        far = max(far, float(np.hypot(*(ref[:2] - [p.x(), p.y()]))))
+    assert far > 0.05  # the calibration move is visible in the poses
+    np.testing.assert_array_equal(fast.atVector(C(0)), moved)

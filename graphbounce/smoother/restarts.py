@@ -30,7 +30,6 @@ from graphbounce.core.geometry import between, compose
 from graphbounce.smoother.batch import BatchResult, graph_error, linearize_own, optimize_linear
 from graphbounce.smoother.graph import C, X, KeyframeGraph
 from graphbounce.smoother.linsolve import marginals
-from graphbounce.smoother.preintegration import corrected_delta
 
 
 @dataclass(frozen=True)
@@ -58,20 +57,38 @@ class RestartReport:
                 "calib_before": self.calib_before, "calib_after": self.calib_after, "sigma": self.sigma}
 
 
+def _chain(z: np.ndarray) -> np.ndarray:
+    """Poses (N + 1, 3) of the chain of relative poses ``z`` (N, 3) from the origin: ``D(0) = 0``,
+    ``D(k) = D(k-1) * z(k-1)`` (vectorised: headings by cumulative sum, positions by the cumulative
+    sum of the increments rotated by the heading before each step; yaw wrapped to [-pi, pi))."""
+    th = np.concatenate([[0.0], np.cumsum(z[:, 2])])
+    c, s = np.cos(th[:-1]), np.sin(th[:-1])
+    x = np.concatenate([[0.0], np.cumsum(c * z[:, 0] - s * z[:, 1])])
+    y = np.concatenate([[0.0], np.cumsum(s * z[:, 0] + c * z[:, 1])])
+    return np.stack([x, y, (th + np.pi) % (2 * np.pi) - np.pi], axis=1)
+
+
+def _corrected_deltas(kg: KeyframeGraph, calib: np.ndarray) -> np.ndarray:
+    """(N, 3) every between's delta corrected by ``calib``, as :func:`corrected_delta` computes each."""
+    if not kg.betweens:
+        return np.zeros((0, 3))
+    delta = np.array([b.delta for b in kg.betweens])
+    jac = np.array([b.jac for b in kg.betweens])
+    return compose(delta, jac @ np.asarray(calib, float))
+
+
 def shifted_start(kg: KeyframeGraph, values: gtsam.Values, calib: np.ndarray, moved: np.ndarray) -> gtsam.Values:
     """``values`` with the calibration ``calib`` (4,) replaced by ``moved`` and every keyframe moved with it:
     ``X'(k) = X(k) * (D_calib(k)^-1 * D_moved(k))``, where ``D_c(k)`` is the chain of the calibrated
-    odometry increments from keyframe 0 to ``k`` (``X'(0) = X(0)``)."""
+    odometry increments from keyframe 0 to ``k`` (``X'(0) = X(0)``; the betweens chain keyframe k to k + 1)."""
+    n = kg.num_keyframes
+    d_old = _chain(_corrected_deltas(kg, calib))[:n]
+    d_new = _chain(_corrected_deltas(kg, moved))[:n]
+    poses = np.array([[p.x(), p.y(), p.theta()] for p in (values.atPose2(X(k)) for k in range(n))]).reshape(-1, 3)
+    shifted = compose(poses, between(d_old, d_new))
     out = gtsam.Values()
-    d_old = np.zeros(3)
-    d_new = np.zeros(3)
-    for k in range(kg.num_keyframes):
-        if k > 0:
-            b = kg.betweens[k - 1]
-            d_old = compose(d_old, corrected_delta(b.delta, b.jac, calib))
-            d_new = compose(d_new, corrected_delta(b.delta, b.jac, moved))
-        p = values.atPose2(X(k))
-        out.insert(X(k), gtsam.Pose2(*compose(np.array([p.x(), p.y(), p.theta()]), between(d_old, d_new))))
+    for k in range(n):
+        out.insert(X(k), gtsam.Pose2(*shifted[k]))
     out.insert(C(0), np.asarray(moved, float))
     return out
 
