@@ -1,5 +1,6 @@
 """Shared fixtures: repository paths, the shared maps copied into ``maps/``, and the step map's
-ambiguous-contact run (smoother and native-odometry tests)."""
+ambiguous-contact run (smoother and native-odometry tests), and a zoo run whose batch takes a
+calibration restart."""
 
 from __future__ import annotations
 
@@ -58,6 +59,24 @@ def _private_roadmap_cache(tmp_path_factory: pytest.TempPathFactory):
         os.environ.pop("GRAPHBOUNCE_CACHE_DIR", None)
     else:
         os.environ["GRAPHBOUNCE_CACHE_DIR"] = old
+
+
+@pytest.fixture(scope="session")
+def random3_warehouse0():
+    """(run, ESDF) of random-3 (omni, wheel heading, 500 Hz IMU, radius 0.35) on the warehouse, seed 0,
+    the zoo's bump tour: the standstill gyro bias (+0.00026 +- 0.0005 rad/s, truth -0.0004: 1.3 sigma
+    off) tips the batch solve into a minimum with the forward scale correction at +0.0004 (truth
+    -0.0066), which a calibration restart leaves (the bias and speed tests)."""
+    from dataclasses import replace
+
+    from graphbounce.core.maps import load_map
+    from graphbounce.sim import bundled_map_path
+    from graphbounce.sim.robots import random_robot
+    from graphbounce.sim.scenarios import TourConfig, run_scenario
+
+    tour = TourConfig(bumps=6, close_passes=2, radius=5.0)  # scripts/eval_zoo.py's bump tour
+    run = run_scenario("bump-tour", 0, map_path=bundled_map_path("warehouse"), robot=replace(random_robot(3), name="random-3"), tour=tour)
+    return run, build_esdf(load_map(run.meta["map"]), robot_radius=float(run.meta["robot_radius"]))
 
 
 # --- the step map's ambiguous contact (shared by the smoother and native-odometry tests) ---------

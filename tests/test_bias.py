@@ -32,14 +32,6 @@ def _zoo(robot, map_path, seed: int):
     return run, build_esdf(load_map(run.meta["map"]), robot_radius=float(run.meta["robot_radius"]))
 
 
-@pytest.fixture(scope="module")
-def random3_warehouse0():
-    """random-3 (omni, wheel heading, 500 Hz IMU, radius 0.35) on the warehouse, seed 0: the standstill
-    gyro bias (+0.00026 +- 0.0005 rad/s, truth -0.0004: 1.3 sigma off) tips the batch solve into a
-    minimum with the forward scale correction at +0.0004 (truth -0.0066)."""
-    return _zoo(replace(random_robot(3), name="random-3"), bundled_map_path("warehouse"), 0)
-
-
 def test_calibration_restarts_leave_the_wrong_minimum(random3_warehouse0) -> None:
     """With the restarts (default 2 posterior sigmas) the batch lands within 0.0025 of the true
     forward-scale correction and at ratio <= 0.35 to dead reckoning (0.626 without them on the

@@ -246,3 +246,31 @@ def test_vectorised_shifted_start_is_the_keyframe_loop() -> None:
         far = max(far, float(np.hypot(*(ref[:2] - [p.x(), p.y()]))))
     assert far > 0.05  # the calibration move is visible in the poses
     np.testing.assert_array_equal(fast.atVector(C(0)), moved)
+
+
+def test_restarts_skipping_returned_starts_give_the_full_polish(random3_warehouse0, monkeypatch) -> None:
+    """The calibration restarts with the second round skipped for starts that returned to the
+    solution against every start polished in full, on the same noise-fitted batch solution of a run
+    where a restart is taken (random-3 warehouse 0): the same start wins, the same poses (1e-9 m) and
+    calibration, and three or more of the eight starts returned."""
+    from graphbounce.methods import localize
+    from graphbounce.smoother import localize as loc
+    from graphbounce.smoother import restarts
+
+    seen: list[tuple] = []
+
+    def both(kg, res, k_sigma):
+        full, rep_full = restarts.calibration_restarts(kg, res, k_sigma, skip_returned=False)
+        fast, rep = restarts.calibration_restarts(kg, res, k_sigma)
+        seen.append((kg.num_keyframes, full, rep_full, fast, rep))
+        return fast, rep
+
+    monkeypatch.setattr(loc, "calibration_restarts", both)
+    run, esdf = random3_warehouse0
+    localize(run, esdf, "batch", {"smoother": SmootherConfig()})
+    (n, full, rep_full, fast, rep), = seen
+    assert rep_full.taken and rep.taken and rep_full.returned == 0 and rep.returned >= 3, (rep_full, rep)
+    assert rep.error_after == rep_full.error_after and rep.calib_after == rep_full.calib_after
+    d = [np.hypot(fast.values.atPose2(X(k)).x() - full.values.atPose2(X(k)).x(), fast.values.atPose2(X(k)).y() - full.values.atPose2(X(k)).y())
+         for k in range(n)]
+    assert max(d) < 1e-9

@@ -216,17 +216,24 @@ def _optimize(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, cfg: Smoo
     raise ConfigError(f"SmootherConfig.batch_optimizer: expected 'gn' or 'lm', got {cfg.batch_optimizer!r}")
 
 
+def linear_round(kg: KeyframeGraph, sc: dict[str, float], active: list[bool], calib: np.ndarray, values: gtsam.Values,
+                 cfg: SmootherConfig) -> gtsam.Values:
+    """One round of :func:`optimize_linear`: the calibrated graph with its odometry factors as native
+    linearizations at ``values`` (:meth:`KeyframeGraph.linear_between_factor`), optimised from there."""
+    tags: list[FactorTag] = []
+    g = kg.build(sc, active, calib, linear_at=values, tags=tags)
+    return _optimize(g, values, cfg, free=kg.free_space_block(tags))
+
+
 def optimize_linear(kg: KeyframeGraph, sc: dict[str, float], active: list[bool], calib: np.ndarray, values: gtsam.Values,
                      cfg: SmootherConfig, rounds: int = 2) -> tuple[gtsam.Values, gtsam.NonlinearFactorGraph]:
     """Optimise the calibrated graph with its odometry factors as native linearizations
-    (:meth:`KeyframeGraph.linear_between_factor`), re-linearized at the solution ``rounds`` times;
-    returns the solution and the graph linearized at it (whose error and linearization there are
-    the calibrated graph's exactly)."""
+    (:meth:`KeyframeGraph.linear_between_factor`), re-linearized at the solution ``rounds`` times
+    (:func:`linear_round`); returns the solution and the graph linearized at it (whose error and
+    linearization there are the calibrated graph's exactly)."""
     cur = values
     for _ in range(rounds):
-        tags: list[FactorTag] = []
-        g = kg.build(sc, active, calib, linear_at=cur, tags=tags)
-        cur = _optimize(g, cur, cfg, free=kg.free_space_block(tags))
+        cur = linear_round(kg, sc, active, calib, cur, cfg)
     return cur, kg.build(sc, active, calib, linear_at=cur)
 
 

@@ -15,8 +15,18 @@ and every keyframe with it, as if the odometry between keyframes had been integr
 moved calibration (each keyframe ``X(k)`` composed with the difference of the two dead-reckoned
 chains at ``k``), so the start carries the systematic along-track and heading shift the new
 calibration implies while keeping the solution's own corrections. Each start is polished like
-the batch solution (:func:`graphbounce.smoother.batch.optimize_linear`) and the lowest final
-error wins; the original solution stays unless a start ends strictly lower.
+the batch solution (:func:`graphbounce.smoother.batch.optimize_linear`: two rounds of
+:func:`~graphbounce.smoother.batch.linear_round`) and the lowest final error wins; the original
+solution stays unless a start ends strictly lower.
+
+A start whose first round ends back at the solution it was displaced from (every keyframe within
+:data:`RETURN_POSITION_M`, every calibration component within :data:`RETURN_CALIB_SIGMAS` posterior
+sigmas) has returned to that minimum, and its second round is not solved: from there it ends at
+the original solution again (a start that returns is never the lower one), so the answer is the
+one the full polish gives, at the cost of one round for most starts. The two thresholds sit
+between the two populations the restarts produce: starts that return end their first round within
+about 2 mm and 0.06 sigma of the solution, starts that leave it (to a lower or a higher minimum)
+at least 7 mm and 0.2 sigma away.
 """
 
 from __future__ import annotations
@@ -27,9 +37,15 @@ import gtsam
 import numpy as np
 
 from graphbounce.core.geometry import between, compose
-from graphbounce.smoother.batch import BatchResult, graph_error, linearize_own, optimize_linear
+from graphbounce.smoother.batch import BatchResult, graph_error, linear_round, linearize_own
 from graphbounce.smoother.graph import C, X, KeyframeGraph
 from graphbounce.smoother.linsolve import marginals
+
+
+#: m: a start's first round ending with every keyframe within this of the solution has returned to it
+RETURN_POSITION_M = 5e-3
+#: posterior sigmas: ... and with every calibration component within this many of the solution's
+RETURN_CALIB_SIGMAS = 0.1
 
 
 @dataclass(frozen=True)
@@ -38,6 +54,7 @@ class RestartReport:
 
     Attributes:
         starts: restarts solved; taken: whether one of them replaced the solution.
+        returned: starts whose first round ended back at the solution (their second round skipped).
         error_before, error_after: the graph's final error before and after (gtsam units, 0.5 chi^2).
         calib_before, calib_after: the calibration estimate before and after (4,).
         sigma: posterior 1-sigma of the calibration components at the original solution (4,).
@@ -45,6 +62,7 @@ class RestartReport:
 
     starts: int
     taken: bool
+    returned: int
     error_before: float
     error_after: float
     calib_before: list[float]
@@ -53,7 +71,7 @@ class RestartReport:
 
     def summary(self) -> dict[str, object]:
         """Plain-dict copy for ``--json``."""
-        return {"starts": self.starts, "taken": self.taken, "error_before": self.error_before, "error_after": self.error_after,
+        return {"starts": self.starts, "taken": self.taken, "returned": self.returned, "error_before": self.error_before, "error_after": self.error_after,
                 "calib_before": self.calib_before, "calib_after": self.calib_after, "sigma": self.sigma}
 
 
@@ -84,8 +102,7 @@ def shifted_start(kg: KeyframeGraph, values: gtsam.Values, calib: np.ndarray, mo
     n = kg.num_keyframes
     d_old = _chain(_corrected_deltas(kg, calib))[:n]
     d_new = _chain(_corrected_deltas(kg, moved))[:n]
-    poses = np.array([[p.x(), p.y(), p.theta()] for p in (values.atPose2(X(k)) for k in range(n))]).reshape(-1, 3)
-    shifted = compose(poses, between(d_old, d_new))
+    shifted = compose(_poses(values, n), between(d_old, d_new))
     out = gtsam.Values()
     for k in range(n):
         out.insert(X(k), gtsam.Pose2(*shifted[k]))
@@ -93,10 +110,27 @@ def shifted_start(kg: KeyframeGraph, values: gtsam.Values, calib: np.ndarray, mo
     return out
 
 
-def calibration_restarts(kg: KeyframeGraph, res: BatchResult, k_sigma: float) -> tuple[BatchResult, RestartReport | None]:
+def _poses(values: gtsam.Values, n: int) -> np.ndarray:
+    """(n, 3) keyframes ``X(0..n-1)`` of ``values``."""
+    return np.array([[p.x(), p.y(), p.theta()] for p in (values.atPose2(X(k)) for k in range(n))]).reshape(-1, 3)
+
+
+def _returned(v: gtsam.Values, at: np.ndarray, calib: np.ndarray, sd: np.ndarray, n: int) -> bool:
+    """Whether ``v`` is back at the solution with keyframes ``at`` (n, 3) and calibration ``calib``
+    (posterior sigmas ``sd``): :data:`RETURN_POSITION_M`, :data:`RETURN_CALIB_SIGMAS`."""
+    dc = np.abs(np.asarray(v.atVector(C(0)), float) - calib)
+    if not np.all(dc <= RETURN_CALIB_SIGMAS * sd):
+        return False
+    d = _poses(v, n)[:, :2] - at[:, :2]
+    return bool(np.max(np.hypot(d[:, 0], d[:, 1]), initial=0.0) <= RETURN_POSITION_M)
+
+
+def calibration_restarts(kg: KeyframeGraph, res: BatchResult, k_sigma: float,
+                         skip_returned: bool = True) -> tuple[BatchResult, RestartReport | None]:
     """``res`` (a :func:`~graphbounce.smoother.batch.batch_solve` result with calibration) or a
     lower-error solution of the same graph from the restarts of the module docstring (``k_sigma``
-    posterior sigmas along each calibration component, both signs). Returns the result and its
+    posterior sigmas along each calibration component, both signs; ``skip_returned`` False: every
+    start polished in full, the reference of the returned-start test). Returns the result and its
     report (None when there is nothing to restart: no calibration variable or ``k_sigma`` <= 0)."""
     if k_sigma <= 0 or not res.values.exists(C(0)):
         return res, None
@@ -105,23 +139,29 @@ def calibration_restarts(kg: KeyframeGraph, res: BatchResult, k_sigma: float) ->
     calib = np.asarray(res.values.atVector(C(0)), float)
 
     # res.graph is the calibrated graph linearized at res.values (exact there), as optimize_linear
-    # returns it for every start: its error and marginals need no rebuild
+    # returns it: its error and marginals need no rebuild
     e0 = float(res.error)
     sd = np.sqrt(np.maximum(np.diag(marginals(linearize_own(res.graph, res.values), res.values).marginalCovariance(C(0))), 0.0))
     best_v, best_g, best_e = res.values, res.graph, e0
-    starts = 0
+    at = _poses(res.values, kg.num_keyframes)
+    starts = returned = 0
     for j in range(calib.size):
         if not np.isfinite(sd[j]) or sd[j] <= 0:
             continue
         for sign in (-1.0, 1.0):
             moved = calib.copy()
             moved[j] += sign * k_sigma * sd[j]
-            v, g = optimize_linear(kg, sc, active, moved, shifted_start(kg, res.values, calib, moved), cfg)
+            v = linear_round(kg, sc, active, moved, shifted_start(kg, res.values, calib, moved), cfg)
             starts += 1
+            if skip_returned and _returned(v, at, calib, sd, kg.num_keyframes):
+                returned += 1
+                continue
+            v = linear_round(kg, sc, active, moved, v, cfg)  # the second round of optimize_linear
+            g = kg.build(sc, active, moved, linear_at=v)
             e = graph_error(g, v)
             if np.isfinite(e) and e < best_e - 1e-6 * max(1.0, abs(best_e)):
                 best_v, best_g, best_e = v, g, e
     taken = best_v is not res.values
-    rep = RestartReport(starts, taken, e0, best_e, calib.tolist(),
+    rep = RestartReport(starts, taken, returned, e0, best_e, calib.tolist(),
                         np.asarray(best_v.atVector(C(0)), float).tolist(), sd.tolist())
     return (replace(res, values=best_v, graph=best_g, error=best_e) if taken else res), rep
