@@ -274,3 +274,24 @@ def test_restarts_skipping_returned_starts_give_the_full_polish(random3_warehous
     d = [np.hypot(fast.values.atPose2(X(k)).x() - full.values.atPose2(X(k)).x(), fast.values.atPose2(X(k)).y() - full.values.atPose2(X(k)).y())
          for k in range(n)]
     assert max(d) < 1e-9
+
+
+def test_keyframe_poses_native_extraction_is_the_per_key_reads() -> None:
+    """:func:`graph.keyframe_poses` (one ``extractPose2``) against one ``atPose2`` per keyframe: bit for
+    bit on a whole graph's values with the calibration vector, on a window X(5..40), and (per-key
+    fallback) on values with a gap."""
+    from graphbounce.smoother.graph import keyframe_poses, pose_array
+
+    rng = np.random.default_rng(2)
+    full = gtsam.Values()
+    for k in range(60):
+        full.insert(X(k), gtsam.Pose2(*rng.normal(size=3) * [5.0, 5.0, 3.0]))
+    full.insert(C(0), rng.normal(size=4))
+    window = gtsam.Values()
+    for k in range(5, 41):
+        window.insert(X(k), full.atPose2(X(k)))
+    gap = gtsam.Values(window)
+    gap.insert(X(50), full.atPose2(X(50)))
+    for v, ks in ((full, np.arange(60)), (full, np.array([3, 59, 0, 3])), (window, np.arange(5, 41)), (gap, np.array([50, 7]))):
+        ref = np.array([pose_array(v.atPose2(X(int(k)))) for k in ks])
+        np.testing.assert_array_equal(keyframe_poses(v, ks), ref)

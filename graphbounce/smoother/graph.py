@@ -45,6 +45,25 @@ def pose_array(p: gtsam.Pose2) -> np.ndarray:
     return np.array([p.x(), p.y(), p.theta()])
 
 
+def keyframe_poses(values: gtsam.Values, ks: FloatArray) -> np.ndarray:
+    """(len(ks), 3) x (m), y (m), yaw (rad) of the keyframes ``X(k)`` for ``k`` in ``ks`` (int array)
+    in ``values``: one native extraction of every Pose2 (``gtsam.utilities.extractPose2``, the same
+    numbers as :func:`pose_array` of each) when the poses of ``values`` are keyframes ``X(k0..k1)``
+    without a gap (a whole graph or a window of it), else one read per keyframe."""
+    ks = np.asarray(ks, dtype=int).reshape(-1)
+    if ks.size == 0:
+        return np.zeros((0, 3))
+    rows = np.asarray(gtsam.utilities.extractPose2(values), float).reshape(-1, 3)
+    m = rows.shape[0]
+    keys = values.keys()  # sorted: the C(0) vector (if any) before the X(k) poses
+    if m and len(keys) >= m:
+        first, last = gtsam.Symbol(keys[-m]), gtsam.Symbol(keys[-1])
+        k0 = int(first.index())
+        if chr(first.chr()) == "x" and chr(last.chr()) == "x" and int(last.index()) == k0 + m - 1 and ks.min() >= k0 and ks.max() < k0 + m:
+            return rows[ks - k0]
+    return np.array([pose_array(values.atPose2(X(int(k)))) for k in ks]).reshape(-1, 3)
+
+
 @dataclass
 class ContactRecord:
     """A contact that entered the graph.
@@ -122,11 +141,12 @@ class FreeSpaceBlock:
         self.sigma = float(sigma)
         self.index = list(index)
         self.keys = list(keys)
+        self.frames = np.array([gtsam.Symbol(k).index() for k in self.keys], dtype=int)  # k of each X(k)
         self.margins = np.asarray(margins, float)
 
     def _eval(self, values: gtsam.Values) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Active mask (n,), whitened residual (n,) and whitened Jacobian rows (n, 3) at ``values``."""
-        p = np.array([pose_array(values.atPose2(k)) for k in self.keys]).reshape(-1, 3)
+        p = keyframe_poses(values, self.frames)
         d, grad = self.esdf.query(p[:, :2])
         active = d < self.margins
         c, s = np.cos(p[:, 2]), np.sin(p[:, 2])
@@ -255,9 +275,8 @@ class KeyframeGraph:
         if not items:
             return []
         bw = [self.betweens[bi] for bi in items]
-        poses = {k: at.atPose2(X(k)) for k in {b.i for b in bw} | {b.j for b in bw}}
-        pi = np.array([[p.x(), p.y(), p.theta()] for p in (poses[b.i] for b in bw)])
-        pj = np.array([[p.x(), p.y(), p.theta()] for p in (poses[b.j] for b in bw)])
+        pi = keyframe_poses(at, np.array([b.i for b in bw]))
+        pj = keyframe_poses(at, np.array([b.j for b in bw]))
         st = np.asarray(scale_t, float).reshape(-1, 1, 1)
         sy = np.asarray(scale_y, float).reshape(-1, 1, 1)
         covs = (st * np.array([b.cov_t for b in bw]) + sy * np.array([b.cov_y for b in bw])

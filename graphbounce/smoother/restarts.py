@@ -38,7 +38,7 @@ import numpy as np
 
 from graphbounce.core.geometry import between, compose
 from graphbounce.smoother.batch import BatchResult, graph_error, linear_round, linearize_own
-from graphbounce.smoother.graph import C, X, KeyframeGraph
+from graphbounce.smoother.graph import C, X, KeyframeGraph, keyframe_poses
 from graphbounce.smoother.linsolve import marginals
 
 
@@ -112,7 +112,7 @@ def shifted_start(kg: KeyframeGraph, values: gtsam.Values, calib: np.ndarray, mo
 
 def _poses(values: gtsam.Values, n: int) -> np.ndarray:
     """(n, 3) keyframes ``X(0..n-1)`` of ``values``."""
-    return np.array([[p.x(), p.y(), p.theta()] for p in (values.atPose2(X(k)) for k in range(n))]).reshape(-1, 3)
+    return keyframe_poses(values, np.arange(n))
 
 
 def _returned(v: gtsam.Values, at: np.ndarray, calib: np.ndarray, sd: np.ndarray, n: int) -> bool:
