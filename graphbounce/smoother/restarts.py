@@ -21,12 +21,13 @@ solution stays unless a start ends strictly lower.
 
 A start whose first round ends back at the solution it was displaced from (every keyframe within
 :data:`RETURN_POSITION_M`, every calibration component within :data:`RETURN_CALIB_SIGMAS` posterior
-sigmas) has returned to that minimum, and its second round is not solved: from there it ends at
-the original solution again (a start that returns is never the lower one), so the answer is the
-one the full polish gives, at the cost of one round for most starts. The two thresholds sit
-between the two populations the restarts produce: starts that return end their first round within
-about 2 mm and 0.06 sigma of the solution, starts that leave it (to a lower or a higher minimum)
-at least 7 mm and 0.2 sigma away.
+sigmas; tested after every Gauss-Newton step of that round, which ends there) has returned to that
+minimum, and its second round is not solved: from there it ends at the original solution again,
+or at a minimum within those distances of it whose error is at most marginally lower (a flat
+valley, as on long runs). The answer is the one the full polish gives, or one that differs from it
+by less than the position threshold, at the cost of part of one round for most starts. The
+thresholds sit between the two populations of starts measured on the robot zoo (README, the
+smoother-speed section): starts that return, and starts that leave for another minimum.
 """
 
 from __future__ import annotations
@@ -151,9 +152,10 @@ def calibration_restarts(kg: KeyframeGraph, res: BatchResult, k_sigma: float,
         for sign in (-1.0, 1.0):
             moved = calib.copy()
             moved[j] += sign * k_sigma * sd[j]
-            v = linear_round(kg, sc, active, moved, shifted_start(kg, res.values, calib, moved), cfg)
+            back = (lambda u: _returned(u, at, calib, sd, kg.num_keyframes)) if skip_returned else None
+            v = linear_round(kg, sc, active, moved, shifted_start(kg, res.values, calib, moved), cfg, stop=back)
             starts += 1
-            if skip_returned and _returned(v, at, calib, sd, kg.num_keyframes):
+            if back is not None and back(v):
                 returned += 1
                 continue
             v = linear_round(kg, sc, active, moved, v, cfg)  # the second round of optimize_linear
