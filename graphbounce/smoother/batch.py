@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import Any, Callable
+from typing import Any
 
 import gtsam
 import numpy as np
@@ -185,14 +185,12 @@ def _gtsam_optimize(optimizer: Any, p: Any, graph: gtsam.NonlinearFactorGraph, v
 
 
 def _gauss_newton(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, cfg: SmootherConfig,
-                  free: FreeSpaceBlock | None = None, split: _Split | None = None,
-                  stop: Callable[[gtsam.Values], bool] | None = None) -> gtsam.Values:
+                  free: FreeSpaceBlock | None = None, split: _Split | None = None) -> gtsam.Values:
     """Gauss-Newton exactly as ``gtsam.GaussNewtonOptimizer`` iterates it (linearize, COLAMD +
     Cholesky-preferring multifrontal solve, retract; stop on a relative error decrease below 1e-6,
     an absolute one below 1e-5, or ``batch_max_iterations``), but every Python ``CustomFactor`` is
     evaluated on a Values holding only its own keys, and the free-space factors ``free`` (positions
-    in ``graph``) together (:class:`_Split`; ``split``: that split of ``graph``, made once by the caller).
-    ``stop``: also stop as soon as it is true of the current values (checked after every step)."""
+    in ``graph``) together (:class:`_Split`; ``split``: that split of ``graph``, made once by the caller)."""
     sp = split if split is not None else _Split(graph, free)
     if not sp.custom and (free is None or not free.index):
         return _gtsam_optimize(gtsam.GaussNewtonOptimizer, gtsam.GaussNewtonParams(), graph, values, cfg)
@@ -200,8 +198,6 @@ def _gauss_newton(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, cfg: 
     err = sp.error(cur)
     for _ in range(cfg.batch_max_iterations):
         cur = cur.retract(solve_linear(sp.linearize(cur)))
-        if stop is not None and stop(cur):
-            break
         new = sp.error(cur)
         dec = err - new
         if not np.isfinite(new) or dec <= 1e-5 or dec / err <= 1e-6:
@@ -211,24 +207,22 @@ def _gauss_newton(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, cfg: 
 
 
 def _optimize(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, cfg: SmootherConfig, optimizer: str | None = None,
-              free: FreeSpaceBlock | None = None, split: _Split | None = None,
-              stop: Callable[[gtsam.Values], bool] | None = None) -> gtsam.Values:
+              free: FreeSpaceBlock | None = None, split: _Split | None = None) -> gtsam.Values:
     opt = optimizer or cfg.batch_optimizer
     if opt == "gn":
-        return _gauss_newton(graph, values, cfg, free, split, stop)
+        return _gauss_newton(graph, values, cfg, free, split)
     if opt == "lm":
         return _gtsam_optimize(gtsam.LevenbergMarquardtOptimizer, gtsam.LevenbergMarquardtParams(), graph, values, cfg)
     raise ConfigError(f"SmootherConfig.batch_optimizer: expected 'gn' or 'lm', got {cfg.batch_optimizer!r}")
 
 
 def linear_round(kg: KeyframeGraph, sc: dict[str, float], active: list[bool], calib: np.ndarray, values: gtsam.Values,
-                 cfg: SmootherConfig, stop: Callable[[gtsam.Values], bool] | None = None) -> gtsam.Values:
+                 cfg: SmootherConfig) -> gtsam.Values:
     """One round of :func:`optimize_linear`: the calibrated graph with its odometry factors as native
-    linearizations at ``values`` (:meth:`KeyframeGraph.linear_between_factor`), optimised from there
-    (Gauss-Newton ends early once ``stop`` is true of its values; gtsam's LM ignores ``stop``)."""
+    linearizations at ``values`` (:meth:`KeyframeGraph.linear_between_factor`), optimised from there."""
     tags: list[FactorTag] = []
     g = kg.build(sc, active, calib, linear_at=values, tags=tags)
-    return _optimize(g, values, cfg, free=kg.free_space_block(tags), stop=stop)
+    return _optimize(g, values, cfg, free=kg.free_space_block(tags))
 
 
 def optimize_linear(kg: KeyframeGraph, sc: dict[str, float], active: list[bool], calib: np.ndarray, values: gtsam.Values,

@@ -21,13 +21,14 @@ solution stays unless a start ends strictly lower.
 
 A start whose first round ends back at the solution it was displaced from (every keyframe within
 :data:`RETURN_POSITION_M`, every calibration component within :data:`RETURN_CALIB_SIGMAS` posterior
-sigmas; tested after every Gauss-Newton step of that round, which ends there) has returned to that
-minimum, and its second round is not solved: from there it ends at the original solution again,
-or at a minimum within those distances of it whose error is at most marginally lower (a flat
-valley, as on long runs). The answer is the one the full polish gives, or one that differs from it
-by less than the position threshold, at the cost of part of one round for most starts. The
-thresholds sit between the two populations of starts measured on the robot zoo (README, the
-smoother-speed section): starts that return, and starts that leave for another minimum.
+sigmas; tested when that round has converged: a start can pass near the solution on its way to
+another minimum) has returned to that minimum, and its second round is not solved: from there
+it ends at the original solution again, or at a minimum within those distances of it whose error
+is at most marginally lower (a flat valley, as on long runs). The answer is the one the full
+polish gives, or one that differs from it by less than the position threshold, at the cost of one
+round for most starts. The thresholds sit between the two populations of starts measured on the
+robot zoo (README, the smoother-speed section): starts that return, and starts that leave for
+another minimum.
 """
 
 from __future__ import annotations
@@ -152,10 +153,9 @@ def calibration_restarts(kg: KeyframeGraph, res: BatchResult, k_sigma: float,
         for sign in (-1.0, 1.0):
             moved = calib.copy()
             moved[j] += sign * k_sigma * sd[j]
-            back = (lambda u: _returned(u, at, calib, sd, kg.num_keyframes)) if skip_returned else None
-            v = linear_round(kg, sc, active, moved, shifted_start(kg, res.values, calib, moved), cfg, stop=back)
+            v = linear_round(kg, sc, active, moved, shifted_start(kg, res.values, calib, moved), cfg)
             starts += 1
-            if back is not None and back(v):
+            if skip_returned and _returned(v, at, calib, sd, kg.num_keyframes):
                 returned += 1
                 continue
             v = linear_round(kg, sc, active, moved, v, cfg)  # the second round of optimize_linear
