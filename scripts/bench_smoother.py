@@ -155,8 +155,10 @@ def bench_batch_hour(config: SmootherConfig) -> dict[str, Any]:
     e = est.pose[:, :2] - run.ground_truth.pose[:, :2]
     rmse = float(np.sqrt(np.mean(np.sum(e**2, 1))))
     info = {k: v for k, v in est.extras["batch"].items() if k != "active"}
+    rs = est.extras.get("calibration_restarts") or {}
+    restarts = {k: rs[k] for k in ("starts", "taken", "returned") if k in rs}
     print(f"batch 1 h: {wall:.1f} s wall, {cpu:.1f} s CPU (load {_load()}), {est.keyframes} keyframes, {est.contacts_used} contacts, "
-          f"APE RMSE {rmse:.3f} m, info {info}", flush=True)
+          f"APE RMSE {rmse:.4f} m, restarts {restarts}, info {info}", flush=True)
     return {"wall_s": wall, "cpu_s": cpu, "keyframes": est.keyframes, "contacts": est.contacts_used, "rmse": rmse}
 
 
