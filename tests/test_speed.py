@@ -216,3 +216,82 @@ def test_reused_factors_and_own_key_linearization_are_the_fresh_ones() -> None:
             (a1, b1), (a2, b2) = lin.at(i).jacobian(), ref.at(i).jacobian()
             np.testing.assert_array_equal(a1, a2)
             np.testing.assert_array_equal(b1, b2)
+
+
+def test_vectorised_shifted_start_is_the_keyframe_loop() -> None:
+    """:func:`restarts.shifted_start` (the two dead-reckoned chains by cumulative sums) against the
+    per-keyframe composition it replaced, on a real run's betweens with every calibration component
+    moved: the same poses to 1e-9 m / rad, the moved calibration inserted."""
+    from graphbounce.core.geometry import between, compose
+    from graphbounce.smoother.preintegration import corrected_delta
+    from graphbounce.smoother.restarts import shifted_start
+
+    kg, _, vals = _kg()
+    calib = np.asarray(vals.atVector(C(0)))
+    moved = calib + np.array([0.01, -0.02, 0.015, 2e-4])
+    fast = shifted_start(kg, vals, calib, moved)
+    d_old, d_new = np.zeros(3), np.zeros(3)
+    far = 0.0
+    for k in range(kg.num_keyframes):
+        if k > 0:
+            b = kg.betweens[k - 1]
+            d_old = compose(d_old, corrected_delta(b.delta, b.jac, calib))
+            d_new = compose(d_new, corrected_delta(b.delta, b.jac, moved))
+        p = vals.atPose2(X(k))
+        ref = compose(np.array([p.x(), p.y(), p.theta()]), between(d_old, d_new))
+        q = fast.atPose2(X(k))
+        got = np.array([q.x(), q.y(), q.theta()])
+        dyaw = (got[2] - ref[2] + np.pi) % (2 * np.pi) - np.pi
+        assert np.abs(got[:2] - ref[:2]).max() < 1e-9 and abs(dyaw) < 1e-9
+        far = max(far, float(np.hypot(*(ref[:2] - [p.x(), p.y()]))))
+    assert far > 0.05  # the calibration move is visible in the poses
+    np.testing.assert_array_equal(fast.atVector(C(0)), moved)
+
+
+def test_restarts_skipping_returned_starts_give_the_full_polish(random3_warehouse0, monkeypatch) -> None:
+    """The calibration restarts with the second round skipped for starts that returned to the
+    solution against every start polished in full, on the same noise-fitted batch solution of a run
+    where a restart is taken (random-3 warehouse 0): the same start wins, the same poses (1e-9 m) and
+    calibration, and three or more of the eight starts returned."""
+    from graphbounce.methods import localize
+    from graphbounce.smoother import localize as loc
+    from graphbounce.smoother import restarts
+
+    seen: list[tuple] = []
+
+    def both(kg, res, k_sigma):
+        full, rep_full = restarts.calibration_restarts(kg, res, k_sigma, skip_returned=False)
+        fast, rep = restarts.calibration_restarts(kg, res, k_sigma)
+        seen.append((kg.num_keyframes, full, rep_full, fast, rep))
+        return fast, rep
+
+    monkeypatch.setattr(loc, "calibration_restarts", both)
+    run, esdf = random3_warehouse0
+    localize(run, esdf, "batch", {"smoother": SmootherConfig()})
+    (n, full, rep_full, fast, rep), = seen
+    assert rep_full.taken and rep.taken and rep_full.returned == 0 and rep.returned >= 3, (rep_full, rep)
+    assert rep.error_after == rep_full.error_after and rep.calib_after == rep_full.calib_after
+    d = [np.hypot(fast.values.atPose2(X(k)).x() - full.values.atPose2(X(k)).x(), fast.values.atPose2(X(k)).y() - full.values.atPose2(X(k)).y())
+         for k in range(n)]
+    assert max(d) < 1e-9
+
+
+def test_keyframe_poses_native_extraction_is_the_per_key_reads() -> None:
+    """:func:`graph.keyframe_poses` (one ``extractPose2``) against one ``atPose2`` per keyframe: bit for
+    bit on a whole graph's values with the calibration vector, on a window X(5..40), and (per-key
+    fallback) on values with a gap."""
+    from graphbounce.smoother.graph import keyframe_poses, pose_array
+
+    rng = np.random.default_rng(2)
+    full = gtsam.Values()
+    for k in range(60):
+        full.insert(X(k), gtsam.Pose2(*rng.normal(size=3) * [5.0, 5.0, 3.0]))
+    full.insert(C(0), rng.normal(size=4))
+    window = gtsam.Values()
+    for k in range(5, 41):
+        window.insert(X(k), full.atPose2(X(k)))
+    gap = gtsam.Values(window)
+    gap.insert(X(50), full.atPose2(X(50)))
+    for v, ks in ((full, np.arange(60)), (full, np.array([3, 59, 0, 3])), (window, np.arange(5, 41)), (gap, np.array([50, 7]))):
+        ref = np.array([pose_array(v.atPose2(X(int(k)))) for k in ks])
+        np.testing.assert_array_equal(keyframe_poses(v, ks), ref)

@@ -100,6 +100,11 @@ class NavConfig:
             cell; against a clean impact's direction sigma the normal factor then ranks positions
             *along* a flat wall by that wiggle and the posterior collapses along the wall onto one of
             several narrow modes (docs/navigation_failures.md measures the wiggle on the shipped maps).
+            Not the smoother's floor under a second name: the loop bumps the same stretch of wall again
+            to confirm its arrival, and there the map normal's error is one and the same for every
+            contact, so it does not average down the way the smoother's independent per-contact floor
+            lets it; this floor bounds the along-wall confidence of such repeated contacts, on which the
+            arrival decision rests (docs/zoo-session7.md measures both values in both uses).
         contact_timing: the instant a detected contact is passed to the online estimator: "onset"
             (the detector's stamp, default) or "pulse-end" (the end of its impact pulse, measured in
             the recent IMU, as ``localize_run`` takes a recorded run's contacts). Offline, a contact
