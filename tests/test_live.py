@@ -421,7 +421,11 @@ def test_paced_replay_keeps_up_and_the_summary_adds_up(sim: dict) -> None:
     assert 0 < s["queue_max"] <= 4500 and s["internal_errors"] == 0
     assert s["published"]["/graphbounce/pose"] == s["published"]["/tf"] == len(got["/graphbounce/pose"]) == len(got["/tf"])
     lat = s["latency"]
-    assert lat["all"]["n"] == s["published"]["/graphbounce/pose"] == lat["outside_contacts"]["n"] + lat["at_contacts"]["n"]
+    # every pose publication carries a message's latency, except a keyframe's solved pose after its prediction
+    assert lat["all"]["n"] + lat["keyframes_solved"]["n"] == s["published"]["/graphbounce/pose"]
+    assert lat["all"]["n"] == lat["outside_contacts"]["n"] + lat["at_contacts"]["n"]
+    assert s["keyframes_predicted"] == lat["keyframes_solved"]["n"] > 0.5 * s["keyframes"]
+    assert s["predictions_published"] >= s["keyframes_predicted"]
     assert s["published"].get("/graphbounce/contacts", 0) == len(got["/graphbounce/contacts"]) == s["contacts_used"] >= 1
     assert s["keyframes"] > 20 and s["restarts"] == {"/odom": 0, "/imu": 0} and s["gaps"]["/odom"]["count"] == 0
     t, pose = live.trajectory()
@@ -607,7 +611,7 @@ def test_live_over_zenoh_end_to_end(sim: dict, tmp_path: Path) -> None:
     assert summary["dropped_total"] == 0 and summary["rejected_total"] == 0
     assert summary["received"]["/odom"] == len(sim["run"].odom) and summary["received"]["/imu"] == len(sim["run"].imu)
     assert summary["contacts_used"] == 3 and summary["out"] == str(out)
-    assert summary["latency"]["all"]["n"] == summary["published"]["/graphbounce/pose"]
+    assert summary["latency"]["all"]["n"] + summary["latency"]["keyframes_solved"]["n"] == summary["published"]["/graphbounce/pose"]
     from graphbounce.viz.rerun_log import rrd_entities
 
     ents = rrd_entities(rrd)

@@ -38,6 +38,10 @@ class LiveConfig:
             depend on the blocking, only their delay does (latency at contacts is counted from the
             arrival of the later of the sample that completed the event and the first one past the
             pulse-end search span, so it includes that delay but not the wait for the pulse's IMU).
+        imu_block_idle_s: when the solver thread is idle (nothing queued), the IMU waiting for the
+            detector goes to it once it spans this long (s), without waiting for ``imu_block_s``
+            (under load the blocks stay ``imu_block_s`` long, so the detector's per-call cost does not
+            grow with the replay rate).
         heading_window: with ``SmootherConfig.heading_source = "auto"``, the heading source (wheels
             or gyro) is decided from the first this-many seconds of odometry and IMU (s of stamps),
             as :func:`~graphbounce.core.heading.detect_heading_source` decides it offline from the
@@ -75,6 +79,7 @@ class LiveConfig:
     min_gap: float = 0.1
     prestart_buffer: float = 1.0
     imu_block_s: float = 0.1
+    imu_block_idle_s: float = 0.02
     sync_wait: float = 0.2
     heading_window: float = 10.0
     gyro_noise_window: float = 2.0
@@ -85,7 +90,7 @@ class LiveConfig:
     def __post_init__(self) -> None:
         if self.estimator not in ESTIMATORS:
             raise ConfigError(f"LiveConfig.estimator: expected one of {ESTIMATORS}, got {self.estimator!r}")
-        for name in ("pose_rate", "transform_tolerance", "min_gap", "prestart_buffer", "sync_wait", "imu_block_s", "heading_window",
+        for name in ("pose_rate", "transform_tolerance", "min_gap", "prestart_buffer", "sync_wait", "imu_block_s", "imu_block_idle_s", "heading_window",
                      "gyro_noise_window", "gc_freeze_every", "replay_slice_s"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):

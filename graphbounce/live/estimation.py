@@ -44,6 +44,7 @@ from graphbounce.smoother.timing import PULSE_SEARCH_S, pulse_end_times
 
 _RING_S = 1.0  # IMU kept for the pulse ends (s; at least _RING_N samples)
 _RING_N = 64
+_KF_MARGIN = 0.8  # share of the travelled keyframe thresholds at which a keyframe is expected
 
 
 @dataclass
@@ -64,6 +65,7 @@ class Segment:
     ring_n: int = 0  # samples in ring
     init: tuple = (None, None)  # initial pose and covariance
     pre_odom: ImuBlock | None = None  # the last IMU block before the first odometry (it may reach past that stamp)
+    kf_ref: tuple[float, np.ndarray] | None = None  # stamp and used odometry pose of the last keyframe
 
     def imu_span(self) -> float:
         """Stamp span of the IMU waiting for the detector (s)."""
@@ -115,6 +117,7 @@ class Estimation:
         self._behind: deque[tuple[str, float, Any, float]] = deque()  # what arrived meanwhile (processed after, as usual)
         self._backlog_recv: float | None = None  # arrival of the sample that ended the window
         self._window = float(detection_cfg.window)
+        self.keyframes_predicted = 0  # keyframes whose pose went out first from the odometry prediction
 
     # --- from the merge ----------------------------------------------------------------------------
     def on_odom(self, t: float, used: np.ndarray, twist: np.ndarray, raw: np.ndarray, t_recv: float) -> None:
@@ -177,9 +180,17 @@ class Estimation:
         used, twist, raw = payload
         nk = sm.num_keyframes
         first = not seg.odom_t
+        # a keyframe's solve is pending: its pose goes out first from the odometry prediction (as AMCL
+        # publishes between its updates), then solved
+        predicted = not self._replaying and self.out.can_predict and self._keyframe_likely(seg, sm, t, used)
+        if predicted:
+            self.out.predict(t, t - self.offset(self.cfg.odom_topic), raw, t_recv)
         t0 = time.perf_counter()
         sm.add_odometry(t, used, twist)
         self.prof.add("keyframe" if sm.num_keyframes > nk else "odometry", time.perf_counter() - t0)
+        if sm.num_keyframes > nk or first:
+            seg.kf_ref = (t, used)
+            self.keyframes_predicted += predicted and sm.num_keyframes > nk
         seg.odom_t.append(t)
         seg.odom_pose.append(used)
         if first and seg.pre_odom is not None:  # the part of a block that came after this first stamp, as samples would
@@ -190,8 +201,33 @@ class Estimation:
                 if sm.fuse_gyro:
                     seg.gyro.append(seg.imu[-1])
         self.last_odom = (t, used, raw)
-        if sm.num_keyframes > nk or self.out.due():
-            self._publish_pose(t_recv, False)
+        if sm.num_keyframes > nk or (self.out.due() and not predicted):
+            self._publish_pose(t_recv, False, counted=not predicted)
+
+    def _keyframe_likely(self, seg: Segment, sm: OnlineSmoother, t: float, used: np.ndarray) -> bool:
+        """Whether this odometry message will probably make a keyframe: the smoother's keyframe
+        criteria (``keyframe_dt``, ``keyframe_distance``, ``keyframe_yaw``) on the odometry since the
+        last keyframe, the travelled ones at ``_KF_MARGIN`` of their threshold (they integrate the path,
+        this measures the chord)."""
+        if seg.kf_ref is None:
+            return False
+        c = sm.cfg
+        t_k, p_k = seg.kf_ref
+        if t - t_k >= c.keyframe_dt - 1e-9:
+            return True
+        dx, dy = float(used[0] - p_k[0]), float(used[1] - p_k[1])
+        dyaw = abs(math.remainder(float(used[2] - p_k[2]), math.tau))
+        return dx * dx + dy * dy >= (_KF_MARGIN * c.keyframe_distance) ** 2 or dyaw >= _KF_MARGIN * c.keyframe_yaw
+
+    def idle(self) -> None:
+        """The solver has nothing queued: the IMU waiting for the detector goes to it once it spans
+        ``LiveConfig.imu_block_idle_s`` (the detector's events do not depend on the blocking; a contact
+        is then not held back until a full ``imu_block_s`` block has gathered)."""
+        if self._backlog is not None or self._behind or not self.segments:
+            return
+        seg = self.segments[-1]
+        if seg.sm is not None and seg.imu and seg.imu_span() >= self.cfg.imu_block_idle_s:
+            self._flush_imu(seg)
 
     def _feed_imu(self, seg: Segment, b: ImuBlock) -> None:
         ring = seg.ring
@@ -255,11 +291,11 @@ class Estimation:
             if self.last_odom is not None and (sm.num_keyframes > nk or len(sm.contacts) > n_before):
                 self._publish_pose(t_recv, True)
 
-    def _publish_pose(self, t_recv: float, at_contact: bool) -> None:
+    def _publish_pose(self, t_recv: float, at_contact: bool, counted: bool = True) -> None:
         if self._replaying or self.last_odom is None:
             return
         t, _, raw = self.last_odom
-        self.out.pose(self.segments[-1].sm, t, t - self.offset(self.cfg.odom_topic), raw, t_recv, at_contact)
+        self.out.pose(self.segments[-1].sm, t, t - self.offset(self.cfg.odom_topic), raw, t_recv, at_contact, counted)
 
     # --- the smoother, the heading source and the gyro noise ---------------------------------------------
     def _window_s(self) -> float:
@@ -378,6 +414,7 @@ class Estimation:
         if self.segments and self.segments[-1].sm is not None and self.segments[-1].pending:
             self._resolve_contacts(self.segments[-1], True)  # the old segment's contacts, with the IMU there is
         seg = Segment(sm=sm, detector=ContactDetector(self.detection_cfg), t_start=t_ip, source=source)
+        self.out.reset_prediction()  # the old segment's map -> odom is not this smoother's
         seg.init = (np.asarray(pose, float).copy(), None if cov is None else np.asarray(cov, float).copy())
         if self.segments and t_ip is None:
             seg.t_start = self.last_odom[0] if self.last_odom is not None else None
@@ -434,4 +471,5 @@ class Estimation:
         return {"keyframes": int(sum(sm.num_keyframes for sm in sms)),
                 "contacts_detected": int(sum(sm.contacts_detected for sm in sms)),
                 "contacts_used": int(sum(s.contacts for s in self.segments)),
+                "keyframes_predicted": self.keyframes_predicted,
                 "reinitialisations": self.reinitialisations}

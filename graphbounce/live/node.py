@@ -181,6 +181,10 @@ class LiveLocalizer:
                     except Exception:  # noqa: BLE001 - never stop the localizer
                         intake.errors += 1
                         intake.drop_merge()
+                try:
+                    self.estimation.idle()
+                except Exception:  # noqa: BLE001 - never stop the localizer
+                    intake.errors += 1
                 if freeze and time.monotonic() - self._frozen_at >= self.cfg.gc_freeze_every and not intake.queued:
                     self._freeze()
                 self._busy = False
@@ -304,7 +308,9 @@ class LiveLocalizer:
             "restarts": {k: v.restarts for k, v in ink.streams.items()},
             "gaps": {k: {"count": v.gaps, "seconds": round(v.gap_s, 3)} for k, v in ink.streams.items()},
             "link": {"up": self.transport.link.up, "down": self.transport.link.down},
-            "latency": {"all": quantiles(lat), "outside_contacts": quantiles(lat[~at_c]), "at_contacts": quantiles(lat[at_c])},
+            "latency": {"all": quantiles(lat), "outside_contacts": quantiles(lat[~at_c]), "at_contacts": quantiles(lat[at_c]),
+                        "keyframes_solved": quantiles(self.outputs.solved_latencies())},
+            "predictions_published": self.outputs.predicted,
             "queue_size": c.queue_size,
             "queue_max": ink.queue_max,
             "internal_errors": ink.errors,

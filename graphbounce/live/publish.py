@@ -52,6 +52,9 @@ class Outputs:
         self._lat_t: list[float] = []  # per pose publication: message time (s), latency (s), at a contact
         self._lat: list[float] = []
         self._lat_c: list[bool] = []
+        self._solved: list[float] = []  # latency of solved poses whose message was first published as a prediction (s)
+        self._last: tuple[np.ndarray, np.ndarray, float] | None = None  # last solved map -> odom, covariance (map), yaw variance
+        self.predicted = 0  # predictions published
 
     def advertise(self, tr: Transport) -> None:
         """Declare the three publishers on ``tr``."""
@@ -67,26 +70,58 @@ class Outputs:
         rate = self.cfg.pose_rate
         return rate > 0 and time.monotonic() - self.last_wall >= 1.0 / rate
 
-    def pose(self, sm: Any, t: float, t_out: float, raw: np.ndarray, t_recv: float, at_contact: bool) -> None:
+    @property
+    def can_predict(self) -> bool:
+        """Whether a solved pose has been published (:meth:`predict` needs its ``map -> odom``)."""
+        return self._last is not None
+
+    def reset_prediction(self) -> None:
+        """Forget the last solved ``map -> odom`` (a new smoother: a re-initialisation)."""
+        self._last = None
+
+    def predict(self, t: float, t_out: float, raw: np.ndarray, t_recv: float) -> None:
+        """Publish the odometry prediction, as AMCL between its updates: the last solved ``map -> odom``
+        composed with the odometry pose ``raw`` received at ``t`` (stamp ``t_out``), with the last solved
+        pose's covariance (not grown by the odometry since); latency from ``t_recv``. For a message
+        whose solve is pending (a keyframe): its solved pose follows with :meth:`pose`."""
+        assert self._last is not None
+        map_to_odom, cov, yv = self._last
+        t0 = time.perf_counter()
+        self._put(t, t_out, compose(map_to_odom, raw), map_to_odom, cov, yv, t0, t0, t_recv, False)
+        self.predicted += 1
+
+    def pose(self, sm: Any, t: float, t_out: float, raw: np.ndarray, t_recv: float, at_contact: bool,
+             counted: bool = True) -> None:
         """Publish the smoother's current pose and ``map -> odom`` (``raw``: the odometry pose as
-        received at ``t``) stamped ``t_out`` (publisher clock); latency from ``t_recv``."""
-        c = self.cfg
+        received at ``t``) stamped ``t_out`` (publisher clock); latency from ``t_recv`` (``counted``
+        False: the message's prediction was published first and carries its latency; this one's goes
+        to :meth:`solved_latencies`)."""
         t0 = time.perf_counter()
         pose, cov, yv = sm.current_pose_cov()
         t1 = time.perf_counter()
-        self.pubs["pose"].put(m.encode_pose_with_covariance(t_out, pose, cov, yv, c.map_frame))
         map_to_odom = compose(pose, inverse(raw))
+        self._last = (map_to_odom, cov, yv)
+        self._put(t, t_out, pose, map_to_odom, cov, yv, t0, t1, t_recv, at_contact, counted)
+
+    def _put(self, t: float, t_out: float, pose: np.ndarray, map_to_odom: np.ndarray, cov: np.ndarray, yv: float,
+             t0: float, t1: float, t_recv: float, at_contact: bool, counted: bool = True) -> None:
+        c = self.cfg
+        self.pubs["pose"].put(m.encode_pose_with_covariance(t_out, pose, cov, yv, c.map_frame))
         self.pubs["tf"].put(m.encode_transform(t_out + c.transform_tolerance, map_to_odom, c.map_frame, c.odom_frame))
         self.published[c.pose_topic] += 1
         self.published[c.tf_topic] += 1
         self.last_wall = time.monotonic()
         t2 = time.perf_counter()
-        self.prof.add("covariance", t1 - t0)
+        if t1 > t0:
+            self.prof.add("covariance", t1 - t0)
         self.prof.add("encode", t2 - t1)
-        self.prof.publication(t_recv, t0, t2)
-        self._lat.append(t2 - t_recv)
-        self._lat_t.append(t)
-        self._lat_c.append(at_contact)
+        if counted:
+            self.prof.publication(t_recv, t0, t2)
+            self._lat.append(t2 - t_recv)
+            self._lat_t.append(t)
+            self._lat_c.append(at_contact)
+        else:
+            self._solved.append(t2 - t_recv)
         if self.on_publish is not None:
             self.on_publish("pose", t, pose, {"cov": cov, "yaw_var": yv})
 
@@ -105,3 +140,7 @@ class Outputs:
         of the sample that triggered it, and whether it followed a contact."""
         n = len(self._lat)
         return np.asarray(self._lat_t[:n]), np.asarray(self._lat[:n]), np.asarray(self._lat_c[:n], dtype=bool)
+
+    def solved_latencies(self) -> np.ndarray:
+        """Receive-to-publish latency (s) of the solved poses published after their message's prediction."""
+        return np.asarray(self._solved)

@@ -114,6 +114,7 @@ class OnlineSmoother:
         # the marginal at the window edge; otherwise the between's covariance at insertion)
         self.kf_cov: list[np.ndarray] = []
         self.rescues: list[float] = []  # wall time (s) of each batch rescue
+        self._marginal_cache: tuple[tuple[int, int, int], np.ndarray] | None = None  # the last marginal asked for
         self.update_times: list[float] = []
         self._pre: Preintegrator | None = None
         self._buf_t: list[float] = []
@@ -425,10 +426,15 @@ class OnlineSmoother:
         return pose, body_to_map_cov(c3, float(pose[2])), float(c3[2, 2])
 
     def _marginal3(self, k: int) -> np.ndarray:
+        key = (k, len(self.update_times), len(self.rescues))  # a keyframe's marginal changes only with a solve
+        if self._marginal_cache is not None and self._marginal_cache[0] == key:
+            return self._marginal_cache[1].copy()
         try:
-            return self.solver.marginal(k)
+            s = self.solver.marginal(k)
         except (RuntimeError, IndexError):
             return self.kf_cov[k]
+        self._marginal_cache = (key, s)
+        return s.copy()
 
     def marginal_position_cov(self, k: int) -> np.ndarray:
         """(2, 2) marginal position covariance of keyframe ``k`` in ``map`` (m^2).
