@@ -192,15 +192,21 @@ def latency_run(base: list[RecordedMessage], esdf: Any, bridge: np.ndarray, seco
     live = LiveLocalizer(esdf, sink, LiveConfig(estimator=estimator, imu_block_s=IMU_BLOCK_S[0]))
     live.start()
     rss0 = _rss_mb()
+    cpu0, scpu0 = time.process_time(), _thread_cpu_s(live)
     info = replay(live, source, looped(base, seconds, bridge), rate)
     live.drain(600.0)
+    cpu1, scpu1 = time.process_time(), _thread_cpu_s(live)
     live.stop()
     s = live.summary()
     out: dict[str, Any] = {"seconds_of_data": seconds, "rate": rate, "estimator": estimator, "transport": transport,
                            "wall_s": info["wall_s"], "messages": info["messages"], "dropped": s["dropped_total"],
                            "rejected": s["rejected_total"], "keyframes": s["keyframes"], "contacts_used": s["contacts_used"],
                            "contacts_detected": s["contacts_detected"], "latency": s["latency"], "rss_mb": [rss0, _rss_mb()],
-                           "gc_pauses": s["profile"]["gc"] if "profile" in s else {}, "profile": s.get("profile", {})}
+                           "gc_pauses": s["profile"]["gc"] if "profile" in s else {}, "profile": s.get("profile", {}),
+                           "cpu_s": {"process": round(cpu1 - cpu0, 2), "solver_thread": round(scpu1 - scpu0, 2)},
+                           "cpu_us_per_message": {"process": round(1e6 * (cpu1 - cpu0) / max(info["messages"], 1), 1),
+                                                  "solver_thread": round(1e6 * (scpu1 - scpu0) / max(info["messages"], 1), 1)},
+                           "predictions_published": s["predictions_published"], "keyframes_predicted": s["keyframes_predicted"]}
     t, lat, at_c = live.latency_samples()
     blocks = []
     if t.size:
@@ -230,6 +236,17 @@ def _uptime() -> str:
         return subprocess.run(["uptime"], capture_output=True, text=True, timeout=5).stdout.strip()
     except (OSError, subprocess.SubprocessError):
         return "load average " + ", ".join(f"{x:.2f}" for x in os.getloadavg())
+
+
+def _thread_cpu_s(live: LiveLocalizer) -> float:
+    """CPU time (user + system, s) of the localizer's solver thread so far (Linux ``/proc``; nan elsewhere)."""
+    tid = live.solver_thread_id
+    try:
+        with open(f"/proc/self/task/{tid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError):
+        return float("nan")
 
 
 def _rss_mb() -> float:
@@ -365,6 +382,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"latency replay: {lr['seconds_of_data'] / 3600:.2f} h of data at {lr['rate']:g}x ({lr['transport']}, {lr['estimator']}): "
               f"{lr['messages']} messages in {lr['wall_s']:.0f} s, dropped {lr['dropped']}, contacts {lr['contacts_used']}/{lr['contacts_detected']}, "
               f"RSS {lr['rss_mb'][0]} -> {lr['rss_mb'][1]} MB")
+        print(f"  CPU: process {lr['cpu_s']['process']} s ({lr['cpu_us_per_message']['process']} us/message), solver thread "
+              f"{lr['cpu_s']['solver_thread']} s ({lr['cpu_us_per_message']['solver_thread']} us/message); "
+              f"predictions published {lr['predictions_published']}, keyframes predicted {lr['keyframes_predicted']}/{lr['keyframes']}")
         print("  garbage-collector pauses: " + "; ".join(f"{g} n={v['n']} p99 {v['p99_ms']} max {v['max_ms']} ms total {v['total_s']} s"
                                                      for g, v in lr["gc_pauses"].items()))
         print("  solver stages (wall time per call):")
@@ -372,7 +392,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"    {k:26s} n={v['n']:<8d} p50 {v['p50_ms']} ms  p99 {v['p99_ms']} ms  max {v['max_ms']} ms  total {v['total_s']} s")
         for k, v in lr["profile"].get("breakdown", {}).items():
             print(f"  latency components, {k} (mean ms): " + ", ".join(f"{a} {b}" for a, b in v.items()))
-        for k in ("outside_contacts", "at_contacts"):
+        for k in ("outside_contacts", "at_contacts", "keyframes_solved"):
             print(f"  {k:17s} p50 {la[k]['p50_ms']:.2f} ms  p99 {la[k]['p99_ms']:.2f} ms  max {la[k]['max_ms']:.1f} ms  (n={la[k]['n']})")
         for b in lr["blocks"]:
             o, c = b["outside_contacts"], b["at_contacts"]

@@ -44,7 +44,7 @@ from graphbounce.smoother.timing import PULSE_SEARCH_S, pulse_end_times
 
 _RING_S = 1.0  # IMU kept for the pulse ends (s; at least _RING_N samples)
 _RING_N = 64
-_KF_MARGIN = 0.8  # share of the travelled keyframe thresholds at which a keyframe is expected
+_KF_MARGIN = 0.95  # share of the travelled keyframe thresholds at which a keyframe is expected
 
 
 @dataclass
@@ -65,7 +65,7 @@ class Segment:
     ring_n: int = 0  # samples in ring
     init: tuple = (None, None)  # initial pose and covariance
     pre_odom: ImuBlock | None = None  # the last IMU block before the first odometry (it may reach past that stamp)
-    kf_ref: tuple[float, np.ndarray] | None = None  # stamp and used odometry pose of the last keyframe
+    kf_ref: list | None = None  # since the last keyframe: [its stamp, its used pose, path (m), |yaw| travelled (rad), last pose]
 
     def imu_span(self) -> float:
         """Stamp span of the IMU waiting for the detector (s)."""
@@ -189,7 +189,7 @@ class Estimation:
         sm.add_odometry(t, used, twist)
         self.prof.add("keyframe" if sm.num_keyframes > nk else "odometry", time.perf_counter() - t0)
         if sm.num_keyframes > nk or first:
-            seg.kf_ref = (t, used)
+            seg.kf_ref = [t, used, 0.0, 0.0, used]
             self.keyframes_predicted += predicted and sm.num_keyframes > nk
         seg.odom_t.append(t)
         seg.odom_pose.append(used)
@@ -206,18 +206,19 @@ class Estimation:
 
     def _keyframe_likely(self, seg: Segment, sm: OnlineSmoother, t: float, used: np.ndarray) -> bool:
         """Whether this odometry message will probably make a keyframe: the smoother's keyframe
-        criteria (``keyframe_dt``, ``keyframe_distance``, ``keyframe_yaw``) on the odometry since the
-        last keyframe, the travelled ones at ``_KF_MARGIN`` of their threshold (they integrate the path,
-        this measures the chord)."""
-        if seg.kf_ref is None:
+        criteria (``keyframe_dt``, ``keyframe_distance``, ``keyframe_yaw``) on the received odometry
+        since the last keyframe, the travelled ones at ``_KF_MARGIN`` of their threshold (the smoother
+        integrates its corrected odometry: a fused gyro's heading, impact windows)."""
+        ref = seg.kf_ref
+        if ref is None:
             return False
         c = sm.cfg
-        t_k, p_k = seg.kf_ref
-        if t - t_k >= c.keyframe_dt - 1e-9:
-            return True
-        dx, dy = float(used[0] - p_k[0]), float(used[1] - p_k[1])
-        dyaw = abs(math.remainder(float(used[2] - p_k[2]), math.tau))
-        return dx * dx + dy * dy >= (_KF_MARGIN * c.keyframe_distance) ** 2 or dyaw >= _KF_MARGIN * c.keyframe_yaw
+        prev = ref[4]
+        ref[2] += math.hypot(float(used[0] - prev[0]), float(used[1] - prev[1]))
+        ref[3] += abs(math.remainder(float(used[2] - prev[2]), math.tau))
+        ref[4] = used
+        return t - ref[0] >= c.keyframe_dt - 1e-9 or ref[2] >= _KF_MARGIN * c.keyframe_distance \
+            or ref[3] >= _KF_MARGIN * c.keyframe_yaw
 
     def idle(self) -> None:
         """The solver has nothing queued: the IMU waiting for the detector goes to it once it spans

@@ -151,6 +151,11 @@ class LiveLocalizer:
         return self._thread is not None and self._thread.is_alive()
 
     @property
+    def solver_thread_id(self) -> int | None:
+        """The solver thread's native id (None before :meth:`start`), e.g. to read its CPU time."""
+        return self._thread.native_id if self._thread is not None else None
+
+    @property
     def initialised(self) -> bool:
         """Whether an initial pose has been received."""
         return bool(self.estimation.segments)

@@ -2,7 +2,9 @@
 contacts, published like nav2's AMCL, and the receive-to-publish latency of every pose.
 
 ``geometry_msgs/PoseWithCovarianceStamped`` (map frame) goes out at every keyframe and at
-``pose_rate`` Hz (wall clock) between, ``map -> odom`` on ``/tf`` with each pose (stamp post-dated
+``pose_rate`` Hz (wall clock) between; a keyframe's odometry message first gets the odometry
+prediction (the last solved ``map -> odom`` composed with its odometry pose, as AMCL publishes between
+its updates: :meth:`Outputs.predict`), published before the solve, then the solved pose; ``map -> odom`` on ``/tf`` with each pose (stamp post-dated
 by ``transform_tolerance``), and each contact that entered the graph as a
 ``geometry_msgs/PoseStamped`` (robot centre, orientation = the wall's outward normal, map frame).
 """
