@@ -310,6 +310,8 @@ def test_live_in_memory_matches_offline_and_publishes_ros_messages(sim: dict) ->
     assert s["contacts_used"] == off.contacts_used == 3
     np.testing.assert_allclose([c.t for c in live.segments[0].sm.contacts], [c["t"] for c in off.extras["contacts"]], rtol=0, atol=1e-9)
     assert s["heading_source"]["used"] == off.extras["heading_source"] == "wheels" and s["heading_source"]["decided_by"].startswith("auto")
+    # the IMU shares the odometry's clock here: the first window's alignment applies nothing, as offline
+    assert s["imu_clock"]["applied"] is False and s["imu_clock"]["offset_s"] == 0.0 and s["imu_clock"]["turn_rad"] >= 0.15
     # every contact opens its impact window, as offline's do (the stop test on the detector's impulse)
     assert len(live.segments[0].sm.impact_windows) == len(off.extras["impact_windows"]) == 3
     # each contact's normal factor takes the detector's per-contact direction sigma, as offline's do
@@ -345,6 +347,37 @@ def test_live_in_memory_matches_offline_and_publishes_ros_messages(sim: dict) ->
     k = int(np.argmin(np.abs(sim["run"].odom.t - stamp)))
     p = compose(tmo, sim["run"].odom.pose[k])
     assert abs(p[0] - pw.pose.pose.position.x) < 1e-9 and abs(p[1] - pw.pose.pose.position.y) < 1e-9
+
+
+def test_imu_clock_offset_is_aligned_from_the_first_window_as_offline(sim: dict) -> None:
+    """An IMU whose stamps run 30 ms late: offline ``localize`` aligns the whole run
+    (``contacts.align_imu_clock``); live aligns from its first window (held until the odometry has
+    turned ``clock_turn``): the same contact stamps and trajectory as offline within the bound of the
+    clean run's test; without the alignment the contacts are 30 ms late and the trajectory is not."""
+    from graphbounce.smoother.localize import localize_run
+
+    late = 0.03
+    run = sim["run"]
+    off = localize_run(dataclasses.replace(run, imu=dataclasses.replace(run.imu, t=run.imu.t + late)), sim["esdf"], "isam2")
+    msgs = [RecordedMessage(x.t, x.topic, x.msgtype, _retime(x.payload, late)) if x.topic == "/imu" else x for x in sim["msgs"]]
+    off_c = np.array([c["t"] for c in off.extras["contacts"]])
+    res = {}
+    for name, kw in (("aligned", {}), ("not aligned", {"clock_window_max": 0.0})):
+        live = _local(InMemoryBus(), sim["esdf"], **kw)
+        _feed(live, msgs, chunk=160)
+        t, pose = live.trajectory()
+        np.testing.assert_array_equal(t, off.t)
+        rms = float(np.sqrt(np.mean(np.sum((pose[:, :2] - off.pose[:, :2]) ** 2, axis=1))))
+        res[name] = (live.summary(), np.array([c.t for c in live.segments[0].sm.contacts]), rms)
+    s, c, rms = res["aligned"]
+    clk = s["imu_clock"]
+    # the first 13 s hold 0.15 rad of turning: 30.2 ms found (offline, from the whole run: 29.6 ms)
+    assert clk["applied"] and abs(clk["offset_s"] - late) < 2e-3 and clk["turn_rad"] >= 0.15 and clk["window_s"] < 20.0
+    assert s["contacts_used"] == off.contacts_used == 3 and np.abs(c - off_c).max() < 1e-3
+    assert rms < 6e-3, rms  # measured 1.2 mm
+    s0, c0, rms0 = res["not aligned"]
+    assert s0["imu_clock"] is None and np.all(np.abs(c0 - off_c - late) < 1e-3)  # every contact 30 ms late
+    assert rms0 > 6e-3 and rms0 > 3 * rms, (rms0, rms)  # measured 6.2 mm
 
 
 def test_waits_for_initial_pose_then_reinitialises(sim: dict) -> None:
@@ -424,7 +457,10 @@ def test_paced_replay_keeps_up_and_the_summary_adds_up(sim: dict) -> None:
     # every pose publication carries a message's latency, except a keyframe's solved pose after its prediction
     assert lat["all"]["n"] + lat["keyframes_solved"]["n"] == s["published"]["/graphbounce/pose"]
     assert lat["all"]["n"] == lat["outside_contacts"]["n"] + lat["at_contacts"]["n"]
-    assert s["keyframes_predicted"] == lat["keyframes_solved"]["n"] > 0.5 * s["keyframes"]
+    # the keyframes after the held first window (replayed without publishing) go out predicted first
+    sm = live.segments[0].sm
+    after = int(np.sum(np.asarray(sm.kf_t) > msgs[0].t + s["imu_clock"]["window_s"]))
+    assert s["keyframes_predicted"] == lat["keyframes_solved"]["n"] >= 0.8 * after > 5, (s["keyframes_predicted"], after)
     assert s["predictions_published"] >= s["keyframes_predicted"]
     assert s["published"].get("/graphbounce/contacts", 0) == len(got["/graphbounce/contacts"]) == s["contacts_used"] >= 1
     assert s["keyframes"] > 20 and s["restarts"] == {"/odom": 0, "/imu": 0} and s["gaps"]["/odom"]["count"] == 0
@@ -776,7 +812,7 @@ def test_heading_source_decided_online_or_taken_from_the_profile(sim: dict) -> N
     msgs = _still_robot(sim, 11.0, gyro_bias=0.01)
     pose0 = np.array([1.0, 1.0, 0.0])
     # auto: nothing is estimated during the decision window, then "wheels" (still wheels, moving gyro)
-    live = LiveLocalizer(sim["esdf"], InMemoryTransport(InMemoryBus()), LiveConfig(heading_window=5.0), initial_pose=pose0)
+    live = LiveLocalizer(sim["esdf"], InMemoryTransport(InMemoryBus()), LiveConfig(heading_window=5.0, clock_window_max=0.0), initial_pose=pose0)
     live.outputs.pubs = _local(InMemoryBus(), sim["esdf"]).outputs.pubs
     live.estimation.start_segment(pose0, None, None, "argument")
     _feed(live, [x for x in msgs if x.t < 104.0])
@@ -796,7 +832,7 @@ def test_heading_source_decided_online_or_taken_from_the_profile(sim: dict) -> N
     t, _ = live.trajectory()
     assert len(t) == sum(x.topic == "/odom" for x in msgs)  # the held samples were replayed
     # a wheel heading from the profile: the gyro noise is measured from the first gyro_noise_window s
-    live = LiveLocalizer(sim["esdf"], InMemoryTransport(InMemoryBus()), LiveConfig(gyro_noise_window=1.5),
+    live = LiveLocalizer(sim["esdf"], InMemoryTransport(InMemoryBus()), LiveConfig(gyro_noise_window=1.5, clock_window_max=0.0),
                          SmootherConfig(heading_source="wheels"), initial_pose=pose0)
     live.outputs.pubs = _local(InMemoryBus(), sim["esdf"]).outputs.pubs
     live.estimation.start_segment(pose0, None, None, "argument")
@@ -808,13 +844,13 @@ def test_heading_source_decided_online_or_taken_from_the_profile(sim: dict) -> N
     assert live.segments[0].sm.cfg.odometry_noise.yaw_per_sqrt_s == g["used"]
     assert len(live.trajectory()[0]) == sum(x.topic == "/odom" for x in msgs)
     # noise_measure and the standstill bias off: the profile's gyro_noise, at once
-    live = LiveLocalizer(sim["esdf"], InMemoryTransport(InMemoryBus()), LiveConfig(),
+    live = LiveLocalizer(sim["esdf"], InMemoryTransport(InMemoryBus()), LiveConfig(clock_window_max=0.0),
                          SmootherConfig(heading_source="wheels", noise_measure=False, gyro_noise=4e-4, gyro_bias_standstill=False))
     live.estimation.start_segment(pose0, None, None, "argument")
     assert live.segments[0].sm is not None and live.segments[0].sm.cfg.odometry_noise.yaw_per_sqrt_s == 4e-4
     assert live.summary()["gyro_noise"]["used"] == 4e-4 and live.summary()["gyro_noise"]["source"].startswith("profile")
     # noise_measure off, standstill bias on (localize_run measures it regardless): the window is held for the bias alone
-    live = LiveLocalizer(sim["esdf"], InMemoryTransport(InMemoryBus()), LiveConfig(gyro_noise_window=1.5),
+    live = LiveLocalizer(sim["esdf"], InMemoryTransport(InMemoryBus()), LiveConfig(gyro_noise_window=1.5, clock_window_max=0.0),
                          SmootherConfig(heading_source="wheels", noise_measure=False, gyro_noise=4e-4), initial_pose=pose0)
     live.outputs.pubs = _local(InMemoryBus(), sim["esdf"]).outputs.pubs
     live.estimation.start_segment(pose0, None, None, "argument")
@@ -826,7 +862,7 @@ def test_heading_source_decided_online_or_taken_from_the_profile(sim: dict) -> N
     assert b is not None and b["method"] == "standstill" and abs(b["bias"] - 0.01) < 5e-4 and abs(sm.cfg.gyro_bias - 0.01) < 1e-3
     assert "gyro_bias_standstill" not in live.summary()
     # from the profile: used at once, said so
-    live = LiveLocalizer(sim["esdf"], InMemoryTransport(InMemoryBus()), LiveConfig(), SmootherConfig(heading_source="gyro"))
+    live = LiveLocalizer(sim["esdf"], InMemoryTransport(InMemoryBus()), LiveConfig(clock_window_max=0.0), SmootherConfig(heading_source="gyro"))
     live.estimation.start_segment(pose0, None, None, "argument")
     assert live.segments[0].sm is not None and not live.segments[0].sm.fuse_gyro
     assert live.summary()["heading_source"] == {"used": "gyro", "decided_by": "profile (smoother.heading_source)"}
@@ -839,7 +875,7 @@ def test_held_window_replayed_in_slices_gives_the_same_estimate(sim: dict) -> No
     res = {}
     for slice_s in (0.0, 1e9):
         bus = InMemoryBus()
-        live = _local(bus, sim["esdf"], heading_window=3.0, replay_slice_s=slice_s)
+        live = _local(bus, sim["esdf"], heading_window=3.0, replay_slice_s=slice_s, clock_window_max=0.0)
         rs = [Received(mm.topic, mm.payload, len(mm.payload), mm.msgtype, None, None, time.perf_counter(), mm.topic) for mm in msgs]
         half = next(i for i, mm in enumerate(msgs) if mm.t > msgs[0].t + 5.0)
         live.handle(rs[:half])

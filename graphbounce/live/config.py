@@ -49,6 +49,12 @@ class LiveConfig:
         gyro_noise_window: with a wheel heading from the profile and ``SmootherConfig.noise_measure``,
             the gyro's white noise density is measured from the first this-many seconds of IMU
             (odometry stamps; held and replayed as above); with ``auto``, from the heading window.
+        clock_turn / clock_window_max: the IMU's clock is aligned to the odometry's as offline
+            ``localize`` aligns the whole run (:func:`graphbounce.contacts.align_imu_clock`: the gyro's
+            yaw rate against the odometry's, applied when significant), from the first window of data:
+            the samples are held (as for the heading decision, at least its window) until the odometry
+            has turned ``clock_turn`` rad in all (turns carry the offset's information) or for
+            ``clock_window_max`` s of odometry stamps; ``clock_window_max`` 0: no alignment (s, rad).
         replay_slice_s: the held window is replayed in slices of about this much solver time (s),
             between which the solver thread takes what arrived from the subscriber queue (so a short
             queue does not overflow during the replay; what arrives is processed after it, in order).
@@ -84,6 +90,8 @@ class LiveConfig:
     heading_window: float = 10.0
     gyro_noise_window: float = 2.0
     replay_slice_s: float = 0.005
+    clock_turn: float = 0.15
+    clock_window_max: float = 20.0
     gc_freeze: bool = True
     gc_freeze_every: float = 30.0
 
@@ -91,7 +99,7 @@ class LiveConfig:
         if self.estimator not in ESTIMATORS:
             raise ConfigError(f"LiveConfig.estimator: expected one of {ESTIMATORS}, got {self.estimator!r}")
         for name in ("pose_rate", "transform_tolerance", "min_gap", "prestart_buffer", "sync_wait", "imu_block_s", "imu_block_idle_s", "heading_window",
-                     "gyro_noise_window", "gc_freeze_every", "replay_slice_s"):
+                     "gyro_noise_window", "gc_freeze_every", "replay_slice_s", "clock_turn", "clock_window_max"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise ConfigError(f"LiveConfig.{name}: expected a finite number >= 0, got {v}")

@@ -28,13 +28,14 @@ from typing import Any, Callable
 
 import numpy as np
 
+from graphbounce.contacts import align_imu_clock
 from graphbounce.core.esdf import ESDF
 from graphbounce.detection import ContactDetector, DetectionConfig
 from graphbounce.live.config import LiveConfig
 from graphbounce.live.ingest import ImuBlock
 from graphbounce.live.profile import LatencyProfile
 from graphbounce.live.publish import Outputs
-from graphbounce.run import ImuSeries, OdomSeries
+from graphbounce.run import ImuSeries, OdomSeries, Run
 from graphbounce.smoother.config import SmootherConfig
 from graphbounce.core.heading import decide_heading
 from graphbounce.smoother.localize import heading_config, measured_gyro_noise
@@ -84,12 +85,15 @@ class Estimation:
         offset: internal timeline minus publisher clock (s) of a topic (for output stamps).
         status: one-line status messages.
         prof: where the stage timings go (``gyro``, ``detector``, ``odometry``, ``keyframe``, ``contact``, ``heading``).
+        shift_clock: moves a topic's internal timeline by a number of seconds from now on (the intake's;
+            the IMU clock alignment calls it).
     """
 
     def __init__(self, esdf: ESDF, cfg: LiveConfig, smoother_cfg: SmootherConfig, detection_cfg: DetectionConfig,
                  out: Outputs, offset: Callable[[str | None], float], status: Callable[[str], None],
-                 prof: LatencyProfile | None = None) -> None:
+                 prof: LatencyProfile | None = None, shift_clock: Callable[[str, float], None] | None = None) -> None:
         self.prof = prof or LatencyProfile()
+        self.shift_clock = shift_clock or (lambda topic, dt: None)
         self.esdf, self.cfg, self.smoother_cfg, self.detection_cfg = esdf, cfg, smoother_cfg, detection_cfg
         self.out, self.offset, self.status = out, offset, status
         self.heading: dict[str, Any] | None = None
@@ -103,11 +107,16 @@ class Estimation:
         self.gyro_noise_info: dict[str, Any] | None = None
         # a wheel heading holds the first window to measure the gyro's noise and, where the robot stands still, its bias
         wheels_measure = self._measure_gyro or (smoother_cfg.gyro_bias_standstill and bool(cfg.imu_topic))
-        self._calibrated = not (self.heading is None or (self.heading["used"] == "wheels" and wheels_measure))
+        # the IMU clock is aligned to the odometry's from the held first window (as offline aligns the run)
+        self._clock = bool(cfg.imu_topic) and cfg.clock_window_max > 0
+        self.imu_clock: dict[str, Any] | None = None  # what the alignment found (summary)
+        self._calibrated = not (self.heading is None or self._clock or (self.heading["used"] == "wheels" and wheels_measure))
         if self._calibrated and self.heading is not None and self.heading["used"] == "wheels":
             self.gyro_noise_info = {"used": smoother_cfg.gyro_noise, "source": "profile (smoother.gyro_noise; nothing measured)"}
         self._hold: list[tuple[str, float, Any, float]] = []  # samples held until the heading is decided
         self._hold_t0: float | None = None  # first held odometry stamp
+        self._hold_turn = 0.0  # |yaw| the held odometry turned (rad)
+        self._hold_yaw: float | None = None  # the last held odometry yaw (rad)
         self._recent: deque[tuple[str, float, Any, float]] = deque()  # the last prestart_buffer s
         self.segments: list[Segment] = []
         self.reinitialisations = 0
@@ -156,7 +165,13 @@ class Estimation:
             if kind == "odom":
                 if self._hold_t0 is None:
                     self._hold_t0 = t
-                if t - self._hold_t0 >= self._window_s():
+                yaw = float(payload[0][2])
+                if self._hold_yaw is not None:
+                    self._hold_turn += abs(math.remainder(yaw - self._hold_yaw, math.tau))
+                self._hold_yaw = yaw
+                held = t - self._hold_t0
+                if held >= self._window_s() and (not self._clock or self._hold_turn >= self.cfg.clock_turn
+                                                 or held >= self.cfg.clock_window_max):
                     self._calibrate()
             return
         if kind == "odom":
@@ -314,6 +329,9 @@ class Estimation:
         from the held samples, start the smoother and replay them."""
         t_start = time.perf_counter()
         hold, self._hold, self._hold_t0 = self._hold, [], None
+        turn, self._hold_turn, self._hold_yaw = self._hold_turn, 0.0, None
+        if self._clock and any(x[0] == "imu" for x in hold):
+            hold = self._align_clock(hold, turn)
         od = [x for x in hold if x[0] == "odom"]
         im = ImuBlock.join([x[2] for x in hold if x[0] == "imu"]) if any(x[0] == "imu" for x in hold) else None
         span = float(od[-1][1] - od[0][1]) if od else 0.0
@@ -360,6 +378,41 @@ class Estimation:
         self.prof.add("calibration", time.perf_counter() - t_start)
         self.work(self.cfg.replay_slice_s)
 
+    def _align_clock(self, hold: list[tuple[str, float, Any, float]], turn: float) -> list[tuple[str, float, Any, float]]:
+        """The IMU clock offset against the odometry from the held samples (the offline owner,
+        :func:`~graphbounce.contacts.align_imu_clock`, on them as a run); when it applies one, the held
+        IMU stamps, the kept recent ones and the intake's IMU timeline from now on are moved onto the
+        odometry's clock, and the held samples re-merged in the aligned stamp order."""
+        od = [x for x in hold if x[0] == "odom"]
+        im = ImuBlock.join([x[2] for x in hold if x[0] == "imu"])
+        span = float(od[-1][1] - od[0][1]) if od else 0.0
+        gyro = np.zeros((len(im), 3))
+        gyro[:, 2] = im.wz
+        run = Run(OdomSeries(np.array([x[1] for x in od]), np.array([x[2][0] for x in od]).reshape(-1, 3),
+                             np.array([x[2][1] for x in od]).reshape(-1, 3)), ImuSeries(im.t, im.acc, gyro))
+        delta = float(align_imu_clock(run)[1])
+        self.imu_clock = {"offset_s": delta, "applied": delta != 0.0, "window_s": round(span, 3), "turn_rad": round(turn, 3),
+                          "how": "graphbounce.contacts.align_imu_clock on the held first window (as offline on the whole run)"}
+        self.status(f"IMU clock offset: {delta * 1e3:.1f} ms " + ("(applied: IMU stamps moved onto the odometry's clock)" if delta
+                    else "(none significant)") + f", from the first {span:.1f} s (odometry turned {turn:.2f} rad)")
+        if delta == 0.0:
+            return hold
+        self.shift_clock(self.cfg.imu_topic, -delta)
+        self._recent = deque((k, t - delta, ImuBlock(b.t - delta, b.acc, b.wz, b.recv), r) if k == "imu" else (k, t, b, r)
+                             for k, t, b, r in self._recent)
+        im = ImuBlock(im.t - delta, im.acc, im.wz, im.recv)
+        out: list[tuple[str, float, Any, float]] = []
+        i = 0
+        for x in od:  # the merge's order: IMU samples at or before an odometry stamp go first
+            j = int(np.searchsorted(im.t, x[1], side="right"))
+            if j > i:
+                out.append(("imu", float(im.t[j - 1]), im.select(slice(i, j)), 0.0))
+                i = j
+            out.append(x)
+        if i < len(im):
+            out.append(("imu", float(im.t[-1]), im.select(slice(i, None)), 0.0))
+        return out
+
     @property
     def backlog(self) -> int:
         """Held samples still to replay, and those that arrived meanwhile (0: none)."""
@@ -403,7 +456,7 @@ class Estimation:
             self.status(f"re-initialising from {source}: x {pose[0]:.3f} y {pose[1]:.3f} yaw {pose[2]:.3f}")
         if not self._calibrated:  # measuring: the new segment's samples restart the window
             sm = None
-            self._hold, self._hold_t0 = [], None
+            self._hold, self._hold_t0, self._hold_turn, self._hold_yaw = [], None, 0.0, None
             if self.heading is None:
                 self.status(f"deciding the heading source (wheels or gyro) from the first {self.cfg.heading_window:g} s of data "
                             "(set smoother.heading_source in the profile to skip)")

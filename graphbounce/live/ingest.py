@@ -134,6 +134,10 @@ class _ImuFifo:
         self._blocks.clear()
         self._i = 0
 
+    def shift(self, dt: float) -> None:
+        """Move every waiting sample's stamp by ``dt`` (s)."""
+        self._blocks = deque(ImuBlock(b.t + dt, b.acc, b.wz, b.recv) for b in self._blocks)
+
 
 OdomSink = Callable[[float, np.ndarray, np.ndarray, np.ndarray, float], None]
 ImuSink = Callable[[ImuBlock], None]
@@ -231,6 +235,16 @@ class Intake:
         """Samples dropped at the full queue, per topic."""
         with self._lock:
             return dict(self.dropped)
+
+    def shift_clock(self, topic: str, dt: float) -> None:
+        """Move ``topic``'s internal timeline by ``dt`` (s) from now on, the samples waiting in the merge
+        included (the IMU moved onto the odometry's clock: the merge then orders by the aligned stamps)."""
+        st = self.streams[topic]
+        st.offset += dt
+        if st.last_t is not None:
+            st.last_t += dt
+        if topic == self.cfg.imu_topic:
+            self._imuq.shift(dt)
 
     def offset(self, topic: str | None) -> float:
         """Internal timeline minus the publisher's clock for ``topic`` (s; 0 for an unknown one)."""

@@ -78,7 +78,7 @@ class LiveLocalizer:
         say = self._say  # reads self.status at each call (it may be replaced after construction)
         self.intake = Intake(self.cfg, self._on_odom, self._on_imu, self._on_initial_pose, say, self.profile)
         self.estimation = Estimation(esdf, self.cfg, smoother_cfg, detection_config or DetectionConfig(), self.outputs,
-                                     self.intake.offset, say, self.profile)
+                                     self.intake.offset, say, self.profile, self.intake.shift_clock)
         self._busy = False
         self._frozen_at = -float("inf")
         self._stop = threading.Event()
@@ -309,6 +309,7 @@ class LiveLocalizer:
             "notes": dict(ink.notes),
             "heading_source": est.heading,
             "gyro_noise": est.gyro_noise_info,
+            "imu_clock": est.imu_clock,
             **est.counts(),
             "restarts": {k: v.restarts for k, v in ink.streams.items()},
             "gaps": {k: {"count": v.gaps, "seconds": round(v.gap_s, 3)} for k, v in ink.streams.items()},
