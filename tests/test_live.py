@@ -349,17 +349,24 @@ def test_live_in_memory_matches_offline_and_publishes_ros_messages(sim: dict) ->
     assert abs(p[0] - pw.pose.pose.position.x) < 1e-9 and abs(p[1] - pw.pose.pose.position.y) < 1e-9
 
 
-def test_imu_clock_offset_is_aligned_from_the_first_window_as_offline(sim: dict) -> None:
-    """An IMU whose stamps run 30 ms late: offline ``localize`` aligns the whole run
-    (``contacts.align_imu_clock``); live aligns from its first window (held until the odometry has
-    turned ``clock_turn``): the same contact stamps and trajectory as offline within the bound of the
-    clean run's test; without the alignment the contacts are 30 ms late and the trajectory is not."""
+@pytest.fixture(scope="module")
+def late_imu(sim: dict) -> dict:
+    """The test run with its IMU stamps 30 ms late: messages and the offline iSAM2 estimate."""
     from graphbounce.smoother.localize import localize_run
 
     late = 0.03
     run = sim["run"]
     off = localize_run(dataclasses.replace(run, imu=dataclasses.replace(run.imu, t=run.imu.t + late)), sim["esdf"], "isam2")
     msgs = [RecordedMessage(x.t, x.topic, x.msgtype, _retime(x.payload, late)) if x.topic == "/imu" else x for x in sim["msgs"]]
+    return {"late": late, "offline": off, "msgs": msgs}
+
+
+def test_imu_clock_offset_is_aligned_from_the_first_window_as_offline(sim: dict, late_imu: dict) -> None:
+    """An IMU whose stamps run 30 ms late: offline ``localize`` aligns the whole run
+    (``contacts.align_imu_clock``); live aligns from its first window (held until the odometry has
+    turned ``clock_turn``): the same contact stamps and trajectory as offline within the bound of the
+    clean run's test; without the alignment the contacts are 30 ms late and the trajectory is not."""
+    late, off, msgs = late_imu["late"], late_imu["offline"], late_imu["msgs"]
     off_c = np.array([c["t"] for c in off.extras["contacts"]])
     res = {}
     for name, kw in (("aligned", {}), ("not aligned", {"clock_window_max": 0.0})):
@@ -378,6 +385,30 @@ def test_imu_clock_offset_is_aligned_from_the_first_window_as_offline(sim: dict)
     s0, c0, rms0 = res["not aligned"]
     assert s0["imu_clock"] is None and np.all(np.abs(c0 - off_c - late) < 1e-3)  # every contact 30 ms late
     assert rms0 > 6e-3 and rms0 > 3 * rms, (rms0, rms)  # measured 6.2 mm
+
+
+@pytest.mark.parametrize("stop_s", [5.0, 16.0])
+def test_player_killed_and_restarted_mid_run(sim: dict, late_imu: dict, stop_s: float) -> None:
+    """``play`` killed after ``stop_s`` s of data (inside the held first window, or after it) and
+    started again from the beginning: both clocks restart (recognised once each, with one shared jump,
+    so the IMU's 30 ms against the odometry survives), the replayed /initialpose, stamped at the old
+    clock's start, re-initialises from its arrival (not by replaying the old clock's last second into
+    it), and the new segment is the offline estimate of the whole run within the clean run's bound."""
+    msgs, off = late_imu["msgs"], late_imu["offline"]
+    first = [x for x in msgs if x.t < msgs[0].t + stop_s]
+    live = _local(InMemoryBus(), sim["esdf"])
+    _feed(live, first + msgs, chunk=160)
+    s = live.summary()
+    assert s["restarts"] == {"/odom": 1, "/imu": 1} and s["reinitialisations"] == 1 and s["stale_initial_poses"] == 1
+    assert s["internal_errors"] == 0 and s["dropped_total"] == 0
+    assert s["imu_clock"]["applied"] and abs(s["imu_clock"]["offset_s"] - late_imu["late"]) < 2e-3
+    t, pose = live.trajectory()
+    n = len(off.t)
+    jump = t[-n:] - off.t
+    assert np.ptp(jump) < 1e-6 and jump[0] >= stop_s - 0.1  # the new clock continues the old timeline
+    rms = float(np.sqrt(np.mean(np.sum((pose[-n:, :2] - off.pose[:, :2]) ** 2, axis=1))))
+    assert rms < 6e-3, rms
+    assert live.segments[-1].contacts == off.contacts_used == 3
 
 
 def test_waits_for_initial_pose_then_reinitialises(sim: dict) -> None:

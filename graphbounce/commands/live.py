@@ -62,7 +62,9 @@ def add_parsers(sub: Any) -> None:
     p.add_argument("run", metavar="RUN", help="ROS 2 bag directory, .mcap or ROS 1 .bag")
     p.add_argument("--rate", type=positive_float, default=1.0, metavar="X", help="speed factor (default 1 = real time)")
     p.add_argument("--loop", action="store_true", help="start again at the end, until SIGINT")
-    p.add_argument("--topics", nargs="+", default=["/initialpose", "/odom", "/imu"], metavar="TOPIC", help="topics to publish")
+    p.add_argument("--topics", nargs="+", default=None, metavar="TOPIC",
+                   help="topics to publish (default: every topic of the bag whose type live reads: nav_msgs/Odometry, "
+                   "sensor_msgs/Imu, geometry_msgs/PoseWithCovarianceStamped, whatever their names)")
     p.add_argument("--wait", type=non_negative_float, default=1.0, metavar="S", help="seconds to wait after connecting before the first message (discovery)")
     _add_zenoh(p)
     p.add_argument("--json", action="store_true", help="print one summary object on exit")

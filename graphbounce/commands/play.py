@@ -1,6 +1,7 @@
 """``graphbounce play RUN``: publish a recorded run over Zenoh with its original timing (``ros2 bag play``).
 
-The original CDR payloads of ``--topics`` (default ``/initialpose /odom /imu``) go out in bag order,
+The original CDR payloads of ``--topics`` (default: every topic of a type ``live`` reads, Odometry, Imu
+and PoseWithCovarianceStamped, whatever its name) go out in bag order,
 spaced by record time divided by ``--rate``, with ``--loop`` until SIGINT/SIGTERM; keys in the
 rmw_zenoh layout (with the rmw_zenoh attachment and liveliness tokens) or the bridge's plain
 topic keys. Same connection defaults as ``live``.
@@ -13,6 +14,7 @@ import os
 import signal
 import sys
 import threading
+from collections import Counter
 from typing import Any
 
 
@@ -36,10 +38,12 @@ def run(args: argparse.Namespace) -> int:
     """Run ``graphbounce play``; see the module docstring."""
     from graphbounce.commands.live import _endpoints
     from graphbounce.io.atomic import dumps
-    from graphbounce.live.player import load_messages, play
+    from graphbounce.live.player import INPUT_TYPES, load_messages, play
     from graphbounce.live.transport import ZenohTransport
 
-    msgs = load_messages(args.run, topics=args.topics)
+    msgs = load_messages(args.run, topics=args.topics, types=None if args.topics else INPUT_TYPES)
+    counts = Counter((mm.topic, mm.msgtype) for mm in msgs)
+    print("graphbounce play: " + ", ".join(f"{t} ({ty}, {n})" for (t, ty), n in sorted(counts.items())), file=sys.stderr, flush=True)
     connect, listen = _endpoints(args.connect), _endpoints(args.listen)
     domain = args.domain if args.domain is not None else int(os.environ.get("ROS_DOMAIN_ID", "0") or 0)
     transport = ZenohTransport(connect=connect, listen=listen, keys=args.keys, domain=domain, scout=args.scout,

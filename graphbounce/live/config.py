@@ -58,6 +58,8 @@ class LiveConfig:
         replay_slice_s: the held window is replayed in slices of about this much solver time (s),
             between which the solver thread takes what arrived from the subscriber queue (so a short
             queue does not overflow during the replay; what arrives is processed after it, in order).
+        silence_warn: an input topic that has delivered nothing this long after the start is reported
+            once (s, wall clock; 0: never).
         gc_freeze: keep the garbage collector's full collections short: everything alive when the
             solver starts (modules, map, typestore) is frozen out of collection (``gc.freeze``), and
             again, after a young collection, every ``gc_freeze_every`` s (wall clock) when the solver
@@ -92,6 +94,7 @@ class LiveConfig:
     replay_slice_s: float = 0.005
     clock_turn: float = 0.15
     clock_window_max: float = 20.0
+    silence_warn: float = 5.0
     gc_freeze: bool = True
     gc_freeze_every: float = 30.0
 
@@ -99,7 +102,7 @@ class LiveConfig:
         if self.estimator not in ESTIMATORS:
             raise ConfigError(f"LiveConfig.estimator: expected one of {ESTIMATORS}, got {self.estimator!r}")
         for name in ("pose_rate", "transform_tolerance", "min_gap", "prestart_buffer", "sync_wait", "imu_block_s", "imu_block_idle_s", "heading_window",
-                     "gyro_noise_window", "gc_freeze_every", "replay_slice_s", "clock_turn", "clock_window_max"):
+                     "gyro_noise_window", "gc_freeze_every", "replay_slice_s", "clock_turn", "clock_window_max", "silence_warn"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise ConfigError(f"LiveConfig.{name}: expected a finite number >= 0, got {v}")

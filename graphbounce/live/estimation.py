@@ -127,11 +127,14 @@ class Estimation:
         self._backlog_recv: float | None = None  # arrival of the sample that ended the window
         self._window = float(detection_cfg.window)
         self.keyframes_predicted = 0  # keyframes whose pose went out first from the odometry prediction
+        self._odom_t_last = -math.inf  # the latest odometry stamp from the merge (internal s)
+        self.stale_initial_poses = 0  # initial poses stamped far behind the odometry, applied from their arrival
 
     # --- from the merge ----------------------------------------------------------------------------
     def on_odom(self, t: float, used: np.ndarray, twist: np.ndarray, raw: np.ndarray, t_recv: float) -> None:
         """One odometry message in stamp order (see :class:`~graphbounce.live.ingest.Intake`)."""
         payload = (used, twist, raw)
+        self._odom_t_last = t
         self._keep_recent(("odom", t, payload, t_recv), t)
         if not self.segments:
             self.last_odom = (t, used, raw)
@@ -449,8 +452,17 @@ class Estimation:
     # --- initial poses ----------------------------------------------------------------------------------
     def start_segment(self, pose: np.ndarray, cov: np.ndarray | None, t_ip: float | None, source: str) -> None:
         """Start estimating from ``pose`` (map) with covariance ``cov`` (or the smoother's default) at
-        internal stamp ``t_ip`` (None: from now), replaying the kept samples since ``t_ip``."""
+        internal stamp ``t_ip`` (None: from now), replaying the kept samples since ``t_ip``. A stamp
+        older than anything kept (``prestart_buffer``) and more than ``restart_jump`` s behind the
+        latest odometry is taken as "from now": a restarted publisher (a player started again, a
+        driver rebooted) whose odometry is about to be recognised as restarted; replaying the old
+        clock's last samples into the new pose would move it by the old motion."""
         self.work(math.inf)  # the previous segment's held samples first
+        if t_ip is not None and t_ip < self._odom_t_last - max(self.cfg.prestart_buffer, self.cfg.restart_jump):
+            self.status(f"initial pose stamped {self._odom_t_last - t_ip:.1f} s before the latest odometry "
+                        "(a restarted publisher's clock?): applied from now")
+            t_ip = None
+            self.stale_initial_poses += 1
         if self.segments:
             self.reinitialisations += 1
             self.status(f"re-initialising from {source}: x {pose[0]:.3f} y {pose[1]:.3f} yaw {pose[2]:.3f}")
@@ -526,4 +538,5 @@ class Estimation:
                 "contacts_detected": int(sum(sm.contacts_detected for sm in sms)),
                 "contacts_used": int(sum(s.contacts for s in self.segments)),
                 "keyframes_predicted": self.keyframes_predicted,
+                "stale_initial_poses": self.stale_initial_poses,
                 "reinitialisations": self.reinitialisations}

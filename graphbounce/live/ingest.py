@@ -38,6 +38,11 @@ from graphbounce.live.transport import Received
 from graphbounce.live.typehash import rihs01
 
 TAKE_MAX = 1024  # samples the solver thread takes from the queue at a time
+#: a stream whose clock restarts within this many seconds (wall clock) of another's takes the same
+#: timeline jump (one publisher restarting all its topics), when that keeps its samples in order
+RESTART_SHARE_S = 5.0
+#: ... as long as that maps its new clock's first sample at most this far before its own last stamp (s)
+RESTART_OVERLAP_S = 0.1
 
 
 @dataclass
@@ -188,6 +193,7 @@ class Intake:
         self._imuq = _ImuFifo()
         self._arrival: dict[str, float] = {}
         self._anchor = np.zeros(3)  # odometry re-anchoring after a publisher restart (odom frame)
+        self._shared_jump: tuple[float, float] | None = None  # the last restart's timeline jump (s) and when (monotonic s)
         self._reanchor_at: float | None = None
         self._last_used: tuple[float, np.ndarray] | None = None  # last odometry released: (t, pose used)
         self._last_twist = np.zeros(3)
@@ -384,6 +390,7 @@ class Intake:
                 self.reject(topic, f"frame '{s.frame_id}' (expected '{c.map_frame}')")
                 return
             self.accepted[topic] += 1
+            self.release(True)  # what arrived before the pose goes on first (not into a segment that starts "from now")
             self.on_initial_pose(s.pose, s.cov, s.t + self.streams[c.odom_topic].offset if s.t > 0 else None)
             return
         self._admit_push(topic, s, r)
@@ -435,15 +442,28 @@ class Intake:
             return []
         first = st.pending[0][0]
         old_raw = st.last_t - st.offset
-        st.offset = st.last_t + (st.period() or 0.0) - first
+        new = st.last_t + (st.period() or 0.0) - first  # the new clock continues this stream's timeline
+        now = time.monotonic()
+        shared = self._shared_jump
+        if shared is not None and now - shared[1] <= RESTART_SHARE_S and first + st.offset + shared[0] > st.last_t - RESTART_OVERLAP_S:
+            # another stream's clock restarted just before (one publisher, e.g. a player or a driver,
+            # restarting): the same jump keeps the two streams' clocks as they were to each other (the
+            # IMU's offset against the odometry); what this maps onto its own last stamps is dropped
+            new = st.offset + shared[0]
+        else:
+            self._shared_jump = (new - st.offset, now)
+        st.offset = new
         st.restarts += 1
-        if topic == c.odom_topic:
-            self._reanchor_at = first + st.offset  # re-anchor at the first sample of the new clock
         self.status(f"{topic}: publisher clock restarted (stamps went back from {old_raw:.3f} s to {first:.3f} s); "
                     f"continuing on the old timeline")
         out = []
         for tr_, ss, rr in st.pending:
             tt = tr_ + st.offset
+            if tt <= st.last_t:
+                self.rejected[f"{topic}: overlaps the old timeline after a restart"] += 1
+                continue
+            if topic == c.odom_topic and not out:
+                self._reanchor_at = tt  # re-anchor at the first sample of the new clock
             out.append((tt, ss, rr))
             st.last_t = tt
         st.pending = []

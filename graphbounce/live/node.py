@@ -82,6 +82,8 @@ class LiveLocalizer:
         self._busy = False
         self._frozen_at = -float("inf")
         self._stop = threading.Event()
+        self._started: float | None = None  # when start() subscribed (monotonic s)
+        self._silence_said: set[str] = set()  # topics whose silence was reported
         self._thread: threading.Thread | None = None
         self._initial = (None if initial_pose is None else np.asarray(initial_pose, float).reshape(3),
                          None if initial_cov is None else np.asarray(initial_cov, float).reshape(3, 3))
@@ -115,6 +117,7 @@ class LiveLocalizer:
         self.profile.install()
         if c.gc_freeze:
             self._freeze()
+        self._started = time.monotonic()
         self._thread = threading.Thread(target=self._loop, name="graphbounce-live-solver", daemon=True)
         self._thread.start()
         for topic in self.intake.topics:
@@ -190,6 +193,7 @@ class LiveLocalizer:
                     self.estimation.idle()
                 except Exception:  # noqa: BLE001 - never stop the localizer
                     intake.errors += 1
+                self._check_silence()
                 if freeze and time.monotonic() - self._frozen_at >= self.cfg.gc_freeze_every and not intake.queued:
                     self._freeze()
                 self._busy = False
@@ -204,6 +208,22 @@ class LiveLocalizer:
         except Exception:  # noqa: BLE001
             intake.errors += 1
         self._busy = False
+
+    def _check_silence(self) -> None:
+        """Say once when an input topic has delivered nothing ``silence_warn`` s after the start
+        (a topic name that differs from the publisher's is the usual cause)."""
+        c = self.cfg
+        if self._started is None or c.silence_warn <= 0 or time.monotonic() - self._started < c.silence_warn:
+            return
+        for topic, what in ((c.odom_topic, "odometry: nothing is estimated without it"),
+                            (c.imu_topic, "IMU: no contact detection without it")):
+            if topic and topic not in self._silence_said and not self.intake.received[topic]:
+                if topic == c.imu_topic and not self.intake.received[c.odom_topic]:
+                    continue  # say it about the odometry first
+                self._silence_said.add(topic)
+                self.status(f"nothing received on {topic} ({what}) in {c.silence_warn:g} s; if the robot publishes it under "
+                            f"another name, set topics.{'odom' if topic == c.odom_topic else 'imu'} in --params or "
+                            f"--{'odom' if topic == c.odom_topic else 'imu'}-topic")
 
     def _work(self) -> None:
         try:

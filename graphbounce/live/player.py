@@ -20,6 +20,8 @@ from graphbounce.errors import ConfigError, RunError
 from graphbounce.live.transport import Publisher, Transport
 
 DEFAULT_TOPICS = ("/initialpose", "/odom", "/imu")
+#: the message types ``live`` reads (``play``'s default selection, whatever the topics are called)
+INPUT_TYPES = ("nav_msgs/msg/Odometry", "sensor_msgs/msg/Imu", "geometry_msgs/msg/PoseWithCovarianceStamped")
 
 
 @dataclass(frozen=True)
@@ -51,11 +53,13 @@ def _to_ros2(obj: Any, store2: Any) -> Any:
     return cls(**kw)
 
 
-def load_messages(path: str | Path, topics: Sequence[str] | None = DEFAULT_TOPICS) -> list[RecordedMessage]:
-    """Read the messages of ``topics`` (None: all) from the run at ``path``, in record-time order.
+def load_messages(path: str | Path, topics: Sequence[str] | None = DEFAULT_TOPICS,
+                  types: Sequence[str] | None = None) -> list[RecordedMessage]:
+    """Read the messages of ``topics`` (None: all) whose type is one of ``types`` (None: any) from the
+    run at ``path``, in record-time order.
 
     Raises:
-        RunError: unreadable bag, or none of ``topics`` in it.
+        RunError: unreadable bag, or none of ``topics`` (of ``types``) in it.
     """
     from rosbags.highlevel import AnyReader
 
@@ -73,10 +77,11 @@ def load_messages(path: str | Path, topics: Sequence[str] | None = DEFAULT_TOPIC
     out: list[RecordedMessage] = []
     try:
         with AnyReader([bag], default_typestore=typestore(False)) as reader:
-            conns = [c for c in reader.connections if topics is None or c.topic in topics]
+            conns = [c for c in reader.connections if (topics is None or c.topic in topics) and (types is None or c.msgtype in types)]
             if not conns:
-                have = ", ".join(sorted({c.topic for c in reader.connections})) or "none"
-                raise RunError(f"{p}: none of the topics {list(topics or [])} in the bag (it has: {have})")
+                have = ", ".join(sorted({f"{c.topic} ({c.msgtype})" for c in reader.connections})) or "none"
+                want = f"the topics {list(topics)}" if topics is not None else "any topic"
+                raise RunError(f"{p}: {want}{f' of types {list(types)}' if types else ''} not in the bag (it has: {have})")
             ros1 = not reader.is2
             store2 = typestore(False)
             for conn, t_ns, raw in reader.messages(connections=conns):
