@@ -399,7 +399,7 @@ def test_player_killed_and_restarted_mid_run(sim: dict, late_imu: dict, stop_s: 
     live = _local(InMemoryBus(), sim["esdf"])
     _feed(live, first + msgs, chunk=160)
     s = live.summary()
-    assert s["restarts"] == {"/odom": 1, "/imu": 1} and s["reinitialisations"] == 1 and s["stale_initial_poses"] == 1
+    assert s["restarts"] == {"/odom": 1, "/imu": 1} and s["reinitialisations"] == 1 and s["initial_poses_from_arrival"] == 1
     assert s["internal_errors"] == 0 and s["dropped_total"] == 0
     assert s["imu_clock"]["applied"] and abs(s["imu_clock"]["offset_s"] - late_imu["late"]) < 2e-3
     t, pose = live.trajectory()
@@ -438,6 +438,26 @@ def test_waits_for_initial_pose_then_reinitialises(sim: dict) -> None:
     assert np.all(np.diff(t) > 0) and t[0] >= t_ip - 1e-6
     assert _rms_vs(t, pose, gt.t, gt.pose) < 0.05
     assert any("initial pose from /initialpose" in s for s in said) and any("re-initialising" in s for s in said)
+
+
+def test_initial_pose_from_a_clock_ahead_applies_from_its_arrival(sim: dict) -> None:
+    """A mid-run /initialpose stamped 3 s after the latest odometry (RViz on a machine whose clock is
+    ahead): applied from its arrival, the trajectory stays in time order and the old segment ends there."""
+    msgs = [x for x in sim["msgs"] if x.t < sim["msgs"][0].t + 15.0]
+    live = _local(InMemoryBus(), sim["esdf"], clock_window_max=0.0)
+    k = 5500  # after the held first window (10 s)
+    _feed(live, msgs[:k])
+    t_last = m.decode_odometry([x for x in msgs[:k] if x.topic == "/odom"][-1].payload).t
+    gt = sim["run"].ground_truth
+    p = np.array([np.interp(t_last, gt.t, gt.pose[:, i]) for i in range(3)])
+    ip = RecordedMessage(t_last, "/initialpose", m.POSE_COV_STAMPED, m.encode_initial_pose(t_last + 3.0, p, np.diag([1e-4, 1e-4, 1e-4])))
+    _feed(live, [ip] + msgs[k:])
+    s = live.summary()
+    assert s["reinitialisations"] == 1 and s["initial_poses_from_arrival"] == 1
+    assert live.segments[1].t_start == pytest.approx(t_last, abs=1e-6)
+    t, pose = live.trajectory()
+    assert np.all(np.diff(t) > 0) and len(t) == sum(x.topic == "/odom" for x in msgs)
+    assert _rms_vs(t, pose, gt.t, gt.pose) < 0.05
 
 
 def test_player_reads_ros1_bags_as_cdr(sim: dict, tmp_path: Path) -> None:

@@ -128,7 +128,7 @@ class Estimation:
         self._window = float(detection_cfg.window)
         self.keyframes_predicted = 0  # keyframes whose pose went out first from the odometry prediction
         self._odom_t_last = -math.inf  # the latest odometry stamp from the merge (internal s)
-        self.stale_initial_poses = 0  # initial poses stamped far behind the odometry, applied from their arrival
+        self.initial_poses_from_arrival = 0  # initial poses stamped far behind or after the odometry, applied from their arrival
 
     # --- from the merge ----------------------------------------------------------------------------
     def on_odom(self, t: float, used: np.ndarray, twist: np.ndarray, raw: np.ndarray, t_recv: float) -> None:
@@ -456,13 +456,19 @@ class Estimation:
         older than anything kept (``prestart_buffer``) and more than ``restart_jump`` s behind the
         latest odometry is taken as "from now": a restarted publisher (a player started again, a
         driver rebooted) whose odometry is about to be recognised as restarted; replaying the old
-        clock's last samples into the new pose would move it by the old motion."""
+        clock's last samples into the new pose would move it by the old motion. So is a stamp after
+        the latest odometry (RViz on a machine whose clock is ahead): the segments stay in time order."""
         self.work(math.inf)  # the previous segment's held samples first
         if t_ip is not None and t_ip < self._odom_t_last - max(self.cfg.prestart_buffer, self.cfg.restart_jump):
             self.status(f"initial pose stamped {self._odom_t_last - t_ip:.1f} s before the latest odometry "
                         "(a restarted publisher's clock?): applied from now")
             t_ip = None
-            self.stale_initial_poses += 1
+            self.initial_poses_from_arrival += 1
+        elif t_ip is not None and math.isfinite(self._odom_t_last) and t_ip > self._odom_t_last:
+            self.status(f"initial pose stamped {t_ip - self._odom_t_last:.3f} s after the latest odometry "
+                        "(another machine's clock?): applied from now")
+            t_ip = None
+            self.initial_poses_from_arrival += 1
         if self.segments:
             self.reinitialisations += 1
             self.status(f"re-initialising from {source}: x {pose[0]:.3f} y {pose[1]:.3f} yaw {pose[2]:.3f}")
@@ -483,7 +489,7 @@ class Estimation:
         self.out.reset_prediction()  # the old segment's map -> odom is not this smoother's
         seg.init = (np.asarray(pose, float).copy(), None if cov is None else np.asarray(cov, float).copy())
         if self.segments and t_ip is None:
-            seg.t_start = self.last_odom[0] if self.last_odom is not None else None
+            seg.t_start = math.nextafter(self._odom_t_last, math.inf) if math.isfinite(self._odom_t_last) else None  # after the last row
         self.segments.append(seg)
         if source != "argument":
             self.status(f"initial pose from {source}: x {pose[0]:.3f} y {pose[1]:.3f} yaw {pose[2]:.3f}")
@@ -538,5 +544,5 @@ class Estimation:
                 "contacts_detected": int(sum(sm.contacts_detected for sm in sms)),
                 "contacts_used": int(sum(s.contacts for s in self.segments)),
                 "keyframes_predicted": self.keyframes_predicted,
-                "stale_initial_poses": self.stale_initial_poses,
+                "initial_poses_from_arrival": self.initial_poses_from_arrival,
                 "reinitialisations": self.reinitialisations}
