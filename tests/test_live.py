@@ -460,6 +460,33 @@ def test_initial_pose_from_a_clock_ahead_applies_from_its_arrival(sim: dict) -> 
     assert _rms_vs(t, pose, gt.t, gt.pose) < 0.05
 
 
+def test_play_selects_the_input_types_whatever_the_topic_names(sim: dict) -> None:
+    """``play``'s default: every topic of a type ``live`` reads (not the bag's ground truth), by type."""
+    from graphbounce.live.player import INPUT_TYPES
+
+    msgs = load_messages(sim["path"], topics=None, types=INPUT_TYPES)
+    assert {x.topic for x in msgs} == {"/odom", "/imu", "/initialpose"}
+    assert len(msgs) == len(sim["run"].odom) + len(sim["run"].imu) + 1
+    with pytest.raises(RunError, match="not in the bag .*it has: .*/ground_truth"):
+        load_messages(sim["path"], topics=["/wheel/odom"], types=INPUT_TYPES)
+
+
+def test_a_silent_input_topic_is_reported_once(sim: dict) -> None:
+    """IMU arrives, odometry never does (a topic named differently): said once, naming the topic."""
+    bus = InMemoryBus()
+    live = LiveLocalizer(sim["esdf"], InMemoryTransport(bus), LiveConfig(silence_warn=0.2), initial_pose=np.zeros(3))
+    said: list[str] = []
+    live.status = said.append
+    live.start()
+    pub = InMemoryTransport(bus).advertise("/imu", m.IMU)
+    for x in [x for x in sim["msgs"] if x.topic == "/imu"][:200]:
+        pub.put(x.payload)
+    time.sleep(0.6)
+    live.stop()
+    odom = [x for x in said if x.startswith("nothing received on /odom")]
+    assert len(odom) == 1 and "topics.odom" in odom[0] and not any(x.startswith("nothing received on /imu") for x in said)
+
+
 def test_player_reads_ros1_bags_as_cdr(sim: dict, tmp_path: Path) -> None:
     from graphbounce.io.bags import write_run
     from graphbounce.run import ImuSeries, OdomSeries
