@@ -164,6 +164,11 @@ def read_layout(buf: bytes, msgtype: str) -> Layout | None:
     n = len(buf)
     if n < 8 or buf[0] != 0 or buf[1] != 1:
         return None
+    last = _LAST_READ.get(msgtype)
+    if last is not None:  # the same strings as the last message of this type: the same layout, without the walk
+        lay, lo, hi = last
+        if lay.size <= n <= lay.size + 3 and buf[lo:hi] == lay.template[lo:hi]:
+            return lay
     key: list = [msgtype]
     pos = 4
     for size, nbytes in _STRING_WALK[msgtype]:
@@ -187,11 +192,30 @@ def read_layout(buf: bytes, msgtype: str) -> Layout | None:
         if len(_READ_CACHE) >= 512:
             _READ_CACHE.clear()
         _READ_CACHE[tkey] = lay
-    return lay if lay.size <= n <= lay.size + 3 else None
+    if not (lay.size <= n <= lay.size + 3):
+        return None
+    span = _string_span(lay)
+    if span is not None:
+        _LAST_READ[msgtype] = (lay, *span)
+    return lay
+
+
+def _string_span(lay: Layout) -> tuple[int, int] | None:
+    """Byte range [lo, hi) from the first string's length field to the end of the last string, when
+    no other field lies inside it (then equal bytes there mean equal strings); else None."""
+    text = dict(lay.strings)
+    ends = [(o, o + 4 + len(text.get(name, "").encode()) + 1) for name, o in lay.offsets.items() if name in text]
+    if not ends:
+        return None
+    lo, hi = min(a for a, _ in ends), max(b for _, b in ends)
+    if any(lo <= o < hi for name, o in lay.offsets.items() if name not in text):
+        return None
+    return lo, hi
 
 
 _U32 = struct.Struct("<I")
 _READ_CACHE: dict[tuple, Layout] = {}
+_LAST_READ: dict[str, tuple[Layout, int, int]] = {}  # per type: the last layout read and its string span
 
 
 def _string_walk(msgtype: str) -> list[tuple[int, int]]:
