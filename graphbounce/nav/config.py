@@ -100,6 +100,11 @@ class NavConfig:
             cell; against a clean impact's direction sigma the normal factor then ranks positions
             *along* a flat wall by that wiggle and the posterior collapses along the wall onto one of
             several narrow modes (docs/navigation_failures.md measures the wiggle on the shipped maps).
+            Not the smoother's floor under a second name: the loop bumps the same stretch of wall again
+            to confirm its arrival, and there the map normal's error is one and the same for every
+            contact, so it does not average down the way the smoother's independent per-contact floor
+            lets it; this floor bounds the along-wall confidence of such repeated contacts, on which the
+            arrival decision rests (docs/zoo-session7.md measures both values in both uses).
         smoother_free_space: the online smoother's free-space factors during navigation ("none",
             "near", "all"; None: the smoother configuration's own). Default "none": navigation
             drives its estimate into walls on purpose (every bounce overshoots its expected contact
