@@ -28,13 +28,14 @@ from typing import Any, Callable
 
 import numpy as np
 
+from graphbounce.contacts import align_imu_clock
 from graphbounce.core.esdf import ESDF
 from graphbounce.detection import ContactDetector, DetectionConfig
 from graphbounce.live.config import LiveConfig
 from graphbounce.live.ingest import ImuBlock
 from graphbounce.live.profile import LatencyProfile
 from graphbounce.live.publish import Outputs
-from graphbounce.run import ImuSeries, OdomSeries
+from graphbounce.run import ImuSeries, OdomSeries, Run
 from graphbounce.smoother.config import SmootherConfig
 from graphbounce.core.heading import decide_heading
 from graphbounce.smoother.localize import heading_config, measured_gyro_noise
@@ -44,6 +45,7 @@ from graphbounce.smoother.timing import PULSE_SEARCH_S, pulse_end_times
 
 _RING_S = 1.0  # IMU kept for the pulse ends (s; at least _RING_N samples)
 _RING_N = 64
+_KF_MARGIN = 0.95  # share of the travelled keyframe thresholds at which a keyframe is expected
 
 
 @dataclass
@@ -64,6 +66,7 @@ class Segment:
     ring_n: int = 0  # samples in ring
     init: tuple = (None, None)  # initial pose and covariance
     pre_odom: ImuBlock | None = None  # the last IMU block before the first odometry (it may reach past that stamp)
+    kf_ref: list | None = None  # since the last keyframe: [its stamp, its used pose, path (m), |yaw| travelled (rad), last pose]
 
     def imu_span(self) -> float:
         """Stamp span of the IMU waiting for the detector (s)."""
@@ -82,12 +85,15 @@ class Estimation:
         offset: internal timeline minus publisher clock (s) of a topic (for output stamps).
         status: one-line status messages.
         prof: where the stage timings go (``gyro``, ``detector``, ``odometry``, ``keyframe``, ``contact``, ``heading``).
+        shift_clock: moves a topic's internal timeline by a number of seconds from now on (the intake's;
+            the IMU clock alignment calls it).
     """
 
     def __init__(self, esdf: ESDF, cfg: LiveConfig, smoother_cfg: SmootherConfig, detection_cfg: DetectionConfig,
                  out: Outputs, offset: Callable[[str | None], float], status: Callable[[str], None],
-                 prof: LatencyProfile | None = None) -> None:
+                 prof: LatencyProfile | None = None, shift_clock: Callable[[str, float], None] | None = None) -> None:
         self.prof = prof or LatencyProfile()
+        self.shift_clock = shift_clock or (lambda topic, dt: None)
         self.esdf, self.cfg, self.smoother_cfg, self.detection_cfg = esdf, cfg, smoother_cfg, detection_cfg
         self.out, self.offset, self.status = out, offset, status
         self.heading: dict[str, Any] | None = None
@@ -101,11 +107,16 @@ class Estimation:
         self.gyro_noise_info: dict[str, Any] | None = None
         # a wheel heading holds the first window to measure the gyro's noise and, where the robot stands still, its bias
         wheels_measure = self._measure_gyro or (smoother_cfg.gyro_bias_standstill and bool(cfg.imu_topic))
-        self._calibrated = not (self.heading is None or (self.heading["used"] == "wheels" and wheels_measure))
+        # the IMU clock is aligned to the odometry's from the held first window (as offline aligns the run)
+        self._clock = bool(cfg.imu_topic) and cfg.clock_window_max > 0
+        self.imu_clock: dict[str, Any] | None = None  # what the alignment found (summary)
+        self._calibrated = not (self.heading is None or self._clock or (self.heading["used"] == "wheels" and wheels_measure))
         if self._calibrated and self.heading is not None and self.heading["used"] == "wheels":
             self.gyro_noise_info = {"used": smoother_cfg.gyro_noise, "source": "profile (smoother.gyro_noise; nothing measured)"}
         self._hold: list[tuple[str, float, Any, float]] = []  # samples held until the heading is decided
         self._hold_t0: float | None = None  # first held odometry stamp
+        self._hold_turn = 0.0  # |yaw| the held odometry turned (rad)
+        self._hold_yaw: float | None = None  # the last held odometry yaw (rad)
         self._recent: deque[tuple[str, float, Any, float]] = deque()  # the last prestart_buffer s
         self.segments: list[Segment] = []
         self.reinitialisations = 0
@@ -115,11 +126,15 @@ class Estimation:
         self._behind: deque[tuple[str, float, Any, float]] = deque()  # what arrived meanwhile (processed after, as usual)
         self._backlog_recv: float | None = None  # arrival of the sample that ended the window
         self._window = float(detection_cfg.window)
+        self.keyframes_predicted = 0  # keyframes whose pose went out first from the odometry prediction
+        self._odom_t_last = -math.inf  # the latest odometry stamp from the merge (internal s)
+        self.initial_poses_from_arrival = 0  # initial poses stamped far behind or after the odometry, applied from their arrival
 
     # --- from the merge ----------------------------------------------------------------------------
     def on_odom(self, t: float, used: np.ndarray, twist: np.ndarray, raw: np.ndarray, t_recv: float) -> None:
         """One odometry message in stamp order (see :class:`~graphbounce.live.ingest.Intake`)."""
         payload = (used, twist, raw)
+        self._odom_t_last = t
         self._keep_recent(("odom", t, payload, t_recv), t)
         if not self.segments:
             self.last_odom = (t, used, raw)
@@ -153,7 +168,13 @@ class Estimation:
             if kind == "odom":
                 if self._hold_t0 is None:
                     self._hold_t0 = t
-                if t - self._hold_t0 >= self._window_s():
+                yaw = float(payload[0][2])
+                if self._hold_yaw is not None:
+                    self._hold_turn += abs(math.remainder(yaw - self._hold_yaw, math.tau))
+                self._hold_yaw = yaw
+                held = t - self._hold_t0
+                if held >= self._window_s() and (not self._clock or self._hold_turn >= self.cfg.clock_turn
+                                                 or held >= self.cfg.clock_window_max):
                     self._calibrate()
             return
         if kind == "odom":
@@ -177,9 +198,17 @@ class Estimation:
         used, twist, raw = payload
         nk = sm.num_keyframes
         first = not seg.odom_t
+        # a keyframe's solve is pending: its pose goes out first from the odometry prediction (as AMCL
+        # publishes between its updates), then solved
+        predicted = not self._replaying and self.out.can_predict and self._keyframe_likely(seg, sm, t, used)
+        if predicted:
+            self.out.predict(t, t - self.offset(self.cfg.odom_topic), raw, t_recv)
         t0 = time.perf_counter()
         sm.add_odometry(t, used, twist)
         self.prof.add("keyframe" if sm.num_keyframes > nk else "odometry", time.perf_counter() - t0)
+        if sm.num_keyframes > nk or first:
+            seg.kf_ref = [t, used, 0.0, 0.0, used]
+            self.keyframes_predicted += predicted and sm.num_keyframes > nk
         seg.odom_t.append(t)
         seg.odom_pose.append(used)
         if first and seg.pre_odom is not None:  # the part of a block that came after this first stamp, as samples would
@@ -190,8 +219,34 @@ class Estimation:
                 if sm.fuse_gyro:
                     seg.gyro.append(seg.imu[-1])
         self.last_odom = (t, used, raw)
-        if sm.num_keyframes > nk or self.out.due():
-            self._publish_pose(t_recv, False)
+        if sm.num_keyframes > nk or (self.out.due() and not predicted):
+            self._publish_pose(t_recv, False, counted=not predicted)
+
+    def _keyframe_likely(self, seg: Segment, sm: OnlineSmoother, t: float, used: np.ndarray) -> bool:
+        """Whether this odometry message will probably make a keyframe: the smoother's keyframe
+        criteria (``keyframe_dt``, ``keyframe_distance``, ``keyframe_yaw``) on the received odometry
+        since the last keyframe, the travelled ones at ``_KF_MARGIN`` of their threshold (the smoother
+        integrates its corrected odometry: a fused gyro's heading, impact windows)."""
+        ref = seg.kf_ref
+        if ref is None:
+            return False
+        c = sm.cfg
+        prev = ref[4]
+        ref[2] += math.hypot(float(used[0] - prev[0]), float(used[1] - prev[1]))
+        ref[3] += abs(math.remainder(float(used[2] - prev[2]), math.tau))
+        ref[4] = used
+        return t - ref[0] >= c.keyframe_dt - 1e-9 or ref[2] >= _KF_MARGIN * c.keyframe_distance \
+            or ref[3] >= _KF_MARGIN * c.keyframe_yaw
+
+    def idle(self) -> None:
+        """The solver has nothing queued: the IMU waiting for the detector goes to it once it spans
+        ``LiveConfig.imu_block_idle_s`` (the detector's events do not depend on the blocking; a contact
+        is then not held back until a full ``imu_block_s`` block has gathered)."""
+        if self._backlog is not None or self._behind or not self.segments:
+            return
+        seg = self.segments[-1]
+        if seg.sm is not None and seg.imu and seg.imu_span() >= self.cfg.imu_block_idle_s:
+            self._flush_imu(seg)
 
     def _feed_imu(self, seg: Segment, b: ImuBlock) -> None:
         ring = seg.ring
@@ -255,11 +310,11 @@ class Estimation:
             if self.last_odom is not None and (sm.num_keyframes > nk or len(sm.contacts) > n_before):
                 self._publish_pose(t_recv, True)
 
-    def _publish_pose(self, t_recv: float, at_contact: bool) -> None:
+    def _publish_pose(self, t_recv: float, at_contact: bool, counted: bool = True) -> None:
         if self._replaying or self.last_odom is None:
             return
         t, _, raw = self.last_odom
-        self.out.pose(self.segments[-1].sm, t, t - self.offset(self.cfg.odom_topic), raw, t_recv, at_contact)
+        self.out.pose(self.segments[-1].sm, t, t - self.offset(self.cfg.odom_topic), raw, t_recv, at_contact, counted)
 
     # --- the smoother, the heading source and the gyro noise ---------------------------------------------
     def _window_s(self) -> float:
@@ -277,6 +332,9 @@ class Estimation:
         from the held samples, start the smoother and replay them."""
         t_start = time.perf_counter()
         hold, self._hold, self._hold_t0 = self._hold, [], None
+        turn, self._hold_turn, self._hold_yaw = self._hold_turn, 0.0, None
+        if self._clock and any(x[0] == "imu" for x in hold):
+            hold = self._align_clock(hold, turn)
         od = [x for x in hold if x[0] == "odom"]
         im = ImuBlock.join([x[2] for x in hold if x[0] == "imu"]) if any(x[0] == "imu" for x in hold) else None
         span = float(od[-1][1] - od[0][1]) if od else 0.0
@@ -323,6 +381,41 @@ class Estimation:
         self.prof.add("calibration", time.perf_counter() - t_start)
         self.work(self.cfg.replay_slice_s)
 
+    def _align_clock(self, hold: list[tuple[str, float, Any, float]], turn: float) -> list[tuple[str, float, Any, float]]:
+        """The IMU clock offset against the odometry from the held samples (the offline owner,
+        :func:`~graphbounce.contacts.align_imu_clock`, on them as a run); when it applies one, the held
+        IMU stamps, the kept recent ones and the intake's IMU timeline from now on are moved onto the
+        odometry's clock, and the held samples re-merged in the aligned stamp order."""
+        od = [x for x in hold if x[0] == "odom"]
+        im = ImuBlock.join([x[2] for x in hold if x[0] == "imu"])
+        span = float(od[-1][1] - od[0][1]) if od else 0.0
+        gyro = np.zeros((len(im), 3))
+        gyro[:, 2] = im.wz
+        run = Run(OdomSeries(np.array([x[1] for x in od]), np.array([x[2][0] for x in od]).reshape(-1, 3),
+                             np.array([x[2][1] for x in od]).reshape(-1, 3)), ImuSeries(im.t, im.acc, gyro))
+        delta = float(align_imu_clock(run)[1])
+        self.imu_clock = {"offset_s": delta, "applied": delta != 0.0, "window_s": round(span, 3), "turn_rad": round(turn, 3),
+                          "how": "graphbounce.contacts.align_imu_clock on the held first window (as offline on the whole run)"}
+        self.status(f"IMU clock offset: {delta * 1e3:.1f} ms " + ("(applied: IMU stamps moved onto the odometry's clock)" if delta
+                    else "(none significant)") + f", from the first {span:.1f} s (odometry turned {turn:.2f} rad)")
+        if delta == 0.0:
+            return hold
+        self.shift_clock(self.cfg.imu_topic, -delta)
+        self._recent = deque((k, t - delta, ImuBlock(b.t - delta, b.acc, b.wz, b.recv), r) if k == "imu" else (k, t, b, r)
+                             for k, t, b, r in self._recent)
+        im = ImuBlock(im.t - delta, im.acc, im.wz, im.recv)
+        out: list[tuple[str, float, Any, float]] = []
+        i = 0
+        for x in od:  # the merge's order: IMU samples at or before an odometry stamp go first
+            j = int(np.searchsorted(im.t, x[1], side="right"))
+            if j > i:
+                out.append(("imu", float(im.t[j - 1]), im.select(slice(i, j)), 0.0))
+                i = j
+            out.append(x)
+        if i < len(im):
+            out.append(("imu", float(im.t[-1]), im.select(slice(i, None)), 0.0))
+        return out
+
     @property
     def backlog(self) -> int:
         """Held samples still to replay, and those that arrived meanwhile (0: none)."""
@@ -359,14 +452,29 @@ class Estimation:
     # --- initial poses ----------------------------------------------------------------------------------
     def start_segment(self, pose: np.ndarray, cov: np.ndarray | None, t_ip: float | None, source: str) -> None:
         """Start estimating from ``pose`` (map) with covariance ``cov`` (or the smoother's default) at
-        internal stamp ``t_ip`` (None: from now), replaying the kept samples since ``t_ip``."""
+        internal stamp ``t_ip`` (None: from now), replaying the kept samples since ``t_ip``. A stamp
+        older than anything kept (``prestart_buffer``) and more than ``restart_jump`` s behind the
+        latest odometry is taken as "from now": a restarted publisher (a player started again, a
+        driver rebooted) whose odometry is about to be recognised as restarted; replaying the old
+        clock's last samples into the new pose would move it by the old motion. So is a stamp after
+        the latest odometry (RViz on a machine whose clock is ahead): the segments stay in time order."""
         self.work(math.inf)  # the previous segment's held samples first
+        if t_ip is not None and t_ip < self._odom_t_last - max(self.cfg.prestart_buffer, self.cfg.restart_jump):
+            self.status(f"initial pose stamped {self._odom_t_last - t_ip:.1f} s before the latest odometry "
+                        "(a restarted publisher's clock?): applied from now")
+            t_ip = None
+            self.initial_poses_from_arrival += 1
+        elif t_ip is not None and math.isfinite(self._odom_t_last) and t_ip > self._odom_t_last:
+            self.status(f"initial pose stamped {t_ip - self._odom_t_last:.3f} s after the latest odometry "
+                        "(another machine's clock?): applied from now")
+            t_ip = None
+            self.initial_poses_from_arrival += 1
         if self.segments:
             self.reinitialisations += 1
             self.status(f"re-initialising from {source}: x {pose[0]:.3f} y {pose[1]:.3f} yaw {pose[2]:.3f}")
         if not self._calibrated:  # measuring: the new segment's samples restart the window
             sm = None
-            self._hold, self._hold_t0 = [], None
+            self._hold, self._hold_t0, self._hold_turn, self._hold_yaw = [], None, 0.0, None
             if self.heading is None:
                 self.status(f"deciding the heading source (wheels or gyro) from the first {self.cfg.heading_window:g} s of data "
                             "(set smoother.heading_source in the profile to skip)")
@@ -378,9 +486,10 @@ class Estimation:
         if self.segments and self.segments[-1].sm is not None and self.segments[-1].pending:
             self._resolve_contacts(self.segments[-1], True)  # the old segment's contacts, with the IMU there is
         seg = Segment(sm=sm, detector=ContactDetector(self.detection_cfg), t_start=t_ip, source=source)
+        self.out.reset_prediction()  # the old segment's map -> odom is not this smoother's
         seg.init = (np.asarray(pose, float).copy(), None if cov is None else np.asarray(cov, float).copy())
         if self.segments and t_ip is None:
-            seg.t_start = self.last_odom[0] if self.last_odom is not None else None
+            seg.t_start = math.nextafter(self._odom_t_last, math.inf) if math.isfinite(self._odom_t_last) else None  # after the last row
         self.segments.append(seg)
         if source != "argument":
             self.status(f"initial pose from {source}: x {pose[0]:.3f} y {pose[1]:.3f} yaw {pose[2]:.3f}")
@@ -434,4 +543,6 @@ class Estimation:
         return {"keyframes": int(sum(sm.num_keyframes for sm in sms)),
                 "contacts_detected": int(sum(sm.contacts_detected for sm in sms)),
                 "contacts_used": int(sum(s.contacts for s in self.segments)),
+                "keyframes_predicted": self.keyframes_predicted,
+                "initial_poses_from_arrival": self.initial_poses_from_arrival,
                 "reinitialisations": self.reinitialisations}
