@@ -58,6 +58,10 @@ smoother:  # collision-factor smoother
   contact_normal_model: detector  # "detector" (a contact with the IMU detector's direction sigma, the white noise of its pulse lobe, gets the ...
   contact_normal_gain: 1.0  # ratio of the direction error to the detector's direction sigma
   contact_normal_floor: 0.003  # smallest normal sigma (rad): the map normal's own error
+  face_shared_normal: false  # contacts on one wall face patch share the map normal's error (variance contact_normal_floor^2): together ...
+  face_angle: 0.2  # two contacts are on one face patch when their map normals differ by at most this (rad),
+  face_length: 1.0  # ... their map points lie within this along the face (m),
+  face_offset: 0.1  # ... and within this across it (m)
   robust: huber  # M-estimator on the contact factors: "huber", "cauchy" or None
   robust_k: 1.345  # its threshold (sigmas)
   free_space: near  # where one-sided free-space factors go: "none", "near" (keyframes whose predicted position is within ...

@@ -38,6 +38,12 @@ class SmootherConfig:
             different walls (a bump tour): a larger one discards heading information the contacts
             carry. The navigation loop raises it to ``NavConfig.contact_normal_floor`` (a different
             quantity: see there; docs/zoo-session7.md compares both values on both uses).
+        face_shared_normal: contacts on one wall face patch share the map normal's error (variance
+            ``contact_normal_floor^2``): together their normal factors carry at most what that error
+            allows, not one independent contact's information each (``smoother.faces``).
+        face_angle: two contacts are on one face patch when their map normals differ by at most this (rad),
+        face_length: ... their map points lie within this along the face (m),
+        face_offset: ... and within this across it (m).
         robust: M-estimator on the contact factors: "huber", "cauchy" or None.
         robust_k: its threshold (sigmas).
         free_space: where one-sided free-space factors go: "none", "near" (keyframes whose predicted
@@ -163,6 +169,10 @@ class SmootherConfig:
     contact_normal_model: str = "detector"
     contact_normal_gain: float = 1.0
     contact_normal_floor: float = 0.003
+    face_shared_normal: bool = False
+    face_angle: float = 0.2
+    face_length: float = 1.0
+    face_offset: float = 0.1
     robust: str | None = "huber"
     robust_k: float = 1.345
     free_space: str = "near"
@@ -232,7 +242,9 @@ class SmootherConfig:
         checks.positive(self, "keyframe_distance", "contact_distance_sigma", "free_space_sigma", unit="m")
         checks.positive(self, "keyframe_yaw", unit="rad")
         checks.positive(self, "contact_normal_sigma", "robust_k", "hypothesis_sigmas", "contact_normal_gain")
-        checks.positive(self, "contact_normal_floor", unit="rad")
+        checks.positive(self, "contact_normal_floor", "face_angle", unit="rad")
+        checks.positive(self, "face_length", "face_offset", unit="m")
+        checks.flag(self, "face_shared_normal")
         checks.one_of(self, "contact_normal_model", ("detector", "fixed"))
         checks.nonnegative(self, "free_space_near", unit="m")
         checks.nonnegative(self, "contact_min_approach", unit="m/s")

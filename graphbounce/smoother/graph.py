@@ -26,6 +26,7 @@ from graphbounce.core.esdf import ESDF
 from graphbounce.core.geometry import rot2
 from graphbounce.core.types import FloatArray
 from graphbounce.smoother.config import SmootherConfig
+from graphbounce.smoother.faces import Face, contact_face, same_face, shared_face_sigma
 from graphbounce.smoother.hypotheses import Hypothesis
 from graphbounce.smoother.preintegration import N_CALIB, corrected_delta
 
@@ -72,7 +73,10 @@ class ContactRecord:
         t: contact stamp (s); k: keyframe index; direction: (2,) base_link force direction.
         hypotheses: candidate poses found at insertion (best first); empty if not searched.
         predicted: (3,) predicted pose at insertion (map).
-        normal_sigma: the contact's own normal-factor sigma (rad), or None for ``contact_normal_sigma``.
+        normal_sigma: the contact's normal-factor sigma (rad), or None for ``contact_normal_sigma``;
+            with ``face_shared_normal`` the share of its face's joint information (see ``faces``).
+        face: the map face it touched (None: not found or face sharing off).
+        own_sigma: its own normal sigma before face sharing (rad; None: face sharing off).
     """
 
     t: float
@@ -81,6 +85,8 @@ class ContactRecord:
     hypotheses: list[Hypothesis] = field(default_factory=list)
     predicted: np.ndarray | None = None
     normal_sigma: float | None = None
+    face: Face | None = None
+    own_sigma: float | None = None
 
 
 @dataclass(frozen=True)
@@ -294,6 +300,23 @@ class KeyframeGraph:
         sn = c.contact_normal_sigma if normal_sigma is None else normal_sigma
         nn = robust_noise(sn * widen * np.sqrt(var_n), 2, c.robust, c.robust_k)
         return [contact_distance_factor(X(k), self.esdf, nd), contact_normal_factor(X(k), self.esdf, direction, nn)]
+
+    def face_normal_sigma(self, position: FloatArray, own_sigma: float | None) -> tuple[Face | None, float | None]:
+        """The face a new contact at map ``position`` (2,, m) touched and its normal-factor sigma (rad):
+        ``own_sigma`` (None: ``contact_normal_sigma``) reduced to the information it adds to the
+        accepted contacts on the same face patch (:func:`~graphbounce.smoother.faces.shared_face_sigma`).
+        Returns ``(None, own_sigma)`` when ``face_shared_normal`` is off or no face is found, and
+        ``own_sigma`` unchanged for the first contact of a face."""
+        c = self.cfg
+        if not c.face_shared_normal:
+            return None, own_sigma
+        face = contact_face(self.esdf, position)
+        if face is None:
+            return None, own_sigma
+        own = c.contact_normal_sigma if own_sigma is None else float(own_sigma)
+        earlier = [float(r.own_sigma) for r in self.contacts if r.face is not None and r.own_sigma is not None
+                   and same_face(face, r.face, c.face_angle, c.face_length, c.face_offset)]
+        return face, (own_sigma if not earlier else shared_face_sigma(own, earlier, c.contact_normal_floor))
 
     def free_space_factor(self, k: int, margin: float = 0.0) -> Any:
         """The one-sided factor ESDF(X(k)) >= ``margin`` (m)."""

@@ -655,9 +655,13 @@ class OnlineSmoother:
         self.rescues.append(time.perf_counter() - t0)
 
     def _add_contact_factors(self, k: int, f: np.ndarray, t: float, pred: np.ndarray | None, hyps: list[Hypothesis]) -> None:
-        for fac in self.keyframe_graph.contact_factors(k, f, normal_sigma=self._contact_sigma):
+        # contacts on one face share the map normal's error (KeyframeGraph.face_normal_sigma)
+        face, sn = self.keyframe_graph.face_normal_sigma(self.kf_est[k][:2], self._contact_sigma)
+        for fac in self.keyframe_graph.contact_factors(k, f, normal_sigma=sn):
             self._add_factor(fac)
-        self.contacts.append(ContactRecord(t=t, k=k, direction=f.copy(), hypotheses=hyps, predicted=pred, normal_sigma=self._contact_sigma))
+        own = None if face is None else (self.cfg.contact_normal_sigma if self._contact_sigma is None else self._contact_sigma)
+        self.contacts.append(ContactRecord(t=t, k=k, direction=f.copy(), hypotheses=hyps, predicted=pred, normal_sigma=sn,
+                                           face=face, own_sigma=own))
 
     def _update(self, extra: int = 0) -> None:
         import time
