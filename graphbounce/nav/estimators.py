@@ -260,6 +260,8 @@ class ConsistentSmoother:
         cov3[2, 2] = float(yaw_var)
         cov3 = 0.5 * (cov3 + cov3.T) + np.eye(3) * 1e-9
         new = OnlineSmoother(old.esdf, pose, cov3, old.cfg, mode=old.mode)
+        # the prior is the old posterior: its faces' shared normal error is in it already
+        new.keyframe_graph.prior_faces = old.keyframe_graph.informed_faces()
         assert self._last_odom is not None
         t, odom, twist = self._last_odom
         new.add_odometry(t, odom, twist)

@@ -196,6 +196,9 @@ class KeyframeGraph:
         self.betweens: list[Between] = []
         self.contacts: list[ContactRecord] = []
         self.contacts_rejected: list[RejectedContact] = []
+        # faces (with the own normal sigma of each contact on them) whose information the initial
+        # prior already holds: a smoother restarted from an earlier one's posterior (face_normal_sigma)
+        self.prior_faces: list[tuple[Face, float]] = []
         self.free_space_keys: list[int] = []
         self.free_space_margins: list[float] = []
         # running odometry variance scales (translation, heading) applied to new between factors
@@ -314,9 +317,15 @@ class KeyframeGraph:
         if face is None:
             return None, own_sigma
         own = c.contact_normal_sigma if own_sigma is None else float(own_sigma)
-        earlier = [float(r.own_sigma) for r in self.contacts if r.face is not None and r.own_sigma is not None
-                   and same_face(face, r.face, c.face_angle, c.face_length, c.face_offset)]
+        earlier = [s for f, s in self.informed_faces() if same_face(face, f, c.face_angle, c.face_length, c.face_offset)]
         return face, (own_sigma if not earlier else shared_face_sigma(own, earlier, c.contact_normal_floor))
+
+    def informed_faces(self) -> list[tuple[Face, float]]:
+        """Every face (with a contact's own normal sigma, rad) whose information the graph holds: the
+        prior's (``prior_faces``) and the accepted contacts'. A smoother restarted from this one's
+        posterior takes them as its ``prior_faces``."""
+        return list(self.prior_faces) + [(r.face, float(r.own_sigma)) for r in self.contacts
+                                         if r.face is not None and r.own_sigma is not None]
 
     def free_space_factor(self, k: int, margin: float = 0.0) -> Any:
         """The one-sided factor ESDF(X(k)) >= ``margin`` (m)."""
