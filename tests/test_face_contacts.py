@@ -113,3 +113,27 @@ def test_repeated_bumps_of_one_face_do_not_narrow_the_along_wall_posterior(esdf)
     pb = _on_face(esdf, np.array([3.5, 2.5]))
     two_faces = _along_sigma(esdf, [rep[0], pb], shared=True)
     assert two_faces < 0.5 * one
+
+
+def test_a_restarted_smoother_keeps_the_faces_its_prior_holds(esdf) -> None:  # type: ignore[no-untyped-def]
+    """The loop's inflate restarts the smoother from its posterior: a bump of a face bumped before the
+    restart is not a first, independent contact of that face."""
+    from graphbounce.nav.estimators import ConsistentSmoother
+    from graphbounce.smoother.online import OnlineSmoother
+
+    pa = _on_face(esdf, np.array([1.7, 1.9]))
+    cfg = replace(SmootherConfig(), face_shared_normal=True, contact_normal_floor=0.03)
+    own = cfg.contact_normal_sigma_of(0.02)
+    sm = OnlineSmoother(esdf, np.array([pa[0], pa[1] + 0.3, 0.0]), np.diag([0.01, 0.01, 1e-4]), cfg)
+    cs = ConsistentSmoother(sm)
+    cs.add_odometry(0.0, np.zeros(3), np.zeros(3))
+    face, sn = sm.keyframe_graph.face_normal_sigma(pa, own)
+    assert sn == own
+    sm.contacts.append(ContactRecord(t=0.0, k=0, direction=NA.copy(), normal_sigma=sn, face=face, own_sigma=own))
+    cs.inflate(np.eye(2) * 0.01)
+    new = cs.smoother
+    assert new is not sm and len(new.contacts) == 0
+    _, sn2 = new.keyframe_graph.face_normal_sigma(_on_face(esdf, pa + 0.02 * TA), own)
+    assert sn2 == pytest.approx(shared_face_sigma(own, [own], 0.03)) and sn2 > 2 * own
+    # another face is still a first contact after the restart
+    assert new.keyframe_graph.face_normal_sigma(_on_face(esdf, np.array([3.5, 2.5])), own)[1] == own
