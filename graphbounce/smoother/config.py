@@ -169,7 +169,7 @@ class SmootherConfig:
     contact_normal_model: str = "detector"
     contact_normal_gain: float = 1.0
     contact_normal_floor: float = 0.003
-    face_shared_normal: bool = False
+    face_shared_normal: bool = True
     face_angle: float = 0.2
     face_length: float = 1.0
     face_offset: float = 0.1
