@@ -8,6 +8,7 @@ and the fitted noise. Uses ground truth (a diagnosis tool, never an estimator in
 
 Usage:
     python scripts/diagnose_zoo.py PROFILE MAP SEED [--methods batch,isam2] [--set smoother.field=value ...]
+        [--robot-set field=value ...] [--contacts truth|true-direction] [--random 24]
 """
 
 from __future__ import annotations
@@ -30,6 +31,20 @@ def _interp_pose(t: np.ndarray, pose: np.ndarray, tq: float) -> np.ndarray:
     return np.array([np.interp(tq, t, pose[:, 0]), np.interp(tq, t, pose[:, 1]), np.interp(tq, t, yaw)])
 
 
+def _true_direction(run):
+    """The run's own contacts (bumper or IMU detector) at their detected times, each with the force direction of
+    the nearest true contact: a what-if that separates the direction error from the rest."""
+    from graphbounce.contacts import resolve_contacts, truth_contacts
+    from graphbounce.run import Contacts
+
+    det = resolve_contacts(run, "auto").contacts
+    tru = truth_contacts(run)
+    j = np.array([int(np.argmin(np.abs(tru.t - t))) for t in det.t], dtype=int)
+    ang = np.arctan2(det.direction[:, 1], det.direction[:, 0]) - np.arctan2(tru.direction[j, 1], tru.direction[j, 0])
+    print("detected direction error (deg)", np.round(np.degrees((ang + np.pi) % (2 * np.pi) - np.pi), 2).tolist())
+    return Contacts(t=det.t, direction=tru.direction[j], magnitude=np.full(len(det), np.nan), source=det.source)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("profile")
@@ -40,7 +55,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--trace", nargs=2, type=float, default=None, help="print the error every 0.5 s between these run times (s)")
     ap.add_argument("--set", action="append", default=[], help="SmootherConfig field=value (python literal)")
     ap.add_argument("--robot-set", action="append", default=[], help="RobotModel field=value (python literal): a what-if robot")
-    ap.add_argument("--contacts", default=None, help="contact source (default: the estimators' own, IMU detection; 'truth' for a what-if)")
+    ap.add_argument("--contacts", default=None,
+                    help="contact source (default: the estimators' own, IMU detection; 'truth' for a what-if; "
+                         "'true-direction': the detected contacts' times with the true force directions)")
     a = ap.parse_args(argv)
     import ast
 
@@ -71,7 +88,9 @@ def main(argv: list[str] | None = None) -> int:
     print(f"DR rmse {dr_rmse:.4f}")
     for m in a.methods.split(","):
         opts = {"smoother": cfg} if cfg else {}
-        if a.contacts:
+        if a.contacts == "true-direction":
+            opts["contacts"] = _true_direction(run)
+        elif a.contacts:
             opts["contact_source"] = a.contacts
         est = localize(run, esdf, m, opts)
         ev = evaluate_estimate(est, gt)
