@@ -9,6 +9,7 @@ and the fitted noise. Uses ground truth (a diagnosis tool, never an estimator in
 Usage:
     python scripts/diagnose_zoo.py PROFILE MAP SEED [--methods batch,isam2] [--set smoother.field=value ...]
         [--robot-set field=value ...] [--contacts truth|true-direction] [--random 24]
+    python scripts/diagnose_zoo.py random-17,random-18 room,depot,warehouse 0 --sweep --random 24
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ def _interp_pose(t: np.ndarray, pose: np.ndarray, tq: float) -> np.ndarray:
     return np.array([np.interp(tq, t, pose[:, 0]), np.interp(tq, t, pose[:, 1]), np.interp(tq, t, yaw)])
 
 
-def _true_direction(run):
+def _true_direction(run, quiet: bool = False):
     """The run's own contacts (bumper or IMU detector) at their detected times, each with the force direction of
     the nearest true contact: a what-if that separates the direction error from the rest."""
     from graphbounce.contacts import resolve_contacts, truth_contacts
@@ -41,8 +42,43 @@ def _true_direction(run):
     tru = truth_contacts(run)
     j = np.array([int(np.argmin(np.abs(tru.t - t))) for t in det.t], dtype=int)
     ang = np.arctan2(det.direction[:, 1], det.direction[:, 0]) - np.arctan2(tru.direction[j, 1], tru.direction[j, 0])
-    print("detected direction error (deg)", np.round(np.degrees((ang + np.pi) % (2 * np.pi) - np.pi), 2).tolist())
+    err = np.degrees((ang + np.pi) % (2 * np.pi) - np.pi)
+    if not quiet:
+        print("detected direction error (deg)", np.round(err, 2).tolist())
     return Contacts(t=det.t, direction=tru.direction[j], magnitude=np.full(len(det), np.nan), source=det.source)
+
+
+def sweep(profiles: list[str], maps: list[str], seed: int, n_random: int) -> None:
+    """Batch RMSE per (profile, map) as drawn, with the true contact directions, and re-simulated with perfect
+    odometry (no scale errors, no gyro bias) and true contacts; ratios to the as-drawn dead reckoning, medians."""
+    from graphbounce.contacts import truth_contacts
+    from graphbounce.core.esdf import build_esdf
+    from graphbounce.core.maps import load_map
+    from graphbounce.evaluation import evaluate_estimate
+    from graphbounce.methods import localize
+    from graphbounce.sim.scenarios import run_scenario
+
+    zoo = zoo_profiles(n_random)
+    rows = []
+    for prof in profiles:
+        for mp in maps:
+            robot = zoo[prof]
+            run = run_scenario("bump-tour", seed, map_path=zoo_maps()[mp], robot=robot, tour=TOUR)
+            esdf = build_esdf(load_map(run.meta["map"]), robot_radius=float(run.meta["robot_radius"]))
+            gt = run.ground_truth
+            dr = evaluate_estimate(localize(run, esdf, "odom", {}), gt).stats["rmse"]
+            as_is = evaluate_estimate(localize(run, esdf, "batch", {}), gt).stats["rmse"]
+            true_dir = evaluate_estimate(localize(run, esdf, "batch", {"contacts": _true_direction(run, quiet=True)}), gt).stats["rmse"]
+            perfect = replace(robot, wheel_scale_sigma=0.0, lateral_scale_sigma=0.0, yaw_scale_sigma=0.0, gyro_bias_sigma=0.0)
+            run2 = run_scenario("bump-tour", seed, map_path=zoo_maps()[mp], robot=perfect, tour=TOUR)
+            perf = evaluate_estimate(localize(run2, esdf, "batch", {"contacts": truth_contacts(run2)}), run2.ground_truth).stats["rmse"]
+            rows.append((dr, as_is, true_dir, perf))
+            print(f"{prof:12s} {mp:10s} DR {dr:.4f}  batch rmse as drawn {as_is:.4f} ({as_is / dr:.3f})  true directions "
+                  f"{true_dir:.4f} ({true_dir / dr:.3f})  perfect odometry + true contacts {perf:.4f} ({perf / dr:.3f})", flush=True)
+    r = np.array(rows)
+    for i, name in ((1, "as drawn"), (2, "true directions"), (3, "perfect odometry + true contacts")):
+        q = r[:, i] / r[:, 0]
+        print(f"{name}: rmse median {np.median(r[:, i]):.4f}, ratio median {np.median(q):.3f}, worst {q.max():.3f}, runs > 0.30: {int((q > 0.3).sum())}")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -58,7 +94,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--contacts", default=None,
                     help="contact source (default: the estimators' own, IMU detection; 'truth' for a what-if; "
                          "'true-direction': the detected contacts' times with the true force directions)")
+    ap.add_argument("--sweep", action="store_true",
+                    help="PROFILE and MAP are comma lists: per run, batch as drawn / with true contact directions / with perfect "
+                         "odometry and true contacts (the held-out decomposition)")
     a = ap.parse_args(argv)
+    if a.sweep:
+        sweep(a.profile.split(","), a.map.split(","), a.seed, a.random)
+        return 0
     import ast
 
     from graphbounce.core.esdf import build_esdf
