@@ -310,6 +310,8 @@ def test_live_in_memory_matches_offline_and_publishes_ros_messages(sim: dict) ->
     assert s["contacts_used"] == off.contacts_used == 3
     np.testing.assert_allclose([c.t for c in live.segments[0].sm.contacts], [c["t"] for c in off.extras["contacts"]], rtol=0, atol=1e-9)
     assert s["heading_source"]["used"] == off.extras["heading_source"] == "wheels" and s["heading_source"]["decided_by"].startswith("auto")
+    # the IMU shares the odometry's clock here: the first window's alignment applies nothing, as offline
+    assert s["imu_clock"]["applied"] is False and s["imu_clock"]["offset_s"] == 0.0 and s["imu_clock"]["turn_rad"] >= 0.15
     # every contact opens its impact window, as offline's do (the stop test on the detector's impulse)
     assert len(live.segments[0].sm.impact_windows) == len(off.extras["impact_windows"]) == 3
     # each contact's normal factor takes the detector's per-contact direction sigma, as offline's do
@@ -347,6 +349,68 @@ def test_live_in_memory_matches_offline_and_publishes_ros_messages(sim: dict) ->
     assert abs(p[0] - pw.pose.pose.position.x) < 1e-9 and abs(p[1] - pw.pose.pose.position.y) < 1e-9
 
 
+@pytest.fixture(scope="module")
+def late_imu(sim: dict) -> dict:
+    """The test run with its IMU stamps 30 ms late: messages and the offline iSAM2 estimate."""
+    from graphbounce.smoother.localize import localize_run
+
+    late = 0.03
+    run = sim["run"]
+    off = localize_run(dataclasses.replace(run, imu=dataclasses.replace(run.imu, t=run.imu.t + late)), sim["esdf"], "isam2")
+    msgs = [RecordedMessage(x.t, x.topic, x.msgtype, _retime(x.payload, late)) if x.topic == "/imu" else x for x in sim["msgs"]]
+    return {"late": late, "offline": off, "msgs": msgs}
+
+
+def test_imu_clock_offset_is_aligned_from_the_first_window_as_offline(sim: dict, late_imu: dict) -> None:
+    """An IMU whose stamps run 30 ms late: offline ``localize`` aligns the whole run
+    (``contacts.align_imu_clock``); live aligns from its first window (held until the odometry has
+    turned ``clock_turn``): the same contact stamps and trajectory as offline within the bound of the
+    clean run's test; without the alignment the contacts are 30 ms late and the trajectory is not."""
+    late, off, msgs = late_imu["late"], late_imu["offline"], late_imu["msgs"]
+    off_c = np.array([c["t"] for c in off.extras["contacts"]])
+    res = {}
+    for name, kw in (("aligned", {}), ("not aligned", {"clock_window_max": 0.0})):
+        live = _local(InMemoryBus(), sim["esdf"], **kw)
+        _feed(live, msgs, chunk=160)
+        t, pose = live.trajectory()
+        np.testing.assert_array_equal(t, off.t)
+        rms = float(np.sqrt(np.mean(np.sum((pose[:, :2] - off.pose[:, :2]) ** 2, axis=1))))
+        res[name] = (live.summary(), np.array([c.t for c in live.segments[0].sm.contacts]), rms)
+    s, c, rms = res["aligned"]
+    clk = s["imu_clock"]
+    # the first 13 s hold 0.15 rad of turning: 30.2 ms found (offline, from the whole run: 29.6 ms)
+    assert clk["applied"] and abs(clk["offset_s"] - late) < 2e-3 and clk["turn_rad"] >= 0.15 and clk["window_s"] < 20.0
+    assert s["contacts_used"] == off.contacts_used == 3 and np.abs(c - off_c).max() < 1e-3
+    assert rms < 6e-3, rms  # measured 1.2 mm
+    s0, c0, rms0 = res["not aligned"]
+    assert s0["imu_clock"] is None and np.all(np.abs(c0 - off_c - late) < 1e-3)  # every contact 30 ms late
+    assert rms0 > 6e-3 and rms0 > 3 * rms, (rms0, rms)  # measured 6.2 mm
+
+
+@pytest.mark.parametrize("stop_s", [5.0, 16.0])
+def test_player_killed_and_restarted_mid_run(sim: dict, late_imu: dict, stop_s: float) -> None:
+    """``play`` killed after ``stop_s`` s of data (inside the held first window, or after it) and
+    started again from the beginning: both clocks restart (recognised once each, with one shared jump,
+    so the IMU's 30 ms against the odometry survives), the replayed /initialpose, stamped at the old
+    clock's start, re-initialises from its arrival (not by replaying the old clock's last second into
+    it), and the new segment is the offline estimate of the whole run within the clean run's bound."""
+    msgs, off = late_imu["msgs"], late_imu["offline"]
+    first = [x for x in msgs if x.t < msgs[0].t + stop_s]
+    live = _local(InMemoryBus(), sim["esdf"])
+    _feed(live, first + msgs, chunk=160)
+    s = live.summary()
+    assert s["restarts"] == {"/odom": 1, "/imu": 1} and s["reinitialisations"] == 1 and s["initial_poses_from_arrival"] == 1
+    assert s["internal_errors"] == 0 and s["dropped_total"] == 0
+    assert s["imu_clock"]["applied"] and abs(s["imu_clock"]["offset_s"] - late_imu["late"]) < 2e-3
+    t, pose = live.trajectory()
+    n = len(off.t)
+    jump = t[-n:] - off.t
+    assert np.ptp(jump) < 1e-6 and jump[0] >= stop_s - 0.1  # the new clock continues the old timeline
+    rms = float(np.sqrt(np.mean(np.sum((pose[-n:, :2] - off.pose[:, :2]) ** 2, axis=1))))
+    assert rms < 6e-3, rms
+    assert live.segments[-1].contacts == off.contacts_used == 3
+
+
 def test_waits_for_initial_pose_then_reinitialises(sim: dict) -> None:
     bus = InMemoryBus()
     live = _local(bus, sim["esdf"])
@@ -374,6 +438,53 @@ def test_waits_for_initial_pose_then_reinitialises(sim: dict) -> None:
     assert np.all(np.diff(t) > 0) and t[0] >= t_ip - 1e-6
     assert _rms_vs(t, pose, gt.t, gt.pose) < 0.05
     assert any("initial pose from /initialpose" in s for s in said) and any("re-initialising" in s for s in said)
+
+
+def test_initial_pose_from_a_clock_ahead_applies_from_its_arrival(sim: dict) -> None:
+    """A mid-run /initialpose stamped 3 s after the latest odometry (RViz on a machine whose clock is
+    ahead): applied from its arrival, the trajectory stays in time order and the old segment ends there."""
+    msgs = [x for x in sim["msgs"] if x.t < sim["msgs"][0].t + 15.0]
+    live = _local(InMemoryBus(), sim["esdf"], clock_window_max=0.0)
+    k = 5500  # after the held first window (10 s)
+    _feed(live, msgs[:k])
+    t_last = m.decode_odometry([x for x in msgs[:k] if x.topic == "/odom"][-1].payload).t
+    gt = sim["run"].ground_truth
+    p = np.array([np.interp(t_last, gt.t, gt.pose[:, i]) for i in range(3)])
+    ip = RecordedMessage(t_last, "/initialpose", m.POSE_COV_STAMPED, m.encode_initial_pose(t_last + 3.0, p, np.diag([1e-4, 1e-4, 1e-4])))
+    _feed(live, [ip] + msgs[k:])
+    s = live.summary()
+    assert s["reinitialisations"] == 1 and s["initial_poses_from_arrival"] == 1
+    assert live.segments[1].t_start == pytest.approx(t_last, abs=1e-6)
+    t, pose = live.trajectory()
+    assert np.all(np.diff(t) > 0) and len(t) == sum(x.topic == "/odom" for x in msgs)
+    assert _rms_vs(t, pose, gt.t, gt.pose) < 0.05
+
+
+def test_play_selects_the_input_types_whatever_the_topic_names(sim: dict) -> None:
+    """``play``'s default: every topic of a type ``live`` reads (not the bag's ground truth), by type."""
+    from graphbounce.live.player import INPUT_TYPES
+
+    msgs = load_messages(sim["path"], topics=None, types=INPUT_TYPES)
+    assert {x.topic for x in msgs} == {"/odom", "/imu", "/initialpose"}
+    assert len(msgs) == len(sim["run"].odom) + len(sim["run"].imu) + 1
+    with pytest.raises(RunError, match="not in the bag .*it has: .*/ground_truth"):
+        load_messages(sim["path"], topics=["/wheel/odom"], types=INPUT_TYPES)
+
+
+def test_a_silent_input_topic_is_reported_once(sim: dict) -> None:
+    """IMU arrives, odometry never does (a topic named differently): said once, naming the topic."""
+    bus = InMemoryBus()
+    live = LiveLocalizer(sim["esdf"], InMemoryTransport(bus), LiveConfig(silence_warn=0.2), initial_pose=np.zeros(3))
+    said: list[str] = []
+    live.status = said.append
+    live.start()
+    pub = InMemoryTransport(bus).advertise("/imu", m.IMU)
+    for x in [x for x in sim["msgs"] if x.topic == "/imu"][:200]:
+        pub.put(x.payload)
+    time.sleep(0.6)
+    live.stop()
+    odom = [x for x in said if x.startswith("nothing received on /odom")]
+    assert len(odom) == 1 and "topics.odom" in odom[0] and not any(x.startswith("nothing received on /imu") for x in said)
 
 
 def test_player_reads_ros1_bags_as_cdr(sim: dict, tmp_path: Path) -> None:
@@ -421,7 +532,14 @@ def test_paced_replay_keeps_up_and_the_summary_adds_up(sim: dict) -> None:
     assert 0 < s["queue_max"] <= 4500 and s["internal_errors"] == 0
     assert s["published"]["/graphbounce/pose"] == s["published"]["/tf"] == len(got["/graphbounce/pose"]) == len(got["/tf"])
     lat = s["latency"]
-    assert lat["all"]["n"] == s["published"]["/graphbounce/pose"] == lat["outside_contacts"]["n"] + lat["at_contacts"]["n"]
+    # every pose publication carries a message's latency, except a keyframe's solved pose after its prediction
+    assert lat["all"]["n"] + lat["keyframes_solved"]["n"] == s["published"]["/graphbounce/pose"]
+    assert lat["all"]["n"] == lat["outside_contacts"]["n"] + lat["at_contacts"]["n"]
+    # the keyframes after the held first window (replayed without publishing) go out predicted first
+    sm = live.segments[0].sm
+    after = int(np.sum(np.asarray(sm.kf_t) > msgs[0].t + s["imu_clock"]["window_s"]))
+    assert s["keyframes_predicted"] == lat["keyframes_solved"]["n"] >= 0.8 * after > 5, (s["keyframes_predicted"], after)
+    assert s["predictions_published"] >= s["keyframes_predicted"]
     assert s["published"].get("/graphbounce/contacts", 0) == len(got["/graphbounce/contacts"]) == s["contacts_used"] >= 1
     assert s["keyframes"] > 20 and s["restarts"] == {"/odom": 0, "/imu": 0} and s["gaps"]["/odom"]["count"] == 0
     t, pose = live.trajectory()
@@ -607,7 +725,7 @@ def test_live_over_zenoh_end_to_end(sim: dict, tmp_path: Path) -> None:
     assert summary["dropped_total"] == 0 and summary["rejected_total"] == 0
     assert summary["received"]["/odom"] == len(sim["run"].odom) and summary["received"]["/imu"] == len(sim["run"].imu)
     assert summary["contacts_used"] == 3 and summary["out"] == str(out)
-    assert summary["latency"]["all"]["n"] == summary["published"]["/graphbounce/pose"]
+    assert summary["latency"]["all"]["n"] + summary["latency"]["keyframes_solved"]["n"] == summary["published"]["/graphbounce/pose"]
     from graphbounce.viz.rerun_log import rrd_entities
 
     ents = rrd_entities(rrd)
@@ -772,7 +890,7 @@ def test_heading_source_decided_online_or_taken_from_the_profile(sim: dict) -> N
     msgs = _still_robot(sim, 11.0, gyro_bias=0.01)
     pose0 = np.array([1.0, 1.0, 0.0])
     # auto: nothing is estimated during the decision window, then "wheels" (still wheels, moving gyro)
-    live = LiveLocalizer(sim["esdf"], InMemoryTransport(InMemoryBus()), LiveConfig(heading_window=5.0), initial_pose=pose0)
+    live = LiveLocalizer(sim["esdf"], InMemoryTransport(InMemoryBus()), LiveConfig(heading_window=5.0, clock_window_max=0.0), initial_pose=pose0)
     live.outputs.pubs = _local(InMemoryBus(), sim["esdf"]).outputs.pubs
     live.estimation.start_segment(pose0, None, None, "argument")
     _feed(live, [x for x in msgs if x.t < 104.0])
@@ -792,7 +910,7 @@ def test_heading_source_decided_online_or_taken_from_the_profile(sim: dict) -> N
     t, _ = live.trajectory()
     assert len(t) == sum(x.topic == "/odom" for x in msgs)  # the held samples were replayed
     # a wheel heading from the profile: the gyro noise is measured from the first gyro_noise_window s
-    live = LiveLocalizer(sim["esdf"], InMemoryTransport(InMemoryBus()), LiveConfig(gyro_noise_window=1.5),
+    live = LiveLocalizer(sim["esdf"], InMemoryTransport(InMemoryBus()), LiveConfig(gyro_noise_window=1.5, clock_window_max=0.0),
                          SmootherConfig(heading_source="wheels"), initial_pose=pose0)
     live.outputs.pubs = _local(InMemoryBus(), sim["esdf"]).outputs.pubs
     live.estimation.start_segment(pose0, None, None, "argument")
@@ -804,13 +922,13 @@ def test_heading_source_decided_online_or_taken_from_the_profile(sim: dict) -> N
     assert live.segments[0].sm.cfg.odometry_noise.yaw_per_sqrt_s == g["used"]
     assert len(live.trajectory()[0]) == sum(x.topic == "/odom" for x in msgs)
     # noise_measure and the standstill bias off: the profile's gyro_noise, at once
-    live = LiveLocalizer(sim["esdf"], InMemoryTransport(InMemoryBus()), LiveConfig(),
+    live = LiveLocalizer(sim["esdf"], InMemoryTransport(InMemoryBus()), LiveConfig(clock_window_max=0.0),
                          SmootherConfig(heading_source="wheels", noise_measure=False, gyro_noise=4e-4, gyro_bias_standstill=False))
     live.estimation.start_segment(pose0, None, None, "argument")
     assert live.segments[0].sm is not None and live.segments[0].sm.cfg.odometry_noise.yaw_per_sqrt_s == 4e-4
     assert live.summary()["gyro_noise"]["used"] == 4e-4 and live.summary()["gyro_noise"]["source"].startswith("profile")
     # noise_measure off, standstill bias on (localize_run measures it regardless): the window is held for the bias alone
-    live = LiveLocalizer(sim["esdf"], InMemoryTransport(InMemoryBus()), LiveConfig(gyro_noise_window=1.5),
+    live = LiveLocalizer(sim["esdf"], InMemoryTransport(InMemoryBus()), LiveConfig(gyro_noise_window=1.5, clock_window_max=0.0),
                          SmootherConfig(heading_source="wheels", noise_measure=False, gyro_noise=4e-4), initial_pose=pose0)
     live.outputs.pubs = _local(InMemoryBus(), sim["esdf"]).outputs.pubs
     live.estimation.start_segment(pose0, None, None, "argument")
@@ -822,7 +940,7 @@ def test_heading_source_decided_online_or_taken_from_the_profile(sim: dict) -> N
     assert b is not None and b["method"] == "standstill" and abs(b["bias"] - 0.01) < 5e-4 and abs(sm.cfg.gyro_bias - 0.01) < 1e-3
     assert "gyro_bias_standstill" not in live.summary()
     # from the profile: used at once, said so
-    live = LiveLocalizer(sim["esdf"], InMemoryTransport(InMemoryBus()), LiveConfig(), SmootherConfig(heading_source="gyro"))
+    live = LiveLocalizer(sim["esdf"], InMemoryTransport(InMemoryBus()), LiveConfig(clock_window_max=0.0), SmootherConfig(heading_source="gyro"))
     live.estimation.start_segment(pose0, None, None, "argument")
     assert live.segments[0].sm is not None and not live.segments[0].sm.fuse_gyro
     assert live.summary()["heading_source"] == {"used": "gyro", "decided_by": "profile (smoother.heading_source)"}
@@ -835,7 +953,7 @@ def test_held_window_replayed_in_slices_gives_the_same_estimate(sim: dict) -> No
     res = {}
     for slice_s in (0.0, 1e9):
         bus = InMemoryBus()
-        live = _local(bus, sim["esdf"], heading_window=3.0, replay_slice_s=slice_s)
+        live = _local(bus, sim["esdf"], heading_window=3.0, replay_slice_s=slice_s, clock_window_max=0.0)
         rs = [Received(mm.topic, mm.payload, len(mm.payload), mm.msgtype, None, None, time.perf_counter(), mm.topic) for mm in msgs]
         half = next(i for i, mm in enumerate(msgs) if mm.t > msgs[0].t + 5.0)
         live.handle(rs[:half])

@@ -38,6 +38,10 @@ class LiveConfig:
             depend on the blocking, only their delay does (latency at contacts is counted from the
             arrival of the later of the sample that completed the event and the first one past the
             pulse-end search span, so it includes that delay but not the wait for the pulse's IMU).
+        imu_block_idle_s: when the solver thread is idle (nothing queued), the IMU waiting for the
+            detector goes to it once it spans this long (s), without waiting for ``imu_block_s``
+            (under load the blocks stay ``imu_block_s`` long, so the detector's per-call cost does not
+            grow with the replay rate).
         heading_window: with ``SmootherConfig.heading_source = "auto"``, the heading source (wheels
             or gyro) is decided from the first this-many seconds of odometry and IMU (s of stamps),
             as :func:`~graphbounce.core.heading.detect_heading_source` decides it offline from the
@@ -45,9 +49,17 @@ class LiveConfig:
         gyro_noise_window: with a wheel heading from the profile and ``SmootherConfig.noise_measure``,
             the gyro's white noise density is measured from the first this-many seconds of IMU
             (odometry stamps; held and replayed as above); with ``auto``, from the heading window.
+        clock_turn / clock_window_max: the IMU's clock is aligned to the odometry's as offline
+            ``localize`` aligns the whole run (:func:`graphbounce.contacts.align_imu_clock`: the gyro's
+            yaw rate against the odometry's, applied when significant), from the first window of data:
+            the samples are held (as for the heading decision, at least its window) until the odometry
+            has turned ``clock_turn`` rad in all (turns carry the offset's information) or for
+            ``clock_window_max`` s of odometry stamps; ``clock_window_max`` 0: no alignment (s, rad).
         replay_slice_s: the held window is replayed in slices of about this much solver time (s),
             between which the solver thread takes what arrived from the subscriber queue (so a short
             queue does not overflow during the replay; what arrives is processed after it, in order).
+        silence_warn: an input topic that has delivered nothing this long after the start is reported
+            once (s, wall clock; 0: never).
         gc_freeze: keep the garbage collector's full collections short: everything alive when the
             solver starts (modules, map, typestore) is frozen out of collection (``gc.freeze``), and
             again, after a young collection, every ``gc_freeze_every`` s (wall clock) when the solver
@@ -75,18 +87,22 @@ class LiveConfig:
     min_gap: float = 0.1
     prestart_buffer: float = 1.0
     imu_block_s: float = 0.1
+    imu_block_idle_s: float = 0.02
     sync_wait: float = 0.2
     heading_window: float = 10.0
     gyro_noise_window: float = 2.0
     replay_slice_s: float = 0.005
+    clock_turn: float = 0.15
+    clock_window_max: float = 20.0
+    silence_warn: float = 5.0
     gc_freeze: bool = True
     gc_freeze_every: float = 30.0
 
     def __post_init__(self) -> None:
         if self.estimator not in ESTIMATORS:
             raise ConfigError(f"LiveConfig.estimator: expected one of {ESTIMATORS}, got {self.estimator!r}")
-        for name in ("pose_rate", "transform_tolerance", "min_gap", "prestart_buffer", "sync_wait", "imu_block_s", "heading_window",
-                     "gyro_noise_window", "gc_freeze_every", "replay_slice_s"):
+        for name in ("pose_rate", "transform_tolerance", "min_gap", "prestart_buffer", "sync_wait", "imu_block_s", "imu_block_idle_s", "heading_window",
+                     "gyro_noise_window", "gc_freeze_every", "replay_slice_s", "clock_turn", "clock_window_max", "silence_warn"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise ConfigError(f"LiveConfig.{name}: expected a finite number >= 0, got {v}")
