@@ -264,7 +264,7 @@ def _poses_only(v: gtsam.Values, n: int) -> gtsam.Values:
     return out
 
 
-def batch_solve(kg: KeyframeGraph, start: gtsam.Values, scales: dict[str, float] | None = None) -> BatchResult:
+def batch_solve(kg: KeyframeGraph, start: gtsam.Values, scales: dict[str, float] | None = None, readmit: bool = False) -> BatchResult:
     """Batch-optimise the whole keyframe graph, robustly.
 
     1. Hypotheses: on a fast surrogate graph (native between factors with the calibration frozen at
@@ -279,6 +279,8 @@ def batch_solve(kg: KeyframeGraph, start: gtsam.Values, scales: dict[str, float]
         start: initial values of every ``X(k)`` (and ``C(0)`` with calibration), e.g. the incremental estimate.
         scales: noise variance scales {"odom_t", "odom_y", "contact_d", "contact_n"} relative to the
             config (default: the graph's running odometry scales, contacts 1).
+        readmit: gate-rejected contacts stay active after the hypotheses without their own-error
+            test (the outlier test alone judges them, with every other contact).
 
     Returns:
         a :class:`BatchResult`. Gate-rejected contacts with a keyframe join the hypothesis
@@ -356,7 +358,7 @@ def batch_solve(kg: KeyframeGraph, start: gtsam.Values, scales: dict[str, float]
                     cur = best.atPose2(X(r.k))
                     cur_a = np.array([cur.x(), cur.y(), cur.theta()])
     for ci in range(n_acc, len(contacts)):
-        active[ci] = own_error(best, *contacts[ci]) < cfg.outlier_check
+        active[ci] = readmit or own_error(best, *contacts[ci]) < cfg.outlier_check
     if cfg.outlier_check < float("inf") and contacts:
         g = build(1.0, True, active)
         best = solve(g, best)

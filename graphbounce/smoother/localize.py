@@ -35,7 +35,7 @@ from graphbounce.smoother.graph import C, X, body_to_map_cov
 from graphbounce.smoother.linsolve import marginals
 from graphbounce.smoother.online import OnlineSmoother
 from graphbounce.smoother.preintegration import densify, densify_cov
-from graphbounce.smoother.restarts import calibration_restarts
+from graphbounce.smoother.restarts import calibration_prior_check, calibration_restarts
 
 METHODS = ("batch", "isam2", "fixed-lag")
 
@@ -179,15 +179,26 @@ def localize_run(
     restart: dict[str, Any] = {}
     if method == "batch":
         res = batch_solve(kg, sm.estimate_values())
+        # a calibration far from its prior is re-solved from the prior before the noise fit sees it
+        res, check = calibration_prior_check(kg, res)
+        moved = check is not None and check.taken
         if cfg.noise_fit:
             fit = fit_noise(kg, res.values, res.active, res.scales, measured=bool(measured))
             if fit.calib is not None:
                 sm.calib = fit.calib  # the fixed-lag estimate's calibration: the re-solve starts from the fit's
-            res = batch_solve(kg, sm.estimate_values(), scales=fit.scales)
+            start = sm.estimate_values()
+            if moved:  # the online estimate is the rejected basin: start from the check's solution
+                start = _with_calib(res.values, kg.num_keyframes, fit.calib)
+            res = batch_solve(kg, start, scales=fit.scales, readmit=moved)
         # the restarts once, on the final (noise-fitted) solve: the first solve only feeds the noise fit
         res, rep = calibration_restarts(kg, res, cfg.batch_calib_restarts)
         if rep is not None:
             restart.update(rep.summary())
+        if check is not None:
+            restart["prior_check_first"] = check.summary()
+        res, check = calibration_prior_check(kg, res)
+        if check is not None:
+            restart["prior_check"] = check.summary()
         vals = res.values
         kf_pose = np.array([[p.x(), p.y(), p.theta()] for p in (vals.atPose2(X(k)) for k in range(sm.num_keyframes))])
         kf_cov = None
@@ -275,6 +286,15 @@ def contact_pulses(run: Run, t_on: FloatArray, t_end: FloatArray, direction: Flo
     out = np.full((d.shape[0], 3), np.nan)
     for i, (a, b) in enumerate(zip(np.asarray(t_on, float), np.asarray(t_end, float))):
         out[i] = pulse_travel(run.imu.t, acc, float(a), float(b), d[i] / max(float(np.linalg.norm(d[i])), 1e-12))
+    return out
+
+
+def _with_calib(values: gtsam.Values, n: int, calib: np.ndarray | None) -> gtsam.Values:
+    """The keyframes ``X(0..n-1)`` of ``values`` with ``C(0)`` = ``calib`` (the values' own when None)."""
+    out = gtsam.Values()
+    for k in range(n):
+        out.insert(X(k), values.atPose2(X(k)))
+    out.insert(C(0), np.asarray(calib if calib is not None else values.atVector(C(0)), float))
     return out
 
 

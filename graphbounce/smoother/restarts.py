@@ -112,6 +112,20 @@ def shifted_start(kg: KeyframeGraph, values: gtsam.Values, calib: np.ndarray, mo
     return out
 
 
+def dead_reckoned_start(kg: KeyframeGraph, values: gtsam.Values, calib: np.ndarray) -> gtsam.Values:
+    """Keyframes dead-reckoned from ``values``' ``X(0)`` with the odometry corrected by ``calib`` (4,),
+    and ``C(0) = calib``: ``X'(k) = X(0) * D_calib(k)`` (no contact's correction kept)."""
+    n = kg.num_keyframes
+    d = _chain(_corrected_deltas(kg, calib))[:n]
+    x0 = _poses(values, 1)[0]
+    poses = compose(np.broadcast_to(x0, d.shape), d)
+    out = gtsam.Values()
+    for k in range(n):
+        out.insert(X(k), gtsam.Pose2(*poses[k]))
+    out.insert(C(0), np.asarray(calib, float))
+    return out
+
+
 def _poses(values: gtsam.Values, n: int) -> np.ndarray:
     """(n, 3) keyframes ``X(0..n-1)`` of ``values``."""
     return keyframe_poses(values, np.arange(n))
@@ -167,3 +181,89 @@ def calibration_restarts(kg: KeyframeGraph, res: BatchResult, k_sigma: float,
     rep = RestartReport(starts, taken, returned, e0, best_e, calib.tolist(),
                         np.asarray(best_v.atVector(C(0)), float).tolist(), sd.tolist())
     return (replace(res, values=best_v, graph=best_g, error=best_e) if taken else res), rep
+
+
+#: tail probability below which a calibration's departure from its prior (chi-square, 4 dof) is implausible
+PRIOR_CHECK_P = 1e-3
+
+
+@dataclass(frozen=True)
+class PriorCheckReport:
+    """What :func:`calibration_prior_check` did.
+
+    Attributes:
+        chi2: the solution's calibration departure from its prior, ``sum(((c - m) / s)^2)`` (4 dof).
+        threshold: the chi-square quantile it was tested against.
+        solved: whether the prior-start alternative was solved (``chi2 > threshold``).
+        taken: whether it replaced the solution.
+        error_before, error_after: both solutions' errors on the common graph (gtsam units; NaN if not solved).
+        chi2_after: the alternative's departure (NaN if not solved).
+        used_before, used_after: contacts active in the solution and in the alternative.
+    """
+
+    chi2: float
+    threshold: float
+    solved: bool
+    taken: bool
+    error_before: float
+    error_after: float
+    chi2_after: float
+    used_before: int
+    used_after: int
+
+    def summary(self) -> dict[str, object]:
+        """Plain-dict copy for ``--json``."""
+        return {"chi2": self.chi2, "threshold": self.threshold, "solved": self.solved, "taken": self.taken,
+                "error_before": self.error_before, "error_after": self.error_after, "chi2_after": self.chi2_after,
+                "used_before": self.used_before, "used_after": self.used_after}
+
+
+def prior_departure(kg: KeyframeGraph, calib: np.ndarray) -> float:
+    """The calibration ``calib`` (4,)'s squared Mahalanobis distance from the graph's calibration prior
+    (mean ``calibration_prior_mean()``, sigmas ``calibration_prior_sigmas()``): chi-square with 4 dof if
+    the prior is right and the data say nothing."""
+    cfg = kg.cfg
+    d = (np.asarray(calib, float) - np.asarray(cfg.calibration_prior_mean(), float)) / np.asarray(cfg.calibration_prior_sigmas(), float)
+    return float(d @ d)
+
+
+def calibration_prior_check(kg: KeyframeGraph, res: BatchResult, p: float = PRIOR_CHECK_P) -> tuple[BatchResult, PriorCheckReport | None]:
+    """``res`` or a solution of the same graph started from the calibration prior, when ``res``'s
+    calibration departs from its prior implausibly (chi-square tail below ``p``).
+
+    A calibration that moved far can confirm itself: the poses it implies put later contacts far from
+    any wall, the online gate rejects them and the batch's re-test (at poses with the calibration
+    frozen at that value) rejects them again, so the few contacts left are fitted by the wrong
+    calibration. The alternative re-solves the graph (:func:`~graphbounce.smoother.batch.batch_solve`:
+    hypotheses, re-admission of gated contacts, outliers, polish) from the solution with its calibration
+    replaced by the prior mean and every keyframe moved with it (:func:`shifted_start`), so the gated
+    contacts are re-tested where the prior's odometry puts the robot. The two are compared on a common
+    graph, each solution's own graph with the contacts active in either (a solution pays for the
+    contacts it dropped, and the calibration prior is in both): the lower error wins; ``res`` stays
+    unless the alternative is strictly lower. Returns the result and the report (None without a
+    calibration variable)."""
+    if not res.values.exists(C(0)):
+        return res, None
+    from scipy.stats import chi2 as _chi2
+
+    calib = np.asarray(res.values.atVector(C(0)), float)
+    q = prior_departure(kg, calib)
+    thr = float(_chi2.ppf(1.0 - p, calib.size))
+    nan = float("nan")
+    if not q > thr:
+        return res, PriorCheckReport(q, thr, False, False, nan, nan, nan, int(sum(res.active)), int(sum(res.active)))
+    from graphbounce.smoother.batch import batch_solve
+
+    prior = np.asarray(kg.cfg.calibration_prior_mean(), float)
+    alt = batch_solve(kg, dead_reckoned_start(kg, res.values, prior), scales=res.scales, readmit=True)
+    union = [a or b for a, b in zip(res.active, alt.active)]
+
+    def common(r: BatchResult) -> float:
+        c = np.asarray(r.values.atVector(C(0)), float)
+        return graph_error(kg.build(r.scales, union, c, linear_at=r.values), r.values)
+
+    e_res, e_alt = common(res), common(alt)
+    taken = bool(np.isfinite(e_alt) and e_alt < e_res - 1e-6 * max(1.0, abs(e_res)))
+    rep = PriorCheckReport(q, thr, True, taken, e_res, e_alt, prior_departure(kg, np.asarray(alt.values.atVector(C(0)), float)),
+                           int(sum(res.active)), int(sum(alt.active)))
+    return (alt if taken else res), rep
