@@ -227,7 +227,7 @@ def prior_departure(kg: KeyframeGraph, calib: np.ndarray) -> float:
     return float(d @ d)
 
 
-def calibration_prior_check(kg: KeyframeGraph, res: BatchResult, p: float = PRIOR_CHECK_P) -> tuple[BatchResult, PriorCheckReport | None]:
+def calibration_prior_check(kg: KeyframeGraph, res: BatchResult, p: float | None = None) -> tuple[BatchResult, PriorCheckReport | None]:
     """``res`` or a solution of the same graph started from the calibration prior, when ``res``'s
     calibration departs from its prior implausibly (chi-square tail below ``p``).
 
@@ -248,7 +248,7 @@ def calibration_prior_check(kg: KeyframeGraph, res: BatchResult, p: float = PRIO
 
     calib = np.asarray(res.values.atVector(C(0)), float)
     q = prior_departure(kg, calib)
-    thr = float(_chi2.ppf(1.0 - p, calib.size))
+    thr = float(_chi2.ppf(1.0 - (PRIOR_CHECK_P if p is None else p), calib.size))
     nan = float("nan")
     if not q > thr:
         return res, PriorCheckReport(q, thr, False, False, nan, nan, nan, int(sum(res.active)), int(sum(res.active)))
