@@ -217,17 +217,26 @@ def _optimize(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, cfg: Smoo
 
 
 def optimize_linear(kg: KeyframeGraph, sc: dict[str, float], active: list[bool], calib: np.ndarray, values: gtsam.Values,
-                     cfg: SmootherConfig, rounds: int = 2) -> tuple[gtsam.Values, gtsam.NonlinearFactorGraph]:
+                     cfg: SmootherConfig, rounds: int = 2, window: tuple[int, int] | None = None,
+                     extra: list[Any] | None = None) -> tuple[gtsam.Values, gtsam.NonlinearFactorGraph]:
     """Optimise the calibrated graph with its odometry factors as native linearizations
     (:meth:`KeyframeGraph.linear_between_factor`), re-linearized at the solution ``rounds`` times;
     returns the solution and the graph linearized at it (whose error and linearization there are
-    the calibrated graph's exactly)."""
+    the calibrated graph's exactly). ``window``: only the keyframes ``(ka, kb)`` (no anchors,
+    :meth:`KeyframeGraph.build`); ``extra``: native factors added to the graph (a fixed-lag
+    window's marginal of the keyframes before it)."""
+    def built(**kw: Any) -> gtsam.NonlinearFactorGraph:
+        g = kg.build(sc, active, calib, window=window, **kw)
+        for f in extra or []:
+            g.add(f)
+        return g
+
     cur = values
     for _ in range(rounds):
         tags: list[FactorTag] = []
-        g = kg.build(sc, active, calib, linear_at=cur, tags=tags)
+        g = built(linear_at=cur, tags=tags)
         cur = _optimize(g, cur, cfg, free=kg.free_space_block(tags))
-    return cur, kg.build(sc, active, calib, linear_at=cur)
+    return cur, built(linear_at=cur)
 
 
 def _sub(v: gtsam.Values, w: tuple[int, int] | None) -> gtsam.Values:

@@ -205,6 +205,29 @@ class IncrementalSolver:
         self.factor_graph = graph
         return self.isam.calculateEstimate()
 
+    def window(self) -> tuple[list[gtsam.LinearContainerFactor], gtsam.Values, int]:
+        """Fixed-lag: the window's marginal of the keyframes before it (the smoother's linear
+        container factors: its other factors are the keyframe graph's), its current estimate and
+        its oldest keyframe's index."""
+        facs = self.fls.getFactors()
+        marg = [f for f in (facs.at(i) for i in range(facs.size())) if isinstance(f, gtsam.LinearContainerFactor)]
+        est = self.fls.calculateEstimate()
+        first = min(gtsam.Symbol(key).index() for key in est.keys() if key != C(0))
+        return marg, est, first
+
+    def restart_window(self, kg: KeyframeGraph, graph: gtsam.NonlinearFactorGraph, values: gtsam.Values) -> None:
+        """Fixed-lag: a fresh smoother holding the window ``graph`` (:meth:`window`) at ``values``
+        (each keyframe stamped with its own time, the calibration with the latest)."""
+        ts = gtsam.FixedLagSmootherKeyTimestampMap()
+        for key in values.keys():
+            ts.insert((key, float(kg.kf_t[-1]) if key == C(0) else float(kg.kf_t[gtsam.Symbol(key).index()])))
+        try:
+            self.fls = gtsam.IncrementalFixedLagSmoother(self.cfg.lag, self.params(qr=False))
+            self.fls.update(graph, values, ts)
+        except RuntimeError:  # Cholesky rejected the window (graphbounce.smoother.linsolve)
+            self.fls = gtsam.IncrementalFixedLagSmoother(self.cfg.lag, self.params(qr=True))
+            self.fls.update(graph, values, ts)
+
     # --- outputs -----------------------------------------------------------------------------------
     def sync(self, kf_est: list[np.ndarray]) -> None:
         """Fixed-lag: write the window's current estimates into ``kf_est`` (an update writes only the

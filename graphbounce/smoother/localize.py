@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import heapq
 import time
+from dataclasses import replace as _replace_cfg
 from typing import Any
 
 import gtsam
@@ -170,7 +171,9 @@ def localize_run(
     mode = "fixed-lag" if method == "fixed-lag" else "isam2"
     if method == "batch" and (cfg.batch_incremental == "fixed-lag" or (cfg.batch_incremental == "auto" and run.duration > cfg.batch_auto_fixed_lag_s)):
         mode = "fixed-lag"  # bounded-cost initialisation for long runs; the batch solve is global
-    sm = OnlineSmoother(esdf, run.initial_pose, run.initial_cov, cfg, mode=mode, marginals=method != "batch")
+    # the batch solve restarts its own solution: its incremental pass needs no online restarts
+    pass_cfg = _replace_cfg(cfg, online_calib_restarts=0.0) if method == "batch" else cfg
+    sm = OnlineSmoother(esdf, run.initial_pose, run.initial_cov, pass_cfg, mode=mode, marginals=method != "batch")
     replay(run, sm, feed, pulses=pulses)
     kg = sm.keyframe_graph
     res: BatchResult | None = None
@@ -262,7 +265,7 @@ def localize_run(
                 "noise": noise, "calibration": _calibration(sm, vals if method == "batch" else None), "calibration_restarts": restart,
                 "heading_source": heading, "heading_evidence": heading_info,
                 "impact_windows": [{"t": a, "duration_s": b - a, "removed_m": r} for a, b, r in sm.impact_windows],
-                "update_ms": np.asarray(sm.update_times) * 1e3},
+                "update_ms": np.asarray(sm.update_times) * 1e3, "online_restarts": _plain(sm.recalibrations)},
     )
 
 
@@ -329,6 +332,8 @@ def _plain(x: Any) -> Any:
     """JSON-safe copy: numpy scalars to float, non-finite to None."""
     if isinstance(x, dict):
         return {k: _plain(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_plain(v) for v in x]
     if isinstance(x, (bool, int, str)) or x is None:
         return x
     v = float(x)

@@ -58,9 +58,18 @@ from graphbounce.smoother.graph import pose_array as _pose_arr
 from graphbounce.smoother import native
 from graphbounce.smoother.incremental import IncrementalSolver
 from graphbounce.smoother.hypotheses import Hypothesis, contact_hypotheses
+from graphbounce.smoother.restarts import RestartReport, online_restarts
 from graphbounce.smoother.preintegration import N_CALIB, Preintegrator, adjoint_inverse, corrected_delta, interpolate_odometry
 
 _MODES = ("isam2", "fixed-lag")
+#: an online calibration restart is taken only when it lowers the graph's error by more than this
+#: (gtsam units, 0.5 chi^2: one chi^2 unit); a smaller gain is not worth restarting the solver
+_RESTART_MIN_GAIN = 0.5
+
+
+def _gains(rep: RestartReport | None) -> bool:
+    """A restart report whose winner lowers the error by more than :data:`_RESTART_MIN_GAIN`."""
+    return rep is not None and rep.taken and rep.error_before - rep.error_after > _RESTART_MIN_GAIN
 
 
 class OnlineSmoother:
@@ -114,6 +123,7 @@ class OnlineSmoother:
         # the marginal at the window edge; otherwise the between's covariance at insertion)
         self.kf_cov: list[np.ndarray] = []
         self.rescues: list[float] = []  # wall time (s) of each batch rescue
+        self.recalibrations: list[dict[str, Any]] = []  # each online calibration restart (:meth:`_recalibrate_if_moved`)
         self.update_times: list[float] = []
         self._pre: Preintegrator | None = None
         self._buf_t: list[float] = []
@@ -617,10 +627,13 @@ class OnlineSmoother:
             # only a contact the IMU saw stop the robot or that the map explains well: a false
             # detection must not edit the odometry
             self._odo.start_impact(float(contact_t if contact_t is not None else pre.t), contact, float(pre.odom[2]))
+        before = self._calibration_state() if contact is not None else None
         self._update(extra=self.cfg.contact_iterations if contact is not None else 0)
         if contact is not None and hyps and hyps[0].cost > self.cfg.rescue_cost and self.solver.isam is not None \
                 and len(self.kf_t) <= self.cfg.rescue_max_keyframes:
             self._rescue()
+        elif before is not None:
+            self._recalibrate_if_moved(before)
         if rest:
             n = len(rest[0])
             for i, (tt, raw) in enumerate(zip(*rest)):
@@ -647,6 +660,52 @@ class OnlineSmoother:
         if self.cfg.calibration:
             self.calib = np.asarray(est.atVector(C(0)))
         self.rescues.append(time.perf_counter() - t0)
+
+    def _calibration_state(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """The calibration estimate (4,) and its posterior 1-sigma (4,) now, or None (no calibration,
+        online restarts off, or the solver cannot answer the marginal)."""
+        if not self.cfg.calibration or self.cfg.online_calib_restarts <= 0:
+            return None
+        try:
+            sd = np.sqrt(np.maximum(np.diag(np.asarray(self.solver.engine().marginalCovariance(C(0)))), 0.0))
+        except (RuntimeError, IndexError):
+            return None
+        return self.calib.copy(), sd
+
+    def _recalibrate_if_moved(self, before: tuple[np.ndarray, np.ndarray]) -> None:
+        """After a contact update: if the calibration moved by more than ``online_restart_trigger``
+        of its sigmas before the contact (``before``: estimate, sigma), re-solve from the
+        calibration restarts (:func:`graphbounce.smoother.restarts.online_restarts`) and restart
+        the solver from the lowest-error solution when it is not the current one."""
+        import time
+
+        c0, sd = before
+        ok = sd > 0
+        move = float(np.max(np.abs(self.calib - c0)[ok] / sd[ok])) if np.any(ok) else 0.0
+        if move <= self.cfg.online_restart_trigger or len(self.kf_t) > self.cfg.rescue_max_keyframes:
+            return
+        t0 = time.perf_counter()
+        kg = self.keyframe_graph
+        if self.solver.isam is not None:
+            res, rep = online_restarts(kg, self.estimate_values(), self.cfg.online_calib_restarts)
+            if _gains(rep):
+                est = self.solver.restart(kg, res)
+                self.kf_est = [_pose_arr(est.atPose2(X(k))) for k in range(len(self.kf_t))]
+                self.calib = np.asarray(est.atVector(C(0)))
+        else:
+            marg, values, first = self.solver.window()
+            w = (first, len(self.kf_t) - 1)
+            res, rep = online_restarts(kg, values, self.cfg.online_calib_restarts, w, marg)
+            if _gains(rep):
+                graph = kg.build(res.scales, res.active, np.asarray(res.values.atVector(C(0))), window=w)
+                for f in marg:
+                    graph.add(f)
+                self.solver.restart_window(kg, graph, res.values)
+                for k in range(first, len(self.kf_t)):
+                    self.kf_est[k] = _pose_arr(res.values.atPose2(X(k)))
+                self.calib = np.asarray(res.values.atVector(C(0)))
+        self.recalibrations.append({"t": float(self.kf_t[-1]), "move_sigmas": move, "taken": _gains(rep),
+                                    "seconds": time.perf_counter() - t0, **(rep.summary() if rep is not None else {})})
 
     def _add_contact_factors(self, k: int, f: np.ndarray, t: float, pred: np.ndarray | None, hyps: list[Hypothesis]) -> None:
         for fac in self.keyframe_graph.contact_factors(k, f, normal_sigma=self._contact_sigma):

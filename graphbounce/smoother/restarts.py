@@ -58,15 +58,16 @@ class RestartReport:
                 "calib_before": self.calib_before, "calib_after": self.calib_after, "sigma": self.sigma}
 
 
-def shifted_start(kg: KeyframeGraph, values: gtsam.Values, calib: np.ndarray, moved: np.ndarray) -> gtsam.Values:
+def shifted_start(kg: KeyframeGraph, values: gtsam.Values, calib: np.ndarray, moved: np.ndarray, first: int = 0) -> gtsam.Values:
     """``values`` with the calibration ``calib`` (4,) replaced by ``moved`` and every keyframe moved with it:
     ``X'(k) = X(k) * (D_calib(k)^-1 * D_moved(k))``, where ``D_c(k)`` is the chain of the calibrated
-    odometry increments from keyframe 0 to ``k`` (``X'(0) = X(0)``)."""
+    odometry increments from keyframe ``first`` to ``k`` (``X'(first) = X(first)``; only the keyframes
+    from ``first`` on are read and returned: a fixed-lag window)."""
     out = gtsam.Values()
     d_old = np.zeros(3)
     d_new = np.zeros(3)
-    for k in range(kg.num_keyframes):
-        if k > 0:
+    for k in range(first, kg.num_keyframes):
+        if k > first:
             b = kg.betweens[k - 1]
             d_old = compose(d_old, corrected_delta(b.delta, b.jac, calib))
             d_new = compose(d_new, corrected_delta(b.delta, b.jac, moved))
@@ -76,11 +77,14 @@ def shifted_start(kg: KeyframeGraph, values: gtsam.Values, calib: np.ndarray, mo
     return out
 
 
-def calibration_restarts(kg: KeyframeGraph, res: BatchResult, k_sigma: float) -> tuple[BatchResult, RestartReport | None]:
+def calibration_restarts(kg: KeyframeGraph, res: BatchResult, k_sigma: float, window: tuple[int, int] | None = None,
+                         extra: list | None = None) -> tuple[BatchResult, RestartReport | None]:
     """``res`` (a :func:`~graphbounce.smoother.batch.batch_solve` result with calibration) or a
     lower-error solution of the same graph from the restarts of the module docstring (``k_sigma``
     posterior sigmas along each calibration component, both signs). Returns the result and its
-    report (None when there is nothing to restart: no calibration variable or ``k_sigma`` <= 0)."""
+    report (None when there is nothing to restart: no calibration variable or ``k_sigma`` <= 0).
+    ``window``, ``extra``: the graph is that window with those extra factors
+    (:func:`~graphbounce.smoother.batch.optimize_linear`; :func:`online_restarts`)."""
     if k_sigma <= 0 or not res.values.exists(C(0)):
         return res, None
     cfg = kg.cfg
@@ -99,7 +103,8 @@ def calibration_restarts(kg: KeyframeGraph, res: BatchResult, k_sigma: float) ->
         for sign in (-1.0, 1.0):
             moved = calib.copy()
             moved[j] += sign * k_sigma * sd[j]
-            v, g = optimize_linear(kg, sc, active, moved, shifted_start(kg, res.values, calib, moved), cfg)
+            start = shifted_start(kg, res.values, calib, moved, window[0] if window is not None else 0)
+            v, g = optimize_linear(kg, sc, active, moved, start, cfg, window=window, extra=extra)
             starts += 1
             e = graph_error(g, v)
             if np.isfinite(e) and e < best_e - 1e-6 * max(1.0, abs(best_e)):
@@ -108,3 +113,23 @@ def calibration_restarts(kg: KeyframeGraph, res: BatchResult, k_sigma: float) ->
     rep = RestartReport(starts, taken, e0, best_e, calib.tolist(),
                         np.asarray(best_v.atVector(C(0)), float).tolist(), sd.tolist())
     return (replace(res, values=best_v, graph=best_g, error=best_e) if taken else res), rep
+
+
+def online_restarts(kg: KeyframeGraph, values: gtsam.Values, k_sigma: float, window: tuple[int, int] | None = None,
+                    extra: list | None = None) -> tuple[BatchResult, RestartReport | None]:
+    """The restarts of :func:`calibration_restarts` for an incremental solver's estimate ``values``
+    (every ``X(k)`` of ``kg``, or of ``window``, and ``C(0)``): the calibrated graph (or that window
+    plus the ``extra`` factors: a fixed-lag smoother's marginal of the older keyframes) with the
+    accepted contacts and the running noise scales (:meth:`KeyframeGraph.default_scales`) is
+    polished from ``values`` (the baseline every start is compared with, on the same graph) and
+    re-solved from the displaced starts. Returns the lowest-error result (its graph linearized at
+    its values) and the report (None when ``k_sigma`` <= 0: the polished estimate unchanged)."""
+    cfg = kg.cfg
+    sc = kg.default_scales()
+    active = [True] * len(kg.contacts) + [False] * (len(kg.candidate_contacts()) - len(kg.contacts))
+    calib = np.asarray(values.atVector(C(0)), float)
+    v, g = optimize_linear(kg, sc, active, calib, values, cfg, window=window, extra=extra)
+    res = BatchResult(values=v, graph=g, error=graph_error(g, v), active=active, scales=dict(sc),
+                      alternatives_tried=0, alternatives_taken=0, outliers_removed=0)
+    return calibration_restarts(kg, res, k_sigma, window, extra)
+
