@@ -704,8 +704,8 @@ class OnlineSmoother:
                 for k in range(first, len(self.kf_t)):
                     self.kf_est[k] = _pose_arr(res.values.atPose2(X(k)))
                 self.calib = np.asarray(res.values.atVector(C(0)))
-        self.recalibrations.append({"t": float(self.kf_t[-1]), "move_sigmas": move, "taken": _gains(rep),
-                                    "seconds": time.perf_counter() - t0, **(rep.summary() if rep is not None else {})})
+        self.recalibrations.append({**(rep.summary() if rep is not None else {}), "t": float(self.kf_t[-1]), "move_sigmas": move,
+                                    "taken": _gains(rep), "seconds": time.perf_counter() - t0})
 
     def _add_contact_factors(self, k: int, f: np.ndarray, t: float, pred: np.ndarray | None, hyps: list[Hypothesis]) -> None:
         for fac in self.keyframe_graph.contact_factors(k, f, normal_sigma=self._contact_sigma):

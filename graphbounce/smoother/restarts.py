@@ -26,7 +26,7 @@ from dataclasses import dataclass, replace
 import gtsam
 import numpy as np
 
-from graphbounce.core.geometry import between, compose
+from graphbounce.core.geometry import between, compose, wrap_angle
 from graphbounce.smoother.batch import BatchResult, graph_error, linearize_own, optimize_linear
 from graphbounce.smoother.graph import C, X, KeyframeGraph
 from graphbounce.smoother.linsolve import marginals
@@ -63,28 +63,39 @@ def shifted_start(kg: KeyframeGraph, values: gtsam.Values, calib: np.ndarray, mo
     ``X'(k) = X(k) * (D_calib(k)^-1 * D_moved(k))``, where ``D_c(k)`` is the chain of the calibrated
     odometry increments from keyframe ``first`` to ``k`` (``X'(first) = X(first)``; only the keyframes
     from ``first`` on are read and returned: a fixed-lag window)."""
+    bw = kg.betweens[first : kg.num_keyframes - 1]
+    delta = np.array([b.delta for b in bw]).reshape(-1, 3)
+    jac = np.array([b.jac for b in bw]).reshape(-1, 3, calib.size)
+    d_old = _chain(corrected_delta(delta, jac, calib))  # corrected_delta works on (N, 3) rows too
+    d_new = _chain(corrected_delta(delta, jac, moved))
+    poses = np.array([[p.x(), p.y(), p.theta()] for p in (values.atPose2(X(k)) for k in range(first, kg.num_keyframes))])
+    shifted = compose(poses, between(d_old, d_new))
     out = gtsam.Values()
-    d_old = np.zeros(3)
-    d_new = np.zeros(3)
-    for k in range(first, kg.num_keyframes):
-        if k > first:
-            b = kg.betweens[k - 1]
-            d_old = compose(d_old, corrected_delta(b.delta, b.jac, calib))
-            d_new = compose(d_new, corrected_delta(b.delta, b.jac, moved))
-        p = values.atPose2(X(k))
-        out.insert(X(k), gtsam.Pose2(*compose(np.array([p.x(), p.y(), p.theta()]), between(d_old, d_new))))
+    for k, p in zip(range(first, kg.num_keyframes), shifted):
+        out.insert(X(k), gtsam.Pose2(float(p[0]), float(p[1]), float(p[2])))
     out.insert(C(0), np.asarray(moved, float))
     return out
 
 
+def _chain(steps: np.ndarray) -> np.ndarray:
+    """(N+1, 3) poses of the chain of relative poses ``steps`` (N, 3) from the identity: row ``k``
+    is ``steps[0] * ... * steps[k-1]`` (:func:`~graphbounce.core.geometry.compose`, vectorised)."""
+    yaw = np.concatenate([[0.0], np.cumsum(steps[:, 2])])
+    c, s = np.cos(yaw[:-1]), np.sin(yaw[:-1])
+    dx = c * steps[:, 0] - s * steps[:, 1]
+    dy = s * steps[:, 0] + c * steps[:, 1]
+    return np.column_stack([np.concatenate([[0.0], np.cumsum(dx)]), np.concatenate([[0.0], np.cumsum(dy)]), wrap_angle(yaw)])
+
+
 def calibration_restarts(kg: KeyframeGraph, res: BatchResult, k_sigma: float, window: tuple[int, int] | None = None,
-                         extra: list | None = None) -> tuple[BatchResult, RestartReport | None]:
+                         extra: list | None = None, rounds: int = 2) -> tuple[BatchResult, RestartReport | None]:
     """``res`` (a :func:`~graphbounce.smoother.batch.batch_solve` result with calibration) or a
     lower-error solution of the same graph from the restarts of the module docstring (``k_sigma``
     posterior sigmas along each calibration component, both signs). Returns the result and its
     report (None when there is nothing to restart: no calibration variable or ``k_sigma`` <= 0).
-    ``window``, ``extra``: the graph is that window with those extra factors
-    (:func:`~graphbounce.smoother.batch.optimize_linear`; :func:`online_restarts`)."""
+    ``window``, ``extra``: the graph is that window with those extra factors; ``rounds``: the
+    linearization rounds of each start (:func:`~graphbounce.smoother.batch.optimize_linear`;
+    :func:`online_restarts`)."""
     if k_sigma <= 0 or not res.values.exists(C(0)):
         return res, None
     cfg = kg.cfg
@@ -104,7 +115,7 @@ def calibration_restarts(kg: KeyframeGraph, res: BatchResult, k_sigma: float, wi
             moved = calib.copy()
             moved[j] += sign * k_sigma * sd[j]
             start = shifted_start(kg, res.values, calib, moved, window[0] if window is not None else 0)
-            v, g = optimize_linear(kg, sc, active, moved, start, cfg, window=window, extra=extra)
+            v, g = optimize_linear(kg, sc, active, moved, start, cfg, rounds, window, extra)
             starts += 1
             e = graph_error(g, v)
             if np.isfinite(e) and e < best_e - 1e-6 * max(1.0, abs(best_e)):
@@ -122,7 +133,8 @@ def online_restarts(kg: KeyframeGraph, values: gtsam.Values, k_sigma: float, win
     plus the ``extra`` factors: a fixed-lag smoother's marginal of the older keyframes) with the
     accepted contacts and the running noise scales (:meth:`KeyframeGraph.default_scales`) is
     polished from ``values`` (the baseline every start is compared with, on the same graph) and
-    re-solved from the displaced starts. Returns the lowest-error result (its graph linearized at
+    re-solved from the displaced starts, each in one linearization round (a start that wins in one
+    round only gets lower in more; the solver it restarts goes on relinearizing). Returns the lowest-error result (its graph linearized at
     its values) and the report (None when ``k_sigma`` <= 0: the polished estimate unchanged)."""
     cfg = kg.cfg
     sc = kg.default_scales()
@@ -131,5 +143,5 @@ def online_restarts(kg: KeyframeGraph, values: gtsam.Values, k_sigma: float, win
     v, g = optimize_linear(kg, sc, active, calib, values, cfg, window=window, extra=extra)
     res = BatchResult(values=v, graph=g, error=graph_error(g, v), active=active, scales=dict(sc),
                       alternatives_tried=0, alternatives_taken=0, outliers_removed=0)
-    return calibration_restarts(kg, res, k_sigma, window, extra)
+    return calibration_restarts(kg, res, k_sigma, window, extra, rounds=1)
 
