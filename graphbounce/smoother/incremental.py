@@ -3,7 +3,9 @@
 :class:`IncrementalSolver` holds the solver, the factors and values waiting for the next update, the
 record of every factor handed to the solver (:attr:`IncrementalSolver.factor_graph`) and, in the
 native mode of full iSAM2, the native linearizations of the Python factors with their re-issue
-policy (:class:`~graphbounce.smoother.native.NativeFactors`). The keyframing itself (when keyframes
+policy (:class:`~graphbounce.smoother.native.NativeFactors`), and the online calibration restarts
+(:meth:`IncrementalSolver.calibration_restart`: re-solve the graph, or the fixed-lag window, from
+displaced calibrations and restart the solver from a lower minimum). The keyframing itself (when keyframes
 are made, which factors they get) is :class:`~graphbounce.smoother.online.OnlineSmoother`'s.
 
 Marginal covariances are gtsam's: body frame of the pose (m^2, rad^2).
@@ -21,6 +23,17 @@ from graphbounce.smoother.batch import BatchResult
 from graphbounce.smoother.config import SmootherConfig
 from graphbounce.smoother.graph import C, FactorTag, KeyframeGraph, X
 from graphbounce.smoother.graph import pose_array as _pose_arr
+from graphbounce.smoother.restarts import RestartReport, online_restarts
+
+
+#: an online calibration restart is taken only when it lowers the graph's error by more than this
+#: (gtsam units, 0.5 chi^2: one chi^2 unit); a smaller gain is not worth restarting the solver
+RESTART_MIN_GAIN = 0.5
+
+
+def _gains(rep: RestartReport | None) -> bool:
+    """A restart report whose winner lowers the error by more than :data:`RESTART_MIN_GAIN`."""
+    return rep is not None and rep.taken and rep.error_before - rep.error_after > RESTART_MIN_GAIN
 
 
 class IncrementalSolver:
@@ -204,6 +217,30 @@ class IncrementalSolver:
         self.native.indexed(self.isam.update(graph, res.values))
         self.factor_graph = graph
         return self.isam.calculateEstimate()
+
+    def calibration_restart(self, kg: KeyframeGraph, k_sigma: float) -> tuple[RestartReport | None, gtsam.Values | None]:
+        """Re-solve the current estimate from the calibration restarts
+        (:func:`graphbounce.smoother.restarts.online_restarts`, ``k_sigma`` posterior sigmas): full
+        iSAM2 on the whole graph, the fixed-lag smoother on its window with its marginal of the
+        older keyframes (:meth:`window`). A start that lowers the graph's error by more than
+        :data:`RESTART_MIN_GAIN` restarts the solver from it (iSAM2: :meth:`restart`; fixed-lag:
+        :meth:`restart_window`). Returns the report and the new estimate (every ``X(k)`` it holds,
+        and ``C(0)``), or None when nothing was restarted."""
+        if self.isam is not None:
+            res, rep = online_restarts(kg, self.isam.calculateEstimate(), k_sigma)
+            if not _gains(rep):
+                return rep, None
+            return rep, self.restart(kg, res)
+        marg, values, first = self.window()
+        w = (first, len(kg.kf_t) - 1)
+        res, rep = online_restarts(kg, values, k_sigma, w, marg)
+        if not _gains(rep):
+            return rep, None
+        graph = kg.build(res.scales, res.active, np.asarray(res.values.atVector(C(0))), window=w)
+        for f in marg:
+            graph.add(f)
+        self.restart_window(kg, graph, res.values)
+        return rep, res.values
 
     def window(self) -> tuple[list[gtsam.LinearContainerFactor], gtsam.Values, int]:
         """Fixed-lag: the window's marginal of the keyframes before it (the smoother's linear

@@ -10,12 +10,16 @@ get; the solver (iSAM2 or fixed-lag, its pending factors and estimates) is
 :mod:`graphbounce.smoother.incremental`, full iSAM2's native linearizations of the Python factors and
 their re-issue policy :mod:`graphbounce.smoother.native`, the corrected odometry stream (gyro fusion,
 impact windows) :mod:`graphbounce.smoother.correction`, the online noise self-calibration
-:mod:`graphbounce.smoother.adapt`. It is a little over 600 lines because keyframing and the
+:mod:`graphbounce.smoother.adapt`. It is about 700 lines because keyframing and the
 preintegration split at a contact stamp share the state of one message stream; splitting them
 further would spread that state over several objects.
 
 A contact that surprises the prediction triggers a rescue: the whole graph is re-solved by
-:func:`graphbounce.smoother.batch.batch_solve` and iSAM2 restarts from its solution.
+:func:`graphbounce.smoother.batch.batch_solve` and iSAM2 restarts from its solution. A contact that
+moves the running calibration by more than ``online_restart_trigger`` of its sigmas triggers the
+calibration restarts (the graph, or the fixed-lag window, re-solved from starts moved along each
+calibration component, :meth:`IncrementalSolver.calibration_restart`): the calibration problem has
+several minima, and the one the incremental estimate follows is not always the lowest.
 
 Contact keyframes are initialised from the best contact hypothesis (a grid search of the
 prediction's uncertainty region, :mod:`graphbounce.smoother.hypotheses`), so a contact at a
@@ -58,19 +62,9 @@ from graphbounce.smoother.graph import pose_array as _pose_arr
 from graphbounce.smoother import native
 from graphbounce.smoother.incremental import IncrementalSolver
 from graphbounce.smoother.hypotheses import Hypothesis, contact_hypotheses
-from graphbounce.smoother.restarts import RestartReport, online_restarts
 from graphbounce.smoother.preintegration import N_CALIB, Preintegrator, adjoint_inverse, corrected_delta, interpolate_odometry
 
 _MODES = ("isam2", "fixed-lag")
-#: an online calibration restart is taken only when it lowers the graph's error by more than this
-#: (gtsam units, 0.5 chi^2: one chi^2 unit); a smaller gain is not worth restarting the solver
-_RESTART_MIN_GAIN = 0.5
-
-
-def _gains(rep: RestartReport | None) -> bool:
-    """A restart report whose winner lowers the error by more than :data:`_RESTART_MIN_GAIN`."""
-    return rep is not None and rep.taken and rep.error_before - rep.error_after > _RESTART_MIN_GAIN
-
 
 class OnlineSmoother:
     """Incremental collision-factor smoother (iSAM2 or fixed-lag), fed in time order.
@@ -674,38 +668,25 @@ class OnlineSmoother:
 
     def _recalibrate_if_moved(self, before: tuple[np.ndarray, np.ndarray]) -> None:
         """After a contact update: if the calibration moved by more than ``online_restart_trigger``
-        of its sigmas before the contact (``before``: estimate, sigma), re-solve from the
-        calibration restarts (:func:`graphbounce.smoother.restarts.online_restarts`) and restart
-        the solver from the lowest-error solution when it is not the current one."""
+        of its sigmas before the contact (``before``: estimate, sigma), the solver re-solves from
+        the calibration restarts (:meth:`IncrementalSolver.calibration_restart`; full iSAM2 up to
+        ``rescue_max_keyframes``, as the rescue) and the estimates follow a restart it takes."""
         import time
 
         c0, sd = before
         ok = sd > 0
         move = float(np.max(np.abs(self.calib - c0)[ok] / sd[ok])) if np.any(ok) else 0.0
-        if move <= self.cfg.online_restart_trigger or len(self.kf_t) > self.cfg.rescue_max_keyframes:
+        if move <= self.cfg.online_restart_trigger or (self.solver.isam is not None and len(self.kf_t) > self.cfg.rescue_max_keyframes):
             return
         t0 = time.perf_counter()
-        kg = self.keyframe_graph
-        if self.solver.isam is not None:
-            res, rep = online_restarts(kg, self.estimate_values(), self.cfg.online_calib_restarts)
-            if _gains(rep):
-                est = self.solver.restart(kg, res)
-                self.kf_est = [_pose_arr(est.atPose2(X(k))) for k in range(len(self.kf_t))]
-                self.calib = np.asarray(est.atVector(C(0)))
-        else:
-            marg, values, first = self.solver.window()
-            w = (first, len(self.kf_t) - 1)
-            res, rep = online_restarts(kg, values, self.cfg.online_calib_restarts, w, marg)
-            if _gains(rep):
-                graph = kg.build(res.scales, res.active, np.asarray(res.values.atVector(C(0))), window=w)
-                for f in marg:
-                    graph.add(f)
-                self.solver.restart_window(kg, graph, res.values)
-                for k in range(first, len(self.kf_t)):
-                    self.kf_est[k] = _pose_arr(res.values.atPose2(X(k)))
-                self.calib = np.asarray(res.values.atVector(C(0)))
+        rep, est = self.solver.calibration_restart(self.keyframe_graph, self.cfg.online_calib_restarts)
+        if est is not None:
+            for key in est.keys():
+                if key != C(0):
+                    self.kf_est[gtsam.Symbol(key).index()] = _pose_arr(est.atPose2(key))
+            self.calib = np.asarray(est.atVector(C(0)))
         self.recalibrations.append({**(rep.summary() if rep is not None else {}), "t": float(self.kf_t[-1]), "move_sigmas": move,
-                                    "taken": _gains(rep), "seconds": time.perf_counter() - t0})
+                                    "taken": est is not None, "seconds": time.perf_counter() - t0})
 
     def _add_contact_factors(self, k: int, f: np.ndarray, t: float, pred: np.ndarray | None, hyps: list[Hypothesis]) -> None:
         for fac in self.keyframe_graph.contact_factors(k, f, normal_sigma=self._contact_sigma):
