@@ -66,6 +66,7 @@ from graphbounce.smoother.preintegration import N_CALIB, Preintegrator, adjoint_
 
 _MODES = ("isam2", "fixed-lag")
 
+
 class OnlineSmoother:
     """Incremental collision-factor smoother (iSAM2 or fixed-lag), fed in time order.
 
