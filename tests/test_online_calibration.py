@@ -88,11 +88,14 @@ def test_without_online_restarts_isam2_is_over_confident(zoo_run):
 
 
 def test_fixed_lag_window_restart(zoo_run):
-    """Fixed-lag: the restart inside its window (with the window's marginal) reaches the same basin."""
-    est, r, nees = _solve(zoo_run, "fixed-lag")
+    """Fixed-lag with ``online_restarts_window`` (off by default): the restart inside its window
+    (with the window's marginal) reaches the same basin; by default fixed-lag restarts nothing."""
+    est, r, nees = _solve(zoo_run, "fixed-lag", online_restarts_window=True)
     assert r < 0.06 and BAND[0] <= nees <= BAND[1], (r, nees)
-    _, r_off, nees_off = _solve(zoo_run, "fixed-lag", online_calib_restarts=0.0)
+    assert any(x["taken"] for x in est.extras["online_restarts"])
+    off, r_off, nees_off = _solve(zoo_run, "fixed-lag")
     assert r_off > 0.09 and nees_off > 5 * BAND[1], (r_off, nees_off)
+    assert off.extras["online_restarts"] == []
 
 
 def test_wrong_noise_prior(zoo_run):

@@ -66,11 +66,15 @@ class SmootherConfig:
         batch_calib_restarts: with calibration, the batch solution is re-solved from starts moved
             this many posterior sigmas along each calibration component (both signs) and the lowest
             final error kept (:func:`graphbounce.smoother.restarts.calibration_restarts`; 0: off).
-        online_calib_restarts: the same for iSAM2 and fixed-lag, when a contact moved the running
-            calibration by more than ``online_restart_trigger`` of its posterior sigmas: the graph
-            (fixed-lag: the window) is re-solved from those starts and the solver restarted from
-            the lowest-error one (:func:`graphbounce.smoother.restarts.online_restarts`; 0: off).
+        online_calib_restarts: the same for full iSAM2 (and fixed-lag with
+            ``online_restarts_window``), when a contact moved the running calibration by more than
+            ``online_restart_trigger`` of its posterior sigmas: the graph (fixed-lag: the window) is
+            re-solved from those starts and the solver restarted from the lowest-error one
+            (:func:`graphbounce.smoother.restarts.online_restarts`; 0: off).
         online_restart_trigger: that move (posterior sigmas of the calibration before the contact).
+        online_restarts_window: fixed-lag: restart in its window (with its marginal of the older
+            keyframes) as well; off by default: on held-out zoo robots the window restarts made
+            more runs worse than better (docs/zoo-online.md), full iSAM2's did not.
         rescue_cost: iSAM2 mode: a contact whose best hypothesis costs more than this (a surprise:
             the estimate may have locked into a wrong basin) triggers a batch re-solve and an iSAM2
             restart from it (inf disables).
@@ -184,6 +188,7 @@ class SmootherConfig:
     batch_calib_restarts: float = 2.0
     online_calib_restarts: float = 2.0
     online_restart_trigger: float = 1.0
+    online_restarts_window: bool = False
     hypothesis_widen: float = 2.0
     hypothesis_optimizer: str = "lm"
     rescue_cost: float = 25.0
@@ -243,6 +248,7 @@ class SmootherConfig:
         checks.in_range(self, "batch_calib_restarts", 0.0, 10.0, unit="sigmas")
         checks.in_range(self, "online_calib_restarts", 0.0, 10.0, unit="sigmas")
         checks.positive(self, "online_restart_trigger", allow_inf=True)
+        checks.flag(self, "online_restarts_window")
         checks.in_range(self, "hypothesis_widen", 1.0, math.inf, hi_open=True)
         checks.in_range(self, "outlier_max_fraction", 0.0, 1.0)
         checks.integer(self, "contact_iterations", "outlier_max_checks", minimum=0)

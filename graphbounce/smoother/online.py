@@ -17,7 +17,7 @@ further would spread that state over several objects.
 A contact that surprises the prediction triggers a rescue: the whole graph is re-solved by
 :func:`graphbounce.smoother.batch.batch_solve` and iSAM2 restarts from its solution. A contact that
 moves the running calibration by more than ``online_restart_trigger`` of its sigmas triggers the
-calibration restarts (the graph, or the fixed-lag window, re-solved from starts moved along each
+calibration restarts (the graph, or with ``online_restarts_window`` the fixed-lag window, re-solved from starts moved along each
 calibration component, :meth:`IncrementalSolver.calibration_restart`): the calibration problem has
 several minima, and the one the incremental estimate follows is not always the lowest.
 
@@ -659,7 +659,7 @@ class OnlineSmoother:
     def _calibration_state(self) -> tuple[np.ndarray, np.ndarray] | None:
         """The calibration estimate (4,) and its posterior 1-sigma (4,) now, or None (no calibration,
         online restarts off, or the solver cannot answer the marginal)."""
-        if not self.cfg.calibration or self.cfg.online_calib_restarts <= 0:
+        if not self.cfg.calibration or self.cfg.online_calib_restarts <= 0 or (self.solver.isam is None and not self.cfg.online_restarts_window):
             return None
         try:
             sd = np.sqrt(np.maximum(np.diag(np.asarray(self.solver.engine().marginalCovariance(C(0)))), 0.0))
