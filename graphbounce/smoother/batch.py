@@ -216,27 +216,39 @@ def _optimize(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, cfg: Smoo
     raise ConfigError(f"SmootherConfig.batch_optimizer: expected 'gn' or 'lm', got {cfg.batch_optimizer!r}")
 
 
+def linear_graph(kg: KeyframeGraph, sc: dict[str, float], active: list[bool], calib: np.ndarray, at: gtsam.Values,
+                 window: tuple[int, int] | None = None, extra: list[Any] | None = None,
+                 tags: list[FactorTag] | None = None) -> gtsam.NonlinearFactorGraph:
+    """The calibrated graph with its odometry factors as native linearizations at ``at``
+    (:meth:`KeyframeGraph.build`); ``window``: only the keyframes ``(ka, kb)`` (no anchors);
+    ``extra``: native factors added to it (a fixed-lag window's marginal of the keyframes before it)."""
+    g = kg.build(sc, active, calib, window=window, linear_at=at, tags=tags)
+    for f in extra or []:
+        g.add(f)
+    return g
+
+
+def linear_round(kg: KeyframeGraph, sc: dict[str, float], active: list[bool], calib: np.ndarray, values: gtsam.Values,
+                 cfg: SmootherConfig, window: tuple[int, int] | None = None, extra: list[Any] | None = None) -> gtsam.Values:
+    """One round of :func:`optimize_linear`: the calibrated graph with its odometry factors as native
+    linearizations at ``values`` (:meth:`KeyframeGraph.linear_between_factor`), optimised from there
+    (``window``, ``extra``: :func:`linear_graph`)."""
+    tags: list[FactorTag] = []
+    g = linear_graph(kg, sc, active, calib, values, window, extra, tags)
+    return _optimize(g, values, cfg, free=kg.free_space_block(tags))
+
+
 def optimize_linear(kg: KeyframeGraph, sc: dict[str, float], active: list[bool], calib: np.ndarray, values: gtsam.Values,
                      cfg: SmootherConfig, rounds: int = 2, window: tuple[int, int] | None = None,
                      extra: list[Any] | None = None) -> tuple[gtsam.Values, gtsam.NonlinearFactorGraph]:
     """Optimise the calibrated graph with its odometry factors as native linearizations
-    (:meth:`KeyframeGraph.linear_between_factor`), re-linearized at the solution ``rounds`` times;
-    returns the solution and the graph linearized at it (whose error and linearization there are
-    the calibrated graph's exactly). ``window``: only the keyframes ``(ka, kb)`` (no anchors,
-    :meth:`KeyframeGraph.build`); ``extra``: native factors added to the graph (a fixed-lag
-    window's marginal of the keyframes before it)."""
-    def built(**kw: Any) -> gtsam.NonlinearFactorGraph:
-        g = kg.build(sc, active, calib, window=window, **kw)
-        for f in extra or []:
-            g.add(f)
-        return g
-
+    (:meth:`KeyframeGraph.linear_between_factor`), re-linearized at the solution ``rounds`` times
+    (:func:`linear_round`); returns the solution and the graph linearized at it (whose error and
+    linearization there are the calibrated graph's exactly). ``window``, ``extra``: :func:`linear_graph`."""
     cur = values
     for _ in range(rounds):
-        tags: list[FactorTag] = []
-        g = built(linear_at=cur, tags=tags)
-        cur = _optimize(g, cur, cfg, free=kg.free_space_block(tags))
-    return cur, built(linear_at=cur)
+        cur = linear_round(kg, sc, active, calib, cur, cfg, window, extra)
+    return cur, linear_graph(kg, sc, active, calib, cur, window, extra)
 
 
 def _sub(v: gtsam.Values, w: tuple[int, int] | None) -> gtsam.Values:
