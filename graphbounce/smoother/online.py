@@ -119,6 +119,7 @@ class OnlineSmoother:
         self.kf_cov: list[np.ndarray] = []
         self.rescues: list[float] = []  # wall time (s) of each batch rescue
         self.recalibrations: list[dict[str, Any]] = []  # each online calibration restart (:meth:`_recalibrate_if_moved`)
+        self._marginal_cache: tuple[tuple[int, int, int], np.ndarray] | None = None  # the last marginal asked for
         self.update_times: list[float] = []
         self._pre: Preintegrator | None = None
         self._buf_t: list[float] = []
@@ -430,10 +431,16 @@ class OnlineSmoother:
         return pose, body_to_map_cov(c3, float(pose[2])), float(c3[2, 2])
 
     def _marginal3(self, k: int) -> np.ndarray:
+        # a keyframe's marginal changes only with a solve (an update, a rescue or a calibration restart)
+        key = (k, len(self.update_times), len(self.rescues) + len(self.recalibrations))
+        if self._marginal_cache is not None and self._marginal_cache[0] == key:
+            return self._marginal_cache[1].copy()
         try:
-            return self.solver.marginal(k)
+            s = self.solver.marginal(k)
         except (RuntimeError, IndexError):
             return self.kf_cov[k]
+        self._marginal_cache = (key, s)
+        return s.copy()
 
     def marginal_position_cov(self, k: int) -> np.ndarray:
         """(2, 2) marginal position covariance of keyframe ``k`` in ``map`` (m^2).
