@@ -109,3 +109,22 @@ def test_wrong_noise_prior(zoo_run):
     assert 1 / 1.5 < est.extras["noise"]["odom_vel_sigma"] / _truth_vel_sigma(zoo_run[0]) < 1.5, est.extras["noise"]
     _, r_off, nees_off = _solve(zoo_run, "isam2", calibrated_noise=wrong, online_calib_restarts=0.0)
     assert r_off > 0.09 and nees_off > 5 * BAND[1], (r_off, nees_off)
+
+
+def test_online_calibration_restarts_are_off_in_the_navigation_loop_and_live_unless_asked() -> None:
+    """The navigation loop and ``live`` force ``online_calib_restarts`` to 0 (their Monte Carlo and latency are measured
+    without them) unless their own ``calibration_restarts`` switch is on; the smoother's own value then applies."""
+    from graphbounce.live.config import LiveConfig
+    from graphbounce.live.node import live_smoother_config
+    from graphbounce.nav.config import NavConfig
+    from graphbounce.nav.sim_robot import loop_smoother_config
+    from graphbounce.smoother.config import SmootherConfig
+
+    sc = SmootherConfig(online_calib_restarts=1.5)
+    assert loop_smoother_config(sc, NavConfig()).online_calib_restarts == 0.0
+    assert loop_smoother_config(sc, NavConfig(calibration_restarts=True)).online_calib_restarts == 1.5
+    assert loop_smoother_config(sc, NavConfig()).detect_from_imu is False
+    assert live_smoother_config(sc, LiveConfig()).online_calib_restarts == 0.0
+    assert live_smoother_config(sc, LiveConfig(calibration_restarts=True)).online_calib_restarts == 1.5
+    assert live_smoother_config(sc, LiveConfig()).detect_from_imu is False
+    assert SmootherConfig().online_calib_restarts > 0  # offline isam2 keeps them

@@ -60,6 +60,10 @@ class LiveConfig:
             queue does not overflow during the replay; what arrives is processed after it, in order).
         silence_warn: an input topic that has delivered nothing this long after the start is reported
             once (s, wall clock; 0: never).
+        calibration_restarts: let the online smoother run its calibration restarts
+            (``SmootherConfig.online_calib_restarts``; off: forced to 0 in ``live``). Off by default: a
+            triggered restart is a full re-solve on the solver thread (gtsam holds the GIL through it,
+            so nothing is published meanwhile), far beyond the latency bound at contacts.
         gc_freeze: keep the garbage collector's full collections short: everything alive when the
             solver starts (modules, map, typestore) is frozen out of collection (``gc.freeze``), and
             again, after a young collection, every ``gc_freeze_every`` s (wall clock) when the solver
@@ -96,9 +100,13 @@ class LiveConfig:
     clock_window_max: float = 20.0
     silence_warn: float = 5.0
     gc_freeze: bool = True
+    calibration_restarts: bool = False
     gc_freeze_every: float = 30.0
 
     def __post_init__(self) -> None:
+        for name in ("gc_freeze", "calibration_restarts"):
+            if not isinstance(getattr(self, name), bool):
+                raise ConfigError(f"LiveConfig.{name}: expected true or false, got {getattr(self, name)!r}")
         if self.estimator not in ESTIMATORS:
             raise ConfigError(f"LiveConfig.estimator: expected one of {ESTIMATORS}, got {self.estimator!r}")
         for name in ("pose_rate", "transform_tolerance", "min_gap", "prestart_buffer", "sync_wait", "imu_block_s", "imu_block_idle_s", "heading_window",

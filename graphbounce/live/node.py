@@ -39,7 +39,17 @@ from graphbounce.live.publish import Outputs, quantiles
 from graphbounce.live.transport import Received, Transport
 from graphbounce.smoother.config import SmootherConfig
 
-__all__ = ["ESTIMATORS", "LiveConfig", "LiveLocalizer"]
+__all__ = ["ESTIMATORS", "LiveConfig", "LiveLocalizer", "live_smoother_config"]
+
+
+def live_smoother_config(smoother_config: SmootherConfig, cfg: LiveConfig) -> SmootherConfig:
+    """The online smoother's configuration in ``live``: ``smoother_config`` with its own IMU detector off
+    (detection runs in :class:`Estimation`) and its calibration restarts off unless
+    ``cfg.calibration_restarts``."""
+    sc = dataclasses.replace(smoother_config, detect_from_imu=False)
+    if not cfg.calibration_restarts:
+        sc = dataclasses.replace(sc, online_calib_restarts=0.0)
+    return sc
 
 
 class LiveLocalizer:
@@ -71,7 +81,7 @@ class LiveLocalizer:
         self.transport = transport
         self.cfg = config or LiveConfig()
         self.status = status or (lambda s: None)
-        smoother_cfg = dataclasses.replace(smoother_config or SmootherConfig(), detect_from_imu=False)
+        smoother_cfg = live_smoother_config(smoother_config or SmootherConfig(), self.cfg)
         self.profile = LatencyProfile()
         self.outputs = Outputs(self.cfg, prof=self.profile)
         self.estimation: Estimation

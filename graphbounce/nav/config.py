@@ -116,6 +116,10 @@ class NavConfig:
             differs from the offline one, and it measured worse in closed loop
             (docs/navigation_regression.md). At the onset the contact's impact window opens where
             the pulse starts.
+        calibration_restarts: let the online smoother run its calibration restarts during navigation
+            (``SmootherConfig.online_calib_restarts``; off: forced to 0 in the loop). Off by default:
+            a triggered restart stalls the loop for a full re-solve, and the closed-loop Monte Carlo
+            (docs/navigation*) is measured without them; on, the smoother's own setting applies.
         smoother_free_space: the online smoother's free-space factors during navigation ("none",
             "near", "all"; None: the smoother configuration's own). Default "none": navigation
             drives its estimate into walls on purpose (every bounce overshoots its expected contact
@@ -165,6 +169,7 @@ class NavConfig:
     flat_face_widen: bool = True
     contact_normal_floor: float | None = 0.03
     contact_timing: str = "onset"
+    calibration_restarts: bool = False
 
     def __post_init__(self) -> None:
         checks.positive(self, "threshold", "arrive_tolerance", "lookahead", unit="m")
@@ -192,7 +197,7 @@ class NavConfig:
         if self.hypothesis_gap < self.alt_cost_gap:
             raise ConfigError(f"NavConfig.hypothesis_gap must be >= alt_cost_gap ({self.alt_cost_gap}), got {self.hypothesis_gap!r}")
         checks.integer(self, "max_confirmations", minimum=0)
-        checks.flag(self, "confirm_bump")
+        checks.flag(self, "confirm_bump", "calibration_restarts")
         checks.positive(self, "confirm_range", "confirm_prior_max", unit="m")
         checks.positive(self, "confirm_gate")
         checks.in_range(self, "confirm_angle", 0.0, 180.0, unit="deg", lo_open=True)

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -20,6 +20,9 @@ from graphbounce.nav.estimators import DeadReckoningEstimator
 from graphbounce.nav.loop import navigate
 from graphbounce.nav.records import NavOutcome
 from graphbounce.run import SensorBatch
+
+if TYPE_CHECKING:
+    from graphbounce.smoother.config import SmootherConfig
 
 
 class SimulatedRobot:
@@ -97,6 +100,22 @@ class NavTrial:
         }
 
 
+def loop_smoother_config(smoother_config: SmootherConfig, cfg: NavConfig) -> SmootherConfig:
+    """The online smoother's configuration in the navigation loop: ``smoother_config`` with its own IMU
+    detector off (the loop detects and passes contacts in), the loop's free-space setting and normal
+    floor, and its calibration restarts off unless ``cfg.calibration_restarts``."""
+    from dataclasses import replace
+
+    sc = replace(smoother_config, detect_from_imu=False)
+    if cfg.smoother_free_space is not None:
+        sc = replace(sc, free_space=cfg.smoother_free_space)
+    if cfg.contact_normal_floor is not None:
+        sc = replace(sc, contact_normal_floor=max(sc.contact_normal_floor, cfg.contact_normal_floor))
+    if not cfg.calibration_restarts:
+        sc = replace(sc, online_calib_restarts=0.0)
+    return sc
+
+
 def navigate_sim(
     esdf: ESDF,
     start: tuple[float, float, float] | np.ndarray,
@@ -154,17 +173,9 @@ def navigate_sim(
     if estimator == "odom":
         est: Any = DeadReckoningEstimator(start_arr, cov0, noise=noise)
     else:
-        from dataclasses import replace
-
         from graphbounce.smoother.online import OnlineSmoother
 
-        # the loop runs the IMU contact detector itself and passes contacts in
-        sc = replace(smoother_config, detect_from_imu=False)
-        if cfg.smoother_free_space is not None:
-            sc = replace(sc, free_space=cfg.smoother_free_space)
-        if cfg.contact_normal_floor is not None:
-            sc = replace(sc, contact_normal_floor=max(sc.contact_normal_floor, cfg.contact_normal_floor))
-        est = OnlineSmoother(esdf, start_arr, cov0, sc, mode=estimator)
+        est = OnlineSmoother(esdf, start_arr, cov0, loop_smoother_config(smoother_config, cfg), mode=estimator)
     pl = planner or BouncePlanner(esdf, PlannerConfig(noise=noise))
     out = navigate(SimulatedRobot(sim), est, pl, np.asarray(goal, float), cfg, mode=planner_mode, drive=drive, detection=detection)
     gt = sim.ground_truth()

@@ -42,6 +42,7 @@ from graphbounce.core.geometry import between, compose
 from graphbounce.smoother.batch import BatchResult, graph_error, linear_graph, linear_round, linearize_own, optimize_linear
 from graphbounce.smoother.graph import C, X, KeyframeGraph, keyframe_poses
 from graphbounce.smoother.linsolve import marginals
+from graphbounce.smoother.preintegration import corrected_delta
 
 
 #: m: a start's first round ending with every keyframe within this of the solution has returned to it
@@ -89,12 +90,12 @@ def _chain(z: np.ndarray) -> np.ndarray:
 
 
 def _corrected_deltas(kg: KeyframeGraph, calib: np.ndarray) -> np.ndarray:
-    """(N, 3) every between's delta corrected by ``calib``, as :func:`corrected_delta` computes each."""
+    """(N, 3) every between's delta corrected by ``calib`` (:func:`corrected_delta` on all of them at once)."""
     if not kg.betweens:
         return np.zeros((0, 3))
     delta = np.array([b.delta for b in kg.betweens])
     jac = np.array([b.jac for b in kg.betweens])
-    return compose(delta, jac @ np.asarray(calib, float))
+    return corrected_delta(delta, jac, np.asarray(calib, float))  # vectorised: (N, 3, 4) @ (4,) -> (N, 3)
 
 
 def shifted_start(kg: KeyframeGraph, values: gtsam.Values, calib: np.ndarray, moved: np.ndarray, first: int = 0) -> gtsam.Values:
