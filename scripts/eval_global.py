@@ -93,14 +93,16 @@ def _esdf(path: str, radius: float) -> Any:
 
 
 TRACE_COLUMNS = ["t_s", "top_error_m", "top_probability", "top_sigma_xy_m", "converged", "weight_near_truth",
-                 "truth_mode_rank", "n_modes", "chi2_top_mean", "reset", "kidnap", "elsewhere"]
+                 "truth_mode_rank", "n_modes", "chi2_top_mean", "reset", "kidnap", "elsewhere", "outside", "outside_upper",
+                 "outside_unjudged"]
 
 
 def _truth_probe(run: Any, rows: list[list[Any]]) -> Any:
     """An observer for :func:`localize_global` (ground truth read by the evaluation only): per contact,
     the particle mass within 0.5 m / 0.3 rad of the truth, the rank of the mode holding most of it
     (-1: none), the number of modes, the chi-square under
-    the top mode, reset / kidnap flags and the elsewhere mass."""
+    the top mode, reset / kidnap flags, the elsewhere mass and the outside probability (its estimate,
+    its upper bound, unjudged)."""
     gt = run.ground_truth
 
     def probe(gl: Any, o: Any) -> None:
@@ -117,7 +119,8 @@ def _truth_probe(run: Any, rows: list[list[Any]]) -> Any:
                 rank = int(np.bincount(lab, weights=w[near][gl.mode_labels[near] >= 0]).argmax())
         f = gl.outcomes[-1]
         rows.append([round(mass, 4), rank, f.n_modes, None if not math.isfinite(f.chi2_top) else round(f.chi2_top, 2), bool(f.reset), bool(f.kidnap),
-                     round(float(gl.elsewhere), 4)])
+                     round(float(gl.elsewhere), 4), round(float(gl.outside), 4), round(float(gl.outside_upper), 4),
+                     bool(gl.outside_unjudged)])
     return probe
 
 

@@ -397,7 +397,7 @@ def test_outside_marginal_is_the_uniform_pose_likelihood(maps) -> None:
     cfg = replace(CFG, n_particles=2000)
     gl = GlobalLocalizer(esdf, cfg, np.random.default_rng(0))
     f = np.array([-1.0, 0.0])
-    est = gl.manifold.window_logliks(f, 200_000, np.random.default_rng(1), None, 0.0, [0.0])
+    est = gl.manifold.window_logliks(f, 200_000, np.random.default_rng(1), None, 0.0, [0.0]).log_m
     assert est.shape == (1,)
     band = gl.manifold.band_cells()
     res = esdf.map.resolution
@@ -491,3 +491,96 @@ def test_change_point_outside_by_hand() -> None:
     lo = np.full(4, -4.5)
     ps = [change_point_outside(np.full(k, math.log(1e-3)), lo[:k], 0.02)[0] for k in range(1, 5)]
     assert all(a < b for a, b in zip(ps, ps[1:])) and ps[0] < 0.01 and ps[3] > 0.5
+
+
+def _corner_manifold(tmp_path):
+    """A 30 m x 20 m room (a large map: ~100 m of wall) and the contact history of a robot that bumps the
+    left wall at (0.4, 2.0) heading pi, backs 1 m, turns +pi/2 and drives 1.6 m into the bottom wall:
+    only the four corners' neighbourhoods (~1 % of the wall band) explain both contacts."""
+    from graphbounce.globalloc.manifold import ContactManifold
+
+    esdf = build_esdf(load_map(_write_map(tmp_path, "big", _room(30.0, 20.0))), robot_radius=0.2)
+    man = ContactManifold(esdf, GlobalConfig(n_particles=100), None)
+    f = np.array([-1.0, 0.0])
+    man.record_odometry(0.0, np.zeros(3))
+    man.record_contact(0.01, np.zeros(3), f)
+    for k in range(1, 11):
+        man.record_odometry(0.01 + 0.2 * k, np.array([-0.1 * k, 0.0, 0.0]))
+    for k in range(1, 6):
+        man.record_odometry(2.01 + 0.2 * k, np.array([-1.0, 0.0, math.pi / 2 * k / 5]))
+    for k in range(1, 17):
+        man.record_odometry(3.01 + 0.2 * k, np.array([-1.0, 0.1 * k, math.pi / 2]))
+    return man, f, np.array([-1.0, 1.6, math.pi / 2]), 6.21
+
+
+def test_outside_marginal_upper_bound_covers_a_truth_the_draws_missed(tmp_path) -> None:
+    """The two-contact window's marginal on a large map, where a draw explains both contacts ~1 time in
+    100: with 100 draws the importance-sampled estimate is biased low (its log a mean of rare heavy
+    weights: >= 1 nat low in most seeds, measured 8 of 10, the failure mode of a guard against a wrong
+    set), its effective sample size tiny; the upper bound (sampled part + 2 standard errors, plus the
+    most a region no draw reached can hold) lies above the well-sampled value in every seed, and with
+    100 000 draws it is within 0.15 nats of the estimate (the bound is not vacuous)."""
+    man, f, odom, t = _corner_manifold(tmp_path)
+    starts = [0.01, t]
+    ref = man.window_logliks(f, 100_000, np.random.default_rng(0), odom, t, starts)
+    assert ref.ess[0] > 200 and float(np.max(ref.log_upper - ref.log_m)) < 0.15
+    low = 0
+    for s in range(10):
+        few = man.window_logliks(f, 100, np.random.default_rng(100 + s), odom, t, starts)
+        assert np.all(few.log_upper >= ref.log_m), (s, few.log_upper - ref.log_m)
+        low += bool(few.log_m[0] < ref.log_m[0] - 1.0)
+        assert few.draws == 100
+    assert low >= 4, low
+    # pooled batches: the same as one draw of their sum (the sums add)
+    a = man.window_logliks(f, 500, np.random.default_rng(7), odom, t, starts)
+    b = man.window_logliks(f, 500, np.random.default_rng(8), odom, t, starts, more=a)
+    assert b.draws == 1000 and np.all(b.lse >= a.lse)
+
+
+def test_outside_marginal_scores_the_current_contact_robustly(maps) -> None:
+    """Both terms of the outside odds use the robust likelihood for the current contact: the marginal is
+    (1 - eps) x the sampled Gaussian part + eps exp(-gate / 2) x the window's marginal without the
+    current contact (``log_prev``), exactly, on the same draws."""
+    esdf = build_esdf(load_map(maps["asym"]), robot_radius=0.2)
+    gl = GlobalLocalizer(esdf, replace(CFG, n_particles=2000), np.random.default_rng(0))
+    f = np.array([-1.0, 0.0])
+    prev = np.array([-3.0])
+    g = gl.manifold.window_logliks(f, 4000, np.random.default_rng(1), None, 0.0, [0.0])
+    r = gl.manifold.window_logliks(f, 4000, np.random.default_rng(1), None, 0.0, [0.0], log_prev=prev)
+    eps, gate = CFG.outlier_probability, CFG.gate
+    assert math.exp(r.log_m[0]) == pytest.approx((1 - eps) * math.exp(g.log_m[0]) + eps * math.exp(-0.5 * gate - 3.0), rel=1e-12)
+    assert r.log_upper[0] >= r.log_m[0]
+
+
+def test_unjudged_outside_probability_holds_convergence_off(maps, monkeypatch) -> None:
+    """The filter's use of the bound: a set at the truth (the left wall, every contact explained) whose
+    outside marginals come back low with an upper bound high (what the draws of a large map give when
+    they miss a region: forced here, the estimate 1e-9, the bound 10): the filter draws more batches up
+    to its budget (``outside_max_candidates / outside_candidates`` of them), then calls the outside
+    probability unjudged and neither converges nor reports itself confident, though the top mode
+    holds >= 0.95; with the bound as low as the estimate it converges at once."""
+    from graphbounce.globalloc.manifold import ContactManifold, WindowMarginals
+
+    esdf = build_esdf(load_map(maps["asym"]), robot_radius=0.2)
+    cfg = replace(CFG, n_particles=2000, children=1, rough_xy=0.0, rough_yaw=0.0, dual_fraction=0.0,
+                  outside_candidates=0.5, outside_max_candidates=2.0)
+    calls: list[int] = []
+
+    def fake(upper: float):
+        def window_logliks(self, f, m, rng, odom_now, t_now, starts, log_prev=None, more=None):
+            calls.append(m)
+            k = len(starts)
+            z = np.zeros(k)
+            return WindowMarginals(np.full(k, math.log(1e-9)), np.full(k, math.log(upper)), z, m + (0 if more is None else more.draws), z, z)
+        return window_logliks
+
+    monkeypatch.setattr(ContactManifold, "window_logliks", fake(10.0))
+    right, gl = _stand_and_bump(esdf, cfg, (0.4, 3.0), 3)
+    assert all(o.top_probability >= 0.95 and not o.converged for o, _ in right)
+    assert gl.outside_unjudged and not gl.converged and gl.outside < 1e-6 and gl.outside_upper > 0.05
+    assert calls == [1000] * 4 * 3  # 4 batches of 1000 draws (the budget: 4000) at each of the 3 contacts
+    calls.clear()
+    monkeypatch.setattr(ContactManifold, "window_logliks", fake(1e-9))
+    right, gl = _stand_and_bump(esdf, cfg, (0.4, 3.0), 3)
+    assert all(o.converged for o, _ in right) and not gl.outside_unjudged
+    assert calls == [1000] * 3  # judged by the first batch

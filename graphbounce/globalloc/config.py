@@ -72,7 +72,11 @@ class GlobalConfig:
             particles' predictive likelihood of those contacts against their marginal likelihood
             under a robot anywhere on the map (0 disables it) [-].
         outside_candidates: draws per particle for those marginal likelihoods (importance sampling
-            on the contact manifold) [-].
+            on the contact manifold), per batch [-].
+        outside_max_candidates: most draws per particle for those marginals, all batches: more are
+            drawn while the outside probability from their upper bounds (a truth the draws missed)
+            could exceed ``1 - converge_probability``; still so at this budget, the outside
+            probability is unjudged: the filter does not converge and is not confident [-].
     """
 
     n_particles: int = 20000
@@ -114,6 +118,7 @@ class GlobalConfig:
     elsewhere_reset: float = 0.5
     outside_history: int = 4
     outside_candidates: float = 1.0
+    outside_max_candidates: float = 4.0
 
     def __post_init__(self) -> None:
         checks.integer(self, "dual_history", "outside_history", minimum=0)
@@ -121,7 +126,7 @@ class GlobalConfig:
                        "history_contacts", minimum=1)
         checks.positive(self, "noise_scale", "sigma_d", "sigma_f", "gate", "sigma_free", "step_distance", "step_yaw", "step_time",
                         "mode_cell_xy", "mode_cell_yaw", "converge_sigma_xy", "converge_sigma_yaw", "kidnap_gate",
-                        "keep_sigma_xy", "outside_candidates")
+                        "keep_sigma_xy", "outside_candidates", "outside_max_candidates")
         checks.nonnegative(self, "rough_xy", "rough_yaw", "yaw_scale_sigma", "xy_scale_sigma", "yaw_bias_sigma")
         checks.instance(self, "noise", OdometryNoise)
         for name in ("outlier_probability", "ess_fraction", "converge_probability", "keep_probability", "elsewhere_reset",

@@ -20,6 +20,7 @@ odometry path (thinned to >= 5 cm / 0.1 rad) and the contacts since the anchor f
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -28,6 +29,51 @@ from graphbounce.core.geometry import between
 from graphbounce.errors import ConfigError
 from graphbounce.globalloc.config import GlobalConfig
 from graphbounce.globalloc.likelihood import contact_chi2, robust_loglik, wrap
+
+
+@dataclass(frozen=True)
+class WindowMarginals:
+    """Importance-sampled marginal likelihoods of the "outside" windows (:meth:`ContactManifold.window_logliks`).
+
+    Attributes:
+        log_m: (K,) log marginal likelihood per window (the estimate).
+        log_upper: (K,) its upper bound: the sampled part times ``1 + 2 / sqrt(ess)`` (two standard
+            errors of an importance-sampling mean), plus the most a region no draw reached can hold:
+            with none of ``draws`` draws in it its proposal mass is below ``3 / draws`` (95 %), and no
+            draw's importance weight exceeds the window's largest backward-test value ``w_max``
+            (:meth:`ContactManifold.history_logmax`; the current contact's factor is <= 1, the
+            heading proposal being 1.5x wider than its likelihood, the free-space test <= 1), so it
+            adds at most ``(3 / draws) w_max exp(c)`` with ``c`` the proposal constant. A truth the
+            draws missed hides in the gap between the two.
+        ess: (K,) the effective sample size of each window's weights, ``(sum w)^2 / sum w^2``.
+        draws: draws pooled.
+        lse, lse2: (K,) log sum of the weights and of their squares (to pool more draws).
+    """
+
+    log_m: np.ndarray
+    log_upper: np.ndarray
+    ess: np.ndarray
+    draws: int
+    lse: np.ndarray
+    lse2: np.ndarray
+
+    @staticmethod
+    def from_sums(lse: np.ndarray, lse2: np.ndarray, draws: int, log_c: float, cfg: GlobalConfig,
+                  log_prev: np.ndarray | None, log_wmax: np.ndarray) -> WindowMarginals:
+        """From the pooled weight sums ``lse``, ``lse2`` (K,) of ``draws`` draws, the proposal constant
+        ``log_c``, the windows' marginals without the current contact ``log_prev`` (see
+        :meth:`ContactManifold.window_logliks`) and the largest log importance weight of each window
+        ``log_wmax`` (K,)."""
+        with np.errstate(invalid="ignore"):
+            ess = np.where(np.isfinite(lse), np.exp(2.0 * lse - lse2), 0.0)
+        gauss = lse + log_c - math.log(draws)
+        gauss_hi = np.logaddexp(gauss + np.log1p(2.0 / np.sqrt(np.maximum(ess, 1.0))), math.log(3.0 / draws) + log_c + np.asarray(log_wmax, dtype=float))
+        if log_prev is None:
+            return WindowMarginals(gauss, gauss_hi, ess, draws, lse, lse2)
+        eps = cfg.outlier_probability
+        out = math.log(eps) - 0.5 * cfg.gate + np.asarray(log_prev, dtype=float)
+        return WindowMarginals(np.logaddexp(math.log1p(-eps) + gauss, out), np.logaddexp(math.log1p(-eps) + gauss_hi, out),
+                               ess, draws, lse, lse2)
 
 
 class ContactManifold:
@@ -49,6 +95,7 @@ class ContactManifold:
         # contacts since the anchor: (stamp s, odometry pose at the contact, body-frame direction)
         self.hist: list[tuple[float, np.ndarray, np.ndarray]] = []
         self._band: np.ndarray | None = None
+        self._log_q: float | None = None  # log_proposal_constant, once
 
     # --- what the backward tests remember ----------------------------------------------------------
     def record_odometry(self, t: float, p: np.ndarray) -> None:
@@ -116,30 +163,47 @@ class ContactManifold:
     def log_proposal_constant(self) -> float:
         """log of (uniform pose density over the free space and heading) / (the proposal's density
         without the constants :meth:`_propose` leaves out): added to a mean importance weight it
-        gives a marginal likelihood under a pose uniform over the map's free space."""
-        sq = 1.5 * self.cfg.sigma_f
-        res2 = self.esdf.map.resolution ** 2
-        n_free = max(int(np.count_nonzero(self.esdf.values > 0.0)), 1)
-        a_band = self.band_cells().shape[0] * res2
-        return math.log(a_band * sq * math.sqrt(2.0 * math.pi)) - math.log(2.0 * math.pi * n_free * res2)
+        gives a marginal likelihood under a pose uniform over the map's free space (computed once:
+        the free cells and the band are the map's)."""
+        if self._log_q is None:
+            sq = 1.5 * self.cfg.sigma_f
+            res2 = self.esdf.map.resolution ** 2
+            n_free = max(int(np.count_nonzero(self.esdf.values > 0.0)), 1)
+            a_band = self.band_cells().shape[0] * res2
+            self._log_q = math.log(a_band * sq * math.sqrt(2.0 * math.pi)) - math.log(2.0 * math.pi * n_free * res2)
+        return self._log_q
 
     def window_logliks(self, f: np.ndarray, m: int, rng: np.random.Generator, odom_now: np.ndarray | None, t_now: float,
-                       starts: list[float]) -> np.ndarray:
+                       starts: list[float], log_prev: np.ndarray | None = None,
+                       more: WindowMarginals | None = None) -> WindowMarginals:
         """Log marginal likelihood of the contacts from each stamp in ``starts`` (s, ascending) to the
         current one ``f`` (body frame, at ``odom_now``, ``t_now``) under a robot anywhere on the map
-        (uniform over the free space and heading at the window's start, moved by the odometry since):
-        one importance-sampled estimate per window, ``m`` draws on the contact manifold shared by the
+        (uniform over the free space and heading at the window's start, moved by the odometry since),
+        with the current contact's robust likelihood ``(1 - eps) exp(-chi2 / 2) + eps exp(-gate / 2)``
+        (the particles' predictive likelihood uses the same).
+
+        The Gaussian part is importance-sampled with ``m`` draws on the contact manifold shared by the
         windows, each with the backward tests of its own contacts and odometry (the same tests as
-        :meth:`draw` with ``since`` = the window's start, the contact tests normalised). Returns
-        (len(starts),)."""
+        :meth:`draw` with ``since`` = the window's start, the contact tests normalised); ``more``: a
+        previous call's result for the same contact and windows, whose draws are pooled with these. The
+        outlier part needs no draw: ``eps exp(-gate / 2)`` times the window's marginal without the
+        current contact, ``log_prev`` (one per window, 0 for a window that starts at the current
+        contact; it leaves out the free-space test of the odometry since the last contact, a factor
+        <= 1, so this part is bounded from above). Without ``log_prev`` the likelihood is the Gaussian
+        alone. See :class:`WindowMarginals` for the upper bound.
+        """
+        cfg = self.cfg
+        k = len(starts)
+        lse = np.full(k, -np.inf) if more is None else more.lse.copy()
+        lse2 = np.full(k, -np.inf) if more is None else more.lse2.copy()
         xy, yaw, lw0 = self._propose(f, m, rng)
-        c = self.log_proposal_constant() - math.log(m)
-        out = np.empty(len(starts))
-        for k, s in enumerate(starts):
+        for i, s in enumerate(starts):
             lw = lw0 + self.path_loglik(xy, yaw, odom_now, t_now, s) + self.history_loglik(xy, yaw, odom_now, t_now, s, normalized=True)
-            mx = float(lw.max())
-            out[k] = mx + math.log(float(np.exp(lw - mx).sum())) + c
-        return out
+            lse[i] = np.logaddexp(lse[i], np.logaddexp.reduce(lw))
+            lse2[i] = np.logaddexp(lse2[i], np.logaddexp.reduce(2.0 * lw))
+        draws = m + (0 if more is None else more.draws)
+        log_wmax = np.array([self.history_logmax(odom_now, t_now, s) for s in starts])
+        return WindowMarginals.from_sums(lse, lse2, draws, self.log_proposal_constant(), cfg, log_prev, log_wmax)
 
     # --- backward tests ------------------------------------------------------------------------------
     def back_var(self, back: float, dt_back: float) -> tuple[float, float]:
@@ -181,6 +245,26 @@ class ContactManifold:
             if normalized:
                 chi2 = chi2 - math.log(cfg.sigma_d**2 / (cfg.sigma_d**2 + var_xy)) - math.log(cfg.sigma_f**2 / (cfg.sigma_f**2 + var_yaw))
             out += robust_loglik(chi2, cfg.outlier_probability, cfg.gate)
+        return out
+
+    def history_logmax(self, odom_now: np.ndarray | None, t_now: float, since: float | None = None) -> float:
+        """The largest value :meth:`history_loglik` with ``normalized`` can take at ``odom_now``, ``t_now``
+        (every earlier contact since ``since`` explained exactly, chi2 0 before the normalisation): the
+        widened Gaussians' lowered peaks, which depend on the traced odometry only."""
+        hist = self.hist if since is None else [h for h in self.hist if h[0] >= since - 1e-9]
+        if not hist or odom_now is None:
+            return 0.0
+        cfg = self.cfg
+        path = np.asarray(self.path) if self.path else odom_now[None]
+        seg = np.hypot(*np.diff(path[:, :2], axis=0).T) if len(path) > 1 else np.zeros(0)
+        cum = np.concatenate([[0.0], np.cumsum(seg)])
+        ptt = np.asarray(self.path_t) if self.path_t else np.array([t_now])
+        out = 0.0
+        for tk, _, _ in hist:
+            i = int(np.clip(np.searchsorted(ptt, tk), 0, len(cum) - 1))
+            var_xy, var_yaw = self.back_var(float(cum[-1] - cum[i]), max(t_now - tk, 0.0))
+            chi2 = -math.log(cfg.sigma_d**2 / (cfg.sigma_d**2 + var_xy)) - math.log(cfg.sigma_f**2 / (cfg.sigma_f**2 + var_yaw))
+            out += float(robust_loglik(np.array(chi2), cfg.outlier_probability, cfg.gate))
         return out
 
     def path_loglik(self, xy: np.ndarray, yaw: np.ndarray, odom_now: np.ndarray | None, t_now: float,

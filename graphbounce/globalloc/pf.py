@@ -47,7 +47,13 @@ State: N particles ``(x, y, yaw)`` in ``map`` with weights. Fed in time order, o
   on the map (:meth:`~graphbounce.globalloc.manifold.ContactManifold.window_logliks`). The modes
   are scaled by ``1 - max(elsewhere, outside)``; not confident while it exceeds
   ``1 - converge_probability``; above ``elsewhere_reset`` a re-draw (before convergence, anchored at
-  the most likely departure) or a kidnap (while tracking). After a reset, until a contact has judged
+  the most likely departure) or a kidnap (while tracking). The marginals are importance-sampled in
+  batches of ``outside_candidates * N`` draws; the same posterior from their upper bounds
+  (:class:`~graphbounce.globalloc.manifold.WindowMarginals`: two standard errors by the draws'
+  effective sample size, plus the most a region no draw reached can hold) must stay within
+  ``1 - converge_probability``, else more batches, up to ``outside_max_candidates * N`` draws;
+  still above it, the outside probability is unjudged (a truth the draws missed could hide in the
+  gap): no convergence, not confident. After a reset, until a contact has judged
   the first dual draw, the dual draw's ``dual_weight`` is held open as well.
 * **Dual draw** before convergence: after each contact's update and convergence test,
   ``dual_fraction`` of the particles is replaced by such a fresh draw, its backward tests limited
@@ -170,6 +176,10 @@ class GlobalLocalizer:
         self.outside = 0.0  # probability that the truth left the particles within the last contacts (persistently)
         self._rng_outside = self.rng.spawn(1)[0]  # its draws: a stream of their own (the filter's draws stay as without it)
         self._lpf: list[tuple[float, float]] = []  # (t, log predictive likelihood under the particles) since the last reset
+        self._log_m_prev: dict[float, float] = {}  # log marginal under "outside" of each window at the last contact
+        self.outside_ess = math.inf  # smallest importance-sampling ESS of the outside windows at the last contact
+        self.outside_upper = 0.0  # the outside probability from the windows' upper bounds (WindowMarginals.log_upper)
+        self.outside_unjudged = False  # the outside probability not judged by its draws: no convergence, not confident
         self._dual_state = 0  # since the last reset: 0 no dual draw yet, 1 injected, 2 judged by a contact
         self.mode_labels = np.zeros(n, dtype=np.int64)  # each particle's index in ``modes`` (-1: a negligible mode)
         self._update_modes()
@@ -317,7 +327,7 @@ class GlobalLocalizer:
         probability at most ``1 - converge_probability``."""
         last_failed = bool(self._recent) and self._recent[-1][1]
         return bool(self.converged and self.modes and self.modes[0].sigma_xy <= self.cfg.keep_sigma_xy and not last_failed
-                     and self.outside <= 1.0 - self.cfg.converge_probability)
+                     and self.outside <= 1.0 - self.cfg.converge_probability and not self.outside_unjudged)
 
     def top_pose(self) -> np.ndarray | None:
         """(3,) top mode's mean at the latest odometry (map), or None without modes."""
@@ -497,8 +507,26 @@ class GlobalLocalizer:
         self._lpf = self._lpf[-k:]
         starts = [tt for tt, _ in self._lpf]
         m = max(int(cfg.outside_candidates * cfg.n_particles), 1)
-        log_m = self.manifold.window_logliks(f, m, self._rng_outside, self._odom_now, self._t_now, starts)
-        self.outside, j = change_point_outside(log_m, np.array([v for _, v in self._lpf]), cfg.elsewhere_hazard)
+        prev = np.array([self._log_m_prev.get(s, 0.0) if s < t else 0.0 for s in starts])
+        lp = np.array([v for _, v in self._lpf])
+        top = max(int(cfg.outside_max_candidates * cfg.n_particles), m)
+        open_ = 1.0 - cfg.converge_probability
+        wm = None
+        while True:
+            wm = self.manifold.window_logliks(f, m, self._rng_outside, self._odom_now, self._t_now, starts, log_prev=prev, more=wm)
+            self.outside, j = change_point_outside(wm.log_m, lp, cfg.elsewhere_hazard)
+            hi = change_point_outside(wm.log_upper, lp, cfg.elsewhere_hazard)[0]
+            # judged: even a truth the draws missed could not lift it past the confidence bound (or
+            # the estimate itself is past it); else more draws, up to the budget
+            judged = hi <= open_ or self.outside > open_
+            if judged or wm.draws + m > top:
+                break
+        self._log_m_prev = dict(zip(starts, wm.log_m.tolist()))
+        self.outside_ess = float(wm.ess.min())
+        self.outside_upper = float(hi)
+        # the log of a high-variance mean is biased low, and a truth no draw reached is missing from it:
+        # unjudged, the filter neither converges nor reports itself confident
+        self.outside_unjudged = not judged
         return starts[j]
 
     def _reset(self, f: np.ndarray, keep: tuple[tuple, float] | None = None) -> None:
@@ -518,6 +546,10 @@ class GlobalLocalizer:
         self.elsewhere = 0.0
         self.outside = 0.0
         self._lpf = []
+        self._log_m_prev = {}
+        self.outside_ess = math.inf
+        self.outside_upper = 0.0
+        self.outside_unjudged = False
         self._dual_state = 0
         self._resample(w / w.sum(), xy, yaw, self._scales(m))
         if keep is not None:
@@ -598,7 +630,8 @@ class GlobalLocalizer:
             # among the particles (their own share, before the elsewhere scaling)
             self.converged = top.probability >= cfg.keep_probability * (1.0 - lost)
             return
-        ok = top.probability >= cfg.converge_probability and top.sigma_xy <= cfg.converge_sigma_xy and top.sigma_yaw <= cfg.converge_sigma_yaw
+        ok = (top.probability >= cfg.converge_probability and top.sigma_xy <= cfg.converge_sigma_xy and top.sigma_yaw <= cfg.converge_sigma_yaw
+              and not self.outside_unjudged)
         if ok:
             self._recent = []
         self.converged = bool(ok)
