@@ -557,8 +557,9 @@ def test_unjudged_outside_probability_holds_convergence_off(maps, monkeypatch) -
     outside marginals come back low with an upper bound high (what the draws of a large map give when
     they miss a region: forced here, the estimate 1e-9, the bound 10): the filter draws more batches up
     to its budget (``outside_max_candidates / outside_candidates`` of them), then calls the outside
-    probability unjudged and neither converges nor reports itself confident, though the top mode
-    holds >= 0.95; with the bound as low as the estimate it converges at once."""
+    probability unjudged and neither converges nor reports itself confident: the modes are scaled by the
+    bound (every particle sits in the top mode, which reports 1 - bound < 0.95); with the bound as low
+    as the estimate it converges at once."""
     from graphbounce.globalloc.manifold import ContactManifold, WindowMarginals
 
     esdf = build_esdf(load_map(maps["asym"]), robot_radius=0.2)
@@ -576,7 +577,8 @@ def test_unjudged_outside_probability_holds_convergence_off(maps, monkeypatch) -
 
     monkeypatch.setattr(ContactManifold, "window_logliks", fake(10.0))
     right, gl = _stand_and_bump(esdf, cfg, (0.4, 3.0), 3)
-    assert all(o.top_probability >= 0.95 and not o.converged for o, _ in right)
+    assert all(o.top_probability < 0.95 and not o.converged for o, _ in right)
+    assert right[-1][0].top_probability == pytest.approx(1.0 - gl.outside_upper, abs=1e-6)
     assert gl.outside_unjudged and not gl.converged and gl.outside < 1e-6 and gl.outside_upper > 0.05
     assert calls == [1000] * 4 * 3  # 4 batches of 1000 draws (the budget: 4000) at each of the 3 contacts
     calls.clear()

@@ -45,7 +45,7 @@ State: N particles ``(x, y, yaw)`` in ``map`` with weights. Fed in time order, o
   (prior ``elsewhere_hazard`` per contact) weighing the particles' predictive likelihoods of the
   contacts since each possible departure against their marginal likelihood under a robot anywhere
   on the map (:meth:`~graphbounce.globalloc.manifold.ContactManifold.window_logliks`). The modes
-  are scaled by ``1 - max(elsewhere, outside)``; not confident while it exceeds
+  are scaled by ``1 - max(elsewhere, outside)`` (``outside`` at the upper bound below); not confident while it exceeds
   ``1 - converge_probability``; above ``elsewhere_reset`` a re-draw (before convergence, anchored at
   the most likely departure) or a kidnap (while tracking). The marginals are importance-sampled in
   batches of ``outside_candidates * N`` draws; the same posterior from their upper bounds
@@ -324,10 +324,10 @@ class GlobalLocalizer:
         """Converged, the top mode's 1-sigma position semi-major axis within ``keep_sigma_xy``, and the
         latest contact not a failure of the kidnap test (a hypothesis that just failed its test is
         tracked, not asserted, until a contact passes it or the test fires), and the "outside"
-        probability at most ``1 - converge_probability``."""
+        probability (its upper bound) at most ``1 - converge_probability``."""
         last_failed = bool(self._recent) and self._recent[-1][1]
         return bool(self.converged and self.modes and self.modes[0].sigma_xy <= self.cfg.keep_sigma_xy and not last_failed
-                     and self.outside <= 1.0 - self.cfg.converge_probability and not self.outside_unjudged)
+                     and self.outside_upper <= 1.0 - self.cfg.converge_probability and not self.outside_unjudged)
 
     def top_pose(self) -> np.ndarray | None:
         """(3,) top mode's mean at the latest odometry (map), or None without modes."""
@@ -523,7 +523,7 @@ class GlobalLocalizer:
                 break
         self._log_m_prev = dict(zip(starts, wm.log_m.tolist()))
         self.outside_ess = float(wm.ess.min())
-        self.outside_upper = float(hi)
+        self.outside_upper = float(max(hi, self.outside))
         # the log of a high-variance mean is biased low, and a truth no draw reached is missing from it:
         # unjudged, the filter neither converges nor reports itself confident
         self.outside_unjudged = not judged
@@ -618,7 +618,8 @@ class GlobalLocalizer:
     def _update_modes(self) -> None:
         cfg = self.cfg
         self.modes, self.mode_labels = cluster_modes(self.xy, self.yaw, self.w, cfg.mode_cell_xy, cfg.mode_cell_yaw)
-        lost = max(self.elsewhere, self.outside, self._unjudged())
+        # the outside probability at its upper bound: what the particles hold is at least the rest
+        lost = max(self.elsewhere, self.outside_upper, self._unjudged())
         if lost > 0.0:  # the particles hold 1 - lost of the probability
             self.modes = [replace(m, probability=m.probability * (1.0 - lost)) for m in self.modes]
         if not self.modes:
