@@ -216,6 +216,30 @@ class ContactManifold:
                   + var_yaw * back**2 / 3.0 + (cfg.xy_scale_sigma * back) ** 2)
         return var_xy, var_yaw
 
+    def _history_vars(self, odom_now: np.ndarray, t_now: float,
+                      since: float | None) -> list[tuple[np.ndarray, np.ndarray, float, float]]:
+        """Per earlier contact since the anchor (and since ``since``, s): its odometry pose, its
+        direction, and the position and heading variance of the odometry traced back to it from
+        ``odom_now``, ``t_now`` (:meth:`back_var`)."""
+        hist = self.hist if since is None else [h for h in self.hist if h[0] >= since - 1e-9]
+        if not hist:
+            return []
+        path = np.asarray(self.path) if self.path else odom_now[None]
+        seg = np.hypot(*np.diff(path[:, :2], axis=0).T) if len(path) > 1 else np.zeros(0)
+        cum = np.concatenate([[0.0], np.cumsum(seg)])  # path length from the anchor (m)
+        ptt = np.asarray(self.path_t) if self.path_t else np.array([t_now])
+        out = []
+        for tk, ok, fk in hist:
+            i = int(np.clip(np.searchsorted(ptt, tk), 0, len(cum) - 1))
+            var_xy, var_yaw = self.back_var(float(cum[-1] - cum[i]), max(t_now - tk, 0.0))
+            out.append((ok, fk, var_xy, var_yaw))
+        return out
+
+    def _peak_chi2(self, var_xy: float, var_yaw: float) -> float:
+        """The normalisation of a contact test widened by ``var_xy``, ``var_yaw`` as a chi2 offset (>= 0)."""
+        cfg = self.cfg
+        return -math.log(cfg.sigma_d**2 / (cfg.sigma_d**2 + var_xy)) - math.log(cfg.sigma_f**2 / (cfg.sigma_f**2 + var_yaw))
+
     def history_loglik(self, xy: np.ndarray, yaw: np.ndarray, odom_now: np.ndarray | None, t_now: float,
                        since: float | None = None, normalized: bool = False) -> np.ndarray:
         """Backward contact test of poses ``xy`` (M, 2), ``yaw`` (M,) at ``odom_now``: each earlier
@@ -225,25 +249,17 @@ class ContactManifold:
         odometry's uncertainty (its peak lowered by ``sigma / sqrt(sigma^2 + var)`` per residual, in
         the units of the unwidened likelihood): comparable with a likelihood evaluated unwidened."""
         out = np.zeros(xy.shape[0])
-        hist = self.hist if since is None else [h for h in self.hist if h[0] >= since - 1e-9]
-        if not hist or odom_now is None:
+        if odom_now is None:
             return out
         cfg = self.cfg
-        path = np.asarray(self.path) if self.path else odom_now[None]
-        seg = np.hypot(*np.diff(path[:, :2], axis=0).T) if len(path) > 1 else np.zeros(0)
-        cum = np.concatenate([[0.0], np.cumsum(seg)])  # path length from the anchor (m)
-        ptt = np.asarray(self.path_t) if self.path_t else np.array([t_now])
         c, s = np.cos(yaw), np.sin(yaw)
-        for tk, ok, fk in hist:
+        for ok, fk, var_xy, var_yaw in self._history_vars(odom_now, t_now, since):
             r = between(odom_now, ok)
-            i = int(np.clip(np.searchsorted(ptt, tk), 0, len(cum) - 1))
-            back = float(cum[-1] - cum[i])
-            var_xy, var_yaw = self.back_var(back, max(t_now - tk, 0.0))
             px = xy[:, 0] + c * r[0] - s * r[1]
             py = xy[:, 1] + s * r[0] + c * r[1]
             chi2 = contact_chi2(self.esdf, np.column_stack([px, py]), yaw + r[2], fk, cfg.sigma_d**2 + var_xy, cfg.sigma_f**2 + var_yaw)
             if normalized:
-                chi2 = chi2 - math.log(cfg.sigma_d**2 / (cfg.sigma_d**2 + var_xy)) - math.log(cfg.sigma_f**2 / (cfg.sigma_f**2 + var_yaw))
+                chi2 = chi2 + self._peak_chi2(var_xy, var_yaw)
             out += robust_loglik(chi2, cfg.outlier_probability, cfg.gate)
         return out
 
@@ -251,21 +267,11 @@ class ContactManifold:
         """The largest value :meth:`history_loglik` with ``normalized`` can take at ``odom_now``, ``t_now``
         (every earlier contact since ``since`` explained exactly, chi2 0 before the normalisation): the
         widened Gaussians' lowered peaks, which depend on the traced odometry only."""
-        hist = self.hist if since is None else [h for h in self.hist if h[0] >= since - 1e-9]
-        if not hist or odom_now is None:
+        if odom_now is None:
             return 0.0
         cfg = self.cfg
-        path = np.asarray(self.path) if self.path else odom_now[None]
-        seg = np.hypot(*np.diff(path[:, :2], axis=0).T) if len(path) > 1 else np.zeros(0)
-        cum = np.concatenate([[0.0], np.cumsum(seg)])
-        ptt = np.asarray(self.path_t) if self.path_t else np.array([t_now])
-        out = 0.0
-        for tk, _, _ in hist:
-            i = int(np.clip(np.searchsorted(ptt, tk), 0, len(cum) - 1))
-            var_xy, var_yaw = self.back_var(float(cum[-1] - cum[i]), max(t_now - tk, 0.0))
-            chi2 = -math.log(cfg.sigma_d**2 / (cfg.sigma_d**2 + var_xy)) - math.log(cfg.sigma_f**2 / (cfg.sigma_f**2 + var_yaw))
-            out += float(robust_loglik(np.array(chi2), cfg.outlier_probability, cfg.gate))
-        return out
+        return float(sum(float(robust_loglik(np.array(self._peak_chi2(vx, vy)), cfg.outlier_probability, cfg.gate))
+                         for _, _, vx, vy in self._history_vars(odom_now, t_now, since)))
 
     def path_loglik(self, xy: np.ndarray, yaw: np.ndarray, odom_now: np.ndarray | None, t_now: float,
                     since: float | None = None) -> np.ndarray:
