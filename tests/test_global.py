@@ -250,6 +250,7 @@ def test_cli_start_unknown(maps, asym_run, asym_result, tmp_path) -> None:
     assert res["converged"] == (res["modes"][0]["particles"] > 0 and np.sqrt(np.linalg.eigvalsh(np.asarray(res["modes"][0]["cov"])[:2, :2]).max()) <= 0.25)
     assert 2 <= res["contacts_to_converge"] <= 8 and res["kidnaps"] == []
     assert 0.0 <= res["elsewhere"] < 0.05 and 0.0 <= res["outside"] < 0.05  # converged: the particles hold >= 0.95
+    assert res["outside"] <= res["outside_upper"] <= 0.05 and res["outside_unjudged"] is False
     m = res["modes"][0]
     assert set(m) >= {"x", "y", "yaw", "probability", "cov"} and m["probability"] >= 0.95
     assert np.asarray(m["cov"]).shape == (3, 3)

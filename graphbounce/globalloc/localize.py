@@ -83,6 +83,8 @@ class GlobalResult:
                 "kidnaps": [float(k) for k in self.kidnaps], "modes": [m.as_dict() for m in self.modes[:10]],
                 "n_modes": len(self.modes), "elsewhere": float(self.extras.get("elsewhere", 0.0)),
                 "outside": float(self.extras.get("outside", 0.0)),
+                "outside_upper": float(self.extras.get("outside_upper", 0.0)),
+                "outside_unjudged": bool(self.extras.get("outside_unjudged", False)),
                 "particles": int(self.n_particles), "runtime_s": float(self.runtime_s),
                 "handoff": self.handoff,
                 "contact_report": self.contact_report}
@@ -202,7 +204,9 @@ def localize_global(
         t=out_t_arr, pose=out_pose_arr, outcomes=list(gl.outcomes), handoff=report,
         contact_report=resolved.report(used, {"before the first odometry or without a direction": before}),
         runtime_s=runtime, n_particles=gl.cfg.n_particles, extras={"resets": list(gl.resets), "elsewhere": float(gl.elsewhere),
-                                                                            "outside": float(gl.outside)},
+                                                                            "outside": float(gl.outside),
+                                                                            "outside_upper": float(gl.outside_upper),
+                                                                            "outside_unjudged": bool(gl.outside_unjudged)},
         tracking=bool(gl.converged))
 
 

@@ -341,11 +341,12 @@ class GlobalLocalizer:
 
     def summary(self) -> dict[str, Any]:
         """JSON-ready state: converged, converged_at_s, contacts_to_converge, kidnaps, resets, the elsewhere
-        and outside probabilities, modes (top 10)."""
+        and outside probabilities (the latter's upper bound, and whether it is unjudged), modes (top 10)."""
         return {"converged": bool(self.converged), "converged_at_s": self.converged_at,
                 "contacts_to_converge": self.contacts_to_converge, "contacts": self.contacts_total,
                 "kidnaps": list(self.kidnaps), "resets": list(self.resets), "elsewhere": float(self.elsewhere),
-                "outside": float(self.outside),
+                "outside": float(self.outside), "outside_upper": float(self.outside_upper),
+                "outside_unjudged": bool(self.outside_unjudged),
                 "modes": [m.as_dict() for m in self.modes[:10]]}
 
     # --- internals ---------------------------------------------------------------------------------
