@@ -78,10 +78,12 @@ class LiveLocalizer:
         say = self._say  # reads self.status at each call (it may be replaced after construction)
         self.intake = Intake(self.cfg, self._on_odom, self._on_imu, self._on_initial_pose, say, self.profile)
         self.estimation = Estimation(esdf, self.cfg, smoother_cfg, detection_config or DetectionConfig(), self.outputs,
-                                     self.intake.offset, say, self.profile)
+                                     self.intake.offset, say, self.profile, self.intake.shift_clock)
         self._busy = False
         self._frozen_at = -float("inf")
         self._stop = threading.Event()
+        self._started: float | None = None  # when start() subscribed (monotonic s)
+        self._silence_said: set[str] = set()  # topics whose silence was reported
         self._thread: threading.Thread | None = None
         self._initial = (None if initial_pose is None else np.asarray(initial_pose, float).reshape(3),
                          None if initial_cov is None else np.asarray(initial_cov, float).reshape(3, 3))
@@ -115,6 +117,7 @@ class LiveLocalizer:
         self.profile.install()
         if c.gc_freeze:
             self._freeze()
+        self._started = time.monotonic()
         self._thread = threading.Thread(target=self._loop, name="graphbounce-live-solver", daemon=True)
         self._thread.start()
         for topic in self.intake.topics:
@@ -151,6 +154,11 @@ class LiveLocalizer:
         return self._thread is not None and self._thread.is_alive()
 
     @property
+    def solver_thread_id(self) -> int | None:
+        """The solver thread's native id (None before :meth:`start`), e.g. to read its CPU time."""
+        return self._thread.native_id if self._thread is not None else None
+
+    @property
     def initialised(self) -> bool:
         """Whether an initial pose has been received."""
         return bool(self.estimation.segments)
@@ -181,6 +189,11 @@ class LiveLocalizer:
                     except Exception:  # noqa: BLE001 - never stop the localizer
                         intake.errors += 1
                         intake.drop_merge()
+                try:
+                    self.estimation.idle()
+                except Exception:  # noqa: BLE001 - never stop the localizer
+                    intake.errors += 1
+                self._check_silence()
                 if freeze and time.monotonic() - self._frozen_at >= self.cfg.gc_freeze_every and not intake.queued:
                     self._freeze()
                 self._busy = False
@@ -195,6 +208,22 @@ class LiveLocalizer:
         except Exception:  # noqa: BLE001
             intake.errors += 1
         self._busy = False
+
+    def _check_silence(self) -> None:
+        """Say once when an input topic has delivered nothing ``silence_warn`` s after the start
+        (a topic name that differs from the publisher's is the usual cause)."""
+        c = self.cfg
+        if self._started is None or c.silence_warn <= 0 or time.monotonic() - self._started < c.silence_warn:
+            return
+        for topic, what in ((c.odom_topic, "odometry: nothing is estimated without it"),
+                            (c.imu_topic, "IMU: no contact detection without it")):
+            if topic and topic not in self._silence_said and not self.intake.received[topic]:
+                if topic == c.imu_topic and not self.intake.received[c.odom_topic]:
+                    continue  # say it about the odometry first
+                self._silence_said.add(topic)
+                self.status(f"nothing received on {topic} ({what}) in {c.silence_warn:g} s; if the robot publishes it under "
+                            f"another name, set topics.{'odom' if topic == c.odom_topic else 'imu'} in --params or "
+                            f"--{'odom' if topic == c.odom_topic else 'imu'}-topic")
 
     def _work(self) -> None:
         try:
@@ -300,11 +329,14 @@ class LiveLocalizer:
             "notes": dict(ink.notes),
             "heading_source": est.heading,
             "gyro_noise": est.gyro_noise_info,
+            "imu_clock": est.imu_clock,
             **est.counts(),
             "restarts": {k: v.restarts for k, v in ink.streams.items()},
             "gaps": {k: {"count": v.gaps, "seconds": round(v.gap_s, 3)} for k, v in ink.streams.items()},
             "link": {"up": self.transport.link.up, "down": self.transport.link.down},
-            "latency": {"all": quantiles(lat), "outside_contacts": quantiles(lat[~at_c]), "at_contacts": quantiles(lat[at_c])},
+            "latency": {"all": quantiles(lat), "outside_contacts": quantiles(lat[~at_c]), "at_contacts": quantiles(lat[at_c]),
+                        "keyframes_solved": quantiles(self.outputs.solved_latencies())},
+            "predictions_published": self.outputs.predicted,
             "queue_size": c.queue_size,
             "queue_max": ink.queue_max,
             "internal_errors": ink.errors,
