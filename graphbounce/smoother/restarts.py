@@ -39,9 +39,10 @@ import gtsam
 import numpy as np
 
 from graphbounce.core.geometry import between, compose
-from graphbounce.smoother.batch import BatchResult, graph_error, linear_round, linearize_own
+from graphbounce.smoother.batch import BatchResult, graph_error, linear_graph, linear_round, linearize_own, optimize_linear
 from graphbounce.smoother.graph import C, X, KeyframeGraph, keyframe_poses
 from graphbounce.smoother.linsolve import marginals
+from graphbounce.smoother.preintegration import corrected_delta
 
 
 #: m: a start's first round ending with every keyframe within this of the solution has returned to it
@@ -89,25 +90,26 @@ def _chain(z: np.ndarray) -> np.ndarray:
 
 
 def _corrected_deltas(kg: KeyframeGraph, calib: np.ndarray) -> np.ndarray:
-    """(N, 3) every between's delta corrected by ``calib``, as :func:`corrected_delta` computes each."""
+    """(N, 3) every between's delta corrected by ``calib`` (:func:`corrected_delta` on all of them at once)."""
     if not kg.betweens:
         return np.zeros((0, 3))
     delta = np.array([b.delta for b in kg.betweens])
     jac = np.array([b.jac for b in kg.betweens])
-    return compose(delta, jac @ np.asarray(calib, float))
+    return corrected_delta(delta, jac, np.asarray(calib, float))  # vectorised: (N, 3, 4) @ (4,) -> (N, 3)
 
 
-def shifted_start(kg: KeyframeGraph, values: gtsam.Values, calib: np.ndarray, moved: np.ndarray) -> gtsam.Values:
+def shifted_start(kg: KeyframeGraph, values: gtsam.Values, calib: np.ndarray, moved: np.ndarray, first: int = 0) -> gtsam.Values:
     """``values`` with the calibration ``calib`` (4,) replaced by ``moved`` and every keyframe moved with it:
     ``X'(k) = X(k) * (D_calib(k)^-1 * D_moved(k))``, where ``D_c(k)`` is the chain of the calibrated
-    odometry increments from keyframe 0 to ``k`` (``X'(0) = X(0)``; the betweens chain keyframe k to k + 1)."""
+    odometry increments from keyframe ``first`` to ``k`` (``X'(first) = X(first)``; the betweens chain
+    keyframe k to k + 1; only the keyframes from ``first`` on are read and returned: a fixed-lag window)."""
     n = kg.num_keyframes
-    d_old = _chain(_corrected_deltas(kg, calib))[:n]
-    d_new = _chain(_corrected_deltas(kg, moved))[:n]
-    shifted = compose(_poses(values, n), between(d_old, d_new))
+    d_old = _chain(_corrected_deltas(kg, calib)[first:])[: n - first]
+    d_new = _chain(_corrected_deltas(kg, moved)[first:])[: n - first]
+    shifted = compose(_poses(values, n, first), between(d_old, d_new))
     out = gtsam.Values()
-    for k in range(n):
-        out.insert(X(k), gtsam.Pose2(*shifted[k]))
+    for k in range(first, n):
+        out.insert(X(k), gtsam.Pose2(*shifted[k - first]))
     out.insert(C(0), np.asarray(moved, float))
     return out
 
@@ -126,28 +128,31 @@ def dead_reckoned_start(kg: KeyframeGraph, values: gtsam.Values, calib: np.ndarr
     return out
 
 
-def _poses(values: gtsam.Values, n: int) -> np.ndarray:
-    """(n, 3) keyframes ``X(0..n-1)`` of ``values``."""
-    return keyframe_poses(values, np.arange(n))
+def _poses(values: gtsam.Values, n: int, first: int = 0) -> np.ndarray:
+    """(n - first, 3) keyframes ``X(first..n-1)`` of ``values``."""
+    return keyframe_poses(values, np.arange(first, n))
 
 
-def _returned(v: gtsam.Values, at: np.ndarray, calib: np.ndarray, sd: np.ndarray, n: int) -> bool:
-    """Whether ``v`` is back at the solution with keyframes ``at`` (n, 3) and calibration ``calib``
+def _returned(v: gtsam.Values, at: np.ndarray, calib: np.ndarray, sd: np.ndarray, n: int, first: int = 0) -> bool:
+    """Whether ``v`` is back at the solution with keyframes ``at`` (n - first, 3) and calibration ``calib``
     (posterior sigmas ``sd``): :data:`RETURN_POSITION_M`, :data:`RETURN_CALIB_SIGMAS`."""
     dc = np.abs(np.asarray(v.atVector(C(0)), float) - calib)
     if not np.all(dc <= RETURN_CALIB_SIGMAS * sd):
         return False
-    d = _poses(v, n)[:, :2] - at[:, :2]
+    d = _poses(v, n, first)[:, :2] - at[:, :2]
     return bool(np.max(np.hypot(d[:, 0], d[:, 1]), initial=0.0) <= RETURN_POSITION_M)
 
 
 def calibration_restarts(kg: KeyframeGraph, res: BatchResult, k_sigma: float,
-                         skip_returned: bool = True) -> tuple[BatchResult, RestartReport | None]:
+                         skip_returned: bool = True, window: tuple[int, int] | None = None,
+                         extra: list | None = None) -> tuple[BatchResult, RestartReport | None]:
     """``res`` (a :func:`~graphbounce.smoother.batch.batch_solve` result with calibration) or a
     lower-error solution of the same graph from the restarts of the module docstring (``k_sigma``
     posterior sigmas along each calibration component, both signs; ``skip_returned`` False: every
     start polished in full, the reference of the returned-start test). Returns the result and its
-    report (None when there is nothing to restart: no calibration variable or ``k_sigma`` <= 0)."""
+    report (None when there is nothing to restart: no calibration variable or ``k_sigma`` <= 0).
+    ``window``, ``extra``: the graph is that window with those extra factors
+    (:func:`~graphbounce.smoother.batch.linear_graph`; :func:`online_restarts`)."""
     if k_sigma <= 0 or not res.values.exists(C(0)):
         return res, None
     cfg = kg.cfg
@@ -159,7 +164,8 @@ def calibration_restarts(kg: KeyframeGraph, res: BatchResult, k_sigma: float,
     e0 = float(res.error)
     sd = np.sqrt(np.maximum(np.diag(marginals(linearize_own(res.graph, res.values), res.values).marginalCovariance(C(0))), 0.0))
     best_v, best_g, best_e = res.values, res.graph, e0
-    at = _poses(res.values, kg.num_keyframes)
+    first = window[0] if window is not None else 0
+    at = _poses(res.values, kg.num_keyframes, first)
     starts = returned = 0
     for j in range(calib.size):
         if not np.isfinite(sd[j]) or sd[j] <= 0:
@@ -167,13 +173,13 @@ def calibration_restarts(kg: KeyframeGraph, res: BatchResult, k_sigma: float,
         for sign in (-1.0, 1.0):
             moved = calib.copy()
             moved[j] += sign * k_sigma * sd[j]
-            v = linear_round(kg, sc, active, moved, shifted_start(kg, res.values, calib, moved), cfg)
+            v = linear_round(kg, sc, active, moved, shifted_start(kg, res.values, calib, moved, first), cfg, window, extra)
             starts += 1
-            if skip_returned and _returned(v, at, calib, sd, kg.num_keyframes):
+            if skip_returned and _returned(v, at, calib, sd, kg.num_keyframes, first):
                 returned += 1
                 continue
-            v = linear_round(kg, sc, active, moved, v, cfg)  # the second round of optimize_linear
-            g = kg.build(sc, active, moved, linear_at=v)
+            v = linear_round(kg, sc, active, moved, v, cfg, window, extra)  # the second round of optimize_linear
+            g = linear_graph(kg, sc, active, moved, v, window, extra)
             e = graph_error(g, v)
             if np.isfinite(e) and e < best_e - 1e-6 * max(1.0, abs(best_e)):
                 best_v, best_g, best_e = v, g, e
@@ -267,3 +273,22 @@ def calibration_prior_check(kg: KeyframeGraph, res: BatchResult, p: float | None
     rep = PriorCheckReport(q, thr, True, taken, e_res, e_alt, prior_departure(kg, np.asarray(alt.values.atVector(C(0)), float)),
                            int(sum(res.active)), int(sum(alt.active)))
     return (alt if taken else res), rep
+
+
+def online_restarts(kg: KeyframeGraph, values: gtsam.Values, k_sigma: float, window: tuple[int, int] | None = None,
+                    extra: list | None = None) -> tuple[BatchResult, RestartReport | None]:
+    """The restarts of :func:`calibration_restarts` for an incremental solver's estimate ``values``
+    (every ``X(k)`` of ``kg``, or of ``window``, and ``C(0)``): the calibrated graph (or that window
+    plus the ``extra`` factors: a fixed-lag smoother's marginal of the older keyframes) with the
+    accepted contacts and the running noise scales (:meth:`KeyframeGraph.default_scales`) is
+    polished from ``values`` (the baseline every start is compared with, on the same graph) and
+    re-solved from the displaced starts. Returns the lowest-error result (its graph linearized at
+    its values) and the report (None when ``k_sigma`` <= 0: the polished estimate unchanged)."""
+    cfg = kg.cfg
+    sc = kg.default_scales()
+    active = [True] * len(kg.contacts) + [False] * (len(kg.candidate_contacts()) - len(kg.contacts))
+    calib = np.asarray(values.atVector(C(0)), float)
+    v, g = optimize_linear(kg, sc, active, calib, values, cfg, window=window, extra=extra)
+    res = BatchResult(values=v, graph=g, error=graph_error(g, v), active=active, scales=dict(sc),
+                      alternatives_tried=0, alternatives_taken=0, outliers_removed=0)
+    return calibration_restarts(kg, res, k_sigma, window=window, extra=extra)
