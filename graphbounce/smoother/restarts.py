@@ -29,6 +29,11 @@ polish gives, or one that differs from it by less than the position threshold, a
 round for most starts. The thresholds sit between the two populations of starts measured on the
 robot zoo (README, the smoother-speed section): starts that return, and starts that leave for
 another minimum.
+
+A minimum far away is out of the restarts' reach when the contacts that would refute it are not in
+the graph: :func:`calibration_prior_check` re-solves a calibration whose departure from its prior is
+implausible from the prior's dead reckoning, with the gated contacts re-admitted, and keeps the
+lower error on the graph both solutions' contacts make.
 """
 
 from __future__ import annotations
