@@ -10,12 +10,16 @@ get; the solver (iSAM2 or fixed-lag, its pending factors and estimates) is
 :mod:`graphbounce.smoother.incremental`, full iSAM2's native linearizations of the Python factors and
 their re-issue policy :mod:`graphbounce.smoother.native`, the corrected odometry stream (gyro fusion,
 impact windows) :mod:`graphbounce.smoother.correction`, the online noise self-calibration
-:mod:`graphbounce.smoother.adapt`. It is a little over 600 lines because keyframing and the
+:mod:`graphbounce.smoother.adapt`. It is about 700 lines because keyframing and the
 preintegration split at a contact stamp share the state of one message stream; splitting them
 further would spread that state over several objects.
 
 A contact that surprises the prediction triggers a rescue: the whole graph is re-solved by
-:func:`graphbounce.smoother.batch.batch_solve` and iSAM2 restarts from its solution.
+:func:`graphbounce.smoother.batch.batch_solve` and iSAM2 restarts from its solution. A contact that
+moves the running calibration by more than ``online_restart_trigger`` of its sigmas triggers the
+calibration restarts (the graph, or with ``online_restarts_window`` the fixed-lag window, re-solved from starts moved along each
+calibration component, :meth:`IncrementalSolver.calibration_restart`): the calibration problem has
+several minima, and the one the incremental estimate follows is not always the lowest.
 
 Contact keyframes are initialised from the best contact hypothesis (a grid search of the
 prediction's uncertainty region, :mod:`graphbounce.smoother.hypotheses`), so a contact at a
@@ -114,6 +118,7 @@ class OnlineSmoother:
         # the marginal at the window edge; otherwise the between's covariance at insertion)
         self.kf_cov: list[np.ndarray] = []
         self.rescues: list[float] = []  # wall time (s) of each batch rescue
+        self.recalibrations: list[dict[str, Any]] = []  # each online calibration restart (:meth:`_recalibrate_if_moved`)
         self._marginal_cache: tuple[tuple[int, int, int], np.ndarray] | None = None  # the last marginal asked for
         self.update_times: list[float] = []
         self._pre: Preintegrator | None = None
@@ -426,7 +431,8 @@ class OnlineSmoother:
         return pose, body_to_map_cov(c3, float(pose[2])), float(c3[2, 2])
 
     def _marginal3(self, k: int) -> np.ndarray:
-        key = (k, len(self.update_times), len(self.rescues))  # a keyframe's marginal changes only with a solve
+        # a keyframe's marginal changes only with a solve (an update, a rescue or a calibration restart)
+        key = (k, len(self.update_times), len(self.rescues) + len(self.recalibrations))
         if self._marginal_cache is not None and self._marginal_cache[0] == key:
             return self._marginal_cache[1].copy()
         try:
@@ -623,10 +629,13 @@ class OnlineSmoother:
             # only a contact the IMU saw stop the robot or that the map explains well: a false
             # detection must not edit the odometry
             self._odo.start_impact(float(contact_t if contact_t is not None else pre.t), contact, float(pre.odom[2]))
+        before = self._calibration_state() if contact is not None else None
         self._update(extra=self.cfg.contact_iterations if contact is not None else 0)
         if contact is not None and hyps and hyps[0].cost > self.cfg.rescue_cost and self.solver.isam is not None \
                 and len(self.kf_t) <= self.cfg.rescue_max_keyframes:
             self._rescue()
+        elif before is not None:
+            self._recalibrate_if_moved(before)
         if rest:
             n = len(rest[0])
             for i, (tt, raw) in enumerate(zip(*rest)):
@@ -653,6 +662,39 @@ class OnlineSmoother:
         if self.cfg.calibration:
             self.calib = np.asarray(est.atVector(C(0)))
         self.rescues.append(time.perf_counter() - t0)
+
+    def _calibration_state(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """The calibration estimate (4,) and its posterior 1-sigma (4,) now, or None (no calibration,
+        online restarts off, or the solver cannot answer the marginal)."""
+        if not self.cfg.calibration or self.cfg.online_calib_restarts <= 0 or (self.solver.isam is None and not self.cfg.online_restarts_window):
+            return None
+        try:
+            sd = np.sqrt(np.maximum(np.diag(np.asarray(self.solver.engine().marginalCovariance(C(0)))), 0.0))
+        except (RuntimeError, IndexError):
+            return None
+        return self.calib.copy(), sd
+
+    def _recalibrate_if_moved(self, before: tuple[np.ndarray, np.ndarray]) -> None:
+        """After a contact update: if the calibration moved by more than ``online_restart_trigger``
+        of its sigmas before the contact (``before``: estimate, sigma), the solver re-solves from
+        the calibration restarts (:meth:`IncrementalSolver.calibration_restart`; full iSAM2 up to
+        ``rescue_max_keyframes``, as the rescue) and the estimates follow a restart it takes."""
+        import time
+
+        c0, sd = before
+        ok = sd > 0
+        move = float(np.max(np.abs(self.calib - c0)[ok] / sd[ok])) if np.any(ok) else 0.0
+        if move <= self.cfg.online_restart_trigger or (self.solver.isam is not None and len(self.kf_t) > self.cfg.rescue_max_keyframes):
+            return
+        t0 = time.perf_counter()
+        rep, est = self.solver.calibration_restart(self.keyframe_graph, self.cfg.online_calib_restarts)
+        if est is not None:
+            for key in est.keys():
+                if key != C(0):
+                    self.kf_est[gtsam.Symbol(key).index()] = _pose_arr(est.atPose2(key))
+            self.calib = np.asarray(est.atVector(C(0)))
+        self.recalibrations.append({**(rep.summary() if rep is not None else {}), "t": float(self.kf_t[-1]), "move_sigmas": move,
+                                    "taken": est is not None, "seconds": time.perf_counter() - t0})
 
     def _add_contact_factors(self, k: int, f: np.ndarray, t: float, pred: np.ndarray | None, hyps: list[Hypothesis]) -> None:
         # contacts on one face share the map normal's error (KeyframeGraph.face_normal_sigma)
