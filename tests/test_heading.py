@@ -242,7 +242,10 @@ def test_two_contacts_on_one_keyframe_keep_their_own_normal_sigma():
     each contact-normal factor its own contact's sigma (not the last one's)."""
     from graphbounce.smoother.graph import C, X  # noqa: F401
 
-    cfg = SmootherConfig(calibration=False, free_space="none", keyframe_dt=10.0, keyframe_distance=10.0, noise_adapt=False)
+    # face sharing off: both contacts are on one face, where the second would take the face's joint
+    # share (tests/test_face_contacts.py); here each record's own sigma is the subject
+    cfg = SmootherConfig(calibration=False, free_space="none", keyframe_dt=10.0, keyframe_distance=10.0, noise_adapt=False,
+                         face_shared_normal=False)
     sm, t_c = _at_wall(cfg)
     f = np.array([-1.0, 0.0])
     k1 = sm.add_contact(t_c, f, direction_sigma=0.004)
