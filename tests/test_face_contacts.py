@@ -14,7 +14,7 @@ from graphbounce.core.esdf import build_esdf
 from graphbounce.core.maps import OccupancyMap
 from graphbounce.errors import ConfigError
 from graphbounce.smoother.config import SmootherConfig
-from graphbounce.smoother.faces import contact_face, face_information, same_face, shared_face_sigma
+from graphbounce.smoother.faces import contact_face, face_information, same_patch, shared_face_sigma
 from graphbounce.smoother.graph import ContactRecord, KeyframeGraph, X
 
 RES = 0.05
@@ -90,9 +90,9 @@ def test_face_patch_from_the_map(esdf) -> None:  # type: ignore[no-untyped-def]
     assert float(fa.normal @ NA) > np.cos(0.1)
     fa2 = contact_face(esdf, _on_face(esdf, pa + 0.4 * TA))
     fb = contact_face(esdf, _on_face(esdf, np.array([3.5, 2.5])))
-    assert same_face(fa, fa2, 0.2, 1.0, 0.1)
-    assert not same_face(fa, contact_face(esdf, _on_face(esdf, pa + 1.5 * TA)), 0.2, 1.0, 0.1)  # too far along
-    assert not same_face(fa, fb, 0.2, 1.0, 0.1)  # another normal
+    assert same_patch(fa, fa2, 0.2, 1.0, 0.1)
+    assert not same_patch(fa, contact_face(esdf, _on_face(esdf, pa + 1.5 * TA)), 0.2, 1.0, 0.1)  # too far along
+    assert not same_patch(fa, fb, 0.2, 1.0, 0.1)  # another normal
     with pytest.raises(ConfigError, match="face_length"):
         SmootherConfig(face_length=0.0)
 

@@ -55,9 +55,11 @@ def contact_face(esdf: ESDF, position: Sequence[float]) -> Face | None:
     return Face(np.array([x, y]) - d * n, n)
 
 
-def same_face(a: Face, b: Face, max_angle: float, max_along: float, max_offset: float) -> bool:
+def same_patch(a: Face, b: Face, max_angle: float, max_along: float, max_offset: float) -> bool:
     """Whether faces ``a`` and ``b`` are one patch: normals within ``max_angle`` (rad), points within
-    ``max_along`` (m) along ``a``'s face and ``max_offset`` (m) across it."""
+    ``max_along`` (m) along ``a``'s face and ``max_offset`` (m) across it. Unlike
+    :func:`graphbounce.smoother.hypotheses.same_face` (one infinite face plane, from two positions
+    looked up now) a patch is bounded along the face and compares faces stored at insertion."""
     if float(np.dot(a.normal, b.normal)) < math.cos(max_angle):
         return False
     dp = b.point - a.point

@@ -26,7 +26,7 @@ from graphbounce.core.esdf import ESDF
 from graphbounce.core.geometry import rot2
 from graphbounce.core.types import FloatArray
 from graphbounce.smoother.config import SmootherConfig
-from graphbounce.smoother.faces import Face, contact_face, same_face, shared_face_sigma
+from graphbounce.smoother.faces import Face, contact_face, same_patch, shared_face_sigma
 from graphbounce.smoother.hypotheses import Hypothesis
 from graphbounce.smoother.preintegration import N_CALIB, corrected_delta
 
@@ -317,7 +317,7 @@ class KeyframeGraph:
         if face is None:
             return None, own_sigma
         own = c.contact_normal_sigma if own_sigma is None else float(own_sigma)
-        earlier = [s for f, s in self.informed_faces() if same_face(face, f, c.face_angle, c.face_length, c.face_offset)]
+        earlier = [s for f, s in self.informed_faces() if same_patch(face, f, c.face_angle, c.face_length, c.face_offset)]
         return face, (own_sigma if not earlier else shared_face_sigma(own, earlier, c.contact_normal_floor))
 
     def informed_faces(self) -> list[tuple[Face, float]]:
