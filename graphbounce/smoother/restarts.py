@@ -111,12 +111,7 @@ def shifted_start(kg: KeyframeGraph, values: gtsam.Values, calib: np.ndarray, mo
     n = kg.num_keyframes
     d_old = _chain(_corrected_deltas(kg, calib)[first:])[: n - first]
     d_new = _chain(_corrected_deltas(kg, moved)[first:])[: n - first]
-    shifted = compose(_poses(values, n, first), between(d_old, d_new))
-    out = gtsam.Values()
-    for k in range(first, n):
-        out.insert(X(k), gtsam.Pose2(*shifted[k - first]))
-    out.insert(C(0), np.asarray(moved, float))
-    return out
+    return _start_values(compose(_poses(values, n, first), between(d_old, d_new)), first, moved)
 
 
 def dead_reckoned_start(kg: KeyframeGraph, values: gtsam.Values, calib: np.ndarray) -> gtsam.Values:
@@ -125,10 +120,15 @@ def dead_reckoned_start(kg: KeyframeGraph, values: gtsam.Values, calib: np.ndarr
     n = kg.num_keyframes
     d = _chain(_corrected_deltas(kg, calib))[:n]
     x0 = _poses(values, 1)[0]
-    poses = compose(np.broadcast_to(x0, d.shape), d)
+    return _start_values(compose(np.broadcast_to(x0, d.shape), d), 0, calib)
+
+
+def _start_values(poses: np.ndarray, first: int, calib: np.ndarray) -> gtsam.Values:
+    """A start for a solve: keyframes ``X(first + i) = poses[i]`` ((N, 3): x, y, yaw in the map frame)
+    and the calibration ``C(0) = calib`` (4,)."""
     out = gtsam.Values()
-    for k in range(n):
-        out.insert(X(k), gtsam.Pose2(*poses[k]))
+    for i, pose in enumerate(poses):
+        out.insert(X(first + i), gtsam.Pose2(*pose))
     out.insert(C(0), np.asarray(calib, float))
     return out
 
